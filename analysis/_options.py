@@ -1,0 +1,149 @@
+"""Shared pieces of the ``cbm`` command line: common options and the error contract.
+
+Every command body runs inside :func:`handle_errors`, which turns bad input into one line on stderr
+and exit code 2 (no traceback unless ``--debug`` was given to ``cbm``). Options that several
+commands share are defined once here so that their names, defaults and help text match.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import traceback
+from collections.abc import Iterator
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from cbm_common import InputError
+
+__all__ = [
+    "BankOpt",
+    "ConfigOpt",
+    "Format",
+    "FormatOpt",
+    "PersistentOpt",
+    "SeedOpt",
+    "UnsuccessfulResult",
+    "debug_enabled",
+    "echo_json",
+    "fail",
+    "handle_errors",
+    "set_debug",
+]
+
+_DEBUG = {"on": False}
+
+
+def set_debug(on: bool) -> None:
+    """Switch tracebacks on for the rest of this process (``cbm --debug``)."""
+    _DEBUG["on"] = bool(on)
+
+
+def debug_enabled() -> bool:
+    return _DEBUG["on"]
+
+
+class Format(str, Enum):
+    """Output format of a result-printing command."""
+
+    table = "table"
+    json = "json"
+    csv = "csv"
+
+
+class UnsuccessfulResult(Exception):
+    """Raised by a command whose computation ran but did not succeed (exit code 1)."""
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print ``error: message`` on one line to stderr and exit with ``code``."""
+    text = " ".join(str(message).split())
+    typer.echo(f"error: {text}", err=True)
+    raise typer.Exit(code)
+
+
+@contextlib.contextmanager
+def handle_errors() -> Iterator[None]:
+    """Map exceptions from the library onto the CLI's exit codes.
+
+    * :class:`InputError`, ``ValueError``, ``FileNotFoundError``, ``IsADirectoryError``,
+      ``PermissionError`` and other ``OSError``: bad input, exit code 2;
+    * :class:`UnsuccessfulResult`: exit code 1;
+    * ``KeyboardInterrupt``: exit code 130.
+    """
+    try:
+        yield
+    except typer.Exit:
+        raise
+    except UnsuccessfulResult as exc:
+        if debug_enabled():
+            traceback.print_exc()
+        fail(str(exc), code=1)
+    except KeyboardInterrupt:
+        fail("interrupted", code=130)
+    except (InputError, ValueError, OSError, KeyError) as exc:
+        if debug_enabled():
+            traceback.print_exc()
+        msg = str(exc)
+        if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) not in msg:
+            msg = f"{exc.filename}: {msg}"
+        fail(msg or type(exc).__name__, code=2)
+
+
+def echo_json(obj: Any) -> None:
+    """Print ``obj`` as JSON on stdout (NaN becomes null)."""
+    typer.echo(json.dumps(_jsonable(obj), indent=2, allow_nan=False))
+
+
+def _jsonable(obj: Any) -> Any:
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, Enum):
+        return obj.value
+    return obj
+
+
+ConfigOpt = typer.Option(
+    None,
+    "--config",
+    help="Problem configuration (TOML). Default: the embedded paper case (see `cbm config show`).",
+    exists=False,
+    dir_okay=False,
+)
+BankOpt = typer.Option(
+    None,
+    "--bank",
+    help="Posterior bank (CSV or Parquet with columns state, p_H, p_O, p_I, p_B[, defect_id]). "
+    "Default: the embedded bank.",
+    dir_okay=False,
+)
+PersistentOpt = typer.Option(
+    False,
+    "--persistent/--iid",
+    help="Defect-persistent draws (one defect per fault episode) instead of i.i.d. draws given the state.",
+)
+SeedOpt = typer.Option(0, "--seed", min=0, help="Seed of every random draw (results are reproducible).")
+FormatOpt = typer.Option(Format.table, "--format", help="Output format.", case_sensitive=False)
+
+
+def echo_err(message: str) -> None:
+    """Print a line to stderr (progress notes, warnings), keeping stdout clean for data."""
+    print(message, file=sys.stderr)

@@ -1,0 +1,31 @@
+"""``cbm config``: inspect the configuration."""
+
+from __future__ import annotations
+
+import typer
+
+from analysis._options import ConfigOpt, handle_errors
+
+__all__ = ["register"]
+
+
+def register(app: typer.Typer) -> None:
+    group = typer.Typer(help="Show or check configuration files.", no_args_is_help=True)
+
+    @group.command("show")
+    def show(config: str = ConfigOpt) -> None:
+        """Print the embedded default configuration as TOML (or a checked copy of --config)."""
+        with handle_errors():
+            from analysis.config import default_config_toml
+
+            if config is None:
+                typer.echo(default_config_toml(), nl=False)
+            else:
+                import tomli_w
+
+                from cbm_pomdp.model import CBMProblem
+
+                problem = CBMProblem.from_toml(config)
+                typer.echo(tomli_w.dumps(problem.to_dict()), nl=False)
+
+    app.add_typer(group, name="config")

@@ -1,0 +1,61 @@
+"""Atomic output files: write to a temporary file in the target directory, then rename.
+
+A command that fails half-way therefore never leaves a partial output file behind: the temporary
+file is removed and the target is untouched (an older version of it stays as it was).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from cbm_common.errors import InputError
+
+__all__ = ["atomic_output", "check_writable"]
+
+
+def check_writable(path: str | os.PathLike, field: str = "--out") -> Path:
+    """Return ``path`` as a :class:`Path` after checking that its directory exists and is writable.
+
+    Raises :class:`InputError` naming ``field`` otherwise, before any work is done.
+    """
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise InputError(field, str(p), "is a directory, expected a file path")
+    if not parent.is_dir():
+        raise InputError(field, str(p), f"directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise InputError(field, str(p), f"directory {str(parent)!r} is not writable")
+    return p
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike, field: str = "--out") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``.
+
+    The temporary name keeps the target's suffix (``.npz``, ``.parquet``...), so libraries that
+    dispatch on the extension behave the same. On any exception the temporary file is deleted and
+    the exception propagates.
+
+    Examples
+    --------
+    >>> with atomic_output("bank.csv") as tmp:          # doctest: +SKIP
+    ...     frame.to_csv(tmp, index=False)
+    """
+    target = check_writable(path, field)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{target.name}.", suffix=".tmp" + "".join(target.suffixes), dir=target.parent
+    )
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise

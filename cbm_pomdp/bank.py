@@ -1,0 +1,345 @@
+"""Posterior banks: the hand-off from diagnostics to the decision layer.
+
+A posterior bank is a table of diagnostic posteriors with their true state. It is the observation
+source of every diagnostics-driven policy: in a simulated step with true state ``s`` the evaluator
+draws one row of state ``s`` and shows its posterior to the policy.
+
+File format (CSV or Parquet, chosen by extension; ``docs/formats.md``)
+
+========== ======== ==============================================================
+column     type     meaning
+========== ======== ==============================================================
+state      str      true state, one of ``H``, ``O``, ``I``, ``B``
+p_H..p_B   float    posterior over H, O, I, B; each in [0, 1], rows sum to 1 (1e-6)
+defect_id  int/str  optional: which physical defect produced the row (fault rows);
+                    healthy rows leave it empty. Required for defect-persistent draws.
+========== ======== ==============================================================
+
+Other columns (entropy, mutual_info, ...) are kept in :attr:`PosteriorBank.extra` and ignored by
+the decision layer.
+
+Sampling modes
+--------------
+* i.i.d. (default): every step draws a row uniformly among the rows of the current state.
+* defect-persistent: a fault episode draws one ``defect_id`` at its onset (uniformly among the
+  defects of that fault mode) and then only that defect's rows. Physically a defect keeps its
+  position and size, so consecutive observations are correlated; the POMDP assumes they are not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cbm_common import InputError, as_generator, atomic_output
+from cbm_pomdp.model import STATE_NAMES
+
+__all__ = ["BANK_COLUMNS", "PROB_COLUMNS", "PosteriorBank", "default_bank", "synthetic_bank"]
+
+PROB_COLUMNS: tuple[str, ...] = ("p_H", "p_O", "p_I", "p_B")
+BANK_COLUMNS: tuple[str, ...] = ("state", *PROB_COLUMNS, "defect_id")
+#: Tolerance on the row sum of a posterior.
+SUM_TOL = 1e-6
+_OBS_STATES = STATE_NAMES[:4]
+
+
+@dataclass(frozen=True, eq=False)
+class PosteriorBank:
+    """A validated posterior bank.
+
+    Attributes
+    ----------
+    states:
+        ``(N,)`` int array, true state index (0..3 = H, O, I, B).
+    probs:
+        ``(N, 4)`` float array, posteriors over H, O, I, B (rows sum to 1).
+    defect_ids:
+        ``(N,)`` int array of defect indices (``-1`` for rows without a defect id), or ``None``.
+    source:
+        Where the bank comes from (a path, ``"synthetic"``, ...); shown in every report.
+    synthetic:
+        True for banks that do not come from the diagnostics model; reports label them.
+    """
+
+    states: np.ndarray
+    probs: np.ndarray
+    defect_ids: np.ndarray | None = None
+    source: str = ""
+    synthetic: bool = False
+    extra: pd.DataFrame | None = field(default=None, repr=False)
+    defect_labels: tuple = ()
+
+    def __post_init__(self) -> None:
+        states = np.asarray(self.states)
+        probs = np.asarray(self.probs, dtype=float)
+        if probs.ndim != 2 or probs.shape[1] != 4:
+            raise InputError("bank", probs.shape, "posteriors must have 4 columns p_H, p_O, p_I, p_B")
+        if states.shape != (probs.shape[0],):
+            raise InputError("bank.state", states.shape, "must have one state per row")
+        if probs.shape[0] == 0:
+            raise InputError("bank", 0, "must have at least one row")
+        states = states.astype(np.int64)
+        if states.min() < 0 or states.max() > 3:
+            raise InputError("bank.state", int(states.max()), "state index must be in 0..3 (H, O, I, B)")
+        _check_probs(probs, lambda i: i)
+        probs = probs / probs.sum(axis=1, keepdims=True)
+        missing = [STATE_NAMES[s] for s in range(4) if not np.any(states == s)]
+        if missing:
+            raise InputError("bank.state", missing, "every state H, O, I, B needs at least one row")
+        ids = None
+        if self.defect_ids is not None:
+            ids = np.asarray(self.defect_ids, dtype=np.int64).copy()
+            if ids.shape != states.shape:
+                raise InputError("bank.defect_id", ids.shape, "must have one entry per row")
+            fault_rows = states > 0
+            if np.any(ids[fault_rows] < 0):
+                ids = None  # incomplete ids: persistent mode unavailable (checked when requested)
+            else:
+                for d in np.unique(ids[fault_rows]):
+                    owners = np.unique(states[ids == d])
+                    if len(owners) > 1:
+                        raise InputError(
+                            "bank.defect_id", self._label(int(d)),
+                            f"one defect must belong to one state, found {[STATE_NAMES[o] for o in owners]}",
+                        )
+                ids.setflags(write=False)
+        for arr in (states, probs):
+            arr.setflags(write=False)
+        object.__setattr__(self, "states", states)
+        object.__setattr__(self, "probs", probs)
+        object.__setattr__(self, "defect_ids", ids)
+
+    def _label(self, d: int):
+        return self.defect_labels[d] if 0 <= d < len(self.defect_labels) else d
+
+    # ------------------------------------------------------------------ views
+    @property
+    def n(self) -> int:
+        return int(self.states.shape[0])
+
+    @property
+    def has_defects(self) -> bool:
+        """Whether defect-persistent sampling is possible (every fault row has a defect id)."""
+        return self.defect_ids is not None
+
+    def rows_of(self, state: int) -> np.ndarray:
+        """Row indices of true state ``state``."""
+        return np.flatnonzero(self.states == int(state))
+
+    def defects_of(self, state: int) -> np.ndarray:
+        """Distinct defect ids of fault state ``state`` (requires defect ids)."""
+        self.require_defects()
+        return np.unique(self.defect_ids[self.states == int(state)])
+
+    def require_defects(self) -> None:
+        if not self.has_defects:
+            raise InputError(
+                "bank.defect_id", self.source or "bank",
+                "defect-persistent mode needs a defect_id on every fault row",
+            )
+
+    def argmax(self) -> np.ndarray:
+        """``(N,)`` point estimates (eq. 12), ties broken towards the lower index (H first)."""
+        return np.argmax(self.probs, axis=1)
+
+    def confusion(self, normalize: bool = True) -> np.ndarray:
+        """``(4, 4)`` confusion matrix, rows = true state, columns = argmax."""
+        m = np.zeros((4, 4))
+        np.add.at(m, (self.states, self.argmax()), 1.0)
+        if normalize:
+            m = m / m.sum(axis=1, keepdims=True)
+        return m
+
+    def to_frame(self) -> pd.DataFrame:
+        """The bank as a DataFrame in the file layout."""
+        df = pd.DataFrame({"state": [STATE_NAMES[s] for s in self.states]})
+        for j, c in enumerate(PROB_COLUMNS):
+            df[c] = self.probs[:, j]
+        if self.defect_ids is not None:
+            ids = pd.array(
+                [pd.NA if d < 0 else self._label(int(d)) for d in self.defect_ids],
+                dtype="string" if self.defect_labels else "Int64",
+            )
+            df["defect_id"] = ids
+        if self.extra is not None:
+            for c in self.extra.columns:
+                if c not in df.columns:
+                    df[c] = self.extra[c].to_numpy()
+        return df
+
+    # ------------------------------------------------------------------ I/O
+    @classmethod
+    def from_frame(cls, df: pd.DataFrame, source: str = "", synthetic: bool = False) -> PosteriorBank:
+        """Validate a DataFrame in the file layout (see the module docstring)."""
+        missing = [c for c in ("state", *PROB_COLUMNS) if c not in df.columns]
+        if missing:
+            raise InputError(f"bank.{missing[0]}", source or "bank", f"missing column(s) {missing}")
+        labels = df["state"].astype("string").str.strip()
+        bad = ~labels.isin(_OBS_STATES)
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise InputError(f"bank.state[row {i}]", df["state"].iloc[i], "unknown state label (allowed: H, O, I, B)")
+        states = labels.map({s: k for k, s in enumerate(_OBS_STATES)}).to_numpy(dtype=np.int64)
+        probs = np.empty((len(df), 4))
+        for j, c in enumerate(PROB_COLUMNS):
+            col = pd.to_numeric(df[c], errors="coerce")
+            bad_rows = col.isna().to_numpy()
+            if bad_rows.any():
+                i = int(np.flatnonzero(bad_rows)[0])
+                raise InputError(f"bank.{c}[row {i}]", df[c].iloc[i], "must be a number (no NaN)")
+            probs[:, j] = col.to_numpy(dtype=float)
+        _check_probs(probs, lambda i: f"row {i}")
+        ids, id_labels = None, ()
+        if "defect_id" in df.columns:
+            raw = df["defect_id"]
+            present = raw.notna().to_numpy()
+            codes, uniques = pd.factorize(raw.astype("string"), use_na_sentinel=True)
+            ids = np.where(present, codes, -1).astype(np.int64)
+            id_labels = tuple(str(u) for u in uniques)
+        extra_cols = [c for c in df.columns if c not in BANK_COLUMNS]
+        extra = df[extra_cols].reset_index(drop=True) if extra_cols else None
+        return cls(states, probs, ids, source=source, synthetic=synthetic, extra=extra, defect_labels=id_labels)
+
+    @classmethod
+    def read(cls, path: str | Path) -> PosteriorBank:
+        """Read a CSV (``.csv``) or Parquet (``.parquet``/``.pq``) bank."""
+        p = Path(path)
+        if not p.is_file():
+            raise InputError("--bank", str(p), "file not found")
+        suffix = p.suffix.lower()
+        try:
+            if suffix == ".csv":
+                df = pd.read_csv(p, dtype={"state": "string", "defect_id": "string"}, keep_default_na=True)
+            elif suffix in (".parquet", ".pq"):
+                df = pd.read_parquet(p)
+            else:
+                raise InputError("--bank", str(p), "unknown extension (use .csv or .parquet)")
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError("--bank", str(p), f"cannot read: {' '.join(str(exc).split())}") from None
+        synthetic = bool("synthetic" in df.columns and df["synthetic"].astype(bool).any())
+        return cls.from_frame(df, source=str(p), synthetic=synthetic)
+
+    def write(self, path: str | Path) -> Path:
+        """Write atomically as CSV or Parquet (by extension)."""
+        p = Path(path)
+        df = self.to_frame()
+        if self.synthetic and "synthetic" not in df.columns:
+            df["synthetic"] = True
+        with atomic_output(p, "--out") as tmp:
+            if p.suffix.lower() == ".csv":
+                df.to_csv(tmp, index=False)
+            elif p.suffix.lower() in (".parquet", ".pq"):
+                df.to_parquet(tmp, index=False)
+            else:
+                raise InputError("--out", str(p), "unknown extension (use .csv or .parquet)")
+        return p
+
+
+def _check_probs(probs: np.ndarray, where) -> None:
+    if not np.all(np.isfinite(probs)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(probs), axis=1))[0])
+        raise InputError(f"bank.p[{where(i)}]", probs[i].tolist(), "posterior must be finite (no NaN)")
+    if np.any(probs < -SUM_TOL) or np.any(probs > 1 + SUM_TOL):
+        i = int(np.flatnonzero(np.any((probs < -SUM_TOL) | (probs > 1 + SUM_TOL), axis=1))[0])
+        raise InputError(f"bank.p[{where(i)}]", probs[i].tolist(), "probabilities must lie in [0, 1]")
+    sums = probs.sum(axis=1)
+    bad = np.abs(sums - 1.0) > SUM_TOL
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"bank.p[{where(i)}]", probs[i].tolist(), f"row must sum to 1 (sums to {sums[i]:.8g})")
+
+
+# ---------------------------------------------------------------------- synthetic banks
+#: Default confusion structure of the synthetic bank, resembling the paper's Fig. 6/7: H, I, B mostly
+#: right; O often read as H (defects outside the load zone); some I/B ambiguity.
+SYNTHETIC_CONFUSION = np.array(
+    [
+        [0.93, 0.05, 0.01, 0.01],
+        [0.50, 0.48, 0.01, 0.01],
+        [0.01, 0.01, 0.90, 0.08],
+        [0.01, 0.01, 0.10, 0.88],
+    ]
+)
+
+
+def synthetic_bank(
+    confusion: np.ndarray = SYNTHETIC_CONFUSION,
+    n_defects: int = 15,
+    rows_per_defect: int = 20,
+    n_healthy: int = 300,
+    concentration: float = 8.0,
+    defect_spread: float = 0.5,
+    seed: int | np.random.Generator | None = 0,
+) -> PosteriorBank:
+    """A synthetic bank whose expected posterior per state follows ``confusion``.
+
+    Each fault defect gets its own centre: a Dirichlet draw around the confusion row (spread
+    ``defect_spread``: 0 means all defects alike), so that a defect's rows are correlated as in the
+    simulator (an outer-race defect outside the load zone keeps looking healthy). Rows are
+    Dirichlet draws of precision ``concentration`` around their defect's centre. Labelled
+    ``synthetic=True``.
+
+    Parameters
+    ----------
+    confusion:
+        ``(4, 4)`` row-stochastic matrix, rows = true state H, O, I, B; mean posterior per state.
+    n_defects, rows_per_defect:
+        Defects per fault mode and rows per defect.
+    n_healthy:
+        Rows of state H (no defect id).
+    """
+    conf = np.asarray(confusion, dtype=float)
+    if conf.shape != (4, 4) or np.any(conf <= 0) or np.any(np.abs(conf.sum(axis=1) - 1) > 1e-9):
+        raise InputError("confusion", conf.tolist(), "must be a 4x4 row-stochastic matrix with positive entries")
+    for name, v in (("n_defects", n_defects), ("rows_per_defect", rows_per_defect), ("n_healthy", n_healthy)):
+        if int(v) < 1:
+            raise InputError(name, v, "must be >= 1")
+    rng = as_generator(seed)
+    states, probs, ids = [], [], []
+    healthy = rng.dirichlet(conf[0] * concentration, size=n_healthy)
+    states.append(np.zeros(n_healthy, dtype=np.int64))
+    probs.append(healthy)
+    ids.append(np.full(n_healthy, -1))
+    did = 0
+    for s in (1, 2, 3):
+        for _ in range(n_defects):
+            if defect_spread > 0:
+                centre = rng.dirichlet(conf[s] / defect_spread * 4.0)
+                centre = 0.5 * centre + 0.5 * conf[s] if defect_spread < 1 else centre
+            else:
+                centre = conf[s]
+            centre = np.clip(centre, 1e-3, None)
+            centre /= centre.sum()
+            probs.append(rng.dirichlet(centre * concentration, size=rows_per_defect))
+            states.append(np.full(rows_per_defect, s, dtype=np.int64))
+            ids.append(np.full(rows_per_defect, did))
+            did += 1
+    p = np.clip(np.vstack(probs), 1e-12, None)
+    p /= p.sum(axis=1, keepdims=True)
+    return PosteriorBank(
+        np.concatenate(states), p, np.concatenate(ids), source="synthetic", synthetic=True
+    )
+
+
+def default_bank() -> PosteriorBank:
+    """The embedded default bank.
+
+    ``cbm_pomdp/data/default_bank.parquet`` when it exists (written from the diagnostics model by
+    ``cbm diagnose``; see ``docs/``), otherwise the synthetic bank of :func:`synthetic_bank` with
+    seed 0, labelled synthetic.
+    """
+    ref = resources.files("cbm_pomdp") / "data" / "default_bank.parquet"
+    if ref.is_file():
+        with resources.as_file(ref) as path:
+            bank = PosteriorBank.read(path)
+        return PosteriorBank(
+            bank.states, bank.probs, bank.defect_ids, source="embedded default bank (diagnostics)",
+            synthetic=bank.synthetic, extra=bank.extra, defect_labels=bank.defect_labels,
+        )
+    return synthetic_bank(seed=0)

@@ -1,0 +1,67 @@
+"""The two protocols of the decision layer: one for every policy, one for every solver.
+
+Policy
+------
+A maintenance policy maps an *information state* ``info`` and the step's diagnostic posterior to
+an :class:`~cbm_pomdp.model.Action`. ``info`` is whatever the policy remembers since the last
+renewal: the age for TBR/TBI, nothing for CBR0-2, the belief for the POMDP policy. The simulator
+loop that every evaluator obeys (``shared/design/decision-model.md``)::
+
+    info = policy.initial_info()                 # new component: age 0, belief e_H
+    for t in 1, 2, ...:
+        state = step(state)                      # Markov move
+        if state == F: corrective replacement, cycle ends
+        posterior = draw_from_bank(state)        # (4,) over H, O, I, B
+        a = policy.action(info, posterior)
+        if a in (PM, IN_PM) -> replace, cycle ends
+        if a == IN: defect found -> replace (same step), cycle ends; else revealed = H
+        info = policy.update(info, a, posterior, revealed)   # revealed: State.H after a clean IN, else None
+
+Memoryless and age-based policies additionally describe themselves as arrays (``tables()``) so that
+the compiled kernels can run them; the Python ``action`` is the reference the kernels are tested
+against.
+
+Solver
+------
+A solver is configuration only; ``solve(problem)`` returns a
+:class:`~cbm_pomdp.results.SolveResult` whose ``policy`` satisfies :class:`Policy`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from cbm_pomdp.model import Action, State
+from cbm_pomdp.results import SolveResult
+
+__all__ = ["Policy", "Solver"]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Every maintenance policy."""
+
+    #: Stable, parseable display name, e.g. ``"CBR1(eta1=0.4)"``.
+    name: str
+
+    def initial_info(self) -> Any:
+        """Information state right after a renewal (age 0, belief e_H)."""
+        ...
+
+    def action(self, info: Any, posterior: np.ndarray) -> Action:
+        """Action for this step given the memory ``info`` and the ``(4,)`` posterior over H, O, I, B."""
+        ...
+
+    def update(self, info: Any, action: Action, posterior: np.ndarray, revealed: State | None) -> Any:
+        """Information state for the next step (called only if the cycle goes on)."""
+        ...
+
+
+@runtime_checkable
+class Solver(Protocol):
+    """Every solver: configuration in the constructor, work in ``solve``."""
+
+    def solve(self, problem: Any) -> SolveResult:
+        ...
