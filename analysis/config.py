@@ -13,7 +13,7 @@ import tomli_w
 
 from cbm_pomdp.model import CBMProblem
 
-__all__ = ["default_config", "default_config_toml"]
+__all__ = ["default_config", "default_config_toml", "dumps"]
 
 
 def default_config() -> dict[str, Any]:
@@ -27,4 +27,23 @@ def default_config_toml() -> str:
         "# cbm-pomdp configuration: the embedded default (the paper's case).\n"
         "# model.transition: rows and columns H, O, I, B, F (eq. 14 of the paper).\n"
     )
-    return header + tomli_w.dumps(default_config(), multiline_strings=False)
+    return header + dumps(default_config())
+
+
+def dumps(data: dict[str, Any]) -> str:
+    """TOML text of a config: one table per section, matrices written one row per line."""
+    parts = []
+    for section, table in data.items():
+        lines = [f"[{section}]"]
+        for key, value in table.items():
+            if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
+                rows = ",\n".join("    " + _inline(r) for r in value)
+                lines.append(f"{key} = [\n{rows},\n]")
+            else:
+                lines.append(tomli_w.dumps({key: value}).rstrip("\n"))
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"
+
+
+def _inline(row: list) -> str:
+    return "[" + ", ".join(tomli_w.dumps({"x": v}).split("=", 1)[1].strip() for v in row) + "]"

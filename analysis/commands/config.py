@@ -21,11 +21,10 @@ def register(app: typer.Typer) -> None:
             if config is None:
                 typer.echo(default_config_toml(), nl=False)
             else:
-                import tomli_w
-
+                from analysis.config import dumps
                 from cbm_pomdp.model import CBMProblem
 
                 problem = CBMProblem.from_toml(config)
-                typer.echo(tomli_w.dumps(problem.to_dict()), nl=False)
+                typer.echo(dumps(problem.to_dict()), nl=False)
 
     app.add_typer(group, name="config")

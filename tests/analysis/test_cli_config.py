@@ -1,0 +1,37 @@
+"""`cbm config show` round-trips through CBMProblem, and `cbm --version` reports the package."""
+
+from __future__ import annotations
+
+import numpy as np
+from typer.testing import CliRunner
+
+from analysis.cli import app
+from cbm_pomdp.model import CBMProblem
+
+runner = CliRunner()
+
+
+def test_config_show_round_trips(tmp_path):
+    res = runner.invoke(app, ["config", "show"])
+    assert res.exit_code == 0, res.output
+    path = tmp_path / "c.toml"
+    path.write_text(res.stdout)
+    problem = CBMProblem.from_toml(path)
+    paper = CBMProblem.paper()
+    np.testing.assert_array_equal(problem.transition, paper.transition)
+    assert (problem.c_i, problem.c_p, problem.c_c) == (2.0, 10.0, 50.0)
+
+
+def test_config_show_rejects_bad_config_with_exit_2(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[costs]\npreventive = -1.0\n")
+    res = runner.invoke(app, ["config", "show", "--config", str(path)])
+    assert res.exit_code == 2
+    assert "costs.preventive" in res.stderr and "-1.0" in res.stderr
+    assert "Traceback" not in res.output
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_version():
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.stdout.startswith("cbm-pomdp ")
