@@ -1,0 +1,286 @@
+"""Figures of the studies (matplotlib, Agg backend; every function writes one PNG and returns its path).
+
+* :func:`plot_confusion`: the diagnostic confusion matrix (the paper's Fig. 6);
+* :func:`plot_posterior_bars`: per-sample posteriors as stacked bars (the paper's Fig. 7);
+* :func:`plot_eta_curves`: exact cost rate against the threshold eta for CBR1 and CBR2;
+* :func:`plot_tau_curves`: exact cost rate against the period tau for TBR and TBI;
+* :func:`plot_policy_costs`: every policy's cost rate (exact, Monte Carlo with 95 % CI) against the
+  oracle and POMDP bounds;
+* :func:`plot_excess`: where each heuristic loses money: its excess cost rate over the POMDP optimum,
+  split into inspection, preventive and corrective cost per step.
+
+The confusion matrix and posterior bars reuse :mod:`diagnostics.plots` when that module provides
+them (one drawing for the ``cbm diagnose`` PNGs and the report); otherwise they are drawn here.
+Figures are created with the object-oriented API (``Figure``), so nothing touches pyplot's global
+state and plotting is safe from any thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from cbm_common import atomic_output
+
+__all__ = [
+    "STATE_COLORS",
+    "plot_confusion",
+    "plot_eta_curves",
+    "plot_excess",
+    "plot_policy_costs",
+    "plot_posterior_bars",
+    "plot_tau_curves",
+]
+
+_LABELS = ("H", "O", "I", "B")
+#: Colours of the states H, O, I, B in every figure.
+STATE_COLORS = ("#4c9a5b", "#d1843b", "#3b6fb6", "#a24c9a")
+_COST_COLORS = {"inspection": "#6c8ebf", "preventive": "#82b366", "corrective": "#d6604d"}
+_DPI = 110
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    p = Path(path)
+    with atomic_output(p) as tmp:
+        fig.savefig(tmp, format="png", dpi=_DPI)
+    return p
+
+
+def _diagnostics_plot(name: str):
+    """The drawing function ``name`` of :mod:`diagnostics.plots`, or ``None`` when absent."""
+    try:
+        import diagnostics.plots as dplots
+    except ImportError:
+        return None
+    return getattr(dplots, name, None)
+
+
+# ---------------------------------------------------------------------- diagnostics figures
+def plot_confusion(confusion: np.ndarray, path: str | Path, title: str = "Confusion matrix (test set)") -> Path:
+    """Confusion matrix, rows = true state, columns = point estimate (eq. 12).
+
+    Parameters
+    ----------
+    confusion:
+        ``(4, 4)`` counts (or fractions); each cell shows the count and the row fraction.
+    """
+    m = np.asarray(confusion, dtype=float)
+    fig = _figure(4.6, 4.0)
+    ax = fig.add_subplot()
+    rows = m.sum(axis=1, keepdims=True)
+    frac = np.divide(m, rows, out=np.zeros_like(m), where=rows > 0)
+    ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
+    counts = np.allclose(m, np.round(m)) and m.max() > 1
+    for i in range(4):
+        for j in range(4):
+            text = f"{int(m[i, j])}\n({frac[i, j]:.0%})" if counts else f"{frac[i, j]:.2f}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=9, color="white" if frac[i, j] > 0.6 else "black")
+    ax.set_xticks(range(4), _LABELS)
+    ax.set_yticks(range(4), _LABELS)
+    ax.set_xlabel("predicted state (argmax of the posterior)")
+    ax.set_ylabel("true state")
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_posterior_bars(
+    probs: np.ndarray, states: np.ndarray, path: str | Path, title: str = "Posterior of each test sample"
+) -> Path:
+    """Per-sample posteriors as stacked bars, samples ordered by true state (the paper's Fig. 7).
+
+    Parameters
+    ----------
+    probs:
+        ``(N, 4)`` posteriors over H, O, I, B.
+    states:
+        ``(N,)`` true state indices 0..3.
+    """
+    p = np.asarray(probs, dtype=float)
+    s = np.asarray(states, dtype=int)
+    order = np.argsort(s, kind="stable")
+    p, s = p[order], s[order]
+    n = len(s)
+    fig = _figure(max(6.0, min(12.0, 0.11 * n + 2)), 3.2)
+    ax = fig.add_subplot()
+    x = np.arange(1, n + 1)
+    bottom = np.zeros(n)
+    for j in range(4):
+        ax.bar(x, p[:, j], bottom=bottom, width=0.85, color=STATE_COLORS[j], label=f"P({_LABELS[j]})", linewidth=0)
+        bottom += p[:, j]
+    for k in range(1, 4):
+        edge = np.searchsorted(s, k)
+        if 0 < edge < n:
+            ax.axvline(edge + 0.5, color="black", lw=0.8)
+    for k in range(4):
+        idx = np.flatnonzero(s == k)
+        if idx.size:
+            ax.text(x[idx].mean(), 1.03, f"true {_LABELS[k]}", ha="center", va="bottom", fontsize=8)
+    ax.set_xlim(0.4, n + 0.6)
+    ax.set_ylim(0, 1.12)
+    ax.set_yticks([0, 0.25, 0.5, 0.75, 1.0])
+    ax.set_xlabel("test sample (ordered by true state)")
+    ax.set_ylabel("posterior")
+    ax.set_title(title, fontsize=10)
+    ax.legend(ncols=4, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.22), frameon=False)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------- policy figures
+def _bound_lines(ax, bounds: Mapping[str, float]) -> None:
+    styles = ("--", ":", "-.", (0, (5, 1, 1, 1)))
+    for k, (name, value) in enumerate(bounds.items()):
+        if value is not None and np.isfinite(value):
+            ax.axhline(value, color="0.35", ls=styles[k % len(styles)], lw=1.0, label=f"{name} ({value:.3f})")
+
+
+def plot_eta_curves(
+    curves: pd.DataFrame,
+    path: str | Path,
+    bounds: Mapping[str, float] | None = None,
+    paper_eta: float | None = 0.4,
+) -> Path:
+    """Exact cost rate against eta, one line per policy (CBR1, CBR2), the optimum of each marked.
+
+    Parameters
+    ----------
+    curves:
+        Long frame with columns ``policy``, ``eta`` and ``cost_rate`` (cost per step).
+    bounds:
+        Horizontal reference lines, ``label -> cost rate`` (e.g. the POMDP optimum, the oracle).
+    paper_eta:
+        The paper's eta (0.4), drawn as a vertical line; ``None`` to omit.
+    """
+    fig = _figure(6.4, 3.8)
+    ax = fig.add_subplot()
+    for k, (name, grp) in enumerate(curves.groupby("policy", sort=False)):
+        grp = grp.sort_values("eta")
+        color = f"C{k}"
+        ax.step(grp["eta"], grp["cost_rate"], where="post", color=color, lw=1.5, label=str(name))
+        best = grp.loc[grp["cost_rate"].idxmin()]
+        ax.plot([best["eta"]], [best["cost_rate"]], "o", color=color, ms=6)
+        ax.annotate(f"min {best['cost_rate']:.3f}\nat eta={best['eta']:.3g}", (best["eta"], best["cost_rate"]),
+                    textcoords="offset points", xytext=(6, -24), fontsize=7.5, color=color)
+    if paper_eta is not None:
+        ax.axvline(paper_eta, color="0.6", lw=0.8, ls=":", label=f"paper's eta = {paper_eta:g}")
+    _bound_lines(ax, bounds or {})
+    ax.set_xlabel("threshold eta")
+    ax.set_ylabel("cost rate g (exact, per step)")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_title("Cost rate against the posterior threshold", fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_tau_curves(
+    curves: pd.DataFrame, path: str | Path, bounds: Mapping[str, float] | None = None
+) -> Path:
+    """Exact cost rate against the period tau, one line per policy (TBR, TBI), the optimum marked.
+
+    Parameters
+    ----------
+    curves:
+        Long frame with columns ``policy``, ``tau`` (steps, integer) and ``cost_rate``.
+    """
+    fig = _figure(6.4, 3.8)
+    ax = fig.add_subplot()
+    for k, (name, grp) in enumerate(curves.groupby("policy", sort=False)):
+        grp = grp.sort_values("tau")
+        color = f"C{k + 2}"
+        ax.plot(grp["tau"], grp["cost_rate"], "-o", ms=3.5, color=color, lw=1.4, label=str(name))
+        best = grp.loc[grp["cost_rate"].idxmin()]
+        ax.plot([best["tau"]], [best["cost_rate"]], "o", ms=9, mfc="none", mec=color, mew=1.6)
+        ax.annotate(f"tau*={int(best['tau'])}: {best['cost_rate']:.3f}", (best["tau"], best["cost_rate"]),
+                    textcoords="offset points", xytext=(6, -14), fontsize=7.5, color=color)
+    _bound_lines(ax, bounds or {})
+    ax.set_xlabel("period tau (steps)")
+    ax.set_ylabel("cost rate g (exact, per step)")
+    ax.set_title("Cost rate against the period of time-based policies", fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_policy_costs(
+    table: pd.DataFrame, path: str | Path, bounds: Mapping[str, float] | None = None
+) -> Path:
+    """Every policy's cost rate: exact (bar), Monte Carlo mean with its 95 % CI (error bar).
+
+    Parameters
+    ----------
+    table:
+        Columns ``policy``, ``exact`` (may be NaN where there is no exact value), ``mc``,
+        ``mc_lo``, ``mc_hi``.
+    bounds:
+        Vertical reference lines, ``label -> cost rate``.
+    """
+    n = len(table)
+    fig = _figure(6.8, 0.42 * n + 1.6)
+    ax = fig.add_subplot()
+    y = np.arange(n)[::-1]
+    exact = table["exact"].to_numpy(dtype=float)
+    mc = table["mc"].to_numpy(dtype=float)
+    shown = np.where(np.isfinite(exact), exact, mc)
+    ax.barh(y, shown, height=0.6, color="#b7c9e2", label="exact (MC where no exact value)")
+    err = np.vstack([mc - table["mc_lo"].to_numpy(dtype=float), table["mc_hi"].to_numpy(dtype=float) - mc])
+    ax.errorbar(mc, y, xerr=err, fmt="o", color="#1f3a68", ms=3.5, capsize=3, label="Monte Carlo, 95 % CI")
+    for yi, v in zip(y, shown, strict=True):
+        if np.isfinite(v):
+            ax.text(v, yi + 0.32, f" {v:.3f}", va="center", fontsize=7.5)
+    styles = ("--", ":", "-.")
+    for k, (name, value) in enumerate((bounds or {}).items()):
+        if value is not None and np.isfinite(value):
+            ax.axvline(value, color="0.3", ls=styles[k % 3], lw=1.0, label=f"{name} ({value:.3f})")
+    ax.set_yticks(y, table["policy"].astype(str).tolist(), fontsize=8.5)
+    ax.set_xlabel("cost rate g (per step)")
+    ax.set_xlim(0, np.nanmax(np.concatenate([shown, table["mc_hi"].to_numpy(dtype=float)])) * 1.12)
+    ax.set_title("Long-run cost rate of every policy", fontsize=10)
+    ax.legend(fontsize=7.5, loc="lower right")
+    ax.grid(axis="x", alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = "POMDP optimum") -> Path:
+    """Excess cost rate over ``reference`` per policy, split by cost type (stacked, signed bars).
+
+    Parameters
+    ----------
+    decomposition:
+        Columns ``policy``, ``inspection``, ``preventive``, ``corrective`` (excess cost per step of
+        each kind; negative where the policy spends less on that kind than the reference) and
+        ``excess`` (their sum).
+    """
+    n = len(decomposition)
+    fig = _figure(6.8, 0.42 * n + 1.7)
+    ax = fig.add_subplot()
+    y = np.arange(n)[::-1]
+    pos = np.zeros(n)
+    neg = np.zeros(n)
+    for kind, color in _COST_COLORS.items():
+        v = decomposition[kind].to_numpy(dtype=float)
+        left = np.where(v >= 0, pos, neg)
+        ax.barh(y, v, left=left, height=0.6, color=color, label=kind)
+        pos += np.where(v >= 0, v, 0)
+        neg += np.where(v < 0, v, 0)
+    total = decomposition["excess"].to_numpy(dtype=float)
+    ax.plot(total, y, "D", color="black", ms=4, label="net excess")
+    for yi, v in zip(y, total, strict=True):
+        ax.text(max(v, 0) + 0.02, yi, f" +{v:.3f}" if v >= 0 else f" {v:.3f}", va="center", fontsize=7.5)
+    ax.axvline(0, color="black", lw=0.8)
+    ax.set_yticks(y, decomposition["policy"].astype(str).tolist(), fontsize=8.5)
+    ax.set_xlabel(f"cost per step above the {reference}")
+    ax.set_title(f"Where each heuristic loses money (vs the {reference})", fontsize=10)
+    ax.legend(fontsize=7.5, loc="lower right", ncols=2)
+    ax.grid(axis="x", alpha=0.3)
+    return _save(fig, path)
