@@ -1,0 +1,63 @@
+"""``cbm train``: train the Table-2 CNN diagnostics model on a simulated signal bank."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from analysis._options import Format, FormatOpt, SeedOpt, echo_err, echo_json, handle_errors
+
+__all__ = ["register"]
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train")
+    def train(
+        data: Path = typer.Option(
+            ..., "--data", help="Training signal bank (.npz from `cbm simulate`).", dir_okay=False
+        ),
+        out: Path = typer.Option(..., "--out", help="Model directory to write (created; files replaced atomically)."),
+        seed: int = SeedOpt,
+        f_cutoff: float = typer.Option(1000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz)."),
+        dropout: float = typer.Option(0.5, "--dropout", help="Dropout probability after fc1."),
+        epochs: int = typer.Option(150, "--epochs", min=1, help="Maximum number of epochs."),
+        patience: int = typer.Option(25, "--patience", min=1, help="Early-stopping patience (epochs)."),
+        weight_decay: float = typer.Option(1e-3, "--weight-decay", help="L2 coefficient."),
+        val_fraction: float = typer.Option(0.2, "--val-fraction", help="Share of defects held out for validation."),
+        ensemble: int = typer.Option(0, "--ensemble", min=0, help="Also train M deep-ensemble members."),
+        threads: int = typer.Option(None, "--threads", min=1, help="Torch CPU threads (default: torch's)."),
+        device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
+        fmt: Format = FormatOpt,
+    ) -> None:
+        """Train on labelled signals; write weights, normalisation, config and metrics to --out.
+
+        The validation split holds out whole defects (grouped by defect_id); training stops early
+        on the validation NLL. See docs/diagnostics.md.
+        """
+        with handle_errors():
+            from diagnostics.ingest import read_recordings
+            from diagnostics.modeldir import save_model
+            from diagnostics.train import TrainConfig, fit
+
+            cfg = TrainConfig(seed=seed, f_cutoff_hz=f_cutoff, dropout=dropout, max_epochs=epochs,
+                              patience=patience, weight_decay=weight_decay, val_fraction=val_fraction,
+                              n_members=ensemble, n_threads=threads, device=device)
+            if out.exists() and not out.is_dir():
+                raise ValueError(f"--out: exists and is not a directory (got {str(out)!r})")
+            rec = read_recordings(data)
+            echo_err(f"training on {rec.n} signals from {data} ...")
+            trained = fit(rec, cfg)
+            save_model(trained, out)
+            m = trained.metrics
+            summary = {
+                "model_dir": str(out), "n_train": m["n_train"], "n_val": m["n_val"], "best_epoch": m["best_epoch"],
+                "epochs_run": m["epochs_run"], "train_wall_time_s": round(m["train_wall_time_s"], 3),
+                "temperature": round(trained.temperature, 4), "n_members": len(trained.members),
+                "val_accuracy": m["val_mc_dropout"]["accuracy"], "val_nll": m["val_mc_dropout"]["nll"],
+            }
+            if fmt == Format.json:
+                echo_json(summary)
+            else:
+                for k, v in summary.items():
+                    typer.echo(f"{k:>18}: {v}")

@@ -1,0 +1,48 @@
+"""Deep ensembles (Lakshminarayanan et al. 2017), the second alternative to MC dropout.
+
+``M`` Table-2 networks are trained from independent seeds (:class:`~diagnostics.train.TrainConfig`
+``n_members``; the seeds are ``SeedSequence`` children of the training seed) on the same split and
+features as the main model. The ensemble posterior is the average of the members' deterministic
+(eval-mode) softmax outputs, ``p(s | X) = (1/M) sum_m p(s | X, theta_m)``; entropy, expected entropy
+and mutual information follow from the ``(M, N, 4)`` member probabilities exactly as for MC dropout
+(:func:`diagnostics.uncertainty.posterior_from_samples`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from cbm_common import InputError
+from diagnostics.uncertainty import Posterior, posterior_from_samples
+
+__all__ = ["ensemble_posterior", "ensemble_samples", "softmax_eval"]
+
+
+def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: float = 1.0,
+                 batch_size: int = 8192) -> np.ndarray:
+    """``(N, 4)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
+    dev = next(net.parameters()).device
+    xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))
+    was = net.training
+    net.eval()
+    out = []
+    with torch.no_grad():
+        for lo in range(0, xt.shape[0], batch_size):
+            z = net(xt[lo : lo + batch_size].to(dev)).double() / float(temperature)
+            out.append(torch.softmax(z, dim=1).cpu().numpy())
+    net.train(was)
+    return np.concatenate(out, axis=0)
+
+
+def ensemble_samples(members: tuple | list, x: np.ndarray | torch.Tensor) -> np.ndarray:
+    """``(M, N, 4)`` member probabilities."""
+    if len(members) == 0:
+        raise InputError("--method", "ensemble", "this model has no ensemble members (train with --ensemble M)")
+    return np.stack([softmax_eval(m, x) for m in members])
+
+
+def ensemble_posterior(members: tuple | list, x: np.ndarray | torch.Tensor) -> Posterior:
+    """Ensemble-average posterior with entropy decomposition."""
+    return posterior_from_samples(ensemble_samples(members, x), "ensemble")

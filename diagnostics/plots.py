@@ -1,0 +1,108 @@
+"""Diagnostics figures (matplotlib, Agg backend; every PNG written atomically).
+
+* :func:`plot_confusion` -- confusion matrix of eq. (12) against the true state (paper Fig. 6);
+* :func:`plot_posteriors` -- per-sample posteriors as stacked bars, samples ordered by true state
+  (paper Fig. 7); at most ``max_per_class`` evenly spaced samples per state are shown;
+* :func:`plot_reliability` -- reliability diagram with the ECE (15 bins).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from cbm_common import atomic_output
+from diagnostics.calibration import ECE_BINS, confusion_matrix, ece, reliability
+from diagnostics.ingest import CLASS_NAMES
+
+__all__ = ["plot_confusion", "plot_posteriors", "plot_reliability"]
+
+COLORS = {"H": "#4c9f50", "O": "#e0a526", "I": "#3a6fb0", "B": "#c2403a"}
+
+
+def _save(fig, path: str | Path) -> Path:
+    p = Path(path)
+    with atomic_output(p, "--out") as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return p
+
+
+def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Confusion-matrix PNG: counts and row-normalised shares (rows = true, columns = predicted)."""
+    m = confusion_matrix(y, np.argmax(probs, axis=1), 4)
+    share = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(4.2, 3.8))
+    ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
+    for i in range(4):
+        for j in range(4):
+            ax.text(j, i, f"{m[i, j]}\n{share[i, j]:.0%}", ha="center", va="center", fontsize=9,
+                    color="white" if share[i, j] > 0.6 else "black")
+    ax.set_xticks(range(4), CLASS_NAMES)
+    ax.set_yticks(range(4), CLASS_NAMES)
+    ax.set_xlabel("predicted state (eq. 12)")
+    ax.set_ylabel("true state")
+    acc = float(np.trace(m) / max(m.sum(), 1))
+    ax.set_title(title or f"confusion matrix (accuracy {acc:.3f}, n = {m.sum()})", fontsize=10)
+    return _save(fig, path)
+
+
+def plot_posteriors(probs: np.ndarray, y: np.ndarray | None, path: str | Path, max_per_class: int = 60,
+                    title: str = "") -> Path:
+    """Stacked-bar PNG of per-sample posteriors (paper Fig. 7)."""
+    p = np.asarray(probs, dtype=float)
+    if y is None:
+        order = np.arange(len(p))[: 4 * max_per_class]
+        bounds = []
+    else:
+        y = np.asarray(y)
+        order, bounds = [], []
+        for c in range(4):
+            idx = np.flatnonzero(y == c)
+            if len(idx) > max_per_class:
+                idx = idx[np.linspace(0, len(idx) - 1, max_per_class).round().astype(int)]
+            order.extend(idx.tolist())
+            bounds.append((len(order) - len(idx), len(order), CLASS_NAMES[c]))
+        order = np.asarray(order, dtype=int)
+    q = p[order]
+    x = np.arange(1, len(order) + 1)
+    fig, ax = plt.subplots(figsize=(min(14, 3 + 0.09 * len(order)), 3.4))
+    bottom = np.zeros(len(order))
+    for j, c in enumerate(CLASS_NAMES):
+        ax.bar(x, q[:, j], bottom=bottom, width=0.9, color=COLORS[c], label=c, linewidth=0)
+        bottom += q[:, j]
+    for lo, hi, name in bounds:
+        if hi > lo:
+            ax.axvline(hi + 0.5, color="k", lw=0.6)
+            ax.text((lo + hi + 1) / 2, 1.02, f"true {name}", ha="center", va="bottom", fontsize=8)
+    ax.set_xlim(0.5, len(order) + 0.5)
+    ax.set_ylim(0, 1.1 if bounds else 1.0)
+    ax.set_xlabel("sample index (ordered by true state)" if bounds else "sample index")
+    ax.set_ylabel("posterior P(s | X)")
+    ax.legend(ncol=4, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.22), frameon=False)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_reliability(y: np.ndarray, probs: np.ndarray, path: str | Path, n_bins: int = ECE_BINS) -> Path:
+    """Reliability-diagram PNG: accuracy vs confidence per bin, with the bin counts and the ECE."""
+    t = reliability(probs, y, n_bins)
+    fig, ax = plt.subplots(figsize=(4.2, 4.0))
+    centers = (t["lo"] + t["hi"]) / 2
+    ok = t["count"] > 0
+    ax.bar(centers[ok], t["accuracy"][ok], width=1 / n_bins * 0.95, color="#3a6fb0", alpha=0.8, label="accuracy")
+    ax.plot([0, 1], [0, 1], "k--", lw=0.8, label="perfect calibration")
+    ax.plot(t["confidence"][ok], t["accuracy"][ok], "o", ms=3, color="#c2403a", label="(confidence, accuracy)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("confidence max_s P(s | X)")
+    ax.set_ylabel("accuracy")
+    ax.set_title(f"reliability ({n_bins} bins), ECE = {ece(probs, y, n_bins):.3f}", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)

@@ -1,0 +1,311 @@
+"""Training the Table-2 CNN: grouped validation split, cross-entropy + L2, early stopping.
+
+Objective
+---------
+Mini-batch Adam on the mean cross-entropy of the logits. The L2 term is Adam's coupled weight decay
+``lambda`` on every parameter, i.e. the gradient of ``CE + (lambda / 2) ||theta||^2`` (paper
+section 3.2.2: "cross-entropy loss ... augmented with an L2 regularization term").
+
+Validation split and stopping rule
+----------------------------------
+The validation split is *grouped by defect*: all signals of one physical defect (same ``defect_id``)
+go to the same side, so validation measures generalisation to unseen defects, not to a new noise
+realisation of a defect seen in training. Healthy signals (``defect_id = -1``) are their own
+groups. Groups are drawn per class (stratified), ``round(val_fraction * n_groups)`` of each class
+(at least one when the class has two or more groups).
+
+After every epoch the validation NLL of the deterministic (eval-mode) network is computed. Training
+stops after ``patience`` epochs without an improvement of at least ``1e-4`` or at ``max_epochs``;
+the weights of the best epoch are restored. The temperature for temperature scaling is then fitted
+on the same validation split (:func:`diagnostics.calibration.fit_temperature`).
+
+Determinism
+-----------
+Seeds ``torch.manual_seed(seed)``, a seeded shuffling generator, and runs under
+``torch.use_deterministic_algorithms(True)`` with a fixed thread count (restored afterwards), so
+on the CPU a seed (and thread count) fixes the weights bit for bit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from cbm_common import InputError, as_generator, spawn
+from diagnostics.calibration import calibration_report, fit_temperature
+from diagnostics.features import DEFAULT_F_CUTOFF_HZ, FeatureSpec, Normalizer, spectra
+from diagnostics.ingest import Recordings
+from diagnostics.model import Table2CNN
+from diagnostics.uncertainty import mc_dropout
+
+__all__ = ["TrainConfig", "TrainedModel", "deterministic_torch", "fit", "grouped_split", "resolve_device"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training hyper-parameters (defaults used for the paper reproduction).
+
+    Attributes
+    ----------
+    seed:
+        Seeds the split, the initial weights, the shuffling and dropout.
+    f_cutoff_hz, window:
+        Feature cut-off (Hz) and FFT window (:class:`~diagnostics.features.FeatureSpec`).
+    dropout:
+        Drop probability after ``fc1`` (not given in the paper).
+    lr, weight_decay:
+        Adam step size and L2 coefficient ``lambda``.
+    batch_size, max_epochs, patience:
+        Mini-batch size; epoch limit; early-stopping patience (epochs).
+    val_fraction:
+        Share of defect groups (per class) held out for validation.
+    n_members:
+        Deep-ensemble members trained in addition to the main model (0: none).
+    n_threads:
+        Torch CPU threads during training (``None``: leave torch's setting).
+    device:
+        ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
+    """
+
+    seed: int = 0
+    f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
+    window: str = "hann"
+    dropout: float = 0.5
+    lr: float = 3e-3
+    weight_decay: float = 1e-3
+    batch_size: int = 32
+    max_epochs: int = 150
+    patience: int = 25
+    val_fraction: float = 0.2
+    n_members: int = 0
+    n_threads: int | None = None
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("seed", self.seed, isinstance(self.seed, int) and self.seed >= 0, "must be an integer >= 0"),
+            ("dropout", self.dropout, 0 <= self.dropout < 1, "must lie in [0, 1)"),
+            ("lr", self.lr, self.lr > 0, "must be > 0"),
+            ("weight_decay", self.weight_decay, self.weight_decay >= 0, "must be >= 0"),
+            ("batch_size", self.batch_size, self.batch_size >= 1, "must be >= 1"),
+            ("max_epochs", self.max_epochs, self.max_epochs >= 1, "must be >= 1"),
+            ("patience", self.patience, self.patience >= 1, "must be >= 1"),
+            ("val_fraction", self.val_fraction, 0 < self.val_fraction < 1, "must lie in (0, 1)"),
+            ("n_members", self.n_members, self.n_members >= 0, "must be >= 0"),
+            ("device", self.device, self.device in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"),
+        ]
+        for name, value, ok, msg in checks:
+            if not ok:
+                raise InputError(name, value, msg)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class TrainedModel:
+    """A trained diagnostics model with everything needed to apply it.
+
+    Attributes
+    ----------
+    model:
+        The Table-2 network (eval mode, on ``device``).
+    spec, normalizer:
+        Feature definition and training statistics.
+    config:
+        The :class:`TrainConfig` used.
+    temperature:
+        Temperature fitted on the validation split (1.0 when not fitted).
+    rpm_nominal:
+        Median training shaft speed (rpm) used for ``--rpm`` normalisation (``None`` if unknown).
+    members:
+        Deep-ensemble members (empty tuple when none).
+    metrics:
+        JSON-ready training record (history, best epoch, wall time, validation metrics).
+    """
+
+    model: Table2CNN
+    spec: FeatureSpec
+    normalizer: Normalizer
+    config: TrainConfig
+    temperature: float = 1.0
+    rpm_nominal: float | None = None
+    members: tuple = ()
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def features(self, windows: np.ndarray) -> np.ndarray:
+        """Standardised ``(M, 2, n_bins)`` features of ``(M, 2, n_samples)`` windows at the model rate."""
+        return self.normalizer(spectra(windows, self.spec))
+
+
+def resolve_device(device: str = "auto") -> torch.device:
+    """``"auto"`` -> CUDA when available, else CPU."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device", device, "CUDA is not available on this machine")
+    return torch.device(device)
+
+
+@contextlib.contextmanager
+def deterministic_torch(seed: int, n_threads: int | None = None) -> Iterator[None]:
+    """Seed torch, enable deterministic algorithms and fix the thread count; restore on exit."""
+    prev_det = torch.are_deterministic_algorithms_enabled()
+    prev_threads = torch.get_num_threads()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    if n_threads is not None:
+        torch.set_num_threads(int(n_threads))
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            yield
+    finally:
+        torch.use_deterministic_algorithms(prev_det)
+        torch.set_num_threads(prev_threads)
+
+
+def grouped_split(
+    labels: np.ndarray, defect_ids: np.ndarray | None, val_fraction: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stratified train/validation split with whole defects on one side.
+
+    Parameters
+    ----------
+    labels:
+        ``(N,)`` class indices.
+    defect_ids:
+        ``(N,)`` defect ids, ``< 0`` for signals without a defect (each its own group); ``None``
+        makes every signal its own group.
+
+    Returns
+    -------
+    ``(train_idx, val_idx)`` sorted index arrays.
+    """
+    y = np.asarray(labels, dtype=np.int64)
+    n = len(y)
+    ids = np.full(n, -1, dtype=np.int64) if defect_ids is None else np.asarray(defect_ids, dtype=np.int64)
+    groups = np.where(ids >= 0, ids, -1 - np.arange(n))
+    rng = as_generator(seed)
+    val = []
+    for c in np.unique(y):
+        g = np.unique(groups[y == c])
+        mixed = np.unique(y[np.isin(groups, g)])
+        if len(mixed) > 1:
+            raise InputError("defect_id", int(g[0]), "a defect id is shared by signals of different classes")
+        n_val = int(round(val_fraction * len(g)))
+        if len(g) >= 2:
+            n_val = min(max(n_val, 1), len(g) - 1)
+        else:
+            n_val = 0
+        val.extend(rng.permutation(g)[:n_val].tolist())
+    is_val = np.isin(groups, np.asarray(val, dtype=np.int64))
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def _train_network(
+    x_tr: torch.Tensor, y_tr: torch.Tensor, x_va: torch.Tensor, y_va: torch.Tensor,
+    cfg: TrainConfig, seed: int, device: torch.device, desc: str,
+) -> tuple[Table2CNN, list[dict], int]:
+    """Train one network from ``seed``; return it (best epoch restored), the history and the best epoch."""
+    with deterministic_torch(seed, cfg.n_threads):
+        net = Table2CNN(dropout=cfg.dropout).to(device)
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        loss_fn = nn.CrossEntropyLoss()
+        gen = torch.Generator().manual_seed(int(seed))
+        best, best_loss, best_epoch, history = None, np.inf, 0, []
+        n = x_tr.shape[0]
+        bar = tqdm(range(cfg.max_epochs), desc=desc, leave=False, disable=None)
+        for epoch in bar:
+            net.train()
+            perm = torch.randperm(n, generator=gen)
+            tot = 0.0
+            for lo in range(0, n, cfg.batch_size):
+                idx = perm[lo : lo + cfg.batch_size].to(device)
+                opt.zero_grad(set_to_none=True)
+                loss = loss_fn(net(x_tr[idx]), y_tr[idx])
+                loss.backward()
+                opt.step()
+                tot += float(loss.detach()) * len(idx)
+            net.eval()
+            with torch.no_grad():
+                logits = net(x_va)
+                val_loss = float(loss_fn(logits, y_va))
+                val_acc = float((logits.argmax(1) == y_va).float().mean())
+            history.append({"epoch": epoch + 1, "train_loss": tot / n, "val_loss": val_loss, "val_acc": val_acc})
+            bar.set_postfix(val_loss=f"{val_loss:.3f}", val_acc=f"{val_acc:.2f}")
+            if val_loss < best_loss - 1e-4:
+                best_loss, best_epoch, best = val_loss, epoch + 1, copy.deepcopy(net.state_dict())
+            elif epoch + 1 - best_epoch >= cfg.patience:
+                break
+        bar.close()
+        net.load_state_dict(best)
+        net.eval()
+    return net, history, best_epoch
+
+
+def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
+    """Train the diagnostics model on labelled recordings.
+
+    Parameters
+    ----------
+    rec:
+        Labelled recordings (``rec.labels`` required; ``rec.defect_ids`` for the grouped split).
+        The feature window is the recordings' full length ``T`` at their rate ``fs``.
+    config:
+        Hyper-parameters (default :class:`TrainConfig`).
+    """
+    cfg = config or TrainConfig()
+    if rec.labels is None:
+        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
+    missing = [c for c in range(4) if not np.any(rec.labels == c)]
+    if missing:
+        raise InputError("labels", [("H", "O", "I", "B")[c] for c in missing], "training data lack these classes")
+    t0 = time.perf_counter()
+    device = resolve_device(cfg.device)
+    spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], cfg.f_cutoff_hz, cfg.window)
+    feats = spectra(rec.signals, spec)
+    tr, va = grouped_split(rec.labels, rec.defect_ids, cfg.val_fraction, cfg.seed)
+    if len(va) == 0:
+        raise InputError("val_fraction", cfg.val_fraction, "validation split is empty (too few defect groups)")
+    norm = Normalizer.fit(feats[tr])
+    x = torch.as_tensor(norm(feats)).to(device)
+    y = torch.as_tensor(rec.labels).to(device)
+    seeds = [int(s.generate_state(1)[0]) for s in spawn(cfg.seed, 1 + cfg.n_members)]
+    net, history, best_epoch = _train_network(x[tr], y[tr], x[va], y[va], cfg, seeds[0], device, "train")
+    t_main = time.perf_counter() - t0
+    members = []
+    for m, s in enumerate(seeds[1:]):
+        members.append(_train_network(x[tr], y[tr], x[va], y[va], cfg, s, device, f"member {m + 1}")[0])
+    with torch.no_grad():
+        val_logits = net(x[va]).double().cpu().numpy()
+    temperature = fit_temperature(val_logits, rec.labels[va])
+    rpm_nominal = None
+    if rec.meta is not None:
+        for c in ("speed_rpm", "rpm", "speed"):
+            if c in rec.meta.columns:
+                rpm_nominal = float(np.median(rec.meta[c].to_numpy(dtype=float)))
+                break
+    post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
+    metrics = {
+        "n_train": int(len(tr)), "n_val": int(len(va)),
+        "n_val_defects": int(len(np.unique(rec.defect_ids[va][rec.defect_ids[va] >= 0])))
+        if rec.defect_ids is not None else None,
+        "best_epoch": best_epoch, "epochs_run": len(history),
+        "train_wall_time_s": t_main, "total_wall_time_s": time.perf_counter() - t0,
+        "device": str(device), "temperature": temperature,
+        "val_mc_dropout": calibration_report(post.probs, rec.labels[va]),
+        "history": history,
+    }
+    return TrainedModel(net, spec, norm, cfg, temperature, rpm_nominal, tuple(members), metrics)

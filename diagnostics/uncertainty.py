@@ -1,0 +1,175 @@
+"""Monte Carlo dropout and information-theoretic uncertainty (paper section 3.2.3).
+
+Math
+----
+With ``K`` dropout realisations ``w^(k)`` of the weights, the predictive posterior is (eq. 11)
+
+    p(s | X) ~= (1/K) sum_k p(s | X, w^(k)),          s_hat = argmax_s p(s | X)   (eq. 12).
+
+Per sample we report
+
+* predictive entropy   ``H[p] = -sum_s p(s) log p(s)``           (total uncertainty, nats),
+* expected entropy     ``E_k H[p(. | X, w^(k))]``                 (aleatoric part),
+* mutual information   ``MI = H[p] - E_k H[p_k] >= 0``            (epistemic part, Jensen).
+
+All are in nats, ``0 <= MI <= H[p] <= log 4``.
+
+Batching
+--------
+Dropout sits only after ``fc1`` (Table 2), so all layers before it are deterministic. The ``K``
+passes are batched without a Python loop: the ``(B, 32)`` embedding is computed once in eval mode,
+replicated ``K`` times to ``(K*B, 32)`` and sent through dropout (train mode) and ``fc2``. This is
+exactly the same computation as replicating the input batch ``K`` times through the whole network
+(``replicate="input"``, kept as a reference), only cheaper. Every layer except dropout stays in eval
+mode; the model's modes are restored afterwards. Randomness comes from ``torch.manual_seed(seed)``
+inside :func:`torch.random.fork_rng`, so the global torch RNG is left untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from cbm_common import InputError
+
+__all__ = [
+    "Posterior",
+    "entropy",
+    "mc_dropout",
+    "mc_dropout_samples",
+    "only_dropout_active",
+    "posterior_from_samples",
+]
+
+
+def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Shannon entropy in nats along ``axis`` (``0 log 0 = 0``)."""
+    p = np.asarray(p, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, -p * np.log(p), 0.0)
+    return terms.sum(axis=axis)
+
+
+@dataclass(frozen=True, eq=False)
+class Posterior:
+    """Posterior over H, O, I, B for ``N`` samples.
+
+    Attributes
+    ----------
+    probs:
+        ``(N, 4)`` float64 posterior mean (eq. 11), rows sum to 1.
+    entropy, expected_entropy, mutual_info:
+        ``(N,)`` nats; see the module docstring. For a single deterministic prediction
+        ``expected_entropy == entropy`` and ``mutual_info == 0``.
+    method:
+        ``"mc_dropout"``, ``"temperature"``, ``"ensemble"`` or ``"deterministic"``.
+    n_samples:
+        Number of stochastic passes or members averaged (1 for deterministic methods).
+    """
+
+    probs: np.ndarray
+    entropy: np.ndarray
+    expected_entropy: np.ndarray
+    mutual_info: np.ndarray
+    method: str
+    n_samples: int
+
+    @property
+    def pred(self) -> np.ndarray:
+        """``(N,)`` point estimates (eq. 12), ties towards the lower index."""
+        return np.argmax(self.probs, axis=1)
+
+
+def posterior_from_samples(samples: np.ndarray, method: str) -> Posterior:
+    """Summarise ``(K, N, 4)`` per-pass (or per-member) class probabilities."""
+    s = np.asarray(samples, dtype=np.float64)
+    if s.ndim != 3:
+        raise InputError("samples", s.shape, "must be (K, N, n_classes)")
+    mean = s.mean(axis=0)
+    mean /= mean.sum(axis=1, keepdims=True)
+    h = entropy(mean)
+    eh = entropy(s).mean(axis=0)
+    mi = np.maximum(h - eh, 0.0)  # >= 0 by Jensen; clip rounding at ~1e-16
+    return Posterior(mean, h, eh, mi, method, int(s.shape[0]))
+
+
+@contextlib.contextmanager
+def only_dropout_active(model: nn.Module) -> Iterator[nn.Module]:
+    """Put ``model`` in eval mode except its dropout layers (train mode); restore modes on exit."""
+    modes = {m: m.training for m in model.modules()}
+    model.eval()
+    for m in model.modules():
+        if isinstance(m, nn.modules.dropout._DropoutNd):
+            m.train()
+    try:
+        yield model
+    finally:
+        for m, t in modes.items():
+            m.train(t)
+
+
+def _device_of(model: nn.Module) -> torch.device:
+    return next(model.parameters()).device
+
+
+def mc_dropout_samples(
+    model: nn.Module,
+    x: np.ndarray | torch.Tensor,
+    k: int = 100,
+    seed: int = 0,
+    batch_size: int = 4096,
+    replicate: str = "embedding",
+) -> np.ndarray:
+    """``(K, N, 4)`` class probabilities of ``K`` dropout passes, batched (no loop over ``K``).
+
+    Parameters
+    ----------
+    model:
+        A :class:`~diagnostics.model.Table2CNN` (``embed``/``head`` split) or, with
+        ``replicate="input"``, any classifier with dropout layers.
+    x:
+        ``(N, 2, L)`` standardised features.
+    k:
+        Number of stochastic passes ``K >= 1``.
+    seed:
+        Seed of the dropout masks (results are reproducible; the global RNG is not touched).
+    batch_size:
+        Samples per chunk; each chunk runs ``K * chunk`` rows at once.
+    replicate:
+        ``"embedding"`` (default, replicate the deterministic ``fc1`` output) or ``"input"``
+        (replicate the input through the whole network; same result, ``K`` times the conv work).
+    """
+    if int(k) != k or k < 1:
+        raise InputError("--mc", k, "number of MC dropout passes must be an integer >= 1")
+    if replicate not in ("embedding", "input"):
+        raise InputError("replicate", replicate, "must be 'embedding' or 'input'")
+    k = int(k)
+    dev = _device_of(model)
+    xt = torch.as_tensor(np.asarray(x, dtype=np.float32) if not isinstance(x, torch.Tensor) else x)
+    n = xt.shape[0]
+    out = np.empty((k, n, 4), dtype=np.float32)
+    devices = [dev] if dev.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices), torch.no_grad(), only_dropout_active(model):
+        torch.manual_seed(int(seed))
+        step = max(1, batch_size // k) if replicate == "input" else max(1, batch_size)
+        for lo in range(0, n, step):
+            xb = xt[lo : lo + step].to(dev)
+            b = xb.shape[0]
+            if replicate == "embedding":
+                h = model.embed(xb)
+                logits = model.head(h.unsqueeze(0).expand(k, b, h.shape[1]).reshape(k * b, h.shape[1]))
+            else:
+                logits = model(xb.unsqueeze(0).expand(k, *xb.shape).reshape(k * b, *xb.shape[1:]))
+            out[:, lo : lo + b] = torch.softmax(logits.float(), dim=1).reshape(k, b, -1).cpu().numpy()
+    return out
+
+
+def mc_dropout(model: nn.Module, x: np.ndarray | torch.Tensor, k: int = 100, seed: int = 0,
+               batch_size: int = 4096) -> Posterior:
+    """MC-dropout posterior (eq. 11) with entropy and mutual information; see :func:`mc_dropout_samples`."""
+    return posterior_from_samples(mc_dropout_samples(model, x, k, seed, batch_size), "mc_dropout")
