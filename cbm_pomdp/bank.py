@@ -256,16 +256,28 @@ def _check_probs(probs: np.ndarray, where) -> None:
 
 
 # ---------------------------------------------------------------------- synthetic banks
-#: Default confusion structure of the synthetic bank, resembling the paper's Fig. 6/7: H, I, B mostly
-#: right; O often read as H (defects outside the load zone); some I/B ambiguity.
+#: Mean posterior of the *confident* rows of the synthetic bank, rows = true state H, O, I, B.
 SYNTHETIC_CONFUSION = np.array(
     [
-        [0.93, 0.05, 0.01, 0.01],
-        [0.50, 0.48, 0.01, 0.01],
-        [0.01, 0.01, 0.90, 0.08],
-        [0.01, 0.01, 0.10, 0.88],
+        [0.80, 0.12, 0.04, 0.04],
+        [0.25, 0.65, 0.05, 0.05],
+        [0.03, 0.03, 0.78, 0.16],
+        [0.03, 0.03, 0.16, 0.78],
     ]
 )
+#: Share of *unsure* rows per true state H, O, I, B (before the per-defect spread).
+SYNTHETIC_UNSURE = np.array([0.88, 0.75, 0.40, 0.40])
+#: Mean posterior of the unsure rows: ambiguous between H and O (rows H, O) or I and B (rows I, B),
+#: with a maximum near 0.34, below the thresholds eta = 0.4 of the paper's CBR1/CBR2.
+UNSURE_MEAN = np.array(
+    [
+        [0.34, 0.34, 0.16, 0.16],
+        [0.34, 0.34, 0.16, 0.16],
+        [0.16, 0.16, 0.34, 0.34],
+        [0.16, 0.16, 0.34, 0.34],
+    ]
+)
+UNSURE_CONCENTRATION = 300.0
 
 
 def synthetic_bank(
@@ -276,23 +288,35 @@ def synthetic_bank(
     concentration: float = 8.0,
     defect_spread: float = 0.5,
     seed: int | np.random.Generator | None = 0,
+    unsure: np.ndarray | None = SYNTHETIC_UNSURE,
 ) -> PosteriorBank:
-    """A synthetic bank whose expected posterior per state follows ``confusion``.
+    """A synthetic bank resembling the paper's diagnostics (Fig. 6 and 7); labelled ``synthetic=True``.
 
-    Each fault defect gets its own centre: a Dirichlet draw around the confusion row (spread
-    ``defect_spread``: 0 means all defects alike), so that a defect's rows are correlated as in the
-    simulator (an outer-race defect outside the load zone keeps looking healthy). Rows are
-    Dirichlet draws of precision ``concentration`` around their defect's centre. Labelled
-    ``synthetic=True``.
+    Each row is either *confident* (a Dirichlet draw of precision ``concentration`` around its
+    defect's centre; the centres scatter around ``confusion``) or, with probability ``unsure[s]``,
+    *unsure*: a tight draw around :data:`UNSURE_MEAN` (posterior split between H and O, or between I
+    and B, with maximum about 0.34). Each fault defect also gets its own unsure share (a Beta draw
+    around ``unsure[s]`` with spread ``defect_spread``), so that a defect's rows are correlated as in
+    the simulator: an outer-race defect outside the load zone keeps looking healthy. ``unsure=None``
+    gives the pure Dirichlet bank whose mean posterior per state is ``confusion``.
+
+    With the defaults (seed 0) the argmax is right for about 55 % of the H rows (the rest read as O:
+    the (H, O) ambiguity of Fig. 7), for 50 % of the O rows (40 % read as H) and for about 80 % of the
+    I and B rows, which puts the paper's policies in its order: CBR0 costs more than TBR, CBR1(0.4)
+    and CBR2(0.4) less than TBI. The H accuracy is lower than the paper's Fig. 6 suggests; it has to
+    be, for CBR0 to lose against TBR as in the paper's Table 3 (``docs/formats.md``).
 
     Parameters
     ----------
     confusion:
-        ``(4, 4)`` row-stochastic matrix, rows = true state H, O, I, B; mean posterior per state.
+        ``(4, 4)`` row-stochastic matrix with positive entries, rows = true state H, O, I, B; mean of
+        the confident rows.
     n_defects, rows_per_defect:
         Defects per fault mode and rows per defect.
     n_healthy:
         Rows of state H (no defect id).
+    unsure:
+        ``(4,)`` shares of unsure rows in [0, 1), or ``None``.
     """
     conf = np.asarray(confusion, dtype=float)
     if conf.shape != (4, 4) or np.any(conf <= 0) or np.any(np.abs(conf.sum(axis=1) - 1) > 1e-9):
@@ -300,23 +324,37 @@ def synthetic_bank(
     for name, v in (("n_defects", n_defects), ("rows_per_defect", rows_per_defect), ("n_healthy", n_healthy)):
         if int(v) < 1:
             raise InputError(name, v, "must be >= 1")
+    u_share = np.zeros(4) if unsure is None else np.asarray(unsure, dtype=float)
+    if u_share.shape != (4,) or np.any(u_share < 0) or np.any(u_share >= 1):
+        raise InputError("unsure", u_share.tolist(), "must be 4 shares in [0, 1)")
     rng = as_generator(seed)
+
+    def rows(centre: np.ndarray, share: float, s: int, n: int) -> np.ndarray:
+        out = rng.dirichlet(centre * concentration, size=n)
+        if share > 0:
+            mask = rng.random(n) < share
+            out[mask] = rng.dirichlet(UNSURE_MEAN[s] * UNSURE_CONCENTRATION, size=int(mask.sum()))
+        return out
+
     states, probs, ids = [], [], []
-    healthy = rng.dirichlet(conf[0] * concentration, size=n_healthy)
+    probs.append(rows(conf[0], u_share[0], 0, n_healthy))
     states.append(np.zeros(n_healthy, dtype=np.int64))
-    probs.append(healthy)
     ids.append(np.full(n_healthy, -1))
     did = 0
     for s in (1, 2, 3):
         for _ in range(n_defects):
+            share = u_share[s]
             if defect_spread > 0:
                 centre = rng.dirichlet(conf[s] / defect_spread * 4.0)
                 centre = 0.5 * centre + 0.5 * conf[s] if defect_spread < 1 else centre
+                if 0 < share:
+                    k = 2.0 / defect_spread
+                    share = rng.beta(share * k, (1 - share) * k)
             else:
                 centre = conf[s]
             centre = np.clip(centre, 1e-3, None)
             centre /= centre.sum()
-            probs.append(rng.dirichlet(centre * concentration, size=rows_per_defect))
+            probs.append(rows(centre, share, s, rows_per_defect))
             states.append(np.full(rows_per_defect, s, dtype=np.int64))
             ids.append(np.full(rows_per_defect, did))
             did += 1
