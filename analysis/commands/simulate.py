@@ -1,0 +1,140 @@
+"""``cbm simulate``: simulate labelled bearing vibration signals into a signal bank (``.npz``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from analysis._options import ConfigOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors
+
+__all__ = ["register"]
+
+
+# option name -> (section, key, factor from the option's unit to the config's SI unit)
+_OVERRIDES = {
+    "n_balls": ("bearing", "n_balls", None),
+    "pitch_diameter_mm": ("bearing", "pitch_diameter_m", 1e-3),
+    "ball_diameter_mm": ("bearing", "ball_diameter_m", 1e-3),
+    "contact_angle_deg": ("bearing", "contact_angle_deg", 1.0),
+    "clearance_um": ("bearing", "clearance_m", 1e-6),
+    "stiffness": ("bearing", "stiffness_n_m15", 1.0),
+    "mass": ("operation", "mass_kg", 1.0),
+    "damping": ("operation", "damping_n_s_m", 1.0),
+    "speed": ("operation", "speed_rpm", 1.0),
+    "speed_std": ("operation", "speed_std_rpm", 1.0),
+    "load_x": ("operation", "load_x_n", 1.0),
+    "load_y": ("operation", "load_y_n", 1.0),
+    "load_std": ("operation", ("load_x_std_n", "load_y_std_n"), 1.0),
+    "noise": ("operation", "noise_std_m_s2", 1.0),
+    "fs": ("operation", "fs_hz", 1.0),
+    "duration": ("operation", "duration_s", 1.0),
+    "dt": ("operation", "dt_s", 1.0),
+    "slip": ("operation", "slip_jitter", 1.0),
+    "depth_um": ("operation", "defect_depth_m", 1e-6),
+    "ball_kinematics": ("operation", "ball_kinematics", None),
+}
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("simulate")
+    def simulate(
+        out: Path = typer.Option(..., "--out", dir_okay=False, help="Output signal bank (.npz, see docs/formats.md)."),
+        protocol: str | None = typer.Option(
+            None, "--protocol", help="Dataset protocol: paper-train (270 signals), paper-test (60) or random (--n). "
+            "Without it, simulate --n signals of the single --defect."),
+        n: int | None = typer.Option(None, "--n", min=1, help="Number of signals (random protocol, single defect)."),
+        seed: int = SeedOpt,
+        workers: int | None = typer.Option(None, "--workers", min=1, help="Threads (the result does not depend on it)"),
+        config: str | None = ConfigOpt,
+        defect: str | None = typer.Option(None, "--defect", help="Single-signal defect: none, outer, inner or ball."),
+        width: float | None = typer.Option(None, "--width", help="Dent width in mm (0 < w < ball diameter)."),
+        position: float = typer.Option(-90.0, "--position", help="Dent position, degrees (-90 = mean load direction)."),
+        depth_um: float | None = typer.Option(None, "--depth", help="Nominal dent depth in µm (capped by the width)."),
+        duration: float | None = typer.Option(None, "--duration", help="Recorded seconds per signal [1.0]."),
+        fs: float | None = typer.Option(None, "--fs", help="Output sampling rate in Hz [20000]."),
+        noise: float | None = typer.Option(None, "--noise", help="Sensor noise standard deviation in m/s^2."),
+        speed: float | None = typer.Option(None, "--speed", help="Mean shaft speed in rpm [1200]."),
+        speed_std: float | None = typer.Option(None, "--speed-std", help="Shaft speed standard deviation, rpm [12]."),
+        load_x: float | None = typer.Option(None, "--load-x", help="Mean load L_X in N [-100]."),
+        load_y: float | None = typer.Option(None, "--load-y", help="Mean load L_Y in N [0]."),
+        load_std: float | None = typer.Option(None, "--load-std", help="Standard deviation of L_X and L_Y in N [10]."),
+        mass: float | None = typer.Option(None, "--mass", help="Shaft mass M in kg [1]."),
+        damping: float | None = typer.Option(None, "--damping", help="Bearing damping c in N s/m [200]."),
+        dt: float | None = typer.Option(None, "--dt", help="Largest RK4 step in s [1e-5]."),
+        slip: float | None = typer.Option(None, "--slip", help="Relative slip jitter, e.g. 0.01 [0]."),
+        ball_kinematics: str | None = typer.Option(
+            None, "--ball-kinematics", help="Ball-defect spin angle: physical (default) or paper (eq. 4)."),
+        n_balls: int | None = typer.Option(None, "--n-balls", help="Number of balls Z [7]."),
+        pitch_diameter_mm: float | None = typer.Option(None, "--pitch-diameter", help="Pitch diameter D, mm [43.39]."),
+        ball_diameter_mm: float | None = typer.Option(None, "--ball-diameter", help="Ball diameter d in mm [11.27]."),
+        contact_angle_deg: float | None = typer.Option(None, "--contact-angle", help="Contact angle in degrees [0]."),
+        clearance_um: float | None = typer.Option(None, "--clearance", help="Radial clearance C_r in µm [11.29]."),
+        stiffness: float | None = typer.Option(None, "--stiffness", help="Hertz constant K in N/m^1.5 [8.375e9]."),
+        mix: str = typer.Option("0.25,0.25,0.25,0.25", "--mix", help="Random protocol: shares of H,O,I,B."),
+        signals_per_defect: int = typer.Option(3, "--signals-per-defect", min=1, help="Random protocol."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+        fmt: Format = FormatOpt,
+    ) -> None:
+        """Simulate bearing vibration (2 axes, m/s^2) with the Patil-type model and write a signal bank.
+
+        Examples: `cbm simulate --protocol paper-train --out train.npz`;
+        `cbm simulate --defect inner --width 0.5 --position 0 --duration 2 --out one.npz`.
+        """
+        with handle_errors():
+            from cbm_common import InputError, check_writable
+            from simulator.config import Operation, load_config
+            from simulator.dataset import simulate as run
+            from simulator.defects import Defect
+            from simulator.geometry import BearingGeometry
+
+            check_writable(out, "--out")
+            geometry, operation = load_config(config)
+            tables = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
+            given = locals()
+            for opt, (section, key, factor) in _OVERRIDES.items():
+                value = given[opt]
+                if value is None:
+                    continue
+                if factor is not None:
+                    value = value * factor
+                for k in key if isinstance(key, tuple) else (key,):
+                    tables[section][k] = value
+            geometry = BearingGeometry.from_dict(tables["bearing"])
+            operation = Operation.from_dict(tables["operation"])
+            try:
+                shares = [float(v) for v in mix.split(",")]
+            except ValueError:
+                raise InputError("--mix", mix, "must be 4 comma-separated numbers (H,O,I,B)") from None
+            single = None
+            if protocol is None:
+                kind = defect or "none"
+                if kind != "none" and width is None:
+                    raise InputError("--width", None, f"a {kind} defect needs a width in mm")
+                single = Defect(kind, width or 0.0, position if kind != "none" else 0.0,
+                                None if depth_um is None else depth_um * 1e-6)
+            elif defect is not None:
+                raise InputError("--defect", defect, "give either --protocol or --defect, not both")
+            bank = run(protocol, n=n, defect=single, geometry=geometry,
+                       operation=operation, seed=seed, workers=workers, mix=shares,
+                       signals_per_defect=signals_per_defect, progress=progress)
+            bank.write(out)
+            counts = bank.meta["label"].value_counts()
+            summary = {
+                "out": str(out),
+                "n_signals": len(bank),
+                "n_samples": int(bank.signals.shape[-1]),
+                "fs_hz": bank.fs_hz,
+                "labels": {k: int(counts.get(k, 0)) for k in "HOIB"},
+                "n_defects": int(bank.meta.loc[bank.meta["defect_id"] >= 0, "defect_id"].nunique()),
+                "protocol": bank.header["protocol"],
+                "seed": seed,
+            }
+            if fmt == Format.json:
+                echo_json(summary)
+            else:
+                typer.echo(
+                    f"wrote {summary['n_signals']} signals x 2 axes x {summary['n_samples']} samples at "
+                    f"{summary['fs_hz']:g} Hz to {out} (H/O/I/B = "
+                    + "/".join(str(summary["labels"][k]) for k in "HOIB") + ")"
+                )

@@ -1,0 +1,201 @@
+"""Compiled kernels: Hertzian ball forces and the fixed-step RK4 of the 2-DOF shaft model.
+
+The kernels trust their inputs (validation happens in :mod:`simulator.signal`), draw no random
+numbers and take arrays and scalars only. Per signal ``i`` the row ``par[i]`` holds (see the
+``P_*`` indices below) the shaft speed, the loads, the initial cage angle, the defect code and
+its geometry; ``tau[i]`` holds the kinematic time at equally spaced knots (slip jitter; with no
+slip it equals the time itself); ``state0[i]`` the initial (x, y, vx, vy).
+
+Model (paper eqs. 3, 5–9), ball j at θ_j(t) = θ_0 + ω_c τ(t) + 2πj/Z:
+
+    δ_j = x cos θ_j + y sin θ_j − C_r − β_j(t),   F_j = K max(δ_j, 0)^1.5,
+    M ẍ + c ẋ + Σ F_j cos θ_j = L_X,   M ÿ + c ẏ + Σ F_j sin θ_j = L_Y,
+
+β_j = depth · cos(π a / φ) for |a| <= φ/2 (trigonometric dent, eq. 5; or ``depth`` for a
+rectangular one), where a is the angle between the contact and the dent centre:
+outer race a = θ_j − φ_o; inner race a = θ_j − (φ_0 + ω_i t); ball (one ball, j = 0) a = ζ or
+ζ + π with the spin angle ζ = ψ_b + ω_b τ(t) (physical) or ψ_b + ω_b τ(t) + θ_0(t) (paper eq. 4).
+
+The output is the acceleration (ẍ, ÿ) at the start of every step, i.e. on the integration grid
+t_n = t_start + n dt; it is low-passed and decimated afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["N_PAR", "integrate_batch"]
+
+# Column indices of the per-signal parameter rows.
+P_OMEGA_I = 0  # shaft speed ω_i (rad/s)
+P_LX = 1  # external load L_X (N)
+P_LY = 2  # external load L_Y (N)
+P_THETA0 = 3  # cage angle of ball 0 at t = 0 (rad, x/y frame)
+P_CODE = 4  # defect: 0 none, 1 outer race, 2 inner race, 3 ball
+P_PHI0 = 5  # dent centre: outer fixed angle / inner angle at t = 0 / spin phase ψ_b of a ball dent (rad)
+P_WIDTH = 6  # angular width φ of the dent (rad)
+P_DEPTH = 7  # effective depth (m)
+P_PROFILE = 8  # 0 trigonometric (eq. 5), 1 rectangular
+P_BALLMODE = 9  # 0 physical spin angle, 1 paper eq. (4)
+N_PAR = 10
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, inline="always")
+def _wrap(a):
+    """Angle in [-π, π)."""
+    return a - TWO_PI * math.floor((a + math.pi) / TWO_PI)
+
+
+@njit(cache=True, inline="always")
+def _dent(a, width, depth, profile):
+    """Extra clearance of a dent at angle ``a`` from its centre (0 outside |a| <= width/2)."""
+    if abs(a) > 0.5 * width:
+        return 0.0
+    if profile == 1:
+        return depth
+    return depth * math.cos(math.pi * a / width)
+
+
+@njit(cache=True)
+def _kin_time(t, t0, h, tau):
+    """Kinematic time τ(t): linear interpolation of ``tau`` on knots t0 + k h."""
+    u = (t - t0) / h
+    k = int(math.floor(u))
+    if k < 0:
+        k = 0
+    elif k > tau.shape[0] - 2:
+        k = tau.shape[0] - 2
+    f = u - k
+    return tau[k] + f * (tau[k + 1] - tau[k])
+
+
+@njit(cache=True)
+def _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau):
+    """Total ball force (F_X, F_Y) on the shaft at (x, y) and time t."""
+    omega_i = p[P_OMEGA_I]
+    code = int(p[P_CODE])
+    width = p[P_WIDTH]
+    depth = p[P_DEPTH]
+    profile = int(p[P_PROFILE])
+    ktime = _kin_time(t, kt0, h, tau)
+    cage = p[P_THETA0] + ratio_c * omega_i * ktime
+    c0 = math.cos(cage)
+    s0 = math.sin(cage)
+    # dent centre direction for race defects
+    cd0 = 1.0
+    sd0 = 0.0
+    cos_half = math.cos(0.5 * width)
+    if code == 1:
+        cd0 = math.cos(p[P_PHI0])
+        sd0 = math.sin(p[P_PHI0])
+    elif code == 2:
+        ang = p[P_PHI0] + omega_i * t
+        cd0 = math.cos(ang)
+        sd0 = math.sin(ang)
+    fx = 0.0
+    fy = 0.0
+    for j in range(cr.shape[0]):
+        cj = c0 * cr[j] - s0 * sr[j]
+        sj = s0 * cr[j] + c0 * sr[j]
+        delta = x * cj + y * sj - clearance
+        if code == 1 or code == 2:
+            cdiff = cj * cd0 + sj * sd0
+            if cdiff >= cos_half:
+                a = math.atan2(sj * cd0 - cj * sd0, cdiff)
+                delta -= _dent(a, width, depth, profile)
+        elif code == 3 and j == 0:
+            zeta = p[P_PHI0] + ratio_b * omega_i * ktime
+            if int(p[P_BALLMODE]) == 1:
+                zeta += cage
+            delta -= _dent(_wrap(zeta), width, depth, profile)
+            delta -= _dent(_wrap(zeta + math.pi), width, depth, profile)
+        if delta > 0.0:
+            f = stiffness * delta * math.sqrt(delta)
+            fx += f * cj
+            fy += f * sj
+    return fx, fy
+
+
+@njit(cache=True)
+def _integrate_one(p, state0, tau, kt0, h, t0, dt, n_steps, n_balls, clearance, stiffness, mass, damping,
+                   ratio_c, ratio_b, out):
+    cr = np.empty(n_balls)
+    sr = np.empty(n_balls)
+    for j in range(n_balls):
+        cr[j] = math.cos(TWO_PI * j / n_balls)
+        sr[j] = math.sin(TWO_PI * j / n_balls)
+    lx = p[P_LX]
+    ly = p[P_LY]
+    inv_m = 1.0 / mass
+    x, y, vx, vy = state0[0], state0[1], state0[2], state0[3]
+    half = 0.5 * dt
+    t = t0
+    fx, fy = _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+    for n in range(n_steps):
+        ax1 = (lx - damping * vx - fx) * inv_m
+        ay1 = (ly - damping * vy - fy) * inv_m
+        out[0, n] = ax1
+        out[1, n] = ay1
+        x2 = x + half * vx
+        y2 = y + half * vy
+        vx2 = vx + half * ax1
+        vy2 = vy + half * ay1
+        gx, gy = _forces(x2, y2, t + half, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+        ax2 = (lx - damping * vx2 - gx) * inv_m
+        ay2 = (ly - damping * vy2 - gy) * inv_m
+        x3 = x + half * vx2
+        y3 = y + half * vy2
+        vx3 = vx + half * ax2
+        vy3 = vy + half * ay2
+        gx, gy = _forces(x3, y3, t + half, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+        ax3 = (lx - damping * vx3 - gx) * inv_m
+        ay3 = (ly - damping * vy3 - gy) * inv_m
+        x4 = x + dt * vx3
+        y4 = y + dt * vy3
+        vx4 = vx + dt * ax3
+        vy4 = vy + dt * ay3
+        gx, gy = _forces(x4, y4, t + dt, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+        ax4 = (lx - damping * vx4 - gx) * inv_m
+        ay4 = (ly - damping * vy4 - gy) * inv_m
+        x += dt / 6.0 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
+        y += dt / 6.0 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
+        vx += dt / 6.0 * (ax1 + 2.0 * ax2 + 2.0 * ax3 + ax4)
+        vy += dt / 6.0 * (ay1 + 2.0 * ay2 + 2.0 * ay3 + ay4)
+        t = t0 + (n + 1) * dt
+        fx, fy = _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+
+
+@njit(cache=True, parallel=True)
+def integrate_batch(par, state0, tau, knot_t0, knot_h, t0, dt, n_steps, n_balls, clearance, stiffness, mass,
+                    damping, ratio_c, ratio_b, out):
+    """Integrate every signal of a batch with fixed-step RK4 (in parallel over signals).
+
+    Parameters
+    ----------
+    par : (N, N_PAR) float64
+        Per-signal parameters (columns ``P_*``).
+    state0 : (N, 4) float64
+        Initial (x, y, vx, vy) in m and m/s.
+    tau : (N, K) float64
+        Kinematic time at the knots ``knot_t0[i] + k knot_h[i]`` (s).
+    knot_t0, knot_h : (N,) float64
+        First knot and knot spacing per signal (s).
+    t0, dt : float
+        Start time and step (s).
+    n_steps : int
+        Number of RK4 steps.
+    n_balls, clearance, stiffness, mass, damping : scalars
+        Z, C_r (m), K (N/m^1.5), M (kg), c (N s/m).
+    ratio_c, ratio_b : float
+        ω_c / ω_i and ω_b / ω_i.
+    out : (N, 2, n_steps) float64
+        Filled with the accelerations (m/s²) at t0 + n dt.
+    """
+    for i in prange(par.shape[0]):
+        _integrate_one(par[i], state0[i], tau[i], knot_t0[i], knot_h[i], t0, dt, n_steps, n_balls, clearance, stiffness,
+                       mass, damping, ratio_c, ratio_b, out[i])

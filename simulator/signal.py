@@ -1,0 +1,278 @@
+"""Simulate vibration signals: draw the operating conditions, integrate, decimate, add noise.
+
+For every signal, with its own generator ``default_rng(seed)``:
+
+1. draw the shaft speed, the loads L_X and L_Y (Gaussian, :class:`~simulator.config.Operation`),
+   the initial cage angle and the spin phase of a ball dent (uniform), the slip jitter (Gaussian,
+   one value per ball-pass period, only when ``slip_jitter > 0``);
+2. start from the static equilibrium of the healthy bearing (:mod:`simulator.statics`) at
+   t = −settle_s, and check the step against the linearised natural frequency;
+3. integrate eq. (9) with the compiled fixed-step RK4 (:mod:`simulator._kernels`) on a grid q times
+   finer than the output, in parallel over signals;
+4. low-pass and decimate by q with :func:`scipy.signal.resample_poly` (Kaiser-windowed FIR with its
+   cut-off at the output Nyquist frequency), drop the settling samples, and add Gaussian sensor
+   noise (eq. 10).
+
+The result depends only on (defect, geometry, operation, seed), never on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from cbm_common import InputError
+from simulator import _kernels
+from simulator.config import Operation
+from simulator.defects import Defect, angular_width, position_to_frame
+from simulator.geometry import BearingGeometry
+from simulator.statics import check_step, static_equilibrium
+
+__all__ = ["META_COLUMNS", "Signal", "prepare", "simulate_batch", "simulate_signal"]
+
+#: Per-signal metadata columns (the NPZ holds one array per column).
+META_COLUMNS = (
+    "label", "defect", "width_mm", "position_deg", "depth_m", "defect_id",
+    "speed_rpm", "load_x_n", "load_y_n", "seed",
+)
+
+_CHUNK = 16  # signals per kernel call (bounds the full-rate buffer: 16 x 2 x 1.05e5 x 8 B = 27 MB per second)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Kernel inputs for a batch (see :func:`simulator._kernels.integrate_batch`) plus drawn values."""
+
+    par: np.ndarray
+    state0: np.ndarray
+    tau: np.ndarray
+    knot_t0: np.ndarray
+    knot_h: np.ndarray
+    t0: float
+    dt: float
+    n_steps: int
+    n_settle: int
+    meta: pd.DataFrame
+    rngs: list = field(repr=False)
+
+
+def _seed_int(seed: int | np.random.SeedSequence | None) -> int:
+    if isinstance(seed, np.random.SeedSequence):
+        return int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1))
+    if seed is None:
+        return int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        return int(seed)
+    raise InputError("seed", seed, "must be a non-negative integer")
+
+
+def prepare(
+    defects: Sequence[Defect],
+    seeds: Sequence[int],
+    geometry: BearingGeometry,
+    operation: Operation,
+    defect_ids: Sequence[int] | None = None,
+) -> Prepared:
+    """Draw the per-signal conditions and build the kernel inputs (validates everything)."""
+    n = len(defects)
+    if len(seeds) != n:
+        raise ValueError("one seed per defect is needed")
+    ids = list(range(n)) if defect_ids is None else list(defect_ids)
+    fs = operation.fs_hz
+    q = operation.steps_per_sample
+    dt = operation.step_s
+    n_settle = int(math.ceil(operation.settle_s * fs))
+    n_out = n_settle + operation.n_samples
+    n_steps = n_out * q
+    t0 = -n_settle / fs
+    t_end = t0 + n_steps * dt
+    r = geometry.ratio
+    ratio_c = 0.5 * (1.0 - r)
+
+    par = np.zeros((n, _kernels.N_PAR))
+    state0 = np.zeros((n, 4))
+    knot_t0 = np.zeros(n)
+    knot_h = np.zeros(n)
+    taus = []
+    rows = []
+    rngs = []
+    for i, (d, s) in enumerate(zip(defects, seeds, strict=True)):
+        d.check(geometry)
+        seed = _seed_int(s)
+        rng = np.random.default_rng(seed)
+        speed = operation.speed_rpm + operation.speed_std_rpm * rng.standard_normal()
+        lx = operation.load_x_n + operation.load_x_std_n * rng.standard_normal()
+        ly = operation.load_y_n + operation.load_y_std_n * rng.standard_normal()
+        u_cage, u_spin = rng.random(2)
+        if speed <= 0:
+            raise InputError("operation.speed_rpm", speed, "drawn shaft speed is not positive (lower speed_std_rpm)")
+        omega_i = speed * 2.0 * math.pi / 60.0
+        omega_c = ratio_c * omega_i
+        # kinematic-time knots, one per ball-pass period, with a knot at t = 0
+        h = 2.0 * math.pi / (geometry.n_balls * omega_c)
+        n_pre = int(math.ceil(-t0 / h)) + 1
+        n_knots = n_pre + int(math.ceil(t_end / h)) + 2
+        tk = (np.arange(n_knots) - n_pre) * h
+        if operation.slip_jitter > 0:
+            rate = 1.0 + operation.slip_jitter * rng.standard_normal(n_knots - 1)
+            rate = np.clip(rate, 0.5, 1.5)
+            tau = np.concatenate([[0.0], np.cumsum(rate * h)])
+            tau -= tau[n_pre]
+        else:
+            tau = tk.copy()
+        theta0 = 2.0 * math.pi * u_cage
+        phi0 = 0.0
+        if d.kind == "outer":
+            phi0 = position_to_frame(d.position_deg)
+        elif d.kind == "inner":
+            phi0 = position_to_frame(d.position_deg)
+        elif d.kind == "ball":
+            theta0 = position_to_frame(d.position_deg)
+            phi0 = 2.0 * math.pi * u_spin
+        depth = d.effective_depth(geometry, operation.defect_depth_m)
+        par[i] = (omega_i, lx, ly, theta0, d.code, phi0, angular_width(d.kind, d.width_mm * 1e-3, geometry), depth,
+                  0 if operation.profile == "cosine" else 1, 0 if operation.ball_kinematics == "physical" else 1)
+        tau_start = np.interp(t0, tk, tau)
+        cage_start = theta0 + omega_c * tau_start
+        xy = static_equilibrium(geometry, lx, ly, cage_start)
+        check_step(geometry, operation.mass_kg, operation.damping_n_s_m, xy[0], xy[1], cage_start, dt)
+        state0[i, :2] = xy
+        knot_t0[i] = tk[0]
+        knot_h[i] = h
+        taus.append(tau)
+        rngs.append(rng)
+        rows.append((d.label, d.kind, d.width_mm if d.kind != "none" else 0.0,
+                     d.position_deg if d.kind != "none" else 0.0, depth,
+                     -1 if d.kind == "none" else int(ids[i]), speed, lx, ly, seed))
+    width = max(len(t) for t in taus) if taus else 2
+    tau_arr = np.zeros((n, width))
+    for i, t in enumerate(taus):
+        tau_arr[i, : len(t)] = t
+        tau_arr[i, len(t):] = t[-1] + (np.arange(1, width - len(t) + 1)) * knot_h[i]
+    meta = pd.DataFrame.from_records(rows, columns=list(META_COLUMNS))
+    return Prepared(par, state0, tau_arr, knot_t0, knot_h, t0, dt, n_steps, n_settle, meta, rngs)
+
+
+def _integrate(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> np.ndarray:
+    out = np.empty((len(idx), 2, prep.n_steps))
+    _kernels.integrate_batch(
+        prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
+        prep.n_steps, geometry.n_balls, geometry.clearance_m, geometry.stiffness_n_m15, operation.mass_kg,
+        operation.damping_n_s_m, 0.5 * (1.0 - geometry.ratio),
+        geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * (1.0 - geometry.ratio**2), out,
+    )
+    return out
+
+
+def decimate(full: np.ndarray, q: int) -> np.ndarray:
+    """Low-pass and decimate the last axis by ``q`` (:func:`scipy.signal.resample_poly`)."""
+    if q == 1:
+        return full
+    from scipy.signal import resample_poly
+
+    return resample_poly(full, 1, q, axis=-1)
+
+
+def simulate_batch(
+    defects: Sequence[Defect],
+    seeds: Sequence[int],
+    geometry: BearingGeometry | None = None,
+    operation: Operation | None = None,
+    defect_ids: Sequence[int] | None = None,
+    workers: int | None = None,
+    progress: bool = False,
+    noise: bool = True,
+) -> tuple[np.ndarray, pd.DataFrame]:
+    """Simulate one signal per defect.
+
+    Parameters
+    ----------
+    defects, seeds:
+        One :class:`Defect` and one non-negative integer seed per signal.
+    geometry, operation:
+        Bearing and operating conditions (defaults: Table 1 and :class:`Operation`).
+    defect_ids:
+        Identifier of each signal's defect (signals of one defect share it); healthy rows get −1.
+    workers:
+        Number of numba threads (``None``: numba's default); does not change the result.
+    progress:
+        Show a tqdm bar on stderr.
+    noise:
+        Add the sensor noise (switch off for noise-free studies).
+
+    Returns
+    -------
+    signals : (N, 2, T) float32
+        Accelerations a_x, a_y in m/s² at ``operation.fs_hz``.
+    meta : pandas.DataFrame
+        One row per signal, columns :data:`META_COLUMNS`.
+    """
+    geometry = geometry or BearingGeometry()
+    operation = operation or Operation()
+    prep = prepare(defects, seeds, geometry, operation, defect_ids)
+    n = len(defects)
+    n_out = operation.n_samples
+    signals = np.empty((n, 2, n_out), dtype=np.float32)
+    q = operation.steps_per_sample
+    if workers is not None:
+        import numba
+
+        numba.set_num_threads(max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS)))
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=n, desc="simulate", unit="signal", disable=not progress or n == 0, leave=False)
+    try:
+        for start in range(0, n, _CHUNK):
+            idx = np.arange(start, min(n, start + _CHUNK))
+            full = _integrate(prep, idx, geometry, operation)
+            acc = decimate(full, q)[:, :, prep.n_settle: prep.n_settle + n_out]
+            for k, i in enumerate(idx):
+                if noise and operation.noise_std_m_s2 > 0:
+                    acc[k] += operation.noise_std_m_s2 * prep.rngs[i].standard_normal(acc[k].shape)
+            signals[idx] = acc
+            bar.update(len(idx))
+    finally:
+        bar.close()
+    return signals, prep.meta
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One simulated two-axis signal.
+
+    Attributes
+    ----------
+    data : (2, T) float32
+        a_x and a_y in m/s².
+    fs_hz : float
+        Sampling rate.
+    meta : dict
+        The :data:`META_COLUMNS` values of the signal.
+    """
+
+    data: np.ndarray
+    fs_hz: float
+    meta: dict
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Sample times (s) from the start of the recording, shape (T,)."""
+        return np.arange(self.data.shape[-1]) / self.fs_hz
+
+
+def simulate_signal(
+    defect: Defect | None = None,
+    *,
+    geometry: BearingGeometry | None = None,
+    operation: Operation | None = None,
+    seed: int | np.random.SeedSequence | None = 0,
+    noise: bool = True,
+) -> Signal:
+    """Simulate one signal of ``defect`` (default: healthy); see :func:`simulate_batch`."""
+    operation = operation or Operation()
+    signals, meta = simulate_batch([defect or Defect()], [_seed_int(seed)], geometry, operation, [0], noise=noise)
+    return Signal(signals[0], float(operation.fs_hz), meta.iloc[0].to_dict())
