@@ -1,0 +1,154 @@
+"""``cbm evaluate``: cost rate, ECC, ECL and events per cycle of maintenance policies.
+
+Also holds the input helpers that ``cbm optimize`` shares (problem from ``--config``, bank from
+``--bank``) and the table renderer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from analysis._options import (
+    BankOpt,
+    ConfigOpt,
+    Format,
+    FormatOpt,
+    PersistentOpt,
+    SeedOpt,
+    echo_err,
+    echo_json,
+    handle_errors,
+)
+
+__all__ = ["bank_note", "csv_frame", "load_bank", "load_problem", "register", "render_table"]
+
+_POLICY_HELP = (
+    "Policy spec, repeatable: tbr:tau=4, tbi:tau=1, cbr0, cbr1:eta=0.4, cbr2:eta=0.4, rtf, oracle "
+    "(see docs/decision-model.md). Default: all of these."
+)
+
+
+def load_problem(config: Path | None) -> Any:
+    """The problem of ``--config`` (its ``[model]``/``[costs]``), or the embedded paper case."""
+    from cbm_pomdp.model import CBMProblem
+
+    return CBMProblem.paper() if config is None else CBMProblem.from_toml(config)
+
+
+def load_bank(bank: Path | None) -> Any:
+    """The bank of ``--bank``, or the embedded default bank."""
+    from cbm_pomdp.bank import PosteriorBank, default_bank
+
+    return default_bank() if bank is None else PosteriorBank.read(bank)
+
+
+def bank_note(bank: Any, persistent: bool) -> str:
+    """One line naming the bank (and saying loudly when it is synthetic) and the sampling mode."""
+    mode = "defect-persistent" if persistent else "i.i.d. given the state"
+    src = bank.source or "bank"
+    if bank.synthetic:
+        src = "SYNTHETIC, not from the diagnostics model" + ("" if src == "synthetic" else f" ({src})")
+    return f"bank: {src}, {bank.n} rows; observations {mode}"
+
+
+def csv_frame(rows: list[dict[str, Any]]) -> Any:
+    """A DataFrame of evaluation dicts; ``cost_rate_ci95`` becomes ``cost_rate_lo``/``cost_rate_hi``."""
+    import pandas as pd
+
+    flat = []
+    for r in rows:
+        r = dict(r)
+        if "cost_rate_ci95" in r:
+            r["cost_rate_lo"], r["cost_rate_hi"] = r.pop("cost_rate_ci95")
+        flat.append(r)
+    return pd.DataFrame(flat)
+
+
+def render_table(rows: list[dict[str, Any]], title: list[str]) -> str:
+    """Fixed-width table of evaluation dicts, with the change against the first TBR policy (if several)."""
+    ref = next((r for r in rows if str(r["policy"]).startswith("TBR")), None) if len(rows) > 1 else None
+    mc = any("cycles" in r for r in rows)
+    head = ["policy", "cost rate"] + (["95% CI"] if mc else []) + (["vs " + ref["policy"]] if ref else []) + [
+        "ECC", "ECL", "IN/cycle", "PM/cycle", "CM/cycle"]
+    body = []
+    for r in rows:
+        line = [str(r["policy"]), f"{r['cost_rate']:.4f}"]
+        if mc:
+            lo, hi = r["cost_rate_ci95"]
+            line.append(f"[{lo:.4f}, {hi:.4f}]")
+        if ref is not None:
+            line.append(f"{100.0 * (r['cost_rate'] / ref['cost_rate'] - 1.0):+.1f}%")
+        line += [f"{r['ecc']:.3f}", f"{r['ecl']:.4f}", f"{r['inspections']:.3f}", f"{r['preventive']:.4f}",
+                 f"{r['corrective']:.4f}"]
+        body.append(line)
+    widths = [max(len(x[j]) for x in [head, *body]) for j in range(len(head))]
+
+    def fmt(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if j == 0 else c.rjust(w) for j, (c, w) in enumerate(zip(cells, widths,
+                                                                                             strict=True)))
+
+    out = [*title, "", fmt(head), "  ".join("-" * w for w in widths), *(fmt(b) for b in body)]
+    return "\n".join(out)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evaluate")
+    def evaluate(
+        config: Path = ConfigOpt,
+        bank: Path = BankOpt,
+        persistent: bool = PersistentOpt,
+        policy: list[str] = typer.Option(None, "--policy", "-p", help=_POLICY_HELP),
+        method: str = typer.Option("exact", "--method", help="exact (absorbing Markov chain) or mc (Monte Carlo)."),
+        cycles: int = typer.Option(None, "--cycles", help="Monte Carlo cycles per policy (default 1,000,000: "
+                                   "95% CI half-width <= 0.5% of the cost rate)."),
+        seed: int = SeedOpt,
+        fmt: Format = FormatOpt,
+    ) -> None:
+        """Evaluate maintenance policies on the problem (default: the paper's case) and the bank.
+
+        Prints the long-run cost rate g = ECC/ECL, the expected cycle cost ECC and length ECL
+        (steps), and the inspections, preventive (PM) and corrective (CM) replacements per cycle.
+        --method mc simulates renewal cycles with common random numbers across the policies and
+        adds a 95% confidence interval of the cost rate.
+        """
+        with handle_errors():
+            from cbm_common import InputError
+            from cbm_pomdp.exact import evaluate_exact
+            from cbm_pomdp.montecarlo import DEFAULT_CYCLES, evaluate_mc
+            from cbm_pomdp.policies import DEFAULT_POLICY_SPECS, parse_policy_spec
+
+            m = str(method).strip().lower()
+            if m not in ("exact", "mc"):
+                raise InputError("--method", method, "must be exact or mc")
+            if cycles is not None and m != "mc":
+                raise InputError("--cycles", cycles, "only applies to --method mc")
+            n_cycles = DEFAULT_CYCLES if cycles is None else cycles
+            policies = [parse_policy_spec(s) for s in (policy or DEFAULT_POLICY_SPECS)]
+            problem = load_problem(config)
+            bank_obj = load_bank(bank)
+            if persistent:
+                bank_obj.require_defects()
+            if m == "exact":
+                results = [evaluate_exact(problem, p, bank_obj, persistent) for p in policies]
+            else:
+                results = [evaluate_mc(problem, p, bank_obj, cycles=n_cycles, seed=seed, persistent=persistent,
+                                       progress=True) for p in policies]
+            rows = [r.to_dict() for r in results]
+            note = bank_note(bank_obj, persistent)
+            if fmt == Format.json:
+                echo_err(note)
+                echo_json(rows)
+            elif fmt == Format.csv:
+                echo_err(note)
+                typer.echo(csv_frame(rows).to_csv(index=False), nl=False)
+            else:
+                costs = f"C_I={problem.c_i:g}, C_P={problem.c_p:g}, C_C={problem.c_c:g}"
+                how = "exact (absorbing Markov chain)" if m == "exact" else (
+                    f"Monte Carlo, {n_cycles:,} cycles per policy, seed {seed}, common random numbers")
+                title = [f"problem: {problem.name} ({costs})", note, f"method: {how}"]
+                typer.echo(render_table(rows, title))
+                if bank_obj.synthetic:
+                    typer.echo("note: the bank is synthetic; CBR costs illustrate the method, not the diagnostics.")
