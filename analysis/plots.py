@@ -9,8 +9,8 @@
 * :func:`plot_excess`: where each heuristic loses money: its excess cost rate over the POMDP optimum,
   split into inspection, preventive and corrective cost per step.
 
-The confusion matrix and posterior bars reuse :mod:`diagnostics.plots` when that module provides
-them (one drawing for the ``cbm diagnose`` PNGs and the report); otherwise they are drawn here.
+The confusion matrix and posterior bars are drawn by :mod:`diagnostics.plots` (one drawing for the
+``cbm diagnose`` PNGs and the report); this module only adapts the arguments.
 Figures are created with the object-oriented API (``Figure``), so nothing touches pyplot's global
 state and plotting is safe from any thread.
 """
@@ -28,7 +28,6 @@ from matplotlib.figure import Figure
 from cbm_common import atomic_output
 
 __all__ = [
-    "STATE_COLORS",
     "plot_confusion",
     "plot_eta_curves",
     "plot_excess",
@@ -37,9 +36,6 @@ __all__ = [
     "plot_tau_curves",
 ]
 
-_LABELS = ("H", "O", "I", "B")
-#: Colours of the states H, O, I, B in every figure.
-STATE_COLORS = ("#4c9a5b", "#d1843b", "#3b6fb6", "#a24c9a")
 _COST_COLORS = {"inspection": "#6c8ebf", "preventive": "#82b366", "corrective": "#d6604d"}
 _DPI = 110
 
@@ -57,83 +53,32 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return p
 
 
-def _diagnostics_plot(name: str):
-    """The drawing function ``name`` of :mod:`diagnostics.plots`, or ``None`` when absent."""
-    try:
-        import diagnostics.plots as dplots
-    except ImportError:
-        return None
-    return getattr(dplots, name, None)
-
-
 # ---------------------------------------------------------------------- diagnostics figures
-def plot_confusion(confusion: np.ndarray, path: str | Path, title: str = "Confusion matrix (test set)") -> Path:
-    """Confusion matrix, rows = true state, columns = point estimate (eq. 12).
+def plot_confusion(states: np.ndarray, probs: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Confusion matrix of the test set (rows true state, columns argmax), the paper's Fig. 6.
+
+    Drawn by :func:`diagnostics.plots.plot_confusion`, the same figure as ``cbm diagnose`` writes.
 
     Parameters
     ----------
-    confusion:
-        ``(4, 4)`` counts (or fractions); each cell shows the count and the row fraction.
-    """
-    m = np.asarray(confusion, dtype=float)
-    fig = _figure(4.6, 4.0)
-    ax = fig.add_subplot()
-    rows = m.sum(axis=1, keepdims=True)
-    frac = np.divide(m, rows, out=np.zeros_like(m), where=rows > 0)
-    ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
-    counts = np.allclose(m, np.round(m)) and m.max() > 1
-    for i in range(4):
-        for j in range(4):
-            text = f"{int(m[i, j])}\n({frac[i, j]:.0%})" if counts else f"{frac[i, j]:.2f}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=9, color="white" if frac[i, j] > 0.6 else "black")
-    ax.set_xticks(range(4), _LABELS)
-    ax.set_yticks(range(4), _LABELS)
-    ax.set_xlabel("predicted state (argmax of the posterior)")
-    ax.set_ylabel("true state")
-    ax.set_title(title, fontsize=10)
-    return _save(fig, path)
-
-
-def plot_posterior_bars(
-    probs: np.ndarray, states: np.ndarray, path: str | Path, title: str = "Posterior of each test sample"
-) -> Path:
-    """Per-sample posteriors as stacked bars, samples ordered by true state (the paper's Fig. 7).
-
-    Parameters
-    ----------
-    probs:
-        ``(N, 4)`` posteriors over H, O, I, B.
     states:
-        ``(N,)`` true state indices 0..3.
+        ``(N,)`` true state indices 0..3 (H, O, I, B).
+    probs:
+        ``(N, 4)`` posteriors.
     """
-    p = np.asarray(probs, dtype=float)
-    s = np.asarray(states, dtype=int)
-    order = np.argsort(s, kind="stable")
-    p, s = p[order], s[order]
-    n = len(s)
-    fig = _figure(max(6.0, min(12.0, 0.11 * n + 2)), 3.2)
-    ax = fig.add_subplot()
-    x = np.arange(1, n + 1)
-    bottom = np.zeros(n)
-    for j in range(4):
-        ax.bar(x, p[:, j], bottom=bottom, width=0.85, color=STATE_COLORS[j], label=f"P({_LABELS[j]})", linewidth=0)
-        bottom += p[:, j]
-    for k in range(1, 4):
-        edge = np.searchsorted(s, k)
-        if 0 < edge < n:
-            ax.axvline(edge + 0.5, color="black", lw=0.8)
-    for k in range(4):
-        idx = np.flatnonzero(s == k)
-        if idx.size:
-            ax.text(x[idx].mean(), 1.03, f"true {_LABELS[k]}", ha="center", va="bottom", fontsize=8)
-    ax.set_xlim(0.4, n + 0.6)
-    ax.set_ylim(0, 1.12)
-    ax.set_yticks([0, 0.25, 0.5, 0.75, 1.0])
-    ax.set_xlabel("test sample (ordered by true state)")
-    ax.set_ylabel("posterior")
-    ax.set_title(title, fontsize=10)
-    ax.legend(ncols=4, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.22), frameon=False)
-    return _save(fig, path)
+    from diagnostics.plots import plot_confusion as draw
+
+    return Path(draw(np.asarray(states), np.asarray(probs), path, title=title))
+
+
+def plot_posterior_bars(probs: np.ndarray, states: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Per-sample posteriors as stacked bars, grouped by true state (the paper's Fig. 7).
+
+    Drawn by :func:`diagnostics.plots.plot_posteriors`, the same figure as ``cbm diagnose`` writes.
+    """
+    from diagnostics.plots import plot_posteriors as draw
+
+    return Path(draw(np.asarray(probs), np.asarray(states), path, title=title))
 
 
 # ---------------------------------------------------------------------- policy figures

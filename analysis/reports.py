@@ -241,6 +241,8 @@ def _markdown_to_html(text: str) -> str:
 
 
 def _png_data_uri(path: Path) -> str:
+    if not Path(path).is_file():
+        raise InputError("report.figure", str(path), "file not found")
     data = Path(path).read_bytes()
     if not data.startswith(b"\x89PNG\r\n\x1a\n"):
         raise InputError("report.figure", str(path), "is not a PNG file")
@@ -293,11 +295,15 @@ def write_report(report: Report, out_dir: str | Path) -> dict[str, Path]:
     """Write the report files into ``out_dir`` (which must exist); return ``{kind/name: path}``.
 
     Keys: ``"report.md"``, ``"report.html"``, ``"tables/<name>.csv"``, ``"tables/<name>.parquet"``,
-    ``"figures/<name>.png"``. Each file is written atomically.
+    ``"figures/<name>.png"``. The Markdown and HTML are rendered before anything is written (a
+    missing or non-PNG figure raises :class:`InputError` and leaves ``out_dir`` untouched); then
+    each file is written atomically.
     """
     out = Path(out_dir)
     if not out.is_dir():
         raise InputError("--out", str(out), "directory does not exist")
+    # render first: a bad figure or table fails here, before any file is written
+    texts = {"report.md": render_markdown(report), "report.html": render_html(report)}
     written: dict[str, Path] = {}
     (out / "tables").mkdir(exist_ok=True)
     (out / "figures").mkdir(exist_ok=True)
@@ -317,7 +323,7 @@ def write_report(report: Report, out_dir: str | Path) -> dict[str, Path]:
                 with atomic_output(target) as tmp:
                     shutil.copyfile(path, tmp)
             written[f"figures/{name}.png"] = target
-    for fname, text in (("report.md", render_markdown(report)), ("report.html", render_html(report))):
+    for fname, text in texts.items():
         target = out / fname
         with atomic_output(target) as tmp:
             tmp.write_text(text, encoding="utf-8")

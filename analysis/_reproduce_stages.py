@@ -1,0 +1,330 @@
+"""The stages of :func:`analysis.studies.reproduce` (internal; the public API is in :mod:`analysis.studies`).
+
+Each stage is a function ``stage(run)`` that reads and fills the mutable working state :class:`Run`.
+Upstream stages are called through their Python APIs: :func:`simulator.simulate`,
+:func:`diagnostics.train.fit`, :func:`diagnostics.predict.diagnose`, :mod:`cbm_pomdp` (exact and
+Monte Carlo evaluation, optimisation, POMDP and LP solvers). Report assembly (the sections' text
+and tables) is in :mod:`analysis._reproduce_report`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cbm_common import spawn
+from cbm_pomdp.bank import PosteriorBank
+from cbm_pomdp.model import CBMProblem
+
+__all__ = ["STAGES", "Run"]
+
+# seed children, one per random stage (so that changing one stage's size leaves the others alone)
+_SEEDS = ("sim_train", "sim_test", "sim_bank", "train", "post_test", "post_bank", "mc", "pomdp")
+
+
+@dataclass(eq=False)
+class Run:
+    """Working state of one reproduce run (filled stage by stage)."""
+
+    problem: CBMProblem
+    config: Any
+    seed: int
+    out: Path
+    scratch: Path
+    progress: bool = True
+    bank: PosteriorBank | None = None
+    test_bank: PosteriorBank | None = None
+    model: Any = None
+    datasets: dict[str, Any] = field(default_factory=dict)
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    figures: dict[str, Path] = field(default_factory=dict)
+    policies: dict[str, Any] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def seed_of(self, what: str) -> int:
+        child = spawn(self.seed, len(_SEEDS))[_SEEDS.index(what)]
+        return int(child.generate_state(1, np.uint32)[0])
+
+
+# ---------------------------------------------------------------------- 1. simulate
+def _recordings(sb: Any, source: str) -> Any:
+    from diagnostics.ingest import Recordings, encode_labels
+
+    meta = sb.meta.reset_index(drop=True)
+    return Recordings(sb.signals, sb.fs_hz, encode_labels(sb.labels), meta["defect_id"].to_numpy(dtype=np.int64),
+                      meta, source)
+
+
+def stage_simulate(run: Run) -> None:
+    from simulator.config import Operation
+    from simulator.dataset import simulate
+
+    cfg = run.config
+    op = Operation() if cfg.duration_s is None else Operation(duration_s=cfg.duration_s)
+    common = {"operation": op, "progress": run.progress}
+    if cfg.n_train is None:
+        train = simulate("paper-train", seed=run.seed_of("sim_train"), **common)
+    else:
+        train = simulate("random", n=cfg.n_train, signals_per_defect=3, seed=run.seed_of("sim_train"), **common)
+    if cfg.n_test is None:
+        test = simulate("paper-test", seed=run.seed_of("sim_test"), **common)
+    else:
+        test = simulate("random", n=cfg.n_test, signals_per_defect=1, seed=run.seed_of("sim_test"), **common)
+    bank = simulate("random", n=cfg.n_bank, signals_per_defect=cfg.signals_per_defect,
+                    seed=run.seed_of("sim_bank"), **common)
+    names = {"train": "paper-train" if cfg.n_train is None else f"random (n={cfg.n_train})",
+             "test": "paper-test" if cfg.n_test is None else f"random (n={cfg.n_test})",
+             "bank": f"random (n={cfg.n_bank}, {cfg.signals_per_defect} signals per defect)"}
+    for key, sb in (("train", train), ("test", test), ("bank", bank)):
+        run.datasets[key] = _recordings(sb, names[key])
+    run.info["datasets"] = {
+        k: {"protocol": names[k], "signals": int(run.datasets[k].n), "fs_hz": float(run.datasets[k].fs_hz),
+            "duration_s": float(run.datasets[k].signals.shape[2] / run.datasets[k].fs_hz)}
+        for k in names
+    }
+
+
+# ---------------------------------------------------------------------- 2. train
+def stage_train(run: Run) -> None:
+    from diagnostics.modeldir import save_model
+    from diagnostics.train import TrainConfig, fit
+
+    cfg = run.config
+    tcfg = TrainConfig(seed=run.seed_of("train"), max_epochs=cfg.max_epochs, patience=cfg.patience, device="cpu")
+    run.model = fit(run.datasets["train"], tcfg)
+    save_model(run.model, run.out / "model")
+    m = run.model.metrics
+    run.info["training"] = {k: m.get(k) for k in ("n_train", "n_val", "best_epoch", "epochs_run", "train_wall_time_s")}
+
+
+# ---------------------------------------------------------------------- 3. diagnose
+def stage_diagnose(run: Run) -> None:
+    from diagnostics.bank import write_bank
+    from diagnostics.calibration import calibration_report
+    from diagnostics.predict import diagnose
+
+    k = run.config.mc_passes
+    (run.out / "data").mkdir(exist_ok=True)
+    frames = {}
+    for key, seed_key, fname in (("test", "post_test", "test_bank.parquet"), ("bank", "post_bank", "bank.parquet")):
+        frame = diagnose(run.model, run.datasets[key], k=k, seed=run.seed_of(seed_key), device="cpu")
+        write_bank(frame, run.out / "data" / fname)
+        frames[key] = frame
+    run.test_bank = PosteriorBank.from_frame(frames["test"], source=f"test set ({run.datasets['test'].source})")
+    run.bank = PosteriorBank.from_frame(frames["bank"], source=f"held-out set ({run.datasets['bank'].source})")
+    rows = []
+    for key, bank in (("test", run.test_bank), ("bank", run.bank)):
+        rep = calibration_report(bank.probs, bank.states)
+        rec = np.diag(bank.confusion(normalize=True))
+        row = {"dataset": "test set" if key == "test" else "decision bank", "n": bank.n}
+        row.update({m: rep.get(m, math.nan) for m in ("accuracy", "nll", "brier", "ece")})
+        row.update({f"recall_{s}": float(r) for s, r in zip("HOIB", rec, strict=True)})
+        rows.append(row)
+    run.tables["diagnostics"] = pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------- 4. optimise
+def stage_optimise(run: Run) -> None:
+    from cbm_pomdp.optimize import optimize
+
+    curves_tau, curves_eta = [], []
+    for kind in ("tbr", "tbi", "cbr1", "cbr2"):
+        extra = {"tau_max": run.config.tau_max} if kind[:2] == "tb" else {}
+        res = optimize(run.problem, kind, bank=run.bank, **extra)
+        run.policies[kind.upper()] = res.policy
+        curve = res.curve.copy()
+        curve.insert(0, "policy", kind.upper())
+        (curves_tau if kind[:2] == "tb" else curves_eta).append(curve)
+    run.tables["tau_curves"] = pd.concat(curves_tau, ignore_index=True)
+    run.tables["eta_curves"] = pd.concat(curves_eta, ignore_index=True)
+
+
+# ---------------------------------------------------------------------- 5. evaluate
+def _paper_variants(run: Run) -> list[tuple[str, Any]]:
+    """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
+    from analysis.studies import PAPER_TABLE3
+    from cbm_pomdp.policies import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+
+    opt = run.policies
+    rows: list[tuple[str, Any]] = []
+    for kind, cls, attr in (("TBR", TBR, "tau"), ("TBI", TBI, "tau")):
+        rows.append((kind, opt[kind]))
+        if getattr(opt[kind], attr) != PAPER_TABLE3[kind]["param"]:
+            rows.append((kind, cls(int(PAPER_TABLE3[kind]["param"]))))
+    rows.append(("CBR0", CBR0()))
+    for kind, cls, attr in (("CBR1", CBR1, "eta1"), ("CBR2", CBR2, "eta2")):
+        rows.append((kind, opt[kind]))
+        if not math.isclose(getattr(opt[kind], attr), PAPER_TABLE3[kind]["param"]):
+            rows.append((kind, cls(PAPER_TABLE3[kind]["param"])))
+    rows += [("RTF", RunToFailure()), ("Oracle", Oracle())]
+    return rows
+
+
+_FIELDS = ("cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
+
+
+def stage_evaluate(run: Run) -> None:
+    from analysis.studies import PAPER_TABLE3
+    from cbm_pomdp.exact import evaluate_exact
+    from cbm_pomdp.montecarlo import evaluate_mc
+
+    rows = []
+    for kind, pol in _paper_variants(run):
+        ex = evaluate_exact(run.problem, pol, run.bank)
+        mc = evaluate_mc(run.problem, pol, run.bank, cycles=run.config.mc_cycles, seed=run.seed_of("mc"))
+        row = {"policy": pol.name, "kind": kind, "role": _role(kind, pol, run)}
+        row.update({f"exact_{f}": getattr(ex, f) for f in _FIELDS})
+        row.update(_mc_fields(mc))
+        row.update(_paper_fields(kind, pol, PAPER_TABLE3))
+        rows.append(row)
+        run.policies.setdefault("evaluated", []).append(pol)
+    run.tables["table3"] = pd.DataFrame(rows)
+
+
+def _role(kind: str, pol: Any, run: Run) -> str:
+    if kind in ("RTF",):
+        return "reference"
+    if kind == "Oracle":
+        return "bound"
+    if kind in run.policies and run.policies[kind] is pol:
+        return "optimised"
+    return "paper's parameter" if kind != "CBR0" else "no parameter"
+
+
+def _mc_fields(mc: Any) -> dict[str, float]:
+    d = {f"mc_{f}": getattr(mc, f) for f in _FIELDS}
+    d["mc_ci95_lo"], d["mc_ci95_hi"] = (float(x) for x in mc.cost_rate_ci95)
+    d["mc_half_width"] = float(mc.cost_rate_half_width)
+    d["mc_cycles"] = int(mc.cycles)
+    return d
+
+
+def _paper_fields(kind: str, pol: Any, paper: Any) -> dict[str, float]:
+    ref = paper.get(kind)
+    param = {"TBR": "tau", "TBI": "tau", "CBR1": "eta1", "CBR2": "eta2"}.get(kind)
+    same = ref is not None and (param is None or math.isclose(float(getattr(pol, param)), float(ref["param"])))
+    return {f"paper_{f}": (float(ref[f]) if same else math.nan) for f in _FIELDS}
+
+
+# ---------------------------------------------------------------------- 6. solve
+def stage_pomdp(run: Run) -> None:
+    from cbm_pomdp.solvers import solve_cbm
+
+    from cbm_pomdp.montecarlo import evaluate_mc
+
+    cfg = run.config
+    res = solve_cbm(run.problem, run.bank, solver="pbvi", gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s,
+                    seed=run.seed_of("pomdp"))
+    run.info["pomdp"] = res
+    mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
+    row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
+    row.update({f"exact_{f}": math.nan for f in _FIELDS})
+    row["exact_cost_rate"] = float(res.value)
+    row.update(_mc_fields(mc))
+    row.update({f"paper_{f}": math.nan for f in _FIELDS})
+    t3 = run.tables["table3"]
+    run.tables["table3"] = pd.concat([t3, pd.DataFrame([row])], ignore_index=True)
+
+
+def stage_grid(run: Run) -> None:
+    from cbm_pomdp.solvers import solve_cbm
+
+    res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution)
+    run.info["grid"] = res
+
+
+def _bounds_table(run: Run) -> pd.DataFrame:
+    t3 = run.tables["table3"]
+    oracle = t3.loc[t3["kind"] == "Oracle"].iloc[0]
+    rows = [{"quantity": "oracle (perfect information)", "method": "exact", "value": oracle["exact_cost_rate"],
+             "lower": oracle["exact_cost_rate"], "upper": oracle["exact_cost_rate"], "status": "exact",
+             "seconds": math.nan}]
+    for key, label in (("pomdp", "POMDP optimum (point-based)"), ("grid", "belief-grid LP lower bound")):
+        res = run.info.get(key)
+        if res is None:
+            continue
+        rows.append({"quantity": label, "method": res.method, "value": float(res.value), "lower": float(res.lower),
+                     "upper": float(res.upper), "status": res.status.value, "seconds": float(res.wall_time_s)})
+    heur = t3.loc[t3["role"].isin(["optimised", "no parameter"])]
+    best = heur.loc[heur["exact_cost_rate"].idxmin()]
+    rows.append({"quantity": f"best heuristic: {best['policy']}", "method": "exact", "value": best["exact_cost_rate"],
+                 "lower": math.nan, "upper": math.nan, "status": "exact", "seconds": math.nan})
+    return pd.DataFrame(rows)
+
+
+def _excess_table(run: Run) -> pd.DataFrame:
+    """Excess cost per step of every heuristic over the POMDP policy, split by cost kind."""
+    p = run.problem
+    t3 = run.tables["table3"]
+    ref = t3.loc[t3["kind"] == "POMDP"]
+    if ref.empty:
+        return pd.DataFrame(columns=["policy", "inspection", "preventive", "corrective", "excess", "excess_pct"])
+    ref = ref.iloc[0]
+
+    def parts(row: pd.Series, pre: str) -> np.ndarray:
+        ecl = row[f"{pre}_ecl"]
+        return np.array([p.c_i * row[f"{pre}_inspections"], p.c_p * row[f"{pre}_preventive"],
+                         p.c_c * row[f"{pre}_corrective"]]) / ecl
+
+    base = parts(ref, "mc")
+    rows = []
+    for _, row in t3.loc[~t3["kind"].isin(["POMDP", "Oracle", "RTF"])].iterrows():
+        d = parts(row, "exact") - base
+        rows.append({"policy": row["policy"], "inspection": d[0], "preventive": d[1], "corrective": d[2],
+                     "excess": float(d.sum()), "excess_pct": 100.0 * float(d.sum()) / base.sum()})
+    return pd.DataFrame(rows)
+
+
+def stage_tables(run: Run) -> None:
+    run.tables["bounds"] = _bounds_table(run)
+    run.tables["excess"] = _excess_table(run)
+
+
+# ---------------------------------------------------------------------- 7. figures
+def stage_figures(run: Run) -> None:
+    from analysis import plots
+
+    fig = run.scratch / "figures"
+    fig.mkdir(exist_ok=True)
+    t3 = run.tables["table3"]
+    b = run.tables["bounds"]
+    bounds = {}
+    for label, key in (("POMDP optimum", "POMDP optimum"), ("grid lower bound", "belief-grid"), ("oracle", "oracle")):
+        hit = b.loc[b["quantity"].str.startswith(key)]
+        if not hit.empty:
+            bounds[label] = float(hit.iloc[0]["lower" if key == "belief-grid" else "value"])
+    if run.test_bank is not None:
+        tb = run.test_bank
+        run.figures["confusion"] = plots.plot_confusion(tb.states, tb.probs, fig / "confusion.png")
+        run.figures["posteriors"] = plots.plot_posterior_bars(run.test_bank.probs, run.test_bank.states,
+                                                              fig / "posteriors.png")
+    run.figures["cost_vs_eta"] = plots.plot_eta_curves(run.tables["eta_curves"], fig / "cost_vs_eta.png", bounds=bounds)
+    run.figures["cost_vs_tau"] = plots.plot_tau_curves(
+        run.tables["tau_curves"], fig / "cost_vs_tau.png",
+        bounds={k: v for k, v in bounds.items() if k != "grid lower bound"},
+    )
+    shown = t3.loc[t3["kind"] != "RTF"]
+    costs = pd.DataFrame({"policy": shown["policy"], "exact": shown["exact_cost_rate"], "mc": shown["mc_cost_rate"],
+                          "mc_lo": shown["mc_ci95_lo"], "mc_hi": shown["mc_ci95_hi"]})
+    run.figures["policy_costs"] = plots.plot_policy_costs(
+        costs, fig / "policy_costs.png", bounds={k: v for k, v in bounds.items() if k != "POMDP optimum"})
+    if not run.tables["excess"].empty:
+        run.figures["excess"] = plots.plot_excess(run.tables["excess"], fig / "excess.png")
+
+
+STAGES = (
+    ("simulate vibration datasets", stage_simulate),
+    ("train the CNN", stage_train),
+    ("diagnose (MC dropout posteriors)", stage_diagnose),
+    ("optimise tau and eta", stage_optimise),
+    ("evaluate policies (exact and Monte Carlo)", stage_evaluate),
+    ("solve the POMDP", stage_pomdp),
+    ("grid LP lower bound", stage_grid),
+    ("tables", stage_tables),
+    ("figures", stage_figures),
+)

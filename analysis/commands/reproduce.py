@@ -1,0 +1,59 @@
+"""``cbm reproduce``: the paper's whole case study, end to end, into one report directory."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from analysis._options import Format, SeedOpt, echo_json, handle_errors
+
+__all__ = ["register"]
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("reproduce")
+    def reproduce_cmd(
+        out: Path = typer.Option(
+            Path("cbm-report"), "--out",
+            help="Report directory. It may be missing, empty, or a previous `cbm reproduce` output (replaced "
+            "only when the new run succeeds); anything else is refused.",
+            file_okay=True, dir_okay=True,
+        ),
+        quick: bool = typer.Option(
+            False, "--quick",
+            help="Same pipeline with smaller datasets, fewer epochs and fewer Monte Carlo cycles (under 2 minutes).",
+        ),
+        seed: int = SeedOpt,
+        fmt: Format = typer.Option(
+            Format.table, "--format", case_sensitive=False,
+            help="What to print on stdout at the end: `table` (Table 3) or `json` (summary.json).",
+        ),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Stage messages and bars on stderr."),
+    ) -> None:
+        """Simulate -> train -> diagnose -> posterior bank -> optimise and evaluate every policy -> report.
+
+        Runs the paper's case study on the embedded defaults: the policies TBR*, TBI*, CBR0, CBR1*,
+        CBR2* (optimised) and the POMDP optimum, with the oracle and the belief-grid LP lower bound as
+        bounds. Writes report.html (self-contained), report.md, tables/*.csv|parquet, figures/*.png,
+        summary.json, the trained model (model/) and the posterior banks (data/) into --out.
+        About 5-10 minutes on 2 cores (--quick: under 2 minutes). Progress goes to stderr.
+
+        Example: cbm reproduce --out report --quick --seed 1
+        """
+        with handle_errors():
+            from analysis.studies import check_out_dir, reproduce
+
+            check_out_dir(out)
+            result = reproduce(out, quick=quick, seed=seed, progress=progress)
+            if fmt == Format.json:
+                echo_json(result.summary)
+            elif fmt == Format.csv:
+                typer.echo(result.table3.to_csv(index=False), nl=False)
+            else:
+                cols = ["policy", "exact_cost_rate", "mc_cost_rate", "mc_half_width", "paper_cost_rate"]
+                view = result.table3[cols].rename(columns={
+                    "exact_cost_rate": "exact", "mc_cost_rate": "mc", "mc_half_width": "mc_hw95",
+                    "paper_cost_rate": "paper"})
+                typer.echo(view.to_string(index=False, float_format=lambda x: f"{x:.4f}", na_rep="-"))
+                typer.echo(f"report: {result.out_dir / 'report.html'}")
