@@ -24,6 +24,7 @@ from cbm_pomdp.model import CBMProblem
 __all__ = ["STAGES", "Run"]
 
 # seed children, one per random stage (so that changing one stage's size leaves the others alone)
+_FIELDS = ("cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
 _SEEDS = ("sim_train", "sim_test", "sim_bank", "train", "post_test", "post_bank", "mc", "pomdp")
 
 
@@ -130,16 +131,26 @@ def stage_diagnose(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 4. optimise
 def stage_optimise(run: Run) -> None:
+    """Optimal tau (TBR, TBI) and eta (CBR1, CBR2) with their exact cost curves.
+
+    The tau search stops by its lower-bound rule; for the figure the curve is continued up to
+    ``config.tau_max`` with exact evaluations.
+    """
+    from cbm_pomdp.exact import evaluate_exact
     from cbm_pomdp.optimize import optimize
 
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
-        extra = {"tau_max": run.config.tau_max} if kind[:2] == "tb" else {}
-        res = optimize(run.problem, kind, bank=run.bank, **extra)
+        res = optimize(run.problem, kind, bank=run.bank)
         run.policies[kind.upper()] = res.policy
         curve = res.curve.copy()
+        if res.param == "tau":
+            cls = type(res.policy)
+            more = [{"tau": t, **{f: getattr(evaluate_exact(run.problem, cls(t)), f) for f in _FIELDS}}
+                    for t in range(int(curve["tau"].max()) + 1, run.config.tau_max + 1)]
+            curve = pd.concat([curve, pd.DataFrame(more)], ignore_index=True) if more else curve
         curve.insert(0, "policy", kind.upper())
-        (curves_tau if kind[:2] == "tb" else curves_eta).append(curve)
+        (curves_tau if res.param == "tau" else curves_eta).append(curve)
     run.tables["tau_curves"] = pd.concat(curves_tau, ignore_index=True)
     run.tables["eta_curves"] = pd.concat(curves_eta, ignore_index=True)
 
@@ -163,9 +174,6 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
             rows.append((kind, cls(PAPER_TABLE3[kind]["param"])))
     rows += [("RTF", RunToFailure()), ("Oracle", Oracle())]
     return rows
-
-
-_FIELDS = ("cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
 
 
 def stage_evaluate(run: Run) -> None:

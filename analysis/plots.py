@@ -100,7 +100,8 @@ def plot_eta_curves(
     Parameters
     ----------
     curves:
-        Long frame with columns ``policy``, ``eta`` and ``cost_rate`` (cost per step).
+        Long frame with columns ``policy``, ``eta`` and ``cost_rate`` (cost per step), optionally
+        ``eta_lo``/``eta_hi``: the piece of eta on which that cost holds (drawn as a step function).
     bounds:
         Horizontal reference lines, ``label -> cost rate`` (e.g. the POMDP optimum, the oracle).
     paper_eta:
@@ -111,7 +112,12 @@ def plot_eta_curves(
     for k, (name, grp) in enumerate(curves.groupby("policy", sort=False)):
         grp = grp.sort_values("eta")
         color = f"C{k}"
-        ax.step(grp["eta"], grp["cost_rate"], where="post", color=color, lw=1.5, label=str(name))
+        if {"eta_lo", "eta_hi"} <= set(grp.columns):  # exact pieces: constant on [eta_lo, eta_hi)
+            x = np.r_[grp["eta_lo"].to_numpy(float), grp["eta_hi"].to_numpy(float)[-1]]
+            y = np.r_[grp["cost_rate"].to_numpy(float), grp["cost_rate"].to_numpy(float)[-1]]
+        else:
+            x, y = grp["eta"].to_numpy(float), grp["cost_rate"].to_numpy(float)
+        ax.step(x, y, where="post", color=color, lw=1.5, label=str(name))
         best = grp.loc[grp["cost_rate"].idxmin()]
         ax.plot([best["eta"]], [best["cost_rate"]], "o", color=color, ms=6)
         ax.annotate(f"min {best['cost_rate']:.3f}\nat eta={best['eta']:.3g}", (best["eta"], best["cost_rate"]),
@@ -171,7 +177,7 @@ def plot_policy_costs(
         Vertical reference lines, ``label -> cost rate``.
     """
     n = len(table)
-    fig = _figure(6.8, 0.42 * n + 1.6)
+    fig = _figure(6.8, 0.42 * n + 2.1)
     ax = fig.add_subplot()
     y = np.arange(n)[::-1]
     exact = table["exact"].to_numpy(dtype=float)
@@ -191,7 +197,7 @@ def plot_policy_costs(
     ax.set_xlabel("cost rate g (per step)")
     ax.set_xlim(0, np.nanmax(np.concatenate([shown, table["mc_hi"].to_numpy(dtype=float)])) * 1.12)
     ax.set_title("Long-run cost rate of every policy", fontsize=10)
-    ax.legend(fontsize=7.5, loc="lower right")
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=2, frameon=False)
     ax.grid(axis="x", alpha=0.3)
     return _save(fig, path)
 
@@ -207,7 +213,7 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
         ``excess`` (their sum).
     """
     n = len(decomposition)
-    fig = _figure(6.8, 0.42 * n + 1.7)
+    fig = _figure(6.8, 0.42 * n + 2.1)
     ax = fig.add_subplot()
     y = np.arange(n)[::-1]
     pos = np.zeros(n)
@@ -226,6 +232,6 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
     ax.set_yticks(y, decomposition["policy"].astype(str).tolist(), fontsize=8.5)
     ax.set_xlabel(f"cost per step above the {reference}")
     ax.set_title(f"Where each heuristic loses money (vs the {reference})", fontsize=10)
-    ax.legend(fontsize=7.5, loc="lower right", ncols=2)
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=4, frameon=False)
     ax.grid(axis="x", alpha=0.3)
     return _save(fig, path)
