@@ -34,8 +34,8 @@ for any V that is positively homogeneous of degree 1 (alpha-vector sets and the 
   and :func:`upper_backup` ``(H V_U)(b_i)`` replaces ``v_i`` when lower: V_U never increases.
 * **Belief expansion**: random-walk simulation from b0 (Perseus) seeds B; then each iteration runs
   HSVI-style trials (Smith and Simmons 2004): from b0, take the action greedy for V_U and the
-  observation with the largest weighted gap ``P(o) (V_U - V_L)(b')``, until the gap at depth t is
-  below ``gap * gamma**-t``. New beliefs (L1 distance > 1e-9 from B) join B; the trial's beliefs are
+  observation with the largest weighted excess ``P(o) ((V_U - V_L)(b') - gap * gamma**-(t+1))``, until
+  no excess is positive. New beliefs (L1 distance > 1e-9 from B) join B; the trial's beliefs are
   backed up in reverse order; a Perseus stage and an upper sweep over B follow.
 
 Stopping rules
@@ -437,10 +437,11 @@ class _Run:
             flat = tau.reshape(A * O, S)
             ub = sawtooth(flat, self.corners, pts, vals).reshape(A, O)
             a = int((self.R @ b + self.g * ub.sum(axis=1)).argmax())
-            wgap = ub[a] - self.lower(tau[a])
-            o = int(wgap.argmax())
-            p = tau[a, o].sum()
-            if p <= 0 or wgap[o] / p <= eps * self.g ** (-(t + 1)):
+            p_o = tau[a].sum(axis=1)
+            excess = ub[a] - self.lower(tau[a]) - p_o * eps * self.g ** (-(t + 1))   # P(o) * excess gap
+            o = int(excess.argmax())
+            p = p_o[o]
+            if p <= 0 or excess[o] <= 0:
                 break
             b = tau[a, o] / p
             j = self.add(b)

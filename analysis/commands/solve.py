@@ -1,0 +1,146 @@
+"""``cbm solve``: optimal policies with lower and upper bounds.
+
+Two paths share the command:
+
+* ``cbm solve --pomdp FILE``: any finite POMDP in Cassandra's ``.POMDP`` format, solved by point-based
+  value iteration (:mod:`cbm_pomdp.pbvi`); the value and bounds are at the file's start belief, in the
+  file's own sense (reward or cost).
+* ``cbm solve [--config] [--bank] --solver ...``: the CBM problem, dispatched to
+  ``cbm_pomdp.solvers.solve_cbm`` (imported lazily; the module is built by the CBM layer).
+
+``--format json`` prints the result's ``to_dict()`` (value, lower_bound, upper_bound, iterations,
+seconds, n_alpha, n_beliefs, status, ...). Exit code 0 on a certified result, 1 when the solver
+stopped at a limit (the bounds are still printed), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from analysis._options import (
+    BankOpt,
+    ConfigOpt,
+    Format,
+    FormatOpt,
+    PersistentOpt,
+    echo_err,
+    echo_json,
+    fail,
+    handle_errors,
+)
+
+__all__ = ["SolverName", "register", "render"]
+
+
+class SolverName(str, Enum):
+    """Solvers of ``cbm solve`` (``lp-mdp``, ``grid-lp`` and ``all`` serve the CBM problem)."""
+
+    pbvi = "pbvi"
+    lp_mdp = "lp-mdp"
+    grid_lp = "grid-lp"
+    all = "all"
+
+
+def render(d: dict[str, Any]) -> str:
+    """A small two-column table of a result dict."""
+    keys = ["status", "value", "lower_bound", "upper_bound", "gap", "iterations", "seconds", "n_alpha",
+            "n_beliefs", "cost_rate", "message"]
+    rows = []
+    for k in keys + [k for k in d if k not in keys and k != "success"]:
+        if k not in d:
+            continue
+        v = d[k]
+        if isinstance(v, float):
+            v = "nan" if not math.isfinite(v) else f"{v:.6g}"
+        elif isinstance(v, (dict, list, tuple)):
+            continue
+        rows.append((k, str(v)))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int) -> Any:
+    from cbm_pomdp.pbvi import PBVI
+    from cbm_pomdp.pomdp_io import read_pomdp
+
+    if solver not in (SolverName.pbvi, SolverName.all):
+        fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi with --pomdp")
+    model = read_pomdp(pomdp)
+    return PBVI(gap=gap, time_limit=time_limit, seed=seed).solve(model)
+
+
+def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
+               resolution: int | None, persistent: bool) -> Any:
+    try:
+        from cbm_pomdp.solvers import solve_cbm
+    except ImportError:
+        fail("the CBM solvers (cbm_pomdp.solvers.solve_cbm) are not available in this build; use --pomdp FILE")
+    from analysis.commands.evaluate import load_bank, load_problem
+
+    return solve_cbm(load_problem(config), load_bank(bank), solver=solver.value, gap=gap, time_limit=time_limit,
+                     resolution=resolution, persistent=persistent)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("solve")
+    def solve(
+        pomdp: Path = typer.Option(None, "--pomdp", dir_okay=False,
+                                   help="Solve this Cassandra .POMDP file instead of the CBM problem."),
+        config: Path = ConfigOpt,
+        bank: Path = BankOpt,
+        solver: SolverName = typer.Option(SolverName.pbvi, "--solver", case_sensitive=False,
+                                          help="pbvi (point-based VI with bounds); lp-mdp, grid-lp, all: "
+                                               "LP bounds of the CBM problem."),
+        gap: float = typer.Option(1e-3, "--gap", min=0.0,
+                                  help="Stop when upper - lower <= GAP (absolute, at the start belief)."),
+        time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
+        resolution: int = typer.Option(None, "--resolution", min=1, help="Grid resolution m of grid-lp."),
+        persistent: bool = PersistentOpt,
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the solver's random choices."),
+        out: Path = typer.Option(None, "--out", dir_okay=False,
+                                 help="Save the policy (pomdp-solve .alpha format for --pomdp); written atomically."),
+        fmt: Format = FormatOpt,
+    ) -> None:
+        """Solve a POMDP (--pomdp FILE) or the CBM problem; print the value with lower and upper bounds.
+
+        Examples: `cbm solve --pomdp tiger.95.POMDP --gap 1e-3 --out tiger.alpha --format json`;
+        `cbm solve --solver pbvi --format json`.
+        """
+        with handle_errors():
+            if time_limit <= 0:
+                fail(f"--time-limit: must be > 0 (got {time_limit!r})")
+            if out is not None:
+                from cbm_common import check_writable
+
+                check_writable(out, "--out")
+            if pomdp is not None:
+                if config is not None or bank is not None:
+                    fail("--pomdp cannot be combined with --config or --bank")
+                result = _solve_file(pomdp, solver, gap, time_limit, seed)
+            else:
+                result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent)
+            if out is not None and result.policy is not None:
+                save = getattr(result.policy, "save", None)
+                if save is None:
+                    fail(f"--out: the {result.method} result has no savable policy")
+                save(out)
+            d = result.to_dict()
+            if fmt == Format.json:
+                echo_json(d)
+            elif fmt == Format.csv:
+                import pandas as pd
+
+                typer.echo(pd.DataFrame([{k: v for k, v in d.items() if not isinstance(v, (dict, list))}])
+                           .to_csv(index=False), nl=False)
+            else:
+                typer.echo(render(d))
+            if out is not None:
+                echo_err(f"policy written to {out}")
+            if not result.success:
+                echo_err(f"note: not converged ({result.status.value}): {result.message}")
+                raise typer.Exit(1)
