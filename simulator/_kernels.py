@@ -61,7 +61,7 @@ def _dent(a, width, depth, profile):
     return depth * math.cos(math.pi * a / width)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _kin_time(t, t0, h, tau):
     """Kinematic time τ(t): linear interpolation of ``tau`` on knots t0 + k h."""
     u = (t - t0) / h
@@ -74,54 +74,58 @@ def _kin_time(t, t0, h, tau):
     return tau[k] + f * (tau[k + 1] - tau[k])
 
 
-@njit(cache=True)
-def _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau):
-    """Total ball force (F_X, F_Y) on the shaft at (x, y) and time t."""
+@njit(cache=True, error_model="numpy")
+def _ball_state(t, p, cr, sr, clearance, ratio_c, ratio_b, kt0, h, tau, cj, sj, gap):
+    """Fill the ball directions (cos θ_j, sin θ_j) and gaps C_r + β_j at time t (kinematics only).
+
+    A race dent is met by at most one ball at a time (its width is below the ball spacing 2π/Z):
+    the ball nearest the dent centre, index j* = round((φ_dent − θ_0(t)) Z / 2π) mod Z.
+    """
     omega_i = p[P_OMEGA_I]
     code = int(p[P_CODE])
-    width = p[P_WIDTH]
-    depth = p[P_DEPTH]
-    profile = int(p[P_PROFILE])
+    n_balls = cr.shape[0]
     ktime = _kin_time(t, kt0, h, tau)
     cage = p[P_THETA0] + ratio_c * omega_i * ktime
     c0 = math.cos(cage)
     s0 = math.sin(cage)
-    # dent centre direction for race defects
-    cd0 = 1.0
-    sd0 = 0.0
-    cos_half = math.cos(0.5 * width)
-    if code == 1:
-        cd0 = math.cos(p[P_PHI0])
-        sd0 = math.sin(p[P_PHI0])
-    elif code == 2:
-        ang = p[P_PHI0] + omega_i * t
-        cd0 = math.cos(ang)
-        sd0 = math.sin(ang)
+    for j in range(n_balls):
+        cj[j] = c0 * cr[j] - s0 * sr[j]
+        sj[j] = s0 * cr[j] + c0 * sr[j]
+        gap[j] = clearance
+    if code == 0:
+        return
+    width = p[P_WIDTH]
+    depth = p[P_DEPTH]
+    profile = int(p[P_PROFILE])
+    if code == 3:
+        zeta = p[P_PHI0] + ratio_b * omega_i * ktime
+        if int(p[P_BALLMODE]) == 1:
+            zeta += cage
+        gap[0] += _dent(_wrap(zeta), width, depth, profile) + _dent(_wrap(zeta + math.pi), width, depth, profile)
+        return
+    dent = p[P_PHI0] if code == 1 else p[P_PHI0] + omega_i * t
+    pitch = TWO_PI / n_balls
+    rel = dent - cage
+    k = math.floor(rel / pitch + 0.5)
+    a = rel - k * pitch  # angle from the nearest ball to the dent centre, in [-pitch/2, pitch/2)
+    j = int(k) % n_balls
+    gap[j] += _dent(a, width, depth, profile)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces(x, y, cj, sj, gap, stiffness):
+    """Total ball force (F_X, F_Y) on the shaft at (x, y): Σ K max(x cos θ_j + y sin θ_j − gap_j, 0)^1.5."""
     fx = 0.0
     fy = 0.0
-    for j in range(cr.shape[0]):
-        cj = c0 * cr[j] - s0 * sr[j]
-        sj = s0 * cr[j] + c0 * sr[j]
-        delta = x * cj + y * sj - clearance
-        if code == 1 or code == 2:
-            cdiff = cj * cd0 + sj * sd0
-            if cdiff >= cos_half:
-                a = math.atan2(sj * cd0 - cj * sd0, cdiff)
-                delta -= _dent(a, width, depth, profile)
-        elif code == 3 and j == 0:
-            zeta = p[P_PHI0] + ratio_b * omega_i * ktime
-            if int(p[P_BALLMODE]) == 1:
-                zeta += cage
-            delta -= _dent(_wrap(zeta), width, depth, profile)
-            delta -= _dent(_wrap(zeta + math.pi), width, depth, profile)
-        if delta > 0.0:
-            f = stiffness * delta * math.sqrt(delta)
-            fx += f * cj
-            fy += f * sj
+    for j in range(cj.shape[0]):
+        d = max(x * cj[j] + y * sj[j] - gap[j], 0.0)
+        f = stiffness * d * math.sqrt(d)
+        fx += f * cj[j]
+        fy += f * sj[j]
     return fx, fy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _integrate_one(p, state0, tau, kt0, h, t0, dt, n_steps, n_balls, clearance, stiffness, mass, damping,
                    ratio_c, ratio_b, out):
     cr = np.empty(n_balls)
@@ -129,48 +133,52 @@ def _integrate_one(p, state0, tau, kt0, h, t0, dt, n_steps, n_balls, clearance, 
     for j in range(n_balls):
         cr[j] = math.cos(TWO_PI * j / n_balls)
         sr[j] = math.sin(TWO_PI * j / n_balls)
+    # ball directions and gaps at t (index 0), t + dt/2 (1) and t + dt (2)
+    cb = np.empty((3, n_balls))
+    sb = np.empty((3, n_balls))
+    gb = np.empty((3, n_balls))
     lx = p[P_LX]
     ly = p[P_LY]
     inv_m = 1.0 / mass
     x, y, vx, vy = state0[0], state0[1], state0[2], state0[3]
     half = 0.5 * dt
-    t = t0
-    fx, fy = _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+    sixth = dt / 6.0
+    _ball_state(t0, p, cr, sr, clearance, ratio_c, ratio_b, kt0, h, tau, cb[0], sb[0], gb[0])
     for n in range(n_steps):
+        t = t0 + n * dt
+        _ball_state(t + half, p, cr, sr, clearance, ratio_c, ratio_b, kt0, h, tau, cb[1], sb[1], gb[1])
+        _ball_state(t + dt, p, cr, sr, clearance, ratio_c, ratio_b, kt0, h, tau, cb[2], sb[2], gb[2])
+        fx, fy = _forces(x, y, cb[0], sb[0], gb[0], stiffness)
         ax1 = (lx - damping * vx - fx) * inv_m
         ay1 = (ly - damping * vy - fy) * inv_m
         out[0, n] = ax1
         out[1, n] = ay1
-        x2 = x + half * vx
-        y2 = y + half * vy
         vx2 = vx + half * ax1
         vy2 = vy + half * ay1
-        gx, gy = _forces(x2, y2, t + half, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
-        ax2 = (lx - damping * vx2 - gx) * inv_m
-        ay2 = (ly - damping * vy2 - gy) * inv_m
-        x3 = x + half * vx2
-        y3 = y + half * vy2
+        fx, fy = _forces(x + half * vx, y + half * vy, cb[1], sb[1], gb[1], stiffness)
+        ax2 = (lx - damping * vx2 - fx) * inv_m
+        ay2 = (ly - damping * vy2 - fy) * inv_m
         vx3 = vx + half * ax2
         vy3 = vy + half * ay2
-        gx, gy = _forces(x3, y3, t + half, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
-        ax3 = (lx - damping * vx3 - gx) * inv_m
-        ay3 = (ly - damping * vy3 - gy) * inv_m
-        x4 = x + dt * vx3
-        y4 = y + dt * vy3
+        fx, fy = _forces(x + half * vx2, y + half * vy2, cb[1], sb[1], gb[1], stiffness)
+        ax3 = (lx - damping * vx3 - fx) * inv_m
+        ay3 = (ly - damping * vy3 - fy) * inv_m
         vx4 = vx + dt * ax3
         vy4 = vy + dt * ay3
-        gx, gy = _forces(x4, y4, t + dt, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
-        ax4 = (lx - damping * vx4 - gx) * inv_m
-        ay4 = (ly - damping * vy4 - gy) * inv_m
-        x += dt / 6.0 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
-        y += dt / 6.0 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
-        vx += dt / 6.0 * (ax1 + 2.0 * ax2 + 2.0 * ax3 + ax4)
-        vy += dt / 6.0 * (ay1 + 2.0 * ay2 + 2.0 * ay3 + ay4)
-        t = t0 + (n + 1) * dt
-        fx, fy = _forces(x, y, t, p, cr, sr, clearance, stiffness, ratio_c, ratio_b, kt0, h, tau)
+        fx, fy = _forces(x + dt * vx3, y + dt * vy3, cb[2], sb[2], gb[2], stiffness)
+        ax4 = (lx - damping * vx4 - fx) * inv_m
+        ay4 = (ly - damping * vy4 - fy) * inv_m
+        x += sixth * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
+        y += sixth * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
+        vx += sixth * (ax1 + 2.0 * ax2 + 2.0 * ax3 + ax4)
+        vy += sixth * (ay1 + 2.0 * ay2 + 2.0 * ay3 + ay4)
+        for j in range(n_balls):
+            cb[0, j] = cb[2, j]
+            sb[0, j] = sb[2, j]
+            gb[0, j] = gb[2, j]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def integrate_batch(par, state0, tau, knot_t0, knot_h, t0, dt, n_steps, n_balls, clearance, stiffness, mass,
                     damping, ratio_c, ratio_b, out):
     """Integrate every signal of a batch with fixed-step RK4 (in parallel over signals).

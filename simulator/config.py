@@ -65,11 +65,11 @@ class Operation:
     load_y_n: float = 0.0
     load_y_std_n: float = 10.0
     mass_kg: float = 1.0
-    damping_n_s_m: float = 200.0
+    damping_n_s_m: float = 500.0
     noise_std_m_s2: float = 0.5
     fs_hz: float = 20000.0
     duration_s: float = 1.0
-    dt_s: float = 1e-5
+    dt_s: float = 1.25e-5
     settle_s: float = 0.05
     slip_jitter: float = 0.0
     defect_depth_m: float = 50e-6
