@@ -1,0 +1,55 @@
+"""The sweep's calls into the decision core, in one place (optimisers, POMDP solver, information bounds).
+
+:func:`analysis.sweeps.evaluate_point` only talks to these three functions, so the sweep's row
+schema does not depend on the core's call signatures.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from cbm_pomdp.bank import PosteriorBank
+from cbm_pomdp.model import CBMProblem
+
+__all__ = ["information_bounds", "optimised", "pomdp"]
+
+
+def optimised(
+    problem: CBMProblem, bank: PosteriorBank, kind: str, tau_max: int, persistent: bool
+) -> tuple[float, float]:
+    """``(parameter, exact cost rate)`` of policy ``kind`` at its optimum (NaN parameter for CBR0)."""
+    from cbm_pomdp import exact, policies
+
+    if kind == "CBR0":
+        return math.nan, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent).cost_rate
+    from cbm_pomdp.optimize import optimize
+
+    res = optimize(problem, kind.lower(), bank, persistent=persistent, tau_max=tau_max)
+    return float(res.value), float(res.evaluation.cost_rate)
+
+
+def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
+    """``(g_oracle, g_no_diag)``: perfect information, and inspections without diagnostics."""
+    from cbm_pomdp import exact, policies
+
+    g_oracle = exact.evaluate_exact(problem, policies.Oracle()).cost_rate
+    try:
+        from cbm_pomdp import info_bounds
+    except ImportError:
+        return g_oracle, math.nan
+    return g_oracle, float(info_bounds.inspection_only(problem).value)
+
+
+def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
+    """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds)."""
+    from cbm_pomdp.results import SolveResult, Status
+
+    try:
+        from cbm_pomdp.solvers import solve_cbm
+    except ImportError:
+        return SolveResult(Status.ERROR, "POMDP solver not available", None, math.nan)
+    return solve_cbm(problem, bank, solver="pbvi", gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
+                     seed=np.random.default_rng(seed), persistent=False)

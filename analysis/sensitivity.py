@@ -1,0 +1,278 @@
+"""Sensitivity of the maintenance decision: one-at-a-time tornado data, winner maps, value of information.
+
+All three read the rows that :func:`analysis.sweeps.evaluate_point` produces (one row per problem:
+the optimised cost rate ``g_<policy>`` of every policy, ``g_pomdp`` with its bounds, ``g_oracle`` and
+``g_no_diag``), so they work on a sweep store as well as on the points computed here.
+
+Tornado (one-at-a-time)
+    Every parameter of :data:`~analysis.sweeps.PARAMETERS` is moved to a low and a high value with all
+    others at the base problem (costs by a factor ``1 -+ rel``; probabilities by the same factor,
+    clipped so that each row of P stays valid), the point is re-optimised, and the metric's swing
+    ``|g_high - g_low|`` ranks the parameters. The re-optimisation matters: the tornado shows how
+    the *optimal* cost moves, not a fixed policy's.
+Winner map
+    Over two swept axes, the policy with the lowest optimised cost rate among the heuristics
+    (``TBR*``, ``TBI*``, ``CBR0``, ``CBR1*``, ``CBR2*``) at every grid point; ties go to the earlier
+    one in that order.
+Value of information
+    ``g_no_diag``: the optimum when the state is seen only through inspections (no diagnostics);
+    ``g_pomdp``: the optimum with the CNN diagnostics (the POMDP policy's achievable cost, the upper
+    bound); ``g_oracle``: perfect information. ``voi_diag = g_no_diag - g_pomdp`` is what the
+    diagnostics are worth per step, ``evpi = g_no_diag - g_oracle`` what perfect information would be
+    worth, and ``voi_share = voi_diag / evpi`` the part of it the diagnostics capture.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cbm_common import InputError
+from cbm_pomdp.bank import PosteriorBank
+from cbm_pomdp.model import CBMProblem
+
+__all__ = [
+    "HEURISTICS",
+    "tornado",
+    "tornado_points",
+    "value_of_information",
+    "winner_map",
+]
+
+#: The heuristic policies compared in the winner map, in tie-break order.
+HEURISTICS: tuple[str, ...] = ("TBR", "TBI", "CBR0", "CBR1", "CBR2")
+
+
+def tornado_points(
+    problem: CBMProblem, rel: float = 0.5, parameters: Sequence[str] | None = None
+) -> pd.DataFrame:
+    """The points of a one-at-a-time design: the base, then a low and a high point per parameter.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``point_id``, ``parameter`` (``"base"`` for the base), ``side`` (``base``, ``low``,
+        ``high``), ``value`` (the parameter's value there) and one column per parameter.
+    """
+    from analysis.sweeps import PARAMETERS, apply_params, param_values
+
+    if not 0 < rel < 1:
+        raise InputError("rel", rel, "must lie in (0, 1)")
+    names = list(parameters or PARAMETERS)
+    for n in names:
+        if n not in PARAMETERS:
+            raise InputError("parameters", n, f"unknown parameter (allowed: {', '.join(PARAMETERS)})")
+    base = param_values(problem)
+    rows: list[dict[str, Any]] = [{"parameter": "base", "side": "base", "value": np.nan, **base}]
+    for n in names:
+        for side, factor in (("low", 1 - rel), ("high", 1 + rel)):
+            v = base[n] * factor
+            if n.startswith("p_"):
+                v = _clip_probability(problem, n, v)
+            apply_params(problem, {n: v})  # validates
+            rows.append({"parameter": n, "side": side, "value": v, **{**base, n: v}})
+    frame = pd.DataFrame(rows)
+    frame.insert(0, "point_id", np.arange(len(frame), dtype=np.int64))
+    return frame
+
+
+def _clip_probability(problem: CBMProblem, name: str, v: float) -> float:
+    """Keep a changed probability inside its row: onsets leave p_HH >= 0.01, failures stay <= 0.99."""
+    from analysis.sweeps import param_values
+
+    base = param_values(problem)
+    if name in ("p_HO", "p_HI", "p_HB"):
+        others = sum(base[k] for k in ("p_HO", "p_HI", "p_HB") if k != name)
+        return float(np.clip(v, 1e-4, 0.99 - others))
+    return float(np.clip(v, 1e-3, 0.99))
+
+
+def tornado(points: pd.DataFrame, results: pd.DataFrame, metric: str = "auto") -> pd.DataFrame:
+    """Tornado data: one row per parameter, sorted by swing (largest first).
+
+    Parameters
+    ----------
+    points:
+        From :func:`tornado_points`.
+    results:
+        The rows of :func:`analysis.sweeps.evaluate_point` for those points (joined on ``point_id``).
+    metric:
+        The column whose change is shown; ``"auto"``: the POMDP optimum's achievable cost rate
+        ``g_pomdp`` when every point has one, otherwise the best heuristic's ``g_best_heuristic``.
+
+    Returns
+    -------
+    DataFrame
+        ``parameter, low, high, base_value, g_low, g_high, g_base, swing, winner_low, winner_high``.
+    """
+    if metric == "auto":
+        ok = "g_pomdp" in results.columns and bool(results["g_pomdp"].notna().all())
+        metric = "g_pomdp" if ok else "g_best_heuristic"
+    if metric not in results.columns:
+        raise InputError("metric", metric, f"not a result column (have {', '.join(map(str, results.columns))})")
+    merged = points[["point_id", "parameter", "side", "value"]].merge(
+        results[["point_id", metric, "best_heuristic"]], on="point_id", how="inner"
+    )
+    base = merged[merged["side"] == "base"]
+    if base.empty:
+        raise InputError("points", "base", "the base point has no result")
+    g_base = float(base[metric].iloc[0])
+    from analysis.sweeps import PARAMETERS
+
+    rows = []
+    for name, grp in merged[merged["side"] != "base"].groupby("parameter", sort=False):
+        lo, hi = grp[grp["side"] == "low"].iloc[0], grp[grp["side"] == "high"].iloc[0]
+        rows.append({
+            "parameter": name, "low": float(lo["value"]), "high": float(hi["value"]),
+            "g_low": float(lo[metric]), "g_high": float(hi[metric]), "g_base": g_base,
+            "swing": abs(float(hi[metric]) - float(lo[metric])),
+            "winner_low": lo["best_heuristic"], "winner_high": hi["best_heuristic"], "metric": metric,
+        })
+    frame = pd.DataFrame(rows)
+    order = {n: i for i, n in enumerate(PARAMETERS)}
+    frame["_o"] = frame["parameter"].map(order)
+    frame = frame.sort_values(["swing", "_o"], ascending=[False, True], kind="stable").drop(columns="_o")
+    return frame.reset_index(drop=True)
+
+
+def winner_map(frame: pd.DataFrame, x: str, y: str, candidates: Sequence[str] = HEURISTICS) -> pd.DataFrame:
+    """The best heuristic at every ``(y, x)`` grid point: a DataFrame indexed by ``y``, columns ``x``.
+
+    Other swept parameters must be constant in ``frame`` (filter the sweep first).
+    """
+    for axis in (x, y):
+        if axis not in frame.columns:
+            raise InputError("axis", axis, "not a column of the sweep")
+    cols = [f"g_{c}" for c in candidates]
+    missing = [c for c in cols if c not in frame.columns]
+    if missing:
+        raise InputError("candidates", missing, "no such result columns")
+    if frame.duplicated([x, y]).any():
+        raise InputError("frame", f"{x}, {y}", "more than one row per grid point: fix the other parameters first")
+    g = frame[cols].to_numpy(dtype=float)
+    best = np.nanargmin(np.where(np.isnan(g), np.inf, g), axis=1)
+    names = np.asarray(candidates, dtype=object)[best]
+    tab = pd.DataFrame({x: frame[x].to_numpy(), y: frame[y].to_numpy(), "winner": names})
+    return tab.pivot(index=y, columns=x, values="winner").sort_index().sort_index(axis=1)
+
+
+def value_of_information(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per row: ``g_no_diag``, ``g_pomdp``, ``g_oracle``, ``voi_diag``, ``evpi`` and ``voi_share``.
+
+    The parameter columns of ``frame`` (any of :data:`~analysis.sweeps.PARAMETERS`) are kept.
+    """
+    from analysis.sweeps import PARAMETERS
+
+    need = ["g_no_diag", "g_pomdp", "g_oracle"]
+    missing = [c for c in need if c not in frame.columns]
+    if missing:
+        raise InputError("frame", missing, "missing value-of-information columns")
+    keep = [c for c in ("point_id", *PARAMETERS) if c in frame.columns]
+    out = frame[keep + need].copy()
+    out["voi_diag"] = out["g_no_diag"] - out["g_pomdp"]
+    out["evpi"] = out["g_no_diag"] - out["g_oracle"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["voi_share"] = np.where(out["evpi"] > 1e-12, out["voi_diag"] / out["evpi"], np.nan)
+    return out
+
+
+def run_tornado(
+    problem: CBMProblem,
+    bank: PosteriorBank,
+    rel: float = 0.5,
+    parameters: Sequence[str] | None = None,
+    metric: str = "auto",
+    store: str | Path | None = None,
+    **run_options: Any,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Compute a tornado around ``problem``: ``(tornado frame, the raw point rows)``.
+
+    ``run_options`` go to :func:`analysis.sweeps.sweep_points` (settings, workers, scheduler,
+    progress, ...); with ``store`` the points are kept resumably like any sweep.
+    """
+    from analysis.sweeps import sweep_points
+
+    points = tornado_points(problem, rel, parameters)
+    res = sweep_points(points, problem=problem, bank=bank, store=store, label="tornado", **run_options)
+    return tornado(points, res.frame, metric), res.frame
+
+
+__all__ += ["run_tornado"]
+
+
+def sweep_section(
+    frame: pd.DataFrame,
+    axes: Sequence[str],
+    fig_dir: str | Path,
+    tornado_frame: pd.DataFrame | None = None,
+    settings: Any = None,
+    bank: PosteriorBank | None = None,
+):
+    """A report section (:class:`analysis.reports.ReportSection`) for a sweep: winner map, VOI, tornado.
+
+    ``axes`` are the swept parameter names in grid order; the heatmap uses the first two with more
+    than one value and the VOI plot the first, the other axes held at their first value.
+    """
+    from analysis.reports import ReportSection
+    from analysis.sweep_plots import plot_tornado, plot_voi, plot_winner_map
+
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    varying = [a for a in axes if frame[a].nunique() > 1]
+    figures, tables, text = {}, {"sweep": frame}, []
+    n = len(frame)
+    counts = frame["winner"].value_counts()
+    text.append(f"{n} grid points over {', '.join(axes) or 'no axis'}. Winner counts (POMDP included): "
+                + ", ".join(f"{k} {v}" for k, v in counts.items()) + ".")
+    if bank is not None:
+        text.append(f"Posterior bank: {bank.source or 'given'}" + (" (**synthetic**)." if bank.synthetic else "."))
+    if settings is not None:
+        text.append(f"POMDP per point: point-based solver stopped at a relative gap of {settings.pomdp_gap:g} or "
+                    f"{settings.pomdp_time_limit_s:g} s (a sweep-sized setting; `g_pomdp` is the achievable "
+                    "upper bound and `pomdp_lower` the certified lower bound of each point).")
+    if len(varying) >= 2:
+        x, y = varying[0], varying[1]
+        sub = _fix_others(frame, axes, (x, y))
+        win = winner_map(sub, x, y)
+        saving = None
+        if sub["g_pomdp"].notna().any():
+            s = sub.assign(_s=1 - sub["g_pomdp"] / sub["g_best_heuristic"])
+            saving = s.pivot(index=y, columns=x, values="_s").sort_index().sort_index(axis=1)
+        figures["sweep_winner_map"] = plot_winner_map(win, fig_dir / "sweep_winner_map.png", saving)
+        tables["sweep_winner_map"] = win.reset_index()
+        text.append(f"The heatmap shows the cheapest heuristic over {x} and {y}; the cell text is the POMDP "
+                    "optimum's saving over it in percent.")
+    if varying:
+        x = varying[0]
+        sub = _fix_others(frame, axes, (x,))
+        voi = value_of_information(sub)
+        tables["sweep_voi"] = voi
+        if voi[["g_no_diag", "g_pomdp"]].notna().all(axis=None):
+            figures["sweep_voi"] = plot_voi(voi, x, fig_dir / "sweep_voi.png")
+            share = voi["voi_share"]
+            text.append(f"Value of information along {x}: the diagnostics capture {100 * share.min():.0f}-"
+                        f"{100 * share.max():.0f} % of what perfect information would be worth.")
+    if tornado_frame is not None and len(tornado_frame):
+        label = {"g_pomdp": "POMDP optimum", "g_best_heuristic": "best heuristic"}.get(
+            str(tornado_frame["metric"].iloc[0]), "cost rate")
+        figures["sweep_tornado"] = plot_tornado(tornado_frame, fig_dir / "sweep_tornado.png", f"{label} cost rate")
+        tables["sweep_tornado"] = tornado_frame
+        top = tornado_frame.iloc[0]
+        text.append(f"Tornado (one at a time, re-optimised): {top['parameter']} moves the optimum most "
+                    f"({top['g_low']:.3f} to {top['g_high']:.3f}).")
+    return ReportSection(title="Cost sensitivity sweep", markdown="\n\n".join(text), tables=tables, figures=figures)
+
+
+def _fix_others(frame: pd.DataFrame, axes: Sequence[str], keep: Sequence[str]) -> pd.DataFrame:
+    sub = frame
+    for a in axes:
+        if a not in keep:
+            sub = sub[sub[a] == sub[a].iloc[0]]
+    return sub
+
+
+__all__ += ["sweep_section"]
