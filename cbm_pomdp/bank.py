@@ -28,6 +28,7 @@ Sampling modes
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -365,8 +366,9 @@ def synthetic_bank(
     )
 
 
+@functools.lru_cache(maxsize=1)
 def default_bank() -> PosteriorBank:
-    """The embedded default bank.
+    """The embedded default bank (built once per process; banks are immutable).
 
     ``cbm_pomdp/data/default_bank.parquet`` when it exists (written from the diagnostics model by
     ``cbm diagnose``; see ``docs/``), otherwise the synthetic bank of :func:`synthetic_bank` with

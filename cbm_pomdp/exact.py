@@ -21,7 +21,8 @@ With ``Q`` the transient block of this absorbing chain and ``x = e_start (I - Q)
 visits of each transient state per cycle, every per-cycle expectation is ``x . r`` for the matching
 one-step reward ``r``: 1 for ECL, the end probabilities for PM/CM, the inspection probability, and
 their cost-weighted sum for ECC. ``I - Q`` is non-singular because H is left with probability
-``1 - p_HH > 0`` and each fault fails with positive probability. One dense solve; the state count is
+``1 - p_HH > 0`` and each fault fails with positive probability. One sparse LU solve (SuperLU; a
+dense LAPACK solve is as exact but slow under BLAS thread contention); the state count is
 ``L * (1 + #faults)`` with ``#faults`` = 3 (i.i.d.) or the number of defects (persistent).
 
 The oracle (``uses_true_state``) is evaluated with the one-hot :func:`~cbm_pomdp.policies.perfect_bank`.
@@ -34,7 +35,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
 
 from cbm_common import InputError
 from cbm_pomdp.bank import PosteriorBank, default_bank
@@ -157,15 +159,18 @@ def evaluate_tables(
     insp = pi[..., Action.IN] + pi[..., Action.IN_PM]
     Tk = T[:, :K]
     n = L * K
-    Q = np.zeros((n, n))
-    for a in range(L):
-        Q[a * K:(a + 1) * K, nxt[a] * K:(nxt[a] + 1) * K] += Tk * cont[a][None, :]
+    # Q[(a, k), (nxt[a], k')] = T[k, k'] * cont[a, k'], assembled sparse (at most K entries per row)
+    kk, kp = np.nonzero(Tk)
+    rows = (np.arange(L)[:, None] * K + kk[None, :]).ravel()
+    cols = (nxt[:, None] * K + kp[None, :]).ravel()
+    vals = (Tk[kk, kp][None, :] * cont[:, kp]).ravel()
+    Q = scipy.sparse.csc_matrix((vals, (rows, cols)), shape=(n, n))
     r_cm = np.tile(T[:, K], L)
     r_pm = np.concatenate([Tk @ pm[a] for a in range(L)])
     r_in = np.concatenate([Tk @ insp[a] for a in range(L)])
     start = np.zeros(n)
     start[0] = 1.0  # age 0, condition H
-    visits = scipy.linalg.solve(np.eye(n) - Q, start, transposed=True)
+    visits = scipy.sparse.linalg.spsolve((scipy.sparse.identity(n, format="csc") - Q).T.tocsc(), start)
     ecl = float(visits.sum())
     cm, pmv, inv = float(visits @ r_cm), float(visits @ r_pm), float(visits @ r_in)
     ecc = problem.c_c * cm + problem.c_p * pmv + problem.c_i * inv
