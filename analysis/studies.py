@@ -146,9 +146,8 @@ class ReproduceConfig:
     @classmethod
     def quick(cls) -> ReproduceConfig:
         """Same pipeline, smaller sets, fewer epochs and cycles (``cbm reproduce --quick``, under 2 min)."""
-        return cls(name="quick", n_bank=240, signals_per_defect=4, max_epochs=40, patience=10,
-                   mc_passes=30, mc_cycles=100_000, pomdp_gap=5e-3, pomdp_time_limit_s=15.0,
-                   grid_resolution=10)
+        return cls(name="quick", duration_s=0.5, n_bank=160, signals_per_defect=4, max_epochs=25, patience=8,
+                   mc_passes=30, mc_cycles=100_000, pomdp_gap=5e-3, pomdp_time_limit_s=15.0, grid_resolution=10)
 
     @classmethod
     def tiny(cls) -> ReproduceConfig:
