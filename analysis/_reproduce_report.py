@@ -38,9 +38,9 @@ def table3_display(t3: pd.DataFrame) -> pd.DataFrame:
         src = "mc" if pomdp else "exact"
         rows.append({
             "policy": r["policy"] + (" *" if r["role"] == "optimised" else ""),
-            "cost rate, exact": _v(r["exact_cost_rate"]) + (" †" if pomdp else ""),
-            "cost rate, Monte Carlo (95 % CI)": f"{_v(r['mc_cost_rate'])} ± {_v(r['mc_half_width'], 3)}",
-            "cost rate, paper": _v(r["paper_cost_rate"], 2),
+            "g exact": _v(r["exact_cost_rate"]) + (" †" if pomdp else ""),
+            "g Monte Carlo ± 95 % CI": f"{_v(r['mc_cost_rate'])} ± {_v(r['mc_half_width'], 3)}",
+            "g paper": _v(r["paper_cost_rate"], 2),
             "inspections": _with_paper(r[f"{src}_inspections"], r["paper_inspections"], 3),
             "prev. rep.": _with_paper(r[f"{src}_preventive"], r["paper_preventive"], 3),
             "corr. rep.": _with_paper(r[f"{src}_corrective"], r["paper_corrective"], 3),
@@ -85,6 +85,10 @@ def _summary_text(run: Any) -> str:
         lines.append(f"- Belief-grid LP lower bound (m = {run.config.grid_resolution}): {grid.lower:.4f} "
                      f"(status {grid.status.value}).")
     lines.append(f"- Oracle (perfect information): {oracle:.4f}, a lower bound on every policy.")
+    nodiag = run.info.get("no_diagnostics")
+    if nodiag is not None and pomdp is not None:
+        lines.append(f"- Without diagnostics (inspections only, optimal): {nodiag.value:.4f}; the CNN's posteriors, "
+                     f"used optimally, are worth {nodiag.value - pomdp.value:.4f} per step.")
     rank = _rank_text(t3)
     if rank:
         lines.append(f"- {rank}")
@@ -109,9 +113,12 @@ _BOUNDS_TEXT = """\
 The optimal policy combines the whole history since the last renewal through the belief. Its cost
 rate g\\* is computed by Dinkelbach iterations over point-based value iteration (upper bound: the
 cost of a realisable plan), and bracketed from below by the belief-grid LP (Freudenthal grid over
-{{H, O, I, B}}, barycentric interpolation; a lower bound because the optimal value is concave). The
-oracle sees the true state and is a lower bound on every policy. Expected order:
-oracle ≤ grid lower bound ≤ g\\* ≤ every heuristic.
+{H, O, I, B}, barycentric interpolation; a lower bound because the optimal value is concave). The
+grid policy, run as a controller on the same draws, gives a second achievable cost (Monte Carlo).
+The oracle sees the true state and is a lower bound on every policy. "No diagnostics" is the optimal
+policy that sees the state only through inspections (no CNN): the difference to g\\* is the value of
+the diagnostics. Expected order: oracle ≤ grid lower bound ≤ g\\* ≤ every heuristic, and
+g\\* ≤ no diagnostics.
 """
 
 _EXCESS_TEXT = """\
@@ -160,9 +167,10 @@ def report_sections(run: Any) -> list[ReportSection]:
     secs.append(ReportSection(
         "Cost against the policy parameters", _CURVES_TEXT,
         tables={"tau_curves": run.tables["tau_curves"], "eta_curves": run.tables["eta_curves"]},
-        display={"eta_curves": _thin_curve(run.tables["eta_curves"]), "tau_curves": run.tables["tau_curves"]},
+        display={"eta_curves": _thin_curve(run.tables["eta_curves"]),
+                 "tau_curves": _tau_view(run.tables["tau_curves"])},
         figures={"cost_vs_tau": run.figures["cost_vs_tau"], "cost_vs_eta": run.figures["cost_vs_eta"]},
-        captions={"tau_curves": "Cost rate against tau (TBR, TBI)",
+        captions={"tau_curves": "Exact cost rate against tau (columns TBR, TBI); the CSV has every evaluation column",
                   "eta_curves": "Cost rate against eta (CBR1, CBR2); one row per step of the curve, "
                                 "the full curve is in the CSV",
                   "cost_vs_tau": "Cost rate against the period tau", "cost_vs_eta": "Cost rate against eta"},
@@ -174,6 +182,15 @@ def report_sections(run: Any) -> list[ReportSection]:
                                 "posteriors": "Posterior of every test sample (the paper's Fig. 7)"},
     ))
     return secs
+
+
+def _tau_view(curves: pd.DataFrame) -> pd.DataFrame:
+    """The tau curves side by side: one row per tau, one cost-rate column per policy."""
+    wide = curves.pivot(index="tau", columns="policy", values="cost_rate")
+    wide = wide[list(curves["policy"].unique())].reset_index()
+    wide.columns.name = None
+    wide["tau"] = wide["tau"].astype(int)
+    return wide
 
 
 def _thin_curve(curves: pd.DataFrame, max_rows: int = 12) -> pd.DataFrame:
@@ -188,7 +205,9 @@ def _thin_curve(curves: pd.DataFrame, max_rows: int = 12) -> pd.DataFrame:
                                    int(np.argmin(g["cost_rate"].to_numpy()))])
             g = g.iloc[keep]
         parts.append(g)
-    return pd.concat(parts, ignore_index=True)
+    cols = [c for c in ("policy", "eta_lo", "eta_hi", "eta", "cost_rate", "inspections", "preventive", "corrective")
+            if c in curves.columns]
+    return pd.concat(parts, ignore_index=True)[cols]
 
 
 def timing_section(timings: pd.DataFrame) -> ReportSection:
@@ -222,7 +241,7 @@ def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
         "policies": policies,
         "seconds": _num(float(timings["seconds"].iloc[-1])),
     }
-    for key in ("pomdp", "grid"):
+    for key in ("pomdp", "grid", "no_diagnostics"):
         res = run.info.get(key)
         if res is not None:
             out[key] = {"status": res.status.value, "value": _num(res.value), "lower": _num(res.lower),

@@ -221,9 +221,8 @@ def _paper_fields(kind: str, pol: Any, paper: Any) -> dict[str, float]:
 
 # ---------------------------------------------------------------------- 6. solve
 def stage_pomdp(run: Run) -> None:
-    from cbm_pomdp.solvers import solve_cbm
-
     from cbm_pomdp.montecarlo import evaluate_mc
+    from cbm_pomdp.solvers import solve_cbm
 
     cfg = run.config
     res = solve_cbm(run.problem, run.bank, solver="pbvi", gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s,
@@ -240,10 +239,16 @@ def stage_pomdp(run: Run) -> None:
 
 
 def stage_grid(run: Run) -> None:
+    from cbm_pomdp.info_bounds import inspection_only
+    from cbm_pomdp.montecarlo import evaluate_mc
     from cbm_pomdp.solvers import solve_cbm
 
     res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution)
     run.info["grid"] = res
+    if res.policy is not None:  # the grid policy as a controller: an achievable cost
+        run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
+                                                 seed=run.seed_of("mc"))
+    run.info["no_diagnostics"] = inspection_only(run.problem)
 
 
 def _bounds_table(run: Run) -> pd.DataFrame:
@@ -252,12 +257,19 @@ def _bounds_table(run: Run) -> pd.DataFrame:
     rows = [{"quantity": "oracle (perfect information)", "method": "exact", "value": oracle["exact_cost_rate"],
              "lower": oracle["exact_cost_rate"], "upper": oracle["exact_cost_rate"], "status": "exact",
              "seconds": math.nan}]
-    for key, label in (("pomdp", "POMDP optimum (point-based)"), ("grid", "belief-grid LP lower bound")):
+    for key, label in (("pomdp", "POMDP optimum (point-based)"), ("grid", "belief-grid LP lower bound"),
+                       ("no_diagnostics", "no diagnostics (inspections only, optimal)")):
         res = run.info.get(key)
         if res is None:
             continue
         rows.append({"quantity": label, "method": res.method, "value": float(res.value), "lower": float(res.lower),
                      "upper": float(res.upper), "status": res.status.value, "seconds": float(res.wall_time_s)})
+    mc = run.info.get("grid_policy_mc")
+    if mc is not None:
+        lo, hi = (float(x) for x in mc.cost_rate_ci95)
+        rows.append({"quantity": "grid policy as a controller (Monte Carlo, 95 % CI)", "method": "mc",
+                     "value": float(mc.cost_rate), "lower": lo, "upper": hi, "status": "estimate",
+                     "seconds": math.nan})
     heur = t3.loc[t3["role"].isin(["optimised", "no parameter"])]
     best = heur.loc[heur["exact_cost_rate"].idxmin()]
     rows.append({"quantity": f"best heuristic: {best['policy']}", "method": "exact", "value": best["exact_cost_rate"],
@@ -332,7 +344,7 @@ STAGES = (
     ("optimise tau and eta", stage_optimise),
     ("evaluate policies (exact and Monte Carlo)", stage_evaluate),
     ("solve the POMDP", stage_pomdp),
-    ("grid LP lower bound", stage_grid),
+    ("grid LP lower bound and information bounds", stage_grid),
     ("tables", stage_tables),
     ("figures", stage_figures),
 )

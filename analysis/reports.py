@@ -207,8 +207,9 @@ ul.meta li { display: inline-block; margin-right: 1.6em; }
 nav.toc { font-size: 0.92em; background: #f0f3f7; padding: 8px 14px; border-radius: 6px; }
 nav.toc a { margin-right: 1.2em; color: #2b5797; text-decoration: none; }
 table { border-collapse: collapse; margin: 10px 0 4px; font-size: 0.88em; }
-main th, main td { border: 1px solid #d5dbe4; padding: 3px 8px; text-align: right; white-space: nowrap; }
-main th { background: #eef2f7; }
+main th, main td { border: 1px solid #d5dbe4; padding: 3px 7px; text-align: right; }
+main td { white-space: nowrap; }
+main th { background: #eef2f7; vertical-align: bottom; }
 table.cbm td:first-child, table.cbm th:first-child { text-align: left; }
 table.cbm tbody tr:nth-child(even) { background: #fafbfc; }
 .tablewrap { overflow-x: auto; }
