@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from cbm_common import InputError, as_generator
 from cbm_pomdp.alpha import AlphaVectorPolicy
@@ -273,14 +274,12 @@ def sawtooth(queries: np.ndarray, corners: np.ndarray, points: np.ndarray, value
     if not useful.any():
         return base
     pts, exc = points[useful], excess[useful]
-    pos = pts > 0
-    inv = np.where(pos, 1.0 / np.where(pos, pts, 1.0), 0.0)
-    pad = np.where(pos, 0.0, np.inf)
+    rows, cols = np.nonzero(pts)
+    indptr = np.zeros(pts.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=pts.shape[0]), out=indptr[1:])
     out = np.empty(queries.shape[0])
-    S = queries.shape[1]
-    for sl in _chunks(queries.shape[0], pts.shape[0] * S):
-        ratio = (queries[sl, None, :] * inv[None] + pad[None]).min(axis=2)   # (m, P)
-        out[sl] = np.minimum(0.0, (ratio * exc[None]).min(axis=1))
+    _sawtooth_kernel(np.ascontiguousarray(queries, dtype=np.float64), indptr, cols.astype(np.int64),
+                     1.0 / pts[rows, cols], exc, out)
     return base + out
 
 
@@ -295,6 +294,24 @@ def successors(beliefs: np.ndarray, T, Z: np.ndarray) -> np.ndarray:
     for a in range(A):
         out[:, a] = _pred(beliefs, ops[a])[:, None, :] * Z[a].T[None]
     return out
+
+
+@njit(cache=True)
+def _sawtooth_kernel(Q, indptr, indices, inv, exc, out):  # pragma: no cover - compiled
+    """``out[m] = min(0, min_i exc[i] * min_{k in row i} Q[m, indices[k]] * inv[k])`` (CSR rows of the points)."""
+    for m in range(Q.shape[0]):
+        best = 0.0
+        for i in range(exc.shape[0]):
+            r = np.inf
+            for k in range(indptr[i], indptr[i + 1]):
+                v = Q[m, indices[k]] * inv[k]
+                if v < r:
+                    r = v
+                    if r * exc[i] >= best:          # exc < 0: a smaller ratio cannot beat best any more
+                        break
+            if r * exc[i] < best:
+                best = r * exc[i]
+        out[m] = best
 
 
 def upper_backup(beliefs: np.ndarray, T, Z: np.ndarray, R: np.ndarray, discount: float, corners: np.ndarray,
@@ -427,9 +444,14 @@ class _Run:
             self.add(b)
 
     def trial(self) -> list[int]:
-        """One HSVI-style trial from b0; returns the indices (in B) of the beliefs visited."""
+        """One HSVI-style trial from b0; returns the indices (in B) of the beliefs visited.
+
+        The trial's precision is ``max(gap, gap_now / 2)``: shallow trials while the bounds are far
+        apart, the requested gap at the end (as in HSVI's successive refinement).
+        """
         b, path = self.b0, [0]
-        eps = max(self.cfg.gap, 1e-12)
+        lo, up = self.bounds()
+        eps = max(self.cfg.gap, 0.5 * (up - lo), 1e-12)
         pts, vals = self._points()
         for t in range(self.cfg.max_depth):
             tau = successors(b[None], self.T, self.Z)[0]                        # (A, O, S)

@@ -75,7 +75,7 @@ def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, 
 
 
 def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
-               resolution: int | None, persistent: bool) -> Any:
+               resolution: int | None, persistent: bool, seed: int) -> Any:
     try:
         from cbm_pomdp.solvers import solve_cbm
     except ImportError:
@@ -83,7 +83,7 @@ def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: 
     from analysis.commands.evaluate import load_bank, load_problem
 
     return solve_cbm(load_problem(config), load_bank(bank), solver=solver.value, gap=gap, time_limit=time_limit,
-                     resolution=resolution, persistent=persistent)
+                     resolution=resolution, persistent=persistent, seed=seed)
 
 
 def register(app: typer.Typer) -> None:
@@ -97,13 +97,15 @@ def register(app: typer.Typer) -> None:
                                           help="pbvi (point-based VI with bounds); lp-mdp, grid-lp, all: "
                                                "LP bounds of the CBM problem."),
         gap: float = typer.Option(1e-3, "--gap", min=0.0,
-                                  help="Stop when upper - lower <= GAP (absolute, at the start belief)."),
+                                  help="Stop when upper - lower <= GAP (absolute, at the start belief, for "
+                                       "--pomdp; relative to the upper bound for the CBM problem)."),
         time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
         resolution: int = typer.Option(None, "--resolution", min=1, help="Grid resolution m of grid-lp."),
         persistent: bool = PersistentOpt,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the solver's random choices."),
         out: Path = typer.Option(None, "--out", dir_okay=False,
-                                 help="Save the policy (pomdp-solve .alpha format for --pomdp); written atomically."),
+                                 help="Save the policy (pomdp-solve .alpha format for --pomdp; JSON for the CBM "
+                                      "pbvi policy, default ./cbm_pomdp_policy.json); written atomically."),
         fmt: Format = FormatOpt,
     ) -> None:
         """Solve a POMDP (--pomdp FILE) or the CBM problem; print the value with lower and upper bounds.
@@ -123,7 +125,11 @@ def register(app: typer.Typer) -> None:
                     fail("--pomdp cannot be combined with --config or --bank")
                 result = _solve_file(pomdp, solver, gap, time_limit, seed)
             else:
-                result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent)
+                result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent, seed)
+                if out is None and solver == SolverName.pbvi:
+                    from cbm_pomdp.pomdp_policy import DEFAULT_POLICY_PATH
+
+                    out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)
             if out is not None and result.policy is not None:
                 save = getattr(result.policy, "save", None)
                 if save is None:

@@ -1,0 +1,93 @@
+"""`cbm solve --pomdp`: JSON equals the library call, .alpha output, exit codes 0/1/2, no partial files."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from analysis.cli import app
+from cbm_pomdp.pbvi import solve_pomdp
+from cbm_pomdp.pomdp_io import parse_pomdp, read_alpha
+
+runner = CliRunner()
+
+TIGER = """discount: 0.95
+values: reward
+states: tiger-left tiger-right
+actions: listen open-left open-right
+observations: tiger-left tiger-right
+start: uniform
+T: listen identity
+T: open-left uniform
+T: open-right uniform
+O: listen
+0.85 0.15
+0.15 0.85
+O: open-left uniform
+O: open-right uniform
+R: listen : * : * : * -1
+R: open-left : tiger-left : * : * -100
+R: open-left : tiger-right : * : * 10
+R: open-right : tiger-left : * : * 10
+R: open-right : tiger-right : * : * -100
+"""
+
+
+@pytest.fixture()
+def tiger_file(tmp_path):
+    p = tmp_path / "tiger.pomdp"
+    p.write_text(TIGER)
+    return p
+
+
+def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
+    out = tmp_path / "tiger.alpha"
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "1e-3", "--out", str(out),
+                              "--format", "json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha", "n_beliefs",
+            "status"} <= set(d)
+    lib = solve_pomdp(parse_pomdp(TIGER), gap=1e-3).to_dict()
+    for k in ("value", "lower_bound", "upper_bound", "iterations", "n_alpha", "n_beliefs", "status"):
+        assert d[k] == lib[k], k
+    assert d["status"] == "converged" and d["upper_bound"] - d["lower_bound"] <= 1e-3
+    alphas, actions = read_alpha(out, n_states=2)
+    assert alphas.shape == (d["n_alpha"], 2) and set(actions) <= {0, 1, 2}
+    assert max(alphas @ [0.5, 0.5]) == pytest.approx(d["value"])
+
+
+def test_table_output(tiger_file):
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file)])
+    assert res.exit_code == 0, res.output
+    assert "lower_bound" in res.stdout and "converged" in res.stdout
+
+
+def test_malformed_file_exit_2_with_line_and_column(tmp_path):
+    bad = tmp_path / "bad.pomdp"
+    bad.write_text(TIGER.replace("0.85 0.15", "0.85 x"))
+    out = tmp_path / "p.alpha"
+    res = runner.invoke(app, ["solve", "--pomdp", str(bad), "--out", str(out)])
+    assert res.exit_code == 2
+    assert res.stderr.strip() == "error: bad.pomdp:11:6: expected a probability, got 'x'"
+    assert not out.exists() and list(tmp_path.iterdir()) == [bad]
+
+
+def test_time_limit_exit_1_keeps_bounds(tiger_file):
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "0", "--time-limit", "0.2",
+                              "--format", "json"])
+    assert res.exit_code == 1
+    d = json.loads(res.stdout)
+    assert d["status"] == "time_limit" and d["success"] is False
+    assert d["lower_bound"] <= 19.3714 <= d["upper_bound"]
+
+
+def test_bad_arguments_exit_2(tiger_file, tmp_path):
+    res = runner.invoke(app, ["solve", "--pomdp", str(tmp_path / "missing.pomdp")])
+    assert res.exit_code == 2 and "missing.pomdp" in res.stderr
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--out", str(tmp_path / "no" / "p.alpha")])
+    assert res.exit_code == 2 and "--out" in res.stderr
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp"])
+    assert res.exit_code == 2 and "CBM problem only" in res.stderr
