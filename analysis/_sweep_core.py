@@ -32,24 +32,16 @@ def optimised(
 
 
 def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
-    """``(g_oracle, g_no_diag)``: perfect information, and inspections without diagnostics."""
-    from cbm_pomdp import exact, policies
+    """``(g_oracle, g_no_diag)``: the full-information optimum, and inspections without diagnostics."""
+    from cbm_pomdp.info_bounds import full_information, inspection_only
 
-    g_oracle = exact.evaluate_exact(problem, policies.Oracle()).cost_rate
-    try:
-        from cbm_pomdp import info_bounds
-    except ImportError:
-        return g_oracle, math.nan
-    return g_oracle, float(info_bounds.inspection_only(problem).value)
+    return float(full_information(problem).value), float(inspection_only(problem).value)
 
 
 def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
     """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds)."""
-    from cbm_pomdp.results import SolveResult, Status
+    from cbm_pomdp.solvers import solve_cbm
 
-    try:
-        from cbm_pomdp.solvers import solve_cbm
-    except ImportError:
-        return SolveResult(Status.ERROR, "POMDP solver not available", None, math.nan)
     return solve_cbm(problem, bank, solver="pbvi", gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
-                     seed=np.random.default_rng(seed), persistent=False)
+                     seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)), persistent=False)
+

@@ -346,9 +346,7 @@ class SweepResult:
 
 
 def _call(fn: Callable[..., dict[str, Any]], args: tuple, point_id: int) -> dict[str, Any]:
-    row = dict(fn(*args))
-    row["point_id"] = int(point_id)
-    return row
+    return {"point_id": int(point_id), **{k: v for k, v in fn(*args).items() if k != "point_id"}}
 
 
 def run_points(
