@@ -6,8 +6,11 @@ result types (:mod:`cbm_pomdp.results`). Policies, exact and Monte Carlo renewal
 the POMDP solvers and the LP bounds live in their own modules.
 """
 
+from cbm_pomdp.alpha import AlphaVectorPolicy
 from cbm_pomdp.bank import PosteriorBank, default_bank, synthetic_bank
+from cbm_pomdp.finite import FinitePOMDP
 from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
+from cbm_pomdp.pomdp_io import PomdpFormatError, read_alpha, read_pomdp, write_alpha, write_pomdp
 from cbm_pomdp.protocols import Policy, Solver
 from cbm_pomdp.results import CBMWarning, Estimate, SolverError, SolveResult, Status
 
@@ -15,10 +18,13 @@ __all__ = [
     "FAULTS",
     "STATE_NAMES",
     "Action",
+    "AlphaVectorPolicy",
     "CBMProblem",
     "CBMWarning",
     "Estimate",
+    "FinitePOMDP",
     "Policy",
+    "PomdpFormatError",
     "PosteriorBank",
     "SolveResult",
     "Solver",
@@ -26,5 +32,9 @@ __all__ = [
     "State",
     "Status",
     "default_bank",
+    "read_alpha",
+    "read_pomdp",
     "synthetic_bank",
+    "write_alpha",
+    "write_pomdp",
 ]
