@@ -14,7 +14,19 @@ from scipy.signal import butter, hilbert, sosfiltfilt
 
 from cbm_common import InputError
 
-__all__ = ["envelope_spectrum", "line_level"]
+__all__ = ["envelope_spectrum", "line_level", "squared_envelope"]
+
+
+def squared_envelope(
+    x: np.ndarray, fs_hz: float, band_hz: tuple[float, float] = (300.0, 3000.0), order: int = 4
+) -> np.ndarray:
+    """Squared envelope |hilbert(bandpass(x))|² of ``x`` (..., T), same shape; see :func:`envelope_spectrum`."""
+    lo, hi = band_hz
+    if not (0 < lo < hi < fs_hz / 2):
+        raise InputError("band_hz", band_hz, f"must satisfy 0 < low < high < fs/2 = {fs_hz / 2:g}")
+    sos = butter(order, [lo, hi], btype="bandpass", fs=fs_hz, output="sos")
+    y = sosfiltfilt(sos, np.asarray(x, dtype=float), axis=-1)
+    return np.abs(hilbert(y, axis=-1)) ** 2
 
 
 def envelope_spectrum(
@@ -40,12 +52,7 @@ def envelope_spectrum(
     spectrum : (..., T // 2 + 1) array
         |FFT| of the mean-removed, Hann-windowed squared envelope, scaled by 2 / sum(window).
     """
-    lo, hi = band_hz
-    if not (0 < lo < hi < fs_hz / 2):
-        raise InputError("band_hz", band_hz, f"must satisfy 0 < low < high < fs/2 = {fs_hz / 2:g}")
-    sos = butter(order, [lo, hi], btype="bandpass", fs=fs_hz, output="sos")
-    y = sosfiltfilt(sos, np.asarray(x, dtype=float), axis=-1)
-    env = np.abs(hilbert(y, axis=-1)) ** 2
+    env = squared_envelope(x, fs_hz, band_hz, order)
     env = env - env.mean(axis=-1, keepdims=True)
     w = np.hanning(env.shape[-1])
     spec = np.abs(np.fft.rfft(env * w, axis=-1)) * 2.0 / w.sum()
