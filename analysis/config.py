@@ -18,7 +18,9 @@ __all__ = ["default_config", "default_config_toml", "dumps"]
 
 def default_config() -> dict[str, Any]:
     """The embedded default configuration as nested dicts (the paper's case)."""
-    return CBMProblem.paper().to_dict()
+    from simulator.config import default_sections
+
+    return {**CBMProblem.paper().to_dict(), **default_sections()}
 
 
 def default_config_toml() -> str:

@@ -1,0 +1,84 @@
+"""``cbm simulate``: the CLI writes what the library computes; bad input exits 2 with no file."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from analysis.cli import app
+from simulator import Defect, Operation, load_signals, simulate
+
+runner = CliRunner()
+SHORT = ["--duration", "0.01", "--no-progress"]
+
+
+def test_single_signal_matches_library(tmp_path):
+    out = tmp_path / "one.npz"
+    res = runner.invoke(app, ["simulate", "--defect", "inner", "--width", "0.5", "--position", "0", "--noise", "0.2",
+                              "--out", str(out), "--seed", "4", "--format", "json", *SHORT])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["n_signals"] == 1 and summary["labels"]["I"] == 1
+    bank = load_signals(out)
+    op = Operation(duration_s=0.01, noise_std_m_s2=0.2)
+    lib = simulate(defect=Defect("inner", 0.5, 0.0), operation=op, seed=4)
+    assert np.array_equal(bank.signals, lib.signals)
+    assert bank.header["operation"]["noise_std_m_s2"] == 0.2
+
+
+def test_protocol_and_overrides(tmp_path):
+    out = tmp_path / "r.npz"
+    res = runner.invoke(app, ["simulate", "--protocol", "random", "--n", "8", "--mix", "0.5,0.5,0,0",
+                              "--signals-per-defect", "2", "--n-balls", "9", "--fs", "10000", "--clearance", "5",
+                              "--out", str(out), *SHORT])
+    assert res.exit_code == 0, res.output
+    bank = load_signals(out)
+    assert list(bank.meta["label"]).count("H") == 4 and set(bank.meta["label"]) == {"H", "O"}
+    assert bank.fs_hz == 10000 and bank.signals.shape == (8, 2, 100)
+    assert bank.header["bearing"]["n_balls"] == 9 and bank.header["bearing"]["clearance_m"] == pytest.approx(5e-6)
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--defect", "outer", "--width", "0"], "width"),
+        (["--defect", "ball", "--width", "11.27"], "width"),
+        (["--defect", "crack", "--width", "0.5"], "defect"),
+        (["--defect", "outer"], "--width"),
+        (["--fs", "2000", "--dt", "1e-3"], "step too large"),
+        (["--duration", "-1"], "duration"),
+        (["--fs", "-5"], "fs_hz"),
+        (["--protocol", "paper"], "--protocol"),
+        (["--protocol", "random"], "--n"),
+    ],
+)
+def test_bad_input_exits_2_without_file(tmp_path, args, field):
+    out = tmp_path / "x.npz"
+    res = runner.invoke(app, ["simulate", *args, "--out", str(out), "--no-progress"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and field in lines[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_output(tmp_path):
+    res = runner.invoke(app, ["simulate", "--out", str(tmp_path / "missing" / "x.npz"), *SHORT])
+    assert res.exit_code == 2 and "does not exist" in res.stderr
+
+
+def test_config_show_sections_load_back(tmp_path):
+    from simulator import BearingGeometry, load_config
+
+    res = runner.invoke(app, ["config", "show"])
+    assert res.exit_code == 0
+    path = tmp_path / "c.toml"
+    path.write_text(res.stdout)
+    assert load_config(path) == (BearingGeometry(), Operation())
+    # and a config file drives the simulation
+    path.write_text(res.stdout.replace("noise_std_m_s2 = 0.5", "noise_std_m_s2 = 0.0"))
+    out = tmp_path / "h.npz"
+    assert runner.invoke(app, ["simulate", "--config", str(path), "--out", str(out), *SHORT]).exit_code == 0
+    assert load_signals(out).header["operation"]["noise_std_m_s2"] == 0.0
