@@ -62,6 +62,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numba as nb
 import numpy as np
 import pandas as pd
 import scipy.sparse as sp
@@ -69,7 +70,7 @@ import scipy.sparse as sp
 from cbm_common import InputError
 from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.belief import E_H, BeliefDynamics
-from cbm_pomdp.grid import FreudenthalGrid, n_grid_points
+from cbm_pomdp.grid import SNAP, FreudenthalGrid, n_grid_points
 from cbm_pomdp.lp_mdp import SparseMDP, average_cost_lp
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observation import ObservationModel
@@ -355,10 +356,116 @@ class GridPolicy:
         return self._belief(info, posterior)
 
     def mc_kernel(self, probs: np.ndarray):
-        """Compiled decision functions for :func:`cbm_pomdp.montecarlo.evaluate_mc` (the ``hook`` engine)."""
-        from cbm_pomdp._grid_kernels import grid_kernel
+        """Compiled decision functions for :func:`cbm_pomdp.montecarlo.evaluate_mc` (the ``hook`` engine).
 
-        return grid_kernel(self, probs)
+        The evaluator replaces a defect that an inspection finds (the step loop of
+        :mod:`cbm_pomdp.protocols`); the grid policy agrees when PM is optimal at ``e_O, e_I, e_B``
+        (``SolveResult.extra['known_fault_actions']``).
+        """
+        from cbm_pomdp.montecarlo import MCKernel
+
+        sym = np.ascontiguousarray(self.dyn.obs.encode(probs), dtype=np.int64)
+        binom = np.ascontiguousarray(self.grid._binom)
+        params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym,
+                  np.ascontiguousarray(self.q_none, dtype=np.float64), np.ascontiguousarray(self.h_vertex),
+                  binom, float(self.grid.m), float(self.c_i), float(self.c_p))
+        return MCKernel(_grid_init, _grid_act, _grid_update, params, 12)
+
+
+@nb.njit(cache=True)
+def _grid_init(mem, params):
+    mem[0] = 1.0
+    mem[1] = 0.0
+    mem[2] = 0.0
+    mem[3] = 0.0
+
+
+@nb.njit(cache=True)
+def _interp4(b, q, binom, m):
+    """Barycentric interpolation of grid values ``q`` at one belief ``b`` (4 states; as FreudenthalGrid)."""
+    x = np.empty(4)
+    x[3] = m * b[3]
+    x[2] = m * (b[2] + b[3])
+    x[1] = m * (b[1] + b[2] + b[3])
+    x[0] = m
+    v = np.empty(4, dtype=np.int64)
+    d = np.empty(4)
+    for i in range(4):
+        r = np.floor(x[i] + 0.5)
+        if abs(x[i] - r) < SNAP * m:
+            x[i] = r
+        v[i] = np.int64(np.floor(x[i]))
+        d[i] = x[i] - v[i]
+    d[0] = 0.0
+    order = np.array([1, 2, 3])
+    for i in range(1, 3):  # stable insertion sort, decreasing d
+        j = i
+        while j > 0 and d[order[j]] > d[order[j - 1]]:
+            t = order[j]
+            order[j] = order[j - 1]
+            order[j - 1] = t
+            j -= 1
+    lam = np.empty(4)
+    lam[0] = 1.0 - d[order[0]]
+    lam[1] = d[order[0]] - d[order[1]]
+    lam[2] = d[order[1]] - d[order[2]]
+    lam[3] = d[order[2]]
+    out = 0.0
+    vert = v.copy()
+    for k in range(4):
+        if k > 0:
+            vert[order[k - 1]] += 1
+        w = min(max(lam[k], 0.0), 1.0)
+        if w > 0.0:
+            rank = binom[vert[1] + 2, 3] + binom[vert[2] + 1, 2] + binom[vert[3], 1]
+            out += w * q[rank]
+    return out
+
+
+@nb.njit(cache=True)
+def _grid_act(mem, r, params):
+    P4, Z, sym, q_none, h_vertex, binom, m, c_i, c_p = params
+    o = sym[r]
+    tot = 0.0
+    alive = 0.0
+    for t in range(4):
+        q = 0.0
+        for s in range(4):
+            q += mem[s] * P4[s, t]
+        alive += q
+        u = q * Z[t, o]
+        mem[4 + t] = u
+        mem[8 + t] = q
+        tot += u
+    for t in range(4):
+        mem[4 + t] = mem[4 + t] / tot if tot > 0.0 else mem[8 + t] / alive
+    b = mem[4:8]
+    best = _interp4(b, q_none, binom, m)
+    a = 0
+    if c_p < best:
+        best = c_p
+        a = 1
+    bmax = max(max(b[0], b[1]), max(b[2], b[3]))
+    if bmax < 1.0 - 1e-12:
+        q_in = c_i + b[0] * h_vertex[0] + b[1] * h_vertex[1] + b[2] * h_vertex[2] + b[3] * h_vertex[3]
+        if q_in < best:
+            best = q_in
+            a = 2
+        if c_i + c_p < best:
+            a = 3
+    return a
+
+
+@nb.njit(cache=True)
+def _grid_update(mem, action, r, revealed, params):
+    if revealed == 0:
+        mem[0] = 1.0
+        mem[1] = 0.0
+        mem[2] = 0.0
+        mem[3] = 0.0
+    else:
+        for s in range(4):
+            mem[s] = mem[4 + s]
 
 
 def _full_bias(gm: GridMDP, h: np.ndarray, g: float, tol: float = 1e-10, max_sweeps: int = 2000) -> np.ndarray:
@@ -476,3 +583,117 @@ def grid_bound_table(
             "lp_s": r.extra.get("lp_seconds"), "total_s": r.wall_time_s, "status": r.status.value,
         })
     return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------- solve_cbm methods
+def _refuse_persistent(persistent: bool) -> None:
+    if persistent:
+        raise InputError("--persistent", True, "the LP bounds are bounds of the POMDP, which assumes i.i.d. "
+                         "observations given the state; solve without --persistent")
+
+
+def _observation(bank: PosteriorBank, options: dict) -> ObservationModel:
+    obs = options.pop("observation", None)
+    if obs is not None:
+        return obs
+    kind = options.pop("obs_kind", "bins")
+    sm = options.pop("smoothing", None)
+    return ObservationModel.from_bank(bank, kind=kind, **({} if sm is None else {"smoothing": sm}))
+
+
+def _method_row(res: SolveResult, role: str) -> dict[str, Any]:
+    return {"method": res.method, "role": role, "status": res.status.value, "value": res.value,
+            "lower_bound": res.lower, "upper_bound": res.upper, "resolution": res.extra.get("resolution"),
+            "seconds": res.wall_time_s}
+
+
+def method_lp_mdp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+                  resolution: int | None = None, persistent: bool = False, seed: Any = 0,
+                  **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="lp-mdp")``: the information bracket of ``g*``.
+
+    ``value`` and ``lower`` = the full-information optimum (the state always seen; 2.5 on the paper's
+    case), ``upper`` = the inspection-only optimum (no diagnostics: a policy of the POMDP that ignores
+    its observations). Both from LPs of :mod:`cbm_pomdp.info_bounds`.
+    """
+    from dataclasses import replace
+
+    from cbm_pomdp.info_bounds import full_information, inspection_only
+
+    t0 = time.perf_counter()
+    full = full_information(problem)
+    if not full.success:
+        return full
+    insp = inspection_only(problem)
+    if not insp.success:
+        return insp
+    rows = [_method_row(full, "lower"), _method_row(replace(insp, method="inspection-only"), "upper")]
+    extra = {"full_information": full.value, "inspection_only": insp.value, "methods": rows,
+             "full_information_actions": full.extra.get("actions"), "inspection_first_action":
+             f"{insp.extra.get('first_action')} at age {insp.extra.get('first_action_age')}"}
+    return SolveResult(Status.OPTIMAL, "full-information optimum (lower) and inspection-only optimum (upper)",
+                       full.policy, full.value, lower=full.lower, upper=insp.upper, method="lp-mdp",
+                       wall_time_s=time.perf_counter() - t0, extra=extra)
+
+
+def method_grid_lp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+                   resolution: int | None = None, persistent: bool = False, seed: Any = 0,
+                   **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="grid-lp")``: the certified grid lower bound (:func:`solve_grid_lp`)."""
+    _refuse_persistent(persistent)
+    obs = _observation(bank, dict(options))
+    m = DEFAULT_RESOLUTION if resolution is None else resolution
+    res = solve_grid_lp(problem, resolution=m, obs=obs, memory_bytes=options.get("memory_bytes"))
+    if res.success:
+        res.extra["methods"] = [_method_row(res, "lower")]
+    return res
+
+
+def method_all(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+               resolution: int | None = None, persistent: bool = False, seed: Any = 0, **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="all")``: point-based upper bound vs grid lower bound, a certified gap.
+
+    ``upper`` = the PBVI policy's exact renewal cost rate (a realizable policy), ``lower`` = the grid
+    LP's certificate (an independent method). ``status`` is ``OPTIMAL`` when both are certified, the
+    PBVI status when it stopped at a limit (its upper bound still holds), the grid LP's status when
+    that failed. ``extra['methods']`` lists both with their resolution and time.
+    """
+    from cbm_pomdp.solvers import solve_pbvi
+
+    _refuse_persistent(persistent)
+    t0 = time.perf_counter()
+    opts = dict(options)
+    obs = _observation(bank, opts)
+    grid = method_grid_lp(problem, bank, resolution=resolution, observation=obs,
+                          memory_bytes=opts.pop("memory_bytes", None))
+    if not grid.success:
+        return grid
+    pb = solve_pbvi(problem, bank, gap=gap, time_limit=time_limit, seed=seed, observation=obs, **opts)
+    rows = [_method_row(pb, "upper"), _method_row(grid, "lower")]
+    lower, upper = float(grid.lower), float(pb.upper)
+    extra = {"methods": rows, "resolution": grid.extra.get("resolution"), "pbvi_lower_bound": pb.lower,
+             "grid_lp_value": grid.value, "n_alpha": pb.extra.get("n_alpha"), "n_beliefs": pb.extra.get("n_beliefs"),
+             "grid_points": grid.extra.get("grid_points"), "n_obs": obs.n_obs}
+    if not lower <= upper + 1e-9 * max(1.0, abs(upper)):
+        return SolveResult(Status.ERROR, f"inconsistent bounds: grid lower {lower:.9g} > point-based upper "
+                           f"{upper:.9g}", None, math.nan, lower, upper, "all", wall_time_s=time.perf_counter() - t0,
+                           extra=extra)
+    status = Status.OPTIMAL if pb.success else pb.status
+    rel = (upper - lower) / max(abs(upper), abs(lower))
+    msg = (f"certified gap {100 * rel:.3g} % (point-based upper bound vs grid lower bound at resolution "
+           f"{grid.extra.get('resolution')})")
+    if not pb.success:
+        msg += f"; pbvi stopped: {pb.message}"
+    return SolveResult(status, msg, pb.policy, upper, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
+                       extra=extra)
+
+
+def _register() -> None:
+    from cbm_pomdp.solvers import register_method
+
+    register_method("lp-mdp", method_lp_mdp)
+    register_method("grid-lp", method_grid_lp)
+    register_method("all", method_all)
+
+
+_register()

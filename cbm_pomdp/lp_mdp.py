@@ -284,7 +284,9 @@ def _solve(build, solver_opts: dict | None) -> _LPOut:
     opts = {"solver": cp.CLARABEL}
     opts.update(solver_opts or {})
     try:
-        prob.solve(**opts)
+        with warnings.catch_warnings():  # an inaccurate solve is reported through the status instead
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+            prob.solve(**opts)
     except cp.error.SolverError as exc:
         return _LPOut(Status.ERROR, f"Clarabel failed: {exc}", seconds=time.perf_counter() - t0)
     status = _status_of(prob.status)
