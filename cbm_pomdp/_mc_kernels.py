@@ -6,7 +6,7 @@ numba's ``np.random`` inside ``@njit`` is one global Mersenne Twister per thread
 Philox/PCG bit generators cannot be called from a numba kernel, so each cycle gets a counter-based
 stream: a splitmix64 sequence (Steele, Lea and Flood 2014) started at a 64-bit cycle key,
 
-    key(cycle) = mix64(mix64(key0 + cycle * G) ^ key1),     draw(n) = mix64(key(cycle) + n * G),
+    key(cycle) = mix64(key0 + cycle * G) ^ key1,     draw(n) = mix64(key(cycle) + n * G),
 
 with ``G = 0x9E3779B97F4A7C15``, ``mix64`` the splitmix64 finaliser and ``(key0, key1)`` the chunk's
 key from :func:`cbm_common.spawn` (see :mod:`cbm_pomdp.montecarlo`). Step ``t`` (1-based) uses
@@ -40,6 +40,7 @@ __all__ = [
     "py_draw",
     "table_chunks",
     "table_cycles",
+    "thresholds",
 ]
 
 G = np.uint64(0x9E3779B97F4A7C15)
@@ -65,7 +66,7 @@ def mix64(z):
 
 @numba.njit(inline="always", cache=True)
 def cycle_key(key0, key1, cycle):
-    return mix64(mix64(key0 + np.uint64(cycle) * G) ^ key1)
+    return mix64(key0 + np.uint64(cycle) * G) ^ key1
 
 
 @numba.njit(inline="always", cache=True)
@@ -91,7 +92,7 @@ def _py_mix64(z: int) -> int:
 
 def py_cycle_key(key0: int, key1: int, cycle: int) -> int:
     """Python twin of :func:`cycle_key` (bit-identical)."""
-    return _py_mix64(_py_mix64((key0 + cycle * 0x9E3779B97F4A7C15) & _M64) ^ key1)
+    return _py_mix64((key0 + cycle * 0x9E3779B97F4A7C15) & _M64) ^ key1
 
 
 def py_draw(ck: int, n: int) -> int:
@@ -109,15 +110,6 @@ def py_lo_index(h: int, count: int) -> int:
 
 # ---------------------------------------------------------------------- environment pieces
 @numba.njit(inline="always", cache=True)
-def move(cum, s, u):
-    """Next state from state ``s`` given the uniform ``u`` (cumulative rows ``cum`` (5, 5))."""
-    j = 0
-    while j < 4 and u >= cum[s, j]:
-        j += 1
-    return j
-
-
-@numba.njit(inline="always", cache=True)
 def pick_group(ck, t, s, mode_group_start, mode_group_count):
     h2 = draw(ck, 2 * t + 1)
     return mode_group_start[s] + lo_index(h2, mode_group_count[s])
@@ -131,8 +123,21 @@ def pick_row(h, s, g, persistent, state_start, state_count, group_start, group_c
 
 
 # ---------------------------------------------------------------------- table policies
-@numba.njit(cache=True)
-def _table_cycle(ck, cum, age_actions, cyclic, row_actions, persistent, state_start, state_count,
+def thresholds(cum: np.ndarray) -> np.ndarray:
+    """``(5, 5)`` uint64 ``ceil(cum * 2**32)``: ``hi32 < thr[s, j]`` iff ``hi32 * 2**-32 < cum[s, j]`` exactly."""
+    return np.ascontiguousarray(np.ceil(cum * 2.0**32).astype(np.uint64))
+
+
+@numba.njit(inline="always", cache=True)
+def move_int(thr, s, hi):
+    """Next state from ``s`` given the high 32 bits ``hi`` of the step's draw (thresholds ``thr``, see
+    :func:`thresholds`): the number of cumulative thresholds passed, branch-free."""
+    return np.int64(hi >= thr[s, 0]) + np.int64(hi >= thr[s, 1]) + np.int64(hi >= thr[s, 2]) + np.int64(
+        hi >= thr[s, 3])
+
+
+@numba.njit(inline="always", cache=True)
+def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start, state_count,
                  group_start, group_count, mode_group_start, mode_group_count):
     L = age_actions.shape[0]
     s = 0
@@ -143,7 +148,7 @@ def _table_cycle(ck, cum, age_actions, cyclic, row_actions, persistent, state_st
     while True:
         t += 1
         h = draw(ck, 2 * t)
-        s_new = move(cum, s, hi_uniform(h))
+        s_new = move_int(thr, s, h >> S32)
         if s_new == F:
             return t, n_in, 1
         if persistent and s_new != s and s_new > 0:
@@ -152,14 +157,12 @@ def _table_cycle(ck, cum, age_actions, cyclic, row_actions, persistent, state_st
         act = age_actions[ai]
         if act == NONE:
             act = row_actions[pick_row(h, s, g, persistent, state_start, state_count, group_start, group_count)]
-        if act == PM:
-            return t, n_in, 0
-        if act == IN:
-            n_in += 1
-            if s > 0:
+        if act != NONE:
+            if act == PM:
                 return t, n_in, 0
-        elif act == IN_PM:
-            return t, n_in + 1, 0
+            n_in += 1
+            if act == IN_PM or s > 0:
+                return t, n_in, 0
         ai += 1
         if ai >= L:
             ai = 0 if cyclic else L - 1
@@ -179,25 +182,43 @@ def _accumulate(out, length, n_in, cm, c_i, c_p, c_c):
     out[8] += cm
 
 
+@numba.njit(cache=True)
+def _table_chunk(key0, key1, n, c_i, c_p, c_c, thr, age_actions, cyclic, row_actions, persistent, state_start,
+                 state_count, group_start, group_count, mode_group_start, mode_group_count):
+    s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = 0.0
+    for i in range(n):
+        ck = cycle_key(key0, key1, i)
+        length, n_in, cm = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start,
+                                        state_count, group_start, group_count, mode_group_start, mode_group_count)
+        c = c_i * n_in + (c_c if cm else c_p)
+        fl = np.float64(length)
+        s_l += fl
+        s_ll += fl * fl
+        s_c += c
+        s_cc += c * c
+        s_cl += c * fl
+        s_i += n_in
+        s_ii += n_in * n_in
+        s_cm += cm
+    return np.array([np.float64(n), s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm])
+
+
 @numba.njit(parallel=True, cache=True)
-def table_chunks(keys, chunk, n_total, costs, cum, age_actions, cyclic, row_actions, persistent, state_start,
+def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, persistent, state_start,
                  state_count, group_start, group_count, mode_group_start, mode_group_count):
     """Sums ``(n_chunks, N_SUMS)`` over cycles ``0..n_total-1``; chunk ``k`` holds cycles ``k*chunk..``."""
     n_chunks = keys.shape[0]
     out = np.zeros((n_chunks, N_SUMS))
     for k in numba.prange(n_chunks):
         n = min(chunk, n_total - k * chunk)
-        for i in range(n):
-            ck = cycle_key(keys[k, 0], keys[k, 1], i)
-            length, n_in, cm = _table_cycle(ck, cum, age_actions, cyclic, row_actions, persistent, state_start,
-                                            state_count, group_start, group_count, mode_group_start,
-                                            mode_group_count)
-            _accumulate(out[k], length, n_in, cm, costs[0], costs[1], costs[2])
+        out[k] = _table_chunk(keys[k, 0], keys[k, 1], n, costs[0], costs[1], costs[2], thr, age_actions, cyclic,
+                              row_actions, persistent, state_start, state_count, group_start, group_count,
+                              mode_group_start, mode_group_count)
     return out
 
 
 @numba.njit(cache=True)
-def table_cycles(keys, chunk, n_total, cum, age_actions, cyclic, row_actions, persistent, state_start,
+def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, state_start,
                  state_count, group_start, group_count, mode_group_start, mode_group_count):
     """Per-cycle ``(length, inspections, corrective)`` arrays ``(n_total,)`` (tests and diagnostics)."""
     length = np.empty(n_total, dtype=np.int64)
@@ -206,7 +227,7 @@ def table_cycles(keys, chunk, n_total, cum, age_actions, cyclic, row_actions, pe
     for j in range(n_total):
         k, i = j // chunk, j % chunk
         ck = cycle_key(keys[k, 0], keys[k, 1], i)
-        length[j], n_in[j], cm[j] = _table_cycle(ck, cum, age_actions, cyclic, row_actions, persistent,
+        length[j], n_in[j], cm[j] = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent,
                                                  state_start, state_count, group_start, group_count,
                                                  mode_group_start, mode_group_count)
     return length, n_in, cm
@@ -214,7 +235,7 @@ def table_cycles(keys, chunk, n_total, cum, age_actions, cyclic, row_actions, pe
 
 # ---------------------------------------------------------------------- policies with their own kernel
 @numba.njit(cache=False)
-def hook_chunk(key0, key1, n, costs, cum, persistent, state_start, state_count, group_start, group_count,
+def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, group_start, group_count,
                mode_group_start, mode_group_count, init, act, update, params, mem, per_cycle):
     """One chunk of a policy with memory given by compiled ``init/act/update`` (see montecarlo).
 
@@ -233,7 +254,7 @@ def hook_chunk(key0, key1, n, costs, cum, persistent, state_start, state_count, 
         while True:
             t += 1
             h = draw(ck, 2 * t)
-            s_new = move(cum, s, hi_uniform(h))
+            s_new = move_int(thr, s, h >> S32)
             if s_new == F:
                 cm = 1
                 break

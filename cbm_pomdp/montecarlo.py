@@ -149,6 +149,10 @@ def _cum(problem: CBMProblem) -> np.ndarray:
     return np.ascontiguousarray(cum)
 
 
+def _thr(cum: np.ndarray) -> np.ndarray:
+    return K.thresholds(cum)
+
+
 def _keys(seed: Any, n_chunks: int) -> np.ndarray:
     return np.array([c.generate_state(2, np.uint64) for c in spawn(seed, n_chunks)], dtype=np.uint64).reshape(-1, 2)
 
@@ -262,7 +266,7 @@ def simulate_cycles(
     engine = engine_of(policy) if engine == "auto" else engine
     if engine == "tables":
         ages, cyclic, rows = _table_arrays(policy, lay)
-        length, n_in, cm = K.table_cycles(keys, CHUNK, n, cum, ages, cyclic, rows, *_layout_args(lay))
+        length, n_in, cm = K.table_cycles(keys, CHUNK, n, _thr(cum), ages, cyclic, rows, *_layout_args(lay))
         return np.column_stack([length, n_in, cm])
     if engine == "hook":
         return np.vstack([_hook_run(policy, keys[k], min(CHUNK, n - k * CHUNK), problem, cum, lay, True)[1]
@@ -276,7 +280,7 @@ def _hook_run(policy, key, n, problem, cum, lay, per_cycle):
     kern = policy.mc_kernel(lay.probs)
     mem = np.zeros(max(int(kern.mem_size), 1))
     costs = np.array([problem.c_i, problem.c_p, problem.c_c])
-    return K.hook_chunk(key[0], key[1], n, costs, cum, *_layout_args(lay), kern.init, kern.act, kern.update,
+    return K.hook_chunk(key[0], key[1], n, costs, _thr(cum), *_layout_args(lay), kern.init, kern.act, kern.update,
                         tuple(kern.params), mem, per_cycle)
 
 
@@ -310,7 +314,7 @@ def evaluate_mc(
     engine = engine_of(policy)
     if engine == "tables":
         ages, cyclic, rows = _table_arrays(policy, lay)
-        sums = K.table_chunks(keys, CHUNK, n, costs, cum, ages, cyclic, rows, *_layout_args(lay)).sum(axis=0)
+        sums = K.table_chunks(keys, CHUNK, n, costs, _thr(cum), ages, cyclic, rows, *_layout_args(lay)).sum(axis=0)
     elif engine == "hook":
         from tqdm.auto import tqdm
 
