@@ -26,11 +26,14 @@ Argmax ties go to the lower index (towards H), as in :meth:`PosteriorBank.argmax
 Smoothing
 ---------
 ``Z[s, o] = (n[s, o] + alpha) / (n[s] + alpha * n_obs)`` with the bank's counts ``n`` (additive,
-Lidstone). The default ``alpha = 0.01`` keeps every symbol possible in every state (an unseen symbol
-in new data must not produce an impossible belief) while staying within ~0.2 % of the empirical
-frequencies of a few hundred rows per state: the model then matches i.i.d. draws from the same bank,
-which is what the Monte Carlo evaluation uses. ``alpha = 0`` gives exactly the bank's i.i.d.
-observation law.
+Lidstone). The default ``alpha = 1e-3`` keeps every symbol possible in every state (an unseen symbol
+in new data must not produce an impossible belief) while moving the model so little that its optimum
+stays within the solver's 0.1 % gap of the bank's own i.i.d. law, which is what the Monte Carlo
+evaluation draws from (on the default bank: bounds [3.2807, 3.2831] with ``alpha = 1e-3``,
+[3.2807, 3.2821] with ``alpha = 0``, [3.290, 3.292] with ``alpha = 0.01``, [3.578, 3.580] with
+``alpha = 0.5``, while the policies' Monte Carlo costs on the bank are 3.281, 3.281, 3.281 and 3.398).
+Smoothing makes the model *less* informative than the bank, so its optimum is pessimistic for i.i.d.
+draws from that bank. ``alpha = 0`` gives exactly the bank's i.i.d. observation law.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ __all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ObservationModel",
 #: Posterior thresholds used by the threshold policies' optimiser and the default bin edges.
 ETA_GRID: tuple[float, ...] = tuple(float(x) for x in np.round(np.arange(0.30, 0.951, 0.05), 2)) + (0.99,)
 #: Default additive smoothing (pseudo-count per cell of ``Z``).
-DEFAULT_SMOOTHING = 0.01
+DEFAULT_SMOOTHING = 1e-3
 ENCODER_KINDS = ("bins", "argmax", "kmeans")
 
 

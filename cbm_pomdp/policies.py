@@ -349,3 +349,12 @@ DEFAULT_POLICY_SPECS: tuple[str, ...] = (
 def default_policies() -> list[Policy]:
     """The default policy set: TBR(4), TBI(1), CBR0, CBR1(0.4), CBR2(0.4), RTF, Oracle."""
     return [parse_policy_spec(s) for s in DEFAULT_POLICY_SPECS]
+
+
+def _pomdp_factory(params: dict[str, str]) -> Policy:
+    from cbm_pomdp.pomdp_policy import policy_from_spec  # lazy: the POMDP layer builds on this module
+
+    return policy_from_spec(params)
+
+
+register_policy_kind("pomdp", _pomdp_factory)

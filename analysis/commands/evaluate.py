@@ -27,7 +27,8 @@ __all__ = ["bank_note", "csv_frame", "load_bank", "load_problem", "register", "r
 
 _POLICY_HELP = (
     "Policy spec, repeatable: tbr:tau=4, tbi:tau=1, cbr0, cbr1:eta=0.4, cbr2:eta=0.4, rtf, oracle "
-    "(see docs/decision-model.md). Default: all of these."
+    "(see docs/decision-model.md); pomdp:file=POLICY.json (a policy saved by `cbm solve --solver pbvi`; "
+    "plain `pomdp` solves it first; Monte Carlo only). Default: all of these but pomdp."
 )
 
 
@@ -131,6 +132,8 @@ def register(app: typer.Typer) -> None:
             bank_obj = load_bank(bank)
             if persistent:
                 bank_obj.require_defects()
+            # specs solved on the fly (``pomdp`` without file=) need the problem and the bank
+            policies = [p.resolve(problem, bank_obj) if hasattr(p, "resolve") else p for p in policies]
             if m == "exact":
                 results = [evaluate_exact(problem, p, bank_obj, persistent) for p in policies]
             else:

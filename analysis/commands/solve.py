@@ -16,6 +16,7 @@ stopped at a limit (the bounds are still printed), 2 on bad input.
 from __future__ import annotations
 
 import math
+import sys
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -71,7 +72,7 @@ def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, 
     if solver not in (SolverName.pbvi, SolverName.all):
         fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi with --pomdp")
     model = read_pomdp(pomdp)
-    return PBVI(gap=gap, time_limit=time_limit, seed=seed).solve(model)
+    return PBVI(gap=gap, time_limit=time_limit, seed=seed, progress=sys.stderr.isatty()).solve(model)
 
 
 def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
