@@ -8,13 +8,44 @@ the POMDP solvers and the LP bounds live in their own modules.
 
 from cbm_pomdp.alpha import AlphaVectorPolicy
 from cbm_pomdp.bank import PosteriorBank, default_bank, synthetic_bank
+from cbm_pomdp.exact import Evaluation, evaluate, evaluate_exact
 from cbm_pomdp.finite import FinitePOMDP
 from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
+from cbm_pomdp.optimize import OptimizeResult, optimize
+from cbm_pomdp.policies import (
+    CBR0,
+    CBR1,
+    CBR2,
+    TBI,
+    TBR,
+    Oracle,
+    RunToFailure,
+    default_policies,
+    parse_policy_spec,
+    register_policy_kind,
+)
 from cbm_pomdp.pomdp_io import PomdpFormatError, read_alpha, read_pomdp, write_alpha, write_pomdp
 from cbm_pomdp.protocols import Policy, Solver
 from cbm_pomdp.results import CBMWarning, Estimate, SolverError, SolveResult, Status
 
 __all__ = [
+    "CBR0",
+    "CBR1",
+    "CBR2",
+    "TBI",
+    "TBR",
+    "Evaluation",
+    "MCEvaluation",
+    "OptimizeResult",
+    "Oracle",
+    "RunToFailure",
+    "default_policies",
+    "evaluate",
+    "evaluate_exact",
+    "evaluate_mc",
+    "optimize",
+    "parse_policy_spec",
+    "register_policy_kind",
     "FAULTS",
     "STATE_NAMES",
     "Action",
@@ -38,3 +69,12 @@ __all__ = [
     "write_alpha",
     "write_pomdp",
 ]
+
+
+def __getattr__(name: str):
+    # the Monte Carlo evaluator imports numba: loaded on first use, so `cbm --help` stays fast
+    if name in ("evaluate_mc", "MCEvaluation"):
+        from cbm_pomdp import montecarlo
+
+        return getattr(montecarlo, name)
+    raise AttributeError(f"module 'cbm_pomdp' has no attribute {name!r}")
