@@ -101,10 +101,11 @@ def register(app: typer.Typer) -> None:
         config: Path = ConfigOpt,
         bank: Path = BankOpt,
         persistent: bool = PersistentOpt,
-        policy: list[str] = typer.Option(None, "--policy", "-p", help=_POLICY_HELP),
-        method: str = typer.Option("exact", "--method", help="exact (absorbing Markov chain) or mc (Monte Carlo)."),
-        cycles: int = typer.Option(None, "--cycles", help="Monte Carlo cycles per policy (default 1,000,000: "
-                                   "95% CI half-width <= 0.5% of the cost rate)."),
+        policy: list[str] = typer.Option(None, "--policy", "-p", metavar="SPEC", help=_POLICY_HELP),
+        method: str = typer.Option("exact", "--method", metavar="exact|mc",
+                                   help="exact (absorbing Markov chain) or mc (Monte Carlo)."),
+        cycles: int = typer.Option(None, "--cycles", metavar="N", help="Monte Carlo cycles per policy (default "
+                                   "1,000,000: 95% CI half-width <= 0.5% of the cost rate)."),
         seed: int = SeedOpt,
         fmt: Format = FormatOpt,
     ) -> None:

@@ -17,8 +17,9 @@ def register(app: typer.Typer) -> None:
         config: Path = ConfigOpt,
         bank: Path = BankOpt,
         persistent: bool = PersistentOpt,
-        policy: str = typer.Option(..., "--policy", "-p", help="Policy family: tbr or tbi (integer tau), "
-                                   "cbr1 or cbr2 (threshold eta in (0, 1])."),
+        policy: str = typer.Option(..., "--policy", "-p", metavar="tbr|tbi|cbr1|cbr2",
+                                   help="Policy family: tbr or tbi (integer tau), cbr1 or cbr2 (threshold eta in "
+                                   "(0, 1])."),
         tau_max: int = typer.Option(1000, "--tau-max", help="Largest tau tried (the search normally stops "
                                     "earlier, by a lower bound on the cost of every larger tau)."),
         curve: bool = typer.Option(False, "--curve", help="Also print the cost of every evaluated parameter "
