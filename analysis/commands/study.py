@@ -1,0 +1,70 @@
+"""``cbm study``: the studies beyond the paper (sensor quality, observation correlation, UQ method, unknown P)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import typer
+
+from analysis._options import ConfigOpt, SeedOpt, handle_errors
+
+__all__ = ["register"]
+
+
+class StudyName(str, Enum):
+    sensor = "sensor"
+    correlation = "correlation"
+    uq = "uq"
+    unknown_p = "unknown-p"
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("study")
+    def study(
+        name: StudyName = typer.Argument(..., help="sensor | correlation | uq | unknown-p"),
+        out: str = typer.Option(..., "--out", help="Report directory (report.md, report.html, tables/, figures/)."),
+        config: str = ConfigOpt,
+        bank: str = typer.Option(None, "--bank", help="Posterior bank for correlation and unknown-p (default: the "
+                                 "embedded bank). sensor and uq build their own banks from the simulator."),
+        quick: bool = typer.Option(False, "--quick", help="Small sizes (seconds to a minute); indicative numbers."),
+        seed: int = SeedOpt,
+    ) -> None:
+        """Run one study and write its report section as a report.
+
+        Example: cbm study correlation --out corr-report --quick
+        """
+        with handle_errors():
+            import tempfile
+            from pathlib import Path
+
+            from analysis.reports import Report, write_report
+            from cbm_common import check_writable
+            from cbm_pomdp.bank import PosteriorBank, default_bank
+            from cbm_pomdp.model import CBMProblem
+
+            target = Path(out)
+            check_writable(target / "report.md", "--out") if target.is_dir() else check_writable(target, "--out")
+            problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
+            bnk = PosteriorBank.read(bank) if bank else default_bank()
+            with tempfile.TemporaryDirectory(prefix="cbm-study-") as work:
+                if name == StudyName.correlation:
+                    from analysis.study_correlation import run_correlation
+
+                    res = run_correlation(work, problem, bnk, cycles=50_000 if quick else 400_000,
+                                          gap=0.02 if quick else 0.005, seed=seed)
+                elif name == StudyName.unknown_p:
+                    from analysis.study_unknown_p import run_unknown_p
+
+                    res = run_unknown_p(work, problem, bnk, sizes=(50, 500) if quick else (30, 100, 300, 1000),
+                                        cycles=20_000 if quick else 200_000, gap=0.05 if quick else 0.01, seed=seed)
+                elif name == StudyName.sensor:
+                    from analysis.study_sensor import DEFAULT_NOISE, QUICK_NOISE, run_sensor
+
+                    res = run_sensor(work, QUICK_NOISE if quick else DEFAULT_NOISE, problem, quick=quick, seed=seed)
+                else:
+                    from analysis.study_uq import run_uq
+
+                    res = run_uq(work, problem, quick=quick, seed=seed)
+                target.mkdir(parents=True, exist_ok=True)
+                write_report(Report(f"cbm study {name.value}", [res.section()], {"seed": str(seed)}), target)
+            typer.echo(res.markdown)
