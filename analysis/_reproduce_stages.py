@@ -96,7 +96,9 @@ def stage_train(run: Run) -> None:
     from diagnostics.train import TrainConfig, fit
 
     cfg = run.config
-    tcfg = TrainConfig(seed=run.seed_of("train"), max_epochs=cfg.max_epochs, patience=cfg.patience, device="cpu")
+    # one torch thread: deterministic for any core count, and much faster than 2 contended threads
+    tcfg = TrainConfig(seed=run.seed_of("train"), max_epochs=cfg.max_epochs, patience=cfg.patience, device="cpu",
+                       n_threads=1)
     run.model = fit(run.datasets["train"], tcfg)
     save_model(run.model, run.out / "model")
     m = run.model.metrics
@@ -220,13 +222,28 @@ def _paper_fields(kind: str, pol: Any, paper: Any) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------- 6. solve
+def _observation_model(run: Run) -> Any:
+    """The POMDP's observation model: argmax x max-posterior bins, without smoothing.
+
+    The bin edges are the default grid plus the optimised eta of CBR1 and CBR2, so that every
+    threshold policy of Table 3 is a policy of the POMDP (decision-model.md); no smoothing, so that
+    ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
+    evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
+    """
+    from cbm_pomdp.observation import ETA_GRID, ObservationModel
+
+    etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
+    return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
+
+
 def stage_pomdp(run: Run) -> None:
     from cbm_pomdp.montecarlo import evaluate_mc
     from cbm_pomdp.solvers import solve_cbm
 
     cfg = run.config
+    run.info["observation"] = obs = _observation_model(run)
     res = solve_cbm(run.problem, run.bank, solver="pbvi", gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s,
-                    seed=run.seed_of("pomdp"))
+                    seed=run.seed_of("pomdp"), observation=obs)
     run.info["pomdp"] = res
     mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
     row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
@@ -243,7 +260,8 @@ def stage_grid(run: Run) -> None:
     from cbm_pomdp.montecarlo import evaluate_mc
     from cbm_pomdp.solvers import solve_cbm
 
-    res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution)
+    res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution,
+                    observation=run.info["observation"])
     run.info["grid"] = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
         run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,

@@ -116,7 +116,9 @@ class ReproduceConfig:
     mc_cycles:
         Monte Carlo renewal cycles per policy.
     pomdp_gap, pomdp_time_limit_s:
-        Stopping rule of the point-based POMDP solver (relative gap, seconds).
+        Stopping rule of the point-based POMDP solver (relative gap; a safety time limit in seconds).
+        A run is reproducible from its seed when the solver stops at the gap (status ``converged``);
+        a stop at the time limit depends on the machine's speed and is reported as ``time_limit``.
     grid_resolution:
         Freudenthal grid resolution m of the LP lower bound.
     tau_max:
@@ -134,7 +136,7 @@ class ReproduceConfig:
     mc_passes: int = 100
     mc_cycles: int = 400_000
     pomdp_gap: float = 1e-3
-    pomdp_time_limit_s: float = 60.0
+    pomdp_time_limit_s: float = 120.0
     grid_resolution: int = 20
     tau_max: int = 15
 
@@ -147,14 +149,14 @@ class ReproduceConfig:
     def quick(cls) -> ReproduceConfig:
         """Same pipeline, smaller sets, fewer epochs and cycles (``cbm reproduce --quick``, under 2 min)."""
         return cls(name="quick", duration_s=0.5, n_bank=160, signals_per_defect=4, max_epochs=25, patience=8,
-                   mc_passes=30, mc_cycles=100_000, pomdp_gap=5e-3, pomdp_time_limit_s=15.0, grid_resolution=10)
+                   mc_passes=30, mc_cycles=100_000, pomdp_gap=5e-3, pomdp_time_limit_s=60.0, grid_resolution=10)
 
     @classmethod
     def tiny(cls) -> ReproduceConfig:
         """A seconds-long configuration for tests (numbers are not meaningful)."""
         return cls(name="tiny", n_train=64, n_test=24, n_bank=48, signals_per_defect=3, duration_s=0.25,
                    max_epochs=3, patience=2, mc_passes=8, mc_cycles=5_000, pomdp_gap=5e-2,
-                   pomdp_time_limit_s=5.0, grid_resolution=4, tau_max=8)
+                   pomdp_time_limit_s=60.0, grid_resolution=4, tau_max=8)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}

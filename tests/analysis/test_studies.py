@@ -90,7 +90,16 @@ def test_bounds_are_ordered(result):
     assert oracle <= grid["lower"] + tol
     assert grid["lower"] <= pomdp["upper"] + tol
     assert pomdp["lower"] <= pomdp["value"] + tol <= pomdp["upper"] + 2 * tol
-    assert (pomdp["upper"] <= heur + tol).all(), "the POMDP optimum is no worse than any heuristic"
+    # every Table-3 policy is a policy of the POMDP (its eta are bin edges), so g* <= its cost
+    assert (pomdp["lower"] <= heur + tol).all() and (grid["lower"] <= heur + tol).all()
+    assert pomdp["upper"] <= b.loc["no diagnostics (inspections only, optimal)", "value"] + tol
+
+
+def test_pomdp_policy_simulates_at_its_computed_cost(result):
+    """The solver's value is the exact cost of its plan under the bank's law; Monte Carlo must agree."""
+    row = _row(result.table3, "POMDP")
+    se = row["mc_half_width"] / 1.959964
+    assert abs(row["exact_cost_rate"] - row["mc_cost_rate"]) <= Z_AGREE * se
 
 
 def test_excess_decomposition_adds_up(result):
@@ -146,7 +155,7 @@ def test_extra_studies_land_in_the_report(result):
     np.testing.assert_allclose(computed["double_cost"], 2 * result.table3["exact_cost_rate"].to_numpy(),
                                equal_nan=True)
     assert (out / "tables" / "extra_static.parquet").is_file()
-    assert "Extra computed" in set(result.timings["stage"])
+    assert {"Extra static", "_extra_study"} <= set(result.timings["stage"])
 
 
 def test_a_failing_run_leaves_the_previous_report_intact(result, tmp_path):
