@@ -303,9 +303,10 @@ def synthetic_bank(
 
     With the defaults (seed 0) the argmax is right for 56 % of the H rows (the rest read as O: the
     (H, O) ambiguity of Fig. 7), for 60 % of the O rows (40 % read as H) and for 68 % and 79 % of the
-    I and B rows (the rest read as B and I), which puts the paper's policies in its order: CBR0 costs more than TBR, CBR1(0.4)
-    and CBR2(0.4) less than TBI. The H accuracy is lower than the paper's Fig. 6 suggests; it has to
-    be, for CBR0 to lose against TBR as in the paper's Table 3 (``docs/formats.md``).
+    I and B rows (the rest read as B and I), which puts the paper's policies in its order: CBR0
+    costs more than TBR, CBR1(0.4) and CBR2(0.4) less than TBI. The H accuracy is lower than the
+    paper's Fig. 6 suggests; it has to be, for CBR0 to lose against TBR as in the paper's Table 3
+    (``docs/formats.md``).
 
     Parameters
     ----------
