@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["N_PAR", "integrate_batch"]
+__all__ = ["N_PAR", "integrate_batch", "simulate_batch_decimated"]
 
 # Column indices of the per-signal parameter rows.
 P_OMEGA_I = 0  # shaft speed ω_i (rad/s)
@@ -207,3 +207,50 @@ def integrate_batch(par, state0, tau, knot_t0, knot_h, t0, dt, n_steps, n_balls,
     for i in prange(par.shape[0]):
         _integrate_one(par[i], state0[i], tau[i], knot_t0[i], knot_h[i], t0, dt, n_steps, n_balls, clearance, stiffness,
                        mass, damping, ratio_c, ratio_b, out[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _fir_decimate(full, taps, q, first, out):
+    """out[a, k] = Σ_m taps[m] full[a, (first + k) q + m − L], L = (len(taps) − 1) / 2 (zero outside)."""
+    half = (taps.shape[0] - 1) // 2
+    n_full = full.shape[1]
+    for a in range(full.shape[0]):
+        for k in range(out.shape[1]):
+            centre = (first + k) * q
+            acc = 0.0
+            for m in range(taps.shape[0]):
+                idx = centre + m - half
+                if 0 <= idx < n_full:
+                    acc += taps[m] * full[a, idx]
+            out[a, k] = acc
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def simulate_batch_decimated(par, state0, tau, knot_t0, knot_h, t0, dt, n_steps, n_balls, clearance, stiffness,
+                             mass, damping, ratio_c, ratio_b, taps, q, first, out):
+    """Integrate each signal (as :func:`integrate_batch`) and low-pass/decimate it by ``q`` into ``out``.
+
+    The full-rate accelerations live in one (2, n_steps) buffer per signal inside the parallel loop;
+    ``out[i, :, k]`` is the FIR-filtered (``taps``, centred) full-rate signal at step (first + k) q,
+    which is what :func:`scipy.signal.resample_poly` (1, q) computes with the same taps.
+
+    Parameters
+    ----------
+    taps : (2 L + 1,) float64
+        Symmetric low-pass FIR, cut-off at the output Nyquist frequency.
+    q : int
+        Decimation factor (integration steps per output sample).
+    first : int
+        Index of the first output sample kept (the settling samples are skipped).
+    out : (N, 2, T) float32
+        Filled with the decimated accelerations (m/s²).
+    """
+    for i in prange(par.shape[0]):
+        full = np.empty((2, n_steps))
+        _integrate_one(par[i], state0[i], tau[i], knot_t0[i], knot_h[i], t0, dt, n_steps, n_balls, clearance, stiffness,
+                       mass, damping, ratio_c, ratio_b, full)
+        res = np.empty((2, out.shape[2]))
+        _fir_decimate(full, taps, q, first, res)
+        for a in range(2):
+            for k in range(out.shape[2]):
+                out[i, a, k] = res[a, k]

@@ -69,7 +69,7 @@ class Operation:
     noise_std_m_s2: float = 0.5
     fs_hz: float = 20000.0
     duration_s: float = 1.0
-    dt_s: float = 1.25e-5
+    dt_s: float = 1.7e-5
     settle_s: float = 0.05
     slip_jitter: float = 0.0
     defect_depth_m: float = 50e-6

@@ -9,9 +9,11 @@ For every signal, with its own generator ``default_rng(seed)``:
    t = −settle_s, and check the step against the linearised natural frequency;
 3. integrate eq. (9) with the compiled fixed-step RK4 (:mod:`simulator._kernels`) on a grid q times
    finer than the output, in parallel over signals;
-4. low-pass and decimate by q with :func:`scipy.signal.resample_poly` (Kaiser-windowed FIR with its
-   cut-off at the output Nyquist frequency), drop the settling samples, and add Gaussian sensor
-   noise (eq. 10).
+4. low-pass and decimate by q inside the same compiled loop with the FIR that
+   :func:`scipy.signal.resample_poly` uses (``firwin``, Kaiser window, cut-off at the output Nyquist
+   frequency; designed by :func:`antialias_taps`), drop the settling samples, and add Gaussian
+   sensor noise (eq. 10). The integration runs L = 10 q steps past the recording so that the last
+   samples are filtered like the others.
 
 The result depends only on (defect, geometry, operation, seed), never on the number of threads.
 """
@@ -40,7 +42,7 @@ META_COLUMNS = (
     "speed_rpm", "load_x_n", "load_y_n", "seed",
 )
 
-_CHUNK = 16  # signals per kernel call (bounds the full-rate buffer: 16 x 2 x 1.05e5 x 8 B = 27 MB per second)
+_CHUNK = 16  # signals per kernel call (one progress-bar step); memory per running thread: 2 x n_steps x 8 B
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,8 @@ def prepare(
     dt = operation.step_s
     n_settle = int(math.ceil(operation.settle_s * fs))
     n_out = n_settle + operation.n_samples
-    n_steps = n_out * q
+    # the anti-alias FIR reaches HALF_TAPS(q) full-rate samples past the last output sample
+    n_steps = n_out * q + half_taps(q)
     t0 = -n_settle / fs
     t_end = t0 + n_steps * dt
     r = geometry.ratio
@@ -157,7 +160,26 @@ def prepare(
     return Prepared(par, state0, tau_arr, knot_t0, knot_h, t0, dt, n_steps, n_settle, meta, rngs)
 
 
+def half_taps(q: int) -> int:
+    """Half length L of the anti-alias FIR for decimation by q (that of :func:`scipy.signal.resample_poly`)."""
+    return 10 * q if q > 1 else 0
+
+
+def antialias_taps(q: int) -> np.ndarray:
+    """Low-pass FIR for decimation by ``q``: ``firwin(2L + 1, 1/q, window=("kaiser", 5.0))``, L = 10 q.
+
+    The filter :func:`scipy.signal.resample_poly` designs for (up, down) = (1, q); cut-off at the
+    output Nyquist frequency. ``q = 1`` gives the identity.
+    """
+    if q == 1:
+        return np.ones(1)
+    from scipy.signal import firwin
+
+    return firwin(2 * half_taps(q) + 1, 1.0 / q, window=("kaiser", 5.0))
+
+
 def _integrate(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> np.ndarray:
+    """Full-rate accelerations (len(idx), 2, n_steps) of the selected signals (used by tests and studies)."""
     out = np.empty((len(idx), 2, prep.n_steps))
     _kernels.integrate_batch(
         prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
@@ -169,12 +191,29 @@ def _integrate(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, opera
 
 
 def decimate(full: np.ndarray, q: int) -> np.ndarray:
-    """Low-pass and decimate the last axis by ``q`` (:func:`scipy.signal.resample_poly`)."""
+    """Low-pass and decimate the last axis by ``q`` with :func:`scipy.signal.resample_poly`.
+
+    The reference for the compiled decimation in :func:`simulator._kernels.simulate_batch_decimated`:
+    output sample m is the filtered full-rate signal at sample m q.
+    """
     if q == 1:
         return full
     from scipy.signal import resample_poly
 
     return resample_poly(full, 1, q, axis=-1)
+
+
+def _run_kernel(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> np.ndarray:
+    q = operation.steps_per_sample
+    out = np.empty((len(idx), 2, operation.n_samples), dtype=np.float32)
+    _kernels.simulate_batch_decimated(
+        prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
+        prep.n_steps, geometry.n_balls, geometry.clearance_m, geometry.stiffness_n_m15, operation.mass_kg,
+        operation.damping_n_s_m, 0.5 * (1.0 - geometry.ratio),
+        geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * (1.0 - geometry.ratio**2),
+        antialias_taps(q), q, prep.n_settle, out,
+    )
+    return out
 
 
 def simulate_batch(
@@ -217,7 +256,6 @@ def simulate_batch(
     n = len(defects)
     n_out = operation.n_samples
     signals = np.empty((n, 2, n_out), dtype=np.float32)
-    q = operation.steps_per_sample
     if workers is not None:
         import numba
 
@@ -228,8 +266,7 @@ def simulate_batch(
     try:
         for start in range(0, n, _CHUNK):
             idx = np.arange(start, min(n, start + _CHUNK))
-            full = _integrate(prep, idx, geometry, operation)
-            acc = decimate(full, q)[:, :, prep.n_settle: prep.n_settle + n_out]
+            acc = _run_kernel(prep, idx, geometry, operation)
             for k, i in enumerate(idx):
                 if noise and operation.noise_std_m_s2 > 0:
                     acc[k] += operation.noise_std_m_s2 * prep.rngs[i].standard_normal(acc[k].shape)

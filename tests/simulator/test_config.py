@@ -16,7 +16,7 @@ def test_defaults_and_derived_step():
     op = Operation()
     assert (op.speed_rpm, op.speed_std_rpm, op.load_x_n, op.load_x_std_n, op.load_y_n, op.load_y_std_n) == (
         1200.0, 12.0, -100.0, 10.0, 0.0, 10.0)
-    assert op.steps_per_sample == 4 and op.step_s == pytest.approx(1.25e-5) and op.n_samples == 20000
+    assert op.steps_per_sample == 3 and op.step_s == pytest.approx(1 / 60000) and op.n_samples == 20000
 
 
 @given(dt=st.floats(1e-7, 1e-3), fs=st.floats(1e3, 1e5))
