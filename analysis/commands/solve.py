@@ -65,13 +65,16 @@ def render(d: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
-def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int) -> Any:
+def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int,
+                resolution: int | None = None) -> Any:
     from cbm_pomdp.pbvi import PBVI
     from cbm_pomdp.pomdp_io import read_pomdp
 
-    if solver not in (SolverName.pbvi, SolverName.all):
-        fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi with --pomdp")
     model = read_pomdp(pomdp)
+    if solver != SolverName.pbvi:  # lp-mdp, grid-lp, all: the LP bounds (docs/lp-bounds.md)
+        from cbm_pomdp.pomdp_grid_bound import solve_pomdp_file
+
+        return solve_pomdp_file(model, solver.value, gap=gap, time_limit=time_limit, seed=seed, resolution=resolution)
     return PBVI(gap=gap, time_limit=time_limit, seed=seed, progress=sys.stderr.isatty()).solve(model)
 
 
@@ -95,13 +98,16 @@ def register(app: typer.Typer) -> None:
         config: Path = ConfigOpt,
         bank: Path = BankOpt,
         solver: SolverName = typer.Option(SolverName.pbvi, "--solver", case_sensitive=False,
-                                          help="pbvi (point-based VI with bounds); lp-mdp, grid-lp, all: "
-                                               "LP bounds of the CBM problem."),
+                                          help="pbvi (point-based VI with bounds); lp-mdp (MDP LPs: fully "
+                                               "observed bound), grid-lp (belief-grid LP bound), all (pbvi and "
+                                               "grid-lp: a gap certified by two methods). See docs/lp-bounds.md."),
         gap: float = typer.Option(1e-3, "--gap", min=0.0,
                                   help="Stop when upper - lower <= GAP (absolute, at the start belief, for "
                                        "--pomdp; relative to the upper bound for the CBM problem)."),
         time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
-        resolution: int = typer.Option(None, "--resolution", min=1, help="Grid resolution m of grid-lp."),
+        resolution: int = typer.Option(None, "--resolution", min=1,
+                                       help="Grid resolution m of grid-lp/all (CBM: default 30; --pomdp: "
+                                            "adds a Freudenthal grid to the reachable beliefs)."),
         persistent: bool = PersistentOpt,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the solver's random choices."),
         out: Path = typer.Option(None, "--out", dir_okay=False,
@@ -124,7 +130,7 @@ def register(app: typer.Typer) -> None:
             if pomdp is not None:
                 if config is not None or bank is not None:
                     fail("--pomdp cannot be combined with --config or --bank")
-                result = _solve_file(pomdp, solver, gap, time_limit, seed)
+                result = _solve_file(pomdp, solver, gap, time_limit, seed, resolution)
             else:
                 result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent, seed)
                 if out is None and solver == SolverName.pbvi:
@@ -149,5 +155,7 @@ def register(app: typer.Typer) -> None:
             if out is not None:
                 echo_err(f"policy written to {out}")
             if not result.success:
+                if result.status.value in ("inaccurate", "infeasible", "error"):  # an LP failed: no result
+                    fail(f"{result.method}: solver status {result.status.value}: {result.message}", code=2)
                 echo_err(f"note: not converged ({result.status.value}): {result.message}")
                 raise typer.Exit(1)
