@@ -35,9 +35,13 @@ params, mem_size)`` with three ``numba.njit`` functions::
     update(mem, action, r, revealed, params) -> None  # called only if the cycle goes on;
                                                       # revealed = 0 (H) after a clean IN, else -1
 
-``mem`` is a float64 work array of ``mem_size`` entries owned by the evaluator, ``params`` a tuple
-of arrays/scalars (e.g. alpha vectors, per-row observation symbols computed from ``probs``). The
-functions must not draw random numbers. They follow the loop of :mod:`cbm_pomdp.protocols`.
+``mem`` is a float64 work array of ``mem_size`` entries owned by the evaluator (one per chunk, reset
+by ``init`` at every renewal); ``act`` may change it (e.g. filter the belief with row ``r``'s
+observation before choosing), ``update`` then sees the chosen action. ``params`` is a tuple of
+arrays/scalars (e.g. alpha vectors, per-row observation symbols computed from ``probs``). The
+functions must not draw random numbers. They follow the loop of :mod:`cbm_pomdp.protocols`; the
+environment (moves, failures, inspections, costs, streams) is the evaluator's, identical to the
+table kernels, so a hook policy shares the common random numbers of every other policy.
 """
 
 from __future__ import annotations
@@ -302,7 +306,8 @@ def evaluate_mc(
     cycles:
         Number of simulated renewal cycles (>= 2).
     seed:
-        Seed of the streams; the same seed gives the same cycles to every policy (CRN).
+        Seed of the streams; the same seed gives the same cycles to every policy (CRN). Pass an int or
+        a ``SeedSequence`` for CRN across calls: a ``Generator`` is consumed, so each call differs.
     progress:
         tqdm progress bar on stderr (chunks, or cycles on the Python path).
     """

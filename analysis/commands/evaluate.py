@@ -91,7 +91,9 @@ def render_table(rows: list[dict[str, Any]], title: list[str]) -> str:
         return "  ".join(c.ljust(w) if j == 0 else c.rjust(w) for j, (c, w) in enumerate(zip(cells, widths,
                                                                                              strict=True)))
 
-    out = [*title, "", fmt(head), "  ".join("-" * w for w in widths), *(fmt(b) for b in body)]
+    legend = ("ECC, ECL: expected cost and length (steps) of a renewal cycle; cost rate = ECC/ECL per step; "
+              "IN/PM/CM: inspections, preventive and corrective replacements per cycle.")
+    out = [*title, "", fmt(head), "  ".join("-" * w for w in widths), *(fmt(b) for b in body), "", legend]
     return "\n".join(out)
 
 
