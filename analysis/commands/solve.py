@@ -70,8 +70,10 @@ def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, 
     from cbm_pomdp.pbvi import PBVI
     from cbm_pomdp.pomdp_io import read_pomdp
 
+    if solver == SolverName.lp_mdp:  # the fully observed bound: cbm_pomdp.pomdp_grid_bound.mdp_bound (library)
+        fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi, grid-lp or all with --pomdp")
     model = read_pomdp(pomdp)
-    if solver != SolverName.pbvi:  # lp-mdp, grid-lp, all: the LP bounds (docs/lp-bounds.md)
+    if solver != SolverName.pbvi:  # grid-lp, all: the LP bound (docs/lp-bounds.md)
         from cbm_pomdp.pomdp_grid_bound import solve_pomdp_file
 
         return solve_pomdp_file(model, solver.value, gap=gap, time_limit=time_limit, seed=seed, resolution=resolution)
