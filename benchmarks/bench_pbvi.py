@@ -7,9 +7,9 @@ Run: ``.venv/bin/python benchmarks/bench_pbvi.py [--quick] [--large] [--time-lim
 2. Time to a gap of 1e-3 and 1e-5 on the part-A files of ``REFERENCE_VALUES.md``, with the value
    checked against the reference bounds.
 3. ``--large``: tiger-grid, hallway, hallway2 and Tag under a time limit, evaluated by simulated
-   discounted reward under the part-C protocol (runs from b0, at most 251 steps, a run ends when
-   it enters a goal/reset state or the absorbing tagged state), beside the published PBVI / HSVI /
-   Perseus figures.
+   discounted reward under the part-C protocol (runs from b0, at most 251 steps; a Hallway run ends
+   when it enters a goal (reset) state, a Tag run when it enters the absorbing tagged state; tiger-grid
+   runs go on through the reset), beside the published PBVI / HSVI / Perseus figures.
 
 Machine-independent ratio: each solve is compared with a baseline run in the same process, plain
 synchronous PBVI (Pineau et al. 2003) on a fixed belief set (the beliefs our solver ends with)
@@ -127,11 +127,13 @@ def terminal_states(model) -> np.ndarray:
 
 def large(time_limit: float, runs: int) -> None:
     print("\nLarge problems: simulated discounted reward (part-C protocol: <= 251 steps, runs end at the goal)")
-    for f, max_b in (("tiger-grid.POMDP", 2000), ("hallway.POMDP", 2000), ("hallway2.POMDP", 2000),
-                     ("TagAvoid.pomdp", 600)):
+    # tiger-grid's published figures (~2.3) match alpha.b0 of runs that go on after the goal (the
+    # reset is part of that problem); hallway/hallway2 runs end at the goal; Tag's end when tagged.
+    for f, max_b, stop in (("tiger-grid.POMDP", 2000, False), ("hallway.POMDP", 2000, True),
+                           ("hallway2.POMDP", 2000, True), ("TagAvoid.pomdp", 600, True)):
         m = read_pomdp(BENCH / f)
         r = PBVI(gap=1e-3, time_limit=time_limit, max_beliefs=max_b, n_random=min(500, max_b // 2)).solve(m)
-        term = terminal_states(m)
+        term = terminal_states(m) if stop else np.zeros(0, dtype=int)
         est = r.policy.simulate(n_runs=runs, max_steps=251, seed=1, terminal=term)
         print(f"{f:18s} S={m.n_states} {r.status.value} in {r.wall_time_s:.0f} s: alpha.b0 {r.lower:.4f} "
               f"(upper {r.upper:.4f}), {r.extra['n_alpha']} vectors, {r.extra['n_beliefs']} beliefs; simulated "

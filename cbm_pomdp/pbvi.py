@@ -57,12 +57,14 @@ the interpolation are sound for any valid starting bounds.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
+from tqdm import tqdm
 
 from cbm_common import InputError, as_generator
 from cbm_pomdp.alpha import AlphaVectorPolicy
@@ -193,13 +195,14 @@ def prune(alphas: np.ndarray, actions: np.ndarray, beliefs: np.ndarray) -> tuple
 
 
 def perseus_stage(alphas: np.ndarray, actions: np.ndarray, beliefs: np.ndarray, T, Z: np.ndarray,
-                  R: np.ndarray, discount: float, rng=None, batch: float = 0.1,
+                  R: np.ndarray, discount: float, rng=None, batch: float = 0.1, deadline: float = math.inf,
                   ) -> tuple[np.ndarray, np.ndarray]:
     """One randomised backup stage of Perseus over ``beliefs (N, S)``.
 
     Backs up random batches (a fraction ``batch`` of the beliefs not yet improved) until every belief
-    has ``V_new(b) >= V_old(b)``; where a backup does not improve, the old best vector is kept. Returns
-    the new ``(alphas (K', S), actions (K',))``.
+    has ``V_new(b) >= V_old(b)``; where a backup does not improve, the old best vector is kept. Past
+    ``deadline`` (a ``time.perf_counter()`` value) the beliefs left keep their old best vectors.
+    Returns the new ``(alphas (K', S), actions (K',))``.
     """
     rng = as_generator(rng)
     N = beliefs.shape[0]
@@ -219,6 +222,11 @@ def perseus_stage(alphas: np.ndarray, actions: np.ndarray, beliefs: np.ndarray, 
         v_new = np.maximum(v_new, (beliefs @ al.T).max(1))
         todo &= v_new < v_old - 1e-12 * (1 + np.abs(v_old))
         todo[pick] = False
+        if todo.any() and time.perf_counter() > deadline:
+            keep = np.unique(k_old[todo])
+            out_a.append(alphas[keep])
+            out_ac.append(actions[keep])
+            break
     return prune(np.vstack(out_a), np.concatenate(out_ac), beliefs)
 
 
@@ -350,6 +358,7 @@ class PBVI:
     stages : Perseus stages over B per iteration.
     upper_budget : largest ``N*A*O*P*S`` for a full upper sweep per iteration (otherwise a random subset).
     seed : fixes every random choice.
+    progress : show a tqdm bar (iterations, bounds at b0) on stderr.
     """
 
     gap: float = 1e-3
@@ -363,6 +372,7 @@ class PBVI:
     stages: int = 3
     upper_budget: float = 3e7
     seed: int = 0
+    progress: bool = False
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
         """Solve ``model`` from its start belief; returns a :class:`SolveResult` (see module docstring)."""
@@ -512,7 +522,10 @@ class _Run:
         history = []
         status, it = Status.MAX_ITER, 0
         lo, up = self.bounds()
+        bar = tqdm(desc="pbvi", unit="it", disable=not cfg.progress, file=sys.stderr, leave=False)
         while it < cfg.max_iter:
+            bar.update(1)
+            bar.set_postfix_str(f"lower {lo:.6g} upper {up:.6g}", refresh=False)
             if up - lo <= cfg.gap:
                 status = Status.CONVERGED
                 break
@@ -521,17 +534,21 @@ class _Run:
                 break
             it += 1
             for _ in range(cfg.trials):
+                if self.elapsed() > cfg.time_limit:
+                    break
                 rev = np.array(self.trial()[::-1])
                 _, first = np.unique(rev, return_index=True)
                 self.backup_points(rev[np.sort(first)])          # deepest first, each belief once
             for _ in range(cfg.stages):
                 self.alphas, self.actions = perseus_stage(self.alphas, self.actions, self.B, self.T, self.Z,
-                                                          self.R, self.g, self.rng, cfg.batch)
+                                                          self.R, self.g, self.rng, cfg.batch,
+                                                          deadline=self.t0 + cfg.time_limit)
             self.upper_sweep()
             lo, up = self.bounds()
             history.append((it, self.elapsed(), lo, up))
         else:
             status = Status.CONVERGED if up - lo <= cfg.gap else Status.MAX_ITER
+        bar.close()
         return self.result(status, it, lo, up, history)
 
     def result(self, status: Status, it: int, lo: float, up: float, history: list) -> SolveResult:

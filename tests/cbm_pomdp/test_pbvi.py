@@ -207,7 +207,8 @@ def test_value_matches_reference(benchmarks_dir, name):
 @pytest.mark.parametrize("name", sorted(LOOSE))
 def test_value_between_reference_lb_and_fib(benchmarks_dir, name):
     lb, fibv = LOOSE[name]
-    r = solve_pomdp(read_pomdp(benchmarks_dir / name), gap=1e-5, time_limit=4)
+    r = PBVI(gap=1e-5, max_iter=30, time_limit=120).solve(read_pomdp(benchmarks_dir / name))
+    assert r.status == Status.MAX_ITER
     assert r.upper <= fibv + 1e-6 and r.upper >= lb - 1e-4
     assert r.value <= r.upper
-    assert r.value >= lb - 0.01 * abs(lb)          # a few seconds get within 1 % of the reference LB
+    assert r.value >= lb - 0.01 * abs(lb)          # 30 iterations get within 1 % of the reference LB
