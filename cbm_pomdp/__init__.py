@@ -8,9 +8,11 @@ the POMDP solvers and the LP bounds live in their own modules.
 
 from cbm_pomdp.alpha import AlphaVectorPolicy
 from cbm_pomdp.bank import PosteriorBank, default_bank, synthetic_bank
+from cbm_pomdp.belief import BeliefDynamics
 from cbm_pomdp.exact import Evaluation, evaluate, evaluate_exact
 from cbm_pomdp.finite import FinitePOMDP
 from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
+from cbm_pomdp.observation import ObservationModel
 from cbm_pomdp.optimize import OptimizeResult, optimize
 from cbm_pomdp.policies import (
     CBR0,
@@ -50,6 +52,10 @@ __all__ = [
     "STATE_NAMES",
     "Action",
     "AlphaVectorPolicy",
+    "BeliefDynamics",
+    "ObservationModel",
+    "POMDPPolicy",
+    "solve_cbm",
     "CBMProblem",
     "CBMWarning",
     "Estimate",
@@ -77,4 +83,8 @@ def __getattr__(name: str):
         from cbm_pomdp import montecarlo
 
         return getattr(montecarlo, name)
+    if name in ("solve_cbm", "POMDPPolicy"):  # the CBM POMDP solver compiles numba kernels: also lazy
+        from cbm_pomdp import pomdp_policy, solvers
+
+        return solvers.solve_cbm if name == "solve_cbm" else pomdp_policy.POMDPPolicy
     raise AttributeError(f"module 'cbm_pomdp' has no attribute {name!r}")
