@@ -54,11 +54,23 @@ def _rank_text(t3: pd.DataFrame) -> str:
     paper_rows = t3.loc[np.isfinite(t3["paper_cost_rate"])]
     if len(paper_rows) < 2:
         return ""
-    ours = paper_rows.sort_values("exact_cost_rate")["kind"].tolist()
-    theirs = paper_rows.sort_values("paper_cost_rate")["kind"].tolist()
+    ours = _ranking(paper_rows, "exact_cost_rate")
+    theirs = _ranking(paper_rows, "paper_cost_rate")
     verdict = "the same as" if ours == theirs else "different from"
     return (f"Ranking of the paper's five policies at the paper's parameters, cheapest first: "
-            f"{' < '.join(ours)} here, {' < '.join(theirs)} in the paper ({verdict} the paper's order).")
+            f"{ours} here, {theirs} in the paper ({verdict} the paper's order).")
+
+
+def _ranking(rows: pd.DataFrame, col: str, tol: float = 1e-9) -> str:
+    """``"A < B = C < D"``: policies by ``col``, equal costs (within ``tol``) joined by ``=``."""
+    r = rows.sort_values([col, "kind"])
+    out, prev = [], None
+    for kind, v in zip(r["kind"], r[col], strict=True):
+        if prev is not None:
+            out.append(" = " if abs(v - prev) <= tol * max(1.0, abs(v)) else " < ")
+        out.append(str(kind))
+        prev = v
+    return "".join(out)
 
 
 def _summary_text(run: Any) -> str:

@@ -120,8 +120,9 @@ def plot_eta_curves(
         ax.step(x, y, where="post", color=color, lw=1.5, label=str(name))
         best = grp.loc[grp["cost_rate"].idxmin()]
         ax.plot([best["eta"]], [best["cost_rate"]], "o", color=color, ms=6)
-        ax.annotate(f"min {best['cost_rate']:.3f}\nat eta={best['eta']:.3g}", (best["eta"], best["cost_rate"]),
-                    textcoords="offset points", xytext=(6, -24), fontsize=7.5, color=color)
+        ax.annotate(f"min {best['cost_rate']:.3f} at eta={best['eta']:.3g}", (best["eta"], best["cost_rate"]),
+                    textcoords="offset points", xytext=(-10, 8 + 12 * k), fontsize=7.5, color=color,
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
     if paper_eta is not None:
         ax.axvline(paper_eta, color="0.6", lw=0.8, ls=":", label=f"paper's eta = {paper_eta:g}")
     _bound_lines(ax, bounds or {})
@@ -226,8 +227,9 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
         neg += np.where(v < 0, v, 0)
     total = decomposition["excess"].to_numpy(dtype=float)
     ax.plot(total, y, "D", color="black", ms=4, label="net excess")
-    for yi, v in zip(y, total, strict=True):
-        ax.text(max(v, 0) + 0.02, yi, f" +{v:.3f}" if v >= 0 else f" {v:.3f}", va="center", fontsize=7.5)
+    ax.set_xlim(min(neg.min(), 0) * 1.1 - 0.05, max(pos.max(), 0) * 1.25 + 0.1)
+    for yi, v, end in zip(y, total, pos, strict=True):
+        ax.text(end, yi, f" net {v:+.3f}", va="center", fontsize=7.5)
     ax.axvline(0, color="black", lw=0.8)
     ax.set_yticks(y, decomposition["policy"].astype(str).tolist(), fontsize=8.5)
     ax.set_xlabel(f"cost per step above the {reference}")

@@ -32,7 +32,8 @@ and test-set posteriors of this run, the trained model, the run's seed and confi
 computed tables and a scratch directory ``ctx.work_dir`` for figures (copied into
 ``figures/`` by the report writer). Its tables are saved under ``tables/`` like the built-in ones.
 Extra studies run after the built-in stages, each as one progress stage named by the study's
-``__name__`` (or the section title).
+``__name__`` (or the section title). The studies beyond the paper are registered by name in
+:data:`NAMED_STUDIES` (``cbm reproduce --study sensor --study correlation ...``).
 
 Monte Carlo
 -----------
@@ -50,7 +51,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,11 +64,13 @@ from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
 
 __all__ = [
+    "NAMED_STUDIES",
     "PAPER_TABLE3",
     "ReproduceConfig",
     "ReproduceResult",
     "StudyContext",
     "check_out_dir",
+    "named_study",
     "reproduce",
 ]
 
@@ -92,6 +95,29 @@ PAPER_TABLE3: Mapping[str, dict[str, float]] = {
 
 #: An entry of ``extra_studies``: a ReportSection or a callable(StudyContext) returning section(s).
 ReportSectionLike = Any
+
+#: Named extra studies for ``cbm reproduce --study NAME``: ``name -> "module:function"`` of a callable
+#: ``study(StudyContext) -> ReportSection`` (imported only when asked for).
+NAMED_STUDIES: Mapping[str, str] = {
+    "sensor": "analysis.study_sensor:sensor_study",
+    "correlation": "analysis.study_correlation:correlation_study",
+    "uq": "analysis.study_uq:uq_study",
+    "unknown-p": "analysis.study_unknown_p:unknown_p_study",
+}
+
+
+def named_study(name: str) -> Callable[[StudyContext], Any]:
+    """The extra study registered as ``name`` in :data:`NAMED_STUDIES`."""
+    import importlib
+
+    key = str(name).strip().lower()
+    if key not in NAMED_STUDIES:
+        raise InputError("--study", name, f"unknown study (known: {', '.join(NAMED_STUDIES)})")
+    module, func = NAMED_STUDIES[key].split(":")
+    try:
+        return getattr(importlib.import_module(module), func)
+    except (ImportError, AttributeError):
+        raise InputError("--study", name, f"study {NAMED_STUDIES[key]} is not available in this build") from None
 
 
 @dataclass(frozen=True)

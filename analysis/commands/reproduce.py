@@ -30,6 +30,11 @@ def register(app: typer.Typer) -> None:
             help="What to print on stdout at the end: `table` (Table 3) or `json` (summary.json).",
         ),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Stage messages and bars on stderr."),
+        study: list[str] = typer.Option(
+            [], "--study",
+            help="Also run a study beyond the paper and add its section to the report (repeatable): sensor, "
+            "correlation, uq, unknown-p, or all. Each adds minutes.",
+        ),
     ) -> None:
         """Simulate -> train -> diagnose -> posterior bank -> optimise and evaluate every policy -> report.
 
@@ -39,13 +44,16 @@ def register(app: typer.Typer) -> None:
         summary.json, the trained model (model/) and the posterior banks (data/) into --out.
         About 5-10 minutes on 2 cores (--quick: under 2 minutes). Progress goes to stderr.
 
-        Example: cbm reproduce --out report --quick --seed 1
+        Examples: cbm reproduce --out report --quick --seed 1;
+        cbm reproduce --out report --study correlation --study unknown-p
         """
         with handle_errors():
-            from analysis.studies import check_out_dir, reproduce
+            from analysis.studies import NAMED_STUDIES, check_out_dir, named_study, reproduce
 
             check_out_dir(out)
-            result = reproduce(out, quick=quick, seed=seed, progress=progress)
+            names = list(NAMED_STUDIES) if "all" in [s.strip().lower() for s in study] else list(study)
+            extra = tuple(named_study(n) for n in names)
+            result = reproduce(out, quick=quick, seed=seed, progress=progress, extra_studies=extra)
             if fmt == Format.json:
                 echo_json(result.summary)
             elif fmt == Format.csv:

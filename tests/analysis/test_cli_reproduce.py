@@ -92,3 +92,9 @@ def test_quick_run_prints_the_summary(tmp_path, tiny_quick):
     assert "TBR(tau=4)" in res2.stdout and "report.html" in res2.stdout
     assert json.loads((out / "summary.json").read_text())["policies"] == printed["policies"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+def test_unknown_study_is_refused_before_any_work(tmp_path):
+    res = runner.invoke(app, ["reproduce", "--out", str(tmp_path / "r"), "--study", "astrology", "--no-progress"])
+    _one_line_error(res, "--study", "astrology", "unknown study")
+    assert list(tmp_path.iterdir()) == []
