@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_simulator.py`` (``--quick`` for a smaller run).
 
 1. Throughput: simulated signal-seconds per wall-clock second of ``simulator.simulate`` (random
-   protocol, default settings: 1 s signals, 20 kHz, RK4 step 12.5 µs, noise), with 1 and 2 threads.
+   protocol, default settings: 1 s signals, 20 kHz, RK4 step 16.7 µs, noise), with 1 and 2 threads;
+   also per CPU second of the process, which on a shared machine tells what dedicated cores give.
 2. Speed-up: the same signal (same initial-value problem, same decimated output) integrated by the
    compiled RK4 kernel (1 thread) and by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6, atol scaled
    to the state, NumPy right-hand side in ``simulator.reference``), side by side in this process;
@@ -16,6 +17,7 @@ Run: ``.venv/bin/python benchmarks/bench_simulator.py`` (``--quick`` for a small
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import subprocess
 import sys
@@ -28,15 +30,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def throughput(n: int, threads: int) -> float:
+def throughput(n: int, threads: int) -> tuple[float, float]:
+    """(signal-seconds per wall second, signal-seconds per CPU second of this process)."""
     from simulator import Operation, simulate
 
     op = Operation()
     simulate("random", n=2, seed=0, operation=op.replace(duration_s=0.05), workers=threads)  # compile / warm up
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     bank = simulate("random", n=n, seed=1, operation=op, workers=threads)
-    wall = time.perf_counter() - t
-    return len(bank) * op.duration_s / wall
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    return len(bank) * op.duration_s / wall, len(bank) * op.duration_s / cpu
 
 
 def versus_solve_ivp(duration_s: float, reps: int) -> dict:
@@ -51,12 +54,11 @@ def versus_solve_ivp(duration_s: float, reps: int) -> dict:
     d = Defect("inner", 0.5, -90)
     prep = sig.prepare([d], [5], g, op)
     numba.set_num_threads(1)
-    sig._integrate(prep, np.arange(1), g, op)  # compile
+    sig._run_kernel(prep, np.arange(1), g, op)  # compile
     t = time.perf_counter()
     for _ in range(reps):
-        kern = sig.decimate(sig._integrate(prep, np.arange(1), g, op), op.steps_per_sample)
+        kern = sig._run_kernel(prep, np.arange(1), g, op)[0]  # integration + decimation, as in production
     t_kernel = (time.perf_counter() - t) / reps
-    kern = kern[0][:, prep.n_settle: prep.n_settle + op.n_samples]
     t = time.perf_counter()
     ref = integrate_reference(prep, 0, g, op, method="RK45", rtol=1e-6)
     t_ivp = time.perf_counter() - t
@@ -102,9 +104,12 @@ def main() -> None:
     ap.add_argument("--mem-duration", type=float, default=1.0)
     args = ap.parse_args()
     n = 8 if args.quick else 64
-    print("== throughput (signal-seconds per wall second; 1 s signals, default settings)")
+    print(f"== throughput: {n} signals of 1 s, default settings (os.cpu_count() = {os.cpu_count()}, "
+          f"load average {os.getloadavg()[0]:.1f})")
     for threads in (1, 2):
-        print(f"  {threads} thread(s): {throughput(n, threads):8.1f}")
+        wall, cpu = throughput(n, threads)
+        print(f"  {threads} thread(s): {wall:7.1f} signal-s per wall s; {cpu:7.1f} per CPU s, i.e. "
+              f"{cpu * threads:7.1f} per wall s on {threads} dedicated core(s)")
     print("== compiled RK4 vs solve_ivp (RK45, rtol 1e-6), same model and output, 1 thread")
     r = versus_solve_ivp(0.05 if args.quick else 0.2, 3 if args.quick else 10)
     print(f"  simulated {r['simulated_s']:.3f} s: kernel {r['kernel_s_per_sim_s'] * 1e3:.2f} ms per simulated s, "
