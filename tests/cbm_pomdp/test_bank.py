@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cbm_common import InputError
 from cbm_pomdp.bank import PROB_COLUMNS, PosteriorBank, synthetic_bank
@@ -125,3 +127,26 @@ def test_default_synthetic_bank_resembles_the_paper(bank):
 
 def test_columns_constant():
     assert PROB_COLUMNS == ("p_H", "p_O", "p_I", "p_B")
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    raw=st.lists(st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4), min_size=1, max_size=6),
+    delta=st.sampled_from([0.0, 5e-7, -5e-7, 2e-6, -2e-6, 0.1, -0.3]),
+)
+def test_validator_accepts_exactly_the_valid_posteriors(raw, delta):
+    p = np.array(raw) + 1e-3
+    p = p / p.sum(axis=1, keepdims=True)
+    p[0, 0] += delta
+    base = _frame().iloc[:4].copy()  # one row per state keeps every state present
+    extra = pd.DataFrame(p, columns=list(PROB_COLUMNS)).assign(state="H", defect_id=None)
+    df = pd.concat([base, extra], ignore_index=True)
+    valid = bool(np.all(p >= -1e-6) and np.all(p <= 1 + 1e-6) and np.all(np.abs(p.sum(axis=1) - 1) <= 1e-6))
+    assert valid == (abs(delta) < 1e-6)
+    try:
+        b = PosteriorBank.from_frame(df)
+    except InputError as err:
+        assert not valid and str(err).startswith("bank.p[row 4]")
+    else:
+        assert valid
+        np.testing.assert_allclose(b.probs.sum(axis=1), 1.0, atol=1e-12)
