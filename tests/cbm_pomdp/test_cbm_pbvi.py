@@ -65,6 +65,34 @@ def age_dp_rate(problem: CBMProblem, horizon: int = 150) -> float:
     return 0.5 * (lo + hi)
 
 
+def age_discounted_renewal_value(problem: CBMProblem, gamma: float, horizon: int = 150) -> float:
+    """``V_gamma`` at a renewal of the uninformative CBM problem with discounted costs (value iteration over
+    the age; a renewal, including PM at a decision point, restarts at age 0 with value ``W``)."""
+    P = problem.transition
+    d = np.array([1.0, 0, 0, 0, 0])
+    B = []
+    for _ in range(horizon + 1):
+        B.append(d[:4] / d[:4].sum())
+        d = d @ P
+    B = np.array(B)
+    qF = (B @ P[:4])[:, 4]
+    pf = problem.fail_prob
+    V = np.zeros(horizon + 1)
+    Vk = np.zeros(3)
+    W = 0.0
+    for _ in range(200_000):
+        cont = gamma * (qF * (problem.c_c + W) + (1 - qF) * np.append(V[1:], problem.c_p + W))
+        insp = problem.c_i + B[:, 0] * V[0] + B[:, 1:] @ Vk
+        newV = np.minimum(np.minimum(cont, problem.c_p + W), insp)
+        newV[0] = min(cont[0], problem.c_p + W)  # V after a clean inspection (a decision point at age 0)
+        newVk = np.minimum(problem.c_p + W, gamma * (pf * (problem.c_c + W) + (1 - pf) * Vk))
+        newW = cont[0]
+        if max(np.abs(newV - V).max(), np.abs(newVk - Vk).max(), abs(newW - W)) < 1e-10:
+            return newW
+        V, Vk, W = newV, newVk, newW
+    raise AssertionError("value iteration did not converge")
+
+
 # ---------------------------------------------------------------- memoryless policies under Z
 def memoryless_rate(problem: CBMProblem, Z: np.ndarray, act: np.ndarray) -> float:
     """Exact rate of the symbol -> action policy ``act`` when symbols follow ``Z`` (4 linear equations)."""
@@ -134,6 +162,13 @@ def test_uninformative_model_gives_the_best_age_schedule(bank):
     assert res.status == Status.CONVERGED
     assert _bracket(res, g_dp, slack=1e-7)
     assert res.upper <= 4.5 + 1e-9
+
+
+def test_discounted_values_approach_the_average_cost(bank):
+    """(1 - gamma) V_gamma at a renewal -> g* (O(1 - gamma)), on the uninformative model where V_gamma is exact."""
+    res = solve_cbm(PAPER, bank, gap=1e-4, time_limit=30, observation=ObservationModel.uninformative())
+    errs = [abs((1 - gm) * age_discounted_renewal_value(PAPER, gm) - res.upper) for gm in (0.99, 0.999)]
+    assert errs[1] < errs[0] / 5 and errs[1] < 5e-3
 
 
 def test_uninformative_on_other_costs(bank):
