@@ -74,7 +74,27 @@ __all__ = [
     "synthetic_bank",
     "write_alpha",
     "write_pomdp",
+    # LP bounds (lazy, see __getattr__)
+    "FreudenthalGrid",
+    "GridPolicy",
+    "SparseMDP",
+    "average_cost_lp",
+    "discounted_grid_bound",
+    "discounted_lp",
+    "full_information",
+    "grid_bound_table",
+    "inspection_only",
+    "solve_grid_lp",
+    "solve_mdp_lp",
 ]
+
+#: Lazily imported names of the LP bounds -> their module (cvxpy/numba load on first use).
+_LAZY_LP = {
+    "FreudenthalGrid": "grid", "GridPolicy": "grid_bound", "SparseMDP": "lp_mdp", "average_cost_lp": "lp_mdp",
+    "discounted_grid_bound": "pomdp_grid_bound", "discounted_lp": "lp_mdp", "full_information": "info_bounds",
+    "grid_bound_table": "grid_bound", "inspection_only": "info_bounds", "solve_grid_lp": "grid_bound",
+    "solve_mdp_lp": "lp_mdp",
+}
 
 
 def __getattr__(name: str):
@@ -87,4 +107,8 @@ def __getattr__(name: str):
         from cbm_pomdp import pomdp_policy, solvers
 
         return solvers.solve_cbm if name == "solve_cbm" else pomdp_policy.POMDPPolicy
+    if name in _LAZY_LP:
+        import importlib
+
+        return getattr(importlib.import_module(f"cbm_pomdp.{_LAZY_LP[name]}"), name)
     raise AttributeError(f"module 'cbm_pomdp' has no attribute {name!r}")
