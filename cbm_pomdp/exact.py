@@ -43,7 +43,9 @@ from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.policies import PolicyTables, perfect_bank
 
-__all__ = ["EVALUATION_KEYS", "Evaluation", "evaluate", "evaluate_exact", "evaluate_tables", "policy_bank"]
+__all__ = [
+    "EVALUATION_KEYS", "Evaluation", "chain_conditions", "evaluate", "evaluate_exact", "evaluate_tables", "policy_bank",
+]
 
 #: The keys of :meth:`Evaluation.to_dict` (the JSON contract of ``cbm evaluate``).
 EVALUATION_KEYS = ("policy", "method", "cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
@@ -99,8 +101,12 @@ def _require_tables(policy: Any, probs: np.ndarray) -> PolicyTables:
     return policy.tables(probs)
 
 
-def _conditions(problem: CBMProblem, bank: PosteriorBank, persistent: bool) -> tuple[np.ndarray, np.ndarray, list]:
-    """Conditions k: their state ``(K,)``, the transition ``(K, K+1)`` (last column F), and row sets."""
+def chain_conditions(problem: CBMProblem, bank: PosteriorBank, persistent: bool) -> tuple[np.ndarray, np.ndarray, list]:
+    """The conditions ``k`` of the chain (module docstring): H first, then the faults.
+
+    Returns their state ``(K,)``, the transition ``(K, K+1)`` between them (last column F) and, per
+    condition, the bank rows it draws from. Persistent: one fault condition per (mode, defect).
+    """
     P = problem.transition
     states, rows = [int(State.H)], [bank.rows_of(State.H)]
     onset = []
@@ -139,7 +145,7 @@ def evaluate_tables(
         bank.require_defects()
     else:
         persistent = False  # the posterior is ignored: the defect does not matter
-    st, T, rows = _conditions(problem, bank, persistent)
+    st, T, rows = chain_conditions(problem, bank, persistent)
     K = len(st)
     ages = np.asarray(tables.age_actions)
     L = len(ages)

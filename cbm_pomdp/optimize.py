@@ -18,7 +18,9 @@ row's ``p_max``, so the exact cost (i.i.d. or persistent) is piecewise constant 
 breakpoints at the sorted distinct ``p_max`` values ``v_1 < ... < v_k`` (for CBR1 only the rows whose
 argmax is a fault). The pieces are ``(0, v_1), [v_1, v_2), ..., [v_k, 1]`` for CBR1 and
 ``(0, v_1], (v_1, v_2], ..., (v_k, 1]`` for CBR2; one interior point of each is evaluated (the
-shortest decimal inside it), which finds the global optimum over ``(0, 1]`` exactly.
+shortest decimal inside it), which finds the global optimum over ``(0, 1]`` exactly. All pieces are
+evaluated at once by the closed form of the memoryless chain (:func:`_memoryless_curve`); the
+reported optimum is re-evaluated by :func:`~cbm_pomdp.exact.evaluate_exact`.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import pandas as pd
 
 from cbm_common import InputError
 from cbm_pomdp.bank import PosteriorBank, default_bank
-from cbm_pomdp.exact import Evaluation, evaluate_exact
+from cbm_pomdp.exact import Evaluation, chain_conditions, evaluate_exact
 from cbm_pomdp.model import CBMProblem, State
 from cbm_pomdp.policies import CBR1, CBR2, TBI, TBR, RunToFailure
 
@@ -145,18 +147,58 @@ def eta_pieces(kind: str, bank: PosteriorBank) -> list[tuple[float, float]]:
     return pieces
 
 
+def _memoryless_curve(problem: CBMProblem, kind: str, bank: PosteriorBank, persistent: bool,
+                      etas: np.ndarray) -> dict[str, np.ndarray]:
+    """Exact figures of CBR1/CBR2 at every ``etas`` at once (memoryless chain in closed form).
+
+    Without an age the chain of :mod:`cbm_pomdp.exact` is triangular: H loops on itself and feeds
+    the fault conditions, each of which loops on itself. With ``c_k`` the probability of going on
+    after entering ``k``, the expected visits per cycle are ``x_H = 1 / (1 - T_HH c_H)`` and
+    ``x_k = x_H T_Hk c_k / (1 - T_kk c_k)``; the figures follow as in ``evaluate_tables``.
+    """
+    if persistent:
+        bank.require_defects()
+    st, T, rows = chain_conditions(problem, bank, persistent)
+    s_hat = np.argmax(bank.probs, axis=1)
+    p_max = bank.probs[np.arange(bank.n), s_hat]
+    n_pts, K = len(etas), len(st)
+    p_none, p_pm, p_in = np.zeros((n_pts, K)), np.zeros((n_pts, K)), np.zeros((n_pts, K))
+    for k, r in enumerate(rows):
+        n = len(r)
+        fault_rows = np.sort(p_max[r][s_hat[r] > 0])
+        if kind == "cbr1":  # PM iff argmax is a fault and p_max > eta
+            p_pm[:, k] = (len(fault_rows) - np.searchsorted(fault_rows, etas, side="right")) / n
+        else:  # IN iff p_max < eta; otherwise PM iff argmax is a fault
+            p_in[:, k] = np.searchsorted(np.sort(p_max[r]), etas, side="left") / n
+            p_pm[:, k] = (len(fault_rows) - np.searchsorted(fault_rows, etas, side="left")) / n
+        p_none[:, k] = 1.0 - p_pm[:, k] - p_in[:, k]
+    fault = st > 0
+    cont = p_none + np.where(fault, 0.0, p_in)
+    end_pm = p_pm + np.where(fault, p_in, 0.0)
+    x_h = 1.0 / (1.0 - T[0, 0] * cont[:, 0])
+    kf = np.arange(1, K)
+    x_f = x_h[:, None] * T[0, kf] * cont[:, kf] / (1.0 - T[kf, kf] * cont[:, kf])
+    ecl = x_h + x_f.sum(axis=1)
+    cm = x_f @ T[kf, K]
+    pm = x_h * (T[0, :K] * end_pm).sum(axis=1) + (x_f * T[kf, kf] * end_pm[:, kf]).sum(axis=1)
+    insp = x_h * (T[0, :K] * p_in).sum(axis=1) + (x_f * T[kf, kf] * p_in[:, kf]).sum(axis=1)
+    ecc = problem.c_c * cm + problem.c_p * pm + problem.c_i * insp
+    return {"cost_rate": ecc / ecl, "ecc": ecc, "ecl": ecl, "inspections": insp, "preventive": pm,
+            "corrective": cm}
+
+
 def _optimize_eta(problem: CBMProblem, kind: str, bank: PosteriorBank, persistent: bool) -> OptimizeResult:
     cls = CBR1 if kind == "cbr1" else CBR2
-    rows, best = [], None
-    for lo, hi in eta_pieces(kind, bank):
-        eta = _shortest_inside(lo, hi)
-        ev = evaluate_exact(problem, cls(eta), bank, persistent)
-        rows.append({"eta": eta, "eta_lo": lo, "eta_hi": hi, **_row(ev)})
-        if best is None or ev.cost_rate < best[2].cost_rate:
-            best = (eta, (lo, hi), ev)
-    eta, interval, ev = best
-    reason = f"exhaustive over {len(rows)} pieces of (0, 1] (breakpoints at the bank's max posteriors)"
-    return OptimizeResult(kind, "eta", eta, interval, cls(eta), ev, pd.DataFrame(rows), reason)
+    pieces = eta_pieces(kind, bank)
+    etas = np.array([_shortest_inside(lo, hi) for lo, hi in pieces])
+    figures = _memoryless_curve(problem, kind, bank, persistent, etas)
+    curve = pd.DataFrame({"eta": etas, "eta_lo": [p[0] for p in pieces], "eta_hi": [p[1] for p in pieces],
+                          **figures})
+    j = int(np.argmin(figures["cost_rate"]))  # first minimum: the smallest optimal eta
+    eta = float(etas[j])
+    ev = evaluate_exact(problem, cls(eta), bank, persistent)  # the general chain, for the reported figures
+    reason = f"exhaustive over {len(pieces)} pieces of (0, 1] (breakpoints at the bank's max posteriors)"
+    return OptimizeResult(kind, "eta", eta, pieces[j], cls(eta), ev, curve, reason)
 
 
 def optimize(

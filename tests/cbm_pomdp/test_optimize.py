@@ -66,6 +66,11 @@ def test_eta_search_is_exact(kind, cls, persistent):
         assert evaluate_exact(PAPER, cls(e), bank, persistent).cost_rate == pytest.approx(r.evaluation.cost_rate,
                                                                                          rel=1e-12)
     assert r.to_dict()["params"] == {"eta": r.value}
+    # the batched closed-form curve equals the general chain on every piece
+    for row in r.curve.itertuples():
+        ev = evaluate_exact(PAPER, cls(row.eta), bank, persistent)
+        assert (row.cost_rate, row.ecl, row.inspections, row.corrective) == pytest.approx(
+            (ev.cost_rate, ev.ecl, ev.inspections, ev.corrective), rel=1e-10, abs=1e-12)
 
 
 def test_eta_pieces_cover_the_unit_interval(bank):
