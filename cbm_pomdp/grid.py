@@ -35,10 +35,10 @@ import numpy as np
 
 from cbm_common import InputError
 
-__all__ = ["FreudenthalGrid", "n_grid_points"]
+__all__ = ["FreudenthalGrid", "barycentric_loop", "n_grid_points"]
 
 #: Beliefs whose cumulative coordinate is within this of an integer are snapped onto it.
-SNAP = 1e-12
+SNAP = 1e-13
 
 
 def n_grid_points(n: int, m: int) -> int:
@@ -177,3 +177,32 @@ class FreudenthalGrid:
         idx, lam = self.barycentric(B)
         vals = np.asarray(values)[idx]  # (N, n, ...)
         return np.einsum("nk,nk...->n...", lam, vals)
+
+
+def barycentric_loop(grid: FreudenthalGrid, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference implementation of :meth:`FreudenthalGrid.barycentric` with Python loops (slow).
+
+    Kept as the baseline of ``benchmarks/bench_grid_lp.py``; same output layout ``(idx, lam)``.
+    """
+    B = grid._as_beliefs(B)
+    N, n = B.shape
+    m = grid.m
+    idx = np.zeros((N, n), dtype=np.int64)
+    lam = np.zeros((N, n))
+    for r in range(N):
+        x = [m * float(B[r, j:].sum()) for j in range(n)]
+        x[0] = float(m)
+        x = [float(round(v)) if abs(v - round(v)) < SNAP * m else v for v in x]
+        v = [int(np.floor(xi)) for xi in x]
+        d = [xi - vi for xi, vi in zip(x, v, strict=True)]
+        order = sorted(range(1, n), key=lambda i, d=d: (-d[i], i))
+        ds = [d[i] for i in order] + [0.0]
+        w = [1.0 - ds[0]] + [ds[k] - ds[k + 1] for k in range(n - 1)]
+        vert = list(v)
+        base = int(grid.rank(np.array(vert)))
+        for k in range(n):
+            if k > 0:
+                vert[order[k - 1]] += 1
+            lam[r, k] = min(max(w[k], 0.0), 1.0)
+            idx[r, k] = int(grid.rank(np.array(vert))) if lam[r, k] > 0 else base
+    return idx, lam

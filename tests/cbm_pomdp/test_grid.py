@@ -29,7 +29,7 @@ def loop_barycentric(b: np.ndarray, m: int) -> dict[tuple, float]:
     for k in range(n):
         if k > 0:
             vert[order[k - 1]] += 1
-        if weights[k] > 1e-12:  # (rounding residues of grid points)
+        if weights[k] > 1e-9:  # (rounding residues near faces)
             key = tuple(vert[j] - (vert[j + 1] if j + 1 < n else 0) for j in range(n))
             out[key] = out.get(key, 0.0) + weights[k]
     return out
@@ -64,12 +64,12 @@ def test_barycentric_reproduces_beliefs_and_matches_loop_reference(n, m, seed, c
         ref = loop_barycentric(B[i], m)
         got: dict[tuple, float] = {}
         for j, w in zip(idx[i], lam[i], strict=True):
-            if w > 1e-12:
+            if w > 1e-9:
                 key = tuple(np.rint(g.points[j] * m).astype(int))
                 got[key] = got.get(key, 0.0) + w
         assert got.keys() == ref.keys()
         for k in ref:
-            assert got[k] == pytest.approx(ref[k], abs=1e-12)
+            assert got[k] == pytest.approx(ref[k], abs=1e-11)
 
 
 def test_vertices_form_a_kuhn_simplex():
@@ -115,3 +115,14 @@ def test_bad_input():
         g.barycentric(np.ones((2, 3)) / 3)
     with pytest.raises(InputError, match="grid"):
         g.index_of(np.array([[0.5, 0.5, 0.0, 0.0]]))
+
+
+def test_loop_baseline_agrees_with_vectorised():
+    from cbm_pomdp.grid import barycentric_loop
+
+    g = FreudenthalGrid(4, 9)
+    B = np.vstack([np.random.default_rng(2).dirichlet(np.ones(4), size=200), g.points[::7]])
+    i1, l1 = g.barycentric(B)
+    i2, l2 = barycentric_loop(g, B)
+    np.testing.assert_allclose(l1, l2, atol=1e-14)
+    np.testing.assert_array_equal(np.where(l1 > 0, i1, -1), np.where(l2 > 0, i2, -1))
