@@ -212,16 +212,22 @@ def integrate_batch(par, state0, tau, knot_t0, knot_h, t0, dt, n_steps, n_balls,
 @njit(cache=True, error_model="numpy")
 def _fir_decimate(full, taps, q, first, out):
     """out[a, k] = Σ_m taps[m] full[a, (first + k) q + m − L], L = (len(taps) − 1) / 2 (zero outside)."""
-    half = (taps.shape[0] - 1) // 2
+    n_taps = taps.shape[0]
+    half = (n_taps - 1) // 2
     n_full = full.shape[1]
     for a in range(full.shape[0]):
+        row = full[a]
         for k in range(out.shape[1]):
-            centre = (first + k) * q
+            start = (first + k) * q - half
             acc = 0.0
-            for m in range(taps.shape[0]):
-                idx = centre + m - half
-                if 0 <= idx < n_full:
-                    acc += taps[m] * full[a, idx]
+            if start >= 0 and start + n_taps <= n_full:
+                for m in range(n_taps):
+                    acc += taps[m] * row[start + m]
+            else:
+                for m in range(n_taps):
+                    idx = start + m
+                    if 0 <= idx < n_full:
+                        acc += taps[m] * row[idx]
             out[a, k] = acc
 
 

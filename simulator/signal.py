@@ -256,12 +256,12 @@ def simulate_batch(
     n = len(defects)
     n_out = operation.n_samples
     signals = np.empty((n, 2, n_out), dtype=np.float32)
-    if workers is not None:
-        import numba
-
-        numba.set_num_threads(max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS)))
+    import numba
     from tqdm.auto import tqdm
 
+    threads_before = numba.get_num_threads()
+    if workers is not None:
+        numba.set_num_threads(max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS)))
     bar = tqdm(total=n, desc="simulate", unit="signal", disable=not progress or n == 0, leave=False)
     try:
         for start in range(0, n, _CHUNK):
@@ -274,6 +274,7 @@ def simulate_batch(
             bar.update(len(idx))
     finally:
         bar.close()
+        numba.set_num_threads(threads_before)
     return signals, prep.meta
 
 

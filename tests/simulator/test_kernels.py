@@ -59,3 +59,15 @@ def test_threads_do_not_change_the_result():
     one, _ = simulate_batch(defects, seeds, G, OP, workers=1)
     two, _ = simulate_batch(defects, seeds, G, OP, workers=2)
     assert np.array_equal(one, two)
+
+
+def test_compiled_decimation_equals_resample_poly():
+    from simulator.signal import _integrate, decimate
+
+    defects = [Defect("outer", 0.8, -90), Defect("ball", 0.3, 10)]
+    prep = prepare(defects, [1, 2], G, OP)
+    full = _integrate(prep, np.arange(2), G, OP)
+    ref = decimate(full, OP.steps_per_sample)[:, :, prep.n_settle: prep.n_settle + OP.n_samples]
+    sig, _ = simulate_batch(defects, [1, 2], G, OP, noise=False)
+    assert sig.shape == ref.shape
+    assert np.max(np.abs(sig - ref)) < 1e-6 * np.max(np.abs(ref))  # float32 rounding only
