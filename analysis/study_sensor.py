@@ -7,28 +7,29 @@ and CBR2*, the POMDP optimum (achievable upper bound) and the information bounds
 full information). TBR*, TBI* and the bounds do not depend on the bank: they are the flat lines the
 diagnostics-driven policies are measured against.
 
-Reading it: uncertainty-awareness pays where ``g_CBR0 - min(g_CBR1, g_CBR2)`` is large (diagnostics
-informative but imperfect); the paper's claim reverses where a diagnostics-driven policy loses to the
-best time-based policy (noisy sensors: the posterior carries little information, so TBI* wins), and
-the gap vanishes where diagnostics are near perfect (CBR0 is then as good as CBR1/CBR2).
+Reading it: uncertainty-awareness pays where ``uq_gain = g_CBR0 - min(g_CBR1, g_CBR2)`` is large;
+the paper's claim that point-estimate diagnostics (CBR0) cost more than time-based maintenance
+reverses where ``cbr0_minus_time_based < 0``; the diagnostics stop paying for themselves where even
+the best threshold policy loses to TBI* (``cbr_minus_time_based > 0``). Every level uses the same
+seed (same operating draws, defects and network initialisation), so the levels differ by the noise.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
-from cbm_common import spawn
+from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
 
 __all__ = ["run_sensor", "sensor_study"]
 
-DEFAULT_NOISE = (0.1, 0.5, 2.0, 8.0, 32.0)
-QUICK_NOISE = (0.1, 16.0)
+DEFAULT_NOISE = (0.5, 8.0, 64.0, 256.0, 1024.0, 4096.0)
+QUICK_NOISE = (0.5, 1024.0)
 
 
 def run_sensor(
@@ -38,8 +39,13 @@ def run_sensor(
     quick: bool = False,
     pomdp: bool = True,
     seed: int = 0,
+    banks: Mapping[float, PosteriorBank] | None = None,
 ) -> StudyOutput:
-    """Run the study; table ``sensor`` (one row per noise level), figure ``sensor``."""
+    """Run the study; table ``sensor`` (one row per noise level), figure ``sensor``.
+
+    ``banks`` (``noise -> bank``) replaces the simulate-train-diagnose pipeline by given banks (tests,
+    or banks built elsewhere); ``noise_levels`` is then ignored.
+    """
     from analysis import _sweep_core as core
     from analysis.sweep_plots import plot_lines
     from analysis.sweeps import SweepSettings, point_seed
@@ -51,8 +57,11 @@ def run_sensor(
         n_train=160, n_bank=160, max_epochs=25, mc_passes=30)
     settings = SweepSettings(pomdp_gap=0.05 if quick else 0.01)
     rows = []
-    for k, (noise, ss) in enumerate(zip(noise_levels, spawn(seed, len(noise_levels)), strict=True)):
-        bank = diagnostic_banks(noise, seed=int(ss.generate_state(1)[0]), **sizes)["mc_dropout"]
+    levels = list(banks) if banks is not None else list(noise_levels)
+    for k, noise in enumerate(levels):
+        # the same seed at every level: the same operating draws, defects and network initialisation,
+        # so that the levels differ by the sensor noise only (common random numbers)
+        bank = banks[noise] if banks is not None else diagnostic_banks(noise, seed=seed, **sizes)["mc_dropout"]
         g = policy_costs(prob, bank)
         row = {"noise_std": float(noise), "accuracy": float(np.mean(bank.argmax() == bank.states)),
                **{f"g_{p}": v for p, v in g.items()}}
@@ -64,6 +73,7 @@ def run_sensor(
     frame = pd.DataFrame(rows)
     frame["uq_gain"] = frame["g_CBR0"] - frame[["g_CBR1", "g_CBR2"]].min(axis=1)
     frame["best_time_based"] = frame[["g_TBR", "g_TBI"]].min(axis=1)
+    frame["cbr0_minus_time_based"] = frame["g_CBR0"] - frame["best_time_based"]
     frame["cbr_minus_time_based"] = frame[["g_CBR1", "g_CBR2"]].min(axis=1) - frame["best_time_based"]
     cols = ["g_TBI", "g_CBR0", "g_CBR1", "g_CBR2", "g_pomdp", "g_no_diag", "g_oracle"]
     labels = ["TBI*", "CBR0 (point estimate)", "CBR1*", "CBR2*", "POMDP", "no diagnostics", "oracle"]
@@ -72,18 +82,27 @@ def run_sensor(
     fig = plot_lines(frame, "noise_std", cols, out / "sensor.png", labels=labels, xlabel="sensor noise std (m/s^2)",
                      title="Cost rate against sensor noise (each policy re-optimised)", logx=True)
     pays = frame.loc[frame["uq_gain"].idxmax()]
-    rev = frame[frame["cbr_minus_time_based"] > 1e-9]
+    cbr0_wins = frame[frame["cbr0_minus_time_based"] < -1e-9]["noise_std"]
+    lost = frame[frame["cbr_minus_time_based"] > 1e-9]["noise_std"]
+    lv = lambda v: ", ".join(f"{x:g}" for x in v)  # noqa: E731
     text = (
-        f"Noise levels {', '.join(f'{x:g}' for x in frame['noise_std'])} m/s^2 (CNN accuracy "
-        f"{', '.join(f'{a:.2f}' for a in frame['accuracy'])}). Uncertainty-awareness (best of CBR1*/CBR2* against "
-        f"the point-estimate CBR0) pays most at noise {pays['noise_std']:g}: {pays['uq_gain']:.3f} per step. "
-        + (f"The paper's claim reverses at noise {', '.join(f'{x:g}' for x in rev['noise_std'])}: the best "
-           "posterior-threshold policy is then dearer than the best time-based policy."
-           if len(rev) else "In this range the best posterior-threshold policy never loses to the time-based ones.")
+        f"Noise levels {lv(frame['noise_std'])} m/s^2 (same signals, defects and network initialisation at every "
+        f"level; CNN accuracy {', '.join(f'{a:.2f}' for a in frame['accuracy'])}). "
+        f"Uncertainty-awareness (best of CBR1*/CBR2* against the point-estimate CBR0) pays most at noise "
+        f"{pays['noise_std']:g}: {pays['uq_gain']:.3f} per step ({100 * pays['uq_gain'] / pays['g_CBR0']:.1f} % of "
+        "CBR0's cost). "
+        + (f"The paper's first claim (point-estimate CBR0 costs more than time-based maintenance) reverses at noise "
+           f"{lv(cbr0_wins)}: CBR0 is cheaper than TBR* and TBI* there. " if len(cbr0_wins) else
+           "CBR0 never beats the best time-based policy here, as in the paper. ")
+        + (f"At noise {lv(lost)} even the best posterior-threshold policy is dearer than TBI*: the diagnostics no "
+           "longer pay for themselves. " if len(lost) else
+           "The best posterior-threshold policy beats TBI* at every level tested. ")
+        + "The POMDP optimum bounds what any use of the diagnostics can achieve."
         + (" Sizes are the --quick ones (few signals and epochs): the numbers are indicative only." if quick else "")
     )
-    return StudyOutput("Sensor quality: cost against sensor noise", text, {"sensor": frame}, {"sensor": fig},
-                       {"max_uq_gain": float(pays["uq_gain"]), "n_reversed": float(len(rev))})
+    findings = {"max_uq_gain": float(pays["uq_gain"]), "n_cbr0_beats_time_based": float(len(cbr0_wins)),
+                "n_diagnostics_lose": float(len(lost))}
+    return StudyOutput("Sensor quality: cost against sensor noise", text, {"sensor": frame}, {"sensor": fig}, findings)
 
 
 def sensor_study(ctx):

@@ -9,12 +9,14 @@ is the plain softmax (no UQ), the baseline.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
+from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
 
 __all__ = ["METHODS", "run_uq", "uq_study"]
@@ -24,9 +26,12 @@ METHODS = ("deterministic", "mc_dropout", "temperature", "ensemble")
 
 def run_uq(
     out_dir: str | Path, problem: CBMProblem | None = None, noise_std: float = 0.5, quick: bool = False,
-    pomdp: bool = True, seed: int = 0,
+    pomdp: bool = True, seed: int = 0, banks: Mapping[str, PosteriorBank] | None = None,
 ) -> StudyOutput:
-    """Run the study; table ``uq`` (one row per method), figure ``uq``."""
+    """Run the study; table ``uq`` (one row per method), figure ``uq``.
+
+    ``banks`` (``method -> bank``) replaces the simulate-train-diagnose pipeline by given banks.
+    """
     from analysis import _sweep_core as core
     from analysis.sweep_plots import POLICY_COLORS, _figure, _save
     from analysis.sweeps import SweepSettings, point_seed
@@ -37,7 +42,8 @@ def run_uq(
     out.mkdir(parents=True, exist_ok=True)
     sizes = dict(n_train=64, n_bank=64, max_epochs=4, mc_passes=10, n_members=2) if quick else dict(
         n_train=160, n_bank=160, max_epochs=25, mc_passes=30, n_members=4)
-    banks = diagnostic_banks(noise_std, METHODS, seed=seed, **sizes)
+    if banks is None:
+        banks = diagnostic_banks(noise_std, METHODS, seed=seed, **sizes)
     settings = SweepSettings(pomdp_gap=0.05 if quick else 0.01)
     rows = []
     for k, (m, bank) in enumerate(banks.items()):

@@ -58,3 +58,46 @@ def test_policy_costs_match_exact_reference():
     g = policy_costs(PAPER, synthetic_bank(seed=0))
     assert g["TBR"] == pytest.approx(evaluate_exact(PAPER, TBR(4)).cost_rate)
     assert g["TBI"] == pytest.approx(evaluate_exact(PAPER, TBI(1)).cost_rate)
+
+
+def _uninformative_bank(rows_per_state: int = 30, seed: int = 0):
+    """The same posterior rows for every state: the diagnostics carry no information at all."""
+    from cbm_pomdp.bank import PosteriorBank
+
+    probs = np.random.default_rng(seed).dirichlet(np.ones(4), size=rows_per_state)
+    return PosteriorBank(np.repeat(np.arange(4), rows_per_state), np.tile(probs, (4, 1)),
+                         np.concatenate([np.full(rows_per_state, -1), np.arange(3 * rows_per_state)]),
+                         source="uninformative", synthetic=True)
+
+
+def test_sensor_study_limits_perfect_and_useless_diagnostics(tmp_path):
+    from analysis.study_sensor import run_sensor
+    from cbm_pomdp.policies import perfect_bank
+
+    res = run_sensor(tmp_path, banks={0.0: perfect_bank(), 1e9: _uninformative_bank()}, pomdp=False)
+    f = res.tables["sensor"].set_index("noise_std")
+    # the bank-free columns are the decision-model reference numbers at every level
+    np.testing.assert_allclose(f["g_TBR"], 5.6653, atol=5e-5)
+    np.testing.assert_allclose(f["g_TBI"], 4.5, atol=1e-9)
+    np.testing.assert_allclose(f["g_oracle"], 2.5, atol=1e-6)
+    np.testing.assert_allclose(f["g_no_diag"], 4.5, atol=1e-6)
+    # perfect diagnostics: the point estimate is the oracle, nothing left for uncertainty-awareness
+    assert f.loc[0.0, "g_CBR0"] == pytest.approx(2.5, abs=1e-9) and f.loc[0.0, "uq_gain"] == pytest.approx(0, abs=1e-9)
+    # useless diagnostics: no threshold policy beats the no-diagnostics optimum, so the claim reverses
+    useless = f.loc[1e9]
+    assert min(useless["g_CBR0"], useless["g_CBR1"], useless["g_CBR2"]) >= useless["g_no_diag"] - 1e-6
+    assert useless["cbr0_minus_time_based"] > 0
+    assert res.figures["sensor"].is_file() and "reverses" in res.markdown
+
+
+def test_uq_study_table_from_given_banks(tmp_path):
+    from analysis.study_uq import run_uq
+
+    banks = {"sharp": synthetic_bank(concentration=30.0, seed=1), "vague": synthetic_bank(concentration=2.0, seed=1)}
+    res = run_uq(tmp_path, banks=banks, pomdp=False)
+    f = res.tables["uq"].set_index("method")
+    assert list(f.index) == ["sharp", "vague"]
+    assert np.all((f["ece"] >= 0) & (f["ece"] <= 1)) and np.all(f["accuracy"] <= 1)
+    # CBR2 with eta below every max posterior never inspects, which is CBR0: so CBR2* <= CBR0 exactly
+    assert np.all(f["g_CBR2"] <= f["g_CBR0"] + 1e-9)
+    assert res.figures["uq"].is_file()
