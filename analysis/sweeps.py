@@ -344,6 +344,8 @@ def run_sweep(
             raise InputError("--grid", a.spec, f"unknown parameter {a.name!r} (allowed: {', '.join(PARAMETERS)})")
     points = grid_points(parsed)
     prob = problem or CBMProblem.paper()
-    for rec in points.head(1).to_dict("records") + points.tail(1).to_dict("records"):
-        apply_params(prob, {a.name: rec[a.name] for a in parsed})  # refuse an invalid corner before any work
+    # every constraint of eq. (14) is linear in the parameters, so checking the 2^d corners of the grid
+    # refuses an invalid grid before any work
+    for corner in itertools.product(*((a.start, a.stop) for a in parsed)):
+        apply_params(prob, dict(zip((a.name for a in parsed), corner, strict=True)))
     return sweep_points(points, prob, bank, store, settings, extra={"axes": [a.spec for a in parsed]}, **options)

@@ -100,3 +100,12 @@ def test_store_of_an_incompatible_version_exit_2_untouched(tmp_path):
     marker.write_text(json.dumps(meta))
     res = runner.invoke(app, ["sweep", "--grid", "C_I=1:5:2", "--out", str(out), *FAST])
     assert res.exit_code == 2 and "different sweep" in res.stderr
+
+
+def test_grid_with_an_invalid_corner_exit_2_nothing_written(tmp_path):
+    out = tmp_path / "s"
+    # p_HO = 0.5 with p_HI = 0.5 leaves p_HH < 0: only a mixed corner of the grid is invalid
+    res = runner.invoke(app, ["sweep", "--grid", "p_HO=0.5:0.1:3", "--grid", "p_HI=0.1:0.5:3", "--out", str(out),
+                              *FAST])
+    assert res.exit_code == 2 and "--grid" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not out.exists()
