@@ -175,7 +175,8 @@ def test_a_failing_run_leaves_the_previous_report_intact(result, tmp_path):
 def _tinier() -> ReproduceConfig:
     from dataclasses import replace
 
-    return replace(ReproduceConfig.tiny(), mc_cycles=2_000)
+    return replace(ReproduceConfig.tiny(), n_train=40, n_test=12, n_bank=24, duration_s=0.2, max_epochs=2,
+                   mc_cycles=2_000)
 
 
 def test_check_out_dir(tmp_path):
