@@ -8,7 +8,8 @@ Baselines measured in the same run (machine-independent ratios):
   (:func:`cbm_pomdp.grid.barycentric_loop`) on the successor beliefs of the m = 10 grid;
 * transition matrix: the sparse COO construction vs a dense ``(rows, states)`` array filled in a
   Python loop over grid points (m = 10);
-* Clarabel's ``faer`` (supernodal) vs the default ``qdldl`` factorisation on the m = 15 grid LP.
+* Clarabel's ``faer`` (supernodal) vs the default ``qdldl`` factorisation on the m = 15 grid LP
+  (each solved twice, best time: the first faer call pays its start-up).
 
 Then, per m: grid points, LP states (reachable), nonzeros, build and LP seconds, the certified lower
 bound and (unless ``--no-pbvi``) the relative gap to the point-based upper bound.
@@ -83,11 +84,12 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     # --- baseline 3: factorisation
     gm = build_grid_mdp(problem, obs, 15)
-    t_faer = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=GRID_SOLVER_OPTS))
-    qd = {k: v for k, v in GRID_SOLVER_OPTS.items() if k != "direct_solve_method"}
-    t_qdldl = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=qd))
-    print(f"grid LP m=15 ({gm.mdp.n_states} states, {gm.mdp.P.nnz} nnz): faer {t_faer:.2f} s, qdldl "
-          f"{t_qdldl:.2f} s: ratio {t_qdldl / t_faer:.2f}x")
+    faer = {**GRID_SOLVER_OPTS, "direct_solve_method": "faer"}
+    t_faer = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=faer), repeat=2)
+    t_qdldl = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=GRID_SOLVER_OPTS),
+                      repeat=2)
+    print(f"grid LP m=15 ({gm.mdp.n_states} states, {gm.mdp.P.nnz} nnz): qdldl (default) {t_qdldl:.2f} s, faer "
+          f"{t_faer:.2f} s: ratio faer/qdldl {t_faer / t_qdldl:.2f}")
 
     upper = np.nan
     if not args.no_pbvi:

@@ -92,10 +92,10 @@ DEFAULT_RESOLUTION = 30
 #: on the CBM grid LPs (docs/lp-bounds.md) with a safety factor of 2.
 BYTES_PER_NNZ = 600
 _CHUNK_BELIEFS = 200_000
-#: Clarabel settings of the grid LP: the supernodal ``faer`` factorisation (the KKT system fills in
-#: densely) and 1e-7 tolerances (enough to identify the optimal policy; the reported bound is the
-#: certificate, valid at any tolerance).
-GRID_SOLVER_OPTS = {"direct_solve_method": "faer", "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
+#: Clarabel settings of the grid LP: 1e-7 tolerances (enough to identify the optimal policy; the
+#: reported bound is the certificate, valid at any tolerance). The default ``qdldl`` factorisation;
+#: ``faer`` (supernodal, multithreaded) was not faster on 2 shared cores (benchmarks/bench_grid_lp.py).
+GRID_SOLVER_OPTS = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
 
 
 @dataclass(frozen=True, eq=False)
