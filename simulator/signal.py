@@ -89,7 +89,7 @@ def prepare(
     dt = operation.step_s
     n_settle = int(math.ceil(operation.settle_s * fs))
     n_out = n_settle + operation.n_samples
-    # the anti-alias FIR reaches HALF_TAPS(q) full-rate samples past the last output sample
+    # the anti-alias FIR reaches half_taps(q) full-rate samples past the last output sample
     n_steps = n_out * q + half_taps(q)
     t0 = -n_settle / fs
     t_end = t0 + n_steps * dt
@@ -129,11 +129,9 @@ def prepare(
             tau = tk.copy()
         theta0 = 2.0 * math.pi * u_cage
         phi0 = 0.0
-        if d.kind == "outer":
+        if d.kind in ("outer", "inner"):  # dent centre (inner race: at t = 0)
             phi0 = position_to_frame(d.position_deg)
-        elif d.kind == "inner":
-            phi0 = position_to_frame(d.position_deg)
-        elif d.kind == "ball":
+        elif d.kind == "ball":  # the faulty ball's cage angle at t = 0; random spin phase of the dent
             theta0 = position_to_frame(d.position_deg)
             phi0 = 2.0 * math.pi * u_spin
         depth = d.effective_depth(geometry, operation.defect_depth_m)
