@@ -83,7 +83,9 @@ def run_sensor(
                      title="Cost rate against sensor noise (each policy re-optimised)", logx=True)
     pays = frame.loc[frame["uq_gain"].idxmax()]
     cbr0_wins = frame[frame["cbr0_minus_time_based"] < -1e-9]["noise_std"]
-    lost = frame[frame["cbr_minus_time_based"] > 1e-9]["noise_std"]
+    # "no longer pays": the best threshold policy is within 1 % of the best time-based one, or dearer
+    # (finite banks leave some spurious information even in pure noise, worth a few 0.1 %)
+    lost = frame[frame["cbr_minus_time_based"] > -0.01 * frame["best_time_based"]]["noise_std"]
     lv = lambda v: ", ".join(f"{x:g}" for x in v)  # noqa: E731
     text = (
         f"Noise levels {lv(frame['noise_std'])} m/s^2 (same signals, defects and network initialisation at every "
@@ -94,10 +96,12 @@ def run_sensor(
         + (f"The paper's first claim (point-estimate CBR0 costs more than time-based maintenance) reverses at noise "
            f"{lv(cbr0_wins)}: CBR0 is cheaper than TBR* and TBI* there. " if len(cbr0_wins) else
            "CBR0 never beats the best time-based policy here, as in the paper. ")
-        + (f"At noise {lv(lost)} even the best posterior-threshold policy is dearer than TBI*: the diagnostics no "
-           "longer pay for themselves. " if len(lost) else
+        + (f"At noise {lv(lost)} even the best posterior-threshold policy is no better than TBI* (within 1 %): the "
+           "diagnostics no longer pay for themselves. " if len(lost) else
            "The best posterior-threshold policy beats TBI* at every level tested. ")
-        + "The POMDP optimum bounds what any use of the diagnostics can achieve."
+        + "`g_pomdp` is the solver's achievable cost under the observation model estimated from the bank; with a "
+        "small bank that model keeps some spurious information, so at pure-noise levels it can sit a little "
+        "below the no-diagnostics optimum."
         + (" Sizes are the --quick ones (few signals and epochs): the numbers are indicative only." if quick else "")
     )
     findings = {"max_uq_gain": float(pays["uq_gain"]), "n_cbr0_beats_time_based": float(len(cbr0_wins)),
