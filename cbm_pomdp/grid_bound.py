@@ -553,6 +553,10 @@ def solve_grid_lp(
                            math.nan, method="grid-lp", wall_time_s=time.perf_counter() - t0, extra=extra)
     pol = _policy_from(gm, res)
     extra["grid_mdp_policy_cost"] = float(res.upper)
+    pos = np.searchsorted(gm.states, gm.vertex[1:])  # e_O, e_I, e_B are always reachable (inspections)
+    extra["known_fault_actions"] = {n: Action(int(res.policy.actions[i])).name if gm.states[i] == v else "n/a"
+                                    for n, i, v in zip("OIB", np.minimum(pos, len(gm.states) - 1), gm.vertex[1:],
+                                                       strict=True)}
     return SolveResult(Status.OPTIMAL, f"grid lower bound at resolution {gm.grid.m}", pol, float(res.value),
                        lower=float(res.lower), method="grid-lp", n_iter=res.n_iter,
                        wall_time_s=time.perf_counter() - t0, extra=extra)
@@ -564,11 +568,15 @@ def grid_bound_table(
     resolutions: tuple[int, ...] = (5, 10, 20, 30),
     obs: ObservationModel | None = None,
     progress: bool = True,
+    mc_cycles: int = 0,
+    seed: Any = 0,
 ) -> pd.DataFrame:
     """The certified lower bound as ``m`` grows: one row per resolution.
 
     Columns: ``resolution``, ``grid_points``, ``nnz``, ``lower_bound``, ``lp_value``, ``build_s``,
-    ``lp_s``, ``total_s``, ``status``.
+    ``lp_s``, ``total_s``, ``status``; with ``mc_cycles > 0`` also ``controller_cost`` and
+    ``controller_half_width``: the Monte Carlo cost rate (95 % half-width) of the grid controller
+    on i.i.d. draws from ``bank`` (an achievable cost; common random numbers across ``m``).
     """
     from tqdm import tqdm
 
@@ -582,6 +590,12 @@ def grid_bound_table(
             "lower_bound": r.lower, "lp_value": r.value, "build_s": r.extra.get("build_seconds"),
             "lp_s": r.extra.get("lp_seconds"), "total_s": r.wall_time_s, "status": r.status.value,
         })
+        if mc_cycles and r.success:
+            from cbm_pomdp.montecarlo import evaluate_mc
+
+            ev = evaluate_mc(problem, r.policy, bank if bank is not None else default_bank(), cycles=mc_cycles,
+                             seed=seed)
+            rows[-1].update(controller_cost=ev.cost_rate, controller_half_width=ev.cost_rate_half_width)
     return pd.DataFrame(rows)
 
 
