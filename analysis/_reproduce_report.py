@@ -85,6 +85,14 @@ def _summary_text(run: Any) -> str:
     oracle = float(b.loc[b["quantity"].str.startswith("oracle"), "value"].iloc[0])
     lines.append(f"- Posterior bank of the decision layer: **{bank.source}**, {bank.n} rows"
                  + (" (**synthetic**)" if bank.synthetic else "") + ".")
+    healthy = bank.probs[bank.states == 0]
+    false_alarm = float(np.mean(np.argmax(healthy, axis=1) > 0)) if len(healthy) else math.nan
+    conf_o = bank.confusion(normalize=True)[1]
+    missed_o = float(1.0 - conf_o[1])
+    as_h = f" ({100 * conf_o[0] / missed_o:.0f} % of those as healthy)" if missed_o > 0 else ""
+    lines.append(f"- Diagnostics on that bank: {100 * false_alarm:.1f} % of healthy rows read as a fault (each one "
+                 f"makes CBR0 replace a healthy bearing); {100 * missed_o:.1f} % of outer-race rows read as "
+                 f"another state{as_h}.")
     lines.append(f"- Best heuristic: **{best['policy']}** at g = {best['exact_cost_rate']:.4f} per step (exact).")
     if pomdp is not None:
         gap = best["exact_cost_rate"] - pomdp.value
