@@ -55,4 +55,6 @@ def characteristic_frequencies(geometry: BearingGeometry, speed_rpm: float) -> F
     bpfo = geometry.n_balls * ftf
     bpfi = 0.5 * geometry.n_balls * fr * (1.0 + r)
     bsf = geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * fr * (1.0 - r * r)
+    if not (bpfo > 0 and math.isclose(bpfo + bpfi, geometry.n_balls * fr, rel_tol=1e-12)):
+        raise AssertionError(f"kinematics broken: BPFO {bpfo} + BPFI {bpfi} != Z f_r = {geometry.n_balls * fr}")
     return Frequencies(shaft=fr, ftf=ftf, bpfo=bpfo, bpfi=bpfi, bsf=bsf)
