@@ -19,10 +19,12 @@ onto exactly the same frequency bins.
 
 Cut-off
 -------
-The default ``f_cutoff = 1000 Hz`` covers the characteristic frequencies at 1200 rpm (FTF 7.4,
-BSF 35.9, 2 BSF 71.8, BPFO 51.8, BPFI 88.2 Hz) up to the 11th BPFI harmonic with its +-f_r
+The default ``f_cutoff = 2000 Hz`` covers the characteristic frequencies at 1200 rpm (FTF 7.4,
+BSF 35.9, 2 BSF 71.8, BPFO 51.8, BPFI 88.2 Hz) up to the 22nd BPFI harmonic with its +-f_r
 sidebands, and the first contact resonance of the shaft-bearing system (about 0.9 kHz for the
-default mass, see ``docs/diagnostics.md``), where defect impacts put most of their energy.
+default mass) with its upper flank, where defect impacts put most of their energy: an outer-race
+dent at the edge of the load zone raises the 1-2 kHz band tenfold over a healthy bearing while
+barely changing the band below 500 Hz (measurements in ``docs/diagnostics.md``).
 
 Standardisation
 ---------------
@@ -43,8 +45,11 @@ from cbm_common import InputError, atomic_output
 
 __all__ = ["DEFAULT_F_CUTOFF_HZ", "FeatureSpec", "Normalizer", "spectra"]
 
-DEFAULT_F_CUTOFF_HZ = 1000.0
+DEFAULT_F_CUTOFF_HZ = 2000.0
 WINDOWS = ("hann", "rect")
+SCALES = ("linear", "log")
+#: Floor added before the logarithm (signal units, m/s^2): far below any noise floor.
+LOG_FLOOR = 1e-9
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,7 @@ class FeatureSpec:
     n_samples: int
     f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
     window: str = "hann"
+    scale: str = "linear"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
@@ -80,6 +86,8 @@ class FeatureSpec:
             )
         if self.window not in WINDOWS:
             raise InputError("window", self.window, f"must be one of {WINDOWS}")
+        if self.scale not in SCALES:
+            raise InputError("scale", self.scale, f"must be one of {SCALES}")
         if self.n_bins < 64:
             raise InputError(
                 "f_cutoff_hz", self.f_cutoff_hz,
@@ -109,11 +117,12 @@ class FeatureSpec:
 
     def to_dict(self) -> dict:
         return {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
-                "window": self.window}
+                "window": self.window, "scale": self.scale}
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureSpec:
-        return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]), str(d.get("window", "hann")))
+        return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]), str(d.get("window", "hann")),
+                   str(d.get("scale", "linear")))
 
 
 def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
@@ -127,7 +136,8 @@ def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
 
     Returns
     -------
-    ``(N, 2, spec.n_bins)`` float32 amplitudes (units of the signal) at ``spec.freqs_hz``.
+    ``(N, 2, spec.n_bins)`` float32 amplitudes (units of the signal) at ``spec.freqs_hz``, or their
+    natural logarithm (``log(m + LOG_FLOOR)``) with ``spec.scale == "log"``.
     """
     x = np.asarray(signals)
     if x.ndim != 3 or x.shape[1] != 2:
@@ -140,6 +150,8 @@ def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
     x = x - x.mean(axis=2, keepdims=True)
     w = np.hanning(spec.n_samples) if spec.window == "hann" else np.ones(spec.n_samples)
     mag = np.abs(np.fft.rfft(x * w, axis=2))[:, :, 1 : spec.n_bins + 1] * (2.0 / w.sum())
+    if spec.scale == "log":
+        mag = np.log(mag + LOG_FLOOR)
     return mag.astype(np.float32)
 
 

@@ -57,8 +57,8 @@ class TrainConfig:
     ----------
     seed:
         Seeds the split, the initial weights, the shuffling and dropout.
-    f_cutoff_hz, window:
-        Feature cut-off (Hz) and FFT window (:class:`~diagnostics.features.FeatureSpec`).
+    f_cutoff_hz, window, scale:
+        Feature cut-off (Hz), FFT window and amplitude scale (:class:`~diagnostics.features.FeatureSpec`).
     dropout:
         Drop probability after ``fc1`` (not given in the paper).
     lr, weight_decay:
@@ -78,8 +78,9 @@ class TrainConfig:
     seed: int = 0
     f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
     window: str = "hann"
+    scale: str = "linear"
     dropout: float = 0.5
-    lr: float = 3e-3
+    lr: float = 1e-2
     weight_decay: float = 1e-3
     batch_size: int = 32
     max_epochs: int = 150
@@ -274,7 +275,7 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
         raise InputError("labels", [("H", "O", "I", "B")[c] for c in missing], "training data lack these classes")
     t0 = time.perf_counter()
     device = resolve_device(cfg.device)
-    spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], cfg.f_cutoff_hz, cfg.window)
+    spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], cfg.f_cutoff_hz, cfg.window, cfg.scale)
     feats = spectra(rec.signals, spec)
     tr, va = grouped_split(rec.labels, rec.defect_ids, cfg.val_fraction, cfg.seed)
     if len(va) == 0:

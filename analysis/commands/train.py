@@ -19,8 +19,9 @@ def register(app: typer.Typer) -> None:
         ),
         out: Path = typer.Option(..., "--out", help="Model directory to write (created; files replaced atomically)."),
         seed: int = SeedOpt,
-        f_cutoff: float = typer.Option(1000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz)."),
+        f_cutoff: float = typer.Option(2000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz)."),
         dropout: float = typer.Option(0.5, "--dropout", help="Dropout probability after fc1."),
+        lr: float = typer.Option(0.01, "--lr", help="Adam step size."),
         epochs: int = typer.Option(150, "--epochs", min=1, help="Maximum number of epochs."),
         patience: int = typer.Option(25, "--patience", min=1, help="Early-stopping patience (epochs)."),
         weight_decay: float = typer.Option(1e-3, "--weight-decay", help="L2 coefficient."),
@@ -40,7 +41,7 @@ def register(app: typer.Typer) -> None:
             from diagnostics.modeldir import save_model
             from diagnostics.train import TrainConfig, fit
 
-            cfg = TrainConfig(seed=seed, f_cutoff_hz=f_cutoff, dropout=dropout, max_epochs=epochs,
+            cfg = TrainConfig(seed=seed, f_cutoff_hz=f_cutoff, dropout=dropout, lr=lr, max_epochs=epochs,
                               patience=patience, weight_decay=weight_decay, val_fraction=val_fraction,
                               n_members=ensemble, n_threads=threads, device=device)
             if out.exists() and not out.is_dir():
