@@ -104,5 +104,7 @@ def run_unknown_p(
 
 def unknown_p_study(ctx):
     """``cbm reproduce`` extra study (``StudyContext`` -> ``ReportSection``)."""
-    return run_unknown_p(ctx.work_dir, ctx.problem, ctx.bank, cycles=min(int(ctx.config.mc_cycles), 200_000),
-                         gap=max(ctx.config.pomdp_gap, 5e-3), seed=ctx.seed).section()
+    quick = ctx.config.name != "default"
+    return run_unknown_p(ctx.work_dir, ctx.problem, ctx.bank, sizes=(50, 500) if quick else (30, 100, 300, 1000),
+                         cycles=min(int(ctx.config.mc_cycles), 200_000), gap=max(ctx.config.pomdp_gap, 5e-3),
+                         seed=ctx.seed).section()

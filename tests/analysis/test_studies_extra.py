@@ -101,3 +101,13 @@ def test_uq_study_table_from_given_banks(tmp_path):
     # CBR2 with eta below every max posterior never inspects, which is CBR0: so CBR2* <= CBR0 exactly
     assert np.all(f["g_CBR2"] <= f["g_CBR0"] + 1e-9)
     assert res.figures["uq"].is_file()
+
+
+def test_studies_plug_into_reproduce_as_extra_studies(tmp_path, bank):
+    from analysis.studies import ReproduceConfig, StudyContext, named_study
+
+    ctx = StudyContext(problem=PAPER, bank=bank, test_bank=None, model=None, seed=0, config=ReproduceConfig.tiny(),
+                       tables={}, work_dir=tmp_path, progress=False)
+    section = named_study("correlation")(ctx)
+    assert isinstance(section, ReportSection) and "correlation" in section.tables
+    assert section.figures["correlation"].is_file()
