@@ -78,11 +78,17 @@ from cbm_pomdp.results import SolveResult, Status
 
 __all__ = [
     "DEFAULT_RESOLUTION",
+    "GRID_SOLVER_OPTS",
     "GridMDP",
     "GridPolicy",
     "build_grid_mdp",
+    "check_resolution",
     "grid_bound_table",
     "grid_lp_size",
+    "merge_symbols",
+    "method_all",
+    "method_grid_lp",
+    "method_lp_mdp",
     "solve_grid_lp",
 ]
 

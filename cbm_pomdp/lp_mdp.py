@@ -79,7 +79,9 @@ from cbm_pomdp.results import CBMWarning, SolveResult, Status
 __all__ = [
     "MDPPolicy",
     "SparseMDP",
+    "average_certificate",
     "average_cost_lp",
+    "cesaro_gain",
     "check_renewal",
     "discounted_lp",
     "evaluate_average",
