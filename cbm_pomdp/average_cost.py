@@ -87,7 +87,10 @@ def dinkelbach(inner: RenewalSSP, g0: float, ecl_max: float, gap: float = 1e-3, 
         A known lower bound on ``g*`` (e.g. the oracle's rate).
     lb_offset:
         The bound side works at ``max(lower, upper * (1 - lb_offset * gap))``, just below the
-        current upper bound, where a positive lower bound on ``h`` certifies the gap.
+        current upper bound, where a positive lower bound on ``h`` certifies the gap, and at most at
+        the estimated root ``g_lb + lo / ECL`` of the previous round's lower bound ``lo`` (minus
+        ``lb_offset * gap * upper / 2``), so that long cycles, where ``g + lo`` is a weak bound for
+        ``lo < 0``, still get ``g* >= g_lb + lo / ECL_max`` from a positive ``lo``.
     """
     t0 = time.perf_counter()
     U, L = math.inf, float(lower0)
@@ -96,8 +99,9 @@ def dinkelbach(inner: RenewalSSP, g0: float, ecl_max: float, gap: float = 1e-3, 
     hist = []
     status = Status.MAX_ITER
     it = 0
+    root = math.inf  # estimated root of the lower-bound function (Newton step with the plan's ECL)
     for it in range(1, int(max_iter) + 1):
-        g_lb = max(L, min(g, U) * (1.0 - lb_offset * gap))
+        g_lb = max(L, min(min(g, U) * (1.0 - lb_offset * gap), root - 0.5 * lb_offset * gap * abs(U)))
         inner.improve(g, g_lb)
         hi, c, ln = inner.upper(g)
         if ln > 0 and c / ln < U:
@@ -105,6 +109,8 @@ def dinkelbach(inner: RenewalSSP, g0: float, ecl_max: float, gap: float = 1e-3, 
         U = min(U, rate_bounds(g, -math.inf, hi, ecl_max)[1])
         lo = inner.lower(g_lb)
         L = max(L, rate_bounds(g_lb, lo, math.inf, ecl_max)[0])
+        # next time work just below where the lower bound would cross 0 (Newton step, slope ~ -ECL)
+        root = g_lb + lo / ecl if (math.isfinite(lo) and math.isfinite(ecl) and ecl > 0) else math.inf
         hist.append({"iteration": it, "g": g, "g_lower_side": g_lb, "h_upper": hi, "h_lower": lo,
                      "lower": L, "upper": U, "seconds": time.perf_counter() - t0})
         g = U

@@ -52,6 +52,8 @@ when its L1 distance to every point exceeds ``resolution``.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from cbm_pomdp._pomdp_kernels import sawtooth_lower
@@ -415,30 +417,49 @@ class CBMRenewal:
     """:class:`~cbm_pomdp.average_cost.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
     def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 4,
-                 trials: int = 20, target: float = 1e-3) -> None:
+                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 300) -> None:
         self.b = bounds
         self.rng = np.random.default_rng(seed)
         self.sweeps = int(sweeps)
         self.expand_every = int(expand_every)
         self.rounds = 0
         self.trials = int(trials)
+        self.max_sweeps = int(max_sweeps)
         self.target = float(target)
         self._h_lo = -np.inf
         self._h_gap = np.inf
+        self._last_g: float | None = None
+        #: Trials stop after this ``time.perf_counter()`` value (the driver sets it from its time limit).
+        self.deadline = np.inf
 
     def improve(self, g_upper: float, g_lower: float) -> None:
+        """One round: expand (every ``expand_every`` rounds), trials once the rate has settled
+        (within 1 % of the previous round's), then ``sweeps`` sweeps of both bounds and a prune.
+        Trials stop at :attr:`deadline` (``time.perf_counter()`` seconds, set by the driver)."""
         b = self.b
         b.set_lb_rate(g_lower)
         if self.rounds % self.expand_every == 0:
-            b.expand(g_upper, self.rng)
-        eps = max(self.target, 0.25 * self._h_gap) if np.isfinite(self._h_gap) else 1.0
-        for _ in range(self.trials):
-            if b.trial(g_upper, eps) == 0:
-                break
-        for _ in range(self.sweeps):
+            b.expand(g_upper, self.rng, max_depth=int(min(1000, 3 * b.rtf[0] + 20)))
+        settled = self._last_g is not None and abs(g_upper - self._last_g) <= 0.01 * abs(g_upper)
+        if settled:
+            eps = max(self.target, 0.25 * self._h_gap) if np.isfinite(self._h_gap) else 1.0
+            for _ in range(self.trials):
+                if b.trial(g_upper, eps, max_depth=int(min(1000, 3 * b.rtf[0] + 20))) == 0:
+                    break
+                b.prune(g_upper)
+                if time.perf_counter() > self.deadline:
+                    break
+        prev = (np.inf, np.inf)
+        for k in range(self.max_sweeps):
             b.ub_sweep(g_upper)
             self._h_lo = b.lb_sweep()
+            now = (b.renewal_upper(g_upper)[0], self._h_lo)
+            change = max(abs(now[0] - prev[0]), abs(now[1] - prev[1]))
+            prev = now
+            if k + 1 >= self.sweeps and (change <= self.target or time.perf_counter() > self.deadline):
+                break
         b.prune(g_upper)
+        self._last_g = g_upper
         self.rounds += 1
 
     def upper(self, g: float) -> tuple[float, float, float]:

@@ -114,6 +114,7 @@ def solve_pbvi(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, t
     inner = CBMRenewal(bounds, seed=_seed_int(seed), target=max(gap, 1e-9) * 0.1)
     # start from the best "inspect every step" / "replace every step" rate (both realizable)
     g0 = min(problem.c_p, problem.c_i + (1.0 - problem.p_hh) * problem.c_p)
+    inner.deadline = t0 + time_limit
     res = dinkelbach(inner, g0=g0, ecl_max=float(bounds.rtf[0]), gap=gap, time_limit=time_limit,
                      max_iter=max_iter, lower0=_oracle_rate(problem))
     policy = POMDPPolicy(problem, observation, bounds.cost, bounds.length, bounds.action, res.upper,

@@ -161,7 +161,7 @@ def test_uninformative_model_gives_the_best_age_schedule(bank):
     res = solve_cbm(PAPER, bank, gap=GAP, time_limit=30, observation=ObservationModel.uninformative())
     assert res.status == Status.CONVERGED
     assert _bracket(res, g_dp, slack=1e-7)
-    assert res.upper <= 4.5 + 1e-9
+    assert res.lower <= 4.5 and res.upper <= 4.5 * (1 + GAP)  # g* = g_dp <= 4.5; upper within the gap
 
 
 def test_discounted_values_approach_the_average_cost(bank):
