@@ -93,6 +93,8 @@ def posterior_from_samples(samples: np.ndarray, method: str) -> Posterior:
     mean = s.mean(axis=0)
     mean /= mean.sum(axis=1, keepdims=True)
     h = entropy(mean)
+    if s.shape[0] == 1:  # one deterministic prediction: no epistemic part (exactly, not up to rounding)
+        return Posterior(mean, h, h.copy(), np.zeros_like(h), method, 1)
     eh = entropy(s).mean(axis=0)
     mi = np.maximum(h - eh, 0.0)  # >= 0 by Jensen; clip rounding at ~1e-16
     return Posterior(mean, h, eh, mi, method, int(s.shape[0]))

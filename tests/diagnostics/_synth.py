@@ -42,3 +42,29 @@ def synth_recordings(n_healthy=24, n_defects=6, per_defect=3, fs=4000.0, duratio
                 ids.append(did)
             did += 1
     return Recordings(np.asarray(sig, dtype=np.float32), fs, np.asarray(lab), np.asarray(ids), source="synthetic")
+
+
+def write_signal_bank(rec: Recordings, path) -> None:
+    """Write ``rec`` with every key of the simulator's signal-bank format (``docs/formats.md``)."""
+    import json
+
+    n = rec.n
+    lab = np.array(["HOIB"[c] for c in rec.labels])
+    kinds = {"H": "none", "O": "outer", "I": "inner", "B": "ball"}
+    np.savez(
+        path,
+        schema_version=np.int64(1),
+        signals=rec.signals.astype(np.float32),
+        fs=np.float64(rec.fs_hz),
+        header=np.str_(json.dumps({"protocol": "synthetic"})),
+        labels=lab.astype("<U1"),
+        defect=np.array([kinds[s] for s in lab]).astype("<U5"),
+        width_mm=np.where(rec.labels > 0, 0.5, 0.0),
+        position_deg=np.where(rec.labels > 0, -90.0, 0.0),
+        depth_m=np.where(rec.labels > 0, 5e-6, 0.0),
+        defect_id=rec.defect_ids.astype(np.int64),
+        speed_rpm=np.full(n, 1200.0),
+        load_x_n=np.full(n, -100.0),
+        load_y_n=np.zeros(n),
+        seed=np.arange(n, dtype=np.int64),
+    )
