@@ -17,6 +17,7 @@ argmax symbols with the bank's confusion matrix ``Z`` (known from labelled data)
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -67,7 +68,12 @@ def run_unknown_p(
         p_hat = em.problem(true)
         sol = solve_cbm(p_hat, bnk, solver="pbvi", gap=gap, seed=seed)
         mc = evaluate_mc(true, sol.policy, bnk, cycles=cycles, seed=seed)
-        thr = {k: evaluate_exact(true, optimize(p_hat, k, bnk).policy, bnk).cost_rate for k in ("cbr1", "cbr2")}
+        with warnings.catch_warnings():
+            # a small log can give a nearly degenerate P_hat (a fault that "never fails"); tuning eta on it
+            # is then ill-conditioned but still defined, and the tuned policy is evaluated under the true P
+            warnings.simplefilter("ignore")
+            tuned = {k: optimize(p_hat, k, bnk).policy for k in ("cbr1", "cbr2")}
+        thr = {k: evaluate_exact(true, pol, bnk).cost_rate for k, pol in tuned.items()}
         rows.append({"n_cycles": int(n), "n_steps": hist.n_steps, "em_iter": em.n_iter,
                      "g_pomdp_hat": mc.cost_rate, "hw_pomdp_hat": mc.cost_rate_half_width,
                      "g_cbr1_hat": thr["cbr1"], "g_cbr2_hat": thr["cbr2"], "g_pomdp_true": ref_mc.cost_rate,
@@ -93,7 +99,9 @@ def run_unknown_p(
         f"{first['g_pomdp_hat']:.4f} ± {first['hw_pomdp_hat']:.4f} against {best_thr_first:.4f} for the best "
         f"threshold policy tuned on the same estimate; with n = {int(last['n_cycles'])} it costs "
         f"{last['g_pomdp_hat']:.4f} ± {last['hw_pomdp_hat']:.4f}, against {last['g_pomdp_true']:.4f} with the true "
-        "P. The second table lists the estimates."
+        "P. `g_pomdp_hat_believed` is what the solver believes under the estimate: with small logs it is far too "
+        "optimistic (a fault that never failed in the log is believed harmless), so a P learnt from few cycles must "
+        "not be trusted for cost forecasts even where its policy works. The second table lists the estimates."
     )
     return StudyOutput("Unknown P: learning the degradation model from maintenance logs", text,
                        {"unknown_p": frame, "unknown_p_estimates": est.astype({"n_cycles": str})},
