@@ -57,3 +57,10 @@ def test_bad_input_exits_2_without_output(tmp_path):
     assert res.exit_code == 2 and "not found" in res.output
     res = runner.invoke(app, ["evaluate", "--policy", "pomdp:file=x,gap=1", "--method", "mc"])
     assert res.exit_code == 2
+
+
+def test_evaluate_solves_on_the_fly_without_a_file():
+    res = runner.invoke(app, ["evaluate", "--policy", "pomdp:gap=0.01", "--method", "mc", "--cycles", "5000",
+                              "--format", "json"])
+    assert res.exit_code == 0, res.output
+    assert 2.5 < json.loads(res.stdout)[0]["cost_rate"] < 4.5
