@@ -7,7 +7,7 @@ are pinned to 1 before numpy is imported).
    relative gap (target < 30 s), median of 3 fresh solves, for the default (argmax x max-posterior
    bins) observation model, plus the argmax-only and k-means alternatives once each. Baseline in the
    same process: the same solver with the plain sawtooth lower bound only (no Delaunay
-   interpolation), under the same time limit: the gap it reaches.
+   interpolation), to gaps 1e-3 and 1e-4 (30 s cap): time and gap reached.
 2. Monte Carlo evaluation of the solved policy, belief filter included: simulated steps per second
    of the compiled hook (:meth:`POMDPPolicy.mc_kernel`, target >= 1e6 steps/s) against the plain
    Python belief-filter loop through the Policy protocol (``engine="python"``), same streams.
@@ -54,18 +54,20 @@ def bench_solve(problem, bank, repeats: int) -> None:
     for kind in ("argmax", "kmeans"):
         r, dt = _solve(problem, bank, obs_kind=kind)
         print(f"{kind:>6} ({r.extra['n_obs']} symbols): {r.status.value}, [{r.lower:.5f}, {r.upper:.5f}], {dt:.2f} s")
-    # baseline: sawtooth-only lower bound, same time budget as the median solve (at least 5 s)
-    budget = max(5.0, 2.0 * statistics.median(times))
+    # baseline: the same solver with the plain sawtooth lower bound (no Delaunay interpolation)
     obs = ObservationModel.from_bank(bank)
-    bd = CBMBounds(BeliefDynamics(problem, obs))
-    bd.use_delaunay = False
-    t = time.perf_counter()
-    base = dinkelbach(CBMRenewal(bd, target=1e-4), g0=4.5, ecl_max=float(bd.rtf[0]), gap=1e-3, time_limit=budget,
-                      lower0=2.5)
-    rel = (base.upper - base.lower) / base.upper
-    print(f"baseline, sawtooth lower bound only: {base.status.value} after {time.perf_counter() - t:.2f} s, "
-          f"[{base.lower:.5f}, {base.upper:.5f}], rel gap {rel:.2e} (Delaunay + sawtooth: "
-          f"{res.rel_gap:.2e} in {statistics.median(times):.2f} s)")
+    for gap in (1e-3, 1e-4):
+        for delaunay in (True, False):
+            bd = CBMBounds(BeliefDynamics(problem, obs))
+            bd.use_delaunay = delaunay
+            inner = CBMRenewal(bd, target=0.1 * gap)
+            t = time.perf_counter()
+            inner.deadline = t + 30.0
+            r = dinkelbach(inner, g0=4.5, ecl_max=float(bd.rtf[0]), gap=gap, time_limit=30.0, lower0=2.5)
+            rel = (r.upper - r.lower) / r.upper
+            label = "sawtooth + Delaunay" if delaunay else "sawtooth only (baseline)"
+            print(f"gap {gap:g}, {label:>24}: {r.status.value} after {time.perf_counter() - t:.2f} s, "
+                  f"[{r.lower:.5f}, {r.upper:.5f}], rel gap {rel:.2e}, {len(bd.points)} beliefs")
     return res
 
 

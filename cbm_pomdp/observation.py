@@ -29,7 +29,7 @@ Smoothing
 Lidstone). The default ``alpha = 1e-3`` keeps every symbol possible in every state (an unseen symbol
 in new data must not produce an impossible belief) while moving the model so little that its optimum
 stays within the solver's 0.1 % gap of the bank's own i.i.d. law, which is what the Monte Carlo
-evaluation draws from (on the default bank: bounds [3.2807, 3.2831] with ``alpha = 1e-3``,
+evaluation draws from (on the default bank, gap 1e-3: bounds [3.2807, 3.2831] with ``alpha = 1e-3``,
 [3.2807, 3.2821] with ``alpha = 0``, [3.290, 3.292] with ``alpha = 0.01``, [3.578, 3.580] with
 ``alpha = 0.5``, while the policies' Monte Carlo costs on the bank are 3.281, 3.281, 3.281 and 3.398).
 Smoothing makes the model *less* informative than the bank, so its optimum is pessimistic for i.i.d.
