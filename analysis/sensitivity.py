@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.sweeps import HEURISTICS
 from cbm_common import InputError
 from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
@@ -43,8 +44,6 @@ __all__ = [
     "winner_map",
 ]
 
-#: The heuristic policies compared in the winner map, in tie-break order.
-HEURISTICS: tuple[str, ...] = ("TBR", "TBI", "CBR0", "CBR1", "CBR2")
 
 
 def tornado_points(

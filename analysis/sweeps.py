@@ -48,8 +48,10 @@ __all__ = [
     "CONNECT_TIMEOUT_S",
     "SCHEMA_VERSION",
     "STORE_FORMAT",
+    "HEURISTICS",
     "PARAMETERS",
     "ROW_COLUMNS",
+    "VOLATILE_COLUMNS",
     "GridAxis",
     "SerialExecutor",
     "SweepResult",
@@ -139,6 +141,8 @@ def point_seed(seed: int, point_id: int) -> np.random.SeedSequence:
 
 
 # ---------------------------------------------------------------------- the CBM point
+#: The heuristic policies of every sweep row, in tie-break order (the cheapest wins, ties to the first).
+HEURISTICS: tuple[str, ...] = ("TBR", "TBI", "CBR0", "CBR1", "CBR2")
 #: Parameters a sweep can vary: the three costs and the six free probabilities of eq. (14).
 PARAMETERS: tuple[str, ...] = ("C_I", "C_P", "C_C", "p_HO", "p_HI", "p_HB", "p_OF", "p_IF", "p_BF")
 _COST_FIELD = {"C_I": "c_i", "C_P": "c_p", "C_C": "c_c"}
@@ -223,9 +227,10 @@ def evaluate_point(
 ) -> dict[str, Any]:
     """Every figure of one sweep point (one row of the store; :data:`ROW_COLUMNS`).
 
-    ``g_<P>`` is the exact cost rate of policy ``P`` at its optimised parameter ``param_<P>`` (tau for
-    TBR/TBI, eta for CBR1/CBR2). ``g_pomdp`` is the POMDP policy's achievable cost (the solver's upper
-    bound) and ``pomdp_lower`` its certified lower bound; ``g_oracle`` the perfect-information cost;
+    ``g_<P>`` (``P`` in :data:`HEURISTICS`) is the exact cost rate of policy ``P`` at its optimised
+    parameter ``param_<P>`` (tau for TBR/TBI, eta for CBR1/CBR2). ``g_pomdp`` is the POMDP policy's
+    achievable cost (the solver's upper bound), ``pomdp_lower`` its certified lower bound and
+    ``pomdp_rel_gap`` their relative gap; ``g_oracle`` is the full-information optimum and
     ``g_no_diag`` the optimum with inspections but no diagnostics. ``best_heuristic`` is the cheapest
     of TBR*, TBI*, CBR0, CBR1*, CBR2*; ``winner`` is ``"POMDP"`` when the POMDP policy beats it.
     """
@@ -234,21 +239,22 @@ def evaluate_point(
     t0 = time.perf_counter()
     prob = apply_params(problem, params)
     row: dict[str, Any] = {k: float(v) for k, v in param_values(prob).items()}
-    for kind in ("TBR", "TBI", "CBR0", "CBR1", "CBR2"):
+    for kind in HEURISTICS:
         param, g = core.optimised(prob, bank, kind, settings.tau_max, settings.persistent)
         row[f"param_{kind}"], row[f"g_{kind}"] = float(param), float(g)
-    g_heur = np.array([row[f"g_{k}"] for k in ("TBR", "TBI", "CBR0", "CBR1", "CBR2")])
+    g_heur = np.array([row[f"g_{k}"] for k in HEURISTICS])
     best = int(np.argmin(g_heur))
-    row["best_heuristic"] = ("TBR", "TBI", "CBR0", "CBR1", "CBR2")[best]
+    row["best_heuristic"] = HEURISTICS[best]
     row["g_best_heuristic"] = float(g_heur[best])
     row["g_oracle"] = row["g_no_diag"] = math.nan
     if settings.info:
         row["g_oracle"], row["g_no_diag"] = core.information_bounds(prob, bank, settings, seed)
-    row["g_pomdp"] = row["pomdp_lower"] = math.nan
+    row["g_pomdp"] = row["pomdp_lower"] = row["pomdp_rel_gap"] = math.nan
     row["pomdp_status"], row["pomdp_iter"] = "skipped", 0
     if settings.pomdp:
         res = core.pomdp(prob, bank, settings, seed)
         row["g_pomdp"], row["pomdp_lower"] = float(res.upper), float(res.lower)
+        row["pomdp_rel_gap"] = float(res.rel_gap)
         row["pomdp_status"], row["pomdp_iter"] = str(res.status.value), int(res.n_iter)
     better = math.isfinite(row["g_pomdp"]) and row["g_pomdp"] < row["g_best_heuristic"] - 1e-9
     row["winner"] = "POMDP" if better else row["best_heuristic"]
@@ -259,9 +265,9 @@ def evaluate_point(
 #: Columns of a sweep row besides ``point_id`` (the schema of :data:`SCHEMA_VERSION`).
 ROW_COLUMNS: tuple[str, ...] = (
     *PARAMETERS,
-    *(f"{p}_{k}" for k in ("TBR", "TBI", "CBR0", "CBR1", "CBR2") for p in ("param", "g")),
-    "best_heuristic", "g_best_heuristic", "g_oracle", "g_no_diag", "g_pomdp", "pomdp_lower", "pomdp_status",
-    "pomdp_iter", "winner", "seconds",
+    *(f"{p}_{k}" for k in HEURISTICS for p in ("param", "g")),
+    "best_heuristic", "g_best_heuristic", "g_oracle", "g_no_diag", "g_pomdp", "pomdp_lower", "pomdp_rel_gap",
+    "pomdp_status", "pomdp_iter", "winner", "seconds",
 )
 #: Columns that vary between runs of the same point (timings); excluded from reproducibility checks.
 VOLATILE_COLUMNS: tuple[str, ...] = ("seconds",)

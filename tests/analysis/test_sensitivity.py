@@ -7,7 +7,15 @@ import pandas as pd
 import pytest
 
 from analysis.sensitivity import HEURISTICS, tornado, tornado_points, value_of_information, winner_map
-from analysis.sweeps import PARAMETERS, SweepSettings, apply_params, evaluate_point, param_values, point_seed
+from analysis.sweeps import (
+    PARAMETERS,
+    ROW_COLUMNS,
+    SweepSettings,
+    apply_params,
+    evaluate_point,
+    param_values,
+    point_seed,
+)
 from cbm_common import InputError
 from cbm_pomdp.bank import synthetic_bank
 from cbm_pomdp.model import CBMProblem
@@ -96,3 +104,4 @@ def test_paper_point_reproduces_the_reference_numbers():
     assert row["param_TBR"] == 4 and row["g_TBR"] == pytest.approx(5.6653, abs=5e-5)
     assert row["param_TBI"] == 1 and row["g_TBI"] == pytest.approx(4.5, abs=1e-9)
     assert row["g_best_heuristic"] == min(row[f"g_{h}"] for h in HEURISTICS)
+    assert tuple(row) == ROW_COLUMNS  # the documented row schema, in order
