@@ -451,7 +451,9 @@ def average_cost_lp(
     upper, message = math.nan, "optimal (multichain LP)"
     if mdp.n_states <= DENSE_EVAL_MAX:
         w = _weights(mdp, weights, positive=False)
-        g_pol = cesaro_gain(mdp, rows)
+        rows, g_pol, n_pi = _multichain_pi(mdp, rows)
+        pol = MDPPolicy(rows, mdp.row_action[rows])
+        base["policy_iterations"] = n_pi
         upper = float(w @ g_pol)
         worse = np.flatnonzero(g_pol > gain + 1e-6 * max(1.0, np.abs(gain).max()))
         base["policy_gain"] = g_pol
@@ -462,14 +464,53 @@ def average_cost_lp(
                        wall_time_s=time.perf_counter() - t0, extra=base)
 
 
-def cesaro_gain(mdp: SparseMDP, rows: np.ndarray) -> np.ndarray:
-    """``(S,)`` gain ``P* c`` of a deterministic policy (dense; ``P*`` by squaring ``(I + P) / 2``)."""
-    Pp, cp_, _ = mdp.policy_matrix(rows)
-    M = 0.5 * (np.eye(mdp.n_states) + Pp.toarray())
+def _limiting_matrix(Pp: np.ndarray) -> np.ndarray:
+    """Cesaro limit ``P*`` of a dense stochastic matrix (squaring the aperiodic ``(I + P) / 2``)."""
+    M = 0.5 * (np.eye(len(Pp)) + Pp)
     for _ in range(64):
         M = M @ M
         M /= M.sum(axis=1, keepdims=True)
-    return M @ cp_
+    return M
+
+
+def cesaro_gain(mdp: SparseMDP, rows: np.ndarray) -> np.ndarray:
+    """``(S,)`` gain ``P* c`` of a deterministic policy (dense)."""
+    Pp, cp_, _ = mdp.policy_matrix(rows)
+    return _limiting_matrix(Pp.toarray()) @ cp_
+
+
+def _multichain_pi(mdp: SparseMDP, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Multichain policy iteration (Puterman 1994, section 9.2) from ``rows``; dense, exact evaluation.
+
+    The read-off of an interior-point solution can leave a transient state on a row that does not
+    lead to its best recurrent class; these steps repair it (usually zero or one step). Evaluation:
+    ``g = P* c``, ``h = (I - P + P*)^-1 (I - P*) c`` (the deviation); improvement: first the rows
+    minimising ``P g``, then among those the rows minimising ``c + P h``, keeping the current row on ties.
+    """
+    S = mdp.n_states
+    Pd = mdp.P.toarray()
+    scale = 1e-9 * max(1.0, float(np.abs(mdp.cost).max()))
+    n = 0
+    while True:
+        Pp, c = Pd[rows], mdp.cost[rows]
+        Ps = _limiting_matrix(Pp)
+        g = Ps @ c
+        h = np.linalg.solve(np.eye(S) - Pp + Ps, c - g)
+        pg = Pd @ g
+        best_pg = _state_min(mdp, pg)
+        cand = pg <= best_pg[mdp.row_state] + scale
+        new = rows.copy()
+        worse = pg[rows] > best_pg + scale
+        if worse.any():
+            new[worse] = _argmax_rows(mdp, -pg, cand)[worse]
+        else:
+            q = mdp.cost + Pd @ h
+            best_q = _argmax_rows(mdp, -q, cand)
+            switch = q[best_q] < q[rows] - scale
+            new[switch] = best_q[switch]
+        if np.array_equal(new, rows) or n >= _MAX_PI_STEPS:
+            return rows, g, n
+        rows, n = new, n + 1
 
 
 def _improve_average(mdp: SparseMDP, rows: np.ndarray, r0: int, g_lp: float):
