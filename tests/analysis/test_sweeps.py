@@ -202,3 +202,51 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
     assert time.monotonic() - t0 < 15
     assert "--scheduler" in str(err.value)
     assert not (tmp_path / "s").exists()
+
+
+_SLOW_MODULE = '''
+import time
+import numpy as np
+
+def slow_point(x, y, seed):
+    time.sleep(0.15)
+    return {"x": x, "y": y, "value": x * y + np.random.default_rng(seed).standard_normal()}
+'''
+
+
+def test_sigkilled_sweep_resumes_without_losing_rows(tmp_path, monkeypatch):
+    import importlib
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    (tmp_path / "slowmod.py").write_text(_SLOW_MODULE)
+    out = tmp_path / "store"
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]);"
+        "from slowmod import slow_point;"
+        "from analysis.sweeps import GridAxis, grid_points, point_seed, run_points;"
+        "axes=[GridAxis('x', 0.0, 1.0, 4), GridAxis('y', 1.0, 3.0, 3)];"
+        "pts=grid_points(axes);"
+        "tasks=[(int(r.point_id), (float(r.x), float(r.y), point_seed(7, int(r.point_id)))) for r in pts.itertuples()];"
+        "run_points(slow_point, tasks, store=sys.argv[2], description={'t': 'kill'}, progress=False, flush_every=1)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path), str(out)])
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(list(out.glob("part-*.parquet"))) < 3:
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    have = len(read_store(out))
+    assert 3 <= have < 12
+    monkeypatch.syspath_prepend(str(tmp_path))
+    slow = importlib.import_module("slowmod").slow_point
+    res = run_points(slow, _tasks(AXES), store=out, description={"t": "kill"}, progress=False)
+    assert res.n_computed == 12 - have and res.n_reused == have
+    reference = run_points(toy_point, _tasks(AXES), store=None, description={}, progress=False).frame
+    pd.testing.assert_frame_equal(res.frame, reference)
