@@ -89,7 +89,7 @@ def run_correlation(
         f"{best_per['g_persistent']:.4f}; the POMDP policy is "
         + ("still cheaper." if still else "**no longer cheaper**: the independence assumption costs more than the "
            "belief filter gains.")
-        + f" Bank: {bnk.source}" + (" (synthetic)." if bnk.synthetic else ".")
+        + f" Bank: {bnk.source}" + (" (**synthetic**, not from the diagnostics model)." if bnk.synthetic else ".")
     )
     findings = {"pomdp_iid": float(pomdp["g_iid"]), "pomdp_persistent": float(pomdp["g_persistent"]),
                 "best_threshold_persistent": float(best_per["g_persistent"])}
