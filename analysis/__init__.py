@@ -16,6 +16,12 @@ _LAZY = {
     "Report": "analysis.reports",
     "ReportSection": "analysis.reports",
     "write_report": "analysis.reports",
+    "run_sweep": "analysis.sweeps",
+    "SweepSettings": "analysis.sweeps",
+    "read_store": "analysis.sweeps",
+    "tornado": "analysis.sensitivity",
+    "winner_map": "analysis.sensitivity",
+    "value_of_information": "analysis.sensitivity",
 }
 
 __all__ = sorted(_LAZY)

@@ -9,6 +9,7 @@ the POMDP solvers and the LP bounds live in their own modules.
 from cbm_pomdp.alpha import AlphaVectorPolicy
 from cbm_pomdp.bank import PosteriorBank, default_bank, synthetic_bank
 from cbm_pomdp.belief import BeliefDynamics
+from cbm_pomdp.estimation import EMResult, Histories, estimate_transition, simulate_histories
 from cbm_pomdp.exact import Evaluation, evaluate, evaluate_exact
 from cbm_pomdp.finite import FinitePOMDP
 from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
@@ -74,6 +75,10 @@ __all__ = [
     "synthetic_bank",
     "write_alpha",
     "write_pomdp",
+    "EMResult",
+    "Histories",
+    "estimate_transition",
+    "simulate_histories",
     # LP bounds (lazy, see __getattr__)
     "FreudenthalGrid",
     "GridPolicy",
