@@ -455,11 +455,12 @@ def average_cost_lp(
         pol = MDPPolicy(rows, mdp.row_action[rows])
         base["policy_iterations"] = n_pi
         upper = float(w @ g_pol)
-        worse = np.flatnonzero(g_pol > gain + 1e-6 * max(1.0, np.abs(gain).max()))
-        base["policy_gain"] = g_pol
-        if worse.size:
-            message += f"; the read-off policy is not gain-optimal in {worse.size} state(s)"
+        base.update(policy_gain=g_pol, gain_lp=gain)
+        if n_pi >= _MAX_PI_STEPS:
+            message += f"; policy iteration stopped after {n_pi} steps (policy may be suboptimal)"
             warnings.warn(message, CBMWarning, stacklevel=2)
+        else:  # policy iteration converged: the policy is optimal, its exact gain is g* (the duals of
+            base["gain"] = g_pol  # transient states are only as accurate as the interior point)
     return SolveResult(Status.OPTIMAL, message, pol, out.objective, upper=upper, method=method,
                        wall_time_s=time.perf_counter() - t0, extra=base)
 

@@ -175,7 +175,9 @@ def test_multichain_average_lp_matches_brute_force(size):
     g_star = brute_force_gain(P, c)
     res = average_cost_lp(SparseMDP.from_arrays(P, c))
     assert res.status == Status.OPTIMAL
-    np.testing.assert_allclose(res.extra["gain"], g_star, atol=1e-6)
+    assert res.value == pytest.approx(g_star.mean(), abs=1e-6)  # the LP optimum: alpha . g* (alpha uniform)
+    np.testing.assert_allclose(res.extra["gain_lp"], g_star, atol=1e-3)  # its duals (interior-point accuracy)
+    np.testing.assert_allclose(res.extra["gain"], g_star, atol=1e-9)  # after the exact read-off repair
     # the read-off policy attains the optimal gain in every state
     rows = res.policy.rows
     mdp = SparseMDP.from_arrays(P, c)
