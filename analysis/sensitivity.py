@@ -210,11 +210,14 @@ def sweep_section(
     tornado_frame: pd.DataFrame | None = None,
     settings: Any = None,
     bank: PosteriorBank | None = None,
+    base: dict[str, float] | None = None,
 ):
     """A report section (:class:`analysis.reports.ReportSection`) for a sweep: winner map, VOI, tornado.
 
     ``axes`` are the swept parameter names in grid order; the heatmap uses the first two with more
-    than one value and the VOI plot the first, the other axes held at their first value.
+    than one value and the VOI plot the first. The other axes are held at the grid value closest to
+    ``base`` (the base problem's parameters, :func:`analysis.sweeps.param_values`), or at their
+    middle value without ``base``.
     """
     from analysis.reports import ReportSection
     from analysis.sweep_plots import plot_tornado, plot_voi, plot_winner_map
@@ -235,7 +238,7 @@ def sweep_section(
                     "upper bound and `pomdp_lower` the certified lower bound of each point).")
     if len(varying) >= 2:
         x, y = varying[0], varying[1]
-        sub = _fix_others(frame, axes, (x, y))
+        sub = _fix_others(frame, axes, (x, y), base)
         win = winner_map(sub, x, y)
         saving = None
         if sub["g_pomdp"].notna().any():
@@ -243,17 +246,21 @@ def sweep_section(
             saving = s.pivot(index=y, columns=x, values="_s").sort_index().sort_index(axis=1)
         figures["sweep_winner_map"] = plot_winner_map(win, fig_dir / "sweep_winner_map.png", saving)
         tables["sweep_winner_map"] = win.reset_index()
-        text.append(f"The heatmap shows the cheapest heuristic over {x} and {y}; the cell text is the POMDP "
-                    "optimum's saving over it in percent.")
+        fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a not in (x, y))
+        text.append(f"The heatmap shows the cheapest heuristic over {x} and {y}"
+                    + (f" ({fixed})" if fixed else "") + "; the cell text is the POMDP optimum's saving over it in "
+                    "percent.")
     if varying:
         x = varying[0]
-        sub = _fix_others(frame, axes, (x,))
+        sub = _fix_others(frame, axes, (x,), base)
         voi = value_of_information(sub)
         tables["sweep_voi"] = voi
         if voi[["g_no_diag", "g_pomdp"]].notna().all(axis=None):
             figures["sweep_voi"] = plot_voi(voi, x, fig_dir / "sweep_voi.png")
             share = voi["voi_share"]
-            text.append(f"Value of information along {x}: the diagnostics capture {100 * share.min():.0f}-"
+            fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a != x)
+            where = f"{x} ({fixed})" if fixed else x
+            text.append(f"Value of information along {where}: the diagnostics capture {100 * share.min():.0f}-"
                         f"{100 * share.max():.0f} % of what perfect information would be worth.")
     if tornado_frame is not None and len(tornado_frame):
         label = {"g_pomdp": "POMDP optimum", "g_best_heuristic": "best heuristic"}.get(
@@ -266,11 +273,17 @@ def sweep_section(
     return ReportSection(title="Cost sensitivity sweep", markdown="\n\n".join(text), tables=tables, figures=figures)
 
 
-def _fix_others(frame: pd.DataFrame, axes: Sequence[str], keep: Sequence[str]) -> pd.DataFrame:
+def _fix_others(frame: pd.DataFrame, axes: Sequence[str], keep: Sequence[str], base: dict | None) -> pd.DataFrame:
     sub = frame
     for a in axes:
         if a not in keep:
-            sub = sub[sub[a] == sub[a].iloc[0]]
+            values = np.sort(sub[a].unique())
+            # closest to the base value, ties to the larger one
+            if base and a in base:
+                v = values[np.argmin(np.abs(values - base[a]) - 1e-9 * values)]
+            else:
+                v = values[len(values) // 2]
+            sub = sub[sub[a] == v]
     return sub
 
 

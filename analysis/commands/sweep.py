@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
 def _run(axes, problem, bank, store, settings, workers, scheduler, tornado_rel, progress) -> dict:
     from analysis.reports import Report, write_report
     from analysis.sensitivity import run_tornado, sweep_section
-    from analysis.sweeps import run_sweep
+    from analysis.sweeps import param_values, run_sweep
 
     res = run_sweep(axes, problem, bank, store, settings, workers=workers, scheduler=scheduler, progress=progress)
     tornado = None
@@ -85,7 +85,8 @@ def _run(axes, problem, bank, store, settings, workers, scheduler, tornado_rel, 
                                  workers=workers, scheduler=scheduler, progress=progress)
     report_dir = store / "report"
     report_dir.mkdir(exist_ok=True)
-    section = sweep_section(res.frame, [a.name for a in axes], store / "figures", tornado, settings, bank)
+    section = sweep_section(res.frame, [a.name for a in axes], store / "figures", tornado, settings, bank,
+                            base=param_values(problem))
     meta = {"problem": problem.name, "bank": bank.source + (" (synthetic)" if bank.synthetic else ""),
             "grid": " ".join(a.spec for a in axes)}
     write_report(Report("cbm sweep", [section], meta), report_dir)
