@@ -3,8 +3,9 @@
 Accepted inputs
 ---------------
 * ``.npz`` signal banks written by the simulator (``docs/formats.md``): ``signals (N, 2, T)``,
-  ``fs``, ``labels`` and per-signal metadata. Read with :func:`simulator.load_signals` when the
-  simulator provides it, else directly with ``np.load(allow_pickle=False)``.
+  ``fs``, ``labels`` and per-signal metadata, read and validated with :func:`simulator.load_signals`;
+  a plain ``.npz`` with at least ``signals (N, 2, T)`` and ``fs`` (optionally ``labels``,
+  ``defect_id``) is read directly with ``np.load(allow_pickle=False)``.
 * User recordings, which need ``fs_hz`` (``--fs``):
 
   - ``.csv``: one recording, one row per time sample; columns ``a_x, a_y`` (by name, case-insensitive,
@@ -204,20 +205,21 @@ def _read_npz(p: Path) -> Recordings:
         from simulator import load_signals  # the stage-1 reader, when available
     except ImportError:
         load_signals = None
+    sim_error = None
     if load_signals is not None:
         try:
-            bank = load_signals(p)
-        except InputError:
-            raise
-        except (ValueError, OSError, KeyError) as exc:
-            raise InputError("--data", str(p), f"cannot read signal bank: {' '.join(str(exc).split())[:200]}") from None
-        fields = _fields_of(bank)
-    else:
-        try:
-            with np.load(p, allow_pickle=False) as z:
-                fields = {k: z[k] for k in z.files}
-        except (ValueError, OSError) as exc:
-            raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
+            return _recordings_from_fields(_fields_of(load_signals(p)), str(p))
+        except (ValueError, OSError, KeyError) as exc:  # InputError is a ValueError
+            sim_error = exc
+    try:  # a plain archive with at least ``signals`` and ``fs``
+        with np.load(p, allow_pickle=False) as z:
+            fields = {k: z[k] for k in z.files}
+    except (ValueError, OSError) as exc:
+        raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
+    if sim_error is not None and not {"signals", "fs"} <= set(fields):
+        if isinstance(sim_error, InputError):
+            raise sim_error
+        raise InputError("--data", str(p), f"cannot read signal bank: {' '.join(str(sim_error).split())[:200]}")
     return _recordings_from_fields(fields, str(p))
 
 

@@ -117,3 +117,12 @@ def test_label_encoding_roundtrip(labels):
 def test_unknown_labels_rejected(label):
     with pytest.raises(InputError, match="labels"):
         encode_labels([label])
+
+
+def test_plain_npz_and_broken_npz(tmp_path):
+    np.savez(tmp_path / "plain.npz", signals=np.zeros((3, 2, 100), dtype=np.float32), fs=np.float64(1000.0))
+    rec = read_recordings(tmp_path / "plain.npz")
+    assert rec.n == 3 and rec.labels is None and rec.fs_hz == 1000.0
+    np.savez(tmp_path / "broken.npz", x=np.zeros(3))
+    with pytest.raises(InputError):
+        read_recordings(tmp_path / "broken.npz")
