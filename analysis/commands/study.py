@@ -29,9 +29,14 @@ def register(app: typer.Typer) -> None:
         quick: bool = typer.Option(False, "--quick", help="Small sizes (seconds to a minute); indicative numbers."),
         seed: int = SeedOpt,
     ) -> None:
-        """Run one study and write its report section as a report.
+        """Run one study beyond the paper and write it as a report (report.md, report.html, tables, figures).
 
-        Example: cbm study correlation --out corr-report --quick
+        sensor: cost of every policy as the sensor noise grows (simulate, train, diagnose per level).
+        correlation: the POMDP policy on i.i.d. against defect-persistent observations.
+        uq: MC dropout, temperature scaling, deep ensemble and plain softmax, by maintenance cost.
+        unknown-p: P estimated by EM from simulated maintenance logs; the cost of acting on it.
+
+        Example: cbm study correlation --out corr-report --quick   (see docs/sweeps-and-studies.md)
         """
         with handle_errors():
             import tempfile

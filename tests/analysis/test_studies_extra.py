@@ -111,3 +111,20 @@ def test_studies_plug_into_reproduce_as_extra_studies(tmp_path, bank):
     section = named_study("correlation")(ctx)
     assert isinstance(section, ReportSection) and "correlation" in section.tables
     assert section.figures["correlation"].is_file()
+
+
+def test_study_cli_bad_input_exit_2(tmp_path):
+    from typer.testing import CliRunner
+
+    from analysis.cli import app
+    from cbm_pomdp.bank import PosteriorBank
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["study", "nonsense", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and not (tmp_path / "r").exists()
+    b = synthetic_bank(seed=0)
+    no_ids = tmp_path / "bank.csv"
+    PosteriorBank(b.states, b.probs, None, source="x").write(no_ids)
+    res = runner.invoke(app, ["study", "correlation", "--out", str(tmp_path / "r"), "--bank", str(no_ids), "--quick"])
+    assert res.exit_code == 2 and "defect ids" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
