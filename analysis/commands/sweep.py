@@ -68,6 +68,10 @@ def register(app: typer.Typer) -> None:
                            progress)
             if fmt == Format.json:
                 echo_json(summary)
+            elif fmt == Format.csv:  # the sweep's rows
+                from analysis.sweeps import read_store
+
+                typer.echo(read_store(store).to_csv(index=False), nl=False)
             else:
                 for k, v in summary.items():
                     typer.echo(f"{k}: {v}")
