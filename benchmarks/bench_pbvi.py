@@ -129,10 +129,13 @@ def large(time_limit: float, runs: int) -> None:
     print("\nLarge problems: simulated discounted reward (part-C protocol: <= 251 steps, runs end at the goal)")
     # tiger-grid's published figures (~2.3) match alpha.b0 of runs that go on after the goal (the
     # reset is part of that problem); hallway/hallway2 runs end at the goal; Tag's end when tagged.
-    for f, max_b, stop in (("tiger-grid.POMDP", 2000, False), ("hallway.POMDP", 2000, True),
-                           ("hallway2.POMDP", 2000, True), ("TagAvoid.pomdp", 600, True)):
+    # Tag: a larger random-walk belief set (as Perseus), one Perseus stage per iteration, 4x the time.
+    tag = {"max_beliefs": 3000, "n_random": 2500, "stages": 1, "upper_budget": 1e7}
+    for f, opts, stop, tl in (("tiger-grid.POMDP", {}, False, 1), ("hallway.POMDP", {}, True, 1),
+                              ("hallway2.POMDP", {}, True, 1), ("TagAvoid.pomdp", tag, True, 4)):
         m = read_pomdp(BENCH / f)
-        r = PBVI(gap=1e-3, time_limit=time_limit, max_beliefs=max_b, n_random=min(500, max_b // 2)).solve(m)
+        opts = {"max_beliefs": 2000, "n_random": 500, **opts}
+        r = PBVI(gap=1e-3, time_limit=tl * time_limit, **opts).solve(m)
         term = terminal_states(m) if stop else np.zeros(0, dtype=int)
         est = r.policy.simulate(n_runs=runs, max_steps=251, seed=1, terminal=term)
         print(f"{f:18s} S={m.n_states} {r.status.value} in {r.wall_time_s:.0f} s: alpha.b0 {r.lower:.4f} "

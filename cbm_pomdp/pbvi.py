@@ -442,16 +442,21 @@ class _Run:
 
     # --- expansion -----------------------------------------------------------------------------
     def random_walk(self, n: int) -> None:
+        """Collect up to ``n`` beliefs along random-action runs from b0 (Perseus); a run restarts from b0
+        after 10 steps without a new belief (absorbing or cycling states)."""
         m = self.m
-        s = int(self.rng.choice(m.n_states, p=self.b0))
-        b = self.b0
-        for _ in range(n * 5):
+        s, b, stale = int(self.rng.choice(m.n_states, p=self.b0)), self.b0, 0
+        for _ in range(n * 20):
             if self.B.shape[0] >= min(self.cfg.max_beliefs, n + 1):
                 return
             a = int(self.rng.integers(m.n_actions))
             s, o, _ = m.sample_step(self.rng, s, a)
             b = m.belief_update(b, a, o)
+            size = self.B.shape[0]
             self.add(b)
+            stale = 0 if self.B.shape[0] > size else stale + 1
+            if stale >= 10:
+                s, b, stale = int(self.rng.choice(m.n_states, p=self.b0)), self.b0, 0
 
     def trial(self) -> list[int]:
         """One HSVI-style trial from b0; returns the indices (in B) of the beliefs visited.
