@@ -108,11 +108,13 @@ def main() -> None:
     ap.add_argument("--paper", action="store_true", help="also run the paper reproduction")
     ap.add_argument("--train", default=None, help="paper-train signal bank (default: simulate)")
     ap.add_argument("--test", default=None, help="paper-test signal bank (default: simulate)")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for training (MC is timed on 1 and 2)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        bench_mc()
     torch.set_num_threads(args.threads)
-    bench_mc()
     if args.paper:
         bench_paper(args.train, args.test, args.threads, args.seed)
 

@@ -15,13 +15,13 @@ import torch
 from torch import nn
 
 from cbm_common import InputError
-from diagnostics.uncertainty import Posterior, posterior_from_samples
+from diagnostics.uncertainty import EMBED_CHUNK, Posterior, posterior_from_samples
 
 __all__ = ["ensemble_posterior", "ensemble_samples", "softmax_eval"]
 
 
 def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: float = 1.0,
-                 batch_size: int = 8192) -> np.ndarray:
+                 batch_size: int = EMBED_CHUNK) -> np.ndarray:
     """``(N, 4)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
     dev = next(net.parameters()).device
     xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))

@@ -70,7 +70,10 @@ class TrainConfig:
     n_members:
         Deep-ensemble members trained in addition to the main model (0: none).
     n_threads:
-        Torch CPU threads during training (``None``: leave torch's setting).
+        Torch CPU threads during training (``None``: leave torch's setting). Default 1: the network is
+        small, so one thread is about as fast as two on a quiet machine and many times faster on a
+        busy one (measured: 0.21 s against 3.0 s per epoch on 2 shared cores), and the weights are
+        then the same on every machine.
     device:
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
     """
@@ -87,7 +90,7 @@ class TrainConfig:
     patience: int = 25
     val_fraction: float = 0.2
     n_members: int = 0
-    n_threads: int | None = None
+    n_threads: int | None = 1
     device: str = "auto"
 
     def __post_init__(self) -> None:

@@ -20,9 +20,11 @@ Dropout sits only after ``fc1`` (Table 2), so all layers before it are determini
 passes are batched without a Python loop: the ``(B, 32)`` embedding is computed once in eval mode,
 replicated ``K`` times to ``(K*B, 32)`` and sent through dropout (train mode) and ``fc2``. This is
 exactly the same computation as replicating the input batch ``K`` times through the whole network
-(``replicate="input"``, kept as a reference), only cheaper. Every layer except dropout stays in eval
-mode; the model's modes are restored afterwards. Randomness comes from ``torch.manual_seed(seed)``
-inside :func:`torch.random.fork_rng`, so the global torch RNG is left untouched.
+(``replicate="input"``, kept as a reference), only cheaper. The trunk runs in chunks of
+:data:`EMBED_CHUNK` samples (cache-friendly); the dropout head in chunks of ``batch_size``.
+Every layer except dropout stays in eval mode; the model's modes are restored afterwards.
+Randomness comes from ``torch.manual_seed(seed)`` inside :func:`torch.random.fork_rng`, so the
+global torch RNG is left untouched.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from torch import nn
 from cbm_common import InputError
 
 __all__ = [
+    "EMBED_CHUNK",
     "Posterior",
     "entropy",
     "mc_dropout",
@@ -45,6 +48,11 @@ __all__ = [
     "only_dropout_active",
     "posterior_from_samples",
 ]
+
+
+#: Samples per call of the convolutional trunk: small chunks keep the conv activations in cache
+#: (measured on one CPU thread, 2000 inputs of 2 x 2000 bins: 0.22 s in chunks of 64, 0.77 s at once).
+EMBED_CHUNK = 64
 
 
 def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -163,7 +171,7 @@ def mc_dropout_samples(
             xb = xt[lo : lo + step].to(dev)
             b = xb.shape[0]
             if replicate == "embedding":
-                h = model.embed(xb)
+                h = torch.cat([model.embed(xb[j : j + EMBED_CHUNK]) for j in range(0, b, EMBED_CHUNK)])
                 logits = model.head(h.unsqueeze(0).expand(k, b, h.shape[1]).reshape(k * b, h.shape[1]))
             else:
                 logits = model(xb.unsqueeze(0).expand(k, *xb.shape).reshape(k * b, *xb.shape[1:]))

@@ -37,6 +37,7 @@ def register(app: typer.Typer) -> None:
         label: str = typer.Option(None, "--label", help="Known true state (H/O/I/B) of an unlabelled recording."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG figures beside the bank."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
+        threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
         seed: int = SeedOpt,
         fmt: Format = FormatOpt,
     ) -> None:
@@ -50,12 +51,15 @@ def register(app: typer.Typer) -> None:
             import json
 
             import numpy as np
+            import torch
 
             from cbm_common import InputError, atomic_output, check_writable
             from diagnostics.bank import write_bank
             from diagnostics.calibration import calibration_report
             from diagnostics.ingest import CLASS_NAMES
             from diagnostics.predict import diagnose as run_diagnose
+
+            torch.set_num_threads(threads)
 
             if out.suffix.lower() not in (".csv", ".parquet", ".pq"):
                 raise InputError("--out", str(out), "unknown extension (use .csv or .parquet)")

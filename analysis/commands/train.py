@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
         weight_decay: float = typer.Option(1e-3, "--weight-decay", help="L2 coefficient."),
         val_fraction: float = typer.Option(0.2, "--val-fraction", help="Share of defects held out for validation."),
         ensemble: int = typer.Option(0, "--ensemble", min=0, help="Also train M deep-ensemble members."),
-        threads: int = typer.Option(None, "--threads", min=1, help="Torch CPU threads (default: torch's)."),
+        threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         fmt: Format = FormatOpt,
     ) -> None:

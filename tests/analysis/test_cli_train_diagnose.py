@@ -132,3 +132,4 @@ def test_cli_defaults_match_the_library():
     assert defaults["f_cutoff"] == cfg.f_cutoff_hz and defaults["dropout"] == cfg.dropout
     assert defaults["lr"] == cfg.lr and defaults["epochs"] == cfg.max_epochs and defaults["patience"] == cfg.patience
     assert defaults["weight_decay"] == cfg.weight_decay and defaults["val_fraction"] == cfg.val_fraction
+    assert defaults["threads"] == cfg.n_threads
