@@ -126,3 +126,22 @@ def test_plain_npz_and_broken_npz(tmp_path):
     np.savez(tmp_path / "broken.npz", x=np.zeros(3))
     with pytest.raises(InputError):
         read_recordings(tmp_path / "broken.npz")
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 40), st.booleans(), st.booleans(), st.integers(0, 10_000))
+def test_csv_reader_property(n_rows, header, swap, seed):
+    """Any two-column recording written as CSV (header or not, columns in any order) reads back exactly."""
+    import tempfile
+    from pathlib import Path
+
+    x = np.random.default_rng(seed).normal(scale=10.0, size=(n_rows, 2))
+    cols = ["a_y", "a_x"] if swap else ["a_x", "a_y"]
+    table = x[:, ::-1] if swap else x
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "r.csv"
+        lines = ([",".join(cols)] if header else []) + [f"{a!r},{b!r}" for a, b in table.tolist()]
+        p.write_text("\n".join(lines) + "\n")
+        rec = read_recordings(p, fs_hz=100.0)
+    expect = x if (header or not swap) else table
+    np.testing.assert_array_equal(rec.signals[0], expect.T.astype(np.float32))
