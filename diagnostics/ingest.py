@@ -143,7 +143,7 @@ def read_recordings(path: str | Path, fs_hz: float | None = None, var: str | Non
     fs = _check_rate(fs_hz, "--fs")
     try:
         if suffix == ".csv":
-            x = _read_csv(p)
+            x = _read_csv(p).T[None]  # rows are time samples, whatever T is
         elif suffix == ".npy":
             x = np.load(p, allow_pickle=False)
         else:
