@@ -39,7 +39,8 @@ def _as_model(model: TrainedModel | str | Path, device: str = "auto") -> Trained
     return load_model(model, device=device)
 
 
-def _features(tm: TrainedModel, data, fs_hz: float | None, rpm: float | None, standardized: bool):
+def _features(tm: TrainedModel, data, fs_hz: float | None, rpm: float | None, standardized: bool,
+              var: str | None = None):
     """Standardised features and the recording index of each window."""
     if standardized:
         x = np.asarray(data, dtype=np.float32)
@@ -47,7 +48,7 @@ def _features(tm: TrainedModel, data, fs_hz: float | None, rpm: float | None, st
             raise InputError("X", x.shape, f"standardised features must be (N, 2, {tm.spec.n_bins})")
         return x, np.arange(x.shape[0]), None
     if isinstance(data, (str, Path)):
-        rec = read_recordings(data, fs_hz=fs_hz)
+        rec = read_recordings(data, fs_hz=fs_hz, var=var)
     elif isinstance(data, Recordings):
         rec = data
     else:
@@ -110,10 +111,12 @@ def diagnose(
     rpm: float | None = None,
     label: str | None = None,
     device: str = "auto",
+    var: str | None = None,
 ) -> pd.DataFrame:
     """Diagnose recordings and return the posterior-bank frame (:func:`diagnostics.bank.bank_frame`).
 
-    ``label`` (H/O/I/B) attaches a known true state to user recordings without labels.
+    ``label`` (H/O/I/B) attaches a known true state to user recordings without labels; ``var`` names
+    the array of a ``.mat`` file that holds several.
     """
     from diagnostics.bank import bank_frame
     from diagnostics.ingest import encode_labels
@@ -121,7 +124,7 @@ def diagnose(
     if method not in METHODS:
         raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
     tm = _as_model(model, device)
-    x, src, rec = _features(tm, data, fs_hz, rpm, False)
+    x, src, rec = _features(tm, data, fs_hz, rpm, False, var)
     post = _posterior(tm, x, method, k, seed)
     labels = rec.labels
     if label is not None:

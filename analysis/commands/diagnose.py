@@ -35,6 +35,7 @@ def register(app: typer.Typer) -> None:
         fs: float = typer.Option(None, "--fs", help="Sampling rate of a user recording (Hz)."),
         rpm: float = typer.Option(None, "--rpm", help="Shaft speed of a user recording (rpm), if not nominal."),
         label: str = typer.Option(None, "--label", help="Known true state (H/O/I/B) of an unlabelled recording."),
+        var: str = typer.Option(None, "--var", help="Variable of a .mat file holding several arrays."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG figures beside the bank."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
@@ -65,7 +66,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--out", str(out), "unknown extension (use .csv or .parquet)")
             check_writable(out, "--out")
             frame = run_diagnose(model, data, method=method, k=mc, seed=seed, fs_hz=fs, rpm=rpm, label=label,
-                                 device=device)
+                                 device=device, var=var)
             probs = frame[["p_H", "p_O", "p_I", "p_B"]].to_numpy()
             y = None
             if "state" in frame.columns:

@@ -133,3 +133,19 @@ def test_cli_defaults_match_the_library():
     assert defaults["lr"] == cfg.lr and defaults["epochs"] == cfg.max_epochs and defaults["patience"] == cfg.patience
     assert defaults["weight_decay"] == cfg.weight_decay and defaults["val_fraction"] == cfg.val_fraction
     assert defaults["threads"] == cfg.n_threads
+
+
+def test_diagnose_mat_with_var(model_dir, tmp_path):
+    from scipy.io import savemat
+
+    rng = np.random.default_rng(0)
+    savemat(tmp_path / "r.mat", {"acc": rng.normal(size=(4000, 2)), "other": rng.normal(size=(4000, 2))})
+    out = tmp_path / "m.csv"
+    args = ["diagnose", "--model", str(model_dir), "--data", str(tmp_path / "r.mat"), "--fs", "4000", "--out", str(out),
+            "--mc", "5", "--label", "H", "--no-plots"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2 and "--var" in res.stderr and not out.exists()
+    res = CliRunner().invoke(app, [*args, "--var", "acc"])
+    assert res.exit_code == 0, res.output
+    frame = pd.read_csv(out)
+    assert len(frame) == 4 and (frame["state"] == "H").all()  # 4000 samples at 4 kHz: four 0.25 s windows
