@@ -16,7 +16,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["belief_act", "belief_init", "belief_update", "sawtooth_lower"]
+__all__ = ["belief_act", "belief_init", "belief_update", "filter_step", "sawtooth_lower"]
 
 
 @nb.njit(cache=True)
@@ -74,9 +74,14 @@ def belief_init(mem, params):
 
 
 @nb.njit(cache=True)
-def belief_act(mem, r, params):
-    P4, Z, sym, A, act = params
-    o = sym[r]
+def filter_step(mem, P4, Z, o):
+    """One belief-filter step in place: ``mem[4:8]`` <- posterior after symbol ``o``, ``mem[8:12]`` <- prediction.
+
+    ``mem[0:4]`` is the previous decision belief; ``P4 (4, 5)`` the transition rows of H, O, I, B and
+    ``Z (4, O)`` the observation model. The step is conditioned on survival (failure is observed); a
+    symbol the model deems impossible keeps the (normalised) prediction. Shared by every belief-based
+    controller (the POMDP policy and the grid policy).
+    """
     tot = 0.0
     alive = 0.0
     for t in range(4):
@@ -88,12 +93,14 @@ def belief_act(mem, r, params):
         mem[4 + t] = u
         mem[8 + t] = q
         tot += u
-    if tot > 0.0:
-        for t in range(4):
-            mem[4 + t] /= tot
-    else:  # a symbol the model deems impossible: keep the prediction
-        for t in range(4):
-            mem[4 + t] = mem[8 + t] / alive
+    for t in range(4):
+        mem[4 + t] = mem[4 + t] / tot if tot > 0.0 else mem[8 + t] / alive
+
+
+@nb.njit(cache=True)
+def belief_act(mem, r, params):
+    P4, Z, sym, A, act = params
+    filter_step(mem, P4, Z, sym[r])
     best = np.inf
     a = 0
     for k in range(A.shape[0]):

@@ -68,6 +68,7 @@ import pandas as pd
 import scipy.sparse as sp
 
 from cbm_common import InputError
+from cbm_pomdp._pomdp_kernels import belief_init, belief_update, filter_step
 from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.belief import E_H, BeliefDynamics
 from cbm_pomdp.grid import SNAP, FreudenthalGrid, n_grid_points
@@ -375,15 +376,7 @@ class GridPolicy:
         params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym,
                   np.ascontiguousarray(self.q_none, dtype=np.float64), np.ascontiguousarray(self.h_vertex),
                   binom, float(self.grid.m), float(self.c_i), float(self.c_p))
-        return MCKernel(_grid_init, _grid_act, _grid_update, params, 12)
-
-
-@nb.njit(cache=True)
-def _grid_init(mem, params):
-    mem[0] = 1.0
-    mem[1] = 0.0
-    mem[2] = 0.0
-    mem[3] = 0.0
+        return MCKernel(belief_init, _grid_act, belief_update, params, 12)
 
 
 @nb.njit(cache=True)
@@ -431,20 +424,7 @@ def _interp4(b, q, binom, m):
 @nb.njit(cache=True)
 def _grid_act(mem, r, params):
     P4, Z, sym, q_none, h_vertex, binom, m, c_i, c_p = params
-    o = sym[r]
-    tot = 0.0
-    alive = 0.0
-    for t in range(4):
-        q = 0.0
-        for s in range(4):
-            q += mem[s] * P4[s, t]
-        alive += q
-        u = q * Z[t, o]
-        mem[4 + t] = u
-        mem[8 + t] = q
-        tot += u
-    for t in range(4):
-        mem[4 + t] = mem[4 + t] / tot if tot > 0.0 else mem[8 + t] / alive
+    filter_step(mem, P4, Z, sym[r])
     b = mem[4:8]
     best = _interp4(b, q_none, binom, m)
     a = 0
@@ -460,18 +440,6 @@ def _grid_act(mem, r, params):
         if c_i + c_p < best:
             a = 3
     return a
-
-
-@nb.njit(cache=True)
-def _grid_update(mem, action, r, revealed, params):
-    if revealed == 0:
-        mem[0] = 1.0
-        mem[1] = 0.0
-        mem[2] = 0.0
-        mem[3] = 0.0
-    else:
-        for s in range(4):
-            mem[s] = mem[4 + s]
 
 
 def _full_bias(gm: GridMDP, h: np.ndarray, g: float, tol: float = 1e-10, max_sweeps: int = 2000) -> np.ndarray:

@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp._pomdp_kernels import belief_init, belief_update
 from cbm_pomdp.bank import synthetic_bank
 from cbm_pomdp.exact import evaluate_exact
 from cbm_pomdp.grid_bound import (
     _grid_act,
-    _grid_init,
-    _grid_update,
     build_grid_mdp,
     check_resolution,
     grid_bound_table,
@@ -110,7 +109,7 @@ def test_controller_kernel_matches_python_and_its_cost_is_achievable(bank, obs):
     rng = np.random.default_rng(3)
     mem = np.zeros(12)
     for _ in range(30):
-        _grid_init(mem, params)
+        belief_init(mem, params)
         info = pol.initial_info()
         for _ in range(int(rng.integers(1, 12))):
             r = int(rng.integers(len(probs)))
@@ -121,7 +120,7 @@ def test_controller_kernel_matches_python_and_its_cost_is_achievable(bank, obs):
                 break
             revealed = 0 if a_py == Action.IN else -1
             info = pol.update(info, a_py, probs[r], None if revealed < 0 else 0)
-            _grid_update(mem, int(a_py), r, revealed, params)
+            belief_update(mem, int(a_py), r, revealed, params)
             np.testing.assert_allclose(mem[:4], info, atol=1e-12)
     from cbm_pomdp.montecarlo import evaluate_mc
 
