@@ -15,12 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import BoundaryNorm, ListedColormap
-from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from cbm_common import atomic_output
+from analysis.plots import _figure, _save
 
 __all__ = ["POLICY_COLORS", "plot_lines", "plot_tornado", "plot_voi", "plot_winner_map"]
 
@@ -29,22 +27,6 @@ POLICY_COLORS: Mapping[str, str] = {
     "TBR": "#8c8c8c", "TBI": "#6c8ebf", "CBR0": "#d6604d", "CBR1": "#e0a13a", "CBR2": "#4c9a5b",
     "POMDP": "#7b4ea3", "oracle": "#222222", "no diagnostics": "#b07aa1",
 }
-_DPI = 110
-
-
-def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=_DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig: Figure, path: str | Path) -> Path:
-    p = Path(path)
-    with atomic_output(p, "figure") as tmp:
-        fig.savefig(tmp, format="png")
-    return p
-
-
 def plot_winner_map(
     winners: pd.DataFrame, path: str | Path, saving: pd.DataFrame | None = None, title: str | None = None
 ) -> Path:
