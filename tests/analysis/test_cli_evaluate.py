@@ -11,7 +11,7 @@ import tomli_w
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.bank import synthetic_bank
+from cbm_pomdp.bank import default_bank, synthetic_bank
 from cbm_pomdp.model import CBMProblem
 
 runner = CliRunner()
@@ -32,13 +32,21 @@ def _one_line_error(res, *needles: str) -> None:
     assert res.stdout == ""
 
 
-def test_default_table_lists_every_policy_and_says_synthetic():
+def test_default_table_lists_every_policy_and_names_the_bank():
     res = run()
     assert res.exit_code == 0, res.output
     for name in ("TBR(tau=4)", "TBI(tau=1)", "CBR0", "CBR1(eta1=0.4)", "CBR2(eta2=0.4)", "RTF", "Oracle"):
         assert name in res.stdout
-    assert "SYNTHETIC" in res.stdout
+    # The embedded bank comes from the diagnostics model; a synthetic one must be labelled as such.
+    assert ("SYNTHETIC" in res.stdout) == default_bank().synthetic
     assert "5.6653" in res.stdout and "4.5000" in res.stdout and "6.3830" in res.stdout and "2.5000" in res.stdout
+
+
+def test_a_synthetic_bank_is_labelled(tmp_path):
+    bank = synthetic_bank(seed=3).write(tmp_path / "bank.parquet")
+    res = run("--bank", str(bank), "--policy", "cbr0")
+    assert res.exit_code == 0, res.output
+    assert "SYNTHETIC" in res.stdout
 
 
 def test_json_exact_reference_numbers():
