@@ -74,8 +74,9 @@ class PomdpFormatError(InputError):
 
 
 class _Parser:
-    def __init__(self, text: str, source: str) -> None:
+    def __init__(self, text: str, source: str, discount: float | None = None) -> None:
         self.text, self.source = text, source
+        self.default_discount = discount
         self.toks = [t for t in _TOKEN.findall(text) if t[0] != "#"]
         self.i, self.n = 0, len(self.toks)
 
@@ -169,12 +170,19 @@ class _Parser:
                     raise self.error(f"discount must lie in [0, 1], got {head[t]!r}", self.i - 1)
             elif t == "values":
                 self.expect(":")
-                if self.peek() not in ("reward", "cost"):
-                    raise self.error(f"expected 'reward' or 'cost', {self.got()}")
-                head[t] = self.peek()
+                word = self.peek()
+                if self.default_discount is not None and word in ("rewards", "costs"):
+                    word = word[:-1]  # lenient mode (a discount was supplied): pomdp-solve's old plural forms
+                if word not in ("reward", "cost"):
+                    hint = " (old plural form: supply a discount to read it leniently)" if word in (
+                        "rewards", "costs") else ""
+                    raise self.error(f"expected 'reward' or 'cost', {self.got()}{hint}")
+                head[t] = word
                 self.i += 1
             else:
                 head[t] = self.names(t)
+        if "discount" not in head and self.default_discount is not None:
+            head["discount"] = float(self.default_discount)
         for req in ("discount", "values", "states", "actions"):
             if req not in head:
                 raise self.error(f"missing '{req}:' line in the preamble (before {self.got()})")
@@ -407,13 +415,23 @@ def _fold_rewards(entries: list, T: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return R
 
 
-def parse_pomdp(text: str, source: str = "<string>") -> FinitePOMDP:
-    """Parse the text of a ``.POMDP`` file; ``source`` names it in error messages."""
-    return _Parser(text, source).parse()
+def parse_pomdp(text: str, source: str = "<string>", discount: float | None = None) -> FinitePOMDP:
+    """Parse the text of a ``.POMDP`` file; ``source`` names it in error messages.
+
+    ``discount`` supplies the discount factor of a file that has no ``discount:`` line (a line in the
+    file wins). Giving it also accepts the non-conforming plural ``values: rewards|costs`` of some
+    old pomdp-solve examples (ejs4-ejs7). Without it the grammar is strict.
+    """
+    if discount is not None and not 0.0 <= float(discount) <= 1.0:
+        raise InputError("--discount", discount, "must lie in [0, 1]")
+    return _Parser(text, source, discount).parse()
 
 
-def read_pomdp(path: str | os.PathLike) -> FinitePOMDP:
-    """Read a ``.POMDP`` file (see the module docstring); errors name ``file:line:col``."""
+def read_pomdp(path: str | os.PathLike, discount: float | None = None) -> FinitePOMDP:
+    """Read a ``.POMDP`` file (see the module docstring); errors name ``file:line:col``.
+
+    ``discount``: as in :func:`parse_pomdp`, for files that lack a ``discount:`` line.
+    """
     p = Path(path)
     if p.suffix.lower() == ".pomdpx":
         raise PomdpFormatError(p.name, "PomdpX (.pomdpx, XML) files are not supported; use the Cassandra .pomdp form")
@@ -421,7 +439,7 @@ def read_pomdp(path: str | os.PathLike) -> FinitePOMDP:
         text = p.read_text(encoding="utf-8", errors="strict")
     except UnicodeDecodeError as exc:
         raise PomdpFormatError(p.name, f"not a text file ({exc.reason})") from None
-    return parse_pomdp(text, p.name)
+    return parse_pomdp(text, p.name, discount)
 
 
 # ---------------------------------------------------------------------------------------- writer

@@ -66,13 +66,13 @@ def render(d: dict[str, Any]) -> str:
 
 
 def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int,
-                resolution: int | None = None) -> Any:
+                resolution: int | None = None, discount: float | None = None) -> Any:
     from cbm_pomdp.pbvi import PBVI
     from cbm_pomdp.pomdp_io import read_pomdp
 
     if solver == SolverName.lp_mdp:  # the fully observed bound: cbm_pomdp.pomdp_grid_bound.mdp_bound (library)
         fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi, grid-lp or all with --pomdp")
-    model = read_pomdp(pomdp)
+    model = read_pomdp(pomdp, discount=discount)
     if solver != SolverName.pbvi:  # grid-lp, all: the LP bound (docs/lp-bounds.md)
         from cbm_pomdp.pomdp_grid_bound import solve_pomdp_file
 
@@ -112,6 +112,9 @@ def register(app: typer.Typer) -> None:
                                             "adds a Freudenthal grid to the reachable beliefs)."),
         persistent: bool = PersistentOpt,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the solver's random choices."),
+        discount: float = typer.Option(None, "--discount", min=0.0, max=1.0,
+                                       help="With --pomdp: the discount of a file without a 'discount:' line "
+                                            "(a line in the file wins); also accepts 'values: rewards'."),
         out: Path = typer.Option(None, "--out", dir_okay=False,
                                  help="Save the policy (pomdp-solve .alpha format for --pomdp; JSON for the CBM "
                                       "pbvi policy, default ./cbm_pomdp_policy.json); written atomically."),
@@ -132,7 +135,7 @@ def register(app: typer.Typer) -> None:
             if pomdp is not None:
                 if config is not None or bank is not None:
                     fail("--pomdp cannot be combined with --config or --bank")
-                result = _solve_file(pomdp, solver, gap, time_limit, seed, resolution)
+                result = _solve_file(pomdp, solver, gap, time_limit, seed, resolution, discount)
             else:
                 result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent, seed)
                 if out is None and solver == SolverName.pbvi:

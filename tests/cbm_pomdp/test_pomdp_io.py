@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cbm_common import InputError
 from cbm_pomdp.finite import FinitePOMDP
 from cbm_pomdp.pomdp_io import (
     PomdpFormatError,
@@ -41,8 +42,14 @@ def test_benchmark_file_parses_and_round_trips(benchmarks_dir, name):
     if name in NONCONFORMING:
         with pytest.raises(PomdpFormatError, match=r"ejs\d\.POMDP:3:9: expected 'reward' or 'cost', got 'rewards'"):
             read_pomdp(benchmarks_dir / name)
-        return
-    m = read_pomdp(benchmarks_dir / name)
+        if name == "ejs7.POMDP":  # its O : 1 row [0.4 0.7] sums to 1.1: invalid whatever the discount
+            with pytest.raises(PomdpFormatError, match=r"O\[a=1\]\[s'=1\]: row sums to 1.1"):
+                read_pomdp(benchmarks_dir / name, discount=0.95)
+            return
+        m = read_pomdp(benchmarks_dir / name, discount=0.95)  # SOURCES.md: "or supply a discount"
+        assert m.discount == 0.95 and m.values == "reward"
+    else:
+        m = read_pomdp(benchmarks_dir / name)
     if name in SIZES:
         assert (m.n_states, m.n_actions, m.n_obs, m.discount) == SIZES[name]
     back = parse_pomdp(format_pomdp(m))
@@ -254,3 +261,15 @@ def test_alpha_errors(tmp_path, text, match):
     (tmp_path / "p.alpha").write_text(text)
     with pytest.raises(PomdpFormatError, match=match):
         read_alpha(tmp_path / "p.alpha")
+
+
+def test_supplied_discount_fills_a_missing_line_but_never_overrides_one():
+    body = "values: reward\nstates: 2\nactions: 1\nobservations: 1\nT: 0 identity\nO: 0 uniform\nR: 0 : * : * : * 1\n"
+    with pytest.raises(PomdpFormatError, match="missing 'discount:'"):
+        parse_pomdp(body)
+    assert parse_pomdp(body, discount=0.5).discount == 0.5
+    assert parse_pomdp("discount: 0.9\n" + body, discount=0.5).discount == 0.9
+    with pytest.raises(PomdpFormatError, match="expected 'reward' or 'cost'"):
+        parse_pomdp("discount: 0.9\n" + body.replace("reward", "rewards"))
+    with pytest.raises(InputError, match="--discount"):
+        parse_pomdp(body, discount=1.5)
