@@ -191,7 +191,9 @@ class PosteriorBank:
             bad_rows = col.isna().to_numpy()
             if bad_rows.any():
                 i = int(np.flatnonzero(bad_rows)[0])
-                raise InputError(f"bank.{c}[row {i}]", df[c].iloc[i], "must be a number (no NaN)")
+                v = df[c].iloc[i]
+                raise InputError(f"bank.{c}[row {i}]", v.item() if isinstance(v, np.generic) else v,
+                                 "must be a number (no NaN)")
             probs[:, j] = col.to_numpy(dtype=float)
         _check_probs(probs, lambda i: f"row {i}")
         ids, id_labels = None, ()

@@ -102,7 +102,7 @@ class CBMProblem:
         P = np.array(self.transition, dtype=float, copy=True)
         field_name = "model.transition"
         if P.shape != (5, 5):
-            raise InputError(field_name, P.shape, "must be a 5x5 matrix over H, O, I, B, F")
+            raise InputError(field_name, list(P.shape), "must be a 5x5 matrix over H, O, I, B, F")
         if not np.all(np.isfinite(P)):
             raise InputError(field_name, P.tolist(), "entries must be finite")
         for i, row in enumerate(P):
@@ -113,20 +113,21 @@ class CBMProblem:
                 raise InputError(name, row.tolist(), f"row must sum to 1, sums to {row.sum():.12g}")
         H, F = State.H, State.F
         if P[H, F] != 0:
-            raise InputError(f"{field_name}[H][F]", P[H, F], "H cannot fail directly (eq. 14)")
+            raise InputError(f"{field_name}[H][F]", float(P[H, F]), "H cannot fail directly (eq. 14)")
         for f in FAULTS:
             for g in (State.H, *FAULTS):
                 if g != f and P[f, g] != 0:
                     raise InputError(
-                        f"{field_name}[{f.name}][{g.name}]", P[f, g],
+                        f"{field_name}[{f.name}][{g.name}]", float(P[f, g]),
                         "must be 0: fault modes only stay or fail (eq. 14)",
                     )
             if P[f, F] <= 0:
-                raise InputError(f"{field_name}[{f.name}][F]", P[f, F], "must be > 0: every fault mode reaches F")
+                raise InputError(f"{field_name}[{f.name}][F]", float(P[f, F]),
+                                 "must be > 0: every fault mode reaches F")
         if P[F, F] != 1:
-            raise InputError(f"{field_name}[F][F]", P[F, F], "F must be absorbing")
+            raise InputError(f"{field_name}[F][F]", float(P[F, F]), "F must be absorbing")
         if P[H, H] >= 1:
-            raise InputError(f"{field_name}[H][H]", P[H, H], "must be < 1: the component must degrade")
+            raise InputError(f"{field_name}[H][H]", float(P[H, H]), "must be < 1: the component must degrade")
         P.setflags(write=False)
         object.__setattr__(self, "transition", P)
         for key, label in (("c_i", "inspection"), ("c_p", "preventive"), ("c_c", "corrective")):

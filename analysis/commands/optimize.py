@@ -65,9 +65,12 @@ def register(app: typer.Typer) -> None:
                 best = f"best tau = {result.value}"
             else:
                 lo, hi = result.interval
-                best = f"best eta = {result.value:g} (every eta in the piece [{lo:.6g}, {hi:.6g}) is equivalent)"
-                if kind == "cbr2":
-                    best = best.replace(f"[{lo:.6g}, {hi:.6g})", f"({lo:.6g}, {hi:.6g}]")
+                # CBR1 acts on p > eta (pieces [v_k, v_k+1)), CBR2 on p < eta (pieces (v_k, v_k+1]); eta > 0.
+                if kind == "cbr2" or lo == hi:
+                    piece = f"({lo:.6g}, {hi:.6g}]" if lo < hi else f"[{lo:.6g}, {hi:.6g}]"
+                else:
+                    piece = f"{'(' if lo == 0 else '['}{lo:.6g}, {hi:.6g})"
+                best = f"best eta = {result.value:g} (every eta in the piece {piece} is equivalent)"
             title = [f"problem: {problem.name}", note, f"search: {result.stop_reason}", best]
             typer.echo(render_table([result.evaluation.to_dict()], title))
             if curve:
