@@ -87,13 +87,35 @@ class SerialExecutor(cf.Executor):
 def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S):
     """A :class:`dask.distributed.Client` for ``scheduler``, or :class:`InputError` within ``timeout_s``."""
     from distributed import Client
+    from distributed.comm import get_address_host_port, normalize_address
+    from distributed.comm.addressing import parse_address
+    from distributed.comm.registry import get_backend
 
+    try:  # a malformed address is refused here: a Client that fails on it is noisy and slow to collect
+        address = normalize_address(scheduler)
+        scheme = parse_address(address)[0]
+        get_backend(scheme)
+        if scheme in ("tcp", "tls", "ws", "wss") and not 0 < get_address_host_port(address)[1] < 65536:
+            raise ValueError("port out of range 1..65535")
+        if scheme == "inproc" and _inproc_listener(parse_address(address)[1]) is None:
+            raise ValueError("no scheduler of this process listens there")
+    except (TypeError, ValueError) as exc:
+        raise InputError("--scheduler", scheduler, f"not a scheduler address (tcp://host:port): {exc}") from None
     try:
         return Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         why = " ".join(str(exc).split())[:120] or type(exc).__name__
         problem = f"cannot reach the dask scheduler within {timeout_s:g} s: {why}"
         raise InputError("--scheduler", scheduler, problem) from None
+
+
+def _inproc_listener(location: str) -> Any:
+    from distributed.comm.inproc import global_manager
+
+    try:
+        return global_manager.get_listener_for(location)
+    except (AssertionError, ValueError):  # validate_address asserts the ip/pid/n form
+        return None
 
 
 @contextlib.contextmanager

@@ -204,6 +204,23 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://host", "foo://a:1", "localhost:99999", "inproc://x"])
+def test_malformed_scheduler_address_is_refused_before_connecting(tmp_path, address, capfd):
+    """A malformed address fails at once: no 5 s connection wait, no 10 s Client teardown noise on stderr."""
+    import gc
+    import time
+
+    t0 = time.monotonic()
+    with pytest.raises(InputError) as err:
+        run_points(toy_point, _tasks(AXES), store=tmp_path / "s", description={}, scheduler=address,
+                   progress=False, connect_timeout_s=5.0)
+    gc.collect()  # a half-built Client would print its failed close from __del__ here
+    assert time.monotonic() - t0 < 3
+    assert "not a scheduler address" in str(err.value) and address in str(err.value)
+    assert "Traceback" not in capfd.readouterr().err
+    assert not (tmp_path / "s").exists()
+
 _SLOW_MODULE = '''
 import time
 import numpy as np
