@@ -95,7 +95,7 @@ __all__ = [
 
 #: Lazily imported names of the LP bounds -> their module (cvxpy/numba load on first use).
 _LAZY_LP = {
-    "FreudenthalGrid": "grid", "GridPolicy": "grid_bound", "SparseMDP": "lp_mdp", "average_cost_lp": "lp_mdp",
+    "FreudenthalGrid": "grid", "GridPolicy": "grid_policy", "SparseMDP": "lp_mdp", "average_cost_lp": "lp_mdp",
     "discounted_grid_bound": "pomdp_grid_bound", "discounted_lp": "lp_mdp", "full_information": "info_bounds",
     "grid_bound_table": "grid_bound", "inspection_only": "info_bounds", "solve_grid_lp": "grid_bound",
     "solve_mdp_lp": "lp_mdp",

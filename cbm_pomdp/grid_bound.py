@@ -43,7 +43,8 @@ on ``g_grid`` whatever the LP's tolerance, hence on ``g*``.
 
 The grid controller
 -------------------
-:class:`GridPolicy` runs the exact belief filter and acts by the barycentric lookup of the grid
+:class:`~cbm_pomdp.grid_policy.GridPolicy` (in :mod:`cbm_pomdp.grid_policy`; built here from the
+LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the barycentric lookup of the grid
 MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE, with the exact linear
 ``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM), ``c_i + c_p`` (IN+PM); its Monte Carlo
 cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
@@ -62,18 +63,17 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import numba as nb
 import numpy as np
 import pandas as pd
 import scipy.sparse as sp
 
 from cbm_common import InputError
-from cbm_pomdp._pomdp_kernels import belief_init, belief_update, filter_step
 from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.belief import E_H, BeliefDynamics
-from cbm_pomdp.grid import SNAP, FreudenthalGrid, n_grid_points
+from cbm_pomdp.grid import FreudenthalGrid, n_grid_points
+from cbm_pomdp.grid_policy import GridPolicy
 from cbm_pomdp.lp_mdp import SparseMDP, average_cost_lp
-from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observation import ObservationModel
 from cbm_pomdp.results import SolveResult, Status
 
@@ -298,148 +298,6 @@ def _reachable(mdp: SparseMDP, root: int) -> tuple[SparseMDP, np.ndarray]:
     sub = SparseMDP(len(states), new[mdp.row_state[rows]], mdp.row_action[rows], P, mdp.cost[rows],
                     mdp.tau[rows], mdp.action_names)
     return sub, states
-
-
-# ---------------------------------------------------------------------- the controller
-@dataclass(frozen=True, eq=False)
-class GridPolicy:
-    """The grid MDP's policy as a controller of the POMDP (see the module docstring).
-
-    ``info`` is the last decision belief (``e_H`` after a renewal or a clean inspection).
-
-    Attributes
-    ----------
-    grid:
-        The Freudenthal grid.
-    q_none:
-        ``(N,)`` ``Q(v, NONE) - Q``-offset-free values ``-g + P h`` at the grid points.
-    h_vertex:
-        ``(4,)`` bias at ``e_H, e_O, e_I, e_B`` (the value after an inspection reveals the state).
-    c_i, c_p:
-        Inspection and preventive replacement costs.
-    dyn:
-        Belief dynamics (filter).
-    """
-
-    grid: FreudenthalGrid
-    q_none: np.ndarray
-    h_vertex: np.ndarray
-    c_i: float
-    c_p: float
-    dyn: BeliefDynamics
-    name: str = "GridLP"
-
-    def initial_info(self) -> np.ndarray:
-        return E_H.copy()
-
-    def _belief(self, info: np.ndarray, posterior: np.ndarray) -> np.ndarray:
-        o = int(self.dyn.obs.encode(posterior)[0])
-        return self.dyn.update(info, o)
-
-    def q_values(self, b: np.ndarray) -> np.ndarray:
-        """``(n, 4)`` Q-values of NONE, PM, IN, IN+PM at decision beliefs ``b`` ``(n, 4)``."""
-        b = np.atleast_2d(b)
-        idx, lam = self.grid.barycentric(b)
-        q = np.empty((len(b), 4))
-        q[:, Action.NONE] = np.einsum("nk,nk->n", lam, self.q_none[idx])
-        q[:, Action.PM] = self.c_p
-        q[:, Action.IN] = self.c_i + b @ self.h_vertex
-        q[:, Action.IN_PM] = self.c_i + self.c_p
-        at_vertex = b.max(axis=1) >= 1.0 - 1e-12
-        q[at_vertex, Action.IN] = np.inf  # inspecting a known state is pointless
-        q[at_vertex, Action.IN_PM] = np.inf
-        return q
-
-    def act_belief(self, b: np.ndarray) -> Action:
-        """The action at a decision belief ``b`` ``(4,)``."""
-        return Action(int(np.argmin(self.q_values(b)[0])))
-
-    def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
-        return self.act_belief(self._belief(info, posterior))
-
-    def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
-        if revealed is not None:
-            return np.eye(4)[int(revealed)]
-        return self._belief(info, posterior)
-
-    def mc_kernel(self, probs: np.ndarray):
-        """Compiled decision functions for :func:`cbm_pomdp.montecarlo.evaluate_mc` (the ``hook`` engine).
-
-        The evaluator replaces a defect that an inspection finds (the step loop of
-        :mod:`cbm_pomdp.protocols`); the grid policy agrees when PM is optimal at ``e_O, e_I, e_B``
-        (``SolveResult.extra['known_fault_actions']``).
-        """
-        from cbm_pomdp.montecarlo import MCKernel
-
-        sym = np.ascontiguousarray(self.dyn.obs.encode(probs), dtype=np.int64)
-        binom = np.ascontiguousarray(self.grid._binom)
-        params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym,
-                  np.ascontiguousarray(self.q_none, dtype=np.float64), np.ascontiguousarray(self.h_vertex),
-                  binom, float(self.grid.m), float(self.c_i), float(self.c_p))
-        return MCKernel(belief_init, _grid_act, belief_update, params, 12)
-
-
-@nb.njit(cache=True)
-def _interp4(b, q, binom, m):
-    """Barycentric interpolation of grid values ``q`` at one belief ``b`` (4 states; as FreudenthalGrid)."""
-    x = np.empty(4)
-    x[3] = m * b[3]
-    x[2] = m * (b[2] + b[3])
-    x[1] = m * (b[1] + b[2] + b[3])
-    x[0] = m
-    v = np.empty(4, dtype=np.int64)
-    d = np.empty(4)
-    for i in range(4):
-        r = np.floor(x[i] + 0.5)
-        if abs(x[i] - r) < SNAP * m:
-            x[i] = r
-        v[i] = np.int64(np.floor(x[i]))
-        d[i] = x[i] - v[i]
-    d[0] = 0.0
-    order = np.array([1, 2, 3])
-    for i in range(1, 3):  # stable insertion sort, decreasing d
-        j = i
-        while j > 0 and d[order[j]] > d[order[j - 1]]:
-            t = order[j]
-            order[j] = order[j - 1]
-            order[j - 1] = t
-            j -= 1
-    lam = np.empty(4)
-    lam[0] = 1.0 - d[order[0]]
-    lam[1] = d[order[0]] - d[order[1]]
-    lam[2] = d[order[1]] - d[order[2]]
-    lam[3] = d[order[2]]
-    out = 0.0
-    vert = v.copy()
-    for k in range(4):
-        if k > 0:
-            vert[order[k - 1]] += 1
-        w = min(max(lam[k], 0.0), 1.0)
-        if w > 0.0:
-            rank = binom[vert[1] + 2, 3] + binom[vert[2] + 1, 2] + binom[vert[3], 1]
-            out += w * q[rank]
-    return out
-
-
-@nb.njit(cache=True)
-def _grid_act(mem, r, params):
-    P4, Z, sym, q_none, h_vertex, binom, m, c_i, c_p = params
-    filter_step(mem, P4, Z, sym[r])
-    b = mem[4:8]
-    best = _interp4(b, q_none, binom, m)
-    a = 0
-    if c_p < best:
-        best = c_p
-        a = 1
-    bmax = max(max(b[0], b[1]), max(b[2], b[3]))
-    if bmax < 1.0 - 1e-12:
-        q_in = c_i + b[0] * h_vertex[0] + b[1] * h_vertex[1] + b[2] * h_vertex[2] + b[3] * h_vertex[3]
-        if q_in < best:
-            best = q_in
-            a = 2
-        if c_i + c_p < best:
-            a = 3
-    return a
 
 
 def _full_bias(gm: GridMDP, h: np.ndarray, g: float, tol: float = 1e-10, max_sweeps: int = 2000) -> np.ndarray:

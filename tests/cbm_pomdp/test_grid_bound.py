@@ -10,12 +10,12 @@ from cbm_pomdp._pomdp_kernels import belief_init, belief_update
 from cbm_pomdp.bank import synthetic_bank
 from cbm_pomdp.exact import evaluate_exact
 from cbm_pomdp.grid_bound import (
-    _grid_act,
     build_grid_mdp,
     check_resolution,
     grid_bound_table,
     solve_grid_lp,
 )
+from cbm_pomdp.grid_policy import _grid_act
 from cbm_pomdp.info_bounds import full_information, inspection_only
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observation import ObservationModel
