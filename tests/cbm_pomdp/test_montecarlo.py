@@ -17,8 +17,9 @@ from cbm_pomdp.policies import CBR0, CBR1, CBR2, TBI, TBR, Oracle, PolicyTables,
 
 PAPER = CBMProblem.paper()
 POLICIES = [*default_policies(), TBR(3), TBI(2), CBR1(0.6), CBR2(0.5)]
-#: Bonferroni over the exact-vs-MC comparisons of this module (2 modes x policies + 2 others).
-N_COMPARISONS = 2 * len(POLICIES) + 2
+#: Bonferroni over the exact-vs-MC comparisons of this module (cost rate and ECL x 2 modes x policies,
+#: + 2 others).
+N_COMPARISONS = 2 * 2 * len(POLICIES) + 2
 Z_FAMILY = float(norm.ppf(1 - 0.05 / (2 * N_COMPARISONS)))
 
 
@@ -27,9 +28,9 @@ def bank():
     return synthetic_bank(seed=0)
 
 
-def _within(ev, exact_value: float) -> bool:
-    """Exact value inside the MC interval at family-wise level 95 % (interval scaled from 1.96)."""
-    return abs(ev.cost_rate - exact_value) <= ev.cost_rate_half_width * Z_FAMILY / 1.959963984540054
+def _within(ev, exact_value: float, key: str = "cost_rate") -> bool:
+    """Exact value inside the MC interval of ``key`` at family-wise level 95 % (interval scaled from 1.96)."""
+    return abs(getattr(ev, key) - exact_value) <= getattr(ev, f"{key}_half_width") * Z_FAMILY / 1.959963984540054
 
 
 @pytest.mark.parametrize("persistent", [False, True], ids=["iid", "persistent"])
@@ -39,7 +40,7 @@ def test_mc_agrees_with_exact(policy, persistent, bank):
     mc = evaluate_mc(PAPER, policy, bank, cycles=300_000, seed=11, persistent=persistent)
     assert mc.method == "mc" and mc.cycles == 300_000
     assert _within(mc, exact.cost_rate), (mc, exact)
-    assert mc.ecl == pytest.approx(exact.ecl, abs=5 * mc.ecl_half_width)
+    assert _within(mc, exact.ecl, "ecl"), (mc, exact)
     assert mc.preventive + mc.corrective == pytest.approx(1.0)
 
 
