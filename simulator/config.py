@@ -10,11 +10,13 @@ says otherwise.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from cbm_common import InputError
+from simulator._tables import from_table, is_finite_number
+from simulator.defects import BALL_KINEMATICS, PROFILES
 from simulator.geometry import BearingGeometry
 
 __all__ = ["Operation", "default_sections", "load_config"]
@@ -79,7 +81,7 @@ class Operation:
     def __post_init__(self) -> None:
         def num(name: str) -> float:
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            if not is_finite_number(v):
                 raise InputError(f"operation.{name}", v, "must be a finite number")
             return float(v)
 
@@ -96,10 +98,11 @@ class Operation:
             raise InputError("operation.slip_jitter", self.slip_jitter, "must be below 0.2 (typical 0.005-0.02)")
         if self.fs_hz * self.duration_s < 16:
             raise InputError("operation.duration_s", self.duration_s, "gives fewer than 16 output samples")
-        if self.profile not in ("cosine", "rectangular"):
-            raise InputError("operation.profile", self.profile, "must be 'cosine' or 'rectangular'")
-        if self.ball_kinematics not in ("physical", "paper"):
-            raise InputError("operation.ball_kinematics", self.ball_kinematics, "must be 'physical' or 'paper'")
+        if self.profile not in PROFILES:
+            raise InputError("operation.profile", self.profile, f"must be one of {', '.join(PROFILES)}")
+        if self.ball_kinematics not in BALL_KINEMATICS:
+            raise InputError("operation.ball_kinematics", self.ball_kinematics,
+                             f"must be one of {', '.join(BALL_KINEMATICS)}")
 
     @property
     def steps_per_sample(self) -> int:
@@ -127,13 +130,7 @@ class Operation:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Operation:
         """Build from an ``[operation]`` table; missing keys take the defaults, unknown keys are errors."""
-        if not isinstance(data, dict):
-            raise InputError("operation", data, "must be a table")
-        allowed = {f.name for f in fields(cls)}
-        for key in data:
-            if key not in allowed:
-                raise InputError(f"operation.{key}", data[key], f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        return cls(**data)
+        return from_table(cls, data, "operation")
 
 
 def default_sections() -> dict[str, dict[str, Any]]:

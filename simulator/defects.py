@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 from cbm_common import InputError
+from simulator._tables import is_finite_number
 from simulator.geometry import BearingGeometry
 
 __all__ = [
@@ -98,11 +99,11 @@ class Defect:
             raise InputError("defect", self.kind, f"unknown defect type (allowed: {', '.join(DEFECT_TYPES)})")
         for name in ("width_mm", "position_deg"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            if not is_finite_number(v):
                 raise InputError(name, v, "must be a finite number")
         if self.kind != "none" and self.width_mm <= 0:
             raise InputError("width_mm", self.width_mm, "must be > 0 mm")
-        if self.depth_m is not None and (not math.isfinite(self.depth_m) or self.depth_m <= 0):
+        if self.depth_m is not None and (not is_finite_number(self.depth_m) or self.depth_m <= 0):
             raise InputError("depth_m", self.depth_m, "must be > 0 m")
 
     @property

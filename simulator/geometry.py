@@ -11,16 +11,17 @@ D − d = 32.12 mm, outer D + d = 54.66 mm.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from cbm_common import InputError
+from simulator._tables import from_table, is_finite_number
 
 __all__ = ["BearingGeometry"]
 
 
 def _check_positive(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+    if not is_finite_number(value) or value <= 0:
         raise InputError(f"bearing.{name}", value, "must be a finite number > 0")
 
 
@@ -64,10 +65,10 @@ class BearingGeometry:
                 f"must be below pitch_diameter_m = {self.pitch_diameter_m} (were the two diameters swapped?)",
             )
         a = self.contact_angle_deg
-        if not isinstance(a, (int, float)) or isinstance(a, bool) or not (0.0 <= a < 90.0):
+        if not is_finite_number(a) or not (0.0 <= a < 90.0):
             raise InputError("bearing.contact_angle_deg", a, "must be in [0, 90) degrees")
         c = self.clearance_m
-        if not isinstance(c, (int, float)) or isinstance(c, bool) or not math.isfinite(c) or c < 0:
+        if not is_finite_number(c) or c < 0:
             raise InputError("bearing.clearance_m", c, "must be a finite number >= 0")
         if self.n_balls * self.ball_diameter_m >= math.pi * self.pitch_diameter_m:
             raise InputError(
@@ -101,10 +102,4 @@ class BearingGeometry:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BearingGeometry:
         """Build from a ``[bearing]`` table; missing keys take the Table-1 values, unknown keys are errors."""
-        if not isinstance(data, dict):
-            raise InputError("bearing", data, "must be a table")
-        allowed = {f.name for f in fields(cls)}
-        for key in data:
-            if key not in allowed:
-                raise InputError(f"bearing.{key}", data[key], f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        return cls(**data)
+        return from_table(cls, data, "bearing")
