@@ -137,6 +137,11 @@ def register(app: typer.Typer) -> None:
                 bank_obj.require_defects()
             # specs solved on the fly (``pomdp`` without file=) need the problem and the bank
             policies = [p.resolve(problem, bank_obj) if hasattr(p, "resolve") else p for p in policies]
+            for p in policies:  # a saved POMDP policy keeps the model it was solved for: say so if it differs
+                own = getattr(p, "problem", None)
+                if own is not None and own.to_dict() != problem.to_dict():
+                    echo_err(f"note: policy {p.name} was solved for another problem ({own!r}); its belief filter "
+                             "and plans use that model, the costs and draws here use this one")
             if m == "exact":
                 results = [evaluate_exact(problem, p, bank_obj, persistent) for p in policies]
             else:

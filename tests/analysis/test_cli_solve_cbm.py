@@ -49,6 +49,16 @@ def test_evaluate_the_saved_policy_by_monte_carlo(solved):
         assert row["policy"] == "POMDP" and 2.5 < row["cost_rate"] < 4.5
 
 
+def test_evaluating_a_policy_under_another_problem_says_so(solved, tmp_path):
+    _, out = solved
+    cfg = tmp_path / "dear_pm.toml"
+    cfg.write_text("[costs]\npreventive = 20.0\n")
+    args = ["evaluate", "--policy", f"pomdp:file={out}", "--method", "mc", "--cycles", "2000", "--format", "json"]
+    res = runner.invoke(app, [*args, "--config", str(cfg)])
+    assert res.exit_code == 0 and "solved for another problem" in res.stderr
+    assert "solved for another problem" not in runner.invoke(app, args).stderr
+
+
 def test_bad_input_exits_2_without_output(tmp_path):
     out = tmp_path / "p.json"
     res = runner.invoke(app, ["solve", "--solver", "pbvi", "--persistent", "--out", str(out)])
