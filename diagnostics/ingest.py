@@ -201,6 +201,10 @@ def _read_mat(p: Path, var: str | None) -> np.ndarray:
 
 
 def _read_npz(p: Path) -> Recordings:
+    import zipfile
+
+    if not zipfile.is_zipfile(p):  # else numpy guesses "pickled data", which misleads
+        raise InputError("--data", str(p), "not an .npz archive (not a zip file)")
     try:
         from simulator import load_signals  # the stage-1 reader, when available
     except ImportError:
@@ -275,7 +279,8 @@ def resample(signals: np.ndarray, fs_in: float, fs_out: float) -> np.ndarray:
     ratio = Fraction(fs_out / fs_in).limit_denominator(1000)
     if ratio == 1:
         return np.asarray(signals, dtype=np.float32)
-    if ratio.numerator > 10000:
+    # a rate over 1000 times the model's rounds to 0 (or far off): refuse rather than resample wrongly
+    if ratio.numerator > 10000 or abs(float(ratio) * fs_in / fs_out - 1.0) > 1e-3:
         raise InputError("--fs", fs_in, f"ratio to the model rate {fs_out:g} Hz is too extreme to resample")
     y = resample_poly(np.asarray(signals, dtype=np.float64), ratio.numerator, ratio.denominator, axis=-1)
     return y.astype(np.float32)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -106,6 +107,8 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
     p = Path(path)
     if not p.is_file():
         raise InputError("signals", str(p), "file not found")
+    if not zipfile.is_zipfile(p):  # else numpy guesses "pickled data", which misleads
+        raise InputError("signals", str(p), "not an .npz archive (not a zip file)")
     try:
         with np.load(p, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}

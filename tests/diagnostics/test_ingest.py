@@ -81,6 +81,8 @@ def test_missing_or_impossible_rates():
     rec = read_recordings(_npy_tmp(), fs_hz=3000.0)  # Nyquist 1500 Hz < cut-off 2000 Hz
     with pytest.raises(InputError, match="Nyquist"):
         to_model_windows(rec, spec)
+    with pytest.raises(InputError, match="--fs"):  # 1 GHz: the rate ratio rounds to 0 (was a bare scipy error)
+        resample(np.zeros((2, 100)), 1e9, 20000.0)
     short = read_recordings(_npy_tmp(), fs_hz=48000.0)  # 500 samples = 10 ms < 1 s window
     with pytest.raises(InputError, match="shorter"):
         to_model_windows(short, spec)
@@ -126,6 +128,9 @@ def test_plain_npz_and_broken_npz(tmp_path):
     np.savez(tmp_path / "broken.npz", x=np.zeros(3))
     with pytest.raises(InputError):
         read_recordings(tmp_path / "broken.npz")
+    (tmp_path / "text.npz").write_text("not a zip")
+    with pytest.raises(InputError, match="not an .npz archive"):
+        read_recordings(tmp_path / "text.npz")
 
 
 @settings(max_examples=25, deadline=None)

@@ -47,7 +47,7 @@ def test_schema_checks(bank, tmp_path):
     with pytest.raises(InputError, match="float32"):
         load_signals(bad)
     (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(InputError):
+    with pytest.raises(InputError, match="not an .npz archive"):
         load_signals(tmp_path / "junk.npz")
     with pytest.raises(InputError, match="not found"):
         load_signals(tmp_path / "none.npz")
