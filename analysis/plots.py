@@ -117,12 +117,11 @@ def plot_eta_curves(
             y = np.r_[grp["cost_rate"].to_numpy(float), grp["cost_rate"].to_numpy(float)[-1]]
         else:
             x, y = grp["eta"].to_numpy(float), grp["cost_rate"].to_numpy(float)
-        ax.step(x, y, where="post", color=color, lw=1.5, label=str(name))
         best = grp.loc[grp["cost_rate"].idxmin()]
+        # the optimum goes into the legend: a text box on the axes hid pieces of the other curve
+        ax.step(x, y, where="post", color=color, lw=1.5,
+                label=f"{name} (min {best['cost_rate']:.3f} at eta = {best['eta']:.3g})")
         ax.plot([best["eta"]], [best["cost_rate"]], "o", color=color, ms=6)
-        ax.annotate(f"min {best['cost_rate']:.3f} at eta={best['eta']:.3g}", (best["eta"], best["cost_rate"]),
-                    textcoords="offset points", xytext=(-10, 8 + 12 * k), fontsize=7.5, color=color,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
     if paper_eta is not None:
         ax.axvline(paper_eta, color="0.6", lw=0.8, ls=":", label=f"paper's eta = {paper_eta:g}")
     _bound_lines(ax, bounds or {})
