@@ -54,6 +54,8 @@ from cbm_common import InputError, atomic_output
 __all__ = ["Report", "ReportSection", "format_value", "render_html", "render_markdown", "write_report"]
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+#: Displayed cells smaller than this in magnitude are shown as 0 (round-off; the files keep the value).
+ROUND_OFF = 1e-12
 
 
 def _frozen_map(value: Mapping | None) -> Mapping:
@@ -141,7 +143,11 @@ def _check_name(field_name: str, name: str) -> None:
 
 # ---------------------------------------------------------------------- formatting
 def format_value(x: object, digits: int = 4) -> str:
-    """Display form of one cell: floats with ``digits`` decimals (fewer for large values), NaN as '–'."""
+    """Display form of one cell: floats with ``digits`` decimals (fewer for large values), NaN as '–'.
+
+    Magnitudes below :data:`ROUND_OFF` are floating-point residue of sums that are exactly zero
+    (e.g. ``-5e-18`` corrective replacements) and show as ``0``; other small values in ``e`` notation.
+    """
     if x is None or x is pd.NA:
         return "–"
     if isinstance(x, (float, np.floating)):
@@ -150,6 +156,8 @@ def format_value(x: object, digits: int = 4) -> str:
             return "–"
         if math.isinf(v):
             return "∞" if v > 0 else "−∞"
+        if abs(v) < ROUND_OFF:
+            v = 0.0
         if v != 0 and abs(v) < 10 ** (-digits):
             return f"{v:.2e}"
         d = digits if abs(v) < 100 else max(1, digits - 2)

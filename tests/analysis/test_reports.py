@@ -127,7 +127,8 @@ def test_with_sections_appends():
 @pytest.mark.parametrize(
     ("value", "text"),
     [(5.66531, "5.6653"), (math.nan, "–"), (None, "–"), (123.456, "123.46"), (np.int64(3), "3"),
-     (float("inf"), "∞"), (1e-7, "1.00e-07"), (0.0, "0.0000"), ("CBR0", "CBR0")],
+     (float("inf"), "∞"), (1e-7, "1.00e-07"), (0.0, "0.0000"), ("CBR0", "CBR0"),
+     (-5.0e-18, "0.0000"), (8.33e-18, "0.0000"), (7.04e-6, "7.04e-06")],  # round-off shows as 0, small values stay
 )
 def test_format_value(value, text):
     assert format_value(value) == text
