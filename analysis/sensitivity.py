@@ -226,6 +226,8 @@ def sweep_section(
     fig_dir.mkdir(parents=True, exist_ok=True)
     varying = [a for a in axes if frame[a].nunique() > 1]
     figures, tables, text = {}, {"sweep": frame}, []
+    captions = {"sweep": "Every grid point: optimised parameter param_<policy> and exact cost rate g_<policy> of "
+                         "each heuristic, POMDP optimum with bounds, oracle and no-diagnostics costs"}
     n = len(frame)
     counts = frame["winner"].value_counts()
     text.append(f"{n} grid points over {', '.join(axes) or 'no axis'}. Winner counts (POMDP included): "
@@ -245,7 +247,8 @@ def sweep_section(
             s = sub.assign(_s=1 - sub["g_pomdp"] / sub["g_best_heuristic"])
             saving = s.pivot(index=y, columns=x, values="_s").sort_index().sort_index(axis=1)
         figures["sweep_winner_map"] = plot_winner_map(win, fig_dir / "sweep_winner_map.png", saving)
-        tables["sweep_winner_map"] = win.reset_index()
+        tables["sweep_winner_map"] = _winner_table(win)
+        captions["sweep_winner_map"] = f"Cheapest heuristic at each grid point of {x} and {y}"
         fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a not in (x, y))
         text.append(f"The heatmap shows the cheapest heuristic over {x} and {y}"
                     + (f" ({fixed})" if fixed else "") + "; the cell text is the POMDP optimum's saving over it in "
@@ -255,22 +258,36 @@ def sweep_section(
         sub = _fix_others(frame, axes, (x,), base)
         voi = value_of_information(sub)
         tables["sweep_voi"] = voi
+        captions["sweep_voi"] = (f"Value of information along {x}: voi_diag = g_no_diag - g_pomdp, "
+                                 "evpi = g_no_diag - g_oracle, voi_share = voi_diag / evpi")
         if voi[["g_no_diag", "g_pomdp"]].notna().all(axis=None):
             figures["sweep_voi"] = plot_voi(voi, x, fig_dir / "sweep_voi.png")
             share = voi["voi_share"]
             fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a != x)
             where = f"{x} ({fixed})" if fixed else x
-            text.append(f"Value of information along {where}: the diagnostics capture {100 * share.min():.0f}-"
-                        f"{100 * share.max():.0f} % of what perfect information would be worth.")
+            lo, hi = round(100 * share.min()), round(100 * share.max())
+            text.append(f"Value of information along {where}: the diagnostics capture "
+                        f"{lo if lo == hi else f'{lo}-{hi}'} % of what perfect information would be worth.")
     if tornado_frame is not None and len(tornado_frame):
         label = {"g_pomdp": "POMDP optimum", "g_best_heuristic": "best heuristic"}.get(
             str(tornado_frame["metric"].iloc[0]), "cost rate")
         figures["sweep_tornado"] = plot_tornado(tornado_frame, fig_dir / "sweep_tornado.png", f"{label} cost rate")
         tables["sweep_tornado"] = tornado_frame
+        captions["sweep_tornado"] = (f"One-at-a-time sensitivity of the {label} cost rate: each parameter at its low "
+                                     "and high value, all others at the base problem")
         top = tornado_frame.iloc[0]
         text.append(f"Tornado (one at a time, re-optimised): {top['parameter']} moves the optimum most "
                     f"({top['g_low']:.3f} to {top['g_high']:.3f}).")
-    return ReportSection(title="Cost sensitivity sweep", markdown="\n\n".join(text), tables=tables, figures=figures)
+    return ReportSection(title="Cost sensitivity sweep", markdown="\n\n".join(text), tables=tables, figures=figures,
+                         captions=captions)
+
+
+def _winner_table(win: pd.DataFrame) -> pd.DataFrame:
+    """The winner map as a flat table: first column the row axis, then one ``<x>=<value>`` column per x."""
+    x, y = win.columns.name, win.index.name
+    flat = win.rename(columns=lambda v: f"{x}={v:g}").reset_index()
+    flat.columns.name = None
+    return flat.rename(columns={y: str(y)})
 
 
 def _fix_others(frame: pd.DataFrame, axes: Sequence[str], keep: Sequence[str], base: dict | None) -> pd.DataFrame:

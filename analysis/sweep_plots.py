@@ -49,7 +49,7 @@ def plot_winner_map(
             for j, x in enumerate(xs):
                 v = saving.iloc[i, j]
                 if np.isfinite(v):
-                    ax.text(x, y, f"{100 * v:.0f}", ha="center", va="center", fontsize=7, color="white")
+                    ax.text(x, y, f"{round(100 * v)}", ha="center", va="center", fontsize=7, color="white")
     ax.set_xlabel(str(winners.columns.name))
     ax.set_ylabel(str(winners.index.name))
     ax.set_title(title or "Cheapest heuristic policy (cell text: POMDP saving over it, %)", fontsize=10)

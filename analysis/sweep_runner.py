@@ -296,6 +296,7 @@ def run_points(
     flush_s: float = 10.0,
     max_in_flight: int | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
+    desc: str = "sweep",
 ) -> SweepResult:
     """Evaluate ``fn(*args)`` for every ``(point_id, args)`` task and keep the rows in ``store``.
 
@@ -316,6 +317,8 @@ def run_points(
         At most this many submitted, unfinished points (default ``4 * workers``, at least 8).
     connect_timeout_s:
         Timeout to reach ``scheduler``.
+    desc:
+        Label of the progress bar.
     """
     t0 = time.perf_counter()
     fp = fingerprint(description)
@@ -347,7 +350,7 @@ def run_points(
         writer = _Writer(path, flush_every, flush_s) if path is not None else None
         if todo:
             _drive(executor, fn, todo, rows, writer, progress, len(tasks), len(tasks) - len(todo), max_in_flight,
-                   workers)
+                   workers, desc)
     if path is not None:
         frame = read_store(path)
     else:
@@ -355,11 +358,11 @@ def run_points(
     return SweepResult(frame, path, len(todo), len(tasks) - len(todo), time.perf_counter() - t0, description)
 
 
-def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers) -> None:
+def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers, desc) -> None:
     from tqdm.auto import tqdm
 
     limit = max_in_flight or max(8, 4 * int(workers or os.cpu_count() or 1))
-    bar = tqdm(total=total, initial=initial, desc="sweep", unit="pt", file=sys.stderr, disable=not progress,
+    bar = tqdm(total=total, initial=initial, desc=desc, unit="pt", file=sys.stderr, disable=not progress,
                dynamic_ncols=True)
     pending: set[cf.Future] = set()
     queue = iter(todo)

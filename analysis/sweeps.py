@@ -316,7 +316,8 @@ def sweep_points(
         **(extra or {}),
     }
     res = run_points(evaluate_point, tasks, store=store, description=description, executor=executor,
-                     workers=workers, scheduler=scheduler, progress=progress)
+                     workers=workers, scheduler=scheduler, progress=progress,
+                     desc="sweep" if label == "grid" else label)
     other = [c for c in points.columns if c not in PARAMETERS]
     frame = points[other].merge(res.frame, on="point_id", how="inner")
     return SweepResult(frame, res.store, res.n_computed, res.n_reused, res.wall_time_s, description)
