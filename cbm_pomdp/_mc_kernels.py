@@ -75,11 +75,6 @@ def draw(ck, n):
 
 
 @numba.njit(inline="always", cache=True)
-def hi_uniform(h):
-    return np.float64(h >> S32) * INV32
-
-
-@numba.njit(inline="always", cache=True)
 def lo_index(h, count):
     return np.int64(((h & MASK32) * np.uint64(count)) >> S32)
 
