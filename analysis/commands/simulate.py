@@ -6,12 +6,13 @@ from pathlib import Path
 
 import typer
 
-from analysis._options import ConfigOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors
+from analysis._options import Format, FormatOpt, SeedOpt, echo_json, handle_errors
 
 __all__ = ["register"]
 
 
-# option name -> (section, key, factor from the option's unit to the config's SI unit)
+# option name -> (section, key, factor from the option's unit to the config's SI unit); the "[...]" at the end of
+# each option's help is the library default in the option's unit (tests/analysis/test_cli_simulate.py checks it)
 _OVERRIDES = {
     "n_balls": ("bearing", "n_balls", None),
     "pitch_diameter_mm": ("bearing", "pitch_diameter_m", 1e-3),
@@ -39,32 +40,41 @@ _OVERRIDES = {
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate(
-        out: Path = typer.Option(..., "--out", dir_okay=False, help="Output signal bank (.npz, see docs/formats.md)."),
+        out: Path = typer.Option(..., "--out", help="Output signal bank (.npz, see docs/formats.md)."),
         protocol: str | None = typer.Option(
             None, "--protocol", help="Dataset protocol: paper-train (270 signals), paper-test (60) or random (--n). "
             "Without it, simulate --n signals of the single --defect."),
-        n: int | None = typer.Option(None, "--n", min=1, help="Number of signals (random protocol, single defect)."),
+        n: int | None = typer.Option(None, "--n", min=1, help="Number of signals: random protocol (required), "
+                                     "or copies of the single defect (each with its own speed, loads and noise) [1]."),
         seed: int = SeedOpt,
         workers: int | None = typer.Option(None, "--workers", min=1, help="Threads (the result does not depend on it)"),
-        config: str | None = ConfigOpt,
-        defect: str | None = typer.Option(None, "--defect", help="Single-signal defect: none, outer, inner or ball."),
-        width: float | None = typer.Option(None, "--width", help="Dent width in mm (0 < w < ball diameter)."),
-        position: float = typer.Option(-90.0, "--position", help="Dent position, degrees (-90 = mean load direction)."),
-        depth_um: float | None = typer.Option(None, "--depth", help="Nominal dent depth in µm (capped by the width)."),
+        config: str | None = typer.Option(
+            None, "--config", dir_okay=False, help="TOML file with [bearing] and [operation] tables (other sections "
+            "ignored; see `cbm config show`). The options below override it."),
+        defect: str | None = typer.Option(None, "--defect", help="Single-defect run (no --protocol): none, outer, "
+                                          "inner or ball [none]."),
+        width: float | None = typer.Option(None, "--width", help="Dent width in mm, 0 < w < ball diameter (needed "
+                                           "with --defect outer|inner|ball)."),
+        position: float | None = typer.Option(
+            None, "--position", help="Dent position in degrees, -90 = mean load direction (bottom of the load zone), "
+            "counter-clockwise; ball: cage angle of the faulty ball at t = 0 [-90]."),
+        depth_um: float | None = typer.Option(None, "--depth", help="Nominal dent depth in µm; the geometric cap "
+                                              "(2.0/5.5/14.2 µm at 0.3/0.5/0.8 mm) usually binds [50]."),
         duration: float | None = typer.Option(None, "--duration", help="Recorded seconds per signal [1.0]."),
         fs: float | None = typer.Option(None, "--fs", help="Output sampling rate in Hz [20000]."),
-        noise: float | None = typer.Option(None, "--noise", help="Sensor noise standard deviation in m/s^2."),
+        noise: float | None = typer.Option(None, "--noise", help="Sensor noise standard deviation in m/s^2 [0.5]."),
         speed: float | None = typer.Option(None, "--speed", help="Mean shaft speed in rpm [1200]."),
         speed_std: float | None = typer.Option(None, "--speed-std", help="Shaft speed standard deviation, rpm [12]."),
         load_x: float | None = typer.Option(None, "--load-x", help="Mean load L_X in N [-100]."),
         load_y: float | None = typer.Option(None, "--load-y", help="Mean load L_Y in N [0]."),
         load_std: float | None = typer.Option(None, "--load-std", help="Standard deviation of L_X and L_Y in N [10]."),
         mass: float | None = typer.Option(None, "--mass", help="Shaft mass M in kg [1]."),
-        damping: float | None = typer.Option(None, "--damping", help="Bearing damping c in N s/m [200]."),
-        dt: float | None = typer.Option(None, "--dt", help="Largest RK4 step in s [1e-5]."),
+        damping: float | None = typer.Option(None, "--damping", help="Bearing damping c in N s/m [500]."),
+        dt: float | None = typer.Option(None, "--dt", help="Largest RK4 step in s; the step used is 1/(q fs) <= dt "
+                                        "with integer q [1.7e-5]."),
         slip: float | None = typer.Option(None, "--slip", help="Relative slip jitter, e.g. 0.01 [0]."),
         ball_kinematics: str | None = typer.Option(
-            None, "--ball-kinematics", help="Ball-defect spin angle: physical (default) or paper (eq. 4)."),
+            None, "--ball-kinematics", help="Ball-defect spin angle: physical or paper (eq. 4) [physical]."),
         n_balls: int | None = typer.Option(None, "--n-balls", help="Number of balls Z [7]."),
         pitch_diameter_mm: float | None = typer.Option(None, "--pitch-diameter", help="Pitch diameter D, mm [43.39]."),
         ball_diameter_mm: float | None = typer.Option(None, "--ball-diameter", help="Ball diameter d in mm [11.27]."),
@@ -72,11 +82,16 @@ def register(app: typer.Typer) -> None:
         clearance_um: float | None = typer.Option(None, "--clearance", help="Radial clearance C_r in µm [11.29]."),
         stiffness: float | None = typer.Option(None, "--stiffness", help="Hertz constant K in N/m^1.5 [8.375e9]."),
         mix: str = typer.Option("0.25,0.25,0.25,0.25", "--mix", help="Random protocol: shares of H,O,I,B."),
-        signals_per_defect: int = typer.Option(3, "--signals-per-defect", min=1, help="Random protocol."),
+        signals_per_defect: int = typer.Option(3, "--signals-per-defect", min=1,
+                                               help="Random protocol: signals that share one defect (defect_id)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
         fmt: Format = FormatOpt,
     ) -> None:
-        """Simulate bearing vibration (2 axes, m/s^2) with the Patil-type model and write a signal bank.
+        """Simulate bearing vibration (a_x, a_y in m/s^2) with the Patil-type model and write a signal bank.
+
+        Either a dataset (--protocol) or --n signals of one defect (--defect, --width, --position).
+        Every signal draws its own speed and loads; the same --seed gives the same file for any
+        --workers. Values in [brackets] are the defaults (docs/simulator.md says why).
 
         Examples: `cbm simulate --protocol paper-train --out train.npz`;
         `cbm simulate --defect inner --width 0.5 --position 0 --duration 2 --out one.npz`.
@@ -89,6 +104,8 @@ def register(app: typer.Typer) -> None:
             from simulator.geometry import BearingGeometry
 
             check_writable(out, "--out")
+            if out.suffix.lower() != ".npz":  # train/diagnose pick the reader by the extension
+                raise InputError("--out", str(out), "a signal bank is an .npz file")
             geometry, operation = load_config(config)
             tables = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
             given = locals()
@@ -111,10 +128,17 @@ def register(app: typer.Typer) -> None:
                 kind = defect or "none"
                 if kind != "none" and width is None:
                     raise InputError("--width", None, f"a {kind} defect needs a width in mm")
-                single = Defect(kind, width or 0.0, position if kind != "none" else 0.0,
+                if kind == "none":
+                    for name, value in (("--width", width), ("--position", position)):
+                        if value is not None:  # would be silently ignored: a healthy signal
+                            raise InputError(name, value, "describes a dent: give --defect outer, inner or ball")
+                pos = 0.0 if kind == "none" else -90.0 if position is None else position
+                single = Defect(kind, width or 0.0, pos,
                                 None if depth_um is None else depth_um * 1e-6)
-            elif defect is not None:
-                raise InputError("--defect", defect, "give either --protocol or --defect, not both")
+            else:
+                for name, value in (("--defect", defect), ("--width", width), ("--position", position)):
+                    if value is not None:
+                        raise InputError(name, value, "describes a single defect: give either it or --protocol")
             bank = run(protocol, n=n, defect=single, geometry=geometry,
                        operation=operation, seed=seed, workers=workers, mix=shares,
                        signals_per_defect=signals_per_defect, progress=progress)

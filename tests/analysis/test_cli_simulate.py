@@ -53,6 +53,10 @@ def test_protocol_and_overrides(tmp_path):
         (["--fs", "-5"], "fs_hz"),
         (["--protocol", "paper"], "--protocol"),
         (["--protocol", "random"], "--n"),
+        (["--width", "0.5"], "--width"),  # no --defect: would silently simulate a healthy bearing
+        (["--defect", "none", "--position", "0"], "--position"),
+        (["--protocol", "paper-test", "--width", "0.5"], "--width"),  # ignored by a protocol
+        (["--protocol", "paper-test", "--defect", "outer"], "--defect"),
     ],
 )
 def test_bad_input_exits_2_without_file(tmp_path, args, field):
@@ -64,9 +68,35 @@ def test_bad_input_exits_2_without_file(tmp_path, args, field):
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_unwritable_output(tmp_path):
-    res = runner.invoke(app, ["simulate", "--out", str(tmp_path / "missing" / "x.npz"), *SHORT])
-    assert res.exit_code == 2 and "does not exist" in res.stderr
+@pytest.mark.parametrize("target, problem", [("missing/x.npz", "does not exist"), ("adir", "is a directory"),
+                                             ("x.txt", ".npz")])
+def test_unwritable_output(tmp_path, target, problem):
+    (tmp_path / "adir").mkdir()
+    res = runner.invoke(app, ["simulate", "--out", str(tmp_path / target), *SHORT])
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and "--out" in lines[0] and problem in lines[0], res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir"]
+
+
+def test_help_defaults_are_the_library_defaults():
+    """The "[value]" that ends an option's help is the Operation/BearingGeometry default in the option's unit."""
+    import inspect
+    import re
+
+    from analysis.commands.simulate import _OVERRIDES
+    from simulator import BearingGeometry
+
+    cmd = next(c for c in app.registered_commands if c.name == "simulate")
+    params = inspect.signature(cmd.callback).parameters
+    tables = {"bearing": BearingGeometry().to_dict(), "operation": Operation().to_dict()}
+    for opt, (section, key, factor) in _OVERRIDES.items():
+        shown = re.search(r"\[([^\]]+)\]\.?$", params[opt].default.help)
+        assert shown, opt
+        value = tables[section][key[0] if isinstance(key, tuple) else key]
+        if isinstance(value, str):
+            assert shown.group(1) == value, opt
+        else:
+            assert float(shown.group(1)) * (factor or 1) == pytest.approx(value, rel=1e-12), opt
 
 
 def test_config_show_sections_load_back(tmp_path):
