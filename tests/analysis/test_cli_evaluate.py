@@ -117,7 +117,13 @@ P = CBMProblem.paper().transition.tolist()
          ["model.transition[F]"]),
         (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [[0.7, 0.1, 0.1, 0.05, 0.05]]
                                                                                   + P[1:]}})],
-         ["model.transition[H][F]"]),
+         ["model.transition[H][F]", "(got 0.05)"]),
+        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [P[0], [0, 0.7, 0.1, 0, 0.2]]
+                                                                                  + P[2:]}})],
+         ["model.transition[O][I]", "(got 0.1)", "eq. 14"]),
+        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [[0.8, 0.1, 0.1, 0.05, 0.0]]
+                                                                                  + P[1:]}})],
+         ["model.transition[H]", "sum to 1", "0.8, 0.1, 0.1, 0.05"]),
         (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"costs": {"preventive": -10.0}})],
          ["costs.preventive", "-10.0"]),
         (lambda t: ["-p", "nope"], ["--policy", "'nope'"]),
@@ -127,7 +133,7 @@ P = CBMProblem.paper().transition.tolist()
         (lambda t: ["-p", "tbi:tau=-1"], ["--policy", "tbi:tau=-1"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.drop(columns="p_I"))], ["bank.p_I", "missing"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.assign(p_H=np.where(d.index == 2, np.nan, d.p_H)))],
-         ["bank.p_H[row 2]"]),
+         ["bank.p_H[row 2]", "(got nan)"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.assign(p_H=d.p_H + 0.2))], ["bank.p[row 0]", "sum"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.assign(state=d.state.replace("B", "X")))],
          ["bank.state", "'X'"]),
