@@ -28,7 +28,7 @@ from diagnostics.features import FeatureSpec, Normalizer
 from diagnostics.model import Table2CNN
 from diagnostics.train import TrainConfig, TrainedModel, resolve_device
 
-__all__ = ["MODEL_SCHEMA_VERSION", "load_model", "save_model"]
+__all__ = ["MODEL_SCHEMA_VERSION", "check_model_dir", "load_model", "save_model"]
 
 MODEL_SCHEMA_VERSION = 1
 KIND = "cbm-pomdp diagnostics model"
@@ -45,13 +45,19 @@ def _write_state(net: torch.nn.Module, path: Path) -> None:
         torch.save(state, tmp)
 
 
-def save_model(trained: TrainedModel, out_dir: str | Path) -> Path:
-    """Write ``trained`` to the directory ``out_dir`` (created if needed)."""
+def check_model_dir(out_dir: str | Path) -> Path:
+    """Raise :class:`InputError` (field ``--out``) unless ``out_dir`` can become a model directory."""
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
         raise InputError("--out", str(d), "exists and is not a directory")
     if not d.parent.is_dir():
         raise InputError("--out", str(d), f"parent directory {str(d.parent)!r} does not exist")
+    return d
+
+
+def save_model(trained: TrainedModel, out_dir: str | Path) -> Path:
+    """Write ``trained`` to the directory ``out_dir`` (created if needed)."""
+    d = check_model_dir(out_dir)
     d.mkdir(exist_ok=True)
     _write_state(trained.model, d / "weights.pt")
     trained.normalizer.save(d / "normalization.npz")

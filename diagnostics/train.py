@@ -46,7 +46,8 @@ from diagnostics.ingest import Recordings
 from diagnostics.model import Table2CNN
 from diagnostics.uncertainty import mc_dropout
 
-__all__ = ["TrainConfig", "TrainedModel", "deterministic_torch", "fit", "grouped_split", "resolve_device"]
+__all__ = ["TrainConfig", "TrainedModel", "check_trainable", "deterministic_torch", "fit", "grouped_split",
+           "resolve_device"]
 
 
 @dataclass(frozen=True)
@@ -259,6 +260,20 @@ def _train_network(
     return net, history, best_epoch
 
 
+def check_trainable(rec: Recordings, config: TrainConfig) -> FeatureSpec:
+    """Raise :class:`InputError` unless ``rec`` can train a model with ``config``; return the feature spec.
+
+    The recordings need labels covering all four classes, and the cut-off must fit their rate and
+    length (:class:`~diagnostics.features.FeatureSpec`). Cheap, so callers can check before any work.
+    """
+    if rec.labels is None:
+        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
+    missing = [c for c in range(4) if not np.any(rec.labels == c)]
+    if missing:
+        raise InputError("labels", [("H", "O", "I", "B")[c] for c in missing], "training data lack these classes")
+    return FeatureSpec(rec.fs_hz, rec.signals.shape[2], config.f_cutoff_hz, config.window, config.scale)
+
+
 def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     """Train the diagnostics model on labelled recordings.
 
@@ -271,14 +286,9 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
         Hyper-parameters (default :class:`TrainConfig`).
     """
     cfg = config or TrainConfig()
-    if rec.labels is None:
-        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
-    missing = [c for c in range(4) if not np.any(rec.labels == c)]
-    if missing:
-        raise InputError("labels", [("H", "O", "I", "B")[c] for c in missing], "training data lack these classes")
+    spec = check_trainable(rec, cfg)
     t0 = time.perf_counter()
     device = resolve_device(cfg.device)
-    spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], cfg.f_cutoff_hz, cfg.window, cfg.scale)
     feats = spectra(rec.signals, spec)
     tr, va = grouped_split(rec.labels, rec.defect_ids, cfg.val_fraction, cfg.seed)
     if len(va) == 0:

@@ -28,11 +28,14 @@ def register(app: typer.Typer) -> None:
         model: Path = typer.Option(..., "--model", help="Model directory written by `cbm train`."),
         data: Path = typer.Option(..., "--data", help="Signals: .npz signal bank, or a .csv/.npy/.mat recording "
                                   "(needs --fs).", dir_okay=False),
-        out: Path = typer.Option(..., "--out", help="Posterior bank to write (.csv or .parquet).", dir_okay=False),
+        out: Path = typer.Option(..., "--out", help="Posterior bank to write (.csv or .parquet; columns in "
+                                 "docs/formats.md)."),
         mc: int = typer.Option(100, "--mc", min=1, help="MC-dropout passes K."),
         method: str = typer.Option("mc_dropout", "--method",
-                                   help="mc_dropout, temperature, ensemble or deterministic."),
-        fs: float = typer.Option(None, "--fs", help="Sampling rate of a user recording (Hz)."),
+                                   help="mc_dropout, temperature, ensemble (needs `cbm train --ensemble M`) or "
+                                   "deterministic."),
+        fs: float = typer.Option(None, "--fs", help="Sampling rate of a user recording (Hz); it is resampled to the "
+                                 "model's rate, whose Nyquist frequency must exceed the model's cut-off."),
         rpm: float = typer.Option(None, "--rpm", help="Shaft speed of a user recording (rpm), if not nominal."),
         label: str = typer.Option(None, "--label", help="Known true state (H/O/I/B) of an unlabelled recording."),
         var: str = typer.Option(None, "--var", help="Variable of a .mat file holding several arrays."),
@@ -44,7 +47,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Diagnose every recording (window) and write the posterior bank.
 
-        Beside BANK.csv|.parquet it writes BANK_posteriors.png (stacked bars, paper Fig. 7) and,
+        A recording longer than the model's window (1 s for the simulator's banks) gives one row per
+        window. Beside BANK.csv|.parquet it writes BANK_posteriors.png (stacked bars, paper Fig. 7) and,
         when the true states are known, BANK_confusion.png, BANK_reliability.png and
         BANK_metrics.json (accuracy, recall, NLL, Brier, ECE).
         """

@@ -19,34 +19,39 @@ def register(app: typer.Typer) -> None:
         ),
         out: Path = typer.Option(..., "--out", help="Model directory to write (created; files replaced atomically)."),
         seed: int = SeedOpt,
-        f_cutoff: float = typer.Option(2000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz)."),
+        f_cutoff: float = typer.Option(2000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz), below fs/2."),
         dropout: float = typer.Option(0.5, "--dropout", help="Dropout probability after fc1."),
         lr: float = typer.Option(0.01, "--lr", help="Adam step size."),
         epochs: int = typer.Option(150, "--epochs", min=1, help="Maximum number of epochs."),
         patience: int = typer.Option(25, "--patience", min=1, help="Early-stopping patience (epochs)."),
         weight_decay: float = typer.Option(1e-3, "--weight-decay", help="L2 coefficient."),
         val_fraction: float = typer.Option(0.2, "--val-fraction", help="Share of defects held out for validation."),
-        ensemble: int = typer.Option(0, "--ensemble", min=0, help="Also train M deep-ensemble members."),
+        ensemble: int = typer.Option(0, "--ensemble", min=0, help="Also train M deep-ensemble members "
+                                     "(for `cbm diagnose --method ensemble`)."),
         threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         fmt: Format = FormatOpt,
     ) -> None:
-        """Train on labelled signals; write weights, normalisation, config and metrics to --out.
+        """Train the Table-2 CNN on labelled signals; write weights, normalisation, config and metrics to --out.
 
-        The validation split holds out whole defects (grouped by defect_id); training stops early
-        on the validation NLL. See docs/diagnostics.md.
+        --data is a signal bank from `cbm simulate` (or an .npz with signals, fs, labels and
+        optionally defect_id); all four states H, O, I, B must occur. The model keeps the bank's
+        rate and signal length as its window. The validation split holds out whole defects
+        (grouped by defect_id); training stops early on the validation NLL. See docs/diagnostics.md.
+
+        Example: `cbm train --data train.npz --out model/ --ensemble 5`.
         """
         with handle_errors():
             from diagnostics.ingest import read_recordings
-            from diagnostics.modeldir import save_model
-            from diagnostics.train import TrainConfig, fit
+            from diagnostics.modeldir import check_model_dir, save_model
+            from diagnostics.train import TrainConfig, check_trainable, fit
 
             cfg = TrainConfig(seed=seed, f_cutoff_hz=f_cutoff, dropout=dropout, lr=lr, max_epochs=epochs,
                               patience=patience, weight_decay=weight_decay, val_fraction=val_fraction,
                               n_members=ensemble, n_threads=threads, device=device)
-            if out.exists() and not out.is_dir():
-                raise ValueError(f"--out: exists and is not a directory (got {str(out)!r})")
+            check_model_dir(out)  # every check before the (long) training
             rec = read_recordings(data)
+            check_trainable(rec, cfg)
             echo_err(f"training on {rec.n} signals from {data} ...")
             trained = fit(rec, cfg)
             save_model(trained, out)
