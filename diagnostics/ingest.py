@@ -203,43 +203,27 @@ def _read_mat(p: Path, var: str | None) -> np.ndarray:
 def _read_npz(p: Path) -> Recordings:
     import zipfile
 
+    from simulator.io import load_signals  # the stage-1 reader (imported late: it loads numba)
+
     if not zipfile.is_zipfile(p):  # else numpy guesses "pickled data", which misleads
         raise InputError("--data", str(p), "not an .npz archive (not a zip file)")
     try:
-        from simulator import load_signals  # the stage-1 reader, when available
-    except ImportError:
-        load_signals = None
-    sim_error = None
-    if load_signals is not None:
-        try:
-            return _recordings_from_fields(_fields_of(load_signals(p)), str(p))
-        except (ValueError, OSError, KeyError) as exc:  # InputError is a ValueError
-            sim_error = exc
+        bank = load_signals(p)
+    except (ValueError, OSError, KeyError) as exc:  # InputError is a ValueError
+        sim_error = exc
+    else:
+        fields = {c: bank.meta[c].to_numpy() for c in bank.meta.columns}
+        return _recordings_from_fields({**fields, "signals": bank.signals, "fs": bank.fs_hz}, str(p))
     try:  # a plain archive with at least ``signals`` and ``fs``
         with np.load(p, allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
     except (ValueError, OSError) as exc:
         raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
-    if sim_error is not None and not {"signals", "fs"} <= set(fields):
+    if not {"signals", "fs"} <= set(fields):
         if isinstance(sim_error, InputError):
             raise sim_error
         raise InputError("--data", str(p), f"cannot read signal bank: {' '.join(str(sim_error).split())[:200]}")
     return _recordings_from_fields(fields, str(p))
-
-
-def _fields_of(bank) -> dict:
-    """Turn whatever :func:`simulator.load_signals` returns (mapping or dataclass) into a dict."""
-    if isinstance(bank, dict):
-        return dict(bank)
-    if hasattr(bank, "__dataclass_fields__"):
-        out = {k: getattr(bank, k) for k in bank.__dataclass_fields__}
-    else:
-        out = {k: v for k, v in vars(bank).items() if not k.startswith("_")}
-    meta = out.pop("meta", None)
-    if isinstance(meta, pd.DataFrame):
-        for c in meta.columns:
-            out.setdefault(c, meta[c].to_numpy())
-    return out
 
 
 _META_SKIP = {"signals", "fs", "fs_hz", "labels", "label", "defect_id", "defect_ids", "schema_version", "header"}
