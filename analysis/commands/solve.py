@@ -6,7 +6,11 @@ Two paths share the command:
   value iteration (:mod:`cbm_pomdp.pbvi`); the value and bounds are at the file's start belief, in the
   file's own sense (reward or cost).
 * ``cbm solve [--config] [--bank] --solver ...``: the CBM problem, dispatched to
-  ``cbm_pomdp.solvers.solve_cbm`` (imported lazily; the module is built by the CBM layer).
+  ``cbm_pomdp.solvers.solve_cbm`` (imported lazily, so that ``cbm --help`` stays fast).
+
+An option that the chosen path would ignore (``--resolution`` without grid-lp/all, ``--out`` for a
+result without a policy file, ``--discount`` without ``--pomdp``, ``--persistent`` with it) is refused
+with exit code 2.
 
 ``--format json`` prints the result's ``to_dict()`` (value, lower_bound, upper_bound, iterations,
 seconds, n_alpha, n_beliefs, status, ...). Exit code 0 on a certified result, 1 when the solver
@@ -82,11 +86,8 @@ def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, 
 
 def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
                resolution: int | None, persistent: bool, seed: int) -> Any:
-    try:
-        from cbm_pomdp.solvers import solve_cbm
-    except ImportError:
-        fail("the CBM solvers (cbm_pomdp.solvers.solve_cbm) are not available in this build; use --pomdp FILE")
     from analysis.commands.evaluate import load_bank, load_problem
+    from cbm_pomdp.solvers import solve_cbm
 
     return solve_cbm(load_problem(config), load_bank(bank), solver=solver.value, gap=gap, time_limit=time_limit,
                      resolution=resolution, persistent=persistent, seed=seed)
@@ -128,6 +129,16 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             if time_limit <= 0:
                 fail(f"--time-limit: must be > 0 (got {time_limit!r})")
+            # options that the chosen path would ignore are refused, not dropped silently
+            if resolution is not None and solver not in (SolverName.grid_lp, SolverName.all):
+                fail(f"--resolution: only applies to --solver grid-lp or all (got {resolution} with {solver.value})")
+            if out is not None and solver in (SolverName.lp_mdp, SolverName.grid_lp):
+                fail(f"--out: the {solver.value} result has no savable policy; use --solver pbvi or all "
+                     f"(got {str(out)!r})")
+            if pomdp is None and discount is not None:
+                fail(f"--discount: only applies with --pomdp (got {discount!r})")
+            if pomdp is not None and persistent:
+                fail("--persistent: only applies to the CBM problem (a .POMDP file has no posterior bank)")
             if out is not None:
                 from cbm_common import check_writable
 

@@ -91,3 +91,19 @@ def test_bad_arguments_exit_2(tiger_file, tmp_path):
     assert res.exit_code == 2 and "--out" in res.stderr
     res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp"])
     assert res.exit_code == 2 and "CBM problem only" in res.stderr
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--solver", "lp-mdp", "--resolution", "5"], "--resolution"),
+    (["--solver", "pbvi", "--resolution", "5"], "--resolution"),
+    (["--solver", "grid-lp", "--out", "g.json"], "--out"),
+    (["--solver", "lp-mdp", "--discount", "0.9"], "--discount"),
+    (["--pomdp", "TIGER", "--persistent"], "--persistent"),
+])
+def test_options_the_path_would_ignore_are_refused(args, needle, tiger_file, tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    res = runner.invoke(app, ["solve", *[str(tiger_file) if a == "TIGER" else a for a in args]])
+    assert res.exit_code == 2 and res.stderr.startswith(f"error: {needle}") and len(res.stderr.splitlines()) == 1
+    assert res.stdout == "" and list(work.iterdir()) == []  # nothing solved, nothing written
