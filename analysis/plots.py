@@ -124,14 +124,8 @@ def plot_eta_curves(
         ax.plot([best["eta"]], [best["cost_rate"]], "o", color=color, ms=6)
     if paper_eta is not None:
         ax.axvline(paper_eta, color="0.6", lw=0.8, ls=":", label=f"paper's eta = {paper_eta:g}")
-    _bound_lines(ax, bounds or {})
-    ax.set_xlabel("threshold eta")
-    ax.set_ylabel("cost rate g (exact, per step)")
     ax.set_xlim(0.0, 1.0)
-    ax.set_title("Cost rate against the posterior threshold", fontsize=10)
-    ax.legend(fontsize=8, loc="best")
-    ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _finish_curves(fig, ax, path, bounds, "threshold eta", "Cost rate against the posterior threshold")
 
 
 def plot_tau_curves(
@@ -154,10 +148,17 @@ def plot_tau_curves(
         ax.plot([best["tau"]], [best["cost_rate"]], "o", ms=9, mfc="none", mec=color, mew=1.6)
         ax.annotate(f"tau*={int(best['tau'])}: {best['cost_rate']:.3f}", (best["tau"], best["cost_rate"]),
                     textcoords="offset points", xytext=(6, -14), fontsize=7.5, color=color)
+    return _finish_curves(fig, ax, path, bounds, "period tau (steps)",
+                          "Cost rate against the period of time-based policies")
+
+
+def _finish_curves(fig: Figure, ax, path: str | Path, bounds: Mapping[str, float] | None, xlabel: str,
+                   title: str) -> Path:
+    """Bound lines, labels, legend and grid of a cost-rate-against-parameter figure; then save it."""
     _bound_lines(ax, bounds or {})
-    ax.set_xlabel("period tau (steps)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("cost rate g (exact, per step)")
-    ax.set_title("Cost rate against the period of time-based policies", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     return _save(fig, path)
