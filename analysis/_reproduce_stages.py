@@ -346,9 +346,9 @@ def stage_figures(run: Run) -> None:
         run.tables["tau_curves"], fig / "cost_vs_tau.png",
         bounds={k: v for k, v in bounds.items() if k != "grid lower bound"},
     )
-    shown = t3.loc[t3["kind"] != "RTF"]
-    costs = pd.DataFrame({"policy": shown["policy"], "exact": shown["exact_cost_rate"], "mc": shown["mc_cost_rate"],
-                          "mc_lo": shown["mc_ci95_lo"], "mc_hi": shown["mc_ci95_hi"]})
+    # every row of Table 3, run-to-failure included: it is what no maintenance policy at all costs
+    costs = pd.DataFrame({"policy": t3["policy"], "exact": t3["exact_cost_rate"], "mc": t3["mc_cost_rate"],
+                          "mc_lo": t3["mc_ci95_lo"], "mc_hi": t3["mc_ci95_hi"]})
     run.figures["policy_costs"] = plots.plot_policy_costs(
         costs, fig / "policy_costs.png", bounds={k: v for k, v in bounds.items() if k != "POMDP optimum"})
     if not run.tables["excess"].empty:

@@ -27,7 +27,8 @@ def register(app: typer.Typer) -> None:
         seed: int = SeedOpt,
         fmt: Format = typer.Option(
             Format.table, "--format", case_sensitive=False,
-            help="What to print on stdout at the end: `table` (Table 3) or `json` (summary.json).",
+            help="What to print on stdout at the end: `table` (Table 3, short), `json` (summary.json) or `csv` "
+            "(Table 3, every column; the same as tables/table3.csv).",
         ),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Stage messages and bars on stderr."),
         study: list[str] = typer.Option(
