@@ -51,6 +51,7 @@ def _check(probs: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def accuracy(probs: np.ndarray, y: np.ndarray) -> float:
+    """Share of rows whose argmax (eq. 12) is the true class, in [0, 1]."""
     p, y = _check(probs, y)
     return float(np.mean(np.argmax(p, axis=1) == y))
 
@@ -71,11 +72,13 @@ def recall(probs: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def nll(probs: np.ndarray, y: np.ndarray) -> float:
+    """Mean negative log-likelihood of the true class (nats; probabilities clipped at 1e-12)."""
     p, y = _check(probs, y)
     return float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
 
 
 def brier(probs: np.ndarray, y: np.ndarray) -> float:
+    """Multi-class Brier score ``mean_i sum_c (p_ic - 1[y_i = c])^2``, in [0, 2]."""
     p, y = _check(probs, y)
     onehot = np.eye(p.shape[1])[y]
     return float(np.mean(np.sum((p - onehot) ** 2, axis=1)))

@@ -66,6 +66,8 @@ class FeatureSpec:
         Highest frequency kept (Hz); must lie below the Nyquist frequency ``fs_hz / 2``.
     window:
         ``"hann"`` (default) or ``"rect"`` (the plain FFT).
+    scale:
+        ``"linear"`` amplitudes (default, the paper) or ``"log"`` (``log(m + LOG_FLOOR)``).
     """
 
     fs_hz: float
@@ -116,11 +118,13 @@ class FeatureSpec:
         return np.arange(1, self.n_bins + 1) * self.df_hz
 
     def to_dict(self) -> dict:
+        """The ``features`` entry of a model's ``config.json``."""
         return {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
                 "window": self.window, "scale": self.scale}
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureSpec:
+        """Inverse of :meth:`to_dict` (``window`` and ``scale`` default to ``hann``/``linear``)."""
         return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]), str(d.get("window", "hann")),
                    str(d.get("scale", "linear")))
 
@@ -132,7 +136,7 @@ def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
     ----------
     signals:
         ``(N, 2, T)`` accelerations ``a_x, a_y`` sampled at ``spec.fs_hz``, with ``T == spec.n_samples``
-        (cut longer recordings with :func:`diagnostics.ingest.windows` first).
+        (cut longer recordings with :func:`diagnostics.ingest.to_model_windows` first).
 
     Returns
     -------
@@ -197,11 +201,13 @@ class Normalizer:
         return (f - self.mean) / self.std
 
     def save(self, path: str | Path) -> None:
+        """Write ``mean`` and ``std`` atomically to an ``.npz`` file."""
         with atomic_output(path, "normalization") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, mean=self.mean, std=self.std)
 
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:
+        """Read a file written by :meth:`save` (no pickles)."""
         with np.load(path, allow_pickle=False) as z:
             return cls(z["mean"], z["std"])

@@ -94,6 +94,7 @@ class Recordings:
 
     @property
     def n(self) -> int:
+        """Number of recordings N."""
         return int(self.signals.shape[0])
 
 

@@ -78,4 +78,5 @@ class Table2CNN(nn.Module):
         return self.fc2(self.dropout(h))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, 2, L)`` standardised spectra -> ``(B, 4)`` logits (``head(embed(x))``)."""
         return self.head(self.embed(x))

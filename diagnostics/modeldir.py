@@ -4,7 +4,7 @@
 file                   content
 =====================  ===================================================================
 ``config.json``        ``schema_version``, feature spec (``fs_hz``, ``n_samples``,
-                       ``f_cutoff_hz``, ``window``), ``dropout``, ``classes``,
+                       ``f_cutoff_hz``, ``window``, ``scale``), ``dropout``, ``classes``,
                        ``temperature``, ``rpm_nominal``, ``n_members``, training config;
                        written last, so its presence marks a complete directory
 ``weights.pt``         ``state_dict`` of the Table-2 CNN (``torch.load(weights_only=True)``)

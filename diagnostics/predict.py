@@ -67,6 +67,7 @@ def predict_posterior(
     rpm: float | None = None,
     standardized: bool = False,
     device: str = "auto",
+    var: str | None = None,
 ) -> Posterior:
     """Posterior over H, O, I, B by ``method`` (see the module docstring).
 
@@ -84,11 +85,13 @@ def predict_posterior(
         MC-dropout passes and the seed of their masks (``mc_dropout`` only).
     rpm:
         Shaft speed of user recordings, normalised to the model's nominal speed.
+    var:
+        Variable of a ``.mat`` file that holds several arrays.
     """
     if method not in METHODS:
         raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
     tm = _as_model(model, device)
-    x, _, _ = _features(tm, X, fs_hz, rpm, standardized)
+    x, _, _ = _features(tm, X, fs_hz, rpm, standardized, var)
     return _posterior(tm, x, method, k, seed)
 
 

@@ -112,6 +112,7 @@ class TrainConfig:
                 raise InputError(name, value, msg)
 
     def to_dict(self) -> dict:
+        """The ``train`` entry of a model's ``config.json``."""
         return asdict(self)
 
 
@@ -148,6 +149,7 @@ class TrainedModel:
 
     @property
     def device(self) -> torch.device:
+        """Device the network's parameters live on."""
         return next(self.model.parameters()).device
 
     def features(self, windows: np.ndarray) -> np.ndarray:
