@@ -77,11 +77,16 @@ class OptimizeResult:
     stop_reason: str
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``cbm optimize``: policy, params, then the evaluation keys."""
+        """The JSON object of ``cbm optimize``: policy, params, then the evaluation keys.
+
+        Also ``optimal_interval`` (eta: the piece of equivalent etas) and ``search`` (the stopping
+        reason, e.g. that ``tau_max`` was reached and a larger tau might be better).
+        """
         d: dict[str, Any] = {"policy": self.policy.name, "params": {self.param: self.value}}
         d.update({k: v for k, v in self.evaluation.to_dict().items() if k != "policy"})
         if self.param == "eta":
             d["optimal_interval"] = list(self.interval)
+        d["search"] = self.stop_reason
         return d
 
 

@@ -34,8 +34,11 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from analysis.commands.evaluate import bank_note, load_bank, load_problem, render_table
+            from cbm_common import InputError
             from cbm_pomdp.optimize import optimize as run_optimize
 
+            if tau_max < 1:
+                raise InputError("--tau-max", tau_max, "must be an integer >= 1")
             problem = load_problem(config)
             kind = policy.strip().lower()
             uses_bank = kind in ("cbr1", "cbr2")
@@ -59,6 +62,7 @@ def register(app: typer.Typer) -> None:
                     d = result.to_dict()
                     params = d.pop("params")
                     d.pop("optimal_interval", None)
+                    d.pop("search", None)
                     typer.echo(csv_frame([{**params, **d}]).to_csv(index=False), nl=False)
                 return
             if result.param == "tau":

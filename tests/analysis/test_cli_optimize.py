@@ -30,6 +30,12 @@ def test_json_tau(kind, tau, rate):
     assert d["params"] == {"tau": tau}
     assert d["policy"] == f"{kind.upper()}(tau={tau})"
     assert set(KEYS) <= set(d) and d["cost_rate"] == pytest.approx(rate, abs=1e-4)
+    assert "tau_max" not in d["search"]  # the stopping rule, not the cap, ended the search
+
+
+def test_json_says_when_tau_max_cut_the_search():
+    d = json.loads(run("--policy", "tbr", "--tau-max", "2", "--format", "json").stdout)
+    assert d["params"] == {"tau": 2} and "reached tau_max=2" in d["search"]
 
 
 def test_json_eta_on_a_bank_file(tmp_path):
@@ -59,7 +65,7 @@ def test_bad_input(tmp_path):
         (["--policy", "cbr0"], "--policy"),
         (["--policy", "tbr", "--config", str(cfg)], "costs.corrective"),
         (["--policy", "cbr1", "--bank", str(tmp_path / "none.parquet")], "--bank"),
-        (["--policy", "tbr", "--tau-max", "0"], "tau_max"),
+        (["--policy", "tbr", "--tau-max", "0"], "--tau-max"),
     ):
         res = run(*args)
         assert res.exit_code == 2, res.output
