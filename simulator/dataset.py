@@ -75,7 +75,28 @@ def plan(
     depth_m: float | None = None,
     rng: np.random.Generator | None = None,
 ) -> DefectPlan:
-    """List the defects of a protocol (see the module docstring); ``rng`` draws random sizes/positions."""
+    """List the defects of a protocol (see the module docstring), one per signal, before simulation.
+
+    Parameters
+    ----------
+    protocol:
+        ``"paper-train"``, ``"paper-test"`` or ``"random"``.
+    n:
+        Number of signals: required for ``random``; for a paper protocol it must equal its size.
+    mix, signals_per_defect:
+        ``random`` only: shares of H, O, I, B (normalised) and signals per defect.
+    width_range_mm, position_range_deg:
+        Uniform ranges of the random widths (mm) and positions (deg, −90 = mean load direction).
+    depth_m:
+        Nominal dent depth (m); ``None`` takes the operation's default at simulation time.
+    rng:
+        Draws the random widths and positions (default ``default_rng(0)``).
+
+    Returns
+    -------
+    DefectPlan
+        ``defects`` and ``defect_ids`` (−1 for healthy signals), in signal order.
+    """
     rng = rng or np.random.default_rng(0)
     lo, hi = width_range_mm
     if not (0 < lo <= hi):
