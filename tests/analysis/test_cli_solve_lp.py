@@ -78,7 +78,9 @@ def test_non_optimal_lp_status_exits_2(monkeypatch):
     monkeypatch.setattr(gb, "GRID_SOLVER_OPTS", {"max_iter": 1})
     res = runner.invoke(app, ["solve", "--solver", "grid-lp", "--resolution", "4", "--format", "json"])
     assert res.exit_code == 2 and "solver status" in res.stderr
-    assert res.stdout.strip() == "" or json.loads(res.stdout)["status"] != "optimal"
+    d = json.loads(res.stdout)  # the status is reported, and nothing is read as a bound
+    assert d["status"] == "inaccurate" and not d["success"]
+    assert d["value"] is None and d["lower_bound"] is None and d["upper_bound"] is None
 
 
 def test_pomdp_all_certified_gap_on_tiger(benchmarks_dir):
