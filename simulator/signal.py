@@ -176,15 +176,21 @@ def antialias_taps(q: int) -> np.ndarray:
     return firwin(2 * half_taps(q) + 1, 1.0 / q, window=("kaiser", 5.0))
 
 
+def _kernel_args(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> tuple:
+    """The arguments both kernels share, for the signals ``idx`` (see :func:`simulator._kernels.integrate_batch`)."""
+    r = geometry.ratio
+    return (
+        prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
+        prep.n_steps, geometry.n_balls, geometry.clearance_m, geometry.stiffness_n_m15, operation.mass_kg,
+        operation.damping_n_s_m, 0.5 * (1.0 - r),
+        geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * (1.0 - r**2),
+    )
+
+
 def _integrate(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> np.ndarray:
     """Full-rate accelerations (len(idx), 2, n_steps) of the selected signals (used by tests and studies)."""
     out = np.empty((len(idx), 2, prep.n_steps))
-    _kernels.integrate_batch(
-        prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
-        prep.n_steps, geometry.n_balls, geometry.clearance_m, geometry.stiffness_n_m15, operation.mass_kg,
-        operation.damping_n_s_m, 0.5 * (1.0 - geometry.ratio),
-        geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * (1.0 - geometry.ratio**2), out,
-    )
+    _kernels.integrate_batch(*_kernel_args(prep, idx, geometry, operation), out)
     return out
 
 
@@ -204,13 +210,8 @@ def decimate(full: np.ndarray, q: int) -> np.ndarray:
 def _run_kernel(prep: Prepared, idx: np.ndarray, geometry: BearingGeometry, operation: Operation) -> np.ndarray:
     q = operation.steps_per_sample
     out = np.empty((len(idx), 2, operation.n_samples), dtype=np.float32)
-    _kernels.simulate_batch_decimated(
-        prep.par[idx], prep.state0[idx], prep.tau[idx], prep.knot_t0[idx], prep.knot_h[idx], prep.t0, prep.dt,
-        prep.n_steps, geometry.n_balls, geometry.clearance_m, geometry.stiffness_n_m15, operation.mass_kg,
-        operation.damping_n_s_m, 0.5 * (1.0 - geometry.ratio),
-        geometry.pitch_diameter_m / (2.0 * geometry.ball_diameter_m) * (1.0 - geometry.ratio**2),
-        antialias_taps(q), q, prep.n_settle, out,
-    )
+    _kernels.simulate_batch_decimated(*_kernel_args(prep, idx, geometry, operation), antialias_taps(q), q,
+                                      prep.n_settle, out)
     return out
 
 
