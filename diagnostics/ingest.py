@@ -290,18 +290,21 @@ def to_model_windows(
         if rpm_nominal is None:
             raise InputError("--rpm", rpm, "the model stores no nominal speed to normalise to")
         fs = fs * float(rpm_nominal) / float(rpm)
+    # with --rpm the recording is read as if sampled at fs (order normalisation); say so in the errors
+    norm = f" after normalising {float(rpm):g} rpm to {float(rpm_nominal):g} rpm" if rpm is not None else ""
     if fs / 2 <= spec.f_cutoff_hz:
         raise InputError(
             "--fs", rec.fs_hz,
-            f"Nyquist frequency {fs / 2:g} Hz (after speed normalisation) is below the model cut-off "
-            f"{spec.f_cutoff_hz:g} Hz",
+            f"Nyquist frequency {fs / 2:g} Hz{norm} is below the model cut-off {spec.f_cutoff_hz:g} Hz",
         )
     x = resample(rec.signals, fs, spec.fs_hz) if not math.isclose(fs, spec.fs_hz, rel_tol=1e-12) else rec.signals
     t = x.shape[2]
     n_win = t // spec.n_samples
     if n_win < 1:
         raise InputError(
-            "--data", f"{rec.signals.shape[2] / fs:.4g} s",
+            "--data", f"{rec.signals.shape[2] / rec.fs_hz:.4g} s",
+            f"recording{norm} ({rec.signals.shape[2] / fs:.4g} s) is shorter than the model window "
+            f"{spec.duration_s:g} s ({spec.n_samples} samples at {spec.fs_hz:g} Hz)" if norm else
             f"recording is shorter than the model window {spec.duration_s:g} s ({spec.n_samples} samples "
             f"at {spec.fs_hz:g} Hz)",
         )
