@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import sys
 from importlib.metadata import PackageNotFoundError, version
 
 import typer
@@ -69,6 +70,46 @@ def _register_all() -> None:
 _register_all()
 
 
-def main() -> None:
-    """Entry point of the ``cbm`` console script."""
-    app()
+def _argument_value(param_opts: list[str], argv: list[str]) -> str | None:
+    """The raw value given on the command line for an option (``--opt V`` or ``--opt=V``)."""
+    for i, tok in enumerate(argv):
+        for opt in param_opts:
+            if tok == opt and i + 1 < len(argv):
+                return argv[i + 1]
+            if tok.startswith(opt + "="):
+                return tok[len(opt) + 1:]
+    return None
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``cbm`` console script.
+
+    Click's usage errors (unknown option or command, value out of range, missing option) are printed
+    as one line, ``error: <what> (got <value>)``, with exit code 2, like every other input error.
+    (Typer vendors Click, so its exceptions are recognised by their interface: ``format_message``
+    and ``exit_code``.)
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        code = app(args=args, prog_name="cbm", standalone_mode=False)
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    except Exception as exc:
+        if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
+            raise
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `cbm`: the help text, as usual
+            exc.show()
+            sys.exit(0)
+        message = " ".join(exc.format_message().split())
+        param = getattr(exc, "param", None)
+        value = _argument_value(list(getattr(param, "opts", None) or []), args) if param is not None else None
+        if value is not None and value not in message:
+            message += f" (got {value!r})"
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

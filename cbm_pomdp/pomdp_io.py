@@ -435,6 +435,8 @@ def read_pomdp(path: str | os.PathLike, discount: float | None = None) -> Finite
     p = Path(path)
     if p.suffix.lower() == ".pomdpx":
         raise PomdpFormatError(p.name, "PomdpX (.pomdpx, XML) files are not supported; use the Cassandra .pomdp form")
+    if not p.is_file():
+        raise InputError("--pomdp", str(p), "file not found")
     try:
         text = p.read_text(encoding="utf-8", errors="strict")
     except UnicodeDecodeError as exc:

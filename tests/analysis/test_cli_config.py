@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from analysis.cli import app
@@ -35,3 +39,27 @@ def test_config_show_rejects_bad_config_with_exit_2(tmp_path):
 def test_version():
     res = runner.invoke(app, ["--version"])
     assert res.exit_code == 0 and res.stdout.startswith("cbm-pomdp ")
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["solve", "--resolution", "0"], ["--resolution", "'0'"]),
+        (["evaluate", "--bogus"], ["--bogus"]),
+        (["nosuch"], ["nosuch"]),
+    ],
+)
+def test_click_usage_errors_are_one_line_exit_2(argv, needles):
+    """The console entry point turns Click's multi-line usage blocks into the project's one-line errors."""
+    proc = subprocess.run([sys.executable, "-m", "analysis.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert all(n in lines[0] for n in needles)
+    assert proc.stdout == ""
+
+
+def test_missing_pomdp_file_names_the_option(tmp_path):
+    res = runner.invoke(app, ["solve", "--pomdp", str(tmp_path / "none.POMDP")])
+    assert res.exit_code == 2
+    assert "--pomdp" in res.stderr and "none.POMDP" in res.stderr
