@@ -47,9 +47,12 @@ def atomic_output(path: str | os.PathLike, field: str = "--out") -> Iterator[Pat
     ...     frame.to_csv(tmp, index=False)
     """
     target = check_writable(path, field)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{target.name}.", suffix=".tmp" + "".join(target.suffixes), dir=target.parent
-    )
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{target.name}.", suffix=".tmp" + "".join(target.suffixes), dir=target.parent
+        )
+    except OSError as exc:
+        raise InputError(field, str(target), f"cannot create a file there ({exc.strerror or exc})") from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -39,3 +39,8 @@ def test_spawn_is_deterministic():
     b = [as_generator(s).random() for s in spawn(7, 3)]
     assert a == b and len(set(a)) == 3
     assert as_generator(np.random.default_rng(1)) is not None
+
+
+def test_atomic_output_names_the_field_when_the_directory_refuses_files():
+    with pytest.raises(InputError, match=r"^--out: cannot create a file there"), atomic_output("/proc/x.csv"):
+        pass
