@@ -38,12 +38,13 @@ from cbm_pomdp.model import CBMProblem
 
 __all__ = [
     "HEURISTICS",
+    "run_tornado",
+    "sweep_section",
     "tornado",
     "tornado_points",
     "value_of_information",
     "winner_map",
 ]
-
 
 
 def tornado_points(
@@ -200,8 +201,6 @@ def run_tornado(
     return tornado(points, res.frame, metric), res.frame
 
 
-__all__ += ["run_tornado"]
-
 
 def sweep_section(
     frame: pd.DataFrame,
@@ -303,5 +302,3 @@ def _fix_others(frame: pd.DataFrame, axes: Sequence[str], keep: Sequence[str], b
             sub = sub[sub[a] == v]
     return sub
 
-
-__all__ += ["sweep_section"]
