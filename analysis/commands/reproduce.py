@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
         CBR2* (optimised) and the POMDP optimum, with the oracle and the belief-grid LP lower bound as
         bounds. Writes report.html (self-contained), report.md, tables/*.csv|parquet, figures/*.png,
         summary.json, the trained model (model/) and the posterior banks (data/) into --out.
-        A few minutes on 2 cores (--quick: about a minute). Progress goes to stderr.
+        About a minute on 2 cores (--quick: about 20 s). Progress goes to stderr.
 
         Examples: cbm reproduce --out report --quick --seed 1;
         cbm reproduce --out report --study correlation --study unknown-p
