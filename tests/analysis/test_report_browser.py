@@ -5,7 +5,9 @@ A fixture report (small DataFrames and real figures from :mod:`analysis.plots`) 
 that Chromium dumps after the page's load event: every <img> decoded (``naturalWidth > 0``, recorded
 by the page's own script in ``data-images-*`` attributes on <body>) and every table has rows. A
 screenshot is taken and checked to be a PNG of the window size. A broken image must be detected
-(negative control), so the check can fail.
+(negative control), so the check can fail. The report that :func:`analysis.studies.reproduce`
+writes (tiny sizes, seconds) gets the same checks: its six figures (confusion matrix, posterior
+bars, cost against eta and tau, policy costs, excess) decode and its seven tables have rows.
 
 Skips with a clear message when Chromium is absent (``.ci/run`` installs Debian's ``chromium``).
 """
@@ -146,3 +148,41 @@ def test_a_broken_image_is_detected(rendered):
     assert attrs.get("data-images-ok") == "false"
     n_figs = sum(len(s.figures) for s in rendered["report"].sections)
     assert attrs.get("data-images-decoded") == str(n_figs - 1)
+
+
+# ---------------------------------------------------------------------- the real `cbm reproduce` report
+_REPRODUCE_FIGURES = ("confusion", "posteriors", "cost_vs_eta", "cost_vs_tau", "policy_costs", "excess")
+_REPRODUCE_TABLES = ("table3", "bounds", "excess", "tau_curves", "eta_curves", "diagnostics", "timings")
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory) -> dict:
+    """The report that ``reproduce`` writes (tiny sizes: seconds), rendered by Chromium."""
+    from analysis.studies import ReproduceConfig, reproduce
+
+    tmp = tmp_path_factory.mktemp("reproduce-browser")
+    res = reproduce(tmp / "rep", seed=1, progress=False, config=ReproduceConfig.tiny())
+    dom = _run(["--dump-dom", (res.out_dir / "report.html").as_uri()], tmp)
+    return {"result": res, "dom": dom}
+
+
+def test_reproduce_report_shows_every_figure(reproduced):
+    dom = reproduced["dom"]
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    shown = set(re.findall(r'data-figure="([^"]+)"', dom.stdout))
+    assert shown == set(_REPRODUCE_FIGURES)
+    attrs = _body_attrs(dom.stdout)
+    assert attrs.get("data-images-decoded") == attrs.get("data-images-total") == str(len(_REPRODUCE_FIGURES))
+    assert attrs.get("data-images-ok") == "true"
+
+
+def test_reproduce_report_has_no_empty_table(reproduced):
+    tables = dict(re.findall(r'<table[^>]*data-table="([^"]+)"[^>]*>(.*?)</table>', reproduced["dom"].stdout,
+                             flags=re.S))
+    assert set(tables) == set(_REPRODUCE_TABLES)
+    for name, body in tables.items():
+        assert re.findall(r"<tr[^>]*>\s*<td", body), f"table {name} has no rows"
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", body, flags=re.S)
+        assert all(c.strip() for c in cells), f"empty cell in table {name}"
+    t3 = reproduced["result"].table3
+    assert len(re.findall(r"<tr[^>]*>\s*<td", tables["table3"])) == len(t3)
