@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from enum import Enum
+from pathlib import Path
 
 import typer
 
@@ -22,7 +23,9 @@ def register(app: typer.Typer) -> None:
     @app.command("study")
     def study(
         name: StudyName = typer.Argument(..., help="sensor | correlation | uq | unknown-p"),
-        out: str = typer.Option(..., "--out", help="Report directory (report.md, report.html, tables/, figures/)."),
+        out: str = typer.Option(..., "--out", help="Report directory (report.md, report.html, tables/, figures/): "
+                               "missing, empty, or a previous report (its files are overwritten); anything else "
+                               "is refused."),
         config: str = ConfigOpt,
         bank: str = typer.Option(None, "--bank", help="Posterior bank for correlation and unknown-p (default: the "
                                  "embedded bank). sensor and uq build their own banks from the simulator."),
@@ -40,15 +43,12 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             import tempfile
-            from pathlib import Path
 
             from analysis.reports import Report, write_report
-            from cbm_common import check_writable
             from cbm_pomdp.bank import PosteriorBank, default_bank
             from cbm_pomdp.model import CBMProblem
 
-            target = Path(out)
-            check_writable(target / "report.md", "--out") if target.is_dir() else check_writable(target, "--out")
+            target = _check_out(Path(out))
             problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
             bnk = PosteriorBank.read(bank) if bank else default_bank()
             with tempfile.TemporaryDirectory(prefix="cbm-study-") as work:
@@ -73,3 +73,15 @@ def register(app: typer.Typer) -> None:
                 target.mkdir(parents=True, exist_ok=True)
                 write_report(Report(f"cbm study {name.value}", [res.section()], {"seed": str(seed)}), target)
             typer.echo(res.markdown)
+
+
+def _check_out(target: Path) -> Path:
+    """``--out`` may be missing, empty or a previous report (it has report.md); nothing else, before any work."""
+    from cbm_common import InputError, check_writable
+
+    if target.exists() and not target.is_dir():
+        raise InputError("--out", str(target), "exists and is not a directory")
+    if target.is_dir() and any(target.iterdir()) and not (target / "report.md").is_file():
+        raise InputError("--out", str(target), "is a non-empty directory that is not a previous report")
+    check_writable(target / "report.md" if target.is_dir() else target, "--out")
+    return target

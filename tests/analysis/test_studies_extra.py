@@ -128,3 +128,23 @@ def test_study_cli_bad_input_exit_2(tmp_path):
     res = runner.invoke(app, ["study", "correlation", "--out", str(tmp_path / "r"), "--bank", str(no_ids), "--quick"])
     assert res.exit_code == 2 and "defect ids" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "r").exists()
+
+
+def test_study_out_must_be_missing_empty_or_a_previous_report(tmp_path):
+    """A file or a foreign non-empty directory is refused before any work; nothing is written into it."""
+    from typer.testing import CliRunner
+
+    from analysis.cli import app
+
+    runner = CliRunner()
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("mine")
+    for out, problem in ((a_file, "not a directory"), (foreign, "not a previous report")):
+        res = runner.invoke(app, ["study", "correlation", "--out", str(out), "--quick"])
+        assert res.exit_code == 2, res.output
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--out" in lines[0] and problem in lines[0] and "Traceback" not in res.output
+    assert a_file.read_text() == "mine" and sorted(p.name for p in foreign.iterdir()) == ["thesis.tex"]
