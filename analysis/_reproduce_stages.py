@@ -53,7 +53,8 @@ class Run:
 
 
 # ---------------------------------------------------------------------- 1. simulate
-def _recordings(sb: Any, source: str) -> Any:
+def as_recordings(sb: Any, source: str) -> Any:
+    """A simulator signal bank as :class:`diagnostics.ingest.Recordings` (labels encoded, defect ids kept)."""
     from diagnostics.ingest import Recordings, encode_labels
 
     meta = sb.meta.reset_index(drop=True)
@@ -82,7 +83,7 @@ def stage_simulate(run: Run) -> None:
              "test": "paper-test" if cfg.n_test is None else f"random (n={cfg.n_test})",
              "bank": f"random (n={cfg.n_bank}, {cfg.signals_per_defect} signals per defect)"}
     for key, sb in (("train", train), ("test", test), ("bank", bank)):
-        run.datasets[key] = _recordings(sb, names[key])
+        run.datasets[key] = as_recordings(sb, names[key])
     run.info["datasets"] = {
         k: {"protocol": names[k], "signals": int(run.datasets[k].n), "fs_hz": float(run.datasets[k].fs_hz),
             "duration_s": float(run.datasets[k].signals.shape[2] / run.datasets[k].fs_hz)}

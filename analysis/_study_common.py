@@ -53,9 +53,9 @@ def diagnostic_banks(
     A ``random`` training set of ``n_train`` signals and a held-out ``random`` bank set of ``n_bank``
     signals (``signals_per_defect`` per defect, so defect-persistent draws work) of ``duration_s`` s.
     """
+    from analysis._reproduce_stages import as_recordings as rec
     from cbm_common import spawn
     from cbm_pomdp.bank import PosteriorBank
-    from diagnostics.ingest import Recordings, encode_labels
     from diagnostics.predict import diagnose
     from diagnostics.train import TrainConfig, fit
     from simulator.config import Operation
@@ -63,11 +63,6 @@ def diagnostic_banks(
 
     s_train, s_bank, s_fit, s_post = (int(c.generate_state(1)[0]) for c in spawn(seed, 4))
     op = Operation(duration_s=duration_s, noise_std_m_s2=float(noise_std))
-
-    def rec(sb, source):
-        meta = sb.meta.reset_index(drop=True)
-        return Recordings(sb.signals, sb.fs_hz, encode_labels(sb.labels), meta["defect_id"].to_numpy(dtype="int64"),
-                          meta, source)
 
     train = rec(simulate("random", n=n_train, signals_per_defect=3, operation=op, seed=s_train), "train")
     held = rec(simulate("random", n=n_bank, signals_per_defect=signals_per_defect, operation=op, seed=s_bank), "bank")
