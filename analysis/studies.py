@@ -60,6 +60,7 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import InputError
+from cbm_common.atomic import default_mode
 from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
 
@@ -278,6 +279,7 @@ def _staging(out: Path) -> Iterator[Path]:
     if out.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
         os.replace(out, old / "previous")
+    os.chmod(tmp, default_mode(directory=True))
     os.replace(tmp, out)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)

@@ -14,7 +14,18 @@ from pathlib import Path
 
 from cbm_common.errors import InputError
 
-__all__ = ["atomic_output", "check_writable"]
+__all__ = ["atomic_output", "check_writable", "default_mode"]
+
+
+def default_mode(directory: bool = False) -> int:
+    """Permission bits a plain ``open``/``mkdir`` would give under the current umask.
+
+    ``tempfile`` creates private files (0600) and folders (0700); results are renamed onto their
+    final names, so they get these ordinary modes instead, and can be shared like any other output.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    return (0o777 if directory else 0o666) & ~umask
 
 
 def check_writable(path: str | os.PathLike, field: str = "--out") -> Path:
@@ -57,6 +68,7 @@ def atomic_output(path: str | os.PathLike, field: str = "--out") -> Iterator[Pat
     tmp = Path(tmp_name)
     try:
         yield tmp
+        os.chmod(tmp, default_mode())
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

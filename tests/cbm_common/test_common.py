@@ -44,3 +44,15 @@ def test_spawn_is_deterministic():
 def test_atomic_output_names_the_field_when_the_directory_refuses_files():
     with pytest.raises(InputError, match=r"^--out: cannot create a file there"), atomic_output("/proc/x.csv"):
         pass
+
+
+def test_atomic_output_gives_ordinary_permissions(tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        with atomic_output(tmp_path / "r.csv") as tmp:
+            tmp.write_text("x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "r.csv").stat().st_mode & 0o777 == 0o644
