@@ -169,11 +169,9 @@ def apply_params(problem: CBMProblem, params: dict[str, float]) -> CBMProblem:
             P[i, j] = float(v)
         elif k not in _COST_FIELD:
             raise InputError("--grid", k, f"unknown parameter (allowed: {', '.join(PARAMETERS)})")
-    P[0, 0] = 1.0 - P[0, 1:4].sum()
-    for f in (1, 2, 3):
-        P[f, f] = 1.0 - P[f, 4]
+    kw = {"c_i": problem.c_i, "c_p": problem.c_p, "c_c": problem.c_c, "name": problem.name, **costs}
     try:
-        return problem.replace(transition=P, **costs)
+        return CBMProblem.from_rates(P[0, 1:4], P[1:4, 4], **kw)
     except InputError as exc:
         raise InputError("--grid", params, f"gives an invalid problem: {exc}") from None
 

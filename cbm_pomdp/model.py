@@ -145,6 +145,37 @@ class CBMProblem:
         return cls(np.array(_PAPER_TRANSITION), c_i=2.0, c_p=10.0, c_c=50.0, name="paper")
 
     @classmethod
+    def from_rates(
+        cls,
+        onset: Any,
+        fail: Any,
+        c_i: float = 2.0,
+        c_p: float = 10.0,
+        c_c: float = 50.0,
+        name: str = "custom",
+    ) -> CBMProblem:
+        """Build the eq.-14 matrix from per-step rates (validated like any problem).
+
+        Parameters
+        ----------
+        onset:
+            ``(3,)`` probabilities H -> O, I, B per step (``p_HH = 1 - sum(onset)``).
+        fail:
+            ``(3,)`` per-step failure probabilities of O, I, B (``p_OO = 1 - p_OF``, ...).
+        """
+        onset = np.asarray(onset, dtype=float).reshape(-1)
+        fail = np.asarray(fail, dtype=float).reshape(-1)
+        if onset.shape != (3,) or fail.shape != (3,):
+            raise InputError("model.rates", (onset.tolist(), fail.tolist()), "need 3 onset and 3 failure rates")
+        P = np.zeros((5, 5))
+        P[State.H, 1:4] = onset
+        P[State.H, State.H] = 1.0 - onset.sum()
+        for k, f in enumerate(FAULTS):
+            P[f, f], P[f, State.F] = 1.0 - fail[k], fail[k]
+        P[State.F, State.F] = 1.0
+        return cls(P, c_i=c_i, c_p=c_p, c_c=c_c, name=name)
+
+    @classmethod
     def from_dict(cls, data: dict[str, Any], name: str = "custom") -> CBMProblem:
         """Build from the ``[model]``/``[costs]`` tables of a config (missing entries: paper values)."""
         base = cls.paper()

@@ -73,15 +73,10 @@ def test_bound_increases_under_refinement_and_stays_below_every_policy(bank, obs
 
 def random_variant(seed: int):
     rng = np.random.default_rng(seed)
-    P = np.zeros((5, 5))
     onset = rng.dirichlet(np.ones(3)) * rng.uniform(0.05, 0.4)
-    P[0, :4] = [1 - onset.sum(), *onset]
-    for f in (1, 2, 3):
-        pf = rng.uniform(0.1, 0.7)
-        P[f, f], P[f, 4] = 1 - pf, pf
-    P[4, 4] = 1
+    fail = [rng.uniform(0.1, 0.7) for _ in range(3)]
     c_p = rng.uniform(2, 20)
-    problem = CBMProblem(P, c_i=rng.uniform(0.2, 5), c_p=c_p, c_c=c_p * rng.uniform(1.5, 8))
+    problem = CBMProblem.from_rates(onset, fail, c_i=rng.uniform(0.2, 5), c_p=c_p, c_c=c_p * rng.uniform(1.5, 8))
     conf = rng.dirichlet(np.ones(4), size=4) + 2.0 * np.eye(4) * rng.uniform(0, 1)
     conf /= conf.sum(axis=1, keepdims=True)
     bank = synthetic_bank(confusion=conf, n_defects=4, rows_per_defect=10, n_healthy=60, seed=seed)

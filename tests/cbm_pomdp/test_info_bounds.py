@@ -20,15 +20,10 @@ from cbm_pomdp.policies import TBI, TBR
 
 def random_problem(seed: int) -> CBMProblem:
     rng = np.random.default_rng(seed)
-    P = np.zeros((5, 5))
     onset = rng.dirichlet(np.ones(3)) * rng.uniform(0.05, 0.5)
-    P[0, :4] = [1 - onset.sum(), *onset]
-    for f in (1, 2, 3):
-        pf = rng.uniform(0.05, 0.9)
-        P[f, f], P[f, 4] = 1 - pf, pf
-    P[4, 4] = 1.0
+    fail = [rng.uniform(0.05, 0.9) for _ in range(3)]
     c_i, c_p = rng.uniform(0.1, 8), rng.uniform(1, 30)
-    return CBMProblem(P, c_i=c_i, c_p=c_p, c_c=c_p * rng.uniform(1.0, 10.0))
+    return CBMProblem.from_rates(onset, fail, c_i=c_i, c_p=c_p, c_c=c_p * rng.uniform(1.0, 10.0))
 
 
 def full_info_closed_form(pr: CBMProblem) -> float:

@@ -125,3 +125,13 @@ def test_every_eq14_matrix_is_accepted(onset, fail):
     P[4, 4] = 1.0
     prob = CBMProblem(P)
     np.testing.assert_allclose(prob.transition.sum(axis=1), 1.0)
+
+
+def test_from_rates_builds_the_paper_matrix():
+    paper = CBMProblem.paper()
+    built = CBMProblem.from_rates([0.1, 0.1, 0.05], [0.2, 0.3, 0.4])
+    np.testing.assert_allclose(built.transition, paper.transition, atol=1e-15)
+    with pytest.raises(InputError, match="model.rates"):
+        CBMProblem.from_rates([0.1, 0.1], [0.2, 0.3, 0.4])
+    with pytest.raises(InputError, match=r"model.transition\[H\]"):
+        CBMProblem.from_rates([0.6, 0.6, 0.1], [0.2, 0.3, 0.4])
