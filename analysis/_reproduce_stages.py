@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import spawn
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["STAGES", "Run"]
 
@@ -139,8 +139,8 @@ def stage_optimise(run: Run) -> None:
     The tau search stops by its lower-bound rule; for the figure the curve is continued up to
     ``config.tau_max`` with exact evaluations.
     """
-    from cbm_pomdp.exact import evaluate_exact
-    from cbm_pomdp.optimize import optimize
+    from cbm_pomdp.evaluate.exact import evaluate_exact
+    from cbm_pomdp.evaluate.optimize import optimize
 
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
@@ -162,7 +162,7 @@ def stage_optimise(run: Run) -> None:
 def _paper_variants(run: Run) -> list[tuple[str, Any]]:
     """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
     from analysis.studies import PAPER_TABLE3
-    from cbm_pomdp.policies import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+    from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
 
     opt = run.policies
     rows: list[tuple[str, Any]] = []
@@ -181,8 +181,8 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
 
 def stage_evaluate(run: Run) -> None:
     from analysis.studies import PAPER_TABLE3
-    from cbm_pomdp.exact import evaluate_exact
-    from cbm_pomdp.montecarlo import evaluate_mc
+    from cbm_pomdp.evaluate.exact import evaluate_exact
+    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
 
     rows = []
     for kind, pol in _paper_variants(run):
@@ -231,15 +231,15 @@ def _observation_model(run: Run) -> Any:
     ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
     evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
     """
-    from cbm_pomdp.observation import ETA_GRID, ObservationModel
+    from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 
     etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
     return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
 
 
 def stage_pomdp(run: Run) -> None:
-    from cbm_pomdp.montecarlo import evaluate_mc
-    from cbm_pomdp.solvers import solve_cbm
+    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.solve.registry import solve_cbm
 
     cfg = run.config
     run.info["observation"] = obs = _observation_model(run)
@@ -257,9 +257,9 @@ def stage_pomdp(run: Run) -> None:
 
 
 def stage_grid(run: Run) -> None:
-    from cbm_pomdp.info_bounds import inspection_only
-    from cbm_pomdp.montecarlo import evaluate_mc
-    from cbm_pomdp.solvers import solve_cbm
+    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.solve.info_bounds import inspection_only
+    from cbm_pomdp.solve.registry import solve_cbm
 
     res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution,
                     observation=run.info["observation"])

@@ -55,7 +55,7 @@ def diagnostic_banks(
     """
     from analysis._reproduce_stages import as_recordings as rec
     from cbm_common import spawn
-    from cbm_pomdp.bank import PosteriorBank
+    from cbm_pomdp.observe.bank import PosteriorBank
     from diagnostics.predict import diagnose
     from diagnostics.train import TrainConfig, fit
     from simulator.config import Operation

@@ -33,8 +33,8 @@ import pandas as pd
 
 from analysis.sweeps import HEURISTICS
 from cbm_common import InputError
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = [
     "HEURISTICS",

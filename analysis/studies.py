@@ -38,7 +38,7 @@ Extra studies run after the built-in stages, each as one progress stage named by
 Monte Carlo
 -----------
 All policies are simulated with the same seed (common random numbers); every Monte Carlo figure
-carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.montecarlo`).
+carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.evaluate.montecarlo`).
 """
 
 from __future__ import annotations
@@ -61,8 +61,8 @@ import pandas as pd
 
 from cbm_common import InputError
 from cbm_common.atomic import default_mode
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = [
     "NAMED_STUDIES",

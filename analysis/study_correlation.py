@@ -21,8 +21,8 @@ import pandas as pd
 
 from analysis._study_common import StudyOutput, policy_costs
 from cbm_common import InputError
-from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
 __all__ = ["correlation_study", "run_correlation"]
 
@@ -41,8 +41,8 @@ def run_correlation(
     ``g_persistent``, their half-widths for Monte Carlo rows, ``method``) and figure ``correlation``.
     """
     from analysis.sweep_plots import POLICY_COLORS, _figure, _save
-    from cbm_pomdp.montecarlo import evaluate_mc
-    from cbm_pomdp.solvers import solve_cbm
+    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.solve.registry import solve_cbm
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()

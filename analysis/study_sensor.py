@@ -23,8 +23,8 @@ import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["run_sensor", "sensor_study"]
 

@@ -7,7 +7,7 @@ inspects on every diagnostic alarm finds most I and B defects at once and then l
 rates nearly unidentified (EM drifts to extreme values), so the log of a time-based regime is used.
 The diagnostics are the
 argmax symbols with the bank's confusion matrix ``Z`` (known from labelled data). EM
-(:mod:`cbm_pomdp.estimation`) gives ``P_hat``. Then, for each ``n``:
+(:mod:`cbm_pomdp.observe.estimation`) gives ``P_hat``. Then, for each ``n``:
 
 * the POMDP policy solved under ``P_hat`` is evaluated under the *true* P (Monte Carlo, 95 % CI);
 * CBR1 and CBR2 with eta tuned under ``P_hat`` are evaluated exactly under the true P (their rule
@@ -25,8 +25,8 @@ import pandas as pd
 
 from analysis._study_common import StudyOutput
 from cbm_common import spawn
-from cbm_pomdp.bank import PosteriorBank, default_bank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
 __all__ = ["run_unknown_p", "unknown_p_study"]
 
@@ -45,11 +45,11 @@ def run_unknown_p(
 ) -> StudyOutput:
     """Run the study; tables ``unknown_p`` (costs per log size) and ``unknown_p_estimates`` (P_hat)."""
     from analysis.sweep_plots import plot_lines
-    from cbm_pomdp.estimation import estimate_transition, simulate_histories
-    from cbm_pomdp.exact import evaluate_exact
-    from cbm_pomdp.montecarlo import evaluate_mc
-    from cbm_pomdp.optimize import optimize
-    from cbm_pomdp.solvers import solve_cbm
+    from cbm_pomdp.evaluate.exact import evaluate_exact
+    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.evaluate.optimize import optimize
+    from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
+    from cbm_pomdp.solve.registry import solve_cbm
 
     true = problem or CBMProblem.paper()
     bnk = bank or default_bank()

@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["METHODS", "run_uq", "uq_study"]
 

@@ -41,8 +41,8 @@ from analysis.sweep_runner import (
     run_points,
 )
 from cbm_common import InputError, as_seed_sequence
-from cbm_pomdp.bank import PosteriorBank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -297,7 +297,7 @@ def sweep_points(
     The result frame holds the point columns (all of them, e.g. ``parameter``/``side`` of a tornado)
     joined with the computed rows. See :func:`run_points` for ``store``, ``workers``, ``scheduler``.
     """
-    from cbm_pomdp.bank import default_bank
+    from cbm_pomdp.observe.bank import default_bank
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()

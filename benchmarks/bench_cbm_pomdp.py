@@ -24,14 +24,14 @@ import argparse  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
-from cbm_pomdp.average_cost import dinkelbach  # noqa: E402
-from cbm_pomdp.bank import default_bank  # noqa: E402
-from cbm_pomdp.belief import BeliefDynamics  # noqa: E402
-from cbm_pomdp.cbm_pbvi import CBMBounds, CBMRenewal  # noqa: E402
+from cbm_pomdp.evaluate.montecarlo import evaluate_mc, simulate_cycles  # noqa: E402
 from cbm_pomdp.model import CBMProblem  # noqa: E402
-from cbm_pomdp.montecarlo import evaluate_mc, simulate_cycles  # noqa: E402
-from cbm_pomdp.observation import ObservationModel  # noqa: E402
-from cbm_pomdp.solvers import solve_cbm  # noqa: E402
+from cbm_pomdp.observe.bank import default_bank  # noqa: E402
+from cbm_pomdp.observe.belief import BeliefDynamics  # noqa: E402
+from cbm_pomdp.observe.observation import ObservationModel  # noqa: E402
+from cbm_pomdp.solve.dinkelbach import dinkelbach  # noqa: E402
+from cbm_pomdp.solve.registry import solve_cbm  # noqa: E402
+from cbm_pomdp.solve.renewal_bounds import CBMBounds, CBMRenewal  # noqa: E402
 
 
 def _solve(problem, bank, **kw):

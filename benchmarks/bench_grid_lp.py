@@ -5,7 +5,7 @@ Run: ``.venv/bin/python benchmarks/bench_grid_lp.py [--resolutions 5 10 20 30] [
 Baselines measured in the same run (machine-independent ratios):
 
 * barycentric coordinates: the vectorised Lovejoy algorithm vs the Python-loop reference
-  (:func:`cbm_pomdp.grid.barycentric_loop`) on the successor beliefs of the m = 10 grid;
+  (:func:`cbm_pomdp.finite.grid.barycentric_loop`) on the successor beliefs of the m = 10 grid;
 * transition matrix: the sparse COO construction vs a dense ``(rows, states)`` array filled in a
   Python loop over grid points (m = 10);
 * Clarabel's ``faer`` (supernodal) vs the default ``qdldl`` factorisation on the m = 15 grid LP
@@ -34,13 +34,13 @@ def _timeit(fn, repeat: int = 1) -> float:
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    from cbm_pomdp.bank import default_bank
-    from cbm_pomdp.belief import BeliefDynamics
-    from cbm_pomdp.grid import FreudenthalGrid, barycentric_loop
-    from cbm_pomdp.grid_bound import GRID_SOLVER_OPTS, build_grid_mdp, merge_symbols, solve_grid_lp
-    from cbm_pomdp.lp_mdp import average_cost_lp
+    from cbm_pomdp.finite.grid import FreudenthalGrid, barycentric_loop
+    from cbm_pomdp.finite.lp_mdp import average_cost_lp
     from cbm_pomdp.model import CBMProblem
-    from cbm_pomdp.observation import ObservationModel
+    from cbm_pomdp.observe.bank import default_bank
+    from cbm_pomdp.observe.belief import BeliefDynamics
+    from cbm_pomdp.observe.observation import ObservationModel
+    from cbm_pomdp.solve.grid_lp import GRID_SOLVER_OPTS, build_grid_mdp, merge_symbols, solve_grid_lp
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolutions", type=int, nargs="+", default=[5, 10, 20, 30])
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     upper = np.nan
     if not args.no_pbvi:
-        from cbm_pomdp.solvers import solve_pbvi
+        from cbm_pomdp.solve.registry import solve_pbvi
 
         pb = solve_pbvi(problem, bank, gap=1e-4, time_limit=60.0, observation=obs)
         upper = pb.upper

@@ -1,4 +1,4 @@
-"""Benchmark of the point-based POMDP solver (``cbm_pomdp.pbvi``) on the benchmark files.
+"""Benchmark of the point-based POMDP solver (``cbm_pomdp.finite.pbvi``) on the benchmark files.
 
 Run: ``.venv/bin/python benchmarks/bench_pbvi.py [--quick] [--large] [--time-limit S]``
 
@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm_pomdp.pbvi import PBVI, backup, blind_lower_bound, transition_ops
-from cbm_pomdp.pomdp_io import read_pomdp
+from cbm_pomdp.finite.pbvi import PBVI, backup, blind_lower_bound, transition_ops
+from cbm_pomdp.finite.pomdp_io import read_pomdp
 
 BENCH = Path(__file__).resolve().parents[1].parent / "shared" / "pomdp-benchmarks"
 

@@ -17,7 +17,7 @@ import pandas as pd
 
 def main() -> None:
     from analysis.sweeps import VOLATILE_COLUMNS, SweepSettings, run_sweep
-    from cbm_pomdp.bank import default_bank
+    from cbm_pomdp.observe.bank import default_bank
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)

@@ -1,21 +1,22 @@
 """cbm_pomdp: the maintenance decision layer (stage 3).
 
 The Markov degradation model and costs (:mod:`cbm_pomdp.model`), posterior banks
-(:mod:`cbm_pomdp.bank`), the policy and solver protocols (:mod:`cbm_pomdp.protocols`) and shared
+(:mod:`cbm_pomdp.observe.bank`), the policy and solver protocols (:mod:`cbm_pomdp.protocols`) and shared
 result types (:mod:`cbm_pomdp.results`). Policies, exact and Monte Carlo renewal-reward evaluation,
 the POMDP solvers and the LP bounds live in their own modules.
 """
 
-from cbm_pomdp.alpha import AlphaVectorPolicy
-from cbm_pomdp.bank import PosteriorBank, default_bank, synthetic_bank
-from cbm_pomdp.belief import BeliefDynamics
-from cbm_pomdp.estimation import EMResult, Histories, estimate_transition, simulate_histories
-from cbm_pomdp.exact import Evaluation, evaluate, evaluate_exact
-from cbm_pomdp.finite import FinitePOMDP
+from cbm_pomdp.evaluate.exact import Evaluation, evaluate, evaluate_exact
+from cbm_pomdp.evaluate.optimize import OptimizeResult, optimize
+from cbm_pomdp.finite.alpha import AlphaVectorPolicy
+from cbm_pomdp.finite.model import FinitePOMDP
+from cbm_pomdp.finite.pomdp_io import PomdpFormatError, read_alpha, read_pomdp, write_alpha, write_pomdp
 from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
-from cbm_pomdp.observation import ObservationModel
-from cbm_pomdp.optimize import OptimizeResult, optimize
-from cbm_pomdp.policies import (
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank, synthetic_bank
+from cbm_pomdp.observe.belief import BeliefDynamics
+from cbm_pomdp.observe.estimation import EMResult, Histories, estimate_transition, simulate_histories
+from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.policies.heuristics import (
     CBR0,
     CBR1,
     CBR2,
@@ -27,7 +28,6 @@ from cbm_pomdp.policies import (
     parse_policy_spec,
     register_policy_kind,
 )
-from cbm_pomdp.pomdp_io import PomdpFormatError, read_alpha, read_pomdp, write_alpha, write_pomdp
 from cbm_pomdp.protocols import Policy, Solver
 from cbm_pomdp.results import CBMWarning, Estimate, SolverError, SolveResult, Status
 
@@ -95,21 +95,23 @@ __all__ = [
 
 #: Lazily imported names of the LP bounds -> their module (cvxpy/numba load on first use).
 _LAZY_LP = {
-    "FreudenthalGrid": "grid", "GridPolicy": "grid_policy", "SparseMDP": "lp_mdp", "average_cost_lp": "lp_mdp",
-    "discounted_grid_bound": "pomdp_grid_bound", "discounted_lp": "lp_mdp", "full_information": "info_bounds",
-    "grid_bound_table": "grid_bound", "inspection_only": "info_bounds", "solve_grid_lp": "grid_bound",
-    "solve_mdp_lp": "lp_mdp",
+    "FreudenthalGrid": "finite.grid", "GridPolicy": "policies.grid_policy", "SparseMDP": "finite.lp_mdp",
+    "average_cost_lp": "finite.lp_mdp", "discounted_grid_bound": "finite.grid_bound",
+    "discounted_lp": "finite.lp_mdp", "full_information": "solve.info_bounds",
+    "grid_bound_table": "solve.grid_lp", "inspection_only": "solve.info_bounds", "solve_grid_lp": "solve.grid_lp",
+    "solve_mdp_lp": "finite.lp_mdp",
 }
 
 
 def __getattr__(name: str):
     # the Monte Carlo evaluator imports numba: loaded on first use, so `cbm --help` stays fast
     if name in ("evaluate_mc", "MCEvaluation"):
-        from cbm_pomdp import montecarlo
+        from cbm_pomdp.evaluate import montecarlo
 
         return getattr(montecarlo, name)
     if name in ("solve_cbm", "POMDPPolicy"):  # the CBM POMDP solver compiles numba kernels: also lazy
-        from cbm_pomdp import pomdp_policy, solvers
+        from cbm_pomdp.policies import belief_policy as pomdp_policy
+        from cbm_pomdp.solve import registry as solvers
 
         return solvers.solve_cbm if name == "solve_cbm" else pomdp_policy.POMDPPolicy
     if name in _LAZY_LP:

@@ -41,7 +41,7 @@ def load_problem(config: Path | None) -> Any:
 
 def load_bank(bank: Path | None) -> Any:
     """The bank of ``--bank``, or the embedded default bank."""
-    from cbm_pomdp.bank import PosteriorBank, default_bank
+    from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
     return default_bank() if bank is None else PosteriorBank.read(bank)
 
@@ -120,9 +120,9 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from cbm_common import InputError
-            from cbm_pomdp.exact import evaluate_exact
-            from cbm_pomdp.montecarlo import DEFAULT_CYCLES, evaluate_mc
-            from cbm_pomdp.policies import DEFAULT_POLICY_SPECS, parse_policy_spec
+            from cbm_pomdp.evaluate.exact import evaluate_exact
+            from cbm_pomdp.evaluate.montecarlo import DEFAULT_CYCLES, evaluate_mc
+            from cbm_pomdp.policies.heuristics import DEFAULT_POLICY_SPECS, parse_policy_spec
 
             m = str(method).strip().lower()
             if m not in ("exact", "mc"):

@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from analysis.commands.evaluate import bank_note, load_bank, load_problem, render_table
             from cbm_common import InputError
-            from cbm_pomdp.optimize import optimize as run_optimize
+            from cbm_pomdp.evaluate.optimize import optimize as run_optimize
 
             if tau_max < 1:
                 raise InputError("--tau-max", tau_max, "must be an integer >= 1")

@@ -3,10 +3,10 @@
 Two paths share the command:
 
 * ``cbm solve --pomdp FILE``: any finite POMDP in Cassandra's ``.POMDP`` format, solved by point-based
-  value iteration (:mod:`cbm_pomdp.pbvi`); the value and bounds are at the file's start belief, in the
+  value iteration (:mod:`cbm_pomdp.finite.pbvi`); the value and bounds are at the file's start belief, in the
   file's own sense (reward or cost).
 * ``cbm solve [--config] [--bank] --solver ...``: the CBM problem, dispatched to
-  ``cbm_pomdp.solvers.solve_cbm`` (imported lazily, so that ``cbm --help`` stays fast).
+  ``cbm_pomdp.solve.registry.solve_cbm`` (imported lazily, so that ``cbm --help`` stays fast).
 
 An option that the chosen path would ignore (``--resolution`` without grid-lp/all, ``--out`` for a
 result without a policy file, ``--discount`` without ``--pomdp``, ``--persistent`` with it) is refused
@@ -71,14 +71,14 @@ def render(d: dict[str, Any]) -> str:
 
 def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int,
                 resolution: int | None = None, discount: float | None = None) -> Any:
-    from cbm_pomdp.pbvi import PBVI
-    from cbm_pomdp.pomdp_io import read_pomdp
+    from cbm_pomdp.finite.pbvi import PBVI
+    from cbm_pomdp.finite.pomdp_io import read_pomdp
 
-    if solver == SolverName.lp_mdp:  # the fully observed bound: cbm_pomdp.pomdp_grid_bound.mdp_bound (library)
+    if solver == SolverName.lp_mdp:  # the fully observed bound: cbm_pomdp.finite.grid_bound.mdp_bound (library)
         fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi, grid-lp or all with --pomdp")
     model = read_pomdp(pomdp, discount=discount)
     if solver != SolverName.pbvi:  # grid-lp, all: the LP bound (docs/lp-bounds.md)
-        from cbm_pomdp.pomdp_grid_bound import solve_pomdp_file
+        from cbm_pomdp.finite.grid_bound import solve_pomdp_file
 
         return solve_pomdp_file(model, solver.value, gap=gap, time_limit=time_limit, seed=seed, resolution=resolution)
     return PBVI(gap=gap, time_limit=time_limit, seed=seed, progress=sys.stderr.isatty()).solve(model)
@@ -87,7 +87,7 @@ def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, 
 def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
                resolution: int | None, persistent: bool, seed: int) -> Any:
     from analysis.commands.evaluate import load_bank, load_problem
-    from cbm_pomdp.solvers import solve_cbm
+    from cbm_pomdp.solve.registry import solve_cbm
 
     return solve_cbm(load_problem(config), load_bank(bank), solver=solver.value, gap=gap, time_limit=time_limit,
                      resolution=resolution, persistent=persistent, seed=seed)
@@ -150,7 +150,7 @@ def register(app: typer.Typer) -> None:
             else:
                 result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent, seed)
                 if out is None and solver == SolverName.pbvi:
-                    from cbm_pomdp.pomdp_policy import DEFAULT_POLICY_PATH
+                    from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH
 
                     out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)
             if out is not None and result.policy is not None:

@@ -45,8 +45,8 @@ def register(app: typer.Typer) -> None:
             import tempfile
 
             from analysis.reports import Report, write_report
-            from cbm_pomdp.bank import PosteriorBank, default_bank
             from cbm_pomdp.model import CBMProblem
+            from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
             target = _check_out(Path(out))
             problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()

@@ -58,8 +58,8 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--tornado", tornado_rel, "must lie in [0, 1)")
             settings = SweepSettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
                                      tau_max=tau_max, seed=seed)
-            from cbm_pomdp.bank import PosteriorBank, default_bank
             from cbm_pomdp.model import CBMProblem
+            from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
             problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
             posterior_bank = PosteriorBank.read(bank) if bank else default_bank()

@@ -11,8 +11,8 @@ import tomli_w
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.bank import default_bank, synthetic_bank
 from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import default_bank, synthetic_bank
 
 runner = CliRunner()
 KEYS = ["policy", "method", "cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective"]

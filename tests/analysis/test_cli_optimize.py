@@ -9,10 +9,10 @@ import tomli_w
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.bank import synthetic_bank
-from cbm_pomdp.exact import evaluate_exact
+from cbm_pomdp.evaluate.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.policies import CBR2
+from cbm_pomdp.observe.bank import synthetic_bank
+from cbm_pomdp.policies.heuristics import CBR2
 
 runner = CliRunner()
 KEYS = ["cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective"]

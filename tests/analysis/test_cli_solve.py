@@ -8,8 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.pbvi import solve_pomdp
-from cbm_pomdp.pomdp_io import parse_pomdp, read_alpha
+from cbm_pomdp.finite.pbvi import solve_pomdp
+from cbm_pomdp.finite.pomdp_io import parse_pomdp, read_alpha
 
 runner = CliRunner()
 

@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.pomdp_policy import DEFAULT_POLICY_PATH, POMDPPolicy
+from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH, POMDPPolicy
 
 runner = CliRunner()
 

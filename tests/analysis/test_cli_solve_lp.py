@@ -8,16 +8,16 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.grid_bound import solve_grid_lp
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observation import ObservationModel
+from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.solve.grid_lp import solve_grid_lp
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def bank_file(tmp_path_factory):
-    from cbm_pomdp.bank import synthetic_bank
+    from cbm_pomdp.observe.bank import synthetic_bank
 
     p = tmp_path_factory.mktemp("bank") / "bank.csv"
     synthetic_bank(n_defects=5, rows_per_defect=10, n_healthy=80, seed=1).write(p)
@@ -41,7 +41,7 @@ def test_lp_mdp_json_is_the_information_bracket():
 def test_grid_lp_json_equals_the_library_call(bank_file):
     d = _json(runner.invoke(app, ["solve", "--solver", "grid-lp", "--bank", str(bank_file), "--resolution", "6",
                                   "--format", "json"]))
-    from cbm_pomdp.bank import PosteriorBank
+    from cbm_pomdp.observe.bank import PosteriorBank
 
     lib = solve_grid_lp(CBMProblem.paper(), resolution=6, obs=ObservationModel.from_bank(PosteriorBank.read(bank_file)))
     assert d["lower_bound"] == pytest.approx(lib.lower, abs=1e-12)
@@ -73,7 +73,7 @@ def test_table_output_and_bad_input(tmp_path):
 
 
 def test_non_optimal_lp_status_exits_2(monkeypatch):
-    import cbm_pomdp.grid_bound as gb
+    import cbm_pomdp.solve.grid_lp as gb
 
     monkeypatch.setattr(gb, "GRID_SOLVER_OPTS", {"max_iter": 1})
     res = runner.invoke(app, ["solve", "--solver", "grid-lp", "--resolution", "4", "--format", "json"])

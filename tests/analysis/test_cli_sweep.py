@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from analysis.cli import app
 from analysis.sweeps import VOLATILE_COLUMNS, SweepSettings, read_store, run_sweep
-from cbm_pomdp.bank import default_bank
+from cbm_pomdp.evaluate.optimize import optimize
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.optimize import optimize
+from cbm_pomdp.observe.bank import default_bank
 
 runner = CliRunner()
 FAST = ["--no-pomdp", "--tornado", "0", "--workers", "1", "--no-progress"]

@@ -17,9 +17,9 @@ from analysis.sweeps import (
     point_seed,
 )
 from cbm_common import InputError
-from cbm_pomdp.bank import synthetic_bank
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.policies import perfect_bank
+from cbm_pomdp.observe.bank import synthetic_bank
+from cbm_pomdp.policies.heuristics import perfect_bank
 
 PAPER = CBMProblem.paper()
 

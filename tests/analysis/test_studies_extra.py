@@ -8,10 +8,10 @@ import pytest
 from analysis.reports import ReportSection
 from analysis.study_correlation import run_correlation
 from analysis.study_unknown_p import run_unknown_p
-from cbm_pomdp.bank import synthetic_bank
-from cbm_pomdp.exact import evaluate_exact
+from cbm_pomdp.evaluate.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.policies import TBI, TBR
+from cbm_pomdp.observe.bank import synthetic_bank
+from cbm_pomdp.policies.heuristics import TBI, TBR
 
 PAPER = CBMProblem.paper()
 
@@ -62,7 +62,7 @@ def test_policy_costs_match_exact_reference():
 
 def _uninformative_bank(rows_per_state: int = 30, seed: int = 0):
     """The same posterior rows for every state: the diagnostics carry no information at all."""
-    from cbm_pomdp.bank import PosteriorBank
+    from cbm_pomdp.observe.bank import PosteriorBank
 
     probs = np.random.default_rng(seed).dirichlet(np.ones(4), size=rows_per_state)
     return PosteriorBank(np.repeat(np.arange(4), rows_per_state), np.tile(probs, (4, 1)),
@@ -72,7 +72,7 @@ def _uninformative_bank(rows_per_state: int = 30, seed: int = 0):
 
 def test_sensor_study_limits_perfect_and_useless_diagnostics(tmp_path):
     from analysis.study_sensor import run_sensor
-    from cbm_pomdp.policies import perfect_bank
+    from cbm_pomdp.policies.heuristics import perfect_bank
 
     res = run_sensor(tmp_path, banks={0.0: perfect_bank(), 1e9: _uninformative_bank()}, pomdp=False)
     f = res.tables["sensor"].set_index("noise_std")
@@ -117,7 +117,7 @@ def test_study_cli_bad_input_exit_2(tmp_path):
     from typer.testing import CliRunner
 
     from analysis.cli import app
-    from cbm_pomdp.bank import PosteriorBank
+    from cbm_pomdp.observe.bank import PosteriorBank
 
     runner = CliRunner()
     res = runner.invoke(app, ["study", "nonsense", "--out", str(tmp_path / "r")])

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.bank import PosteriorBank
+from cbm_pomdp.observe.bank import PosteriorBank
 from diagnostics.bank import bank_frame, write_bank
 from diagnostics.uncertainty import posterior_from_samples
 

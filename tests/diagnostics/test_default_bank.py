@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cbm_pomdp.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
 REF = resources.files("cbm_pomdp") / "data" / "default_bank.parquet"
 

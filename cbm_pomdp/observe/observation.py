@@ -1,0 +1,243 @@
+"""The observation model of the CBM POMDP: diagnostic posteriors -> finite symbols -> P(o | s).
+
+The POMDP does not see the continuous posterior ``p`` of a step; it sees a symbol ``o = encode(p)``
+from a finite alphabet, and its observation matrix ``Z[s, o] = P(o | s)`` over the non-failed
+states ``s`` in H, O, I, B is estimated from a posterior bank. Failure is observed directly (the
+belief filter handles it, not ``Z``). Observations are independent given the state (the POMDP
+assumption; the simulator's defects are persistent, see :mod:`cbm_pomdp.observe.bank`).
+
+Encoders (``kind``)
+-------------------
+``"bins"`` (default)
+    ``o = argmax(p) * n_bins + j`` with ``j`` = the number of bin edges strictly below
+    ``max(p)``, i.e. bin ``j`` is the interval ``(edges[j-1], edges[j]]``. The default edges
+    :data:`ETA_GRID` are every threshold that the threshold policies' optimiser uses, so that
+    ``max p > eta`` (CBR1) is a union of symbols and every CBR0/CBR1/CBR2 policy with ``eta`` in
+    the grid is a policy of the POMDP. (``max p < eta`` of CBR2 differs from "``j`` below eta's bin"
+    only when ``max p == eta`` exactly, a null event for continuous posteriors.)
+``"argmax"``
+    ``o = argmax(p)``: ``Z`` is the row-normalised confusion matrix.
+``"kmeans"``
+    ``o`` = the nearest code of a k-means codebook of the bank's posteriors (Euclidean, seeded
+    :func:`scipy.cluster.vq.kmeans2` with k-means++ initialisation).
+
+Argmax ties go to the lower index (towards H), as in :meth:`PosteriorBank.argmax`.
+
+Smoothing
+---------
+``Z[s, o] = (n[s, o] + alpha) / (n[s] + alpha * n_obs)`` with the bank's counts ``n`` (additive,
+Lidstone). The default ``alpha = 1e-3`` keeps every symbol possible in every state (an unseen symbol
+in new data must not produce an impossible belief) while moving the model so little that its optimum
+stays within the solver's 0.1 % gap of the bank's own i.i.d. law, which is what the Monte Carlo
+evaluation draws from (on the default bank, gap 1e-3: bounds [3.2807, 3.2831] with ``alpha = 1e-3``,
+[3.2807, 3.2821] with ``alpha = 0``, [3.290, 3.292] with ``alpha = 0.01``, [3.578, 3.580] with
+``alpha = 0.5``, while the policies' Monte Carlo costs on the bank are 3.281, 3.281, 3.281 and 3.398).
+Smoothing makes the model *less* informative than the bank, so its optimum is pessimistic for i.i.d.
+draws from that bank. ``alpha = 0`` gives exactly the bank's i.i.d. observation law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cbm_common import InputError, as_generator
+from cbm_pomdp.model import STATE_NAMES
+from cbm_pomdp.observe.bank import PosteriorBank
+
+__all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ObservationModel", "encode_bins"]
+
+#: Posterior thresholds used by the threshold policies' optimiser and the default bin edges.
+ETA_GRID: tuple[float, ...] = tuple(float(x) for x in np.round(np.arange(0.30, 0.951, 0.05), 2)) + (0.99,)
+#: Default additive smoothing (pseudo-count per cell of ``Z``).
+DEFAULT_SMOOTHING = 1e-3
+ENCODER_KINDS = ("bins", "argmax", "kmeans")
+
+
+def encode_bins(probs: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(N,)`` symbols ``argmax * (len(edges) + 1) + #(edges < max p)`` of ``(N, 4)`` posteriors."""
+    probs = np.atleast_2d(np.asarray(probs, dtype=float))
+    s_hat = np.argmax(probs, axis=1)
+    m = probs[np.arange(len(probs)), s_hat]
+    j = np.searchsorted(np.asarray(edges, dtype=float), m, side="left")
+    return (s_hat * (len(edges) + 1) + j).astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class ObservationModel:
+    """A finite observation model ``Z[s, o] = P(o | s)`` and the encoder that produced it.
+
+    Attributes
+    ----------
+    Z:
+        ``(4, n_obs)`` row-stochastic matrix, rows H, O, I, B.
+    kind:
+        Encoder kind (``"bins"``, ``"argmax"``, ``"kmeans"``) or ``"matrix"`` for a model given
+        directly (no encoder; :meth:`encode` then raises).
+    edges:
+        ``(n_edges,)`` increasing bin edges (``"bins"`` only).
+    codebook:
+        ``(k, 4)`` k-means codes (``"kmeans"`` only).
+    smoothing:
+        Additive pseudo-count used for ``Z`` (``nan`` for ``"matrix"``).
+    labels:
+        One display label per symbol, e.g. ``"O|(0.6,0.65]"``.
+    """
+
+    Z: np.ndarray
+    kind: str = "matrix"
+    edges: np.ndarray | None = None
+    codebook: np.ndarray | None = None
+    smoothing: float = float("nan")
+    labels: tuple[str, ...] = field(default=())
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        Z = np.array(self.Z, dtype=float)
+        if Z.ndim != 2 or Z.shape[0] != 4 or Z.shape[1] < 1:
+            raise InputError("observation.Z", Z.shape, "must be a (4, n_obs) matrix, rows H, O, I, B")
+        if not np.all(np.isfinite(Z)) or np.any(Z < 0):
+            raise InputError("observation.Z", Z.tolist(), "entries must be finite and >= 0")
+        sums = Z.sum(axis=1)
+        for s in range(4):
+            if abs(sums[s] - 1.0) > 1e-6:
+                raise InputError(f"observation.Z[{STATE_NAMES[s]}]", Z[s].tolist(), f"row sums to {sums[s]:.8g}")
+        Z = Z / sums[:, None]
+        Z.setflags(write=False)
+        object.__setattr__(self, "Z", Z)
+        if self.kind not in (*ENCODER_KINDS, "matrix"):
+            raise InputError("observation.kind", self.kind, f"unknown encoder (allowed: {', '.join(ENCODER_KINDS)})")
+        if self.kind == "bins":
+            e = np.array(self.edges, dtype=float)
+            if e.ndim != 1 or np.any(np.diff(e) <= 0) or np.any((e <= 0) | (e >= 1)):
+                raise InputError("observation.edges", e.tolist(), "must be strictly increasing values in (0, 1)")
+            if Z.shape[1] != 4 * (len(e) + 1):
+                raise InputError("observation.Z", Z.shape, f"bins need {4 * (len(e) + 1)} symbols")
+            e.setflags(write=False)
+            object.__setattr__(self, "edges", e)
+        if self.kind == "argmax" and Z.shape[1] != 4:
+            raise InputError("observation.Z", Z.shape, "argmax needs 4 symbols")
+        if self.kind == "kmeans":
+            c = np.array(self.codebook, dtype=float)
+            if c.ndim != 2 or c.shape != (Z.shape[1], 4):
+                raise InputError("observation.codebook", c.shape, f"must be ({Z.shape[1]}, 4)")
+            c.setflags(write=False)
+            object.__setattr__(self, "codebook", c)
+        if not self.labels:
+            object.__setattr__(self, "labels", self._default_labels())
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_bank(
+        cls,
+        bank: PosteriorBank,
+        kind: str = "bins",
+        edges: Any = ETA_GRID,
+        smoothing: float = DEFAULT_SMOOTHING,
+        n_codes: int = 16,
+        seed: int | np.random.Generator | None = 0,
+    ) -> ObservationModel:
+        """Estimate ``Z`` from a bank with the given encoder and additive ``smoothing``."""
+        if kind not in ENCODER_KINDS:
+            raise InputError("observation.kind", kind, f"unknown encoder (allowed: {', '.join(ENCODER_KINDS)})")
+        a = float(smoothing)
+        if not np.isfinite(a) or a < 0:
+            raise InputError("observation.smoothing", smoothing, "must be a finite number >= 0")
+        codebook = None
+        e = None
+        if kind == "bins":
+            e = np.array(sorted(set(float(x) for x in edges)), dtype=float)
+            n_obs = 4 * (len(e) + 1)
+        elif kind == "argmax":
+            n_obs = 4
+        else:
+            k = int(n_codes)
+            if k < 2 or k > bank.n:
+                raise InputError("observation.n_codes", n_codes, f"must be in 2..{bank.n}")
+            from scipy.cluster.vq import kmeans2
+
+            rng = as_generator(seed)
+            codebook, _ = kmeans2(bank.probs, k, minit="++", seed=rng)
+            n_obs = k
+        model = cls(np.full((4, n_obs), 1.0 / n_obs), kind=kind, edges=e, codebook=codebook)
+        sym = model.encode(bank.probs)
+        counts = np.zeros((4, n_obs))
+        np.add.at(counts, (bank.states, sym), 1.0)
+        Z = counts + a
+        Z = Z / Z.sum(axis=1, keepdims=True)
+        return cls(Z, kind=kind, edges=e, codebook=codebook, smoothing=a, source=bank.source)
+
+    @classmethod
+    def perfect(cls) -> ObservationModel:
+        """The state is observed (``Z = I``); with the argmax encoder a one-hot posterior maps to its state."""
+        return cls(np.eye(4), kind="argmax", smoothing=0.0, source="perfect")
+
+    @classmethod
+    def uninformative(cls) -> ObservationModel:
+        """A single symbol in every state: only the age (and failures) inform the belief."""
+        return cls(np.ones((4, 1)), kind="matrix", smoothing=0.0, source="uninformative")
+
+    # ------------------------------------------------------------------ use
+    @property
+    def n_obs(self) -> int:
+        return int(self.Z.shape[1])
+
+    @property
+    def n_bins(self) -> int:
+        """Bins per argmax state (``"bins"`` only)."""
+        return len(self.edges) + 1 if self.edges is not None else 1
+
+    def encode(self, probs: np.ndarray) -> np.ndarray:
+        """``(N,)`` int symbols of ``(N, 4)`` posteriors (a ``(4,)`` posterior gives a ``(1,)`` array)."""
+        p = np.atleast_2d(np.asarray(probs, dtype=float))
+        if self.kind == "bins":
+            return encode_bins(p, self.edges)
+        if self.kind == "argmax":
+            return np.argmax(p, axis=1).astype(np.int64)
+        if self.kind == "kmeans":
+            from scipy.cluster.vq import vq
+
+            return vq(p, self.codebook)[0].astype(np.int64)
+        if self.n_obs == 1:
+            return np.zeros(len(p), dtype=np.int64)
+        raise InputError("observation.kind", self.kind, "a matrix-only model has no encoder")
+
+    def _default_labels(self) -> tuple[str, ...]:
+        if self.kind == "bins":
+            lo = np.concatenate([[0.0], self.edges])
+            hi = np.concatenate([self.edges, [1.0]])
+            return tuple(
+                f"{STATE_NAMES[s]}|({lo[j]:g},{hi[j]:g}]" for s in range(4) for j in range(len(lo))
+            )
+        if self.kind == "argmax":
+            return STATE_NAMES[:4]
+        return tuple(f"o{k}" for k in range(self.n_obs))
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (read back by :meth:`from_dict`)."""
+        return {
+            "kind": self.kind,
+            "Z": self.Z.tolist(),
+            "edges": None if self.edges is None else self.edges.tolist(),
+            "codebook": None if self.codebook is None else self.codebook.tolist(),
+            "smoothing": None if not np.isfinite(self.smoothing) else self.smoothing,
+            "source": self.source,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ObservationModel:
+        if not isinstance(d, dict) or "Z" not in d:
+            raise InputError("observation", type(d).__name__, "must be a table with Z")
+        sm = d.get("smoothing")
+        return cls(
+            np.asarray(d["Z"], dtype=float), kind=str(d.get("kind", "matrix")),
+            edges=None if d.get("edges") is None else np.asarray(d["edges"], dtype=float),
+            codebook=None if d.get("codebook") is None else np.asarray(d["codebook"], dtype=float),
+            smoothing=float("nan") if sm is None else float(sm), source=str(d.get("source", "")),
+        )
+
+    def __repr__(self) -> str:
+        return f"ObservationModel(kind={self.kind!r}, n_obs={self.n_obs}, smoothing={self.smoothing})"

@@ -1,0 +1,545 @@
+"""The belief-grid lower bound on the CBM POMDP's optimal cost rate ``g*``, and its grid controller.
+
+The grid MDP
+------------
+Decision beliefs ``b`` over H, O, I, B (:mod:`cbm_pomdp.observe.belief`: after the step's observation) are
+restricted to the Freudenthal grid of resolution ``m`` (:mod:`cbm_pomdp.finite.grid`). Two more states:
+``F`` (failed, found at the step's start) and ``R`` (a new component before its first step). One
+period is one Markov move. Rows (``tau`` = duration in periods, :class:`~cbm_pomdp.finite.lp_mdp.SparseMDP`):
+
+============ ====== ========== ============================================================
+row          tau    cost       next state
+============ ====== ========== ============================================================
+NONE at b    1      0          ``F`` w.p. ``P(F | b)``; else for each symbol ``o`` (probability
+                               ``P(o, not F | b)``) the vertices of the Freudenthal simplex of
+                               ``b'_o`` with its barycentric weights
+PM at b      0      ``c_p``    ``R``
+IN at b      0      ``c_i``    the vertex ``e_s`` w.p. ``b(s)`` (the inspection reveals the state;
+                               at ``e_s`` the policy then replaces, or continues with the known
+                               state); only at non-vertex ``b``
+IN+PM at b   0      c_i + c_p  ``R`` (dominated; kept for completeness)
+F            0      ``c_c``    ``R``
+R            1      0          as NONE at ``e_H`` (the new component's first step)
+============ ====== ========== ============================================================
+
+The time of a cycle is thus the number of Markov moves from the new component to the replacement
+step inclusive, exactly the cycle length of ``shared/design/decision-model.md``, and the average
+cost per period of this semi-Markov MDP is comparable with ``g*`` (perfect observations: every
+successor is a vertex, the grid MDP *is* the fully observed problem and gives 2.5 on the paper's
+case). ``R`` is reached by every policy (:func:`~cbm_pomdp.finite.lp_mdp.check_renewal`, checked), so the
+unichain LP of :func:`~cbm_pomdp.finite.lp_mdp.average_cost_lp` applies.
+
+Why it is a lower bound (Lovejoy 1991; Yu and Bertsekas 2004)
+------------------------------------------------------------
+For any discount (per period) the optimal cost ``V`` of the belief MDP is concave in ``b``: the
+continue term ``sum_o P(o | b) V(b'_o)`` is the perspective of a concave function composed with the
+linear prediction, the inspection term ``c_i + b . V(e_s)`` is linear, replacements are constant, and
+minima of concave functions are concave. The barycentric interpolant of a concave function lies
+below it (``sum_k lambda_k V(v_k) <= V(sum_k lambda_k v_k)``), so the grid Bellman operator satisfies
+``T_grid V <= T V = V``; by monotonicity its fixed point is ``<= V`` at the grid points, and the
+discounted costs' vanishing-discount limit gives ``g_grid <= g*`` (Yu and Bertsekas, Theorem 1). The
+certificate of :func:`~cbm_pomdp.finite.lp_mdp.average_certificate` makes the reported bound a lower bound
+on ``g_grid`` whatever the LP's tolerance, hence on ``g*``.
+
+The grid controller
+-------------------
+:class:`~cbm_pomdp.policies.grid_policy.GridPolicy` (in :mod:`cbm_pomdp.policies.grid_policy`; built here from the
+LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the barycentric lookup of the grid
+MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE, with the exact linear
+``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM), ``c_i + c_p`` (IN+PM); its Monte Carlo
+cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
+``mc_kernel`` for :func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc`.
+
+Size and memory: ``N = C(m + 3, 3)`` grid points and about ``N * (4 n_obs + 4)`` nonzeros
+(:func:`grid_lp_size`); a resolution whose LP would not fit in the available memory is refused
+before anything is built (:class:`~cbm_common.InputError` naming ``--resolution``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import scipy.sparse as sp
+
+from cbm_common import InputError
+from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
+from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
+from cbm_pomdp.model import Action, CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.belief import E_H, BeliefDynamics
+from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.policies.grid_policy import GridPolicy
+from cbm_pomdp.results import SolveResult, Status
+
+__all__ = [
+    "DEFAULT_RESOLUTION",
+    "GRID_SOLVER_OPTS",
+    "GridMDP",
+    "GridPolicy",
+    "build_grid_mdp",
+    "check_resolution",
+    "grid_bound_table",
+    "grid_lp_size",
+    "merge_symbols",
+    "method_all",
+    "method_grid_lp",
+    "method_lp_mdp",
+    "solve_grid_lp",
+]
+
+#: Default resolution of the CBM grid (certified gap <= 1 % with the default bank; docs/lp-bounds.md).
+DEFAULT_RESOLUTION = 30
+#: Bytes of solver memory per LP nonzero (cvxpy canonicalisation + Clarabel's KKT factor), measured
+#: on the CBM grid LPs (docs/lp-bounds.md) with a safety factor of 2.
+BYTES_PER_NNZ = 600
+_CHUNK_BELIEFS = 200_000
+#: Clarabel settings of the grid LP: 1e-7 tolerances (enough to identify the optimal policy; the
+#: reported bound is the certificate, valid at any tolerance). The default ``qdldl`` factorisation;
+#: ``faer`` (supernodal, multithreaded) was not faster on 2 shared cores (benchmarks/bench_grid_lp.py).
+GRID_SOLVER_OPTS = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
+
+
+@dataclass(frozen=True, eq=False)
+class GridMDP:
+    """The grid MDP of a CBM problem (see the module docstring).
+
+    Attributes
+    ----------
+    grid:
+        The Freudenthal grid (states ``0..N-1``).
+    mdp:
+        The semi-Markov MDP restricted to the states reachable from ``R`` (:func:`_reachable`).
+    states:
+        ``(n,)`` original indices of the states of :attr:`mdp`: grid indices, ``N`` (= ``F``) and
+        ``N + 1`` (= ``R``, the renewal state).
+    full:
+        The MDP over all ``N + 2`` states (used to extend the controller to unreachable points).
+    vertex:
+        ``(4,)`` grid indices of ``e_H, e_O, e_I, e_B``.
+    dyn:
+        The belief dynamics it was built from.
+    build_seconds:
+        Construction time.
+    """
+
+    grid: FreudenthalGrid
+    mdp: SparseMDP
+    vertex: np.ndarray
+    dyn: BeliefDynamics
+    build_seconds: float
+    states: np.ndarray
+    full: SparseMDP
+
+    @property
+    def n_points(self) -> int:
+        return self.grid.size
+
+    @property
+    def renewal_state(self) -> int:
+        """Index of ``R`` in :attr:`mdp` (the last kept state)."""
+        return int(np.searchsorted(self.states, self.grid.size + 1))
+
+
+def grid_lp_size(m: int, n_obs: int) -> dict[str, int]:
+    """Sizes of the grid LP at resolution ``m``: points, rows, an upper bound on nonzeros, bytes needed.
+
+    The memory estimate is ``BYTES_PER_NNZ`` per nonzero plus a dense ``N x N`` float64 block: each
+    continue-row links ~4 n_obs states, so the KKT factor fills in almost densely (measured: 0.37 GB
+    peak at m = 30, of which the factor is about a third).
+    """
+    N = n_grid_points(4, m)
+    rows = 4 * N + 2
+    nnz = N * (4 * n_obs + 1) + N * (4 + 2) + 2 + (4 * n_obs + 1)
+    return {"points": N, "rows": rows, "nnz": nnz, "bytes": nnz * BYTES_PER_NNZ + 8 * N * N}
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process (``MemAvailable`` of /proc/meminfo, else physical)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8 << 30
+
+
+def check_resolution(m: Any, n_obs: int, memory_bytes: int | None = None) -> int:
+    """Validate ``--resolution`` and refuse, up front, one whose LP would not fit in memory."""
+    if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
+        raise InputError("--resolution", m, "must be an integer >= 1")
+    m = int(m)
+    size = grid_lp_size(m, n_obs)
+    avail = available_memory() if memory_bytes is None else int(memory_bytes)
+    if size["bytes"] > avail:
+        raise InputError(
+            "--resolution", m,
+            f"the grid LP would need about {size['bytes'] / 2**30:.1f} GiB ({size['points']} grid points, "
+            f"{size['nnz']:.3g} nonzeros), more than the {avail / 2**30:.1f} GiB available; use a smaller "
+            "resolution",
+        )
+    return m
+
+
+def merge_symbols(obs: ObservationModel, decimals: int = 12) -> ObservationModel:
+    """The observation model with proportional columns of ``Z`` merged (an exact reduction).
+
+    Symbols whose likelihood vectors ``Z[:, o]`` are proportional give the same successor belief;
+    summing them changes no belief and no probability. The bank estimator's smoothing makes every
+    unseen symbol such a duplicate (64 -> 47 symbols for the default bank).
+    """
+    Z = obs.Z
+    tot = Z.sum(axis=0)
+    key = np.round(Z / np.where(tot > 0, tot, 1.0), decimals)
+    _, group = np.unique(key.T, axis=0, return_inverse=True)
+    group = np.asarray(group).ravel()
+    if group.max() + 1 == Z.shape[1]:
+        return obs
+    merged = np.zeros((4, group.max() + 1))
+    np.add.at(merged.T, group, Z.T)
+    return ObservationModel(merged, kind="matrix", smoothing=obs.smoothing, source=obs.source)
+
+
+def _transition_block(grid: FreudenthalGrid, dyn: BeliefDynamics, B: np.ndarray) -> tuple[np.ndarray, ...]:
+    """COO pieces ``(row, col, val)`` of the continue-transition from beliefs ``B`` (local row numbers).
+
+    Columns are grid indices, and ``grid.size`` for ``F``.
+    """
+    n, n_obs = len(B), dyn.n_obs
+    rows, cols, vals = [], [], []
+    step = max(1, _CHUNK_BELIEFS // max(1, n_obs))
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        p_fail, joint, succ = dyn.successors(B[lo:hi])
+        idx, lam = grid.barycentric(succ.reshape(-1, 4))
+        w = (joint.reshape(-1, 1) * lam).ravel()
+        r = np.repeat(np.arange(lo, hi), n_obs * 4)
+        keep = w > 0
+        rows += [r[keep], np.arange(lo, hi)[p_fail > 0]]
+        cols += [idx.ravel()[keep], np.full(int(np.count_nonzero(p_fail > 0)), grid.size)]
+        vals += [w[keep], p_fail[p_fail > 0]]
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+
+def build_grid_mdp(problem: CBMProblem, obs: ObservationModel, m: int, memory_bytes: int | None = None) -> GridMDP:
+    """The grid MDP at resolution ``m`` (sparse; see the module docstring for its rows)."""
+    t0 = time.perf_counter()
+    m = check_resolution(m, obs.n_obs, memory_bytes)
+    dyn = BeliefDynamics(problem, obs)
+    lp_dyn = BeliefDynamics(problem, merge_symbols(obs))
+    grid = FreudenthalGrid(4, m)
+    N = grid.size
+    F, R = N, N + 1
+    S = N + 2
+    pts = grid.points
+    vertex = grid.index_of(np.eye(4))
+    is_vertex = np.zeros(N, dtype=bool)
+    is_vertex[vertex] = True
+    nv = np.flatnonzero(~is_vertex)
+    c_i, c_p, c_c = problem.c_i, problem.c_p, problem.c_c
+    # row blocks: NONE (N), PM (N), IN (len nv), IN+PM (len nv), F, R
+    r_none, c_none, v_none = _transition_block(grid, lp_dyn, pts)
+    r_r, c_r, v_r = _transition_block(grid, lp_dyn, E_H[None, :])
+    k_in = len(nv)
+    off_pm, off_in = N, 2 * N
+    off_inpm = 2 * N + k_in
+    off_f = off_inpm + k_in
+    off_r = off_f + 1
+    n_rows = off_r + 1
+    in_rows = np.repeat(off_in + np.arange(k_in), 4)
+    in_cols = np.tile(vertex, k_in)
+    in_vals = pts[nv].ravel()
+    keep = in_vals > 0
+    row = np.concatenate([r_none, off_pm + np.arange(N), in_rows[keep], off_inpm + np.arange(k_in), [off_f],
+                          off_r + r_r])
+    col = np.concatenate([c_none, np.full(N, R), in_cols[keep], np.full(k_in, R), [R], c_r])
+    val = np.concatenate([v_none, np.ones(N), in_vals[keep], np.ones(k_in), [1.0], v_r])
+    P = sp.csr_matrix((val, (row, col)), shape=(n_rows, S))
+    P.sum_duplicates()
+    # renormalise the tiny rounding of the barycentric weights (rows sum to 1 within ~1e-15)
+    sums = np.asarray(P.sum(axis=1)).ravel()
+    P = sp.diags(1.0 / sums) @ P
+    row_state = np.concatenate([np.arange(N), np.arange(N), nv, nv, [F], [R]])
+    row_action = np.concatenate([np.full(N, int(Action.NONE)), np.full(N, int(Action.PM)),
+                                 np.full(k_in, int(Action.IN)), np.full(k_in, int(Action.IN_PM)),
+                                 [int(Action.PM)], [int(Action.NONE)]])
+    cost = np.concatenate([np.zeros(N), np.full(N, c_p), np.full(k_in, c_i), np.full(k_in, c_i + c_p), [c_c], [0.0]])
+    tau = np.concatenate([np.ones(N), np.zeros(N), np.zeros(k_in), np.zeros(k_in), [0.0], [1.0]])
+    full = SparseMDP(S, row_state, row_action, P.tocsr(), cost, tau, tuple(a.name for a in Action))
+    mdp, states = _reachable(full, R)
+    return GridMDP(grid, mdp, vertex, dyn, time.perf_counter() - t0, states, full)
+
+
+def _reachable(mdp: SparseMDP, root: int) -> tuple[SparseMDP, np.ndarray]:
+    """The sub-MDP of the states reachable from ``root`` under some policy (closed under every row).
+
+    The optimal gain from ``root`` depends only on these states; dropping the others (about 30 %
+    of the grid) shrinks the LP's factorisation several-fold. Returns the sub-MDP and the kept
+    original state indices (ascending; new index ``i`` is ``states[i]``).
+    """
+    from scipy.sparse.csgraph import breadth_first_order
+
+    G = (mdp.incidence() @ mdp.P).tocsr()
+    states = np.sort(breadth_first_order(G, root, directed=True, return_predecessors=False))
+    new = np.full(mdp.n_states, -1, dtype=np.int64)
+    new[states] = np.arange(len(states))
+    rows = np.flatnonzero(new[mdp.row_state] >= 0)
+    P = mdp.P[rows][:, states].tocsr()
+    sub = SparseMDP(len(states), new[mdp.row_state[rows]], mdp.row_action[rows], P, mdp.cost[rows],
+                    mdp.tau[rows], mdp.action_names)
+    return sub, states
+
+
+def _full_bias(gm: GridMDP, h: np.ndarray, g: float, tol: float = 1e-10, max_sweeps: int = 2000) -> np.ndarray:
+    """Bias at every grid point: the LP's ``h`` on reachable states, Bellman sweeps on the others.
+
+    Unreachable points matter only to the controller (a real belief may fall in their simplex). With
+    ``g`` fixed their equations ``h(u) = min_rows c - g tau + P h`` form a stochastic shortest path into
+    the reachable states (every policy reaches ``R``), solved by value iteration.
+    """
+    full = gm.full
+    out = np.zeros(full.n_states)
+    out[gm.states] = h
+    unreach = np.ones(full.n_states, dtype=bool)
+    unreach[gm.states] = False
+    if not unreach.any():
+        return out
+    rows = np.flatnonzero(unreach[full.row_state])
+    Pu, cu, st = full.P[rows], full.cost[rows] - g * full.tau[rows], full.row_state[rows]
+    for _ in range(max_sweeps):
+        q = cu + Pu @ out
+        new = np.full(full.n_states, np.inf)
+        np.minimum.at(new, st, q)
+        delta = np.max(np.abs(new[unreach] - out[unreach]))
+        out[unreach] = new[unreach]
+        if delta < tol:
+            break
+    return out
+
+
+def _policy_from(gm: GridMDP, res: SolveResult) -> GridPolicy:
+    g = float(res.value)
+    h = _full_bias(gm, np.asarray(res.extra["bias"]), g)
+    none_rows = np.arange(gm.n_points)  # NONE rows come first, in grid order
+    q_none = -g + gm.full.P[none_rows] @ h
+    return GridPolicy(gm.grid, np.asarray(q_none), h[gm.vertex].copy(), gm.dyn.problem.c_i, gm.dyn.problem.c_p,
+                      gm.dyn, name=f"GridLP(m={gm.grid.m})")
+
+
+# ---------------------------------------------------------------------- solve
+def solve_grid_lp(
+    problem: CBMProblem,
+    bank: PosteriorBank | None = None,
+    resolution: int = DEFAULT_RESOLUTION,
+    obs: ObservationModel | None = None,
+    solver_opts: dict | None = None,
+    memory_bytes: int | None = None,
+) -> SolveResult:
+    """The certified grid lower bound on ``g*`` at resolution ``m`` (module docstring).
+
+    Parameters
+    ----------
+    problem:
+        The maintenance problem.
+    bank:
+        Posterior bank for the observation model (default :func:`~cbm_pomdp.observe.bank.default_bank`);
+        ignored when ``obs`` is given.
+    resolution:
+        Grid resolution ``m`` (``C(m+3, 3)`` points).
+    obs:
+        Observation model (default ``ObservationModel.from_bank(bank)``, the model of the point-based
+        solver).
+
+    Returns
+    -------
+    SolveResult
+        ``lower`` = the certified bound, ``value`` = the LP optimum (``>= lower`` by the solver's
+        tolerance), ``upper`` = nan (the grid policy's cost in the grid MDP is not a POMDP cost),
+        ``policy`` = :class:`GridPolicy`; ``extra`` has ``resolution``, ``grid_points``, ``nnz``,
+        ``build_seconds``, ``lp_seconds``.
+    """
+    t0 = time.perf_counter()
+    if obs is None:
+        obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
+    gm = build_grid_mdp(problem, obs, resolution, memory_bytes)
+    opts = dict(GRID_SOLVER_OPTS if solver_opts is None else solver_opts)
+    res = average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=opts, method="grid-lp")
+    extra = {k: v for k, v in res.extra.items() if k in ("lp_seconds", "solver", "cvxpy_status", "solver_iterations")}
+    extra.update(resolution=gm.grid.m, grid_points=gm.n_points, lp_states=gm.mdp.n_states, n_rows=gm.mdp.n_rows,
+                 nnz=int(gm.mdp.P.nnz), build_seconds=gm.build_seconds, n_obs=obs.n_obs)
+    if not res.success:
+        return SolveResult(res.status, res.message, None, math.nan, method="grid-lp",
+                           wall_time_s=time.perf_counter() - t0, extra=extra)
+    if not res.extra.get("unichain", False):
+        return SolveResult(Status.ERROR, "the grid MDP's renewal state is not reached by every policy", None,
+                           math.nan, method="grid-lp", wall_time_s=time.perf_counter() - t0, extra=extra)
+    pol = _policy_from(gm, res)
+    extra["grid_mdp_policy_cost"] = float(res.upper)
+    pos = np.searchsorted(gm.states, gm.vertex[1:])  # e_O, e_I, e_B are always reachable (inspections)
+    extra["known_fault_actions"] = {n: Action(int(res.policy.actions[i])).name if gm.states[i] == v else "n/a"
+                                    for n, i, v in zip("OIB", np.minimum(pos, len(gm.states) - 1), gm.vertex[1:],
+                                                       strict=True)}
+    return SolveResult(Status.OPTIMAL, f"grid lower bound at resolution {gm.grid.m}", pol, float(res.value),
+                       lower=float(res.lower), method="grid-lp", n_iter=res.n_iter,
+                       wall_time_s=time.perf_counter() - t0, extra=extra)
+
+
+def grid_bound_table(
+    problem: CBMProblem,
+    bank: PosteriorBank | None = None,
+    resolutions: tuple[int, ...] = (5, 10, 20, 30),
+    obs: ObservationModel | None = None,
+    progress: bool = True,
+    mc_cycles: int = 0,
+    seed: Any = 0,
+) -> pd.DataFrame:
+    """The certified lower bound as ``m`` grows: one row per resolution.
+
+    Columns: ``resolution``, ``grid_points``, ``nnz``, ``lower_bound``, ``lp_value``, ``build_s``,
+    ``lp_s``, ``total_s``, ``status``; with ``mc_cycles > 0`` also ``controller_cost`` and
+    ``controller_half_width``: the Monte Carlo cost rate (95 % half-width) of the grid controller
+    on i.i.d. draws from ``bank`` (an achievable cost; common random numbers across ``m``).
+    """
+    from tqdm import tqdm
+
+    if obs is None:
+        obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
+    rows = []
+    for m in tqdm(resolutions, desc="grid LP", disable=not progress, leave=False):
+        r = solve_grid_lp(problem, resolution=m, obs=obs)
+        rows.append({
+            "resolution": int(m), "grid_points": r.extra.get("grid_points"), "nnz": r.extra.get("nnz"),
+            "lower_bound": r.lower, "lp_value": r.value, "build_s": r.extra.get("build_seconds"),
+            "lp_s": r.extra.get("lp_seconds"), "total_s": r.wall_time_s, "status": r.status.value,
+        })
+        if mc_cycles and r.success:
+            from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+
+            ev = evaluate_mc(problem, r.policy, bank if bank is not None else default_bank(), cycles=mc_cycles,
+                             seed=seed)
+            rows[-1].update(controller_cost=ev.cost_rate, controller_half_width=ev.cost_rate_half_width)
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------- solve_cbm methods
+def _refuse_persistent(persistent: bool) -> None:
+    if persistent:
+        raise InputError("--persistent", True, "the LP bounds are bounds of the POMDP, which assumes i.i.d. "
+                         "observations given the state; solve without --persistent")
+
+
+def _observation(bank: PosteriorBank, options: dict) -> ObservationModel:
+    obs = options.pop("observation", None)
+    if obs is not None:
+        return obs
+    kind = options.pop("obs_kind", "bins")
+    sm = options.pop("smoothing", None)
+    return ObservationModel.from_bank(bank, kind=kind, **({} if sm is None else {"smoothing": sm}))
+
+
+def _method_row(res: SolveResult, role: str) -> dict[str, Any]:
+    return {"method": res.method, "role": role, "status": res.status.value, "value": res.value,
+            "lower_bound": res.lower, "upper_bound": res.upper, "resolution": res.extra.get("resolution"),
+            "seconds": res.wall_time_s}
+
+
+def method_lp_mdp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+                  resolution: int | None = None, persistent: bool = False, seed: Any = 0,
+                  **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="lp-mdp")``: the information bracket of ``g*``.
+
+    ``value`` and ``lower`` = the full-information optimum (the state always seen; 2.5 on the paper's
+    case), ``upper`` = the inspection-only optimum (no diagnostics: a policy of the POMDP that ignores
+    its observations). Both from LPs of :mod:`cbm_pomdp.solve.info_bounds`.
+    """
+    from dataclasses import replace
+
+    from cbm_pomdp.solve.info_bounds import full_information, inspection_only
+
+    t0 = time.perf_counter()
+    full = full_information(problem)
+    if not full.success:
+        return full
+    insp = inspection_only(problem)
+    if not insp.success:
+        return insp
+    rows = [_method_row(full, "lower"), _method_row(replace(insp, method="inspection-only"), "upper")]
+    extra = {"full_information": full.value, "inspection_only": insp.value, "methods": rows,
+             "full_information_actions": full.extra.get("actions"), "inspection_first_action":
+             f"{insp.extra.get('first_action')} at age {insp.extra.get('first_action_age')}"}
+    return SolveResult(Status.OPTIMAL, "full-information optimum (lower) and inspection-only optimum (upper)",
+                       full.policy, full.value, lower=full.lower, upper=insp.upper, method="lp-mdp",
+                       wall_time_s=time.perf_counter() - t0, extra=extra)
+
+
+def method_grid_lp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+                   resolution: int | None = None, persistent: bool = False, seed: Any = 0,
+                   **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="grid-lp")``: the certified grid lower bound (:func:`solve_grid_lp`)."""
+    _refuse_persistent(persistent)
+    obs = _observation(bank, dict(options))
+    m = DEFAULT_RESOLUTION if resolution is None else resolution
+    res = solve_grid_lp(problem, resolution=m, obs=obs, memory_bytes=options.get("memory_bytes"))
+    if res.success:
+        res.extra["methods"] = [_method_row(res, "lower")]
+    return res
+
+
+def method_all(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
+               resolution: int | None = None, persistent: bool = False, seed: Any = 0, **options: Any) -> SolveResult:
+    """``solve_cbm(..., solver="all")``: point-based upper bound vs grid lower bound, a certified gap.
+
+    ``upper`` = the PBVI policy's exact renewal cost rate (a realizable policy), ``lower`` = the grid
+    LP's certificate (an independent method). ``status`` is ``OPTIMAL`` when both are certified, the
+    PBVI status when it stopped at a limit (its upper bound still holds), the grid LP's status when
+    that failed. ``extra['methods']`` lists both with their resolution and time.
+    """
+    from cbm_pomdp.solve.registry import solve_pbvi
+
+    _refuse_persistent(persistent)
+    t0 = time.perf_counter()
+    opts = dict(options)
+    obs = _observation(bank, opts)
+    grid = method_grid_lp(problem, bank, resolution=resolution, observation=obs,
+                          memory_bytes=opts.pop("memory_bytes", None))
+    if not grid.success:
+        return grid
+    pb = solve_pbvi(problem, bank, gap=gap, time_limit=time_limit, seed=seed, observation=obs, **opts)
+    rows = [_method_row(pb, "upper"), _method_row(grid, "lower")]
+    lower, upper = float(grid.lower), float(pb.upper)
+    extra = {"methods": rows, "resolution": grid.extra.get("resolution"), "pbvi_lower_bound": pb.lower,
+             "grid_lp_value": grid.value, "n_alpha": pb.extra.get("n_alpha"), "n_beliefs": pb.extra.get("n_beliefs"),
+             "grid_points": grid.extra.get("grid_points"), "n_obs": obs.n_obs}
+    if not lower <= upper + 1e-9 * max(1.0, abs(upper)):
+        return SolveResult(Status.ERROR, f"inconsistent bounds: grid lower {lower:.9g} > point-based upper "
+                           f"{upper:.9g}", None, math.nan, lower, upper, "all", wall_time_s=time.perf_counter() - t0,
+                           extra=extra)
+    status = Status.OPTIMAL if pb.success else pb.status
+    rel = (upper - lower) / max(abs(upper), abs(lower))
+    msg = (f"certified gap {100 * rel:.3g} % (point-based upper bound vs grid lower bound at resolution "
+           f"{grid.extra.get('resolution')})")
+    if not pb.success:
+        msg += f"; pbvi stopped: {pb.message}"
+    return SolveResult(status, msg, pb.policy, upper, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
+                       extra=extra)
+
+
+def _register() -> None:
+    from cbm_pomdp.solve.registry import register_method
+
+    register_method("lp-mdp", method_lp_mdp)
+    register_method("grid-lp", method_grid_lp)
+    register_method("all", method_all)
+
+
+_register()

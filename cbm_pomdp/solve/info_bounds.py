@@ -1,0 +1,177 @@
+"""Information bounds of the CBM problem: the state always seen, and the state seen only by inspection.
+
+Both are semi-Markov MDPs with the timing of :mod:`cbm_pomdp.solve.grid_lp` (one period = one Markov
+move; replacements and inspections take no time; ``F`` and ``R`` as there) solved by the unichain
+average-cost LP of :mod:`cbm_pomdp.finite.lp_mdp` with renewal state ``R``.
+
+Full information (``full_information``)
+    States H, O, I, B (the decision point of a step, state known), F, R; actions continue or PM.
+    A lower bound on every policy's cost rate (``oracle <= POMDP optimum``). On the paper's case the
+    optimum replaces at the first fault: ``g = c_p (1 - p_HH) = 2.5`` (:func:`oracle_rate`, the
+    closed form of that policy).
+
+Inspection only (``inspection_only``: no diagnostics)
+    Without observations the decision belief depends only on the age ``k`` (periods since the new
+    component or the last clean inspection): ``b_k = e_H Q^k / |e_H Q^k|`` with ``Q = P[:4, :4]``.
+    States: ages ``1..K``, the known faults ``e_O, e_I, e_B`` (after an inspection found one), F, R.
+    At age ``k``: continue (``k < K``), PM, IN (``c_i``; H -> ``R``, which is the same decision
+    point as a clean reset; a fault -> its known state, where the policy replaces or runs it to
+    failure) or IN+PM. ``K`` (default 200) caps the age at which the policy must act; run to failure
+    (never acting) is added in closed form. This is the optimum of the POMDP with an uninformative
+    observation model, at most the best time-based inspection schedule (TBI tau=1: 4.5 on the
+    paper's case). ``extra['first_action_age']`` reports the age of the first action of the optimal
+    policy (a value equal to ``K`` means the cap binds: increase ``horizon``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from cbm_common import InputError
+from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
+from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.results import SolveResult
+
+__all__ = [
+    "full_information",
+    "full_information_mdp",
+    "inspection_only",
+    "inspection_only_mdp",
+    "oracle_rate",
+    "run_to_failure_rate",
+]
+
+_F = int(State.F)
+
+
+def oracle_rate(problem: CBMProblem) -> float:
+    """Cost rate of the oracle (replace at the first fault): ``c_p (1 - p_HH)``."""
+    return problem.c_p * (1.0 - problem.p_hh)
+
+
+def run_to_failure_rate(problem: CBMProblem) -> float:
+    """Cost rate of never acting: ``c_c / E[L]`` with ``E[L] = 1 / (1 - p_HH) + sum_f q_f / p_f``."""
+    q = problem.onset / (1.0 - problem.p_hh)
+    return problem.c_c / (1.0 / (1.0 - problem.p_hh) + q @ (1.0 / problem.fail_prob))
+
+
+def _mdp(n: int, rows: list[tuple[int, int, dict[int, float], float, float]]) -> SparseMDP:
+    """A SparseMDP from ``(state, action, {next: prob}, cost, tau)`` rows (small models only)."""
+    r, c, v = [], [], []
+    for i, (_, _, nxt, _, _) in enumerate(rows):
+        for j, p in nxt.items():
+            if p > 0:
+                r.append(i)
+                c.append(j)
+                v.append(p)
+    P = sp.csr_matrix((v, (r, c)), shape=(len(rows), n))
+    return SparseMDP(n, [x[0] for x in rows], [x[1] for x in rows], P, [x[3] for x in rows],
+                     [x[4] for x in rows], tuple(a.name for a in Action))
+
+
+def full_information_mdp(problem: CBMProblem) -> SparseMDP:
+    """States 0..3 = H, O, I, B (decision points), 4 = F, 5 = R (renewal)."""
+    P = problem.transition
+    F, R = 4, 5
+    rows = []
+    for s in range(4):
+        rows.append((s, int(Action.NONE), {j: P[s, j] for j in range(5)}, 0.0, 1.0))
+        rows.append((s, int(Action.PM), {R: 1.0}, problem.c_p, 0.0))
+    rows.append((F, int(Action.PM), {R: 1.0}, problem.c_c, 0.0))
+    rows.append((R, int(Action.NONE), {j: P[State.H, j] for j in range(5)}, 0.0, 1.0))
+    return _mdp(6, rows)
+
+
+def full_information(problem: CBMProblem) -> SolveResult:
+    """The optimal cost rate when the state is observed (``method="lp-mdp"``).
+
+    ``policy`` is an :class:`~cbm_pomdp.finite.lp_mdp.MDPPolicy` over H, O, I, B, F, R; ``extra`` adds
+    ``actions`` (the action name at H, O, I, B) and ``oracle`` (:func:`oracle_rate`).
+    """
+    t0 = time.perf_counter()
+    res = average_cost_lp(full_information_mdp(problem), renewal=5, method="lp-mdp")
+    if res.success:
+        res.extra["actions"] = {n: Action(int(a)).name for n, a in zip("HOIB", res.policy.actions[:4], strict=True)}
+    res.extra["oracle"] = oracle_rate(problem)
+    res.extra["model"] = "full information"
+    return _timed(res, t0)
+
+
+def _timed(res: SolveResult, t0: float) -> SolveResult:
+    from dataclasses import replace
+
+    return replace(res, wall_time_s=time.perf_counter() - t0)
+
+
+def inspection_only_mdp(problem: CBMProblem, horizon: int = 200) -> tuple[SparseMDP, np.ndarray]:
+    """The age MDP (module docstring) and the ``(K, 4)`` age beliefs ``b_1..b_K``.
+
+    States: ``0..K-1`` = ages ``1..K``; ``K, K+1, K+2`` = known O, I, B; ``K+3`` = F; ``K+4`` = R.
+    """
+    K = int(horizon)
+    if K < 1:
+        raise InputError("horizon", horizon, "must be an integer >= 1")
+    P = problem.transition
+    Q = P[:4, :4]
+    fail = P[:4, _F]
+    pi = np.zeros((K + 1, 4))
+    pi[0] = [1.0, 0.0, 0.0, 0.0]
+    for k in range(1, K + 1):
+        pi[k] = pi[k - 1] @ Q
+        pi[k] /= pi[k].sum()  # b_k: the decision belief at age k given no failure
+    beliefs = pi[1:]
+    known = {1: K, 2: K + 1, 3: K + 2}
+    F, R = K + 3, K + 4
+    c_i, c_p, c_c = problem.c_i, problem.c_p, problem.c_c
+    rows = []
+    for k in range(K):
+        b = beliefs[k]
+        pf = float(b @ fail)
+        if k + 1 < K:
+            rows.append((k, int(Action.NONE), {k + 1: 1.0 - pf, F: pf}, 0.0, 1.0))
+        rows.append((k, int(Action.PM), {R: 1.0}, c_p, 0.0))
+        nxt = {R: b[0], **{known[f]: b[f] for f in (1, 2, 3)}}
+        rows.append((k, int(Action.IN), nxt, c_i, 0.0))
+        rows.append((k, int(Action.IN_PM), {R: 1.0}, c_i + c_p, 0.0))
+    for f, st in known.items():
+        rows.append((st, int(Action.NONE), {st: P[f, f], F: P[f, _F]}, 0.0, 1.0))
+        rows.append((st, int(Action.PM), {R: 1.0}, c_p, 0.0))
+    rows.append((F, int(Action.PM), {R: 1.0}, c_c, 0.0))
+    p0 = float(P[State.H, _F])
+    rows.append((R, int(Action.NONE), {0: 1.0 - p0, F: p0}, 0.0, 1.0))
+    return _mdp(K + 5, rows), beliefs
+
+
+def inspection_only(problem: CBMProblem, horizon: int = 200) -> SolveResult:
+    """The optimal cost rate without diagnostics (state seen only through inspections).
+
+    ``value`` = ``min(age-MDP optimum, run to failure)``; ``extra``: ``first_action_age``,
+    ``first_action`` (the optimal policy's first non-continue age and action), ``run_to_failure``,
+    ``horizon``.
+    """
+    t0 = time.perf_counter()
+    mdp, _ = inspection_only_mdp(problem, horizon)
+    K = int(horizon)
+    res = average_cost_lp(mdp, renewal=K + 4, method="inspection-only")
+    rtf = run_to_failure_rate(problem)
+    if not res.success:
+        return res
+    acts = res.policy.actions[:K]
+    first = int(np.argmax(acts != int(Action.NONE))) if np.any(acts != int(Action.NONE)) else K - 1
+    extra = {**res.extra, "run_to_failure": rtf, "horizon": K, "first_action_age": first + 1,
+             "first_action": Action(int(acts[first])).name, "model": "inspection only"}
+    from dataclasses import replace
+
+    if rtf < res.value:
+        msg = "optimal: run to failure"
+        extra["first_action"] = "none (run to failure)"
+        out = replace(res, value=rtf, lower=min(res.lower, rtf), upper=rtf, message=msg, policy=None, extra=extra)
+    else:
+        out = replace(res, extra=extra)
+    if first + 1 >= K and out.policy is not None:
+        out = replace(out, message=out.message + f"; the age cap {K} binds (increase horizon)")
+    return _timed(out, t0) if math.isfinite(out.value) else out
