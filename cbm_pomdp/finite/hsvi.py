@@ -1,0 +1,601 @@
+"""Heuristic search value iteration (HSVI2) and SARSOP-style sampling for finite discounted POMDPs.
+
+The solver keeps a lower and an upper bound on the optimal value function, explores the beliefs
+that an optimal policy is likely to reach, and stops with a certificate ``V_U(b0) - V_L(b0) <= target``.
+
+Math (maximisation of ``R~ = sign * R``, as :class:`cbm_pomdp.finite.model.FinitePOMDP` defines it)
+-----------------------------------------------------------------------------------------------
+With ``tau[a, o] = (b @ T[a]) * Z[a, :, o]`` the *unnormalised* successor of belief b (``P(o | b, a) =
+sum tau[a, o]``), and V positively homogeneous (alpha-vector sets and the sawtooth are), the Bellman
+operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(tau[a, o])``.
+
+* **Lower bound** ``V_L(b) = max_k alpha_k . b``: every vector is the value of a conditional plan.
+  It starts from the blind policies ``(I - gamma T[a])^-1 R~[a]``. A point backup at b takes, for each
+  (a, o), the vector ``k(a, o)`` best at ``tau[a, o]`` and adds
+  ``alpha = R~[a*] + gamma T[a*] sum_o Z[a*, :, o] * alpha_{k(a*, o)}`` (``a*`` maximising ``Q_L``) when it
+  raises ``V_L(b)``. Pruning: a new vector is dropped when an old one is pointwise >= it, old vectors
+  pointwise <= the new one are removed; when the set has doubled, vectors best at none of the beliefs
+  backed up so far (b0 among them) are removed (SARSOP's pruning on the sampled beliefs); at the end, LP
+  dominance (a vector is kept only where it is strictly best at some point of the simplex) when
+  ``K * S`` is small. None of these changes ``V_L`` at a backed-up belief.
+* **Upper bound**: corner values ``c(s)`` from the fast informed bound (Hauskrecht 2000), and points
+  ``(b_i, v_i)`` combined by the sawtooth interpolation (HSVI)::
+
+      V_U(b) = b . c + min(0, min_i (v_i - b_i . c) * min_{s: b_i(s) > 0} b(s) / b_i(s))
+
+  A backup at b adds the point ``(b, max_a Q_U(b, a))`` when it lowers ``V_U(b)``; the corners are backed
+  up as well (``c(s) <- min(c(s), max_a Q_U(e_s, a))``) while ``S * A * O`` is small. Points that the
+  others dominate at their own belief are dropped when the set has doubled (b0's point never is).
+  The reported upper bound at b0 is the minimum ever reached, so it never increases.
+* **Trials** (HSVI, Smith and Simmons 2004/2005): from b0 with precision ``eps = max(target,
+  kappa * (V_U(b0) - V_L(b0)))``, at depth t take ``a* = argmax_a Q_U(b, a)`` and the observation with the
+  largest weighted excess gap ``P(o) ((V_U - V_L)(b') - eps gamma^-(t+1))``; stop when
+  ``V_U(b) - V_L(b) <= eps gamma^-t``. Every belief of the trial is backed up on the way down and again,
+  deepest first, on the way back.
+* **SARSOP sampling** (``sampling="sarsop"``, Kurniawati, Hsu and Lee 2008): the same path choice, but
+  a trial carries targets ``L_t``/``U_t`` (at b0: ``V_L(b0)`` and ``V_L(b0) + eps``; at a child, the value
+  that b' must reach for b to reach ``max(L_t, Q_L)``, resp. ``max(U_t, Q_L + eps gamma^-t)``) and stops at
+  b when the predicted value ``V^(b) <= L_t`` and ``V_U(b) <= max(U_t, V_L(b) + eps gamma^-t)``: b is then
+  unlikely to lie on an optimal path that could still lift the bound at b0. ``V^`` is SARSOP's binning
+  predictor: the mean lower bound of the beliefs already backed up in the same bin (cells of the
+  initial upper bound ``b . c_0`` and of the belief entropy); ``V_U(b)`` where the bin is empty.
+
+Stopping rules
+--------------
+``CONVERGED`` when ``V_U(b0) - V_L(b0) <= target``, with ``target = max(abs_gap, rel_gap *
+max(|V_L(b0)|, |V_U(b0)|))`` over the criteria given (either met is enough); ``TIME_LIMIT`` when
+``time_limit`` seconds have passed (the clock is checked before every backup and every trial step, so
+the overrun is one backup); ``MAX_ITER`` after ``max_trials`` trials. Only ``CONVERGED`` is
+certified; the others return both bounds, which are valid at every moment.
+
+Why it is written here
+----------------------
+pomdp-toolkit 0.0.4 (PyPI, MIT, 2026) offers PBVI variants, Perseus, HSVI and FSVI over flat models,
+but it rejects files whose probability rows are off by the 6-decimal rounding of the classic files
+(4x5x2.95: start sums to 1.000008; TagAvoid: 0.99999946), takes the discount as a solver argument
+(default 0.99) instead of the file's, chooses HSVI's observation by ``P(o) * gap`` without the excess
+term, and reports no certified bound at b0; it also imports matplotlib. pomdp-py reaches SARSOP only
+through an external binary. The SARSOP and zmdp (HSVI2) reference implementations are C++ and not
+installable from the package index. Hence this module: vectorised numpy per node (all actions and
+observations of a belief at once) and a numba sawtooth kernel.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from cbm_common import InputError
+from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
+from cbm_pomdp.finite.alpha import AlphaVectorPolicy
+from cbm_pomdp.finite.model import FinitePOMDP
+from cbm_pomdp.finite.pbvi import blind_lower_bound, fib
+from cbm_pomdp.results import SolveResult, Status
+
+__all__ = ["HSVI", "SARSOP", "lp_prune"]
+
+_SAMPLING = ("hsvi", "sarsop")
+
+
+@dataclass(frozen=True)
+class HSVI:
+    """Heuristic search value iteration with bounds (configuration; see the module docstring).
+
+    Parameters
+    ----------
+    abs_gap : stop when ``upper - lower <= abs_gap`` at b0 (file units); ``None``: not used.
+    rel_gap : stop when ``upper - lower <= rel_gap * max(|lower|, |upper|)``; ``None``: not used.
+        At least one of the two must be given; either met stops the solver.
+    time_limit : seconds of wall time (checked before every backup).
+    max_trials : cap on the number of trials.
+    max_depth : cap on the depth of a trial.
+    sampling : ``"hsvi"`` (gap-driven trials) or ``"sarsop"`` (trials cut by SARSOP's targets).
+    kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
+    corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
+    lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors.
+    lower_trials : after each trial, one FSVI-style trial for the lower bound (see the module docstring).
+    seed : seeds the simulated states of the lower-bound trials (``numpy.random.SeedSequence``).
+    progress : tqdm bar (trials, bounds at b0) on stderr, only when stderr is a terminal.
+    """
+
+    abs_gap: float | None = None
+    rel_gap: float | None = 1e-3
+    time_limit: float = 60.0
+    max_trials: int = 10_000_000
+    max_depth: int = 500
+    sampling: str = "hsvi"
+    kappa: float = 0.5
+    corner_budget: int = 50_000
+    lp_prune_max: int = 4_000
+    lower_trials: bool = True
+    seed: int = 0
+    progress: bool = False
+
+    def solve(self, model: FinitePOMDP) -> SolveResult:
+        """Solve ``model`` from its start belief.
+
+        Returns
+        -------
+        SolveResult
+            ``value`` (the policy's alpha value at b0: the lower bound for rewards, the upper bound for
+            costs), ``lower``/``upper`` (file sense), ``policy`` (:class:`AlphaVectorPolicy`), ``history``
+            (``(seconds, lower, upper)`` rows), ``extra`` (``n_alpha``, ``n_points``, ``n_backups``,
+            ``n_beliefs``, ``abs_gap_target``, ``sampling``, ``discount``, ``values``).
+        """
+        _check(self, model)
+        return _Run(self, model).run()
+
+
+@dataclass(frozen=True)
+class SARSOP(HSVI):
+    """:class:`HSVI` with SARSOP's sampling (``sampling="sarsop"``); same parameters and result."""
+
+    sampling: str = "sarsop"
+
+
+def _check(cfg: HSVI, model: FinitePOMDP) -> None:
+    if cfg.abs_gap is None and cfg.rel_gap is None:
+        raise InputError("abs_gap", None, "give abs_gap or rel_gap (or both)")
+    for name in ("abs_gap", "rel_gap"):
+        v = getattr(cfg, name)
+        if v is not None and not (v >= 0 and math.isfinite(v)):
+            raise InputError(name, v, "must be a finite number >= 0")
+    if not (cfg.time_limit > 0):
+        raise InputError("time_limit", cfg.time_limit, "must be > 0 seconds")
+    if cfg.max_trials < 1 or cfg.max_depth < 1:
+        raise InputError("max_trials", (cfg.max_trials, cfg.max_depth), "max_trials and max_depth must be >= 1")
+    if cfg.sampling not in _SAMPLING:
+        raise InputError("sampling", cfg.sampling, f"must be one of {', '.join(_SAMPLING)}")
+    if not (0 < cfg.kappa <= 1):
+        raise InputError("kappa", cfg.kappa, "must lie in (0, 1]")
+    if model.discount >= 1.0:
+        from cbm_pomdp.finite.finite_horizon import undiscounted_message
+
+        raise InputError("discount", model.discount, undiscounted_message(model))
+
+
+def lp_prune(alphas: np.ndarray, actions: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the vectors that are strictly best somewhere on the belief simplex (LP dominance).
+
+    For each vector k solve ``max d`` s.t. ``(alpha_k - alpha_j) . b >= d`` for all j != k, ``b`` in the
+    simplex (scipy's HiGHS); k is kept when ``d > tol``. Duplicates keep their first copy. ``max_k alpha_k .
+    b`` is unchanged everywhere (up to ``tol``). One LP of size ``(K, S)`` per vector.
+
+    Parameters
+    ----------
+    alphas : (K, S); actions : (K,).
+
+    Returns
+    -------
+    (alphas (K', S), actions (K',)).
+    """
+    from scipy.optimize import linprog
+
+    _, first = np.unique(np.round(alphas, 12), axis=0, return_index=True)
+    first.sort()
+    al, ac = alphas[first], actions[first]
+    K, S = al.shape
+    if K <= 1:
+        return al, ac
+    keep = np.ones(K, dtype=bool)
+    c = np.zeros(S + 1)
+    c[-1] = -1.0                                                   # maximise d
+    A_eq = np.append(np.ones(S), 0.0)[None]
+    bounds = [(0, None)] * S + [(None, None)]
+    for k in range(K):
+        others = np.flatnonzero(keep & (np.arange(K) != k))
+        if others.size == 0:
+            continue
+        # (alpha_j - alpha_k) . b + d <= 0
+        A_ub = np.hstack([al[others] - al[k], np.ones((others.size, 1))])
+        res = linprog(c, A_ub=A_ub, b_ub=np.zeros(others.size), A_eq=A_eq, b_eq=[1.0], bounds=bounds,
+                      method="highs")
+        if res.status == 0 and -res.fun <= tol:
+            keep[k] = False
+    return al[keep], ac[keep]
+
+
+def _q_mdp(T: np.ndarray, R: np.ndarray, g: float, tol: float = 1e-8, max_iter: int = 100_000) -> np.ndarray:
+    """Q of the fully observed MDP, shape (A, S), by value iteration to ``tol``."""
+    V = np.zeros(T.shape[1])
+    for _ in range(max_iter):
+        Q = R + g * (T @ V)
+        Vn = Q.max(axis=0)
+        if np.abs(Vn - V).max() < tol * (1.0 - g):
+            break
+        V = Vn
+    return R + g * (T @ V)
+
+
+class _Points:
+    """Sawtooth point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``)."""
+
+    def __init__(self, S: int, corners: np.ndarray) -> None:
+        self.S, self.c = S, corners
+        self.P, self.nnz = 0, 0
+        self.dense = np.empty((64, S))
+        self.val = np.empty(64)
+        self.exc = np.empty(64)
+        self.ptr = np.zeros(65, dtype=np.int64)
+        self.ind = np.empty(64 * min(S, 16), dtype=np.int64)
+        self.inv = np.empty(64 * min(S, 16))
+        self.key: dict[bytes, int] = {}
+        self.order = None                                       # points by excess, ascending
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """``V_U`` at ``X (M, S)`` (unnormalised rows allowed)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        base = X @ self.c
+        if self.P == 0:
+            return base
+        if self.order is None:
+            self.order = np.argsort(self.exc[:self.P], kind="stable")
+        out = np.empty(X.shape[0])
+        sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
+                         self.inv[:self.nnz], self.exc[:self.P], out)
+        return base + out
+
+    def set(self, b: np.ndarray, v: float, key: bytes) -> None:
+        j = self.key.get(key)
+        if j is not None:
+            if v < self.val[j]:
+                self.val[j] = v
+                self.exc[j] = v - b @ self.c
+                self.order = None
+            return
+        nz = np.flatnonzero(b > 0)
+        if self.P + 1 >= self.dense.shape[0]:
+            n = 2 * self.dense.shape[0]
+            for name in ("dense", "val", "exc"):
+                arr = getattr(self, name)
+                new = np.empty((n,) + arr.shape[1:])
+                new[:self.P] = arr[:self.P]
+                setattr(self, name, new)
+            ptr = np.zeros(n + 1, dtype=np.int64)
+            ptr[:self.P + 1] = self.ptr[:self.P + 1]
+            self.ptr = ptr
+        if self.nnz + nz.size > self.ind.shape[0]:
+            n = max(2 * self.ind.shape[0], self.nnz + nz.size)
+            ind, inv = np.empty(n, dtype=np.int64), np.empty(n)
+            ind[:self.nnz], inv[:self.nnz] = self.ind[:self.nnz], self.inv[:self.nnz]
+            self.ind, self.inv = ind, inv
+        j = self.P
+        self.dense[j], self.val[j], self.exc[j] = b, v, v - b @ self.c
+        self.ind[self.nnz:self.nnz + nz.size] = nz
+        self.inv[self.nnz:self.nnz + nz.size] = 1.0 / b[nz]
+        self.nnz += nz.size
+        self.ptr[j + 1] = self.nnz
+        self.P += 1
+        self.key[key] = j
+        self.order = None
+
+    def set_corners(self, c: np.ndarray) -> None:
+        self.c = c
+        self.exc[:self.P] = self.val[:self.P] - self.dense[:self.P] @ c
+        self.order = None
+
+    def prune(self, keep_key: bytes) -> None:
+        """Drop the points that the others (with the corners) beat at their own belief; keep ``keep_key``."""
+        P = self.P
+        if P < 2:
+            return
+        X = np.ascontiguousarray(self.dense[:P])
+        corr = np.empty(P)
+        sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P], corr)
+        v = self.val[:P]
+        other = X @ self.c + corr
+        keep = other > v + 1e-12 * (1.0 + np.abs(v))
+        j0 = self.key.get(keep_key)
+        if j0 is not None:
+            keep[j0] = True
+        if keep.all():
+            return
+        keys = {j: k for k, j in self.key.items()}
+        old = (X[keep].copy(), v[keep].copy(), [keys[j] for j in np.flatnonzero(keep)])
+        self.P, self.nnz, self.key = 0, 0, {}
+        for b, val, k in zip(*old, strict=True):
+            self.set(b, float(val), k)
+
+
+class _Run:
+    """State of one solve: the two bounds, the beliefs backed up, the bins of SARSOP's predictor."""
+
+    def __init__(self, cfg: HSVI, model: FinitePOMDP) -> None:
+        self.cfg, self.m = cfg, model
+        self.t0 = time.perf_counter()
+        self.deadline = self.t0 + cfg.time_limit
+        self.T = np.ascontiguousarray(model.T)
+        self.ZT = np.ascontiguousarray(model.Z.transpose(0, 2, 1))          # (A, O, S)
+        self.R, self.g = model.rewards(), model.discount
+        self.A, self.S, self.O = model.n_actions, model.n_states, model.n_obs
+        self.b0 = np.array(model.start)
+        self.n_backups = 0
+        self.timed_out = False
+
+    # ---------------------------------------------------------------- stores
+    def _add_alpha(self, alpha: np.ndarray, action: int) -> None:
+        al = self._al[:self.K]
+        if np.any(np.all(al >= alpha - 1e-12, axis=1)):
+            return
+        dominated = np.all(al <= alpha + 1e-12, axis=1)
+        if dominated.any():
+            keep = ~dominated
+            n = int(keep.sum())
+            self._al[:n], self._ac[:n] = al[keep], self._ac[:self.K][keep]
+            self.K = n
+        if self.K >= self._al.shape[0]:
+            self._al = np.vstack([self._al, np.empty_like(self._al)])
+            self._ac = np.concatenate([self._ac, np.empty_like(self._ac)])
+        self._al[self.K], self._ac[self.K] = alpha, action
+        self.K += 1
+
+    @property
+    def alphas(self) -> np.ndarray:
+        return self._al[:self.K]
+
+    def _register(self, b: np.ndarray) -> bytes:
+        key = np.round(b, 11).tobytes()
+        if key not in self.bkey:
+            if self.NB >= self._B.shape[0]:
+                self._B = np.vstack([self._B, np.empty_like(self._B)])
+            self._B[self.NB] = b
+            self.bkey[key] = self.NB
+            self.NB += 1
+        return key
+
+    def _bin(self, b: np.ndarray) -> tuple[int, int]:
+        v = (b @ self.c0 - self.cmin) / self.cw
+        nz = b[b > 0]
+        h = float(-(nz * np.log(nz)).sum()) / self.hw
+        return int(v), int(h)
+
+    # ---------------------------------------------------------------- one belief
+    def node(self, b: np.ndarray):
+        """Successors and both bounds at them, for every (a, o) at once."""
+        pred = b @ self.T                                           # (A, S)
+        tau = pred[:, None, :] * self.ZT                            # (A, O, S)
+        flat = tau.reshape(self.A * self.O, self.S)
+        live = np.flatnonzero(flat.sum(axis=1) > 0)                 # skip (a, o) of probability 0
+        sc = flat[live] @ self.alphas.T                             # (n_live, K)
+        kl = sc.argmax(axis=1)
+        k = np.zeros(self.A * self.O, dtype=np.int64)
+        lo = np.zeros(self.A * self.O)
+        up = np.zeros(self.A * self.O)
+        k[live] = kl
+        lo[live] = sc[np.arange(live.size), kl]
+        up[live] = self.U(flat[live])
+        lo, up = lo.reshape(self.A, self.O), up.reshape(self.A, self.O)
+        rb = self.R @ b
+        qL = rb + self.g * lo.sum(axis=1)
+        qU = rb + self.g * up.sum(axis=1)
+        return tau, k.reshape(self.A, self.O), lo, up, rb, qL, qU
+
+    def backup(self, b: np.ndarray, nd=None):
+        """Lower and upper backup at b; returns ``(V_L(b), V_U(b), node)`` after the backup."""
+        nd = self.node(b) if nd is None else nd
+        _, k, _, _, _, qL, qU = nd
+        key = self._register(b)
+        a = int(qL.argmax())
+        vl_old = float((self.alphas @ b).max())
+        if qL[a] > vl_old + 1e-12 * (1.0 + abs(vl_old)):
+            y = (self.ZT[a] * self.alphas[k[a]]).sum(axis=0)           # sum_o Z[a,:,o] alpha_k(o)
+            self._add_alpha(self.R[a] + self.g * (self.T[a] @ y), a)
+        vl = max(vl_old, float(qL[a]))
+        vu = min(float(qU.max()), float(self.U(b[None])[0]))
+        self.U.set(b, vu, key)
+        self.n_backups += 1
+        bin_ = self._bin(b)
+        s, n = self.bins.get(bin_, (0.0, 0))
+        self.bins[bin_] = (s + vl, n + 1)
+        return vl, vu, nd
+
+    def lower_backup(self, b: np.ndarray) -> None:
+        """Lower-bound backup only (no sawtooth): the point backup of the module docstring."""
+        tau = (b @ self.T)[:, None, :] * self.ZT                        # (A, O, S)
+        sc = tau.reshape(self.A * self.O, self.S) @ self.alphas.T
+        k = sc.argmax(axis=1).reshape(self.A, self.O)
+        qL = self.R @ b + self.g * sc.max(axis=1).reshape(self.A, self.O).sum(axis=1)
+        a = int(qL.argmax())
+        vl_old = float((self.alphas @ b).max())
+        if qL[a] > vl_old + 1e-12 * (1.0 + abs(vl_old)):
+            y = (self.ZT[a] * self.alphas[k[a]]).sum(axis=0)
+            self._add_alpha(self.R[a] + self.g * (self.T[a] @ y), a)
+            self._register(b)
+        self.n_backups += 1
+
+    def lower_trial(self, depth: int) -> None:
+        """FSVI-style trial (Shani, Brafman and Shimony 2007): a simulated state follows the fully observed
+        MDP's optimal action, the belief follows its observations; lower backups deepest first."""
+        m, rng = self.m, self.rng
+        s = int(rng.choice(self.S, p=self.b0))
+        b, path = self.b0, []
+        for _ in range(depth):
+            a = int(self.q_mdp[:, s].argmax())
+            s = int(rng.choice(self.S, p=self.T[a, s]))
+            o = int(rng.choice(self.O, p=m.Z[a, s]))
+            path.append(b)
+            un = (b @ self.T[a]) * self.ZT[a, o]
+            b = un / un.sum()
+        for bb in reversed(path):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                return
+            self.lower_backup(bb)
+
+    # ---------------------------------------------------------------- search
+    def bounds(self) -> tuple[float, float]:
+        lo = float((self.alphas @ self.b0).max())
+        up = min(self.best_up, float(self.U(self.b0[None])[0]))
+        self.best_up = up
+        return lo, up
+
+    def target(self, lo: float, up: float) -> float:
+        t = -math.inf
+        if self.cfg.abs_gap is not None:
+            t = max(t, self.cfg.abs_gap)
+        if self.cfg.rel_gap is not None:
+            t = max(t, self.cfg.rel_gap * max(abs(lo), abs(up)))
+        return t
+
+    def trial(self, eps: float) -> None:
+        cfg, g = self.cfg, self.g
+        sarsop = cfg.sampling == "sarsop"
+        b = self.b0
+        L, U = None, None
+        path = []
+        for t in range(cfg.max_depth):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                break
+            vl, vu, nd = self.backup(b)
+            tau, _, lo, up, rb, qL, _ = nd
+            thr = eps * g ** (-t)
+            if vu - vl <= thr:
+                break
+            if sarsop:
+                if L is None:
+                    L, U = vl, vl + eps
+                s, n = self.bins.get(self._bin(b), (0.0, 0))
+                pred = min(max(s / n, vl), vu) if n > 1 else vu
+                if pred <= L and vu <= max(U, vl + thr):
+                    break
+            a = int(nd[6].argmax())
+            p = tau[a].sum(axis=1)
+            excess = (up[a] - lo[a]) - p * thr / g
+            o = int(excess.argmax())
+            if p[o] <= 0 or excess[o] <= 0:
+                break
+            if sarsop:
+                Lp, Up = max(L, float(qL.max())), max(U, float(qL.max()) + thr)
+                L = (Lp - rb[a] - g * (lo[a].sum() - lo[a, o])) / (g * p[o])
+                U = (Up - rb[a] - g * (up[a].sum() - up[a, o])) / (g * p[o])
+            path.append(b)
+            b = tau[a, o] / p[o]
+        for bb in reversed(path):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                break
+            self.backup(bb)
+
+    def corners_backup(self) -> None:
+        """``c(s) <- min(c(s), max_a Q_U(e_s, a))`` for every state at once."""
+        A, S, O = self.A, self.S, self.O
+        # tau[s, a, o, s'] = T[a, s, s'] Z[a, s', o]
+        tau = self.T.transpose(1, 0, 2)[:, :, None, :] * self.ZT[None]
+        up = self.U(tau.reshape(S * A * O, S)).reshape(S, A, O)
+        q = self.R.T + self.g * up.sum(axis=2)                      # (S, A)
+        c = np.minimum(self.U.c, q.max(axis=1))
+        if np.any(c < self.U.c):
+            self.U.set_corners(c)
+
+    def prune_alphas(self) -> None:
+        B = self._B[:self.NB]
+        best = np.zeros(self.K, dtype=bool)
+        step = max(1, 2_000_000 // max(1, self.K))
+        for i in range(0, self.NB, step):
+            best[np.unique((B[i:i + step] @ self.alphas.T).argmax(axis=1))] = True
+        n = int(best.sum())
+        self._al[:n], self._ac[:n] = self.alphas[best], self._ac[:self.K][best]
+        self.K = n
+
+    # ---------------------------------------------------------------- main loop
+    def run(self) -> SolveResult:
+        cfg, m = self.cfg, self.m
+        al = blind_lower_bound(self.T, self.R, self.g)
+        ac = np.arange(al.shape[0]) if al.shape[0] == self.A else np.zeros(1, dtype=np.int64)
+        self._al, self._ac, self.K = np.empty((max(64, 2 * al.shape[0]), self.S)), np.zeros(
+            max(64, 2 * al.shape[0]), dtype=np.int64), 0
+        for a in range(al.shape[0]):
+            self._add_alpha(al[a], int(ac[a]))
+        self._B, self.NB, self.bkey = np.empty((256, self.S)), 0, {}
+        Q = fib(self.T, m.Z, self.R, self.g, time_limit=0.2 * cfg.time_limit)
+        self.rng = np.random.default_rng(np.random.SeedSequence(cfg.seed))
+        self.q_mdp = _q_mdp(self.T, self.R, self.g)
+        span = float(self.R.max() - self.R.min()) / (1.0 - self.g)
+        self.c0 = Q.max(axis=0)
+        self.cmin = float(self.c0.min())
+        self.cw = max(float(self.c0.max()) - self.cmin, 1e-12) / 10.0
+        self.hw = max(math.log(self.S), 1e-12) / 10.0
+        self.bins: dict = {}
+        self.U = _Points(self.S, self.c0.copy())
+        self.best_up = math.inf
+        corners_ok = self.S * self.A * self.O <= cfg.corner_budget
+        root_key = np.round(self.b0, 11).tobytes()
+        lo, up = self.bounds()
+        history = [(self.elapsed(), *m.bounds_to_file_sense(lo, up))]
+        status, it = Status.MAX_ITER, 0
+        k_prune, p_prune = max(64, 2 * self.K), 256
+        lt_every, lt_next = 1, 1
+        bar = tqdm(desc=cfg.sampling, unit="trial", disable=not (cfg.progress and sys.stderr.isatty()),
+                   file=sys.stderr, leave=False)
+        while True:
+            lo, up = self.bounds()
+            target = self.target(lo, up)
+            if up - lo <= target:
+                status = Status.CONVERGED
+                break
+            if self.timed_out or time.perf_counter() > self.deadline:
+                status = Status.TIME_LIMIT
+                break
+            if it >= cfg.max_trials:
+                status = Status.MAX_ITER
+                break
+            it += 1
+            self.trial(max(target, cfg.kappa * (up - lo), 1e-300))
+            if cfg.lower_trials and it >= lt_next and not self.timed_out:
+                # deep enough that gamma^t * span is below the trial precision; backed off (doubling the
+                # interval, at most 64 trials) while these trials do not raise V_L(b0)
+                eps = max(target, cfg.kappa * (up - lo))
+                depth = int(math.log(eps / span) / math.log(self.g)) + 1 if span > eps else 1
+                before = float((self.alphas @ self.b0).max())
+                self.lower_trial(min(cfg.max_depth, depth))
+                gain = float((self.alphas @ self.b0).max()) > before + 1e-12 * (1.0 + abs(before))
+                lt_every = max(1, lt_every // 2) if gain else min(64, 2 * lt_every)
+                lt_next = it + lt_every
+            if corners_ok and it % 8 == 0 and time.perf_counter() < self.deadline:
+                self.corners_backup()
+            if self.K >= k_prune:
+                self.prune_alphas()
+                k_prune = max(64, 2 * self.K)
+            if self.U.P >= p_prune:
+                self.U.prune(root_key)
+                p_prune = max(256, 2 * self.U.P)
+            lo2, up2 = self.bounds()
+            if (lo2, up2) != (lo, up):
+                history.append((self.elapsed(), *m.bounds_to_file_sense(lo2, up2)))
+            bar.update(1)
+            bar.set_postfix_str(f"lower {lo2:.6g} upper {up2:.6g}", refresh=False)
+        bar.close()
+        if self.K * self.S <= cfg.lp_prune_max and time.perf_counter() < self.deadline:
+            al, ac = lp_prune(self.alphas, self._ac[:self.K])
+            if float((al @ self.b0).max()) >= lo - 1e-9 * (1 + abs(lo)):
+                self._al[:al.shape[0]], self._ac[:al.shape[0]], self.K = al, ac, al.shape[0]
+        history.append((self.elapsed(), *m.bounds_to_file_sense(lo, up)))
+        return self.result(status, it, lo, up, tuple(history))
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def result(self, status: Status, it: int, lo: float, up: float, history: tuple) -> SolveResult:
+        m, cfg = self.m, self.cfg
+        flo, fup = m.bounds_to_file_sense(lo, up)
+        target = self.target(lo, up)
+        policy = AlphaVectorPolicy(m.to_file_sense(self.alphas), self._ac[:self.K].copy(), values=m.values,
+                                   model=m, name=cfg.sampling)
+        msg = {
+            Status.CONVERGED: f"gap {up - lo:.3g} <= {target:.3g} at the start belief",
+            Status.TIME_LIMIT: f"time limit {cfg.time_limit:g} s reached with gap {up - lo:.3g}",
+            Status.MAX_ITER: f"{it} trials reached with gap {up - lo:.3g}",
+        }[status]
+        return SolveResult(
+            status=status, message=msg, policy=policy, value=float(m.to_file_sense(lo)), lower=flo, upper=fup,
+            method=cfg.sampling, n_iter=it, wall_time_s=self.elapsed(), history=history,
+            extra={"n_alpha": int(self.K), "n_points": int(self.U.P), "n_backups": int(self.n_backups),
+                   "n_beliefs": int(self.NB), "abs_gap_target": float(target), "sampling": cfg.sampling,
+                   "discount": m.discount, "values": m.values},
+        )
