@@ -11,18 +11,21 @@ from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import solve_pomdp
 from cbm_pomdp.finite.pomdp_io import read_pomdp
 
-# (file, V* lower, V* upper) from REFERENCE_VALUES.md part A
-REFERENCE = [
-    ("tiger.95.POMDP", 19.37137, 19.37137),
-    ("cheese.95.POMDP", 3.48620, 3.48621),
-    ("paint.95.POMDP", 3.29360, 3.29360),
-    ("1d.POMDP", 1.26034, 1.26034),
-]
+# file: (V* lower, V* upper) from REFERENCE_VALUES.md part A (tests/data/pomdp/PROVENANCE.md); cheese.95
+# and 1d are CC BY-NC files, so they run only where ../shared/pomdp-benchmarks exists
+REFERENCE = {
+    "tiger.95.POMDP": (19.37137, 19.37137),
+    "cheese.95.POMDP": (3.48620, 3.48621),
+    "paint.95.POMDP": (3.29360, 3.29360),
+    "1d.POMDP": (1.26034, 1.26034),
+}
 
 
-@pytest.mark.parametrize(("name", "lb", "ub"), REFERENCE)
-def test_upper_bound_is_valid_and_tight_on_reference_files(benchmarks_dir, name, lb, ub):
-    model = read_pomdp(benchmarks_dir / name)
+@pytest.mark.pomdp_files(*REFERENCE)
+def test_upper_bound_is_valid_and_tight_on_reference_files(pomdp_file, pomdp_name):
+    name = pomdp_name
+    lb, ub = REFERENCE[name]
+    model = read_pomdp(pomdp_file(name))
     res = discounted_grid_bound(model, resolution=8 if name == "1d.POMDP" else None, time_limit=20)
     assert res.success and np.isnan(res.lower)
     assert res.upper >= lb - 1e-4  # a valid upper bound on V*(b0)

@@ -187,7 +187,8 @@ def test_bad_configuration():
 
 
 # ------------------------------------------------------------------------------------ reference values
-#: REFERENCE_VALUES.md part A: (LB, UB, FIB). Rows with LB = UB are V*(b0) to 5 d.p.
+#: REFERENCE_VALUES.md part A (tests/data/pomdp/PROVENANCE.md): (LB, UB, FIB). Rows with LB = UB are V*(b0)
+#: to 5 d.p. Rows whose file is only in ../shared (CC BY-NC) run where that folder exists.
 EXACT = {"tiger.aaai.POMDP": 1.93344, "1d.POMDP": 1.26034, "mcc-example1.POMDP": 0.37964,
          "marking.POMDP": 2.75223, "parr95.95.POMDP": 7.20104, "1d.noisy.POMDP": (1.24162, 1.24170),
          "cheese.95.POMDP": (3.48620, 3.48621), "shuttle.95.POMDP": 32.88972, "4x4.95.POMDP": 3.73227,
@@ -195,19 +196,19 @@ EXACT = {"tiger.aaai.POMDP": 1.93344, "1d.POMDP": 1.26034, "mcc-example1.POMDP":
 LOOSE = {"network.POMDP": (293.18529, 380.88480), "4x3.95.POMDP": (1.88988, 2.11188)}
 
 
-@pytest.mark.parametrize("name", sorted(EXACT))
-def test_value_matches_reference(benchmarks_dir, name):
-    ref = EXACT[name]
+@pytest.mark.pomdp_files(*sorted(EXACT))
+def test_value_matches_reference(pomdp_file, pomdp_name):
+    ref = EXACT[pomdp_name]
     lo, hi = ref if isinstance(ref, tuple) else (ref, ref)
-    r = solve_pomdp(read_pomdp(benchmarks_dir / name), gap=1e-5, time_limit=30)
+    r = solve_pomdp(read_pomdp(pomdp_file(pomdp_name)), gap=1e-5, time_limit=30)
     assert lo - 1e-4 <= r.value <= hi + 1e-4
     assert r.lower <= hi + 1e-5 and r.upper >= lo - 1e-5          # the bounds bracket V*
 
 
-@pytest.mark.parametrize("name", sorted(LOOSE))
-def test_value_between_reference_lb_and_fib(benchmarks_dir, name):
-    lb, fibv = LOOSE[name]
-    r = PBVI(gap=1e-5, max_iter=30, time_limit=120).solve(read_pomdp(benchmarks_dir / name))
+@pytest.mark.pomdp_files(*sorted(LOOSE))
+def test_value_between_reference_lb_and_fib(pomdp_file, pomdp_name):
+    lb, fibv = LOOSE[pomdp_name]
+    r = PBVI(gap=1e-5, max_iter=30, time_limit=120).solve(read_pomdp(pomdp_file(pomdp_name)))
     assert r.status == Status.MAX_ITER
     assert r.upper <= fibv + 1e-6 and r.upper >= lb - 1e-4
     assert r.value <= r.upper

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -21,8 +19,6 @@ from cbm_pomdp.finite.pomdp_io import (
     write_pomdp,
 )
 
-BENCH = Path(__file__).resolve().parents[3].parent / "shared" / "pomdp-benchmarks"
-FILES = sorted(p.name for p in BENCH.glob("*") if p.suffix.lower() == ".pomdp") if BENCH.is_dir() else []
 #: Files that do not conform to the grammar (no discount line, ``values: rewards``): SOURCES.md says so.
 NONCONFORMING = {"ejs4.POMDP", "ejs5.POMDP", "ejs6.POMDP", "ejs7.POMDP"}
 #: |S|, |A|, |O| and discount from SOURCES.md (an independent transcription of each preamble).
@@ -37,19 +33,20 @@ def model(text: str) -> FinitePOMDP:
     return parse_pomdp(text, "t.pomdp")
 
 
-@pytest.mark.parametrize("name", FILES)
-def test_benchmark_file_parses_and_round_trips(benchmarks_dir, name):
+@pytest.mark.pomdp_files("*")  # every .pomdp file in tests/data/pomdp and ../shared
+def test_benchmark_file_parses_and_round_trips(pomdp_file, pomdp_name):
+    name, path = pomdp_name, pomdp_file(pomdp_name)
     if name in NONCONFORMING:
         with pytest.raises(PomdpFormatError, match=r"ejs\d\.POMDP:3:9: expected 'reward' or 'cost', got 'rewards'"):
-            read_pomdp(benchmarks_dir / name)
+            read_pomdp(path)
         if name == "ejs7.POMDP":  # its O : 1 row [0.4 0.7] sums to 1.1: invalid whatever the discount
             with pytest.raises(PomdpFormatError, match=r"O\[a=1\]\[s'=1\]: row sums to 1.1"):
-                read_pomdp(benchmarks_dir / name, discount=0.95)
+                read_pomdp(path, discount=0.95)
             return
-        m = read_pomdp(benchmarks_dir / name, discount=0.95)  # SOURCES.md: "or supply a discount"
+        m = read_pomdp(path, discount=0.95)  # SOURCES.md: "or supply a discount"
         assert m.discount == 0.95 and m.values == "reward"
     else:
-        m = read_pomdp(benchmarks_dir / name)
+        m = read_pomdp(path)
     if name in SIZES:
         assert (m.n_states, m.n_actions, m.n_obs, m.discount) == SIZES[name]
     back = parse_pomdp(format_pomdp(m))
@@ -57,16 +54,20 @@ def test_benchmark_file_parses_and_round_trips(benchmarks_dir, name):
     assert back.states == m.states and back.values == m.values
 
 
-def test_tiger_arrays(benchmarks_dir):
+def test_tiger_arrays(benchmarks_dir, shared_pomdp_file):
+    """tests/data's Tiger (written from the published definition) against the definition and the copies."""
     m = read_pomdp(benchmarks_dir / "tiger.95.POMDP")
     np.testing.assert_array_equal(m.T[0], np.eye(2))
     np.testing.assert_array_equal(m.T[1], np.full((2, 2), 0.5))
     np.testing.assert_array_equal(m.Z[0], [[0.85, 0.15], [0.15, 0.85]])
     np.testing.assert_array_equal(m.R, [[-1, -1], [-100, 10], [10, -100]])
     assert m.actions == ("listen", "open-left", "open-right") and m.states == ("tiger-left", "tiger-right")
-    sarsop = read_pomdp(benchmarks_dir / "Tiger.pomdp")        # same model, other observation names
-    np.testing.assert_array_equal(sarsop.T, m.T)
-    np.testing.assert_array_equal(sarsop.R, m.R)
+    for other in ("Tiger.pomdp", "tiger.95.POMDP"):  # SARSOP's (GPL) and pomdp-solve's copies, in ../shared only
+        path = shared_pomdp_file(other)
+        if path is not None:                          # same model (SARSOP's has other observation names)
+            copy = read_pomdp(path)
+            np.testing.assert_array_equal(copy.T, m.T)
+            np.testing.assert_array_equal(copy.R, m.R)
 
 
 def test_hallway_reward_on_next_state_is_folded(benchmarks_dir):
