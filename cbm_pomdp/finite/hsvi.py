@@ -98,7 +98,11 @@ class HSVI:
     kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
     lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors.
-    lower_trials : after each trial, one FSVI-style trial for the lower bound (see the module docstring).
+    lower_trials : FSVI-style trials for the lower bound (see the module docstring).
+    n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
+    sweeps : synchronous backups of both bounds at all points at once (see :meth:`_Run.sweep`).
+    min_share : each kind of step (trial, sweep, lower-bound trial) gets at least this share of the time;
+        beyond it the kind with the best recent rate of gap reduction at b0 runs.
     seed : seeds the simulated states of the lower-bound trials (``numpy.random.SeedSequence``).
     progress : tqdm bar (trials, bounds at b0) on stderr, only when stderr is a terminal.
     """
@@ -113,6 +117,9 @@ class HSVI:
     corner_budget: int = 50_000
     lp_prune_max: int = 4_000
     lower_trials: bool = True
+    sweeps: bool = True
+    min_share: float = 0.05
+    n_random: int = 0
     seed: int = 0
     progress: bool = False
 
@@ -213,10 +220,11 @@ def _q_mdp(T: np.ndarray, R: np.ndarray, g: float, tol: float = 1e-8, max_iter: 
 
 
 class _Points:
-    """Sawtooth point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``)."""
+    """Sawtooth point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``), and the
+    fast informed bound's vectors ``planes (A, S)``: ``V_U = min(sawtooth, max_a planes[a] . b)``."""
 
-    def __init__(self, S: int, corners: np.ndarray) -> None:
-        self.S, self.c = S, corners
+    def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray) -> None:
+        self.S, self.c, self.planesT = S, corners, np.ascontiguousarray(planes.T)
         self.P, self.nnz = 0, 0
         self.dense = np.empty((64, S))
         self.val = np.empty(64)
@@ -231,14 +239,15 @@ class _Points:
         """``V_U`` at ``X (M, S)`` (unnormalised rows allowed)."""
         X = np.ascontiguousarray(X, dtype=np.float64)
         base = X @ self.c
+        fibv = (X @ self.planesT).max(axis=1)
         if self.P == 0:
-            return base
+            return np.minimum(base, fibv)
         if self.order is None:
             self.order = np.argsort(self.exc[:self.P], kind="stable")
         out = np.empty(X.shape[0])
         sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
                          self.inv[:self.nnz], self.exc[:self.P], out)
-        return base + out
+        return np.minimum(base + out, fibv)
 
     def set(self, b: np.ndarray, v: float, key: bytes) -> None:
         j = self.key.get(key)
@@ -408,6 +417,22 @@ class _Run:
             self._register(b)
         self.n_backups += 1
 
+    def random_walk(self, n: int) -> None:
+        """Seed the point set with ``n`` beliefs met along random-action runs from b0 (as Perseus does);
+        a run restarts from b0 every ``1 / (1 - gamma)`` steps on average."""
+        m, rng = self.m, self.rng
+        s, b = int(rng.choice(self.S, p=self.b0)), self.b0
+        for _ in range(n):
+            a = int(rng.integers(self.A))
+            s = int(rng.choice(self.S, p=self.T[a, s]))
+            o = int(rng.choice(self.O, p=m.Z[a, s]))
+            un = (b @ self.T[a]) * self.ZT[a, o]
+            b = un / un.sum()
+            key = self._register(b)
+            self.U.set(b, float(self.U(b[None])[0]), key)
+            if rng.random() < 1.0 - self.g:
+                s, b = int(rng.choice(self.S, p=self.b0)), self.b0
+
     def lower_trial(self, depth: int) -> None:
         """FSVI-style trial (Shani, Brafman and Shimony 2007): a simulated state follows the fully observed
         MDP's optimal action, the belief follows its observations; lower backups deepest first."""
@@ -482,6 +507,49 @@ class _Run:
                 break
             self.backup(bb)
 
+    def sweep(self) -> None:
+        """Synchronous backups of both bounds at every sawtooth point at once (vectorised, chunked).
+
+        Trials refine the beliefs on one path; where the reachable beliefs are many and alike (a noisy
+        sensor), a sweep over all points propagates each improvement to every point in one pass.
+        """
+        from cbm_pomdp.finite.pbvi import backup
+
+        if self.S * self.A * self.O <= self.cfg.corner_budget:
+            self.corners_backup()
+        P = self.U.P
+        if P == 0:
+            return
+        X = self.U.dense[:P].copy()
+        A, S, O = self.A, self.S, self.O
+        TS = self.T.transpose(1, 0, 2).reshape(S, A * S)
+        step = max(1, 2_000_000 // (A * O * S))
+        for i in range(0, P, step):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                return
+            Xi = X[i:i + step]
+            n = Xi.shape[0]
+            tau = (Xi @ TS).reshape(n, A, 1, S) * self.ZT[None]               # (n, A, O, S)
+            up = self.U(tau.reshape(n * A * O, S)).reshape(n, A, O)
+            q = Xi @ self.R.T + self.g * up.sum(axis=2)
+            vu = np.minimum(q.max(axis=1), self.U(Xi))
+            j = np.arange(i, i + n)
+            better = vu < self.U.val[j]
+            if better.any():
+                jb = j[better]
+                self.U.val[jb] = vu[better]
+                self.U.exc[jb] = vu[better] - X[jb] @ self.U.c
+                self.U.order = None
+        al, ac, val = backup(self.alphas, X, self.T, self.m.Z, self.R, self.g)
+        cur = (X @ self.alphas.T).max(axis=1)
+        good = np.flatnonzero(val > cur + 1e-12 * (1.0 + np.abs(cur)))
+        if good.size:
+            _, first = np.unique(np.round(al[good], 12), axis=0, return_index=True)
+            for r in good[np.sort(first)]:
+                self._add_alpha(al[r], int(ac[r]))
+        self.n_backups += P
+
     def corners_backup(self) -> None:
         """``c(s) <- min(c(s), max_a Q_U(e_s, a))`` for every state at once."""
         A, S, O = self.A, self.S, self.O
@@ -522,15 +590,18 @@ class _Run:
         self.cw = max(float(self.c0.max()) - self.cmin, 1e-12) / 10.0
         self.hw = max(math.log(self.S), 1e-12) / 10.0
         self.bins: dict = {}
-        self.U = _Points(self.S, self.c0.copy())
+        self.U = _Points(self.S, self.c0.copy(), Q)
         self.best_up = math.inf
         corners_ok = self.S * self.A * self.O <= cfg.corner_budget
         root_key = np.round(self.b0, 11).tobytes()
+        self.random_walk(cfg.n_random)
         lo, up = self.bounds()
         history = [(self.elapsed(), *m.bounds_to_file_sense(lo, up))]
         status, it = Status.MAX_ITER, 0
         k_prune, p_prune = max(64, 2 * self.K), 256
-        lt_every, lt_next = 1, 1
+        arms = ["trial"] + (["sweep"] if cfg.sweeps else []) + (["lower"] if cfg.lower_trials else [])
+        rate = dict.fromkeys(arms, math.inf)
+        t_used = dict.fromkeys(arms, 0.0)
         bar = tqdm(desc=cfg.sampling, unit="trial", disable=not (cfg.progress and sys.stderr.isatty()),
                    file=sys.stderr, leave=False)
         while True:
@@ -545,20 +616,30 @@ class _Run:
             if it >= cfg.max_trials:
                 status = Status.MAX_ITER
                 break
-            it += 1
-            self.trial(max(target, cfg.kappa * (up - lo), 1e-300))
-            if cfg.lower_trials and it >= lt_next and not self.timed_out:
-                # deep enough that gamma^t * span is below the trial precision; backed off (doubling the
-                # interval, at most 64 trials) while these trials do not raise V_L(b0)
-                eps = max(target, cfg.kappa * (up - lo))
+            # three kinds of step compete for the time: a trial, a sweep over all points, a lower-bound
+            # trial; each runs when its recent rate of gap reduction at b0 (per second, averaged) is the
+            # best, and any kind below min_share of the time so far runs first
+            used = sum(t_used.values())
+            starved = [a for a in arms if t_used[a] < cfg.min_share * used]
+            arm = starved[0] if starved else max(arms, key=lambda a: rate[a])
+            t_start = time.perf_counter()
+            eps = max(target, cfg.kappa * (up - lo), 1e-300)
+            if arm == "trial":
+                it += 1
+                self.trial(eps)
+                if corners_ok and it % 8 == 0 and time.perf_counter() < self.deadline:
+                    self.corners_backup()
+            elif arm == "sweep":
+                self.sweep()
+            else:
+                # deep enough that gamma^t * span is below the trial precision, at most 3 / (1 - gamma)
                 depth = int(math.log(eps / span) / math.log(self.g)) + 1 if span > eps else 1
-                before = float((self.alphas @ self.b0).max())
-                self.lower_trial(min(cfg.max_depth, depth))
-                gain = float((self.alphas @ self.b0).max()) > before + 1e-12 * (1.0 + abs(before))
-                lt_every = max(1, lt_every // 2) if gain else min(64, 2 * lt_every)
-                lt_next = it + lt_every
-            if corners_ok and it % 8 == 0 and time.perf_counter() < self.deadline:
-                self.corners_backup()
+                self.lower_trial(min(cfg.max_depth, depth, int(3.0 / (1.0 - self.g)) + 1))
+            dt = max(time.perf_counter() - t_start, 1e-6)
+            t_used[arm] += dt
+            lo1, up1 = self.bounds()
+            r = ((up - lo) - (up1 - lo1)) / dt
+            rate[arm] = r if math.isinf(rate[arm]) else 0.5 * rate[arm] + 0.5 * r
             if self.K >= k_prune:
                 self.prune_alphas()
                 k_prune = max(64, 2 * self.K)

@@ -1,0 +1,269 @@
+"""HSVI / SARSOP sampling: kernels against naive versions, bounds against reference values and two other
+methods (PBVI, exact finite-horizon values), monotone trajectories, limits, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cbm_common import InputError
+from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
+from cbm_pomdp.finite.auto import solve_auto
+from cbm_pomdp.finite.finite_horizon import finite_horizon_value
+from cbm_pomdp.finite.hsvi import HSVI, SARSOP, lp_prune
+from cbm_pomdp.finite.model import FinitePOMDP
+from cbm_pomdp.finite.pbvi import PBVI, fib, sawtooth
+from cbm_pomdp.finite.pomdp_io import read_pomdp
+from cbm_pomdp.results import Status
+
+
+def random_model(seed: int, S: int = 4, A: int = 3, O: int = 3, discount: float = 0.9,
+                 values: str = "reward") -> FinitePOMDP:
+    rng = np.random.default_rng(seed)
+    return FinitePOMDP(rng.dirichlet(np.ones(S) * 0.5, (A, S)), rng.dirichlet(np.ones(O), (A, S)),
+                       rng.normal(size=(A, S)), discount, rng.dirichlet(np.ones(S)), values=values)
+
+
+def tiger(values: str = "reward", discount: float = 0.95) -> FinitePOMDP:
+    """Tiger from its published definition (Kaelbling, Littman and Cassandra 1998)."""
+    T = np.array([np.eye(2), np.full((2, 2), 0.5), np.full((2, 2), 0.5)])
+    Z = np.array([[[0.85, 0.15], [0.15, 0.85]], np.full((2, 2), 0.5), np.full((2, 2), 0.5)])
+    R = np.array([[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]])
+    return FinitePOMDP(T, Z, R if values == "reward" else -R, discount, values=values)
+
+
+# ------------------------------------------------------------------------------------ kernels
+def _csr(pts):
+    rows, cols = np.nonzero(pts)
+    ptr = np.zeros(pts.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=pts.shape[0]), out=ptr[1:])
+    return ptr, cols.astype(np.int64), 1.0 / pts[rows, cols]
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), S=st.integers(2, 6), P=st.integers(1, 8))
+def test_ordered_sawtooth_and_self_exclusion_match_naive(seed, S, P):
+    rng = np.random.default_rng(seed)
+    pts = rng.dirichlet(np.full(S, 0.5), size=P)
+    pts[rng.random(pts.shape) < 0.3] = 0.0
+    pts = pts[pts.sum(1) > 0]
+    pts /= pts.sum(1, keepdims=True)
+    corners = rng.normal(size=S) + 3.0
+    vals = pts @ corners - rng.uniform(0, 2, size=len(pts))
+    exc = vals - pts @ corners
+    Q = rng.dirichlet(np.ones(S), size=20) * rng.uniform(0.1, 2.0, size=(20, 1))
+    ptr, ind, inv = _csr(pts)
+    out = np.empty(20)
+    sawtooth_ordered(Q, Q.sum(1), np.argsort(exc), ptr, ind, inv, exc, out)
+    np.testing.assert_allclose(Q @ corners + out, sawtooth(Q, corners, pts, vals), atol=1e-12)
+    excl = np.empty(len(pts))
+    sawtooth_excluding_self(pts, ptr, ind, inv, exc, excl)
+    for j in range(len(pts)):
+        others = np.arange(len(pts)) != j
+        want = sawtooth(pts[j:j + 1], corners, pts[others], vals[others])[0]
+        assert pts[j] @ corners + excl[j] == pytest.approx(want, abs=1e-12)
+
+
+def test_lp_prune_keeps_the_upper_envelope():
+    rng = np.random.default_rng(4)
+    al = rng.normal(size=(40, 3))
+    ac = rng.integers(0, 3, size=40)
+    kept, kac = lp_prune(np.vstack([al, al[:5]]), np.concatenate([ac, ac[:5]]))
+    B = rng.dirichlet(np.ones(3), size=4000)
+    assert len(kept) < len(al)
+    np.testing.assert_allclose((B @ kept.T).max(1), (B @ al.T).max(1), atol=1e-9)
+    assert set(map(tuple, kept)) <= set(map(tuple, al)) and len(kac) == len(kept)
+
+
+# ------------------------------------------------------------------------------------ reference values
+#: REFERENCE_VALUES part A (tests/data/pomdp/reference_values.csv): files whose LB = UB (V*(b0) to 5 d.p.)
+EXACT = {"tiger.95.POMDP": 19.37137, "tiger.aaai.POMDP": 1.93344, "paint.95.POMDP": 3.29360,
+         "stand-tiger.95.POMDP": 50.37724, "mcc-example1.POMDP": 0.37964, "web-mall.POMDP": (6.90422, 6.90423),
+         "marking.POMDP": 2.75223, "saci-s12-a6-z5.95.POMDP": 14.83447, "mini-hall2.POMDP": 2.71428,
+         "4x4.95.POMDP": 3.73227, "1d.noisy.POMDP": (1.24162, 1.24170), "cheese.95.POMDP": (3.48620, 3.48621),
+         "shuttle.95.POMDP": 32.88972, "parr95.95.POMDP": 7.20104, "1d.POMDP": 1.26034}
+#: (reference LB, FIB at b0): a valid solver lands in [LB - tol, FIB]
+LOOSE = {"network.POMDP": (293.18529, 380.88480), "web-ad.POMDP": (0.80382, 0.81751),
+         "4x5x2.95.POMDP": (2.08251, 3.36964), "4x3.95.POMDP": (1.88988, 2.11188)}
+
+
+@pytest.mark.pomdp_files(*sorted(EXACT))
+@pytest.mark.parametrize("cls", [HSVI, SARSOP])
+def test_bounds_bracket_the_reference_value(pomdp_file, pomdp_name, cls):
+    ref = EXACT[pomdp_name]
+    lo, hi = ref if isinstance(ref, tuple) else (ref, ref)
+    r = cls(abs_gap=1e-3 * max(abs(lo), 1.0), rel_gap=None, time_limit=60).solve(read_pomdp(pomdp_file(pomdp_name)))
+    assert r.status == Status.CONVERGED and r.upper - r.lower <= 1e-3 * max(abs(lo), 1.0) + 1e-12
+    assert r.lower <= hi + 1e-5 and r.upper >= lo - 1e-5
+    assert r.value == r.lower and r.policy.value(r.policy.initial_belief()) == pytest.approx(r.lower, abs=1e-9)
+
+
+@pytest.mark.pomdp_files(*sorted(LOOSE))
+def test_bounds_lie_between_the_reference_lower_bound_and_fib(pomdp_file, pomdp_name):
+    lb, fibv = LOOSE[pomdp_name]
+    r = HSVI(rel_gap=1e-4, time_limit=20).solve(read_pomdp(pomdp_file(pomdp_name)))
+    assert r.upper <= fibv + 1e-6 and r.lower <= r.upper
+    assert r.upper >= lb - 1e-5                    # V* >= the reference LB, so a valid upper bound is above it
+
+
+def test_rocksample_4_4_certified_above_the_reference_lower_bound(benchmarks_dir):
+    """REFERENCE_VALUES: computed LB 16.73938, FIB 22.41007, published about 18.0 (HSVI2, SARSOP)."""
+    r = HSVI(rel_gap=1e-3, time_limit=120).solve(read_pomdp(benchmarks_dir / "RockSample_4_4.pomdp"))
+    assert r.status == Status.CONVERGED
+    assert 16.73938 - 1e-4 <= r.upper and r.lower <= 22.41007 and abs(r.lower - 18.0) < 0.3
+
+
+# ------------------------------------------------------------------------------------ other methods
+@pytest.mark.parametrize("seed", [0, 1])
+def test_agrees_with_pbvi_on_random_models(seed):
+    m = random_model(seed, S=4, A=3, O=2, discount=0.9)
+    h = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=60).solve(m)
+    p = PBVI(gap=1e-3, time_limit=60).solve(m)
+    assert h.status == p.status == Status.CONVERGED
+    assert h.lower <= p.upper + 1e-9 and p.lower <= h.upper + 1e-9     # both bracket the same V*
+    assert abs(h.value - p.value) <= 2e-3
+
+
+def test_agrees_with_the_exact_long_horizon_value():
+    """|V* - V_N| <= gamma^N max|R| / (1 - gamma); V_300 of Tiger from the exact belief tree."""
+    m = tiger()
+    fh = finite_horizon_value(m, 300, method="tree")
+    tail = 0.95 ** 300 * 100 / 0.05
+    h = HSVI(abs_gap=1e-4, rel_gap=None, time_limit=60).solve(m)
+    assert fh.status == Status.OPTIMAL and h.status == Status.CONVERGED
+    assert h.lower - tail <= fh.value <= h.upper + tail
+    assert fh.value == pytest.approx(19.37137, abs=1e-4)               # REFERENCE_VALUES part A
+
+
+def test_cost_sense_mirrors_reward_sense():
+    """The cost file's bounds are the reward file's, negated and swapped (both bracket -V* = -19.37137).
+
+    The step schedule depends on measured time, so the two runs need not stop at the same digits.
+    """
+    r = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=30).solve(tiger())
+    c = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=30).solve(tiger("cost"))
+    assert r.lower <= 19.37137 + 1e-5 <= r.upper + 2e-5 and c.lower - 2e-5 <= -19.37137 <= c.upper + 1e-5
+    assert c.value == c.upper and r.value == r.lower and c.upper - c.lower <= 1e-3
+    assert c.policy.value(np.array([0.5, 0.5])) == pytest.approx(c.upper)
+    assert c.policy.act(np.array([0.5, 0.5])) == r.policy.act(np.array([0.5, 0.5])) == 0    # listen
+
+
+def test_fully_observed_problem_equals_the_mdp():
+    """With Z = identity, V*(b0) = max_a b0 . Q_MDP(a, .) (the state is seen after the first move)."""
+    rng = np.random.default_rng(3)
+    T = rng.dirichlet(np.ones(3), (2, 3))
+    R = rng.normal(size=(2, 3))
+    m = FinitePOMDP(T, np.tile(np.eye(3), (2, 1, 1)), R, 0.9, [0.2, 0.3, 0.5])
+    V = np.zeros(3)
+    for _ in range(2000):
+        V = (R + 0.9 * T @ V).max(axis=0)
+    want = ((R + 0.9 * T @ V) @ m.start).max()
+    r = SARSOP(abs_gap=1e-7, rel_gap=None, time_limit=30).solve(m)
+    assert r.status == Status.CONVERGED and r.lower - 1e-9 <= want <= r.upper + 1e-9
+
+
+# ------------------------------------------------------------------------------------ trajectories, limits
+@pytest.mark.parametrize("values", ["reward", "cost"])
+def test_bounds_are_monotone_along_the_trajectory(values):
+    m = random_model(5, S=8, A=3, O=4, discount=0.95, values=values)
+    r = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=20).solve(m)
+    t, lo, up = np.array(r.history).T
+    assert np.all(np.diff(t) >= 0) and np.all(np.diff(lo) >= -1e-12) and np.all(np.diff(up) <= 1e-12)
+    assert np.all(lo <= up + 1e-12) and (lo[-1], up[-1]) == (r.lower, r.upper)
+
+
+def test_time_limit_returns_valid_bounds_without_claiming_convergence(benchmarks_dir):
+    m = read_pomdp(benchmarks_dir / "hallway.POMDP")
+    r = HSVI(rel_gap=0.0, time_limit=1.0).solve(m)
+    assert r.status == Status.TIME_LIMIT and not r.success and "time limit" in r.message
+    Q = fib(m.T, m.Z, m.rewards(), m.discount)
+    assert r.lower <= r.upper <= (Q @ m.start).max() + 1e-9          # FIB at b0 is a valid upper bound
+    assert r.lower >= 0.0                                             # rewards are >= 0 in hallway
+    r = SARSOP(rel_gap=0.0, max_trials=3, time_limit=60).solve(m)
+    assert r.status == Status.MAX_ITER and r.n_iter == 3 and not r.success
+
+
+# ------------------------------------------------------------------------------------ finite horizon
+def naive_value(m: FinitePOMDP, b: np.ndarray, n: int) -> float:
+    if n == 0:
+        return 0.0
+    best = -math.inf
+    for a in range(m.n_actions):
+        v = b @ m.rewards()[a]
+        for o in range(m.n_obs):
+            un = (b @ m.T[a]) * m.Z[a][:, o]
+            if un.sum() > 0:
+                v += m.discount * un.sum() * naive_value(m, un / un.sum(), n - 1)
+        best = max(best, v)
+    return best
+
+
+@pytest.mark.parametrize(("seed", "horizon"), [(0, 1), (1, 3), (2, 5), (3, 6)])
+def test_finite_horizon_tree_is_exact_and_point_bounds_bracket_it(seed, horizon):
+    m = random_model(seed, S=3, A=2, O=2, discount=1.0)
+    exact = finite_horizon_value(m, horizon, method="tree")
+    assert exact.status == Status.OPTIMAL
+    assert exact.value == pytest.approx(naive_value(m, m.start, horizon), abs=1e-10)
+    assert exact.policy.value(m.start, 0) == pytest.approx(exact.value, abs=1e-10)
+    pb = finite_horizon_value(m, horizon, method="point", n_beliefs=100)
+    assert pb.lower - 1e-9 <= exact.value <= pb.upper + 1e-9
+
+
+def test_undiscounted_file_with_a_horizon(benchmarks_dir):
+    m = read_pomdp(benchmarks_dir / "cheng.D3-1.POMDP")
+    assert m.discount == 1.0
+    exact = finite_horizon_value(m, 4)
+    pb = finite_horizon_value(m, 4, method="point", n_beliefs=300)
+    assert exact.method == "finite-horizon-tree" and pb.lower - 1e-9 <= exact.value <= pb.upper + 1e-9
+    assert exact.value == pytest.approx(naive_value(m, m.start, 4), abs=1e-9)
+    auto = solve_auto(m, horizon=4)
+    assert auto.value == pytest.approx(exact.value)
+
+
+# ------------------------------------------------------------------------------------ auto, bad input
+def test_auto_certifies_tiger_and_reports_its_methods():
+    r = solve_auto(tiger(), abs_gap=1e-3, rel_gap=None, time_limit=30)
+    assert r.status == Status.CONVERGED and r.lower <= 19.37137 + 1e-5 <= r.upper + 2e-5
+    assert r.method == "hsvi" and [d["method"] for d in r.extra["methods"]] == ["hsvi"]
+
+
+def test_auto_combines_bounds_when_the_first_method_stops_short():
+    m = random_model(9, S=12, A=4, O=5, discount=0.97)
+    r = solve_auto(m, abs_gap=0.0, rel_gap=None, time_limit=2.0)
+    runs = r.extra["methods"]
+    assert r.status == Status.TIME_LIMIT and [d["method"] for d in runs] == ["hsvi", "pbvi"]
+    assert r.lower == max(d["lower"] for d in runs) and r.upper == min(d["upper"] for d in runs)
+    assert r.lower <= r.upper
+
+
+def test_discount_one_without_horizon_is_refused_with_the_reason(benchmarks_dir):
+    m = read_pomdp(benchmarks_dir / "cheng.D3-1.POMDP")
+    for call in (lambda: HSVI().solve(m), lambda: solve_auto(m)):
+        with pytest.raises(InputError, match="ill-posed") as err:
+            call()
+        assert err.value.field == "discount" and err.value.value == 1.0
+        assert "horizon" in str(err.value) and "per step" in str(err.value)
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"abs_gap": -1.0}, "abs_gap"), ({"rel_gap": math.nan}, "rel_gap"), ({"abs_gap": None, "rel_gap": None}, "abs_gap"),
+    ({"time_limit": 0.0}, "time_limit"), ({"sampling": "fsvi"}, "sampling"), ({"kappa": 0.0}, "kappa"),
+])
+def test_bad_configuration_names_the_parameter(kwargs, field):
+    with pytest.raises(InputError) as err:
+        HSVI(**kwargs).solve(tiger())
+    assert err.value.field == field
+
+
+def test_bad_horizon_names_the_parameter():
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(InputError) as err:
+            finite_horizon_value(tiger(), bad)
+        assert err.value.field == "horizon" and err.value.value == bad
+    with pytest.raises(InputError) as err:
+        finite_horizon_value(tiger(), 3, method="exact")
+    assert err.value.field == "method"
