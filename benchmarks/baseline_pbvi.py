@@ -41,11 +41,15 @@ def pbvi_backup(B: np.ndarray, alpha: np.ndarray, T: np.ndarray, Z: np.ndarray, 
     return out
 
 
-def expand(B: np.ndarray, T: np.ndarray, Z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """SSEA: for each belief and action, simulate one step; add each belief's farthest successor."""
+def expand(B: np.ndarray, T: np.ndarray, Z: np.ndarray, rng: np.random.Generator,
+           deadline: float = float("inf")) -> np.ndarray:
+    """SSEA: for each belief and action, simulate one step; add each belief's farthest successor
+    (until ``deadline``, a ``time.perf_counter()`` value)."""
     A, S, O = Z.shape
     new = []
     for b in B:
+        if time.perf_counter() > deadline:
+            break
         cands = []
         for a in range(A):
             s = rng.choice(S, p=b)
@@ -82,5 +86,5 @@ def pbvi_time_to(model, target: float, time_limit: float = 60.0, backups_per_exp
                 return time.perf_counter() - t0, lower
             if time.perf_counter() - t0 > time_limit:
                 break
-        B = expand(B, T, Z, rng)
+        B = expand(B, T, Z, rng, deadline=t0 + time_limit)
     return float("inf"), lower

@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/bench_pbvi.py [--quick] [--large] [--time-limit S]``
 
 1. Tiger to an absolute gap of 1e-3 (target: under 1 s), median of 5 solves, beside SARSOP's log
-   (0.02 s for precision 1e-3 on 2008-2012 hardware, ``shared/pomdp-benchmarks/Tiger.log``).
+   (0.02 s for precision 1e-3 on 2008-2012 hardware, SARSOP's ``examples/POMDPX/Tiger.log``).
 2. Time to a gap of 1e-3 and 1e-5 on the part-A files of ``REFERENCE_VALUES.md``, with the value
    checked against the reference bounds.
 3. ``--large``: tiger-grid, hallway, hallway2 and Tag under a time limit, evaluated by simulated

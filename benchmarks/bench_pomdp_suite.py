@@ -76,6 +76,16 @@ def locate(name: str) -> Path | None:
     return None
 
 
+def models(names: list[str], width: int):
+    """``(name, model)`` for each file found; a line ``NAME missing`` for the others."""
+    for name in names:
+        path = locate(name)
+        if path is None:
+            print(f"{name:{width}s} missing")
+            continue
+        yield name, read_pomdp(path)
+
+
 def write_csv(path: Path, rows, header) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:
@@ -101,12 +111,7 @@ def certify(names: list[str], limit: float, out: Path) -> list[dict]:
     print(f"{'problem':18s} {'V*':>9s} {'hsvi s':>7s} {'sarsop s':>8s} {'pbvi s':>7s} {'base s':>7s} "
           f"{'hsvi/base':>9s} {'hsvi/pbvi':>9s} {'hsvi [lower, upper]':>22s} bracket")
     rows = []
-    for name in names:
-        path = locate(name)
-        if path is None:
-            print(f"{name:18s} missing")
-            continue
-        m = read_pomdp(path)
+    for name, m in models(names, 18):
         ref = PART_A[name][0]
         gap = 1e-3 * abs(ref)
         h = HSVI(abs_gap=gap, rel_gap=None, time_limit=limit).solve(m)
@@ -134,12 +139,7 @@ def values(names: list[str], limit: float, out: Path) -> list[dict]:
     print(f"{'problem':20s} {'solver':6s} {'lower':>9s} {'upper':>9s} {'up/lo-1':>8s} {'t(lower>=target)':>16s} "
           "verdict")
     rows, curves = [], {}
-    for name in names:
-        path = locate(name)
-        if path is None:
-            print(f"{name:20s} missing")
-            continue
-        m = read_pomdp(path)
+    for name, m in models(names, 20):
         target, need_up = VALUES[name]
         for tag, solver in (("hsvi", HSVI(rel_gap=1e-3, time_limit=limit)),
                             ("pbvi", PBVI(gap=1e-3, time_limit=limit, max_beliefs=2000, n_random=500))):
@@ -183,12 +183,8 @@ def chains(levels: list[int], limit: float, out: Path) -> list[dict]:
 def correctness(limit: float, runs: int) -> int:
     print(f"\n4. Correctness: bounds bracket the reference; simulated return ({runs} runs) meets [lower, upper]")
     bad = 0
-    for name, (lb, ub) in PART_A.items():
-        path = locate(name)
-        if path is None:
-            print(f"{name:26s} missing")
-            continue
-        m = read_pomdp(path)
+    for name, m in models(list(PART_A), 26):
+        lb, ub = PART_A[name]
         r = HSVI(rel_gap=1e-4, time_limit=limit).solve(m)
         steps = int(math.log(1e-6) / math.log(m.discount)) + 1
         est = r.policy.simulate(n_runs=runs, max_steps=steps, seed=1)

@@ -13,6 +13,19 @@ from numba import njit
 __all__ = ["sawtooth_excluding_self", "sawtooth_ordered"]
 
 
+@njit(cache=True, inline="always")
+def _tooth(X, j, indptr, indices, inv, i, e, best):  # pragma: no cover - compiled
+    """``min_{k in row i} X[j, indices[k]] * inv[k]``, stopped early once ``r * e >= best`` (e < 0)."""
+    r = np.inf
+    for k in range(indptr[i], indptr[i + 1]):
+        v = X[j, indices[k]] * inv[k]
+        if v < r:
+            r = v
+            if r * e >= best:
+                break
+    return r
+
+
 @njit(cache=True)
 def sawtooth_excluding_self(X, indptr, indices, inv, exc, out):  # pragma: no cover - compiled
     """``out[j] = min(0, min_{i != j} exc[i] * min_{k in row i} X[j, indices[k]] * inv[k])``.
@@ -25,13 +38,7 @@ def sawtooth_excluding_self(X, indptr, indices, inv, exc, out):  # pragma: no co
         for i in range(exc.shape[0]):
             if i == j or exc[i] >= 0.0:
                 continue
-            r = np.inf
-            for k in range(indptr[i], indptr[i + 1]):
-                v = X[j, indices[k]] * inv[k]
-                if v < r:
-                    r = v
-                    if r * exc[i] >= best:
-                        break
+            r = _tooth(X, j, indptr, indices, inv, i, exc[i], best)
             if r * exc[i] < best:
                 best = r * exc[i]
         out[j] = best
@@ -53,13 +60,7 @@ def sawtooth_ordered(Q, mass, order, indptr, indices, inv, exc, out):  # pragma:
             e = exc[i]
             if e * cap >= best:
                 break
-            r = np.inf
-            for k in range(indptr[i], indptr[i + 1]):
-                v = Q[m, indices[k]] * inv[k]
-                if v < r:
-                    r = v
-                    if r * e >= best:
-                        break
+            r = _tooth(Q, m, indptr, indices, inv, i, e, best)
             if r * e < best:
                 best = r * e
         out[m] = best

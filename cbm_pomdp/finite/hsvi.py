@@ -17,7 +17,7 @@ operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(
   pointwise <= the new one are removed; when the set has doubled, vectors best at none of the beliefs
   backed up so far (b0 among them) are removed (SARSOP's pruning on the sampled beliefs); at the end, LP
   dominance (a vector is kept only where it is strictly best at some point of the simplex) when
-  ``K * S`` is small. None of these changes ``V_L`` at a backed-up belief.
+  ``32 <= K`` and ``K * S`` is small. None of these changes ``V_L`` at a backed-up belief.
 * **Upper bound**: corner values ``c(s)`` from the fast informed bound (Hauskrecht 2000), and points
   ``(b_i, v_i)`` combined by the sawtooth interpolation (HSVI)::
 
@@ -97,7 +97,7 @@ class HSVI:
     sampling : ``"hsvi"`` (gap-driven trials) or ``"sarsop"`` (trials cut by SARSOP's targets).
     kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
-    lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors.
+    lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors (run from K = 32 on).
     lower_trials : FSVI-style trials for the lower bound (see the module docstring).
     n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
     sweeps : synchronous backups of both bounds at all points at once (see :meth:`_Run.sweep`).
@@ -581,9 +581,10 @@ class _Run:
         for a in range(al.shape[0]):
             self._add_alpha(al[a], int(ac[a]))
         self._B, self.NB, self.bkey = np.empty((256, self.S)), 0, {}
-        Q = fib(self.T, m.Z, self.R, self.g, time_limit=0.2 * cfg.time_limit)
         self.rng = np.random.default_rng(np.random.SeedSequence(cfg.seed))
         self.q_mdp = _q_mdp(self.T, self.R, self.g)
+        # FIB from Q_MDP: H_FIB Q_MDP <= H_MDP Q_MDP = Q_MDP, so the iterates decrease from there
+        Q = fib(self.T, m.Z, self.R, self.g, Q0=self.q_mdp, time_limit=0.2 * cfg.time_limit)
         span = float(self.R.max() - self.R.min()) / (1.0 - self.g)
         self.c0 = Q.max(axis=0)
         self.cmin = float(self.c0.min())
@@ -652,7 +653,7 @@ class _Run:
             bar.update(1)
             bar.set_postfix_str(f"lower {lo2:.6g} upper {up2:.6g}", refresh=False)
         bar.close()
-        if self.K * self.S <= cfg.lp_prune_max and time.perf_counter() < self.deadline:
+        if 32 <= self.K and self.K * self.S <= cfg.lp_prune_max and time.perf_counter() < self.deadline:
             al, ac = lp_prune(self.alphas, self._ac[:self.K])
             if float((al @ self.b0).max()) >= lo - 1e-9 * (1 + abs(lo)):
                 self._al[:al.shape[0]], self._ac[:al.shape[0]], self.K = al, ac, al.shape[0]

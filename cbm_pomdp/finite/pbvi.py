@@ -2,10 +2,10 @@
 
 Why it is written here
 ----------------------
-No maintained Python package offers point-based value iteration over a flat (S, A, O) model:
 pomdp-py has exact VI (no pruning) and online MCTS only, and reaches SARSOP only through an external
-binary; the MDP toolboxes are fully observed (``shared/pomdp-benchmarks/LANDSCAPE.md``). The backend is
-therefore a few hundred lines of vectorised numpy.
+binary; the MDP toolboxes are fully observed; pomdp-toolkit 0.0.4 has PBVI, Perseus, HSVI and FSVI but
+rejects several classic files and certifies no bound (the landscape: ``docs/pomdp-solver.md``). The
+backend is therefore a few hundred lines of vectorised numpy.
 
 Math (maximisation of the reward ``R~ = sign * R``; see :class:`cbm_pomdp.finite.model.FinitePOMDP`)
 -----------------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Cassandra's ``.POMDP`` format (read and write) and pomdp-solve's ``.alpha`` format.
 
 Reader (:func:`read_pomdp`, :func:`parse_pomdp`): the whole grammar of pomdp-solve's ``parser.y``
-(summary in ``shared/pomdp-benchmarks/FORMAT.md``):
+(summary in ``docs/pomdp-solver.md``, section "The .POMDP format"):
 
 * preamble in any order: ``discount:``, ``values: reward|cost``, ``states:``, ``actions:``,
   ``observations:`` as a count or a list of names (elements are then referred to by name or number);
