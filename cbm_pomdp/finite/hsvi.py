@@ -208,15 +208,17 @@ def lp_prune(alphas: np.ndarray, actions: np.ndarray, tol: float = 1e-9) -> tupl
 
 
 def _q_mdp(T: np.ndarray, R: np.ndarray, g: float, tol: float = 1e-8, max_iter: int = 100_000) -> np.ndarray:
-    """Q of the fully observed MDP, shape (A, S), by value iteration to ``tol``."""
+    """An upper bound on the fully observed MDP's Q, shape (A, S): value iteration to ``tol``, then the
+    standard error bound ``||V* - V_n|| <= gamma / (1 - gamma) ||V_n - V_{n-1}||`` added."""
     V = np.zeros(T.shape[1])
+    delta = math.inf
     for _ in range(max_iter):
-        Q = R + g * (T @ V)
-        Vn = Q.max(axis=0)
-        if np.abs(Vn - V).max() < tol * (1.0 - g):
-            break
+        Vn = (R + g * (T @ V)).max(axis=0)
+        delta = float(np.abs(Vn - V).max())
         V = Vn
-    return R + g * (T @ V)
+        if delta < tol * (1.0 - g):
+            break
+    return R + g * (T @ V) + g * g * delta / (1.0 - g)
 
 
 class _Points:
