@@ -19,8 +19,9 @@ Everything runs in one process, so the ratios compare solvers on the same machin
    beside PBVI; ``DIR/chains.png``.
 4. ``correctness``: every reference problem's bounds bracket the reference value (REFERENCE_VALUES part A,
    ``tests/data/pomdp/reference_values.csv`` plus the CC BY-NC rows), and the simulated discounted return of
-   the returned policy (1000 runs to a horizon where ``gamma^t`` is below 1e-6) is compatible with the bounds:
-   its 95 % interval meets ``[lower, upper]``.
+   the returned policy (``--runs`` runs, default 5000, to a horizon where ``gamma^t`` is below 1e-6) is
+   compatible with the bounds: its 99.75 % interval (95 % jointly over the 20 problems, Bonferroni) meets
+   ``[lower, upper]``.
 
 Files come from ``tests/data/pomdp`` first, else ``../shared/pomdp-benchmarks``; a problem found in neither is
 reported as missing.
@@ -65,6 +66,8 @@ PART_A = {
 CERTIFY = ["tiger.95.POMDP", "4x4.95.POMDP", "cheese.95.POMDP", "shuttle.95.POMDP", "mini-hall2.POMDP",
            "4x5x2.95.POMDP"]
 #: lower-bound targets after 60 s; upper within 5 % of the lower bound where marked
+#: normal quantile of a 99.75 % interval: 95 % jointly over the 20 problems of section 4 (Bonferroni)
+Z_FAMILY = 3.0233
 VALUES = {"hallway.POMDP": (1.00, True), "hallway2.POMDP": (0.47, False), "tiger-grid.POMDP": (2.25, True),
           "RockSample_4_4.pomdp": (17.92, False)}
 
@@ -181,7 +184,8 @@ def chains(levels: list[int], limit: float, out: Path) -> list[dict]:
 
 
 def correctness(limit: float, runs: int) -> int:
-    print(f"\n4. Correctness: bounds bracket the reference; simulated return ({runs} runs) meets [lower, upper]")
+    print(f"\n4. Correctness: bounds bracket the reference; simulated return ({runs} runs, 99.75 % interval) "
+          "meets [lower, upper]")
     bad = 0
     for name, m in models(list(PART_A), 26):
         lb, ub = PART_A[name]
@@ -189,10 +193,11 @@ def correctness(limit: float, runs: int) -> int:
         steps = int(math.log(1e-6) / math.log(m.discount)) + 1
         est = r.policy.simulate(n_runs=runs, max_steps=steps, seed=1)
         bracket = r.lower <= ub + 1e-5 and r.upper >= lb - 1e-5
-        sim_ok = est.hi >= r.lower - 1e-9 and est.lo <= r.upper + 1e-9
+        hw = est.half_width * Z_FAMILY / 1.959963984540054            # Bonferroni over the problems
+        sim_ok = est.mean + hw >= r.lower - 1e-9 and est.mean - hw <= r.upper + 1e-9
         bad += not (bracket and sim_ok)
         print(f"{name:26s} {r.status.value:10s} [{r.lower:10.5f}, {r.upper:10.5f}] ref [{lb:.5f}, {ub:.5f}] "
-              f"{'OK ' if bracket else 'BAD'} sim {est.mean:9.4f} +- {est.half_width:.4f} {'OK' if sim_ok else 'BAD'}",
+              f"{'OK ' if bracket else 'BAD'} sim {est.mean:9.4f} +- {hw:.4f} {'OK' if sim_ok else 'BAD'}",
               flush=True)
     return bad
 
@@ -236,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds for sections 2-3 (per solver)")
     p.add_argument("--certify-limit", type=float, default=60.0, help="seconds per solver in section 1")
     p.add_argument("--chains", default="8,16,32,64", help="wear levels of the maintenance chains")
-    p.add_argument("--runs", type=int, default=1000, help="simulated runs per problem in section 4")
+    p.add_argument("--runs", type=int, default=5000, help="simulated runs per problem in section 4")
     p.add_argument("--out", type=Path, default=Path("bench-pomdp-suite"), help="folder for CSV and PNG files")
     a = p.parse_args(argv)
     sections = set(a.sections.split(","))

@@ -99,6 +99,7 @@ class HSVI:
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
     lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors (run from K = 32 on).
     lower_trials : FSVI-style trials for the lower bound (see the module docstring).
+    lower_depth : their depth is at most ``lower_depth / (1 - gamma)`` steps.
     n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
     sweeps : synchronous backups of both bounds at all points at once (see :meth:`_Run.sweep`).
     min_share : each kind of step (trial, sweep, lower-bound trial) gets at least this share of the time;
@@ -117,6 +118,7 @@ class HSVI:
     corner_budget: int = 50_000
     lp_prune_max: int = 4_000
     lower_trials: bool = True
+    lower_depth: float = 1.0
     sweeps: bool = True
     min_share: float = 0.05
     n_random: int = 0
@@ -635,9 +637,9 @@ class _Run:
             elif arm == "sweep":
                 self.sweep()
             else:
-                # deep enough that gamma^t * span is below the trial precision, at most 3 / (1 - gamma)
+                # deep enough that gamma^t * span is below the trial precision, at most lower_depth / (1 - gamma)
                 depth = int(math.log(eps / span) / math.log(self.g)) + 1 if span > eps else 1
-                self.lower_trial(min(cfg.max_depth, depth, int(3.0 / (1.0 - self.g)) + 1))
+                self.lower_trial(min(cfg.max_depth, depth, int(cfg.lower_depth / (1.0 - self.g)) + 1))
             dt = max(time.perf_counter() - t_start, 1e-6)
             t_used[arm] += dt
             lo1, up1 = self.bounds()
