@@ -27,10 +27,10 @@ __all__ = [
     "FormatOpt",
     "PersistentOpt",
     "SeedOpt",
-    "UnsuccessfulResult",
     "debug_enabled",
     "echo_json",
     "fail",
+    "flag_of",
     "handle_errors",
     "set_debug",
 ]
@@ -55,10 +55,6 @@ class Format(str, Enum):
     csv = "csv"
 
 
-class UnsuccessfulResult(Exception):
-    """Raised by a command whose computation ran but did not succeed (exit code 1)."""
-
-
 def fail(message: str, code: int = 2) -> None:
     """Print ``error: message`` on one line to stderr and exit with ``code``."""
     text = " ".join(str(message).split())
@@ -66,32 +62,73 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+#: Library parameter names whose command-line option is named otherwise (parameter -> option name).
+PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy"}
+
+BUG_HINT = ("this is a bug in cbm-pomdp, not a problem with your input: rerun with `cbm --debug ...` and "
+            "report the traceback")
+
+
+def flag_of(field: str) -> str:
+    """The command-line option of a library parameter name (``time_limit`` -> ``--time-limit``).
+
+    Looks the name up among the current command's options (by their Python name, then through
+    :data:`PARAMETER_ALIASES`); a field that is no option of the command (``costs.preventive``,
+    ``bank.p_H``) is returned unchanged. The one place where parameter names become flags.
+    """
+    try:  # Typer >= 0.16 vendors Click: its context is the active one
+        from typer._click.globals import get_current_context
+    except ImportError:  # older Typer runs on Click itself
+        from click import get_current_context
+
+    ctx = get_current_context(silent=True)
+    if ctx is None or field.startswith("-"):
+        return field
+    head, dot, rest = field.partition(".")
+    by_name = {p.name: p for p in ctx.command.params if getattr(p, "opts", None) and p.opts[0].startswith("-")}
+    for name in (head, PARAMETER_ALIASES.get(head)):
+        opt = by_name.get(name) if name else None
+        if opt is not None:
+            flag = max(opt.opts, key=len)
+            return flag + (dot + rest if rest else "")
+    return field
+
+
 @contextlib.contextmanager
 def handle_errors() -> Iterator[None]:
     """Map exceptions from the library onto the CLI's exit codes.
 
-    * :class:`InputError`, ``ValueError``, ``FileNotFoundError``, ``IsADirectoryError``,
-      ``PermissionError`` and other ``OSError``: bad input, exit code 2;
-    * :class:`UnsuccessfulResult`: exit code 1;
-    * ``KeyboardInterrupt``: exit code 130.
+    * :class:`InputError` (its field named as the command's flag, :func:`flag_of`) and ``OSError``
+      (a file that cannot be read or written): bad input, one line, exit code 2;
+    * :class:`typer.Exit` raised by a command: its own code;
+    * ``KeyboardInterrupt``: "interrupted", exit code 130;
+    * anything else (``KeyError``, ``ValueError``, ...) is a bug, not bad input: one line with a
+      bug-report hint, exit code 1, and the traceback with ``cbm --debug``.
     """
     try:
         yield
     except typer.Exit:
         raise
-    except UnsuccessfulResult as exc:
-        if debug_enabled():
-            traceback.print_exc()
-        fail(str(exc), code=1)
     except KeyboardInterrupt:
         fail("interrupted", code=130)
-    except (InputError, ValueError, OSError, KeyError) as exc:
+    except InputError as exc:
+        if debug_enabled():
+            traceback.print_exc()
+        msg, flag = str(exc), flag_of(str(exc.field))
+        if flag != exc.field and msg.startswith(str(exc.field)):
+            msg = flag + msg[len(str(exc.field)):]
+        fail(msg, code=2)
+    except OSError as exc:
         if debug_enabled():
             traceback.print_exc()
         msg = str(exc)
-        if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) not in msg:
+        if exc.filename is not None and str(exc.filename) not in msg:
             msg = f"{exc.filename}: {msg}"
         fail(msg or type(exc).__name__, code=2)
+    except Exception as exc:
+        if debug_enabled():
+            raise
+        fail(f"internal error ({type(exc).__name__}: {exc}); {BUG_HINT}", code=1)
 
 
 def echo_json(obj: Any) -> None:

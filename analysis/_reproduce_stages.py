@@ -139,8 +139,8 @@ def stage_optimise(run: Run) -> None:
     The tau search stops by its lower-bound rule; for the figure the curve is continued up to
     ``config.tau_max`` with exact evaluations.
     """
-    from cbm_pomdp.evaluate.exact import evaluate_exact
-    from cbm_pomdp.evaluate.optimize import optimize
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.optimize import optimize
 
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
@@ -181,8 +181,8 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
 
 def stage_evaluate(run: Run) -> None:
     from analysis.studies import PAPER_TABLE3
-    from cbm_pomdp.evaluate.exact import evaluate_exact
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 
     rows = []
     for kind, pol in _paper_variants(run):
@@ -238,13 +238,13 @@ def _observation_model(run: Run) -> Any:
 
 
 def stage_pomdp(run: Run) -> None:
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.registry import solve_cbm
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     cfg = run.config
-    run.info["observation"] = obs = _observation_model(run)
-    res = solve_cbm(run.problem, run.bank, solver="pbvi", gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s,
-                    seed=run.seed_of("pomdp"), observation=obs)
+    run.info["pomdp_model"] = pomdp = MaintenancePOMDP(run.problem, _observation_model(run))
+    res = RenewalPBVI(rel_gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s, seed=run.seed_of("pomdp")).solve(pomdp)
     run.info["pomdp"] = res
     mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
     row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
@@ -257,12 +257,11 @@ def stage_pomdp(run: Run) -> None:
 
 
 def stage_grid(run: Run) -> None:
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.info_bounds import inspection_only
-    from cbm_pomdp.solve.registry import solve_cbm
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp.solvers.grid_lp import GridLP
+    from cbm_pomdp.solvers.info_bounds import inspection_only
 
-    res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution,
-                    observation=run.info["observation"])
+    res = GridLP(resolution=run.config.grid_resolution).solve(run.info["pomdp_model"])
     run.info["grid"] = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
         run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,

@@ -21,12 +21,12 @@ def optimised(
     problem: CBMProblem, bank: PosteriorBank, kind: str, tau_max: int, persistent: bool
 ) -> tuple[float, float]:
     """``(parameter, exact cost rate)`` of policy ``kind`` at its optimum (NaN parameter for CBR0)."""
-    from cbm_pomdp.evaluate import exact
+    from cbm_pomdp.evaluation import exact
     from cbm_pomdp.policies import heuristics as policies
 
     if kind == "CBR0":
         return math.nan, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent).cost_rate
-    from cbm_pomdp.evaluate.optimize import optimize
+    from cbm_pomdp.evaluation.optimize import optimize
 
     res = optimize(problem, kind.lower(), bank, persistent=persistent, tau_max=tau_max)
     return float(res.value), float(res.evaluation.cost_rate)
@@ -34,15 +34,17 @@ def optimised(
 
 def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
     """``(g_oracle, g_no_diag)``: the full-information optimum, and inspections without diagnostics."""
-    from cbm_pomdp.solve.info_bounds import full_information, inspection_only
+    from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
 
     return float(full_information(problem).value), float(inspection_only(problem).value)
 
 
 def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
     """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds)."""
-    from cbm_pomdp.solve.registry import solve_cbm
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
-    return solve_cbm(problem, bank, solver="pbvi", gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
-                     seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)), persistent=False)
+    solver = RenewalPBVI(rel_gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
+                         seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+    return solver.solve(MaintenancePOMDP.from_bank(problem, bank))
 

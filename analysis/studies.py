@@ -38,7 +38,7 @@ Extra studies run after the built-in stages, each as one progress stage named by
 Monte Carlo
 -----------
 All policies are simulated with the same seed (common random numbers); every Monte Carlo figure
-carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.evaluate.montecarlo`).
+carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.evaluation.montecarlo`).
 """
 
 from __future__ import annotations

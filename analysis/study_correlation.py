@@ -41,8 +41,9 @@ def run_correlation(
     ``g_persistent``, their half-widths for Monte Carlo rows, ``method``) and figure ``correlation``.
     """
     from analysis.sweep_plots import POLICY_COLORS, _figure, _save
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.registry import solve_cbm
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()
@@ -50,7 +51,7 @@ def run_correlation(
         raise InputError("--bank", bnk.source, "needs defect ids for defect-persistent draws")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    res = solve_cbm(prob, bnk, solver="pbvi", gap=gap, seed=seed)
+    res = RenewalPBVI(rel_gap=gap, seed=seed).solve(MaintenancePOMDP.from_bank(prob, bnk))
     rows = []
     mc = {m: evaluate_mc(prob, res.policy, bnk, cycles=cycles, seed=seed, persistent=m) for m in (False, True)}
     rows.append({"policy": "POMDP", "method": "mc", "g_iid": mc[False].cost_rate,

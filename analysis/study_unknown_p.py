@@ -45,11 +45,12 @@ def run_unknown_p(
 ) -> StudyOutput:
     """Run the study; tables ``unknown_p`` (costs per log size) and ``unknown_p_estimates`` (P_hat)."""
     from analysis.sweep_plots import plot_lines
-    from cbm_pomdp.evaluate.exact import evaluate_exact
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.evaluate.optimize import optimize
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp.evaluation.optimize import optimize
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
     from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
-    from cbm_pomdp.solve.registry import solve_cbm
+    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     true = problem or CBMProblem.paper()
     bnk = bank or default_bank()
@@ -58,7 +59,9 @@ def run_unknown_p(
     Z = bnk.confusion(normalize=True)
     Z = (Z + 1e-3) / (Z + 1e-3).sum(axis=1, keepdims=True)  # every symbol possible in every state
     seeds = spawn(seed, len(sizes))
-    ref = solve_cbm(true, bnk, solver="pbvi", gap=gap, seed=seed)
+    solver = RenewalPBVI(rel_gap=gap, seed=seed)
+    obs = MaintenancePOMDP.from_bank(true, bnk).obs
+    ref = solver.solve(MaintenancePOMDP(true, obs))
     ref_mc = evaluate_mc(true, ref.policy, bnk, cycles=cycles, seed=seed)
     ref_thr = {k: optimize(true, k, bnk).evaluation.cost_rate for k in ("cbr1", "cbr2")}
     rows, est_rows = [], []
@@ -66,7 +69,7 @@ def run_unknown_p(
         hist = simulate_histories(true, Z, int(n), inspect_every=inspect_every, seed=ss)
         em = estimate_transition(hist, Z)
         p_hat = em.problem(true)
-        sol = solve_cbm(p_hat, bnk, solver="pbvi", gap=gap, seed=seed)
+        sol = solver.solve(MaintenancePOMDP(p_hat, obs))
         mc = evaluate_mc(true, sol.policy, bnk, cycles=cycles, seed=seed)
         with warnings.catch_warnings():
             # a small log can give a nearly degenerate P_hat (a fault that "never fails"); tuning eta on it

@@ -24,14 +24,14 @@ import argparse  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
-from cbm_pomdp.evaluate.montecarlo import evaluate_mc, simulate_cycles  # noqa: E402
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles  # noqa: E402
 from cbm_pomdp.model import CBMProblem  # noqa: E402
 from cbm_pomdp.observe.bank import default_bank  # noqa: E402
-from cbm_pomdp.observe.belief import BeliefDynamics  # noqa: E402
+from cbm_pomdp.observe.belief import MaintenancePOMDP  # noqa: E402
 from cbm_pomdp.observe.observation import ObservationModel  # noqa: E402
-from cbm_pomdp.solve.dinkelbach import dinkelbach  # noqa: E402
-from cbm_pomdp.solve.registry import solve_cbm  # noqa: E402
-from cbm_pomdp.solve.renewal_bounds import CBMBounds, CBMRenewal  # noqa: E402
+from cbm_pomdp.solvers.dinkelbach import dinkelbach  # noqa: E402
+from cbm_pomdp.solvers.registry import solve_cbm  # noqa: E402
+from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal  # noqa: E402
 
 
 def _solve(problem, bank, **kw):
@@ -58,7 +58,7 @@ def bench_solve(problem, bank, repeats: int) -> None:
     obs = ObservationModel.from_bank(bank)
     for gap in (1e-3, 1e-4):
         for delaunay in (True, False):
-            bd = CBMBounds(BeliefDynamics(problem, obs))
+            bd = CBMBounds(MaintenancePOMDP(problem, obs))
             bd.use_delaunay = delaunay
             inner = CBMRenewal(bd, target=0.1 * gap)
             t = time.perf_counter()

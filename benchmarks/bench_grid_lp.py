@@ -38,9 +38,9 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     from cbm_pomdp.finite.lp_mdp import average_cost_lp
     from cbm_pomdp.model import CBMProblem
     from cbm_pomdp.observe.bank import default_bank
-    from cbm_pomdp.observe.belief import BeliefDynamics
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
     from cbm_pomdp.observe.observation import ObservationModel
-    from cbm_pomdp.solve.grid_lp import GRID_SOLVER_OPTS, build_grid_mdp, merge_symbols, solve_grid_lp
+    from cbm_pomdp.solvers.grid_lp import GRID_SOLVER_OPTS, build_grid_mdp, merge_symbols, solve_grid_lp
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolutions", type=int, nargs="+", default=[5, 10, 20, 30])
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     # --- baseline 1: barycentric coordinates, vectorised vs loop
     grid = FreudenthalGrid(4, 10)
-    dyn = BeliefDynamics(problem, obs)
+    dyn = MaintenancePOMDP(problem, obs)
     succ = dyn.successors(grid.points)[2].reshape(-1, 4)
     t_vec = _timeit(lambda: grid.barycentric(succ), repeat=3)
     sub = succ[:2000]
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
           f"(extrapolated from {len(sub)}): ratio {t_loop / t_vec:.0f}x")
 
     # --- baseline 2: transition matrix, sparse vs dense loop
-    t_sparse = _timeit(lambda: build_grid_mdp(problem, obs, 10), repeat=2)
+    t_sparse = _timeit(lambda: build_grid_mdp(MaintenancePOMDP(problem, obs), 10), repeat=2)
 
     def dense():
         N = grid.size
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
           f"{t_dense:.2f} s (continue rows only): ratio {t_dense / t_sparse:.0f}x")
 
     # --- baseline 3: factorisation
-    gm = build_grid_mdp(problem, obs, 15)
+    gm = build_grid_mdp(MaintenancePOMDP(problem, obs), 15)
     faer = {**GRID_SOLVER_OPTS, "direct_solve_method": "faer"}
     t_faer = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=faer), repeat=2)
     t_qdldl = _timeit(lambda: average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=GRID_SOLVER_OPTS),
@@ -93,9 +93,9 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     upper = np.nan
     if not args.no_pbvi:
-        from cbm_pomdp.solve.registry import solve_pbvi
+        from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
-        pb = solve_pbvi(problem, bank, gap=1e-4, time_limit=60.0, observation=obs)
+        pb = RenewalPBVI(rel_gap=1e-4, time_limit=60.0).solve(MaintenancePOMDP(problem, obs))
         upper = pb.upper
         print(f"point-based upper bound: {upper:.6f} ({pb.status.value}, {pb.wall_time_s:.1f} s)")
 

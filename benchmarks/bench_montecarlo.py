@@ -3,7 +3,7 @@
 For each memoryless policy (TBR(4), TBI(1), CBR0, CBR1(0.4), CBR2(0.4)) on the paper's case and
 the default bank it measures, in this process:
 
-* ``kernel``: :func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc` (numba, ``numba.set_num_threads(1)``);
+* ``kernel``: :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc` (numba, ``numba.set_num_threads(1)``);
 * ``loop``: a plain per-cycle Python loop with the same policy as tables (stdlib ``random``, one
   list lookup per action; the fastest honest Python baseline);
 * ``protocol``: the evaluator's Python reference path, which calls ``policy.action`` every step.
@@ -22,7 +22,7 @@ import time
 import numba
 import numpy as np
 
-from cbm_pomdp.evaluate.montecarlo import MCKernel, evaluate_mc, simulate_cycles
+from cbm_pomdp.evaluation.montecarlo import MCKernel, evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import default_bank
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR

@@ -75,11 +75,11 @@ def baseline_pbvi(model, beliefs: np.ndarray, target: float, time_limit: float) 
 
 def tiger_speed(runs: int = 5) -> None:
     m = read_pomdp(BENCH / "tiger.95.POMDP")
-    PBVI(gap=1e-3, time_limit=30).solve(m)                      # warm-up (numba cache, imports)
+    PBVI(abs_gap=1e-3, time_limit=30).solve(m)                      # warm-up (numba cache, imports)
     times, res = [], None
     for _ in range(runs):
         t = time.perf_counter()
-        res = PBVI(gap=1e-3, time_limit=30).solve(m)
+        res = PBVI(abs_gap=1e-3, time_limit=30).solve(m)
         times.append(time.perf_counter() - t)
     med = statistics.median(times)
     print(f"Tiger gap 1e-3: median {med:.3f} s over {runs} (min {min(times):.3f}), {res.status.value}, "
@@ -94,7 +94,7 @@ def part_a(files: list[str], time_limit: float) -> None:
         m = read_pomdp(BENCH / f)
         lb, ub, fibv = PART_A[f]
         for gap in (1e-3, 1e-5):
-            r = PBVI(gap=gap, time_limit=time_limit).solve(m)
+            r = PBVI(abs_gap=gap, time_limit=time_limit).solve(m)
             exact = abs(ub - lb) < 2e-5
             ok = (abs(r.value - lb) <= max(1e-4, gap)) if exact else (lb - max(1e-4, gap) <= r.value <= fibv)
             base = baseline_pbvi(m, r.policy.model.start[None] if r.extra["n_beliefs"] == 1 else
@@ -135,7 +135,7 @@ def large(time_limit: float, runs: int) -> None:
                               ("hallway2.POMDP", {}, True, 1), ("TagAvoid.pomdp", tag, True, 4)):
         m = read_pomdp(BENCH / f)
         opts = {"max_beliefs": 2000, "n_random": 500, **opts}
-        r = PBVI(gap=1e-3, time_limit=tl * time_limit, **opts).solve(m)
+        r = PBVI(abs_gap=1e-3, time_limit=tl * time_limit, **opts).solve(m)
         term = terminal_states(m) if stop else np.zeros(0, dtype=int)
         est = r.policy.simulate(n_runs=runs, max_steps=251, seed=1, terminal=term)
         print(f"{f:18s} S={m.n_states} {r.status.value} in {r.wall_time_s:.0f} s: alpha.b0 {r.lower:.4f} "

@@ -28,7 +28,7 @@ def default_mode(directory: bool = False) -> int:
     return (0o777 if directory else 0o666) & ~umask
 
 
-def check_writable(path: str | os.PathLike, field: str = "--out") -> Path:
+def check_writable(path: str | os.PathLike, field: str = "out") -> Path:
     """Return ``path`` as a :class:`Path` after checking that its directory exists and is writable.
 
     Raises :class:`InputError` naming ``field`` otherwise, before any work is done.
@@ -45,7 +45,7 @@ def check_writable(path: str | os.PathLike, field: str = "--out") -> Path:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike, field: str = "--out") -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike, field: str = "out") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
     The temporary name keeps the target's suffix (``.npz``, ``.parquet``...), so libraries that

@@ -27,7 +27,8 @@ class InputError(ValueError):
     Parameters
     ----------
     field:
-        Dotted name of the offending field (``"costs.preventive"``, ``"--policy"``, ``"bank.p_H"``).
+        Dotted name of the offending field (``"costs.preventive"``, ``"time_limit"``, ``"bank.p_H"``);
+        the command line shows a parameter name as its flag (``--time-limit``).
     value:
         The value that was given; it is shown with ``repr`` (shortened to one line).
     problem:

@@ -1,121 +1,176 @@
 """cbm_pomdp: the maintenance decision layer (stage 3).
 
-The Markov degradation model and costs (:mod:`cbm_pomdp.model`), posterior banks
-(:mod:`cbm_pomdp.observe.bank`), the policy and solver protocols (:mod:`cbm_pomdp.protocols`) and shared
-result types (:mod:`cbm_pomdp.results`). Policies, exact and Monte Carlo renewal-reward evaluation,
-the POMDP solvers and the LP bounds live in their own modules.
+Subpackages by role (``docs/architecture.md`` has the diagram); dependencies point down this table
+only, so there is no import cycle:
+
+================ ==================================================================================
+module           what it holds
+================ ==================================================================================
+``model``        :class:`CBMProblem` (degradation chain, costs), the ``State``/``Action`` enums
+``results``      :class:`Status`, :class:`SolveResult`, :class:`Estimate`, warnings and errors
+``protocols``    the one :class:`Policy` protocol, the one :class:`Solver` protocol, the MC hook
+``observe/``     posterior banks, the observation model, :class:`MaintenancePOMDP` (belief filter),
+                 estimation of the transition matrix from histories (EM)
+``policies/``    TBR, TBI, CBR0-2, RTF, oracle (``heuristics``); the POMDP belief policy; the grid
+                 controller; their compiled belief kernels
+``evaluation/``  exact renewal-reward evaluation, Monte Carlo (+ numba kernels), tau/eta optimisers,
+                 several policies side by side (``compare``)
+``solvers/``     the method registry (``registry``: :func:`solve`), Dinkelbach / renewal PBVI, the
+                 grid LP bound, the information bounds, the combined certificate, finite-POMDP methods
+``finite/``      the generic finite (PO)MDP toolkit: model, ``.pomdp``/``.alpha`` I/O, PBVI,
+                 alpha-vector policy, Freudenthal grid, grid bounds, sparse MDP + LPs
+``specs``        the policy-spec table (``tbr:tau=4``, ``cbr1:eta=0.4``, ``pomdp:file=...``)
+================ ==================================================================================
+
+The names below import from :mod:`cbm_pomdp` directly; each is imported on first use
+(:func:`__getattr__`), so that ``import cbm_pomdp`` and ``cbm --help`` stay fast.
 """
 
-from cbm_pomdp.evaluate.exact import Evaluation, evaluate, evaluate_exact
-from cbm_pomdp.evaluate.optimize import OptimizeResult, optimize
-from cbm_pomdp.finite.alpha import AlphaVectorPolicy
-from cbm_pomdp.finite.model import FinitePOMDP
-from cbm_pomdp.finite.pomdp_io import PomdpFormatError, read_alpha, read_pomdp, write_alpha, write_pomdp
-from cbm_pomdp.model import FAULTS, STATE_NAMES, Action, CBMProblem, State
-from cbm_pomdp.observe.bank import PosteriorBank, default_bank, synthetic_bank
-from cbm_pomdp.observe.belief import BeliefDynamics
-from cbm_pomdp.observe.estimation import EMResult, Histories, estimate_transition, simulate_histories
-from cbm_pomdp.observe.observation import ObservationModel
-from cbm_pomdp.policies.heuristics import (
-    CBR0,
-    CBR1,
-    CBR2,
-    TBI,
-    TBR,
-    Oracle,
-    RunToFailure,
-    default_policies,
-    parse_policy_spec,
-    register_policy_kind,
-)
-from cbm_pomdp.protocols import Policy, Solver
-from cbm_pomdp.results import CBMWarning, Estimate, SolverError, SolveResult, Status
+from __future__ import annotations
+
+import importlib
+import warnings
 
 __all__ = [
     "CBR0",
     "CBR1",
     "CBR2",
+    "FAILED",
+    "FAULTS",
+    "SOLUTION_PRESENT",
+    "STATE_NAMES",
     "TBI",
     "TBR",
-    "Evaluation",
-    "MCEvaluation",
-    "OptimizeResult",
-    "Oracle",
-    "RunToFailure",
-    "default_policies",
-    "evaluate",
-    "evaluate_exact",
-    "evaluate_mc",
-    "optimize",
-    "parse_policy_spec",
-    "register_policy_kind",
-    "FAULTS",
-    "STATE_NAMES",
     "Action",
     "AlphaVectorPolicy",
-    "BeliefDynamics",
-    "ObservationModel",
-    "POMDPPolicy",
-    "solve_cbm",
     "CBMProblem",
     "CBMWarning",
+    "CombinedBounds",
+    "EMResult",
     "Estimate",
+    "Evaluation",
     "FinitePOMDP",
+    "FreudenthalGrid",
+    "GridLP",
+    "GridPolicy",
+    "Histories",
+    "InformationBounds",
+    "MCEvaluation",
+    "MaintenancePOMDP",
+    "OptimizeResult",
+    "Oracle",
+    "ObservationModel",
+    "PBVI",
+    "POMDPPolicy",
     "Policy",
     "PomdpFormatError",
     "PosteriorBank",
+    "RenewalPBVI",
+    "RunToFailure",
     "SolveResult",
     "Solver",
     "SolverError",
+    "SparseMDP",
     "State",
     "Status",
-    "default_bank",
-    "read_alpha",
-    "read_pomdp",
-    "synthetic_bank",
-    "write_alpha",
-    "write_pomdp",
-    "EMResult",
-    "Histories",
-    "estimate_transition",
-    "simulate_histories",
-    # LP bounds (lazy, see __getattr__)
-    "FreudenthalGrid",
-    "GridPolicy",
-    "SparseMDP",
     "average_cost_lp",
+    "default_bank",
+    "default_policies",
     "discounted_grid_bound",
     "discounted_lp",
+    "estimate_transition",
+    "evaluate",
+    "evaluate_exact",
+    "evaluate_mc",
     "full_information",
     "grid_bound_table",
     "inspection_only",
+    "make_solver",
+    "optimize",
+    "parse_policy_spec",
+    "read_alpha",
+    "read_pomdp",
+    "register_policy_kind",
+    "simulate_histories",
+    "solve",
+    "solve_cbm",
     "solve_grid_lp",
     "solve_mdp_lp",
+    "synthetic_bank",
+    "write_alpha",
+    "write_pomdp",
 ]
 
-#: Lazily imported names of the LP bounds -> their module (cvxpy/numba load on first use).
-_LAZY_LP = {
-    "FreudenthalGrid": "finite.grid", "GridPolicy": "policies.grid_policy", "SparseMDP": "finite.lp_mdp",
-    "average_cost_lp": "finite.lp_mdp", "discounted_grid_bound": "finite.grid_bound",
-    "discounted_lp": "finite.lp_mdp", "full_information": "solve.info_bounds",
-    "grid_bound_table": "solve.grid_lp", "inspection_only": "solve.info_bounds", "solve_grid_lp": "solve.grid_lp",
+#: Every public name -> its module, imported on first use (numpy, pandas, numba and cvxpy load with
+#: them; ``cbm --help`` and the command line's start-up import none of them).
+_LAZY = {
+    "Action": "model",
+    "AlphaVectorPolicy": "finite.alpha",
+    "CBMProblem": "model",
+    "CBMWarning": "results",
+    "CBR0": "policies.heuristics",
+    "CBR1": "policies.heuristics",
+    "CBR2": "policies.heuristics",
+    "EMResult": "observe.estimation",
+    "Estimate": "results",
+    "Evaluation": "evaluation.exact",
+    "FAILED": "results",
+    "FAULTS": "model",
+    "FinitePOMDP": "finite.model",
+    "Histories": "observe.estimation",
+    "MaintenancePOMDP": "observe.belief",
+    "ObservationModel": "observe.observation",
+    "OptimizeResult": "evaluation.optimize",
+    "Oracle": "policies.heuristics",
+    "Policy": "protocols",
+    "PomdpFormatError": "finite.pomdp_io",
+    "PosteriorBank": "observe.bank",
+    "RunToFailure": "policies.heuristics",
+    "SOLUTION_PRESENT": "results",
+    "STATE_NAMES": "model",
+    "SolveResult": "results",
+    "Solver": "protocols",
+    "SolverError": "results",
+    "State": "model",
+    "Status": "results",
+    "TBI": "policies.heuristics",
+    "TBR": "policies.heuristics",
+    "default_bank": "observe.bank",
+    "estimate_transition": "observe.estimation",
+    "evaluate_exact": "evaluation.exact",
+    "optimize": "evaluation.optimize",
+    "read_alpha": "finite.pomdp_io",
+    "read_pomdp": "finite.pomdp_io",
+    "simulate_histories": "observe.estimation",
+    "synthetic_bank": "observe.bank",
+    "write_alpha": "finite.pomdp_io",
+    "write_pomdp": "finite.pomdp_io",
+    "MCEvaluation": "evaluation.montecarlo", "evaluate_mc": "evaluation.montecarlo",
+    "evaluate": "evaluation.compare",
+    "POMDPPolicy": "policies.belief_policy", "GridPolicy": "policies.grid_policy",
+    "default_policies": "specs", "parse_policy_spec": "specs", "register_policy_kind": "specs",
+    "PBVI": "finite.pbvi", "FreudenthalGrid": "finite.grid", "discounted_grid_bound": "finite.grid_bound",
+    "SparseMDP": "finite.lp_mdp", "average_cost_lp": "finite.lp_mdp", "discounted_lp": "finite.lp_mdp",
     "solve_mdp_lp": "finite.lp_mdp",
+    "solve": "solvers.registry", "make_solver": "solvers.registry", "solve_cbm": "solvers.registry",
+    "RenewalPBVI": "solvers.pbvi", "GridLP": "solvers.grid_lp", "solve_grid_lp": "solvers.grid_lp",
+    "grid_bound_table": "solvers.grid_lp", "CombinedBounds": "solvers.combined",
+    "InformationBounds": "solvers.info_bounds", "full_information": "solvers.info_bounds",
+    "inspection_only": "solvers.info_bounds",
 }
+#: Former names -> (module, current name): still importable, with a DeprecationWarning.
+_DEPRECATED = {"BeliefDynamics": ("observe.belief", "MaintenancePOMDP")}
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
 
 
 def __getattr__(name: str):
-    # the Monte Carlo evaluator imports numba: loaded on first use, so `cbm --help` stays fast
-    if name in ("evaluate_mc", "MCEvaluation"):
-        from cbm_pomdp.evaluate import montecarlo
-
-        return getattr(montecarlo, name)
-    if name in ("solve_cbm", "POMDPPolicy"):  # the CBM POMDP solver compiles numba kernels: also lazy
-        from cbm_pomdp.policies import belief_policy as pomdp_policy
-        from cbm_pomdp.solve import registry as solvers
-
-        return solvers.solve_cbm if name == "solve_cbm" else pomdp_policy.POMDPPolicy
-    if name in _LAZY_LP:
-        import importlib
-
-        return getattr(importlib.import_module(f"cbm_pomdp.{_LAZY_LP[name]}"), name)
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"cbm_pomdp.{_LAZY[name]}"), name)
+    if name in _DEPRECATED:
+        module, new = _DEPRECATED[name]
+        warnings.warn(f"cbm_pomdp.{name} is deprecated; use cbm_pomdp.{new}", DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(f"cbm_pomdp.{module}"), new)
     raise AttributeError(f"module 'cbm_pomdp' has no attribute {name!r}")

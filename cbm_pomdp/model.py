@@ -249,9 +249,9 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a syntax error becomes an :class:`InputError` naming the file."""
     p = Path(path)
     if not p.is_file():
-        raise InputError("--config", str(p), "file not found")
+        raise InputError("config", str(p), "file not found")
     try:
         with p.open("rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError("--config", str(p), f"invalid TOML: {exc}") from None
+        raise InputError("config", str(p), f"invalid TOML: {exc}") from None

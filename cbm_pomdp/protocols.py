@@ -29,14 +29,14 @@ A solver is configuration only; ``solve(problem)`` returns a
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from cbm_pomdp.model import Action, State
 from cbm_pomdp.results import SolveResult
 
-__all__ = ["Policy", "Solver"]
+__all__ = ["MCKernel", "Policy", "Solver"]
 
 
 @runtime_checkable
@@ -57,6 +57,23 @@ class Policy(Protocol):
     def update(self, info: Any, action: Action, posterior: np.ndarray, revealed: State | None) -> Any:
         """Information state for the next step (called only if the cycle goes on)."""
         ...
+
+
+class MCKernel(NamedTuple):
+    """A policy's own compiled decision functions, run by the Monte Carlo evaluator.
+
+    ``policy.mc_kernel(probs) -> MCKernel`` (optional): numba functions ``init(mem, params)``,
+    ``act(mem, row, params) -> action`` and ``update(mem, row, action, revealed, params)`` over a
+    float64 memory of ``mem_size`` entries; ``probs`` are the evaluator's bank rows (in its own
+    order), so that a policy can precompute per-row quantities into ``params``
+    (:mod:`cbm_pomdp.evaluation.montecarlo`).
+    """
+
+    init: Any
+    act: Any
+    update: Any
+    params: tuple
+    mem_size: int
 
 
 @runtime_checkable

@@ -1,9 +1,10 @@
 """Result types shared by every solver and evaluator.
 
-* :class:`Status`: how a computation ended. Only ``OPTIMAL`` and ``CONVERGED`` carry certified
-  values (``SOLUTION_PRESENT``); ``MAX_ITER`` and ``TIME_LIMIT`` return their bounds so far and never
-  claim convergence; ``INACCURATE`` warns with :class:`CBMWarning`; a backend failure raises
-  :class:`SolverError`.
+* :class:`Status`: how a computation ended, in three groups (as cvxpy groups its statuses):
+  ``SOLUTION_PRESENT`` (``OPTIMAL``, ``CONVERGED``: certified values), ``LIMIT_REACHED``
+  (``MAX_ITER``, ``TIME_LIMIT``: valid bounds so far, never claiming convergence) and ``FAILED``
+  (``INACCURATE``, ``INFEASIBLE``, ``ERROR``: no usable result). ``INACCURATE`` warns with
+  :class:`CBMWarning`; a backend failure raises :class:`SolverError`.
 * :class:`SolveResult`: the frozen result of any ``solve`` call (same fields for every method).
 * :class:`Estimate`: a Monte Carlo mean with its confidence half-width.
 """
@@ -11,11 +12,14 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
 __all__ = [
+    "FAILED",
+    "LIMIT_REACHED",
     "SOLUTION_PRESENT",
     "CBMWarning",
     "Estimate",
@@ -39,6 +43,10 @@ class Status(str, Enum):
 
 #: Statuses whose values are certified.
 SOLUTION_PRESENT = frozenset({Status.OPTIMAL, Status.CONVERGED})
+#: Statuses of a computation stopped at a limit: its bounds hold, its gap is not closed.
+LIMIT_REACHED = frozenset({Status.MAX_ITER, Status.TIME_LIMIT})
+#: Statuses without a usable result.
+FAILED = frozenset({Status.INACCURATE, Status.INFEASIBLE, Status.ERROR})
 
 
 class CBMWarning(UserWarning):
@@ -99,14 +107,31 @@ class SolveResult:
         return self.status in SOLUTION_PRESENT
 
     @property
-    def gap(self) -> float:
+    def failed(self) -> bool:
+        """No usable result (:data:`FAILED`)."""
+        return self.status in FAILED
+
+    @property
+    def abs_gap(self) -> float:
+        """``upper - lower`` (``nan`` unless both bounds are finite)."""
+        if not (math.isfinite(self.upper) and math.isfinite(self.lower)):
+            return math.nan
         return self.upper - self.lower
 
     @property
     def rel_gap(self) -> float:
-        """``(upper - lower) / max(|upper|, |lower|)``; ``nan`` without bounds."""
+        """``(upper - lower) / max(|upper|, |lower|)``; ``nan`` without two finite bounds, 0 when both are 0."""
+        gap = self.abs_gap
+        if math.isnan(gap):
+            return math.nan
         scale = max(abs(self.upper), abs(self.lower))
-        return self.gap / scale if scale > 0 else 0.0
+        return gap / scale if scale > 0 else 0.0
+
+    @property
+    def gap(self) -> float:
+        """Deprecated: :attr:`abs_gap` (``gap`` meant absolute here and relative elsewhere)."""
+        warnings.warn("SolveResult.gap is deprecated: use abs_gap or rel_gap", DeprecationWarning, stacklevel=2)
+        return self.abs_gap
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -117,7 +142,8 @@ class SolveResult:
             "value": self.value,
             "lower_bound": self.lower,
             "upper_bound": self.upper,
-            "gap": self.rel_gap if math.isfinite(self.gap) else math.nan,
+            "abs_gap": self.abs_gap,
+            "rel_gap": self.rel_gap,
             "iterations": self.n_iter,
             "seconds": self.wall_time_s,
             **{k: v for k, v in self.extra.items() if _plain(v)},

@@ -1,7 +1,7 @@
 """``cbm evaluate``: cost rate, ECC, ECL and events per cycle of maintenance policies.
 
-Also holds the input helpers that ``cbm optimize`` shares (problem from ``--config``, bank from
-``--bank``) and the table renderer.
+Calls :func:`cbm_pomdp.evaluation.compare.evaluate_policies` and renders its results; also holds the
+evaluation-table renderers that ``cbm optimize`` shares.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import Any
 
 import typer
 
+from analysis._inputs import bank_note, load_bank, load_problem
 from analysis._options import (
     BankOpt,
     ConfigOpt,
@@ -23,36 +24,13 @@ from analysis._options import (
     handle_errors,
 )
 
-__all__ = ["bank_note", "csv_frame", "load_bank", "load_problem", "register", "render_table"]
+__all__ = ["csv_frame", "register", "render_table"]
 
 _POLICY_HELP = (
     "Policy spec, repeatable: tbr:tau=4, tbi:tau=1, cbr0, cbr1:eta=0.4, cbr2:eta=0.4, rtf, oracle "
     "(see docs/decision-model.md); pomdp:file=POLICY.json (a policy saved by `cbm solve --solver pbvi`; "
     "plain `pomdp` solves it first; Monte Carlo only). Default: all of these but pomdp."
 )
-
-
-def load_problem(config: Path | None) -> Any:
-    """The problem of ``--config`` (its ``[model]``/``[costs]``), or the embedded paper case."""
-    from cbm_pomdp.model import CBMProblem
-
-    return CBMProblem.paper() if config is None else CBMProblem.from_toml(config)
-
-
-def load_bank(bank: Path | None) -> Any:
-    """The bank of ``--bank``, or the embedded default bank."""
-    from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-
-    return default_bank() if bank is None else PosteriorBank.read(bank)
-
-
-def bank_note(bank: Any, persistent: bool) -> str:
-    """One line naming the bank (and saying loudly when it is synthetic) and the sampling mode."""
-    mode = "defect-persistent" if persistent else "i.i.d. given the state"
-    src = bank.source or "bank"
-    if bank.synthetic:
-        src = "SYNTHETIC, not from the diagnostics model" + ("" if src == "synthetic" else f" ({src})")
-    return f"bank: {src}, {bank.n} rows; observations {mode}"
 
 
 def csv_frame(rows: list[dict[str, Any]]) -> Any:
@@ -120,33 +98,24 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from cbm_common import InputError
-            from cbm_pomdp.evaluate.exact import evaluate_exact
-            from cbm_pomdp.evaluate.montecarlo import DEFAULT_CYCLES, evaluate_mc
-            from cbm_pomdp.policies.heuristics import DEFAULT_POLICY_SPECS, parse_policy_spec
+            from cbm_pomdp.evaluation.compare import evaluate_policies
+            from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES
+            from cbm_pomdp.specs import DEFAULT_POLICY_SPECS, parse_policy_spec
 
             m = str(method).strip().lower()
-            if m not in ("exact", "mc"):
-                raise InputError("--method", method, "must be exact or mc")
             if cycles is not None and m != "mc":
                 raise InputError("--cycles", cycles, "only applies to --method mc")
             n_cycles = DEFAULT_CYCLES if cycles is None else cycles
             policies = [parse_policy_spec(s) for s in (policy or DEFAULT_POLICY_SPECS)]
             problem = load_problem(config)
             bank_obj = load_bank(bank)
-            if persistent:
-                bank_obj.require_defects()
-            # specs solved on the fly (``pomdp`` without file=) need the problem and the bank
-            policies = [p.resolve(problem, bank_obj) if hasattr(p, "resolve") else p for p in policies]
+            results = evaluate_policies(problem, policies, bank_obj, m, persistent, cycles=n_cycles, seed=seed,
+                                        progress=True)
             for p in policies:  # a saved POMDP policy keeps the model it was solved for: say so if it differs
                 own = getattr(p, "problem", None)
                 if own is not None and own.to_dict() != problem.to_dict():
                     echo_err(f"note: policy {p.name} was solved for another problem ({own!r}); its belief filter "
                              "and plans use that model, the costs and draws here use this one")
-            if m == "exact":
-                results = [evaluate_exact(problem, p, bank_obj, persistent) for p in policies]
-            else:
-                results = [evaluate_mc(problem, p, bank_obj, cycles=n_cycles, seed=seed, persistent=persistent,
-                                       progress=True) for p in policies]
             rows = [r.to_dict() for r in results]
             note = bank_note(bank_obj, persistent)
             if fmt == Format.json:

@@ -33,9 +33,10 @@ def register(app: typer.Typer) -> None:
         evaluated (global optimum over (0, 1]). Prints the best parameter and its evaluation.
         """
         with handle_errors():
-            from analysis.commands.evaluate import bank_note, load_bank, load_problem, render_table
+            from analysis._inputs import bank_note, load_bank, load_problem
+            from analysis.commands.evaluate import render_table
             from cbm_common import InputError
-            from cbm_pomdp.evaluate.optimize import optimize as run_optimize
+            from cbm_pomdp.evaluation.optimize import optimize as run_optimize
 
             if tau_max < 1:
                 raise InputError("--tau-max", tau_max, "must be an integer >= 1")

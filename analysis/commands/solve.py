@@ -5,8 +5,10 @@ Two paths share the command:
 * ``cbm solve --pomdp FILE``: any finite POMDP in Cassandra's ``.POMDP`` format, solved by point-based
   value iteration (:mod:`cbm_pomdp.finite.pbvi`); the value and bounds are at the file's start belief, in the
   file's own sense (reward or cost).
-* ``cbm solve [--config] [--bank] --solver ...``: the CBM problem, dispatched to
-  ``cbm_pomdp.solve.registry.solve_cbm`` (imported lazily, so that ``cbm --help`` stays fast).
+* ``cbm solve [--config] [--bank] --solver ...``: the CBM problem.
+
+Both build the method's solver from the registry (:func:`cbm_pomdp.solvers.registry.make_solver`,
+imported lazily so that ``cbm --help`` stays fast) and call ``solver.solve(model)``.
 
 An option that the chosen path would ignore (``--resolution`` without grid-lp/all, ``--out`` for a
 result without a policy file, ``--discount`` without ``--pomdp``, ``--persistent`` with it) is refused
@@ -38,22 +40,18 @@ from analysis._options import (
     fail,
     handle_errors,
 )
+from cbm_pomdp.solvers.registry import METHODS
 
 __all__ = ["SolverName", "register", "render"]
 
 
-class SolverName(str, Enum):
-    """Solvers of ``cbm solve`` (``lp-mdp``, ``grid-lp`` and ``all`` serve the CBM problem)."""
-
-    pbvi = "pbvi"
-    lp_mdp = "lp-mdp"
-    grid_lp = "grid-lp"
-    all = "all"
+#: ``--solver`` choices: the methods of the registry (:data:`cbm_pomdp.solvers.registry.METHODS`).
+SolverName = Enum("SolverName", {m.replace("-", "_"): m for m in METHODS}, type=str)
 
 
 def render(d: dict[str, Any]) -> str:
     """A small two-column table of a result dict."""
-    keys = ["status", "value", "lower_bound", "upper_bound", "gap", "iterations", "seconds", "n_alpha",
+    keys = ["status", "value", "lower_bound", "upper_bound", "abs_gap", "rel_gap", "iterations", "seconds", "n_alpha",
             "n_beliefs", "cost_rate", "message"]
     rows = []
     for k in keys + [k for k in d if k not in keys and k != "success"]:
@@ -69,28 +67,16 @@ def render(d: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
-def _solve_file(pomdp: Path, solver: SolverName, gap: float, time_limit: float, seed: int,
-                resolution: int | None = None, discount: float | None = None) -> Any:
-    from cbm_pomdp.finite.pbvi import PBVI
-    from cbm_pomdp.finite.pomdp_io import read_pomdp
+def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount: float | None) -> Any:
+    """The model to solve: the ``.POMDP`` file, or the CBM problem observed through the bank."""
+    if pomdp is not None:
+        from cbm_pomdp.finite.pomdp_io import read_pomdp
 
-    if solver == SolverName.lp_mdp:  # the fully observed bound: cbm_pomdp.finite.grid_bound.mdp_bound (library)
-        fail(f"--solver: {solver.value!r} applies to the CBM problem only; use pbvi, grid-lp or all with --pomdp")
-    model = read_pomdp(pomdp, discount=discount)
-    if solver != SolverName.pbvi:  # grid-lp, all: the LP bound (docs/lp-bounds.md)
-        from cbm_pomdp.finite.grid_bound import solve_pomdp_file
+        return read_pomdp(pomdp, discount=discount)
+    from analysis._inputs import load_bank, load_problem
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
 
-        return solve_pomdp_file(model, solver.value, gap=gap, time_limit=time_limit, seed=seed, resolution=resolution)
-    return PBVI(gap=gap, time_limit=time_limit, seed=seed, progress=sys.stderr.isatty()).solve(model)
-
-
-def _solve_cbm(config: Path | None, bank: Path | None, solver: SolverName, gap: float, time_limit: float,
-               resolution: int | None, persistent: bool, seed: int) -> Any:
-    from analysis.commands.evaluate import load_bank, load_problem
-    from cbm_pomdp.solve.registry import solve_cbm
-
-    return solve_cbm(load_problem(config), load_bank(bank), solver=solver.value, gap=gap, time_limit=time_limit,
-                     resolution=resolution, persistent=persistent, seed=seed)
+    return MaintenancePOMDP.from_bank(load_problem(config), load_bank(bank))
 
 
 def register(app: typer.Typer) -> None:
@@ -139,20 +125,30 @@ def register(app: typer.Typer) -> None:
                 fail(f"--discount: only applies with --pomdp (got {discount!r})")
             if pomdp is not None and persistent:
                 fail("--persistent: only applies to the CBM problem (a .POMDP file has no posterior bank)")
+            if persistent:
+                fail("--persistent: the POMDP assumes i.i.d. observations given the state; solve without it and "
+                     "evaluate its policy with `cbm evaluate --persistent`")
             if out is not None:
                 from cbm_common import check_writable
 
                 check_writable(out, "--out")
-            if pomdp is not None:
-                if config is not None or bank is not None:
-                    fail("--pomdp cannot be combined with --config or --bank")
-                result = _solve_file(pomdp, solver, gap, time_limit, seed, resolution, discount)
-            else:
-                result = _solve_cbm(config, bank, solver, gap, time_limit, resolution, persistent, seed)
-                if out is None and solver == SolverName.pbvi:
-                    from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH
+            if pomdp is not None and (config is not None or bank is not None):
+                fail("--pomdp cannot be combined with --config or --bank")
+            from cbm_pomdp.solvers.registry import make_solver
 
-                    out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)
+            kind = "finite" if pomdp is not None else "maintenance"
+            settings = {"time_limit": time_limit, "seed": seed, "resolution": resolution,
+                        ("abs_gap" if kind == "finite" else "rel_gap"): gap}
+            if kind == "finite" and solver.value == "pbvi":
+                settings["progress"] = sys.stderr.isatty()
+            # the options every method is offered; each solver keeps its own (checked before any file is read)
+            method = make_solver(solver.value, kind, strict=False, **settings)
+            model = _model(pomdp, config, bank, discount)
+            result = method.solve(model)
+            if pomdp is None and out is None and solver == SolverName.pbvi:
+                from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH
+
+                out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)
             if out is not None and result.policy is not None:
                 save = getattr(result.policy, "save", None)
                 if save is None:
@@ -171,7 +167,7 @@ def register(app: typer.Typer) -> None:
             if out is not None:
                 echo_err(f"policy written to {out}")
             if not result.success:
-                if result.status.value in ("inaccurate", "infeasible", "error"):  # an LP failed: no result
+                if result.failed:  # an LP failed: no result
                     fail(f"{result.method}: solver status {result.status.value}: {result.message}", code=2)
                 echo_err(f"note: not converged ({result.status.value}): {result.message}")
                 raise typer.Exit(1)

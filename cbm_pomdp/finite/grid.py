@@ -66,7 +66,7 @@ class FreudenthalGrid:
         if n < 1:
             raise InputError("grid.n", self.n, "needs at least one state")
         if m < 1:
-            raise InputError("--resolution", self.m, "must be an integer >= 1")
+            raise InputError("resolution", self.m, "must be an integer >= 1")
         object.__setattr__(self, "n", n)
         object.__setattr__(self, "m", m)
         # binomial table C(y, k) for y <= m + n - 2, k <= n - 1

@@ -41,7 +41,7 @@ from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import successors
 from cbm_pomdp.results import SolveResult, Status
 
-__all__ = ["DEFAULT_MAX_POINTS", "discounted_grid_bound", "mdp_bound", "solve_pomdp_file"]
+__all__ = ["DEFAULT_MAX_POINTS", "discounted_grid_bound", "mdp_bound"]
 
 #: Default size of the reachable point set.
 DEFAULT_MAX_POINTS = 400
@@ -157,7 +157,7 @@ def discounted_grid_bound(
         m = int(resolution)
         size = n_grid_points(model.n_states, m) if m >= 1 else 0
         if m < 1 or size > 200_000:
-            raise InputError("--resolution", resolution, f"grid of {size} points over {model.n_states} states is "
+            raise InputError("resolution", resolution, f"grid of {size} points over {model.n_states} states is "
                              "too large for the .pomdp grid bound (at most 200000)")
         pts = np.unique(np.vstack([pts, FreudenthalGrid(model.n_states, m).points]), axis=0)
         pts = _corners_first(pts, model)
@@ -222,47 +222,3 @@ def mdp_bound(model: FinitePOMDP, solver_opts: dict | None = None) -> SolveResul
     return replace(res, lower=lo, upper=up, method="lp-mdp",
                    message=f"fully observed MDP at the start belief ({res.message})",
                    extra={k: v for k, v in res.extra.items() if not isinstance(v, np.ndarray)})
-
-
-def solve_pomdp_file(model: FinitePOMDP, solver: str, gap: float = 1e-3, time_limit: float = 60.0, seed: int = 0,
-                     resolution: int | None = None, max_points: int = DEFAULT_MAX_POINTS) -> SolveResult:
-    """``cbm solve --pomdp FILE --solver {lp-mdp, grid-lp, all}`` (``pbvi`` is :mod:`cbm_pomdp.finite.pbvi`).
-
-    ``all`` runs PBVI (its alpha vectors: the lower bound on the reward) and the grid LP (upper bound),
-    two independent methods, and reports the certified gap ``(upper - lower) / max(|upper|, |lower|)``
-    at the start belief; ``extra['methods']`` lists each method's bound, resolution and time.
-    """
-    name = str(solver).lower()
-    if name == "lp-mdp":
-        return mdp_bound(model)
-    if name == "grid-lp":
-        return discounted_grid_bound(model, max_points=max_points, resolution=resolution, time_limit=time_limit)
-    if name != "all":
-        raise InputError("--solver", solver, "must be lp-mdp, grid-lp or all here")
-    from cbm_pomdp.finite.pbvi import PBVI
-
-    t0 = time.perf_counter()
-    grid = discounted_grid_bound(model, max_points=max_points, resolution=resolution, time_limit=time_limit)
-    if not grid.success:
-        return grid
-    pb = PBVI(gap=gap, time_limit=time_limit, seed=seed).solve(model)
-    rows = [{"method": r.method, "status": r.status.value, "lower_bound": r.lower, "upper_bound": r.upper,
-             "resolution": r.extra.get("resolution"), "n_points": r.extra.get("n_points"),
-             "seconds": r.wall_time_s} for r in (pb, grid)]
-    if model.values == "reward":
-        lower, upper = pb.lower, grid.upper  # PBVI's alpha vectors vs the grid LP
-    else:
-        lower, upper = grid.lower, pb.upper
-    extra = {"methods": rows, "pbvi_lower_bound": pb.lower, "pbvi_upper_bound": pb.upper,
-             "n_alpha": pb.extra.get("n_alpha"), "n_points": grid.extra.get("n_points"),
-             "resolution": resolution, "discount": model.discount, "values": model.values}
-    if lower > upper + 1e-9 * max(1.0, abs(upper)):
-        return SolveResult(Status.ERROR, f"inconsistent bounds: lower {lower:.9g} > upper {upper:.9g}", None,
-                           math.nan, lower, upper, "all", wall_time_s=time.perf_counter() - t0, extra=extra)
-    rel = (upper - lower) / max(abs(upper), abs(lower), 1e-300)
-    msg = f"certified gap {upper - lower:.4g} ({100 * rel:.3g} %) at the start belief: pbvi vs grid LP"
-    status = Status.OPTIMAL if pb.status in (Status.CONVERGED, Status.OPTIMAL) else pb.status
-    if status != Status.OPTIMAL:
-        msg += f"; pbvi stopped: {pb.message}"
-    return SolveResult(status, msg, pb.policy, pb.value, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
-                       extra=extra)

@@ -348,7 +348,7 @@ class PBVI:
 
     Parameters
     ----------
-    gap : stop when ``upper - lower <= gap`` at the start belief (absolute, in the file's units).
+    abs_gap : stop when ``upper - lower <= abs_gap`` at the start belief (absolute, in the file's units).
     time_limit : seconds of wall time (checked between phases).
     max_iter : outer iterations.
     max_beliefs : cap on the belief set B.
@@ -361,7 +361,7 @@ class PBVI:
     progress : show a tqdm bar (iterations, bounds at b0) on stderr.
     """
 
-    gap: float = 1e-3
+    abs_gap: float = 1e-3
     time_limit: float = 60.0
     max_iter: int = 100_000
     max_beliefs: int = 3000
@@ -379,17 +379,19 @@ class PBVI:
         return _Run(self, model).run()
 
 
-def solve_pomdp(model: FinitePOMDP, gap: float = 1e-3, time_limit: float = 60.0, **options) -> SolveResult:
-    """Shortcut for ``PBVI(gap=gap, time_limit=time_limit, **options).solve(model)``."""
-    return PBVI(gap=gap, time_limit=time_limit, **options).solve(model)
+def solve_pomdp(model: FinitePOMDP, abs_gap: float = 1e-3, time_limit: float = 60.0, **options) -> SolveResult:
+    """Shortcut for ``PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)``."""
+    return PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)
 
 
 class _Run:
     """State of one solve (beliefs, vectors, upper points)."""
 
     def __init__(self, cfg: PBVI, model: FinitePOMDP) -> None:
-        if not (cfg.gap >= 0 and cfg.time_limit > 0 and cfg.max_iter >= 1 and cfg.max_beliefs >= 1):
-            raise InputError("PBVI", cfg, "need gap >= 0, time_limit > 0, max_iter >= 1, max_beliefs >= 1")
+        for name, ok, need in (("abs_gap", cfg.abs_gap >= 0, ">= 0"), ("time_limit", cfg.time_limit > 0, "> 0"),
+                               ("max_iter", cfg.max_iter >= 1, ">= 1"), ("max_beliefs", cfg.max_beliefs >= 1, ">= 1")):
+            if not ok:
+                raise InputError(name, getattr(cfg, name), f"must be {need}")
         if model.discount >= 1.0:
             raise InputError("discount", model.discount,
                              "PBVI.solve needs discount < 1 (for gamma = 1 use the array functions with your own "
@@ -466,7 +468,7 @@ class _Run:
         """
         b, path = self.b0, [0]
         lo, up = self.bounds()
-        eps = max(self.cfg.gap, 0.5 * (up - lo), 1e-12)
+        eps = max(self.cfg.abs_gap, 0.5 * (up - lo), 1e-12)
         pts, vals = self._points()
         for t in range(self.cfg.max_depth):
             tau = successors(b[None], self.T, self.Z)[0]                        # (A, O, S)
@@ -531,7 +533,7 @@ class _Run:
         while it < cfg.max_iter:
             bar.update(1)
             bar.set_postfix_str(f"lower {lo:.6g} upper {up:.6g}", refresh=False)
-            if up - lo <= cfg.gap:
+            if up - lo <= cfg.abs_gap:
                 status = Status.CONVERGED
                 break
             if self.elapsed() > cfg.time_limit:
@@ -552,7 +554,7 @@ class _Run:
             lo, up = self.bounds()
             history.append((it, self.elapsed(), lo, up))
         else:
-            status = Status.CONVERGED if up - lo <= cfg.gap else Status.MAX_ITER
+            status = Status.CONVERGED if up - lo <= cfg.abs_gap else Status.MAX_ITER
         bar.close()
         return self.result(status, it, lo, up, history)
 
@@ -561,7 +563,7 @@ class _Run:
         flo, fup = m.bounds_to_file_sense(lo, up)
         policy = AlphaVectorPolicy(m.to_file_sense(self.alphas), self.actions, values=m.values, model=m)
         msg = {
-            Status.CONVERGED: f"gap {up - lo:.3g} <= {self.cfg.gap:g} at the start belief",
+            Status.CONVERGED: f"gap {up - lo:.3g} <= {self.cfg.abs_gap:g} at the start belief",
             Status.TIME_LIMIT: f"time limit {self.cfg.time_limit:g} s reached with gap {up - lo:.3g}",
             Status.MAX_ITER: f"{it} iterations reached with gap {up - lo:.3g}",
         }[status]
@@ -570,5 +572,5 @@ class _Run:
             status=status, message=msg, policy=policy, value=float(m.to_file_sense(lo)), lower=flo, upper=fup,
             method="pbvi", n_iter=it, wall_time_s=self.elapsed(), history=hist,
             extra={"n_alpha": int(self.alphas.shape[0]), "n_beliefs": int(self.B.shape[0]),
-                   "gap_target": self.cfg.gap, "discount": m.discount, "values": m.values},
+                   "abs_gap_target": self.cfg.abs_gap, "discount": m.discount, "values": m.values},
         )

@@ -423,7 +423,7 @@ def parse_pomdp(text: str, source: str = "<string>", discount: float | None = No
     old pomdp-solve examples (ejs4-ejs7). Without it the grammar is strict.
     """
     if discount is not None and not 0.0 <= float(discount) <= 1.0:
-        raise InputError("--discount", discount, "must lie in [0, 1]")
+        raise InputError("discount", discount, "must lie in [0, 1]")
     return _Parser(text, source, discount).parse()
 
 
@@ -436,7 +436,7 @@ def read_pomdp(path: str | os.PathLike, discount: float | None = None) -> Finite
     if p.suffix.lower() == ".pomdpx":
         raise PomdpFormatError(p.name, "PomdpX (.pomdpx, XML) files are not supported; use the Cassandra .pomdp form")
     if not p.is_file():
-        raise InputError("--pomdp", str(p), "file not found")
+        raise InputError("pomdp", str(p), "file not found")
     try:
         text = p.read_text(encoding="utf-8", errors="strict")
     except UnicodeDecodeError as exc:

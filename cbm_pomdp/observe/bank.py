@@ -212,7 +212,7 @@ class PosteriorBank:
         """Read a CSV (``.csv``) or Parquet (``.parquet``/``.pq``) bank."""
         p = Path(path)
         if not p.is_file():
-            raise InputError("--bank", str(p), "file not found")
+            raise InputError("bank", str(p), "file not found")
         suffix = p.suffix.lower()
         try:
             if suffix == ".csv":
@@ -220,11 +220,11 @@ class PosteriorBank:
             elif suffix in (".parquet", ".pq"):
                 df = pd.read_parquet(p)
             else:
-                raise InputError("--bank", str(p), "unknown extension (use .csv or .parquet)")
+                raise InputError("bank", str(p), "unknown extension (use .csv or .parquet)")
         except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
             if isinstance(exc, InputError):
                 raise
-            raise InputError("--bank", str(p), f"cannot read: {' '.join(str(exc).split())}") from None
+            raise InputError("bank", str(p), f"cannot read: {' '.join(str(exc).split())}") from None
         synthetic = bool("synthetic" in df.columns and df["synthetic"].astype(bool).any())
         return cls.from_frame(df, source=str(p), synthetic=synthetic)
 
@@ -234,13 +234,13 @@ class PosteriorBank:
         df = self.to_frame()
         if self.synthetic and "synthetic" not in df.columns:
             df["synthetic"] = True
-        with atomic_output(p, "--out") as tmp:
+        with atomic_output(p, "out") as tmp:
             if p.suffix.lower() == ".csv":
                 df.to_csv(tmp, index=False)
             elif p.suffix.lower() in (".parquet", ".pq"):
                 df.to_parquet(tmp, index=False)
             else:
-                raise InputError("--out", str(p), "unknown extension (use .csv or .parquet)")
+                raise InputError("out", str(p), "unknown extension (use .csv or .parquet)")
         return p
 
 

@@ -1,4 +1,7 @@
-"""Belief dynamics of the CBM POMDP (vectorised over beliefs).
+"""The maintenance POMDP: the problem with its observation model, and its belief dynamics (vectorised).
+
+:class:`MaintenancePOMDP` is built once (:meth:`MaintenancePOMDP.from_bank` from a posterior bank) and
+handed to every POMDP solver, policy and bound; nothing rebuilds it from loose keyword arguments.
 
 Conventions
 -----------
@@ -13,26 +16,28 @@ Conventions
      ``P(o, not F | b) = sum_s' q[s'] Z[s', o]`` (these sum to ``1 - P(F | b)`` over ``o``);
   4. the next decision belief is ``b'_o(s') = q[s'] Z[s', o] / P(o, not F | b)``.
 
-* With ``M[o] = P[:4, :4] * Z[:, o]`` (the ``(n_obs, 4, 4)`` array :attr:`BeliefDynamics.M`),
+* With ``M[o] = P[:4, :4] * Z[:, o]`` (the ``(n_obs, 4, 4)`` array :attr:`MaintenancePOMDP.M`),
   the unnormalised successor is ``b @ M[o]``; point-based backups use ``M`` directly.
 * A successor whose joint probability is 0 is set to the normalised prediction ``q[:4] / (1 - q[F])``
   (it carries weight 0; any belief would do, this one keeps arrays finite).
 
-The LP lower bound (Freudenthal grid) uses :meth:`BeliefDynamics.successors` and the arrays
+The LP lower bound (Freudenthal grid) uses :meth:`MaintenancePOMDP.successors` and the arrays
 ``P4`` and ``Z``; every solver and the Monte Carlo kernel use the same dynamics.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem, State
+from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.observe.observation import ObservationModel
 
-__all__ = ["BeliefDynamics", "E_H", "bayes_update"]
+__all__ = ["E_H", "MaintenancePOMDP", "bayes_update"]
 
 #: The belief of a new component.
 E_H = np.array([1.0, 0.0, 0.0, 0.0])
@@ -54,8 +59,8 @@ def bayes_update(b: np.ndarray, o: int, P4: np.ndarray, Z: np.ndarray) -> tuple[
 
 
 @dataclass(frozen=True, eq=False)
-class BeliefDynamics:
-    """The belief MDP of a CBM problem under an observation model.
+class MaintenancePOMDP:
+    """The CBM POMDP: a maintenance problem observed through an observation model, as a belief MDP.
 
     Attributes
     ----------
@@ -81,6 +86,16 @@ class BeliefDynamics:
         for name, arr in (("P4", P4), ("Z", Z), ("M", M), ("fail", np.ascontiguousarray(P4[:, State.F]))):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    @classmethod
+    def from_bank(cls, problem: CBMProblem, bank: PosteriorBank, kind: str = "bins",
+                  smoothing: float | None = None, **options: Any) -> MaintenancePOMDP:
+        """The POMDP whose observation model is estimated from ``bank``
+        (:meth:`~cbm_pomdp.observe.observation.ObservationModel.from_bank`: ``kind``, ``smoothing``
+        and its other options; ``smoothing=None`` keeps that method's default)."""
+        if smoothing is not None:
+            options["smoothing"] = smoothing
+        return cls(problem, ObservationModel.from_bank(bank, kind=kind, **options))
 
     @property
     def n_obs(self) -> int:

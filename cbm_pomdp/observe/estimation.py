@@ -35,6 +35,7 @@ import numpy as np
 
 from cbm_common import InputError, as_generator
 from cbm_pomdp.model import CBMProblem, State
+from cbm_pomdp.results import Status
 
 __all__ = ["EMResult", "Histories", "estimate_transition", "log_likelihood", "simulate_histories"]
 
@@ -106,6 +107,11 @@ class EMResult:
     n_iter: int
     converged: bool
     counts: np.ndarray
+
+    @property
+    def status(self) -> Status:
+        """``CONVERGED`` when the tolerance was reached, else ``MAX_ITER``."""
+        return Status.CONVERGED if self.converged else Status.MAX_ITER
 
     def problem(self, like: CBMProblem) -> CBMProblem:
         """``like`` with its transition matrix replaced by the estimate."""

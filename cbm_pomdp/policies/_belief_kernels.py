@@ -5,7 +5,7 @@
   ``phi_i(q) <= sum(q)`` for a normalised point, so once ``excess_i * sum(q)`` is below the best
   value found, no later point can beat it. It is tested against the numpy reference.
 * ``belief_init`` / ``belief_act`` / ``belief_update`` follow the ``mc_kernel`` hook of
-  :mod:`cbm_pomdp.evaluate.montecarlo`; ``mem[0:4]`` is the decision belief of the previous step (``e_H`` after a
+  :mod:`cbm_pomdp.evaluation.montecarlo`; ``mem[0:4]`` is the decision belief of the previous step (``e_H`` after a
   renewal or a clean inspection), ``mem[4:8]`` the belief after this step's observation. ``params`` is
   ``(P4 (4, 5), Z (4, O), sym (N,) int64, A (K, 4), act (K,) int64)`` with the plans' values
   ``A = cost - g * length`` at the solved rate and ``sym[r]`` the symbol of bank row ``r``.

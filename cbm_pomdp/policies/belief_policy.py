@@ -1,13 +1,13 @@
 """The CBM belief policy: alpha vectors (plans) over the belief, run by the belief filter.
 
 A :class:`POMDPPolicy` holds the problem, the observation model and the solver's plans
-``(cost_k, length_k, action_k)`` (:mod:`cbm_pomdp.solve.renewal_bounds`), compared at the solved rate ``g``:
+``(cost_k, length_k, action_k)`` (:mod:`cbm_pomdp.solvers.renewal_bounds`), compared at the solved rate ``g``:
 ``A_k = cost_k - g * length_k``. In a step it encodes the posterior to a symbol, updates the belief
 (:func:`cbm_pomdp.observe.belief.bayes_update`) and takes the action of the plan minimising ``A_k . b``.
 ``info`` is the decision belief of the previous step (``e_H`` after a renewal or a clean inspection).
 
 It satisfies :class:`~cbm_pomdp.protocols.Policy` and offers the Monte Carlo hook ``mc_kernel``
-(:mod:`cbm_pomdp.evaluate.montecarlo`): the bank rows' symbols are computed once, the filter and the decision
+(:mod:`cbm_pomdp.evaluation.montecarlo`): the bank rows' symbols are computed once, the filter and the decision
 run compiled (:mod:`cbm_pomdp.policies._belief_kernels`).
 
 File format (JSON, ``schema_version`` 1; written atomically by :meth:`POMDPPolicy.save`)::
@@ -32,10 +32,12 @@ import numpy as np
 
 from cbm_common import InputError, atomic_output
 from cbm_pomdp.model import Action, CBMProblem, State
-from cbm_pomdp.observe.belief import E_H, BeliefDynamics, bayes_update
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP, bayes_update
 from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.policies import _belief_kernels as PK
+from cbm_pomdp.protocols import MCKernel
 
-__all__ = ["DEFAULT_POLICY_PATH", "SCHEMA_VERSION", "POMDPPolicy", "policy_from_spec"]
+__all__ = ["DEFAULT_POLICY_PATH", "SCHEMA_VERSION", "POMDPPolicy"]
 
 SCHEMA_VERSION = 1
 #: Where ``cbm solve --solver pbvi`` saves the policy when ``--out`` is not given.
@@ -47,8 +49,8 @@ class POMDPPolicy:
 
     Parameters
     ----------
-    problem, obs:
-        The maintenance problem and the observation model the plans were computed for.
+    pomdp:
+        The maintenance POMDP (problem and observation model) the plans were computed for.
     cost, length:
         ``(K, 4)`` expected cost and number of steps of each plan from a decision belief ``e_s``.
     action:
@@ -57,9 +59,8 @@ class POMDPPolicy:
         The cost rate ``g`` at which plans are compared.
     """
 
-    def __init__(self, problem: CBMProblem, obs: ObservationModel, cost: np.ndarray, length: np.ndarray,
-                 action: np.ndarray, rate: float, lower: float = math.nan, upper: float = math.nan,
-                 name: str = "POMDP") -> None:
+    def __init__(self, pomdp: MaintenancePOMDP, cost: np.ndarray, length: np.ndarray, action: np.ndarray,
+                 rate: float, lower: float = math.nan, upper: float = math.nan, name: str = "POMDP") -> None:
         cost = np.ascontiguousarray(cost, dtype=float)
         length = np.ascontiguousarray(length, dtype=float)
         action = np.ascontiguousarray(action, dtype=np.int64)
@@ -69,8 +70,8 @@ class POMDPPolicy:
             raise InputError("policy.plans.action", action.tolist()[:10], "one action 0/1/2 (NONE/PM/IN) per plan")
         if not (np.all(np.isfinite(cost)) and np.all(np.isfinite(length)) and math.isfinite(rate)):
             raise InputError("policy.plans", "non-finite", "plans and rate must be finite")
-        self.problem, self.obs = problem, obs
-        self.dyn = BeliefDynamics(problem, obs)
+        self.dyn = pomdp
+        self.problem, self.obs = pomdp.problem, pomdp.obs
         self.cost, self.length, self.actions = cost, length, action
         self.rate = float(rate)
         self.lower, self.upper = float(lower), float(upper)
@@ -103,10 +104,7 @@ class POMDPPolicy:
         return self.belief_after(info, posterior)
 
     def mc_kernel(self, probs: np.ndarray):
-        """The compiled hook of :mod:`cbm_pomdp.evaluate.montecarlo` (symbols of the evaluator's rows precomputed)."""
-        from cbm_pomdp.evaluate.montecarlo import MCKernel
-        from cbm_pomdp.policies import _belief_kernels as PK
-
+        """The compiled hook of :mod:`cbm_pomdp.evaluation.montecarlo` (symbols of the evaluator's rows precomputed)."""
         sym = np.ascontiguousarray(self.obs.encode(probs), dtype=np.int64)
         params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym, self.A, self.actions)
         return MCKernel(PK.belief_init, PK.belief_act, PK.belief_update, params, 12)
@@ -124,7 +122,7 @@ class POMDPPolicy:
     def save(self, path: str | Path) -> Path:
         """Write the policy as JSON (atomically: nothing half-written on failure)."""
         p = Path(path)
-        with atomic_output(p, "--out") as tmp:
+        with atomic_output(p, "out") as tmp:
             Path(tmp).write_text(json.dumps(self.to_dict(), indent=1))
         return p
 
@@ -133,25 +131,26 @@ class POMDPPolicy:
         """Read a policy written by :meth:`save`; a bad file raises :class:`InputError` naming it."""
         p = Path(path)
         if not p.is_file():
-            raise InputError("--policy", str(p), "policy file not found")
+            raise InputError("policy", str(p), "policy file not found")
         try:
             d = json.loads(p.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError("--policy", str(p), f"not a JSON policy file ({exc})") from None
+            raise InputError("policy", str(p), f"not a JSON policy file ({exc})") from None
         if not isinstance(d, dict) or d.get("kind") != "cbm-pomdp-policy":
-            raise InputError("--policy", str(p), "not a cbm-pomdp policy file")
+            raise InputError("policy", str(p), "not a cbm-pomdp policy file")
         if d.get("schema_version") != SCHEMA_VERSION:
-            raise InputError("--policy", str(p), f"schema_version {d.get('schema_version')!r} (expected 1)")
+            raise InputError("policy", str(p), f"schema_version {d.get('schema_version')!r} (expected 1)")
         try:
             plans = d["plans"]
             problem = CBMProblem.from_dict(d["problem"], name=str(d.get("name", "POMDP")))
-            return cls(problem, ObservationModel.from_dict(d["observation"]), np.asarray(plans["cost"], float),
+            return cls(MaintenancePOMDP(problem, ObservationModel.from_dict(d["observation"])),
+                       np.asarray(plans["cost"], float),
                        np.asarray(plans["length"], float), np.asarray(plans["action"]), float(d["rate"]),
                        _num(d.get("lower_bound")), _num(d.get("upper_bound")), name=str(d.get("name", "POMDP")))
         except InputError as exc:
-            raise InputError("--policy", str(p), f"{exc.field}: {exc.problem}") from None
+            raise InputError("policy", str(p), f"{exc.field}: {exc.problem}") from None
         except (KeyError, TypeError, ValueError) as exc:
-            raise InputError("--policy", str(p), f"malformed policy file ({type(exc).__name__}: {exc})") from None
+            raise InputError("policy", str(p), f"malformed policy file ({type(exc).__name__}: {exc})") from None
 
     def __repr__(self) -> str:
         return f"POMDPPolicy(name={self.name!r}, plans={len(self.actions)}, rate={self.rate:.6g})"
@@ -159,42 +158,3 @@ class POMDPPolicy:
 
 def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
-
-
-class _UnsolvedPOMDP:
-    """``pomdp`` without a file: solved on the fly once the problem and bank are known (:meth:`resolve`)."""
-
-    name = "POMDP"
-
-    def __init__(self, gap: float, time_limit: float) -> None:
-        self.gap, self.time_limit = gap, time_limit
-
-    def resolve(self, problem: CBMProblem, bank: Any) -> POMDPPolicy:
-        from cbm_pomdp.solve.registry import solve_cbm
-
-        return solve_cbm(problem, bank, solver="pbvi", gap=self.gap, time_limit=self.time_limit).policy
-
-    def _unresolved(self, *args: Any) -> Any:
-        raise InputError("--policy", "pomdp", "resolve(problem, bank) the on-the-fly POMDP policy before use")
-
-    initial_info = action = update = _unresolved
-
-
-def policy_from_spec(params: dict[str, str]) -> Any:
-    """Factory of the ``pomdp[:file=PATH][,gap=G][,time_limit=S]`` policy spec."""
-    allowed = {"file", "gap", "time_limit"}
-    bad = sorted(set(params) - allowed)
-    if bad:
-        raise InputError("--policy", f"pomdp:{bad[0]}", "unknown parameter (allowed: file, gap, time_limit)")
-    if "file" in params:
-        if len(params) > 1:
-            raise InputError("--policy", "pomdp", "gap/time_limit only apply without file=")
-        return POMDPPolicy.load(params["file"])
-    try:
-        gap = float(params.get("gap", 1e-3))
-        tl = float(params.get("time_limit", 60.0))
-    except ValueError:
-        raise InputError("--policy", "pomdp", "gap and time_limit must be numbers") from None
-    if not (gap > 0 and tl > 0):
-        raise InputError("--policy", "pomdp", "gap and time_limit must be > 0")
-    return _UnsolvedPOMDP(gap, tl)

@@ -6,10 +6,10 @@
 containing ``b`` (:meth:`~cbm_pomdp.finite.grid.FreudenthalGrid.barycentric`), the exact linear
 ``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM) and ``c_i + c_p`` (IN+PM). Its Monte
 Carlo cost is achievable (an upper bound on ``g*`` up to sampling error). The grid MDP, its LP and the
-construction of this policy from the LP's bias are in :mod:`cbm_pomdp.solve.grid_lp`.
+construction of this policy from the LP's bias are in :mod:`cbm_pomdp.solvers.grid_lp`.
 
 :meth:`GridPolicy.mc_kernel` supplies compiled decision functions for
-:func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc`; :func:`_interp4` is the scalar, compiled form of
+:func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc`; :func:`_interp4` is the scalar, compiled form of
 :meth:`FreudenthalGrid.barycentric` for 4 states that the per-step kernel needs (the vectorised numpy
 method serves whole batches of beliefs and cannot run inside a numba loop).
 """
@@ -23,8 +23,9 @@ import numpy as np
 
 from cbm_pomdp.finite.grid import SNAP, FreudenthalGrid
 from cbm_pomdp.model import Action, State
-from cbm_pomdp.observe.belief import E_H, BeliefDynamics
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
 from cbm_pomdp.policies._belief_kernels import belief_init, belief_update, filter_step
+from cbm_pomdp.protocols import MCKernel
 
 __all__ = ["GridPolicy"]
 
@@ -54,7 +55,7 @@ class GridPolicy:
     h_vertex: np.ndarray
     c_i: float
     c_p: float
-    dyn: BeliefDynamics
+    dyn: MaintenancePOMDP
     name: str = "GridLP"
 
     def initial_info(self) -> np.ndarray:
@@ -91,14 +92,12 @@ class GridPolicy:
         return self._belief(info, posterior)
 
     def mc_kernel(self, probs: np.ndarray):
-        """Compiled decision functions for :func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc` (the ``hook`` engine).
+        """Compiled decision functions for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc` (the ``hook`` engine).
 
         The evaluator replaces a defect that an inspection finds (the step loop of
         :mod:`cbm_pomdp.protocols`); the grid policy agrees when PM is optimal at ``e_O, e_I, e_B``
         (``SolveResult.extra['known_fault_actions']``).
         """
-        from cbm_pomdp.evaluate.montecarlo import MCKernel
-
         sym = np.ascontiguousarray(self.dyn.obs.encode(probs), dtype=np.int64)
         binom = np.ascontiguousarray(self.grid._binom)
         params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym,

@@ -1,4 +1,4 @@
-"""Maintenance policies of the paper (section 3.3, 4.2) and the spec parser of the CLI.
+"""Maintenance policies of the paper (section 3.3, 4.2): time-based, threshold, RTF and the oracle.
 
 Every policy follows :class:`~cbm_pomdp.protocols.Policy`. Semantics (``docs/decision-model.md``);
 ``info`` is the age, i.e. the number of steps completed since the last renewal (0 during step 1);
@@ -30,20 +30,13 @@ rule), ages past the table wrap around (``cyclic``) or stay at the last entry; `
 the posterior rule applied to row ``r`` of the bank. The Python :meth:`action` is the reference the
 tables and kernels are tested against. Policies with memory (the POMDP belief policy) have no
 tables; the Monte Carlo evaluator runs them through the protocol or through their own compiled
-kernel (``mc_kernel``, see :mod:`cbm_pomdp.evaluate.montecarlo`).
+kernel (``mc_kernel``, see :mod:`cbm_pomdp.evaluation.montecarlo`).
 
-Spec parser
------------
-:func:`parse_policy_spec` reads the CLI's ``KIND[:key=value,...]`` specs (``tbr:tau=4``,
-``cbr1:eta=0.4``, ``rtf``, ...). The kinds live in a registry; another module adds its own with
-``register_policy_kind("pomdp", factory)`` where ``factory(params: dict[str, str]) -> Policy``
-validates its parameters and raises :class:`~cbm_common.InputError` naming ``--policy``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,23 +45,17 @@ import numpy as np
 from cbm_common import InputError
 from cbm_pomdp.model import Action, State
 from cbm_pomdp.observe.bank import PosteriorBank
-from cbm_pomdp.protocols import Policy
 
 __all__ = [
     "CBR0",
     "CBR1",
     "CBR2",
-    "DEFAULT_POLICY_SPECS",
     "TBI",
     "TBR",
     "Oracle",
     "PolicyTables",
     "RunToFailure",
-    "default_policies",
-    "parse_policy_spec",
     "perfect_bank",
-    "policy_kinds",
-    "register_policy_kind",
 ]
 
 
@@ -151,16 +138,16 @@ class _TablePolicy:
 
 def _check_tau(tau: Any) -> int:
     if isinstance(tau, bool) or not isinstance(tau, (int, np.integer)) or tau < 1:
-        raise InputError("--policy", tau, "tau must be an integer >= 1")
+        raise InputError("policy", tau, "tau must be an integer >= 1")
     return int(tau)
 
 
 def _check_eta(eta: Any) -> float:
     if isinstance(eta, bool) or not isinstance(eta, (int, float, np.floating, np.integer)):
-        raise InputError("--policy", eta, "eta must be a number in (0, 1]")
+        raise InputError("policy", eta, "eta must be a number in (0, 1]")
     e = float(eta)
     if not (math.isfinite(e) and 0.0 < e <= 1.0):
-        raise InputError("--policy", eta, "eta must lie in (0, 1]")
+        raise InputError("policy", eta, "eta must lie in (0, 1]")
     return e
 
 
@@ -252,109 +239,3 @@ class Oracle(CBR0):
 def perfect_bank() -> PosteriorBank:
     """The bank of a perfect diagnostic: one one-hot row per state (what the oracle sees)."""
     return PosteriorBank(np.arange(4), np.eye(4), np.array([-1, 0, 1, 2]), source="true state (oracle)")
-
-
-# ---------------------------------------------------------------------- spec parser
-PolicyFactory = Callable[[dict[str, str]], Policy]
-_REGISTRY: dict[str, PolicyFactory] = {}
-
-
-def register_policy_kind(kind: str, factory: PolicyFactory) -> None:
-    """Make ``kind[:key=value,...]`` parseable; ``factory(params)`` builds and validates the policy.
-
-    ``params`` maps the spec's keys to their raw string values. The factory raises
-    :class:`~cbm_common.InputError` with field ``"--policy"`` for bad keys or values.
-    """
-    _REGISTRY[kind.lower()] = factory
-
-
-def policy_kinds() -> tuple[str, ...]:
-    """The registered spec kinds."""
-    return tuple(sorted(_REGISTRY))
-
-
-def _params(spec: str, params: dict[str, str], allowed: dict[str, Callable[[str], Any]]) -> dict[str, Any]:
-    out = {}
-    for key, raw in params.items():
-        if key not in allowed:
-            ok = ", ".join(allowed) or "none"
-            raise InputError("--policy", spec, f"unknown parameter {key!r} (allowed: {ok})")
-        try:
-            out[key] = allowed[key](raw)
-        except ValueError:
-            kind = allowed[key].__name__
-            raise InputError("--policy", spec, f"parameter {key}={raw!r} is not a valid {kind}") from None
-    missing = [k for k in allowed if k not in out]
-    if missing:
-        raise InputError("--policy", spec, f"missing parameter {missing[0]}=...")
-    return out
-
-
-def _kind(spec_kind: str, build: Callable[..., Policy], **allowed: Callable[[str], Any]) -> None:
-    def factory(params: dict[str, str]) -> Policy:
-        return build(**_params(spec_kind, params, allowed))
-
-    register_policy_kind(spec_kind, factory)
-
-
-_kind("tbr", lambda tau: TBR(tau), tau=int)
-_kind("tbi", lambda tau: TBI(tau), tau=int)
-_kind("cbr0", CBR0)
-_kind("cbr1", lambda eta: CBR1(eta), eta=float)
-_kind("cbr2", lambda eta: CBR2(eta), eta=float)
-_kind("rtf", RunToFailure)
-_kind("oracle", Oracle)
-
-
-def parse_policy_spec(spec: str) -> Policy:
-    """Build a policy from a CLI spec ``KIND[:key=value[,key=value...]]``.
-
-    Examples: ``tbr:tau=4``, ``tbi:tau=1``, ``cbr0``, ``cbr1:eta=0.4``, ``cbr2:eta=0.4``, ``rtf``,
-    ``oracle`` (and whatever other modules registered). Raises :class:`InputError` naming
-    ``--policy`` and the spec for an unknown kind, a bad key, a tau < 1 or an eta outside (0, 1].
-    """
-    if not isinstance(spec, str) or not spec.strip():
-        raise InputError("--policy", spec, "empty policy spec")
-    text = spec.strip()
-    kind, _, rest = text.partition(":")
-    kind = kind.strip().lower()
-    if kind not in _REGISTRY:
-        raise InputError("--policy", spec, f"unknown policy kind {kind!r} (known: {', '.join(policy_kinds())})")
-    params: dict[str, str] = {}
-    if rest.strip():
-        for item in rest.split(","):
-            key, eq, value = item.partition("=")
-            key = key.strip().lower()
-            if not eq or not key or not value.strip():
-                raise InputError("--policy", spec, f"expected key=value, got {item.strip()!r}")
-            if key in params:
-                raise InputError("--policy", spec, f"parameter {key!r} given twice")
-            params[key] = value.strip()
-    elif ":" in text:
-        raise InputError("--policy", spec, "expected key=value after ':'")
-    try:
-        return _REGISTRY[kind](params)
-    except InputError as exc:
-        if exc.field != "--policy":
-            raise
-        raise InputError("--policy", spec, exc.problem) from None  # name the whole spec
-
-
-#: The policies of ``cbm evaluate`` without ``--policy`` (the paper's Table 3 plus bounds).
-DEFAULT_POLICY_SPECS: tuple[str, ...] = (
-    "tbr:tau=4", "tbi:tau=1", "cbr0", "cbr1:eta=0.4", "cbr2:eta=0.4", "rtf", "oracle",
-)
-
-
-def default_policies() -> list[Policy]:
-    """The default policy set: TBR(4), TBI(1), CBR0, CBR1(0.4), CBR2(0.4), RTF, Oracle."""
-    return [parse_policy_spec(s) for s in DEFAULT_POLICY_SPECS]
-
-
-def _pomdp_factory(params: dict[str, str]) -> Policy:
-    from cbm_pomdp.policies.belief_policy import policy_from_spec  # lazy: the POMDP layer builds on this module
-
-    return policy_from_spec(params)
-
-
-register_policy_kind("pomdp", _pomdp_factory)

@@ -9,7 +9,7 @@ import tomli_w
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from cbm_pomdp.evaluate.exact import evaluate_exact
+from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
 from cbm_pomdp.policies.heuristics import CBR2

@@ -50,7 +50,7 @@ def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     d = json.loads(res.stdout)
     assert {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha", "n_beliefs",
             "status"} <= set(d)
-    lib = solve_pomdp(parse_pomdp(TIGER), gap=1e-3).to_dict()
+    lib = solve_pomdp(parse_pomdp(TIGER), abs_gap=1e-3).to_dict()
     for k in ("value", "lower_bound", "upper_bound", "iterations", "n_alpha", "n_beliefs", "status"):
         assert d[k] == lib[k], k
     assert d["status"] == "converged" and d["upper_bound"] - d["lower_bound"] <= 1e-3
@@ -89,8 +89,16 @@ def test_bad_arguments_exit_2(tiger_file, tmp_path):
     assert res.exit_code == 2 and "missing.pomdp" in res.stderr
     res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--out", str(tmp_path / "no" / "p.alpha")])
     assert res.exit_code == 2 and "--out" in res.stderr
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp"])
-    assert res.exit_code == 2 and "CBM problem only" in res.stderr
+
+
+def test_lp_mdp_on_a_file_is_the_fully_observed_bound(tiger_file):
+    """The MDP value at b0 lies above every bound PBVI certifies on the reward (QMDP >= FIB >= V*)."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    mdp = json.loads(res.stdout)
+    pb = json.loads(runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--format", "json"]).stdout)
+    assert mdp["method"] == "lp-mdp" and mdp["lower_bound"] is None
+    assert mdp["upper_bound"] >= pb["upper_bound"] - 1e-6 >= pb["lower_bound"] - 1e-6
 
 
 @pytest.mark.parametrize("args,needle", [

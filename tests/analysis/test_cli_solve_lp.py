@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from analysis.cli import app
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.observation import ObservationModel
-from cbm_pomdp.solve.grid_lp import solve_grid_lp
+from cbm_pomdp.solvers.grid_lp import solve_grid_lp
 
 runner = CliRunner()
 
@@ -34,7 +34,7 @@ def test_lp_mdp_json_is_the_information_bracket():
     assert d["status"] == "optimal" and d["method"] == "lp-mdp"
     assert abs(d["value"] - 2.5) < 1e-6 and abs(d["lower_bound"] - 2.5) < 1e-6
     assert abs(d["upper_bound"] - 4.5) < 1e-6  # inspection-only optimum (TBI tau=1)
-    assert d["gap"] == pytest.approx((4.5 - 2.5) / 4.5, abs=1e-6)
+    assert d["rel_gap"] == pytest.approx((4.5 - 2.5) / 4.5, abs=1e-6)
     assert [m["method"] for m in d["methods"]] == ["lp-mdp", "inspection-only"]
 
 
@@ -46,7 +46,7 @@ def test_grid_lp_json_equals_the_library_call(bank_file):
     lib = solve_grid_lp(CBMProblem.paper(), resolution=6, obs=ObservationModel.from_bank(PosteriorBank.read(bank_file)))
     assert d["lower_bound"] == pytest.approx(lib.lower, abs=1e-12)
     assert d["resolution"] == 6 and d["methods"][0]["resolution"] == 6
-    assert d["upper_bound"] is None and d["gap"] is None
+    assert d["upper_bound"] is None and d["rel_gap"] is None
 
 
 def test_all_reports_a_certified_gap_from_two_methods(bank_file):
@@ -56,10 +56,12 @@ def test_all_reports_a_certified_gap_from_two_methods(bank_file):
     roles = {m["role"]: m for m in d["methods"]}
     assert roles["upper"]["method"] == "pbvi" and roles["lower"]["method"] == "grid-lp"
     assert roles["lower"]["resolution"] == 6 and roles["lower"]["seconds"] > 0 and roles["upper"]["seconds"] > 0
-    assert d["lower_bound"] == roles["lower"]["lower_bound"] and d["upper_bound"] == roles["upper"]["upper_bound"]
+    # the tightest certified bounds of the two methods: the better lower bound, PBVI's policy cost
+    assert d["lower_bound"] == max(roles["lower"]["lower_bound"], d["pbvi_lower_bound"])
+    assert d["upper_bound"] == roles["upper"]["upper_bound"] == d["cost_rate"]
     assert d["lower_bound"] <= d["upper_bound"]
-    assert d["gap"] == pytest.approx((d["upper_bound"] - d["lower_bound"]) / d["upper_bound"])
-    assert d["gap"] < 0.05
+    assert d["rel_gap"] == pytest.approx((d["upper_bound"] - d["lower_bound"]) / d["upper_bound"])
+    assert d["rel_gap"] < 0.05
 
 
 def test_table_output_and_bad_input(tmp_path):
@@ -73,7 +75,7 @@ def test_table_output_and_bad_input(tmp_path):
 
 
 def test_non_optimal_lp_status_exits_2(monkeypatch):
-    import cbm_pomdp.solve.grid_lp as gb
+    import cbm_pomdp.solvers.grid_lp as gb
 
     monkeypatch.setattr(gb, "GRID_SOLVER_OPTS", {"max_iter": 1})
     res = runner.invoke(app, ["solve", "--solver", "grid-lp", "--resolution", "4", "--format", "json"])

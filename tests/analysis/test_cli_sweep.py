@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from analysis.cli import app
 from analysis.sweeps import VOLATILE_COLUMNS, SweepSettings, read_store, run_sweep
-from cbm_pomdp.evaluate.optimize import optimize
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import default_bank
 

@@ -8,7 +8,7 @@ import pytest
 from analysis.reports import ReportSection
 from analysis.study_correlation import run_correlation
 from analysis.study_unknown_p import run_unknown_p
-from cbm_pomdp.evaluate.exact import evaluate_exact
+from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
 from cbm_pomdp.policies.heuristics import TBI, TBR

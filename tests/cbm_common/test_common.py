@@ -42,7 +42,7 @@ def test_spawn_is_deterministic():
 
 
 def test_atomic_output_names_the_field_when_the_directory_refuses_files():
-    with pytest.raises(InputError, match=r"^--out: cannot create a file there"), atomic_output("/proc/x.csv"):
+    with pytest.raises(InputError, match=r"^out: cannot create a file there"), atomic_output("/proc/x.csv"):
         pass
 
 

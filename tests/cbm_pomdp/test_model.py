@@ -97,7 +97,7 @@ def test_bad_config_tables(tmp_path):
         "[costs]\nrepair = 1\n": "costs.repair",
         "[costs]\ninspection = -2\n": "costs.inspection",
         "[model]\ntransition = [[1, 2], [3]]\n": "model.transition",
-        "[model\n": "--config",
+        "[model\n": "config",
     }
     for text, field in cases.items():
         f = tmp_path / "bad.toml"

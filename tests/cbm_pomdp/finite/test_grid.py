@@ -106,7 +106,7 @@ def test_grid_points_map_onto_themselves():
 
 
 def test_bad_input():
-    with pytest.raises(InputError, match="--resolution"):
+    with pytest.raises(InputError, match="resolution"):
         FreudenthalGrid(4, 0)
     g = FreudenthalGrid(4, 3)
     with pytest.raises(InputError, match="belief"):

@@ -43,7 +43,7 @@ def random_pomdp(seed: int, values: str = "reward") -> FinitePOMDP:
 def test_bracket_with_point_based_lower_bound_on_random_pomdps(seed):
     model = random_pomdp(seed)
     up = discounted_grid_bound(model, max_points=150, resolution=6, time_limit=10).upper
-    pb = solve_pomdp(model, gap=1e-3, time_limit=2)  # any stop: valid bounds
+    pb = solve_pomdp(model, abs_gap=1e-3, time_limit=2)  # any stop: valid bounds
     assert pb.lower <= up + 1e-7
     assert up <= mdp_bound(model).upper + 1e-7
 
@@ -54,12 +54,12 @@ def test_cost_files_give_a_lower_bound_on_the_cost():
     r1 = discounted_grid_bound(rew, max_points=60, time_limit=10)
     r2 = discounted_grid_bound(cost, max_points=60, time_limit=10)
     assert np.isnan(r2.upper) and r2.lower == pytest.approx(-r1.upper, abs=1e-9)
-    assert r2.lower <= solve_pomdp(cost, gap=1e-3, time_limit=2).upper + 1e-7
+    assert r2.lower <= solve_pomdp(cost, abs_gap=1e-3, time_limit=2).upper + 1e-7
 
 
 def test_bad_input():
     model = random_pomdp(1)
     with pytest.raises(InputError, match="discount"):
         discounted_grid_bound(FinitePOMDP(model.T, model.Z, model.R, 1.0))
-    with pytest.raises(InputError, match="--resolution"):
+    with pytest.raises(InputError, match="resolution"):
         discounted_grid_bound(model, resolution=10**6)

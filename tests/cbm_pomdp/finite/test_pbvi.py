@@ -131,7 +131,7 @@ def test_bound_ordering_qmdp_fib_upper_value_lower():
     Qf = fib(m.T, m.Z, m.R, m.discount, tol=1e-12)
     Qm = mdp_q(m.T, m.R, m.discount)
     assert np.all(Qf <= Qm + 1e-9)
-    r = solve_pomdp(m, gap=1e-2, time_limit=30)
+    r = solve_pomdp(m, abs_gap=1e-2, time_limit=30)
     assert r.status == Status.CONVERGED
     assert m.start @ Qf.max(0) >= r.upper - 1e-9 and r.upper >= r.lower and r.upper - r.lower <= 1e-2
     assert r.lower >= (blind_lower_bound(m.T, m.R, m.discount) @ m.start).max() - 1e-12
@@ -142,7 +142,7 @@ def test_bound_ordering_qmdp_fib_upper_value_lower():
 # ------------------------------------------------------------------------------------ closed forms
 def test_one_state_value_is_best_reward_over_one_minus_gamma():
     m = FinitePOMDP(np.ones((2, 1, 1)), np.ones((2, 1, 1)), np.array([[1.0], [3.0]]), 0.9)
-    r = solve_pomdp(m, gap=1e-9, time_limit=10)
+    r = solve_pomdp(m, abs_gap=1e-9, time_limit=10)
     assert r.status == Status.CONVERGED and r.value == pytest.approx(30.0, abs=1e-8)
     assert r.policy.act(np.ones(1)) == 1
 
@@ -154,16 +154,16 @@ def test_fully_observed_two_state_equals_mdp():
     R = rng.normal(size=(3, 2))
     m = FinitePOMDP(T, np.tile(np.eye(2), (3, 1, 1)), R, 0.9, [0.3, 0.7])
     want = (mdp_q(T, R, 0.9) @ m.start).max()
-    r = solve_pomdp(m, gap=1e-8, time_limit=10)
+    r = solve_pomdp(m, abs_gap=1e-8, time_limit=10)
     assert r.status == Status.CONVERGED and r.value == pytest.approx(want, abs=1e-7)
 
 
 def test_tiger_reward_and_cost_sense():
     """V*(b0) = 19.3714 (REFERENCE_VALUES part A; SARSOP's log brackets it by [19.3711, 19.3721])."""
-    r = solve_pomdp(tiger(), gap=1e-3, time_limit=30)
-    assert r.status == Status.CONVERGED and r.success and r.gap <= 1e-3
+    r = solve_pomdp(tiger(), abs_gap=1e-3, time_limit=30)
+    assert r.status == Status.CONVERGED and r.success and r.abs_gap <= 1e-3
     assert r.lower <= 19.37137 + 1e-5 and r.upper >= 19.37137 - 1e-5
-    c = solve_pomdp(tiger("cost"), gap=1e-3, time_limit=30)
+    c = solve_pomdp(tiger("cost"), abs_gap=1e-3, time_limit=30)
     assert c.value == pytest.approx(-r.value) and c.lower == pytest.approx(-r.upper)
     assert c.upper == pytest.approx(-r.lower)
     assert set(r.to_dict()) >= {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha",
@@ -172,10 +172,10 @@ def test_tiger_reward_and_cost_sense():
 
 def test_limits_are_reported_not_claimed():
     m = random_model(2, S=8, A=4, O=3, discount=0.99)
-    r = PBVI(gap=0.0, time_limit=0.3).solve(m)
+    r = PBVI(abs_gap=0.0, time_limit=0.3).solve(m)
     assert r.status == Status.TIME_LIMIT and not r.success and "time limit" in r.message
     assert r.lower <= r.upper
-    r = PBVI(gap=0.0, max_iter=2).solve(m)
+    r = PBVI(abs_gap=0.0, max_iter=2).solve(m)
     assert r.status == Status.MAX_ITER and r.n_iter == 2 and not r.success
 
 
@@ -183,7 +183,7 @@ def test_bad_configuration():
     with pytest.raises(InputError, match="discount"):
         solve_pomdp(FinitePOMDP(np.ones((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1)), 1.0))
     with pytest.raises(InputError):
-        PBVI(gap=-1).solve(tiger())
+        PBVI(abs_gap=-1).solve(tiger())
 
 
 # ------------------------------------------------------------------------------------ reference values
@@ -199,7 +199,7 @@ LOOSE = {"network.POMDP": (293.18529, 380.88480), "4x3.95.POMDP": (1.88988, 2.11
 def test_value_matches_reference(benchmarks_dir, name):
     ref = EXACT[name]
     lo, hi = ref if isinstance(ref, tuple) else (ref, ref)
-    r = solve_pomdp(read_pomdp(benchmarks_dir / name), gap=1e-5, time_limit=30)
+    r = solve_pomdp(read_pomdp(benchmarks_dir / name), abs_gap=1e-5, time_limit=30)
     assert lo - 1e-4 <= r.value <= hi + 1e-4
     assert r.lower <= hi + 1e-5 and r.upper >= lo - 1e-5          # the bounds bracket V*
 
@@ -207,7 +207,7 @@ def test_value_matches_reference(benchmarks_dir, name):
 @pytest.mark.parametrize("name", sorted(LOOSE))
 def test_value_between_reference_lb_and_fib(benchmarks_dir, name):
     lb, fibv = LOOSE[name]
-    r = PBVI(gap=1e-5, max_iter=30, time_limit=120).solve(read_pomdp(benchmarks_dir / name))
+    r = PBVI(abs_gap=1e-5, max_iter=30, time_limit=120).solve(read_pomdp(benchmarks_dir / name))
     assert r.status == Status.MAX_ITER
     assert r.upper <= fibv + 1e-6 and r.upper >= lb - 1e-4
     assert r.value <= r.upper

@@ -271,5 +271,5 @@ def test_supplied_discount_fills_a_missing_line_but_never_overrides_one():
     assert parse_pomdp("discount: 0.9\n" + body, discount=0.5).discount == 0.9
     with pytest.raises(PomdpFormatError, match="expected 'reward' or 'cost'"):
         parse_pomdp("discount: 0.9\n" + body.replace("reward", "rewards"))
-    with pytest.raises(InputError, match="--discount"):
+    with pytest.raises(InputError, match="discount"):
         parse_pomdp(body, discount=1.5)

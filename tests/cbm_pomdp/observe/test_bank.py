@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.exact import evaluate_exact
+from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PROB_COLUMNS, PosteriorBank, synthetic_bank
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR
@@ -90,7 +90,7 @@ def test_bad_files(tmp_path):
     with pytest.raises(InputError, match="extension"):
         PosteriorBank.read(tmp_path / "b.txt")
     (tmp_path / "empty.csv").write_text("")
-    with pytest.raises(InputError, match="--bank"):
+    with pytest.raises(InputError, match="bank"):
         PosteriorBank.read(tmp_path / "empty.csv")
 
 

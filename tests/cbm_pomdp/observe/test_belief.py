@@ -8,13 +8,13 @@ from filterpy.discrete_bayes import update as fp_update
 
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
-from cbm_pomdp.observe.belief import E_H, BeliefDynamics, bayes_update
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP, bayes_update
 from cbm_pomdp.observe.observation import ObservationModel
 
 
 @pytest.fixture(scope="module")
-def dyn() -> BeliefDynamics:
-    return BeliefDynamics(CBMProblem.paper(), ObservationModel.from_bank(synthetic_bank(seed=1)))
+def dyn() -> MaintenancePOMDP:
+    return MaintenancePOMDP(CBMProblem.paper(), ObservationModel.from_bank(synthetic_bank(seed=1)))
 
 
 def _random_beliefs(n, seed=0):
@@ -51,7 +51,7 @@ def test_successors_are_consistent(dyn):
 
 def test_uninformative_belief_is_the_age_distribution():
     prob = CBMProblem.paper()
-    dyn = BeliefDynamics(prob, ObservationModel.uninformative())
+    dyn = MaintenancePOMDP(prob, ObservationModel.uninformative())
     b = E_H.copy()
     P = prob.transition
     dist = np.array([1.0, 0, 0, 0, 0])
@@ -62,7 +62,7 @@ def test_uninformative_belief_is_the_age_distribution():
 
 
 def test_perfect_observation_reveals_state():
-    dyn = BeliefDynamics(CBMProblem.paper(), ObservationModel.perfect())
+    dyn = MaintenancePOMDP(CBMProblem.paper(), ObservationModel.perfect())
     _, joint, succ = dyn.successors(E_H)
     np.testing.assert_allclose(joint[0], CBMProblem.paper().transition[0, :4])
     np.testing.assert_allclose(succ[0], np.eye(4))

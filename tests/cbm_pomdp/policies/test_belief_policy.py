@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.montecarlo import evaluate_mc, simulate_cycles
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import default_bank
 from cbm_pomdp.observe.belief import E_H
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
-from cbm_pomdp.policies.heuristics import parse_policy_spec
 from cbm_pomdp.protocols import Policy
-from cbm_pomdp.solve.registry import solve_cbm
+from cbm_pomdp.solvers.registry import solve_cbm
+from cbm_pomdp.specs import parse_policy_spec
 
 PAPER = CBMProblem.paper()
 

@@ -10,22 +10,15 @@ from hypothesis import strategies as st
 from cbm_common import InputError
 from cbm_pomdp.model import Action, State
 from cbm_pomdp.observe.bank import synthetic_bank
-from cbm_pomdp.policies.heuristics import (
-    CBR0,
-    CBR1,
-    CBR2,
+from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure, perfect_bank
+from cbm_pomdp.protocols import Policy
+from cbm_pomdp.specs import (
     DEFAULT_POLICY_SPECS,
-    TBI,
-    TBR,
-    Oracle,
-    RunToFailure,
     default_policies,
     parse_policy_spec,
-    perfect_bank,
     policy_kinds,
     register_policy_kind,
 )
-from cbm_pomdp.protocols import Policy
 
 H = np.array([0.7, 0.1, 0.1, 0.1])
 O_SURE = np.array([0.1, 0.7, 0.1, 0.1])
@@ -108,7 +101,7 @@ def test_parser_round_trips_the_defaults():
 def test_parser_rejects_bad_specs(spec):
     with pytest.raises(InputError) as err:
         parse_policy_spec(spec)
-    assert err.value.field == "--policy"
+    assert err.value.field == "policy"
     assert "\n" not in str(err.value)
     assert repr(spec) in str(err.value)
 
@@ -148,7 +141,7 @@ def test_registry_accepts_new_kinds():
 
     def factory(params):
         if params:
-            raise InputError("--policy", params, "takes no parameters")
+            raise InputError("policy", params, "takes no parameters")
         return Always()
 
     register_policy_kind("always-test", factory)
@@ -158,6 +151,6 @@ def test_registry_accepts_new_kinds():
         with pytest.raises(InputError, match="always-test:k=1"):
             parse_policy_spec("always-test:k=1")
     finally:
-        from cbm_pomdp.policies import heuristics as policies
+        from cbm_pomdp import specs
 
-        policies._REGISTRY.pop("always-test")
+        specs._REGISTRY.pop("always-test")

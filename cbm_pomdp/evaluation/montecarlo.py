@@ -7,7 +7,7 @@ ECC, ECL and the event counts are plain means with normal half-widths.
 
 Random numbers. Cycle ``i`` belongs to chunk ``i // CHUNK`` (``CHUNK = 65536`` cycles, fixed); chunk
 ``k`` draws its 128-bit key from the ``k``-th child of :func:`cbm_common.spawn` of the seed, and each
-cycle has its own counter-based stream (:mod:`cbm_pomdp.evaluate._mc_kernels`): step ``t`` of cycle ``i`` uses
+cycle has its own counter-based stream (:mod:`cbm_pomdp.evaluation._mc_kernels`): step ``t`` of cycle ``i`` uses
 the same uniforms for every policy (common random numbers: the same degradation path, the same bank
 rows, the same defect), whatever the number of threads, and the first ``n`` cycles of a longer run
 are the ``n`` cycles of a shorter one. Chunks are summed in their order, so results are bit-identical
@@ -16,7 +16,7 @@ for any number of numba threads.
 Engines (chosen per policy):
 
 * ``tables``: policies with :meth:`~cbm_pomdp.policies.heuristics.PolicyTables` (TBR, TBI, CBR0-2, RTF,
-  Oracle) run in one compiled loop (:func:`~cbm_pomdp.evaluate._mc_kernels.table_chunks`, parallel over
+  Oracle) run in one compiled loop (:func:`~cbm_pomdp.evaluation._mc_kernels.table_chunks`, parallel over
   chunks).
 * ``hook``: a policy with memory may supply its own compiled decision functions through
   ``policy.mc_kernel(probs) -> MCKernel`` (below); the evaluator runs the environment loop (same
@@ -48,21 +48,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from cbm_common import InputError, spawn
-from cbm_pomdp.evaluate import _mc_kernels as K
-from cbm_pomdp.evaluate.exact import EVALUATION_KEYS, Evaluation, policy_bank, policy_uses_true_state
+from cbm_pomdp.evaluation import _mc_kernels as K
+from cbm_pomdp.evaluation.exact import EVALUATION_KEYS, Evaluation, policy_bank, policy_uses_true_state
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.results import Estimate, Status
 
 __all__ = [
     "CHUNK",
     "DEFAULT_CYCLES",
     "MCEvaluation",
-    "MCKernel",
     "engine_of",
     "evaluate_mc",
     "simulate_cycles",
@@ -75,29 +75,35 @@ DEFAULT_CYCLES = 1_000_000
 Z95 = 1.959963984540054
 
 
-class MCKernel(NamedTuple):
-    """A policy's own compiled decision functions (see the module docstring)."""
-
-    init: Any
-    act: Any
-    update: Any
-    params: tuple
-    mem_size: int
-
-
 @dataclass(frozen=True)
 class MCEvaluation(Evaluation):
-    """An :class:`~cbm_pomdp.evaluate.exact.Evaluation` estimated from ``cycles`` simulated cycles.
+    """An :class:`~cbm_pomdp.evaluation.exact.Evaluation` estimated from ``cycles`` simulated cycles.
 
-    ``cost_rate_ci95`` is the 95 % delta-method interval ``(lo, hi)``; the half-widths are those of
-    the 95 % intervals of the cost rate, ECC and ECL.
+    The float fields are the point estimates; ``cost_rate_est``, ``ecc_est`` and ``ecl_est`` are
+    their :class:`~cbm_pomdp.results.Estimate` with the 95 % half-width (delta method for the rate).
     """
 
     cycles: int = 0
-    cost_rate_ci95: tuple[float, float] = (math.nan, math.nan)
-    cost_rate_half_width: float = math.nan
-    ecc_half_width: float = math.nan
-    ecl_half_width: float = math.nan
+    cost_rate_est: Estimate = Estimate(math.nan, math.nan)
+    ecc_est: Estimate = Estimate(math.nan, math.nan)
+    ecl_est: Estimate = Estimate(math.nan, math.nan)
+
+    @property
+    def cost_rate_ci95(self) -> tuple[float, float]:
+        """The 95 % interval ``(lo, hi)`` of the cost rate."""
+        return (self.cost_rate_est.lo, self.cost_rate_est.hi)
+
+    @property
+    def cost_rate_half_width(self) -> float:
+        return self.cost_rate_est.half_width
+
+    @property
+    def ecc_half_width(self) -> float:
+        return self.ecc_est.half_width
+
+    @property
+    def ecl_half_width(self) -> float:
+        return self.ecl_est.half_width
 
     def to_dict(self) -> dict[str, Any]:
         d = {k: getattr(self, k) for k in EVALUATION_KEYS}
@@ -163,7 +169,7 @@ def _keys(seed: Any, n_chunks: int) -> np.ndarray:
 
 def _check_cycles(cycles: Any) -> int:
     if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 2:
-        raise InputError("--cycles", cycles, "must be an integer >= 2")
+        raise InputError("cycles", cycles, "must be an integer >= 2")
     return int(cycles)
 
 
@@ -302,7 +308,7 @@ def evaluate_mc(
     Parameters
     ----------
     problem, policy, bank, persistent:
-        As :func:`~cbm_pomdp.evaluate.exact.evaluate_exact`; any Policy works (see the engines above).
+        As :func:`~cbm_pomdp.evaluation.exact.evaluate_exact`; any Policy works (see the engines above).
     cycles:
         Number of simulated renewal cycles (>= 2).
     seed:
@@ -342,6 +348,6 @@ def _from_sums(name: str, sums: np.ndarray) -> MCEvaluation:
     hw_ecl = Z95 * math.sqrt(max(sll - n * ecl * ecl, 0.0) / (n - 1) / n)
     return MCEvaluation(
         name, "mc", rate, ecc, ecl, insp, 1.0 - cm, cm,
-        cycles=int(n), cost_rate_ci95=(rate - hw_rate, rate + hw_rate), cost_rate_half_width=hw_rate,
-        ecc_half_width=hw_ecc, ecl_half_width=hw_ecl,
+        status=Status.CONVERGED, cycles=int(n), cost_rate_est=Estimate(rate, hw_rate, 0.95, int(n)),
+        ecc_est=Estimate(ecc, hw_ecc, 0.95, int(n)), ecl_est=Estimate(ecl, hw_ecl, 0.95, int(n)),
     )

@@ -1,6 +1,6 @@
 """Point-based bounds for the CBM belief POMDP's renewal problem (a stochastic shortest path).
 
-The inner problem of the average-cost solver (:mod:`cbm_pomdp.solve.dinkelbach`): for a trial cost
+The inner problem of the average-cost solver (:mod:`cbm_pomdp.solvers.dinkelbach`): for a trial cost
 rate ``g``, every step of a cycle costs ``-g`` on top of the maintenance costs, and the cycle ends
 at the renewal (``shared/design/decision-model.md``). With decision beliefs ``b`` (after the step's
 observation, :mod:`cbm_pomdp.observe.belief`)::
@@ -57,7 +57,7 @@ import time
 import numpy as np
 
 from cbm_pomdp.model import Action
-from cbm_pomdp.observe.belief import E_H, BeliefDynamics
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
 
 __all__ = ["CBMBounds"]
@@ -82,7 +82,7 @@ class CBMBounds:
         Minimum L1 distance between belief points.
     """
 
-    def __init__(self, dyn: BeliefDynamics, resolution: float = 1e-3) -> None:
+    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3) -> None:
         pr = dyn.problem
         self.dyn = dyn
         self.c_i, self.c_p, self.c_c = pr.c_i, pr.c_p, pr.c_c
@@ -414,7 +414,7 @@ class CBMBounds:
 
 
 class CBMRenewal:
-    """:class:`~cbm_pomdp.solve.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
+    """:class:`~cbm_pomdp.solvers.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
     def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 4,
                  trials: int = 20, target: float = 1e-3, max_sweeps: int = 300) -> None:

@@ -1,6 +1,6 @@
 """Information bounds of the CBM problem: the state always seen, and the state seen only by inspection.
 
-Both are semi-Markov MDPs with the timing of :mod:`cbm_pomdp.solve.grid_lp` (one period = one Markov
+Both are semi-Markov MDPs with the timing of :mod:`cbm_pomdp.solvers.grid_lp` (one period = one Markov
 move; replacements and inspections take no time; ``F`` and ``R`` as there) solved by the unichain
 average-cost LP of :mod:`cbm_pomdp.finite.lp_mdp` with renewal state ``R``.
 
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -34,9 +35,12 @@ import scipy.sparse as sp
 from cbm_common import InputError
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
 from cbm_pomdp.model import Action, CBMProblem, State
-from cbm_pomdp.results import SolveResult
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.results import SolveResult, Status
+from cbm_pomdp.solvers.grid_lp import method_row
 
 __all__ = [
+    "InformationBounds",
     "full_information",
     "full_information_mdp",
     "inspection_only",
@@ -102,8 +106,6 @@ def full_information(problem: CBMProblem) -> SolveResult:
 
 
 def _timed(res: SolveResult, t0: float) -> SolveResult:
-    from dataclasses import replace
-
     return replace(res, wall_time_s=time.perf_counter() - t0)
 
 
@@ -164,8 +166,6 @@ def inspection_only(problem: CBMProblem, horizon: int = 200) -> SolveResult:
     first = int(np.argmax(acts != int(Action.NONE))) if np.any(acts != int(Action.NONE)) else K - 1
     extra = {**res.extra, "run_to_failure": rtf, "horizon": K, "first_action_age": first + 1,
              "first_action": Action(int(acts[first])).name, "model": "inspection only"}
-    from dataclasses import replace
-
     if rtf < res.value:
         msg = "optimal: run to failure"
         extra["first_action"] = "none (run to failure)"
@@ -175,3 +175,36 @@ def inspection_only(problem: CBMProblem, horizon: int = 200) -> SolveResult:
     if first + 1 >= K and out.policy is not None:
         out = replace(out, message=out.message + f"; the age cap {K} binds (increase horizon)")
     return _timed(out, t0) if math.isfinite(out.value) else out
+
+
+@dataclass(frozen=True)
+class InformationBounds:
+    """The information bracket of ``g*`` (method ``lp-mdp``; configuration only).
+
+    ``solve(pomdp)``: ``value`` and ``lower`` = the full-information optimum (the state always seen;
+    2.5 on the paper's case), ``upper`` = the inspection-only optimum (no diagnostics: a policy of the
+    POMDP that ignores its observations). Both from the LPs above; the observation model is not used.
+
+    Parameters
+    ----------
+    horizon : age cap ``K`` of the inspection-only MDP.
+    """
+
+    horizon: int = 200
+
+    def solve(self, pomdp: MaintenancePOMDP | CBMProblem) -> SolveResult:
+        problem = pomdp if isinstance(pomdp, CBMProblem) else pomdp.problem
+        t0 = time.perf_counter()
+        full = full_information(problem)
+        if not full.success:
+            return full
+        insp = inspection_only(problem, self.horizon)
+        if not insp.success:
+            return insp
+        rows = [method_row(full, "lower"), method_row(replace(insp, method="inspection-only"), "upper")]
+        extra = {"full_information": full.value, "inspection_only": insp.value, "methods": rows,
+                 "full_information_actions": full.extra.get("actions"), "inspection_first_action":
+                 f"{insp.extra.get('first_action')} at age {insp.extra.get('first_action_age')}"}
+        return SolveResult(Status.OPTIMAL, "full-information optimum (lower) and inspection-only optimum (upper)",
+                           full.policy, full.value, lower=full.lower, upper=insp.upper, method="lp-mdp",
+                           wall_time_s=time.perf_counter() - t0, extra=extra)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.exact import EVALUATION_KEYS, evaluate, evaluate_exact
+from cbm_pomdp.evaluation.compare import evaluate
+from cbm_pomdp.evaluation.exact import EVALUATION_KEYS, evaluate_exact
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, synthetic_bank
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
@@ -170,7 +171,7 @@ def test_policies_with_memory_are_refused():
         def update(self, info, action, posterior, revealed):
             return info
 
-    with pytest.raises(InputError, match="--method mc"):
+    with pytest.raises(InputError, match="method.*Monte Carlo"):
         evaluate_exact(PAPER, Memory())
 
 
@@ -180,5 +181,5 @@ def test_to_dict_and_frame(bank):
     df = evaluate(PAPER, [TBR(4), Oracle()], bank)
     assert list(df.columns) == list(EVALUATION_KEYS)
     assert df["cost_rate"].tolist() == pytest.approx([5.6653, 2.5], abs=1e-4)
-    with pytest.raises(InputError, match="--method"):
+    with pytest.raises(InputError, match="method"):
         evaluate(PAPER, [TBR(4)], bank, method="nope")

@@ -34,7 +34,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import pandas as pd
 import scipy.sparse
 import scipy.sparse.linalg
 
@@ -42,9 +41,10 @@ from cbm_common import InputError
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.policies.heuristics import PolicyTables, perfect_bank
+from cbm_pomdp.results import Status
 
 __all__ = [
-    "EVALUATION_KEYS", "Evaluation", "chain_conditions", "evaluate", "evaluate_exact", "evaluate_tables", "policy_bank",
+    "EVALUATION_KEYS", "Evaluation", "chain_conditions", "evaluate_exact", "evaluate_tables", "policy_bank",
 ]
 
 #: The keys of :meth:`Evaluation.to_dict` (the JSON contract of ``cbm evaluate``).
@@ -68,6 +68,8 @@ class Evaluation:
     inspections, preventive, corrective:
         Expected inspections, preventive and corrective replacements per cycle
         (``preventive + corrective = 1``).
+    status:
+        ``OPTIMAL`` for an exact evaluation (the value itself), ``CONVERGED`` for an estimate.
     """
 
     policy: str
@@ -78,6 +80,7 @@ class Evaluation:
     inspections: float
     preventive: float
     corrective: float
+    status: Status = Status.OPTIMAL
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``cbm evaluate`` (keys :data:`EVALUATION_KEYS`)."""
@@ -95,8 +98,8 @@ def policy_bank(policy: Any, bank: PosteriorBank | None) -> PosteriorBank:
 def _require_tables(policy: Any, probs: np.ndarray) -> PolicyTables:
     if not hasattr(policy, "tables"):
         raise InputError(
-            "--method", "exact",
-            f"policy {getattr(policy, 'name', policy)!r} has memory; evaluate it with --method mc",
+            "method", "exact",
+            f"policy {getattr(policy, 'name', policy)!r} has memory; evaluate it by Monte Carlo (method 'mc')",
         )
     return policy.tables(probs)
 
@@ -211,34 +214,3 @@ def evaluate_exact(
 
 def policy_uses_true_state(policy: Any) -> bool:
     return bool(getattr(policy, "uses_true_state", False))
-
-
-def evaluate(
-    problem: CBMProblem,
-    policies: list,
-    bank: PosteriorBank | None = None,
-    method: str = "exact",
-    persistent: bool = False,
-    **mc_options: Any,
-) -> pd.DataFrame:
-    """Evaluate several policies; one row per policy with the columns of ``to_dict``.
-
-    ``method="mc"`` runs :func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc` with common random numbers
-    (``mc_options``: ``cycles``, ``seed``, ...), adding ``cycles`` and the CI columns.
-    """
-    if method == "exact":
-        rows = [evaluate_exact(problem, p, bank, persistent).to_dict() for p in policies]
-    elif method == "mc":
-        from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-
-        rows = []
-        for p in policies:
-            ev = evaluate_mc(problem, p, bank, persistent=persistent, **mc_options)
-            d = ev.to_dict()
-            d.pop("cost_rate_ci95")
-            d["cost_rate_lo"], d["cost_rate_hi"] = ev.cost_rate_ci95
-            d["cost_rate_half_width"] = ev.cost_rate_half_width
-            rows.append(d)
-    else:
-        raise InputError("--method", method, "must be 'exact' or 'mc'")
-    return pd.DataFrame(rows)

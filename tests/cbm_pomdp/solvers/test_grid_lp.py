@@ -6,22 +6,23 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.exact import evaluate_exact
+from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies._belief_kernels import belief_init, belief_update
 from cbm_pomdp.policies.grid_policy import _grid_act
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR
 from cbm_pomdp.results import Status
-from cbm_pomdp.solve.grid_lp import (
+from cbm_pomdp.solvers.grid_lp import (
     build_grid_mdp,
     check_resolution,
     grid_bound_table,
     solve_grid_lp,
 )
-from cbm_pomdp.solve.info_bounds import full_information, inspection_only
-from cbm_pomdp.solve.registry import solve_pbvi
+from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 PAPER = CBMProblem.paper()
 
@@ -66,7 +67,7 @@ def test_bound_increases_under_refinement_and_stays_below_every_policy(bank, obs
     assert np.all(np.diff(lb) > 0)  # the Kuhn triangulation at 2m refines the one at m
     assert lb[0] >= full_information(PAPER).upper - 1e-9
     assert lb[-1] <= best_threshold_cost(PAPER, bank)
-    pb = solve_pbvi(PAPER, bank, gap=1e-3, time_limit=8.0, observation=obs)
+    pb = RenewalPBVI(rel_gap=1e-3, time_limit=8.0).solve(MaintenancePOMDP(PAPER, obs))
     assert lb[-1] <= pb.upper
     assert (pb.upper - lb[-1]) / pb.upper < 0.01  # a certified gap below 1 % already at m = 12
 
@@ -92,7 +93,7 @@ def test_lower_bound_never_exceeds_upper_bounds_on_random_variants(seed):
     assert full_information(problem).upper - 1e-9 <= res.lower
     assert res.lower <= inspection_only(problem, horizon=100).upper + 1e-9
     assert res.lower <= best_threshold_cost(problem, bank) + 1e-9
-    pb = solve_pbvi(problem, bank, gap=1e-2, time_limit=2.0, observation=obs)  # any stop: a valid upper bound
+    pb = RenewalPBVI(rel_gap=1e-2, time_limit=2.0).solve(MaintenancePOMDP(problem, obs))  # any stop: valid upper
     assert res.lower <= pb.upper + 1e-9
 
 
@@ -117,7 +118,7 @@ def test_controller_kernel_matches_python_and_its_cost_is_achievable(bank, obs):
             info = pol.update(info, a_py, probs[r], None if revealed < 0 else 0)
             belief_update(mem, int(a_py), r, revealed, params)
             np.testing.assert_allclose(mem[:4], info, atol=1e-12)
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 
     ev = evaluate_mc(PAPER, pol, bank, cycles=60_000, seed=5)
     assert ev.cost_rate_ci95[1] >= res.lower  # an achievable cost cannot beat the lower bound
@@ -125,7 +126,7 @@ def test_controller_kernel_matches_python_and_its_cost_is_achievable(bank, obs):
 
 
 def test_grid_mdp_structure(obs):
-    gm = build_grid_mdp(PAPER, obs, 5)
+    gm = build_grid_mdp(MaintenancePOMDP(PAPER, obs), 5)
     mdp = gm.mdp
     np.testing.assert_allclose(np.asarray(mdp.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
     assert set(np.unique(mdp.tau)) == {0.0, 1.0}
@@ -139,11 +140,11 @@ def test_grid_mdp_structure(obs):
 
 
 def test_resolution_refused_up_front_with_its_size():
-    with pytest.raises(InputError, match=r"--resolution.*GiB"):
+    with pytest.raises(InputError, match=r"resolution.*GiB"):
         check_resolution(500, 64)
-    with pytest.raises(InputError, match="--resolution"):
+    with pytest.raises(InputError, match="resolution"):
         solve_grid_lp(PAPER, obs=ObservationModel.perfect(), resolution=30, memory_bytes=10**6)
-    with pytest.raises(InputError, match="--resolution"):
+    with pytest.raises(InputError, match="resolution"):
         check_resolution(0, 4)
 
 

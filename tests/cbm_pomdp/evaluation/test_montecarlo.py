@@ -8,22 +8,14 @@ import pytest
 from scipy.stats import norm
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate import montecarlo
-from cbm_pomdp.evaluate.exact import evaluate_exact, evaluate_tables
-from cbm_pomdp.evaluate.montecarlo import DEFAULT_CYCLES, MCKernel, engine_of, evaluate_mc, simulate_cycles
+from cbm_pomdp.evaluation import montecarlo
+from cbm_pomdp.evaluation.exact import evaluate_exact, evaluate_tables
+from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES, engine_of, evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
-from cbm_pomdp.policies.heuristics import (
-    CBR0,
-    CBR1,
-    CBR2,
-    TBI,
-    TBR,
-    Oracle,
-    PolicyTables,
-    RunToFailure,
-    default_policies,
-)
+from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, PolicyTables, RunToFailure
+from cbm_pomdp.protocols import MCKernel
+from cbm_pomdp.specs import default_policies
 
 PAPER = CBMProblem.paper()
 POLICIES = [*default_policies(), TBR(3), TBI(2), CBR1(0.6), CBR2(0.5)]
@@ -176,7 +168,7 @@ def test_memory_policies_python_and_hook(persistent, bank):
 
 def test_bad_cycles():
     for bad in (0, 1, -5, 2.5, True):
-        with pytest.raises(InputError, match="--cycles"):
+        with pytest.raises(InputError, match="cycles"):
             evaluate_mc(PAPER, TBR(2), cycles=bad)
 
 
@@ -189,7 +181,7 @@ def test_to_dict_keys(bank):
 
 
 def test_evaluate_frame_with_mc(bank):
-    from cbm_pomdp.evaluate.exact import evaluate
+    from cbm_pomdp.evaluation.compare import evaluate
 
     df = evaluate(PAPER, [TBR(4), Oracle()], bank, method="mc", cycles=50_000, seed=1)
     assert {"cycles", "cost_rate_lo", "cost_rate_hi", "cost_rate_half_width"} <= set(df.columns)

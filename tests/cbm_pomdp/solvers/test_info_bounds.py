@@ -7,10 +7,10 @@ import itertools
 import numpy as np
 import pytest
 
-from cbm_pomdp.evaluate.exact import evaluate_exact
+from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.policies.heuristics import TBI, TBR
-from cbm_pomdp.solve.info_bounds import (
+from cbm_pomdp.solvers.info_bounds import (
     full_information,
     inspection_only,
     oracle_rate,

@@ -48,7 +48,7 @@ LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the
 MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE, with the exact linear
 ``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM), ``c_i + c_p`` (IN+PM); its Monte Carlo
 cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
-``mc_kernel`` for :func:`cbm_pomdp.evaluate.montecarlo.evaluate_mc`.
+``mc_kernel`` for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc`.
 
 Size and memory: ``N = C(m + 3, 3)`` grid points and about ``N * (4 n_obs + 4)`` nonzeros
 (:func:`grid_lp_size`); a resolution whose LP would not fit in the available memory is refused
@@ -72,7 +72,7 @@ from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.belief import E_H, BeliefDynamics
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.grid_policy import GridPolicy
 from cbm_pomdp.results import SolveResult, Status
@@ -87,9 +87,6 @@ __all__ = [
     "grid_bound_table",
     "grid_lp_size",
     "merge_symbols",
-    "method_all",
-    "method_grid_lp",
-    "method_lp_mdp",
     "solve_grid_lp",
 ]
 
@@ -131,7 +128,7 @@ class GridMDP:
     grid: FreudenthalGrid
     mdp: SparseMDP
     vertex: np.ndarray
-    dyn: BeliefDynamics
+    dyn: MaintenancePOMDP
     build_seconds: float
     states: np.ndarray
     full: SparseMDP
@@ -175,15 +172,15 @@ def available_memory() -> int:
 
 
 def check_resolution(m: Any, n_obs: int, memory_bytes: int | None = None) -> int:
-    """Validate ``--resolution`` and refuse, up front, one whose LP would not fit in memory."""
+    """Validate the grid ``resolution`` and refuse, up front, one whose LP would not fit in memory."""
     if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
-        raise InputError("--resolution", m, "must be an integer >= 1")
+        raise InputError("resolution", m, "must be an integer >= 1")
     m = int(m)
     size = grid_lp_size(m, n_obs)
     avail = available_memory() if memory_bytes is None else int(memory_bytes)
     if size["bytes"] > avail:
         raise InputError(
-            "--resolution", m,
+            "resolution", m,
             f"the grid LP would need about {size['bytes'] / 2**30:.1f} GiB ({size['points']} grid points, "
             f"{size['nnz']:.3g} nonzeros), more than the {avail / 2**30:.1f} GiB available; use a smaller "
             "resolution",
@@ -210,7 +207,7 @@ def merge_symbols(obs: ObservationModel, decimals: int = 12) -> ObservationModel
     return ObservationModel(merged, kind="matrix", smoothing=obs.smoothing, source=obs.source)
 
 
-def _transition_block(grid: FreudenthalGrid, dyn: BeliefDynamics, B: np.ndarray) -> tuple[np.ndarray, ...]:
+def _transition_block(grid: FreudenthalGrid, dyn: MaintenancePOMDP, B: np.ndarray) -> tuple[np.ndarray, ...]:
     """COO pieces ``(row, col, val)`` of the continue-transition from beliefs ``B`` (local row numbers).
 
     Columns are grid indices, and ``grid.size`` for ``F``.
@@ -231,12 +228,15 @@ def _transition_block(grid: FreudenthalGrid, dyn: BeliefDynamics, B: np.ndarray)
     return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
 
-def build_grid_mdp(problem: CBMProblem, obs: ObservationModel, m: int, memory_bytes: int | None = None) -> GridMDP:
-    """The grid MDP at resolution ``m`` (sparse; see the module docstring for its rows)."""
+def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = None) -> GridMDP:
+    """The grid MDP at resolution ``m`` (sparse; see the module docstring for its rows).
+
+    The LP merges symbols with identical likelihoods (:func:`merge_symbols`: same bound, fewer rows).
+    """
     t0 = time.perf_counter()
-    m = check_resolution(m, obs.n_obs, memory_bytes)
-    dyn = BeliefDynamics(problem, obs)
-    lp_dyn = BeliefDynamics(problem, merge_symbols(obs))
+    problem, dyn = pomdp.problem, pomdp
+    m = check_resolution(m, pomdp.n_obs, memory_bytes)
+    lp_dyn = MaintenancePOMDP(problem, merge_symbols(pomdp.obs))
     grid = FreudenthalGrid(4, m)
     N = grid.size
     F, R = N, N + 1
@@ -337,6 +337,59 @@ def _policy_from(gm: GridMDP, res: SolveResult) -> GridPolicy:
 
 
 # ---------------------------------------------------------------------- solve
+@dataclass(frozen=True)
+class GridLP:
+    """The certified Freudenthal-grid lower bound on ``g*`` (configuration only; module docstring).
+
+    Parameters
+    ----------
+    resolution : grid resolution ``m`` (``C(m+3, 3)`` points); refused up front when the LP would not
+        fit in ``memory_bytes`` (default: the available memory), with the size it would need.
+    solver_opts : Clarabel settings (default :data:`GRID_SOLVER_OPTS`).
+    """
+
+    resolution: int = DEFAULT_RESOLUTION
+    memory_bytes: int | None = None
+    solver_opts: dict | None = None
+
+    def __post_init__(self) -> None:
+        m = self.resolution
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
+            raise InputError("resolution", m, "must be an integer >= 1")
+
+    def solve(self, pomdp: MaintenancePOMDP) -> SolveResult:
+        """``lower`` = the certified bound, ``value`` = the LP optimum (``>= lower`` by the solver's
+        tolerance), ``upper`` = nan (the grid policy's cost in the grid MDP is not a POMDP cost),
+        ``policy`` = :class:`GridPolicy`; ``extra`` has ``resolution``, ``grid_points``, ``nnz``,
+        ``build_seconds``, ``lp_seconds`` and ``methods`` (one row, role ``lower``)."""
+        t0 = time.perf_counter()
+        gm = build_grid_mdp(pomdp, self.resolution, self.memory_bytes)
+        opts = dict(GRID_SOLVER_OPTS if self.solver_opts is None else self.solver_opts)
+        res = average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=opts, method="grid-lp")
+        extra = {k: v for k, v in res.extra.items()
+                 if k in ("lp_seconds", "solver", "cvxpy_status", "solver_iterations")}
+        extra.update(resolution=gm.grid.m, grid_points=gm.n_points, lp_states=gm.mdp.n_states,
+                     n_rows=gm.mdp.n_rows, nnz=int(gm.mdp.P.nnz), build_seconds=gm.build_seconds,
+                     n_obs=pomdp.n_obs)
+        if not res.success:
+            return SolveResult(res.status, res.message, None, math.nan, method="grid-lp",
+                               wall_time_s=time.perf_counter() - t0, extra=extra)
+        if not res.extra.get("unichain", False):
+            return SolveResult(Status.ERROR, "the grid MDP's renewal state is not reached by every policy", None,
+                               math.nan, method="grid-lp", wall_time_s=time.perf_counter() - t0, extra=extra)
+        pol = _policy_from(gm, res)
+        extra["grid_mdp_policy_cost"] = float(res.upper)
+        pos = np.searchsorted(gm.states, gm.vertex[1:])  # e_O, e_I, e_B are always reachable (inspections)
+        extra["known_fault_actions"] = {n: Action(int(res.policy.actions[i])).name if gm.states[i] == v else "n/a"
+                                        for n, i, v in zip("OIB", np.minimum(pos, len(gm.states) - 1), gm.vertex[1:],
+                                                           strict=True)}
+        out = SolveResult(Status.OPTIMAL, f"grid lower bound at resolution {gm.grid.m}", pol, float(res.value),
+                          lower=float(res.lower), method="grid-lp", n_iter=res.n_iter,
+                          wall_time_s=time.perf_counter() - t0, extra=extra)
+        extra["methods"] = [method_row(out, "lower")]
+        return out
+
+
 def solve_grid_lp(
     problem: CBMProblem,
     bank: PosteriorBank | None = None,
@@ -345,53 +398,11 @@ def solve_grid_lp(
     solver_opts: dict | None = None,
     memory_bytes: int | None = None,
 ) -> SolveResult:
-    """The certified grid lower bound on ``g*`` at resolution ``m`` (module docstring).
-
-    Parameters
-    ----------
-    problem:
-        The maintenance problem.
-    bank:
-        Posterior bank for the observation model (default :func:`~cbm_pomdp.observe.bank.default_bank`);
-        ignored when ``obs`` is given.
-    resolution:
-        Grid resolution ``m`` (``C(m+3, 3)`` points).
-    obs:
-        Observation model (default ``ObservationModel.from_bank(bank)``, the model of the point-based
-        solver).
-
-    Returns
-    -------
-    SolveResult
-        ``lower`` = the certified bound, ``value`` = the LP optimum (``>= lower`` by the solver's
-        tolerance), ``upper`` = nan (the grid policy's cost in the grid MDP is not a POMDP cost),
-        ``policy`` = :class:`GridPolicy`; ``extra`` has ``resolution``, ``grid_points``, ``nnz``,
-        ``build_seconds``, ``lp_seconds``.
-    """
-    t0 = time.perf_counter()
+    """``GridLP(resolution, memory_bytes, solver_opts).solve(pomdp)`` with the POMDP of ``problem``
+    observed through ``obs`` (default: estimated from ``bank``, or the embedded bank)."""
     if obs is None:
         obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
-    gm = build_grid_mdp(problem, obs, resolution, memory_bytes)
-    opts = dict(GRID_SOLVER_OPTS if solver_opts is None else solver_opts)
-    res = average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=opts, method="grid-lp")
-    extra = {k: v for k, v in res.extra.items() if k in ("lp_seconds", "solver", "cvxpy_status", "solver_iterations")}
-    extra.update(resolution=gm.grid.m, grid_points=gm.n_points, lp_states=gm.mdp.n_states, n_rows=gm.mdp.n_rows,
-                 nnz=int(gm.mdp.P.nnz), build_seconds=gm.build_seconds, n_obs=obs.n_obs)
-    if not res.success:
-        return SolveResult(res.status, res.message, None, math.nan, method="grid-lp",
-                           wall_time_s=time.perf_counter() - t0, extra=extra)
-    if not res.extra.get("unichain", False):
-        return SolveResult(Status.ERROR, "the grid MDP's renewal state is not reached by every policy", None,
-                           math.nan, method="grid-lp", wall_time_s=time.perf_counter() - t0, extra=extra)
-    pol = _policy_from(gm, res)
-    extra["grid_mdp_policy_cost"] = float(res.upper)
-    pos = np.searchsorted(gm.states, gm.vertex[1:])  # e_O, e_I, e_B are always reachable (inspections)
-    extra["known_fault_actions"] = {n: Action(int(res.policy.actions[i])).name if gm.states[i] == v else "n/a"
-                                    for n, i, v in zip("OIB", np.minimum(pos, len(gm.states) - 1), gm.vertex[1:],
-                                                       strict=True)}
-    return SolveResult(Status.OPTIMAL, f"grid lower bound at resolution {gm.grid.m}", pol, float(res.value),
-                       lower=float(res.lower), method="grid-lp", n_iter=res.n_iter,
-                       wall_time_s=time.perf_counter() - t0, extra=extra)
+    return GridLP(resolution, memory_bytes, solver_opts).solve(MaintenancePOMDP(problem, obs))
 
 
 def grid_bound_table(
@@ -423,7 +434,7 @@ def grid_bound_table(
             "lp_s": r.extra.get("lp_seconds"), "total_s": r.wall_time_s, "status": r.status.value,
         })
         if mc_cycles and r.success:
-            from cbm_pomdp.evaluate.montecarlo import evaluate_mc
+            from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 
             ev = evaluate_mc(problem, r.policy, bank if bank is not None else default_bank(), cycles=mc_cycles,
                              seed=seed)
@@ -431,115 +442,8 @@ def grid_bound_table(
     return pd.DataFrame(rows)
 
 
-# ---------------------------------------------------------------------- solve_cbm methods
-def _refuse_persistent(persistent: bool) -> None:
-    if persistent:
-        raise InputError("--persistent", True, "the LP bounds are bounds of the POMDP, which assumes i.i.d. "
-                         "observations given the state; solve without --persistent")
-
-
-def _observation(bank: PosteriorBank, options: dict) -> ObservationModel:
-    obs = options.pop("observation", None)
-    if obs is not None:
-        return obs
-    kind = options.pop("obs_kind", "bins")
-    sm = options.pop("smoothing", None)
-    return ObservationModel.from_bank(bank, kind=kind, **({} if sm is None else {"smoothing": sm}))
-
-
-def _method_row(res: SolveResult, role: str) -> dict[str, Any]:
+def method_row(res: SolveResult, role: str) -> dict[str, Any]:
+    """One row of ``extra['methods']``: which method gave which bound (``role``), at what resolution and cost."""
     return {"method": res.method, "role": role, "status": res.status.value, "value": res.value,
             "lower_bound": res.lower, "upper_bound": res.upper, "resolution": res.extra.get("resolution"),
             "seconds": res.wall_time_s}
-
-
-def method_lp_mdp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
-                  resolution: int | None = None, persistent: bool = False, seed: Any = 0,
-                  **options: Any) -> SolveResult:
-    """``solve_cbm(..., solver="lp-mdp")``: the information bracket of ``g*``.
-
-    ``value`` and ``lower`` = the full-information optimum (the state always seen; 2.5 on the paper's
-    case), ``upper`` = the inspection-only optimum (no diagnostics: a policy of the POMDP that ignores
-    its observations). Both from LPs of :mod:`cbm_pomdp.solve.info_bounds`.
-    """
-    from dataclasses import replace
-
-    from cbm_pomdp.solve.info_bounds import full_information, inspection_only
-
-    t0 = time.perf_counter()
-    full = full_information(problem)
-    if not full.success:
-        return full
-    insp = inspection_only(problem)
-    if not insp.success:
-        return insp
-    rows = [_method_row(full, "lower"), _method_row(replace(insp, method="inspection-only"), "upper")]
-    extra = {"full_information": full.value, "inspection_only": insp.value, "methods": rows,
-             "full_information_actions": full.extra.get("actions"), "inspection_first_action":
-             f"{insp.extra.get('first_action')} at age {insp.extra.get('first_action_age')}"}
-    return SolveResult(Status.OPTIMAL, "full-information optimum (lower) and inspection-only optimum (upper)",
-                       full.policy, full.value, lower=full.lower, upper=insp.upper, method="lp-mdp",
-                       wall_time_s=time.perf_counter() - t0, extra=extra)
-
-
-def method_grid_lp(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
-                   resolution: int | None = None, persistent: bool = False, seed: Any = 0,
-                   **options: Any) -> SolveResult:
-    """``solve_cbm(..., solver="grid-lp")``: the certified grid lower bound (:func:`solve_grid_lp`)."""
-    _refuse_persistent(persistent)
-    obs = _observation(bank, dict(options))
-    m = DEFAULT_RESOLUTION if resolution is None else resolution
-    res = solve_grid_lp(problem, resolution=m, obs=obs, memory_bytes=options.get("memory_bytes"))
-    if res.success:
-        res.extra["methods"] = [_method_row(res, "lower")]
-    return res
-
-
-def method_all(problem: CBMProblem, bank: PosteriorBank, *, gap: float = 1e-3, time_limit: float = 60.0,
-               resolution: int | None = None, persistent: bool = False, seed: Any = 0, **options: Any) -> SolveResult:
-    """``solve_cbm(..., solver="all")``: point-based upper bound vs grid lower bound, a certified gap.
-
-    ``upper`` = the PBVI policy's exact renewal cost rate (a realizable policy), ``lower`` = the grid
-    LP's certificate (an independent method). ``status`` is ``OPTIMAL`` when both are certified, the
-    PBVI status when it stopped at a limit (its upper bound still holds), the grid LP's status when
-    that failed. ``extra['methods']`` lists both with their resolution and time.
-    """
-    from cbm_pomdp.solve.registry import solve_pbvi
-
-    _refuse_persistent(persistent)
-    t0 = time.perf_counter()
-    opts = dict(options)
-    obs = _observation(bank, opts)
-    grid = method_grid_lp(problem, bank, resolution=resolution, observation=obs,
-                          memory_bytes=opts.pop("memory_bytes", None))
-    if not grid.success:
-        return grid
-    pb = solve_pbvi(problem, bank, gap=gap, time_limit=time_limit, seed=seed, observation=obs, **opts)
-    rows = [_method_row(pb, "upper"), _method_row(grid, "lower")]
-    lower, upper = float(grid.lower), float(pb.upper)
-    extra = {"methods": rows, "resolution": grid.extra.get("resolution"), "pbvi_lower_bound": pb.lower,
-             "grid_lp_value": grid.value, "n_alpha": pb.extra.get("n_alpha"), "n_beliefs": pb.extra.get("n_beliefs"),
-             "grid_points": grid.extra.get("grid_points"), "n_obs": obs.n_obs}
-    if not lower <= upper + 1e-9 * max(1.0, abs(upper)):
-        return SolveResult(Status.ERROR, f"inconsistent bounds: grid lower {lower:.9g} > point-based upper "
-                           f"{upper:.9g}", None, math.nan, lower, upper, "all", wall_time_s=time.perf_counter() - t0,
-                           extra=extra)
-    status = Status.OPTIMAL if pb.success else pb.status
-    rel = (upper - lower) / max(abs(upper), abs(lower))
-    msg = (f"certified gap {100 * rel:.3g} % (point-based upper bound vs grid lower bound at resolution "
-           f"{grid.extra.get('resolution')})")
-    if not pb.success:
-        msg += f"; pbvi stopped: {pb.message}"
-    return SolveResult(status, msg, pb.policy, upper, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
-                       extra=extra)
-
-
-def _register() -> None:
-    from cbm_pomdp.solve.registry import register_method
-
-    register_method("lp-mdp", method_lp_mdp)
-    register_method("grid-lp", method_grid_lp)
-    register_method("all", method_all)
-
-
-_register()

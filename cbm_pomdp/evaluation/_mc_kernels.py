@@ -9,7 +9,7 @@ stream: a splitmix64 sequence (Steele, Lea and Flood 2014) started at a 64-bit c
     key(cycle) = mix64(key0 + cycle * G) ^ key1,     draw(n) = mix64(key(cycle) + n * G),
 
 with ``G = 0x9E3779B97F4A7C15``, ``mix64`` the splitmix64 finaliser and ``(key0, key1)`` the chunk's
-key from :func:`cbm_common.spawn` (see :mod:`cbm_pomdp.evaluate.montecarlo`). Step ``t`` (1-based) uses
+key from :func:`cbm_common.spawn` (see :mod:`cbm_pomdp.evaluation.montecarlo`). Step ``t`` (1-based) uses
 ``draw(2 t)``: its high 32 bits give the uniform of the Markov move, its low 32 bits the bank row
 (multiply-shift ``(lo * count) >> 32``). ``draw(2 t + 1)`` (low 32 bits) picks the defect at a fault
 onset in the defect-persistent mode. So the same cycle index sees the same path and the same rows for

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cbm_pomdp.results import Status
-from cbm_pomdp.solve.dinkelbach import dinkelbach, rate_bounds
+from cbm_pomdp.solvers.dinkelbach import dinkelbach, rate_bounds
 
 
 class FiniteRenewal:

@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm_pomdp.evaluate.exact import evaluate_exact
-from cbm_pomdp.evaluate.optimize import optimize
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.finite.pbvi import sawtooth
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import default_bank
-from cbm_pomdp.observe.belief import BeliefDynamics
+from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
 from cbm_pomdp.policies.heuristics import CBR1, CBR2
 from cbm_pomdp.results import Status
-from cbm_pomdp.solve.registry import solve_cbm
-from cbm_pomdp.solve.renewal_bounds import CBMBounds
+from cbm_pomdp.solvers.registry import solve_cbm
+from cbm_pomdp.solvers.renewal_bounds import CBMBounds
 
 PAPER = CBMProblem.paper()
 GAP = 1e-3
@@ -212,14 +212,14 @@ def test_time_limit_returns_bounds_without_claiming_convergence(bank):
 def test_persistent_is_refused(bank):
     from cbm_common import InputError
 
-    with pytest.raises(InputError, match="--persistent"):
+    with pytest.raises(InputError, match="persistent"):
         solve_cbm(PAPER, bank, persistent=True)
 
 
 # ---------------------------------------------------------------- the bounds themselves
 def test_lower_bound_lies_below_the_plans(solved_unsmoothed):
     obs, _ = solved_unsmoothed
-    bd = CBMBounds(BeliefDynamics(PAPER, obs))
+    bd = CBMBounds(MaintenancePOMDP(PAPER, obs))
     rng = np.random.default_rng(0)
     g = 3.3
     bd.set_lb_rate(g)

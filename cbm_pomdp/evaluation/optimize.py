@@ -20,7 +20,7 @@ argmax is a fault). The pieces are ``(0, v_1), [v_1, v_2), ..., [v_k, 1]`` for C
 ``(0, v_1], (v_1, v_2], ..., (v_k, 1]`` for CBR2; one interior point of each is evaluated (the
 shortest decimal inside it), which finds the global optimum over ``(0, 1]`` exactly. All pieces are
 evaluated at once by the closed form of the memoryless chain (:func:`_memoryless_curve`); the
-reported optimum is re-evaluated by :func:`~cbm_pomdp.evaluate.exact.evaluate_exact`.
+reported optimum is re-evaluated by :func:`~cbm_pomdp.evaluation.exact.evaluate_exact`.
 """
 
 from __future__ import annotations
@@ -32,10 +32,11 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.exact import Evaluation, chain_conditions, evaluate_exact
+from cbm_pomdp.evaluation.exact import Evaluation, chain_conditions, evaluate_exact
 from cbm_pomdp.model import CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.policies.heuristics import CBR1, CBR2, TBI, TBR, RunToFailure
+from cbm_pomdp.results import Status
 
 __all__ = ["OPTIMIZE_KINDS", "OptimizeResult", "eta_pieces", "optimize"]
 
@@ -60,11 +61,14 @@ class OptimizeResult:
     policy:
         The best policy.
     evaluation:
-        Its exact :class:`~cbm_pomdp.evaluate.exact.Evaluation`.
+        Its exact :class:`~cbm_pomdp.evaluation.exact.Evaluation`.
     curve:
         One row per evaluated parameter (``tau`` or ``eta, eta_lo, eta_hi``) with the evaluation columns.
     stop_reason:
         Why the search ended.
+    status:
+        ``OPTIMAL`` when the search proved its optimum (a lower bound on the rest, or every piece of
+        eta tried); ``MAX_ITER`` when it stopped at ``tau_max`` (a larger tau might be better).
     """
 
     kind: str
@@ -75,6 +79,7 @@ class OptimizeResult:
     evaluation: Evaluation
     curve: pd.DataFrame
     stop_reason: str
+    status: Status = Status.OPTIMAL
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``cbm optimize``: policy, params, then the evaluation keys.
@@ -87,6 +92,7 @@ class OptimizeResult:
         if self.param == "eta":
             d["optimal_interval"] = list(self.interval)
         d["search"] = self.stop_reason
+        d["status"] = self.status.value
         return d
 
 
@@ -124,7 +130,8 @@ def _optimize_tau(problem: CBMProblem, kind: str, tau_max: int) -> OptimizeResul
         rows.append({"tau": tau, **_row(ev)})
         if best_ev is None or ev.cost_rate < best_ev.cost_rate:
             best, best_ev = tau, ev
-    return OptimizeResult(kind, "tau", best, (best, best), cls(best), best_ev, pd.DataFrame(rows), reason)
+    status = Status.MAX_ITER if reason.startswith("reached tau_max") else Status.OPTIMAL
+    return OptimizeResult(kind, "tau", best, (best, best), cls(best), best_ev, pd.DataFrame(rows), reason, status)
 
 
 def _shortest_inside(lo: float, hi: float) -> float:
@@ -156,7 +163,7 @@ def _memoryless_curve(problem: CBMProblem, kind: str, bank: PosteriorBank, persi
                       etas: np.ndarray) -> dict[str, np.ndarray]:
     """Exact figures of CBR1/CBR2 at every ``etas`` at once (memoryless chain in closed form).
 
-    Without an age the chain of :mod:`cbm_pomdp.evaluate.exact` is triangular: H loops on itself and feeds
+    Without an age the chain of :mod:`cbm_pomdp.evaluation.exact` is triangular: H loops on itself and feeds
     the fault conditions, each of which loops on itself. With ``c_k`` the probability of going on
     after entering ``k``, the expected visits per cycle are ``x_H = 1 / (1 - T_HH c_H)`` and
     ``x_k = x_H T_Hk c_k / (1 - T_kk c_k)``; the figures follow as in ``evaluate_tables``.
@@ -230,7 +237,7 @@ def optimize(
     """
     k = str(kind).strip().lower()
     if k not in OPTIMIZE_KINDS:
-        raise InputError("--policy", kind, f"cannot optimise this policy (choose from {', '.join(OPTIMIZE_KINDS)})")
+        raise InputError("policy", kind, f"cannot optimise this policy (choose from {', '.join(OPTIMIZE_KINDS)})")
     if k in ("tbr", "tbi"):
         if isinstance(tau_max, bool) or not isinstance(tau_max, (int, np.integer)) or tau_max < 1:
             raise InputError("tau_max", tau_max, "must be an integer >= 1")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.evaluate.exact import evaluate_exact
-from cbm_pomdp.evaluate.optimize import eta_pieces, optimize
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.optimize import eta_pieces, optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, synthetic_bank
 from cbm_pomdp.policies.heuristics import CBR1, CBR2, TBI, TBR
@@ -88,7 +88,7 @@ def test_default_bank_optima_beat_the_paper_thresholds(bank):
 
 def test_bad_kind():
     for bad in ("cbr0", "rtf", "tbr:tau=3"):
-        with pytest.raises(InputError, match="--policy"):
+        with pytest.raises(InputError, match="policy"):
             optimize(PAPER, bad)
     with pytest.raises(InputError, match="tau_max"):
         optimize(PAPER, "tbr", tau_max=0)

@@ -1,0 +1,105 @@
+"""The POMDP optimum of the CBM problem: Dinkelbach iterations over point-based renewal bounds.
+
+:class:`RenewalPBVI` is the solver configuration; ``RenewalPBVI(...).solve(pomdp)`` takes a
+:class:`~cbm_pomdp.observe.belief.MaintenancePOMDP` and returns a :class:`~cbm_pomdp.results.SolveResult`:
+``value`` = the upper bound (the cost rate of the returned policy's renewal plan, a realizable policy),
+``lower``/``upper`` certified bounds on the optimum ``g*``, ``status`` ``CONVERGED`` when
+``(upper - lower) / upper <= rel_gap``, else ``TIME_LIMIT`` / ``MAX_ITER`` with the bounds reached.
+``policy`` is a :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy`. The math is in
+:mod:`cbm_pomdp.solvers.dinkelbach` (outer iteration) and :mod:`cbm_pomdp.solvers.renewal_bounds`
+(inner bounds).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cbm_common import InputError
+from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.policies.belief_policy import POMDPPolicy
+from cbm_pomdp.results import SolveResult, Status
+from cbm_pomdp.solvers.dinkelbach import dinkelbach
+from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal
+
+__all__ = ["RenewalPBVI", "check_limits"]
+
+
+def check_limits(rel_gap: float | None = None, time_limit: float | None = None, abs_gap: float | None = None) -> None:
+    """Refuse a gap that is not a finite number >= 0 or a time limit that is not > 0 (naming the parameter)."""
+    for name, v in (("rel_gap", rel_gap), ("abs_gap", abs_gap)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise InputError(name, v, "must be a number >= 0")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise InputError("time_limit", time_limit, "must be > 0 (seconds)")
+
+
+@dataclass(frozen=True)
+class RenewalPBVI:
+    """Dinkelbach over point-based renewal bounds (configuration only; see the module docstring).
+
+    Parameters
+    ----------
+    rel_gap : stop when ``(upper - lower) / upper <= rel_gap``.
+    time_limit : wall-time limit in seconds (the result then says ``TIME_LIMIT`` and keeps its bounds).
+    seed : seed of the belief sampling (int, numpy Generator or SeedSequence).
+    belief_resolution : minimum L1 distance between belief points.
+    max_iter : Dinkelbach rounds.
+    """
+
+    rel_gap: float = 1e-3
+    time_limit: float = 60.0
+    seed: Any = 0
+    belief_resolution: float = 1e-3
+    max_iter: int = 100_000
+
+    def __post_init__(self) -> None:
+        check_limits(rel_gap=self.rel_gap, time_limit=self.time_limit)
+        if not self.belief_resolution > 0:
+            raise InputError("belief_resolution", self.belief_resolution, "must be > 0")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise InputError("max_iter", self.max_iter, "must be an integer >= 1")
+
+    def solve(self, pomdp: MaintenancePOMDP) -> SolveResult:
+        """The POMDP optimum with certified bounds (module docstring)."""
+        t0 = time.perf_counter()
+        problem, gap, time_limit, max_iter = pomdp.problem, self.rel_gap, self.time_limit, self.max_iter
+        bounds = CBMBounds(pomdp, resolution=self.belief_resolution)
+        inner = CBMRenewal(bounds, seed=_seed_int(self.seed), target=max(gap, 1e-9) * 0.1)
+        # start from the best "inspect every step" / "replace every step" rate (both realizable)
+        g0 = min(problem.c_p, problem.c_i + (1.0 - problem.p_hh) * problem.c_p)
+        inner.deadline = t0 + time_limit
+        res = dinkelbach(inner, g0=g0, ecl_max=float(bounds.rtf[0]), gap=gap, time_limit=time_limit,
+                         max_iter=max_iter, lower0=_oracle_rate(problem))
+        policy = POMDPPolicy(pomdp, bounds.cost, bounds.length, bounds.action, res.upper, res.lower, res.upper)
+        msg = {Status.CONVERGED: f"relative gap <= {gap:g}", Status.TIME_LIMIT: f"time limit {time_limit:g} s reached",
+               Status.MAX_ITER: f"{max_iter} iterations reached"}[res.status]
+        obs = pomdp.obs
+        extra = {"cost_rate": res.upper, "ecc": res.ecc, "ecl": res.ecl, "n_alpha": int(len(bounds.action)),
+                 "n_beliefs": int(len(bounds.points)), "observation": obs.kind, "n_obs": obs.n_obs,
+                 "smoothing": obs.smoothing}
+        return SolveResult(res.status, msg, policy, res.upper, res.lower, res.upper, method="pbvi",
+                           n_iter=res.n_iter, wall_time_s=time.perf_counter() - t0, history=res.history, extra=extra)
+
+
+def _seed_int(seed: Any) -> int:
+    if isinstance(seed, np.random.Generator):
+        return int(seed.integers(2**63))
+    if isinstance(seed, np.random.SeedSequence):
+        return int(seed.generate_state(1, dtype=np.uint64)[0])
+    return 0 if seed is None else int(seed)
+
+
+def _oracle_rate(problem: CBMProblem) -> float:
+    """A floor for ``g*``: the rate ``c_p (1 - p_HH)`` of "replace at the first fault" under perfect
+    information, when replacing a known fault at once is optimal at that rate (then it is the fully
+    observed optimum, below the POMDP's); ``-inf`` otherwise (the solver's own MDP bound still applies).
+    """
+    g = problem.c_p * (1.0 - problem.p_hh)
+    ok = np.all(problem.c_p <= problem.c_c - g / problem.fail_prob)
+    return float(g) if ok else -math.inf

@@ -1,0 +1,140 @@
+"""One way to solve: a method name picks a solver configuration, and ``solver.solve(model)`` does the work.
+
+:data:`METHODS` is the literal table of the methods, for each kind of model:
+
+=========== ================================================ ==============================================
+method      maintenance POMDP (:class:`MaintenancePOMDP`)    finite POMDP (:class:`FinitePOMDP`, .POMDP)
+=========== ================================================ ==============================================
+``pbvi``    :class:`~cbm_pomdp.solvers.pbvi.RenewalPBVI`     :class:`~cbm_pomdp.finite.pbvi.PBVI`
+``lp-mdp``  :class:`~cbm_pomdp.solvers.info_bounds.          :class:`~cbm_pomdp.solvers.finite_methods.
+            InformationBounds`                               FiniteMDPBound`
+``grid-lp`` :class:`~cbm_pomdp.solvers.grid_lp.GridLP`       :class:`~cbm_pomdp.solvers.finite_methods.
+                                                             FiniteGridBound`
+``all``     :class:`~cbm_pomdp.solvers.combined.             :class:`~cbm_pomdp.solvers.finite_methods.
+            CombinedBounds`                                  FiniteCombined`
+=========== ================================================ ==============================================
+
+Every solver is a frozen dataclass of its settings (checked when it is built, naming the parameter)
+and follows :class:`~cbm_pomdp.protocols.Solver`: ``solve(model) -> SolveResult``. :func:`make_solver`
+builds one from a method name and keyword settings (an unknown setting is an error, not ignored);
+:func:`solve` is ``make_solver(method, model, **settings).solve(model)``.
+
+Gaps: the maintenance solvers stop at a relative gap ``rel_gap`` (of the cost rate), the finite ones
+at an absolute gap ``abs_gap`` at the start belief; every :class:`SolveResult` reports both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import warnings
+from typing import TYPE_CHECKING, Any
+
+from cbm_common import InputError
+
+if TYPE_CHECKING:  # the models' modules load numpy and pandas: not at the command line's start-up
+    from cbm_pomdp.finite.model import FinitePOMDP
+    from cbm_pomdp.model import CBMProblem
+    from cbm_pomdp.observe.bank import PosteriorBank
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.observe.observation import ObservationModel
+    from cbm_pomdp.protocols import Solver
+    from cbm_pomdp.results import SolveResult
+
+__all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solve", "solve_cbm", "solver_class"]
+
+#: method -> {model kind -> "module:Class"}; model kinds are ``"maintenance"`` and ``"finite"``.
+#: (Classes are named, not imported: their modules load numba and cvxpy, and the command line reads
+#: this table at start-up for its ``--solver`` choices.)
+METHODS: dict[str, dict[str, str]] = {
+    "pbvi": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI", "finite": "cbm_pomdp.finite.pbvi:PBVI"},
+    "lp-mdp": {"maintenance": "cbm_pomdp.solvers.info_bounds:InformationBounds",
+               "finite": "cbm_pomdp.solvers.finite_methods:FiniteMDPBound"},
+    "grid-lp": {"maintenance": "cbm_pomdp.solvers.grid_lp:GridLP",
+                "finite": "cbm_pomdp.solvers.finite_methods:FiniteGridBound"},
+    "all": {"maintenance": "cbm_pomdp.solvers.combined:CombinedBounds",
+            "finite": "cbm_pomdp.solvers.finite_methods:FiniteCombined"},
+}
+
+
+def method_names(kind: str | None = None) -> tuple[str, ...]:
+    """The methods (that serve models of ``kind``, ``"maintenance"`` or ``"finite"``; all when ``None``)."""
+    return tuple(m for m, by_kind in METHODS.items() if kind is None or kind in by_kind)
+
+
+def model_kind(model: Any) -> str:
+    """``"maintenance"`` for a :class:`MaintenancePOMDP`, ``"finite"`` for a :class:`FinitePOMDP`."""
+    from cbm_pomdp.finite.model import FinitePOMDP
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+
+    if isinstance(model, MaintenancePOMDP):
+        return "maintenance"
+    if isinstance(model, FinitePOMDP):
+        return "finite"
+    raise InputError("model", type(model).__name__, "must be a MaintenancePOMDP or a FinitePOMDP")
+
+
+def solver_class(method: str, kind: str) -> type:
+    """The solver class of ``method`` for models of ``kind``."""
+    name = str(method).strip().lower()
+    if name not in METHODS or kind not in METHODS[name]:
+        raise InputError("method", method, f"unknown method (known: {', '.join(method_names(kind))})")
+    module, cls = METHODS[name][kind].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make_solver(method: str, model: Any | str, *, strict: bool = True, **settings: Any) -> Solver:
+    """The solver of ``method`` for ``model`` (a model, or its kind ``"maintenance"``/``"finite"``).
+
+    ``settings`` are the solver's fields (e.g. ``rel_gap``, ``time_limit``, ``resolution``, ``seed``);
+    ``None`` values keep the solver's default. An unknown method raises :class:`InputError`; so does a
+    setting the solver does not have, unless ``strict=False`` (then such settings are dropped: for a
+    caller that offers the same options to every method).
+    """
+    kind = model if isinstance(model, str) else model_kind(model)
+    cls = solver_class(method, kind)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = [k for k in settings if k not in fields and settings[k] is not None]
+    if unknown and strict:
+        allowed = ", ".join(sorted(fields)) or "none"
+        raise InputError(unknown[0], settings[unknown[0]],
+                         f"is not a setting of method {method!r} (its settings: {allowed})")
+    return cls(**{k: v for k, v in settings.items() if v is not None and k in fields})
+
+
+def solve(model: MaintenancePOMDP | FinitePOMDP, method: str = "pbvi", **settings: Any) -> SolveResult:
+    """``make_solver(method, model, **settings).solve(model)``."""
+    return make_solver(method, model, **settings).solve(model)
+
+
+def solve_cbm(problem: CBMProblem, bank: PosteriorBank | None = None, solver: str = "pbvi", gap: float = 1e-3,
+              time_limit: float = 60.0, resolution: int | None = None, persistent: bool = False,
+              seed: Any = 0, observation: ObservationModel | None = None, obs_kind: str = "bins",
+              smoothing: float | None = None, **settings: Any) -> SolveResult:
+    """Deprecated: build the POMDP once and call :func:`solve` (or a solver's ``solve``) instead::
+
+        pomdp = MaintenancePOMDP.from_bank(problem, bank, kind=obs_kind, smoothing=smoothing)
+        solve(pomdp, method, rel_gap=gap, time_limit=time_limit, resolution=resolution, seed=seed)
+
+    ``gap`` is the relative gap; ``persistent=True`` is refused (the POMDP assumes i.i.d.
+    observations given the state; evaluate its policy under persistent draws instead).
+    """
+    warnings.warn("solve_cbm is deprecated: use cbm_pomdp.solve(MaintenancePOMDP.from_bank(problem, bank), "
+                  "method, rel_gap=...)", DeprecationWarning, stacklevel=2)
+    from cbm_pomdp.observe.bank import default_bank
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+
+    if persistent:
+        raise InputError("persistent", True, "the POMDP assumes i.i.d. observations given the state; solve "
+                         "without it and evaluate the policy with persistent draws")
+    if observation is not None:
+        pomdp = MaintenancePOMDP(problem, observation)
+    else:
+        pomdp = MaintenancePOMDP.from_bank(problem, bank if bank is not None else default_bank(), kind=obs_kind,
+                                           smoothing=smoothing)
+    name = str(solver).strip().lower()
+    if name in ("pbvi", "all"):
+        settings.update(rel_gap=gap, time_limit=time_limit, seed=seed)
+    if name in ("grid-lp", "all"):
+        settings.update(resolution=resolution)
+    return solve(pomdp, name, **settings)
