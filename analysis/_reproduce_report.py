@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis._paper import SCHEMA_VERSION, SUMMARY_KIND
 from analysis.reports import Report, ReportSection, format_value, write_report
 from cbm_common import atomic_output
 
@@ -243,7 +244,6 @@ def _package_version() -> str:
 
 def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
     """The JSON summary (``summary.json``)."""
-    from analysis.studies import SCHEMA_VERSION, SUMMARY_KIND
 
     t3 = run.tables["table3"]
     policies = {}

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis._paper import PAPER_TABLE3
 from cbm_common import spawn
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
@@ -161,7 +162,6 @@ def stage_optimise(run: Run) -> None:
 # ---------------------------------------------------------------------- 5. evaluate
 def _paper_variants(run: Run) -> list[tuple[str, Any]]:
     """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
-    from analysis.studies import PAPER_TABLE3
     from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
 
     opt = run.policies
@@ -180,7 +180,6 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
 
 
 def stage_evaluate(run: Run) -> None:
-    from analysis.studies import PAPER_TABLE3
     from cbm_pomdp.evaluation.exact import evaluate_exact
     from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import shutil
 import sys
@@ -59,6 +58,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis import _reproduce_report as rp
+from analysis import _reproduce_stages as st
+from analysis._paper import PAPER_TABLE3, SUMMARY_KIND
 from cbm_common import InputError
 from cbm_common.atomic import default_mode
 from cbm_pomdp.model import CBMProblem
@@ -74,25 +76,6 @@ __all__ = [
     "named_study",
     "reproduce",
 ]
-
-SUMMARY_KIND = "cbm-pomdp reproduce"
-SCHEMA_VERSION = 1
-
-#: The paper's Table 3 (100 simulated cycles): policy kind -> (parameter, inspections, PM, CM, ECC, ECL, g).
-#: Its percentage column is not reproduced (it does not match its own TBR row; decision-model.md).
-PAPER_TABLE3: Mapping[str, dict[str, float]] = {
-    "TBR": {"param": 4, "inspections": math.nan, "preventive": 0.71, "corrective": 0.28, "ecc": 21.47,
-            "ecl": 3.76, "cost_rate": 5.71},
-    "TBI": {"param": 1, "inspections": 3.99, "preventive": 1.00, "corrective": 0.00, "ecc": 17.98,
-            "ecl": 3.99, "cost_rate": 4.51},
-    "CBR0": {"param": math.nan, "inspections": math.nan, "preventive": 0.97, "corrective": 0.03, "ecc": 11.20,
-             "ecl": 1.99, "cost_rate": 5.63},
-    "CBR1": {"param": 0.4, "inspections": math.nan, "preventive": 0.59, "corrective": 0.41, "ecc": 26.40,
-             "ecl": 6.01, "cost_rate": 4.39},
-    "CBR2": {"param": 0.4, "inspections": 3.44, "preventive": 1.00, "corrective": 0.00, "ecc": 16.88,
-             "ecl": 4.22, "cost_rate": 4.00},
-}
-
 
 #: An entry of ``extra_studies``: a ReportSection or a callable(StudyContext) returning section(s).
 ReportSectionLike = Any
@@ -339,9 +322,6 @@ def reproduce(
     extra_studies:
         Extra report sections or callables ``study(StudyContext)`` (module docstring).
     """
-    from analysis import _reproduce_report as rp
-    from analysis import _reproduce_stages as st
-
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError("--seed", seed, "must be an integer >= 0")
     cfg = config or (ReproduceConfig.quick() if quick else ReproduceConfig.default())

@@ -58,7 +58,6 @@ __all__ = [
     "open_executor",
     "read_store",
     "run_points",
-    "store_meta",
 ]
 
 #: Version of the store layout and of the row schema; a store with another version is refused.
@@ -232,11 +231,6 @@ def read_store(path: str | os.PathLike) -> pd.DataFrame:
     frame = pd.concat(parts, ignore_index=True)
     frame = frame.drop_duplicates("point_id", keep="first").sort_values("point_id", kind="stable")
     return frame.reset_index(drop=True)
-
-
-def store_meta(path: str | os.PathLike) -> dict[str, Any]:
-    """The marker of a store (format, schema_version, fingerprint, description)."""
-    return _read_marker(Path(path))
 
 
 class _Writer:
