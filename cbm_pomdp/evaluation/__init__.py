@@ -1,1 +1,12 @@
-"""evaluate"""
+"""What a policy costs: exact renewal-reward evaluation, Monte Carlo, and the one-parameter optimisers.
+
+=================== ==========================================================================
+module              what it holds
+=================== ==========================================================================
+``exact``           :func:`evaluate_exact` (absorbing Markov chain; i.i.d. or defect-persistent)
+``montecarlo``      :func:`evaluate_mc` (common random numbers, delta-method CI, any policy)
+``_mc_kernels``     numba cycle loops of the Monte Carlo evaluator
+``optimize``        exact optimum of tau (TBR, TBI) and eta (CBR1, CBR2; every piece of the bank)
+``compare``         several policies side by side (:func:`evaluate_policies`, :func:`evaluate`)
+=================== ==========================================================================
+"""

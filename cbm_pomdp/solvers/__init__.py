@@ -1,1 +1,15 @@
-"""solve"""
+"""POMDP optima with certified bounds: one registry, solvers that are configuration, ``solve(model)``.
+
+=================== ==========================================================================
+module              what it holds
+=================== ==========================================================================
+``registry``        :data:`METHODS` (literal table), :func:`make_solver`, :func:`solve`
+``pbvi``            :class:`RenewalPBVI`: Dinkelbach over point-based renewal bounds (CBM)
+``dinkelbach``      the outer iteration and its bound arithmetic (renewal SSP, gamma = 1)
+``renewal_bounds``  the inner point-based bounds (plans above, sawtooth below)
+``grid_lp``         :class:`GridLP`: the Freudenthal-grid LP lower bound and its controller
+``info_bounds``     :class:`InformationBounds`: full-information and inspection-only optima
+``combined``        :class:`CombinedBounds`: PBVI upper bound vs grid lower bound
+``finite_methods``  the same methods for a generic :class:`~cbm_pomdp.finite.model.FinitePOMDP`
+=================== ==========================================================================
+"""
