@@ -20,7 +20,18 @@ from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.grid_lp import DEFAULT_RESOLUTION, GridLP, method_row
 from cbm_pomdp.solvers.pbvi import RenewalPBVI, check_limits
 
-__all__ = ["CombinedBounds"]
+__all__ = ["CombinedBounds", "certified_status"]
+
+
+def certified_status(met: bool, pb: SolveResult, msg: str, asked: str) -> tuple[Status, str]:
+    """Status and message of a two-method certificate: ``OPTIMAL`` only when the gap ``asked`` is ``met``;
+    otherwise the point-based solver's limit status (or ``MAX_ITER`` if it converged on its own bounds)."""
+    if met:
+        return Status.OPTIMAL, msg
+    msg += f"; the gap asked for ({asked}) is not met"
+    if not pb.success:
+        return pb.status, msg + f": pbvi stopped: {pb.message}"
+    return Status.MAX_ITER, msg
 
 
 @dataclass(frozen=True)
@@ -63,12 +74,6 @@ class CombinedBounds:
         source = "grid LP" if grid.lower >= pb.lower else "point-based"
         msg = (f"certified gap {100 * rel:.3g} % (point-based upper bound vs the {source} lower bound; grid "
                f"resolution {grid.extra.get('resolution')})")
-        if rel <= self.rel_gap:
-            status = Status.OPTIMAL
-        else:
-            status = pb.status if not pb.success else Status.MAX_ITER
-            msg += f"; the gap asked for ({100 * self.rel_gap:.3g} %) is not met"
-            if not pb.success:
-                msg += f": pbvi stopped: {pb.message}"
+        status, msg = certified_status(rel <= self.rel_gap, pb, msg, f"{100 * self.rel_gap:.3g} %")
         return SolveResult(status, msg, pb.policy, upper, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
                            extra=extra)

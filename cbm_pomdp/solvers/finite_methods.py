@@ -20,6 +20,7 @@ from cbm_pomdp.finite.grid_bound import DEFAULT_MAX_POINTS, discounted_grid_boun
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI
 from cbm_pomdp.results import SolveResult, Status
+from cbm_pomdp.solvers.combined import certified_status
 from cbm_pomdp.solvers.pbvi import check_limits
 
 __all__ = ["FiniteCombined", "FiniteGridBound", "FiniteMDPBound"]
@@ -83,12 +84,6 @@ class FiniteCombined:
                                math.nan, lower, upper, "all", wall_time_s=time.perf_counter() - t0, extra=extra)
         rel = (upper - lower) / max(abs(upper), abs(lower), 1e-300)
         msg = f"certified gap {upper - lower:.4g} ({100 * rel:.3g} %) at the start belief: pbvi vs grid LP"
-        if upper - lower <= self.abs_gap:
-            status = Status.OPTIMAL
-        else:
-            status = pb.status if not pb.success else Status.MAX_ITER
-            msg += f"; the gap asked for ({self.abs_gap:g}) is not met"
-            if not pb.success:
-                msg += f": pbvi stopped: {pb.message}"
+        status, msg = certified_status(upper - lower <= self.abs_gap, pb, msg, f"{self.abs_gap:g}")
         return SolveResult(status, msg, pb.policy, pb.value, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
                            extra=extra)
