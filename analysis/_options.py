@@ -19,6 +19,7 @@ from typing import Any
 import typer
 
 from cbm_common import InputError
+from cbm_pomdp.results import SolverError
 
 __all__ = [
     "BankOpt",
@@ -100,6 +101,8 @@ def handle_errors() -> Iterator[None]:
 
     * :class:`InputError` (its field named as the command's flag, :func:`flag_of`) and ``OSError``
       (a file that cannot be read or written): bad input, one line, exit code 2;
+    * :class:`~cbm_pomdp.results.SolverError` (a computation that cannot give a result): one line,
+      exit code 1;
     * :class:`typer.Exit` raised by a command: its own code;
     * ``KeyboardInterrupt``: "interrupted", exit code 130;
     * anything else (``KeyError``, ``ValueError``, ...) is a bug, not bad input: one line with a
@@ -118,6 +121,10 @@ def handle_errors() -> Iterator[None]:
         if flag != exc.field and msg.startswith(str(exc.field)):
             msg = flag + msg[len(str(exc.field)):]
         fail(msg, code=2)
+    except SolverError as exc:  # a computation that cannot give a result (not a bug, not bad input)
+        if debug_enabled():
+            traceback.print_exc()
+        fail(str(exc), code=1)
     except OSError as exc:
         if debug_enabled():
             traceback.print_exc()

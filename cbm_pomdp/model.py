@@ -32,10 +32,22 @@ import numpy as np
 
 from cbm_common import InputError
 
-__all__ = ["FAULTS", "STATE_NAMES", "Action", "CBMProblem", "State", "load_toml"]
+__all__ = [
+    "CONFIG_SECTIONS", "FAULTS", "MAX_COST", "MAX_EXPECTED_CYCLE", "STATE_NAMES", "Action", "CBMProblem", "State",
+    "load_toml",
+]
 
 #: Tolerance on row sums of the transition matrix.
 ROW_SUM_TOL = 1e-9
+#: Largest expected cycle length (steps) of run-to-failure, the longest any policy's cycle can be on
+#: average: a chain whose mean time to failure exceeds it (a failure probability near 0, e.g. 1e-300,
+#: that passes "> 0") is refused before any evaluation, since a simulated cycle would practically
+#: never end. 1e6 steps is about 19,000 years of weekly steps.
+MAX_EXPECTED_CYCLE = 1e6
+#: Largest cost magnitude: products and sums of costs over a cycle stay far from overflow.
+MAX_COST = 1e15
+#: The sections a cbm-pomdp TOML file may have (each read by the stage that owns it).
+CONFIG_SECTIONS = ("model", "costs", "bearing", "operation")
 
 
 class State(IntEnum):
@@ -72,11 +84,26 @@ _PAPER_TRANSITION = (
 
 def _as_float(section: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise InputError(f"{section}.{key}", value, "must be a number")
+        raise InputError(f"{section}.{key}", value, "must be a number (not a string or a boolean)")
     out = float(value)
     if not np.isfinite(out):
         raise InputError(f"{section}.{key}", value, "must be finite")
     return out
+
+
+def _number_matrix(field_name: str, value: Any) -> np.ndarray:
+    """A matrix of plain numbers: strings (``"0.75"``) and booleans are refused, not converted."""
+    rows = value.tolist() if isinstance(value, np.ndarray) else value
+    if not isinstance(rows, (list, tuple)) or not all(isinstance(r, (list, tuple)) for r in rows):
+        raise InputError(field_name, value, "must be a matrix (a list of rows of numbers)")
+    for i, row in enumerate(rows):
+        for j, x in enumerate(row):
+            if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+                raise InputError(f"{field_name}[{i}][{j}]", x, "must be a number (not a string or a boolean)")
+    try:
+        return np.array(rows, dtype=float)
+    except ValueError:  # ragged rows
+        raise InputError(field_name, value, "rows must have the same length") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,12 +155,20 @@ class CBMProblem:
             raise InputError(f"{field_name}[F][F]", float(P[F, F]), "F must be absorbing")
         if P[H, H] >= 1:
             raise InputError(f"{field_name}[H][H]", float(P[H, H]), "must be < 1: the component must degrade")
+        # expected cycle length of run to failure, exactly: 1 / (1 - p_HH) + sum_f P(f | onset) / p_f
+        onset = P[H, 1:4] / (1.0 - P[H, H])
+        mean_life = 1.0 / (1.0 - P[H, H]) + float(onset @ (1.0 / P[1:4, F]))
+        if not mean_life <= MAX_EXPECTED_CYCLE:
+            raise InputError(field_name, P.tolist(), f"the expected time to failure is {mean_life:.3g} steps, more "
+                             f"than the limit of {MAX_EXPECTED_CYCLE:.0e} (a failure probability near 0?)")
         P.setflags(write=False)
         object.__setattr__(self, "transition", P)
         for key, label in (("c_i", "inspection"), ("c_p", "preventive"), ("c_c", "corrective")):
             v = _as_float("costs", label, getattr(self, key))
             if v < 0:
                 raise InputError(f"costs.{label}", v, "must be >= 0")
+            if v > MAX_COST:
+                raise InputError(f"costs.{label}", v, f"must be at most {MAX_COST:.0e} (larger costs overflow)")
             object.__setattr__(self, key, v)
         if self.c_c <= 0:
             raise InputError("costs.corrective", self.c_c, "must be > 0")
@@ -194,11 +229,7 @@ class CBMProblem:
         if unknown:
             key = sorted(unknown)[0]
             raise InputError(f"costs.{key}", costs[key], "unknown key (allowed: inspection, preventive, corrective)")
-        transition = model.get("transition", base.transition)
-        try:
-            arr = np.array(transition, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError("model.transition", transition, "must be a 5x5 array of numbers") from None
+        arr = _number_matrix("model.transition", model.get("transition", base.transition))
         return cls(
             arr,
             c_i=_as_float("costs", "inspection", costs.get("inspection", base.c_i)),
@@ -209,8 +240,20 @@ class CBMProblem:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> CBMProblem:
-        """Load the ``[model]`` and ``[costs]`` sections of a TOML file (other sections are ignored)."""
+        """Load the ``[model]`` and ``[costs]`` sections of a TOML file.
+
+        The other sections (:data:`CONFIG_SECTIONS`) belong to other stages; an unknown section (a typo
+        such as ``[cost]``, which would silently leave the defaults in force) is refused.
+        """
         data = load_toml(path)
+        for section in data:
+            if section not in CONFIG_SECTIONS:
+                import difflib
+
+                near = difflib.get_close_matches(section, CONFIG_SECTIONS, n=1)
+                hint = f"; did you mean [{near[0]}]?" if near else ""
+                raise InputError(f"config.{section}", section,
+                                 f"unknown section (known: {', '.join(CONFIG_SECTIONS)}){hint}")
         return cls.from_dict({k: data.get(k, {}) for k in ("model", "costs")}, name=Path(path).stem)
 
     def to_dict(self) -> dict[str, Any]:

@@ -22,7 +22,12 @@ each fault mode's defects (entry 0 unused).
 Per-cycle result: ``(length, inspections, corrective)``; the cost is
 ``C_I * inspections + C_P * (1 - corrective) + C_C * corrective``.
 
-Sums returned per chunk (``N_SUMS`` columns): n, L, L^2, C, C^2, C L, IN, IN^2, CM.
+Step cap: a cycle that reaches ``max_steps`` steps (default :data:`MAX_STEPS`) ends there and is counted in the last sum
+(``TRUNCATED``); the evaluator refuses such a result (never a hang, never a silent bias). With the
+problem's cap on the expected cycle length (``cbm_pomdp.model.MAX_EXPECTED_CYCLE``) it is not reached
+in practice: a geometric tail with mean 1e6 steps exceeds 1e9 steps with probability ``e**-1000``.
+
+Sums returned per chunk (``N_SUMS`` columns): n, L, L^2, C, C^2, C L, IN, IN^2, CM, TRUNCATED.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import numba
 import numpy as np
 
 __all__ = [
+    "MAX_STEPS",
     "N_SUMS",
     "cycle_key",
     "draw",
@@ -49,7 +55,9 @@ M2 = np.uint64(0x94D049BB133111EB)
 MASK32 = np.uint64(0xFFFFFFFF)
 S30, S27, S31, S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
 INV32 = 2.0**-32
-N_SUMS = 9
+N_SUMS = 10
+#: Steps after which a simulated cycle is cut (and the run refused): the loops' guarantee to end.
+MAX_STEPS = 1_000_000_000
 NONE, PM, IN, IN_PM = 0, 1, 2, 3
 F = 4
 
@@ -133,7 +141,7 @@ def move_int(thr, s, hi):
 
 @numba.njit(inline="always", cache=True)
 def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start, state_count,
-                 group_start, group_count, mode_group_start, mode_group_count):
+                 group_start, group_count, mode_group_start, mode_group_count, max_steps):
     L = age_actions.shape[0]
     s = 0
     g = -1
@@ -142,6 +150,8 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_st
     t = 0
     while True:
         t += 1
+        if t >= max_steps:
+            return t, n_in, 2  # truncated (see the module docstring)
         h = draw(ck, 2 * t)
         s_new = move_int(thr, s, h >> S32)
         if s_new == F:
@@ -165,6 +175,9 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_st
 
 @numba.njit(inline="always", cache=True)
 def _accumulate(out, length, n_in, cm, c_i, c_p, c_c):
+    if cm == 2:
+        out[9] += 1.0
+        return
     c = c_i * n_in + (c_c if cm else c_p)
     out[0] += 1.0
     out[1] += length
@@ -179,12 +192,16 @@ def _accumulate(out, length, n_in, cm, c_i, c_p, c_c):
 
 @numba.njit(cache=True)
 def _table_chunk(key0, key1, n, c_i, c_p, c_c, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count):
-    s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = 0.0
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps):
+    s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = s_tr = 0.0
     for i in range(n):
         ck = cycle_key(key0, key1, i)
         length, n_in, cm = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                                        state_count, group_start, group_count, mode_group_start, mode_group_count)
+                                        state_count, group_start, group_count, mode_group_start, mode_group_count,
+                                        max_steps)
+        if cm == 2:
+            s_tr += 1.0
+            continue
         c = c_i * n_in + (c_c if cm else c_p)
         fl = np.float64(length)
         s_l += fl
@@ -195,12 +212,12 @@ def _table_chunk(key0, key1, n, c_i, c_p, c_c, thr, age_actions, cyclic, row_act
         s_i += n_in
         s_ii += n_in * n_in
         s_cm += cm
-    return np.array([np.float64(n), s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm])
+    return np.array([np.float64(n), s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm, s_tr])
 
 
 @numba.njit(parallel=True, cache=True)
 def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count):
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps=MAX_STEPS):
     """Sums ``(n_chunks, N_SUMS)`` over cycles ``0..n_total-1``; chunk ``k`` holds cycles ``k*chunk..``."""
     n_chunks = keys.shape[0]
     out = np.zeros((n_chunks, N_SUMS))
@@ -208,13 +225,13 @@ def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_acti
         n = min(chunk, n_total - k * chunk)
         out[k] = _table_chunk(keys[k, 0], keys[k, 1], n, costs[0], costs[1], costs[2], thr, age_actions, cyclic,
                               row_actions, persistent, state_start, state_count, group_start, group_count,
-                              mode_group_start, mode_group_count)
+                              mode_group_start, mode_group_count, max_steps)
     return out
 
 
 @numba.njit(cache=True)
 def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count):
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps=MAX_STEPS):
     """Per-cycle ``(length, inspections, corrective)`` arrays ``(n_total,)`` (tests and diagnostics)."""
     length = np.empty(n_total, dtype=np.int64)
     n_in = np.empty(n_total, dtype=np.int64)
@@ -224,14 +241,14 @@ def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, pe
         ck = cycle_key(keys[k, 0], keys[k, 1], i)
         length[j], n_in[j], cm[j] = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent,
                                                  state_start, state_count, group_start, group_count,
-                                                 mode_group_start, mode_group_count)
+                                                 mode_group_start, mode_group_count, max_steps)
     return length, n_in, cm
 
 
 # ---------------------------------------------------------------------- policies with their own kernel
 @numba.njit(cache=False)
 def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, group_start, group_count,
-               mode_group_start, mode_group_count, init, act, update, params, mem, per_cycle):
+               mode_group_start, mode_group_count, init, act, update, params, mem, per_cycle, max_steps=MAX_STEPS):
     """One chunk of a policy with memory given by compiled ``init/act/update`` (see montecarlo).
 
     Returns the sums ``(N_SUMS,)`` and, if ``per_cycle``, the ``(n, 3)`` per-cycle results.
@@ -248,6 +265,9 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, 
         cm = 0
         while True:
             t += 1
+            if t >= max_steps:
+                cm = 2  # truncated
+                break
             h = draw(ck, 2 * t)
             s_new = move_int(thr, s, h >> S32)
             if s_new == F:

@@ -30,6 +30,7 @@ The oracle (``uses_true_state``) is evaluated with the one-hot :func:`~cbm_pomdp
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -41,11 +42,14 @@ from cbm_common import InputError
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.policies.heuristics import PolicyTables, perfect_bank
-from cbm_pomdp.results import Status
+from cbm_pomdp.results import SolverError, Status
 
 __all__ = [
     "EVALUATION_KEYS", "Evaluation", "chain_conditions", "evaluate_exact", "evaluate_tables", "policy_bank",
 ]
+
+#: Most states (ages x conditions) of the absorbing chain that exact evaluation factorises.
+MAX_CHAIN_STATES = 2_000_000
 
 #: The keys of :meth:`Evaluation.to_dict` (the JSON contract of ``cbm evaluate``).
 EVALUATION_KEYS = ("policy", "method", "cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
@@ -168,6 +172,10 @@ def evaluate_tables(
     insp = pi[..., Action.IN] + pi[..., Action.IN_PM]
     Tk = T[:, :K]
     n = L * K
+    if n > MAX_CHAIN_STATES:
+        raise InputError("policy", name or "policy", f"its exact chain has {n:,} states (ages {L:,} x conditions "
+                         f"{K}), more than the limit of {MAX_CHAIN_STATES:,} (the sparse LU would need gigabytes); "
+                         "evaluate it by Monte Carlo (method 'mc')")
     # Q[(a, k), (nxt[a], k')] = T[k, k'] * cont[a, k'], assembled sparse (at most K entries per row)
     kk, kp = np.nonzero(Tk)
     rows = (np.arange(L)[:, None] * K + kk[None, :]).ravel()
@@ -183,6 +191,9 @@ def evaluate_tables(
     ecl = float(visits.sum())
     cm, pmv, inv = float(visits @ r_cm), float(visits @ r_pm), float(visits @ r_in)
     ecc = problem.c_c * cm + problem.c_p * pmv + problem.c_i * inv
+    if not (np.all(np.isfinite(visits)) and math.isfinite(ecc) and math.isfinite(ecl) and ecl > 0):
+        raise SolverError(f"exact evaluation of {name or 'the policy'} is not finite (ECC {ecc!r}, ECL {ecl!r}): "
+                          "the chain is (numerically) singular")
     return Evaluation(name, "exact", ecc / ecl, ecc, ecl, inv, pmv, cm)
 
 

@@ -57,7 +57,7 @@ from cbm_pomdp.evaluation import _mc_kernels as K
 from cbm_pomdp.evaluation.exact import EVALUATION_KEYS, Evaluation, policy_bank, policy_uses_true_state
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank
-from cbm_pomdp.results import Estimate, Status
+from cbm_pomdp.results import Estimate, SolverError, Status
 
 __all__ = [
     "CHUNK",
@@ -167,10 +167,27 @@ def _keys(seed: Any, n_chunks: int) -> np.ndarray:
     return np.array([c.generate_state(2, np.uint64) for c in spawn(seed, n_chunks)], dtype=np.uint64).reshape(-1, 2)
 
 
+#: Most cycles one evaluation simulates: about ten minutes of one policy on two cores (1.1e7-1.7e7
+#: cycles/s, benchmarks/bench_montecarlo.py) and 2.4 MB of chunk keys; a larger request is refused.
+MAX_CYCLES = 10**10
+#: Chunks per compiled call: between calls the evaluator reports progress and sees Ctrl-C.
+BATCH = 64
+
+
 def _check_cycles(cycles: Any) -> int:
     if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 2:
         raise InputError("cycles", cycles, "must be an integer >= 2")
+    if cycles > MAX_CYCLES:
+        raise InputError("cycles", cycles, f"more than the limit of {MAX_CYCLES:.0e} cycles per evaluation "
+                         "(about ten minutes of one policy on two cores)")
     return int(cycles)
+
+
+def _check_truncated(name: str, sums: np.ndarray) -> None:
+    """Refuse a run in which a cycle reached the kernels' step cap (it would bias the estimate)."""
+    if sums[9] > 0:
+        raise SolverError(f"{name}: {int(sums[9])} simulated cycle(s) reached {K.MAX_STEPS:.0e} steps without a "
+                          "renewal; the policy (or the chain) practically never renews")
 
 
 def engine_of(policy: Any) -> str:
@@ -200,12 +217,15 @@ def _table_arrays(policy, lay: _Layout) -> tuple:
 
 
 # ---------------------------------------------------------------------- the Python reference path
-def _python_cycle(policy: Any, ck: int, cum: np.ndarray, lay: _Layout) -> tuple[int, int, int]:
+def _python_cycle(policy: Any, ck: int, cum: np.ndarray, lay: _Layout,
+                  max_steps: int = K.MAX_STEPS) -> tuple[int, int, int]:
     """One cycle through the Policy protocol, with the kernels' streams (bit-identical draws)."""
     info = policy.initial_info()
     s, g, n_in, t = 0, -1, 0, 0
     while True:
         t += 1
+        if t >= max_steps:
+            return t, n_in, 2  # truncated, as in the kernels
         h = K.py_draw(ck, 2 * t)
         u = K.py_hi_uniform(h)
         s_new = 0
@@ -251,8 +271,9 @@ def _python_cycles(policy, keys, n, cum, lay, progress: bool = False) -> np.ndar
 def _sums_of_cycles(cycles: np.ndarray, problem: CBMProblem) -> np.ndarray:
     length, n_in, cm = (cycles[:, j].astype(float) for j in range(3))
     c = problem.c_i * n_in + np.where(cm > 0, problem.c_c, problem.c_p)
+    trunc = cm == 2
     return np.array([len(length), length.sum(), (length**2).sum(), c.sum(), (c**2).sum(), (c * length).sum(),
-                     n_in.sum(), (n_in**2).sum(), cm.sum()])
+                     n_in.sum(), (n_in**2).sum(), cm[~trunc].sum(), trunc.sum()])
 
 
 # ---------------------------------------------------------------------- public API
@@ -325,20 +346,30 @@ def evaluate_mc(
     engine = engine_of(policy)
     if engine == "tables":
         ages, cyclic, rows = _table_arrays(policy, lay)
-        sums = K.table_chunks(keys, CHUNK, n, costs, _thr(cum), ages, cyclic, rows, *_layout_args(lay)).sum(axis=0)
+        thr, layout = _thr(cum), _layout_args(lay)
+        # BATCH chunks per compiled (parallel) call, so that progress shows and Ctrl-C is seen in between;
+        # the per-chunk sums are stacked and summed once, as in one call (bit-identical for any batching)
+        parts = [K.table_chunks(keys[k0:k0 + BATCH], CHUNK, n - k0 * CHUNK, costs, thr, ages, cyclic, rows, *layout)
+                 for k0 in _progress(range(0, n_chunks, BATCH), policy.name, progress)]
+        sums = np.vstack(parts).sum(axis=0)
     elif engine == "hook":
-        from tqdm.auto import tqdm
-
         sums = np.zeros(K.N_SUMS)
-        for k in tqdm(range(n_chunks), desc=policy.name, disable=not progress, leave=False):
+        for k in _progress(range(n_chunks), policy.name, progress):
             sums = sums + _hook_run(policy, keys[k], min(CHUNK, n - k * CHUNK), problem, cum, lay, False)[0]
     else:
         sums = _sums_of_cycles(_python_cycles(policy, keys, n, cum, lay, progress), problem)
+    _check_truncated(policy.name, sums)
     return _from_sums(policy.name, sums)
 
 
+def _progress(it: range, name: str, progress: bool):
+    from tqdm.auto import tqdm  # tqdm.auto pulls in IPython checks: loaded only for a progress bar
+
+    return tqdm(it, desc=name, disable=not progress or None, leave=False)
+
+
 def _from_sums(name: str, sums: np.ndarray) -> MCEvaluation:
-    n, sl, sll, sc, scc, scl, si, sii, scm = (float(x) for x in sums)
+    n, sl, sll, sc, scc, scl, si, sii, scm = (float(x) for x in sums[:9])
     ecl, ecc, insp, cm = sl / n, sc / n, si / n, scm / n
     rate = sc / sl
     # delta method: Var(C - R L) with the sample moments (n - 1 in the denominator)

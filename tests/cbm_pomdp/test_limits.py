@@ -1,0 +1,106 @@
+"""Limits that keep every computation finite: refused up front, or a clear error, never a hang.
+
+Each test states the independent truth it checks: the closed-form expected life of the chain, the
+per-cycle lengths of an uncapped run, the declared limits.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from cbm_common import InputError
+from cbm_pomdp.evaluation import _mc_kernels as K
+from cbm_pomdp.evaluation import montecarlo as mc
+from cbm_pomdp.evaluation.exact import MAX_CHAIN_STATES, evaluate_exact
+from cbm_pomdp.evaluation.montecarlo import MAX_CYCLES, evaluate_mc
+from cbm_pomdp.model import MAX_COST, MAX_EXPECTED_CYCLE, CBMProblem
+from cbm_pomdp.observe.bank import default_bank
+from cbm_pomdp.policies.heuristics import TBR, RunToFailure
+from cbm_pomdp.results import SolverError
+
+PAPER = np.array(CBMProblem.paper().transition)
+
+
+def test_a_failure_probability_near_zero_is_refused_with_the_expected_life():
+    P = PAPER.copy()
+    P[1] = [0.0, 1.0, 0.0, 0.0, 1e-300]  # sums to 1 in floating point, and P[O][F] > 0
+    life = 1 / (1 - 0.75) + (0.1 / 0.25) / 1e-300  # E[time to H->fault] + P(O | onset) / p_OF
+    with pytest.raises(InputError, match=f"expected time to failure is {life:.3g}".replace("+", r"\+")):
+        CBMProblem(P)
+
+
+def test_the_expected_life_limit_is_the_closed_form_of_run_to_failure():
+    """A chain just under the cap is accepted and its RTF cycle length is that closed form."""
+    p_f = 1.05 / MAX_EXPECTED_CYCLE  # life 1/0.25 + 1/p_f < 1e6
+    prob = CBMProblem.from_rates([0.1, 0.1, 0.05], [p_f, p_f, p_f])
+    life = 1 / 0.25 + 1 / p_f
+    assert evaluate_exact(prob, RunToFailure()).ecl == pytest.approx(life, rel=1e-9)
+    with pytest.raises(InputError, match="expected time to failure"):
+        CBMProblem.from_rates([0.1, 0.1, 0.05], [p_f / 2, p_f, p_f])
+
+
+@pytest.mark.parametrize("field,value", [("c_i", 1e308), ("c_p", MAX_COST * 10), ("c_c", float("inf"))])
+def test_costs_that_would_overflow_are_refused(field, value):
+    with pytest.raises(InputError, match="costs"):
+        CBMProblem(PAPER, **{field: value})
+
+
+def test_numbers_written_as_strings_are_refused(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[model]\ntransition = [["0.75", 0.1, 0.1, 0.05, 0], [0, 0.8, 0, 0, 0.2], [0, 0, 0.7, 0, 0.3], '
+                   "[0, 0, 0, 0.6, 0.4], [0, 0, 0, 0, 1]]\n")
+    with pytest.raises(InputError, match=r"model.transition\[0\]\[0\]: must be a number"):
+        CBMProblem.from_toml(cfg)
+
+
+def test_a_typo_in_a_section_name_is_refused_with_a_hint(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[cost]\ninspection = 5\n")
+    with pytest.raises(InputError, match=r"unknown section.*did you mean \[costs\]"):
+        CBMProblem.from_toml(cfg)
+
+
+def test_absurd_cycle_counts_are_refused_at_once():
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match="cycles"):
+        evaluate_mc(CBMProblem.paper(), TBR(4), default_bank(), cycles=MAX_CYCLES + 1)
+    assert time.perf_counter() - t0 < 5  # refused before any allocation or simulation
+
+
+def test_an_exact_chain_too_large_to_factorise_is_refused():
+    tau = MAX_CHAIN_STATES // 4 + 1  # 4 conditions (H, O, I, B) per age
+    with pytest.raises(InputError, match="Monte Carlo"):
+        evaluate_exact(CBMProblem.paper(), TBR(tau))
+
+
+def test_the_kernel_step_cap_counts_exactly_the_cycles_that_reach_it():
+    """With a cap of k steps, the truncated count equals the number of uncapped cycles of length >= k."""
+    prob, bank = CBMProblem.paper(), default_bank()
+    lay, cum = mc._setup(prob, RunToFailure(), bank, False)
+    ages, cyclic, rows = mc._table_arrays(RunToFailure(), lay)
+    n = 20_000
+    keys = mc._keys(7, -(-n // mc.CHUNK))
+    length, _, _ = K.table_cycles(keys, mc.CHUNK, n, mc._thr(cum), ages, cyclic, rows, *mc._layout_args(lay))
+    cap = 12
+    sums = K.table_chunks(keys, mc.CHUNK, n, np.array([2.0, 10.0, 50.0]), mc._thr(cum), ages, cyclic, rows,
+                          *mc._layout_args(lay), cap).sum(axis=0)
+    assert sums[9] == np.sum(length >= cap) > 0
+    with pytest.raises(SolverError, match="reached"):
+        mc._check_truncated("RTF", sums)
+
+
+def test_batched_kernel_calls_give_the_same_sums_as_one_call(monkeypatch):
+    """The interruptible batching (BATCH chunks per call) changes no bit of the estimate."""
+    monkeypatch.setattr(mc, "BATCH", 2)
+    prob, bank = CBMProblem.paper(), default_bank()
+    n = 5 * mc.CHUNK + 123
+    lay, cum = mc._setup(prob, TBR(4), bank, False)
+    ages, cyclic, rows = mc._table_arrays(TBR(4), lay)
+    keys = mc._keys(3, -(-n // mc.CHUNK))
+    costs = np.array([2.0, 10.0, 50.0])
+    one = K.table_chunks(keys, mc.CHUNK, n, costs, mc._thr(cum), ages, cyclic, rows, *mc._layout_args(lay))
+    ev = evaluate_mc(prob, TBR(4), bank, cycles=n, seed=3)
+    assert ev.cost_rate == one.sum(axis=0)[3] / one.sum(axis=0)[1]
