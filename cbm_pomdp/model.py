@@ -22,6 +22,7 @@ The TOML layout (``docs/configuration.md``)::
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -248,8 +249,6 @@ class CBMProblem:
         data = load_toml(path)
         for section in data:
             if section not in CONFIG_SECTIONS:
-                import difflib
-
                 near = difflib.get_close_matches(section, CONFIG_SECTIONS, n=1)
                 hint = f"; did you mean [{near[0]}]?" if near else ""
                 raise InputError(f"config.{section}", section,

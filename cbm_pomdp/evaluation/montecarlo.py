@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from cbm_common import InputError, spawn
 from cbm_pomdp.evaluation import _mc_kernels as K
@@ -257,8 +258,6 @@ def _python_cycle(policy: Any, ck: int, cum: np.ndarray, lay: _Layout,
 
 
 def _python_cycles(policy, keys, n, cum, lay, progress: bool = False) -> np.ndarray:
-    from tqdm.auto import tqdm
-
     out = np.empty((n, 3), dtype=np.int64)
     k0 = [int(k) for k in keys[:, 0]]
     k1 = [int(k) for k in keys[:, 1]]
@@ -363,8 +362,6 @@ def evaluate_mc(
 
 
 def _progress(it: range, name: str, progress: bool):
-    from tqdm.auto import tqdm  # tqdm.auto pulls in IPython checks: loaded only for a progress bar
-
     return tqdm(it, desc=name, disable=not progress or None, leave=False)
 
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.cluster.vq import kmeans2, vq
 
 from cbm_common import InputError, as_generator
 from cbm_pomdp.model import STATE_NAMES
@@ -156,8 +157,6 @@ class ObservationModel:
             k = int(n_codes)
             if k < 2 or k > bank.n:
                 raise InputError("observation.n_codes", n_codes, f"must be in 2..{bank.n}")
-            from scipy.cluster.vq import kmeans2
-
             rng = as_generator(seed)
             codebook, _ = kmeans2(bank.probs, k, minit="++", seed=rng)
             n_obs = k
@@ -197,8 +196,6 @@ class ObservationModel:
         if self.kind == "argmax":
             return np.argmax(p, axis=1).astype(np.int64)
         if self.kind == "kmeans":
-            from scipy.cluster.vq import vq
-
             return vq(p, self.codebook)[0].astype(np.int64)
         if self.n_obs == 1:
             return np.zeros(len(p), dtype=np.int64)

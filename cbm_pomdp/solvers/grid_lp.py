@@ -66,8 +66,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
+from tqdm import tqdm
 
 from cbm_common import InputError
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
 from cbm_pomdp.model import Action, CBMProblem
@@ -287,8 +290,6 @@ def _reachable(mdp: SparseMDP, root: int) -> tuple[SparseMDP, np.ndarray]:
     of the grid) shrinks the LP's factorisation several-fold. Returns the sub-MDP and the kept
     original state indices (ascending; new index ``i`` is ``states[i]``).
     """
-    from scipy.sparse.csgraph import breadth_first_order
-
     G = (mdp.incidence() @ mdp.P).tocsr()
     states = np.sort(breadth_first_order(G, root, directed=True, return_predecessors=False))
     new = np.full(mdp.n_states, -1, dtype=np.int64)
@@ -421,8 +422,6 @@ def grid_bound_table(
     ``controller_half_width``: the Monte Carlo cost rate (95 % half-width) of the grid controller
     on i.i.d. draws from ``bank`` (an achievable cost; common random numbers across ``m``).
     """
-    from tqdm import tqdm
-
     if obs is None:
         obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
     rows = []
@@ -434,8 +433,6 @@ def grid_bound_table(
             "lp_s": r.extra.get("lp_seconds"), "total_s": r.wall_time_s, "status": r.status.value,
         })
         if mc_cycles and r.success:
-            from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-
             ev = evaluate_mc(problem, r.policy, bank if bank is not None else default_bank(), cycles=mc_cycles,
                              seed=seed)
             rows[-1].update(controller_cost=ev.cost_rate, controller_half_width=ev.cost_rate_half_width)

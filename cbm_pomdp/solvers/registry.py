@@ -64,6 +64,7 @@ def method_names(kind: str | None = None) -> tuple[str, ...]:
 
 def model_kind(model: Any) -> str:
     """``"maintenance"`` for a :class:`MaintenancePOMDP`, ``"finite"`` for a :class:`FinitePOMDP`."""
+    # here, not at the top: the command line imports this module at start-up (numpy, pandas)
     from cbm_pomdp.finite.model import FinitePOMDP
     from cbm_pomdp.observe.belief import MaintenancePOMDP
 
@@ -121,7 +122,7 @@ def solve_cbm(problem: CBMProblem, bank: PosteriorBank | None = None, solver: st
     """
     warnings.warn("solve_cbm is deprecated: use cbm_pomdp.solve(MaintenancePOMDP.from_bank(problem, bank), "
                   "method, rel_gap=...)", DeprecationWarning, stacklevel=2)
-    from cbm_pomdp.observe.bank import default_bank
+    from cbm_pomdp.observe.bank import default_bank  # start-up time, as in model_kind
     from cbm_pomdp.observe.belief import MaintenancePOMDP
 
     if persistent:

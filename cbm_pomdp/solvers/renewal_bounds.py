@@ -55,6 +55,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.spatial import Delaunay
 
 from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
@@ -247,8 +248,6 @@ class CBMBounds:
         """Rebuild the Delaunay triangulation over the corners and the current points.
 
         Points added later join at the next call (until then only the sawtooth uses them)."""
-        from scipy.spatial import Delaunay
-
         n = len(self.values)
         if n >= 4 and n != self._tri_n:
             X = np.concatenate([np.eye(4)[:, 1:], self.points[1:, 1:]])
