@@ -8,7 +8,6 @@ writes (nothing half-written on failure), and seeding from :class:`numpy.random.
 
 from cbm_common.atomic import atomic_output, check_writable
 from cbm_common.errors import InputError
-from cbm_common.seeding import as_generator, as_seed_sequence, spawn
 
 __all__ = [
     "InputError",
@@ -18,3 +17,12 @@ __all__ = [
     "check_writable",
     "spawn",
 ]
+
+
+def __getattr__(name: str):
+    # the seeding helpers import numpy: loaded on first use, so that `cbm --help` does not
+    if name in ("as_generator", "as_seed_sequence", "spawn"):
+        from cbm_common import seeding
+
+        return getattr(seeding, name)
+    raise AttributeError(f"module 'cbm_common' has no attribute {name!r}")
