@@ -8,6 +8,16 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis import _sweep_core as core
+from analysis._reproduce_stages import as_recordings as rec
+from analysis.reports import ReportSection
+from cbm_common import spawn
+from cbm_pomdp.observe.bank import PosteriorBank
+from diagnostics.predict import diagnose
+from diagnostics.train import TrainConfig, fit
+from simulator.config import Operation
+from simulator.dataset import simulate
+
 __all__ = ["StudyOutput", "policy_costs"]
 
 
@@ -23,7 +33,6 @@ class StudyOutput:
 
     def section(self):
         """This study as an :class:`analysis.reports.ReportSection` (the reports' extension point)."""
-        from analysis.reports import ReportSection
 
         return ReportSection(title=self.title, markdown=self.markdown, tables=dict(self.tables),
                              figures=dict(self.figures))
@@ -31,7 +40,6 @@ class StudyOutput:
 
 def policy_costs(problem, bank, persistent: bool = False, tau_max: int = 30) -> dict[str, float]:
     """Exact optimised cost rate of TBR*, TBI*, CBR0, CBR1*, CBR2* (``name -> g``), via the sweep's point code."""
-    from analysis import _sweep_core as core
 
     return {k: core.optimised(problem, bank, k, tau_max, persistent)[1] for k in ("TBR", "TBI", "CBR0", "CBR1", "CBR2")}
 
@@ -53,13 +61,6 @@ def diagnostic_banks(
     A ``random`` training set of ``n_train`` signals and a held-out ``random`` bank set of ``n_bank``
     signals (``signals_per_defect`` per defect, so defect-persistent draws work) of ``duration_s`` s.
     """
-    from analysis._reproduce_stages import as_recordings as rec
-    from cbm_common import spawn
-    from cbm_pomdp.observe.bank import PosteriorBank
-    from diagnostics.predict import diagnose
-    from diagnostics.train import TrainConfig, fit
-    from simulator.config import Operation
-    from simulator.dataset import simulate
 
     s_train, s_bank, s_fit, s_post = (int(c.generate_state(1)[0]) for c in spawn(seed, 4))
     op = Operation(duration_s=duration_s, noise_std_m_s2=float(noise_std))

@@ -11,8 +11,14 @@ from typing import Any
 
 import numpy as np
 
+from cbm_pomdp.evaluation import exact
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.policies import heuristics as policies
+from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["information_bounds", "optimised", "pomdp"]
 
@@ -21,12 +27,9 @@ def optimised(
     problem: CBMProblem, bank: PosteriorBank, kind: str, tau_max: int, persistent: bool
 ) -> tuple[float, float]:
     """``(parameter, exact cost rate)`` of policy ``kind`` at its optimum (NaN parameter for CBR0)."""
-    from cbm_pomdp.evaluation import exact
-    from cbm_pomdp.policies import heuristics as policies
 
     if kind == "CBR0":
         return math.nan, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent).cost_rate
-    from cbm_pomdp.evaluation.optimize import optimize
 
     res = optimize(problem, kind.lower(), bank, persistent=persistent, tau_max=tau_max)
     return float(res.value), float(res.evaluation.cost_rate)
@@ -34,15 +37,12 @@ def optimised(
 
 def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
     """``(g_oracle, g_no_diag)``: the full-information optimum, and inspections without diagnostics."""
-    from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
 
     return float(full_information(problem).value), float(inspection_only(problem).value)
 
 
 def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
     """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds)."""
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     solver = RenewalPBVI(rel_gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
                          seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))

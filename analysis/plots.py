@@ -26,6 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from cbm_common import atomic_output
+from diagnostics import plots as diagnostics_plots
 
 __all__ = [
     "plot_confusion",
@@ -66,9 +67,7 @@ def plot_confusion(states: np.ndarray, probs: np.ndarray, path: str | Path, titl
     probs:
         ``(N, 4)`` posteriors.
     """
-    from diagnostics.plots import plot_confusion as draw
-
-    return Path(draw(np.asarray(states), np.asarray(probs), path, title=title))
+    return Path(diagnostics_plots.plot_confusion(np.asarray(states), np.asarray(probs), path, title=title))
 
 
 def plot_posterior_bars(probs: np.ndarray, states: np.ndarray, path: str | Path, title: str = "") -> Path:
@@ -76,9 +75,7 @@ def plot_posterior_bars(probs: np.ndarray, states: np.ndarray, path: str | Path,
 
     Drawn by :func:`diagnostics.plots.plot_posteriors`, the same figure as ``cbm diagnose`` writes.
     """
-    from diagnostics.plots import plot_posteriors as draw
-
-    return Path(draw(np.asarray(probs), np.asarray(states), path, title=title))
+    return Path(diagnostics_plots.plot_posteriors(np.asarray(probs), np.asarray(states), path, title=title))
 
 
 # ---------------------------------------------------------------------- policy figures

@@ -31,7 +31,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.sweeps import HEURISTICS
+from analysis.reports import ReportSection
+from analysis.sweep_plots import plot_tornado, plot_voi, plot_winner_map
+from analysis.sweeps import HEURISTICS, PARAMETERS, apply_params, param_values, sweep_points
 from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
@@ -58,7 +60,6 @@ def tornado_points(
         Columns ``point_id``, ``parameter`` (``"base"`` for the base), ``side`` (``base``, ``low``,
         ``high``), ``value`` (the parameter's value there) and one column per parameter.
     """
-    from analysis.sweeps import PARAMETERS, apply_params, param_values
 
     if not 0 < rel < 1:
         raise InputError("rel", rel, "must lie in (0, 1)")
@@ -82,7 +83,6 @@ def tornado_points(
 
 def _clip_probability(problem: CBMProblem, name: str, v: float) -> float:
     """Keep a changed probability inside its row: onsets leave p_HH >= 0.01, failures stay <= 0.99."""
-    from analysis.sweeps import param_values
 
     base = param_values(problem)
     if name in ("p_HO", "p_HI", "p_HB"):
@@ -121,7 +121,6 @@ def tornado(points: pd.DataFrame, results: pd.DataFrame, metric: str = "auto") -
     if base.empty:
         raise InputError("points", "base", "the base point has no result")
     g_base = float(base[metric].iloc[0])
-    from analysis.sweeps import PARAMETERS
 
     rows = []
     for name, grp in merged[merged["side"] != "base"].groupby("parameter", sort=False):
@@ -165,7 +164,6 @@ def value_of_information(frame: pd.DataFrame) -> pd.DataFrame:
 
     The parameter columns of ``frame`` (any of :data:`~analysis.sweeps.PARAMETERS`) are kept.
     """
-    from analysis.sweeps import PARAMETERS
 
     need = ["g_no_diag", "g_pomdp", "g_oracle"]
     missing = [c for c in need if c not in frame.columns]
@@ -194,7 +192,6 @@ def run_tornado(
     ``run_options`` go to :func:`analysis.sweeps.sweep_points` (settings, workers, scheduler,
     progress, ...); with ``store`` the points are kept resumably like any sweep.
     """
-    from analysis.sweeps import sweep_points
 
     points = tornado_points(problem, rel, parameters)
     res = sweep_points(points, problem=problem, bank=bank, store=store, label="tornado", **run_options)
@@ -218,8 +215,6 @@ def sweep_section(
     ``base`` (the base problem's parameters, :func:`analysis.sweeps.param_values`), or at their
     middle value without ``base``.
     """
-    from analysis.reports import ReportSection
-    from analysis.sweep_plots import plot_tornado, plot_voi, plot_winner_map
 
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)

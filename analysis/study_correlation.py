@@ -20,9 +20,13 @@ import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, policy_costs
+from analysis.sweep_plots import POLICY_COLORS, _figure, _save
 from cbm_common import InputError
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["correlation_study", "run_correlation"]
 
@@ -40,10 +44,6 @@ def run_correlation(
     Returns a :class:`StudyOutput` with table ``correlation`` (one row per policy: ``g_iid``,
     ``g_persistent``, their half-widths for Monte Carlo rows, ``method``) and figure ``correlation``.
     """
-    from analysis.sweep_plots import POLICY_COLORS, _figure, _save
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()

@@ -22,7 +22,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis import _sweep_core as core
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
+from analysis.sweep_plots import plot_lines
+from analysis.sweeps import SweepSettings, point_seed
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 
@@ -46,9 +49,6 @@ def run_sensor(
     ``banks`` (``noise -> bank``) replaces the simulate-train-diagnose pipeline by given banks (tests,
     or banks built elsewhere); ``noise_levels`` is then ignored.
     """
-    from analysis import _sweep_core as core
-    from analysis.sweep_plots import plot_lines
-    from analysis.sweeps import SweepSettings, point_seed
 
     prob = problem or CBMProblem.paper()
     out = Path(out_dir)

@@ -24,9 +24,16 @@ from pathlib import Path
 import pandas as pd
 
 from analysis._study_common import StudyOutput
+from analysis.sweep_plots import plot_lines
 from cbm_common import spawn
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["run_unknown_p", "unknown_p_study"]
 
@@ -44,13 +51,6 @@ def run_unknown_p(
     seed: int = 0,
 ) -> StudyOutput:
     """Run the study; tables ``unknown_p`` (costs per log size) and ``unknown_p_estimates`` (P_hat)."""
-    from analysis.sweep_plots import plot_lines
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.evaluation.optimize import optimize
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
-    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     true = problem or CBMProblem.paper()
     bnk = bank or default_bank()

@@ -15,9 +15,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis import _sweep_core as core
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
+from analysis.sweep_plots import POLICY_COLORS, _figure, _save
+from analysis.sweeps import SweepSettings, point_seed
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
+from diagnostics.calibration import calibration_report
 
 __all__ = ["METHODS", "run_uq", "uq_study"]
 
@@ -32,10 +36,6 @@ def run_uq(
 
     ``banks`` (``method -> bank``) replaces the simulate-train-diagnose pipeline by given banks.
     """
-    from analysis import _sweep_core as core
-    from analysis.sweep_plots import POLICY_COLORS, _figure, _save
-    from analysis.sweeps import SweepSettings, point_seed
-    from diagnostics.calibration import calibration_report
 
     prob = problem or CBMProblem.paper()
     out = Path(out_dir)

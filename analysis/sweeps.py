@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis import _sweep_core as core
 from analysis.sweep_runner import (
     CONNECT_TIMEOUT_S,
     SCHEMA_VERSION,
@@ -42,7 +43,7 @@ from analysis.sweep_runner import (
 )
 from cbm_common import InputError, as_seed_sequence
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -232,7 +233,6 @@ def evaluate_point(
     ``g_no_diag`` the optimum with inspections but no diagnostics. ``best_heuristic`` is the cheapest
     of TBR*, TBI*, CBR0, CBR1*, CBR2*; ``winner`` is ``"POMDP"`` when the POMDP policy beats it.
     """
-    from analysis import _sweep_core as core
 
     t0 = time.perf_counter()
     prob = apply_params(problem, params)
@@ -297,7 +297,6 @@ def sweep_points(
     The result frame holds the point columns (all of them, e.g. ``parameter``/``side`` of a tornado)
     joined with the computed rows. See :func:`run_points` for ``store``, ``workers``, ``scheduler``.
     """
-    from cbm_pomdp.observe.bank import default_bank
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()
