@@ -17,10 +17,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis import plots
 from analysis._paper import PAPER_TABLE3
 from cbm_common import spawn
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
+from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+from cbm_pomdp.solvers.grid_lp import GridLP
+from cbm_pomdp.solvers.info_bounds import inspection_only
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["STAGES", "Run"]
 
@@ -140,8 +150,6 @@ def stage_optimise(run: Run) -> None:
     The tau search stops by its lower-bound rule; for the figure the curve is continued up to
     ``config.tau_max`` with exact evaluations.
     """
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.optimize import optimize
 
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
@@ -162,7 +170,6 @@ def stage_optimise(run: Run) -> None:
 # ---------------------------------------------------------------------- 5. evaluate
 def _paper_variants(run: Run) -> list[tuple[str, Any]]:
     """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
-    from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
 
     opt = run.policies
     rows: list[tuple[str, Any]] = []
@@ -180,8 +187,6 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
 
 
 def stage_evaluate(run: Run) -> None:
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 
     rows = []
     for kind, pol in _paper_variants(run):
@@ -230,16 +235,12 @@ def _observation_model(run: Run) -> Any:
     ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
     evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
     """
-    from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 
     etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
     return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
 
 
 def stage_pomdp(run: Run) -> None:
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
     cfg = run.config
     run.info["pomdp_model"] = pomdp = MaintenancePOMDP(run.problem, _observation_model(run))
@@ -256,9 +257,6 @@ def stage_pomdp(run: Run) -> None:
 
 
 def stage_grid(run: Run) -> None:
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.solvers.grid_lp import GridLP
-    from cbm_pomdp.solvers.info_bounds import inspection_only
 
     res = GridLP(resolution=run.config.grid_resolution).solve(run.info["pomdp_model"])
     run.info["grid"] = res
@@ -324,7 +322,6 @@ def stage_tables(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 7. figures
 def stage_figures(run: Run) -> None:
-    from analysis import plots
 
     fig = run.scratch / "figures"
     fig.mkdir(exist_ok=True)
