@@ -90,9 +90,14 @@ def register(app: typer.Typer) -> None:
                                           help="pbvi (point-based VI with bounds); lp-mdp (MDP LPs: fully "
                                                "observed bound), grid-lp (belief-grid LP bound), all (pbvi and "
                                                "grid-lp: a gap certified by two methods). See docs/lp-bounds.md."),
-        gap: float = typer.Option(1e-3, "--gap", min=0.0,
-                                  help="Stop when upper - lower <= GAP (absolute, at the start belief, for "
-                                       "--pomdp; relative to the upper bound for the CBM problem)."),
+        abs_gap: float = typer.Option(None, "--abs-gap", min=0.0,
+                                      help="With --pomdp: stop when upper - lower <= ABS_GAP at the start belief, "
+                                           "in the file's units (default 1e-3)."),
+        rel_gap: float = typer.Option(None, "--rel-gap", min=0.0,
+                                      help="CBM problem: stop when (upper - lower) / upper <= REL_GAP (default "
+                                           "1e-3, i.e. 0.1 % of the cost rate)."),
+        gap: float = typer.Option(None, "--gap", min=0.0,
+                                  help="Deprecated: --abs-gap with --pomdp, --rel-gap for the CBM problem."),
         time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
         resolution: int = typer.Option(None, "--resolution", min=1,
                                        help="Grid resolution m of grid-lp/all (CBM: default 30; --pomdp: "
@@ -109,7 +114,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Solve a POMDP (--pomdp FILE) or the CBM problem; print the value with lower and upper bounds.
 
-        Examples: `cbm solve --pomdp tiger.95.POMDP --gap 1e-3 --out tiger.alpha --format json`;
+        Examples: `cbm solve --pomdp tiger.95.POMDP --abs-gap 1e-3 --out tiger.alpha --format json`;
         `cbm solve --solver pbvi --format json`.
         """
         with handle_errors():
@@ -121,6 +126,13 @@ def register(app: typer.Typer) -> None:
             if out is not None and solver in (SolverName.lp_mdp, SolverName.grid_lp):
                 fail(f"--out: the {solver.value} result has no savable policy; use --solver pbvi or all "
                      f"(got {str(out)!r})")
+            if pomdp is not None and rel_gap is not None:
+                fail(f"--rel-gap: applies to the CBM problem; with --pomdp use --abs-gap (got {rel_gap!r})")
+            if pomdp is None and abs_gap is not None:
+                fail(f"--abs-gap: applies with --pomdp; the CBM problem stops at --rel-gap (got {abs_gap!r})")
+            if gap is not None and (abs_gap is not None or rel_gap is not None):
+                fail(f"--gap: give --abs-gap or --rel-gap, not --gap as well (got {gap!r})")
+            stop_gap = next((g for g in (abs_gap, rel_gap, gap) if g is not None), 1e-3)
             if pomdp is None and discount is not None:
                 fail(f"--discount: only applies with --pomdp (got {discount!r})")
             if pomdp is not None and persistent:
@@ -138,7 +150,7 @@ def register(app: typer.Typer) -> None:
 
             kind = "finite" if pomdp is not None else "maintenance"
             settings = {"time_limit": time_limit, "seed": seed, "resolution": resolution,
-                        ("abs_gap" if kind == "finite" else "rel_gap"): gap}
+                        ("abs_gap" if kind == "finite" else "rel_gap"): stop_gap}
             if kind == "finite" and solver.value == "pbvi":
                 settings["progress"] = sys.stderr.isatty()
             # the options every method is offered; each solver keeps its own (checked before any file is read)

@@ -44,7 +44,7 @@ def tiger_file(tmp_path):
 
 def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     out = tmp_path / "tiger.alpha"
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "1e-3", "--out", str(out),
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "1e-3", "--out", str(out),
                               "--format", "json"])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
@@ -76,7 +76,7 @@ def test_malformed_file_exit_2_with_line_and_column(tmp_path):
 
 
 def test_time_limit_exit_1_keeps_bounds(tiger_file):
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "0", "--time-limit", "0.2",
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "0", "--time-limit", "0.2",
                               "--format", "json"])
     assert res.exit_code == 1
     d = json.loads(res.stdout)
@@ -115,3 +115,16 @@ def test_options_the_path_would_ignore_are_refused(args, needle, tiger_file, tmp
     res = runner.invoke(app, ["solve", *[str(tiger_file) if a == "TIGER" else a for a in args]])
     assert res.exit_code == 2 and res.stderr.startswith(f"error: {needle}") and len(res.stderr.splitlines()) == 1
     assert res.stdout == "" and list(work.iterdir()) == []  # nothing solved, nothing written
+
+
+def test_gap_flags_name_their_kind(tiger_file):
+    """--abs-gap belongs to a file (absolute at b0), --rel-gap to the CBM problem; mixing is refused."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--rel-gap", "0.01"])
+    assert res.exit_code == 2 and "--rel-gap" in res.stderr
+    res = runner.invoke(app, ["solve", "--abs-gap", "0.01"])
+    assert res.exit_code == 2 and "--abs-gap" in res.stderr
+    res = runner.invoke(app, ["solve", "--gap", "0.01", "--rel-gap", "0.01"])
+    assert res.exit_code == 2 and "--gap" in res.stderr
+    d = json.loads(runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "0.5", "--format",
+                                       "json"]).stdout)
+    assert d["abs_gap_target"] == 0.5 and d["abs_gap"] <= 0.5 and d["status"] == "converged"

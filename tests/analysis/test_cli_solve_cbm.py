@@ -33,7 +33,7 @@ def test_solve_prints_bounds_and_saves_the_policy(solved):
 
 def test_solve_saves_to_the_default_path(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    res = runner.invoke(app, ["solve", "--solver", "pbvi", "--gap", "0.01"])
+    res = runner.invoke(app, ["solve", "--solver", "pbvi", "--rel-gap", "0.01"])
     assert res.exit_code == 0, res.output
     assert "cost_rate" in res.stdout and "lower_bound" in res.stdout
     assert (tmp_path / DEFAULT_POLICY_PATH).is_file()

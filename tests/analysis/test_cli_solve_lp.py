@@ -51,7 +51,7 @@ def test_grid_lp_json_equals_the_library_call(bank_file):
 
 def test_all_reports_a_certified_gap_from_two_methods(bank_file):
     d = _json(runner.invoke(app, ["solve", "--solver", "all", "--bank", str(bank_file), "--resolution", "6",
-                                  "--gap", "0.02", "--time-limit", "30", "--format", "json"]))
+                                  "--rel-gap", "0.02", "--time-limit", "30", "--format", "json"]))
     assert d["method"] == "all"
     roles = {m["role"]: m for m in d["methods"]}
     assert roles["upper"]["method"] == "pbvi" and roles["lower"]["method"] == "grid-lp"
