@@ -67,12 +67,14 @@ def render(d: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
-def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount: float | None) -> Any:
+def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount: float | None,
+           max_memory_gib: float | None = None) -> Any:
     """The model to solve: the ``.POMDP`` file, or the CBM problem observed through the bank."""
     if pomdp is not None:
         from cbm_pomdp.finite.pomdp_io import read_pomdp
 
-        return read_pomdp(pomdp, discount=discount)
+        limit = None if max_memory_gib is None else max_memory_gib * 2**30
+        return read_pomdp(pomdp, discount=discount, max_memory=limit)
     from analysis._inputs import load_bank, load_problem
     from cbm_pomdp.observe.belief import MaintenancePOMDP
 
@@ -110,6 +112,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "--out", dir_okay=False,
                                  help="Save the policy (pomdp-solve .alpha format for --pomdp; JSON for the CBM "
                                       "pbvi policy, default ./cbm_pomdp_policy.json); written atomically."),
+        max_memory: float = typer.Option(None, "--max-memory", min=0.0,
+                                         help="GiB a .POMDP file's dense model may take (default 4; never more "
+                                              "than the memory available); larger declared sizes are refused."),
         fmt: Format = FormatOpt,
     ) -> None:
         """Solve a POMDP (--pomdp FILE) or the CBM problem; print the value with lower and upper bounds.
@@ -155,7 +160,9 @@ def register(app: typer.Typer) -> None:
                 settings["progress"] = sys.stderr.isatty()
             # the options every method is offered; each solver keeps its own (checked before any file is read)
             method = make_solver(solver.value, kind, strict=False, **settings)
-            model = _model(pomdp, config, bank, discount)
+            if pomdp is None and max_memory is not None:
+                fail(f"--max-memory: only applies with --pomdp (got {max_memory!r})")
+            model = _model(pomdp, config, bank, discount, max_memory)
             result = method.solve(model)
             if pomdp is None and out is None and solver == SolverName.pbvi:
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH

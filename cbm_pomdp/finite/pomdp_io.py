@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm_common import InputError, atomic_output
+from cbm_common.memory import require_memory
 from cbm_pomdp.finite.model import FinitePOMDP
 
 __all__ = [
@@ -74,9 +75,11 @@ class PomdpFormatError(InputError):
 
 
 class _Parser:
-    def __init__(self, text: str, source: str, discount: float | None = None) -> None:
+    def __init__(self, text: str, source: str, discount: float | None = None,
+                 max_memory: float | None = None) -> None:
         self.text, self.source = text, source
         self.default_discount = discount
+        self.max_memory = max_memory
         self.toks = [t for t in _TOKEN.findall(text) if t[0] != "#"]
         self.i, self.n = 0, len(self.toks)
 
@@ -191,6 +194,9 @@ class _Parser:
         A, self.anames = head["actions"]
         O, self.onames = head.get("observations", (1, None))
         self.S, self.A, self.O = S, A, O
+        # dense T (A, S, S), Z (A, S, O) and the name lookups: refused before anything is allocated
+        require_memory(8.0 * A * S * (S + O + 1) + 200.0 * (S + A + O), self.max_memory, "pomdp",
+                       f"{self.source} (states: {S}, actions: {A}, observations: {O})", "the dense model")
         self.lookup = {kind: (n, {**{str(i): i for i in range(n)}, **{v: i for i, v in enumerate(nm or ())}})
                        for kind, n, nm in (("state", S, self.snames), ("action", A, self.anames),
                                            ("observation", O, self.onames))}
@@ -415,22 +421,25 @@ def _fold_rewards(entries: list, T: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return R
 
 
-def parse_pomdp(text: str, source: str = "<string>", discount: float | None = None) -> FinitePOMDP:
+def parse_pomdp(text: str, source: str = "<string>", discount: float | None = None,
+                max_memory: float | None = None) -> FinitePOMDP:
     """Parse the text of a ``.POMDP`` file; ``source`` names it in error messages.
 
     ``discount`` supplies the discount factor of a file that has no ``discount:`` line (a line in the
     file wins). Giving it also accepts the non-conforming plural ``values: rewards|costs`` of some
-    old pomdp-solve examples (ejs4-ejs7). Without it the grammar is strict.
+    old pomdp-solve examples (ejs4-ejs7). Without it the grammar is strict. ``max_memory`` (bytes;
+    default :data:`cbm_common.memory.DEFAULT_MAX_MEMORY`) caps the dense model that the declared
+    ``states:``/``actions:``/``observations:`` imply: a larger one is refused before allocating.
     """
     if discount is not None and not 0.0 <= float(discount) <= 1.0:
         raise InputError("discount", discount, "must lie in [0, 1]")
-    return _Parser(text, source, discount).parse()
+    return _Parser(text, source, discount, max_memory).parse()
 
 
-def read_pomdp(path: str | os.PathLike, discount: float | None = None) -> FinitePOMDP:
+def read_pomdp(path: str | os.PathLike, discount: float | None = None, max_memory: float | None = None) -> FinitePOMDP:
     """Read a ``.POMDP`` file (see the module docstring); errors name ``file:line:col``.
 
-    ``discount``: as in :func:`parse_pomdp`, for files that lack a ``discount:`` line.
+    ``discount``, ``max_memory``: as in :func:`parse_pomdp`.
     """
     p = Path(path)
     if p.suffix.lower() == ".pomdpx":
@@ -441,7 +450,7 @@ def read_pomdp(path: str | os.PathLike, discount: float | None = None) -> Finite
         text = p.read_text(encoding="utf-8", errors="strict")
     except UnicodeDecodeError as exc:
         raise PomdpFormatError(p.name, f"not a text file ({exc.reason})") from None
-    return parse_pomdp(text, p.name, discount)
+    return parse_pomdp(text, p.name, discount, max_memory)
 
 
 # ---------------------------------------------------------------------------------------- writer

@@ -58,7 +58,6 @@ before anything is built (:class:`~cbm_common.InputError` naming ``--resolution`
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -70,6 +69,7 @@ from scipy.sparse.csgraph import breadth_first_order
 from tqdm import tqdm
 
 from cbm_common import InputError
+from cbm_common.memory import available_memory
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
@@ -157,21 +157,6 @@ def grid_lp_size(m: int, n_obs: int) -> dict[str, int]:
     rows = 4 * N + 2
     nnz = N * (4 * n_obs + 1) + N * (4 + 2) + 2 + (4 * n_obs + 1)
     return {"points": N, "rows": rows, "nnz": nnz, "bytes": nnz * BYTES_PER_NNZ + 8 * N * N}
-
-
-def available_memory() -> int:
-    """Bytes of memory available to this process (``MemAvailable`` of /proc/meminfo, else physical)."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return 8 << 30
 
 
 def check_resolution(m: Any, n_obs: int, memory_bytes: int | None = None) -> int:

@@ -85,3 +85,24 @@ def test_bank_csv_edge_cases(tmp_path, text):
     path.write_text(text)
     with pytest.raises(InputError):
         PosteriorBank.read(path)
+
+
+_POMDP_WORDS = ["discount:", "values:", "reward", "cost", "states:", "actions:", "observations:", "start:",
+                "start", "include:", "exclude:", "T:", "O:", "R:", "uniform", "identity", "reset", ":", "*",
+                "0", "1", "2", "0.5", "1.0", "-1", "1e9", "100000000", "nan", "a", "s", "#", "\n"]
+pomdp_text = st.lists(st.sampled_from(_POMDP_WORDS), max_size=60).map(" ".join)
+_VALID_HEAD = "discount: 0.95\nvalues: reward\nstates: 2\nactions: 2\nobservations: 2\n"
+
+
+@FUZZ
+@given(text=st.one_of(pomdp_text, pomdp_text.map(lambda t: _VALID_HEAD + t), st.text(string.printable, max_size=200)))
+def test_pomdp_text(text):
+    from cbm_pomdp.finite.model import FinitePOMDP
+    from cbm_pomdp.finite.pomdp_io import parse_pomdp
+
+    try:
+        model = parse_pomdp(text)
+    except InputError:
+        return
+    assert isinstance(model, FinitePOMDP)
+    assert np.allclose(model.T.sum(axis=2), 1.0, atol=1e-5) and np.isclose(model.start.sum(), 1.0)

@@ -104,3 +104,26 @@ def test_batched_kernel_calls_give_the_same_sums_as_one_call(monkeypatch):
     one = K.table_chunks(keys, mc.CHUNK, n, costs, mc._thr(cum), ages, cyclic, rows, *mc._layout_args(lay))
     ev = evaluate_mc(prob, TBR(4), bank, cycles=n, seed=3)
     assert ev.cost_rate == one.sum(axis=0)[3] / one.sum(axis=0)[1]
+
+
+@pytest.mark.parametrize("sizes", ["states: 100000000\nactions: 2\nobservations: 2",
+                                   "states: 100000\nactions: 2\nobservations: 100000000",
+                                   "states: 20000\nactions: 100000\nobservations: 2"])
+def test_declared_pomdp_sizes_are_refused_before_allocating(sizes):
+    """The dense model of the declared sizes (8 bytes x A x S x (S + O + 1)) is over the 4 GiB default."""
+    from cbm_pomdp.finite.pomdp_io import parse_pomdp
+
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match=r"GiB, more than the limit"):
+        parse_pomdp("discount: 0.9\nvalues: reward\n" + sizes + "\n")
+    assert time.perf_counter() - t0 < 5
+
+
+def test_max_memory_raises_the_pomdp_limit():
+    from cbm_pomdp.finite.pomdp_io import parse_pomdp
+
+    text = "discount: 0.9\nvalues: reward\nstates: 300\nactions: 2\nobservations: 2\n"
+    with pytest.raises(InputError, match="GiB"):
+        parse_pomdp(text, max_memory=1e5)  # 8 * 2 * 300 * 303 = 1.45 MB > 100 kB
+    with pytest.raises(InputError, match="row sums to 0"):  # passes the size check, then the file is incomplete
+        parse_pomdp(text, max_memory=1e7)
