@@ -467,6 +467,8 @@ class _Run:
         apart, the requested gap at the end (as in HSVI's successive refinement).
         """
         b, path = self.b0, [0]
+        if self.g <= 0:  # discount 0: V(b) = max_a b . R[a], the successors do not matter (no trial)
+            return path
         lo, up = self.bounds()
         eps = max(self.cfg.abs_gap, 0.5 * (up - lo), 1e-12)
         pts, vals = self._points()

@@ -127,3 +127,32 @@ def test_max_memory_raises_the_pomdp_limit():
         parse_pomdp(text, max_memory=1e5)  # 8 * 2 * 300 * 303 = 1.45 MB > 100 kB
     with pytest.raises(InputError, match="row sums to 0"):  # passes the size check, then the file is incomplete
         parse_pomdp(text, max_memory=1e7)
+
+
+def test_discount_zero_is_the_one_step_value():
+    """gamma = 0: V*(b0) = max_a b0 . R[a] exactly (it raised ZeroDivisionError in the trial's excess gap)."""
+    from cbm_pomdp.finite.pbvi import PBVI
+    from cbm_pomdp.finite.pomdp_io import parse_pomdp
+
+    text = """discount: 0
+values: reward
+states: 2
+actions: 3
+observations: 2
+start: uniform
+T: * identity
+O: 0 : 0 0.85 0.15
+O: 0 : 1 0.15 0.85
+O: 1 uniform
+O: 2 uniform
+R: 0 : * : * : * -1
+R: 1 : 0 : * : * 10
+R: 1 : 1 : * : * -100
+R: 2 : 0 : * : * -100
+R: 2 : 1 : * : * 10
+"""
+    model = parse_pomdp(text)  # Tiger with gamma = 0: listen (-1) beats opening a door (-45)
+    one_step = max(model.start @ model.rewards()[a] for a in range(3))
+    res = PBVI(abs_gap=1e-9).solve(model)
+    assert res.success and res.lower == pytest.approx(one_step) == pytest.approx(-1.0)
+    assert res.upper == pytest.approx(one_step)
