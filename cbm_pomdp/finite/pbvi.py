@@ -408,6 +408,10 @@ class _Run:
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
+    def late(self) -> bool:
+        """Past the time limit: every phase checks this inside its loop (overshoot of one step, not one phase)."""
+        return self.elapsed() > self.cfg.time_limit
+
     # --- bounds at beliefs ---------------------------------------------------------------------
     def lower(self, X: np.ndarray) -> np.ndarray:
         return (X @ self.alphas.T).max(axis=1)
@@ -436,6 +440,8 @@ class _Run:
             self.alphas = np.vstack([self.alphas, al[good]])
             self.actions = np.concatenate([self.actions, ac[good]])
         for j in idx:
+            if self.late():  # the upper values backed up so far stay valid
+                break
             pts = np.isfinite(self.uv)
             ub, _ = upper_backup(self.B[j:j + 1], self.T, self.Z, self.R, self.g, self.corners, self.B[pts],
                                  self.uv[pts])
@@ -449,7 +455,7 @@ class _Run:
         m = self.m
         s, b, stale = int(self.rng.choice(m.n_states, p=self.b0)), self.b0, 0
         for _ in range(n * 20):
-            if self.B.shape[0] >= min(self.cfg.max_beliefs, n + 1):
+            if self.late() or self.B.shape[0] >= min(self.cfg.max_beliefs, n + 1):
                 return
             a = int(self.rng.integers(m.n_actions))
             s, o, _ = m.sample_step(self.rng, s, a)
@@ -473,6 +479,8 @@ class _Run:
         eps = max(self.cfg.abs_gap, 0.5 * (up - lo), 1e-12)
         pts, vals = self._points()
         for t in range(self.cfg.max_depth):
+            if self.late():
+                break
             tau = successors(b[None], self.T, self.Z)[0]                        # (A, O, S)
             A, O, S = tau.shape
             flat = tau.reshape(A * O, S)
@@ -496,6 +504,8 @@ class _Run:
         return self.B[pts], self.uv[pts]
 
     def upper_sweep(self) -> None:
+        if self.late():
+            return
         m = self.m
         N = self.B.shape[0]
         P = int(np.isfinite(self.uv).sum()) + 1
@@ -549,6 +559,8 @@ class _Run:
                 _, first = np.unique(rev, return_index=True)
                 self.backup_points(rev[np.sort(first)])          # deepest first, each belief once
             for _ in range(cfg.stages):
+                if self.late():
+                    break
                 self.alphas, self.actions = perseus_stage(self.alphas, self.actions, self.B, self.T, self.Z,
                                                           self.R, self.g, self.rng, cfg.batch,
                                                           deadline=self.t0 + cfg.time_limit)
