@@ -35,8 +35,6 @@ __all__ = [
 PolicyFactory = Callable[[dict[str, str]], Policy]
 
 
-
-
 def register_policy_kind(kind: str, factory: PolicyFactory) -> None:
     """Make ``kind[:key=value,...]`` parseable; ``factory(params)`` builds and validates the policy.
 
@@ -134,22 +132,24 @@ class _UnsolvedPOMDP:
 
 
 def _pomdp_from_spec(params: dict[str, str]) -> Any:
-    """Factory of the ``pomdp[:file=PATH][,gap=G][,time_limit=S]`` policy spec."""
-    allowed = {"file", "gap", "time_limit"}
+    """Factory of the ``pomdp[:file=PATH][,rel_gap=G][,time_limit=S]`` policy spec (``gap`` = ``rel_gap``)."""
+    allowed = {"file", "rel_gap", "gap", "time_limit"}
     bad = sorted(set(params) - allowed)
     if bad:
-        raise InputError("policy", f"pomdp:{bad[0]}", "unknown parameter (allowed: file, gap, time_limit)")
+        raise InputError("policy", f"pomdp:{bad[0]}", "unknown parameter (allowed: file, rel_gap, time_limit)")
     if "file" in params:
         if len(params) > 1:
-            raise InputError("policy", "pomdp", "gap/time_limit only apply without file=")
+            raise InputError("policy", "pomdp", "rel_gap/time_limit only apply without file=")
         return POMDPPolicy.load(params["file"])
+    if "gap" in params and "rel_gap" in params:
+        raise InputError("policy", "pomdp", "give rel_gap (or its old name gap), not both")
     try:
-        gap = float(params.get("gap", 1e-3))
+        gap = float(params.get("rel_gap", params.get("gap", 1e-3)))
         tl = float(params.get("time_limit", 60.0))
     except ValueError:
-        raise InputError("policy", "pomdp", "gap and time_limit must be numbers") from None
+        raise InputError("policy", "pomdp", "rel_gap and time_limit must be numbers") from None
     if not (gap > 0 and tl > 0):
-        raise InputError("policy", "pomdp", "gap and time_limit must be > 0")
+        raise InputError("policy", "pomdp", "rel_gap and time_limit must be > 0")
     return _UnsolvedPOMDP(gap, tl)
 
 
