@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.evaluation.compare import evaluate
 from cbm_pomdp.evaluation.exact import EVALUATION_KEYS, evaluate_exact
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, synthetic_bank
@@ -175,11 +174,5 @@ def test_policies_with_memory_are_refused():
         evaluate_exact(PAPER, Memory())
 
 
-def test_to_dict_and_frame(bank):
-    ev = evaluate_exact(PAPER, TBR(4), bank)
-    assert tuple(ev.to_dict()) == EVALUATION_KEYS
-    df = evaluate(PAPER, [TBR(4), Oracle()], bank)
-    assert list(df.columns) == list(EVALUATION_KEYS)
-    assert df["cost_rate"].tolist() == pytest.approx([5.6653, 2.5], abs=1e-4)
-    with pytest.raises(InputError, match="method"):
-        evaluate(PAPER, [TBR(4)], bank, method="nope")
+def test_to_dict_keys(bank):
+    assert tuple(evaluate_exact(PAPER, TBR(4), bank).to_dict()) == EVALUATION_KEYS

@@ -178,12 +178,3 @@ def test_to_dict_keys(bank):
                        "cycles", "cost_rate_ci95"]
     lo, hi = d["cost_rate_ci95"]
     assert lo < d["cost_rate"] < hi
-
-
-def test_evaluate_frame_with_mc(bank):
-    from cbm_pomdp.evaluation.compare import evaluate
-
-    df = evaluate(PAPER, [TBR(4), Oracle()], bank, method="mc", cycles=50_000, seed=1)
-    assert {"cycles", "cost_rate_lo", "cost_rate_hi", "cost_rate_half_width"} <= set(df.columns)
-    assert (df["cost_rate_lo"] < df["cost_rate"]).all() and (df["cost_rate"] < df["cost_rate_hi"]).all()
-    assert df["cost_rate"].iloc[0] == evaluate_mc(PAPER, TBR(4), bank, cycles=50_000, seed=1).cost_rate

@@ -1,0 +1,103 @@
+"""The method registry: one table, one way to build a solver, one result shape for every method."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import pytest
+
+from cbm_common import InputError
+from cbm_pomdp.finite.pomdp_io import parse_pomdp
+from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import default_bank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.protocols import Solver
+from cbm_pomdp.results import SolveResult
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solve, solve_cbm, solver_class
+
+TIGER = """discount: 0.95
+values: reward
+states: tiger-left tiger-right
+actions: listen open-left open-right
+observations: tiger-left tiger-right
+start: uniform
+T: listen
+identity
+T: open-left
+uniform
+T: open-right
+uniform
+O: listen
+0.85 0.15
+0.15 0.85
+O: open-left
+uniform
+O: open-right
+uniform
+R: listen : * : * : * -1
+R: open-left : tiger-left : * : * -100
+R: open-left : tiger-right : * : * 10
+R: open-right : tiger-left : * : * 10
+R: open-right : tiger-right : * : * -100
+"""
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("kind", ["maintenance", "finite"])
+def test_every_method_is_a_frozen_solver_configuration(method, kind):
+    cls = solver_class(method, kind)
+    assert dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen
+    assert isinstance(cls(), Solver)
+
+
+def test_unknown_methods_and_settings_are_refused_by_name():
+    with pytest.raises(InputError, match="method: unknown method"):
+        make_solver("sarsop-x", "maintenance")
+    with pytest.raises(InputError, match=r"^resolution: is not a setting of method 'pbvi'"):
+        make_solver("pbvi", "maintenance", resolution=10)
+    assert make_solver("pbvi", "maintenance", strict=False, resolution=10) == RenewalPBVI()
+    with pytest.raises(InputError, match="^rel_gap: must be a number >= 0"):
+        make_solver("pbvi", "maintenance", rel_gap=-1)
+    with pytest.raises(InputError, match="^model: must be a MaintenancePOMDP or a FinitePOMDP"):
+        solve(CBMProblem.paper())
+    assert set(method_names("finite")) == set(method_names("maintenance")) == set(METHODS)
+
+
+def test_solve_is_make_solver_then_solve():
+    pomdp = MaintenancePOMDP.from_bank(CBMProblem.paper(), default_bank())
+    a = solve(pomdp, "pbvi", rel_gap=1e-2, time_limit=30)
+    b = RenewalPBVI(rel_gap=1e-2, time_limit=30).solve(pomdp)
+    assert isinstance(a, SolveResult) and a.success
+    assert (a.lower, a.upper, a.n_iter) == (b.lower, b.upper, b.n_iter)  # same seed, same plans
+    assert a.rel_gap <= 1e-2 and a.abs_gap == pytest.approx(a.upper - a.lower)
+
+
+def test_the_same_methods_serve_a_finite_pomdp():
+    model = parse_pomdp(TIGER)
+    pb = solve(model, "pbvi", abs_gap=1e-3, time_limit=30)
+    mdp = solve(model, "lp-mdp")
+    assert pb.success and mdp.success
+    assert pb.lower <= pb.upper <= mdp.upper + 1e-6  # QMDP >= FIB >= the POMDP value
+
+
+def test_solve_cbm_is_a_deprecated_wrapper_with_the_same_result():
+    pomdp = MaintenancePOMDP.from_bank(CBMProblem.paper(), default_bank())
+    new = RenewalPBVI(rel_gap=1e-2, time_limit=30).solve(pomdp)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = solve_cbm(CBMProblem.paper(), default_bank(), gap=1e-2, time_limit=30)
+    assert any(issubclass(w.category, DeprecationWarning) for w in caught)
+    assert (old.lower, old.upper) == (new.lower, new.upper)
+
+
+def test_rel_gap_is_nan_without_bounds():
+    """A result without bounds is not a closed gap (the sweep recorded rel_gap 0.0 for it)."""
+    import math
+
+    from cbm_pomdp.results import Status
+
+    r = SolveResult(Status.ERROR, "failed", None, math.nan)
+    assert math.isnan(r.rel_gap) and math.isnan(r.abs_gap) and r.failed and not r.success
+    assert SolveResult(Status.OPTIMAL, "", None, 0.0, 0.0, 0.0).rel_gap == 0.0
