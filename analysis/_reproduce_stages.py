@@ -108,16 +108,15 @@ def stage_train(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 3. diagnose
 def stage_diagnose(run: Run) -> None:
-    from diagnostics.bank import write_bank
     from diagnostics.calibration import calibration_report
-    from diagnostics.predict import diagnose
+    from diagnostics.predict import write_diagnosis
 
     k = run.config.mc_passes
     (run.out / "data").mkdir(exist_ok=True)
     frames = {}
     for key, seed_key, fname in (("test", "post_test", "test_bank.parquet"), ("bank", "post_bank", "bank.parquet")):
-        frame = diagnose(run.model, run.datasets[key], k=k, seed=run.seed_of(seed_key), device="cpu")
-        write_bank(frame, run.out / "data" / fname)
+        frame = write_diagnosis(run.model, run.datasets[key], run.out / "data" / fname, k=k,
+                                seed=run.seed_of(seed_key), device="cpu")
         frames[key] = frame
     run.test_bank = PosteriorBank.from_frame(frames["test"], source=f"test set ({run.datasets['test'].source})")
     run.bank = PosteriorBank.from_frame(frames["bank"], source=f"held-out set ({run.datasets['bank'].source})")

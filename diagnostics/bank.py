@@ -1,44 +1,52 @@
 """Writing posterior banks, the hand-off from diagnostics to the decision layer.
 
-The layout is the one :mod:`cbm_pomdp.bank` reads (``docs/formats.md``); it is written here without
-importing :mod:`cbm_pomdp` (a later stage). One row per diagnosed window:
+The format (columns, dtypes, version) is declared once in :mod:`cbm_common.bank_format` and
+documented in ``docs/formats.md``; this module assembles a bank from a posterior and writes it,
+without importing :mod:`cbm_pomdp` (a later stage). One row per diagnosed window: ``state`` (when
+known), one ``p_<label>`` column per model label, ``defect_id``, then the optional columns of
+:data:`cbm_common.bank_format.OPTIONAL_COLUMNS` and any per-signal metadata of the source.
 
-===================  ========  ==========================================================
-column               type      meaning
-===================  ========  ==========================================================
-state                str       true state H/O/I/B (only when known)
-p_H, p_O, p_I, p_B   float64   posterior (eq. 11), each in [0, 1], rows sum to 1
-defect_id            Int64     simulator defect id; empty (NA) for healthy / unknown rows
-pred                 str       point estimate, eq. (12)
-entropy              float64   predictive entropy H[p] (nats)
-expected_entropy     float64   mean per-pass entropy (nats)
-mutual_info          float64   H[p] - expected_entropy >= 0 (nats)
-method               str       mc_dropout / temperature / ensemble / deterministic
-n_passes             int       K (MC passes) or M (members); 1 for deterministic methods
-recording            int       index of the source recording (several rows per long recording)
-...                            per-signal metadata of the source (defect_type, width, position,
-                               speed, ...), as stored in the simulator's signal bank
-===================  ========  ==========================================================
-
-The decision layer uses ``state``, ``p_*`` and ``defect_id`` and keeps the rest as extra columns.
+The version is written as Parquet key-value metadata or, in CSV, as a constant ``schema_version``
+column (:func:`write_bank`); :func:`read_bank_version` reads it back (1 when absent).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from cbm_common import InputError, atomic_output
-from diagnostics.ingest import CLASS_NAMES
+from cbm_common.bank_format import (
+    DEFAULT_LABELS,
+    OPTIONAL_COLUMNS,
+    SCHEMA_VERSION,
+    UNKNOWN_LABEL,
+    VERSION_COLUMN,
+    VERSION_KEY,
+    BankLayout,
+)
 from diagnostics.uncertainty import Posterior
 
-__all__ = ["BANK_SCHEMA_COLUMNS", "PROB_COLUMNS", "bank_frame", "write_bank"]
+__all__ = ["BANK_SUFFIXES", "bank_frame", "read_bank_version", "write_bank"]
 
-PROB_COLUMNS = ("p_H", "p_O", "p_I", "p_B")
-BANK_SCHEMA_COLUMNS = ("state", *PROB_COLUMNS, "defect_id", "pred", "entropy", "expected_entropy",
-                       "mutual_info", "method", "n_passes", "recording")
+BANK_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+def _state_names(states: np.ndarray, labels: tuple[str, ...]) -> pd.arrays.StringArray:
+    s = np.asarray(states)
+    if s.dtype.kind in "iu":
+        if s.size and (s.min() < 0 or s.max() >= len(labels)):
+            raise InputError("labels", int(s.max()), f"class index must lie in 0..{len(labels) - 1}")
+        names = [labels[i] for i in s]
+    else:
+        names = [str(v) for v in s]
+        bad = sorted(set(names) - set(labels))
+        if bad:
+            raise InputError("labels", bad[0], f"not a label of the model ({', '.join(labels)})")
+    return pd.array(names, dtype="string")
 
 
 def bank_frame(
@@ -47,29 +55,43 @@ def bank_frame(
     defect_ids: np.ndarray | None = None,
     recording: np.ndarray | None = None,
     meta: pd.DataFrame | None = None,
+    classes: Sequence[str] = DEFAULT_LABELS,
+    ood_score: np.ndarray | None = None,
+    reject: float | None = None,
 ) -> pd.DataFrame:
     """Assemble the bank table of ``post`` (``N`` rows; see the module docstring).
 
     Parameters
     ----------
+    post:
+        Posterior over ``classes`` (``post.probs`` is ``(N, len(classes))``).
     labels:
-        ``(N,)`` true class indices 0..3, or ``None`` (no ``state`` column).
+        ``(N,)`` true states, as indices into ``classes`` or as label strings; ``None``: no
+        ``state`` column.
     defect_ids:
         ``(N,)`` ints, negative = no defect; or ``None`` (an all-empty ``defect_id`` column).
     recording:
         ``(N,)`` source-recording index (default ``0..N-1``).
     meta:
         ``N``-row metadata appended as further columns (names clashing with the schema are skipped).
+    classes:
+        The model's labels, in posterior-column order (default H, O, I, B).
+    ood_score:
+        ``(N,)`` out-of-distribution scores (column ``ood_score``), or ``None``.
+    reject:
+        With ``ood_score``: rows scoring above it get ``pred = "unknown"``.
     """
+    layout = BankLayout(tuple(classes))
     p = np.asarray(post.probs, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != len(layout.labels):
+        raise InputError("posterior", p.shape, f"needs one column per label ({', '.join(layout.labels)})")
     p = np.clip(p, 0.0, 1.0)
     p = p / p.sum(axis=1, keepdims=True)
     n = p.shape[0]
     df = pd.DataFrame()
     if labels is not None:
-        lab = np.asarray(labels, dtype=np.int64)
-        df["state"] = pd.array([CLASS_NAMES[s] for s in lab], dtype="string")
-    for j, c in enumerate(PROB_COLUMNS):
+        df["state"] = _state_names(labels, layout.labels)
+    for j, c in enumerate(layout.prob_columns):
         df[c] = p[:, j]
     if defect_ids is None:
         df["defect_id"] = pd.array([pd.NA] * n, dtype="Int64")
@@ -77,13 +99,22 @@ def bank_frame(
         ids = np.asarray(defect_ids, dtype=np.int64)
         df["defect_id"] = pd.array(np.where(ids >= 0, ids, 0), dtype="Int64").copy()
         df.loc[ids < 0, "defect_id"] = pd.NA
-    df["pred"] = pd.array([CLASS_NAMES[s] for s in np.argmax(p, axis=1)], dtype="string")
+    pred = np.array([layout.labels[s] for s in np.argmax(p, axis=1)], dtype=object)
+    if ood_score is not None:
+        score = np.asarray(ood_score, dtype=np.float64)
+        if score.shape != (n,):
+            raise InputError("ood_score", score.shape, f"needs one score per row ({n})")
+        if reject is not None:
+            pred[score > float(reject)] = UNKNOWN_LABEL
+    df["pred"] = pd.array(pred.tolist(), dtype="string")
     df["entropy"] = np.asarray(post.entropy, dtype=np.float64)
     df["expected_entropy"] = np.asarray(post.expected_entropy, dtype=np.float64)
     df["mutual_info"] = np.asarray(post.mutual_info, dtype=np.float64)
     df["method"] = post.method
     df["n_passes"] = int(post.n_samples)
     df["recording"] = np.arange(n) if recording is None else np.asarray(recording, dtype=np.int64)
+    if ood_score is not None:
+        df["ood_score"] = score
     if meta is not None:
         if len(meta) != n:
             raise InputError("meta", len(meta), f"needs one row per bank row ({n})")
@@ -91,18 +122,40 @@ def bank_frame(
             if c not in df.columns:
                 col = meta[c].to_numpy()
                 df[c] = pd.array(col.astype(str), dtype="string") if col.dtype.kind in "OUS" else col
+    for c in df.columns:  # the declared dtypes of the optional columns
+        if c in OPTIONAL_COLUMNS and c != "n_passes":
+            df[c] = df[c].astype(OPTIONAL_COLUMNS[c][0])
     return df
 
 
 def write_bank(frame: pd.DataFrame, path: str | Path) -> Path:
-    """Write ``frame`` atomically as CSV (``.csv``) or Parquet (``.parquet``/``.pq``)."""
+    """Write ``frame`` atomically as CSV (``.csv``) or Parquet (``.parquet``/``.pq``), with its version."""
     p = Path(path)
     suffix = p.suffix.lower()
-    if suffix not in (".csv", ".parquet", ".pq"):
+    if suffix not in BANK_SUFFIXES:
         raise InputError("--out", str(p), "unknown extension (use .csv or .parquet)")
+    BankLayout.from_columns(frame.columns)  # at least one p_<label> column with a valid label
     with atomic_output(p, "--out") as tmp:
         if suffix == ".csv":
-            frame.to_csv(tmp, index=False)
+            frame.assign(**{VERSION_COLUMN: SCHEMA_VERSION}).to_csv(tmp, index=False)
         else:
-            frame.to_parquet(tmp, index=False)
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            meta = dict(table.schema.metadata or {})
+            meta[VERSION_KEY] = str(SCHEMA_VERSION).encode()
+            pq.write_table(table.replace_schema_metadata(meta), tmp)
     return p
+
+
+def read_bank_version(path: str | Path) -> int:
+    """The format version of a bank file (1 for banks written before versions were recorded)."""
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        head = pd.read_csv(p, nrows=1)
+        return int(head[VERSION_COLUMN].iloc[0]) if VERSION_COLUMN in head.columns and len(head) else 1
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(p).metadata or {}
+    return int(meta[VERSION_KEY]) if VERSION_KEY in meta else 1

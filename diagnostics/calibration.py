@@ -107,10 +107,14 @@ def ece(probs: np.ndarray, y: np.ndarray, n_bins: int = ECE_BINS) -> float:
     return float(np.sum(t["count"] / n * np.abs(t["accuracy"] - t["confidence"]))) if n else float("nan")
 
 
-def calibration_report(probs: np.ndarray, y: np.ndarray, n_bins: int = ECE_BINS) -> dict:
-    """All metrics as a JSON-ready dict (``confusion`` as nested lists, ``recall`` per class name)."""
+def calibration_report(probs: np.ndarray, y: np.ndarray, n_bins: int = ECE_BINS,
+                       classes: tuple[str, ...] | None = None) -> dict:
+    """All metrics as a JSON-ready dict (``confusion`` as nested lists, ``recall`` per class name).
+
+    ``classes`` names the columns of ``probs`` (default: H, O, I, B, cut to the column count).
+    """
     p, y = _check(probs, y)
-    names = ("H", "O", "I", "B")[: p.shape[1]]
+    names = tuple(classes) if classes is not None else ("H", "O", "I", "B")[: p.shape[1]]
     rec = recall(p, y)
     return {
         "n": int(len(y)),

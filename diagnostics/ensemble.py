@@ -4,7 +4,7 @@
 ``n_members``; the seeds are ``SeedSequence`` children of the training seed) on the same split and
 features as the main model. The ensemble posterior is the average of the members' deterministic
 (eval-mode) softmax outputs, ``p(s | X) = (1/M) sum_m p(s | X, theta_m)``; entropy, expected entropy
-and mutual information follow from the ``(M, N, 4)`` member probabilities exactly as for MC dropout
+and mutual information follow from the ``(M, N, C)`` member probabilities exactly as for MC dropout
 (:func:`diagnostics.uncertainty.posterior_from_samples`).
 """
 
@@ -22,7 +22,7 @@ __all__ = ["ensemble_posterior", "ensemble_samples", "softmax_eval"]
 
 def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: float = 1.0,
                  batch_size: int = EMBED_CHUNK) -> np.ndarray:
-    """``(N, 4)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
+    """``(N, C)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
     dev = next(net.parameters()).device
     xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))
     was = net.training
@@ -37,7 +37,7 @@ def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: floa
 
 
 def ensemble_samples(members: tuple | list, x: np.ndarray | torch.Tensor) -> np.ndarray:
-    """``(M, N, 4)`` member probabilities."""
+    """``(M, N, C)`` member probabilities."""
     if len(members) == 0:
         raise InputError("--method", "ensemble", "this model has no ensemble members (train with --ensemble M)")
     return np.stack([softmax_eval(m, x) for m in members])

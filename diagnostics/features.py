@@ -26,6 +26,17 @@ default mass) with its upper flank, where defect impacts put most of their energ
 dent at the edge of the load zone raises the 1-2 kHz band tenfold over a healthy bearing while
 barely changing the band below 500 Hz (measurements in ``docs/diagnostics.md``).
 
+Envelope spectrum in shaft orders (``kind="envelope-order"``, opt-in)
+--------------------------------------------------------------------
+A domain-robust alternative (:func:`envelope_order_spectra`): per window and channel, the band
+with the largest spectral kurtosis is chosen by a fast kurtogram (:func:`fast_kurtogram`, Antoni
+2007), the squared envelope of that band is taken, and its spectrum, divided by the envelope's mean
+(so the transfer-path gain and the band's level cancel), is read at the shaft orders
+``o_k = k * order_step``, ``k = 1 .. n_bins`` (order = frequency / shaft frequency f_r, with the
+window's own shaft speed). The network then sees the fault kinematics (BPFO, BPFI, 2 BSF orders and
+their sidebands) wherever the structure's resonances put the impact energy. Values are
+``log(SES + LOG_SES_FLOOR)``.
+
 Standardisation
 ---------------
 ``x_k = (m_k - mu_k) / sigma_k`` with the per-channel, per-bin mean and standard deviation of the
@@ -40,16 +51,26 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 from cbm_common import InputError, atomic_output
 
-__all__ = ["DEFAULT_F_CUTOFF_HZ", "FeatureSpec", "Normalizer", "spectra"]
+__all__ = ["DEFAULT_F_CUTOFF_HZ", "FEATURE_KINDS", "FeatureSpec", "Kurtogram", "Normalizer",
+           "envelope_order_spectra", "fast_kurtogram", "features", "spectra"]
 
 DEFAULT_F_CUTOFF_HZ = 2000.0
 WINDOWS = ("hann", "rect")
 SCALES = ("linear", "log")
+FEATURE_KINDS = ("fft", "envelope-order")
 #: Floor added before the logarithm (signal units, m/s^2): far below any noise floor.
 LOG_FLOOR = 1e-9
+#: Floor of the normalised squared-envelope spectrum before its logarithm (relative modulation).
+LOG_SES_FLOOR = 1e-4
+#: Default highest shaft order and order step of the envelope-order features.
+DEFAULT_MAX_ORDER = 12.0
+DEFAULT_ORDER_STEP = 0.05
+#: Deepest kurtogram level (2**6 = 64 bands).
+KURTOGRAM_LEVELS = 6
 
 
 @dataclass(frozen=True)
@@ -68,6 +89,12 @@ class FeatureSpec:
         ``"hann"`` (default) or ``"rect"`` (the plain FFT).
     scale:
         ``"linear"`` amplitudes (default, the paper) or ``"log"`` (``log(m + LOG_FLOOR)``).
+    kind:
+        ``"fft"`` (default, the paper) or ``"envelope-order"`` (module docstring).
+    n_channels:
+        Channels per window: 2 (a_x, a_y; the paper) or 1 (one accelerometer axis).
+    max_order, order_step:
+        ``envelope-order`` only: highest shaft order kept and the order spacing (orders).
     """
 
     fs_hz: float
@@ -75,8 +102,21 @@ class FeatureSpec:
     f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
     window: str = "hann"
     scale: str = "linear"
+    kind: str = "fft"
+    n_channels: int = 2
+    max_order: float = DEFAULT_MAX_ORDER
+    order_step: float = DEFAULT_ORDER_STEP
 
     def __post_init__(self) -> None:
+        if self.kind not in FEATURE_KINDS:
+            raise InputError("features", self.kind, f"must be one of {', '.join(FEATURE_KINDS)}")
+        if self.n_channels not in (1, 2):
+            raise InputError("channels", self.n_channels, "must be 1 or 2")
+        if self.kind == "envelope-order":
+            for name in ("max_order", "order_step"):
+                v = getattr(self, name)
+                if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                    raise InputError(name, v, "must be a positive number of shaft orders")
         if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
             raise InputError("fs_hz", self.fs_hz, "sampling rate must be a positive finite number (Hz)")
         if int(self.n_samples) != self.n_samples or self.n_samples < 16:
@@ -90,7 +130,7 @@ class FeatureSpec:
             raise InputError("window", self.window, f"must be one of {WINDOWS}")
         if self.scale not in SCALES:
             raise InputError("scale", self.scale, f"must be one of {SCALES}")
-        if self.n_bins < 64:
+        if self.n_bins < 64 and self.kind == "fft":
             raise InputError(
                 "f_cutoff_hz", self.f_cutoff_hz,
                 f"keeps only {self.n_bins} bins at df = {self.df_hz:g} Hz; the CNN needs >= 64 (longer window "
@@ -109,24 +149,43 @@ class FeatureSpec:
 
     @property
     def n_bins(self) -> int:
-        """Number of bins per channel (``k = 1 .. floor(f_cutoff / df)``)."""
+        """Bins per channel: ``k = 1 .. floor(f_cutoff / df)`` (fft) or ``floor(max_order / order_step)``."""
+        if self.kind == "envelope-order":
+            return int(math.floor(self.max_order / self.order_step + 1e-9))
         return int(math.floor(self.f_cutoff_hz / self.df_hz + 1e-9))
 
     @property
     def freqs_hz(self) -> np.ndarray:
-        """``(n_bins,)`` bin frequencies (Hz)."""
+        """``(n_bins,)`` bin frequencies (Hz) of the fft features."""
         return np.arange(1, self.n_bins + 1) * self.df_hz
+
+    @property
+    def orders(self) -> np.ndarray:
+        """``(n_bins,)`` shaft orders of the envelope-order features."""
+        return np.arange(1, self.n_bins + 1) * self.order_step
 
     def to_dict(self) -> dict:
         """The ``features`` entry of a model's ``config.json``."""
-        return {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
-                "window": self.window, "scale": self.scale}
+        d = {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
+             "window": self.window, "scale": self.scale, "kind": self.kind, "n_channels": self.n_channels}
+        if self.kind == "envelope-order":
+            d.update(max_order=self.max_order, order_step=self.order_step)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureSpec:
-        """Inverse of :meth:`to_dict` (``window`` and ``scale`` default to ``hann``/``linear``)."""
-        return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]), str(d.get("window", "hann")),
-                   str(d.get("scale", "linear")))
+        """Inverse of :meth:`to_dict` (missing keys take the defaults of models written before them)."""
+        if not isinstance(d, dict):
+            raise InputError("features", type(d).__name__, "must be a JSON object")
+        try:
+            return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]),
+                       str(d.get("window", "hann")), str(d.get("scale", "linear")), str(d.get("kind", "fft")),
+                       int(d.get("n_channels", 2)), float(d.get("max_order", DEFAULT_MAX_ORDER)),
+                       float(d.get("order_step", DEFAULT_ORDER_STEP)))
+        except KeyError as exc:
+            raise InputError("features", exc.args[0], "missing key in the model's feature spec") from None
+        except (TypeError, ValueError):
+            raise InputError("features", str(d)[:80], "values must be numbers") from None
 
 
 def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
@@ -143,20 +202,171 @@ def spectra(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
     ``(N, 2, spec.n_bins)`` float32 amplitudes (units of the signal) at ``spec.freqs_hz``, or their
     natural logarithm (``log(m + LOG_FLOOR)``) with ``spec.scale == "log"``.
     """
-    x = np.asarray(signals)
-    if x.ndim != 3 or x.shape[1] != 2:
-        raise InputError("signals", x.shape, "must have shape (N, 2, T): N recordings of a_x, a_y")
-    if x.shape[2] != spec.n_samples:
-        raise InputError("signals", x.shape, f"window must have T = {spec.n_samples} samples at {spec.fs_hz:g} Hz")
-    if not np.all(np.isfinite(x)):
-        raise InputError("signals", "NaN/inf", "signals must be finite")
-    x = x.astype(np.float64, copy=False)
+    x = _check_windows(signals, spec).astype(np.float64, copy=False)
     x = x - x.mean(axis=2, keepdims=True)
     w = np.hanning(spec.n_samples) if spec.window == "hann" else np.ones(spec.n_samples)
     mag = np.abs(np.fft.rfft(x * w, axis=2))[:, :, 1 : spec.n_bins + 1] * (2.0 / w.sum())
     if spec.scale == "log":
         mag = np.log(mag + LOG_FLOOR)
     return mag.astype(np.float32)
+
+
+def _check_windows(signals: np.ndarray, spec: FeatureSpec) -> np.ndarray:
+    x = np.asarray(signals)
+    c = spec.n_channels
+    if x.ndim != 3 or x.shape[1] != c:
+        what = "a_x, a_y" if c == 2 else "one channel"
+        raise InputError("signals", x.shape, f"must have shape (N, {c}, T): N recordings of {what} (the model's "
+                         "channel layout)")
+    if x.shape[2] != spec.n_samples:
+        raise InputError("signals", x.shape, f"window must have T = {spec.n_samples} samples at {spec.fs_hz:g} Hz")
+    if not np.all(np.isfinite(x)):
+        raise InputError("signals", "NaN/inf", "signals must be finite")
+    return x
+
+
+@dataclass(frozen=True)
+class Kurtogram:
+    """The band a fast kurtogram chose for each signal.
+
+    Attributes
+    ----------
+    level:
+        ``(N,)`` kurtogram level (fractional for the 1/3 levels: 1.6 = 3 bands, 2.6 = 6, ...).
+    f_lo_hz, f_hi_hz:
+        ``(N,)`` edges of the chosen band (Hz).
+    kurtosis:
+        ``(N,)`` spectral kurtosis of the band's complex envelope, ``E|c|^4 / E[|c|^2]^2 - 2``
+        (0 for Gaussian noise, -1 for a pure tone, large for repetitive impacts).
+    """
+
+    level: np.ndarray
+    f_lo_hz: np.ndarray
+    f_hi_hz: np.ndarray
+    kurtosis: np.ndarray
+
+
+def _band_layout(n_bins: int, min_bins: int, levels: int) -> list[tuple[float, int]]:
+    """(level, number of bands) of the 1/3-binary tree (1, 2, 3, 4, 6, 8, 12, ...) that keep >= min_bins."""
+    out = [(0.0, 1)]
+    for lev in range(1, levels + 1):
+        for frac, count in ((lev - 0.4, 3 * 2 ** (lev - 2)), (float(lev), 2 ** lev)):
+            if count >= 2 and (lev > 1 or frac == lev) and n_bins // count >= min_bins:
+                out.append((frac, count))
+    return sorted(set(out), key=lambda t: t[1])
+
+
+def _band_envelopes(spectrum: np.ndarray, count: int) -> np.ndarray:
+    """Complex envelopes ``(N, count, nb)`` of ``count`` equal bands of one-sided spectra ``(N, F)``.
+
+    Each band's bins are tapered by a Tukey window (edges of 1/8 of the band) and inverse
+    transformed at their own rate (``nb`` bins -> ``nb`` samples at ``nb * df``), which moves the band
+    to baseband without any other filtering.
+    """
+    n, f = spectrum.shape
+    nb = f // count
+    bands = spectrum[:, : nb * count].reshape(n, count, nb)
+    from scipy.signal.windows import tukey
+
+    return np.fft.ifft(bands * tukey(nb, 0.25), axis=-1)
+
+
+def fast_kurtogram(signals: np.ndarray, fs_hz: float, min_band_hz: float, levels: int = KURTOGRAM_LEVELS
+                   ) -> tuple[Kurtogram, np.ndarray]:
+    """Fast kurtogram (Antoni 2007) of ``(N, T)`` real signals; the band of largest spectral kurtosis.
+
+    The bands are those of Antoni's 1/3-binary tree: level ``l`` splits ``[0, fs/2]`` into ``2**l``
+    equal bands, and the intermediate level ``l - 0.4`` into ``3 * 2**(l - 2)``. Each band's complex
+    envelope comes from the FFT of the whole signal restricted to the band (:func:`_band_envelopes`),
+    an exact, O(T log T)-per-level equivalent of the tree's quasi-analytic filters. Bands narrower
+    than ``min_band_hz`` are not considered (the envelope must resolve the fault orders).
+
+    Returns
+    -------
+    Kurtogram
+        The chosen band of each signal.
+    envelopes : (N, nb_max) complex128
+        The complex envelope of each signal's chosen band, zero-padded to a common length; its
+        sampling rate is ``f_hi - f_lo`` of that signal's band.
+    """
+    x = np.asarray(signals, dtype=np.float64)
+    n, t = x.shape
+    spec = np.fft.rfft(x - x.mean(axis=1, keepdims=True), axis=1)[:, 1:]
+    df = fs_hz / t
+    f = spec.shape[1]
+    layout = _band_layout(f, max(8, int(math.ceil(min_band_hz / df))), levels)
+    best_k = np.full(n, -np.inf)
+    best = np.zeros((n, 3))  # level, f_lo, f_hi
+    nb_max = f
+    env_out = np.zeros((n, nb_max), dtype=np.complex128)
+    for level, count in layout:
+        c = _band_envelopes(spec, count)
+        p = np.abs(c) ** 2
+        k = (p**2).mean(axis=-1) / np.maximum(p.mean(axis=-1) ** 2, 1e-300) - 2.0
+        j = np.argmax(k, axis=1)
+        kj = k[np.arange(n), j]
+        better = kj > best_k
+        if better.any():
+            nb = c.shape[-1]
+            best_k[better] = kj[better]
+            best[better] = np.column_stack([np.full(better.sum(), level), (1 + j[better] * nb) * df,
+                                            (1 + (j[better] + 1) * nb) * df])
+            env_out[better] = 0.0
+            env_out[better, :nb] = c[better, j[better]]
+    kg = Kurtogram(best[:, 0], best[:, 1], best[:, 2], best_k)
+    return kg, env_out
+
+
+def envelope_order_spectra(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.ndarray | float) -> np.ndarray:
+    """Squared-envelope spectra in shaft orders of windows at ``spec.fs_hz`` (module docstring).
+
+    Parameters
+    ----------
+    signals:
+        ``(N, C, T)`` windows, ``C = spec.n_channels``, ``T = spec.n_samples``.
+    shaft_hz:
+        Shaft frequency f_r of each window (Hz), scalar or ``(N,)``.
+
+    Returns
+    -------
+    ``(N, C, spec.n_bins)`` float32 ``log(SES(o_k f_r) / mean envelope + LOG_SES_FLOOR)``.
+    """
+    x = _check_windows(signals, spec).astype(np.float64, copy=False)
+    n, c, t = x.shape
+    fr = np.broadcast_to(np.asarray(shaft_hz, dtype=np.float64), (n,))
+    if not np.all(np.isfinite(fr) & (fr > 0)):
+        raise InputError("rpm", float(np.min(fr)) * 60.0, "shaft speed must be a positive finite number (rpm)")
+    df = spec.fs_hz / t
+    top_hz = spec.max_order * float(fr.max())
+    if 2.2 * top_hz > spec.fs_hz / 2:
+        raise InputError("max_order", spec.max_order, f"order {spec.max_order:g} at {top_hz / spec.max_order * 60:g} "
+                         f"rpm needs a sampling rate above {4.4 * top_hz:g} Hz")
+    flat = x.reshape(n * c, t)
+    kg, env = fast_kurtogram(flat, spec.fs_hz, min_band_hz=2.2 * top_hz)
+    nb = np.rint((kg.f_hi_hz - kg.f_lo_hz) / df).astype(np.int64)
+    out = np.empty((n * c, spec.n_bins))
+    orders = spec.orders
+    fr_rows = np.repeat(fr, c)
+    for i in range(n * c):
+        e = np.abs(env[i, : nb[i]]) ** 2
+        dc = e.mean()
+        ses = np.abs(np.fft.rfft(e - dc)) * (2.0 / len(e)) / max(dc, 1e-300)
+        freqs = np.arange(len(ses)) * df  # the envelope keeps the signal's resolution df
+        # the largest value within one order step, so a line between two bins is not lost
+        width = int(round(spec.order_step * fr_rows[i] / df))
+        if width > 1:
+            ses = maximum_filter1d(ses, size=width | 1, mode="nearest")
+        out[i] = np.interp(orders * fr_rows[i], freqs, ses)
+    return np.log(out + LOG_SES_FLOOR).reshape(n, c, spec.n_bins).astype(np.float32)
+
+
+def features(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.ndarray | float | None = None) -> np.ndarray:
+    """The model input of ``spec.kind``: :func:`spectra` (fft) or :func:`envelope_order_spectra`."""
+    if spec.kind == "fft":
+        return spectra(signals, spec)
+    if shaft_hz is None:
+        raise InputError("rpm", None, "envelope-order features need the shaft speed")
+    return envelope_order_spectra(signals, spec, shaft_hz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,7 +386,7 @@ class Normalizer:
         mean = np.asarray(self.mean, dtype=np.float32)
         std = np.asarray(self.std, dtype=np.float32)
         if mean.ndim != 2 or mean.shape != std.shape:
-            raise InputError("normalization", (mean.shape, std.shape), "mean and std must both be (2, n_bins)")
+            raise InputError("normalization", (mean.shape, std.shape), "mean and std must both be (channels, n_bins)")
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
             raise InputError("normalization.std", "non-positive or NaN", "std must be finite and > 0")
         for a in (mean, std):
@@ -209,5 +419,10 @@ class Normalizer:
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:
         """Read a file written by :meth:`save` (no pickles)."""
-        with np.load(path, allow_pickle=False) as z:
-            return cls(z["mean"], z["std"])
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return cls(z["mean"], z["std"])
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError("--model", str(path), "not a normalization file (an .npz with mean and std)") from None

@@ -2,33 +2,45 @@
 
 Accepted inputs
 ---------------
-* ``.npz`` signal banks written by the simulator (``docs/formats.md``): ``signals (N, 2, T)``,
-  ``fs``, ``labels`` and per-signal metadata, read and validated with :func:`simulator.load_signals`;
-  a plain ``.npz`` with at least ``signals (N, 2, T)`` and ``fs`` (optionally ``labels``,
-  ``defect_id``) is read directly with ``np.load(allow_pickle=False)``.
-* User recordings, which need ``fs_hz`` (``--fs``):
+* ``.npz`` signal banks written by the simulator (``docs/formats.md``): ``signals (N, C, T)`` with
+  C = 1 or 2 channels, ``fs``, ``labels`` and per-signal metadata, read and validated with
+  :func:`simulator.load_signals`; a plain ``.npz`` with at least ``signals (N, C, T)`` and a scalar
+  ``fs`` (optionally ``labels``, ``defect_id``) is read directly with ``np.load(allow_pickle=False)``.
+* User recordings, which need a sampling rate (``--fs``, or ``--fs-var`` naming a field of a
+  ``.mat`` file):
 
-  - ``.csv``: one recording, one row per time sample; columns ``a_x, a_y`` (by name, case-insensitive,
-    other columns such as ``t`` ignored) or exactly two numeric columns (header optional);
-  - ``.npy``: ``(T, 2)``, ``(2, T)`` or ``(N, 2, T)``;
-  - ``.mat`` (MATLAB v5/v7): the variable named by ``var`` or the only 2-D/3-D numeric variable,
-    with the shapes of ``.npy``.
+  - ``.csv``: one recording, one row per time sample; columns ``a_x`` and/or ``a_y`` (by name,
+    case-insensitive; ``t``/``time`` columns ignored) or one or two numeric columns (header optional);
+  - ``.npy``: ``(T,)``, ``(T, C)``, ``(C, T)`` or ``(N, C, T)`` with C = 1 or 2;
+  - ``.mat`` (MATLAB v5/v7): the variable named by ``var`` or the only numeric array; ``var`` may be a
+    struct path such as ``bearing.gs`` (fields separated by dots), and so may ``fs_var``.
+* A manifest (:func:`read_manifest`): a CSV listing many recordings with their own rate, speed,
+  unit and label.
+
+Units
+-----
+Recordings are converted to m/s² on reading: ``unit="m/s2"`` (the default) keeps the numbers,
+``unit="g"`` multiplies them by g_n = 9.80665 m/s² (:data:`UNITS`). The unit of the source is kept
+(:attr:`Recordings.unit`) and written to the bank.
 
 Rate and speed
 --------------
 A recording at ``fs_hz`` is resampled to the model rate with a polyphase anti-alias filter
-(:func:`scipy.signal.resample_poly`, rational ratio ``up/down`` with denominator <= 1000). If the
-shaft ran at ``rpm`` instead of the model's nominal speed, the time axis is rescaled first (simple
-order normalisation): the recording is treated as sampled at ``fs_hz * rpm_nominal / rpm``, which
-moves every shaft-synchronous frequency (f_r, BPFO, BPFI, BSF, FTF) onto its nominal bin. Resonances
-move too; this is an approximation for speeds near the nominal one.
+(:func:`scipy.signal.resample_poly`, rational ratio ``up/down`` with denominator <= 1000). For the
+fft features, if the shaft ran at ``rpm`` instead of the model's nominal speed, the time axis is
+rescaled first (simple order normalisation): the recording is treated as sampled at
+``fs_hz * rpm_nominal / rpm``, which moves every shaft-synchronous frequency (f_r, BPFO, BPFI, BSF,
+FTF) onto its nominal bin. Resonances move too; this is an approximation for speeds near the
+nominal one. The envelope-order features need no rescaling: they read the spectrum at the
+recording's own shaft orders.
 
 Windows
 -------
-After resampling, each recording is cut into consecutive non-overlapping windows of the model's
-``n_samples`` (a remainder shorter than one window is dropped); every window is diagnosed on its own
-and keeps its recording's label, defect id and metadata. A recording shorter than one window, or a
-rate whose Nyquist frequency lies below the model's cut-off, is rejected with an :class:`InputError`.
+After resampling, each recording is cut into windows of the model's ``n_samples`` starting every
+``hop`` seconds (default: one window length, consecutive non-overlapping windows; a remainder
+shorter than one window is dropped); every window is diagnosed on its own and keeps its recording's
+label, defect id and metadata, with its start time in the recording. A recording shorter than one
+window, or a rate whose Nyquist frequency lies below the model's cut-off, is an :class:`InputError`.
 """
 
 from __future__ import annotations
@@ -45,20 +57,26 @@ from scipy.signal import resample_poly
 from cbm_common import InputError
 from diagnostics.features import FeatureSpec
 
-__all__ = ["CLASS_NAMES", "Recordings", "encode_labels", "read_recordings", "resample", "to_model_windows"]
+__all__ = ["CLASS_NAMES", "MANIFEST_COLUMNS", "UNITS", "ManifestEntry", "Recordings", "Windows", "encode_labels",
+           "model_windows", "read_manifest", "read_recordings", "resample", "shaft_speed_rpm", "to_model_windows",
+           "unit_factor"]
 
 CLASS_NAMES = ("H", "O", "I", "B")
 USER_SUFFIXES = (".csv", ".npy", ".mat")
+#: Accepted units of a recording and their factor to m/s² (g_n = 9.80665 m/s², exact by definition).
+UNITS = {"m/s2": 1.0, "m/s^2": 1.0, "g": 9.80665}
+#: Default channel names by channel count.
+CHANNEL_NAMES = {1: ("a_x",), 2: ("a_x", "a_y")}
 
 
 @dataclass(frozen=True, eq=False)
 class Recordings:
-    """Two-axis vibration recordings with optional ground truth.
+    """One- or two-axis vibration recordings with optional ground truth.
 
     Attributes
     ----------
     signals:
-        ``(N, 2, T)`` float32 accelerations ``a_x, a_y``.
+        ``(N, C, T)`` float32 accelerations in m/s², C = 1 (one axis) or 2 (``a_x, a_y``).
     fs_hz:
         Sampling rate (Hz).
     labels:
@@ -69,6 +87,8 @@ class Recordings:
         ``N``-row DataFrame of per-signal metadata (defect type, width, position, speed, ...).
     source:
         File the recordings came from.
+    unit:
+        Unit of the source data before conversion to m/s² (``m/s2`` or ``g``).
     """
 
     signals: np.ndarray
@@ -77,11 +97,14 @@ class Recordings:
     defect_ids: np.ndarray | None = None
     meta: pd.DataFrame | None = None
     source: str = ""
+    unit: str = "m/s2"
 
     def __post_init__(self) -> None:
         x = np.asarray(self.signals)
-        if x.ndim != 3 or x.shape[1] != 2 or x.shape[0] < 1:
-            raise InputError("signals", x.shape, "must have shape (N, 2, T) with N >= 1 (a_x, a_y)")
+        if x.ndim != 3 or x.shape[1] not in (1, 2) or x.shape[0] < 1:
+            raise InputError("signals", x.shape, "must have shape (N, C, T) with N >= 1 and C = 1 or 2 channels")
+        if np.iscomplexobj(x):
+            raise InputError("signals", str(x.dtype), "signals must be real numbers, not complex")
         if not np.issubdtype(x.dtype, np.number) or not np.all(np.isfinite(x)):
             raise InputError("signals", self.source or "data", "signals must be finite numbers")
         _check_rate(self.fs_hz, "fs")
@@ -96,6 +119,46 @@ class Recordings:
     def n(self) -> int:
         """Number of recordings N."""
         return int(self.signals.shape[0])
+
+    @property
+    def n_channels(self) -> int:
+        """Channels per recording C (1 or 2)."""
+        return int(self.signals.shape[1])
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        """``("a_x", "a_y")`` or ``("a_x",)``."""
+        return CHANNEL_NAMES[self.n_channels]
+
+    def subset(self, idx: np.ndarray) -> Recordings:
+        """The recordings ``idx`` (with their labels, ids and metadata)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        meta = None if self.meta is None else self.meta.iloc[idx].reset_index(drop=True)
+        return replace(self, signals=self.signals[idx], labels=None if self.labels is None else self.labels[idx],
+                       defect_ids=None if self.defect_ids is None else self.defect_ids[idx], meta=meta)
+
+
+def shaft_speed_rpm(rec: Recordings) -> np.ndarray | None:
+    """``(N,)`` shaft speed of each recording from its metadata (``speed_rpm``, ``rpm`` or ``speed``), or None."""
+    if rec.meta is None:
+        return None
+    for c in ("speed_rpm", "rpm", "speed"):
+        if c in rec.meta.columns:
+            v = pd.to_numeric(rec.meta[c], errors="coerce").to_numpy(dtype=float)
+            if np.all(np.isfinite(v) & (v > 0)):
+                return v
+            raise InputError(c, float(v[~(np.isfinite(v) & (v > 0))][0]), "shaft speed must be positive (rpm)")
+    return None
+
+
+def unit_factor(unit: str | None, field: str = "--unit") -> tuple[str, float]:
+    """``(canonical unit, factor to m/s²)`` of ``unit`` (``None``: m/s2)."""
+    u = "m/s2" if unit is None else str(unit).strip().lower()
+    if u in ("mm/s", "m/s"):
+        raise InputError(field, unit, "velocity is not supported: the model works on acceleration (m/s2 or g)")
+    if u not in UNITS:
+        raise InputError(field, unit, "unknown unit (allowed: m/s2, g)")
+    return ("m/s2" if UNITS[u] == 1.0 else u), UNITS[u]
 
 
 def encode_labels(labels) -> np.ndarray:
@@ -125,48 +188,78 @@ def _check_rate(fs, field: str) -> float:
 
 
 # ---------------------------------------------------------------------- readers
-def read_recordings(path: str | Path, fs_hz: float | None = None, var: str | None = None) -> Recordings:
+def read_recordings(path: str | Path, fs_hz: float | None = None, var: str | None = None,
+                    fs_var: str | None = None, unit: str | None = None) -> Recordings:
     """Read a simulator ``.npz`` or a user ``.csv``/``.npy``/``.mat`` recording (see module docstring).
 
-    ``fs_hz`` is required for user files; for ``.npz`` it overrides the stored rate only if given.
+    Parameters
+    ----------
+    fs_hz:
+        Sampling rate (Hz); required for user files unless ``fs_var`` names it; for ``.npz`` it
+        overrides the stored rate only if given.
+    var, fs_var:
+        ``.mat`` only: the variable (or struct path, ``bearing.gs``) holding the signal and the one
+        holding the rate.
+    unit:
+        Unit of the data, ``m/s2`` (default) or ``g`` (converted to m/s²).
     """
     p = Path(path)
     if not p.is_file():
         raise InputError("--data", str(p), "file not found")
+    unit_name, factor = unit_factor(unit)
     suffix = p.suffix.lower()
     if suffix == ".npz":
         rec = _read_npz(p)
-        return rec if fs_hz is None else replace(rec, fs_hz=_check_rate(fs_hz, "--fs"))
+        if fs_hz is not None:
+            rec = replace(rec, fs_hz=_check_rate(fs_hz, "--fs"))
+        if factor != 1.0:
+            rec = replace(rec, signals=rec.signals * np.float32(factor), unit=unit_name)
+        return rec
     if suffix not in USER_SUFFIXES:
         raise InputError("--data", str(p), "unknown extension (use .npz, .csv, .npy or .mat)")
-    if fs_hz is None:
+    if fs_var is not None and suffix != ".mat":
+        raise InputError("--fs-var", fs_var, "names a field of a .mat file")
+    if var is not None and suffix != ".mat":
+        raise InputError("--var", var, "names a variable of a .mat file")
+    if fs_hz is None and fs_var is None:
         raise InputError("--fs", None, f"the sampling rate is required for {suffix} recordings")
-    fs = _check_rate(fs_hz, "--fs")
+    if fs_hz is not None and fs_var is not None:
+        raise InputError("--fs", fs_hz, "give either --fs or --fs-var, not both")
+    fs = None if fs_hz is None else _check_rate(fs_hz, "--fs")
     try:
         if suffix == ".csv":
             x = _read_csv(p).T[None]  # rows are time samples, whatever T is
         elif suffix == ".npy":
             x = np.load(p, allow_pickle=False)
         else:
-            x = _read_mat(p, var)
+            x, fs_mat = _read_mat(p, var, fs_var)
+            fs = fs if fs_mat is None else fs_mat
     except InputError:
         raise
     except (ValueError, OSError, NotImplementedError, TypeError) as exc:
         raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
-    return Recordings(_as_n2t(x, str(p)), fs, source=str(p))
+    x = _as_nct(x, str(p))
+    return Recordings(x * factor if factor != 1.0 else x, fs, source=str(p), unit=unit_name)
 
 
-def _as_n2t(x: np.ndarray, source: str) -> np.ndarray:
+def _as_nct(x: np.ndarray, source: str) -> np.ndarray:
+    """``(T,)``, ``(T, C)``, ``(C, T)`` or ``(N, C, T)`` with C = 1 or 2 -> ``(N, C, T)``."""
     x = np.asarray(x)
-    if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
+    if np.iscomplexobj(x) or not np.issubdtype(x.dtype, np.number):
         raise InputError("--data", source, f"expected real numbers, found dtype {x.dtype}")
-    if x.ndim == 2 and x.shape[1] == 2 and x.shape[0] != 2:
+    if x.ndim == 1:
+        return x[None, None]
+    if x.ndim == 2 and x.shape[1] in (1, 2) and x.shape[0] > 2:
         return x.T[None]
-    if x.ndim == 2 and x.shape[0] == 2:
+    if x.ndim == 2 and x.shape[0] in (1, 2):
         return x[None]
-    if x.ndim == 3 and x.shape[1] == 2:
+    if x.ndim == 3 and x.shape[1] in (1, 2):
         return x
-    raise InputError("--data", x.shape, "recording must have shape (T, 2), (2, T) or (N, 2, T) (a_x, a_y)")
+    raise InputError("--data", x.shape, "recording must have shape (T,), (T, C), (C, T) or (N, C, T) with C = 1 "
+                     "or 2 channels")
+
+
+_TIME_COLUMNS = ("t", "time", "time_s")
 
 
 def _read_csv(p: Path) -> np.ndarray:
@@ -175,10 +268,11 @@ def _read_csv(p: Path) -> np.ndarray:
     if len(raw) and first.isna().any():  # a header row
         raw.columns = [str(c).strip().lower() for c in raw.iloc[0]]
         raw = raw.iloc[1:]
-        if {"a_x", "a_y"} <= set(raw.columns):
-            raw = raw[["a_x", "a_y"]]
-    if raw.shape[1] != 2:
-        raise InputError("--data", f"{raw.shape[1]} columns", f"{p.name}: CSV needs columns a_x, a_y or two columns")
+        named = [c for c in ("a_x", "a_y") if c in raw.columns]
+        raw = raw[named] if named else raw[[c for c in raw.columns if c not in _TIME_COLUMNS]]
+    if raw.shape[1] not in (1, 2):
+        raise InputError("--data", f"{raw.shape[1]} columns",
+                         f"{p.name}: CSV needs columns a_x and/or a_y, or one or two numeric columns")
     vals = raw.apply(pd.to_numeric, errors="coerce")
     if vals.isna().to_numpy().any():
         i = int(np.flatnonzero(vals.isna().any(axis=1).to_numpy())[0])
@@ -186,19 +280,62 @@ def _read_csv(p: Path) -> np.ndarray:
     return vals.to_numpy(dtype=np.float64)
 
 
-def _read_mat(p: Path, var: str | None) -> np.ndarray:
+def _mat_path(mat: dict, path: str, field: str, fname: str):
+    """The value at the struct path ``a.b.c`` of a ``loadmat(..., simplify_cells=True)`` dict."""
+    node = mat
+    parts = str(path).split(".")
+    if any(not part for part in parts):
+        raise InputError(field, path, "a struct path is names separated by dots, e.g. bearing.gs")
+    for i, part in enumerate(parts):
+        where = ".".join(parts[:i]) or fname
+        if not isinstance(node, dict):
+            raise InputError(field, path, f"{where} is not a struct (it holds {type(node).__name__} "
+                             f"{np.shape(node)}), so it has no field {part!r}")
+        if part not in node:
+            keys = sorted(str(k) for k in node if not str(k).startswith("__"))
+            raise InputError(field, path, f"no field {part!r} in {where} (found {', '.join(keys) or 'nothing'})")
+        node = node[part]
+    return node
+
+
+def _mat_fields(mat: dict, prefix: str = "") -> list[str]:
+    """Struct paths of every numeric array with at least 32 values (the candidates for ``--var``)."""
+    out = []
+    for k, v in mat.items():
+        if str(k).startswith("__"):
+            continue
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.extend(_mat_fields(v, f"{name}."))
+        elif isinstance(v, np.ndarray) and np.issubdtype(v.dtype, np.number) and v.size >= 32 and v.ndim <= 3:
+            out.append(name)
+    return out
+
+
+def _read_mat(p: Path, var: str | None, fs_var: str | None = None) -> tuple[np.ndarray, float | None]:
     from scipy.io import loadmat
 
-    mat = loadmat(p)
-    arrays = {k: v for k, v in mat.items() if not k.startswith("__") and isinstance(v, np.ndarray)}
+    try:
+        mat = loadmat(p, simplify_cells=True)
+    except NotImplementedError:
+        raise InputError("--data", str(p), "MATLAB v7.3 (HDF5) files are not supported; save with -v7") from None
+    fs = None
+    if fs_var is not None:
+        v = np.asarray(_mat_path(mat, fs_var, "--fs-var", p.name))
+        if v.size != 1 or np.iscomplexobj(v) or not np.issubdtype(v.dtype, np.number):
+            raise InputError("--fs-var", fs_var, f"must hold one real number (found shape {v.shape}, {v.dtype})")
+        fs = _check_rate(float(v.reshape(-1)[0]), "--fs-var")
     if var is not None:
-        if var not in arrays:
-            raise InputError("--var", var, f"no such variable in {p.name} (found {sorted(arrays)})")
-        return arrays[var]
-    cands = [k for k, v in arrays.items() if np.issubdtype(v.dtype, np.number) and v.ndim in (2, 3) and v.size >= 32]
+        x = _mat_path(mat, var, "--var", p.name)
+        if isinstance(x, dict):
+            raise InputError("--var", var, f"is a struct (fields {', '.join(sorted(map(str, x)))}); name one of "
+                             "its fields")
+        return np.asarray(x), fs
+    cands = _mat_fields(mat)
     if len(cands) != 1:
-        raise InputError("--var", None, f"{p.name} holds {len(cands)} candidate arrays {cands}; name one with --var")
-    return arrays[cands[0]]
+        raise InputError("--var", None, f"{p.name} holds {len(cands)} candidate arrays {cands}; name one with --var "
+                         "(a struct field as bearing.gs)")
+    return np.asarray(_mat_path(mat, cands[0], "--var", p.name)), fs
 
 
 def _read_npz(p: Path) -> Recordings:
@@ -220,7 +357,8 @@ def _read_npz(p: Path) -> Recordings:
             fields = {k: z[k] for k in z.files}
     except (ValueError, OSError) as exc:
         raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
-    if not {"signals", "fs"} <= set(fields):
+    if not {"signals", "fs"} <= set(fields) or "schema_version" in fields or "header" in fields:
+        # a simulator bank (it has a version or a header) that failed validation: its error is the answer
         if isinstance(sim_error, InputError):
             raise sim_error
         raise InputError("--data", str(p), f"cannot read signal bank: {' '.join(str(sim_error).split())[:200]}")
@@ -234,10 +372,15 @@ def _recordings_from_fields(f: dict, source: str) -> Recordings:
     if "signals" not in f:
         raise InputError("--data", source, "signal bank has no 'signals' array")
     x = np.asarray(f["signals"])
+    if np.iscomplexobj(x) or not np.issubdtype(x.dtype, np.number):
+        raise InputError("signals", str(x.dtype), f"{source}: signals must be real numbers")
     fs = f.get("fs", f.get("fs_hz"))
     if fs is None:
         raise InputError("--data", source, "signal bank has no sampling rate 'fs'")
-    fs = float(np.asarray(fs).reshape(-1)[0])
+    fs = np.asarray(fs)
+    if fs.shape != () or np.iscomplexobj(fs) or not np.issubdtype(fs.dtype, np.number):
+        raise InputError("fs", f"{fs.dtype}{fs.shape}", f"{source}: the sampling rate must be one real number")
+    fs = float(fs)
     n = x.shape[0] if x.ndim else 0
     labels = f.get("labels", f.get("label"))
     labels = None if labels is None else encode_labels(np.asarray(labels).reshape(-1))
@@ -271,43 +414,202 @@ def resample(signals: np.ndarray, fs_in: float, fs_out: float) -> np.ndarray:
     return y.astype(np.float32)
 
 
-def to_model_windows(
-    rec: Recordings, spec: FeatureSpec, rpm: float | None = None, rpm_nominal: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Resample ``rec`` to the model rate and cut it into model windows.
+@dataclass(frozen=True, eq=False)
+class Windows:
+    """Model windows cut from recordings.
 
-    Returns
-    -------
-    windows:
-        ``(M, 2, spec.n_samples)`` float32 signals at ``spec.fs_hz``.
-    source_index:
+    Attributes
+    ----------
+    x:
+        ``(M, C, spec.n_samples)`` float32 signals at the model rate.
+    source:
         ``(M,)`` index of the recording each window came from.
+    start_s:
+        ``(M,)`` start of each window in its recording (s, on the recording's own time axis).
+    rpm:
+        ``(M,)`` shaft speed of each window (rpm), or ``None`` when unknown.
     """
+
+    x: np.ndarray
+    source: np.ndarray
+    start_s: np.ndarray
+    rpm: np.ndarray | None = None
+
+
+def model_windows(
+    rec: Recordings, spec: FeatureSpec, rpm: float | None = None, rpm_nominal: float | None = None,
+    hop_s: float | None = None,
+) -> Windows:
+    """Resample ``rec`` to the model rate and cut it into model windows every ``hop_s`` seconds.
+
+    ``rpm`` is the shaft speed of the recordings (default: their ``speed_rpm``/``rpm`` metadata
+    for the envelope-order features; unknown for the fft features, which then assume the nominal
+    speed). ``hop_s`` defaults to the window length (non-overlapping windows).
+    """
+    if rec.n_channels != spec.n_channels:
+        raise InputError("--data", f"{rec.n_channels} channel(s)",
+                         f"the model was trained on {spec.n_channels} channel(s) "
+                         f"({', '.join(CHANNEL_NAMES[spec.n_channels])})")
     fs = rec.fs_hz
-    if rpm is not None:
-        if not (math.isfinite(float(rpm)) and float(rpm) > 0):
-            raise InputError("--rpm", rpm, "shaft speed must be a positive finite number (rpm)")
-        if rpm_nominal is None:
-            raise InputError("--rpm", rpm, "the model stores no nominal speed to normalise to")
-        fs = fs * float(rpm_nominal) / float(rpm)
-    # with --rpm the recording is read as if sampled at fs (order normalisation); say so in the errors
-    norm = f" after normalising {float(rpm):g} rpm to {float(rpm_nominal):g} rpm" if rpm is not None else ""
-    if fs / 2 <= spec.f_cutoff_hz:
-        raise InputError(
-            "--fs", rec.fs_hz,
-            f"Nyquist frequency {fs / 2:g} Hz{norm} is below the model cut-off {spec.f_cutoff_hz:g} Hz",
-        )
+    if rpm is not None and not (math.isfinite(float(rpm)) and float(rpm) > 0):
+        raise InputError("--rpm", rpm, "shaft speed must be a positive finite number (rpm)")
+    speeds = None if rpm is None else np.full(rec.n, float(rpm))
+    norm = ""
+    if spec.kind == "fft":
+        if rpm is not None:
+            if rpm_nominal is None:
+                raise InputError("--rpm", rpm, "the model stores no nominal speed to normalise to")
+            fs = fs * float(rpm_nominal) / float(rpm)
+            # the recording is read as if sampled at fs (order normalisation); say so in the errors
+            norm = f" after normalising {float(rpm):g} rpm to {float(rpm_nominal):g} rpm"
+        if fs / 2 <= spec.f_cutoff_hz:
+            raise InputError(
+                "--fs", rec.fs_hz,
+                f"Nyquist frequency {fs / 2:g} Hz{norm} is below the model cut-off {spec.f_cutoff_hz:g} Hz",
+            )
+    elif speeds is None:
+        speeds = shaft_speed_rpm(rec)
+    n = spec.n_samples
+    hop = n if hop_s is None else int(round(float(hop_s) * spec.fs_hz))
+    if hop_s is not None and not (math.isfinite(float(hop_s)) and hop >= 1):
+        raise InputError("--hop", hop_s, f"must be at least one sample ({1 / spec.fs_hz:g} s)")
     x = resample(rec.signals, fs, spec.fs_hz) if not math.isclose(fs, spec.fs_hz, rel_tol=1e-12) else rec.signals
     t = x.shape[2]
-    n_win = t // spec.n_samples
+    n_win = (t - n) // hop + 1 if t >= n else 0
     if n_win < 1:
         raise InputError(
             "--data", f"{rec.signals.shape[2] / rec.fs_hz:.4g} s",
             f"recording{norm} ({rec.signals.shape[2] / fs:.4g} s) is shorter than the model window "
-            f"{spec.duration_s:g} s ({spec.n_samples} samples at {spec.fs_hz:g} Hz)" if norm else
-            f"recording is shorter than the model window {spec.duration_s:g} s ({spec.n_samples} samples "
-            f"at {spec.fs_hz:g} Hz)",
+            f"{spec.duration_s:g} s ({n} samples at {spec.fs_hz:g} Hz)" if norm else
+            f"recording is shorter than the model window {spec.duration_s:g} s ({n} samples at {spec.fs_hz:g} Hz)",
         )
-    w = x[:, :, : n_win * spec.n_samples].reshape(x.shape[0], 2, n_win, spec.n_samples)
-    w = np.ascontiguousarray(w.transpose(0, 2, 1, 3)).reshape(-1, 2, spec.n_samples)
-    return w, np.repeat(np.arange(x.shape[0]), n_win)
+    c = x.shape[1]
+    if hop == n:
+        w = x[:, :, : n_win * n].reshape(x.shape[0], c, n_win, n)
+        w = np.ascontiguousarray(w.transpose(0, 2, 1, 3)).reshape(-1, c, n)
+    else:
+        starts = np.arange(n_win) * hop
+        w = np.stack([x[:, :, s : s + n] for s in starts], axis=1).reshape(-1, c, n)
+    # window k of a recording starts at sample k*hop of the model-rate signal: k*hop/fs_model on the
+    # (possibly order-normalised) axis, which is k*hop/fs_model * (fs / fs_hz) on the recording's own clock
+    start_s = np.tile(np.arange(n_win) * hop / spec.fs_hz * (fs / rec.fs_hz), x.shape[0])
+    src = np.repeat(np.arange(x.shape[0]), n_win)
+    return Windows(w, src, start_s, None if speeds is None else speeds[src])
+
+
+def to_model_windows(
+    rec: Recordings, spec: FeatureSpec, rpm: float | None = None, rpm_nominal: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resample ``rec`` to the model rate and cut it into non-overlapping model windows.
+
+    Returns
+    -------
+    windows:
+        ``(M, C, spec.n_samples)`` float32 signals at ``spec.fs_hz``.
+    source_index:
+        ``(M,)`` index of the recording each window came from.
+    """
+    w = model_windows(rec, spec, rpm, rpm_nominal)
+    return w.x, w.source
+
+
+# ---------------------------------------------------------------------- manifests
+#: Columns of a manifest CSV: ``path`` is required, the others optional (empty cells allowed).
+MANIFEST_COLUMNS = ("path", "var", "fs", "fs_var", "rpm", "unit", "label")
+
+
+@dataclass(frozen=True)
+class ManifestEntry:
+    """One row of a manifest: a recording file and how to read it.
+
+    Attributes
+    ----------
+    path:
+        The recording (relative paths are relative to the manifest's folder).
+    var, fs_var:
+        ``.mat`` variable (struct path) of the signal and of the rate.
+    fs_hz:
+        Sampling rate (Hz), unless ``fs_var`` names it or the file is an ``.npz``.
+    rpm:
+        Shaft speed (rpm), or ``None``.
+    unit:
+        ``m/s2`` (default) or ``g``.
+    label:
+        Known state H/O/I/B, or ``None``.
+    row:
+        Data row of the manifest (0 = the first line after the header), for error messages.
+    """
+
+    path: Path
+    var: str | None = None
+    fs_hz: float | None = None
+    fs_var: str | None = None
+    rpm: float | None = None
+    unit: str = "m/s2"
+    label: str | None = None
+    row: int = 0
+
+    @property
+    def name(self) -> str:
+        """``file`` or ``file:var``, as written to the bank's ``recording_name``."""
+        return f"{self.path.name}:{self.var}" if self.var else self.path.name
+
+    def read(self) -> Recordings:
+        """Read the recording (errors name the manifest row)."""
+        try:
+            return read_recordings(self.path, fs_hz=self.fs_hz, var=self.var, fs_var=self.fs_var, unit=self.unit)
+        except InputError as exc:
+            raise InputError(f"manifest row {self.row}", str(self.path), str(exc)) from None
+
+
+def _cell(v) -> str | None:
+    s = "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v).strip()
+    return s or None
+
+
+def read_manifest(path: str | Path) -> list[ManifestEntry]:
+    """Read a manifest CSV (columns :data:`MANIFEST_COLUMNS`, header required; paths relative to it)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("--manifest", str(p), "file not found")
+    try:
+        df = pd.read_csv(p, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except (ValueError, OSError, UnicodeDecodeError) as exc:
+        raise InputError("--manifest", str(p), f"not a readable CSV ({' '.join(str(exc).split())[:120]})") from None
+    df.columns = [str(c).strip().lower() for c in df.columns]
+    unknown = [c for c in df.columns if c not in MANIFEST_COLUMNS]
+    if unknown:
+        raise InputError("--manifest", unknown[0], f"unknown column (allowed: {', '.join(MANIFEST_COLUMNS)})")
+    if "path" not in df.columns:
+        raise InputError("--manifest", str(p), "needs a 'path' column")
+    if len(df) == 0:
+        raise InputError("--manifest", str(p), "lists no recordings")
+    out = []
+    for i, r in enumerate(df.to_dict("records")):
+        where = f"manifest row {i}"
+        rel = _cell(r.get("path"))
+        if rel is None:
+            raise InputError(f"{where}.path", "", "is empty")
+        f = Path(rel) if Path(rel).is_absolute() else p.parent / rel
+        nums = {}
+        for key in ("fs", "rpm"):
+            v = _cell(r.get(key))
+            if v is None:
+                nums[key] = None
+                continue
+            try:
+                nums[key] = float(v)
+            except ValueError:
+                raise InputError(f"{where}.{key}", v, "must be a number") from None
+            if not (math.isfinite(nums[key]) and nums[key] > 0):
+                raise InputError(f"{where}.{key}", v, "must be a positive finite number")
+        unit = _cell(r.get("unit"))
+        unit_name, _ = unit_factor(unit, f"{where}.unit")
+        label = _cell(r.get("label"))
+        if label is not None:
+            label = label.upper()
+            if label not in CLASS_NAMES:
+                raise InputError(f"{where}.label", label, "unknown label (allowed: H, O, I, B)")
+        out.append(ManifestEntry(f, _cell(r.get("var")), nums["fs"], _cell(r.get("fs_var")), nums["rpm"], unit_name,
+                                 label, i))
+    return out

@@ -33,18 +33,20 @@ def _save(fig, path: str | Path) -> Path:
     return p
 
 
-def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: str = "") -> Path:
+def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: str = "",
+                   classes: tuple[str, ...] = CLASS_NAMES) -> Path:
     """Confusion-matrix PNG: counts and row-normalised shares (rows = true, columns = predicted)."""
-    m = confusion_matrix(y, np.argmax(probs, axis=1), 4)
+    c = len(classes)
+    m = confusion_matrix(y, np.argmax(probs, axis=1), c)
     share = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
     fig, ax = plt.subplots(figsize=(4.2, 3.8))
     ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
-    for i in range(4):
-        for j in range(4):
+    for i in range(c):
+        for j in range(c):
             ax.text(j, i, f"{m[i, j]}\n{share[i, j]:.0%}", ha="center", va="center", fontsize=9,
                     color="white" if share[i, j] > 0.6 else "black")
-    ax.set_xticks(range(4), CLASS_NAMES)
-    ax.set_yticks(range(4), CLASS_NAMES)
+    ax.set_xticks(range(c), classes)
+    ax.set_yticks(range(c), classes)
     ax.set_xlabel("predicted state (eq. 12)")
     ax.set_ylabel("true state")
     acc = float(np.trace(m) / max(m.sum(), 1))
@@ -53,28 +55,28 @@ def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: st
 
 
 def plot_posteriors(probs: np.ndarray, y: np.ndarray | None, path: str | Path, max_per_class: int = 60,
-                    title: str = "") -> Path:
-    """Stacked-bar PNG of per-sample posteriors (paper Fig. 7)."""
+                    title: str = "", classes: tuple[str, ...] = CLASS_NAMES) -> Path:
+    """Stacked-bar PNG of per-sample posteriors (paper Fig. 7); ``y`` indexes ``classes``."""
     p = np.asarray(probs, dtype=float)
     if y is None:
-        order = np.arange(len(p))[: 4 * max_per_class]
+        order = np.arange(len(p))[: len(classes) * max_per_class]
         bounds = []
     else:
         y = np.asarray(y)
         order, bounds = [], []
-        for c in range(4):
+        for c in range(len(classes)):
             idx = np.flatnonzero(y == c)
             if len(idx) > max_per_class:
                 idx = idx[np.linspace(0, len(idx) - 1, max_per_class).round().astype(int)]
             order.extend(idx.tolist())
-            bounds.append((len(order) - len(idx), len(order), CLASS_NAMES[c]))
+            bounds.append((len(order) - len(idx), len(order), classes[c]))
         order = np.asarray(order, dtype=int)
     q = p[order]
     x = np.arange(1, len(order) + 1)
     fig, ax = plt.subplots(figsize=(min(14, 3 + 0.09 * len(order)), 3.4))
     bottom = np.zeros(len(order))
-    for j, c in enumerate(CLASS_NAMES):
-        ax.bar(x, q[:, j], bottom=bottom, width=0.9, color=COLORS[c], label=c, linewidth=0)
+    for j, c in enumerate(classes):
+        ax.bar(x, q[:, j], bottom=bottom, width=0.9, color=COLORS.get(c, f"C{j}"), label=c, linewidth=0)
         bottom += q[:, j]
     for lo, hi, name in bounds:
         if hi > lo:

@@ -1,4 +1,6 @@
-"""One entry point for every uncertainty method: :func:`predict_posterior`, and :func:`diagnose`.
+"""One entry point for every uncertainty method: :func:`predict_posterior`, :func:`diagnose` and
+:func:`write_diagnosis` (the one function that writes a posterior bank; ``cbm diagnose`` and the
+reproduce pipeline both call it).
 
 Methods (all return a :class:`~diagnostics.uncertainty.Posterior`)
 
@@ -10,11 +12,14 @@ Methods (all return a :class:`~diagnostics.uncertainty.Posterior`)
 ================  ======================================================================
 
 For the deterministic methods ``mutual_info = 0``; for the ensemble it is the disagreement of the
-members.
+members. Every bank row also gets the model's out-of-distribution score (:mod:`diagnostics.ood`)
+when the model has one; ``reject`` turns rows above it into ``pred = "unknown"``.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,11 +27,11 @@ import pandas as pd
 
 from cbm_common import InputError
 from diagnostics.ensemble import ensemble_posterior, softmax_eval
-from diagnostics.ingest import Recordings, read_recordings, to_model_windows
+from diagnostics.ingest import CLASS_NAMES, ManifestEntry, Recordings, model_windows, read_recordings
 from diagnostics.train import TrainedModel
 from diagnostics.uncertainty import Posterior, mc_dropout, posterior_from_samples
 
-__all__ = ["METHODS", "diagnose", "predict_posterior"]
+__all__ = ["METHODS", "diagnose", "predict_posterior", "write_diagnosis"]
 
 METHODS = ("mc_dropout", "temperature", "ensemble", "deterministic")
 
@@ -39,22 +44,76 @@ def _as_model(model: TrainedModel | str | Path, device: str = "auto") -> Trained
     return load_model(model, device=device)
 
 
-def _features(tm: TrainedModel, data, fs_hz: float | None, rpm: float | None, standardized: bool,
-              var: str | None = None):
-    """Standardised features and the recording index of each window."""
-    if standardized:
-        x = np.asarray(data, dtype=np.float32)
-        if x.ndim != 3 or x.shape[1:] != (2, tm.spec.n_bins):
-            raise InputError("X", x.shape, f"standardised features must be (N, 2, {tm.spec.n_bins})")
-        return x, np.arange(x.shape[0]), None
+def _as_recordings(tm: TrainedModel, data, fs_hz, var, fs_var, unit) -> Recordings:
     if isinstance(data, (str, Path)):
-        rec = read_recordings(data, fs_hz=fs_hz, var=var)
-    elif isinstance(data, Recordings):
-        rec = data
-    else:
-        rec = Recordings(np.asarray(data), tm.spec.fs_hz if fs_hz is None else fs_hz)
-    windows, src = to_model_windows(rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal)
-    return tm.features(windows), src, rec
+        return read_recordings(data, fs_hz=fs_hz, var=var, fs_var=fs_var, unit=unit)
+    if isinstance(data, Recordings):
+        return data
+    return Recordings(np.asarray(data), tm.spec.fs_hz if fs_hz is None else fs_hz)
+
+
+def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
+                   hop_s: float | None):
+    """Features of every window of every part, with the per-window bank columns.
+
+    ``parts``: ``(recordings, rpm, label, name)``; ``label`` is a known state of unlabelled
+    recordings and ``name`` the recording's name in the bank.
+    """
+    feats, rows, labels, ids, metas = [], [], [], [], []
+    offset = 0
+    have_labels = True
+    for rec, rpm, label, name in parts:
+        w = model_windows(rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s)
+        feats.append(tm.features(w.x, w.rpm))
+        if rec.labels is not None:
+            if label is not None:
+                raise InputError("--label", label, "the data already carry labels")
+            lab = np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object)
+        elif label is not None:
+            lab = np.full(len(w.source), label, dtype=object)
+        else:
+            lab = None
+            have_labels = False
+        labels.append(lab)
+        ids.append(rec.defect_ids[w.source] if rec.defect_ids is not None else np.full(len(w.source), -1))
+        rows.append(pd.DataFrame({
+            "recording": w.source + offset,
+            "recording_name": [name if rec.n == 1 else f"{name}[{i}]" for i in w.source],
+            "window_start_s": w.start_s,
+            "unit": rec.unit,
+        }))
+        if w.rpm is not None and rpm is not None:
+            rows[-1]["rpm"] = w.rpm
+        metas.append(None if rec.meta is None else rec.meta.iloc[w.source].reset_index(drop=True))
+        offset += rec.n
+    x = np.concatenate(feats, axis=0)
+    frame = pd.concat(rows, ignore_index=True)
+    if any(m is not None for m in metas):
+        meta = pd.concat([m if m is not None else pd.DataFrame(index=range(len(r))) for m, r in zip(metas, rows,
+                          strict=True)], ignore_index=True)
+        frame = pd.concat([frame, meta.drop(columns=[c for c in meta.columns if c in frame.columns])], axis=1)
+    y = np.concatenate(labels) if have_labels else None
+    return x, frame, y, np.concatenate(ids)
+
+
+def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
+    if isinstance(data, (list, tuple)) and data and all(isinstance(e, ManifestEntry) for e in data):
+        if any(v is not None for v in (fs_hz, rpm, label, var, fs_var, unit)):
+            raise InputError("--manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
+                             "do not give them as options too")
+        return [(e.read(), e.rpm, e.label, e.name) for e in data]
+    rec = _as_recordings(tm, data, fs_hz, var, fs_var, unit)
+    name = Path(rec.source).name if rec.source else "data"
+    if isinstance(data, (str, Path)) and var:
+        name = f"{name}:{var}"
+    return [(rec, rpm, None if label is None else _check_label(label, tm), name)]
+
+
+def _check_label(label: str, tm: TrainedModel) -> str:
+    lab = str(label).strip().upper()
+    if lab not in tm.classes:
+        raise InputError("--label", label, f"not a label of the model ({', '.join(tm.classes)})")
+    return lab
 
 
 def predict_posterior(
@@ -69,39 +128,49 @@ def predict_posterior(
     device: str = "auto",
     var: str | None = None,
 ) -> Posterior:
-    """Posterior over H, O, I, B by ``method`` (see the module docstring).
+    """Posterior over the model's labels by ``method`` (see the module docstring).
 
     Parameters
     ----------
     model:
         A :class:`TrainedModel` or a model directory.
     X:
-        A data file (``.npz``/``.csv``/``.npy``/``.mat``), :class:`Recordings`, an ``(N, 2, T)`` signal
+        A data file (``.npz``/``.csv``/``.npy``/``.mat``), :class:`Recordings`, an ``(N, C, T)`` signal
         array at ``fs_hz`` (default: the model rate), or with ``standardized=True`` ready features
-        ``(N, 2, n_bins)``. Recordings longer than the model window give one row per window.
+        ``(N, C, n_bins)``. Recordings longer than the model window give one row per window.
     method:
         One of :data:`METHODS`.
     k, seed:
         MC-dropout passes and the seed of their masks (``mc_dropout`` only).
     rpm:
-        Shaft speed of user recordings, normalised to the model's nominal speed.
+        Shaft speed of user recordings (rpm).
     var:
-        Variable of a ``.mat`` file that holds several arrays.
+        Variable (or struct path) of a ``.mat`` file that holds several arrays.
     """
     if method not in METHODS:
         raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
     tm = _as_model(model, device)
-    x, _, _ = _features(tm, X, fs_hz, rpm, standardized, var)
+    if standardized:
+        x = np.asarray(X, dtype=np.float32)
+        if x.ndim != 3 or x.shape[1:] != (tm.spec.n_channels, tm.spec.n_bins):
+            raise InputError("X", x.shape, f"standardised features must be (N, {tm.spec.n_channels}, "
+                             f"{tm.spec.n_bins})")
+    else:
+        x = _windows_frame(tm, _parts(tm, X, fs_hz, rpm, None, var, None, None), None)[0]
     return _posterior(tm, x, method, k, seed)
 
 
 def _posterior(tm: TrainedModel, x: np.ndarray, method: str, k: int, seed: int) -> Posterior:
     if method == "mc_dropout":
-        return mc_dropout(tm.model, x, k=k, seed=seed)
-    if method == "ensemble":
-        return ensemble_posterior(tm.members, x)
-    t = tm.temperature if method == "temperature" else 1.0
-    return posterior_from_samples(softmax_eval(tm.model, x, temperature=t)[None], method)
+        post = mc_dropout(tm.model, x, k=k, seed=seed)
+    elif method == "ensemble":
+        post = ensemble_posterior(tm.members, x)
+    else:
+        t = tm.temperature if method == "temperature" else 1.0
+        post = posterior_from_samples(softmax_eval(tm.model, x, temperature=t)[None], method)
+    if not np.all(np.isfinite(post.probs)):
+        raise InputError("--model", "posterior", "the model gives non-finite probabilities (check its weights)")
+    return post
 
 
 def diagnose(
@@ -115,32 +184,65 @@ def diagnose(
     label: str | None = None,
     device: str = "auto",
     var: str | None = None,
+    fs_var: str | None = None,
+    unit: str | None = None,
+    hop_s: float | None = None,
+    reject: float | None = None,
 ) -> pd.DataFrame:
     """Diagnose recordings and return the posterior-bank frame (:func:`diagnostics.bank.bank_frame`).
 
-    ``label`` (H/O/I/B) attaches a known true state to user recordings without labels; ``var`` names
-    the array of a ``.mat`` file that holds several.
+    Parameters
+    ----------
+    data:
+        A recording file, :class:`Recordings`, an ``(N, C, T)`` array, or the entries of a manifest
+        (:func:`diagnostics.ingest.read_manifest`), which give each recording's rate, speed, unit
+        and label themselves.
+    label:
+        A known true state (H/O/I/B) of recordings without labels.
+    var, fs_var, unit:
+        ``.mat`` variable and rate field (struct paths such as ``bearing.gs``); unit ``m/s2`` or ``g``.
+    hop_s:
+        Window hop in seconds (default: the window length, no overlap).
+    reject:
+        OOD threshold: rows with ``ood_score > reject`` get ``pred = "unknown"``.
     """
     from diagnostics.bank import bank_frame
-    from diagnostics.ingest import encode_labels
 
     if method not in METHODS:
         raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
+    if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
+        raise InputError("--reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     tm = _as_model(model, device)
-    x, src, rec = _features(tm, data, fs_hz, rpm, False, var)
+    if reject is not None and tm.ood is None:
+        raise InputError("--reject", reject, "this model has no OOD statistics (train it again)")
+    x, cols, y, ids = _windows_frame(tm, _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit), hop_s)
     post = _posterior(tm, x, method, k, seed)
-    labels = rec.labels
-    if label is not None:
-        if labels is not None:
-            raise InputError("--label", label, "the data already carry labels")
-        labels = np.full(rec.n, encode_labels([label])[0])
-    meta = rec.meta.iloc[src].reset_index(drop=True) if rec.meta is not None else None
-    frame = bank_frame(
-        post,
-        labels=None if labels is None else labels[src],
-        defect_ids=None if rec.defect_ids is None else rec.defect_ids[src],
-        recording=src,
-        meta=meta,
-    )
-    frame.attrs["source"] = rec.source
+    score = tm.ood_score(x)
+    if score is not None and not np.all(np.isfinite(score)):
+        raise InputError("--model", "ood.npz", "the OOD score is not finite (check the model)")
+    frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
+                       meta=cols.drop(columns=["recording"]), classes=tm.classes, ood_score=score, reject=reject)
+    frame.attrs["source"] = parts_source(data)
+    return frame
+
+
+def parts_source(data) -> str:
+    """A short description of ``data`` for reports."""
+    if isinstance(data, (list, tuple)):
+        return f"manifest ({len(data)} recordings)"
+    if isinstance(data, Recordings):
+        return data.source
+    return str(data) if isinstance(data, (str, Path)) else "array"
+
+
+def write_diagnosis(model: TrainedModel | str | Path, data, out: str | Path, **kwargs) -> pd.DataFrame:
+    """Diagnose ``data`` (:func:`diagnose`, same keyword arguments) and write the bank to ``out``.
+
+    The one place a posterior bank is written from a model (``cbm diagnose`` and ``cbm reproduce``);
+    the bank is complete and checked before the file appears (atomic write). Returns the frame.
+    """
+    from diagnostics.bank import write_bank
+
+    frame = diagnose(model, data, **kwargs)
+    write_bank(frame, out)
     return frame

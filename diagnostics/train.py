@@ -41,13 +41,15 @@ from tqdm.auto import tqdm
 
 from cbm_common import InputError, as_generator, spawn
 from diagnostics.calibration import calibration_report, fit_temperature
-from diagnostics.features import DEFAULT_F_CUTOFF_HZ, FeatureSpec, Normalizer, spectra
-from diagnostics.ingest import Recordings
+from diagnostics.features import DEFAULT_F_CUTOFF_HZ, DEFAULT_MAX_ORDER, FEATURE_KINDS, FeatureSpec, Normalizer
+from diagnostics.features import features as compute_features
+from diagnostics.ingest import CLASS_NAMES, Recordings, shaft_speed_rpm
 from diagnostics.model import Table2CNN
+from diagnostics.ood import OODModel, embeddings
 from diagnostics.uncertainty import mc_dropout
 
 __all__ = ["TrainConfig", "TrainedModel", "check_trainable", "deterministic_torch", "fit", "grouped_split",
-           "resolve_device"]
+           "model_classes", "resolve_device"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,13 @@ class TrainConfig:
         then the same on every machine.
     device:
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
+    features:
+        ``"fft"`` (default, the paper) or ``"envelope-order"`` (:mod:`diagnostics.features`).
+    max_order:
+        Highest shaft order of the envelope-order features.
+    classes:
+        Labels to train on, a subset of H, O, I, B (``None``: the labels present in the data);
+        rows of other labels are left out.
     """
 
     seed: int = 0
@@ -93,8 +102,17 @@ class TrainConfig:
     n_members: int = 0
     n_threads: int | None = 1
     device: str = "auto"
+    features: str = "fft"
+    max_order: float = DEFAULT_MAX_ORDER
+    classes: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.classes is not None:
+            cl = tuple(str(c).strip().upper() for c in self.classes)
+            bad = [c for c in cl if c not in CLASS_NAMES]
+            if bad or len(set(cl)) != len(cl) or len(cl) < 2:
+                raise InputError("--classes", ",".join(cl), "need two or more distinct labels of H, O, I, B")
+            object.__setattr__(self, "classes", tuple(c for c in CLASS_NAMES if c in cl))
         checks = [
             ("seed", self.seed, isinstance(self.seed, int) and self.seed >= 0, "must be an integer >= 0"),
             ("dropout", self.dropout, 0 <= self.dropout < 1, "must lie in [0, 1)"),
@@ -106,6 +124,7 @@ class TrainConfig:
             ("val_fraction", self.val_fraction, 0 < self.val_fraction < 1, "must lie in (0, 1)"),
             ("n_members", self.n_members, self.n_members >= 0, "must be >= 0"),
             ("device", self.device, self.device in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"),
+            ("--features", self.features, self.features in FEATURE_KINDS, f"must be one of {', '.join(FEATURE_KINDS)}"),
         ]
         for name, value, ok, msg in checks:
             if not ok:
@@ -113,7 +132,9 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         """The ``train`` entry of a model's ``config.json``."""
-        return asdict(self)
+        d = asdict(self)
+        d["classes"] = None if self.classes is None else list(self.classes)
+        return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,6 +157,13 @@ class TrainedModel:
         Deep-ensemble members (empty tuple when none).
     metrics:
         JSON-ready training record (history, best epoch, wall time, validation metrics).
+    classes:
+        The model's labels in output order (a subset of H, O, I, B).
+    channels:
+        Channel layout of the input, e.g. ``("a_x", "a_y")`` or ``("a_x",)``.
+    ood:
+        Out-of-distribution statistics (:class:`~diagnostics.ood.OODModel`), ``None`` for models
+        trained before they existed.
     """
 
     model: Table2CNN
@@ -146,22 +174,39 @@ class TrainedModel:
     rpm_nominal: float | None = None
     members: tuple = ()
     metrics: dict = field(default_factory=dict)
+    classes: tuple[str, ...] = CLASS_NAMES
+    channels: tuple[str, ...] = ("a_x", "a_y")
+    ood: OODModel | None = None
 
     @property
     def device(self) -> torch.device:
         """Device the network's parameters live on."""
         return next(self.model.parameters()).device
 
-    def features(self, windows: np.ndarray) -> np.ndarray:
-        """Standardised ``(M, 2, n_bins)`` features of ``(M, 2, n_samples)`` windows at the model rate."""
-        return self.normalizer(spectra(windows, self.spec))
+    def features(self, windows: np.ndarray, rpm: np.ndarray | float | None = None) -> np.ndarray:
+        """Standardised ``(M, C, n_bins)`` features of ``(M, C, n_samples)`` windows at the model rate.
+
+        ``rpm`` (scalar or ``(M,)``): shaft speed of each window, used by the envelope-order
+        features (default: the model's nominal speed); the fft features ignore it.
+        """
+        shaft = None
+        if self.spec.kind != "fft":
+            r = self.rpm_nominal if rpm is None else rpm
+            shaft = None if r is None else np.asarray(r, dtype=np.float64) / 60.0
+        return self.normalizer(compute_features(windows, self.spec, shaft))
+
+    def ood_score(self, x: np.ndarray) -> np.ndarray | None:
+        """Calibrated OOD scores of standardised features ``x`` (``None`` without OOD statistics)."""
+        return None if self.ood is None else self.ood.score(embeddings(self.model, x))
 
 
 def resolve_device(device: str = "auto") -> torch.device:
     """``"auto"`` -> CUDA when available, else CPU."""
+    if not isinstance(device, str) or not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
+        raise InputError("--device", device, "must be auto, cpu or cuda")
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
+    if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device", device, "CUDA is not available on this machine")
     return torch.device(device)
 
@@ -223,11 +268,11 @@ def grouped_split(
 
 def _train_network(
     x_tr: torch.Tensor, y_tr: torch.Tensor, x_va: torch.Tensor, y_va: torch.Tensor,
-    cfg: TrainConfig, seed: int, device: torch.device, desc: str,
+    cfg: TrainConfig, seed: int, device: torch.device, desc: str, n_classes: int = 4,
 ) -> tuple[Table2CNN, list[dict], int]:
     """Train one network from ``seed``; return it (best epoch restored), the history and the best epoch."""
     with deterministic_torch(seed, cfg.n_threads):
-        net = Table2CNN(dropout=cfg.dropout).to(device)
+        net = Table2CNN(dropout=cfg.dropout, in_channels=int(x_tr.shape[1]), n_classes=n_classes).to(device)
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         loss_fn = nn.CrossEntropyLoss()
         gen = torch.Generator().manual_seed(int(seed))
@@ -262,18 +307,33 @@ def _train_network(
     return net, history, best_epoch
 
 
+def model_classes(rec: Recordings, config: TrainConfig) -> tuple[str, ...]:
+    """The labels a model trained on ``rec`` with ``config`` has (the data's, or ``config.classes``)."""
+    if rec.labels is None:
+        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
+    present = tuple(CLASS_NAMES[c] for c in range(len(CLASS_NAMES)) if np.any(rec.labels == c))
+    classes = present if config.classes is None else config.classes
+    missing = [c for c in classes if c not in present]
+    if missing:
+        raise InputError("labels", missing, "training data lack these classes")
+    if len(classes) < 2:
+        raise InputError("labels", list(classes), "training needs at least two classes")
+    return classes
+
+
 def check_trainable(rec: Recordings, config: TrainConfig) -> FeatureSpec:
     """Raise :class:`InputError` unless ``rec`` can train a model with ``config``; return the feature spec.
 
-    The recordings need labels covering all four classes, and the cut-off must fit their rate and
-    length (:class:`~diagnostics.features.FeatureSpec`). Cheap, so callers can check before any work.
+    The recordings need labels of at least two classes (all of ``config.classes`` when given), and
+    the cut-off must fit their rate and length (:class:`~diagnostics.features.FeatureSpec`); the
+    envelope-order features also need each signal's shaft speed. Cheap, so callers can check first.
     """
-    if rec.labels is None:
-        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
-    missing = [c for c in range(4) if not np.any(rec.labels == c)]
-    if missing:
-        raise InputError("labels", [("H", "O", "I", "B")[c] for c in missing], "training data lack these classes")
-    return FeatureSpec(rec.fs_hz, rec.signals.shape[2], config.f_cutoff_hz, config.window, config.scale)
+    model_classes(rec, config)
+    spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], config.f_cutoff_hz, config.window, config.scale,
+                       config.features, rec.n_channels, config.max_order)
+    if spec.kind != "fft" and shaft_speed_rpm(rec) is None:
+        raise InputError("--features", spec.kind, "needs each signal's shaft speed (a speed_rpm or rpm column)")
+    return spec
 
 
 def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
@@ -282,46 +342,51 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     Parameters
     ----------
     rec:
-        Labelled recordings (``rec.labels`` required; ``rec.defect_ids`` for the grouped split).
-        The feature window is the recordings' full length ``T`` at their rate ``fs``.
+        Labelled recordings (``rec.labels`` required; ``rec.defect_ids`` for the grouped split),
+        with 1 or 2 channels. The feature window is the recordings' full length ``T`` at their rate.
     config:
         Hyper-parameters (default :class:`TrainConfig`).
     """
     cfg = config or TrainConfig()
     spec = check_trainable(rec, cfg)
+    classes = model_classes(rec, cfg)
     t0 = time.perf_counter()
+    keep = np.isin(rec.labels, [CLASS_NAMES.index(c) for c in classes])
+    if not keep.all():
+        rec = rec.subset(np.flatnonzero(keep))
     device = resolve_device(cfg.device)
-    feats = spectra(rec.signals, spec)
-    tr, va = grouped_split(rec.labels, rec.defect_ids, cfg.val_fraction, cfg.seed)
+    rpm = shaft_speed_rpm(rec)
+    feats = compute_features(rec.signals, spec, None if rpm is None else rpm / 60.0)
+    y_all = np.searchsorted(np.array([CLASS_NAMES.index(c) for c in classes]), rec.labels)
+    tr, va = grouped_split(y_all, rec.defect_ids, cfg.val_fraction, cfg.seed)
     if len(va) == 0:
         raise InputError("val_fraction", cfg.val_fraction, "validation split is empty (too few defect groups)")
     norm = Normalizer.fit(feats[tr])
     x = torch.as_tensor(norm(feats)).to(device)
-    y = torch.as_tensor(rec.labels).to(device)
+    y = torch.as_tensor(y_all).to(device)
+    k = len(classes)
     seeds = [int(s.generate_state(1)[0]) for s in spawn(cfg.seed, 1 + cfg.n_members)]
-    net, history, best_epoch = _train_network(x[tr], y[tr], x[va], y[va], cfg, seeds[0], device, "train")
+    net, history, best_epoch = _train_network(x[tr], y[tr], x[va], y[va], cfg, seeds[0], device, "train", k)
     t_main = time.perf_counter() - t0
     members = []
     for m, s in enumerate(seeds[1:]):
-        members.append(_train_network(x[tr], y[tr], x[va], y[va], cfg, s, device, f"member {m + 1}")[0])
+        members.append(_train_network(x[tr], y[tr], x[va], y[va], cfg, s, device, f"member {m + 1}", k)[0])
     with torch.no_grad():
         val_logits = net(x[va]).double().cpu().numpy()
-    temperature = fit_temperature(val_logits, rec.labels[va])
-    rpm_nominal = None
-    if rec.meta is not None:
-        for c in ("speed_rpm", "rpm", "speed"):
-            if c in rec.meta.columns:
-                rpm_nominal = float(np.median(rec.meta[c].to_numpy(dtype=float)))
-                break
+    temperature = fit_temperature(val_logits, y_all[va])
+    rpm_nominal = None if rpm is None else float(np.median(rpm))
     post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
+    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]))
     metrics = {
         "n_train": int(len(tr)), "n_val": int(len(va)),
         "n_val_defects": int(len(np.unique(rec.defect_ids[va][rec.defect_ids[va] >= 0])))
         if rec.defect_ids is not None else None,
         "best_epoch": best_epoch, "epochs_run": len(history),
         "train_wall_time_s": t_main, "total_wall_time_s": time.perf_counter() - t0,
-        "device": str(device), "temperature": temperature,
-        "val_mc_dropout": calibration_report(post.probs, rec.labels[va]),
+        "device": str(device), "temperature": temperature, "classes": list(classes),
+        "n_left_out": int((~keep).sum()),
+        "val_mc_dropout": calibration_report(post.probs, y_all[va], classes=classes),
         "history": history,
     }
-    return TrainedModel(net, spec, norm, cfg, temperature, rpm_nominal, tuple(members), metrics)
+    return TrainedModel(net, spec, norm, cfg, temperature, rpm_nominal, tuple(members), metrics, classes,
+                        rec.channel_names, ood)

@@ -12,7 +12,7 @@ Per sample we report
 * expected entropy     ``E_k H[p(. | X, w^(k))]``                 (aleatoric part),
 * mutual information   ``MI = H[p] - E_k H[p_k] >= 0``            (epistemic part, Jensen).
 
-All are in nats, ``0 <= MI <= H[p] <= log 4``.
+All are in nats, ``0 <= MI <= H[p] <= log C`` for ``C`` classes (4 in the paper).
 
 Batching
 --------
@@ -65,12 +65,12 @@ def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Posterior:
-    """Posterior over H, O, I, B for ``N`` samples.
+    """Posterior over the model's ``C`` labels (H, O, I, B in the paper) for ``N`` samples.
 
     Attributes
     ----------
     probs:
-        ``(N, 4)`` float64 posterior mean (eq. 11), rows sum to 1.
+        ``(N, C)`` float64 posterior mean (eq. 11), rows sum to 1.
     entropy, expected_entropy, mutual_info:
         ``(N,)`` nats; see the module docstring. For a single deterministic prediction
         ``expected_entropy == entropy`` and ``mutual_info == 0``.
@@ -94,7 +94,7 @@ class Posterior:
 
 
 def posterior_from_samples(samples: np.ndarray, method: str) -> Posterior:
-    """Summarise ``(K, N, 4)`` per-pass (or per-member) class probabilities."""
+    """Summarise ``(K, N, C)`` per-pass (or per-member) class probabilities."""
     s = np.asarray(samples, dtype=np.float64)
     if s.ndim != 3:
         raise InputError("samples", s.shape, "must be (K, N, n_classes)")
@@ -135,7 +135,7 @@ def mc_dropout_samples(
     batch_size: int = 4096,
     replicate: str = "embedding",
 ) -> np.ndarray:
-    """``(K, N, 4)`` class probabilities of ``K`` dropout passes, batched (no loop over ``K``).
+    """``(K, N, C)`` class probabilities of ``K`` dropout passes, batched (no loop over ``K``).
 
     Parameters
     ----------
@@ -162,7 +162,8 @@ def mc_dropout_samples(
     dev = _device_of(model)
     xt = torch.as_tensor(np.asarray(x, dtype=np.float32) if not isinstance(x, torch.Tensor) else x)
     n = xt.shape[0]
-    out = np.empty((k, n, 4), dtype=np.float32)
+    n_classes = int(getattr(getattr(model, "fc2", None), "out_features", 0)) or None
+    out = np.empty((k, n, n_classes), dtype=np.float32) if n_classes else None
     devices = [dev] if dev.type == "cuda" else []
     with torch.random.fork_rng(devices=devices), torch.no_grad(), only_dropout_active(model):
         torch.manual_seed(int(seed))
@@ -175,8 +176,10 @@ def mc_dropout_samples(
                 logits = model.head(h.unsqueeze(0).expand(k, b, h.shape[1]).reshape(k * b, h.shape[1]))
             else:
                 logits = model(xb.unsqueeze(0).expand(k, *xb.shape).reshape(k * b, *xb.shape[1:]))
+            if out is None:  # a generic classifier: the class count from its first output
+                out = np.empty((k, n, logits.shape[1]), dtype=np.float32)
             out[:, lo : lo + b] = torch.softmax(logits.float(), dim=1).reshape(k, b, -1).cpu().numpy()
-    return out
+    return out if out is not None else np.empty((k, 0, 1), dtype=np.float32)
 
 
 def mc_dropout(model: nn.Module, x: np.ndarray | torch.Tensor, k: int = 100, seed: int = 0,

@@ -124,14 +124,14 @@ def test_wrong_shape_and_missing_model(model_dir, tmp_path):
     "args, match",
     [
         (["--f-cutoff", "5000"], "f_cutoff_hz"),  # above the bank's Nyquist frequency (2 kHz)
-        (["--out", "missing/model"], "does not exist"),
+        (["--out", "train.npz/model"], "not a directory"),  # a parent that is a file
         (["--dropout", "1.5"], "dropout"),
     ],
 )
 def test_train_bad_input_is_one_line_before_any_training(tmp_path, args, match):
     data = _bank(tmp_path / "train.npz", 0)
     argv = ["train", "--data", str(data), "--out", str(tmp_path / "model"), "--epochs", "1", *args]
-    argv = [str(tmp_path / a) if a == "missing/model" else a for a in argv]
+    argv = [str(tmp_path / a) if a == "train.npz/model" else a for a in argv]
     res = CliRunner().invoke(app, argv)
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert res.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:") and match in lines[0], res.stderr

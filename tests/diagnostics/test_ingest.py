@@ -63,7 +63,7 @@ def test_simulator_format_npz(tmp_path):
 
 @pytest.mark.parametrize(
     "arr,match",
-    [(np.zeros((500, 3)), "shape"), (np.zeros(500), "shape"), (np.zeros((4, 3, 500)), "shape")],
+    [(np.zeros((500, 3)), "shape"), (np.zeros((2, 3, 4, 500)), "shape"), (np.zeros((4, 3, 500)), "shape")],
 )
 def test_wrong_shapes_are_input_errors(tmp_path, arr, match):
     np.save(tmp_path / "bad.npy", arr)

@@ -67,7 +67,7 @@ def test_training_learns_and_is_deterministic(data, trained):
 def test_model_directory_roundtrip_with_weights_only(tmp_path, data, trained):
     d = save_model(trained, tmp_path / "model")
     names = sorted(p.name for p in d.iterdir())
-    assert names == ["config.json", "members", "metrics.json", "normalization.npz", "weights.pt"]
+    assert names == ["config.json", "members", "metrics.json", "normalization.npz", "ood.npz", "weights.pt"]
     cfg = json.loads((d / "config.json").read_text())
     assert cfg["schema_version"] == 1 and cfg["features"]["f_cutoff_hz"] == 500.0 and cfg["n_members"] == 2
     state = torch.load(d / "weights.pt", weights_only=True)

@@ -1,0 +1,152 @@
+"""The posterior-bank format, declared once: the hand-off from the diagnostics to the decision layer.
+
+A posterior bank is a table with one row per diagnosed window. Its columns (``docs/formats.md``):
+
+Required
+--------
+``state``
+    true state label (string), one of :attr:`BankLayout.labels`; absent only in banks of unlabelled
+    recordings, which the decision layer cannot use.
+``p_<label>``
+    one float column per diagnostic label, in the order of the labels (:func:`prob_column`): the
+    posterior, each value in [0, 1], each row summing to 1.
+``defect_id``
+    nullable integer (or string) id of the physical defect that produced a fault row; empty for
+    healthy or unknown rows.
+
+The labels are any non-empty set of distinct names made of letters, digits and ``_``; the default
+layout is the paper's four states ``H, O, I, B`` (:data:`DEFAULT_LABELS`), so a bank written before
+the version was recorded reads exactly as before. The labels are recovered from the columns alone
+(:func:`labels_from_columns`), in column order.
+
+Optional columns are listed in :data:`OPTIONAL_COLUMNS` with their dtype and meaning; any other
+column is kept by readers and ignored.
+
+Version
+-------
+:data:`SCHEMA_VERSION` is stored as Parquet key-value metadata under :data:`VERSION_KEY` and, in
+CSV files (which have no metadata), as a constant column ``schema_version``. A bank without either
+is version 1 (four labels, as before versions were written).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from cbm_common.errors import InputError
+
+__all__ = [
+    "DEFAULT_LABELS",
+    "OPTIONAL_COLUMNS",
+    "PROB_PREFIX",
+    "SCHEMA_VERSION",
+    "UNKNOWN_LABEL",
+    "VERSION_COLUMN",
+    "VERSION_KEY",
+    "BankLayout",
+    "check_labels",
+    "labels_from_columns",
+    "prob_column",
+    "required_columns",
+]
+
+#: Version of the bank format written by this code (1: implicit, four labels; 2: any labels, versioned).
+SCHEMA_VERSION = 2
+#: Parquet key-value metadata key holding the version (bytes of the decimal number).
+VERSION_KEY = b"cbm_bank_schema_version"
+#: The CSV column holding the version (constant on every row).
+VERSION_COLUMN = "schema_version"
+#: Prefix of the posterior columns.
+PROB_PREFIX = "p_"
+#: The paper's four diagnosed states.
+DEFAULT_LABELS: tuple[str, ...] = ("H", "O", "I", "B")
+#: ``pred`` of a row whose out-of-distribution score exceeds the ``--reject`` threshold.
+UNKNOWN_LABEL = "unknown"
+
+_LABEL_RE = re.compile(r"^[A-Za-z0-9_]+$")
+
+#: Optional columns: name -> (pandas dtype, meaning). Writers use these names and dtypes.
+OPTIONAL_COLUMNS: dict[str, tuple[str, str]] = {
+    "pred": ("string", "point estimate argmax_s p_s (eq. 12), or 'unknown' when rejected as out of distribution"),
+    "entropy": ("float64", "predictive entropy H[p] in nats"),
+    "expected_entropy": ("float64", "mean per-pass entropy in nats (aleatoric part)"),
+    "mutual_info": ("float64", "entropy - expected_entropy >= 0 in nats (epistemic part)"),
+    "method": ("string", "mc_dropout, temperature, ensemble or deterministic"),
+    "n_passes": ("int64", "MC passes K or ensemble members M; 1 for deterministic methods"),
+    "recording": ("int64", "index of the source recording (several rows per long recording)"),
+    "recording_name": ("string", "file (and variable) of the source recording"),
+    "window_start_s": ("float64", "start of the window in the source recording, seconds"),
+    "unit": ("string", "unit of the source recording before conversion to m/s^2 (m/s2 or g)"),
+    "rpm": ("float64", "shaft speed of the source recording in rpm, when given"),
+    "ood_score": ("float64", "out-of-distribution score: Mahalanobis distance^2 of the penultimate-layer "
+                             "features over its 99th percentile on the validation split (1 = that percentile)"),
+    VERSION_COLUMN: ("int64", "bank format version (CSV only; Parquet keeps it in the file metadata)"),
+}
+
+
+def prob_column(label: str) -> str:
+    """The posterior column of ``label`` (``"O"`` -> ``"p_O"``)."""
+    return f"{PROB_PREFIX}{label}"
+
+
+def check_labels(labels: Iterable[str], field: str = "labels") -> tuple[str, ...]:
+    """Validate diagnostic labels (non-empty, distinct, letters/digits/_) and return them as a tuple."""
+    out = tuple(str(v) for v in labels)
+    if not out:
+        raise InputError(field, [], "need at least one label")
+    for v in out:
+        if not _LABEL_RE.match(v) or v == UNKNOWN_LABEL:
+            raise InputError(field, v, "a label is made of letters, digits and _ (and is not 'unknown')")
+    if len(set(out)) != len(out):
+        raise InputError(field, list(out), "labels must be distinct")
+    return out
+
+
+def labels_from_columns(columns: Iterable[str]) -> tuple[str, ...]:
+    """The labels of a bank, in column order, from its ``p_<label>`` columns.
+
+    Columns that merely start with ``p_`` but are not posteriors do not exist in the format, so
+    every ``p_*`` column is a label. Raises :class:`InputError` if there is none.
+    """
+    labels = tuple(c[len(PROB_PREFIX):] for c in map(str, columns) if c.startswith(PROB_PREFIX))
+    if not labels:
+        raise InputError("bank", list(columns)[:8], f"no posterior columns ({PROB_PREFIX}<label>)")
+    return check_labels(labels, "bank")
+
+
+def required_columns(labels: Sequence[str] = DEFAULT_LABELS) -> tuple[str, ...]:
+    """``("state", "p_<l1>", ..., "defect_id")`` for the given labels."""
+    return ("state", *(prob_column(v) for v in check_labels(labels)), "defect_id")
+
+
+@dataclass(frozen=True)
+class BankLayout:
+    """The column layout of one bank: its labels and the columns derived from them.
+
+    Attributes
+    ----------
+    labels:
+        Diagnostic labels in posterior-column order (default: H, O, I, B).
+    """
+
+    labels: tuple[str, ...] = DEFAULT_LABELS
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "labels", check_labels(self.labels))
+
+    @property
+    def prob_columns(self) -> tuple[str, ...]:
+        """``p_<label>`` for every label, in order."""
+        return tuple(prob_column(v) for v in self.labels)
+
+    @property
+    def required(self) -> tuple[str, ...]:
+        """The required columns in order: ``state``, the posteriors, ``defect_id``."""
+        return required_columns(self.labels)
+
+    @classmethod
+    def from_columns(cls, columns: Iterable[str]) -> BankLayout:
+        """The layout of an existing table (labels from its ``p_*`` columns)."""
+        return cls(labels_from_columns(columns))

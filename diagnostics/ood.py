@@ -1,0 +1,120 @@
+"""Out-of-distribution (domain-shift) score: Mahalanobis distance on the penultimate layer.
+
+Following Lee et al. (2018), the deterministic ``fc1`` features ``h = embed(x)`` (32 ReLU units of
+the Table-2 CNN) of the *training* split are modelled as class-conditional Gaussians with class
+means ``mu_c`` and one shared covariance ``Sigma``, shrunk towards its mean variance so that it is
+invertible even when some units are dead (``Sigma_s = (1 - a) Sigma + a tr(Sigma)/D I``, ``a =
+SHRINKAGE``). The raw score of a window is the smallest squared distance to a class mean,
+
+    d^2(h) = min_c (h - mu_c)^T Sigma_s^{-1} (h - mu_c),
+
+and it is *calibrated on the validation split*: the reported score is ``d^2 / q``, with ``q`` the
+99th percentile of ``d^2`` over the validation windows (whole defects the network never saw). So a
+score of 1 is the 99th percentile of in-domain data, and ``cbm diagnose --reject 1`` turns about
+1 % of in-domain windows (and every window much further out) into ``unknown``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cbm_common import InputError, atomic_output
+
+__all__ = ["QUANTILE", "SHRINKAGE", "OODModel", "embeddings"]
+
+#: Shrinkage of the shared covariance towards its mean variance.
+SHRINKAGE = 0.1
+#: The validation quantile that maps to a score of 1.
+QUANTILE = 0.99
+
+
+def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: int = 256) -> np.ndarray:
+    """``(N, D)`` float64 deterministic penultimate-layer features ``net.embed(x)`` (eval mode)."""
+    dev = next(net.parameters()).device
+    xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))
+    was = net.training
+    net.eval()
+    out = []
+    with torch.no_grad():
+        for lo in range(0, xt.shape[0], batch_size):
+            out.append(net.embed(xt[lo : lo + batch_size].to(dev)).double().cpu().numpy())
+    net.train(was)
+    return np.concatenate(out, axis=0) if out else np.zeros((0, 0))
+
+
+@dataclass(frozen=True, eq=False)
+class OODModel:
+    """Class means, shrunk shared precision and validation scale of the Mahalanobis score.
+
+    Attributes
+    ----------
+    means:
+        ``(C, D)`` class means of the training embeddings.
+    precision:
+        ``(D, D)`` inverse of the shrunk shared covariance.
+    scale:
+        ``QUANTILE`` quantile of the raw ``d^2`` on the validation split (> 0).
+    """
+
+    means: np.ndarray
+    precision: np.ndarray
+    scale: float
+
+    def __post_init__(self) -> None:
+        m = np.asarray(self.means, dtype=np.float64)
+        p = np.asarray(self.precision, dtype=np.float64)
+        if m.ndim != 2 or p.shape != (m.shape[1], m.shape[1]):
+            raise InputError("ood", (m.shape, p.shape), "means must be (C, D) and precision (D, D)")
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(p)) and np.isfinite(self.scale) and self.scale > 0):
+            raise InputError("ood", "NaN", "OOD statistics must be finite with a positive scale")
+        object.__setattr__(self, "means", m)
+        object.__setattr__(self, "precision", p)
+        object.__setattr__(self, "scale", float(self.scale))
+
+    @staticmethod
+    def _fit_gaussians(h: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        classes = np.unique(y)
+        means = np.stack([h[y == c].mean(axis=0) for c in classes])
+        centred = h - means[np.searchsorted(classes, y)]
+        cov = centred.T @ centred / max(len(h) - len(classes), 1)
+        d = cov.shape[0]
+        shrunk = (1 - SHRINKAGE) * cov + SHRINKAGE * max(np.trace(cov) / d, 1e-12) * np.eye(d)
+        return means, np.linalg.inv(shrunk)
+
+    @classmethod
+    def fit(cls, h_train: np.ndarray, y_train: np.ndarray, h_val: np.ndarray) -> OODModel:
+        """Fit on training embeddings with their classes; calibrate the scale on validation embeddings."""
+        means, prec = cls._fit_gaussians(np.asarray(h_train, float), np.asarray(y_train))
+        raw = cls(means, prec, 1.0).raw(h_val)
+        return cls(means, prec, max(float(np.quantile(raw, QUANTILE)), 1e-12))
+
+    def raw(self, h: np.ndarray) -> np.ndarray:
+        """``(N,)`` smallest squared Mahalanobis distance to a class mean."""
+        diff = np.asarray(h, dtype=np.float64)[:, None, :] - self.means[None]
+        return np.einsum("ncd,de,nce->nc", diff, self.precision, diff).min(axis=1)
+
+    def score(self, h: np.ndarray) -> np.ndarray:
+        """``(N,)`` calibrated score ``d^2 / scale`` (1 = the validation quantile)."""
+        return self.raw(h) / self.scale
+
+    def save(self, path: str | Path) -> None:
+        """Write atomically to an ``.npz`` (``means``, ``precision``, ``scale``)."""
+        with atomic_output(path, "--out") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, means=self.means, precision=self.precision, scale=np.float64(self.scale))
+
+    @classmethod
+    def load(cls, path: str | Path) -> OODModel:
+        """Read a file written by :meth:`save` (no pickles)."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return cls(z["means"], z["precision"], float(z["scale"]))
+        except InputError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, TypeError):
+            raise InputError("--model", str(path), "not an OOD statistics file (.npz with means, precision, "
+                             "scale)") from None
