@@ -19,7 +19,7 @@ from simulator._tables import from_table, is_finite_number
 from simulator.defects import BALL_KINEMATICS, PROFILES
 from simulator.geometry import BearingGeometry
 
-__all__ = ["Operation", "default_sections", "load_config"]
+__all__ = ["Operation", "config_sections", "default_sections", "load_config"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,22 @@ class Operation:
 def default_sections() -> dict[str, dict[str, Any]]:
     """The default ``[bearing]`` and ``[operation]`` tables (Table 1 and the documented defaults)."""
     return {"bearing": BearingGeometry().to_dict(), "operation": Operation().to_dict()}
+
+
+def config_sections(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The checked simulator tables of a TOML file: ``bearing``, ``operation`` (defaults filled in), and
+    ``transfer``/``background`` when present. Unknown keys and bad values are :class:`InputError`.
+    """
+    from simulator.machine import load_machine
+
+    geometry, operation = load_config(path)
+    out: dict[str, dict[str, Any]] = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
+    transfer, background = load_machine(path)
+    if transfer is not None:
+        out["transfer"] = transfer.to_dict()
+    if background is not None:
+        out["background"] = background.to_dict()
+    return out
 
 
 def load_config(path: str | Path | None) -> tuple[BearingGeometry, Operation]:

@@ -10,9 +10,17 @@ Section 4.1 of the paper:
 * ``random``: N signals whose states follow a mix (default equal shares of H, O, I, B), with several
   signals per defect (default 3) for defect-persistent posterior banks.
 
+Protocol controls (every protocol with random defects): the width range (uniform, mm), the position
+range (uniform, degrees; e.g. ``(-120, -60)`` keeps outer-race dents in the load zone) and the depth
+range (log-uniform, m; default: the operation's nominal depth). The load is the operation's
+(``[operation] load_x_n`` ...). :func:`merge` joins datasets into one (defect ids kept distinct).
+
 Each signal gets its own child of ``SeedSequence(seed)`` (``SeedSequence.spawn``), which fixes its
 operating conditions and noise; random defect sizes and positions come from one more child. So the
 same seed gives the same dataset for any number of workers.
+
+Before any allocation the memory a dataset needs is estimated (:func:`memory_bytes`) and refused
+above ``max_memory_bytes`` (default :data:`DEFAULT_MAX_MEMORY`) with the size and the limit.
 """
 
 from __future__ import annotations
@@ -27,9 +35,14 @@ from simulator.config import Operation
 from simulator.defects import Defect
 from simulator.geometry import BearingGeometry
 from simulator.io import SignalBank
-from simulator.signal import simulate_batch
+from simulator.machine import Background, TransferPath
+from simulator.signal import _CHUNK, check_speed, half_taps, simulate_batch
 
-__all__ = ["PAPER_POSITIONS_DEG", "PAPER_WIDTHS_MM", "PROTOCOLS", "DefectPlan", "plan", "simulate"]
+__all__ = ["DEFAULT_MAX_MEMORY", "PAPER_POSITIONS_DEG", "PAPER_WIDTHS_MM", "PROTOCOLS", "DefectPlan", "memory_bytes",
+           "merge", "plan", "simulate"]
+
+#: Default memory limit of one simulation (bytes); ``max_memory_bytes`` / ``cbm simulate --max-memory`` raise it.
+DEFAULT_MAX_MEMORY = 4 * 2**30
 
 PROTOCOLS = ("paper-train", "paper-test", "random")
 PAPER_WIDTHS_MM = (0.3, 0.5, 0.8)
@@ -74,6 +87,7 @@ def plan(
     position_range_deg: tuple[float, float] = (-90.0, 90.0),
     depth_m: float | None = None,
     rng: np.random.Generator | None = None,
+    depth_range_m: tuple[float, float] | None = None,
 ) -> DefectPlan:
     """List the defects of a protocol (see the module docstring), one per signal, before simulation.
 
@@ -91,6 +105,9 @@ def plan(
         Nominal dent depth (m); ``None`` takes the operation's default at simulation time.
     rng:
         Draws the random widths and positions (default ``default_rng(0)``).
+    depth_range_m:
+        ``(low, high)``: each random defect draws its nominal depth log-uniformly in it (m), after its
+        width and position (``None``: ``depth_m`` for all; the draws of the other values are unchanged).
 
     Returns
     -------
@@ -104,6 +121,17 @@ def plan(
     plo, phi = position_range_deg
     if not plo <= phi:
         raise InputError("position_range_deg", position_range_deg, "must satisfy low <= high")
+    if depth_range_m is not None:
+        dlo, dhi = depth_range_m
+        if not (0 < dlo <= dhi and np.isfinite(dhi)):
+            raise InputError("depth_range_m", depth_range_m, "must satisfy 0 < low <= high (m)")
+
+    def dent(kind: str) -> Defect:
+        w = float(rng.uniform(lo, hi))
+        pos = float(rng.uniform(plo, phi))
+        depth = depth_m if depth_range_m is None else float(np.exp(rng.uniform(np.log(dlo), np.log(dhi))))
+        return Defect(kind, w, pos, depth)
+
     defects: list[Defect] = []
     ids: list[int] = []
 
@@ -124,7 +152,7 @@ def plan(
         did = 0
         for kind in _FAULTS:
             for _ in range(15):
-                add(Defect(kind, float(rng.uniform(lo, hi)), float(rng.uniform(plo, phi)), depth_m), 1, did)
+                add(dent(kind), 1, did)
                 did += 1
     elif protocol == "random":
         if n is None or isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -138,7 +166,7 @@ def plan(
             left = int(count)
             while left > 0:
                 k = min(signals_per_defect, left)
-                add(Defect(kind, float(rng.uniform(lo, hi)), float(rng.uniform(plo, phi)), depth_m), k, did)
+                add(dent(kind), k, did)
                 did += 1
                 left -= k
     else:
@@ -163,6 +191,11 @@ def simulate(
     position_range_deg: tuple[float, float] = (-90.0, 90.0),
     progress: bool = False,
     noise: bool = True,
+    depth_range_m: tuple[float, float] | None = None,
+    transfer: TransferPath | None = None,
+    background: Background | None = None,
+    channels: int = 2,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY,
 ) -> SignalBank:
     """Simulate a dataset (the Python form of ``cbm simulate``).
 
@@ -188,15 +221,28 @@ def simulate(
         Show a tqdm progress bar on stderr.
     noise:
         Add the sensor noise.
+    depth_range_m:
+        Log-uniform range of the random defects' nominal depths (m); ``None``: the operation's depth.
+    transfer, background:
+        Structural transfer path and healthy background (:mod:`simulator.machine`); default none.
+    channels:
+        2 (a_x, a_y) or 1 (a_x).
+    max_memory_bytes:
+        Refuse a dataset whose estimated memory (:func:`memory_bytes`) exceeds it.
 
     Returns
     -------
     SignalBank
-        ``signals`` (N, 2, T) float32, ``fs_hz``, ``meta`` (DataFrame, one row per signal) and
+        ``signals`` (N, C, T) float32, ``fs_hz``, ``meta`` (DataFrame, one row per signal) and
         ``header``; :meth:`SignalBank.write` saves it as ``.npz``.
     """
     geometry = geometry or BearingGeometry()
     operation = operation or Operation()
+    if channels not in (1, 2):
+        raise InputError("--channels", channels, "must be 1 or 2")
+    check_speed(operation.speed_rpm, geometry, operation, "operation.speed_rpm")
+    if transfer is not None:
+        transfer.check(operation.fs_hz)
     root = as_seed_sequence(seed)
     # child 0: defect sizes and positions (independent of N); children 1..N: one per signal
     draws = np.random.default_rng(root.spawn(1)[0])
@@ -210,14 +256,18 @@ def simulate(
     else:
         if defect is not None:
             raise InputError("--defect", defect.kind, "give either a protocol or a single defect, not both")
+        if protocol == "random" and isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1:
+            _check_memory(int(n), operation, channels, max_memory_bytes)
         dplan = plan(protocol, n=n, mix=mix, signals_per_defect=signals_per_defect, width_range_mm=width_range_mm,
-                     position_range_deg=position_range_deg, rng=draws)
+                     position_range_deg=position_range_deg, rng=draws, depth_range_m=depth_range_m)
     for d in set(dplan.defects):
         d.check(geometry)
+    _check_memory(len(dplan), operation, channels, max_memory_bytes)
     children = root.spawn(len(dplan))
     seeds = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
     signals, meta = simulate_batch(dplan.defects, seeds, geometry, operation, dplan.defect_ids, workers=workers,
-                                   progress=progress, noise=noise)
+                                   progress=progress, noise=noise, transfer=transfer, background=background,
+                                   channels=channels)
     header = {
         "protocol": protocol or "single",
         "root_seed": int(root.entropy) if isinstance(root.entropy, int) else str(root.entropy),
@@ -227,4 +277,70 @@ def simulate(
         "signals_per_defect": int(signals_per_defect),
         "mix": [float(v) for v in mix],
     }
+    # opt-in settings are recorded only when used, so default headers stay as they were
+    if channels != 2:
+        header["channels"] = ["a_x"]
+    if transfer is not None:
+        header["transfer"] = transfer.to_dict()
+    if background is not None:
+        header["background"] = background.to_dict()
+    if depth_range_m is not None:
+        header["depth_range_m"] = [float(v) for v in depth_range_m]
+    if protocol is not None and (tuple(width_range_mm) != (0.3, 0.8) or tuple(position_range_deg) != (-90.0, 90.0)):
+        header["width_range_mm"] = [float(v) for v in width_range_mm]
+        header["position_range_deg"] = [float(v) for v in position_range_deg]
     return SignalBank(signals, float(operation.fs_hz), meta, header)
+
+
+def memory_bytes(n: int, operation: Operation, channels: int = 2) -> int:
+    """Estimated peak memory (bytes) of simulating and writing ``n`` signals.
+
+    The output (N, C, T) float32 twice (the array and the file buffer), each running kernel chunk's
+    (chunk, 2, T) float32 and its threads' (2, n_steps) float64 full-rate buffers, where
+    n_steps = q (T + settle samples) + L.
+    """
+    t = operation.n_samples
+    q = operation.steps_per_sample
+    n_steps = (t + int(np.ceil(operation.settle_s * operation.fs_hz))) * q + half_taps(q)
+    import os
+
+    threads = os.cpu_count() or 1
+    return int(2 * n * channels * t * 4 + min(n, _CHUNK) * 2 * t * 8 + threads * 2 * n_steps * 8)
+
+
+def _check_memory(n: int, operation: Operation, channels: int, limit: float) -> None:
+    need = memory_bytes(n, operation, channels)
+    if need > limit:
+        raise InputError("size", f"{n} signals x {channels} x {operation.n_samples} samples",
+                         f"needs about {need / 1e9:.3g} GB, above the limit of {limit / 1e9:.3g} GB "
+                         "(shorten --duration, lower --fs or --n, or raise --max-memory)")
+
+
+def merge(banks: Sequence[SignalBank], sources: Sequence[str] = ()) -> SignalBank:
+    """Join signal banks of equal rate, length and channels into one; defect ids stay distinct.
+
+    The ids of bank k are shifted past those of banks 0..k-1 (healthy rows keep -1); the header
+    lists the parts' headers (and ``sources``, e.g. their file names).
+    """
+    if len(banks) < 1:
+        raise InputError("--merge", [], "needs at least one signal bank")
+    first = banks[0]
+    import pandas as pd
+
+    metas, offset = [], 0
+    for k, b in enumerate(banks):
+        name = sources[k] if k < len(sources) else str(k)
+        if b.fs_hz != first.fs_hz or b.signals.shape[1:] != first.signals.shape[1:]:
+            raise InputError("--merge", name, f"has {b.signals.shape[1]} channel(s) x {b.signals.shape[2]} samples at "
+                             f"{b.fs_hz:g} Hz; the first has {first.signals.shape[1]} x {first.signals.shape[2]} at "
+                             f"{first.fs_hz:g} Hz")
+        m = b.meta.copy()
+        ids = m["defect_id"].to_numpy(dtype=np.int64)
+        m["defect_id"] = np.where(ids >= 0, ids + offset, -1)
+        offset = int(max(offset, m["defect_id"].max() + 1))
+        metas.append(m)
+    header = {"protocol": "merged", "parts": [b.header for b in banks], "sources": list(sources)}
+    if first.signals.shape[1] == 1:
+        header["channels"] = ["a_x"]
+    return SignalBank(np.concatenate([b.signals for b in banks]), first.fs_hz,
+                      pd.concat(metas, ignore_index=True), header)

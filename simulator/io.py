@@ -7,7 +7,8 @@ One uncompressed NumPy ``.npz`` archive, readable with ``np.load(path, allow_pic
 key                dtype, shape        meaning
 =================  ==================  ======================================================
 schema_version     int64, ()           format version (:data:`SCHEMA_VERSION`)
-signals            float32, (N, 2, T)  accelerations a_x, a_y in m/s² (channel 0 = x, 1 = y)
+signals            float32, (N, C, T)  accelerations in m/s²: C = 2 (a_x, a_y; channel 0 = x) or
+                                       C = 1 (a_x alone; the header then says ``"channels": ["a_x"]``)
 fs                 float64, ()         sampling rate in Hz
 labels             <U1, (N,)           state label: ``H``, ``O``, ``I`` or ``B``
 defect             <U5, (N,)           ``none``, ``outer``, ``inner`` or ``ball``
@@ -53,8 +54,8 @@ class SignalBank:
 
     Attributes
     ----------
-    signals : (N, 2, T) float32
-        Accelerations a_x, a_y (m/s²).
+    signals : (N, C, T) float32
+        Accelerations a_x, a_y (C = 2) or a_x (C = 1), in m/s².
     fs_hz : float
         Sampling rate (Hz).
     meta : pandas.DataFrame
@@ -117,12 +118,14 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
     missing = [k for k in _KEYS if k not in data]
     if missing:
         raise InputError("signals", str(p), f"missing keys: {', '.join(missing)}")
+    if data["schema_version"].shape != () or data["schema_version"].dtype.kind not in "iu":
+        raise InputError("signals.schema_version", str(data["schema_version"])[:20], "must be an integer")
     version = int(data["schema_version"])
     if version != SCHEMA_VERSION:
         raise InputError("signals.schema_version", version, f"unsupported (this code reads {SCHEMA_VERSION})")
     sig = data["signals"]
-    if sig.ndim != 3 or sig.shape[1] != 2 or sig.dtype != np.float32:
-        raise InputError("signals.signals", f"{sig.dtype}{sig.shape}", "must be float32 of shape (N, 2, T)")
+    if sig.ndim != 3 or sig.shape[1] not in (1, 2) or sig.dtype != np.float32:
+        raise InputError("signals.signals", f"{sig.dtype}{sig.shape}", "must be float32 of shape (N, C, T), C = 1 or 2")
     n = sig.shape[0]
     for k in (*_STR_COLUMNS, *_INT_COLUMNS, *_FLOAT_COLUMNS):
         if data[k].shape != (n,):
@@ -130,9 +133,12 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
     bad = set(np.unique(data["labels"])) - set("HOIB")
     if bad:
         raise InputError("signals.labels", sorted(bad), "labels must be H, O, I or B")
-    fs = float(data["fs"])
-    if not fs > 0:
-        raise InputError("signals.fs", fs, "must be > 0")
+    fs_arr = data["fs"]
+    if fs_arr.shape != () or fs_arr.dtype.kind not in "fiu":
+        raise InputError("signals.fs", f"{fs_arr.dtype}{fs_arr.shape}", "must be one real number (Hz)")
+    fs = float(fs_arr)
+    if not (np.isfinite(fs) and fs > 0):
+        raise InputError("signals.fs", fs, "must be a positive finite number (Hz)")
     meta = pd.DataFrame({"label": data["labels"].astype(str), "defect": data["defect"].astype(str)})
     for k in (*_FLOAT_COLUMNS, *_INT_COLUMNS):
         meta[k] = data[k]
@@ -143,4 +149,6 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
         header = json.loads(str(data["header"]))
     except json.JSONDecodeError:
         raise InputError("signals.header", str(data["header"])[:40], "not valid JSON") from None
+    if not isinstance(header, dict):
+        raise InputError("signals.header", str(data["header"])[:40], "must be a JSON object")
     return SignalBank(sig, fs, meta, header)

@@ -13,7 +13,10 @@ For every signal, with its own generator ``default_rng(seed)``:
    :func:`scipy.signal.resample_poly` uses (``firwin``, Kaiser window, cut-off at the output Nyquist
    frequency; designed by :func:`antialias_taps`), drop the settling samples, and add Gaussian
    sensor noise (eq. 10). The integration runs L = 10 q steps past the recording so that the last
-   samples are filtered like the others.
+   samples are filtered like the others;
+5. optionally (off by default) pass the acceleration through a structural transfer path and add a
+   healthy-machine background before the sensor noise (:mod:`simulator.machine`), and keep one
+   channel (a_x, along the mean load) instead of two.
 
 The result depends only on (defect, geometry, operation, seed), never on the number of threads.
 """
@@ -32,9 +35,10 @@ from simulator import _kernels
 from simulator.config import Operation
 from simulator.defects import Defect, angular_width, position_to_frame
 from simulator.geometry import BearingGeometry
+from simulator.machine import Background, TransferPath, measured
 from simulator.statics import check_step, static_equilibrium
 
-__all__ = ["META_COLUMNS", "Signal", "prepare", "simulate_batch", "simulate_signal"]
+__all__ = ["META_COLUMNS", "Signal", "check_speed", "prepare", "simulate_batch", "simulate_signal"]
 
 #: Per-signal metadata columns (the NPZ holds one array per column).
 META_COLUMNS = (
@@ -70,6 +74,18 @@ def _seed_int(seed: int | np.random.SeedSequence | None) -> int:
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
         return int(seed)
     raise InputError("seed", seed, "must be a non-negative integer")
+
+
+def check_speed(speed_rpm: float, geometry: BearingGeometry, operation: Operation, field: str) -> None:
+    """Refuse a shaft speed whose ball-pass rate Z f_r reaches a quarter of the output rate.
+
+    Above it the fault lines and their harmonics alias, and the number of kinematic knots (one per
+    ball pass) grows without bound (a 1e9 rpm request would allocate for ever).
+    """
+    limit = 60.0 * operation.fs_hz / (4.0 * geometry.n_balls)
+    if not speed_rpm < limit:
+        raise InputError(field, speed_rpm, f"must stay below {limit:.6g} rpm at fs = {operation.fs_hz:g} Hz "
+                         f"(ball-pass rate Z f_r below fs/4)")
 
 
 def prepare(
@@ -113,6 +129,7 @@ def prepare(
         u_cage, u_spin = rng.random(2)
         if speed <= 0:
             raise InputError("operation.speed_rpm", speed, "drawn shaft speed is not positive (lower speed_std_rpm)")
+        check_speed(speed, geometry, operation, "operation.speed_rpm")
         omega_i = speed * 2.0 * math.pi / 60.0
         omega_c = ratio_c * omega_i
         # kinematic-time knots, one per ball-pass period, with a knot at t = 0
@@ -224,6 +241,9 @@ def simulate_batch(
     workers: int | None = None,
     progress: bool = False,
     noise: bool = True,
+    transfer: TransferPath | None = None,
+    background: Background | None = None,
+    channels: int = 2,
 ) -> tuple[np.ndarray, pd.DataFrame]:
     """Simulate one signal per defect.
 
@@ -241,20 +261,30 @@ def simulate_batch(
         Show a tqdm bar on stderr.
     noise:
         Add the sensor noise (switch off for noise-free studies).
+    transfer, background:
+        Structural transfer path and healthy background (:mod:`simulator.machine`); ``None``: none.
+    channels:
+        2 (a_x, a_y) or 1 (a_x only, the axis of the mean load).
 
     Returns
     -------
-    signals : (N, 2, T) float32
-        Accelerations a_x, a_y in m/s² at ``operation.fs_hz``.
+    signals : (N, C, T) float32
+        Accelerations a_x[, a_y] in m/s² at ``operation.fs_hz``.
     meta : pandas.DataFrame
         One row per signal, columns :data:`META_COLUMNS`.
     """
     geometry = geometry or BearingGeometry()
     operation = operation or Operation()
+    if channels not in (1, 2):
+        raise InputError("--channels", channels, "must be 1 or 2")
+    if transfer is not None:
+        transfer.check(operation.fs_hz)
+    machine = (transfer is not None and not transfer.is_identity) or (background is not None
+                                                                     and not background.is_silent)
     prep = prepare(defects, seeds, geometry, operation, defect_ids)
     n = len(defects)
     n_out = operation.n_samples
-    signals = np.empty((n, 2, n_out), dtype=np.float32)
+    signals = np.empty((n, channels, n_out), dtype=np.float32)
     import numba
     from tqdm.auto import tqdm
 
@@ -267,9 +297,12 @@ def simulate_batch(
             idx = np.arange(start, min(n, start + _CHUNK))
             acc = _run_kernel(prep, idx, geometry, operation)
             for k, i in enumerate(idx):
+                if machine:
+                    acc[k] = measured(acc[k], operation.fs_hz, prep.par[i, 0] / (2.0 * math.pi),
+                                      int(prep.meta.at[i, "seed"]), transfer, background)
                 if noise and operation.noise_std_m_s2 > 0:
                     acc[k] += operation.noise_std_m_s2 * prep.rngs[i].standard_normal(acc[k].shape)
-            signals[idx] = acc
+            signals[idx] = acc[:, :channels]
             bar.update(len(idx))
     finally:
         bar.close()
@@ -279,12 +312,12 @@ def simulate_batch(
 
 @dataclass(frozen=True)
 class Signal:
-    """One simulated two-axis signal.
+    """One simulated signal.
 
     Attributes
     ----------
-    data : (2, T) float32
-        a_x and a_y in m/s².
+    data : (C, T) float32
+        a_x and a_y (or a_x alone) in m/s².
     fs_hz : float
         Sampling rate.
     meta : dict
@@ -308,8 +341,12 @@ def simulate_signal(
     operation: Operation | None = None,
     seed: int | np.random.SeedSequence | None = 0,
     noise: bool = True,
+    transfer: TransferPath | None = None,
+    background: Background | None = None,
+    channels: int = 2,
 ) -> Signal:
     """Simulate one signal of ``defect`` (default: healthy); see :func:`simulate_batch`."""
     operation = operation or Operation()
-    signals, meta = simulate_batch([defect or Defect()], [_seed_int(seed)], geometry, operation, [0], noise=noise)
+    signals, meta = simulate_batch([defect or Defect()], [_seed_int(seed)], geometry, operation, [0], noise=noise,
+                                   transfer=transfer, background=background, channels=channels)
     return Signal(signals[0], float(operation.fs_hz), meta.iloc[0].to_dict())

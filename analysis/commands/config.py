@@ -14,7 +14,12 @@ def register(app: typer.Typer) -> None:
 
     @group.command("show")
     def show(config: str = ConfigOpt) -> None:
-        """Print the embedded default configuration as TOML (or a checked copy of --config)."""
+        """Print the embedded default configuration as TOML (or a checked copy of --config).
+
+        A checked copy has every section with defaults filled in: [model], [costs], the simulator's
+        [bearing] and [operation], and [transfer]/[background] when the file has them. An unknown
+        key in a simulator section is an error (exit code 2).
+        """
         with handle_errors():
             from analysis.config import default_config_toml
 
@@ -23,8 +28,9 @@ def register(app: typer.Typer) -> None:
             else:
                 from analysis.config import dumps
                 from cbm_pomdp.model import CBMProblem
+                from simulator.config import config_sections
 
                 problem = CBMProblem.from_toml(config)
-                typer.echo(dumps(problem.to_dict()), nl=False)
+                typer.echo(dumps({**problem.to_dict(), **config_sections(config)}), nl=False)
 
     app.add_typer(group, name="config")

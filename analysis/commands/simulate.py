@@ -11,6 +11,21 @@ from analysis._options import Format, FormatOpt, SeedOpt, echo_json, handle_erro
 __all__ = ["register"]
 
 
+def _pair(text: str | None, field: str, factor: float = 1.0) -> tuple[float, float] | None:
+    """``"lo,hi"`` -> (lo * factor, hi * factor); ``None`` stays ``None``."""
+    if text is None:
+        return None
+    from cbm_common import InputError
+
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(field, text, "must be two comma-separated numbers LOW,HIGH") from None
+    if not lo <= hi:
+        raise InputError(field, text, "needs LOW <= HIGH")
+    return lo * factor, hi * factor
+
+
 # option name -> (section, key, factor from the option's unit to the config's SI unit); the "[...]" at the end of
 # each option's help is the library default in the option's unit (tests/analysis/test_cli_simulate.py checks it)
 _OVERRIDES = {
@@ -82,6 +97,18 @@ def register(app: typer.Typer) -> None:
         clearance_um: float | None = typer.Option(None, "--clearance", help="Radial clearance C_r in µm [11.29]."),
         stiffness: float | None = typer.Option(None, "--stiffness", help="Hertz constant K in N/m^1.5 [8.375e9]."),
         mix: str = typer.Option("0.25,0.25,0.25,0.25", "--mix", help="Random protocol: shares of H,O,I,B."),
+        width_range: str | None = typer.Option(None, "--width-range", help="Random dents: uniform width range "
+                                               "LOW,HIGH in mm [0.3,0.8]."),
+        position_range: str | None = typer.Option(
+            None, "--position-range", help="Random dents: uniform position range LOW,HIGH in degrees, -90 = mean "
+            "load direction; e.g. -120,-60 keeps outer-race dents in the load zone [-90,90]."),
+        depth_range: str | None = typer.Option(None, "--depth-range", help="Random dents: log-uniform nominal depth "
+                                               "range LOW,HIGH in µm [the fixed --depth]."),
+        channels: int = typer.Option(2, "--channels", help="2 (a_x, a_y) or 1 (a_x only, along the mean load)."),
+        merge: list[Path] | None = typer.Option(None, "--merge", dir_okay=False, help="Instead of simulating, join "
+                                                "these signal banks (repeat the option) into --out."),
+        max_memory: float = typer.Option(4.0, "--max-memory", help="Refuse runs whose estimated memory exceeds "
+                                         "this many GiB."),
         signals_per_defect: int = typer.Option(3, "--signals-per-defect", min=1,
                                                help="Random protocol: signals that share one defect (defect_id)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
@@ -89,9 +116,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Simulate bearing vibration (a_x, a_y in m/s^2) with the Patil-type model and write a signal bank.
 
-        Either a dataset (--protocol) or --n signals of one defect (--defect, --width, --position).
-        Every signal draws its own speed and loads; the same --seed gives the same file for any
-        --workers. Values in [brackets] are the defaults (docs/simulator.md says why).
+        Either a dataset (--protocol) or --n signals of one defect (--defect, --width, --position),
+        or (--merge) several banks joined. Every signal draws its own speed and loads; the same
+        --seed gives the same file for any --workers. A --config may add a structural transfer path
+        ([transfer]) and a healthy background ([background]), e.g. the machine.toml of
+        `cbm calibrate`. Values in [brackets] are the defaults (docs/simulator.md says why).
 
         Examples: `cbm simulate --protocol paper-train --out train.npz`;
         `cbm simulate --defect inner --width 0.5 --position 0 --duration 2 --out one.npz`.
@@ -99,14 +128,27 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from cbm_common import InputError, check_writable
             from simulator.config import Operation, load_config
+            from simulator.dataset import merge as merge_banks
             from simulator.dataset import simulate as run
-            from simulator.defects import Defect
+            from simulator.defects import DEFECT_TYPES, Defect
             from simulator.geometry import BearingGeometry
+            from simulator.io import load_signals
+            from simulator.machine import load_machine
 
             check_writable(out, "--out")
             if out.suffix.lower() != ".npz":  # train/diagnose pick the reader by the extension
                 raise InputError("--out", str(out), "a signal bank is an .npz file")
+            if not (max_memory > 0):
+                raise InputError("--max-memory", max_memory, "must be a positive number of GiB")
+            if merge:
+                bank = merge_banks([load_signals(p) for p in merge], [str(p) for p in merge])
+                bank.write(out)
+                typer.echo(f"wrote {len(bank)} signals from {len(merge)} banks to {out}")
+                return
             geometry, operation = load_config(config)
+            transfer, background = load_machine(config)
+            if defect is not None and defect not in DEFECT_TYPES:
+                raise InputError("--defect", defect, f"unknown defect type (allowed: {', '.join(DEFECT_TYPES)})")
             tables = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
             given = locals()
             for opt, (section, key, factor) in _OVERRIDES.items():
@@ -139,9 +181,19 @@ def register(app: typer.Typer) -> None:
                 for name, value in (("--defect", defect), ("--width", width), ("--position", position)):
                     if value is not None:
                         raise InputError(name, value, "describes a single defect: give either it or --protocol")
+            ranges = {}
+            for name, text, key, factor in (("--width-range", width_range, "width_range_mm", 1.0),
+                                            ("--position-range", position_range, "position_range_deg", 1.0),
+                                            ("--depth-range", depth_range, "depth_range_m", 1e-6)):
+                value = _pair(text, name, factor)
+                if value is not None:
+                    if protocol is None:
+                        raise InputError(name, text, "applies to a protocol's random dents (give --protocol)")
+                    ranges[key] = value
             bank = run(protocol, n=n, defect=single, geometry=geometry,
                        operation=operation, seed=seed, workers=workers, mix=shares,
-                       signals_per_defect=signals_per_defect, progress=progress)
+                       signals_per_defect=signals_per_defect, progress=progress, transfer=transfer,
+                       background=background, channels=channels, max_memory_bytes=max_memory * 2**30, **ranges)
             bank.write(out)
             counts = bank.meta["label"].value_counts()
             summary = {
@@ -158,7 +210,8 @@ def register(app: typer.Typer) -> None:
                 echo_json(summary)
             else:
                 typer.echo(
-                    f"wrote {summary['n_signals']} signals x 2 axes x {summary['n_samples']} samples at "
+                    f"wrote {summary['n_signals']} signals x {bank.signals.shape[1]} axes x "
+                    f"{summary['n_samples']} samples at "
                     f"{summary['fs_hz']:g} Hz to {out} (H/O/I/B = "
                     + "/".join(str(summary["labels"][k]) for k in "HOIB") + ")"
                 )
