@@ -1,0 +1,223 @@
+"""Fit the simulator's machine model to healthy recordings (``cbm calibrate``).
+
+Most sites record a healthy machine long before they see a fault. Those recordings fix what the
+simulator cannot know: the noise floor, the shape of the spectrum and the structural resonances
+through which fault impacts will reach the sensor. :func:`calibrate` fits the opt-in
+``[transfer]`` and ``[background]`` tables of :mod:`simulator.machine` (and the rate and speed of
+``[operation]``) so that a simulated healthy bearing has the recorded spectrum:
+
+1. **Spectrum.** The Welch power spectral density S(f) of every channel of every recording (Hann
+   segments of about 20 Hz resolution, 50 % overlap), averaged (m²/s⁴/Hz), and its running median
+   over ``SMOOTH_HZ`` (which removes the shaft harmonics and other lines).
+2. **Floor.** The model is S(f) = S_e |T(f)|² with |T| = d = 1 away from the resonances, so the
+   floor S_e is a low quantile (``FLOOR_QUANTILE``) of the smoothed PSD above ``MIN_RESONANCE_HZ``;
+   it gives the broadband level ``broadband_m_s2 = sqrt(S_e fs / 2)`` (white noise of standard
+   deviation sigma has the one-sided density 2 sigma² / fs). The sensor noise of ``[operation]`` is set
+   to 0: the two are not separable from healthy data, and all of the floor goes through the path.
+3. **Resonances.** Peaks of the smoothed PSD above ``MIN_RESONANCE_HZ`` that rise at least
+   ``MIN_PEAK_RATIO`` over the floor and over their own flanks (log-power prominence; at most
+   ``MAX_RESONANCES``, strongest first). With the
+   resonator of :mod:`simulator.machine`, S(f_r) = S_e (1 + g)², so ``gain = sqrt(S(f_r)/S_e) - 1``;
+   the excess S - S_e falls to half its peak at f_r (1 +- zeta) (the resonator's -3 dB points), so
+   the half-excess width B gives ``damping = B / (2 f_r)``.
+4. **Shaft harmonics** (when the speed is known): the amplitude of the lines at k f_r, k = 1..5, of a
+   Hann-windowed amplitude spectrum of each recording, above the local floor (median over recordings).
+5. **Level spread.** The standard deviation of the log RMS across recordings (0 for one recording).
+
+What healthy data cannot tell is how strongly the bearing's impacts excite each resonance compared
+with the broadband excitation; the fit assumes the same gain for both (the structure filters
+whatever drives it). The result is the simulator configuration of that machine (:func:`write_machine`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cbm_common import InputError, atomic_output
+from diagnostics.ingest import Recordings, shaft_speed_rpm
+
+__all__ = ["FLOOR_QUANTILE", "MAX_RESONANCES", "MIN_PEAK_RATIO", "MIN_RESONANCE_HZ", "SMOOTH_HZ", "Calibration",
+           "calibrate", "write_machine"]
+
+#: Resonances are searched above this frequency (Hz): below it lies the bearing's own contact resonance.
+MIN_RESONANCE_HZ = 1500.0
+#: A resonance must rise this many times (power) over the floor.
+MIN_PEAK_RATIO = 4.0
+#: At most this many resonances are kept.
+MAX_RESONANCES = 3
+#: Width (Hz) of the running median that smooths the PSD.
+SMOOTH_HZ = 200.0
+#: Quantile of the smoothed PSD taken as the floor.
+FLOOR_QUANTILE = 0.2
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The fitted machine model and the spectrum it came from.
+
+    Attributes
+    ----------
+    fs_hz:
+        Sampling rate of the recordings (Hz).
+    rpm:
+        Median shaft speed (rpm), or ``None`` when the recordings do not say.
+    floor_psd:
+        Floor S_e of the PSD (m²/s⁴/Hz).
+    resonances:
+        ``(frequency_hz, damping, gain)`` per fitted resonance, strongest first.
+    broadband_m_s2, shaft_harmonics_m_s2, level_spread:
+        The ``[background]`` values.
+    freqs_hz, psd:
+        The averaged Welch PSD (m²/s⁴/Hz) at ``freqs_hz``.
+    rms_m_s2:
+        RMS of each recording (m/s²).
+    """
+
+    fs_hz: float
+    rpm: float | None
+    floor_psd: float
+    resonances: tuple[tuple[float, float, float], ...]
+    broadband_m_s2: float
+    shaft_harmonics_m_s2: tuple[float, ...]
+    level_spread: float
+    freqs_hz: np.ndarray
+    psd: np.ndarray
+    rms_m_s2: np.ndarray
+
+    def sections(self) -> dict:
+        """The ``[operation]``, ``[transfer]`` and ``[background]`` tables of the machine."""
+        op = {"fs_hz": float(self.fs_hz), "noise_std_m_s2": 0.0}
+        if self.rpm is not None:
+            op["speed_rpm"] = float(self.rpm)
+        return {
+            "operation": op,
+            "transfer": {"direct_gain": 1.0, "resonances": [list(map(float, r)) for r in self.resonances]},
+            "background": {"broadband_m_s2": float(self.broadband_m_s2),
+                           "shaft_harmonics_m_s2": [float(v) for v in self.shaft_harmonics_m_s2],
+                           "level_spread": float(self.level_spread)},
+        }
+
+
+def _running_median(y: np.ndarray, width: int) -> np.ndarray:
+    from scipy.ndimage import median_filter
+
+    return median_filter(y, size=max(1, width) | 1, mode="nearest")
+
+
+def _resonances(f: np.ndarray, smooth: np.ndarray, floor: float) -> list[tuple[float, float, float]]:
+    from scipy.signal import find_peaks
+
+    df = f[1] - f[0]
+    ok = f >= MIN_RESONANCE_HZ
+    # in log power, a resonance stands out of its own flanks by MIN_PEAK_RATIO (a bump on a flank does not)
+    logp = np.log(np.where(ok, smooth, floor))
+    idx, props = find_peaks(logp, height=math.log(MIN_PEAK_RATIO * floor), prominence=math.log(MIN_PEAK_RATIO),
+                            distance=max(1, int(SMOOTH_HZ / df)))
+    out = []
+    for i in idx[np.argsort(-props["peak_heights"])][:MAX_RESONANCES]:
+        excess = smooth - floor
+        half = 0.5 * excess[i]
+        lo = i
+        while lo > 0 and excess[lo] > half:
+            lo -= 1
+        hi = i
+        while hi < len(f) - 1 and excess[hi] > half:
+            hi += 1
+        width = max((hi - lo) * df, 2 * df)
+        fr = float(f[i])
+        out.append((fr, float(min(max(width / (2 * fr), 1e-3), 0.5)), float(math.sqrt(smooth[i] / floor) - 1.0)))
+    return out
+
+
+def _harmonics(recs: Sequence[Recordings], rpm: np.ndarray, n_harm: int = 5) -> tuple[float, ...]:
+    amps = []
+    for rec, r in zip(recs, rpm, strict=True):
+        x = rec.signals.astype(np.float64)
+        t = x.shape[-1]
+        w = np.hanning(t)
+        mag = np.abs(np.fft.rfft((x - x.mean(axis=-1, keepdims=True)) * w, axis=-1)) * (2.0 / w.sum())
+        mag = mag.mean(axis=(0, 1))
+        df = rec.fs_hz / t
+        row = []
+        for k in range(1, n_harm + 1):
+            j = int(round(k * r / 60.0 / df))
+            if j + 20 >= len(mag):
+                row.append(0.0)
+                continue
+            peak = mag[max(j - 2, 1): j + 3].max()
+            local = np.median(mag[max(j - 20, 1): j + 21])
+            row.append(float(math.sqrt(max(peak**2 - (3 * local) ** 2, 0.0))))
+        amps.append(row)
+    return tuple(float(v) for v in np.median(np.asarray(amps), axis=0))
+
+
+def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Calibration:
+    """Fit the machine model to healthy recordings (see the module docstring).
+
+    Parameters
+    ----------
+    recordings:
+        Healthy recordings, all at one sampling rate (m/s², 1 or 2 channels).
+    rpm:
+        Shaft speed (rpm) of every recording; default: their ``speed_rpm``/``rpm`` metadata if any.
+    """
+    from scipy.signal import welch
+
+    recs = list(recordings)
+    if not recs:
+        raise InputError("--healthy", [], "needs at least one healthy recording")
+    fs = recs[0].fs_hz
+    for r in recs:
+        if not math.isclose(r.fs_hz, fs, rel_tol=1e-9):
+            raise InputError("--healthy", r.source, f"is sampled at {r.fs_hz:g} Hz, the first at {fs:g} Hz")
+        if r.labels is not None and np.any(r.labels != 0):
+            raise InputError("--healthy", r.source, "holds recordings not labelled H (calibrate on healthy data)")
+    nper = int(2 ** math.ceil(math.log2(fs / 20.0)))
+    psds, rms, speeds = [], [], []
+    for r in recs:
+        x = r.signals.astype(np.float64)
+        if x.shape[-1] < nper:
+            raise InputError("--healthy", r.source, f"recordings must be at least {nper / fs:.3g} s long")
+        f, p = welch(x, fs=fs, nperseg=nper, axis=-1)
+        psds.append(p.reshape(-1, p.shape[-1]))
+        rms.extend(np.sqrt(np.mean((x - x.mean(axis=-1, keepdims=True)) ** 2, axis=(1, 2))).tolist())
+        s = shaft_speed_rpm(r) if rpm is None else np.full(r.n, float(rpm))
+        speeds.append(None if s is None else float(np.median(s)))
+    psd = np.concatenate(psds).mean(axis=0)
+    df = f[1] - f[0]
+    smooth = _running_median(psd, int(SMOOTH_HZ / df))
+    high = f >= MIN_RESONANCE_HZ
+    if not high.any():
+        raise InputError("--healthy", recs[0].source, f"rate {fs:g} Hz leaves no band above {MIN_RESONANCE_HZ:g} Hz")
+    floor = float(np.quantile(smooth[high & (f < 0.45 * fs)] if (high & (f < 0.45 * fs)).any() else smooth[high],
+                              FLOOR_QUANTILE))
+    if not floor > 0:
+        raise InputError("--healthy", recs[0].source, "the recordings have no broadband floor (all zero?)")
+    res = _resonances(f, smooth, floor)
+    rpm_all = None if any(s is None for s in speeds) else np.asarray(speeds)
+    harmonics = _harmonics(recs, rpm_all) if rpm_all is not None else ()
+    rms_arr = np.asarray(rms)
+    spread = float(min(np.std(np.log(rms_arr)), 1.0)) if len(rms_arr) > 1 else 0.0
+    return Calibration(float(fs), None if rpm_all is None else float(np.median(rpm_all)), floor, tuple(res),
+                       float(math.sqrt(floor * fs / 2.0)), harmonics, spread, f, psd, rms_arr)
+
+
+def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = ()) -> Path:
+    """Write the machine as a simulator config TOML (``[operation]``, ``[transfer]``, ``[background]``)."""
+    import tomli_w
+
+    lines = ["# cbm calibrate: simulator configuration fitted to healthy recordings",
+             f"# {len(cal.rms_m_s2)} recording(s) at {cal.fs_hz:g} Hz, median RMS {np.median(cal.rms_m_s2):.4g} m/s^2,"
+             f" floor {cal.floor_psd:.4g} m^2/s^4/Hz"]
+    if sources:
+        lines.append("# from: " + ", ".join(map(str, sources))[:400])
+    lines.append("# transfer.resonances: [frequency_hz, damping, gain]; see docs/simulator.md")
+    text = "\n".join(lines) + "\n\n" + tomli_w.dumps(cal.sections())
+    with atomic_output(path, "--out") as tmp:
+        tmp.write_text(text)
+    return Path(path)
