@@ -30,12 +30,16 @@ Envelope spectrum in shaft orders (``kind="envelope-order"``, opt-in)
 --------------------------------------------------------------------
 A domain-robust alternative (:func:`envelope_order_spectra`): per window and channel, the band
 with the largest spectral kurtosis is chosen by a fast kurtogram (:func:`fast_kurtogram`, Antoni
-2007), the squared envelope of that band is taken, and its spectrum, divided by the envelope's mean
-(so the transfer-path gain and the band's level cancel), is read at the shaft orders
-``o_k = k * order_step``, ``k = 1 .. n_bins`` (order = frequency / shaft frequency f_r, with the
-window's own shaft speed). The network then sees the fault kinematics (BPFO, BPFI, 2 BSF orders and
-their sidebands) wherever the structure's resonances put the impact energy. Values are
-``log(SES + LOG_SES_FLOOR)``.
+2007) among the bands that start at or above ``band_min_hz`` (default 2 kHz: below it lie the shaft
+harmonics and the bearing's own contact resonance, whose periodic healthy vibration is kurtotic too;
+analysts high-pass before envelope analysis for the same reason), the squared envelope of that band
+is taken, and its spectrum is read at the shaft orders ``o_k = k * order_step``, ``k = 1 ..
+n_bins`` (order = frequency / shaft frequency f_r, with the window's shaft speed). The spectrum is
+divided by its median over the orders kept, so that the transfer-path gain, the band's level and
+its width (which sets the level of the noise in a squared-envelope spectrum) cancel: a value is the
+ratio of a line to the spectrum's noise floor. The network then sees the fault kinematics (BPFO,
+BPFI, 2 BSF orders and their sidebands) wherever the structure's resonances put the impact energy.
+Values are ``log(ratio + LOG_SES_FLOOR)``.
 
 Standardisation
 ---------------
@@ -56,7 +60,7 @@ from scipy.ndimage import maximum_filter1d
 from cbm_common import InputError, atomic_output
 
 __all__ = ["DEFAULT_F_CUTOFF_HZ", "FEATURE_KINDS", "FeatureSpec", "Kurtogram", "Normalizer",
-           "envelope_order_spectra", "fast_kurtogram", "features", "spectra"]
+           "envelope_order_spectra", "fast_kurtogram", "features", "spectra", "with_coordinate"]
 
 DEFAULT_F_CUTOFF_HZ = 2000.0
 WINDOWS = ("hann", "rect")
@@ -69,6 +73,8 @@ LOG_SES_FLOOR = 1e-4
 #: Default highest shaft order and order step of the envelope-order features.
 DEFAULT_MAX_ORDER = 12.0
 DEFAULT_ORDER_STEP = 0.05
+#: Default lowest start of a kurtogram band for the envelope-order features (Hz).
+DEFAULT_BAND_MIN_HZ = 2000.0
 #: Deepest kurtogram level (2**6 = 64 bands).
 KURTOGRAM_LEVELS = 6
 
@@ -95,6 +101,8 @@ class FeatureSpec:
         Channels per window: 2 (a_x, a_y; the paper) or 1 (one accelerometer axis).
     max_order, order_step:
         ``envelope-order`` only: highest shaft order kept and the order spacing (orders).
+    band_min_hz:
+        ``envelope-order`` only: the kurtogram's bands start at or above this frequency (Hz).
     """
 
     fs_hz: float
@@ -106,6 +114,7 @@ class FeatureSpec:
     n_channels: int = 2
     max_order: float = DEFAULT_MAX_ORDER
     order_step: float = DEFAULT_ORDER_STEP
+    band_min_hz: float = DEFAULT_BAND_MIN_HZ
 
     def __post_init__(self) -> None:
         if self.kind not in FEATURE_KINDS:
@@ -113,6 +122,8 @@ class FeatureSpec:
         if self.n_channels not in (1, 2):
             raise InputError("channels", self.n_channels, "must be 1 or 2")
         if self.kind == "envelope-order":
+            if not (isinstance(self.band_min_hz, (int, float)) and 0 <= self.band_min_hz < self.fs_hz / 4):
+                raise InputError("band_min_hz", self.band_min_hz, f"must lie in [0, fs/4 = {self.fs_hz / 4:g}) Hz")
             for name in ("max_order", "order_step"):
                 v = getattr(self, name)
                 if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -160,6 +171,12 @@ class FeatureSpec:
         return np.arange(1, self.n_bins + 1) * self.df_hz
 
     @property
+    def n_inputs(self) -> int:
+        """Input channels of the network: the signal channels, plus one order coordinate for
+        envelope-order features (:func:`with_coordinate`)."""
+        return self.n_channels + (1 if self.kind == "envelope-order" else 0)
+
+    @property
     def orders(self) -> np.ndarray:
         """``(n_bins,)`` shaft orders of the envelope-order features."""
         return np.arange(1, self.n_bins + 1) * self.order_step
@@ -169,7 +186,7 @@ class FeatureSpec:
         d = {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
              "window": self.window, "scale": self.scale, "kind": self.kind, "n_channels": self.n_channels}
         if self.kind == "envelope-order":
-            d.update(max_order=self.max_order, order_step=self.order_step)
+            d.update(max_order=self.max_order, order_step=self.order_step, band_min_hz=self.band_min_hz)
         return d
 
     @classmethod
@@ -181,7 +198,8 @@ class FeatureSpec:
             return cls(float(d["fs_hz"]), int(d["n_samples"]), float(d["f_cutoff_hz"]),
                        str(d.get("window", "hann")), str(d.get("scale", "linear")), str(d.get("kind", "fft")),
                        int(d.get("n_channels", 2)), float(d.get("max_order", DEFAULT_MAX_ORDER)),
-                       float(d.get("order_step", DEFAULT_ORDER_STEP)))
+                       float(d.get("order_step", DEFAULT_ORDER_STEP)),
+                       float(d.get("band_min_hz", DEFAULT_BAND_MIN_HZ)))
         except KeyError as exc:
             raise InputError("features", exc.args[0], "missing key in the model's feature spec") from None
         except (TypeError, ValueError):
@@ -271,15 +289,16 @@ def _band_envelopes(spectrum: np.ndarray, count: int) -> np.ndarray:
     return np.fft.ifft(bands * tukey(nb, 0.25), axis=-1)
 
 
-def fast_kurtogram(signals: np.ndarray, fs_hz: float, min_band_hz: float, levels: int = KURTOGRAM_LEVELS
-                   ) -> tuple[Kurtogram, np.ndarray]:
+def fast_kurtogram(signals: np.ndarray, fs_hz: float, min_band_hz: float, levels: int = KURTOGRAM_LEVELS,
+                   f_start_hz: float = 0.0) -> tuple[Kurtogram, np.ndarray]:
     """Fast kurtogram (Antoni 2007) of ``(N, T)`` real signals; the band of largest spectral kurtosis.
 
     The bands are those of Antoni's 1/3-binary tree: level ``l`` splits ``[0, fs/2]`` into ``2**l``
     equal bands, and the intermediate level ``l - 0.4`` into ``3 * 2**(l - 2)``. Each band's complex
     envelope comes from the FFT of the whole signal restricted to the band (:func:`_band_envelopes`),
     an exact, O(T log T)-per-level equivalent of the tree's quasi-analytic filters. Bands narrower
-    than ``min_band_hz`` are not considered (the envelope must resolve the fault orders).
+    than ``min_band_hz`` (the envelope must resolve the fault orders) or starting below
+    ``f_start_hz`` are not considered.
 
     Returns
     -------
@@ -303,16 +322,22 @@ def fast_kurtogram(signals: np.ndarray, fs_hz: float, min_band_hz: float, levels
         c = _band_envelopes(spec, count)
         p = np.abs(c) ** 2
         k = (p**2).mean(axis=-1) / np.maximum(p.mean(axis=-1) ** 2, 1e-300) - 2.0
+        nb = c.shape[-1]
+        k[:, (1 + np.arange(count) * nb) * df < f_start_hz - 1e-9] = -np.inf
+        if not np.isfinite(k).any():
+            continue
         j = np.argmax(k, axis=1)
         kj = k[np.arange(n), j]
         better = kj > best_k
         if better.any():
-            nb = c.shape[-1]
             best_k[better] = kj[better]
             best[better] = np.column_stack([np.full(better.sum(), level), (1 + j[better] * nb) * df,
                                             (1 + (j[better] + 1) * nb) * df])
             env_out[better] = 0.0
             env_out[better, :nb] = c[better, j[better]]
+    if not np.all(np.isfinite(best_k)):
+        raise InputError("band_min_hz", f_start_hz, f"leaves no kurtogram band of at least {min_band_hz:g} Hz below "
+                         f"{fs_hz / 2:g} Hz")
     kg = Kurtogram(best[:, 0], best[:, 1], best[:, 2], best_k)
     return kg, env_out
 
@@ -329,7 +354,7 @@ def envelope_order_spectra(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.
 
     Returns
     -------
-    ``(N, C, spec.n_bins)`` float32 ``log(SES(o_k f_r) / mean envelope + LOG_SES_FLOOR)``.
+    ``(N, C, spec.n_bins)`` float32 ``log(SES(o_k f_r) / median_k SES(o_k f_r) + LOG_SES_FLOOR)``.
     """
     x = _check_windows(signals, spec).astype(np.float64, copy=False)
     n, c, t = x.shape
@@ -342,7 +367,7 @@ def envelope_order_spectra(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.
         raise InputError("max_order", spec.max_order, f"order {spec.max_order:g} at {top_hz / spec.max_order * 60:g} "
                          f"rpm needs a sampling rate above {4.4 * top_hz:g} Hz")
     flat = x.reshape(n * c, t)
-    kg, env = fast_kurtogram(flat, spec.fs_hz, min_band_hz=2.2 * top_hz)
+    kg, env = fast_kurtogram(flat, spec.fs_hz, min_band_hz=2.2 * top_hz, f_start_hz=spec.band_min_hz)
     nb = np.rint((kg.f_hi_hz - kg.f_lo_hz) / df).astype(np.int64)
     out = np.empty((n * c, spec.n_bins))
     orders = spec.orders
@@ -356,8 +381,23 @@ def envelope_order_spectra(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.
         width = int(round(spec.order_step * fr_rows[i] / df))
         if width > 1:
             ses = maximum_filter1d(ses, size=width | 1, mode="nearest")
-        out[i] = np.interp(orders * fr_rows[i], freqs, ses)
+        row = np.interp(orders * fr_rows[i], freqs, ses)
+        out[i] = row / max(float(np.median(row)), 1e-300)
     return np.log(out + LOG_SES_FLOOR).reshape(n, c, spec.n_bins).astype(np.float32)
+
+
+def with_coordinate(x: np.ndarray, spec: FeatureSpec) -> np.ndarray:
+    """Standardised features ``(N, C, n_bins)`` -> the network input ``(N, spec.n_inputs, n_bins)``.
+
+    For envelope-order features one channel holding the order coordinate, scaled to [-1, 1], is
+    appended (CoordConv, Liu et al. 2018): the network's global average pooling would otherwise
+    forget *where* a line sits, and BPFO, BPFI and 2 BSF differ mainly by their order. Identity for
+    fft features.
+    """
+    if spec.n_inputs == x.shape[1]:
+        return x
+    coord = np.broadcast_to(np.linspace(-1.0, 1.0, x.shape[2], dtype=np.float32), (x.shape[0], 1, x.shape[2]))
+    return np.concatenate([x, coord], axis=1)
 
 
 def features(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.ndarray | float | None = None) -> np.ndarray:

@@ -437,15 +437,23 @@ class Windows:
 
 
 def model_windows(
-    rec: Recordings, spec: FeatureSpec, rpm: float | None = None, rpm_nominal: float | None = None,
+    rec: Recordings, spec: FeatureSpec, rpm: float | np.ndarray | None = None, rpm_nominal: float | None = None,
     hop_s: float | None = None,
 ) -> Windows:
     """Resample ``rec`` to the model rate and cut it into model windows every ``hop_s`` seconds.
 
-    ``rpm`` is the shaft speed of the recordings (default: their ``speed_rpm``/``rpm`` metadata
-    for the envelope-order features; unknown for the fft features, which then assume the nominal
-    speed). ``hop_s`` defaults to the window length (non-overlapping windows).
+    ``rpm`` is the shaft speed of the recordings, one value or one per recording (default: their
+    ``speed_rpm``/``rpm`` metadata for the envelope-order features; unknown for the fft features,
+    which then assume the nominal speed). ``hop_s`` defaults to the window length (no overlap).
     """
+    if rpm is not None and np.ndim(rpm) == 1:
+        speeds_in = np.asarray(rpm, dtype=np.float64)
+        if speeds_in.shape != (rec.n,):
+            raise InputError("--rpm", speeds_in.shape, f"needs one speed per recording ({rec.n})")
+        parts = [model_windows(rec.subset([i]), spec, float(speeds_in[i]), rpm_nominal, hop_s) for i in range(rec.n)]
+        return Windows(np.concatenate([w.x for w in parts]),
+                       np.concatenate([w.source + i for i, w in enumerate(parts)]),
+                       np.concatenate([w.start_s for w in parts]), np.concatenate([w.rpm for w in parts]))
     if rec.n_channels != spec.n_channels:
         raise InputError("--data", f"{rec.n_channels} channel(s)",
                          f"the model was trained on {spec.n_channels} channel(s) "

@@ -172,7 +172,7 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
         raise InputError("config.json.n_members", n_members, "must be an integer in 0..1000")
 
     def net() -> Table2CNN:
-        return Table2CNN(dropout=dropout, in_channels=spec.n_channels, n_classes=len(classes))
+        return Table2CNN(dropout=dropout, in_channels=spec.n_inputs, n_classes=len(classes))
 
     model = _load_state(d / "weights.pt", net(), dev)
     members = tuple(_load_state(d / "members" / f"member_{i}.pt", net(), dev) for i in range(n_members))
@@ -210,7 +210,7 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
 
 def _check_outputs(tm: TrainedModel) -> None:
     """Raise :class:`InputError` unless the network gives finite logits on a standardised zero input."""
-    x = torch.zeros((1, tm.spec.n_channels, tm.spec.n_bins), device=tm.device)
+    x = torch.zeros((1, tm.spec.n_inputs, tm.spec.n_bins), device=tm.device)
     with torch.no_grad():
         for i, net in enumerate((tm.model, *tm.members)):
             z = net(x)

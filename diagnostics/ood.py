@@ -8,10 +8,16 @@ SHRINKAGE``). The raw score of a window is the smallest squared distance to a cl
 
     d^2(h) = min_c (h - mu_c)^T Sigma_s^{-1} (h - mu_c),
 
-and it is *calibrated on the validation split*: the reported score is ``d^2 / q``, with ``q`` the
-99th percentile of ``d^2`` over the validation windows (whole defects the network never saw). So a
-score of 1 is the 99th percentile of in-domain data, and ``cbm diagnose --reject 1`` turns about
-1 % of in-domain windows (and every window much further out) into ``unknown``.
+and it is *calibrated on the validation split*: ``d^2 / q``, with ``q`` the 99th percentile of
+``d^2`` over the validation windows (whole defects the network never saw).
+
+A network can map a shifted input onto a familiar embedding (ReLU features saturate), so the input
+is checked as well: the mean squared standardised feature ``z^2 = mean_k ((m_k - mu_k)/sigma_k)^2``
+(a diagonal Mahalanobis distance in feature space, the training statistics of
+:class:`~diagnostics.features.Normalizer`) is calibrated in the same way. The reported score is the
+larger of the two calibrated distances, so a score of 1 is (at most) the 99th percentile of
+in-domain data, and ``cbm diagnose --reject 1`` turns about 1-2 % of in-domain windows (and every
+window much further out) into ``unknown``.
 """
 
 from __future__ import annotations
@@ -24,12 +30,18 @@ import torch
 
 from cbm_common import InputError, atomic_output
 
-__all__ = ["QUANTILE", "SHRINKAGE", "OODModel", "embeddings"]
+__all__ = ["QUANTILE", "SHRINKAGE", "OODModel", "embeddings", "input_distance"]
 
 #: Shrinkage of the shared covariance towards its mean variance.
 SHRINKAGE = 0.1
 #: The validation quantile that maps to a score of 1.
 QUANTILE = 0.99
+
+
+def input_distance(z: np.ndarray) -> np.ndarray:
+    """``(N,)`` mean squared standardised feature of ``(N, C, n_bins)`` features."""
+    z = np.asarray(z, dtype=np.float64)
+    return (z**2).reshape(z.shape[0], -1).mean(axis=1)
 
 
 def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: int = 256) -> np.ndarray:
@@ -58,19 +70,24 @@ class OODModel:
         ``(D, D)`` inverse of the shrunk shared covariance.
     scale:
         ``QUANTILE`` quantile of the raw ``d^2`` on the validation split (> 0).
+    input_scale:
+        ``QUANTILE`` quantile of the mean squared standardised feature on the validation split.
     """
 
     means: np.ndarray
     precision: np.ndarray
     scale: float
+    input_scale: float = float("inf")
 
     def __post_init__(self) -> None:
         m = np.asarray(self.means, dtype=np.float64)
         p = np.asarray(self.precision, dtype=np.float64)
         if m.ndim != 2 or p.shape != (m.shape[1], m.shape[1]):
             raise InputError("ood", (m.shape, p.shape), "means must be (C, D) and precision (D, D)")
-        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(p)) and np.isfinite(self.scale) and self.scale > 0):
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(p)) and np.isfinite(self.scale) and self.scale > 0
+                and self.input_scale > 0 and not np.isnan(self.input_scale)):
             raise InputError("ood", "NaN", "OOD statistics must be finite with a positive scale")
+        object.__setattr__(self, "input_scale", float(self.input_scale))
         object.__setattr__(self, "means", m)
         object.__setattr__(self, "precision", p)
         object.__setattr__(self, "scale", float(self.scale))
@@ -86,33 +103,41 @@ class OODModel:
         return means, np.linalg.inv(shrunk)
 
     @classmethod
-    def fit(cls, h_train: np.ndarray, y_train: np.ndarray, h_val: np.ndarray) -> OODModel:
-        """Fit on training embeddings with their classes; calibrate the scale on validation embeddings."""
+    def fit(cls, h_train: np.ndarray, y_train: np.ndarray, h_val: np.ndarray, z_val: np.ndarray | None = None
+            ) -> OODModel:
+        """Fit on training embeddings with their classes; calibrate on validation embeddings ``h_val``
+        and standardised validation features ``z_val`` (``(N, C, n_bins)``; ``None``: no input term)."""
         means, prec = cls._fit_gaussians(np.asarray(h_train, float), np.asarray(y_train))
         raw = cls(means, prec, 1.0).raw(h_val)
-        return cls(means, prec, max(float(np.quantile(raw, QUANTILE)), 1e-12))
+        zs = float("inf") if z_val is None else max(float(np.quantile(input_distance(z_val), QUANTILE)), 1e-12)
+        return cls(means, prec, max(float(np.quantile(raw, QUANTILE)), 1e-12), zs)
 
     def raw(self, h: np.ndarray) -> np.ndarray:
         """``(N,)`` smallest squared Mahalanobis distance to a class mean."""
         diff = np.asarray(h, dtype=np.float64)[:, None, :] - self.means[None]
         return np.einsum("ncd,de,nce->nc", diff, self.precision, diff).min(axis=1)
 
-    def score(self, h: np.ndarray) -> np.ndarray:
-        """``(N,)`` calibrated score ``d^2 / scale`` (1 = the validation quantile)."""
-        return self.raw(h) / self.scale
+    def score(self, h: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+        """``(N,)`` calibrated score: ``max(d^2 / scale, z^2 / input_scale)`` (1 = the validation quantile)."""
+        s = self.raw(h) / self.scale
+        if z is not None and np.isfinite(self.input_scale):
+            s = np.maximum(s, input_distance(z) / self.input_scale)
+        return s
 
     def save(self, path: str | Path) -> None:
         """Write atomically to an ``.npz`` (``means``, ``precision``, ``scale``)."""
         with atomic_output(path, "--out") as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, means=self.means, precision=self.precision, scale=np.float64(self.scale))
+                np.savez(fh, means=self.means, precision=self.precision, scale=np.float64(self.scale),
+                         input_scale=np.float64(self.input_scale))
 
     @classmethod
     def load(cls, path: str | Path) -> OODModel:
         """Read a file written by :meth:`save` (no pickles)."""
         try:
             with np.load(path, allow_pickle=False) as z:
-                return cls(z["means"], z["precision"], float(z["scale"]))
+                zs = float(z["input_scale"]) if "input_scale" in z.files else float("inf")
+                return cls(z["means"], z["precision"], float(z["scale"]), zs)
         except InputError:
             raise
         except (OSError, ValueError, KeyError, EOFError, TypeError):

@@ -152,8 +152,8 @@ def predict_posterior(
     tm = _as_model(model, device)
     if standardized:
         x = np.asarray(X, dtype=np.float32)
-        if x.ndim != 3 or x.shape[1:] != (tm.spec.n_channels, tm.spec.n_bins):
-            raise InputError("X", x.shape, f"standardised features must be (N, {tm.spec.n_channels}, "
+        if x.ndim != 3 or x.shape[1:] != (tm.spec.n_inputs, tm.spec.n_bins):
+            raise InputError("X", x.shape, f"standardised features must be (N, {tm.spec.n_inputs}, "
                              f"{tm.spec.n_bins})")
     else:
         x = _windows_frame(tm, _parts(tm, X, fs_hz, rpm, None, var, None, None), None)[0]

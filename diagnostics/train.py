@@ -41,7 +41,14 @@ from tqdm.auto import tqdm
 
 from cbm_common import InputError, as_generator, spawn
 from diagnostics.calibration import calibration_report, fit_temperature
-from diagnostics.features import DEFAULT_F_CUTOFF_HZ, DEFAULT_MAX_ORDER, FEATURE_KINDS, FeatureSpec, Normalizer
+from diagnostics.features import (
+    DEFAULT_F_CUTOFF_HZ,
+    DEFAULT_MAX_ORDER,
+    FEATURE_KINDS,
+    FeatureSpec,
+    Normalizer,
+    with_coordinate,
+)
 from diagnostics.features import features as compute_features
 from diagnostics.ingest import CLASS_NAMES, Recordings, shaft_speed_rpm
 from diagnostics.model import Table2CNN
@@ -193,11 +200,13 @@ class TrainedModel:
         if self.spec.kind != "fft":
             r = self.rpm_nominal if rpm is None else rpm
             shaft = None if r is None else np.asarray(r, dtype=np.float64) / 60.0
-        return self.normalizer(compute_features(windows, self.spec, shaft))
+        return with_coordinate(self.normalizer(compute_features(windows, self.spec, shaft)), self.spec)
 
     def ood_score(self, x: np.ndarray) -> np.ndarray | None:
         """Calibrated OOD scores of standardised features ``x`` (``None`` without OOD statistics)."""
-        return None if self.ood is None else self.ood.score(embeddings(self.model, x))
+        if self.ood is None:
+            return None
+        return self.ood.score(embeddings(self.model, x), np.asarray(x)[:, : self.spec.n_channels])
 
 
 def resolve_device(device: str = "auto") -> torch.device:
@@ -362,7 +371,7 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     if len(va) == 0:
         raise InputError("val_fraction", cfg.val_fraction, "validation split is empty (too few defect groups)")
     norm = Normalizer.fit(feats[tr])
-    x = torch.as_tensor(norm(feats)).to(device)
+    x = torch.as_tensor(with_coordinate(norm(feats), spec)).to(device)
     y = torch.as_tensor(y_all).to(device)
     k = len(classes)
     seeds = [int(s.generate_state(1)[0]) for s in spawn(cfg.seed, 1 + cfg.n_members)]
@@ -376,7 +385,8 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     temperature = fit_temperature(val_logits, y_all[va])
     rpm_nominal = None if rpm is None else float(np.median(rpm))
     post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
-    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]))
+    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]),
+                       x[va, : spec.n_channels].cpu().numpy())
     metrics = {
         "n_train": int(len(tr)), "n_val": int(len(va)),
         "n_val_defects": int(len(np.unique(rec.defect_ids[va][rec.defect_ids[va] >= 0])))

@@ -133,13 +133,22 @@ class TransferPath:
             r.sos(fs_hz)
 
     def apply(self, x: np.ndarray, fs_hz: float) -> np.ndarray:
-        """Filter ``(..., T)`` signals sampled at ``fs_hz`` (float64 result)."""
-        from scipy.signal import sosfilt
+        """Filter ``(..., T)`` signals sampled at ``fs_hz`` (float64 result).
+
+        Each resonator starts in the steady state of a constant input equal to the first sample (for
+        a band-pass: at rest with zero output), so the recording does not begin with the filter's
+        step response, an artificial impact.
+        """
+        from scipy.signal import sosfilt, sosfilt_zi
 
         x = np.asarray(x, dtype=np.float64)
         y = self.direct_gain * x
         for r in self.resonances:
-            y = y + r.gain * sosfilt(r.sos(fs_hz), x, axis=-1)
+            sos = r.sos(fs_hz)
+            zi = sosfilt_zi(sos)[:, None, :] * x[..., :1].reshape(1, -1, 1)  # (sections, signals, 2)
+            flat = x.reshape(-1, x.shape[-1])
+            out, _ = sosfilt(sos, flat, axis=-1, zi=zi.reshape(sos.shape[0], flat.shape[0], 2))
+            y = y + r.gain * out.reshape(x.shape)
         return y
 
     def to_dict(self) -> dict[str, Any]:
