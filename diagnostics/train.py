@@ -385,8 +385,8 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     temperature = fit_temperature(val_logits, y_all[va])
     rpm_nominal = None if rpm is None else float(np.median(rpm))
     post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
-    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]),
-                       x[va, : spec.n_channels].cpu().numpy())
+    z = x[:, : spec.n_channels].cpu().numpy()
+    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]), z[tr], z[va])
     metrics = {
         "n_train": int(len(tr)), "n_val": int(len(va)),
         "n_val_defects": int(len(np.unique(rec.defect_ids[va][rec.defect_ids[va] >= 0])))
