@@ -107,7 +107,8 @@ def plan(
         Draws the random widths and positions (default ``default_rng(0)``).
     depth_range_m:
         ``(low, high)``: each random defect draws its nominal depth log-uniformly in it (m), after its
-        width and position (``None``: ``depth_m`` for all; the draws of the other values are unchanged).
+        width and position (``None``: ``depth_m`` for all, and no draw, so the dataset is the one
+        earlier versions gave).
 
     Returns
     -------

@@ -84,3 +84,49 @@ def test_single_defect_run():
         simulate("random", n=3, defect=Defect("inner", 0.5, 0))
     with pytest.raises(InputError, match="ball diameter"):
         simulate(defect=Defect("outer", 12.0, 0))
+
+
+def test_protocol_ranges_position_width_and_log_uniform_depth():
+    from simulator.dataset import plan
+
+    p = plan("random", n=600, signals_per_defect=1, position_range_deg=(-120.0, -60.0), width_range_mm=(0.4, 0.6),
+             depth_range_m=(1e-6, 1e-4), rng=np.random.default_rng(0))
+    faults = [d for d in p.defects if d.kind != "none"]
+    pos = np.array([d.position_deg for d in faults])
+    depth = np.array([d.depth_m for d in faults])
+    assert pos.min() >= -120 and pos.max() <= -60
+    assert all(0.4 <= d.width_mm <= 0.6 for d in faults)
+    assert depth.min() >= 1e-6 and depth.max() <= 1e-4
+    # log-uniform: log10(depth) is uniform on [-6, -4], so its mean is -5 and half lies below 1e-5
+    assert np.mean(np.log10(depth)) == pytest.approx(-5.0, abs=0.1)
+    assert np.mean(depth < 1e-5) == pytest.approx(0.5, abs=0.08)
+    # each dent draws its depth after its width and position: the first dent's width and position are
+    # those of a plan without a depth range
+    q = plan("random", n=600, signals_per_defect=1, position_range_deg=(-120.0, -60.0), width_range_mm=(0.4, 0.6),
+             rng=np.random.default_rng(0))
+    first = next(i for i, d in enumerate(q.defects) if d.kind != "none")
+    assert (q.defects[first].width_mm, q.defects[first].position_deg) == (faults[0].width_mm, faults[0].position_deg)
+
+
+def test_merge_keeps_defect_ids_distinct():
+    from simulator.dataset import merge
+
+    op = Operation(duration_s=0.01, settle_s=0.005)
+    a = simulate("random", n=8, seed=1, operation=op)
+    b = simulate("random", n=8, seed=2, operation=op)
+    m = merge([a, b], ["a", "b"])
+    assert len(m) == 16 and m.header["protocol"] == "merged"
+    ids_a = set(m.meta["defect_id"][:8]) - {-1}
+    ids_b = set(m.meta["defect_id"][8:]) - {-1}
+    assert ids_a and ids_b and not ids_a & ids_b
+    with pytest.raises(InputError, match="channel"):
+        merge([a, simulate("random", n=4, seed=3, operation=op, channels=1)], ["a", "c"])
+
+
+def test_huge_requests_are_refused_before_allocating():
+    with pytest.raises(InputError, match="GB"):
+        simulate(None, operation=Operation(duration_s=1e6))
+    with pytest.raises(InputError, match="GB"):
+        simulate("random", n=10**9)
+    with pytest.raises(InputError, match="speed_rpm"):
+        simulate(None, operation=Operation(speed_rpm=1e9))

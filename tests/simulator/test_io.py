@@ -61,3 +61,28 @@ def test_failed_write_leaves_nothing(bank, tmp_path, monkeypatch):
     with pytest.raises(OSError):
         bank.write(tmp_path / "b.npz")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"schema_version": np.int64(99)}, "schema_version"),
+    ({"header": np.str_("{not json")}, "header"),
+    ({"header": np.str_("[1, 2]")}, "header"),
+    ({"fs": np.array([20000.0, 1.0])}, "fs"),
+    ({"signals": np.zeros((6, 2, 200), dtype=np.complex64)}, "signals"),
+])
+def test_nonsense_in_a_bank_is_refused_by_both_readers(bank, tmp_path, change, match):
+    from diagnostics.ingest import read_recordings
+
+    data = dict(np.load(bank.write(tmp_path / "b.npz"), allow_pickle=False))
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **{**data, **change})
+    with pytest.raises(InputError, match=match):
+        load_signals(bad)
+    with pytest.raises(InputError, match=match):
+        read_recordings(bad)
+
+
+def test_one_channel_bank_round_trip(tmp_path):
+    one = simulate("random", n=4, seed=2, channels=1, operation=Operation(duration_s=0.01, settle_s=0.005))
+    back = load_signals(one.write(tmp_path / "one.npz"))
+    assert back.signals.shape == (4, 1, 200) and back.header["channels"] == ["a_x"]
