@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import warnings
 from pathlib import Path
 
 import torch
@@ -105,7 +106,9 @@ def _load_state(path: Path, net: Table2CNN, device: torch.device) -> Table2CNN:
     if not path.is_file():
         raise InputError("--model", str(path), "weights file missing")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # e.g. "Detected pickle protocol 4": the refusal below says it all
+            warnings.simplefilter("ignore")
+            state = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, OSError, ValueError, KeyError, EOFError, AttributeError,
             TypeError, ImportError):
         raise InputError("--model", str(path), "not a weights file (a torch state_dict of tensors)") from None

@@ -48,3 +48,46 @@ def test_bad_extension_and_no_partial_file(tmp_path):
     with pytest.raises(InputError, match="extension"):
         write_bank(frame, tmp_path / "bank.txt")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------- the declared format
+def test_format_helpers_round_trip_any_labels():
+    from cbm_common.bank_format import DEFAULT_LABELS, BankLayout, labels_from_columns, prob_column
+
+    assert BankLayout().required == ("state", "p_H", "p_O", "p_I", "p_B", "defect_id")
+    for labels in (("H", "O", "I"), ("H", "B"), ("ok", "worn", "cracked_2")):
+        cols = ["state", *(prob_column(v) for v in labels), "defect_id", "entropy"]
+        assert labels_from_columns(cols) == labels
+    assert labels_from_columns(BankLayout().required) == DEFAULT_LABELS
+    for bad in (["state"], ["p_a", "p_a"], ["p_bad label"], ["p_unknown"]):
+        with pytest.raises(InputError):
+            labels_from_columns(bad)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_subset_bank_has_exactly_its_labels_and_a_version(tmp_path, suffix):
+    from cbm_common.bank_format import SCHEMA_VERSION
+    from diagnostics.bank import read_bank_version
+
+    s = np.random.default_rng(0).dirichlet(np.ones(3), size=(4, 9))
+    post = posterior_from_samples(s, "mc_dropout")
+    frame = bank_frame(post, np.array(list("HOIHOIHOI")), classes=("H", "O", "I"), ood_score=np.linspace(0, 2, 9),
+                       reject=1.5)
+    assert [c for c in frame.columns if c.startswith("p_")] == ["p_H", "p_O", "p_I"]
+    assert (frame["pred"] == "unknown").sum() == int(np.sum(np.linspace(0, 2, 9) > 1.5))
+    p = write_bank(frame, tmp_path / f"b{suffix}")
+    assert read_bank_version(p) == SCHEMA_VERSION
+    back = pd.read_csv(p) if suffix == ".csv" else pd.read_parquet(p)
+    np.testing.assert_allclose(back[["p_H", "p_O", "p_I"]], post.probs, atol=1e-12)
+    with pytest.raises(InputError, match="not a label"):
+        bank_frame(post, np.array(list("HOIHOIHOB")), classes=("H", "O", "I"))
+
+
+def test_banks_without_a_version_read_as_version_1(tmp_path):
+    from diagnostics.bank import read_bank_version
+
+    frame = bank_frame(_post(n=4), np.arange(4))
+    frame.to_csv(tmp_path / "old.csv", index=False)
+    frame.to_parquet(tmp_path / "old.parquet", index=False)
+    assert read_bank_version(tmp_path / "old.csv") == 1 and read_bank_version(tmp_path / "old.parquet") == 1
+    assert PosteriorBank.read(tmp_path / "old.csv").probs.shape == (4, 4)

@@ -150,3 +150,114 @@ def test_csv_reader_property(n_rows, header, swap, seed):
         rec = read_recordings(p, fs_hz=100.0)
     expect = x if (header or not swap) else table
     np.testing.assert_array_equal(rec.signals[0], expect.T.astype(np.float32))
+
+
+# ---------------------------------------------------------------------- issue 15: real-machine ingest
+def test_mat_struct_path_and_rate_field(tmp_path):
+    x = np.random.default_rng(1).normal(size=4000)
+    savemat(tmp_path / "rig.mat", {"bearing": {"gs": x[:, None], "sr": 48000.0, "rpm": 1750.0}})
+    rec = read_recordings(tmp_path / "rig.mat", var="bearing.gs", fs_var="bearing.sr")
+    assert rec.fs_hz == 48000.0 and rec.signals.shape == (1, 1, 4000)
+    np.testing.assert_allclose(rec.signals[0, 0], x, rtol=1e-6)
+    with pytest.raises(InputError, match="no field 'gz'") as e:
+        read_recordings(tmp_path / "rig.mat", var="bearing.gz", fs_var="bearing.sr")
+    assert "gs" in str(e.value)  # the message lists what is there
+    with pytest.raises(InputError, match="is a struct"):
+        read_recordings(tmp_path / "rig.mat", var="bearing", fs_hz=1000.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.sampled_from(["a", "b", "sig", "x1"]), min_size=1, max_size=3))
+def test_mat_struct_paths_property(tmp_path_factory, names):
+    """Any nesting depth: the leaf named by the dotted path is returned; a wrong leaf name is an InputError."""
+    tmp = tmp_path_factory.mktemp("mat")
+    x = np.arange(64, dtype=float)
+    tree = x
+    for name in reversed(names):
+        tree = {name: tree}
+    savemat(tmp / "n.mat", tree if isinstance(tree, dict) else {"v": tree})
+    rec = read_recordings(tmp / "n.mat", fs_hz=100.0, var=".".join(names))
+    np.testing.assert_array_equal(rec.signals[0, 0], x)
+    with pytest.raises(InputError):
+        read_recordings(tmp / "n.mat", fs_hz=100.0, var=".".join([*names[:-1], "zz"]))
+
+
+def test_units_g_is_converted_to_m_s2(tmp_path):
+    np.save(tmp_path / "r.npy", X)
+    g = read_recordings(tmp_path / "r.npy", fs_hz=1000.0, unit="g")
+    si = read_recordings(tmp_path / "r.npy", fs_hz=1000.0)
+    assert g.unit == "g" and si.unit == "m/s2"
+    np.testing.assert_allclose(g.signals, si.signals * 9.80665, rtol=1e-6)  # standard gravity, exact by definition
+    for bad in ("mm/s", "furlong"):
+        with pytest.raises(InputError, match="--unit"):
+            read_recordings(tmp_path / "r.npy", fs_hz=1000.0, unit=bad)
+
+
+def test_one_channel_csv_and_npy(tmp_path):
+    p = tmp_path / "one.csv"
+    p.write_text("t,a_x\n" + "\n".join(f"{i / 1000},{float(X[0, i])!r}" for i in range(500)))
+    rec = read_recordings(p, fs_hz=1000.0)
+    assert rec.signals.shape == (1, 1, 500) and rec.channel_names == ("a_x",)
+    np.save(tmp_path / "one.npy", X[0])
+    assert read_recordings(tmp_path / "one.npy", fs_hz=1000.0).signals.shape == (1, 1, 500)
+
+
+def test_overlapping_windows_start_every_hop():
+    from diagnostics.ingest import Recordings, model_windows
+
+    fs, n = 1000.0, 200
+    spec = FeatureSpec(fs, n, 400.0)
+    t = np.arange(1000) / fs
+    rec = Recordings(np.stack([t, t])[None].astype(np.float32), fs)
+    w = model_windows(rec, spec, hop_s=0.05)
+    # windows of 0.2 s every 0.05 s in 1 s: starts 0, 0.05, ..., 0.8 -> 17 windows
+    assert len(w.x) == 17
+    np.testing.assert_allclose(w.start_s, np.arange(17) * 0.05)
+    np.testing.assert_allclose(w.x[:, 0, 0], w.start_s, atol=1e-6)  # each window begins at its start time
+    with pytest.raises(InputError, match="channel"):
+        model_windows(Recordings(rec.signals[:, :1], fs), spec)
+
+
+def _manifest_text(rows):
+    return "path,var,fs,rpm,unit,label\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n"
+
+
+def test_manifest_rows_read_with_their_own_settings(tmp_path):
+    from diagnostics.ingest import read_manifest
+
+    np.save(tmp_path / "a.npy", X)
+    savemat(tmp_path / "b.mat", {"s": {"x": X.T}})
+    (tmp_path / "m.csv").write_text(_manifest_text([("a.npy", "", 1000, 1750, "g", "H"),
+                                                    ("b.mat", "s.x", 2000, "", "", "o")]))
+    e = read_manifest(tmp_path / "m.csv")
+    assert [x.label for x in e] == ["H", "O"] and e[0].rpm == 1750.0 and e[1].rpm is None
+    a, b = e[0].read(), e[1].read()
+    assert a.unit == "g" and b.fs_hz == 2000.0 and b.n_channels == 2
+    (tmp_path / "bad.csv").write_text(_manifest_text([("a.npy", "", "fast", "", "", "")]))
+    with pytest.raises(InputError, match="manifest row 0.fs"):
+        read_manifest(tmp_path / "bad.csv")
+    (tmp_path / "bad2.csv").write_text("path,speed\na.npy,3\n")
+    with pytest.raises(InputError, match="unknown column"):
+        read_manifest(tmp_path / "bad2.csv")
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["", "1000", "-5", "nan", "x", "2e4"]),
+                          st.sampled_from(["", "1750", "0", "abc"]),
+                          st.sampled_from(["", "g", "m/s2", "mm/s", "G", "?"]),
+                          st.sampled_from(["", "H", "o", "B", "Z"])), min_size=1, max_size=4))
+def test_manifest_parser_property(tmp_path_factory, rows):
+    """Every manifest parses to entries with valid values or raises an InputError naming its row."""
+    from diagnostics.ingest import read_manifest
+
+    tmp = tmp_path_factory.mktemp("man")
+    (tmp / "m.csv").write_text(_manifest_text([("r.npy", "", fs, rpm, unit, lab) for fs, rpm, unit, lab in rows]))
+    try:
+        entries = read_manifest(tmp / "m.csv")
+    except InputError as exc:
+        assert "manifest row" in str(exc) and "\n" not in str(exc)
+        return
+    for e in entries:
+        assert e.fs_hz is None or e.fs_hz > 0
+        assert e.rpm is None or e.rpm > 0
+        assert e.unit in ("g", "m/s2") and e.label in (None, "H", "O", "I", "B")
