@@ -63,3 +63,40 @@ def test_missing_pomdp_file_names_the_option(tmp_path):
     res = runner.invoke(app, ["solve", "--pomdp", str(tmp_path / "none.POMDP")])
     assert res.exit_code == 2
     assert "--pomdp" in res.stderr and "none.POMDP" in res.stderr
+
+
+def test_config_show_prints_and_checks_the_simulator_sections(tmp_path):
+    import tomllib
+
+    path = tmp_path / "sim.toml"
+    path.write_text("[bearing]\nn_balls = 9\n[operation]\nfs_hz = 48000.0\n"
+                    "[transfer]\nresonances = [[9000.0, 0.03, 10.0]]\n")
+    res = runner.invoke(app, ["config", "show", "--config", str(path)])
+    assert res.exit_code == 0, res.output
+    shown = tomllib.loads(res.stdout)
+    assert shown["bearing"]["n_balls"] == 9 and shown["operation"]["fs_hz"] == 48000.0
+    assert shown["operation"]["speed_rpm"] == 1200.0  # defaults filled in
+    assert shown["transfer"]["resonances"] == [[9000.0, 0.03, 10.0]] and "model" in shown
+    for bad, field in (("[operation]\nspeedrpm = 3.0\n", "operation.speedrpm"),
+                       ("[bearing]\nballs = 3\n", "bearing.balls"),
+                       ("[transfer]\nresonances = [[9000.0, 2.0, 10.0]]\n", "damping")):
+        path.write_text(bad)
+        res = runner.invoke(app, ["config", "show", "--config", str(path)])
+        assert res.exit_code == 2 and field in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_calibrate_writes_a_machine_config_the_simulator_reads(tmp_path):
+    from simulator import Operation, simulate
+    from simulator.machine import Background, Resonance, TransferPath, load_machine
+
+    op = Operation(fs_hz=40000.0, duration_s=0.3, noise_std_m_s2=0.0)
+    healthy = simulate(None, n=4, operation=op, transfer=TransferPath((Resonance(7000.0, 0.04, 8.0),)),
+                       background=Background(2.0), channels=1, seed=2)
+    healthy.write(tmp_path / "h.npz")
+    out = tmp_path / "machine.toml"
+    res = runner.invoke(app, ["calibrate", "--healthy", str(tmp_path / "h.npz"), "--out", str(out), "--format", "json"])
+    assert res.exit_code == 0, res.output
+    tp, bg = load_machine(out)
+    assert abs(tp.resonances[0].frequency_hz - 7000.0) < 100 and bg.broadband_m_s2 > 0
+    res = runner.invoke(app, ["calibrate", "--healthy", str(tmp_path / "h.npz"), "--out", str(tmp_path / "m.txt")])
+    assert res.exit_code == 2 and ".toml" in res.stderr

@@ -112,3 +112,44 @@ def test_config_show_sections_load_back(tmp_path):
     out = tmp_path / "h.npz"
     assert runner.invoke(app, ["simulate", "--config", str(path), "--out", str(out), *SHORT]).exit_code == 0
     assert load_signals(out).header["operation"]["noise_std_m_s2"] == 0.0
+
+
+# ---------------------------------------------------------------------- issue 15 / issue 12
+def test_one_channel_ranges_machine_config_and_merge(tmp_path):
+    cfg = tmp_path / "machine.toml"
+    cfg.write_text("[operation]\nfs_hz = 40000.0\n[transfer]\nresonances = [[9000.0, 0.03, 10.0]]\n"
+                   "[background]\nbroadband_m_s2 = 1.0\n")
+    a, b, m = tmp_path / "a.npz", tmp_path / "b.npz", tmp_path / "m.npz"
+    res = runner.invoke(app, ["simulate", "--protocol", "random", "--n", "8", "--channels", "1", "--config", str(cfg),
+                              "--position-range", "-120,-60", "--depth-range", "1,20", "--out", str(a), *SHORT])
+    assert res.exit_code == 0, res.output
+    bank = load_signals(a)
+    assert bank.signals.shape[1] == 1 and bank.fs_hz == 40000.0
+    assert bank.header["transfer"]["resonances"] == [[9000.0, 0.03, 10.0]]
+    faults = bank.meta[bank.meta["defect"] != "none"]
+    assert faults["position_deg"].between(-120, -60).all()
+    res = runner.invoke(app, ["simulate", "--protocol", "random", "--n", "8", "--channels", "1", "--config", str(cfg),
+                              "--seed", "1", "--out", str(b), *SHORT])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["simulate", "--merge", str(a), "--merge", str(b), "--out", str(m)])
+    assert res.exit_code == 0, res.output
+    merged = load_signals(m)
+    assert len(merged) == 16 and merged.header["protocol"] == "merged"
+    ids = merged.meta["defect_id"].to_numpy()
+    assert len(set(ids[:8][ids[:8] >= 0]) & set(ids[8:][ids[8:] >= 0])) == 0
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--duration", "1e6"], "size"),
+    (["--speed", "1e9"], "speed_rpm"),
+    (["--defect", "bogus"], "--defect"),
+    (["--channels", "3"], "--channels"),
+    (["--protocol", "random", "--n", "4", "--depth-range", "5"], "--depth-range"),
+    (["--position-range", "0,10"], "--position-range"),
+])
+def test_absurd_or_wrong_requests_are_refused_up_front(tmp_path, args, field):
+    out = tmp_path / "x.npz"
+    res = runner.invoke(app, ["simulate", "--out", str(out), "--no-progress", *args])
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and field in lines[0], res.stderr
+    assert not out.exists()

@@ -167,3 +167,89 @@ def test_diagnose_mat_with_var(model_dir, tmp_path):
     assert res.exit_code == 0, res.output
     frame = pd.read_csv(out)
     assert len(frame) == 4 and (frame["state"] == "H").all()  # 4000 samples at 4 kHz: four 0.25 s windows
+
+
+# ---------------------------------------------------------------------- issue 15 / issue 12
+def _invoke(args):
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    return res, lines
+
+
+def test_train_subset_into_missing_parents_and_diagnose_a_manifest(tmp_path):
+    train = _bank(tmp_path / "train.npz", 3)
+    out = tmp_path / "new" / "dir" / "model"
+    res, _ = _invoke(["train", "--data", train, "--out", out, "--f-cutoff", "500", "--epochs", "3", "--classes",
+                      "H,O,I", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["classes"] == "H,O,I"
+    rng = np.random.default_rng(0)
+    np.save(tmp_path / "a.npy", rng.normal(size=(2, 2 * T)) / 9.80665)  # 2 windows, in g
+    from scipy.io import savemat
+
+    savemat(tmp_path / "b.mat", {"rig": {"acc": rng.normal(size=(3 * T // 2, 2)), "sr": FS / 2}})
+    (tmp_path / "m.csv").write_text(f"path,var,fs,rpm,unit,label\na.npy,,{FS},,g,H\nb.mat,rig.acc,{FS / 2},,,O\n")
+    bank = tmp_path / "bank.csv"
+    res, lines = _invoke(["diagnose", "--model", out, "--manifest", tmp_path / "m.csv", "--out", bank, "--mc", "3",
+                          "--hop", str(T / FS / 2), "--no-plots"])
+    assert res.exit_code == 0, res.output
+    frame = pd.read_csv(bank)
+    assert [c for c in frame.columns if c.startswith("p_")] == ["p_H", "p_O", "p_I"]
+    # a.npy: 0.5 s, windows of 0.25 s every 0.125 s -> 3; b.mat: 0.75 s at 2 kHz, resampled -> 5
+    assert frame["recording_name"].tolist() == ["a.npy"] * 3 + ["b.mat:rig.acc"] * 5
+    assert frame["window_start_s"].tolist()[:3] == [0.0, 0.125, 0.25]
+    assert frame["unit"].tolist() == ["g"] * 3 + ["m/s2"] * 5
+    assert frame["state"].tolist() == ["H"] * 3 + ["O"] * 5 and "ood_score" in frame.columns
+    assert (frame["schema_version"] == 2).all()
+
+
+def test_diagnose_reject_marks_unknown(model_dir, tmp_path):
+    rng = np.random.default_rng(1)
+    np.save(tmp_path / "far.npy", 50.0 * rng.standard_normal((2, 4 * T)))
+    res, _ = _invoke(["diagnose", "--model", model_dir, "--data", tmp_path / "far.npy", "--fs", FS, "--out",
+                      tmp_path / "b.csv", "--mc", "3", "--reject", "1", "--no-plots", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["rejected"] == 4
+    assert (pd.read_csv(tmp_path / "b.csv")["pred"] == "unknown").all()
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--device", "tpu"], "--device"),
+    (["--unit", "furlong"], "--unit"),
+    (["--var", "x"], "--var"),
+    (["--reject", "-1"], "--reject"),
+])
+def test_diagnose_bad_options_leave_nothing(model_dir, tmp_path, extra, match):
+    np.save(tmp_path / "r.npy", np.zeros((2, T)))
+    out = tmp_path / "b.csv"
+    res, lines = _invoke(["diagnose", "--model", model_dir, "--data", tmp_path / "r.npy", "--fs", FS, "--out", out,
+                          "--mc", "2", "--label", "H", *extra])
+    assert res.exit_code == 2 and len(lines) == 1 and match in lines[0], res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npy"]
+
+
+def test_broken_model_leaves_no_bank_or_metrics(model_dir, tmp_path):
+    import shutil
+
+    import torch
+
+    bad = tmp_path / "bad_model"
+    shutil.copytree(model_dir, bad)
+    state = torch.load(bad / "weights.pt", weights_only=True)
+    torch.save({k: v * float("nan") for k, v in state.items()}, bad / "weights.pt")
+    data = _bank(tmp_path / "t.npz", 5)
+    res, lines = _invoke(["diagnose", "--model", bad, "--data", data, "--out", tmp_path / "bank.csv", "--mc", "2"])
+    assert res.exit_code == 2 and len(lines) == 1 and "not finite" in lines[0]
+    assert not any(p.name.startswith("bank") for p in tmp_path.iterdir())
+
+
+def test_one_channel_model_refuses_two_channel_data(tmp_path):
+    one = tmp_path / "one.npz"
+    z = dict(np.load(_bank(tmp_path / "two.npz", 6)))
+    z["signals"] = z["signals"][:, :1].copy()
+    np.savez(one, **z)
+    res, _ = _invoke(["train", "--data", one, "--out", tmp_path / "m1", "--f-cutoff", "500", "--epochs", "2"])
+    assert res.exit_code == 0, res.output
+    res, lines = _invoke(["diagnose", "--model", tmp_path / "m1", "--data", tmp_path / "two.npz", "--out",
+                          tmp_path / "b.csv", "--mc", "2"])
+    assert res.exit_code == 2 and len(lines) == 1 and "1 channel" in lines[0]
