@@ -17,23 +17,32 @@ from torch import nn
 from cbm_common import InputError
 from diagnostics.uncertainty import EMBED_CHUNK, Posterior, posterior_from_samples
 
-__all__ = ["ensemble_posterior", "ensemble_samples", "softmax_eval"]
+__all__ = ["ensemble_posterior", "ensemble_samples", "eval_batches", "softmax_eval"]
 
 
-def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: float = 1.0,
-                 batch_size: int = EMBED_CHUNK) -> np.ndarray:
-    """``(N, C)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
+def eval_batches(net: nn.Module, x: np.ndarray | torch.Tensor, fn, batch_size: int = EMBED_CHUNK) -> np.ndarray:
+    """``fn(batch)`` over ``x`` in eval mode (no dropout, no gradients), as float64 numpy, concatenated.
+
+    ``fn`` maps a batch on the network's device to a tensor; the network's mode is restored.
+    """
     dev = next(net.parameters()).device
     xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))
     was = net.training
     net.eval()
     out = []
-    with torch.no_grad():
-        for lo in range(0, xt.shape[0], batch_size):
-            z = net(xt[lo : lo + batch_size].to(dev)).double() / float(temperature)
-            out.append(torch.softmax(z, dim=1).cpu().numpy())
-    net.train(was)
-    return np.concatenate(out, axis=0)
+    try:
+        with torch.no_grad():
+            for lo in range(0, xt.shape[0], batch_size):
+                out.append(fn(xt[lo : lo + batch_size].to(dev)).double().cpu().numpy())
+    finally:
+        net.train(was)
+    return np.concatenate(out, axis=0) if out else np.zeros((0, 0))
+
+
+def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: float = 1.0,
+                 batch_size: int = EMBED_CHUNK) -> np.ndarray:
+    """``(N, C)`` eval-mode (no dropout) probabilities ``softmax(logits / temperature)``."""
+    return eval_batches(net, x, lambda b: torch.softmax(net(b).double() / float(temperature), dim=1), batch_size)
 
 
 def ensemble_samples(members: tuple | list, x: np.ndarray | torch.Tensor) -> np.ndarray:

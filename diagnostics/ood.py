@@ -43,16 +43,9 @@ STD_FLOOR = 0.1
 
 def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: int = 256) -> np.ndarray:
     """``(N, D)`` float64 deterministic penultimate-layer features ``net.embed(x)`` (eval mode)."""
-    dev = next(net.parameters()).device
-    xt = torch.as_tensor(x if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float32))
-    was = net.training
-    net.eval()
-    out = []
-    with torch.no_grad():
-        for lo in range(0, xt.shape[0], batch_size):
-            out.append(net.embed(xt[lo : lo + batch_size].to(dev)).double().cpu().numpy())
-    net.train(was)
-    return np.concatenate(out, axis=0) if out else np.zeros((0, 0))
+    from diagnostics.ensemble import eval_batches
+
+    return eval_batches(net, x, net.embed, batch_size)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,17 +1,19 @@
 """Helpers shared by the frozen input dataclasses (:class:`~simulator.geometry.BearingGeometry`,
-:class:`~simulator.config.Operation`, :class:`~simulator.defects.Defect`): the number check and
-building a dataclass from a TOML table with unknown keys rejected.
+:class:`~simulator.config.Operation`, :class:`~simulator.defects.Defect`, the machine tables of
+:mod:`simulator.machine`): the number check, reading a TOML file, and building a dataclass from a
+TOML table with unknown keys rejected.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import fields
+from pathlib import Path
 from typing import Any, TypeVar
 
 from cbm_common import InputError
 
-__all__ = ["from_table", "is_finite_number"]
+__all__ = ["from_table", "is_finite_number", "read_toml"]
 
 T = TypeVar("T")
 
@@ -30,3 +32,17 @@ def from_table(cls: type[T], data: Any, section: str) -> T:
         if key not in allowed:
             raise InputError(f"{section}.{key}", data[key], f"unknown key (allowed: {', '.join(sorted(allowed))})")
     return cls(**data)
+
+
+def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
+    """Parse a TOML file; a missing file or a syntax error is an :class:`InputError` naming ``field``."""
+    import tomllib
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(field, str(p), "file not found")
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(field, str(p), f"not valid TOML: {exc}") from None

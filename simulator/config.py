@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number
+from simulator._tables import from_table, is_finite_number, read_toml
 from simulator.defects import BALL_KINEMATICS, PROFILES
 from simulator.geometry import BearingGeometry
 
@@ -161,14 +161,5 @@ def load_config(path: str | Path | None) -> tuple[BearingGeometry, Operation]:
     """
     if path is None:
         return BearingGeometry(), Operation()
-    import tomllib
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("--config", str(p), "file not found")
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError("--config", str(p), f"not valid TOML: {exc}") from None
+    data = read_toml(path)
     return BearingGeometry.from_dict(data.get("bearing", {})), Operation.from_dict(data.get("operation", {}))

@@ -35,7 +35,6 @@ the operating conditions and the sensor noise, so switching the background on le
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number
+from simulator._tables import from_table, is_finite_number, read_toml
 
 __all__ = ["Background", "Resonance", "TransferPath", "load_machine", "machine_sections"]
 
@@ -258,12 +257,4 @@ def load_machine(path: str | Path | None) -> tuple[TransferPath | None, Backgrou
     """Read ``[transfer]`` and ``[background]`` from a TOML file (``None`` each when absent)."""
     if path is None:
         return None, None
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("--config", str(p), "file not found")
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError("--config", str(p), f"not valid TOML: {exc}") from None
-    return machine_sections(data)
+    return machine_sections(read_toml(path))
