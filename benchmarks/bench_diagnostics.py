@@ -5,12 +5,16 @@ Usage::
     .venv/bin/python benchmarks/bench_diagnostics.py                 # MC-dropout throughput only
     .venv/bin/python benchmarks/bench_diagnostics.py --paper          # + train on paper-train, test on paper-test
     .venv/bin/python benchmarks/bench_diagnostics.py --paper --train T.npz --test S.npz
+    .venv/bin/python benchmarks/bench_diagnostics.py --features       # + FFT vs envelope-order feature cost
 
 Throughput: ``K = 100`` passes over ``N`` standardised inputs of the default feature length (2 x 2000
 bins) with the production path (embedding computed once, replicated ``K`` times before dropout)
 against two baselines run in the same process: a Python loop over ``K`` full forward passes, and
 replicating the input ``K`` times through the whole network. Ratios are machine-independent; the
 absolute samples/s depend on the machine and its load.
+
+Features: windows/s of the paper's FFT features against the envelope-order features (fast
+kurtogram, squared-envelope spectrum in shaft orders) on the same 1 s, 20 kHz two-axis windows.
 
 Paper reproduction: simulates ``paper-train`` (seed 1) and ``paper-test`` (seed 2) unless files are
 given, trains with the default :class:`~diagnostics.train.TrainConfig` on ``--threads`` torch threads
@@ -64,6 +68,18 @@ def bench_mc(n: int = 2000, k: int = 100, n_bins: int = 2000, n_baseline: int = 
     print(f"  target >= 2000 samples/s: {'met' if fast >= 2000 else 'NOT met'}")
 
 
+def bench_features(n: int = 200) -> None:
+    from diagnostics.features import FeatureSpec, envelope_order_spectra, spectra
+
+    x = np.random.default_rng(0).normal(size=(n, 2, 20000)).astype(np.float32)
+    fft = FeatureSpec(20000.0, 20000)
+    env = FeatureSpec(20000.0, 20000, kind="envelope-order")
+    r_fft = _rate(lambda: spectra(x, fft), n)
+    r_env = _rate(lambda: envelope_order_spectra(x, env, 20.0), n, repeat=1)
+    print(f"features on {n} windows of 2 x 20000 samples: fft {r_fft:8.0f} windows/s, envelope-order "
+          f"{r_env:8.1f} windows/s (ratio {r_fft / r_env:.1f}x)")
+
+
 def bench_paper(train_path: str | None, test_path: str | None, threads: int, seed: int) -> None:
     from diagnostics.calibration import calibration_report
     from diagnostics.ingest import read_recordings
@@ -110,11 +126,14 @@ def main() -> None:
     ap.add_argument("--test", default=None, help="paper-test signal bank (default: simulate)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for training (MC is timed on 1 and 2)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--features", action="store_true", help="also time the FFT and envelope-order features")
     args = ap.parse_args()
     for threads in (1, 2):
         torch.set_num_threads(threads)
         bench_mc()
     torch.set_num_threads(args.threads)
+    if args.features:
+        bench_features()
     if args.paper:
         bench_paper(args.train, args.test, args.threads, args.seed)
 
