@@ -478,9 +478,9 @@ def model_windows(
     elif speeds is None:
         speeds = shaft_speed_rpm(rec)
     n = spec.n_samples
-    hop = n if hop_s is None else int(round(float(hop_s) * spec.fs_hz))
-    if hop_s is not None and not (math.isfinite(float(hop_s)) and hop >= 1):
+    if hop_s is not None and not (math.isfinite(float(hop_s)) and round(float(hop_s) * spec.fs_hz) >= 1):
         raise InputError("--hop", hop_s, f"must be at least one sample ({1 / spec.fs_hz:g} s)")
+    hop = n if hop_s is None else int(round(float(hop_s) * spec.fs_hz))
     x = resample(rec.signals, fs, spec.fs_hz) if not math.isclose(fs, spec.fs_hz, rel_tol=1e-12) else rec.signals
     t = x.shape[2]
     n_win = (t - n) // hop + 1 if t >= n else 0

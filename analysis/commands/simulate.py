@@ -142,6 +142,9 @@ def register(app: typer.Typer) -> None:
             if not (max_memory > 0):
                 raise InputError("--max-memory", max_memory, "must be a positive number of GiB")
             if merge:
+                for name, value in (("--protocol", protocol), ("--defect", defect), ("--n", n), ("--config", config)):
+                    if value is not None:
+                        raise InputError(name, value, "--merge joins existing banks; it simulates nothing")
                 bank = merge_banks([load_signals(p) for p in merge], [str(p) for p in merge])
                 bank.write(out)
                 typer.echo(f"wrote {len(bank)} signals from {len(merge)} banks to {out}")

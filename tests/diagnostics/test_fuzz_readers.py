@@ -20,7 +20,8 @@ from ._synth import synth_recordings
 ARRAYS = st.one_of(
     st.just(np.int64(1)), st.just(np.int64(99)), st.just(np.float64(4000.0)), st.just(np.array([4000.0, 1.0])),
     st.just(np.str_("{}")), st.just(np.str_("not json")), st.just(np.zeros((3, 2, 64), dtype=np.float32)),
-    st.just(np.zeros((3, 2, 64), dtype=np.complex64)), st.just(np.zeros((3, 5, 64))), st.just(np.array(["H", "X", "O"])),
+    st.just(np.zeros((3, 2, 64), dtype=np.complex64)), st.just(np.zeros((3, 5, 64))),
+    st.just(np.array(["H", "X", "O"])),
     st.just(np.zeros(3)), st.just(np.array([], dtype=np.float32)), st.just(np.full((3, 1, 64), np.nan, np.float32)),
 )
 KEYS = st.sampled_from(["schema_version", "signals", "fs", "header", "labels", "defect_id", "speed_rpm", "x"])
