@@ -139,8 +139,9 @@ def main() -> None:
                          model.metrics["val_mc_dropout"]["accuracy"]))
             if not calibrated:
                 own = diagnose(model, src_test, k=30, device="cpu")
-                auc[features] = (auroc(own["ood_score"].to_numpy(), shifted["ood_score"].to_numpy()),
-                                 _scores(own)["overall"])
+                auc[features] = ({c: auroc(own[c].to_numpy(), shifted[c].to_numpy())
+                                  for c in ("ood_score", "ood_features", "ood_spectrum")}, _scores(own)["overall"],
+                                 float((own["ood_score"] > 1).mean()))
             t[f"diagnose {features}{' calibrated' if calibrated else ''}"] = time.perf_counter() - t0
 
     print(f"\naccuracy on machine B ({n_test} windows, H/O/I), MC dropout K = 30")
@@ -149,8 +150,10 @@ def main() -> None:
         print(f"{features:>15} {calibrated:>10} {s['H']:6.3f} {s['O']:6.3f} {s['I']:6.3f} {s['overall']:8.3f} "
               f"{val:10.3f}")
     print("\nOOD score, uncalibrated models: AUROC machine B vs in-domain machine A test windows")
-    for features, (a, acc) in auc.items():
-        print(f"{features:>15}: AUROC {a:.3f}   (in-domain test accuracy {acc:.3f})")
+    for features, (a, acc, fpr) in auc.items():
+        print(f"{features:>15}: AUROC ood_score {a['ood_score']:.3f} (ood_features {a['ood_features']:.3f}, "
+              f"ood_spectrum {a['ood_spectrum']:.3f}); in-domain windows above 1: {fpr:.3f}; in-domain test "
+              f"accuracy {acc:.3f}")
     print("\nwall time (s): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + f"; total {sum(t.values()):.1f}")
 
 

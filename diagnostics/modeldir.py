@@ -10,7 +10,7 @@ file                   content
                        written last, so its presence marks a complete directory
 ``weights.pt``         ``state_dict`` of the Table-2 CNN (``torch.load(weights_only=True)``)
 ``normalization.npz``  ``mean``, ``std``: ``(C, n_bins)`` float32 training statistics
-``ood.npz``            Mahalanobis statistics of the OOD score (:mod:`diagnostics.ood`)
+``ood.npz``            nearest-neighbour references and scales of the OOD score (:mod:`diagnostics.ood`)
 ``members/member_<i>.pt``  state_dicts of the deep-ensemble members (when trained)
 ``metrics.json``       training record: history, best epoch, wall time, validation metrics
 =====================  ===================================================================
@@ -167,9 +167,11 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
             or any(c not in CLASS_NAMES for c in classes)):
         raise InputError("config.json.classes", classes, "must list two or more distinct labels of H, O, I, B")
     classes = tuple(classes)
-    channels = tuple(cfg.get("channels", CHANNEL_NAMES[spec.n_channels]))
-    if len(channels) != spec.n_channels:
-        raise InputError("config.json.channels", list(channels), f"must name {spec.n_channels} channel(s)")
+    channels = cfg.get("channels", list(CHANNEL_NAMES[spec.n_channels]))
+    if not isinstance(channels, list) or len(channels) != spec.n_channels or not all(isinstance(c, str)
+                                                                                      for c in channels):
+        raise InputError("config.json.channels", channels, f"must list {spec.n_channels} channel name(s)")
+    channels = tuple(channels)
     n_members = cfg.get("n_members", 0)
     if isinstance(n_members, bool) or not isinstance(n_members, int) or not 0 <= n_members <= 1000:
         raise InputError("config.json.n_members", n_members, "must be an integer in 0..1000")
@@ -184,9 +186,6 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
         raise InputError("--model", str(d), f"normalization has shape {norm.mean.shape}, expected "
                          f"({spec.n_channels}, {spec.n_bins})")
     ood = OODModel.load(d / "ood.npz") if (d / "ood.npz").is_file() else None
-    if ood is not None and ood.means.shape[0] != len(classes):
-        raise InputError("--model", str(d / "ood.npz"), f"has {ood.means.shape[0]} class means, expected "
-                         f"{len(classes)}")
     train = cfg.get("train", {})
     if not isinstance(train, dict):
         raise InputError("config.json.train", type(train).__name__, "must be a JSON object")

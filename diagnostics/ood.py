@@ -1,29 +1,35 @@
-"""Out-of-distribution (domain-shift) score: Mahalanobis distance on the penultimate layer.
+"""Out-of-distribution (domain-shift) score: how far a window lies from the training data.
 
-Following Lee et al. (2018), the deterministic ``fc1`` features ``h = embed(x)`` (32 ReLU units of
-the Table-2 CNN) of the *training* split are modelled as class-conditional Gaussians with class
-means ``mu_c`` and one shared covariance ``Sigma``, shrunk towards its mean variance so that it is
-invertible even when some units are dead (``Sigma_s = (1 - a) Sigma + a tr(Sigma)/D I``, ``a =
-SHRINKAGE``). The raw score of a window is the smallest squared distance to a class mean,
+Three distances, each the distance to the ``K``-th nearest training window (Sun et al. 2022, "deep
+nearest neighbours"), divided by its 99th percentile (``QUANTILE``) over held-out in-domain windows,
+so that 1 is the 99th percentile of in-domain data; the reported ``ood_score`` is the largest:
 
-    d^2(h) = min_c (h - mu_c)^T Sigma_s^{-1} (h - mu_c),
+``embedding``
+    The penultimate-layer features ``h = embed(x)`` (the 32 ReLU units of ``fc1``), scaled to unit
+    length.
+``input``
+    A network can map a shifted input onto a familiar embedding (ReLU units saturate), so the
+    standardised features themselves are checked (root-mean-square distance per bin).
+``spectrum``
+    Features built to be robust (the envelope-order spectra) look alike on two machines on purpose,
+    so the raw window is checked too: its log power in ``N_BANDS`` logarithmically spaced bands
+    (:func:`band_levels`), standardised by the training windows' mean and spread per band. It flags a
+    machine whose floor, resonances or level differ from the training machine's.
 
-and it is *calibrated on the validation split*: ``d^2 / q``, with ``q`` the 99th percentile of
-``d^2`` over the validation windows (whole defects the network never saw).
+Calibration. Distances to the nearest neighbours grow with the variety of defects (a dent of an
+unseen size lies far from every training dent), and a validation split holds a dozen defects per
+class, too few for a 99th percentile. So each training window's held-out distance is computed
+*leaving out its own defect* (every training window of the same ``defect_id``; a healthy window
+leaves out only itself), and the scale is the 99th percentile of these distances over the training
+and validation windows: the distance a window of an unseen in-domain defect has.
 
-A network can map a shifted input onto a familiar embedding (ReLU features saturate), so the input
-is checked as well: with per-class means ``m_ck`` and standard deviations ``s_ck`` of the
-standardised training features ``z_k`` (floored at ``STD_FLOOR``, in units of the pooled standard
-deviation), the class-conditional diagonal Mahalanobis distance
-``z^2 = min_c mean_k ((z_k - m_ck) / s_ck)^2`` is calibrated in the same way. The reported score is the
-larger of the two calibrated distances, so a score of 1 is (at most) the 99th percentile of
-in-domain data, and ``cbm diagnose --reject 1`` turns about 1-2 % of in-domain windows (and every
-window much further out) into ``unknown``.
+``ood_features`` in the bank is the larger of the first two, ``ood_spectrum`` the third.
+``cbm diagnose --reject T`` turns rows with ``ood_score > T`` into ``pred = "unknown"``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,14 +37,18 @@ import torch
 
 from cbm_common import InputError, atomic_output
 
-__all__ = ["QUANTILE", "SHRINKAGE", "STD_FLOOR", "OODModel", "embeddings"]
+__all__ = ["K", "N_BANDS", "QUANTILE", "KNNTerm", "OODModel", "band_levels", "embeddings"]
 
-#: Shrinkage of the shared covariance towards its mean variance.
-SHRINKAGE = 0.1
-#: The validation quantile that maps to a score of 1.
+#: The held-out quantile that maps to a score of 1.
 QUANTILE = 0.99
-#: Floor of the per-class feature standard deviations (standardised units) of the input distance.
-STD_FLOOR = 0.1
+#: Neighbour whose distance is the score (the K-th nearest training window).
+K = 5
+#: Bands of the spectrum descriptor, log-spaced from ``BAND_LO_HZ`` to the Nyquist frequency.
+N_BANDS = 24
+BAND_LO_HZ = 20.0
+#: Floor of the per-band spread (decades) used to standardise the spectrum descriptor.
+BAND_STD_FLOOR = 0.05
+_CHUNK = 256
 
 
 def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: int = 256) -> np.ndarray:
@@ -48,118 +58,161 @@ def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: i
     return eval_batches(net, x, net.embed, batch_size)
 
 
+def band_levels(windows: np.ndarray, fs_hz: float) -> np.ndarray:
+    """``(N, C, N_BANDS)`` log10 mean power (m²/s⁴) of ``(N, C, T)`` windows in log-spaced bands."""
+    x = np.asarray(windows, dtype=np.float64)
+    x = x - x.mean(axis=-1, keepdims=True)
+    p = np.abs(np.fft.rfft(x, axis=-1)) ** 2 / x.shape[-1] ** 2
+    f = np.fft.rfftfreq(x.shape[-1], 1.0 / fs_hz)
+    edges = np.geomspace(BAND_LO_HZ, fs_hz / 2, N_BANDS + 1)
+    idx = np.clip(np.searchsorted(f, edges), 1, len(f))
+    cs = np.concatenate([np.zeros(p.shape[:-1] + (1,)), np.cumsum(p, axis=-1)], axis=-1)
+    power = (cs[..., idx[1:]] - cs[..., idx[:-1]]) / np.maximum(idx[1:] - idx[:-1], 1)
+    return np.log10(power + 1e-12)
+
+
+def _kth_distance(x: np.ndarray, ref: np.ndarray, k: int, x_groups: np.ndarray | None = None,
+                  ref_groups: np.ndarray | None = None) -> np.ndarray:
+    """``(N,)`` RMS (per dimension) distance of each row of ``x`` to its ``k``-th nearest row of ``ref``.
+
+    With groups, reference rows of the same group as the query row are left out.
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+    ref = np.asarray(ref, dtype=np.float64).reshape(len(ref), -1)
+    r2 = (ref**2).sum(axis=1)
+    out = np.empty(len(x))
+    kk = min(k, len(ref))
+    for lo in range(0, len(x), _CHUNK):
+        xb = x[lo: lo + _CHUNK]
+        d2 = np.maximum((xb**2).sum(axis=1)[:, None] + r2[None] - 2.0 * xb @ ref.T, 0.0)
+        if x_groups is not None:
+            d2[x_groups[lo: lo + _CHUNK, None] == ref_groups[None]] = np.inf
+        part = np.partition(d2, kk - 1, axis=1)[:, kk - 1]
+        out[lo: lo + _CHUNK] = np.sqrt(part / x.shape[1])
+    return out
+
+
 @dataclass(frozen=True, eq=False)
-class OODModel:
-    """Class means, shrunk shared precision and validation scale of the Mahalanobis score.
+class KNNTerm:
+    """One calibrated nearest-neighbour distance.
 
     Attributes
     ----------
-    means:
-        ``(C, D)`` class means of the training embeddings.
-    precision:
-        ``(D, D)`` inverse of the shrunk shared covariance.
+    reference:
+        ``(N, D)`` float32 descriptors of the training windows (after :meth:`transform`).
+    mean, std:
+        ``(D,)`` standardisation applied before the distance.
+    unit_rows:
+        Scale each standardised descriptor to unit length (for the embedding).
     scale:
-        ``QUANTILE`` quantile of the raw ``d^2`` on the validation split (> 0).
-    input_scale:
-        ``QUANTILE`` quantile of the input distance on the validation split (``inf``: no input term).
-    input_mean, input_std:
-        ``(C_classes, C, n_bins)`` per-class mean and floored standard deviation of the standardised
-        training features (``None``: no input term).
+        ``QUANTILE`` quantile of the held-out distances (module docstring).
     """
 
-    means: np.ndarray
-    precision: np.ndarray
+    reference: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    unit_rows: bool
     scale: float
-    input_scale: float = float("inf")
-    input_mean: np.ndarray | None = None
-    input_std: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        m = np.asarray(self.means, dtype=np.float64)
-        p = np.asarray(self.precision, dtype=np.float64)
-        if m.ndim != 2 or p.shape != (m.shape[1], m.shape[1]):
-            raise InputError("ood", (m.shape, p.shape), "means must be (C, D) and precision (D, D)")
-        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(p)) and np.isfinite(self.scale) and self.scale > 0
-                and self.input_scale > 0 and not np.isnan(self.input_scale)):
-            raise InputError("ood", "NaN", "OOD statistics must be finite with a positive scale")
-        object.__setattr__(self, "input_scale", float(self.input_scale))
-        if (self.input_mean is None) != (self.input_std is None):
-            raise InputError("ood", "input", "input_mean and input_std go together")
-        if self.input_mean is not None:
-            im = np.asarray(self.input_mean, dtype=np.float64)
-            isd = np.asarray(self.input_std, dtype=np.float64)
-            if (im.shape != isd.shape or im.ndim != 3 or im.shape[0] != m.shape[0] or not np.all(np.isfinite(im))
-                    or not np.all(isd > 0) or not np.all(np.isfinite(isd)) or not np.isfinite(self.input_scale)):
-                raise InputError("ood", "input", "input statistics must be finite (classes, C, n_bins) arrays")
-            object.__setattr__(self, "input_mean", im)
-            object.__setattr__(self, "input_std", isd)
-        object.__setattr__(self, "means", m)
-        object.__setattr__(self, "precision", p)
+        ref = np.asarray(self.reference, dtype=np.float32)
+        mean = np.asarray(self.mean, dtype=np.float64).reshape(-1)
+        std = np.asarray(self.std, dtype=np.float64).reshape(-1)
+        if (ref.ndim != 2 or len(ref) < 1 or mean.shape != (ref.shape[1],) or std.shape != mean.shape
+                or not (np.all(np.isfinite(ref)) and np.all(np.isfinite(mean)) and np.all(np.isfinite(std))
+                        and np.all(std > 0) and np.isfinite(self.scale) and self.scale > 0)):
+            raise InputError("ood", "term", "reference, mean, std must be finite (N, D), (D,), (D,); scale > 0")
+        object.__setattr__(self, "reference", ref)
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "std", std)
+        object.__setattr__(self, "unit_rows", bool(self.unit_rows))
         object.__setattr__(self, "scale", float(self.scale))
 
-    @staticmethod
-    def _fit_gaussians(h: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        classes = np.unique(y)
-        means = np.stack([h[y == c].mean(axis=0) for c in classes])
-        centred = h - means[np.searchsorted(classes, y)]
-        cov = centred.T @ centred / max(len(h) - len(classes), 1)
-        d = cov.shape[0]
-        shrunk = (1 - SHRINKAGE) * cov + SHRINKAGE * max(np.trace(cov) / d, 1e-12) * np.eye(d)
-        return means, np.linalg.inv(shrunk)
+    def transform(self, d: np.ndarray) -> np.ndarray:
+        """Standardise (and with ``unit_rows`` normalise) ``(N, ...)`` descriptors -> ``(N, D)``."""
+        z = (np.asarray(d, dtype=np.float64).reshape(len(d), -1) - self.mean) / self.std
+        if self.unit_rows:
+            z = z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+        return z
 
     @classmethod
-    def fit(cls, h_train: np.ndarray, y_train: np.ndarray, h_val: np.ndarray, z_train: np.ndarray | None = None,
-            z_val: np.ndarray | None = None) -> OODModel:
-        """Fit on training embeddings (and standardised features ``z_train``, ``(N, C, n_bins)``) with
-        their classes; calibrate on the validation embeddings ``h_val`` and features ``z_val``."""
-        y = np.asarray(y_train)
-        means, prec = cls._fit_gaussians(np.asarray(h_train, float), y)
-        scale = max(float(np.quantile(cls(means, prec, 1.0).raw(h_val), QUANTILE)), 1e-12)
-        if z_train is None or z_val is None:
-            return cls(means, prec, scale)
-        z = np.asarray(z_train, dtype=np.float64)
-        im = np.stack([z[y == c].mean(axis=0) for c in np.unique(y)])
-        isd = np.stack([np.maximum(z[y == c].std(axis=0), STD_FLOOR) for c in np.unique(y)])
-        probe = cls(means, prec, scale, 1.0, im, isd)
-        return cls(means, prec, scale, max(float(np.quantile(probe.input_raw(z_val), QUANTILE)), 1e-12), im, isd)
+    def fit(cls, train: np.ndarray, groups: np.ndarray, extra: np.ndarray, standardize: bool, unit_rows: bool
+            ) -> KNNTerm:
+        """Reference = ``train``; scale from leave-own-defect-out distances of ``train`` and distances of
+        the held-out ``extra`` (validation) windows (module docstring)."""
+        flat = np.asarray(train, dtype=np.float64).reshape(len(train), -1)
+        if standardize:
+            mean, std = flat.mean(axis=0), np.maximum(flat.std(axis=0), BAND_STD_FLOOR)
+        else:
+            mean, std = np.zeros(flat.shape[1]), np.ones(flat.shape[1])
+        probe = cls(np.zeros((1, flat.shape[1])), mean, std, unit_rows, 1.0)
+        ref = probe.transform(flat)
+        held = [_kth_distance(ref, ref, K, groups, groups)]
+        if len(extra):
+            held.append(_kth_distance(probe.transform(extra), ref, K))
+        d = np.concatenate(held)
+        d = d[np.isfinite(d)]
+        scale = max(float(np.quantile(d, QUANTILE)), 1e-12) if len(d) else 1.0
+        return cls(ref.astype(np.float32), mean, std, unit_rows, scale)
 
-    def input_raw(self, z: np.ndarray) -> np.ndarray:
-        """``(N,)`` class-conditional diagonal distance of standardised features ``(N, C, n_bins)``."""
-        z = np.asarray(z, dtype=np.float64)
-        d = ((z[:, None] - self.input_mean[None]) / self.input_std[None]) ** 2
-        return d.reshape(d.shape[0], d.shape[1], -1).mean(axis=2).min(axis=1)
+    def score(self, d: np.ndarray) -> np.ndarray:
+        """``(N,)`` calibrated distance (1 = the held-out quantile)."""
+        return _kth_distance(self.transform(d), self.reference, K) / self.scale
 
-    def raw(self, h: np.ndarray) -> np.ndarray:
-        """``(N,)`` smallest squared Mahalanobis distance to a class mean."""
-        diff = np.asarray(h, dtype=np.float64)[:, None, :] - self.means[None]
-        return np.einsum("ncd,de,nce->nc", diff, self.precision, diff).min(axis=1)
 
-    def score(self, h: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
-        """``(N,)`` calibrated score: ``max(d^2 / scale, z^2 / input_scale)`` (1 = the validation quantile)."""
-        s = self.raw(h) / self.scale
-        if z is not None and self.input_mean is not None:
-            s = np.maximum(s, self.input_raw(z) / self.input_scale)
-        return s
+_SETTINGS = {"embedding": (False, True), "input": (False, False), "spectrum": (True, False)}
+
+
+@dataclass(frozen=True, eq=False)
+class OODModel:
+    """The calibrated distances of the module docstring, by name (``embedding``, ``input``, ``spectrum``)."""
+
+    terms: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if "embedding" not in self.terms:
+            raise InputError("ood", sorted(self.terms), "needs the embedding term")
+        for name, t in self.terms.items():
+            if name not in _SETTINGS or not isinstance(t, KNNTerm):
+                raise InputError("ood", name, f"unknown term (allowed: {', '.join(_SETTINGS)})")
+
+    @classmethod
+    def fit(cls, groups: np.ndarray, train: dict[str, np.ndarray], val: dict[str, np.ndarray]) -> OODModel:
+        """Fit on the training windows (``groups``: their defect ids, healthy rows negative) and the
+        validation windows; ``train``/``val`` map term names to ``(N, ...)`` descriptors."""
+        g = np.asarray(groups, dtype=np.int64)
+        g = np.where(g >= 0, g, -1 - np.arange(len(g)))  # a healthy window is its own group
+        return cls({k: KNNTerm.fit(train[k], g, val.get(k, np.zeros((0,) + np.shape(train[k])[1:])),
+                                   *_SETTINGS[k]) for k in _SETTINGS if k in train})
+
+    def components(self, data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Calibrated distances per term, for the terms present in both the model and ``data``."""
+        return {k: t.score(data[k]) for k, t in self.terms.items() if k in data}
+
+    def score(self, data: dict[str, np.ndarray]) -> np.ndarray:
+        """``(N,)`` ``ood_score``: the largest calibrated distance."""
+        return np.max(np.stack(list(self.components(data).values())), axis=0)
 
     def save(self, path: str | Path) -> None:
-        """Write atomically to an ``.npz`` (``means``, ``precision``, ``scale``)."""
+        """Write atomically to an ``.npz`` (``<term>_reference|mean|std|unit_rows|scale``)."""
+        arrays = {}
+        for k, t in self.terms.items():
+            arrays.update({f"{k}_reference": t.reference, f"{k}_mean": t.mean, f"{k}_std": t.std,
+                           f"{k}_unit_rows": np.bool_(t.unit_rows), f"{k}_scale": np.float64(t.scale)})
         with atomic_output(path, "--out") as tmp:
             with open(tmp, "wb") as fh:
-                extra = {} if self.input_mean is None else {"input_scale": np.float64(self.input_scale),
-                                                            "input_mean": self.input_mean, "input_std": self.input_std}
-                np.savez(fh, means=self.means, precision=self.precision, scale=np.float64(self.scale), **extra)
+                np.savez(fh, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> OODModel:
         """Read a file written by :meth:`save` (no pickles)."""
         try:
             with np.load(path, allow_pickle=False) as z:
-                if "input_mean" not in z.files:
-                    return cls(z["means"], z["precision"], float(z["scale"]))
-                return cls(z["means"], z["precision"], float(z["scale"]), float(z["input_scale"]), z["input_mean"],
-                           z["input_std"])
+                terms = {k: KNNTerm(z[f"{k}_reference"], z[f"{k}_mean"], z[f"{k}_std"], bool(z[f"{k}_unit_rows"]),
+                                    float(z[f"{k}_scale"])) for k in _SETTINGS if f"{k}_reference" in z.files}
+                return cls(terms)
         except InputError:
             raise
         except (OSError, ValueError, KeyError, EOFError, TypeError):
-            raise InputError("--model", str(path), "not an OOD statistics file (.npz with means, precision, "
-                             "scale)") from None
+            raise InputError("--model", str(path), "not an OOD statistics file (.npz of nearest-neighbour "
+                             "references)") from None

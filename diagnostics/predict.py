@@ -59,12 +59,13 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
     ``parts``: ``(recordings, rpm, label, name)``; ``label`` is a known state of unlabelled
     recordings and ``name`` the recording's name in the bank.
     """
-    feats, rows, labels, ids, metas = [], [], [], [], []
+    feats, raw, rows, labels, ids, metas = [], [], [], [], [], []
     offset = 0
     have_labels = True
     for rec, rpm, label, name in parts:
         w = model_windows(rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s)
         feats.append(tm.features(w.x, w.rpm))
+        raw.append(w.x)
         if rec.labels is not None:
             if label is not None:
                 raise InputError("--label", label, "the data already carry labels")
@@ -93,6 +94,7 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
                           strict=True)], ignore_index=True)
         frame = pd.concat([frame, meta.drop(columns=[c for c in meta.columns if c in frame.columns])], axis=1)
     y = np.concatenate(labels) if have_labels else None
+    frame.attrs["windows"] = np.concatenate(raw, axis=0)
     return x, frame, y, np.concatenate(ids)
 
 
@@ -217,9 +219,16 @@ def diagnose(
         raise InputError("--reject", reject, "this model has no OOD statistics (train it again)")
     x, cols, y, ids = _windows_frame(tm, _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit), hop_s)
     post = _posterior(tm, x, method, k, seed)
-    score = tm.ood_score(x)
-    if score is not None and not np.all(np.isfinite(score)):
-        raise InputError("--model", "ood.npz", "the OOD score is not finite (check the model)")
+    parts = tm.ood_components(x, cols.attrs.pop("windows"))
+    score = None
+    if parts is not None:
+        score = np.max(np.stack(list(parts.values())), axis=0)
+        if not np.all(np.isfinite(score)):
+            raise InputError("--model", "ood.npz", "the OOD score is not finite (check the model)")
+        feat = [parts[k] for k in ("embedding", "input") if k in parts]
+        cols["ood_features"] = np.max(np.stack(feat), axis=0)
+        if "spectrum" in parts:
+            cols["ood_spectrum"] = parts["spectrum"]
     frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
                        meta=cols.drop(columns=["recording"]), classes=tm.classes, ood_score=score, reject=reject)
     frame.attrs["source"] = parts_source(data)

@@ -52,7 +52,7 @@ from diagnostics.features import (
 from diagnostics.features import features as compute_features
 from diagnostics.ingest import CLASS_NAMES, Recordings, shaft_speed_rpm
 from diagnostics.model import Table2CNN
-from diagnostics.ood import OODModel, embeddings
+from diagnostics.ood import OODModel, band_levels, embeddings
 from diagnostics.uncertainty import mc_dropout
 
 __all__ = ["TrainConfig", "TrainedModel", "check_trainable", "deterministic_torch", "fit", "grouped_split",
@@ -202,11 +202,15 @@ class TrainedModel:
             shaft = None if r is None else np.asarray(r, dtype=np.float64) / 60.0
         return with_coordinate(self.normalizer(compute_features(windows, self.spec, shaft)), self.spec)
 
-    def ood_score(self, x: np.ndarray) -> np.ndarray | None:
-        """Calibrated OOD scores of standardised features ``x`` (``None`` without OOD statistics)."""
+    def ood_components(self, x: np.ndarray, windows: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
+        """Calibrated OOD distances (:mod:`diagnostics.ood`) of network inputs ``x`` and, for the
+        spectrum term, of their raw ``windows`` at the model rate; ``None`` without OOD statistics."""
         if self.ood is None:
             return None
-        return self.ood.score(embeddings(self.model, x), np.asarray(x)[:, : self.spec.n_channels])
+        data = {"embedding": embeddings(self.model, x), "input": np.asarray(x)[:, : self.spec.n_channels]}
+        if windows is not None:
+            data["spectrum"] = band_levels(windows, self.spec.fs_hz)
+        return self.ood.components(data)
 
 
 def resolve_device(device: str = "auto") -> torch.device:
@@ -386,7 +390,10 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     rpm_nominal = None if rpm is None else float(np.median(rpm))
     post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
     z = x[:, : spec.n_channels].cpu().numpy()
-    ood = OODModel.fit(embeddings(net, x[tr]), y_all[tr], embeddings(net, x[va]), z[tr], z[va])
+    bands = band_levels(rec.signals, spec.fs_hz)
+    groups = rec.defect_ids if rec.defect_ids is not None else np.full(rec.n, -1)
+    ood = OODModel.fit(groups[tr], {"embedding": embeddings(net, x[tr]), "input": z[tr], "spectrum": bands[tr]},
+                       {"embedding": embeddings(net, x[va]), "input": z[va], "spectrum": bands[va]})
     metrics = {
         "n_train": int(len(tr)), "n_val": int(len(va)),
         "n_val_defects": int(len(np.unique(rec.defect_ids[va][rec.defect_ids[va] >= 0])))
