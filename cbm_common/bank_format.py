@@ -80,12 +80,12 @@ OPTIONAL_COLUMNS: dict[str, tuple[str, str]] = {
     "window_start_s": ("float64", "start of the window in the source recording, seconds"),
     "unit": ("string", "unit of the source recording before conversion to m/s^2 (m/s2 or g)"),
     "rpm": ("float64", "shaft speed of the source recording in rpm, when given"),
-    "ood_score": ("float64", "out-of-distribution score: the largest of ood_features and ood_spectrum (1 = the "
-                             "99th percentile of in-domain validation data)"),
-    "ood_features": ("float64", "distance of the window's network features (penultimate layer and input) from "
-                                "the training data, over its 99th validation percentile"),
-    "ood_spectrum": ("float64", "distance of the window's raw band spectrum from the training machine's, over "
-                                "its 99th validation percentile"),
+    "ood_score": ("float64", "out-of-distribution score: the larger of ood_features and ood_spectrum (1 = the "
+                             "99th percentile of held-out in-domain windows)"),
+    "ood_features": ("float64", "nearest-neighbour distance of the window's network features (penultimate layer "
+                                "and input) from the training windows, calibrated as ood_score"),
+    "ood_spectrum": ("float64", "nearest-neighbour distance of the window's raw band spectrum from the training "
+                                "windows', calibrated as ood_score"),
     VERSION_COLUMN: ("int64", "bank format version (CSV only; Parquet keeps it in the file metadata)"),
 }
 
