@@ -9,7 +9,8 @@ so that 1 is the 99th percentile of in-domain data; the reported ``ood_score`` i
     length.
 ``input``
     A network can map a shifted input onto a familiar embedding (ReLU units saturate), so the
-    standardised features themselves are checked (root-mean-square distance per bin).
+    standardised features themselves are checked, averaged over blocks of adjacent bins down to at
+    most ``INPUT_BINS`` per channel (:func:`coarse_input`; root-mean-square distance per block).
 ``spectrum``
     Features built to be robust (the envelope-order spectra) look alike on two machines on purpose,
     so the raw window is checked too: its log power in ``N_BANDS`` logarithmically spaced bands
@@ -37,12 +38,14 @@ import torch
 
 from cbm_common import InputError, atomic_output
 
-__all__ = ["K", "N_BANDS", "QUANTILE", "KNNTerm", "OODModel", "band_levels", "embeddings"]
+__all__ = ["INPUT_BINS", "K", "N_BANDS", "QUANTILE", "KNNTerm", "OODModel", "band_levels", "coarse_input", "embeddings"]
 
 #: The held-out quantile that maps to a score of 1.
 QUANTILE = 0.99
 #: Neighbour whose distance is the score (the K-th nearest training window).
 K = 5
+#: Largest number of bins per channel of the input descriptor.
+INPUT_BINS = 128
 #: Bands of the spectrum descriptor, log-spaced from ``BAND_LO_HZ`` to the Nyquist frequency.
 N_BANDS = 24
 BAND_LO_HZ = 20.0
@@ -56,6 +59,16 @@ def embeddings(net: torch.nn.Module, x: np.ndarray | torch.Tensor, batch_size: i
     from diagnostics.ensemble import eval_batches
 
     return eval_batches(net, x, net.embed, batch_size)
+
+
+def coarse_input(z: np.ndarray) -> np.ndarray:
+    """``(N, C, n_bins)`` standardised features -> ``(N, C, <= INPUT_BINS)`` block means of adjacent bins."""
+    z = np.asarray(z, dtype=np.float64)
+    step = int(np.ceil(z.shape[-1] / INPUT_BINS))
+    if step <= 1:
+        return z
+    n = z.shape[-1] // step * step
+    return z[..., :n].reshape(*z.shape[:-1], n // step, step).mean(axis=-1)
 
 
 def band_levels(windows: np.ndarray, fs_hz: float) -> np.ndarray:

@@ -52,7 +52,7 @@ from diagnostics.features import (
 from diagnostics.features import features as compute_features
 from diagnostics.ingest import CLASS_NAMES, Recordings, shaft_speed_rpm
 from diagnostics.model import Table2CNN
-from diagnostics.ood import OODModel, band_levels, embeddings
+from diagnostics.ood import OODModel, band_levels, coarse_input, embeddings
 from diagnostics.uncertainty import mc_dropout
 
 __all__ = ["TrainConfig", "TrainedModel", "check_trainable", "deterministic_torch", "fit", "grouped_split",
@@ -207,7 +207,7 @@ class TrainedModel:
         spectrum term, of their raw ``windows`` at the model rate; ``None`` without OOD statistics."""
         if self.ood is None:
             return None
-        data = {"embedding": embeddings(self.model, x), "input": np.asarray(x)[:, : self.spec.n_channels]}
+        data = {"embedding": embeddings(self.model, x), "input": coarse_input(np.asarray(x)[:, : self.spec.n_channels])}
         if windows is not None:
             data["spectrum"] = band_levels(windows, self.spec.fs_hz)
         return self.ood.components(data)
@@ -389,7 +389,7 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     temperature = fit_temperature(val_logits, y_all[va])
     rpm_nominal = None if rpm is None else float(np.median(rpm))
     post = mc_dropout(net, x[va], k=100, seed=cfg.seed)
-    z = x[:, : spec.n_channels].cpu().numpy()
+    z = coarse_input(x[:, : spec.n_channels].cpu().numpy())
     bands = band_levels(rec.signals, spec.fs_hz)
     groups = rec.defect_ids if rec.defect_ids is not None else np.full(rec.n, -1)
     ood = OODModel.fit(groups[tr], {"embedding": embeddings(net, x[tr]), "input": z[tr], "spectrum": bands[tr]},
