@@ -9,7 +9,9 @@ Run: ``.venv/bin/python benchmarks/bench_simulator.py`` (``--quick`` for a small
    compiled RK4 kernel (1 thread) and by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6, atol scaled
    to the state, NumPy right-hand side in ``simulator.reference``), side by side in this process;
    reports the ratio of wall times per simulated second and how far the two outputs differ.
-3. Peak memory: ``cbm simulate --protocol random --n 1000`` in a subprocess, maximum resident set
+3. Machine overhead: the same signals with a transfer path (two resonances) and a healthy
+   background (broadband, shaft harmonics) switched on, against the bare bearing, same process.
+4. Peak memory: ``cbm simulate --protocol random --n 1000`` in a subprocess, maximum resident set
    size from ``resource.getrusage(RUSAGE_CHILDREN)``, against the RSS of an idle interpreter that
    imports the same libraries.
 """
@@ -28,6 +30,23 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def machine_overhead(n: int) -> tuple[float, float]:
+    """Wall seconds of ``n`` 1 s signals without and with the transfer path and background (1 thread)."""
+    from simulator import Operation, simulate
+    from simulator.machine import Background, Resonance, TransferPath
+
+    op = Operation()
+    tp = TransferPath((Resonance(4000.0, 0.05, 6.0), Resonance(8000.0, 0.03, 10.0)))
+    bg = Background(1.0, (0.5, 0.2), 0.2)
+    simulate("random", n=2, seed=0, operation=op.replace(duration_s=0.05), workers=1)
+    t = time.perf_counter()
+    simulate("random", n=n, seed=1, operation=op, workers=1)
+    bare = time.perf_counter() - t
+    t = time.perf_counter()
+    simulate("random", n=n, seed=1, operation=op, workers=1, transfer=tp, background=bg)
+    return bare, time.perf_counter() - t
 
 
 def throughput(n: int, threads: int) -> tuple[float, float]:
@@ -110,6 +129,9 @@ def main() -> None:
         wall, cpu = throughput(n, threads)
         print(f"  {threads} thread(s): {wall:7.1f} signal-s per wall s; {cpu:7.1f} per CPU s, i.e. "
               f"{cpu * threads:7.1f} per wall s on {threads} dedicated core(s)")
+    bare, machine = machine_overhead(n)
+    print(f"== transfer path (2 resonances) + background, {n} signals, 1 thread: {machine:.2f} s against "
+          f"{bare:.2f} s bare ({(machine / bare - 1) * 100:+.0f} %)")
     print("== compiled RK4 vs solve_ivp (RK45, rtol 1e-6), same model and output, 1 thread")
     r = versus_solve_ivp(0.05 if args.quick else 0.2, 3 if args.quick else 10)
     print(f"  simulated {r['simulated_s']:.3f} s: kernel {r['kernel_s_per_sim_s'] * 1e3:.2f} ms per simulated s, "
