@@ -19,7 +19,7 @@ from simulator._tables import from_table, is_finite_number, read_toml
 from simulator.defects import BALL_KINEMATICS, PROFILES
 from simulator.geometry import BearingGeometry
 
-__all__ = ["Operation", "config_sections", "default_sections", "load_config"]
+__all__ = ["SECTIONS", "Operation", "config_sections", "default_sections", "load_config"]
 
 
 @dataclass(frozen=True)
@@ -131,6 +131,11 @@ class Operation:
     def from_dict(cls, data: dict[str, Any]) -> Operation:
         """Build from an ``[operation]`` table; missing keys take the defaults, unknown keys are errors."""
         return from_table(cls, data, "operation")
+
+
+#: The TOML sections the simulator reads (``[transfer]`` and ``[background]`` are optional,
+#: :mod:`simulator.machine`); a reader that refuses unknown sections must know these.
+SECTIONS = ("bearing", "operation", "transfer", "background")
 
 
 def default_sections() -> dict[str, dict[str, Any]]:
