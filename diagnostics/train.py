@@ -42,6 +42,7 @@ from tqdm.auto import tqdm
 from cbm_common import InputError, as_generator, spawn
 from diagnostics.calibration import calibration_report, fit_temperature
 from diagnostics.features import (
+    DEFAULT_BAND_MIN_HZ,
     DEFAULT_F_CUTOFF_HZ,
     DEFAULT_MAX_ORDER,
     FEATURE_KINDS,
@@ -88,8 +89,9 @@ class TrainConfig:
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
     features:
         ``"fft"`` (default, the paper) or ``"envelope-order"`` (:mod:`diagnostics.features`).
-    max_order:
-        Highest shaft order of the envelope-order features.
+    max_order, band_min_hz:
+        Envelope-order features: highest shaft order kept, and the lowest frequency (Hz) where a
+        kurtogram band may start (below it lie the shaft harmonics and the contact resonance).
     classes:
         Labels to train on, a subset of H, O, I, B (``None``: the labels present in the data);
         rows of other labels are left out.
@@ -112,6 +114,7 @@ class TrainConfig:
     features: str = "fft"
     max_order: float = DEFAULT_MAX_ORDER
     classes: tuple[str, ...] | None = None
+    band_min_hz: float = DEFAULT_BAND_MIN_HZ
 
     def __post_init__(self) -> None:
         if self.classes is not None:
@@ -343,7 +346,7 @@ def check_trainable(rec: Recordings, config: TrainConfig) -> FeatureSpec:
     """
     model_classes(rec, config)
     spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], config.f_cutoff_hz, config.window, config.scale,
-                       config.features, rec.n_channels, config.max_order)
+                       config.features, rec.n_channels, config.max_order, band_min_hz=config.band_min_hz)
     if spec.kind != "fft" and shaft_speed_rpm(rec) is None:
         raise InputError("--features", spec.kind, "needs each signal's shaft speed (a speed_rpm or rpm column)")
     return spec

@@ -24,6 +24,8 @@ def register(app: typer.Typer) -> None:
                                      "--f-cutoff) or envelope-order (squared-envelope spectrum in shaft orders, in "
                                      "the band a fast kurtogram picks; robust to the transfer path)."),
         max_order: float = typer.Option(12.0, "--max-order", help="envelope-order: highest shaft order kept."),
+        band_min: float = typer.Option(2000.0, "--band-min", help="envelope-order: lowest frequency (Hz) where the "
+                                       "kurtogram's band may start (below: shaft harmonics, contact resonance)."),
         classes: str = typer.Option(None, "--classes", help="Labels to train on, e.g. H,O,I (rows of other labels "
                                     "are left out) [the labels present in --data]."),
         f_cutoff: float = typer.Option(2000.0, "--f-cutoff", help="Highest FFT frequency kept (Hz), below fs/2."),
@@ -58,7 +60,7 @@ def register(app: typer.Typer) -> None:
             cfg = TrainConfig(seed=seed, f_cutoff_hz=f_cutoff, dropout=dropout, lr=lr, max_epochs=epochs,
                               patience=patience, weight_decay=weight_decay, val_fraction=val_fraction,
                               n_members=ensemble, n_threads=threads, device=device, features=features,
-                              max_order=max_order, classes=cls)
+                              max_order=max_order, classes=cls, band_min_hz=band_min)
             check_model_dir(out)  # every check before the (long) training
             rec = read_recordings(data)
             check_trainable(rec, cfg)
