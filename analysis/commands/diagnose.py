@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
         hop: float = typer.Option(None, "--hop", help="Start a window every HOP seconds (overlapping windows when "
                                   "shorter than the model window) [the window length]."),
         reject: float = typer.Option(None, "--reject", help="OOD threshold: rows with ood_score above it get pred = "
-                                     "unknown (1 = the 99th percentile of in-domain validation data)."),
+                                     "unknown (1 = the 99th percentile of held-out in-domain windows)."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG figures beside the bank."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
