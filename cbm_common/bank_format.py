@@ -34,7 +34,11 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
+import pandas as pd
+
+from cbm_common.atomic import atomic_output
 from cbm_common.errors import InputError
 
 __all__ = [
@@ -45,12 +49,18 @@ __all__ = [
     "UNKNOWN_LABEL",
     "VERSION_COLUMN",
     "VERSION_KEY",
+    "BANK_SUFFIXES",
     "BankLayout",
     "check_labels",
     "labels_from_columns",
     "prob_column",
+    "read_bank_table",
     "required_columns",
+    "write_bank_table",
 ]
+
+#: File types of a bank, chosen by extension.
+BANK_SUFFIXES = (".csv", ".parquet", ".pq")
 
 #: Version of the bank format written by this code (1: implicit, four labels; 2: any labels, versioned).
 SCHEMA_VERSION = 2
@@ -154,3 +164,64 @@ class BankLayout:
     def from_columns(cls, columns: Iterable[str]) -> BankLayout:
         """The layout of an existing table (labels from its ``p_*`` columns)."""
         return cls(labels_from_columns(columns))
+
+
+def write_bank_table(frame: pd.DataFrame, path: str | Path, field: str = "out") -> Path:
+    """Write a bank table atomically as CSV or Parquet (by extension) with :data:`SCHEMA_VERSION`.
+
+    The one writer of the format: the diagnostics and the decision layer both call it. ``field`` names
+    the output in errors (``--out`` at the command line).
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in BANK_SUFFIXES:
+        raise InputError(field, str(p), "unknown extension (use .csv or .parquet)")
+    BankLayout.from_columns(frame.columns)  # at least one p_<label> column with a valid label
+    frame = frame.drop(columns=[VERSION_COLUMN], errors="ignore")
+    with atomic_output(p, field) as tmp:
+        if suffix == ".csv":
+            frame.assign(**{VERSION_COLUMN: SCHEMA_VERSION}).to_csv(tmp, index=False)
+        else:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            meta = dict(table.schema.metadata or {})
+            meta[VERSION_KEY] = str(SCHEMA_VERSION).encode()
+            pq.write_table(table.replace_schema_metadata(meta), tmp)
+    return p
+
+
+def read_bank_table(path: str | Path, field: str = "bank") -> tuple[pd.DataFrame, int]:
+    """Read a bank file: ``(table without the version column, format version)``.
+
+    A missing file, an unknown extension, an unreadable file or a version this code does not know
+    (``schema_version`` 99, or not an integer) raise :class:`InputError` naming ``field``. Files
+    without a version are version 1.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(field, str(p), "file not found")
+    suffix = p.suffix.lower()
+    if suffix not in BANK_SUFFIXES:
+        raise InputError(field, str(p), "unknown extension (use .csv or .parquet)")
+    try:
+        if suffix == ".csv":
+            df = pd.read_csv(p, dtype={"state": "string", "defect_id": "string"}, keep_default_na=True)
+            raw = df[VERSION_COLUMN].dropna().unique().tolist() if VERSION_COLUMN in df.columns else [1]
+        else:
+            import pyarrow.parquet as pq
+
+            meta = pq.read_schema(p).metadata or {}
+            df = pd.read_parquet(p)
+            raw = [meta[VERSION_KEY].decode(errors="replace")] if VERSION_KEY in meta else [1]
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
+        raise InputError(field, str(p), f"cannot read: {' '.join(str(exc).split())}") from None
+    try:
+        versions = {int(str(v).strip()) for v in raw}
+    except ValueError:
+        raise InputError(f"{field}.{VERSION_COLUMN}", raw[:3], "must be an integer") from None
+    if len(versions) != 1 or not 1 <= next(iter(versions)) <= SCHEMA_VERSION:
+        raise InputError(f"{field}.{VERSION_COLUMN}", sorted(versions)[:3],
+                         f"unsupported bank format version (this code reads 1..{SCHEMA_VERSION})")
+    return df.drop(columns=[VERSION_COLUMN], errors="ignore"), next(iter(versions))

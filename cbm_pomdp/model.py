@@ -48,7 +48,7 @@ MAX_EXPECTED_CYCLE = 1e6
 #: Largest cost magnitude: products and sums of costs over a cycle stay far from overflow.
 MAX_COST = 1e15
 #: The sections a cbm-pomdp TOML file may have (each read by the stage that owns it).
-CONFIG_SECTIONS = ("model", "costs", "bearing", "operation")
+CONFIG_SECTIONS = ("model", "costs", "bearing", "operation", "transfer", "background")
 
 
 class State(IntEnum):

@@ -18,21 +18,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cbm_common import InputError, atomic_output
+from cbm_common import InputError
 from cbm_common.bank_format import (
+    BANK_SUFFIXES,
     DEFAULT_LABELS,
     OPTIONAL_COLUMNS,
-    SCHEMA_VERSION,
     UNKNOWN_LABEL,
-    VERSION_COLUMN,
-    VERSION_KEY,
     BankLayout,
+    read_bank_table,
+    write_bank_table,
 )
 from diagnostics.uncertainty import Posterior
 
 __all__ = ["BANK_SUFFIXES", "bank_frame", "read_bank_version", "write_bank"]
 
-BANK_SUFFIXES = (".csv", ".parquet", ".pq")
 
 
 def _state_names(states: np.ndarray, labels: tuple[str, ...]) -> pd.arrays.StringArray:
@@ -129,33 +128,11 @@ def bank_frame(
 
 
 def write_bank(frame: pd.DataFrame, path: str | Path) -> Path:
-    """Write ``frame`` atomically as CSV (``.csv``) or Parquet (``.parquet``/``.pq``), with its version."""
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix not in BANK_SUFFIXES:
-        raise InputError("--out", str(p), "unknown extension (use .csv or .parquet)")
-    BankLayout.from_columns(frame.columns)  # at least one p_<label> column with a valid label
-    with atomic_output(p, "--out") as tmp:
-        if suffix == ".csv":
-            frame.assign(**{VERSION_COLUMN: SCHEMA_VERSION}).to_csv(tmp, index=False)
-        else:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-
-            table = pa.Table.from_pandas(frame, preserve_index=False)
-            meta = dict(table.schema.metadata or {})
-            meta[VERSION_KEY] = str(SCHEMA_VERSION).encode()
-            pq.write_table(table.replace_schema_metadata(meta), tmp)
-    return p
+    """Write ``frame`` atomically as CSV (``.csv``) or Parquet (``.parquet``/``.pq``), with its version
+    (:func:`cbm_common.bank_format.write_bank_table`)."""
+    return write_bank_table(frame, path, "--out")
 
 
 def read_bank_version(path: str | Path) -> int:
     """The format version of a bank file (1 for banks written before versions were recorded)."""
-    p = Path(path)
-    if p.suffix.lower() == ".csv":
-        head = pd.read_csv(p, nrows=1)
-        return int(head[VERSION_COLUMN].iloc[0]) if VERSION_COLUMN in head.columns and len(head) else 1
-    import pyarrow.parquet as pq
-
-    meta = pq.read_schema(p).metadata or {}
-    return int(meta[VERSION_KEY]) if VERSION_KEY in meta else 1
+    return read_bank_table(path)[1]

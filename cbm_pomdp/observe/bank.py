@@ -36,13 +36,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cbm_common import InputError, as_generator, atomic_output
+from cbm_common import InputError, as_generator
+from cbm_common.bank_format import (
+    DEFAULT_LABELS,
+    labels_from_columns,
+    prob_column,
+    read_bank_table,
+    required_columns,
+    write_bank_table,
+)
 from cbm_pomdp.model import STATE_NAMES
 
 __all__ = ["BANK_COLUMNS", "PROB_COLUMNS", "PosteriorBank", "default_bank", "synthetic_bank"]
 
-PROB_COLUMNS: tuple[str, ...] = ("p_H", "p_O", "p_I", "p_B")
-BANK_COLUMNS: tuple[str, ...] = ("state", *PROB_COLUMNS, "defect_id")
+#: The posterior columns the decision layer reads: the paper's four labels (cbm_common.bank_format).
+PROB_COLUMNS: tuple[str, ...] = tuple(prob_column(v) for v in DEFAULT_LABELS)
+BANK_COLUMNS: tuple[str, ...] = required_columns(DEFAULT_LABELS)
 #: Tolerance on the row sum of a posterior.
 SUM_TOL = 1e-6
 _OBS_STATES = STATE_NAMES[:4]
@@ -179,6 +188,10 @@ class PosteriorBank:
         missing = [c for c in ("state", *PROB_COLUMNS) if c not in df.columns]
         if missing:
             raise InputError(f"bank.{missing[0]}", source or "bank", f"missing column(s) {missing}")
+        labels_found = labels_from_columns(df.columns)
+        if set(labels_found) != set(DEFAULT_LABELS):
+            raise InputError("bank", list(labels_found), "the decision layer reads posteriors over exactly the "
+                             f"labels {', '.join(DEFAULT_LABELS)} (columns {', '.join(PROB_COLUMNS)})")
         labels = df["state"].astype("string").str.strip()
         bad = ~labels.isin(_OBS_STATES)
         if bad.any():
@@ -211,20 +224,7 @@ class PosteriorBank:
     def read(cls, path: str | Path) -> PosteriorBank:
         """Read a CSV (``.csv``) or Parquet (``.parquet``/``.pq``) bank."""
         p = Path(path)
-        if not p.is_file():
-            raise InputError("bank", str(p), "file not found")
-        suffix = p.suffix.lower()
-        try:
-            if suffix == ".csv":
-                df = pd.read_csv(p, dtype={"state": "string", "defect_id": "string"}, keep_default_na=True)
-            elif suffix in (".parquet", ".pq"):
-                df = pd.read_parquet(p)
-            else:
-                raise InputError("bank", str(p), "unknown extension (use .csv or .parquet)")
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            raise InputError("bank", str(p), f"cannot read: {' '.join(str(exc).split())}") from None
+        df, _version = read_bank_table(p, "bank")
         synthetic = bool("synthetic" in df.columns and df["synthetic"].astype(bool).any())
         return cls.from_frame(df, source=str(p), synthetic=synthetic)
 
@@ -234,13 +234,7 @@ class PosteriorBank:
         df = self.to_frame()
         if self.synthetic and "synthetic" not in df.columns:
             df["synthetic"] = True
-        with atomic_output(p, "out") as tmp:
-            if p.suffix.lower() == ".csv":
-                df.to_csv(tmp, index=False)
-            elif p.suffix.lower() in (".parquet", ".pq"):
-                df.to_parquet(tmp, index=False)
-            else:
-                raise InputError("out", str(p), "unknown extension (use .csv or .parquet)")
+        write_bank_table(df, p, "out")
         return p
 
 

@@ -156,3 +156,11 @@ R: 2 : 1 : * : * 10
     res = PBVI(abs_gap=1e-9).solve(model)
     assert res.success and res.lower == pytest.approx(one_step) == pytest.approx(-1.0)
     assert res.upper == pytest.approx(one_step)
+
+
+def test_every_stage_section_is_a_known_config_section():
+    """The simulator's own sections are accepted by the decision layer's reader (one file serves every stage)."""
+    from cbm_pomdp.model import CONFIG_SECTIONS
+    from simulator.config import SECTIONS
+
+    assert set(SECTIONS) <= set(CONFIG_SECTIONS)
