@@ -55,6 +55,7 @@ _OVERRIDES = {
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate(
+        ctx: typer.Context,
         out: Path = typer.Option(..., "--out", help="Output signal bank (.npz, see docs/formats.md)."),
         protocol: str | None = typer.Option(
             None, "--protocol", help="Dataset protocol: paper-train (270 signals), paper-test (60) or random (--n). "
@@ -154,9 +155,8 @@ def register(app: typer.Typer) -> None:
             if defect is not None and defect not in DEFECT_TYPES:
                 raise InputError("--defect", defect, f"unknown defect type (allowed: {', '.join(DEFECT_TYPES)})")
             tables = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
-            given = locals()
             for opt, (section, key, factor) in _OVERRIDES.items():
-                value = given[opt]
+                value = ctx.params[opt]  # the parsed options, by parameter name
                 if value is None:
                     continue
                 if factor is not None:

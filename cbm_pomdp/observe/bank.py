@@ -185,13 +185,13 @@ class PosteriorBank:
     @classmethod
     def from_frame(cls, df: pd.DataFrame, source: str = "", synthetic: bool = False) -> PosteriorBank:
         """Validate a DataFrame in the file layout (see the module docstring)."""
+        labels_found = labels_from_columns(df.columns)
+        if not set(labels_found) <= set(DEFAULT_LABELS):
+            raise InputError("bank", list(labels_found), "the decision layer reads posteriors over exactly the "
+                             f"labels {', '.join(DEFAULT_LABELS)} (columns {', '.join(PROB_COLUMNS)})")
         missing = [c for c in ("state", *PROB_COLUMNS) if c not in df.columns]
         if missing:
             raise InputError(f"bank.{missing[0]}", source or "bank", f"missing column(s) {missing}")
-        labels_found = labels_from_columns(df.columns)
-        if set(labels_found) != set(DEFAULT_LABELS):
-            raise InputError("bank", list(labels_found), "the decision layer reads posteriors over exactly the "
-                             f"labels {', '.join(DEFAULT_LABELS)} (columns {', '.join(PROB_COLUMNS)})")
         labels = df["state"].astype("string").str.strip()
         bad = ~labels.isin(_OBS_STATES)
         if bad.any():

@@ -150,3 +150,26 @@ def test_validator_accepts_exactly_the_valid_posteriors(raw, delta):
     else:
         assert valid
         np.testing.assert_allclose(b.probs.sum(axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_the_format_version_is_written_and_checked(tmp_path, suffix):
+    """The decision layer writes and reads the one declared format (cbm_common.bank_format), version included."""
+    from cbm_common.bank_format import SCHEMA_VERSION, read_bank_table
+
+    bank = synthetic_bank(n_defects=3, rows_per_defect=5, seed=0)
+    path = bank.write(tmp_path / f"b{suffix}")
+    assert read_bank_table(path)[1] == SCHEMA_VERSION
+    back = PosteriorBank.read(path)
+    assert np.array_equal(back.states, bank.states) and np.allclose(back.probs, bank.probs)
+    if suffix == ".csv":
+        path.write_text(path.read_text().replace(f",{SCHEMA_VERSION}\n", ",99\n"))
+        with pytest.raises(InputError, match=r"schema_version: unsupported bank format version"):
+            PosteriorBank.read(path)
+
+
+def test_a_bank_over_other_labels_is_refused_by_name(tmp_path):
+    path = tmp_path / "ok_alarm.csv"
+    path.write_text("state,p_ok,p_alarm\nok,0.9,0.1\n")
+    with pytest.raises(InputError, match=r"exactly the labels H, O, I, B"):
+        PosteriorBank.read(path)
