@@ -22,10 +22,11 @@ import time
 import numba
 import numpy as np
 
-from cbm_pomdp.evaluation.montecarlo import MCKernel, evaluate_mc, simulate_cycles
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import default_bank
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR
+from cbm_pomdp.protocols import MCKernel
 
 
 def plain_loop(problem: CBMProblem, policy, bank, cycles: int, seed: int = 0) -> float:
