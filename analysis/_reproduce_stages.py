@@ -17,9 +17,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis import plots
+from analysis._paper import PAPER_TABLE3
 from cbm_common import spawn
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
+from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+from cbm_pomdp.solvers.grid_lp import GridLP
+from cbm_pomdp.solvers.info_bounds import inspection_only
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["STAGES", "Run"]
 
@@ -108,16 +119,15 @@ def stage_train(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 3. diagnose
 def stage_diagnose(run: Run) -> None:
-    from diagnostics.bank import write_bank
     from diagnostics.calibration import calibration_report
-    from diagnostics.predict import diagnose
+    from diagnostics.predict import write_diagnosis
 
     k = run.config.mc_passes
     (run.out / "data").mkdir(exist_ok=True)
     frames = {}
     for key, seed_key, fname in (("test", "post_test", "test_bank.parquet"), ("bank", "post_bank", "bank.parquet")):
-        frame = diagnose(run.model, run.datasets[key], k=k, seed=run.seed_of(seed_key), device="cpu")
-        write_bank(frame, run.out / "data" / fname)
+        frame = write_diagnosis(run.model, run.datasets[key], run.out / "data" / fname, k=k,
+                                seed=run.seed_of(seed_key), device="cpu")
         frames[key] = frame
     run.test_bank = PosteriorBank.from_frame(frames["test"], source=f"test set ({run.datasets['test'].source})")
     run.bank = PosteriorBank.from_frame(frames["bank"], source=f"held-out set ({run.datasets['bank'].source})")
@@ -139,8 +149,6 @@ def stage_optimise(run: Run) -> None:
     The tau search stops by its lower-bound rule; for the figure the curve is continued up to
     ``config.tau_max`` with exact evaluations.
     """
-    from cbm_pomdp.evaluate.exact import evaluate_exact
-    from cbm_pomdp.evaluate.optimize import optimize
 
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
@@ -161,8 +169,6 @@ def stage_optimise(run: Run) -> None:
 # ---------------------------------------------------------------------- 5. evaluate
 def _paper_variants(run: Run) -> list[tuple[str, Any]]:
     """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
-    from analysis.studies import PAPER_TABLE3
-    from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
 
     opt = run.policies
     rows: list[tuple[str, Any]] = []
@@ -180,9 +186,6 @@ def _paper_variants(run: Run) -> list[tuple[str, Any]]:
 
 
 def stage_evaluate(run: Run) -> None:
-    from analysis.studies import PAPER_TABLE3
-    from cbm_pomdp.evaluate.exact import evaluate_exact
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
 
     rows = []
     for kind, pol in _paper_variants(run):
@@ -231,20 +234,16 @@ def _observation_model(run: Run) -> Any:
     ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
     evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
     """
-    from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 
     etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
     return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
 
 
 def stage_pomdp(run: Run) -> None:
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.registry import solve_cbm
 
     cfg = run.config
-    run.info["observation"] = obs = _observation_model(run)
-    res = solve_cbm(run.problem, run.bank, solver="pbvi", gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s,
-                    seed=run.seed_of("pomdp"), observation=obs)
+    run.info["pomdp_model"] = pomdp = MaintenancePOMDP(run.problem, _observation_model(run))
+    res = RenewalPBVI(rel_gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s, seed=run.seed_of("pomdp")).solve(pomdp)
     run.info["pomdp"] = res
     mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
     row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
@@ -257,12 +256,8 @@ def stage_pomdp(run: Run) -> None:
 
 
 def stage_grid(run: Run) -> None:
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.info_bounds import inspection_only
-    from cbm_pomdp.solve.registry import solve_cbm
 
-    res = solve_cbm(run.problem, run.bank, solver="grid-lp", resolution=run.config.grid_resolution,
-                    observation=run.info["observation"])
+    res = GridLP(resolution=run.config.grid_resolution).solve(run.info["pomdp_model"])
     run.info["grid"] = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
         run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
@@ -326,7 +321,6 @@ def stage_tables(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 7. figures
 def stage_figures(run: Run) -> None:
-    from analysis import plots
 
     fig = run.scratch / "figures"
     fig.mkdir(exist_ok=True)

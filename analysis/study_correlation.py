@@ -20,9 +20,13 @@ import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, policy_costs
+from analysis.sweep_plots import POLICY_COLORS, _figure, _save
 from cbm_common import InputError
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["correlation_study", "run_correlation"]
 
@@ -40,9 +44,6 @@ def run_correlation(
     Returns a :class:`StudyOutput` with table ``correlation`` (one row per policy: ``g_iid``,
     ``g_persistent``, their half-widths for Monte Carlo rows, ``method``) and figure ``correlation``.
     """
-    from analysis.sweep_plots import POLICY_COLORS, _figure, _save
-    from cbm_pomdp.evaluate.montecarlo import evaluate_mc
-    from cbm_pomdp.solve.registry import solve_cbm
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()
@@ -50,7 +51,7 @@ def run_correlation(
         raise InputError("--bank", bnk.source, "needs defect ids for defect-persistent draws")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    res = solve_cbm(prob, bnk, solver="pbvi", gap=gap, seed=seed)
+    res = RenewalPBVI(rel_gap=gap, seed=seed).solve(MaintenancePOMDP.from_bank(prob, bnk))
     rows = []
     mc = {m: evaluate_mc(prob, res.policy, bnk, cycles=cycles, seed=seed, persistent=m) for m in (False, True)}
     rows.append({"policy": "POMDP", "method": "mc", "g_iid": mc[False].cost_rate,

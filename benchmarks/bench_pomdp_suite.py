@@ -119,7 +119,7 @@ def certify(names: list[str], limit: float, out: Path) -> list[dict]:
         gap = 1e-3 * abs(ref)
         h = HSVI(abs_gap=gap, rel_gap=None, time_limit=limit).solve(m)
         s = SARSOP(abs_gap=gap, rel_gap=None, time_limit=limit).solve(m)
-        p = PBVI(gap=gap, time_limit=limit).solve(m)
+        p = PBVI(abs_gap=gap, time_limit=limit).solve(m)
         tb, _ = pbvi_time_to(m, h.lower, time_limit=limit)
         th = h.wall_time_s if h.success else math.inf
         ts = s.wall_time_s if s.success else math.inf
@@ -145,7 +145,7 @@ def values(names: list[str], limit: float, out: Path) -> list[dict]:
     for name, m in models(names, 20):
         target, need_up = VALUES[name]
         for tag, solver in (("hsvi", HSVI(rel_gap=1e-3, time_limit=limit)),
-                            ("pbvi", PBVI(gap=1e-3, time_limit=limit, max_beliefs=2000, n_random=500))):
+                            ("pbvi", PBVI(abs_gap=1e-3, time_limit=limit, max_beliefs=2000, n_random=500))):
             r = solver.solve(m)
             tr = trajectory(r)
             t_hit = next((t for t, lo, _ in tr if lo >= target), math.inf)
@@ -168,7 +168,8 @@ def chains(levels: list[int], limit: float, out: Path) -> list[dict]:
     rows, curves = [], {}
     for k in levels:
         m = maintenance_chain(k)
-        for tag, solver in (("hsvi", HSVI(rel_gap=5e-3, time_limit=limit)), ("pbvi", PBVI(gap=0.0, time_limit=limit))):
+        for tag, solver in (("hsvi", HSVI(rel_gap=5e-3, time_limit=limit)),
+                            ("pbvi", PBVI(abs_gap=0.0, time_limit=limit))):
             r = solver.solve(m)
             tr = trajectory(r)
             t_hit = next((t for t, lo, up in tr if up - lo <= 5e-3 * max(abs(lo), abs(up))), math.inf)
@@ -254,7 +255,7 @@ def main(argv: list[str] | None = None) -> None:
         vals = [n for n in vals if n in a.problems]
     a.out.mkdir(parents=True, exist_ok=True)
     HSVI(time_limit=5).solve(maintenance_chain(3))                  # compile the numba kernels first
-    PBVI(gap=1e-2, time_limit=5).solve(maintenance_chain(3))
+    PBVI(abs_gap=1e-2, time_limit=5).solve(maintenance_chain(3))
     t0 = time.perf_counter()
     if "certify" in sections:
         certify(cert, a.certify_limit, a.out)

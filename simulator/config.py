@@ -15,11 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number
+from simulator._tables import from_table, is_finite_number, read_toml
 from simulator.defects import BALL_KINEMATICS, PROFILES
 from simulator.geometry import BearingGeometry
 
-__all__ = ["Operation", "default_sections", "load_config"]
+__all__ = ["SECTIONS", "Operation", "config_sections", "default_sections", "load_config"]
 
 
 @dataclass(frozen=True)
@@ -133,9 +133,30 @@ class Operation:
         return from_table(cls, data, "operation")
 
 
+#: The TOML sections the simulator reads (``[transfer]`` and ``[background]`` are optional,
+#: :mod:`simulator.machine`); a reader that refuses unknown sections must know these.
+SECTIONS = ("bearing", "operation", "transfer", "background")
+
+
 def default_sections() -> dict[str, dict[str, Any]]:
     """The default ``[bearing]`` and ``[operation]`` tables (Table 1 and the documented defaults)."""
     return {"bearing": BearingGeometry().to_dict(), "operation": Operation().to_dict()}
+
+
+def config_sections(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The checked simulator tables of a TOML file: ``bearing``, ``operation`` (defaults filled in), and
+    ``transfer``/``background`` when present. Unknown keys and bad values are :class:`InputError`.
+    """
+    from simulator.machine import load_machine
+
+    geometry, operation = load_config(path)
+    out: dict[str, dict[str, Any]] = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
+    transfer, background = load_machine(path)
+    if transfer is not None:
+        out["transfer"] = transfer.to_dict()
+    if background is not None:
+        out["background"] = background.to_dict()
+    return out
 
 
 def load_config(path: str | Path | None) -> tuple[BearingGeometry, Operation]:
@@ -145,14 +166,5 @@ def load_config(path: str | Path | None) -> tuple[BearingGeometry, Operation]:
     """
     if path is None:
         return BearingGeometry(), Operation()
-    import tomllib
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("--config", str(p), "file not found")
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError("--config", str(p), f"not valid TOML: {exc}") from None
+    data = read_toml(path)
     return BearingGeometry.from_dict(data.get("bearing", {})), Operation.from_dict(data.get("operation", {}))

@@ -67,7 +67,7 @@ def solve_auto(model: FinitePOMDP, abs_gap: float | None = None, rel_gap: float 
         left = time_limit - (time.perf_counter() - t0)
         if left > 0.05 * time_limit:
             target = _target(abs_gap, rel_gap, first.lower, first.upper)
-            runs.append(PBVI(gap=target, time_limit=left, seed=seed, progress=progress).solve(model))
+            runs.append(PBVI(abs_gap=target, time_limit=left, seed=seed, progress=progress).solve(model))
     return _combine(model, runs, abs_gap, rel_gap, time.perf_counter() - t0)
 
 

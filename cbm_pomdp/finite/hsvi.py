@@ -32,6 +32,16 @@ operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(
   largest weighted excess gap ``P(o) ((V_U - V_L)(b') - eps gamma^-(t+1))``; stop when
   ``V_U(b) - V_L(b) <= eps gamma^-t``. Every belief of the trial is backed up on the way down and again,
   deepest first, on the way back.
+* **Sweeps**: synchronous backups of both bounds at every sawtooth point at once (vectorised over the
+  points, chunked), which carry an improvement to all alike beliefs in one pass.
+* **Lower-bound trials** (FSVI, Shani, Brafman and Shimony 2007): a simulated state follows the fully
+  observed MDP's optimal action, the belief follows the simulated observations, at most
+  ``lower_depth / (1 - gamma)`` steps; lower backups only, deepest first. The MDP's Q (an upper bound:
+  value iteration plus its error bound) is also the fast informed bound's start.
+* **Schedule**: trials, sweeps and lower-bound trials compete for time: each runs when its recent
+  rate of gap reduction at b0 per second is the best, and none gets less than ``min_share`` of the time.
+  The schedule uses measured time, so two runs may stop at different digits; the bounds are valid
+  either way.
 * **SARSOP sampling** (``sampling="sarsop"``, Kurniawati, Hsu and Lee 2008): the same path choice, but
   a trial carries targets ``L_t``/``U_t`` (at b0: ``V_L(b0)`` and ``V_L(b0) + eps``; at a child, the value
   that b' must reach for b to reach ``max(L_t, Q_L)``, resp. ``max(U_t, Q_L + eps gamma^-t)``) and stops at

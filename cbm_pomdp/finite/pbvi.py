@@ -348,7 +348,7 @@ class PBVI:
 
     Parameters
     ----------
-    gap : stop when ``upper - lower <= gap`` at the start belief (absolute, in the file's units).
+    abs_gap : stop when ``upper - lower <= abs_gap`` at the start belief (absolute, in the file's units).
     time_limit : seconds of wall time (checked between phases).
     max_iter : outer iterations.
     max_beliefs : cap on the belief set B.
@@ -361,7 +361,7 @@ class PBVI:
     progress : show a tqdm bar (iterations, bounds at b0) on stderr.
     """
 
-    gap: float = 1e-3
+    abs_gap: float = 1e-3
     time_limit: float = 60.0
     max_iter: int = 100_000
     max_beliefs: int = 3000
@@ -379,17 +379,19 @@ class PBVI:
         return _Run(self, model).run()
 
 
-def solve_pomdp(model: FinitePOMDP, gap: float = 1e-3, time_limit: float = 60.0, **options) -> SolveResult:
-    """Shortcut for ``PBVI(gap=gap, time_limit=time_limit, **options).solve(model)``."""
-    return PBVI(gap=gap, time_limit=time_limit, **options).solve(model)
+def solve_pomdp(model: FinitePOMDP, abs_gap: float = 1e-3, time_limit: float = 60.0, **options) -> SolveResult:
+    """Shortcut for ``PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)``."""
+    return PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)
 
 
 class _Run:
     """State of one solve (beliefs, vectors, upper points)."""
 
     def __init__(self, cfg: PBVI, model: FinitePOMDP) -> None:
-        if not (cfg.gap >= 0 and cfg.time_limit > 0 and cfg.max_iter >= 1 and cfg.max_beliefs >= 1):
-            raise InputError("PBVI", cfg, "need gap >= 0, time_limit > 0, max_iter >= 1, max_beliefs >= 1")
+        for name, ok, need in (("abs_gap", cfg.abs_gap >= 0, ">= 0"), ("time_limit", cfg.time_limit > 0, "> 0"),
+                               ("max_iter", cfg.max_iter >= 1, ">= 1"), ("max_beliefs", cfg.max_beliefs >= 1, ">= 1")):
+            if not ok:
+                raise InputError(name, getattr(cfg, name), f"must be {need}")
         if model.discount >= 1.0:
             raise InputError("discount", model.discount,
                              "PBVI.solve needs discount < 1 (for gamma = 1 use the array functions with your own "
@@ -405,6 +407,10 @@ class _Run:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
+
+    def late(self) -> bool:
+        """Past the time limit: every phase checks this inside its loop (overshoot of one step, not one phase)."""
+        return self.elapsed() > self.cfg.time_limit
 
     # --- bounds at beliefs ---------------------------------------------------------------------
     def lower(self, X: np.ndarray) -> np.ndarray:
@@ -434,6 +440,8 @@ class _Run:
             self.alphas = np.vstack([self.alphas, al[good]])
             self.actions = np.concatenate([self.actions, ac[good]])
         for j in idx:
+            if self.late():  # the upper values backed up so far stay valid
+                break
             pts = np.isfinite(self.uv)
             ub, _ = upper_backup(self.B[j:j + 1], self.T, self.Z, self.R, self.g, self.corners, self.B[pts],
                                  self.uv[pts])
@@ -447,7 +455,7 @@ class _Run:
         m = self.m
         s, b, stale = int(self.rng.choice(m.n_states, p=self.b0)), self.b0, 0
         for _ in range(n * 20):
-            if self.B.shape[0] >= min(self.cfg.max_beliefs, n + 1):
+            if self.late() or self.B.shape[0] >= min(self.cfg.max_beliefs, n + 1):
                 return
             a = int(self.rng.integers(m.n_actions))
             s, o, _ = m.sample_step(self.rng, s, a)
@@ -465,10 +473,14 @@ class _Run:
         apart, the requested gap at the end (as in HSVI's successive refinement).
         """
         b, path = self.b0, [0]
+        if self.g <= 0:  # discount 0: V(b) = max_a b . R[a], the successors do not matter (no trial)
+            return path
         lo, up = self.bounds()
-        eps = max(self.cfg.gap, 0.5 * (up - lo), 1e-12)
+        eps = max(self.cfg.abs_gap, 0.5 * (up - lo), 1e-12)
         pts, vals = self._points()
         for t in range(self.cfg.max_depth):
+            if self.late():
+                break
             tau = successors(b[None], self.T, self.Z)[0]                        # (A, O, S)
             A, O, S = tau.shape
             flat = tau.reshape(A * O, S)
@@ -492,6 +504,8 @@ class _Run:
         return self.B[pts], self.uv[pts]
 
     def upper_sweep(self) -> None:
+        if self.late():
+            return
         m = self.m
         N = self.B.shape[0]
         P = int(np.isfinite(self.uv).sum()) + 1
@@ -531,7 +545,7 @@ class _Run:
         while it < cfg.max_iter:
             bar.update(1)
             bar.set_postfix_str(f"lower {lo:.6g} upper {up:.6g}", refresh=False)
-            if up - lo <= cfg.gap:
+            if up - lo <= cfg.abs_gap:
                 status = Status.CONVERGED
                 break
             if self.elapsed() > cfg.time_limit:
@@ -545,6 +559,8 @@ class _Run:
                 _, first = np.unique(rev, return_index=True)
                 self.backup_points(rev[np.sort(first)])          # deepest first, each belief once
             for _ in range(cfg.stages):
+                if self.late():
+                    break
                 self.alphas, self.actions = perseus_stage(self.alphas, self.actions, self.B, self.T, self.Z,
                                                           self.R, self.g, self.rng, cfg.batch,
                                                           deadline=self.t0 + cfg.time_limit)
@@ -552,7 +568,7 @@ class _Run:
             lo, up = self.bounds()
             history.append((it, self.elapsed(), lo, up))
         else:
-            status = Status.CONVERGED if up - lo <= cfg.gap else Status.MAX_ITER
+            status = Status.CONVERGED if up - lo <= cfg.abs_gap else Status.MAX_ITER
         bar.close()
         return self.result(status, it, lo, up, history)
 
@@ -561,7 +577,7 @@ class _Run:
         flo, fup = m.bounds_to_file_sense(lo, up)
         policy = AlphaVectorPolicy(m.to_file_sense(self.alphas), self.actions, values=m.values, model=m)
         msg = {
-            Status.CONVERGED: f"gap {up - lo:.3g} <= {self.cfg.gap:g} at the start belief",
+            Status.CONVERGED: f"gap {up - lo:.3g} <= {self.cfg.abs_gap:g} at the start belief",
             Status.TIME_LIMIT: f"time limit {self.cfg.time_limit:g} s reached with gap {up - lo:.3g}",
             Status.MAX_ITER: f"{it} iterations reached with gap {up - lo:.3g}",
         }[status]
@@ -570,5 +586,5 @@ class _Run:
             status=status, message=msg, policy=policy, value=float(m.to_file_sense(lo)), lower=flo, upper=fup,
             method="pbvi", n_iter=it, wall_time_s=self.elapsed(), history=hist,
             extra={"n_alpha": int(self.alphas.shape[0]), "n_beliefs": int(self.B.shape[0]),
-                   "gap_target": self.cfg.gap, "discount": m.discount, "values": m.values},
+                   "abs_gap_target": self.cfg.abs_gap, "discount": m.discount, "values": m.values},
         )

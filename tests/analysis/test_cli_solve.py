@@ -44,13 +44,13 @@ def tiger_file(tmp_path):
 
 def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     out = tmp_path / "tiger.alpha"
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "1e-3", "--out", str(out),
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "1e-3", "--out", str(out),
                               "--format", "json"])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
     assert {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha", "n_beliefs",
             "status"} <= set(d)
-    lib = solve_pomdp(parse_pomdp(TIGER), gap=1e-3).to_dict()
+    lib = solve_pomdp(parse_pomdp(TIGER), abs_gap=1e-3).to_dict()
     for k in ("value", "lower_bound", "upper_bound", "iterations", "n_alpha", "n_beliefs", "status"):
         assert d[k] == lib[k], k
     assert d["status"] == "converged" and d["upper_bound"] - d["lower_bound"] <= 1e-3
@@ -76,7 +76,7 @@ def test_malformed_file_exit_2_with_line_and_column(tmp_path):
 
 
 def test_time_limit_exit_1_keeps_bounds(tiger_file):
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--gap", "0", "--time-limit", "0.2",
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "0", "--time-limit", "0.2",
                               "--format", "json"])
     assert res.exit_code == 1
     d = json.loads(res.stdout)
@@ -89,8 +89,16 @@ def test_bad_arguments_exit_2(tiger_file, tmp_path):
     assert res.exit_code == 2 and "missing.pomdp" in res.stderr
     res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--out", str(tmp_path / "no" / "p.alpha")])
     assert res.exit_code == 2 and "--out" in res.stderr
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp"])
-    assert res.exit_code == 2 and "CBM problem only" in res.stderr
+
+
+def test_lp_mdp_on_a_file_is_the_fully_observed_bound(tiger_file):
+    """The MDP value at b0 lies above every bound PBVI certifies on the reward (QMDP >= FIB >= V*)."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "lp-mdp", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    mdp = json.loads(res.stdout)
+    pb = json.loads(runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--format", "json"]).stdout)
+    assert mdp["method"] == "lp-mdp" and mdp["lower_bound"] is None
+    assert mdp["upper_bound"] >= pb["upper_bound"] - 1e-6 >= pb["lower_bound"] - 1e-6
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -107,3 +115,16 @@ def test_options_the_path_would_ignore_are_refused(args, needle, tiger_file, tmp
     res = runner.invoke(app, ["solve", *[str(tiger_file) if a == "TIGER" else a for a in args]])
     assert res.exit_code == 2 and res.stderr.startswith(f"error: {needle}") and len(res.stderr.splitlines()) == 1
     assert res.stdout == "" and list(work.iterdir()) == []  # nothing solved, nothing written
+
+
+def test_gap_flags_name_their_kind(tiger_file):
+    """--abs-gap belongs to a file (absolute at b0), --rel-gap to the CBM problem; mixing is refused."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--rel-gap", "0.01"])
+    assert res.exit_code == 2 and "--rel-gap" in res.stderr
+    res = runner.invoke(app, ["solve", "--abs-gap", "0.01"])
+    assert res.exit_code == 2 and "--abs-gap" in res.stderr
+    res = runner.invoke(app, ["solve", "--gap", "0.01", "--rel-gap", "0.01"])
+    assert res.exit_code == 2 and "--gap" in res.stderr
+    d = json.loads(runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "0.5", "--format",
+                                       "json"]).stdout)
+    assert d["abs_gap_target"] == 0.5 and d["abs_gap"] <= 0.5 and d["status"] == "converged"

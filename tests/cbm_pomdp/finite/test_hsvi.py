@@ -122,7 +122,7 @@ def test_rocksample_4_4_certified_above_the_reference_lower_bound(benchmarks_dir
 def test_agrees_with_pbvi_on_random_models(seed):
     m = random_model(seed, S=4, A=3, O=2, discount=0.9)
     h = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=60).solve(m)
-    p = PBVI(gap=1e-3, time_limit=60).solve(m)
+    p = PBVI(abs_gap=1e-3, time_limit=60).solve(m)
     assert h.status == p.status == Status.CONVERGED
     assert h.lower <= p.upper + 1e-9 and p.lower <= h.upper + 1e-9     # both bracket the same V*
     assert abs(h.value - p.value) <= 2e-3

@@ -41,7 +41,7 @@ def test_mean_life_does_not_depend_on_the_number_of_levels():
 def test_hsvi_and_pbvi_bracket_the_same_value():
     m = maintenance_chain(3)
     h = HSVI(rel_gap=2e-3, time_limit=60).solve(m)
-    p = PBVI(gap=0.05, time_limit=60).solve(m)
+    p = PBVI(abs_gap=0.05, time_limit=60).solve(m)
     assert h.status == Status.CONVERGED and h.lower <= p.upper + 1e-9 and p.lower <= h.upper + 1e-9
     # costs are >= 0, so the infinite-horizon optimum is at least the exact 3-step optimum
     fh = finite_horizon_value(m, 3, method="tree")
