@@ -8,8 +8,8 @@ Everything runs in one process, so the ratios compare solvers on the same machin
 1. ``certify``: seconds to certify ``upper - lower <= 1e-3 |V*|`` at b0 on tiger.95, 4x4.95, cheese.95,
    shuttle.95, mini-hall2 and 4x5x2.95 for HSVI and SARSOP sampling (``cbm_pomdp.finite.hsvi``) and today's
    PBVI (``cbm_pomdp.finite.pbvi``); beside them the seconds that the plain vectorised PBVI of
-   ``benchmarks/baseline_pbvi.py`` needs to reach the same lower bound without a certificate. Target:
-   HSVI's time <= the baseline's.
+   ``benchmarks/baseline_pbvi.py`` needs to reach the same lower bound without a certificate (medians of
+   5 runs where a run takes under 2 s). Target: HSVI's time <= the baseline's.
 2. ``values``: lower and upper bounds at b0 after ``--time-limit`` seconds (default 60) on hallway,
    hallway2, tiger-grid and RockSample_4_4 (targets: lower >= 1.00, 0.47, 2.25, 17.92; upper within 5 % of
    the lower bound on hallway and tiger-grid), for HSVI and PBVI; trajectories (seconds, lower, upper) to
@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -109,21 +110,32 @@ def time_to(res, target_gap: float) -> float:
     return res.wall_time_s if res.success else math.inf
 
 
-def certify(names: list[str], limit: float, out: Path) -> list[dict]:
-    print(f"\n1. Time to certify a gap of 1e-3 |V*| at b0 (limit {limit:g} s per solver)")
+def certify(names: list[str], limit: float, out: Path, repeats: int = 5) -> list[dict]:
+    print(f"\n1. Time to certify a gap of 1e-3 |V*| at b0 (limit {limit:g} s per solver; median of {repeats} "
+          "runs where a run takes under 2 s)")
     print(f"{'problem':18s} {'V*':>9s} {'hsvi s':>7s} {'sarsop s':>8s} {'pbvi s':>7s} {'base s':>7s} "
           f"{'hsvi/base':>9s} {'hsvi/pbvi':>9s} {'hsvi [lower, upper]':>22s} bracket")
     rows = []
     for name, m in models(names, 18):
         ref = PART_A[name][0]
         gap = 1e-3 * abs(ref)
-        h = HSVI(abs_gap=gap, rel_gap=None, time_limit=limit).solve(m)
-        s = SARSOP(abs_gap=gap, rel_gap=None, time_limit=limit).solve(m)
-        p = PBVI(abs_gap=gap, time_limit=limit).solve(m)
-        tb, _ = pbvi_time_to(m, h.lower, time_limit=limit)
-        th = h.wall_time_s if h.success else math.inf
-        ts = s.wall_time_s if s.success else math.inf
-        tp = p.wall_time_s if p.success else math.inf
+        solvers = {"hsvi": HSVI(abs_gap=gap, rel_gap=None, time_limit=limit),
+                   "sarsop": SARSOP(abs_gap=gap, rel_gap=None, time_limit=limit),
+                   "pbvi": PBVI(abs_gap=gap, time_limit=limit)}
+        res, secs = {}, {}
+        for tag, solver in solvers.items():
+            runs = [solver.solve(m)]
+            while runs[0].wall_time_s < 2.0 and len(runs) < repeats:   # short solves: median of `repeats`
+                runs.append(solver.solve(m))
+            res[tag] = runs[0]
+            secs[tag] = statistics.median(r.wall_time_s if r.success else math.inf for r in runs)
+        h = res["hsvi"]
+        base = [pbvi_time_to(m, h.lower, time_limit=limit)[0]]
+        while base[0] < 2.0 and len(base) < repeats:
+            base.append(pbvi_time_to(m, h.lower, time_limit=limit)[0])
+        tb = statistics.median(base)
+        th, ts, tp = secs["hsvi"], secs["sarsop"], secs["pbvi"]
+        s, p = res["sarsop"], res["pbvi"]
         ok = h.lower <= PART_A[name][1] + 1e-5 and h.upper >= PART_A[name][0] - 1e-5
         rows.append({"problem": name, "v_ref": ref, "hsvi_s": th, "sarsop_s": ts, "pbvi_s": tp, "baseline_s": tb,
                      "hsvi_over_baseline": th / tb, "hsvi_over_pbvi": th / tp, "lower": h.lower, "upper": h.upper,

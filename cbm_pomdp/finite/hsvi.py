@@ -379,42 +379,53 @@ class _Run:
 
     # ---------------------------------------------------------------- one belief
     def node(self, b: np.ndarray):
-        """Successors and both bounds at them, for every (a, o) at once."""
-        pred = b @ self.T                                           # (A, S)
-        tau = pred[:, None, :] * self.ZT                            # (A, O, S)
-        flat = tau.reshape(self.A * self.O, self.S)
-        live = np.flatnonzero(flat.sum(axis=1) > 0)                 # skip (a, o) of probability 0
-        sc = flat[live] @ self.alphas.T                             # (n_live, K)
+        """Successors and both bounds at them, for every (a, o) at once; also both bounds at b itself.
+
+        Returns ``(tau (A, O, S), k (A, O), lo (A, O), up (A, O), rb (A,), qL (A,), qU (A,), vl_b, vu_b)``.
+        """
+        A, O, S = self.A, self.O, self.S
+        tau = (b @ self.T)[:, None, :] * self.ZT                    # (A, O, S)
+        flat = tau.reshape(A * O, S)
+        if A * O > 64:                                              # skip (a, o) of probability 0
+            live = np.flatnonzero(flat.sum(axis=1) > 0)
+            X = np.vstack([flat[live], b[None]])
+        else:
+            live = None
+            X = np.vstack([flat, b[None]])
+        sc = X @ self.alphas.T                                      # (n + 1, K)
         kl = sc.argmax(axis=1)
-        k = np.zeros(self.A * self.O, dtype=np.int64)
-        lo = np.zeros(self.A * self.O)
-        up = np.zeros(self.A * self.O)
-        k[live] = kl
-        lo[live] = sc[np.arange(live.size), kl]
-        up[live] = self.U(flat[live])
-        lo, up = lo.reshape(self.A, self.O), up.reshape(self.A, self.O)
+        vl_all = sc.max(axis=1)
+        vu_all = self.U(X)
+        if live is None:
+            k, lo, up = kl[:-1], vl_all[:-1], vu_all[:-1]
+        else:
+            k = np.zeros(A * O, dtype=np.int64)
+            lo = np.zeros(A * O)
+            up = np.zeros(A * O)
+            k[live], lo[live], up[live] = kl[:-1], vl_all[:-1], vu_all[:-1]
+        lo, up = lo.reshape(A, O), up.reshape(A, O)
         rb = self.R @ b
         qL = rb + self.g * lo.sum(axis=1)
         qU = rb + self.g * up.sum(axis=1)
-        return tau, k.reshape(self.A, self.O), lo, up, rb, qL, qU
+        return tau, k.reshape(A, O), lo, up, rb, qL, qU, float(vl_all[-1]), float(vu_all[-1])
 
     def backup(self, b: np.ndarray, nd=None):
         """Lower and upper backup at b; returns ``(V_L(b), V_U(b), node)`` after the backup."""
         nd = self.node(b) if nd is None else nd
-        _, k, _, _, _, qL, qU = nd
+        _, k, _, _, _, qL, qU, vl_old, vu_old = nd
         key = self._register(b)
         a = int(qL.argmax())
-        vl_old = float((self.alphas @ b).max())
         if qL[a] > vl_old + 1e-12 * (1.0 + abs(vl_old)):
             y = (self.ZT[a] * self.alphas[k[a]]).sum(axis=0)           # sum_o Z[a,:,o] alpha_k(o)
             self._add_alpha(self.R[a] + self.g * (self.T[a] @ y), a)
         vl = max(vl_old, float(qL[a]))
-        vu = min(float(qU.max()), float(self.U(b[None])[0]))
+        vu = min(float(qU.max()), vu_old)
         self.U.set(b, vu, key)
         self.n_backups += 1
-        bin_ = self._bin(b)
-        s, n = self.bins.get(bin_, (0.0, 0))
-        self.bins[bin_] = (s + vl, n + 1)
+        if self.cfg.sampling == "sarsop":
+            bin_ = self._bin(b)
+            s, n = self.bins.get(bin_, (0.0, 0))
+            self.bins[bin_] = (s + vl, n + 1)
         return vl, vu, nd
 
     def lower_backup(self, b: np.ndarray) -> None:
@@ -492,7 +503,7 @@ class _Run:
                 self.timed_out = True
                 break
             vl, vu, nd = self.backup(b)
-            tau, _, lo, up, rb, qL, _ = nd
+            tau, _, lo, up, rb, qL, _, _, _ = nd
             thr = eps * g ** (-t)
             if vu - vl <= thr:
                 break
