@@ -7,8 +7,9 @@ The rule (measured on the benchmark suite, ``benchmarks/bench_pomdp_suite.py``):
 2. ``discount == 1`` without a horizon: :class:`cbm_common.InputError` on ``discount`` saying why the infinite
    horizon is ill-posed for this model (:func:`~cbm_pomdp.finite.finite_horizon.undiscounted_message`).
 3. Otherwise the heuristic search (:class:`cbm_pomdp.finite.hsvi.HSVI`) first, with half of ``time_limit``:
-   on the suite it certifies the small problems several times faster than point-based value iteration
-   and closes the gap on 4x5x2 and RockSample[4,4], where PBVI stalls. If it has not certified, PBVI
+   on the suite it certifies the five smallest problems 1.6-14 times faster than point-based value
+   iteration, 4x5x2 about as fast, and RockSample[4,4] in seconds (PBVI: a 0.3-2 % gap after 60 s).
+   If it has not certified, PBVI
    (:class:`cbm_pomdp.finite.pbvi.PBVI`, whose synchronous sweeps over a random-walk belief set do better
    where the reachable beliefs are many and alike: noisy sensors, maintenance chains) gets the rest. Both
    bounds are valid, so the result reports the tightest of each (the larger lower and the smaller upper
