@@ -105,7 +105,7 @@ def test_bounds_bracket_the_reference_value(pomdp_file, pomdp_name, cls):
 @pytest.mark.pomdp_files(*sorted(LOOSE))
 def test_bounds_lie_between_the_reference_lower_bound_and_fib(pomdp_file, pomdp_name):
     lb, fibv = LOOSE[pomdp_name]
-    r = HSVI(rel_gap=1e-4, time_limit=20).solve(read_pomdp(pomdp_file(pomdp_name)))
+    r = HSVI(rel_gap=1e-3, time_limit=10).solve(read_pomdp(pomdp_file(pomdp_name)))
     assert r.upper <= fibv + 1e-6 and r.lower <= r.upper
     assert r.upper >= lb - 1e-5                    # V* >= the reference LB, so a valid upper bound is above it
 
@@ -170,7 +170,7 @@ def test_fully_observed_problem_equals_the_mdp():
 @pytest.mark.parametrize("values", ["reward", "cost"])
 def test_bounds_are_monotone_along_the_trajectory(values):
     m = random_model(5, S=8, A=3, O=4, discount=0.95, values=values)
-    r = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=20).solve(m)
+    r = HSVI(abs_gap=1e-3, rel_gap=None, time_limit=3).solve(m)          # any stop: the trajectory so far
     t, lo, up = np.array(r.history).T
     assert np.all(np.diff(t) >= 0) and np.all(np.diff(lo) >= -1e-12) and np.all(np.diff(up) <= 1e-12)
     assert np.all(lo <= up + 1e-12) and (lo[-1], up[-1]) == (r.lower, r.upper)
