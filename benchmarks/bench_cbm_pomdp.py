@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/bench_cbm_pomdp.py [--quick]`` (one core: BLAS and numba threads
 are pinned to 1 before numpy is imported).
 
-1. ``solve_cbm(paper case, default bank, solver="pbvi", gap=1e-3)``: wall time to the certified
+1. ``RenewalPBVI(rel_gap=1e-3).solve(MaintenancePOMDP.from_bank(paper case, default bank))``: wall time to the certified
    relative gap (target < 30 s), median of 3 fresh solves, for the default (argmax x max-posterior
    bins) observation model, plus the argmax-only and k-means alternatives once each. Baseline in the
    same process: the same solver with the plain sawtooth lower bound only (no Delaunay
@@ -30,13 +30,14 @@ from cbm_pomdp.observe.bank import default_bank  # noqa: E402
 from cbm_pomdp.observe.belief import MaintenancePOMDP  # noqa: E402
 from cbm_pomdp.observe.observation import ObservationModel  # noqa: E402
 from cbm_pomdp.solvers.dinkelbach import dinkelbach  # noqa: E402
-from cbm_pomdp.solvers.registry import solve_cbm  # noqa: E402
+from cbm_pomdp.solvers.pbvi import RenewalPBVI  # noqa: E402
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal  # noqa: E402
 
 
-def _solve(problem, bank, **kw):
+def _solve(problem, bank, obs_kind: str = "bins"):
     t = time.perf_counter()
-    res = solve_cbm(problem, bank, solver="pbvi", gap=1e-3, time_limit=60.0, **kw)
+    pomdp = MaintenancePOMDP.from_bank(problem, bank, kind=obs_kind)  # the model is part of the timed work
+    res = RenewalPBVI(rel_gap=1e-3, time_limit=60.0).solve(pomdp)
     return res, time.perf_counter() - t
 
 
