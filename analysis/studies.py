@@ -17,11 +17,16 @@ Pipeline of :func:`reproduce` (every stage through the stages' Python APIs)::
 
 Output directory and failure policy
 -----------------------------------
-Everything is built in a temporary sibling directory ``.<out>.tmp-*`` and renamed onto ``out_dir``
-only when the whole run succeeded. A failed or interrupted run leaves ``out_dir`` as it was (a
-previous report stays intact) and removes the temporary directory. ``out_dir`` may be missing, an
-empty directory, or a previous ``cbm reproduce`` output (recognised by its ``summary.json``); any
-other existing path is refused up front with :class:`~cbm_common.InputError`, before any work.
+Everything is built in a temporary sibling directory ``.<out>.tmp-*/`` (the report in ``new/``,
+working files in ``scratch/``) and swapped onto ``out_dir`` with one rename only when the whole run
+succeeded (:func:`analysis._fsutil.staged_dir`). A failed or interrupted run leaves ``out_dir`` as
+it was (a previous report stays intact) and removes the temporary directory; what a killed run left
+(``.<out>.tmp-*``, or a previous report in ``.<out>.old-*`` where the file system cannot swap two
+directories) is recovered or removed by the next run on the same ``out_dir``. A run holds the lock
+``.<out>.lock`` beside ``out_dir``: a second run on the same ``out_dir`` is refused, naming the
+first one's pid. ``out_dir`` may be missing, an empty directory, or a previous ``cbm reproduce``
+output (recognised by its ``summary.json``); any other existing path is refused up front with
+:class:`~cbm_common.InputError`, before any work.
 
 Extension point: extra studies
 ------------------------------
@@ -60,9 +65,9 @@ import pandas as pd
 
 from analysis import _reproduce_report as rp
 from analysis import _reproduce_stages as st
+from analysis._fsutil import staged_dir
 from analysis._paper import PAPER_TABLE3, SUMMARY_KIND
 from cbm_common import InputError
-from cbm_common.atomic import default_mode
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 
@@ -229,6 +234,8 @@ class ReproduceResult:
 # ---------------------------------------------------------------------- output directory
 def check_out_dir(out_dir: str | os.PathLike) -> Path:
     """Validate ``--out`` before any work (see the module docstring); return it as a Path."""
+    if "\x00" in os.fspath(out_dir):
+        raise InputError("--out", os.fspath(out_dir), "contains a NUL character")
     out = Path(out_dir)
     parent = out.parent if str(out.parent) else Path(".")
     if out.exists() and not out.is_dir():
@@ -248,24 +255,26 @@ def check_out_dir(out_dir: str | os.PathLike) -> Path:
     return out
 
 
-@contextlib.contextmanager
-def _staging(out: Path) -> Iterator[Path]:
-    """Yield a temporary sibling of ``out``; on success replace ``out`` by it, else delete it."""
-    parent = out.parent if str(out.parent) else Path(".")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
-        os.replace(out, old / "previous")
-    os.chmod(tmp, default_mode(directory=True))
-    os.replace(tmp, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+#: Scratch folders of runs before the scratch moved beside ``--out``: removed once a day old.
+_LEGACY_SCRATCH = "cbm-reproduce-"
+_LEGACY_AGE_S = 24 * 3600
+
+
+def _clean_legacy_scratch() -> None:
+    """Remove this user's ``cbm-reproduce-*`` folders in the temp directory that no run touched for a day.
+
+    Earlier versions kept their scratch there and a killed run left it behind; runs now keep it in
+    their staging directory beside ``--out``, which the next run recovers (:mod:`analysis._fsutil`).
+    """
+    now = time.time()
+    with contextlib.suppress(OSError):
+        for p in Path(tempfile.gettempdir()).glob(f"{_LEGACY_SCRATCH}*"):
+            with contextlib.suppress(OSError):
+                if p.is_symlink() or not p.is_dir() or p.stat().st_uid != os.getuid():
+                    continue
+                touched = max([p.stat().st_mtime, *(c.stat().st_mtime for c in p.iterdir())])
+                if now - touched > _LEGACY_AGE_S:
+                    shutil.rmtree(p, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------- progress
@@ -330,8 +339,9 @@ def reproduce(
     n_stages = len(st.STAGES) + len(extra_studies)
     prog = _Progress(n_stages, progress)
     t_start = time.perf_counter()
-    with _staging(out) as tmp, tempfile.TemporaryDirectory(prefix="cbm-reproduce-") as scratch:
-        run = st.Run(problem=prob, config=cfg, seed=int(seed), out=tmp, scratch=Path(scratch), progress=progress)
+    _clean_legacy_scratch()
+    with staged_dir(out, "--out", "cbm reproduce") as (tmp, scratch):
+        run = st.Run(problem=prob, config=cfg, seed=int(seed), out=tmp, scratch=scratch, progress=progress)
         for name, fn in st.STAGES:
             with prog.stage(name):
                 fn(run)
