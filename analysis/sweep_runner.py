@@ -50,6 +50,7 @@ __all__ = [
     "MARKER",
     "SCHEMA_VERSION",
     "STORE_FORMAT",
+    "SCHEMES",
     "SerialExecutor",
     "SweepResult",
     "check_store",
@@ -83,29 +84,89 @@ class SerialExecutor(cf.Executor):
         return fut
 
 
-def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S):
-    """A :class:`dask.distributed.Client` for ``scheduler``, or :class:`InputError` within ``timeout_s``."""
-    from distributed import Client
+#: Address schemes ``--scheduler`` accepts: plain TCP, and ``inproc://`` (a scheduler in this process).
+#: ``tls``/``wss`` need certificates and ``ucx`` a UCX build, which ``cbm sweep`` does not configure.
+SCHEMES = ("tcp", "inproc")
+
+
+def _parse_scheduler(scheduler: str) -> str:
+    """The normalised address, or :class:`InputError` for a malformed address or another scheme."""
     from distributed.comm import get_address_host_port, normalize_address
     from distributed.comm.addressing import parse_address
-    from distributed.comm.registry import get_backend
 
     try:  # a malformed address is refused here: a Client that fails on it is noisy and slow to collect
         address = normalize_address(scheduler)
-        scheme = parse_address(address)[0]
-        get_backend(scheme)
-        if scheme in ("tcp", "tls", "ws", "wss") and not 0 < get_address_host_port(address)[1] < 65536:
+        scheme, location = parse_address(address)
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme {scheme!r} is not supported, only {' and '.join(SCHEMES)}")
+        if scheme == "tcp" and not 0 < get_address_host_port(address)[1] < 65536:
             raise ValueError("port out of range 1..65535")
-        if scheme == "inproc" and _inproc_listener(parse_address(address)[1]) is None:
+        if scheme == "inproc" and _inproc_listener(location) is None:
             raise ValueError("no scheduler of this process listens there")
     except (TypeError, ValueError) as exc:
         raise InputError("--scheduler", scheduler, f"not a scheduler address (tcp://host:port): {exc}") from None
+    return address
+
+
+def _probe(scheduler: str, address: str, timeout_s: float) -> None:
+    """Check within ``timeout_s`` that a dask scheduler answers at ``address`` (a TCP address).
+
+    A refused or unroutable port fails on the plain socket at once; then one ``identity`` request,
+    on a private event loop in a helper thread, bounded by what is left of the timeout, tells a
+    scheduler from a worker or from any other server (whose bytes are never taken for a reply).
+    """
+    import asyncio
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    deadline = time.monotonic() + timeout_s
+    host, port = get_address_host_port(address)
     try:
-        return Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise InputError("--scheduler", scheduler, f"cannot reach the dask scheduler: {why}") from None
+
+    async def identity() -> Any:
+        from distributed.core import rpc
+
+        left = max(0.1, deadline - time.monotonic())
+        async with rpc(address, timeout=left) as remote:
+            return await asyncio.wait_for(remote.identity(), left)
+
+    pool = cf.ThreadPoolExecutor(1, thread_name_prefix="cbm-scheduler-probe")
+    try:
+        info = pool.submit(asyncio.run, identity()).result(timeout=max(0.1, deadline - time.monotonic()) + 1.0)
+    except TimeoutError:
+        raise InputError("--scheduler", scheduler, f"no dask scheduler answered within {timeout_s:g} s") from None
+    except Exception as exc:  # anything at all that answers wrongly
         why = " ".join(str(exc).split())[:120] or type(exc).__name__
-        problem = f"cannot reach the dask scheduler within {timeout_s:g} s: {why}"
-        raise InputError("--scheduler", scheduler, problem) from None
+        raise InputError("--scheduler", scheduler, f"does not answer as a dask scheduler ({why})") from None
+    finally:
+        pool.shutdown(wait=False)
+    kind = info.get("type") if isinstance(info, dict) else None
+    if kind != "Scheduler":
+        what = f"a dask {kind}" if isinstance(kind, str) else "something else"
+        raise InputError("--scheduler", scheduler, f"answers as {what}, not as a dask scheduler")
+
+
+def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S):
+    """A :class:`dask.distributed.Client` for ``scheduler``, or :class:`InputError` within ``timeout_s``.
+
+    Only ``tcp://`` (and ``inproc://``) addresses are accepted (:data:`SCHEMES`); the address is
+    parsed, never executed.
+    """
+    from distributed import Client
+
+    address = _parse_scheduler(scheduler)
+    if not address.startswith("inproc://"):
+        _probe(scheduler, address, timeout_s)
+    try:
+        return Client(address, timeout=f"{timeout_s}s", set_as_default=False)
+    except Exception as exc:  # the scheduler answered the probe but went away, or refused the client
+        why = " ".join(str(exc).split())[:120] or type(exc).__name__
+        raise InputError("--scheduler", scheduler, f"cannot connect a client within {timeout_s:g} s: {why}") from None
 
 
 def _inproc_listener(location: str) -> Any:
