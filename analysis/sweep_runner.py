@@ -12,14 +12,22 @@ submitted and unfinished at a time, so a large grid does not flood the scheduler
 The store
 ---------
 A directory holding ``_sweep.json`` (``format``, ``schema_version``, the sweep's fingerprint and its
-description) and Parquet part files ``part-*.parquet``. Each part is written to a temporary name and
-renamed, so a part is either complete or absent; the marker is written before the first part. Rows
-are flushed every few points or seconds (and when the run stops, by error or Ctrl-C), so an
-interrupted sweep loses at most the points in flight. Running the same sweep again against the same
-store reads the ``point_id`` values present and computes only the missing points. A store with
-another ``schema_version`` or another fingerprint (other grid, problem, bank or settings) is
-refused with an :class:`~cbm_common.InputError` before any work. Read a store with
-:func:`read_store` (or ``pandas.read_parquet(STORE)``, which reads the parts as one table).
+description) and Parquet part files ``part-*.parquet``, nothing else that a Parquet reader would
+read: ``pandas.read_parquet(STORE)`` reads the rows as one table (names starting with ``_`` or ``.``
+are skipped by it; a sweep's report goes to another directory). Each part is written to a
+temporary name and renamed, so a part is either complete or absent; the marker is written before
+the first part. Rows are written as soon as their points finish (one part per batch of points that
+finish together), so a kill loses no finished point, only those in flight; every
+:data:`MERGE_EVERY` parts a run merges its small parts into one (write the merged part, then delete
+the small ones; a kill in between leaves duplicate rows, which :func:`read_store` drops and the next
+run merges away). Running the same sweep again against the same store reads the ``point_id``
+values present and computes only the missing points. A store with another ``schema_version`` or
+another fingerprint (other grid, problem, bank or settings) is refused with an
+:class:`~cbm_common.InputError` before any work.
+
+One writer: a run holds the lock ``_sweep.lock`` in the store (:func:`analysis._fsutil.exclusive`,
+released by the operating system when the process ends, kill -9 included); a second run on the same
+store is refused at once, naming the store and the first run's pid.
 
 Why a directory of parts and not one file rewritten atomically: appending a part costs only the new
 rows, while rewriting one file would make every flush O(rows so far).
@@ -43,11 +51,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis._fsutil import exclusive
 from cbm_common import InputError
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
+    "LOCK",
     "MARKER",
+    "MERGE_EVERY",
     "SCHEMA_VERSION",
     "STORE_FORMAT",
     "SCHEMES",
@@ -65,6 +76,10 @@ __all__ = [
 SCHEMA_VERSION = 1
 STORE_FORMAT = "cbm-sweep"
 MARKER = "_sweep.json"
+#: The store's lock file (held by the run that writes the store).
+LOCK = "_sweep.lock"
+#: A run merges its small part files once it has written this many.
+MERGE_EVERY = 32
 #: Seconds to wait for a dask scheduler before giving up.
 CONNECT_TIMEOUT_S = 5.0
 
@@ -208,8 +223,24 @@ def open_executor(
     if n == 1:
         yield SerialExecutor()
         return
-    with cf.ProcessPoolExecutor(max_workers=n) as ex:
+    with cf.ProcessPoolExecutor(max_workers=n, initializer=_worker_init) as ex:
         yield ex
+
+
+def _worker_init() -> None:
+    """In each pool worker: die with the sweep's process (Linux), so kill -9 leaves no idle workers behind.
+
+    Without it a worker whose parent was killed waits on its task queue forever.
+    """
+    import signal
+
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() == 1:  # the parent died before the call: nobody would collect our results
+            os._exit(1)
 
 
 # ---------------------------------------------------------------------- the store
@@ -247,7 +278,7 @@ def check_store(path: str | os.PathLike, fp: str) -> bool:
             raise InputError("--out", str(p), f"directory {str(parent)!r} is not writable")
         return False
     if not (p / MARKER).exists():
-        if any(p.iterdir()):
+        if any(c.name != LOCK for c in p.iterdir()):  # a lock left by a run killed before its marker
             raise InputError("--out", str(p), f"is a non-empty directory without a {MARKER} sweep marker")
         return False
     meta = _read_marker(p)
@@ -275,6 +306,20 @@ def _part_files(path: Path) -> list[Path]:
     return sorted(path.glob("part-*.parquet"))
 
 
+def _read_parts(path: Path) -> pd.DataFrame | None:
+    """Every row of every part (duplicates kept), or None when there is no part yet."""
+    for attempt in range(5):
+        try:
+            parts = [pd.read_parquet(f) for f in _part_files(path)]
+        except FileNotFoundError:  # a writer merged parts between our listing and our read
+            if attempt == 4:
+                raise
+            time.sleep(0.05)
+            continue
+        return pd.concat(parts, ignore_index=True) if parts else None
+    return None  # pragma: no cover
+
+
 def read_store(path: str | os.PathLike) -> pd.DataFrame:
     """All rows of a sweep store, one per ``point_id`` (sorted); an empty frame if none yet.
 
@@ -286,38 +331,82 @@ def read_store(path: str | os.PathLike) -> pd.DataFrame:
     meta = _read_marker(p)
     if meta.get("schema_version") != SCHEMA_VERSION:
         raise InputError("store", str(p), f"incompatible schema_version {meta.get('schema_version')!r}")
-    parts = [pd.read_parquet(f) for f in _part_files(p)]
-    if not parts:
+    frame = _read_parts(p)
+    if frame is None:
         return pd.DataFrame({"point_id": pd.Series([], dtype=np.int64)})
-    frame = pd.concat(parts, ignore_index=True)
     frame = frame.drop_duplicates("point_id", keep="first").sort_values("point_id", kind="stable")
     return frame.reset_index(drop=True)
 
 
+def _write_part(path: Path, frame: pd.DataFrame) -> Path:
+    """Write ``frame`` (sorted by point_id) as a new part: a temporary name, then one rename."""
+    frame = frame.sort_values("point_id", kind="stable")
+    name = f"part-{int(frame['point_id'].iloc[0]):08d}-{uuid.uuid4().hex[:12]}.parquet"
+    tmp = path / f".{name}.tmp"
+    frame.to_parquet(tmp, index=False)
+    os.replace(tmp, path / name)
+    return path / name
+
+
+def _merge(path: Path, parts: list[Path]) -> Path:
+    """Replace ``parts`` by one part holding their rows (once each): write it, then delete them."""
+    frame = pd.concat([pd.read_parquet(f) for f in parts], ignore_index=True).drop_duplicates("point_id")
+    merged = _write_part(path, frame)
+    for f in parts:  # a kill here leaves rows twice: read_store drops them, _repair merges them
+        with contextlib.suppress(FileNotFoundError):
+            f.unlink()
+    return merged
+
+
+def _repair(path: Path) -> None:
+    """Clean what a killed writer left in a store it no longer holds: temporary parts, duplicate rows."""
+    for stale in path.glob(".part-*.tmp"):
+        with contextlib.suppress(OSError):
+            stale.unlink()
+    frame = _read_parts(path)
+    if frame is not None and frame["point_id"].duplicated().any():
+        _merge(path, _part_files(path))
+
+
 class _Writer:
-    """Buffers finished rows and writes them as atomic part files."""
+    """Writes finished rows as atomic part files and merges its parts in levels of :data:`MERGE_EVERY`.
+
+    Level 0 holds the parts of single flushes; :data:`MERGE_EVERY` parts of a level become one part
+    of the next level, so a run of n points leaves O(log n) parts per level and rewrites each row
+    O(log n) times; :meth:`close` merges what is left into one part.
+    """
 
     def __init__(self, path: Path, flush_every: int, flush_s: float) -> None:
         self.path, self.flush_every, self.flush_s = path, max(1, int(flush_every)), float(flush_s)
         self.rows: list[dict[str, Any]] = []
+        self.levels: list[list[Path]] = []
         self.last = time.monotonic()
 
-    def add(self, row: dict[str, Any]) -> None:
-        self.rows.append(row)
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        self.rows.extend(rows)
         if len(self.rows) >= self.flush_every or time.monotonic() - self.last >= self.flush_s:
             self.flush()
 
     def flush(self) -> None:
-        if not self.rows:
-            return
-        frame = pd.DataFrame(self.rows).sort_values("point_id", kind="stable")
-        first = int(frame["point_id"].iloc[0])
-        name = f"part-{first:08d}-{uuid.uuid4().hex[:12]}.parquet"
-        tmp = self.path / f".{name}.tmp"
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, self.path / name)
-        self.rows = []
+        if self.rows:
+            self._push(_write_part(self.path, pd.DataFrame(self.rows)), 0)
+            self.rows = []
         self.last = time.monotonic()
+
+    def _push(self, part: Path, level: int) -> None:
+        if len(self.levels) <= level:
+            self.levels.append([])
+        self.levels[level].append(part)
+        if len(self.levels[level]) >= MERGE_EVERY:
+            merged, self.levels[level] = _merge(self.path, self.levels[level]), []
+            self._push(merged, level + 1)
+
+    def close(self) -> None:
+        self.flush()
+        parts = [f for level in self.levels for f in level]
+        if len(parts) > 1:
+            _merge(self.path, parts)
+        self.levels = []
 
 
 # ---------------------------------------------------------------------- running
@@ -347,7 +436,7 @@ def run_points(
     workers: int | None = 1,
     scheduler: str | None = None,
     progress: bool = True,
-    flush_every: int = 8,
+    flush_every: int = 1,
     flush_s: float = 10.0,
     max_in_flight: int | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
@@ -367,7 +456,8 @@ def run_points(
         An executor to use as is (not closed); otherwise one is opened from ``workers`` and
         ``scheduler`` (:func:`open_executor`).
     flush_every, flush_s:
-        Write a part file after this many rows or seconds, whichever comes first.
+        Write a part file once this many rows finished (default 1: each point as soon as it
+        finishes, with the others that finished at the same moment) or ``flush_s`` seconds passed.
     max_in_flight:
         At most this many submitted, unfinished points (default ``4 * workers``, at least 8).
     connect_timeout_s:
@@ -382,41 +472,49 @@ def run_points(
     ids = [int(k) for k, _ in tasks]
     if len(set(ids)) != len(ids):
         raise ValueError("run_points: point ids must be unique")
-
-    done = set()
-    if exists:
-        done = set(read_store(path)["point_id"].astype(int).tolist())
-        for stale in path.glob(".part-*.tmp"):
-            with contextlib.suppress(OSError):
-                stale.unlink()
+    done = _done_ids(path, exists)
     todo = [(k, a) for k, a in tasks if k not in done]
 
     with contextlib.ExitStack() as stack:
-        if executor is None and todo:
+        if executor is None and todo:  # an unreachable scheduler is refused before anything is written
             executor = stack.enter_context(open_executor(workers, scheduler, connect_timeout_s))
-        if path is not None and not exists:
+        if path is not None:
             path.mkdir(exist_ok=True)
-            _write_json_atomic(
-                path / MARKER,
-                {"format": STORE_FORMAT, "schema_version": SCHEMA_VERSION, "fingerprint": fp,
-                 "description": description, "n_points": len(tasks)},
-            )
+            stack.enter_context(exclusive(path / LOCK, "--out", str(path), "sweep"))
+            exists = check_store(path, fp)  # again, holding the lock: another run may have written meanwhile
+            if exists:
+                _repair(path)
+            else:
+                _write_json_atomic(
+                    path / MARKER,
+                    {"format": STORE_FORMAT, "schema_version": SCHEMA_VERSION, "fingerprint": fp,
+                     "description": description, "n_points": len(tasks)},
+                )
+            done = _done_ids(path, exists)
+            todo = [(k, a) for k, a in tasks if k not in done]
         rows: list[dict[str, Any]] = []
         writer = _Writer(path, flush_every, flush_s) if path is not None else None
         if todo:
+            if executor is None:
+                executor = stack.enter_context(open_executor(workers, scheduler, connect_timeout_s))
             _drive(executor, fn, todo, rows, writer, progress, len(tasks), len(tasks) - len(todo), max_in_flight,
                    workers, desc)
-    if path is not None:
-        frame = read_store(path)
-    else:
+        frame = read_store(path) if path is not None else None
+    if frame is None:
         frame = pd.DataFrame(rows).sort_values("point_id", kind="stable").reset_index(drop=True)
     return SweepResult(frame, path, len(todo), len(tasks) - len(todo), time.perf_counter() - t0, description)
+
+
+def _done_ids(path: Path | None, exists: bool) -> set[int]:
+    return set(read_store(path)["point_id"].astype(int).tolist()) if path is not None and exists else set()
 
 
 def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers, desc) -> None:
     from tqdm.auto import tqdm
 
     limit = max_in_flight or max(8, 4 * int(workers or os.cpu_count() or 1))
+    if isinstance(executor, SerialExecutor):  # it runs a point at submit: collect (and write) each at once
+        limit = 1
     bar = tqdm(total=total, initial=initial, desc=desc, unit="pt", file=sys.stderr, disable=not progress,
                dynamic_ncols=True)
     pending: set[cf.Future] = set()
@@ -434,26 +532,25 @@ def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_fl
             if not pending:
                 break
             finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            error = None
+            error, batch = None, []
             for fut in finished:
                 if fut.exception() is not None:
                     error = error or fut.exception()
                     continue
-                rows.append(fut.result())
-                if writer is not None:
-                    writer.add(fut.result())
-                bar.update(1)
+                batch.append(fut.result())
+            rows.extend(batch)
+            if writer is not None:  # written as soon as they finish: a kill loses none of them
+                writer.add(batch)
+            bar.update(len(batch))
             if error is not None:  # a failed point stops the sweep; every finished row is kept
                 raise error
     finally:
         for fut in pending:
             fut.cancel()
         # keep what finished cleanly among the still-pending futures, then write everything
-        for fut in pending:
-            if fut.done() and not fut.cancelled() and fut.exception() is None:
-                rows.append(fut.result())
-                if writer is not None:
-                    writer.rows.append(fut.result())
+        late = [f.result() for f in pending if f.done() and not f.cancelled() and f.exception() is None]
+        rows.extend(late)
         if writer is not None:
-            writer.flush()
+            writer.rows.extend(late)
+            writer.close()
         bar.close()
