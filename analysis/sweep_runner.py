@@ -55,7 +55,9 @@ from analysis._fsutil import exclusive
 from cbm_common import InputError
 
 __all__ = [
+    "BYTES_PER_POINT",
     "CONNECT_TIMEOUT_S",
+    "MAX_POINTS",
     "LOCK",
     "MARKER",
     "MERGE_EVERY",
@@ -64,6 +66,7 @@ __all__ = [
     "SCHEMES",
     "SerialExecutor",
     "SweepResult",
+    "check_size",
     "check_store",
     "connect",
     "fingerprint",
@@ -82,6 +85,11 @@ LOCK = "_sweep.lock"
 MERGE_EVERY = 32
 #: Seconds to wait for a dask scheduler before giving up.
 CONNECT_TIMEOUT_S = 5.0
+#: Largest number of points a sweep runs unless told otherwise (``cbm sweep --max-points``).
+MAX_POINTS = 100_000
+#: Memory the driver holds per point (its task, its share of the description, its row), measured:
+#: 100,000 points of a two-axis grid take 110 MB before the first point runs, and a row about 0.5 kB.
+BYTES_PER_POINT = 2048
 
 
 # ---------------------------------------------------------------------- executors
@@ -241,6 +249,37 @@ def _worker_init() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
         if os.getppid() == 1:  # the parent died before the call: nobody would collect our results
             os._exit(1)
+
+
+# ---------------------------------------------------------------------- the size of a sweep
+def _gb(n_bytes: float) -> str:
+    return f"{n_bytes / 1e9:.3g} GB"
+
+
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def check_size(n_points: int, max_points: int = MAX_POINTS, field: str = "--grid", value: Any = None) -> None:
+    """Refuse a sweep of ``n_points`` before anything is allocated for it.
+
+    Raises :class:`InputError` naming ``field`` and ``value`` (the grid) when ``n_points`` exceeds
+    ``max_points`` (``--max-points``), or when the driver's memory for it (:data:`BYTES_PER_POINT`
+    each) would exceed half of this machine's physical memory, whatever ``max_points`` says.
+    """
+    n, need = int(n_points), int(n_points) * BYTES_PER_POINT
+    if n > max_points:
+        raise InputError(
+            field, value, f"the grid has {n:,} points, more than the limit of {int(max_points):,} (--max-points; "
+            f"about {_gb(need)} of memory); raise --max-points to run it",
+        )
+    ram = _physical_memory()
+    if ram is not None and need > ram // 2:
+        raise InputError(field, value, f"the grid has {n:,} points, which need about {_gb(need)} of memory, more "
+                         f"than half of this machine's {_gb(ram)}")
 
 
 # ---------------------------------------------------------------------- the store
@@ -480,7 +519,7 @@ def run_points(
             executor = stack.enter_context(open_executor(workers, scheduler, connect_timeout_s))
         if path is not None:
             path.mkdir(exist_ok=True)
-            stack.enter_context(exclusive(path / LOCK, "--out", str(path), "sweep"))
+            stack.enter_context(exclusive(path / LOCK, "--out", str(path), "cbm sweep"))
             exists = check_store(path, fp)  # again, holding the lock: another run may have written meanwhile
             if exists:
                 _repair(path)

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
+
 import typer
 
 from analysis._options import BankOpt, ConfigOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors
@@ -17,8 +21,13 @@ def register(app: typer.Typer) -> None:
             help="Axis NAME=start:stop:count (inclusive linspace), repeatable. Names: C_I, C_P, C_C, p_HO, p_HI, "
             "p_HB, p_OF, p_IF, p_BF (probabilities move p_HH or the fault's stay probability).",
         ),
-        out: str = typer.Option(..., "--out", help="Sweep store (a directory of Parquet parts). Re-running the "
-                                "same command resumes it; points already there are not recomputed."),
+        out: str = typer.Option(..., "--out", help="Sweep store (a directory of Parquet parts; "
+                                "pandas.read_parquet(STORE) reads it). Re-running the same command resumes it; points "
+                                "already there are not recomputed."),
+        report: str = typer.Option(None, "--report", help="Report directory (report.html, figures, tables); "
+                                   "default: STORE-report beside the store. Replaced as a whole when the sweep ends."),
+        max_points: int = typer.Option(None, "--max-points", min=1, help="Refuse a grid of more points than this, "
+                                       "before any work (default 100,000; a point takes seconds and about 2 kB)."),
         config: str = ConfigOpt,
         bank: str = BankOpt,
         scheduler: str = typer.Option(None, "--scheduler", help="Address of a running dask scheduler, e.g. "
@@ -40,18 +49,22 @@ def register(app: typer.Typer) -> None:
         """Optimised cost rate of every policy, the POMDP optimum and the value of information over a grid.
 
         Each point re-optimises TBR, TBI, CBR1 and CBR2, evaluates CBR0, solves the POMDP (with bounds)
-        and computes the oracle and no-diagnostics costs. The store gets the rows (one per point); a
-        report with the winner heatmap, the value-of-information plot and the tornado goes to
-        STORE/report/. Example:
+        and computes the oracle and no-diagnostics costs. The store gets the rows (one per point; the
+        tornado's points in STORE/_tornado); a report with the winner heatmap, the value-of-information
+        plot and the tornado goes to --report (STORE-report/). Example:
 
             cbm sweep --grid C_I=0.5:8:16 --grid C_C=20:200:10 --out costs.sweep
         """
         with handle_errors():
-            from pathlib import Path
+            import math
 
+            from analysis.sweep_runner import MAX_POINTS, check_size
             from analysis.sweeps import PARAMETERS, SweepSettings, parse_grid
 
             axes = [parse_grid(g, PARAMETERS) for g in grid]
+            check_size(math.prod(a.count for a in axes), max_points or MAX_POINTS, "--grid", " ".join(grid))
+            store = Path(out)
+            report_dir = check_report_dir(Path(report) if report else default_report_dir(store), store)
             if not 0 <= tornado_rel < 1:
                 from cbm_common import InputError
 
@@ -63,9 +76,8 @@ def register(app: typer.Typer) -> None:
 
             problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
             posterior_bank = PosteriorBank.read(bank) if bank else default_bank()
-            store = Path(out)
-            summary = _run(axes, problem, posterior_bank, store, settings, workers, scheduler, tornado_rel,
-                           progress)
+            summary = _run(axes, problem, posterior_bank, store, report_dir, settings, workers, scheduler,
+                           tornado_rel, progress)
             if fmt == Format.json:
                 echo_json(summary)
             elif fmt == Format.csv:  # the sweep's rows
@@ -77,23 +89,91 @@ def register(app: typer.Typer) -> None:
                     typer.echo(f"{k}: {v}")
 
 
-def _run(axes, problem, bank, store, settings, workers, scheduler, tornado_rel, progress) -> dict:
+#: What a sweep report directory holds besides report.md/html, tables/ and figures/ (how it is recognised).
+REPORT_MARKER = "sweep-report.json"
+REPORT_KIND = "cbm-sweep-report"
+
+
+def default_report_dir(store: Path) -> Path:
+    """``STORE-report`` beside the store (data and figures apart: the store holds only Parquet rows)."""
+    target = Path(os.path.abspath(store))
+    beside = target.with_name(f"{target.name}-report")
+    return beside if store.is_absolute() else Path(os.path.relpath(beside))
+
+
+def check_report_dir(report: Path, store: Path) -> Path:
+    """Validate ``--report`` before any work: missing, empty, or a previous sweep report; not in the store."""
+    from cbm_common import InputError
+
+    if "\x00" in str(report):
+        raise InputError("--report", str(report), "contains a NUL character")
+    r, s = Path(os.path.abspath(report)), Path(os.path.abspath(store))
+    if r == s or s in r.parents or r in s.parents:
+        raise InputError("--report", str(report), f"must lie outside the sweep store {str(store)!r} (and not hold it)")
+    if r.exists() and not r.is_dir():
+        raise InputError("--report", str(report), "exists and is not a directory")
+    if r.is_dir() and any(r.iterdir()):
+        try:
+            kind = json.loads((r / REPORT_MARKER).read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            kind = None
+        if kind != REPORT_KIND:
+            raise InputError("--report", str(report),
+                             "is a non-empty directory that is not a previous cbm sweep report")
+    if not r.parent.is_dir():
+        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} does not exist")
+    if not os.access(r.parent, os.W_OK | os.X_OK):
+        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} is not writable")
+    return Path(report)
+
+
+def _migrate(store: Path) -> None:
+    """Move what earlier versions kept inside the store out of the way of ``pandas.read_parquet(STORE)``.
+
+    ``tornado/`` (a store) becomes ``_tornado/``; ``report/`` and ``figures/`` (outputs that the new
+    report directory replaces) are removed when they are recognisably a sweep's.
+    """
+    import shutil
+
+    from analysis._fsutil import exclusive
+    from analysis.sweep_runner import LOCK, MARKER
+
+    with exclusive(store / LOCK, "--out", str(store), "cbm sweep"):
+        legacy, tornado = store / "tornado", store / TORNADO_STORE
+        if (legacy / MARKER).is_file() and not tornado.exists():
+            os.replace(legacy, tornado)
+        if (store / "report" / "report.html").is_file():
+            shutil.rmtree(store / "report", ignore_errors=True)
+        figures = store / "figures"
+        if figures.is_dir() and all(f.name.startswith("sweep_") and f.suffix == ".png" for f in figures.iterdir()):
+            shutil.rmtree(figures, ignore_errors=True)
+
+
+#: The tornado's points, a store of its own inside the grid's (skipped by Parquet readers: leading "_").
+TORNADO_STORE = "_tornado"
+
+
+def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, tornado_rel, progress) -> dict:
+    from analysis._fsutil import staged_dir
     from analysis.reports import Report, write_report
     from analysis.sensitivity import run_tornado, sweep_section
     from analysis.sweeps import param_values, run_sweep
+    from cbm_common.atomic import atomic_output
 
     res = run_sweep(axes, problem, bank, store, settings, workers=workers, scheduler=scheduler, progress=progress)
+    _migrate(store)
     tornado = None
     if tornado_rel > 0:
-        tornado, _ = run_tornado(problem, bank, rel=tornado_rel, store=store / "tornado", settings=settings,
+        tornado, _ = run_tornado(problem, bank, rel=tornado_rel, store=store / TORNADO_STORE, settings=settings,
                                  workers=workers, scheduler=scheduler, progress=progress)
-    report_dir = store / "report"
-    report_dir.mkdir(exist_ok=True)
-    section = sweep_section(res.frame, [a.name for a in axes], store / "figures", tornado, settings, bank,
-                            base=param_values(problem))
     meta = {"problem": problem.name, "bank": bank.source + (" (synthetic)" if bank.synthetic else ""),
             "grid": " ".join(a.spec for a in axes)}
-    write_report(Report("cbm sweep", [section], meta), report_dir)
+    with staged_dir(report_dir, "--report", "cbm sweep") as (new, scratch):
+        section = sweep_section(res.frame, [a.name for a in axes], scratch / "figures", tornado, settings, bank,
+                                base=param_values(problem))
+        write_report(Report("cbm sweep", [section], meta), new)
+        with atomic_output(new / REPORT_MARKER) as tmp:
+            tmp.write_text(json.dumps({"kind": REPORT_KIND, "store": os.path.abspath(store), **meta}, indent=2))
     return {
         "store": str(store), "n_points": len(res.frame), "n_computed": res.n_computed, "n_reused": res.n_reused,
         "seconds": round(res.wall_time_s, 3), "winners": res.frame["winner"].value_counts().to_dict(),

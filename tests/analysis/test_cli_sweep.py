@@ -38,7 +38,10 @@ def test_sweep_store_matches_the_core_optimisers(tmp_path):
         for kind in ("tbr", "cbr2"):
             opt = optimize(prob, kind, bank, tau_max=30)
             assert rec[f"g_{kind.upper()}"] == opt.evaluation.cost_rate
-    assert (out / "report" / "report.html").is_file()
+    # data and figures apart: the report lies beside the store, and pandas reads the store as one table
+    html = tmp_path / "s-report" / "report.html"
+    assert html.is_file() and summary["report"] == str(html)
+    pd.testing.assert_frame_equal(pd.read_parquet(out).sort_values("point_id").reset_index(drop=True), frame)
     # re-running the same command resumes: nothing is recomputed
     again = runner.invoke(app, ["sweep", "--grid", "C_I=1:3:2", "--grid", "C_C=80:80:1", "--out", str(out),
                                 "--format", "json", *FAST])
