@@ -70,15 +70,23 @@ def _register_all() -> None:
 _register_all()
 
 
-def _argument_value(param_opts: list[str], argv: list[str]) -> str | None:
-    """The raw value given on the command line for an option (``--opt V`` or ``--opt=V``)."""
+def _argument_values(param_opts: list[str], argv: list[str]) -> list[str]:
+    """Every raw value given on the command line for an option, in order (``--opt V``, ``--opt=V``, ``-oV``).
+
+    Click keeps the last one of an option given several times, so that is the one an error is about.
+    """
+    values = []
     for i, tok in enumerate(argv):
+        if tok == "--":  # the rest are arguments
+            break
         for opt in param_opts:
             if tok == opt and i + 1 < len(argv):
-                return argv[i + 1]
-            if tok.startswith(opt + "="):
-                return tok[len(opt) + 1:]
-    return None
+                values.append(argv[i + 1])
+            elif opt.startswith("--") and tok.startswith(opt + "="):
+                values.append(tok[len(opt) + 1:])
+            elif len(opt) == 2 and not tok.startswith("--") and tok.startswith(opt) and len(tok) > 2:
+                values.append(tok[2:])
+    return values
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -92,8 +100,11 @@ def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     try:
         code = app(args=args, prog_name="cbm", standalone_mode=False)
-    except typer.Abort:
-        typer.echo("error: aborted", err=True)
+    except typer.Abort:  # Ctrl-C outside a command body (Click turns KeyboardInterrupt into Abort)
+        typer.echo("error: interrupted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("error: interrupted", err=True)
         sys.exit(130)
     except Exception as exc:
         if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
@@ -101,11 +112,14 @@ def main(argv: list[str] | None = None) -> None:
         if type(exc).__name__ == "NoArgsIsHelpError":  # bare `cbm`: the help text, as usual
             exc.show()
             sys.exit(0)
-        message = " ".join(exc.format_message().split())
+        message = " ".join(exc.format_message().split()).rstrip(".")
         param = getattr(exc, "param", None)
-        value = _argument_value(list(getattr(param, "opts", None) or []), args) if param is not None else None
-        if value is not None and value not in message:
-            message += f" (got {value!r})"
+        opts = list(getattr(param, "opts", None) or []) if param is not None else []
+        values = _argument_values(opts, args)
+        if values and values[-1] not in message:
+            message += f" (got {values[-1]!r})"
+        if len(values) > 1 and not getattr(param, "multiple", False):
+            message += f"; {max(opts, key=len)} was given {len(values)} times, the last value counts"
         typer.echo(f"error: {message}", err=True)
         sys.exit(2)
     sys.exit(code if isinstance(code, int) else 0)
