@@ -33,6 +33,7 @@ __all__ = [
     "fail",
     "flag_of",
     "handle_errors",
+    "reported",
     "set_debug",
 ]
 
@@ -60,7 +61,16 @@ def fail(message: str, code: int = 2) -> None:
     """Print ``error: message`` on one line to stderr and exit with ``code``."""
     text = " ".join(str(message).split())
     typer.echo(f"error: {text}", err=True)
+    _DEBUG["reported"] = True
     raise typer.Exit(code)
+
+
+def reported(clear: bool = False) -> bool:
+    """Whether :func:`fail` printed an error since the last ``reported(clear=True)`` (one line, never two)."""
+    was = bool(_DEBUG.get("reported"))
+    if clear:
+        _DEBUG["reported"] = False
+    return was
 
 
 #: Library parameter names whose command-line option is named otherwise (parameter -> option name).

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import signal
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
 import typer
 
 from analysis import commands
-from analysis._options import set_debug
+from analysis._options import reported, set_debug
 
 __all__ = ["app", "main"]
 
@@ -89,6 +90,21 @@ def _argument_values(param_opts: list[str], argv: list[str]) -> list[str]:
     return values
 
 
+def _interrupt_again(previous):
+    """A ``sys.unraisablehook``: a Ctrl-C that landed in a C callback (numba's compiler calls back into
+    Python through ctypes) is printed as "Exception ignored" and swallowed there, and the command
+    went on; raise SIGINT again, so that it arrives as a KeyboardInterrupt in the Python code that
+    called the C library. Any other unraisable exception goes to ``previous``."""
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+            return
+        previous(unraisable)
+
+    return hook
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``cbm`` console script.
 
@@ -98,14 +114,23 @@ def main(argv: list[str] | None = None) -> None:
     and ``exit_code``.)
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    previous = sys.unraisablehook
+    sys.unraisablehook = _interrupt_again(previous)
+    try:
+        _run(args)
+    finally:
+        sys.unraisablehook = previous
+
+
+def _run(args: list[str]) -> None:
+    reported(clear=True)
     try:
         code = app(args=args, prog_name="cbm", standalone_mode=False)
-    except typer.Abort:  # Ctrl-C outside a command body (Click turns KeyboardInterrupt into Abort)
-        typer.echo("error: interrupted", err=True)
+    except typer.Abort:  # end of input at a prompt
+        typer.echo("error: aborted", err=True)
         sys.exit(130)
     except KeyboardInterrupt:
-        typer.echo("error: interrupted", err=True)
-        sys.exit(130)
+        code = 130
     except Exception as exc:
         if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
             raise
@@ -122,6 +147,8 @@ def main(argv: list[str] | None = None) -> None:
             message += f"; {max(opts, key=len)} was given {len(values)} times, the last value counts"
         typer.echo(f"error: {message}", err=True)
         sys.exit(2)
+    if code == 130 and not reported():  # Typer turns a Ctrl-C outside a command body into a silent 130
+        typer.echo("error: interrupted", err=True)
     sys.exit(code if isinstance(code, int) else 0)
 
 
