@@ -203,7 +203,10 @@ def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[
     target = Path(os.path.abspath(out))
     with exclusive(target.parent / f".{target.name}.lock", field, str(out), what):
         recover(target)
-        box = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        try:
+            box = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        except OSError as exc:
+            raise InputError(field, str(out), f"cannot create a staging directory beside it ({exc.strerror})") from None
         try:
             (box / "new").mkdir()
             (box / "scratch").mkdir()

@@ -236,7 +236,13 @@ def check_out_dir(out_dir: str | os.PathLike) -> Path:
     """Validate ``--out`` before any work (see the module docstring); return it as a Path."""
     if "\x00" in os.fspath(out_dir):
         raise InputError("--out", os.fspath(out_dir), "contains a NUL character")
-    out = Path(out_dir)
+    try:
+        return _check_out_dir(Path(out_dir))
+    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
+        raise InputError("--out", os.fspath(out_dir), f"cannot be used ({exc.strerror or exc})") from None
+
+
+def _check_out_dir(out: Path) -> Path:
     parent = out.parent if str(out.parent) else Path(".")
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "exists and is not a directory")

@@ -306,7 +306,15 @@ def check_store(path: str | os.PathLike, fp: str) -> bool:
     store, a store of another ``schema_version`` (an incompatible version wrote it) or a store of a
     different sweep.
     """
-    p = Path(path)
+    if "\x00" in os.fspath(path):
+        raise InputError("--out", os.fspath(path), "contains a NUL character")
+    try:
+        return _check_store(Path(path), fp)
+    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
+        raise InputError("--out", os.fspath(path), f"cannot be used as a store ({exc.strerror or exc})") from None
+
+
+def _check_store(p: Path, fp: str) -> bool:
     if p.exists() and not p.is_dir():
         raise InputError("--out", str(p), "exists and is not a sweep store directory")
     if not p.exists():

@@ -107,6 +107,15 @@ def check_report_dir(report: Path, store: Path) -> Path:
 
     if "\x00" in str(report):
         raise InputError("--report", str(report), "contains a NUL character")
+    try:
+        return _check_report_dir(report, store)
+    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
+        raise InputError("--report", str(report), f"cannot be used ({exc.strerror or exc})") from None
+
+
+def _check_report_dir(report: Path, store: Path) -> Path:
+    from cbm_common import InputError
+
     r, s = Path(os.path.abspath(report)), Path(os.path.abspath(store))
     if r == s or s in r.parents or r in s.parents:
         raise InputError("--report", str(report), f"must lie outside the sweep store {str(store)!r} (and not hold it)")
