@@ -5,8 +5,11 @@ Executors
 Points are submitted to a :class:`concurrent.futures.Executor`: in-process (:class:`SerialExecutor`,
 ``workers=1``), a local :class:`~concurrent.futures.ProcessPoolExecutor` (``workers=N``, the default
 uses every core), or the executor of a :class:`dask.distributed.Client` connected to ``scheduler``
-(``tcp://host:8786``). The client connects with a short timeout (:data:`CONNECT_TIMEOUT_S`), so an
-unreachable scheduler fails fast, before anything is written. At most ``max_in_flight`` points are
+(``tcp://host:8786``; :data:`SCHEMES`). Before a client is built, the port is tried with a plain
+socket and one dask ``identity`` request must be answered by a scheduler, all within
+:data:`CONNECT_TIMEOUT_S`, so an unreachable, unsupported or wrong address fails fast, with one
+:class:`~cbm_common.InputError`, before anything is written. Local pool workers die with the
+process that started them (Linux), so a killed sweep leaves none behind. At most ``max_in_flight`` points are
 submitted and unfinished at a time, so a large grid does not flood the scheduler.
 
 The store
