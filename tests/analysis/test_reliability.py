@@ -241,7 +241,7 @@ def slow_point(k, marks, delay):
 _DRIVER = """
 import sys
 sys.path.insert(0, sys.argv[1])
-from slowmod import slow_point
+from rel_slowmod import slow_point
 from analysis.sweep_runner import run_points
 from cbm_common import InputError
 n, workers, delay = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
@@ -257,11 +257,11 @@ print("computed", res.n_computed, flush=True)
 
 @pytest.fixture
 def slowmod(tmp_path, monkeypatch):
-    (tmp_path / "slowmod.py").write_text(_SLOW)
+    (tmp_path / "rel_slowmod.py").write_text(_SLOW)
     monkeypatch.syspath_prepend(str(tmp_path))
     import importlib
 
-    return importlib.import_module("slowmod")
+    return importlib.import_module("rel_slowmod")
 
 
 def _driver(tmp_path, store, marks="", n=12, workers=1, delay=0.1):
