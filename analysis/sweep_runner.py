@@ -56,6 +56,7 @@ import pandas as pd
 
 from analysis._fsutil import exclusive
 from cbm_common import InputError
+from cbm_common.memory import GIB, require_memory
 
 __all__ = [
     "BYTES_PER_POINT",
@@ -255,34 +256,22 @@ def _worker_init() -> None:
 
 
 # ---------------------------------------------------------------------- the size of a sweep
-def _gb(n_bytes: float) -> str:
-    return f"{n_bytes / 1e9:.3g} GB"
-
-
-def _physical_memory() -> int | None:
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
-def check_size(n_points: int, max_points: int = MAX_POINTS, field: str = "--grid", value: Any = None) -> None:
+def check_size(n_points: int, max_points: int = MAX_POINTS, field: str = "--grid", value: Any = None,
+               max_memory: float | None = None) -> None:
     """Refuse a sweep of ``n_points`` before anything is allocated for it.
 
     Raises :class:`InputError` naming ``field`` and ``value`` (the grid) when ``n_points`` exceeds
-    ``max_points`` (``--max-points``), or when the driver's memory for it (:data:`BYTES_PER_POINT`
-    each) would exceed half of this machine's physical memory, whatever ``max_points`` says.
+    ``max_points`` (``--max-points``: a point takes seconds), or when the driver's memory for it
+    (:data:`BYTES_PER_POINT` each) exceeds ``max_memory`` bytes (``--max-memory``; default and
+    ceiling: :func:`cbm_common.memory.require_memory`).
     """
-    n, need = int(n_points), int(n_points) * BYTES_PER_POINT
+    n = int(n_points)
     if n > max_points:
         raise InputError(
             field, value, f"the grid has {n:,} points, more than the limit of {int(max_points):,} (--max-points; "
-            f"about {_gb(need)} of memory); raise --max-points to run it",
+            f"about {n * BYTES_PER_POINT / GIB:.3g} GiB of memory); raise --max-points to run it",
         )
-    ram = _physical_memory()
-    if ram is not None and need > ram // 2:
-        raise InputError(field, value, f"the grid has {n:,} points, which need about {_gb(need)} of memory, more "
-                         f"than half of this machine's {_gb(ram)}")
+    require_memory(n * BYTES_PER_POINT, max_memory, field, value, f"a grid of {n:,} points")
 
 
 # ---------------------------------------------------------------------- the store

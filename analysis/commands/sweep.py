@@ -28,6 +28,8 @@ def register(app: typer.Typer) -> None:
                                    "default: STORE-report beside the store. Replaced as a whole when the sweep ends."),
         max_points: int = typer.Option(None, "--max-points", min=1, help="Refuse a grid of more points than this, "
                                        "before any work (default 100,000; a point takes seconds and about 2 kB)."),
+        max_memory: float = typer.Option(None, "--max-memory", min=0.0, help="GiB the sweep's driver may take for "
+                                         "its points (default 4; never more than the memory available)."),
         config: str = ConfigOpt,
         bank: str = BankOpt,
         scheduler: str = typer.Option(None, "--scheduler", help="Address of a running dask scheduler, e.g. "
@@ -62,7 +64,8 @@ def register(app: typer.Typer) -> None:
             from analysis.sweeps import PARAMETERS, SweepSettings, parse_grid
 
             axes = [parse_grid(g, PARAMETERS) for g in grid]
-            check_size(math.prod(a.count for a in axes), max_points or MAX_POINTS, "--grid", " ".join(grid))
+            check_size(math.prod(a.count for a in axes), max_points or MAX_POINTS, "--grid", " ".join(grid),
+                       None if max_memory is None else max_memory * 2**30)
             store = Path(out)
             report_dir = check_report_dir(Path(report) if report else default_report_dir(store), store)
             if not 0 <= tornado_rel < 1:

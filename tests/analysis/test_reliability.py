@@ -296,8 +296,8 @@ def test_two_sweeps_on_one_store_at_once(tmp_path, slowmod):
 
 def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     store = tmp_path / "s"
-    args = [*CLI, "sweep", "--grid", "C_I=1:8:4", "--out", str(store), "--no-pomdp", "--tornado", "0",
-            "--workers", "1", "--no-progress", "--format", "json"]
+    args = [*CLI, "sweep", "--grid", "C_I=1:8:6", "--out", str(store), "--tornado", "0", "--workers", "1",
+            "--no-progress", "--format", "json"]  # the POMDP at each point: about a second each
     first = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: (store / LOCK).exists())
     second = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -309,7 +309,7 @@ def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     line = second.stderr.strip()
     assert len(line.splitlines()) == 1 and line.startswith("error: --out: is in use by another cbm sweep")
     assert f"pid {first.pid}" in line and str(store) in line
-    assert json.loads(out1)["n_computed"] == 4 and len(pd.read_parquet(store)) == 4
+    assert json.loads(out1)["n_computed"] == 6 and len(pd.read_parquet(store)) == 6
 
 
 def test_a_stale_lock_of_a_dead_process_is_taken_over(tmp_path, slowmod):
@@ -464,14 +464,23 @@ def test_an_absurd_grid_is_refused_before_allocating(tmp_path):
     assert f"{MAX_POINTS:,}" in runner.invoke(app, ["sweep", "--help"]).stdout
 
 
-def test_max_points_cannot_buy_more_memory_than_the_machine_has(monkeypatch):
-    from analysis import sweep_runner
+def test_a_grid_that_needs_too_much_memory_is_refused(monkeypatch, tmp_path):
+    from cbm_common import memory
 
-    monkeypatch.setattr(sweep_runner, "_physical_memory", lambda: 8 * 10**9)
-    check_size(10**6, 10**12, "--grid", "g")  # 2 GB of 8
-    with pytest.raises(InputError, match=r"10,000,000,000 points, which need about 2.05e\+04 GB of memory, more "
-                                         r"than half of this machine's 8 GB"):
-        check_size(10**10, 10**12, "--grid", "g")
+    gib = 2**30
+    monkeypatch.setattr(memory, "available_memory", lambda: 8 * gib)
+    check_size(10**6, 10**12, "--grid", "g")  # 10^6 points of 2 kB: under the default 4 GiB
+    n = 3 * 10**6  # 6.1e9 bytes: over 4 GiB, under the 8 GiB available
+    with pytest.raises(InputError, match=r"a grid of 3,000,000 points would need about 5.72 GiB, more than the limit "
+                                         r"of 4 GiB .*--max-memory"):
+        check_size(n, 10**12, "--grid", "g")
+    check_size(n, 10**12, "--grid", "g", max_memory=7 * gib)
+    with pytest.raises(InputError, match=r"more than the limit of 8 GiB"):  # never more than there is
+        check_size(n * 2, 10**12, "--grid", "g", max_memory=64 * gib)
+    res = runner.invoke(app, ["sweep", "--grid", "C_I=1:2:3000", "--grid", "C_C=50:60:1000", "--max-points",
+                              "10000000", "--out", str(tmp_path / "s"), "--no-progress"])
+    _one_line_error(res, "--grid", "3,000,000 points", "--max-memory")
+    assert list(tmp_path.iterdir()) == []
 
 
 # ---------------------------------------------------------------------- messages and Ctrl-C
