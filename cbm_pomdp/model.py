@@ -157,8 +157,9 @@ class CBMProblem:
         if P[H, H] >= 1:
             raise InputError(f"{field_name}[H][H]", float(P[H, H]), "must be < 1: the component must degrade")
         # expected cycle length of run to failure, exactly: 1 / (1 - p_HH) + sum_f P(f | onset) / p_f
-        onset = P[H, 1:4] / (1.0 - P[H, H])
-        mean_life = 1.0 / (1.0 - P[H, H]) + float(onset @ (1.0 / P[1:4, F]))
+        with np.errstate(over="ignore", divide="ignore"):  # an overflow to inf is over the limit, refused below
+            onset = P[H, 1:4] / (1.0 - P[H, H])
+            mean_life = 1.0 / (1.0 - P[H, H]) + float(onset @ (1.0 / P[1:4, F]))
         if not mean_life <= MAX_EXPECTED_CYCLE:
             raise InputError(field_name, P.tolist(), f"the expected time to failure is {mean_life:.3g} steps, more "
                              f"than the limit of {MAX_EXPECTED_CYCLE:.0e} (a failure probability near 0?)")
