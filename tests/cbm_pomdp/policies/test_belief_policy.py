@@ -11,11 +11,11 @@ from cbm_common import InputError
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import default_bank
-from cbm_pomdp.observe.belief import E_H
+from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.protocols import Policy
-from cbm_pomdp.solvers.registry import solve_cbm
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 from cbm_pomdp.specs import parse_policy_spec
 
 PAPER = CBMProblem.paper()
@@ -30,7 +30,7 @@ def bank():
 def solved(bank):
     """Unsmoothed model: its observation law is exactly the bank's i.i.d. law, as in the simulation."""
     obs = ObservationModel.from_bank(bank, smoothing=0.0)
-    return solve_cbm(PAPER, bank, gap=1e-3, time_limit=60, observation=obs)
+    return RenewalPBVI(rel_gap=1e-3, time_limit=60).solve(MaintenancePOMDP(PAPER, obs))
 
 
 def test_is_a_policy(solved):

@@ -15,6 +15,7 @@ from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
 from cbm_pomdp.policies.heuristics import CBR1, CBR2
 from cbm_pomdp.results import Status
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
 from cbm_pomdp.solvers.registry import solve_cbm
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds
 
@@ -139,18 +140,18 @@ def bank():
 
 @pytest.fixture(scope="module")
 def solved_default(bank):
-    return solve_cbm(PAPER, bank, solver="pbvi", gap=GAP, time_limit=60)
+    return RenewalPBVI(rel_gap=GAP, time_limit=60).solve(MaintenancePOMDP.from_bank(PAPER, bank))
 
 
 @pytest.fixture(scope="module")
 def solved_unsmoothed(bank):
     obs = ObservationModel.from_bank(bank, smoothing=0.0)
-    return obs, solve_cbm(PAPER, bank, solver="pbvi", gap=GAP, time_limit=60, observation=obs)
+    return obs, RenewalPBVI(rel_gap=GAP, time_limit=60).solve(MaintenancePOMDP(PAPER, obs))
 
 
 # ---------------------------------------------------------------- the identities
 def test_perfect_observation_gives_the_oracle(bank):
-    res = solve_cbm(PAPER, bank, gap=GAP, time_limit=30, observation=ObservationModel.perfect())
+    res = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(MaintenancePOMDP(PAPER, ObservationModel.perfect()))
     assert res.status == Status.CONVERGED and res.rel_gap <= GAP
     assert _bracket(res, 2.5)
 
@@ -158,7 +159,7 @@ def test_perfect_observation_gives_the_oracle(bank):
 def test_uninformative_model_gives_the_best_age_schedule(bank):
     g_dp = age_dp_rate(PAPER)
     assert g_dp <= 4.5 + 1e-9  # TBI(1) is an age schedule with rate 4.5
-    res = solve_cbm(PAPER, bank, gap=GAP, time_limit=30, observation=ObservationModel.uninformative())
+    res = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(MaintenancePOMDP(PAPER, ObservationModel.uninformative()))
     assert res.status == Status.CONVERGED
     assert _bracket(res, g_dp, slack=1e-7)
     assert res.lower <= 4.5 and res.upper <= 4.5 * (1 + GAP)  # g* = g_dp <= 4.5; upper within the gap
@@ -166,7 +167,7 @@ def test_uninformative_model_gives_the_best_age_schedule(bank):
 
 def test_discounted_values_approach_the_average_cost(bank):
     """(1 - gamma) V_gamma at a renewal -> g* (O(1 - gamma)), on the uninformative model where V_gamma is exact."""
-    res = solve_cbm(PAPER, bank, gap=1e-4, time_limit=30, observation=ObservationModel.uninformative())
+    res = RenewalPBVI(rel_gap=1e-4, time_limit=30).solve(MaintenancePOMDP(PAPER, ObservationModel.uninformative()))
     errs = [abs((1 - gm) * age_discounted_renewal_value(PAPER, gm) - res.upper) for gm in (0.99, 0.999)]
     assert errs[1] < errs[0] / 5 and errs[1] < 5e-3
 
@@ -175,7 +176,7 @@ def test_uninformative_on_other_costs(bank):
     """A case where the age schedule is not TBI(1): cheap replacement, dear inspection."""
     prob = PAPER.replace(c_i=4.0, c_p=6.0)
     g_dp = age_dp_rate(prob)
-    res = solve_cbm(prob, bank, gap=GAP, time_limit=30, observation=ObservationModel.uninformative())
+    res = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(MaintenancePOMDP(prob, ObservationModel.uninformative()))
     assert res.status == Status.CONVERGED and _bracket(res, g_dp, slack=1e-7)
 
 
@@ -203,7 +204,7 @@ def test_unsmoothed_model_is_the_bank_and_beats_every_grid_threshold(bank, solve
 
 
 def test_time_limit_returns_bounds_without_claiming_convergence(bank):
-    res = solve_cbm(PAPER, bank, gap=1e-9, time_limit=0.3)
+    res = RenewalPBVI(rel_gap=1e-9, time_limit=0.3).solve(MaintenancePOMDP.from_bank(PAPER, bank))
     assert res.status in (Status.TIME_LIMIT, Status.MAX_ITER) and not res.success
     assert res.lower <= res.upper
     assert "time limit" in res.message or "iterations" in res.message
@@ -213,7 +214,8 @@ def test_persistent_is_refused(bank):
     from cbm_common import InputError
 
     with pytest.raises(InputError, match="persistent"):
-        solve_cbm(PAPER, bank, persistent=True)
+        with pytest.warns(DeprecationWarning):
+            solve_cbm(PAPER, bank, persistent=True)
 
 
 # ---------------------------------------------------------------- the bounds themselves
