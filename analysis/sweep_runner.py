@@ -43,7 +43,6 @@ import contextlib
 import hashlib
 import json
 import os
-import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -57,6 +56,7 @@ import pandas as pd
 from analysis._fsutil import exclusive
 from cbm_common import InputError
 from cbm_common.memory import GIB, require_memory
+from cbm_common.progress import progress_bar
 
 __all__ = [
     "BYTES_PER_POINT",
@@ -549,13 +549,10 @@ def _done_ids(path: Path | None, exists: bool) -> set[int]:
 
 
 def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers, desc) -> None:
-    from tqdm.auto import tqdm
-
     limit = max_in_flight or max(8, 4 * int(workers or os.cpu_count() or 1))
     if isinstance(executor, SerialExecutor):  # it runs a point at submit: collect (and write) each at once
         limit = 1
-    bar = tqdm(total=total, initial=initial, desc=desc, unit="pt", file=sys.stderr, disable=not progress,
-               dynamic_ncols=True)
+    bar = progress_bar(total=total, initial=initial, enabled=progress, desc=desc, unit="pt", dynamic_ncols=True)
     pending: set[cf.Future] = set()
     queue = iter(todo)
     try:

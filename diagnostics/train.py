@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from cbm_common import InputError, as_generator, spawn
+from cbm_common.progress import progress_bar
 from diagnostics.calibration import calibration_report, fit_temperature
 from diagnostics.features import (
     DEFAULT_BAND_MIN_HZ,
@@ -294,7 +294,7 @@ def _train_network(
         gen = torch.Generator().manual_seed(int(seed))
         best, best_loss, best_epoch, history = None, np.inf, 0, []
         n = x_tr.shape[0]
-        bar = tqdm(range(cfg.max_epochs), desc=desc, leave=False, disable=None)
+        bar = progress_bar(range(cfg.max_epochs), desc=desc)
         for epoch in bar:
             net.train()
             perm = torch.randperm(n, generator=gen)

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import InputError
+from cbm_common.progress import progress_bar
 from simulator import _kernels
 from simulator.config import Operation
 from simulator.defects import Defect, angular_width, position_to_frame
@@ -286,12 +287,11 @@ def simulate_batch(
     n_out = operation.n_samples
     signals = np.empty((n, channels, n_out), dtype=np.float32)
     import numba
-    from tqdm.auto import tqdm
 
     threads_before = numba.get_num_threads()
     if workers is not None:
         numba.set_num_threads(max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS)))
-    bar = tqdm(total=n, desc="simulate", unit="signal", disable=not progress or n == 0, leave=False)
+    bar = progress_bar(total=n, enabled=progress and n > 0, desc="simulate", unit="signal")
     try:
         for start in range(0, n, _CHUNK):
             idx = np.arange(start, min(n, start + _CHUNK))

@@ -22,7 +22,6 @@ stopped at a limit (the bounds are still printed), 2 on bad input.
 from __future__ import annotations
 
 import math
-import sys
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -157,7 +156,7 @@ def register(app: typer.Typer) -> None:
             settings = {"time_limit": time_limit, "seed": seed, "resolution": resolution,
                         ("abs_gap" if kind == "finite" else "rel_gap"): stop_gap}
             if kind == "finite" and solver.value == "pbvi":
-                settings["progress"] = sys.stderr.isatty()
+                settings["progress"] = True  # shown only on a terminal (cbm_common.progress)
             # the options every method is offered; each solver keeps its own (checked before any file is read)
             method = make_solver(solver.value, kind, strict=False, **settings)
             if pomdp is None and max_memory is not None:

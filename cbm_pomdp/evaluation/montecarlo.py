@@ -51,9 +51,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from cbm_common import InputError, spawn
+from cbm_common.progress import progress_bar
 from cbm_pomdp.evaluation import _mc_kernels as K
 from cbm_pomdp.evaluation.exact import EVALUATION_KEYS, Evaluation, policy_bank, policy_uses_true_state
 from cbm_pomdp.model import Action, CBMProblem, State
@@ -261,7 +261,7 @@ def _python_cycles(policy, keys, n, cum, lay, progress: bool = False) -> np.ndar
     out = np.empty((n, 3), dtype=np.int64)
     k0 = [int(k) for k in keys[:, 0]]
     k1 = [int(k) for k in keys[:, 1]]
-    for j in tqdm(range(n), desc=policy.name, disable=not progress, leave=False, mininterval=0.5):
+    for j in progress_bar(range(n), enabled=progress, desc=policy.name, mininterval=0.5):
         k, i = divmod(j, CHUNK)
         out[j] = _python_cycle(policy, K.py_cycle_key(k0[k], k1[k], i), cum, lay)
     return out
@@ -362,7 +362,7 @@ def evaluate_mc(
 
 
 def _progress(it: range, name: str, progress: bool):
-    return tqdm(it, desc=name, disable=not progress or None, leave=False)
+    return progress_bar(it, enabled=progress, desc=name)
 
 
 def _from_sums(name: str, sums: np.ndarray) -> MCEvaluation:

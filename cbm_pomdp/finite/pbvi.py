@@ -57,16 +57,15 @@ the interpolation are sound for any valid starting bounds.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
-from tqdm import tqdm
 
 from cbm_common import InputError, as_generator
+from cbm_common.progress import progress_bar
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.results import SolveResult, Status
@@ -541,7 +540,7 @@ class _Run:
         history = []
         status, it = Status.MAX_ITER, 0
         lo, up = self.bounds()
-        bar = tqdm(desc="pbvi", unit="it", disable=not cfg.progress, file=sys.stderr, leave=False)
+        bar = progress_bar(enabled=cfg.progress, desc="pbvi", unit="it")
         while it < cfg.max_iter:
             bar.update(1)
             bar.set_postfix_str(f"lower {lo:.6g} upper {up:.6g}", refresh=False)

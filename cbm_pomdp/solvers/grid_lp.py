@@ -66,10 +66,10 @@ import numpy as np
 import pandas as pd
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
-from tqdm import tqdm
 
 from cbm_common import InputError
 from cbm_common.memory import available_memory
+from cbm_common.progress import progress_bar
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
@@ -410,7 +410,7 @@ def grid_bound_table(
     if obs is None:
         obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
     rows = []
-    for m in tqdm(resolutions, desc="grid LP", disable=not progress, leave=False):
+    for m in progress_bar(resolutions, enabled=progress, desc="grid LP"):
         r = solve_grid_lp(problem, resolution=m, obs=obs)
         rows.append({
             "resolution": int(m), "grid_points": r.extra.get("grid_points"), "nnz": r.extra.get("nnz"),
