@@ -44,6 +44,7 @@ __all__ = [
     "sweep_section",
     "tornado",
     "tornado_points",
+    "TIE",
     "value_of_information",
     "winner_map",
 ]
@@ -53,6 +54,10 @@ def tornado_points(
     problem: CBMProblem, rel: float = 0.5, parameters: Sequence[str] | None = None
 ) -> pd.DataFrame:
     """The points of a one-at-a-time design: the base, then a low and a high point per parameter.
+
+    ``parameters`` (default: all of :data:`~analysis.sweeps.PARAMETERS`) are moved by ``-rel`` and
+    ``+rel`` of their base value; a parameter whose low and high values coincide (a base value of 0,
+    or a probability clipped at its bound on both sides) has no range and gets no points.
 
     Returns
     -------
@@ -70,10 +75,12 @@ def tornado_points(
     base = param_values(problem)
     rows: list[dict[str, Any]] = [{"parameter": "base", "side": "base", "value": np.nan, **base}]
     for n in names:
-        for side, factor in (("low", 1 - rel), ("high", 1 + rel)):
-            v = base[n] * factor
-            if n.startswith("p_"):
-                v = _clip_probability(problem, n, v)
+        values = {side: base[n] * factor for side, factor in (("low", 1 - rel), ("high", 1 + rel))}
+        if n.startswith("p_"):
+            values = {side: _clip_probability(problem, n, v) for side, v in values.items()}
+        if values["low"] == values["high"]:  # a base value of 0 (or a clipped probability) has no range: no bar
+            continue
+        for side, v in values.items():
             apply_params(problem, {n: v})  # validates
             rows.append({"parameter": n, "side": side, "value": v, **{**base, n: v}})
     frame = pd.DataFrame(rows)
@@ -138,10 +145,26 @@ def tornado(points: pd.DataFrame, results: pd.DataFrame, metric: str = "auto") -
     return frame.reset_index(drop=True)
 
 
-def winner_map(frame: pd.DataFrame, x: str, y: str, candidates: Sequence[str] = HEURISTICS) -> pd.DataFrame:
-    """The best heuristic at every ``(y, x)`` grid point: a DataFrame indexed by ``y``, columns ``x``.
+#: Cell label of a grid point whose best heuristic lies inside the POMDP solver's certified bracket.
+TIE = "tie"
 
-    Other swept parameters must be constant in ``frame`` (filter the sweep first).
+
+def winner_map(frame: pd.DataFrame, x: str, y: str, candidates: Sequence[str] = HEURISTICS
+               ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The winner at every ``(y, x)`` grid point, the POMDP optimum included, and its margin.
+
+    Per point, ``h`` is the cheapest heuristic (exact cost rate ``g_h``) and the POMDP has an
+    achievable cost ``g_pomdp`` and a certified lower bound ``pomdp_lower`` on every policy's cost:
+
+    * ``g_pomdp < g_h``: the POMDP policy wins (its cost is achieved), margin ``(g_h - g_pomdp) / g_h``;
+    * ``g_h <= pomdp_lower``: ``h`` is certified optimal (nothing can be cheaper), margin to the next
+      cheapest heuristic or the POMDP;
+    * otherwise ``h``'s cost lies inside the solver's bracket: neither is certified better, the cell is a
+      :data:`TIE` (margin ``nan``);
+    * without a POMDP result, ``h`` wins with the margin to the next heuristic.
+
+    Other swept parameters must be constant in ``frame`` (filter the sweep first). Returns
+    ``(labels, margins)``, both indexed by ``y`` with columns ``x``.
     """
     for axis in (x, y):
         if axis not in frame.columns:
@@ -152,11 +175,26 @@ def winner_map(frame: pd.DataFrame, x: str, y: str, candidates: Sequence[str] = 
         raise InputError("candidates", missing, "no such result columns")
     if frame.duplicated([x, y]).any():
         raise InputError("frame", f"{x}, {y}", "more than one row per grid point: fix the other parameters first")
-    g = frame[cols].to_numpy(dtype=float)
-    best = np.nanargmin(np.where(np.isnan(g), np.inf, g), axis=1)
-    names = np.asarray(candidates, dtype=object)[best]
-    tab = pd.DataFrame({x: frame[x].to_numpy(), y: frame[y].to_numpy(), "winner": names})
-    return tab.pivot(index=y, columns=x, values="winner").sort_index().sort_index(axis=1)
+    g = np.where(np.isnan(frame[cols].to_numpy(dtype=float)), np.inf, frame[cols].to_numpy(dtype=float))
+    order = np.argsort(g, axis=1, kind="stable")
+    rows = np.arange(len(frame))
+    g_h, g_next = g[rows, order[:, 0]], (g[rows, order[:, 1]] if g.shape[1] > 1 else np.full(len(g), np.inf))
+    names = np.asarray(candidates, dtype=object)[order[:, 0]]
+    nan = np.full(len(frame), np.nan)
+    g_p = frame["g_pomdp"].to_numpy(dtype=float) if "g_pomdp" in frame.columns else nan
+    lo_p = frame["pomdp_lower"].to_numpy(dtype=float) if "pomdp_lower" in frame.columns else nan
+    has_p = np.isfinite(g_p)
+    pomdp_wins = has_p & (g_p < g_h)
+    certified_h = ~has_p | (np.isfinite(lo_p) & (g_h <= lo_p))
+    labels = np.where(pomdp_wins, "POMDP", np.where(certified_h, names, TIE))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        runner_up = np.where(has_p, np.minimum(g_next, np.where(has_p, g_p, np.inf)), g_next)
+        margin = np.where(pomdp_wins, (g_h - g_p) / g_h,
+                          np.where(certified_h, (runner_up - g_h) / g_h, np.nan))
+    margin = np.where(np.isfinite(margin), margin, np.nan)
+    tab = pd.DataFrame({x: frame[x].to_numpy(), y: frame[y].to_numpy(), "winner": labels, "margin": margin})
+    return (tab.pivot(index=y, columns=x, values="winner").sort_index().sort_index(axis=1),
+            tab.pivot(index=y, columns=x, values="margin").sort_index().sort_index(axis=1))
 
 
 def value_of_information(frame: pd.DataFrame) -> pd.DataFrame:
@@ -220,8 +258,12 @@ def sweep_section(
     fig_dir.mkdir(parents=True, exist_ok=True)
     varying = [a for a in axes if frame[a].nunique() > 1]
     figures, tables, text = {}, {"sweep": frame}, []
-    captions = {"sweep": "Every grid point: optimised parameter param_<policy> and exact cost rate g_<policy> of "
-                         "each heuristic, POMDP optimum with bounds, oracle and no-diagnostics costs"}
+    shown = [c for c in (*axes, "winner", "best_heuristic", "g_best_heuristic", "g_pomdp", "pomdp_lower",
+                         "pomdp_rel_gap", "g_oracle", "g_no_diag") if c in frame.columns]
+    display = {"sweep": frame[shown]}  # the full table (every policy's parameter and cost) is in the files
+    captions = {"sweep": "Every grid point: the winner, the best heuristic, the POMDP optimum with its certified "
+                         "lower bound, the oracle and no-diagnostics costs (tables/sweep.csv and .parquet also hold "
+                         "each heuristic's optimised parameter param_<policy> and cost rate g_<policy>)"}
     n = len(frame)
     counts = frame["winner"].value_counts()
     text.append(f"{n} grid points over {', '.join(axes) or 'no axis'}. Winner counts (POMDP included): "
@@ -235,18 +277,17 @@ def sweep_section(
     if len(varying) >= 2:
         x, y = varying[0], varying[1]
         sub = _fix_others(frame, axes, (x, y), base)
-        win = winner_map(sub, x, y)
-        saving = None
-        if sub["g_pomdp"].notna().any():
-            s = sub.assign(_s=1 - sub["g_pomdp"] / sub["g_best_heuristic"])
-            saving = s.pivot(index=y, columns=x, values="_s").sort_index().sort_index(axis=1)
-        figures["sweep_winner_map"] = plot_winner_map(win, fig_dir / "sweep_winner_map.png", saving)
+        win, margin = winner_map(sub, x, y)
+        figures["sweep_winner_map"] = plot_winner_map(win, fig_dir / "sweep_winner_map.png", margin)
         tables["sweep_winner_map"] = _winner_table(win)
-        captions["sweep_winner_map"] = f"Cheapest heuristic at each grid point of {x} and {y}"
+        captions["sweep_winner_map"] = f"Winning policy (the POMDP optimum included) at each grid point of {x} and {y}"
         fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a not in (x, y))
-        text.append(f"The heatmap shows the cheapest heuristic over {x} and {y}"
-                    + (f" ({fixed})" if fixed else "") + "; the cell text is the POMDP optimum's saving over it in "
-                    "percent.")
+        n_tie = int((win.to_numpy() == TIE).sum())
+        text.append(f"The heatmap shows the winning policy over {x} and {y}"
+                    + (f" ({fixed})" if fixed else "") + ", the POMDP optimum included; the cell text is the winner's "
+                    "margin over the next best policy in percent. A cell marked 'tie' has its best heuristic inside "
+                    "the POMDP solver's certified bracket: neither is certified cheaper"
+                    + (f" ({n_tie} such cells)." if n_tie else "."))
     if varying:
         x = varying[0]
         sub = _fix_others(frame, axes, (x,), base)
@@ -255,7 +296,8 @@ def sweep_section(
         captions["sweep_voi"] = (f"Value of information along {x}: voi_diag = g_no_diag - g_pomdp, "
                                  "evpi = g_no_diag - g_oracle, voi_share = voi_diag / evpi")
         if voi[["g_no_diag", "g_pomdp"]].notna().all(axis=None):
-            figures["sweep_voi"] = plot_voi(voi, x, fig_dir / "sweep_voi.png")
+            seen = "a synthetic posterior bank" if bank is not None and bank.synthetic else "the diagnostics"
+            figures["sweep_voi"] = plot_voi(voi, x, fig_dir / "sweep_voi.png", observations=seen)
             share = voi["voi_share"]
             fixed = ", ".join(f"{a} = {sub[a].iloc[0]:g}" for a in axes if a != x)
             where = f"{x} ({fixed})" if fixed else x
@@ -273,7 +315,7 @@ def sweep_section(
         text.append(f"Tornado (one at a time, re-optimised): {top['parameter']} moves the optimum most "
                     f"({top['g_low']:.3f} to {top['g_high']:.3f}).")
     return ReportSection(title="Cost sensitivity sweep", markdown="\n\n".join(text), tables=tables, figures=figures,
-                         captions=captions)
+                         display=display, captions=captions)
 
 
 def _winner_table(win: pd.DataFrame) -> pd.DataFrame:

@@ -27,34 +27,47 @@ POLICY_COLORS: Mapping[str, str] = {
     "TBR": "#8c8c8c", "TBI": "#6c8ebf", "CBR0": "#d6604d", "CBR1": "#e0a13a", "CBR2": "#4c9a5b",
     "POMDP": "#7b4ea3", "oracle": "#222222", "no diagnostics": "#b07aa1",
 }
-def plot_winner_map(
-    winners: pd.DataFrame, path: str | Path, saving: pd.DataFrame | None = None, title: str | None = None
-) -> Path:
-    """Heatmap of the winning policy; ``winners`` is :func:`analysis.sensitivity.winner_map`'s table.
 
-    ``saving`` (same index and columns, optional) is the POMDP optimum's relative saving over the
-    winner, printed in each cell (in %).
+#: Colour of a cell where no policy is certified cheaper (analysis.sensitivity.TIE).
+TIE_COLOR = "#dddddd"
+
+
+def plot_winner_map(
+    winners: pd.DataFrame, path: str | Path, margin: pd.DataFrame | None = None, title: str | None = None
+) -> Path:
+    """Heatmap of the winning policy; ``winners`` and ``margin`` come from :func:`analysis.sensitivity.winner_map`.
+
+    ``margin`` (same index and columns, optional) is the winner's relative margin over the next best
+    policy, printed in each cell in percent; a ``tie`` cell (no policy certified cheaper) is grey and
+    says "tie". The ticks sit on the grid values.
     """
-    names = [n for n in POLICY_COLORS if n in set(np.ravel(winners.to_numpy()))]
+    present = set(np.ravel(winners.to_numpy()))
+    names = [n for n in POLICY_COLORS if n in present] + (["tie"] if "tie" in present else [])
+    colors = {**POLICY_COLORS, "tie": TIE_COLOR}
     code = {n: i for i, n in enumerate(names)}
     z = np.vectorize(lambda v: code.get(v, -1))(winners.to_numpy())
-    cmap = ListedColormap([POLICY_COLORS[n] for n in names])
+    cmap = ListedColormap([colors[n] for n in names])
     norm = BoundaryNorm(np.arange(len(names) + 1) - 0.5, len(names))
     xs, ys = winners.columns.to_numpy(dtype=float), winners.index.to_numpy(dtype=float)
     fig = _figure(6.4, 4.6)
     ax = fig.add_subplot()
     ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_less(z, 0), cmap=cmap, norm=norm, shading="flat")
-    if saving is not None and saving.size <= 400:
+    if winners.size <= 400:
         for i, y in enumerate(ys):
             for j, x in enumerate(xs):
-                v = saving.iloc[i, j]
-                if np.isfinite(v):
-                    ax.text(x, y, f"{round(100 * v)}", ha="center", va="center", fontsize=7, color="white")
+                w = winners.iloc[i, j]
+                v = margin.iloc[i, j] if margin is not None else np.nan
+                label = "tie" if w == "tie" else (f"{100 * v:.2g}" if np.isfinite(v) else "")
+                ax.text(x, y, label, ha="center", va="center", fontsize=7,
+                        color="black" if w == "tie" else "white")
+    for axis, values in ((ax.xaxis, xs), (ax.yaxis, ys)):
+        step = max(1, int(np.ceil(len(values) / 10)))  # at most about ten labelled ticks, on grid values
+        axis.set_ticks(values[::step], [f"{v:g}" for v in values[::step]])
     ax.set_xlabel(str(winners.columns.name))
     ax.set_ylabel(str(winners.index.name))
-    ax.set_title(title or "Cheapest heuristic policy (cell text: POMDP saving over it, %)", fontsize=10)
-    ax.legend(handles=[Patch(color=POLICY_COLORS[n], label=n) for n in names], loc="upper left",
-              bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+    ax.set_title(title or "Winning policy, POMDP included (cell: margin over the next best, %)", fontsize=10)
+    handles = [Patch(color=colors[n], label="tie (within the certified gap)" if n == "tie" else n) for n in names]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
     return _save(fig, path)
 
 
@@ -84,8 +97,10 @@ def plot_tornado(frame: pd.DataFrame, path: str | Path, metric_label: str = "opt
     return _save(fig, path)
 
 
-def plot_voi(frame: pd.DataFrame, x: str, path: str | Path) -> Path:
-    """Cost rate without diagnostics, with the CNN diagnostics and with perfect information against ``x``.
+def plot_voi(frame: pd.DataFrame, x: str, path: str | Path, observations: str = "the diagnostics") -> Path:
+    """Cost rate without diagnostics, with the given observations and with perfect information against ``x``.
+
+    ``observations`` names what the POMDP observes (``"the diagnostics"``, ``"the vendor's matrix"``).
 
     ``frame``: :func:`analysis.sensitivity.value_of_information` rows with one row per ``x`` value.
     """
@@ -94,11 +109,12 @@ def plot_voi(frame: pd.DataFrame, x: str, path: str | Path) -> Path:
     fig = _figure(6.4, 4.0)
     ax = fig.add_subplot()
     curves = (("g_no_diag", "no diagnostics (inspections only)", "no diagnostics"),
-              ("g_pomdp", "CNN diagnostics (POMDP optimum)", "POMDP"), ("g_oracle", "perfect information", "oracle"))
+              ("g_pomdp", f"with {observations} (POMDP optimum)", "POMDP"),
+              ("g_oracle", "perfect information", "oracle"))
     for col, label, key in curves:
         ax.plot(xs, f[col], marker="o", ms=3, label=label, color=POLICY_COLORS[key])
     ax.fill_between(xs, f["g_pomdp"], f["g_no_diag"], color=POLICY_COLORS["POMDP"], alpha=0.15,
-                    label="value of the diagnostics")
+                    label=f"value of {observations}")
     ax.fill_between(xs, f["g_oracle"], f["g_pomdp"], color="#999999", alpha=0.15, label="left to gain")
     ax.set_xlabel(x)
     ax.set_ylabel("cost rate per step")

@@ -44,6 +44,10 @@ def register(app: typer.Typer) -> None:
                                      "(the search usually stops earlier, at a proven bound)."),
         tornado_rel: float = typer.Option(0.5, "--tornado", help="Relative change of each parameter in the "
                                           "one-at-a-time tornado around the --config problem; 0 skips it."),
+        tornado_params: str = typer.Option(None, "--tornado-params", metavar="NAME,...",
+                                           help="Parameters of the tornado (default: all of C_I, C_P, C_C, p_HO, "
+                                                "p_HI, p_HB, p_OF, p_IF, p_BF; one with no range, a base of 0, is "
+                                                "left out)."),
         seed: int = SeedOpt,
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
         fmt: Format = FormatOpt,
@@ -72,6 +76,15 @@ def register(app: typer.Typer) -> None:
                 from cbm_common import InputError
 
                 raise InputError("--tornado", tornado_rel, "must lie in [0, 1)")
+            chosen = None
+            if tornado_params is not None:
+                from cbm_common import InputError
+
+                chosen = [s.strip() for s in tornado_params.split(",") if s.strip()]
+                unknown = [s for s in chosen if s not in PARAMETERS]
+                if unknown or not chosen:
+                    raise InputError("--tornado-params", tornado_params,
+                                     f"names parameters of {', '.join(PARAMETERS)}, comma-separated")
             settings = SweepSettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
                                      tau_max=tau_max, seed=seed)
             from cbm_pomdp.model import CBMProblem
@@ -80,7 +93,7 @@ def register(app: typer.Typer) -> None:
             problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
             posterior_bank = PosteriorBank.read(bank) if bank else default_bank()
             summary = _run(axes, problem, posterior_bank, store, report_dir, settings, workers, scheduler,
-                           tornado_rel, progress)
+                           tornado_rel, progress, chosen)
             if fmt == Format.json:
                 echo_json(summary)
             elif fmt == Format.csv:  # the sweep's rows
@@ -165,7 +178,8 @@ def _migrate(store: Path) -> None:
 TORNADO_STORE = "_tornado"
 
 
-def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, tornado_rel, progress) -> dict:
+def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, tornado_rel, progress,
+         tornado_params=None) -> dict:
     from analysis._fsutil import staged_dir
     from analysis.reports import Report, write_report
     from analysis.sensitivity import run_tornado, sweep_section
@@ -176,7 +190,8 @@ def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, t
     _migrate(store)
     tornado = None
     if tornado_rel > 0:
-        tornado, _ = run_tornado(problem, bank, rel=tornado_rel, store=store / TORNADO_STORE, settings=settings,
+        tornado, _ = run_tornado(problem, bank, rel=tornado_rel, parameters=tornado_params,
+                                 store=store / TORNADO_STORE, settings=settings,
                                  workers=workers, scheduler=scheduler, progress=progress)
     meta = {"problem": problem.name, "bank": bank.source + (" (synthetic)" if bank.synthetic else ""),
             "grid": " ".join(a.spec for a in axes)}

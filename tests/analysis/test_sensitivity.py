@@ -70,12 +70,30 @@ def test_winner_map_is_the_argmin_per_cell():
     g = rng.random((len(frame), len(HEURISTICS)))
     for j, h in enumerate(HEURISTICS):
         frame[f"g_{h}"] = g[:, j]
-    win = winner_map(frame, "C_I", "C_C")
-    assert win.shape == (2, 3)
+    win, margin = winner_map(frame, "C_I", "C_C")  # no POMDP column: the cheapest heuristic
+    assert win.shape == margin.shape == (2, 3)
     for i, rec in frame.iterrows():
+        best, second = np.sort(g[i])[:2]
         assert win.loc[rec["C_C"], rec["C_I"]] == HEURISTICS[int(np.argmin(g[i]))]
+        assert margin.loc[rec["C_C"], rec["C_I"]] == pytest.approx((second - best) / best)
     with pytest.raises(InputError, match="more than one row"):
         winner_map(pd.concat([frame, frame]), "C_I", "C_C")
+
+
+def test_winner_map_counts_the_pomdp_and_marks_ties_inside_its_bracket():
+    """POMDP wins when its achieved cost is lower; a heuristic below the certified lower bound wins; a
+    heuristic inside the bracket [pomdp_lower, g_pomdp] is a tie (it was shown as that heuristic's win)."""
+    frame = pd.DataFrame({"C_I": [1.0, 2.0, 3.0], "C_C": [10.0, 10.0, 10.0]})
+    for h in HEURISTICS:
+        frame[f"g_{h}"] = [5.0, 5.0, 5.0]
+    frame["g_TBI"] = [4.0, 4.0, 4.0]
+    frame["g_pomdp"] = [3.0, 4.02, 4.5]
+    frame["pomdp_lower"] = [2.9, 3.99, 4.0]
+    win, margin = winner_map(frame, "C_I", "C_C")
+    assert list(win.iloc[0]) == ["POMDP", "tie", "TBI"]
+    assert margin.iloc[0, 0] == pytest.approx((4.0 - 3.0) / 4.0)
+    assert np.isnan(margin.iloc[0, 1])
+    assert margin.iloc[0, 2] == pytest.approx((4.5 - 4.0) / 4.0)  # to the POMDP's achieved cost
 
 
 def test_value_of_information_arithmetic():
@@ -105,3 +123,13 @@ def test_paper_point_reproduces_the_reference_numbers():
     assert row["param_TBI"] == 1 and row["g_TBI"] == pytest.approx(4.5, abs=1e-9)
     assert row["g_best_heuristic"] == min(row[f"g_{h}"] for h in HEURISTICS)
     assert tuple(row) == ROW_COLUMNS  # the documented row schema, in order
+
+
+def test_a_parameter_without_a_range_gets_no_tornado_bar():
+    """A base value of 0 moved by +-50 % stays 0: no points (it was a degenerate, zero-width bar)."""
+    free = PAPER.replace(c_i=0.0)
+    pts = tornado_points(free, rel=0.5)
+    assert "C_I" not in set(pts["parameter"])
+    assert {"C_P", "C_C"} <= set(pts["parameter"])
+    only = tornado_points(PAPER, rel=0.5, parameters=["C_C"])
+    assert set(only["parameter"]) == {"base", "C_C"} and len(only) == 3
