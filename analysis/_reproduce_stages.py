@@ -31,6 +31,13 @@ from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, Ru
 from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.info_bounds import inspection_only
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from diagnostics.calibration import calibration_report
+from diagnostics.ingest import Recordings, encode_labels
+from diagnostics.modeldir import save_model
+from diagnostics.predict import write_diagnosis
+from diagnostics.train import TrainConfig, fit
+from simulator.config import Operation
+from simulator.dataset import simulate
 
 __all__ = ["STAGES", "Run"]
 
@@ -66,7 +73,6 @@ class Run:
 # ---------------------------------------------------------------------- 1. simulate
 def as_recordings(sb: Any, source: str) -> Any:
     """A simulator signal bank as :class:`diagnostics.ingest.Recordings` (labels encoded, defect ids kept)."""
-    from diagnostics.ingest import Recordings, encode_labels
 
     meta = sb.meta.reset_index(drop=True)
     return Recordings(sb.signals, sb.fs_hz, encode_labels(sb.labels), meta["defect_id"].to_numpy(dtype=np.int64),
@@ -74,8 +80,6 @@ def as_recordings(sb: Any, source: str) -> Any:
 
 
 def stage_simulate(run: Run) -> None:
-    from simulator.config import Operation
-    from simulator.dataset import simulate
 
     cfg = run.config
     op = Operation() if cfg.duration_s is None else Operation(duration_s=cfg.duration_s)
@@ -104,8 +108,6 @@ def stage_simulate(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 2. train
 def stage_train(run: Run) -> None:
-    from diagnostics.modeldir import save_model
-    from diagnostics.train import TrainConfig, fit
 
     cfg = run.config
     # one torch thread: deterministic for any core count, and much faster than 2 contended threads
@@ -119,8 +121,6 @@ def stage_train(run: Run) -> None:
 
 # ---------------------------------------------------------------------- 3. diagnose
 def stage_diagnose(run: Run) -> None:
-    from diagnostics.calibration import calibration_report
-    from diagnostics.predict import write_diagnosis
 
     k = run.config.mc_passes
     (run.out / "data").mkdir(exist_ok=True)

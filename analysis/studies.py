@@ -67,6 +67,7 @@ from analysis import _reproduce_report as rp
 from analysis import _reproduce_stages as st
 from analysis._fsutil import staged_dir
 from analysis._paper import PAPER_TABLE3, SUMMARY_KIND
+from analysis.reports import ReportSection
 from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
@@ -374,7 +375,6 @@ def reproduce(
 
 
 def _run_study(study: ReportSectionLike, run: Any) -> list:
-    from analysis.reports import ReportSection
 
     if isinstance(study, ReportSection):
         return [study]

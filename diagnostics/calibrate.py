@@ -37,6 +37,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tomli_w
+from scipy.ndimage import median_filter
+from scipy.signal import find_peaks, welch
 
 from cbm_common import InputError, atomic_output
 from diagnostics.ingest import Recordings, shaft_speed_rpm
@@ -104,13 +107,11 @@ class Calibration:
 
 
 def _running_median(y: np.ndarray, width: int) -> np.ndarray:
-    from scipy.ndimage import median_filter
 
     return median_filter(y, size=max(1, width) | 1, mode="nearest")
 
 
 def _resonances(f: np.ndarray, smooth: np.ndarray, floor: float) -> list[tuple[float, float, float]]:
-    from scipy.signal import find_peaks
 
     df = f[1] - f[0]
     ok = f >= MIN_RESONANCE_HZ
@@ -166,7 +167,6 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
     rpm:
         Shaft speed (rpm) of every recording; default: their ``speed_rpm``/``rpm`` metadata if any.
     """
-    from scipy.signal import welch
 
     recs = list(recordings)
     if not recs:
@@ -209,7 +209,6 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
 
 def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = ()) -> Path:
     """Write the machine as a simulator config TOML (``[operation]``, ``[transfer]``, ``[background]``)."""
-    import tomli_w
 
     lines = ["# cbm calibrate: simulator configuration fitted to healthy recordings",
              f"# {len(cal.rms_m_s2)} recording(s) at {cal.fs_hz:g} Hz, median RMS {np.median(cal.rms_m_s2):.4g} m/s^2,"

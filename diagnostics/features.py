@@ -56,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
+from scipy.signal.windows import tukey
 
 from cbm_common import InputError, atomic_output
 
@@ -284,7 +285,6 @@ def _band_envelopes(spectrum: np.ndarray, count: int) -> np.ndarray:
     n, f = spectrum.shape
     nb = f // count
     bands = spectrum[:, : nb * count].reshape(n, count, nb)
-    from scipy.signal.windows import tukey
 
     return np.fft.ifft(bands * tukey(nb, 0.25), axis=-1)
 

@@ -46,12 +46,14 @@ window, or a rate whose Nyquist frequency lies below the model's cut-off, is an 
 from __future__ import annotations
 
 import math
+import zipfile
 from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.io import loadmat
 from scipy.signal import resample_poly
 
 from cbm_common import InputError
@@ -313,7 +315,6 @@ def _mat_fields(mat: dict, prefix: str = "") -> list[str]:
 
 
 def _read_mat(p: Path, var: str | None, fs_var: str | None = None) -> tuple[np.ndarray, float | None]:
-    from scipy.io import loadmat
 
     try:
         mat = loadmat(p, simplify_cells=True)
@@ -339,7 +340,6 @@ def _read_mat(p: Path, var: str | None, fs_var: str | None = None) -> tuple[np.n
 
 
 def _read_npz(p: Path) -> Recordings:
-    import zipfile
 
     from simulator.io import load_signals  # the stage-1 reader (imported late: it loads numba)
 

@@ -7,6 +7,7 @@ TOML table with unknown keys rejected.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, TypeVar
@@ -36,7 +37,6 @@ def from_table(cls: type[T], data: Any, section: str) -> T:
 
 def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
     """Parse a TOML file; a missing file or a syntax error is an :class:`InputError` naming ``field``."""
-    import tomllib
 
     p = Path(path)
     if not p.is_file():

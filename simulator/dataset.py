@@ -25,10 +25,12 @@ above ``max_memory_bytes`` (default :data:`DEFAULT_MAX_MEMORY`) with the size an
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from cbm_common import InputError, as_seed_sequence
 from simulator.config import Operation
@@ -303,7 +305,6 @@ def memory_bytes(n: int, operation: Operation, channels: int = 2) -> int:
     t = operation.n_samples
     q = operation.steps_per_sample
     n_steps = (t + int(np.ceil(operation.settle_s * operation.fs_hz))) * q + half_taps(q)
-    import os
 
     threads = os.cpu_count() or 1
     return int(2 * n * channels * t * 4 + min(n, _CHUNK) * 2 * t * 8 + threads * 2 * n_steps * 8)
@@ -326,7 +327,6 @@ def merge(banks: Sequence[SignalBank], sources: Sequence[str] = ()) -> SignalBan
     if len(banks) < 1:
         raise InputError("--merge", [], "needs at least one signal bank")
     first = banks[0]
-    import pandas as pd
 
     metas, offset = [], 0
     for k, b in enumerate(banks):

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.signal import iirpeak, sosfilt, sosfilt_zi, sosfreqz, tf2sos
 
 from cbm_common import InputError
 from simulator._tables import from_table, is_finite_number, read_toml
@@ -81,7 +82,6 @@ class Resonance:
 
     def sos(self, fs_hz: float) -> np.ndarray:
         """Second-order section of the discretised resonator at the rate ``fs_hz``."""
-        from scipy.signal import iirpeak, tf2sos
 
         if not self.frequency_hz < 0.5 * fs_hz:
             raise InputError("transfer.resonances.frequency_hz", self.frequency_hz,
@@ -119,7 +119,6 @@ class TransferPath:
 
     def response(self, freqs_hz: np.ndarray, fs_hz: float) -> np.ndarray:
         """Complex frequency response of the discretised path at ``freqs_hz``."""
-        from scipy.signal import sosfreqz
 
         h = np.full(len(np.atleast_1d(freqs_hz)), self.direct_gain, dtype=complex)
         for r in self.resonances:
@@ -138,7 +137,6 @@ class TransferPath:
         a band-pass: at rest with zero output), so the recording does not begin with the filter's
         step response, an artificial impact.
         """
-        from scipy.signal import sosfilt, sosfilt_zi
 
         x = np.asarray(x, dtype=np.float64)
         y = self.direct_gain * x

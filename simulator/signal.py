@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
+from scipy.signal import firwin, resample_poly
 
 from cbm_common import InputError
 from cbm_common.progress import progress_bar
@@ -189,7 +190,6 @@ def antialias_taps(q: int) -> np.ndarray:
     """
     if q == 1:
         return np.ones(1)
-    from scipy.signal import firwin
 
     return firwin(2 * half_taps(q) + 1, 1.0 / q, window=("kaiser", 5.0))
 
@@ -220,7 +220,6 @@ def decimate(full: np.ndarray, q: int) -> np.ndarray:
     """
     if q == 1:
         return full
-    from scipy.signal import resample_poly
 
     return resample_poly(full, 1, q, axis=-1)
 
