@@ -73,14 +73,13 @@ observations of a belief at once) and a numba sawtooth kernel.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from cbm_common import InputError
+from cbm_common.progress import progress_bar
 from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
@@ -628,8 +627,7 @@ class _Run:
         arms = ["trial"] + (["sweep"] if cfg.sweeps else []) + (["lower"] if cfg.lower_trials else [])
         rate = dict.fromkeys(arms, math.inf)
         t_used = dict.fromkeys(arms, 0.0)
-        bar = tqdm(desc=cfg.sampling, unit="trial", disable=not (cfg.progress and sys.stderr.isatty()),
-                   file=sys.stderr, leave=False)
+        bar = progress_bar(enabled=cfg.progress, desc=cfg.sampling, unit="trial")
         while True:
             lo, up = self.bounds()
             target = self.target(lo, up)
