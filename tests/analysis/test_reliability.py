@@ -307,7 +307,9 @@ def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     assert first.returncode == 0, err1
     assert second.returncode == 2 and second.stdout == ""
     line = second.stderr.strip()
-    assert len(line.splitlines()) == 1 and line.startswith("error: --out: is in use by another cbm sweep")
+    # the first holds the store's lock while it computes and the report's while it writes the report
+    assert len(line.splitlines()) == 1 and line.startswith(("error: --out: is in use by another cbm sweep",
+                                                            "error: --report: is in use by another cbm sweep"))
     assert f"pid {first.pid}" in line and str(store) in line
     assert json.loads(out1)["n_computed"] == 6 and len(pd.read_parquet(store)) == 6
 
