@@ -90,7 +90,10 @@ def register(app: typer.Typer) -> None:
         solver: SolverName = typer.Option(SolverName.pbvi, "--solver", case_sensitive=False,
                                           help="pbvi (point-based VI with bounds); lp-mdp (MDP LPs: fully "
                                                "observed bound), grid-lp (belief-grid LP bound), all (pbvi and "
-                                               "grid-lp: a gap certified by two methods). See docs/lp-bounds.md."),
+                                               "grid-lp: a gap certified by two methods); with --pomdp also hsvi, "
+                                               "sarsop (heuristic belief search, both bounds) and auto (hsvi, then "
+                                               "pbvi; with --horizon the finite-horizon value). For the CBM problem "
+                                               "auto is pbvi. See docs/pomdp-solver.md and docs/lp-bounds.md."),
         abs_gap: float = typer.Option(None, "--abs-gap", min=0.0,
                                       help="With --pomdp: stop when upper - lower <= ABS_GAP at the start belief, "
                                            "in the file's units (default 1e-3)."),
@@ -111,6 +114,10 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "--out", dir_okay=False,
                                  help="Save the policy (pomdp-solve .alpha format for --pomdp; JSON for the CBM "
                                       "pbvi policy, default ./cbm_pomdp_policy.json); written atomically."),
+        horizon: int = typer.Option(None, "--horizon", min=1,
+                                    help="With --pomdp and --solver auto: the best value over N decisions (exact "
+                                         "belief tree, or point-based bounds when it is too large); the route for "
+                                         "files with 'discount: 1'."),
         max_memory: float = typer.Option(None, "--max-memory", min=0.0,
                                          help="GiB a .POMDP file's dense model may take (default 4; never more "
                                               "than the memory available); larger declared sizes are refused."),
@@ -153,15 +160,23 @@ def register(app: typer.Typer) -> None:
             from cbm_pomdp.solvers.registry import make_solver
 
             kind = "finite" if pomdp is not None else "maintenance"
-            settings = {"time_limit": time_limit, "seed": seed, "resolution": resolution,
-                        ("abs_gap" if kind == "finite" else "rel_gap"): stop_gap}
-            if kind == "finite" and solver.value == "pbvi":
-                settings["progress"] = True  # shown only on a terminal (cbm_common.progress)
+            if horizon is not None and (kind != "finite" or solver.value != "auto"):
+                fail(f"--horizon: applies to a .POMDP file with --solver auto (got {horizon!r})")
+            settings = {"time_limit": time_limit, "seed": seed, "resolution": resolution, "horizon": horizon,
+                        "progress": True}  # a progress bar shows only on a terminal (cbm_common.progress)
+            if kind == "finite":  # files stop at the absolute gap alone (rel_gap 0: never met before it)
+                settings.update(abs_gap=stop_gap, rel_gap=0.0)
+            else:
+                settings["rel_gap"] = stop_gap
             # the options every method is offered; each solver keeps its own (checked before any file is read)
             method = make_solver(solver.value, kind, strict=False, **settings)
             if pomdp is None and max_memory is not None:
                 fail(f"--max-memory: only applies with --pomdp (got {max_memory!r})")
             model = _model(pomdp, config, bank, discount, max_memory)
+            if kind == "finite" and model.discount >= 1.0 and horizon is None:
+                from cbm_pomdp.finite.finite_horizon import undiscounted_message
+
+                fail(f"--pomdp: {undiscounted_message(model)}; e.g. --solver auto --horizon 50 (got {str(pomdp)!r})")
             result = method.solve(model)
             if pomdp is None and out is None and solver == SolverName.pbvi:
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH

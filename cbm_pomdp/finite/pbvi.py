@@ -392,9 +392,9 @@ class _Run:
             if not ok:
                 raise InputError(name, getattr(cfg, name), f"must be {need}")
         if model.discount >= 1.0:
-            raise InputError("discount", model.discount,
-                             "PBVI.solve needs discount < 1 (for gamma = 1 use the array functions with your own "
-                             "initial bounds)")
+            from cbm_pomdp.finite.finite_horizon import undiscounted_message  # it imports this module
+
+            raise InputError("discount", model.discount, undiscounted_message(model))
         self.cfg, self.m = cfg, model
         self.t0 = time.perf_counter()
         self.rng = as_generator(cfg.seed)

@@ -8,6 +8,11 @@ belief, in the file's own sense (reward or cost), like :class:`~cbm_pomdp.finite
   (:func:`~cbm_pomdp.finite.grid_bound.discounted_grid_bound`).
 * :class:`FiniteCombined` (``all``): PBVI (its alpha vectors: the bound on the reward side) against
   the grid LP (the other side), two independent methods, with the certified gap at the start belief.
+* :class:`FiniteAuto` (``auto``): :func:`~cbm_pomdp.finite.auto.solve_auto` (HSVI, then PBVI if HSVI has
+  not certified, with the tightest bounds of both), or with ``horizon`` the finite-horizon value
+  (:func:`~cbm_pomdp.finite.finite_horizon.finite_horizon_value`, the route for ``discount: 1`` files).
+
+``hsvi`` and ``sarsop`` are :class:`~cbm_pomdp.finite.hsvi.HSVI` and :class:`~cbm_pomdp.finite.hsvi.SARSOP`.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from cbm_pomdp.finite.auto import solve_auto
 from cbm_pomdp.finite.grid_bound import DEFAULT_MAX_POINTS, discounted_grid_bound, mdp_bound
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI
@@ -23,7 +29,7 @@ from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.combined import certified_status
 from cbm_pomdp.solvers.pbvi import check_limits
 
-__all__ = ["FiniteCombined", "FiniteGridBound", "FiniteMDPBound"]
+__all__ = ["FiniteAuto", "FiniteCombined", "FiniteGridBound", "FiniteMDPBound"]
 
 
 @dataclass(frozen=True)
@@ -87,3 +93,25 @@ class FiniteCombined:
         status, msg = certified_status(upper - lower <= self.abs_gap, pb, msg, f"{self.abs_gap:g}")
         return SolveResult(status, msg, pb.policy, pb.value, lower, upper, "all", pb.n_iter, time.perf_counter() - t0,
                            extra=extra)
+
+
+@dataclass(frozen=True)
+class FiniteAuto:
+    """The fastest method that certifies (:func:`~cbm_pomdp.finite.auto.solve_auto`; its docstring has the rule).
+
+    ``horizon`` (decisions) gives the finite-horizon value instead, for any discount (1 included).
+    """
+
+    abs_gap: float | None = None
+    rel_gap: float | None = 1e-3
+    time_limit: float = 60.0
+    horizon: int | None = None
+    seed: int = 0
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        check_limits(abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit)
+
+    def solve(self, model: FinitePOMDP) -> SolveResult:
+        return solve_auto(model, abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit,
+                          horizon=self.horizon, seed=self.seed, progress=self.progress)

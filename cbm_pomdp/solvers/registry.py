@@ -12,6 +12,10 @@ method      maintenance POMDP (:class:`MaintenancePOMDP`)    finite POMDP (:clas
                                                              FiniteGridBound`
 ``all``     :class:`~cbm_pomdp.solvers.combined.             :class:`~cbm_pomdp.solvers.finite_methods.
             CombinedBounds`                                  FiniteCombined`
+``hsvi``    --                                               :class:`~cbm_pomdp.finite.hsvi.HSVI`
+``sarsop``  --                                               :class:`~cbm_pomdp.finite.hsvi.SARSOP`
+``auto``    ``RenewalPBVI`` (the one certifying solver of    :class:`~cbm_pomdp.solvers.finite_methods.
+            the renewal problem)                             FiniteAuto` (HSVI, then PBVI; or a horizon)
 =========== ================================================ ==============================================
 
 Every solver is a frozen dataclass of its settings (checked when it is built, naming the parameter)
@@ -54,6 +58,11 @@ METHODS: dict[str, dict[str, str]] = {
                 "finite": "cbm_pomdp.solvers.finite_methods:FiniteGridBound"},
     "all": {"maintenance": "cbm_pomdp.solvers.combined:CombinedBounds",
             "finite": "cbm_pomdp.solvers.finite_methods:FiniteCombined"},
+    "hsvi": {"finite": "cbm_pomdp.finite.hsvi:HSVI"},
+    "sarsop": {"finite": "cbm_pomdp.finite.hsvi:SARSOP"},
+    # the maintenance POMDP's renewal problem has one point-based solver, which certifies: auto is it
+    "auto": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI",
+             "finite": "cbm_pomdp.solvers.finite_methods:FiniteAuto"},
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -128,3 +129,33 @@ def test_gap_flags_name_their_kind(tiger_file):
     d = json.loads(runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "0.5", "--format",
                                        "json"]).stdout)
     assert d["abs_gap_target"] == 0.5 and d["abs_gap"] <= 0.5 and d["status"] == "converged"
+
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "pomdp"
+
+
+@pytest.mark.parametrize("solver", ["hsvi", "sarsop", "auto"])
+def test_heuristic_search_solvers_bracket_the_reference(solver):
+    """tiger.95's published V*(b0) = 19.37137 (REFERENCE_VALUES) lies in the certified bracket of each solver."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(DATA / "tiger.95.POMDP"), "--solver", solver, "--abs-gap",
+                              "1e-3", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["status"] in ("converged", "optimal") and d["abs_gap"] <= 1e-3
+    assert d["lower_bound"] <= 19.37137 <= d["upper_bound"]
+
+
+def test_discount_one_files_say_why_and_take_a_horizon():
+    from cbm_pomdp.finite.finite_horizon import finite_horizon_value
+    from cbm_pomdp.finite.pomdp_io import read_pomdp
+
+    path = DATA / "cheng.D3-1.POMDP"
+    res = runner.invoke(app, ["solve", "--pomdp", str(path)])
+    assert res.exit_code == 2 and "ill-posed" in res.stderr and "--horizon" in res.stderr
+    res = runner.invoke(app, ["solve", "--pomdp", str(path), "--solver", "auto", "--horizon", "3", "--format",
+                              "json"])
+    assert res.exit_code == 0, res.output
+    lib = finite_horizon_value(read_pomdp(path), 3)
+    assert json.loads(res.stdout)["value"] == pytest.approx(lib.value)
+    res = runner.invoke(app, ["solve", "--pomdp", str(path), "--horizon", "3"])
+    assert res.exit_code == 2 and "--horizon" in res.stderr  # only with --solver auto

@@ -44,8 +44,7 @@ R: open-right : tiger-right : * : * -100
 """
 
 
-@pytest.mark.parametrize("method", list(METHODS))
-@pytest.mark.parametrize("kind", ["maintenance", "finite"])
+@pytest.mark.parametrize("method,kind", [(m, k) for m, by_kind in METHODS.items() for k in by_kind])
 def test_every_method_is_a_frozen_solver_configuration(method, kind):
     cls = solver_class(method, kind)
     assert dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen
@@ -62,7 +61,9 @@ def test_unknown_methods_and_settings_are_refused_by_name():
         make_solver("pbvi", "maintenance", rel_gap=-1)
     with pytest.raises(InputError, match="^model: must be a MaintenancePOMDP or a FinitePOMDP"):
         solve(CBMProblem.paper())
-    assert set(method_names("finite")) == set(method_names("maintenance")) == set(METHODS)
+    assert set(method_names("finite")) == set(METHODS) > set(method_names("maintenance"))
+    with pytest.raises(InputError, match="unknown method"):  # heuristic search serves files only
+        make_solver("hsvi", "maintenance")
 
 
 def test_solve_is_make_solver_then_solve():
