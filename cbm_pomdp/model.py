@@ -5,7 +5,7 @@ failed. The transition matrix follows eq. (14) of the paper: H moves to H, O, I 
 mode stays or moves to F; F is absorbing. Costs are in arbitrary currency units per event:
 inspection ``c_i``, preventive replacement ``c_p``, corrective replacement ``c_c``.
 
-The timing of one step (``shared/design/decision-model.md``): the state moves by P; a failure
+The timing of one step (``docs/decision-model.md``): the state moves by P; a failure
 announces itself and is replaced correctively (cost ``c_c``, the cycle ends); otherwise a diagnostic
 observation arrives and the policy acts (:class:`Action`). The embedded default
 (:meth:`CBMProblem.paper`) is the paper's case.

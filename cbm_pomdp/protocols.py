@@ -5,7 +5,7 @@ Policy
 A maintenance policy maps an *information state* ``info`` and the step's diagnostic posterior to
 an :class:`~cbm_pomdp.model.Action`. ``info`` is whatever the policy remembers since the last
 renewal: the age for TBR/TBI, nothing for CBR0-2, the belief for the POMDP policy. The simulator
-loop that every evaluator obeys (``shared/design/decision-model.md``)::
+loop that every evaluator obeys (``docs/decision-model.md``)::
 
     info = policy.initial_info()                 # new component: age 0, belief e_H
     for t in 1, 2, ...:

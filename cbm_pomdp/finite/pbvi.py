@@ -392,9 +392,10 @@ class _Run:
             if not ok:
                 raise InputError(name, getattr(cfg, name), f"must be {need}")
         if model.discount >= 1.0:
-            from cbm_pomdp.finite.finite_horizon import undiscounted_message  # it imports this module
-
-            raise InputError("discount", model.discount, undiscounted_message(model))
+            raise InputError("discount", model.discount,
+                             "PBVI solves discounted models (discount < 1); with discount 1 an infinite horizon is "
+                             "ill-posed for most models (cbm_pomdp.finite.finite_horizon.undiscounted_message says "
+                             "why for this one): give a horizon, finite_horizon_value(model, horizon=N)")
         self.cfg, self.m = cfg, model
         self.t0 = time.perf_counter()
         self.rng = as_generator(cfg.seed)

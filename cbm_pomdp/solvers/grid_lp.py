@@ -23,7 +23,7 @@ R            1      0          as NONE at ``e_H`` (the new component's first ste
 ============ ====== ========== ============================================================
 
 The time of a cycle is thus the number of Markov moves from the new component to the replacement
-step inclusive, exactly the cycle length of ``shared/design/decision-model.md``, and the average
+step inclusive, exactly the cycle length of ``docs/decision-model.md``, and the average
 cost per period of this semi-Markov MDP is comparable with ``g*`` (perfect observations: every
 successor is a vertex, the grid MDP *is* the fully observed problem and gives 2.5 on the paper's
 case). ``R`` is reached by every policy (:func:`~cbm_pomdp.finite.lp_mdp.check_renewal`, checked), so the

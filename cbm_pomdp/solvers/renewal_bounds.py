@@ -2,7 +2,7 @@
 
 The inner problem of the average-cost solver (:mod:`cbm_pomdp.solvers.dinkelbach`): for a trial cost
 rate ``g``, every step of a cycle costs ``-g`` on top of the maintenance costs, and the cycle ends
-at the renewal (``shared/design/decision-model.md``). With decision beliefs ``b`` (after the step's
+at the renewal (``docs/decision-model.md``). With decision beliefs ``b`` (after the step's
 observation, :mod:`cbm_pomdp.observe.belief`)::
 
     C_g(b) = -g + P(F | b) c_c + sum_o P(o, not F | b) V_g(b'_o)       # continue (NONE)
