@@ -297,7 +297,8 @@ def test_two_sweeps_on_one_store_at_once(tmp_path, slowmod):
 def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     store = tmp_path / "s"
     args = [*CLI, "sweep", "--grid", "C_I=1:8:6", "--out", str(store), "--tornado", "0", "--workers", "1",
-            "--no-progress", "--format", "json"]  # the POMDP at each point: about a second each
+            "--pomdp-gap", "1e-12", "--pomdp-time-limit", "1.5",  # each point runs to its 1.5 s limit: ~9 s
+            "--no-progress", "--format", "json"]
     first = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: (store / LOCK).exists())
     second = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=120)
