@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from pathlib import Path
 
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp.finite.pomdp_io import parse_pomdp
+from cbm_pomdp.finite.pomdp_io import read_pomdp
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import default_bank
 from cbm_pomdp.observe.belief import MaintenancePOMDP
@@ -17,31 +18,7 @@ from cbm_pomdp.results import SolveResult
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
 from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solve, solve_cbm, solver_class
 
-TIGER = """discount: 0.95
-values: reward
-states: tiger-left tiger-right
-actions: listen open-left open-right
-observations: tiger-left tiger-right
-start: uniform
-T: listen
-identity
-T: open-left
-uniform
-T: open-right
-uniform
-O: listen
-0.85 0.15
-0.15 0.85
-O: open-left
-uniform
-O: open-right
-uniform
-R: listen : * : * : * -1
-R: open-left : tiger-left : * : * -100
-R: open-left : tiger-right : * : * 10
-R: open-right : tiger-left : * : * 10
-R: open-right : tiger-right : * : * -100
-"""
+TIGER = Path(__file__).resolve().parents[2] / "data" / "pomdp" / "tiger.95.POMDP"
 
 
 @pytest.mark.parametrize("method,kind", [(m, k) for m, by_kind in METHODS.items() for k in by_kind])
@@ -76,7 +53,7 @@ def test_solve_is_make_solver_then_solve():
 
 
 def test_the_same_methods_serve_a_finite_pomdp():
-    model = parse_pomdp(TIGER)
+    model = read_pomdp(TIGER)
     pb = solve(model, "pbvi", abs_gap=1e-3, time_limit=30)
     mdp = solve(model, "lp-mdp")
     assert pb.success and mdp.success
