@@ -17,11 +17,6 @@ from cbm_pomdp.specs import (
     register_policy_kind,
 )
 
-H = np.array([0.7, 0.1, 0.1, 0.1])
-O_SURE = np.array([0.1, 0.7, 0.1, 0.1])
-O_WEAK = np.array([0.3, 0.35, 0.2, 0.15])
-TIE_HO = np.array([0.4, 0.4, 0.1, 0.1])
-
 
 def test_parser_round_trips_the_defaults():
     for spec, p in zip(DEFAULT_POLICY_SPECS, default_policies(), strict=True):
