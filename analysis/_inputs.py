@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bank_note", "load_bank", "load_problem"]
+__all__ = ["bank_note", "load_bank", "load_case", "load_problem"]
 
 
 def load_problem(config: Path | None) -> Any:
@@ -17,6 +17,15 @@ def load_problem(config: Path | None) -> Any:
     from cbm_pomdp.model import CBMProblem
 
     return CBMProblem.paper() if config is None else CBMProblem.from_toml(config)
+
+
+def load_case(config: Path | None, bank: Path | None = None) -> Any:
+    """The case of ``--config`` (problem and ``[observation]``) with the bank of ``--bank`` if given
+    (it overrides the config's bank); without ``--config`` the paper's case."""
+    from cbm_pomdp.case import load_case as _load_case
+    from cbm_pomdp.observe.bank import PosteriorBank
+
+    return _load_case(config, None if bank is None else PosteriorBank.read(bank))
 
 
 def load_bank(bank: Path | None) -> Any:

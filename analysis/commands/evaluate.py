@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from analysis._inputs import bank_note, load_bank, load_problem
+from analysis._inputs import bank_note, load_case
 from analysis._options import (
     BankOpt,
     ConfigOpt,
@@ -107,8 +107,8 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--cycles", cycles, "only applies to --method mc")
             n_cycles = DEFAULT_CYCLES if cycles is None else cycles
             policies = [parse_policy_spec(s) for s in (policy or DEFAULT_POLICY_SPECS)]
-            problem = load_problem(config)
-            bank_obj = load_bank(bank)
+            case = load_case(config, bank)
+            problem, bank_obj = case.problem, case.bank
             results = evaluate_policies(problem, policies, bank_obj, m, persistent, cycles=n_cycles, seed=seed,
                                         progress=True)
             for p in policies:  # a saved POMDP policy keeps the model it was solved for: say so if it differs

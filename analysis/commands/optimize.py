@@ -33,17 +33,18 @@ def register(app: typer.Typer) -> None:
         evaluated (global optimum over (0, 1]). Prints the best parameter and its evaluation.
         """
         with handle_errors():
-            from analysis._inputs import bank_note, load_bank, load_problem
+            from analysis._inputs import bank_note, load_case
             from analysis.commands.evaluate import render_table
             from cbm_common import InputError
             from cbm_pomdp.evaluation.optimize import optimize as run_optimize
 
             if tau_max < 1:
                 raise InputError("--tau-max", tau_max, "must be an integer >= 1")
-            problem = load_problem(config)
+            case = load_case(config, bank)
+            problem = case.problem
             kind = policy.strip().lower()
             uses_bank = kind in ("cbr1", "cbr2")
-            bank_obj = load_bank(bank) if uses_bank or bank is not None else None
+            bank_obj = case.bank if uses_bank or bank is not None else None
             if persistent and bank_obj is not None:
                 bank_obj.require_defects()
             result = run_optimize(problem, kind, bank_obj, persistent=persistent, tau_max=tau_max)

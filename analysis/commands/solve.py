@@ -74,10 +74,9 @@ def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount:
 
         limit = None if max_memory_gib is None else max_memory_gib * 2**30
         return read_pomdp(pomdp, discount=discount, max_memory=limit)
-    from analysis._inputs import load_bank, load_problem
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from analysis._inputs import load_case
 
-    return MaintenancePOMDP.from_bank(load_problem(config), load_bank(bank))
+    return load_case(config, bank).pomdp()
 
 
 def register(app: typer.Typer) -> None:

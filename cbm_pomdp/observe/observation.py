@@ -1,22 +1,24 @@
 """The observation model of the CBM POMDP: diagnostic posteriors -> finite symbols -> P(o | s).
 
-The POMDP does not see the continuous posterior ``p`` of a step; it sees a symbol ``o = encode(p)``
-from a finite alphabet, and its observation matrix ``Z[s, o] = P(o | s)`` over the non-failed
-states ``s`` in H, O, I, B is estimated from a posterior bank. Failure is observed directly (the
+The POMDP does not see the continuous posterior ``p`` of a step (over the bank's ``n_labels``
+diagnostic labels); it sees a symbol ``o = encode(p)`` from a finite alphabet, and its observation
+matrix ``Z[s, o] = P(o | s)`` over the ``m`` non-failed states ``s`` (canonical order, new first; H, O,
+I, B in the paper) is estimated from a posterior bank or given directly (a vendor's confusion matrix
+over hard labels is the ``"argmax"`` model with ``Z`` given). Failure is observed directly (the
 belief filter handles it, not ``Z``). Observations are independent given the state (the POMDP
 assumption; the simulator's defects are persistent, see :mod:`cbm_pomdp.observe.bank`).
 
 Encoders (``kind``)
 -------------------
 ``"bins"`` (default)
-    ``o = argmax(p) * n_bins + j`` with ``j`` = the number of bin edges strictly below
+    ``o = argmax(p) * n_bins + j`` (``argmax`` over the labels) with ``j`` = the number of bin edges strictly below
     ``max(p)``, i.e. bin ``j`` is the interval ``(edges[j-1], edges[j]]``. The default edges
     :data:`ETA_GRID` are every threshold that the threshold policies' optimiser uses, so that
     ``max p > eta`` (CBR1) is a union of symbols and every CBR0/CBR1/CBR2 policy with ``eta`` in
     the grid is a policy of the POMDP. (``max p < eta`` of CBR2 differs from "``j`` below eta's bin"
     only when ``max p == eta`` exactly, a null event for continuous posteriors.)
 ``"argmax"``
-    ``o = argmax(p)``: ``Z`` is the row-normalised confusion matrix.
+    ``o = argmax(p)``: ``Z`` is the row-normalised confusion matrix (states x labels).
 ``"kmeans"``
     ``o`` = the nearest code of a k-means codebook of the bank's posteriors (Euclidean, seeded
     :func:`scipy.cluster.vq.kmeans2` with k-means++ initialisation).
@@ -45,7 +47,7 @@ import numpy as np
 from scipy.cluster.vq import kmeans2, vq
 
 from cbm_common import InputError, as_generator
-from cbm_pomdp.model import STATE_NAMES
+from cbm_common.bank_format import DEFAULT_LABELS
 from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ObservationModel", "encode_bins"]
@@ -58,7 +60,7 @@ ENCODER_KINDS = ("bins", "argmax", "kmeans")
 
 
 def encode_bins(probs: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """``(N,)`` symbols ``argmax * (len(edges) + 1) + #(edges < max p)`` of ``(N, 4)`` posteriors."""
+    """``(N,)`` symbols ``argmax * (len(edges) + 1) + #(edges < max p)`` of ``(N, n_labels)`` posteriors."""
     probs = np.atleast_2d(np.asarray(probs, dtype=float))
     s_hat = np.argmax(probs, axis=1)
     m = probs[np.arange(len(probs)), s_hat]
@@ -73,18 +75,20 @@ class ObservationModel:
     Attributes
     ----------
     Z:
-        ``(4, n_obs)`` row-stochastic matrix, rows H, O, I, B.
+        ``(m, n_obs)`` row-stochastic matrix, rows the non-failed states (canonical order).
     kind:
         Encoder kind (``"bins"``, ``"argmax"``, ``"kmeans"``) or ``"matrix"`` for a model given
         directly (no encoder; :meth:`encode` then raises).
     edges:
         ``(n_edges,)`` increasing bin edges (``"bins"`` only).
     codebook:
-        ``(k, 4)`` k-means codes (``"kmeans"`` only).
+        ``(k, n_labels)`` k-means codes (``"kmeans"`` only).
     smoothing:
         Additive pseudo-count used for ``Z`` (``nan`` for ``"matrix"``).
     labels:
         One display label per symbol, e.g. ``"O|(0.6,0.65]"``.
+    label_names:
+        The diagnostic labels the encoder reads (the posterior columns; default H, O, I, B).
     """
 
     Z: np.ndarray
@@ -94,17 +98,20 @@ class ObservationModel:
     smoothing: float = float("nan")
     labels: tuple[str, ...] = field(default=())
     source: str = ""
+    label_names: tuple[str, ...] = DEFAULT_LABELS
 
     def __post_init__(self) -> None:
         Z = np.array(self.Z, dtype=float)
-        if Z.ndim != 2 or Z.shape[0] != 4 or Z.shape[1] < 1:
-            raise InputError("observation.Z", Z.shape, "must be a (4, n_obs) matrix, rows H, O, I, B")
+        if Z.ndim != 2 or Z.shape[0] < 1 or Z.shape[1] < 1:
+            raise InputError("observation.Z", Z.shape, "must be an (m, n_obs) matrix, one row per non-failed state")
         if not np.all(np.isfinite(Z)) or np.any(Z < 0):
             raise InputError("observation.Z", Z.tolist(), "entries must be finite and >= 0")
         sums = Z.sum(axis=1)
-        for s in range(4):
+        for s in range(Z.shape[0]):
             if abs(sums[s] - 1.0) > 1e-6:
-                raise InputError(f"observation.Z[{STATE_NAMES[s]}]", Z[s].tolist(), f"row sums to {sums[s]:.8g}")
+                raise InputError(f"observation.Z[{s}]", Z[s].tolist(), f"row must sum to 1, sums to {sums[s]:.8g}")
+        nl = len(self.label_names)
+        object.__setattr__(self, "label_names", tuple(self.label_names))
         Z = Z / sums[:, None]
         Z.setflags(write=False)
         object.__setattr__(self, "Z", Z)
@@ -114,16 +121,16 @@ class ObservationModel:
             e = np.array(self.edges, dtype=float)
             if e.ndim != 1 or np.any(np.diff(e) <= 0) or np.any((e <= 0) | (e >= 1)):
                 raise InputError("observation.edges", e.tolist(), "must be strictly increasing values in (0, 1)")
-            if Z.shape[1] != 4 * (len(e) + 1):
-                raise InputError("observation.Z", Z.shape, f"bins need {4 * (len(e) + 1)} symbols")
+            if Z.shape[1] != nl * (len(e) + 1):
+                raise InputError("observation.Z", Z.shape, f"bins need {nl * (len(e) + 1)} symbols")
             e.setflags(write=False)
             object.__setattr__(self, "edges", e)
-        if self.kind == "argmax" and Z.shape[1] != 4:
-            raise InputError("observation.Z", Z.shape, "argmax needs 4 symbols")
+        if self.kind == "argmax" and Z.shape[1] != nl:
+            raise InputError("observation.Z", Z.shape, f"argmax needs {nl} symbols, one per label")
         if self.kind == "kmeans":
             c = np.array(self.codebook, dtype=float)
-            if c.ndim != 2 or c.shape != (Z.shape[1], 4):
-                raise InputError("observation.codebook", c.shape, f"must be ({Z.shape[1]}, 4)")
+            if c.ndim != 2 or c.shape != (Z.shape[1], nl):
+                raise InputError("observation.codebook", c.shape, f"must be ({Z.shape[1]}, {nl})")
             c.setflags(write=False)
             object.__setattr__(self, "codebook", c)
         if not self.labels:
@@ -140,7 +147,11 @@ class ObservationModel:
         n_codes: int = 16,
         seed: int | np.random.Generator | None = 0,
     ) -> ObservationModel:
-        """Estimate ``Z`` from a bank with the given encoder and additive ``smoothing``."""
+        """Estimate ``Z`` from a bank with the given encoder and additive ``smoothing``.
+
+        The rows of ``Z`` are the bank's :attr:`~PosteriorBank.state_names` (bind the bank to a
+        problem first, :meth:`PosteriorBank.for_problem`); a state without rows gets the uniform
+        row (it cannot occur). Weighted banks count each row with its weight."""
         if kind not in ENCODER_KINDS:
             raise InputError("observation.kind", kind, f"unknown encoder (allowed: {', '.join(ENCODER_KINDS)})")
         a = float(smoothing)
@@ -148,11 +159,12 @@ class ObservationModel:
             raise InputError("observation.smoothing", smoothing, "must be a finite number >= 0")
         codebook = None
         e = None
+        m, nl = len(bank.state_names), bank.n_labels
         if kind == "bins":
             e = np.array(sorted(set(float(x) for x in edges)), dtype=float)
-            n_obs = 4 * (len(e) + 1)
+            n_obs = nl * (len(e) + 1)
         elif kind == "argmax":
-            n_obs = 4
+            n_obs = nl
         else:
             k = int(n_codes)
             if k < 2 or k > bank.n:
@@ -160,23 +172,44 @@ class ObservationModel:
             rng = as_generator(seed)
             codebook, _ = kmeans2(bank.probs, k, minit="++", seed=rng)
             n_obs = k
-        model = cls(np.full((4, n_obs), 1.0 / n_obs), kind=kind, edges=e, codebook=codebook)
+        model = cls(np.full((m, n_obs), 1.0 / n_obs), kind=kind, edges=e, codebook=codebook,
+                    label_names=bank.labels)
         sym = model.encode(bank.probs)
-        counts = np.zeros((4, n_obs))
-        np.add.at(counts, (bank.states, sym), 1.0)
+        counts = np.zeros((m, n_obs))
+        if bank.weights is None:
+            np.add.at(counts, (bank.states, sym), 1.0)
+        else:  # weights sum to 1 per state: scale to the state's row count, so smoothing means the same
+            n_s = np.bincount(bank.states, minlength=m)
+            np.add.at(counts, (bank.states, sym), bank.weights * n_s[bank.states])
         Z = counts + a
+        empty = Z.sum(axis=1) <= 0
+        Z[empty] = 1.0
         Z = Z / Z.sum(axis=1, keepdims=True)
-        return cls(Z, kind=kind, edges=e, codebook=codebook, smoothing=a, source=bank.source)
+        return cls(Z, kind=kind, edges=e, codebook=codebook, smoothing=a, source=bank.source, label_names=bank.labels)
 
     @classmethod
-    def perfect(cls) -> ObservationModel:
+    def perfect(cls, m: int = 4, label_names: tuple[str, ...] | None = None) -> ObservationModel:
         """The state is observed (``Z = I``); with the argmax encoder a one-hot posterior maps to its state."""
-        return cls(np.eye(4), kind="argmax", smoothing=0.0, source="perfect")
+        names = tuple(label_names) if label_names is not None else (DEFAULT_LABELS if m == 4 else
+                                                                      tuple(f"s{k}" for k in range(m)))
+        return cls(np.eye(m), kind="argmax", smoothing=0.0, source="perfect", label_names=names)
 
     @classmethod
-    def uninformative(cls) -> ObservationModel:
+    def uninformative(cls, m: int = 4) -> ObservationModel:
         """A single symbol in every state: only the age (and failures) inform the belief."""
-        return cls(np.ones((4, 1)), kind="matrix", smoothing=0.0, source="uninformative")
+        return cls(np.ones((m, 1)), kind="matrix", smoothing=0.0, source="uninformative")
+
+    @classmethod
+    def confusion(cls, Z: Any, label_names: tuple[str, ...], source: str = "confusion matrix") -> ObservationModel:
+        """A vendor's confusion matrix ``Z[state, label] = P(label | state)`` over hard labels
+        (rows the non-failed states in canonical order): the argmax model, with ``Z`` given."""
+        return cls(np.asarray(Z, dtype=float), kind="argmax", smoothing=0.0, source=source,
+                   label_names=tuple(label_names))
+
+    @property
+    def n_states(self) -> int:
+        """``m``: the rows of ``Z`` (the non-failed states)."""
+        return int(self.Z.shape[0])
 
     # ------------------------------------------------------------------ use
     @property
@@ -189,8 +222,11 @@ class ObservationModel:
         return len(self.edges) + 1 if self.edges is not None else 1
 
     def encode(self, probs: np.ndarray) -> np.ndarray:
-        """``(N,)`` int symbols of ``(N, 4)`` posteriors (a ``(4,)`` posterior gives a ``(1,)`` array)."""
+        """``(N,)`` int symbols of ``(N, n_labels)`` posteriors (one posterior gives a ``(1,)`` array)."""
         p = np.atleast_2d(np.asarray(probs, dtype=float))
+        if self.kind != "matrix" and p.shape[1] != len(self.label_names):
+            raise InputError("observation", list(p.shape), f"posteriors must have {len(self.label_names)} columns "
+                             f"({', '.join(self.label_names)})")
         if self.kind == "bins":
             return encode_bins(p, self.edges)
         if self.kind == "argmax":
@@ -206,10 +242,10 @@ class ObservationModel:
             lo = np.concatenate([[0.0], self.edges])
             hi = np.concatenate([self.edges, [1.0]])
             return tuple(
-                f"{STATE_NAMES[s]}|({lo[j]:g},{hi[j]:g}]" for s in range(4) for j in range(len(lo))
+                f"{lab}|({lo[j]:g},{hi[j]:g}]" for lab in self.label_names for j in range(len(lo))
             )
         if self.kind == "argmax":
-            return STATE_NAMES[:4]
+            return self.label_names
         return tuple(f"o{k}" for k in range(self.n_obs))
 
     # ------------------------------------------------------------------ persistence
@@ -222,6 +258,7 @@ class ObservationModel:
             "codebook": None if self.codebook is None else self.codebook.tolist(),
             "smoothing": None if not np.isfinite(self.smoothing) else self.smoothing,
             "source": self.source,
+            "label_names": list(self.label_names),
         }
 
     @classmethod
@@ -234,6 +271,7 @@ class ObservationModel:
             edges=None if d.get("edges") is None else np.asarray(d["edges"], dtype=float),
             codebook=None if d.get("codebook") is None else np.asarray(d["codebook"], dtype=float),
             smoothing=float("nan") if sm is None else float(sm), source=str(d.get("source", "")),
+            label_names=tuple(d.get("label_names", DEFAULT_LABELS)),
         )
 
     def __repr__(self) -> str:

@@ -115,12 +115,12 @@ P = CBMProblem.paper().transition.tolist()
         (lambda t: ["-p", "tbr:tau=4", "--config", _bad_config(t, {"model": {"transition": [r[:] for r in P[:4]]
                                                                                         + [[0, 0, 0, 0, 0.9]]}})],
          ["model.transition[F]"]),
-        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [[0.7, 0.1, 0.1, 0.05, 0.05]]
-                                                                                  + P[1:]}})],
-         ["model.transition[H][F]", "(got 0.05)"]),
-        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [P[0], [0, 0.7, 0.1, 0, 0.2]]
-                                                                                  + P[2:]}})],
-         ["model.transition[O][I]", "(got 0.1)", "eq. 14"]),
+        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": P[:3] + [[0, 0, 0, 1, 0]]
+                                                                                  + P[4:]}})],
+         ["model.transition[B]", "no path to a failed state"]),
+        (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"states": ["a", "b"], "failed": ["b"],
+                                                                       "transition": [[0.9, 0.1], [0.5, 0.5]]}})],
+         ["model.transition[b][b]", "absorbing"]),
         (lambda t: ["-p", "rtf", "--config", _bad_config(t, {"model": {"transition": [[0.8, 0.1, 0.1, 0.05, 0.0]]
                                                                                   + P[1:]}})],
          ["model.transition[H]", "sum to 1", "0.8, 0.1, 0.1, 0.05"]),
@@ -131,7 +131,7 @@ P = CBMProblem.paper().transition.tolist()
         (lambda t: ["-p", "cbr2:eta=0"], ["--policy", "cbr2:eta=0"]),
         (lambda t: ["-p", "tbr:tau=0"], ["--policy", "tbr:tau=0"]),
         (lambda t: ["-p", "tbi:tau=-1"], ["--policy", "tbi:tau=-1"]),
-        (lambda t: ["--bank", _bad_bank(t, lambda d: d.drop(columns="p_I"))], ["bank.p_I", "missing"]),
+        (lambda t: ["--bank", _bad_bank(t, lambda d: d.rename(columns={"p_I": "p_X"}))], ["bank.p_I", "missing"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.assign(p_H=np.where(d.index == 2, np.nan, d.p_H)))],
          ["bank.p_H[row 2]", "(got nan)"]),
         (lambda t: ["--bank", _bad_bank(t, lambda d: d.assign(p_H=d.p_H + 0.2))], ["bank.p[row 0]", "sum"]),

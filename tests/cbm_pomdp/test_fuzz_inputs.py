@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.source import ObservationSource
 
 FUZZ = settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -81,10 +82,12 @@ def test_bank_csv(tmp_path_factory, cols, body):
 
 @pytest.mark.parametrize("text", ["state,p_H,p_O,p_I,p_B\n" + "H,1,0,0,0\n" * 2, "\x00\x01", "a,b\n1"])
 def test_bank_csv_edge_cases(tmp_path, text):
+    """Unreadable files fail when read; a bank of healthy rows only reads, and the paper's problem
+    (which reaches O, I and B) refuses it when it binds the bank."""
     path = tmp_path / "b.csv"
     path.write_text(text)
     with pytest.raises(InputError):
-        PosteriorBank.read(path)
+        ObservationSource.from_config(CBMProblem.paper(), None, bank=PosteriorBank.read(path))
 
 
 _POMDP_WORDS = ["discount:", "values:", "reward", "cost", "states:", "actions:", "observations:", "start:",

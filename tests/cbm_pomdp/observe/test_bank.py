@@ -12,6 +12,7 @@ from cbm_common import InputError
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PROB_COLUMNS, PosteriorBank, synthetic_bank
+from cbm_pomdp.observe.source import ObservationSource
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR
 
 
@@ -65,20 +66,24 @@ def test_incomplete_defect_ids_disable_persistence():
 @pytest.mark.parametrize(
     "edit,field",
     [
-        (lambda d: d.drop(columns="p_O"), "bank.p_O"),
+        (lambda d: d.rename(columns={"p_O": "p_X"}), "bank.p_O"),  # the paper's states read labels H, O, I, B
         (lambda d: d.drop(columns="state"), "bank.state"),
         (lambda d: d.assign(p_H=[0.7, np.nan, 0.1, 0.1, 0.2]), "bank.p_H[row 1]"),
         (lambda d: d.assign(p_H=[0.7, "x", 0.1, 0.1, 0.2]), "bank.p_H[row 1]"),
         (lambda d: d.assign(p_B=[0.1, 0.1, 0.1, 0.6, 0.3]), "bank.p[row 4]"),  # sums to 1.2
         (lambda d: d.assign(p_H=[-0.1, 0.5, 0.1, 0.1, 0.2], p_O=[0.9, 0.3, 0.1, 0.1, 0.6]), "bank.p[row 0]"),
-        (lambda d: d.assign(state=["H", "O", "I", "X", "O"]), "bank.state[row 3]"),
+        (lambda d: d.assign(state=["H", "O", "I", "X", "O"]), "bank.state"),
+        (lambda d: d.assign(state=["H", "O", "I", "F", "O"]), "bank.state"),  # a failed state is not diagnosed
+        (lambda d: d.assign(state=["H", "O", "", "B", "O"]), "bank.state[row 2]"),
         (lambda d: d.assign(state=["H", "O", "I", "I", "O"]), "bank.state"),  # no B rows
         (lambda d: d.assign(defect_id=[None, "d", "d", "b", "o"]), "bank.defect_id"),  # one defect, two states
     ],
 )
 def test_bad_frames(edit, field):
+    """Each bad frame is refused, read alone or when bound to the paper's problem (unknown states,
+    states without rows and missing labels are refused at the binding, against the config)."""
     with pytest.raises(InputError) as err:
-        PosteriorBank.from_frame(edit(_frame()))
+        ObservationSource.from_config(CBMProblem.paper(), None, bank=PosteriorBank.from_frame(edit(_frame())))
     assert str(err.value).startswith(field + ":")
     assert "\n" not in str(err.value)
 
@@ -168,8 +173,21 @@ def test_the_format_version_is_written_and_checked(tmp_path, suffix):
             PosteriorBank.read(path)
 
 
-def test_a_bank_over_other_labels_is_refused_by_name(tmp_path):
+def test_a_bank_over_other_labels_reads_and_binds_through_a_label_map(tmp_path):
+    """"ok / alarm" labels over a 3-state chain: read from the columns, mapped to states by the config;
+    the paper's problem (labels H, O, I, B) refuses it by the missing column."""
     path = tmp_path / "ok_alarm.csv"
-    path.write_text("state,p_ok,p_alarm\nok,0.9,0.1\n")
-    with pytest.raises(InputError, match=r"exactly the labels H, O, I, B"):
-        PosteriorBank.read(path)
+    path.write_text("state,p_ok,p_alarm\nnew,0.9,0.1\nworn,0.3,0.7\n")
+    bank = PosteriorBank.read(path)
+    assert bank.labels == ("ok", "alarm") and set(bank.state_names) == {"new", "worn"}
+    with pytest.raises(InputError, match=r"bank.p_H: .*missing column for label H"):
+        ObservationSource.from_config(CBMProblem.paper(), None, bank=bank)
+    prob = CBMProblem([[0.9, 0.1, 0.0], [0.0, 0.8, 0.2], [0.0, 0.0, 1.0]], states=("new", "worn", "failed"))
+    bound = ObservationSource.from_config(prob, {"map": {"ok": "new", "alarm": "worn"}}, bank=bank).bank
+    assert bound.state_names == ("new", "worn") and bound.fault_labels.tolist() == [False, True]
+    with pytest.raises(InputError, match=r"observation.map.alarm: .*maps to no non-failed state"):
+        ObservationSource.from_config(prob, {"map": {"ok": "new", "alarm": "failed"}}, bank=bank)
+    with pytest.raises(InputError, match=r"observation.map.siren: .*label not in the bank"):
+        ObservationSource.from_config(prob, {"map": {"siren": "worn"}}, bank=bank)
+    with pytest.raises(InputError, match=r"observation.labels: .*unknown to the config"):
+        ObservationSource.from_config(prob, {"labels": ["ok"], "map": {"ok": "new"}}, bank=bank)

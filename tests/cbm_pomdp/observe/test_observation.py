@@ -73,5 +73,5 @@ def test_bad_input(bank):
         ObservationModel.from_bank(bank, kind="nope")
     with pytest.raises(InputError, match="smoothing"):
         ObservationModel.from_bank(bank, smoothing=-1)
-    with pytest.raises(InputError, match=r"Z\[O\]"):
+    with pytest.raises(InputError, match=r"Z\[1\]"):
         ObservationModel(np.array([[1.0, 0.0], [0.5, 0.6], [1.0, 0.0], [0.0, 1.0]]))
