@@ -349,7 +349,7 @@ def _read_parts(path: Path) -> pd.DataFrame | None:
     """Every row of every part (duplicates kept), or None when there is no part yet."""
     for attempt in range(5):
         try:
-            parts = [pd.read_parquet(f) for f in _part_files(path)]
+            parts = [_read_part(f) for f in _part_files(path)]
         except FileNotFoundError:  # a writer merged parts between our listing and our read
             if attempt == 4:
                 raise
@@ -377,19 +377,25 @@ def read_store(path: str | os.PathLike) -> pd.DataFrame:
     return frame.reset_index(drop=True)
 
 
+def _read_part(path: Path) -> pd.DataFrame:
+    with open(path, "rb") as fh:  # a handle, for the reason given in _write_part
+        return pd.read_parquet(fh)
+
+
 def _write_part(path: Path, frame: pd.DataFrame) -> Path:
     """Write ``frame`` (sorted by point_id) as a new part: a temporary name, then one rename."""
     frame = frame.sort_values("point_id", kind="stable")
     name = f"part-{int(frame['point_id'].iloc[0]):08d}-{uuid.uuid4().hex[:12]}.parquet"
     tmp = path / f".{name}.tmp"
-    frame.to_parquet(tmp, index=False)
+    with open(tmp, "wb") as fh:  # a handle: pandas would expand a path such as "~/..." to the home folder
+        frame.to_parquet(fh, index=False)
     os.replace(tmp, path / name)
     return path / name
 
 
 def _merge(path: Path, parts: list[Path]) -> Path:
     """Replace ``parts`` by one part holding their rows (once each): write it, then delete them."""
-    frame = pd.concat([pd.read_parquet(f) for f in parts], ignore_index=True).drop_duplicates("point_id")
+    frame = pd.concat([_read_part(f) for f in parts], ignore_index=True).drop_duplicates("point_id")
     merged = _write_part(path, frame)
     for f in parts:  # a kill here leaves rows twice: read_store drops them, _repair merges them
         with contextlib.suppress(FileNotFoundError):
