@@ -102,6 +102,9 @@ class PosteriorBank:
     state_names: tuple[str, ...] = _OBS_STATES
     label_states: np.ndarray | None = None
     weights: np.ndarray | None = None
+    #: Internal: the posteriors come from a validated bank (re-normalising is not idempotent in floating
+    #: point, and a bound bank must hold exactly the posteriors it was given).
+    _validated: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
         labels = check_labels(self.labels, "bank.labels")
@@ -121,8 +124,9 @@ class PosteriorBank:
         if states.min() < 0 or states.max() >= len(names):
             raise InputError("bank.state", int(states.max()), f"state index must be in 0..{len(names) - 1} "
                              f"({', '.join(names)})")
-        _check_probs(probs, lambda i: i)
-        probs = probs / probs.sum(axis=1, keepdims=True)
+        if not self._validated:
+            _check_probs(probs, lambda i: i)
+            probs = probs / probs.sum(axis=1, keepdims=True)
         ids = None
         if self.defect_ids is not None:
             ids = np.asarray(self.defect_ids, dtype=np.int64).copy()
@@ -177,6 +181,8 @@ class PosteriorBank:
         kw = {k: getattr(self, k) for k in ("states", "probs", "defect_ids", "source", "synthetic", "extra",
                                             "defect_labels", "labels", "state_names", "label_states", "weights")}
         kw.update(changes)
+        if "probs" not in changes:
+            kw["_validated"] = True
         return PosteriorBank(**kw)
 
     # ------------------------------------------------------------------ views

@@ -8,13 +8,15 @@ cycle runs from a new component to its replacement), is per step ``t = 1..T``:
   possibly an inspection result ``r_t`` (the exact state; a defect found ends the cycle), or a
   preventive replacement that ends the cycle with the state unknown (censored).
 
-The state path is a hidden Markov chain started in H at step 0. With the evidence vector
+The state path is a hidden Markov chain started in the new state (index 0) at step 0, over the
+problem's states in canonical order (``m`` non-failed states, then the failed ones; the paper's
+H, O, I, B, F). With the evidence vector
 ``e_t(s) = Z[s, o_t] * [s = r_t]`` (``[s = F]`` in a failure step), the forward recursion
 ``alpha_t = (alpha_{t-1} P) * e_t`` (scaled by ``c_t = sum alpha_t``) gives the log-likelihood
 ``sum_t log c_t`` of a cycle, and the backward pass the expected transition counts
 ``N[i, j] = sum_t E[1{S_{t-1} = i, S_t = j} | data]`` (Baum and Welch). The M-step is
-``P[i, j] = N[i, j] / sum_j N[i, j]`` for the rows H, O, I, B; F stays absorbing. Entries that are
-zero in the starting matrix stay zero, so the structure of eq. (14) is kept. Each EM iteration
+``P[i, j] = N[i, j] / sum_j N[i, j]`` for the non-failed rows; failed states stay absorbing. Entries
+that are zero in the starting matrix stay zero, so its structure (the allowed transitions) is kept. Each EM iteration
 cannot decrease the likelihood (Dempster, Laird and Rubin 1977); :func:`estimate_transition` stops
 when the relative log-likelihood gain falls below ``tol`` or after ``max_iter`` iterations and
 returns the whole trace. Why not a library: hmmlearn and pomegranate fit emissions and a free
@@ -34,13 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbm_common import InputError, as_generator
-from cbm_pomdp.model import CBMProblem, State
+from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.results import Status
 
 __all__ = ["EMResult", "Histories", "estimate_transition", "log_likelihood", "simulate_histories"]
-
-_F = int(State.F)
-
 
 @dataclass(frozen=True, eq=False)
 class Histories:
@@ -52,8 +51,9 @@ class Histories:
         ``(N, T)`` int: the diagnostic symbol of each step, ``-1`` in a failure step and after the
         cycle's end.
     revealed:
-        ``(N, T)`` int: the state an inspection revealed in that step (0..3), ``4`` (F) in a failure
-        step, ``-1`` if the state was not observed.
+        ``(N, T)`` int: the state an inspection revealed in that step (a non-failed state index), the
+        failed state's index in a failure step, ``-1`` if the state was not observed (canonical state
+        indices of the problem; the paper's 0..3 = H, O, I, B and 4 = F).
     length:
         ``(N,)`` int: number of steps of each cycle (>= 1).
     """
@@ -69,8 +69,8 @@ class Histories:
             raise InputError("histories", shapes, "need obs, revealed (N, T), length (N,)")
         if obs.shape[0] == 0 or np.any(length < 1) or np.any(length > obs.shape[1]):
             raise InputError("histories.length", length.tolist()[:5], "each cycle needs 1..T steps")
-        if np.any((rev < -1) | (rev > _F)):
-            raise InputError("histories.revealed", int(rev.max()), "must be -1 or a state index 0..4")
+        if np.any(rev < -1):
+            raise InputError("histories.revealed", int(rev.min()), "must be -1 or a state index")
         for a in (obs, rev, length):
             a.setflags(write=False)
         object.__setattr__(self, "obs", obs)
@@ -93,13 +93,13 @@ class EMResult:
     Attributes
     ----------
     transition:
-        ``(5, 5)`` estimated transition matrix (structure of eq. 14 kept).
+        ``(n, n)`` estimated transition matrix (canonical state order; the start's zero pattern kept).
     log_likelihood:
         ``(n_iter + 1,)`` log-likelihood of the data under the start matrix and after each iteration.
     n_iter:
         EM iterations done; ``converged`` tells whether the tolerance was reached.
     counts:
-        ``(5, 5)`` expected transition counts of the last E-step.
+        ``(n, n)`` expected transition counts of the last E-step.
     """
 
     transition: np.ndarray
@@ -118,35 +118,40 @@ class EMResult:
         return like.replace(transition=self.transition, name=f"{like.name}-estimated")
 
 
-def _evidence(hist: Histories, emission: np.ndarray) -> np.ndarray:
-    """``(N, T, 5)`` evidence ``e_t(s)`` of every step (zero past the cycle's end)."""
+def _evidence(hist: Histories, emission: np.ndarray, n_states: int) -> np.ndarray:
+    """``(N, T, n)`` evidence ``e_t(s)`` of every step (zero past the cycle's end)."""
     n, t = hist.obs.shape
-    ev = np.zeros((n, t, 5))
+    m = emission.shape[0]
+    if np.any(hist.revealed >= n_states):
+        raise InputError("histories.revealed", int(hist.revealed.max()),
+                         f"must be -1 or a state index 0..{n_states - 1}")
+    ev = np.zeros((n, t, n_states))
     obs, rev = hist.obs, hist.revealed
     steps = np.arange(t)[None, :] < hist.length[:, None]
-    failed = rev == _F
+    failed = rev >= m
     seen = steps & ~failed
     if np.any(obs[seen] < 0) or np.any(obs[seen] >= emission.shape[1]):
         raise InputError("histories.obs", int(obs[seen].max()), f"symbols must lie in 0..{emission.shape[1] - 1}")
-    ev[..., :4] = np.where(seen[..., None], emission.T[np.clip(obs, 0, None)], 0.0)
+    ev[..., :m] = np.where(seen[..., None], emission.T[np.clip(obs, 0, None)], 0.0)
     known = seen & (rev >= 0)
-    mask = np.zeros((n, t, 5), dtype=bool)
+    mask = np.zeros((n, t, n_states), dtype=bool)
     mask[known, :] = True
-    keep = np.zeros((n, t, 5), dtype=bool)
+    keep = np.zeros((n, t, n_states), dtype=bool)
     idx = np.nonzero(known)
     keep[idx[0], idx[1], rev[known]] = True
     ev[mask & ~keep] = 0.0
-    ev[failed & steps, _F] = 1.0
+    fi = np.nonzero(failed & steps)
+    ev[fi[0], fi[1], rev[fi]] = 1.0
     return ev
 
 
 def _forward_backward(P: np.ndarray, ev: np.ndarray, length: np.ndarray) -> tuple[float, np.ndarray]:
-    """Total log-likelihood and ``(5, 5)`` expected transition counts (scaled forward-backward)."""
-    n, t, _ = ev.shape
-    alpha = np.zeros((n, t, 5))
+    """Total log-likelihood and ``(n_states, n_states)`` expected transition counts (scaled forward-backward)."""
+    n, t, ns = ev.shape
+    alpha = np.zeros((n, t, ns))
     scale = np.ones((n, t))
-    prev = np.zeros((n, 5))
-    prev[:, 0] = 1.0  # a new component is in H at step 0
+    prev = np.zeros((n, ns))
+    prev[:, 0] = 1.0  # a new component is in the new state at step 0
     for k in range(t):
         a = (prev @ P) * ev[:, k]
         live = k < length
@@ -158,13 +163,13 @@ def _forward_backward(P: np.ndarray, ev: np.ndarray, length: np.ndarray) -> tupl
         c = np.where(live, c, 1.0)
         a = np.where(live[:, None], a / c[:, None], prev)
         alpha[:, k], scale[:, k], prev = a, c, a
-    beta = np.ones((n, 5))
-    counts = np.zeros((5, 5))
+    beta = np.ones((n, ns))
+    counts = np.zeros((ns, ns))
     for k in range(t - 1, -1, -1):
         live = k < length
-        before = alpha[:, k - 1] if k > 0 else np.eye(5)[np.zeros(n, dtype=int)]
-        w = (ev[:, k] * beta) / scale[:, k, None]  # (n, 5) over s_k
-        xi = before[:, :, None] * P[None] * w[:, None, :]  # (n, 5, 5)
+        before = alpha[:, k - 1] if k > 0 else np.eye(ns)[np.zeros(n, dtype=int)]
+        w = (ev[:, k] * beta) / scale[:, k, None]  # (n, ns) over s_k
+        xi = before[:, :, None] * P[None] * w[:, None, :]  # (n, ns, ns)
         counts += xi[live].sum(axis=0)
         nb = (P @ w.T).T
         beta = np.where(live[:, None], nb, beta)
@@ -173,16 +178,30 @@ def _forward_backward(P: np.ndarray, ev: np.ndarray, length: np.ndarray) -> tupl
 
 
 def log_likelihood(transition: np.ndarray, hist: Histories, emission: np.ndarray) -> float:
-    """Log-likelihood of ``hist`` under ``transition`` and observation matrix ``emission`` ``(4, K)``."""
+    """Log-likelihood of ``hist`` under ``transition`` (``(n, n)``, canonical order) and observation
+    matrix ``emission`` ``(m, K)`` over the non-failed states."""
     P = np.asarray(transition, dtype=float)
-    return _forward_backward(P, _evidence(hist, _check_emission(emission)), hist.length)[0]
+    Z = _check_emission(emission, P.shape[0])
+    return _forward_backward(P, _evidence(hist, Z, P.shape[0]), hist.length)[0]
 
 
-def _check_emission(emission: np.ndarray) -> np.ndarray:
+def _check_emission(emission: np.ndarray, n_states: int = 5) -> np.ndarray:
     Z = np.asarray(emission, dtype=float)
-    if Z.ndim != 2 or Z.shape[0] != 4 or np.any(Z < 0) or np.any(np.abs(Z.sum(axis=1) - 1) > 1e-6):
-        raise InputError("emission", Z.shape, "must be a (4, K) row-stochastic matrix over H, O, I, B")
+    if Z.ndim != 2 or not 1 <= Z.shape[0] < n_states or np.any(Z < 0) or np.any(np.abs(Z.sum(axis=1) - 1) > 1e-6):
+        raise InputError("emission", Z.shape, "must be an (m, K) row-stochastic matrix over the non-failed states")
     return Z
+
+
+def _start_matrix(start: np.ndarray | CBMProblem | None) -> tuple[np.ndarray, int]:
+    """The starting matrix and the number of non-failed states."""
+    if isinstance(start, CBMProblem):
+        return start.transition.copy(), start.n_alive
+    if start is None:
+        P = np.array([[0.7, 0.1, 0.1, 0.1, 0], [0, 0.5, 0, 0, 0.5], [0, 0, 0.5, 0, 0.5], [0, 0, 0, 0.5, 0.5],
+                      [0, 0, 0, 0, 1.0]])
+        return P, 4
+    prob = CBMProblem(np.asarray(start, dtype=float))  # a bare matrix: the paper's states
+    return prob.transition.copy(), prob.n_alive
 
 
 def estimate_transition(
@@ -199,26 +218,23 @@ def estimate_transition(
     hist:
         The maintenance histories.
     emission:
-        ``(4, K)`` observation matrix ``P(o | s)`` of the diagnostic symbols.
+        ``(m, K)`` observation matrix ``P(o | s)`` of the diagnostic symbols over the non-failed states.
     start:
-        Starting matrix (its zero pattern is kept). Default: the structure of eq. (14) with
-        ``p_HH = 0.7``, onsets 0.1 each and failure 0.5 from every fault.
+        Starting problem or matrix (its zero pattern is kept; a bare matrix means the paper's states).
+        Default: the paper's structure (eq. 14) with ``p_HH = 0.7``, onsets 0.1 each and failure 0.5
+        from every fault.
     max_iter, tol:
         Stop after ``max_iter`` iterations or when the relative log-likelihood gain is below ``tol``.
     """
-    Z = _check_emission(emission)
-    if isinstance(start, CBMProblem):
-        P = start.transition.copy()
-    elif start is None:
-        P = np.array([[0.7, 0.1, 0.1, 0.1, 0], [0, 0.5, 0, 0, 0.5], [0, 0, 0.5, 0, 0.5], [0, 0, 0, 0.5, 0.5],
-                      [0, 0, 0, 0, 1.0]])
-    else:
-        P = CBMProblem(np.asarray(start, dtype=float)).transition.copy()
+    P, m = _start_matrix(start)
+    Z = _check_emission(emission, P.shape[0])
+    if Z.shape[0] != m:
+        raise InputError("emission", Z.shape, f"needs one row per non-failed state ({m})")
     support = P > 0
-    ev = _evidence(hist, Z)
+    ev = _evidence(hist, Z, P.shape[0])
     trace = []
     converged = False
-    counts = np.zeros((5, 5))
+    counts = np.zeros_like(P)
     it = 0
     for it in range(1, max_iter + 1):
         ll, counts = _forward_backward(P, ev, hist.length)
@@ -228,7 +244,7 @@ def estimate_transition(
             it -= 1
             break
         new = P.copy()
-        for i in range(4):
+        for i in range(m):
             row = np.where(support[i], counts[i], 0.0)
             if row.sum() > 0:
                 new[i] = row / row.sum()
@@ -252,7 +268,8 @@ def simulate_histories(
     """Simulate maintenance logs under a simple logging rule (one cycle per row).
 
     In each step (the timing of ``decision-model.md``): the state moves by ``problem.transition``;
-    F ends the cycle (logged as a failure); otherwise a symbol is drawn from ``emission[s]``, then
+    a failed state ends the cycle (logged as a failure, with the failed state's index); otherwise a
+    symbol is drawn from ``emission[s]``, then
 
     * if the symbol is in ``replace_symbols`` or the age reaches ``replace_age``: preventive
       replacement, the state stays unknown (censored);
@@ -262,11 +279,14 @@ def simulate_histories(
     Parameters
     ----------
     emission:
-        ``(4, K)`` observation matrix over H, O, I, B.
+        ``(m, K)`` observation matrix over the problem's non-failed states.
     n_cycles:
         Number of cycles (>= 1).
     """
-    Z = _check_emission(emission)
+    Z = _check_emission(emission, problem.n_states)
+    m = problem.n_alive
+    if Z.shape[0] != m:
+        raise InputError("emission", Z.shape, f"needs one row per non-failed state ({m})")
     if int(n_cycles) < 1:
         raise InputError("n_cycles", n_cycles, "must be >= 1")
     rng = as_generator(seed)
@@ -278,10 +298,10 @@ def simulate_histories(
         s, steps = 0, []
         while True:
             s = int(np.searchsorted(cum_p[s], rng.random(), side="right"))
-            s = min(s, 4)
+            s = min(s, problem.n_states - 1)
             age = len(steps) + 1
-            if s == _F:
-                steps.append((-1, _F))
+            if s >= m:
+                steps.append((-1, s))
                 break
             o = min(int(np.searchsorted(cum_z[s], rng.random(), side="right")), Z.shape[1] - 1)
             if o in repl or (replace_age is not None and age >= replace_age):

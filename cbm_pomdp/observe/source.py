@@ -32,7 +32,7 @@ from cbm_common import InputError
 from cbm_common.bank_format import DEFAULT_LABELS, check_labels, prob_column
 from cbm_pomdp.model import CBMProblem, _number_matrix
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel
 
 __all__ = ["OBSERVATION_KEYS", "OBSERVATION_KINDS", "ObservationSource"]
 
@@ -166,6 +166,13 @@ class ObservationSource:
         for key in ("matrix",):
             if key in t:
                 raise InputError(f"observation.{key}", t[key], 'only with kind = "confusion"')
+        encoder = t.get("encoder", "bins")
+        if encoder not in ENCODER_KINDS:
+            raise InputError("observation.encoder", encoder, f"must be one of {', '.join(ENCODER_KINDS)}")
+        smoothing = t.get("smoothing")
+        if smoothing is not None and (isinstance(smoothing, bool) or not isinstance(smoothing, (int, float))
+                                      or not smoothing >= 0):
+            raise InputError("observation.smoothing", smoothing, "must be a number >= 0")
         if bank is None and "bank" in t:
             path = t["bank"]
             if not isinstance(path, str):
@@ -186,15 +193,8 @@ class ObservationSource:
             if extra:
                 raise InputError("observation.labels", extra[0], f"the bank has label {extra[0]!r}, unknown to the "
                                  f"config (labels: {', '.join(labs)})")
-        encoder = t.get("encoder", "bins")
-        smoothing = t.get("smoothing")
-        if smoothing is not None and (isinstance(smoothing, bool) or not isinstance(smoothing, (int, float))):
-            raise InputError("observation.smoothing", smoothing, "must be a number >= 0")
-        src = cls("bank", b.for_problem(problem, label_map), encoder=str(encoder),
-                  smoothing=None if smoothing is None else float(smoothing))
-        if encoder not in ("bins", "argmax", "kmeans"):
-            raise InputError("observation.encoder", encoder, "must be one of bins, argmax, kmeans")
-        return src
+        return cls("bank", b.for_problem(problem, label_map), encoder=str(encoder),
+                   smoothing=None if smoothing is None else float(smoothing))
 
 
 def _given_order(problem: CBMProblem, t: dict[str, Any]) -> list[str]:

@@ -66,3 +66,38 @@ def test_perfect_observation_reveals_state():
     _, joint, succ = dyn.successors(E_H)
     np.testing.assert_allclose(joint[0], CBMProblem.paper().transition[0, :4])
     np.testing.assert_allclose(succ[0], np.eye(4))
+
+
+def test_general_beliefs_range_over_the_alive_states_and_agree_with_bayes():
+    """The pump (3 alive states, a 3-label confusion matrix): the batch successors equal Bayes' rule
+    written out per symbol, and the joint probabilities add up to the survival probability."""
+    from cbm_pomdp.case import example
+
+    pomdp = example("pump").pomdp()
+    assert pomdp.m == 3 and pomdp.P4.shape == (3, 4) and pomdp.M.shape == (3, 3, 3)
+    rng = np.random.default_rng(4)
+    B = rng.dirichlet(np.ones(3), size=6)
+    p_fail, joint, succ = pomdp.successors(B)
+    P, Z = pomdp.problem.transition, pomdp.obs.Z
+    for i, b in enumerate(B):
+        q = b @ P[:3, :]  # (4,) over new, worn, severe, failed
+        assert p_fail[i] == pytest.approx(q[3])
+        for o in range(3):
+            un = q[:3] * Z[:, o]
+            assert joint[i, o] == pytest.approx(un.sum())
+            np.testing.assert_allclose(succ[i, o], un / un.sum())
+        assert joint[i].sum() == pytest.approx(1 - q[3])
+
+
+def test_an_imperfect_inspection_updates_the_belief_by_its_miss_probabilities():
+    from cbm_pomdp.case import example
+
+    pomdp = example("pump").pomdp()  # false alarm 0.02, detection 0.8 (worn), 0.95 (severe)
+    b = np.array([0.5, 0.3, 0.2])
+    p_clean, after = pomdp.inspect(b)
+    miss = np.array([0.98, 0.2, 0.05])
+    assert p_clean[0] == pytest.approx(b @ miss)
+    np.testing.assert_allclose(after[0], b * miss / (b @ miss))
+    perfect = MaintenancePOMDP(pomdp.problem.replace(detection=None), pomdp.obs)
+    p_clean, after = perfect.inspect(b)
+    assert p_clean[0] == pytest.approx(0.5) and after[0].tolist() == [1.0, 0.0, 0.0]

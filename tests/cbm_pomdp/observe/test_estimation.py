@@ -93,3 +93,21 @@ def test_bad_histories_are_refused():
         estimate_transition(hist, Z[:, :3])
     with pytest.raises(InputError, match="n_cycles"):
         simulate_histories(PAPER, Z, 0)
+
+
+def test_a_general_chain_with_sequential_wear_is_estimated_from_run_to_failure_logs():
+    """The pump's chain (new -> worn -> severe -> failed, no failure from new), logged under run to
+    failure with the vendor's labels only: EM keeps the start's zeros, estimates the transition between
+    degraded states (which eq. 14 forbade) like any other, climbs monotonically and ends at least as
+    likely as the true matrix (it is a local maximum of the likelihood, the truth is one point)."""
+    from cbm_pomdp.case import example
+
+    pump = example("pump").problem
+    Zp = np.array([[0.9, 0.08, 0.02], [0.25, 0.6, 0.15], [0.05, 0.25, 0.7]])
+    hist = simulate_histories(pump, Zp, 3000, seed=5)
+    start = pump.replace(transition=[[0.5, 0.5, 0, 0], [0, 0.4, 0.3, 0.3], [0, 0, 0.5, 0.5], [0, 0, 0, 1]])
+    res = estimate_transition(hist, Zp, start=start)
+    assert res.transition[0, 2] == 0.0 and res.transition[0, 3] == 0.0 and res.transition[1, 0] == 0.0
+    assert np.all(np.diff(res.log_likelihood) >= -1e-9 * abs(res.log_likelihood[-1]))
+    assert res.log_likelihood[-1] >= log_likelihood(pump.transition, hist, Zp) - 1e-6
+    np.testing.assert_allclose(res.transition, pump.transition, atol=0.05)
