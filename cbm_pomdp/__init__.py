@@ -6,10 +6,12 @@ only, so there is no import cycle:
 ================ ==================================================================================
 module           what it holds
 ================ ==================================================================================
-``model``        :class:`CBMProblem` (degradation chain, costs), the ``State``/``Action`` enums
+``model``        :class:`CBMProblem` (named states in roles new/degraded/failed, any chain that
+                 reaches failure, costs, inspection quality, objective), ``State``/``Action`` enums
 ``results``      :class:`Status`, :class:`SolveResult`, :class:`Estimate`, warnings and errors
 ``protocols``    the one :class:`Policy` protocol, the one :class:`Solver` protocol, the MC hook
-``observe/``     posterior banks, the observation model, :class:`MaintenancePOMDP` (belief filter),
+``observe/``     posterior banks over any labels, observation sources (bank, confusion matrix,
+                 none), the observation model, :class:`MaintenancePOMDP` (belief filter),
                  estimation of the transition matrix from histories (EM)
 ``policies/``    TBR, TBI, CBR0-2, RTF, oracle (``heuristics``); the POMDP belief policy; the grid
                  controller; their compiled belief kernels
@@ -20,6 +22,7 @@ module           what it holds
 ``finite/``      the generic finite (PO)MDP toolkit: model, ``.pomdp``/``.alpha`` I/O, PBVI,
                  alpha-vector policy, Freudenthal grid, grid bounds, sparse MDP + LPs
 ``specs``        the policy-spec table (``tbr:tau=4``, ``cbr1:eta=0.4``, ``pomdp:file=...``)
+``case``         a problem and its observations read from one config; the shipped examples
 ================ ==================================================================================
 
 The names below import from :mod:`cbm_pomdp` directly; each is imported on first use
@@ -34,6 +37,7 @@ import warnings
 __all__ = [
     "CBR0",
     "CBR1",
+    "EXAMPLES",
     "CBR2",
     "FAILED",
     "FAULTS",
@@ -56,7 +60,9 @@ __all__ = [
     "Histories",
     "InformationBounds",
     "MCEvaluation",
+    "MaintenanceCase",
     "MaintenancePOMDP",
+    "ObservationSource",
     "OptimizeResult",
     "Oracle",
     "ObservationModel",
@@ -82,9 +88,11 @@ __all__ = [
     "evaluate",
     "evaluate_exact",
     "evaluate_mc",
+    "example",
     "full_information",
     "grid_bound_table",
     "inspection_only",
+    "load_case",
     "make_solver",
     "optimize",
     "parse_policy_spec",
@@ -159,6 +167,8 @@ _LAZY = {
     "grid_bound_table": "solvers.grid_lp", "CombinedBounds": "solvers.combined",
     "InformationBounds": "solvers.info_bounds", "full_information": "solvers.info_bounds",
     "inspection_only": "solvers.info_bounds",
+    "EXAMPLES": "case", "MaintenanceCase": "case", "example": "case", "load_case": "case",
+    "ObservationSource": "observe.source",
 }
 #: Former names -> (module, current name): still importable, with a DeprecationWarning.
 _DEPRECATED = {"BeliefDynamics": ("observe.belief", "MaintenancePOMDP")}
