@@ -33,19 +33,30 @@ def default_config_toml() -> str:
 
 
 def dumps(data: dict[str, Any]) -> str:
-    """TOML text of a config: one table per section, matrices written one row per line."""
+    """TOML text of a config: one table per section, matrices written one row per line, per-state
+    values (mappings) as inline tables ``{new = 15.0, severe = 25.0}``."""
     parts = []
     for section, table in data.items():
         lines = [f"[{section}]"]
         for key, value in table.items():
             if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
                 rows = ",\n".join("    " + _inline(r) for r in value)
-                lines.append(f"{key} = [\n{rows},\n]")
+                lines.append(f"{_key(key)} = [\n{rows},\n]")
             else:
-                lines.append(tomli_w.dumps({key: value}).rstrip("\n"))
+                lines.append(f"{_key(key)} = {_inline(value)}")
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
 
 
-def _inline(row: list) -> str:
-    return "[" + ", ".join(tomli_w.dumps({"x": v}).split("=", 1)[1].strip() for v in row) + "]"
+def _key(key: str) -> str:
+    """A bare key when TOML allows one, else a quoted key (a state named ``"very worn"``)."""
+    return tomli_w.dumps({key: 0}).split("=", 1)[0].strip()
+
+
+def _inline(value: Any) -> str:
+    """One value in TOML's inline syntax (lists and mappings on one line)."""
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_key(k)} = {_inline(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_inline(v) for v in value) + "]"
+    return tomli_w.dumps({"x": value}).split("=", 1)[1].strip()
