@@ -41,10 +41,13 @@ def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, 
     return float(full_information(problem).value), float(inspection_only(problem).value)
 
 
-def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
-    """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds)."""
+def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence,
+          observation: Any = None):
+    """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds);
+    ``observation`` is the observation model (default: estimated from ``bank``)."""
 
     solver = RenewalPBVI(rel_gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
                          seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))
-    return solver.solve(MaintenancePOMDP.from_bank(problem, bank))
+    model = MaintenancePOMDP.from_bank(problem, bank) if observation is None else MaintenancePOMDP(problem, observation)
+    return solver.solve(model)
 

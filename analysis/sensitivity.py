@@ -5,9 +5,11 @@ the optimised cost rate ``g_<policy>`` of every policy, ``g_pomdp`` with its bou
 ``g_no_diag``), so they work on a sweep store as well as on the points computed here.
 
 Tornado (one-at-a-time)
-    Every parameter of :data:`~analysis.sweeps.PARAMETERS` is moved to a low and a high value with all
-    others at the base problem (costs by a factor ``1 -+ rel``; probabilities by the same factor,
-    clipped so that each row of P stays valid), the point is re-optimised, and the metric's swing
+    Every parameter of the problem (:func:`~analysis.sweeps.parameter_names`: the paper's
+    :data:`~analysis.sweeps.PARAMETERS`, or a general config's costs, ``P[from][to]`` entries, detection
+    probabilities and discount) is moved to a low and a high value with all others at the base
+    problem (costs by a factor ``1 -+ rel``; probabilities by the same factor, clipped so that each
+    row of P stays valid), the point is re-optimised, and the metric's swing
     ``|g_high - g_low|`` ranks the parameters. The re-optimisation matters: the tornado shows how
     the *optimal* cost moves, not a fixed policy's.
 Winner map
@@ -33,7 +35,17 @@ import pandas as pd
 
 from analysis.reports import ReportSection
 from analysis.sweep_plots import plot_tornado, plot_voi, plot_winner_map
-from analysis.sweeps import HEURISTICS, PARAMETERS, apply_params, param_values, sweep_points
+from analysis.sweeps import (
+    HEURISTICS,
+    PARAMETERS,
+    ROW_COLUMNS,
+    _entry,
+    apply_params,
+    check_parameter,
+    param_values,
+    parameter_names,
+    sweep_points,
+)
 from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
@@ -55,7 +67,7 @@ def tornado_points(
 ) -> pd.DataFrame:
     """The points of a one-at-a-time design: the base, then a low and a high point per parameter.
 
-    ``parameters`` (default: all of :data:`~analysis.sweeps.PARAMETERS`) are moved by ``-rel`` and
+    ``parameters`` (default: :func:`~analysis.sweeps.parameter_names` of ``problem``) are moved by ``-rel`` and
     ``+rel`` of their base value; a parameter whose low and high values coincide (a base value of 0,
     or a probability clipped at its bound on both sides) has no range and gets no points.
 
@@ -68,16 +80,16 @@ def tornado_points(
 
     if not 0 < rel < 1:
         raise InputError("rel", rel, "must lie in (0, 1)")
-    names = list(parameters or PARAMETERS)
+    defaults = parameter_names(problem)
+    names = list(parameters or defaults)
     for n in names:
-        if n not in PARAMETERS:
-            raise InputError("parameters", n, f"unknown parameter (allowed: {', '.join(PARAMETERS)})")
-    base = param_values(problem)
+        if n not in defaults:
+            check_parameter(problem, n)
+    base = param_values(problem, list(dict.fromkeys([*defaults, *names])))
     rows: list[dict[str, Any]] = [{"parameter": "base", "side": "base", "value": np.nan, **base}]
     for n in names:
         values = {side: base[n] * factor for side, factor in (("low", 1 - rel), ("high", 1 + rel))}
-        if n.startswith("p_"):
-            values = {side: _clip_probability(problem, n, v) for side, v in values.items()}
+        values = {side: _clip(problem, n, v) for side, v in values.items()}
         if values["low"] == values["high"]:  # a base value of 0 (or a clipped probability) has no range: no bar
             continue
         for side, v in values.items():
@@ -88,14 +100,27 @@ def tornado_points(
     return frame
 
 
-def _clip_probability(problem: CBMProblem, name: str, v: float) -> float:
-    """Keep a changed probability inside its row: onsets leave p_HH >= 0.01, failures stay <= 0.99."""
+def _clip(problem: CBMProblem, name: str, v: float) -> float:
+    """Keep a moved parameter valid: costs as they are; a transition entry inside its row (the
+    paper's onsets leave p_HH >= 0.01, its failures stay in [1e-3, 0.99]; a general entry leaves its
+    self-loop >= 0.01); detection and false-alarm probabilities in [0, 1]; a discount below 0.999."""
 
-    base = param_values(problem)
-    if name in ("p_HO", "p_HI", "p_HB"):
-        others = sum(base[k] for k in ("p_HO", "p_HI", "p_HB") if k != name)
+    if name in ("p_HO", "p_HI", "p_HB", "p_OF", "p_IF", "p_BF") and problem.is_paper_layout:
+        base = param_values(problem, PARAMETERS)
+        if name in ("p_HO", "p_HI", "p_HB"):
+            others = sum(base[k] for k in ("p_HO", "p_HI", "p_HB") if k != name)
+            return float(np.clip(v, 1e-4, 0.99 - others))
+        return float(np.clip(v, 1e-3, 0.99))
+    ij = _entry(problem, name)
+    if ij is not None:
+        i, j = ij
+        others = float(np.delete(problem.transition[i], [i, j]).sum())
         return float(np.clip(v, 1e-4, 0.99 - others))
-    return float(np.clip(v, 1e-3, 0.99))
+    if name == "false_alarm" or name.startswith("detection"):
+        return float(np.clip(v, 0.0, 1.0))
+    if name == "discount":
+        return float(np.clip(v, 1e-3, 0.999))
+    return float(v)
 
 
 def tornado(points: pd.DataFrame, results: pd.DataFrame, metric: str = "auto") -> pd.DataFrame:
@@ -139,7 +164,7 @@ def tornado(points: pd.DataFrame, results: pd.DataFrame, metric: str = "auto") -
             "winner_low": lo["best_heuristic"], "winner_high": hi["best_heuristic"], "metric": metric,
         })
     frame = pd.DataFrame(rows)
-    order = {n: i for i, n in enumerate(PARAMETERS)}
+    order = {n: i for i, n in enumerate(points["parameter"].drop_duplicates())}  # the points' order
     frame["_o"] = frame["parameter"].map(order)
     frame = frame.sort_values(["swing", "_o"], ascending=[False, True], kind="stable").drop(columns="_o")
     return frame.reset_index(drop=True)
@@ -200,14 +225,15 @@ def winner_map(frame: pd.DataFrame, x: str, y: str, candidates: Sequence[str] = 
 def value_of_information(frame: pd.DataFrame) -> pd.DataFrame:
     """Per row: ``g_no_diag``, ``g_pomdp``, ``g_oracle``, ``voi_diag``, ``evpi`` and ``voi_share``.
 
-    The parameter columns of ``frame`` (any of :data:`~analysis.sweeps.PARAMETERS`) are kept.
+    The parameter columns of ``frame`` (those before the result columns) are kept.
     """
 
     need = ["g_no_diag", "g_pomdp", "g_oracle"]
     missing = [c for c in need if c not in frame.columns]
     if missing:
         raise InputError("frame", missing, "missing value-of-information columns")
-    keep = [c for c in ("point_id", *PARAMETERS) if c in frame.columns]
+    results = set(ROW_COLUMNS) - set(PARAMETERS)
+    keep = [c for c in frame.columns if c not in results and c not in ("parameter", "side", "value")]
     out = frame[keep + need].copy()
     out["voi_diag"] = out["g_no_diag"] - out["g_pomdp"]
     out["evpi"] = out["g_no_diag"] - out["g_oracle"]

@@ -2,7 +2,9 @@
 
 A sweep evaluates :func:`evaluate_point` at every point of a grid (the Cartesian product of axes
 ``NAME=start:stop:count``, :func:`numpy.linspace` with both ends included) over :data:`PARAMETERS`
-(the three costs and the six free probabilities of eq. (14)). Each point computes the optimised cost
+(:func:`parameter_names`: for the paper's states the three costs and the six free probabilities of
+eq. (14); for any config its costs, per-state C_P, transition entries ``P[from][to]``, detection
+probabilities and discount, named by the user's states). Each point computes the optimised cost
 rate of every policy, the POMDP optimum with its bounds and the information bounds
 (:data:`ROW_COLUMNS`). Running the points (executors, the resumable Parquet store) is
 :mod:`analysis.sweep_runner`; the core calls are in :mod:`analysis._sweep_core`.
@@ -42,6 +44,7 @@ from analysis.sweep_runner import (
     run_points,
 )
 from cbm_common import InputError, as_seed_sequence
+from cbm_common.bank_format import DEFAULT_LABELS
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
@@ -57,8 +60,12 @@ __all__ = [
     "SerialExecutor",
     "SweepResult",
     "SweepSettings",
+    "PARAMETER_HELP",
     "apply_params",
+    "check_parameter",
     "evaluate_point",
+    "is_parameter",
+    "parameter_names",
     "grid_points",
     "open_executor",
     "param_values",
@@ -71,7 +78,7 @@ __all__ = [
 ]
 
 _NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
-_SPEC = re.compile(rf"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*({_NUMBER})\s*:\s*({_NUMBER})\s*:\s*(\d{{1,30}})\s*$")
+_SPEC = re.compile(rf"^\s*([^=\s](?:[^=]*[^=\s])?)\s*=\s*({_NUMBER})\s*:\s*({_NUMBER})\s*:\s*(\d{{1,30}})\s*$")
 
 
 # ---------------------------------------------------------------------- grids
@@ -95,7 +102,9 @@ class GridAxis:
 
 
 def parse_grid(spec: str, allowed: Sequence[str] | None = None) -> GridAxis:
-    """Parse ``NAME=start:stop:count`` (for example ``C_I=0.5:8:16``).
+    """Parse ``NAME=start:stop:count`` (for example ``C_I=0.5:8:16`` or ``P[worn][severe]=0.05:0.2:4``).
+
+    The name is checked against ``allowed`` when given; against a problem by :func:`check_parameter`.
 
     Raises
     ------
@@ -144,37 +153,173 @@ def point_seed(seed: int, point_id: int) -> np.random.SeedSequence:
 # ---------------------------------------------------------------------- the CBM point
 #: The heuristic policies of every sweep row, in tie-break order (the cheapest wins, ties to the first).
 HEURISTICS: tuple[str, ...] = ("TBR", "TBI", "CBR0", "CBR1", "CBR2")
-#: Parameters a sweep can vary: the three costs and the six free probabilities of eq. (14).
+#: The paper's parameter names: the three costs and the six free probabilities of eq. (14). They
+#: stay the parameters of the paper's states; every problem also takes :func:`parameter_names`'s.
 PARAMETERS: tuple[str, ...] = ("C_I", "C_P", "C_C", "p_HO", "p_HI", "p_HB", "p_OF", "p_IF", "p_BF")
 _COST_FIELD = {"C_I": "c_i", "C_P": "c_p", "C_C": "c_c"}
 _PROB_INDEX = {"p_HO": (0, 1), "p_HI": (0, 2), "p_HB": (0, 3), "p_OF": (1, 4), "p_IF": (2, 4), "p_BF": (3, 4)}
+_ENTRY = re.compile(r"^P\[(?P<a>[^\]]+)\]\[(?P<b>[^\]]+)\]$")
+PARAMETER_HELP = ("C_I, C_C; C_P (every state's preventive cost, scaled together: the value is the largest) or "
+                  "C_P.<state>; C_O.<state> (operating cost per step); P[<from>][<to>] (a transition entry, "
+                  "the row's self-loop absorbs the change); detection.<state> or detection (every degraded "
+                  "state); false_alarm; discount (a discounted problem). The paper's states also take p_HO, "
+                  "p_HI, p_HB, p_OF, p_IF, p_BF (= P[H][O], ...)")
 
 
-def param_values(problem: CBMProblem) -> dict[str, float]:
-    """The values of :data:`PARAMETERS` in ``problem``."""
-    out = {k: float(getattr(problem, f)) for k, f in _COST_FIELD.items()}
-    out.update({k: float(problem.transition[i, j]) for k, (i, j) in _PROB_INDEX.items()})
+def _entry(problem: CBMProblem, name: str) -> tuple[int, int] | None:
+    """Canonical ``(i, j)`` of a transition parameter (``p_HO`` or ``P[from][to]``), else None."""
+    if name in _PROB_INDEX and problem.is_paper_layout:
+        return _PROB_INDEX[name]
+    m = _ENTRY.match(name)
+    if m is None:
+        return None
+    a, b = m.group("a"), m.group("b")
+    for s in (a, b):
+        if s not in problem.states:
+            raise InputError("--grid", name, f"unknown state {s!r} (states: {', '.join(problem.states)})")
+    i, j = problem.states.index(a), problem.states.index(b)
+    if i >= problem.n_alive:
+        raise InputError("--grid", name, f"{a} is a failed state (absorbing: its row is fixed)")
+    if i == j:
+        raise InputError("--grid", name, "a self-loop is not a parameter: it absorbs the change of its row's "
+                         f"other entries (sweep P[{a}][<to>] instead)")
+    return i, j
+
+
+def check_parameter(problem: CBMProblem, name: str) -> str:
+    """``name`` if it is a sweep parameter of ``problem`` (:data:`PARAMETER_HELP`), else InputError on ``--grid``."""
+    if name in _COST_FIELD or name == "false_alarm" or name == "detection":
+        return name
+    if name == "discount":
+        if problem.discount is None:
+            raise InputError("--grid", name, 'the problem\'s objective is the long-run average; set [objective] '
+                             'kind = "discounted" to sweep its discount')
+        return name
+    if _entry(problem, name) is not None:
+        return name
+    head, dot, state = name.partition(".")
+    if dot and head in ("C_P", "C_O", "detection"):
+        pool = problem.degraded if head == "detection" else problem.alive
+        if state not in pool:
+            what = "degraded" if head == "detection" else "non-failed"
+            raise InputError("--grid", name, f"unknown {what} state {state!r} (states: {', '.join(pool)})")
+        return name
+    raise InputError("--grid", name, f"unknown parameter (allowed: {PARAMETER_HELP})")
+
+
+def parameter_names(problem: CBMProblem) -> tuple[str, ...]:
+    """The default parameters of ``problem`` (those of its tornado; independent coordinates).
+
+    The paper's states: :data:`PARAMETERS`. Any other problem: ``C_I``, ``C_C``; ``C_P`` or, when the
+    preventive cost differs between states, ``C_P.<state>`` per state; ``C_O.<state>`` for each state
+    with an operating cost; ``P[from][to]`` for every non-zero off-diagonal entry of a non-failed row;
+    ``false_alarm`` and ``detection.<state>`` under imperfect inspection; ``discount`` when discounted.
+    """
+    if problem.is_paper_layout and problem.perfect_inspection and problem.discount is None \
+            and not np.any(problem.op != 0) and isinstance(problem.c_p, float):
+        return PARAMETERS
+    names = ["C_I"]
+    names += ["C_P"] if isinstance(problem.c_p, float) else [f"C_P.{s}" for s in problem.alive]
+    names.append("C_C")
+    names += [f"C_O.{s}" for s, v in zip(problem.alive, problem.op, strict=True) if v != 0]
+    P, st = problem.transition, problem.states
+    names += [f"P[{st[i]}][{st[j]}]" for i in range(problem.n_alive) for j in range(len(st))
+              if i != j and P[i, j] > 0]
+    if not problem.perfect_inspection:
+        names += ["false_alarm", *(f"detection.{s}" for s in problem.degraded)]
+    if problem.discount is not None:
+        names.append("discount")
+    return tuple(names)
+
+
+def param_values(problem: CBMProblem, names: Sequence[str] | None = None) -> dict[str, float]:
+    """The values of ``names`` (default :func:`parameter_names`) in ``problem``."""
+    out: dict[str, float] = {}
+    for n in names or parameter_names(problem):
+        check_parameter(problem, n)
+        ij = _entry(problem, n)
+        if ij is not None:
+            out[n] = float(problem.transition[ij])
+        elif n == "C_P":
+            out[n] = float(np.max(problem.cp))
+        elif n in _COST_FIELD:
+            out[n] = float(getattr(problem, _COST_FIELD[n]))
+        elif n == "false_alarm":
+            out[n] = float(problem.detect[0])
+        elif n == "detection":
+            out[n] = float(np.max(problem.detect[1:])) if problem.n_alive > 1 else 1.0
+        elif n == "discount":
+            out[n] = float(problem.discount)
+        else:
+            head, _, state = n.partition(".")
+            k = problem.alive.index(state)
+            out[n] = float({"C_P": problem.cp, "C_O": problem.op, "detection": problem.detect}[head][k])
     return out
 
 
 def apply_params(problem: CBMProblem, params: dict[str, float]) -> CBMProblem:
-    """``problem`` with some :data:`PARAMETERS` changed; p_HH and p_OO/p_II/p_BB absorb the change.
+    """``problem`` with some parameters changed (:func:`check_parameter`).
 
-    Raises :class:`InputError` naming the parameter when the result is not a valid problem.
+    A transition entry moves the self-loop of its row (p_HH absorbs a change of p_HO, p_OO one of
+    p_OF); ``C_P`` scales every state's preventive cost so that the largest becomes the value (the
+    paper's single C_P is set); ``C_P.<state>``, ``C_O.<state>``, ``detection.<state>`` set one
+    state's value, ``detection`` every degraded state's. Raises :class:`InputError` on ``--grid``
+    naming the parameters when the result is not a valid problem (a self-loop outside [0, 1], ...).
     """
-    costs = {_COST_FIELD[k]: float(v) for k, v in params.items() if k in _COST_FIELD}
+    for k in params:
+        check_parameter(problem, k)
     P = problem.transition.copy()
+    cp, op, det = problem.cp.copy(), problem.op.copy(), problem.detect.copy()
+    kw: dict[str, Any] = {}
+    rows = set()
     for k, v in params.items():
-        if k in _PROB_INDEX:
-            i, j = _PROB_INDEX[k]
-            P[i, j] = float(v)
-        elif k not in _COST_FIELD:
-            raise InputError("--grid", k, f"unknown parameter (allowed: {', '.join(PARAMETERS)})")
-    kw = {"c_i": problem.c_i, "c_p": problem.c_p, "c_c": problem.c_c, "name": problem.name, **costs}
+        v = float(v)
+        ij = _entry(problem, k)
+        if ij is not None:
+            P[ij] = v
+            rows.add(ij[0])
+        elif k == "C_P":
+            top = float(np.max(cp))
+            cp = np.full_like(cp, v) if top == 0 else cp * (v / top)
+        elif k in _COST_FIELD:
+            kw[_COST_FIELD[k]] = v
+        elif k == "false_alarm":
+            det[0] = v
+        elif k == "detection":
+            det[1:] = v
+        elif k == "discount":
+            kw["discount"] = v
+    for k, v in params.items():  # one state's values after the scalings above
+        head, dot, state = k.partition(".")
+        if dot and head in ("C_P", "C_O", "detection") and not k.startswith("P["):
+            {"C_P": cp, "C_O": op, "detection": det}[head][problem.alive.index(state)] = float(v)
+    for i in sorted(rows):
+        others = np.delete(P[i], i)
+        P[i, i] = 1.0 - others.sum()
+        if not 0.0 <= P[i, i] <= 1.0:
+            raise InputError("--grid", params, f"gives P[{problem.states[i]}][{problem.states[i]}] = "
+                             f"{P[i, i]:.6g}, outside [0, 1] (the self-loop absorbs the row's changes)")
     try:
-        return CBMProblem.from_rates(P[0, 1:4], P[1:4, 4], **kw)
+        if problem.is_paper_layout and not rows - {0, 1, 2, 3} and _eq14(P):
+            out = CBMProblem.from_rates(P[0, 1:4], P[1:4, 4], c_i=kw.get("c_i", problem.c_i),
+                                        c_p=cp if np.any(cp != cp[0]) else float(cp[0]),
+                                        c_c=kw.get("c_c", problem.c_c), name=problem.name)
+            same = (np.array_equal(op, out.op) and np.array_equal(det, out.detect)
+                    and kw.get("discount", problem.discount) is None)
+            return out if same else out.replace(operating=op, detection=det,
+                                                discount=kw.get("discount", problem.discount))
+        return problem.replace(transition=P, c_p=cp, operating=op, detection=det, **kw)
     except InputError as exc:
         raise InputError("--grid", params, f"gives an invalid problem: {exc}") from None
+
+
+def _eq14(P: np.ndarray) -> bool:
+    """The structure of eq. (14): H moves to O, I, B; each fault only stays or fails."""
+    mask = np.zeros((5, 5), dtype=bool)
+    mask[0, :4] = True
+    mask[[1, 2, 3], [1, 2, 3]] = True
+    mask[1:, 4] = True
+    return not np.any(P[~mask] != 0)
 
 
 @dataclass(frozen=True)
@@ -222,7 +367,7 @@ class SweepSettings:
 
 def evaluate_point(
     problem: CBMProblem, bank: PosteriorBank, params: dict[str, float], settings: SweepSettings,
-    seed: np.random.SeedSequence,
+    seed: np.random.SeedSequence, observation: Any = None,
 ) -> dict[str, Any]:
     """Every figure of one sweep point (one row of the store; :data:`ROW_COLUMNS`).
 
@@ -232,11 +377,16 @@ def evaluate_point(
     ``pomdp_rel_gap`` their relative gap; ``g_oracle`` is the full-information optimum and
     ``g_no_diag`` the optimum with inspections but no diagnostics. ``best_heuristic`` is the cheapest
     of TBR*, TBI*, CBR0, CBR1*, CBR2*; ``winner`` is ``"POMDP"`` when the POMDP policy beats it.
+    The parameter columns come first: :func:`parameter_names` of ``problem`` and the swept ones.
+    For a discounted problem every ``g_*`` is the expected discounted cost from a new component.
+    ``observation``: the POMDP's observation model (default: estimated from ``bank``; a confusion
+    matrix's own model for a ``kind = "confusion"`` config).
     """
 
     t0 = time.perf_counter()
     prob = apply_params(problem, params)
-    row: dict[str, Any] = {k: float(v) for k, v in param_values(prob).items()}
+    names = list(dict.fromkeys([*parameter_names(problem), *params]))
+    row: dict[str, Any] = {k: float(v) for k, v in param_values(prob, names).items()}
     for kind in HEURISTICS:
         param, g = core.optimised(prob, bank, kind, settings.tau_max, settings.persistent)
         row[f"param_{kind}"], row[f"g_{kind}"] = float(param), float(g)
@@ -250,7 +400,7 @@ def evaluate_point(
     row["g_pomdp"] = row["pomdp_lower"] = row["pomdp_rel_gap"] = math.nan
     row["pomdp_status"], row["pomdp_iter"] = "skipped", 0
     if settings.pomdp:
-        res = core.pomdp(prob, bank, settings, seed)
+        res = core.pomdp(prob, bank, settings, seed, observation)
         row["g_pomdp"], row["pomdp_lower"] = float(res.upper), float(res.lower)
         row["pomdp_rel_gap"] = float(res.rel_gap)
         row["pomdp_status"], row["pomdp_iter"] = str(res.status.value), int(res.n_iter)
@@ -275,7 +425,21 @@ def _bank_digest(bank: PosteriorBank) -> str:
     h = hashlib.sha256()
     for arr in (bank.states, bank.probs, bank.defect_ids if bank.defect_ids is not None else np.zeros(0)):
         h.update(np.ascontiguousarray(arr).tobytes())
+    if bank.weights is not None or bank.labels != DEFAULT_LABELS:  # a general bank (the paper's digest kept)
+        h.update(repr((bank.labels, bank.state_names)).encode())
+        for arr in (bank.weights, bank.label_states):
+            if arr is not None:
+                h.update(np.ascontiguousarray(arr).tobytes())
     return h.hexdigest()[:16]
+
+
+def is_parameter(problem: CBMProblem, name: str) -> bool:
+    """Whether ``name`` is a sweep parameter of ``problem`` (:func:`check_parameter` without raising)."""
+    try:
+        check_parameter(problem, str(name))
+    except InputError:
+        return False
+    return True
 
 
 def sweep_points(
@@ -286,6 +450,7 @@ def sweep_points(
     settings: SweepSettings | None = None,
     *,
     label: str = "grid",
+    observation: Any = None,
     workers: int | None = 1,
     scheduler: str | None = None,
     executor: cf.Executor | None = None,
@@ -296,26 +461,29 @@ def sweep_points(
 
     The result frame holds the point columns (all of them, e.g. ``parameter``/``side`` of a tornado)
     joined with the computed rows. See :func:`run_points` for ``store``, ``workers``, ``scheduler``.
+    ``observation``: the POMDP's observation model (see :func:`evaluate_point`; part of the fingerprint).
     """
 
     prob = problem or CBMProblem.paper()
     bnk = bank or default_bank()
     st = settings or SweepSettings()
-    names = [c for c in points.columns if c in PARAMETERS]
+    names = [c for c in points.columns if c not in ("point_id", "parameter", "side", "value") and is_parameter(prob, c)]
     tasks = []
     for rec in points.to_dict("records"):
         pid = int(rec["point_id"])
         params = {n: float(rec[n]) for n in names}
-        tasks.append((pid, (prob, bnk, params, st, point_seed(st.seed, pid))))
+        args = (prob, bnk, params, st, point_seed(st.seed, pid))
+        tasks.append((pid, args if observation is None else (*args, observation)))
     description = {
         "kind": label, "points": points.to_dict("list"), "problem": prob.to_dict(), "settings": st.to_dict(),
         "bank": {"source": bnk.source, "synthetic": bnk.synthetic, "n": bnk.n, "digest": _bank_digest(bnk)},
+        **({} if observation is None else {"observation": np.asarray(observation.Z).tolist()}),
         **(extra or {}),
     }
     res = run_points(evaluate_point, tasks, store=store, description=description, executor=executor,
                      workers=workers, scheduler=scheduler, progress=progress,
                      desc="sweep" if label == "grid" else label)
-    other = [c for c in points.columns if c not in PARAMETERS]
+    other = [c for c in points.columns if c not in names]
     frame = points[other].merge(res.frame, on="point_id", how="inner")
     return SweepResult(frame, res.store, res.n_computed, res.n_reused, res.wall_time_s, description)
 
@@ -333,7 +501,8 @@ def run_sweep(
     Parameters
     ----------
     axes:
-        :class:`GridAxis` objects or ``NAME=start:stop:count`` specs over :data:`PARAMETERS`.
+        :class:`GridAxis` objects or ``NAME=start:stop:count`` specs over the problem's parameters
+        (:func:`check_parameter`: the paper's :data:`PARAMETERS`, or ``C_P.<state>``, ``P[from][to]``, ...).
     options:
         ``workers``, ``scheduler``, ``executor``, ``progress`` (see :func:`run_points`).
 
@@ -342,14 +511,13 @@ def run_sweep(
     SweepResult
         ``frame``: one row per grid point (:data:`ROW_COLUMNS`), sorted by ``point_id``.
     """
-    parsed = [a if isinstance(a, GridAxis) else parse_grid(a, PARAMETERS) for a in axes]
-    for a in parsed:
-        if a.name not in PARAMETERS:
-            raise InputError("--grid", a.spec, f"unknown parameter {a.name!r} (allowed: {', '.join(PARAMETERS)})")
-    points = grid_points(parsed)
     prob = problem or CBMProblem.paper()
-    # every constraint of eq. (14) is linear in the parameters, so checking the 2^d corners of the grid
-    # refuses an invalid grid before any work
+    parsed = [a if isinstance(a, GridAxis) else parse_grid(a) for a in axes]
+    for a in parsed:
+        check_parameter(prob, a.name)
+    points = grid_points(parsed)
+    # every constraint on the parameters (a self-loop in [0, 1], costs >= 0, probabilities in [0, 1]) is
+    # linear in them, so checking the 2^d corners of the grid refuses an invalid grid before any work
     for corner in itertools.product(*((a.start, a.stop) for a in parsed)):
         apply_params(prob, dict(zip((a.name for a in parsed), corner, strict=True)))
     return sweep_points(points, prob, bank, store, settings, extra={"axes": [a.spec for a in parsed]}, **options)

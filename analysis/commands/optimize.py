@@ -26,14 +26,16 @@ def register(app: typer.Typer) -> None:
                                    "(table and csv formats)."),
         fmt: Format = FormatOpt,
     ) -> None:
-        """Find the cost-rate-optimal parameter of a policy family by exact evaluation.
+        """Find the optimal parameter of a policy family by exact evaluation (any config).
 
+        The objective is the problem's: the long-run cost rate, or with [objective] kind =
+        "discounted" the expected discounted cost from a new component (shown instead of the rate).
         tau: integer search from 1 with a proven stopping rule. eta: the exact cost is piecewise
         constant in eta with breakpoints at the bank's max-posterior values, so one eta per piece is
         evaluated (global optimum over (0, 1]). Prints the best parameter and its evaluation.
         """
         with handle_errors():
-            from analysis._inputs import bank_note, load_case
+            from analysis._inputs import load_case, observation_note, problem_line
             from analysis.commands.evaluate import render_table
             from cbm_common import InputError
             from cbm_pomdp.evaluation.optimize import optimize as run_optimize
@@ -48,7 +50,7 @@ def register(app: typer.Typer) -> None:
             if persistent and bank_obj is not None:
                 bank_obj.require_defects()
             result = run_optimize(problem, kind, bank_obj, persistent=persistent, tau_max=tau_max)
-            note = bank_note(bank_obj, persistent) if uses_bank else "bank: not used (time-based policy)"
+            note = observation_note(case, persistent) if uses_bank else "bank: not used (time-based policy)"
             if fmt == Format.json:
                 echo_err(note)
                 echo_json(result.to_dict())
@@ -77,8 +79,9 @@ def register(app: typer.Typer) -> None:
                 else:
                     piece = f"{'(' if lo == 0 else '['}{lo:.6g}, {hi:.6g})"
                 best = f"best eta = {result.value:g} (every eta in the piece {piece} is equivalent)"
-            title = [f"problem: {problem.name}", note, f"search: {result.stop_reason}", best]
-            typer.echo(render_table([result.evaluation.to_dict()], title))
+            title = [f"problem: {problem.name}" if problem.is_paper_layout else problem_line(problem),
+                     note, f"search: {result.stop_reason}", best]
+            typer.echo(render_table([result.evaluation.to_dict()], title, discounted=problem.discount is not None))
             if curve:
                 typer.echo("")
                 typer.echo(frame.to_string(index=False, float_format=lambda x: f"{x:.6g}"))

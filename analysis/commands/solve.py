@@ -67,16 +67,19 @@ def render(d: dict[str, Any]) -> str:
 
 
 def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount: float | None,
-           max_memory_gib: float | None = None) -> Any:
-    """The model to solve: the ``.POMDP`` file, or the CBM problem observed through the bank."""
+           max_memory_gib: float | None = None) -> tuple[Any, list[str]]:
+    """The model to solve: the ``.POMDP`` file, or the CBM problem observed through the bank; and the
+    header lines naming a general problem's states, costs and labels (none for a file or the paper's states)."""
     if pomdp is not None:
         from cbm_pomdp.finite.pomdp_io import read_pomdp
 
         limit = None if max_memory_gib is None else max_memory_gib * 2**30
-        return read_pomdp(pomdp, discount=discount, max_memory=limit)
-    from analysis._inputs import load_case
+        return read_pomdp(pomdp, discount=discount, max_memory=limit), []
+    from analysis._inputs import load_case, observation_note, problem_line
 
-    return load_case(config, bank).pomdp()
+    case = load_case(config, bank)
+    head = [] if case.problem.is_paper_layout else [problem_line(case.problem), observation_note(case)]
+    return case.pomdp(), head
 
 
 def register(app: typer.Typer) -> None:
@@ -171,7 +174,7 @@ def register(app: typer.Typer) -> None:
             method = make_solver(solver.value, kind, strict=False, **settings)
             if pomdp is None and max_memory is not None:
                 fail(f"--max-memory: only applies with --pomdp (got {max_memory!r})")
-            model = _model(pomdp, config, bank, discount, max_memory)
+            model, head = _model(pomdp, config, bank, discount, max_memory)
             if kind == "finite" and model.discount >= 1.0 and horizon is None:
                 from cbm_pomdp.finite.finite_horizon import undiscounted_message
 
@@ -195,7 +198,9 @@ def register(app: typer.Typer) -> None:
                 typer.echo(pd.DataFrame([{k: v for k, v in d.items() if not isinstance(v, (dict, list))}])
                            .to_csv(index=False), nl=False)
             else:
-                typer.echo(render(d))
+                typer.echo("\n".join([*head, *([""] if head else []), render(d)]))
+            if head and fmt != Format.table:
+                echo_err("\n".join(head))
             if out is not None:
                 echo_err(f"policy written to {out}")
             if not result.success:

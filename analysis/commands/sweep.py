@@ -18,8 +18,11 @@ def register(app: typer.Typer) -> None:
     def sweep(
         grid: list[str] = typer.Option(
             ..., "--grid",
-            help="Axis NAME=start:stop:count (inclusive linspace), repeatable. Names: C_I, C_P, C_C, p_HO, p_HI, "
-            "p_HB, p_OF, p_IF, p_BF (probabilities move p_HH or the fault's stay probability).",
+            help="Axis NAME=start:stop:count (inclusive linspace), repeatable. Names: C_I, C_C; C_P (every state's "
+            "preventive cost scaled together, the value is the largest) or C_P.<state>; C_O.<state> (operating "
+            "cost); P[<from>][<to>] (a transition entry; the row's self-loop absorbs the change); "
+            "detection.<state>, detection (all degraded states), false_alarm; discount (a discounted problem). "
+            "The paper's states also take p_HO, p_HI, p_HB, p_OF, p_IF, p_BF (= P[H][O], ...).",
         ),
         out: str = typer.Option(..., "--out", help="Sweep store (a directory of Parquet parts; "
                                 "pandas.read_parquet(STORE) reads it). Re-running the same command resumes it; points "
@@ -45,9 +48,11 @@ def register(app: typer.Typer) -> None:
         tornado_rel: float = typer.Option(0.5, "--tornado", help="Relative change of each parameter in the "
                                           "one-at-a-time tornado around the --config problem; 0 skips it."),
         tornado_params: str = typer.Option(None, "--tornado-params", metavar="NAME,...",
-                                           help="Parameters of the tornado (default: all of C_I, C_P, C_C, p_HO, "
-                                                "p_HI, p_HB, p_OF, p_IF, p_BF; one with no range, a base of 0, is "
-                                                "left out)."),
+                                           help="Parameters of the tornado (default: every parameter of the "
+                                                "problem: for the paper's states C_I, C_P, C_C, p_HO, p_HI, p_HB, "
+                                                "p_OF, p_IF, p_BF; for another config its costs, P[from][to] entries, "
+                                                "detection probabilities and discount; one with no range, a base of "
+                                                "0, is left out)."),
         seed: int = SeedOpt,
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
         fmt: Format = FormatOpt,
@@ -55,7 +60,10 @@ def register(app: typer.Typer) -> None:
         """Optimised cost rate of every policy, the POMDP optimum and the value of information over a grid.
 
         Each point re-optimises TBR, TBI, CBR1 and CBR2, evaluates CBR0, solves the POMDP (with bounds)
-        and computes the oracle and no-diagnostics costs. The store gets the rows (one per point; the
+        and computes the oracle and no-diagnostics costs. Any config (--config) is accepted; its
+        parameters are named by its states (C_P.severe, P[worn][severe], detection.worn, ...), and for a
+        discounted objective every figure is the expected discounted cost instead of the cost rate.
+        The store gets the rows (one per point; the
         tornado's points in STORE/_tornado); a report with the winner heatmap, the value-of-information
         plot and the tornado goes to --report (STORE-report/). Example:
 
@@ -64,10 +72,11 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             import math
 
+            from analysis._inputs import load_case
             from analysis.sweep_runner import MAX_POINTS, check_size
-            from analysis.sweeps import PARAMETERS, SweepSettings, parse_grid
+            from analysis.sweeps import SweepSettings, check_parameter, parameter_names, parse_grid
 
-            axes = [parse_grid(g, PARAMETERS) for g in grid]
+            axes = [parse_grid(g) for g in grid]
             check_size(math.prod(a.count for a in axes), max_points or MAX_POINTS, "--grid", " ".join(grid),
                        None if max_memory is None else max_memory * 2**30)
             store = Path(out)
@@ -76,24 +85,28 @@ def register(app: typer.Typer) -> None:
                 from cbm_common import InputError
 
                 raise InputError("--tornado", tornado_rel, "must lie in [0, 1)")
+            case = load_case(Path(config) if config else None, Path(bank) if bank else None)
+            problem, posterior_bank = case.problem, case.bank
+            for a in axes:
+                check_parameter(problem, a.name)
             chosen = None
             if tornado_params is not None:
                 from cbm_common import InputError
 
                 chosen = [s.strip() for s in tornado_params.split(",") if s.strip()]
-                unknown = [s for s in chosen if s not in PARAMETERS]
-                if unknown or not chosen:
-                    raise InputError("--tornado-params", tornado_params,
-                                     f"names parameters of {', '.join(PARAMETERS)}, comma-separated")
+                for c in chosen:
+                    try:
+                        check_parameter(problem, c)
+                    except InputError as exc:
+                        raise InputError("--tornado-params", c, exc.problem) from None
+                if not chosen:
+                    raise InputError("--tornado-params", tornado_params, "names parameters of "
+                                     f"{', '.join(parameter_names(problem))}, comma-separated")
             settings = SweepSettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
                                      tau_max=tau_max, seed=seed)
-            from cbm_pomdp.model import CBMProblem
-            from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-
-            problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
-            posterior_bank = PosteriorBank.read(bank) if bank else default_bank()
+            observation = None if case.source.kind == "bank" else case.source.observation_model()
             summary = _run(axes, problem, posterior_bank, store, report_dir, settings, workers, scheduler,
-                           tornado_rel, progress, chosen)
+                           tornado_rel, progress, chosen, observation)
             if fmt == Format.json:
                 echo_json(summary)
             elif fmt == Format.csv:  # the sweep's rows
@@ -179,22 +192,27 @@ TORNADO_STORE = "_tornado"
 
 
 def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, tornado_rel, progress,
-         tornado_params=None) -> dict:
+         tornado_params=None, observation=None) -> dict:
     from analysis._fsutil import staged_dir
+    from analysis._inputs import problem_line
     from analysis.reports import Report, write_report
     from analysis.sensitivity import run_tornado, sweep_section
     from analysis.sweeps import param_values, run_sweep
     from cbm_common.atomic import atomic_output
 
-    res = run_sweep(axes, problem, bank, store, settings, workers=workers, scheduler=scheduler, progress=progress)
+    obs = {} if observation is None else {"observation": observation}
+    res = run_sweep(axes, problem, bank, store, settings, workers=workers, scheduler=scheduler, progress=progress,
+                    **obs)
     _migrate(store)
     tornado = None
     if tornado_rel > 0:
         tornado, _ = run_tornado(problem, bank, rel=tornado_rel, parameters=tornado_params,
-                                 store=store / TORNADO_STORE, settings=settings,
+                                 store=store / TORNADO_STORE, settings=settings, **obs,
                                  workers=workers, scheduler=scheduler, progress=progress)
     meta = {"problem": problem.name, "bank": bank.source + (" (synthetic)" if bank.synthetic else ""),
             "grid": " ".join(a.spec for a in axes)}
+    if not problem.is_paper_layout or not problem.perfect_inspection or problem.discount is not None:
+        meta["problem"] = problem_line(problem).removeprefix("problem: ")
     with staged_dir(report_dir, "--report", "cbm sweep") as (new, scratch):
         section = sweep_section(res.frame, [a.name for a in axes], scratch / "figures", tornado, settings, bank,
                                 base=param_values(problem))
