@@ -39,18 +39,32 @@ def register(app: typer.Typer) -> None:
         uq: MC dropout, temperature scaling, deep ensemble and plain softmax, by maintenance cost.
         unknown-p: P estimated by EM from simulated maintenance logs; the cost of acting on it.
 
+        sensor and uq run the bearing simulator and the CNN: they stay on the paper's states (H, O, I,
+        B, F) and refuse a --config with other states. correlation takes any --config whose
+        observations are a bank with defect ids. unknown-p takes a --config with the paper's states
+        and any costs, rates, inspection and objective (its EM estimator fits the structure of eq. 14).
+
         Example: cbm study correlation --out corr-report --quick   (see docs/sweeps-and-studies.md)
         """
         with handle_errors():
             import tempfile
 
+            from analysis._inputs import load_case
             from analysis.reports import Report, write_report
-            from cbm_pomdp.model import CBMProblem
-            from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+            from cbm_common import InputError
 
             target = _check_out(Path(out))
-            problem = CBMProblem.from_toml(config) if config else CBMProblem.paper()
-            bnk = PosteriorBank.read(bank) if bank else default_bank()
+            case = load_case(Path(config) if config else None, Path(bank) if bank else None)
+            problem, bnk = case.problem, case.bank
+            if name in (StudyName.sensor, StudyName.uq, StudyName.unknown_p) and not problem.is_paper_layout:
+                why = ("runs the bearing simulator and the CNN, whose states are H, O, I, B, F" if name in (
+                    StudyName.sensor, StudyName.uq) else "estimates P by EM in the structure of eq. 14 (states H, "
+                    "O, I, B, F)")
+                raise InputError("--config", config, f"the {name.value} study {why}; this config has states "
+                                 f"{', '.join(problem.states)}")
+            if name == StudyName.correlation and case.source.kind != "bank":
+                raise InputError("--config", config, f"the correlation study needs a posterior bank with defect ids "
+                                 f"(this config's observations: {case.source.kind})")
             with tempfile.TemporaryDirectory(prefix="cbm-study-") as work:
                 if name == StudyName.correlation:
                     from analysis.study_correlation import run_correlation
