@@ -186,8 +186,18 @@ def _entry(problem: CBMProblem, name: str) -> tuple[int, int] | None:
     return i, j
 
 
-def check_parameter(problem: CBMProblem, name: str) -> str:
-    """``name`` if it is a sweep parameter of ``problem`` (:data:`PARAMETER_HELP`), else InputError on ``--grid``."""
+def check_parameter(problem: CBMProblem, name: str, spec: str | None = None) -> str:
+    """``name`` if it is a sweep parameter of ``problem`` (:data:`PARAMETER_HELP`), else InputError on
+    ``--grid`` (its value the whole ``spec`` when given, e.g. ``"X=1:2:3"``)."""
+    if spec is None:
+        return _check_parameter(problem, name)
+    try:
+        return _check_parameter(problem, name)
+    except InputError as exc:
+        raise InputError(exc.field, spec, exc.problem) from None
+
+
+def _check_parameter(problem: CBMProblem, name: str) -> str:
     if name in _COST_FIELD or name == "false_alarm" or name == "detection":
         return name
     if name == "discount":
@@ -513,8 +523,8 @@ def run_sweep(
     """
     prob = problem or CBMProblem.paper()
     parsed = [a if isinstance(a, GridAxis) else parse_grid(a) for a in axes]
-    for a in parsed:
-        check_parameter(prob, a.name)
+    for a, spec in zip(parsed, axes, strict=True):
+        check_parameter(prob, a.name, spec if isinstance(spec, str) else a.spec)
     points = grid_points(parsed)
     # every constraint on the parameters (a self-loop in [0, 1], costs >= 0, probabilities in [0, 1]) is
     # linear in them, so checking the 2^d corners of the grid refuses an invalid grid before any work

@@ -87,8 +87,8 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--tornado", tornado_rel, "must lie in [0, 1)")
             case = load_case(Path(config) if config else None, Path(bank) if bank else None)
             problem, posterior_bank = case.problem, case.bank
-            for a in axes:
-                check_parameter(problem, a.name)
+            for a, g in zip(axes, grid, strict=True):
+                check_parameter(problem, a.name, g)
             chosen = None
             if tornado_params is not None:
                 from cbm_common import InputError
