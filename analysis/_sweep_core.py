@@ -26,13 +26,18 @@ __all__ = ["information_bounds", "optimised", "pomdp"]
 def optimised(
     problem: CBMProblem, bank: PosteriorBank, kind: str, tau_max: int, persistent: bool
 ) -> tuple[float, float]:
-    """``(parameter, exact cost rate)`` of policy ``kind`` at its optimum (NaN parameter for CBR0)."""
+    """``(parameter, objective)`` of policy ``kind`` at its optimum (NaN parameter for CBR0): the exact
+    cost rate, or for a discounted problem the expected discounted cost (the evaluation's ``value``)."""
 
     if kind == "CBR0":
-        return math.nan, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent).cost_rate
+        return math.nan, _objective(problem, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent))
 
     res = optimize(problem, kind.lower(), bank, persistent=persistent, tau_max=tau_max)
-    return float(res.value), float(res.evaluation.cost_rate)
+    return float(res.value), _objective(problem, res.evaluation)
+
+
+def _objective(problem: CBMProblem, evaluation: Any) -> float:
+    return float(evaluation.cost_rate if problem.discount is None else evaluation.value)
 
 
 def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
