@@ -307,8 +307,9 @@ def apply_params(problem: CBMProblem, params: dict[str, float]) -> CBMProblem:
         others = np.delete(P[i], i)
         P[i, i] = 1.0 - others.sum()
         if not 0.0 <= P[i, i] <= 1.0:
-            raise InputError("--grid", params, f"gives P[{problem.states[i]}][{problem.states[i]}] = "
-                             f"{P[i, i]:.6g}, outside [0, 1] (the self-loop absorbs the row's changes)")
+            s = problem.states[i]
+            raise InputError("--grid", params, f"gives an invalid problem: P[{s}][{s}] = {P[i, i]:.6g}, outside "
+                             "[0, 1] (the self-loop absorbs the row's changes)")
     try:
         if problem.is_paper_layout and not rows - {0, 1, 2, 3} and _eq14(P):
             out = CBMProblem.from_rates(P[0, 1:4], P[1:4, 4], c_i=kw.get("c_i", problem.c_i),
