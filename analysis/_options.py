@@ -84,8 +84,10 @@ def flag_of(field: str) -> str:
     """The command-line option of a library parameter name (``time_limit`` -> ``--time-limit``).
 
     Looks the name up among the current command's options (by their Python name, then through
-    :data:`PARAMETER_ALIASES`); a field that is no option of the command (``costs.preventive``,
-    ``bank.p_H``) is returned unchanged. The one place where parameter names become flags.
+    :data:`PARAMETER_ALIASES`); a field that is no option of the command (``costs.preventive``) is
+    returned unchanged, and so is a field inside an option the user did not give (``bank.p_H`` of a
+    bank that the config's ``[observation]`` named rather than ``--bank``). The one place where
+    parameter names become flags.
     """
     try:  # Typer >= 0.16 vendors Click: its context is the active one
         from typer._click.globals import get_current_context
@@ -100,6 +102,8 @@ def flag_of(field: str) -> str:
     for name in (head, PARAMETER_ALIASES.get(head)):
         opt = by_name.get(name) if name else None
         if opt is not None:
+            if rest and ctx.params.get(opt.name) is None:
+                return field  # "bank.p_H" of a bank the config named, not one given as --bank
             flag = max(opt.opts, key=len)
             return flag + (dot + rest if rest else "")
     return field

@@ -228,3 +228,17 @@ def test_sweep_on_the_pump_names_its_states(tmp_path):
     assert res.exit_code == 0, res.output
     head = res.stdout.splitlines()[0].split(",")
     assert "C_P.severe" in head and "P[worn][severe]" in head and "detection.worn" in head
+
+
+def test_an_error_in_the_bank_a_config_names_is_not_blamed_on_the_bank_flag(tmp_path):
+    """``[observation] bank = "b.csv"`` with a bad row: the error names ``bank.…`` (the config's bank),
+    not ``--bank``, which the user did not give; given as ``--bank`` it names the flag."""
+    bank = tmp_path / "b.csv"
+    bank.write_text("state,p_ok,p_alarm\nnew,0.9,0.3\nworn,0.3,0.7\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[model]\nstates = ["new", "worn", "failed"]\ntransition = [[0.9, 0.1, 0], [0, 0.8, 0.2], '
+                   '[0, 0, 1]]\n[observation]\nbank = "b.csv"\nmap = {ok = "new", alarm = "worn"}\n')
+    msg = _one_line_error(runner.invoke(app, ["evaluate", "--config", str(cfg), "-p", "cbr0"]))
+    assert msg.startswith("error: bank.p[row 0]:"), msg
+    msg = _one_line_error(runner.invoke(app, ["evaluate", "--config", str(cfg), "--bank", str(bank), "-p", "cbr0"]))
+    assert msg.startswith("error: --bank.p[row 0]:"), msg
