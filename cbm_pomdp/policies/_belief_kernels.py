@@ -5,10 +5,15 @@
   ``phi_i(q) <= sum(q)`` for a normalised point, so once ``excess_i * sum(q)`` is below the best
   value found, no later point can beat it. It is tested against the numpy reference.
 * ``belief_init`` / ``belief_act`` / ``belief_update`` follow the ``mc_kernel`` hook of
-  :mod:`cbm_pomdp.evaluation.montecarlo`; ``mem[0:4]`` is the decision belief of the previous step (``e_H`` after a
-  renewal or a clean inspection), ``mem[4:8]`` the belief after this step's observation. ``params`` is
-  ``(P4 (4, 5), Z (4, O), sym (N,) int64, A (K, 4), act (K,) int64)`` with the plans' values
-  ``A = cost - g * length`` at the solved rate and ``sym[r]`` the symbol of bank row ``r``.
+  :mod:`cbm_pomdp.evaluation.montecarlo` for ``m`` alive states (canonical order, 0 = new);
+  ``mem[0:m]`` is the decision belief of the previous step (``e_new`` after a renewal),
+  ``mem[m:2m]`` the belief after this step's observation and ``mem[2m:3m]`` the prediction
+  (``mem`` has ``3 m`` entries). ``params`` is ``(detect (m,), P4 (m, m+1), Z (m, O), sym (N,) int64,
+  A (K, m), act (K,) int64)`` with the plans' values ``A = cost - g * length`` at the solved rate and
+  ``sym[r]`` the symbol of bank row ``r``. Every belief-based controller puts ``detect`` (the
+  inspection's report probabilities) first in its ``params``: after a clean inspection
+  (``revealed == 0``) :func:`belief_update` sets the belief to ``b(s) (1 - detect[s])`` normalised
+  (``e_new`` under perfect inspection).
 """
 
 from __future__ import annotations
@@ -22,11 +27,12 @@ __all__ = ["belief_act", "belief_init", "belief_update", "filter_step", "sawtoot
 @nb.njit(cache=True)
 def _sawtooth_sorted(Q, corners, pts_inv, pts_pos, exc, out):
     m = Q.shape[0]
+    n = Q.shape[1]
     P = exc.shape[0]
     for j in range(m):
         base = 0.0
         tot = 0.0
-        for s in range(4):
+        for s in range(n):
             base += Q[j, s] * corners[s]
             tot += Q[j, s]
         best = 0.0
@@ -34,7 +40,7 @@ def _sawtooth_sorted(Q, corners, pts_inv, pts_pos, exc, out):
             if exc[i] * tot <= best:
                 break
             phi = np.inf
-            for s in range(4):
+            for s in range(n):
                 if pts_pos[i, s]:
                     r = Q[j, s] * pts_inv[i, s]
                     if r < phi:
@@ -46,10 +52,10 @@ def _sawtooth_sorted(Q, corners, pts_inv, pts_pos, exc, out):
 
 
 def sawtooth_lower(Q: np.ndarray, corners: np.ndarray, points: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Sawtooth **lower** bound of a concave (cost) value at ``Q (m, 4)`` (unnormalised allowed).
+    """Sawtooth **lower** bound of a concave (cost) value at ``Q (k, m)`` (unnormalised allowed).
 
     ``Q . corners + max(0, max_i (values_i - points_i . corners) * min_{s: points_i(s) > 0} Q(s) / points_i(s))``
-    for lower bounds ``corners (4,)`` at the corners and ``values (P,)`` at normalised ``points (P, 4)``.
+    for lower bounds ``corners (m,)`` at the corners and ``values (P,)`` at normalised ``points (P, m)``.
     """
     Q = np.ascontiguousarray(Q, dtype=np.float64)
     out = np.empty(Q.shape[0])
@@ -67,44 +73,48 @@ def sawtooth_lower(Q: np.ndarray, corners: np.ndarray, points: np.ndarray, value
 
 @nb.njit(cache=True)
 def belief_init(mem, params):
+    m = params[0].shape[0]
     mem[0] = 1.0
-    mem[1] = 0.0
-    mem[2] = 0.0
-    mem[3] = 0.0
+    for s in range(1, m):
+        mem[s] = 0.0
 
 
 @nb.njit(cache=True)
 def filter_step(mem, P4, Z, o):
-    """One belief-filter step in place: ``mem[4:8]`` <- posterior after symbol ``o``, ``mem[8:12]`` <- prediction.
+    """One belief-filter step in place: ``mem[m:2m]`` <- posterior after symbol ``o``, ``mem[2m:3m]`` <- prediction.
 
-    ``mem[0:4]`` is the previous decision belief; ``P4 (4, 5)`` the transition rows of H, O, I, B and
-    ``Z (4, O)`` the observation model. The step is conditioned on survival (failure is observed); a
-    symbol the model deems impossible keeps the (normalised) prediction. Shared by every belief-based
-    controller (the POMDP policy and the grid policy).
+    ``mem[0:m]`` is the previous decision belief; ``P4 (m, m+1)`` the transition rows of the alive
+    states and ``Z (m, O)`` the observation model. The step is conditioned on survival (failure is
+    observed); a symbol the model deems impossible keeps the (normalised) prediction. Shared by
+    every belief-based controller (the POMDP policy and the grid policy).
     """
+    m = P4.shape[0]
     tot = 0.0
     alive = 0.0
-    for t in range(4):
+    for t in range(m):
         q = 0.0
-        for s in range(4):
+        for s in range(m):
             q += mem[s] * P4[s, t]
         alive += q
         u = q * Z[t, o]
-        mem[4 + t] = u
-        mem[8 + t] = q
+        mem[m + t] = u
+        mem[2 * m + t] = q
         tot += u
-    for t in range(4):
-        mem[4 + t] = mem[4 + t] / tot if tot > 0.0 else mem[8 + t] / alive
+    for t in range(m):
+        mem[m + t] = mem[m + t] / tot if tot > 0.0 else mem[2 * m + t] / alive
 
 
 @nb.njit(cache=True)
 def belief_act(mem, r, params):
-    P4, Z, sym, A, act = params
+    _, P4, Z, sym, A, act = params
+    m = P4.shape[0]
     filter_step(mem, P4, Z, sym[r])
     best = np.inf
     a = 0
     for k in range(A.shape[0]):
-        v = A[k, 0] * mem[4] + A[k, 1] * mem[5] + A[k, 2] * mem[6] + A[k, 3] * mem[7]
+        v = 0.0
+        for s in range(m):
+            v += A[k, s] * mem[m + s]
         if v < best:
             best = v
             a = act[k]
@@ -113,11 +123,17 @@ def belief_act(mem, r, params):
 
 @nb.njit(cache=True)
 def belief_update(mem, action, r, revealed, params):
-    if revealed == 0:
-        mem[0] = 1.0
-        mem[1] = 0.0
-        mem[2] = 0.0
-        mem[3] = 0.0
+    det = params[0]
+    m = det.shape[0]
+    if revealed == 0:  # a clean inspection: b(s) (1 - detect[s]), normalised (e_new if impossible)
+        tot = 0.0
+        for s in range(m):
+            tot += mem[m + s] * (1.0 - det[s])
+        for s in range(m):
+            if tot > 0.0:
+                mem[s] = mem[m + s] * (1.0 - det[s]) / tot
+            else:
+                mem[s] = 1.0 if s == 0 else 0.0
     else:
-        for s in range(4):
-            mem[s] = mem[4 + s]
+        for s in range(m):
+            mem[s] = mem[m + s]

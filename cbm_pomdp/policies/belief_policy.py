@@ -4,7 +4,9 @@ A :class:`POMDPPolicy` holds the problem, the observation model and the solver's
 ``(cost_k, length_k, action_k)`` (:mod:`cbm_pomdp.solvers.renewal_bounds`), compared at the solved rate ``g``:
 ``A_k = cost_k - g * length_k``. In a step it encodes the posterior to a symbol, updates the belief
 (:func:`cbm_pomdp.observe.belief.bayes_update`) and takes the action of the plan minimising ``A_k . b``.
-``info`` is the decision belief of the previous step (``e_H`` after a renewal or a clean inspection).
+Beliefs range over the problem's ``m`` alive states (canonical order, 0 = new). ``info`` is the
+decision belief of the previous step: ``e_new`` after a renewal, ``b(s) (1 - detect[s])``
+normalised after a clean inspection (``e_new`` under perfect inspection).
 
 It satisfies :class:`~cbm_pomdp.protocols.Policy` and offers the Monte Carlo hook ``mc_kernel``
 (:mod:`cbm_pomdp.evaluation.montecarlo`): the bank rows' symbols are computed once, the filter and the decision
@@ -14,8 +16,11 @@ File format (JSON, ``schema_version`` 1; written atomically by :meth:`POMDPPolic
 
     {"schema_version": 1, "kind": "cbm-pomdp-policy", "name": ..., "rate": g,
      "lower_bound": ..., "upper_bound": ..., "problem": {CBMProblem.to_dict()},
-     "observation": {ObservationModel.to_dict()},
-     "plans": {"cost": [[4 floats], ...], "length": [[...], ...], "action": [int, ...]}}
+     "observation": {ObservationModel.to_dict()}, "states": [alive state names], "labels": [label names],
+     "plans": {"cost": [[m floats], ...], "length": [[...], ...], "action": [int, ...]}}
+
+``states`` and ``labels`` (written since the general model; a file without them, such as an old
+paper file, still loads) are checked against the problem and the observation model on loading.
 
 Actions are :class:`~cbm_pomdp.model.Action` values (0 NONE, 1 PM, 2 IN). The CLI's default file is
 :data:`DEFAULT_POLICY_PATH` in the working directory.
@@ -32,7 +37,7 @@ import numpy as np
 
 from cbm_common import InputError, atomic_output
 from cbm_pomdp.model import Action, CBMProblem, State
-from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP, bayes_update
+from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies import _belief_kernels as PK
 from cbm_pomdp.protocols import MCKernel
@@ -52,7 +57,7 @@ class POMDPPolicy:
     pomdp:
         The maintenance POMDP (problem and observation model) the plans were computed for.
     cost, length:
-        ``(K, 4)`` expected cost and number of steps of each plan from a decision belief ``e_s``.
+        ``(K, m)`` expected cost and number of steps of each plan from a decision belief ``e_s``.
     action:
         ``(K,)`` the first action of each plan (NONE, PM or IN).
     rate:
@@ -64,8 +69,10 @@ class POMDPPolicy:
         cost = np.ascontiguousarray(cost, dtype=float)
         length = np.ascontiguousarray(length, dtype=float)
         action = np.ascontiguousarray(action, dtype=np.int64)
-        if cost.ndim != 2 or cost.shape[1] != 4 or cost.shape[0] < 1 or length.shape != cost.shape:
-            raise InputError("policy.plans", cost.shape, "cost and length must both be (K, 4) with K >= 1")
+        m = pomdp.m
+        if cost.ndim != 2 or cost.shape[1] != m or cost.shape[0] < 1 or length.shape != cost.shape:
+            raise InputError("policy.plans", list(cost.shape),
+                             f"cost and length must both be (K, {m}) with K >= 1 (one column per alive state)")
         if action.shape != (cost.shape[0],) or not np.all(np.isin(action, [0, 1, 2])):
             raise InputError("policy.plans.action", action.tolist()[:10], "one action 0/1/2 (NONE/PM/IN) per plan")
         if not (np.all(np.isfinite(cost)) and np.all(np.isfinite(length)) and math.isfinite(rate)):
@@ -80,7 +87,7 @@ class POMDPPolicy:
 
     # ------------------------------------------------------------------ the policy
     def value(self, b: np.ndarray) -> np.ndarray:
-        """Upper bound ``min_k A_k . b`` on ``V_g`` at ``(n, 4)`` (or ``(4,)``) decision beliefs."""
+        """Upper bound ``min_k A_k . b`` on ``V_g`` at ``(n, m)`` (or ``(m,)``) decision beliefs."""
         return (np.atleast_2d(b) @ self.A.T).min(axis=1)
 
     def act(self, b: np.ndarray) -> Action:
@@ -88,7 +95,7 @@ class POMDPPolicy:
         return Action(int(self.actions[int(np.argmin(self.A @ np.asarray(b, dtype=float)))]))
 
     def initial_info(self) -> np.ndarray:
-        return E_H.copy()
+        return e_new(self.dyn.m)
 
     def belief_after(self, info: np.ndarray, posterior: np.ndarray) -> np.ndarray:
         """The decision belief after this step's posterior (the step did not fail)."""
@@ -99,15 +106,17 @@ class POMDPPolicy:
         return self.act(self.belief_after(info, posterior))
 
     def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
-        if revealed is not None and int(revealed) == int(State.H):
-            return E_H.copy()
-        return self.belief_after(info, posterior)
+        b = self.belief_after(info, posterior)
+        if revealed is not None and int(revealed) == 0:  # a clean inspection
+            return self.dyn.inspect(b)[1][0]
+        return b
 
     def mc_kernel(self, probs: np.ndarray):
         """The compiled hook of :mod:`cbm_pomdp.evaluation.montecarlo` (symbols of the evaluator's rows precomputed)."""
         sym = np.ascontiguousarray(self.obs.encode(probs), dtype=np.int64)
-        params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym, self.A, self.actions)
-        return MCKernel(PK.belief_init, PK.belief_act, PK.belief_update, params, 12)
+        params = (np.ascontiguousarray(self.dyn.detect, dtype=np.float64), np.ascontiguousarray(self.dyn.P4),
+                  np.ascontiguousarray(self.dyn.Z), sym, self.A, self.actions)
+        return MCKernel(PK.belief_init, PK.belief_act, PK.belief_update, params, 3 * self.dyn.m)
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:
@@ -116,6 +125,7 @@ class POMDPPolicy:
             "lower_bound": None if not math.isfinite(self.lower) else self.lower,
             "upper_bound": None if not math.isfinite(self.upper) else self.upper,
             "problem": self.problem.to_dict(), "observation": self.obs.to_dict(),
+            "states": list(self.problem.alive), "labels": list(self.obs.labels),
             "plans": {"cost": self.cost.tolist(), "length": self.length.tolist(), "action": self.actions.tolist()},
         }
 
@@ -143,7 +153,11 @@ class POMDPPolicy:
         try:
             plans = d["plans"]
             problem = CBMProblem.from_dict(d["problem"], name=str(d.get("name", "POMDP")))
-            return cls(MaintenancePOMDP(problem, ObservationModel.from_dict(d["observation"])),
+            obs = ObservationModel.from_dict(d["observation"])
+            for key, have in (("states", list(problem.alive)), ("labels", list(obs.labels))):
+                if key in d and list(d[key]) != have:
+                    raise InputError(f"policy.{key}", d[key], f"do not match the file's model ({', '.join(have)})")
+            return cls(MaintenancePOMDP(problem, obs),
                        np.asarray(plans["cost"], float),
                        np.asarray(plans["length"], float), np.asarray(plans["action"]), float(d["rate"]),
                        _num(d.get("lower_bound")), _num(d.get("upper_bound")), name=str(d.get("name", "POMDP")))

@@ -3,15 +3,17 @@
 :class:`GridPolicy` runs the exact belief filter (:mod:`cbm_pomdp.observe.belief`) and acts by
 ``argmin_a Q(b, a)`` with the barycentric lookup of the grid MDP's values for NONE,
 ``Q(b, NONE) = sum_k lambda_k Q(v_k, NONE)`` over the vertices ``v_k`` of the Freudenthal simplex
-containing ``b`` (:meth:`~cbm_pomdp.finite.grid.FreudenthalGrid.barycentric`), the exact linear
-``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM) and ``c_i + c_p`` (IN+PM). Its Monte
+containing ``b`` (:meth:`~cbm_pomdp.finite.grid.FreudenthalGrid.barycentric`), the inspection
+``Q(b, IN) = c_i + b . (det cp) + P(clean | b) Q(b_clean, NONE)`` (a clean report: the component goes
+on; ``c_i + b . (det cp) + b(0) h(R)`` under perfect inspection), and ``b . cp`` (PM) and
+``c_i + b . cp`` (IN+PM). Beliefs range over the ``m`` alive states (0 = new). Its Monte
 Carlo cost is achievable (an upper bound on ``g*`` up to sampling error). The grid MDP, its LP and the
 construction of this policy from the LP's bias are in :mod:`cbm_pomdp.solvers.grid_lp`.
 
 :meth:`GridPolicy.mc_kernel` supplies compiled decision functions for
-:func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc`; :func:`_interp4` is the scalar, compiled form of
-:meth:`FreudenthalGrid.barycentric` for 4 states that the per-step kernel needs (the vectorised numpy
-method serves whole batches of beliefs and cannot run inside a numba loop).
+:func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc`; :func:`_interp` is the scalar, compiled form of
+:meth:`FreudenthalGrid.barycentric` that the per-step kernel needs (the vectorised numpy method serves
+whole batches of beliefs and cannot run inside a numba loop).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from cbm_pomdp.finite.grid import SNAP, FreudenthalGrid
 from cbm_pomdp.model import Action, State
-from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
+from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.policies._belief_kernels import belief_init, belief_update, filter_step
 from cbm_pomdp.protocols import MCKernel
 
@@ -34,136 +36,165 @@ __all__ = ["GridPolicy"]
 class GridPolicy:
     """The grid MDP's policy as a controller of the POMDP (see the module docstring).
 
-    ``info`` is the last decision belief (``e_H`` after a renewal or a clean inspection).
+    ``info`` is the last decision belief (``e_new`` after a renewal, the clean-inspection update after
+    a clean inspection).
 
     Attributes
     ----------
     grid:
-        The Freudenthal grid.
+        The Freudenthal grid over the ``m`` alive states.
     q_none:
-        ``(N,)`` ``Q(v, NONE) - Q``-offset-free values ``-g + P h`` at the grid points.
-    h_vertex:
-        ``(4,)`` bias at ``e_H, e_O, e_I, e_B`` (the value after an inspection reveals the state).
-    c_i, c_p:
-        Inspection and preventive replacement costs.
+        ``(N,)`` continue values ``-g + P h`` at the grid points.
+    h_renewal:
+        The bias of the renewal state ``R`` (a new component before its first step): the continue value
+        after a clean inspection under perfect inspection.
+    c_i:
+        Inspection cost.
+    cp:
+        ``(m,)`` preventive replacement cost per alive state.
     dyn:
-        Belief dynamics (filter).
+        Belief dynamics (filter, inspection).
     """
 
     grid: FreudenthalGrid
     q_none: np.ndarray
-    h_vertex: np.ndarray
+    h_renewal: float
     c_i: float
-    c_p: float
+    cp: np.ndarray
     dyn: MaintenancePOMDP
     name: str = "GridLP"
 
     def initial_info(self) -> np.ndarray:
-        return E_H.copy()
+        return e_new(self.dyn.m)
 
     def _belief(self, info: np.ndarray, posterior: np.ndarray) -> np.ndarray:
         o = int(self.dyn.obs.encode(posterior)[0])
         return self.dyn.update(info, o)
 
     def q_values(self, b: np.ndarray) -> np.ndarray:
-        """``(n, 4)`` Q-values of NONE, PM, IN, IN+PM at decision beliefs ``b`` ``(n, 4)``."""
+        """``(n, 4)`` Q-values of NONE, PM, IN, IN+PM at decision beliefs ``b`` ``(n, m)``."""
         b = np.atleast_2d(b)
         idx, lam = self.grid.barycentric(b)
         q = np.empty((len(b), 4))
         q[:, Action.NONE] = np.einsum("nk,nk->n", lam, self.q_none[idx])
-        q[:, Action.PM] = self.c_p
-        q[:, Action.IN] = self.c_i + b @ self.h_vertex
-        q[:, Action.IN_PM] = self.c_i + self.c_p
-        at_vertex = b.max(axis=1) >= 1.0 - 1e-12
-        q[at_vertex, Action.IN] = np.inf  # inspecting a known state is pointless
-        q[at_vertex, Action.IN_PM] = np.inf
+        pm = b @ self.cp
+        det = self.dyn.detect
+        q[:, Action.PM] = pm
+        p_clean, clean = self.dyn.inspect(b)
+        if self.dyn.problem.perfect_inspection:
+            q_clean = np.full(len(b), float(self.h_renewal))
+        else:
+            ci, cl = self.grid.barycentric(clean)
+            q_clean = np.einsum("nk,nk->n", cl, self.q_none[ci])
+        q[:, Action.IN] = self.c_i + b @ (det * self.cp) + p_clean * q_clean
+        q[:, Action.IN_PM] = self.c_i + pm
         return q
 
     def act_belief(self, b: np.ndarray) -> Action:
-        """The action at a decision belief ``b`` ``(4,)``."""
+        """The action at a decision belief ``b`` ``(m,)``."""
         return Action(int(np.argmin(self.q_values(b)[0])))
 
     def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
         return self.act_belief(self._belief(info, posterior))
 
     def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
-        if revealed is not None:
-            return np.eye(4)[int(revealed)]
-        return self._belief(info, posterior)
+        b = self._belief(info, posterior)
+        if revealed is not None and int(revealed) == 0:  # a clean inspection
+            return self.dyn.inspect(b)[1][0]
+        return b
 
     def mc_kernel(self, probs: np.ndarray):
-        """Compiled decision functions for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc` (the ``hook`` engine).
-
-        The evaluator replaces a defect that an inspection finds (the step loop of
-        :mod:`cbm_pomdp.protocols`); the grid policy agrees when PM is optimal at ``e_O, e_I, e_B``
-        (``SolveResult.extra['known_fault_actions']``).
-        """
+        """Compiled decision functions for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc` (the ``hook`` engine)."""
         sym = np.ascontiguousarray(self.dyn.obs.encode(probs), dtype=np.int64)
         binom = np.ascontiguousarray(self.grid._binom)
-        params = (np.ascontiguousarray(self.dyn.P4), np.ascontiguousarray(self.dyn.Z), sym,
-                  np.ascontiguousarray(self.q_none, dtype=np.float64), np.ascontiguousarray(self.h_vertex),
-                  binom, float(self.grid.m), float(self.c_i), float(self.c_p))
-        return MCKernel(belief_init, _grid_act, belief_update, params, 12)
+        params = (np.ascontiguousarray(self.dyn.detect, dtype=np.float64), np.ascontiguousarray(self.dyn.P4),
+                  np.ascontiguousarray(self.dyn.Z), sym, np.ascontiguousarray(self.q_none, dtype=np.float64),
+                  float(self.h_renewal), binom, float(self.grid.m), float(self.c_i),
+                  np.ascontiguousarray(self.cp, dtype=np.float64), bool(self.dyn.problem.perfect_inspection))
+        return MCKernel(belief_init, _grid_act, belief_update, params, 4 * self.dyn.m)
 
 
 @nb.njit(cache=True)
-def _interp4(b, q, binom, m):
-    """Barycentric interpolation of grid values ``q`` at one belief ``b`` (4 states; as FreudenthalGrid)."""
-    x = np.empty(4)
-    x[3] = m * b[3]
-    x[2] = m * (b[2] + b[3])
-    x[1] = m * (b[1] + b[2] + b[3])
+def _interp(b, q, binom, m):
+    """Barycentric interpolation of grid values ``q`` at one belief ``b`` (``n`` states; as FreudenthalGrid)."""
+    n = b.shape[0]
+    x = np.empty(n)
+    acc = 0.0
+    for i in range(n - 1, 0, -1):
+        acc += b[i]
+        x[i] = m * acc
     x[0] = m
-    v = np.empty(4, dtype=np.int64)
-    d = np.empty(4)
-    for i in range(4):
+    v = np.empty(n, dtype=np.int64)
+    d = np.empty(n)
+    for i in range(n):
         r = np.floor(x[i] + 0.5)
         if abs(x[i] - r) < SNAP * m:
             x[i] = r
         v[i] = np.int64(np.floor(x[i]))
         d[i] = x[i] - v[i]
     d[0] = 0.0
-    order = np.array([1, 2, 3])
-    for i in range(1, 3):  # stable insertion sort, decreasing d
+    order = np.arange(1, n)
+    for i in range(1, n - 1):  # stable insertion sort, decreasing d
         j = i
         while j > 0 and d[order[j]] > d[order[j - 1]]:
             t = order[j]
             order[j] = order[j - 1]
             order[j - 1] = t
             j -= 1
-    lam = np.empty(4)
-    lam[0] = 1.0 - d[order[0]]
-    lam[1] = d[order[0]] - d[order[1]]
-    lam[2] = d[order[1]] - d[order[2]]
-    lam[3] = d[order[2]]
+    lam = np.empty(n)
+    if n == 1:
+        lam[0] = 1.0
+    else:
+        lam[0] = 1.0 - d[order[0]]
+        for k in range(1, n - 1):
+            lam[k] = d[order[k - 1]] - d[order[k]]
+        lam[n - 1] = d[order[n - 2]]
     out = 0.0
     vert = v.copy()
-    for k in range(4):
+    for k in range(n):
         if k > 0:
             vert[order[k - 1]] += 1
         w = min(max(lam[k], 0.0), 1.0)
         if w > 0.0:
-            rank = binom[vert[1] + 2, 3] + binom[vert[2] + 1, 2] + binom[vert[3], 1]
+            rank = 0
+            for i in range(1, n):
+                rank += binom[vert[i] + n - 1 - i, n - i]
             out += w * q[rank]
     return out
 
 
 @nb.njit(cache=True)
 def _grid_act(mem, r, params):
-    P4, Z, sym, q_none, h_vertex, binom, m, c_i, c_p = params
+    det, P4, Z, sym, q_none, h_renewal, binom, m, c_i, cp, perfect = params
+    n = P4.shape[0]
     filter_step(mem, P4, Z, sym[r])
-    b = mem[4:8]
-    best = _interp4(b, q_none, binom, m)
+    b = mem[n:2 * n]
+    best = _interp(b, q_none, binom, m)
     a = 0
-    if c_p < best:
-        best = c_p
+    pm = 0.0
+    for s in range(n):
+        pm += b[s] * cp[s]
+    if pm < best:
+        best = pm
         a = 1
-    bmax = max(max(b[0], b[1]), max(b[2], b[3]))
-    if bmax < 1.0 - 1e-12:
-        q_in = c_i + b[0] * h_vertex[0] + b[1] * h_vertex[1] + b[2] * h_vertex[2] + b[3] * h_vertex[3]
-        if q_in < best:
-            best = q_in
-            a = 2
-        if c_i + c_p < best:
-            a = 3
+    # inspection: c_i + b . (det cp) + P(clean) Q(b_clean, NONE); mem[3n:4n] holds b_clean
+    found = 0.0
+    p_clean = 0.0
+    for s in range(n):
+        found += b[s] * det[s] * cp[s]
+        p_clean += b[s] * (1.0 - det[s])
+    if perfect:
+        q_clean = h_renewal
+    elif p_clean > 0.0:
+        for s in range(n):
+            mem[3 * n + s] = b[s] * (1.0 - det[s]) / p_clean
+        q_clean = _interp(mem[3 * n:4 * n], q_none, binom, m)
+    else:
+        q_clean = 0.0
+    q_in = c_i + found + p_clean * q_clean
+    if q_in < best:
+        best = q_in
+        a = 2
+    if c_i + pm < best:
+        a = 3
     return a

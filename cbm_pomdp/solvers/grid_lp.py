@@ -2,25 +2,29 @@
 
 The grid MDP
 ------------
-Decision beliefs ``b`` over H, O, I, B (:mod:`cbm_pomdp.observe.belief`: after the step's observation) are
-restricted to the Freudenthal grid of resolution ``m`` (:mod:`cbm_pomdp.finite.grid`). Two more states:
-``F`` (failed, found at the step's start) and ``R`` (a new component before its first step). One
-period is one Markov move. Rows (``tau`` = duration in periods, :class:`~cbm_pomdp.finite.lp_mdp.SparseMDP`):
+Decision beliefs ``b`` over the ``m`` alive states (:mod:`cbm_pomdp.observe.belief`: after the step's
+observation; canonical order, 0 = new) are restricted to the Freudenthal grid of resolution ``r``
+(:mod:`cbm_pomdp.finite.grid`). Two more states: ``F`` (failed, found at the step's start) and ``R`` (a
+new component before its first step). One period is one Markov move. With ``step_op = Q op`` (the
+expected operating cost of a continue step, :mod:`cbm_pomdp.model`), rows (``tau`` = expected duration
+in periods, :class:`~cbm_pomdp.finite.lp_mdp.SparseMDP`):
 
-============ ====== ========== ============================================================
-row          tau    cost       next state
-============ ====== ========== ============================================================
-NONE at b    1      0          ``F`` w.p. ``P(F | b)``; else for each symbol ``o`` (probability
-                               ``P(o, not F | b)``) the vertices of the Freudenthal simplex of
-                               ``b'_o`` with its barycentric weights
-PM at b      0      ``c_p``    ``R``
-IN at b      0      ``c_i``    the vertex ``e_s`` w.p. ``b(s)`` (the inspection reveals the state;
-                               at ``e_s`` the policy then replaces, or continues with the known
-                               state); only at non-vertex ``b``
-IN+PM at b   0      c_i + c_p  ``R`` (dominated; kept for completeness)
-F            0      ``c_c``    ``R``
-R            1      0          as NONE at ``e_H`` (the new component's first step)
-============ ====== ========== ============================================================
+============ ========== ========================== ================================================
+row          tau        cost                       next state
+============ ========== ========================== ================================================
+NONE at b    1          ``b . step_op``            ``F`` w.p. ``P(F | b)``; else for each symbol ``o``
+                                                   (probability ``P(o, not F | b)``) the vertices
+                                                   of the Freudenthal simplex of ``b'_o`` with its
+                                                   barycentric weights
+PM at b      0          ``b . cp``                 ``R``
+IN at b      ``p``      ``c_i + b . (det cp)       ``R`` w.p. ``1 - p`` (a reported defect is replaced);
+                        + p b_clean . step_op``    w.p. ``p = P(clean | b)`` the NONE successors of
+                                                   ``b_clean`` (the component goes on); under perfect
+                                                   inspection ``b_clean = e_new``: ``R`` w.p. 1, tau 0
+IN+PM at b   0          ``c_i + b . cp``           ``R`` (dominated; kept for completeness)
+F            0          ``c_c``                    ``R``
+R            1          ``e_new . step_op``        as NONE at ``e_new`` (the new component's first step)
+============ ========== ========================== ================================================
 
 The time of a cycle is thus the number of Markov moves from the new component to the replacement
 step inclusive, exactly the cycle length of ``docs/decision-model.md``, and the average
@@ -33,7 +37,8 @@ Why it is a lower bound (Lovejoy 1991; Yu and Bertsekas 2004)
 ------------------------------------------------------------
 For any discount (per period) the optimal cost ``V`` of the belief MDP is concave in ``b``: the
 continue term ``sum_o P(o | b) V(b'_o)`` is the perspective of a concave function composed with the
-linear prediction, the inspection term ``c_i + b . V(e_s)`` is linear, replacements are constant, and
+linear prediction, the inspection term ``c_i + b . (det cp) + P(clean | b) C(b_clean)`` is such a
+perspective too (of the continue value at the linear map ``b * (1 - det)``), replacements are linear, and
 minima of concave functions are concave. The barycentric interpolant of a concave function lies
 below it (``sum_k lambda_k V(v_k) <= V(sum_k lambda_k v_k)``), so the grid Bellman operator satisfies
 ``T_grid V <= T V = V``; by monotonicity its fixed point is ``<= V`` at the grid points, and the
@@ -45,12 +50,13 @@ The grid controller
 -------------------
 :class:`~cbm_pomdp.policies.grid_policy.GridPolicy` (in :mod:`cbm_pomdp.policies.grid_policy`; built here from the
 LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the barycentric lookup of the grid
-MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE, with the exact linear
-``Q(b, IN) = c_i + b . h(e_s)`` and the constants ``c_p`` (PM), ``c_i + c_p`` (IN+PM); its Monte Carlo
+MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE (and at ``b_clean`` for IN), with
+``b . cp`` (PM) and ``c_i + b . cp`` (IN+PM); its Monte Carlo
 cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
 ``mc_kernel`` for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc`.
 
-Size and memory: ``N = C(m + 3, 3)`` grid points and about ``N * (4 n_obs + 4)`` nonzeros
+Size and memory: ``N = C(r + m - 1, m - 1)`` grid points and about ``N * (m n_obs + m + 4)`` nonzeros
+(twice the continue part under imperfect inspection)
 (:func:`grid_lp_size`); a resolution whose LP would not fit in the available memory is refused
 before anything is built (:class:`~cbm_common.InputError` naming ``--resolution``).
 """
@@ -75,7 +81,7 @@ from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
+from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.grid_policy import GridPolicy
 from cbm_pomdp.results import SolveResult, Status
@@ -121,7 +127,7 @@ class GridMDP:
     full:
         The MDP over all ``N + 2`` states (used to extend the controller to unreachable points).
     vertex:
-        ``(4,)`` grid indices of ``e_H, e_O, e_I, e_B``.
+        ``(m,)`` grid indices of the corners ``e_s`` (``e_new`` first).
     dyn:
         The belief dynamics it was built from.
     build_seconds:
@@ -146,25 +152,29 @@ class GridMDP:
         return int(np.searchsorted(self.states, self.grid.size + 1))
 
 
-def grid_lp_size(m: int, n_obs: int) -> dict[str, int]:
-    """Sizes of the grid LP at resolution ``m``: points, rows, an upper bound on nonzeros, bytes needed.
+def grid_lp_size(m: int, n_obs: int, n_states: int = 4, perfect_inspection: bool = True) -> dict[str, int]:
+    """Sizes of the grid LP at resolution ``m`` over ``n_states`` alive states: points, rows, an upper
+    bound on nonzeros, bytes needed.
 
     The memory estimate is ``BYTES_PER_NNZ`` per nonzero plus a dense ``N x N`` float64 block: each
-    continue-row links ~4 n_obs states, so the KKT factor fills in almost densely (measured: 0.37 GB
-    peak at m = 30, of which the factor is about a third).
+    continue-row links ~``n_states n_obs`` states, so the KKT factor fills in almost densely (measured:
+    0.37 GB peak at m = 30 on the paper's 4 states, of which the factor is about a third).
     """
-    N = n_grid_points(4, m)
+    k = int(n_states)
+    N = n_grid_points(k, m)
     rows = 4 * N + 2
-    nnz = N * (4 * n_obs + 1) + N * (4 + 2) + 2 + (4 * n_obs + 1)
+    cont = k * n_obs + 1
+    nnz = N * cont + N * 3 + (N * (cont + 1) if not perfect_inspection else 0) + 2 + cont
     return {"points": N, "rows": rows, "nnz": nnz, "bytes": nnz * BYTES_PER_NNZ + 8 * N * N}
 
 
-def check_resolution(m: Any, n_obs: int, memory_bytes: int | None = None) -> int:
+def check_resolution(m: Any, n_obs: int, memory_bytes: int | None = None, n_states: int = 4,
+                     perfect_inspection: bool = True) -> int:
     """Validate the grid ``resolution`` and refuse, up front, one whose LP would not fit in memory."""
     if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
         raise InputError("resolution", m, "must be an integer >= 1")
     m = int(m)
-    size = grid_lp_size(m, n_obs)
+    size = grid_lp_size(m, n_obs, n_states, perfect_inspection)
     avail = available_memory() if memory_bytes is None else int(memory_bytes)
     if size["bytes"] > avail:
         raise InputError(
@@ -190,7 +200,7 @@ def merge_symbols(obs: ObservationModel, decimals: int = 12) -> ObservationModel
     group = np.asarray(group).ravel()
     if group.max() + 1 == Z.shape[1]:
         return obs
-    merged = np.zeros((4, group.max() + 1))
+    merged = np.zeros((Z.shape[0], group.max() + 1))
     np.add.at(merged.T, group, Z.T)
     return ObservationModel(merged, kind="matrix", smoothing=obs.smoothing, source=obs.source)
 
@@ -200,15 +210,15 @@ def _transition_block(grid: FreudenthalGrid, dyn: MaintenancePOMDP, B: np.ndarra
 
     Columns are grid indices, and ``grid.size`` for ``F``.
     """
-    n, n_obs = len(B), dyn.n_obs
+    n, n_obs, k = len(B), dyn.n_obs, dyn.m
     rows, cols, vals = [], [], []
     step = max(1, _CHUNK_BELIEFS // max(1, n_obs))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
         p_fail, joint, succ = dyn.successors(B[lo:hi])
-        idx, lam = grid.barycentric(succ.reshape(-1, 4))
+        idx, lam = grid.barycentric(succ.reshape(-1, k))
         w = (joint.reshape(-1, 1) * lam).ravel()
-        r = np.repeat(np.arange(lo, hi), n_obs * 4)
+        r = np.repeat(np.arange(lo, hi), n_obs * k)
         keep = w > 0
         rows += [r[keep], np.arange(lo, hi)[p_fail > 0]]
         cols += [idx.ravel()[keep], np.full(int(np.count_nonzero(p_fail > 0)), grid.size)]
@@ -223,46 +233,55 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     """
     t0 = time.perf_counter()
     problem, dyn = pomdp.problem, pomdp
-    m = check_resolution(m, pomdp.n_obs, memory_bytes)
+    k = pomdp.m
+    perfect = problem.perfect_inspection
+    m = check_resolution(m, pomdp.n_obs, memory_bytes, k, perfect)
     lp_dyn = MaintenancePOMDP(problem, merge_symbols(pomdp.obs))
-    grid = FreudenthalGrid(4, m)
+    grid = FreudenthalGrid(k, m)
     N = grid.size
     F, R = N, N + 1
     S = N + 2
     pts = grid.points
-    vertex = grid.index_of(np.eye(4))
-    is_vertex = np.zeros(N, dtype=bool)
-    is_vertex[vertex] = True
-    nv = np.flatnonzero(~is_vertex)
-    c_i, c_p, c_c = problem.c_i, problem.c_p, problem.c_c
-    # row blocks: NONE (N), PM (N), IN (len nv), IN+PM (len nv), F, R
+    vertex = grid.index_of(np.eye(k))
+    c_i, c_c = problem.c_i, problem.c_c
+    cp, det = problem.cp, problem.detect
+    step_op = problem.transition[:k, :k] @ problem.op
+    # row blocks: NONE (N), PM (N), IN (N), IN+PM (N), F, R
     r_none, c_none, v_none = _transition_block(grid, lp_dyn, pts)
-    r_r, c_r, v_r = _transition_block(grid, lp_dyn, E_H[None, :])
-    k_in = len(nv)
-    off_pm, off_in = N, 2 * N
-    off_inpm = 2 * N + k_in
-    off_f = off_inpm + k_in
+    r_r, c_r, v_r = _transition_block(grid, lp_dyn, e_new(k)[None, :])
+    off_pm, off_in, off_inpm = N, 2 * N, 3 * N
+    off_f = 4 * N
     off_r = off_f + 1
     n_rows = off_r + 1
-    in_rows = np.repeat(off_in + np.arange(k_in), 4)
-    in_cols = np.tile(vertex, k_in)
-    in_vals = pts[nv].ravel()
-    keep = in_vals > 0
-    row = np.concatenate([r_none, off_pm + np.arange(N), in_rows[keep], off_inpm + np.arange(k_in), [off_f],
-                          off_r + r_r])
-    col = np.concatenate([c_none, np.full(N, R), in_cols[keep], np.full(k_in, R), [R], c_r])
-    val = np.concatenate([v_none, np.ones(N), in_vals[keep], np.ones(k_in), [1.0], v_r])
+    found = c_i + pts @ (det * cp)
+    if perfect:
+        in_row, in_col, in_val = off_in + np.arange(N), np.full(N, R), np.ones(N)
+        in_cost, in_tau = found, np.zeros(N)
+    else:
+        p_clean, clean = lp_dyn.inspect(pts)
+        r_c, c_c2, v_c = _transition_block(grid, lp_dyn, clean)
+        det_p = 1.0 - p_clean
+        has = det_p > 0
+        in_row = np.concatenate([off_in + r_c, off_in + np.flatnonzero(has)])
+        in_col = np.concatenate([c_c2, np.full(int(has.sum()), R)])
+        in_val = np.concatenate([v_c * p_clean[r_c], det_p[has]])
+        in_cost, in_tau = found + p_clean * (clean @ step_op), p_clean
+    row = np.concatenate([r_none, off_pm + np.arange(N), in_row, off_inpm + np.arange(N), [off_f], off_r + r_r])
+    col = np.concatenate([c_none, np.full(N, R), in_col, np.full(N, R), [R], c_r])
+    val = np.concatenate([v_none, np.ones(N), in_val, np.ones(N), [1.0], v_r])
     P = sp.csr_matrix((val, (row, col)), shape=(n_rows, S))
     P.sum_duplicates()
+    P.eliminate_zeros()
     # renormalise the tiny rounding of the barycentric weights (rows sum to 1 within ~1e-15)
     sums = np.asarray(P.sum(axis=1)).ravel()
     P = sp.diags(1.0 / sums) @ P
-    row_state = np.concatenate([np.arange(N), np.arange(N), nv, nv, [F], [R]])
+    ar = np.arange(N)
+    row_state = np.concatenate([ar, ar, ar, ar, [F], [R]])
     row_action = np.concatenate([np.full(N, int(Action.NONE)), np.full(N, int(Action.PM)),
-                                 np.full(k_in, int(Action.IN)), np.full(k_in, int(Action.IN_PM)),
+                                 np.full(N, int(Action.IN)), np.full(N, int(Action.IN_PM)),
                                  [int(Action.PM)], [int(Action.NONE)]])
-    cost = np.concatenate([np.zeros(N), np.full(N, c_p), np.full(k_in, c_i), np.full(k_in, c_i + c_p), [c_c], [0.0]])
-    tau = np.concatenate([np.ones(N), np.zeros(N), np.zeros(k_in), np.zeros(k_in), [0.0], [1.0]])
+    cost = np.concatenate([pts @ step_op, pts @ cp, in_cost, c_i + pts @ cp, [c_c], [step_op[0]]])
+    tau = np.concatenate([np.ones(N), np.zeros(N), in_tau, np.zeros(N), [0.0], [1.0]])
     full = SparseMDP(S, row_state, row_action, P.tocsr(), cost, tau, tuple(a.name for a in Action))
     mdp, states = _reachable(full, R)
     return GridMDP(grid, mdp, vertex, dyn, time.perf_counter() - t0, states, full)
@@ -317,8 +336,9 @@ def _policy_from(gm: GridMDP, res: SolveResult) -> GridPolicy:
     g = float(res.value)
     h = _full_bias(gm, np.asarray(res.extra["bias"]), g)
     none_rows = np.arange(gm.n_points)  # NONE rows come first, in grid order
-    q_none = -g + gm.full.P[none_rows] @ h
-    return GridPolicy(gm.grid, np.asarray(q_none), h[gm.vertex].copy(), gm.dyn.problem.c_i, gm.dyn.problem.c_p,
+    q_none = gm.full.cost[none_rows] - g + gm.full.P[none_rows] @ h
+    pr = gm.dyn.problem
+    return GridPolicy(gm.grid, np.asarray(q_none), float(h[gm.grid.size + 1]), pr.c_i, np.asarray(pr.cp, float),
                       gm.dyn, name=f"GridLP(m={gm.grid.m})")
 
 
@@ -329,8 +349,9 @@ class GridLP:
 
     Parameters
     ----------
-    resolution : grid resolution ``m`` (``C(m+3, 3)`` points); refused up front when the LP would not
-        fit in ``memory_bytes`` (default: the available memory), with the size it would need.
+    resolution : grid resolution ``r`` (``C(r + m - 1, m - 1)`` points over ``m`` alive states); refused
+        up front when the LP would not fit in ``memory_bytes`` (default: the available memory), with the
+        size it would need.
     solver_opts : Clarabel settings (default :data:`GRID_SOLVER_OPTS`).
     """
 
@@ -365,10 +386,9 @@ class GridLP:
                                math.nan, method="grid-lp", wall_time_s=time.perf_counter() - t0, extra=extra)
         pol = _policy_from(gm, res)
         extra["grid_mdp_policy_cost"] = float(res.upper)
-        pos = np.searchsorted(gm.states, gm.vertex[1:])  # e_O, e_I, e_B are always reachable (inspections)
+        pos = np.minimum(np.searchsorted(gm.states, gm.vertex[1:]), len(gm.states) - 1)
         extra["known_fault_actions"] = {n: Action(int(res.policy.actions[i])).name if gm.states[i] == v else "n/a"
-                                        for n, i, v in zip("OIB", np.minimum(pos, len(gm.states) - 1), gm.vertex[1:],
-                                                           strict=True)}
+                                        for n, i, v in zip(pomdp.problem.degraded, pos, gm.vertex[1:], strict=True)}
         out = SolveResult(Status.OPTIMAL, f"grid lower bound at resolution {gm.grid.m}", pol, float(res.value),
                           lower=float(res.lower), method="grid-lp", n_iter=res.n_iter,
                           wall_time_s=time.perf_counter() - t0, extra=extra)

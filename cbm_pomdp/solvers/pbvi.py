@@ -25,6 +25,7 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.dinkelbach import dinkelbach
+from cbm_pomdp.solvers.full_info import fi_rate
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal
 
 __all__ = ["RenewalPBVI", "check_limits"]
@@ -71,8 +72,7 @@ class RenewalPBVI:
         problem, gap, time_limit, max_iter = pomdp.problem, self.rel_gap, self.time_limit, self.max_iter
         bounds = CBMBounds(pomdp, resolution=self.belief_resolution)
         inner = CBMRenewal(bounds, seed=_seed_int(self.seed), target=max(gap, 1e-9) * 0.1)
-        # start from the best "inspect every step" / "replace every step" rate (both realizable)
-        g0 = min(problem.c_p, problem.c_i + (1.0 - problem.p_hh) * problem.c_p)
+        g0 = _start_rate(problem)
         inner.deadline = t0 + time_limit
         res = dinkelbach(inner, g0=g0, ecl_max=float(bounds.rtf[0]), gap=gap, time_limit=time_limit,
                          max_iter=max_iter, lower0=_oracle_rate(problem))
@@ -95,11 +95,18 @@ def _seed_int(seed: Any) -> int:
     return 0 if seed is None else int(seed)
 
 
+def _start_rate(problem: CBMProblem) -> float:
+    """The first trial rate: the better of "replace at every step" and "inspect at every step" (the rate of
+    a realizable policy under perfect inspection; only a starting point otherwise)."""
+    m = problem.n_alive
+    Q = problem.transition[0, :m]
+    step = problem.p_fail[0] * problem.c_c + Q @ problem.op
+    replace = step + Q @ problem.cp
+    inspect = step + problem.c_i * Q.sum() + Q @ (problem.detect * problem.cp)
+    return float(min(replace, inspect))
+
+
 def _oracle_rate(problem: CBMProblem) -> float:
-    """A floor for ``g*``: the rate ``c_p (1 - p_HH)`` of "replace at the first fault" under perfect
-    information, when replacing a known fault at once is optimal at that rate (then it is the fully
-    observed optimum, below the POMDP's); ``-inf`` otherwise (the solver's own MDP bound still applies).
-    """
-    g = problem.c_p * (1.0 - problem.p_hh)
-    ok = np.all(problem.c_p <= problem.c_c - g / problem.fail_prob)
-    return float(g) if ok else -math.inf
+    """A floor for ``g*``: the optimal rate of the fully observed problem
+    (:func:`~cbm_pomdp.solvers.full_info.fi_rate`; ``c_p (1 - p_HH)`` on the paper's case)."""
+    return fi_rate(problem)[0]

@@ -2,50 +2,54 @@
 
 The inner problem of the average-cost solver (:mod:`cbm_pomdp.solvers.dinkelbach`): for a trial cost
 rate ``g``, every step of a cycle costs ``-g`` on top of the maintenance costs, and the cycle ends
-at the renewal (``docs/decision-model.md``). With decision beliefs ``b`` (after the step's
-observation, :mod:`cbm_pomdp.observe.belief`)::
+at the renewal (``docs/decision-model.md``, the timing of :mod:`cbm_pomdp.model`). With ``m`` alive
+states (canonical order, 0 = new), decision beliefs ``b`` (after the step's observation,
+:mod:`cbm_pomdp.observe.belief`), ``Q = Pa[:, :m]``, ``step = fail c_c + Q op`` (the expected
+failure and operating cost of one continue step) and ``det`` the inspection's report probabilities::
 
-    C_g(b) = -g + P(F | b) c_c + sum_o P(o, not F | b) V_g(b'_o)       # continue (NONE)
-    V_g(b) = min( C_g(b),  c_p,  c_i + sum_s b(s) V_g(e_s) )            # NONE, PM, IN
-    V_g(e_f) = min(c_p, c_c - g / p_f)  for a fault f (it stays until it fails)
-    V_g(e_H) = min(c_p, C_g(e_H))                                      # after a clean inspection
-    h_g = C_g(e_H)                                                     # from a renewal
+    C_g(b) = -g + b . step + sum_o P(o, not F | b) V_g(b'_o)            # continue (NONE)
+    PM(b)  = b . cp
+    IN(b)  = c_i + b . (det cp) + P(clean | b) C_g(b_clean)              # a clean report: go on
+    V_g(b) = min(C_g(b), PM(b), IN(b)),        h_g = C_g(e_new)           # from a renewal
 
-(IN+PM costs ``c_i + c_p >= c_p`` and is never needed.) Every policy renews with probability 1,
-so the Bellman operator is monotone at gamma = 1 and both bounds below stay valid under any number
-of (point-based) backups.
+(IN+PM costs ``c_i + b . cp >= PM`` and is never needed; under perfect inspection ``b_clean = e_new``
+and ``IN(b) = c_i + b . (det cp) + b(0) h_g``.) Every policy renews with probability 1, so the
+Bellman operator is monotone at gamma = 1 and both bounds below stay valid under any number of
+(point-based) backups.
 
 Why a dedicated backup (not :func:`cbm_pomdp.finite.pbvi.backup`)
 ---------------------------------------------------------
-* the inspection happens *inside* the step and does not advance time: its Q-value is the linear
-  function ``c_i + b . V(e_s)`` of the known-state values, not a transition of a flat POMDP;
+* the inspection happens *inside* the step and does not advance time;
 * renewals end the problem (gamma = 1, stage cost ``-g``), and the value after a clean inspection
-  refers back to the renewal value ``C_g(e_H)`` itself;
+  refers back to a continue value (the renewal value itself under perfect inspection);
 * each alpha vector carries the plan's expected **cost** and **length** separately
   (``alpha_g = cost - g * length``), so that the same plans are re-valued exactly at every ``g`` and
   the renewal plan's ``ECC / ECL`` is the Dinkelbach update and an upper bound on ``g*``.
 
-The lower bound is :func:`cbm_pomdp.finite.pbvi.sawtooth` on the negated (convex) problem, compiled with
+The lower bound is :func:`cbm_pomdp.finite.pbvi.sawtooth` on the negated (concave) problem, compiled with
 an early exit in :func:`cbm_pomdp.policies._belief_kernels.sawtooth_lower` (tested against it).
 
 Upper bound (plans)
 -------------------
-Alpha vectors ``(cost_k, length_k, action_k)``, each the exact expectation of a realizable plan from
-a decision belief: PM ``(c_p, 0)``; IN ``c_i +`` known-state plans (replace, or for a fault run to
-failure ``(c_c, 1/p_f)``; for H the best renewal plan); NONE ``fail * c_c + sum_o M[o] cost_{k(o)}``
-with ``length = 1 + sum_o M[o] length_{k(o)}``. ``V_g(b) <= min_k b . (cost_k - g length_k)``.
+Alpha vectors ``(cost_k, length_k, action_k)`` over the ``m`` states, each the exact expectation of a
+realizable plan from a decision belief ``e_s``: PM ``(cp, 0)``; IN ``c_i + det cp + (1 - det) cost_j``
+(length ``(1 - det) length_j``) for a continue plan ``j`` (the renewal plan under perfect inspection,
+else the best stored continue plan at ``b_clean``); NONE ``step + sum_o M[o] cost_{k(o)}`` with
+``length = 1 + sum_o M[o] length_{k(o)}``. ``V_g(b) <= min_k b . (cost_k - g length_k)``.
 
 Lower bound (sawtooth)
 ----------------------
-Corner values ``v_c`` (exact for faults, ``min(c_p, C_g(e_H))`` for H, starting from the fully
-observed MDP, the oracle) and point values ``(b_i, v_i)``; since ``V_g`` is concave,
+Corner values ``v_c`` start from the fully observed problem (:mod:`cbm_pomdp.solvers.full_info`, a lower
+bound at every ``g``), exact at states that only stay or fail (recomputed at every ``g``), backed up
+at the others; point values ``(b_i, v_i)``; since ``V_g`` is concave,
 ``LB(b) = b . v_c + max_i phi_i(b) (v_i - b_i . v_c)`` with ``phi_i(b) = min_s b(s) / b_i(s)``
-lies below ``V_g``. Backups only raise point values. The bound is kept at a cost rate ``g_lb``;
-raising it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)``, where ``rtf(b)`` (linear in b) is the expected
-number of remaining steps if nothing is ever done, an upper bound on the remaining steps of any
-policy, so the shifted bound stays valid.
+lies below ``V_g`` (homogeneous of degree 1: it bounds ``P(clean | b) V_g(b_clean)`` at the
+unnormalised ``b * (1 - det)``, and ``V_g <= C_g``). Backups only raise values. The bound is kept at
+a cost rate ``g_lb``; raising it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)``, where
+``rtf(b) = b . (I - Q)^{-1} 1`` is the expected number of remaining steps if nothing is ever done, an
+upper bound on the remaining steps of any policy, so the shifted bound stays valid.
 
-Belief points come from simulated cycles from ``e_H``, taking the action greedy for either bound
+Belief points come from simulated cycles from ``e_new``, taking the action greedy for either bound
 (the lower one is optimistic) and drawing the symbols from the model; a new belief joins the set
 when its L1 distance to every point exceeds ``resolution``.
 """
@@ -58,18 +62,39 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from cbm_pomdp.model import Action
-from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
+from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
+from cbm_pomdp.solvers.full_info import fi_values, stay_or_fail
 
-__all__ = ["CBMBounds"]
+__all__ = ["CBMBounds", "remaining_steps"]
 
 _CHUNK = 2_000_000  # elements per temporary array
+#: The Delaunay interpolation of the lower bound is used for 3..5 alive states (1-D is not supported by
+#: Qhull; in more dimensions the triangulation's size grows too fast to pay off).
+DELAUNAY_STATES = (3, 5)
 
 
 def _chunks(n: int, per_row: int):
     step = max(1, _CHUNK // max(1, per_row))
     for i in range(0, n, step):
         yield slice(i, min(n, i + step))
+
+
+def remaining_steps(dyn: MaintenancePOMDP) -> np.ndarray:
+    """``(m,)`` expected steps to failure from a decision belief ``e_s`` if nothing is done, ``(I - Q)^{-1} 1``.
+
+    Closed form when the degraded states only stay or fail (``1 / fail`` there)."""
+    pr, m = dyn.problem, dyn.m
+    if np.all(stay_or_fail(pr)[1:]):
+        pf = dyn.fail[1:]
+        onset = pr.transition[0, 1:m]
+        t_h = (1.0 + onset @ (1.0 / pf)) / (1.0 - pr.p_hh)
+        return np.concatenate([[t_h], 1.0 / pf])
+    A = -pr.transition[:m, :m].copy()
+    off = pr.transition[:m].copy()
+    off[np.arange(m), np.arange(m)] = 0.0
+    np.fill_diagonal(A, off.sum(axis=1))  # I - Q with the diagonal as the outflow (exact for tiny rates)
+    return np.linalg.solve(A, np.ones(m))
 
 
 class CBMBounds:
@@ -85,49 +110,59 @@ class CBMBounds:
 
     def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3) -> None:
         pr = dyn.problem
+        m = dyn.m
         self.dyn = dyn
-        self.c_i, self.c_p, self.c_c = pr.c_i, pr.c_p, pr.c_c
-        self.fail = dyn.fail                          # (4,)
-        self.M = dyn.M                                # (O, 4, 4)
+        self.m = m
+        self.c_i, self.c_c = pr.c_i, pr.c_c
+        self.cp = np.ascontiguousarray(pr.cp, dtype=float)
+        #: one preventive cost for every state (then PM is the constant ``c_p``, as in the paper)
+        self.c_p = float(self.cp[0]) if np.all(self.cp == self.cp[0]) else None
+        self.fail = dyn.fail                          # (m,)
+        self.M = dyn.M                                # (O, m, m)
+        self.det = np.asarray(dyn.detect, dtype=float)
+        self.perfect = bool(pr.perfect_inspection)
+        Q = dyn.Pa[:, :m]
+        #: (m,) expected failure and operating cost of one continue step from e_s
+        self.step = self.fail * self.c_c + Q @ pr.op
         self.resolution = float(resolution)
-        pf = self.fail[1:]
-        onset = pr.transition[0, 1:4]
-        t_h = (1.0 + onset @ (1.0 / pf)) / (1.0 - pr.p_hh)
-        #: (4,) expected steps to failure from a decision belief e_s (run to failure), linear in b.
-        self.rtf = np.concatenate([[t_h], 1.0 / pf])
+        #: (m,) expected steps to failure from a decision belief e_s (run to failure), linear in b.
+        self.rtf = remaining_steps(dyn)
+        #: (m,) states whose corner value is exact (they only stay or fail)
+        self.exact = stay_or_fail(pr)
+        self.e0 = e_new(m)
         # plans: PM
-        self.cost = np.full((1, 4), self.c_p)
-        self.length = np.zeros((1, 4))
+        self.cost = self.cp[None, :].copy()
+        self.length = np.zeros((1, m))
         self.action = np.array([int(Action.PM)])
-        self.h_plan = (self.c_p, 1.0)                 # renewal plan: continue one step, then PM
-        # belief points (index 0 is e_H, which is a corner for the lower bound)
-        self.points = E_H[None, :].copy()
+        # renewal plan (a continue plan, vectors over the states): continue one step, then PM
+        self.h_cost = self.step + Q @ self.cp
+        self.h_len = np.ones(m)
+        # belief points (index 0 is e_new, which is a corner for the lower bound)
+        self.points = self.e0[None, :].copy()
         self.g_lb = np.nan
-        self.corners = np.zeros(4)
+        self.corners = np.zeros(m)
         self.values = np.zeros(0)                     # lower bounds at points[1:]
-        self.use_delaunay = True
+        lo, hi = DELAUNAY_STATES
+        self.use_delaunay = lo <= m <= hi
         self._tri = None
         self._tri_n = -1
 
-    # ------------------------------------------------------------------ known-state values
-    def _known(self, g: float) -> tuple[np.ndarray, np.ndarray]:
-        """Best known-state plans ``(cost (4,), length (4,))`` at ``g`` (H: replace or the renewal plan)."""
-        c = np.empty(4)
-        ln = np.empty(4)
-        run_c, run_l = self.c_c, 1.0 / self.fail[1:]
-        rep = self.c_p <= run_c - g * run_l
-        c[1:] = np.where(rep, self.c_p, run_c)
-        ln[1:] = np.where(rep, 0.0, run_l)
-        hc, hl = self.h_plan
-        if self.c_p <= hc - g * hl:
-            c[0], ln[0] = self.c_p, 0.0
-        else:
-            c[0], ln[0] = hc, hl
-        return c, ln
+    @property
+    def h_plan(self) -> tuple[float, float]:
+        """``(ECC, ECL)`` of the renewal plan (continue from ``e_new``)."""
+        return float(self.h_cost[0]), float(self.h_len[0])
 
+    def _set_h(self, cost: np.ndarray, length: np.ndarray, g: float) -> None:
+        if cost[0] - g * length[0] < self.h_cost[0] - g * self.h_len[0]:
+            self.h_cost, self.h_len = cost.copy(), length.copy()
+
+    def _pm_values(self, B: np.ndarray) -> np.ndarray:
+        return np.full(len(B), self.c_p) if self.c_p is not None else B @ self.cp
+
+    # ------------------------------------------------------------------ known-state values
     def exact_corners(self, g: float) -> np.ndarray:
-        """``V_g(e_f)`` for the faults (index 1..3; index 0 is left as nan)."""
-        return np.concatenate([[np.nan], np.minimum(self.c_p, self.c_c - g / self.fail[1:])])
+        """``(m,)`` the fully observed values ``V_g(e_s)``: lower bounds, exact where :attr:`exact`."""
+        return fi_values(self.dyn.problem, g)
 
     # ------------------------------------------------------------------ upper bound
     def ub_values(self, B: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -137,30 +172,44 @@ class CBMBounds:
         k = S.argmin(axis=1)
         return S[np.arange(len(B)), k], k
 
+    def _in_plans(self, B: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
+        """IN plans ``(cost, length)``: ``(m,)`` each under perfect inspection (continue with the renewal
+        plan after a clean report), else ``(n, m)``: the best stored continue plan at each ``b_clean``."""
+        keep = 1.0 - self.det
+        base = self.c_i + self.det * self.cp
+        if self.perfect:
+            return base + keep * self.h_cost, keep * self.h_len
+        none = np.flatnonzero(self.action == int(Action.NONE))
+        cc = np.concatenate([self.h_cost[None, :], self.cost[none]])
+        cl = np.concatenate([self.h_len[None, :], self.length[none]])
+        _, clean = self.dyn.inspect(B)
+        j = (clean @ (cc - g * cl).T).argmin(axis=1)
+        return base[None, :] + keep[None, :] * cc[j], keep[None, :] * cl[j]
+
     def ub_backup(self, B: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Backed-up plans at beliefs ``B (n, 4)``: ``(cost (n, 4), length (n, 4), action (n,), value (n,))``.
+        """Backed-up plans at beliefs ``B (n, m)``: ``(cost (n, m), length (n, m), action (n,), value (n,))``.
 
         Also returns the NONE plan of each belief in ``self._last_none`` (used for the renewal plan).
         """
         A = self.cost - g * self.length
-        O = self.M.shape[0]
+        O, m = self.M.shape[0], self.m
         n = B.shape[0]
-        cn = np.empty((n, 4))
-        ln = np.empty((n, 4))
-        for sl in _chunks(n, O * max(4, A.shape[0])):
-            BM = np.einsum("ns,ost->not", B[sl], self.M)          # (m, O, 4) unnormalised successors
-            kb = (BM @ A.T).argmin(axis=2)                        # (m, O)
-            cn[sl] = self.fail * self.c_c + np.einsum("ost,mot->ms", self.M, self.cost[kb])
+        cn = np.empty((n, m))
+        ln = np.empty((n, m))
+        for sl in _chunks(n, O * max(m, A.shape[0])):
+            BM = np.einsum("ns,ost->not", B[sl], self.M)          # (k, O, m) unnormalised successors
+            kb = (BM @ A.T).argmin(axis=2)                        # (k, O)
+            cn[sl] = self.step + np.einsum("ost,mot->ms", self.M, self.cost[kb])
             ln[sl] = 1.0 + np.einsum("ost,mot->ms", self.M, self.length[kb])
-        kc, kl = self._known(g)
-        ci, li = self.c_i + kc, kl
+        ci, li = self._in_plans(B, g)
         v_none = np.einsum("ns,ns->n", B, cn - g * ln)
-        v_in = B @ (ci - g * li)
-        v_pm = np.full(n, self.c_p)
+        v_in = B @ (ci - g * li) if ci.ndim == 1 else np.einsum("ns,ns->n", B, ci - g * li)
+        v_pm = self._pm_values(B)
         V = np.stack([v_none, v_pm, v_in], axis=1)
         a = V.argmin(axis=1)
-        cost = np.where((a == 0)[:, None], cn, np.where((a == 1)[:, None], self.c_p, ci[None, :]))
-        length = np.where((a == 0)[:, None], ln, np.where((a == 1)[:, None], 0.0, li[None, :]))
+        ci2, li2 = np.broadcast_to(ci, (n, m)), np.broadcast_to(li, (n, m))
+        cost = np.where((a == 0)[:, None], cn, np.where((a == 1)[:, None], self.cp[None, :], ci2))
+        length = np.where((a == 0)[:, None], ln, np.where((a == 1)[:, None], 0.0, li2))
         acts = np.array([int(Action.NONE), int(Action.PM), int(Action.IN)])[a]
         self._last_none = (cn, ln)
         return cost, length, acts, V[np.arange(n), a]
@@ -170,9 +219,7 @@ class CBMBounds:
         B = self.points
         cost, length, acts, v_new = self.ub_backup(B, g)
         cn, ln = self._last_none
-        hc, hl = float(cn[0] @ E_H), float(ln[0] @ E_H)
-        if hc - g * hl < self.h_plan[0] - g * self.h_plan[1]:
-            self.h_plan = (hc, hl)
+        self._set_h(cn[0], ln[0], g)
         v_old, k_old = self.ub_values(B, g)
         keep_old = v_old <= v_new
         keep = np.unique(np.concatenate([k_old[keep_old], np.flatnonzero(self.action == int(Action.PM))[:1]]))
@@ -180,10 +227,10 @@ class CBMBounds:
         self.cost = np.concatenate([self.cost[keep], cost[new]])
         self.length = np.concatenate([self.length[keep], length[new]])
         self.action = np.concatenate([self.action[keep], acts[new]])
-        # IN plan with the current known-state values (so that the policy always has it)
-        kc, kl = self._known(g)
-        self.cost = np.concatenate([self.cost, (self.c_i + kc)[None]])
-        self.length = np.concatenate([self.length, kl[None]])
+        # IN plan continuing with the renewal plan (so that the policy always has one)
+        keep_c = 1.0 - self.det
+        self.cost = np.concatenate([self.cost, (self.c_i + self.det * self.cp + keep_c * self.h_cost)[None]])
+        self.length = np.concatenate([self.length, (keep_c * self.h_len)[None]])
         self.action = np.append(self.action, int(Action.IN))
         self._dedupe()
 
@@ -194,51 +241,44 @@ class CBMBounds:
         self.cost, self.length, self.action = self.cost[idx], self.length[idx], self.action[idx]
 
     def prune(self, g: float) -> None:
-        """Keep only the plans that are best at some belief point (and PM, IN)."""
+        """Keep only the plans that are best at some belief point, PM and the IN plans (under imperfect
+        inspection, where IN plans differ per belief, only the last one of those not best anywhere)."""
         _, k = self.ub_values(self.points, g)
-        keep = np.union1d(k, np.flatnonzero(self.action != int(Action.NONE)))
+        other = np.flatnonzero(self.action != int(Action.NONE))
+        if not self.perfect:
+            is_in = self.action[other] == int(Action.IN)
+            other = np.concatenate([other[~is_in], other[is_in][-1:]])
+        keep = np.union1d(k, other)
         self.cost, self.length, self.action = self.cost[keep], self.length[keep], self.action[keep]
 
     def renewal_upper(self, g: float) -> tuple[float, float, float]:
-        """``(h_upper, ECC, ECL)`` of the best renewal plan at ``g`` (continue from e_H)."""
-        cost, length, _, _ = self.ub_backup(E_H[None, :], g)
+        """``(h_upper, ECC, ECL)`` of the best renewal plan at ``g`` (continue from e_new)."""
+        self.ub_backup(self.e0[None, :], g)
         cn, ln = self._last_none
-        hc, hl = float(cn[0, 0]), float(ln[0, 0])
-        if hc - g * hl < self.h_plan[0] - g * self.h_plan[1]:
-            self.h_plan = (hc, hl)
+        self._set_h(cn[0], ln[0], g)
         c, l = self.h_plan
         return c - g * l, c, l
 
     # ------------------------------------------------------------------ lower bound
     def set_lb_rate(self, g: float) -> None:
-        """Move the lower bound to cost rate ``g`` (initialised from the fully observed MDP).
+        """Move the lower bound to cost rate ``g`` (initialised from the fully observed problem).
 
         Lowering ``g`` keeps every value valid (``V_g`` decreases in ``g``); raising it by ``d``
-        subtracts ``d * rtf(b)``. The fault corners are exact at any ``g``.
+        subtracts ``d * rtf(b)``. The exact corners are recomputed at any ``g``.
         """
+        fi = self.exact_corners(g)
         if np.isnan(self.g_lb):
-            self.corners = self._mdp_corners(g)
+            self.corners = fi.copy()
             self.values = self.points[1:] @ self.corners
         elif g > self.g_lb:
             d = g - self.g_lb
             self.corners = self.corners - d * self.rtf
             self.values = self.values - d * (self.points[1:] @ self.rtf)
-        self.corners[1:] = self.exact_corners(g)[1:]
+        self.corners[self.exact] = fi[self.exact]
         self.g_lb = float(g)
 
-    def _mdp_corners(self, g: float) -> np.ndarray:
-        """Values of the fully observed problem (a lower bound on the POMDP's)."""
-        v = self.exact_corners(g)
-        P = self.dyn.problem.transition
-        rest = -g + P[0, 1:4] @ v[1:]
-        c_cont = rest / (1.0 - P[0, 0])                 # continue at H forever (until a fault)
-        if c_cont > self.c_p:
-            c_cont = rest + P[0, 0] * self.c_p
-        v[0] = min(self.c_p, c_cont)
-        return v
-
     def lb_eval(self, Q: np.ndarray) -> np.ndarray:
-        """Lower bound at (unnormalised) beliefs ``Q (m, 4)``; homogeneous of degree 1."""
+        """Lower bound at (unnormalised) beliefs ``Q (k, m)``; homogeneous of degree 1."""
         out = sawtooth_lower(Q, self.corners, self.points[1:], self.values)
         if self.use_delaunay and self._tri is not None:
             out = np.maximum(out, self._delaunay_eval(Q))
@@ -248,9 +288,9 @@ class CBMBounds:
         """Rebuild the Delaunay triangulation over the corners and the current points.
 
         Points added later join at the next call (until then only the sawtooth uses them)."""
-        n = len(self.values)
-        if n >= 4 and n != self._tri_n:
-            X = np.concatenate([np.eye(4)[:, 1:], self.points[1:, 1:]])
+        n, m = len(self.values), self.m
+        if n >= m and n != self._tri_n:
+            X = np.concatenate([np.eye(m)[:, 1:], self.points[1:, 1:]])
             self._tri = Delaunay(X, qhull_options="QJ Qbb")
             self._tri_n = n
 
@@ -261,8 +301,8 @@ class CBMBounds:
         coordinates are recomputed from the exact (not joggled) vertices; a query that falls
         outside its simplex by more than 1e-12 gets ``-inf`` (the sawtooth then decides).
         """
-        tri = self._tri
-        X = np.concatenate([np.eye(4), self.points[1: 1 + self._tri_n]])
+        tri, m = self._tri, self.m
+        X = np.concatenate([np.eye(m), self.points[1: 1 + self._tri_n]])
         vals = np.concatenate([self.corners, self.values[: self._tri_n]])
         tot = Q.sum(axis=1)
         q = Q / np.where(tot > 0, tot, 1.0)[:, None]
@@ -270,8 +310,8 @@ class CBMBounds:
         out = np.full(len(Q), -np.inf)
         ok = np.flatnonzero(simp >= 0)
         if ok.size:
-            V = tri.simplices[simp[ok]]                                  # (m, 4) vertex ids
-            Aeq = np.transpose(X[V], (0, 2, 1))                          # (m, 4 coords, 4 vertices)
+            V = tri.simplices[simp[ok]]                                  # (k, m) vertex ids
+            Aeq = np.transpose(X[V], (0, 2, 1))                          # (k, m coords, m vertices)
             lam = np.linalg.solve(Aeq, q[ok][:, :, None])[:, :, 0]      # exact: rows of a belief sum to 1
             good = lam.min(axis=1) >= -1e-12
             val = np.einsum("nj,nj->n", np.clip(lam, 0.0, None), vals[V]) * tot[ok]
@@ -281,33 +321,41 @@ class CBMBounds:
     def lb_backup(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(V_lower (n,), C_lower (n,))`` one backup of the lower bound at beliefs ``B`` (at ``g_lb``)."""
         g = self.g_lb
-        O = self.M.shape[0]
+        O, m = self.M.shape[0], self.m
         n = B.shape[0]
         cont = np.empty(n)
-        for sl in _chunks(n, O * max(4, len(self.values)) * 4):
+        for sl in _chunks(n, O * max(m, len(self.values)) * m):
             BM = np.einsum("ns,ost->not", B[sl], self.M)
-            m = BM.shape[0]
-            cont[sl] = self.lb_eval(BM.reshape(m * O, 4)).reshape(m, O).sum(axis=1)
-        c_none = -g + B @ (self.fail * self.c_c) + cont
-        v = np.minimum(np.minimum(c_none, self.c_p), self.c_i + B @ self.corners)
+            k = BM.shape[0]
+            cont[sl] = self.lb_eval(BM.reshape(k * O, m)).reshape(k, O).sum(axis=1)
+        c_none = -g + B @ self.step + cont
+        if self.perfect:  # P(clean | b) C(b_clean) = b(0) C(e_new) >= b(0) V(e_new)
+            v_in = self.c_i + B @ (self.det * self.cp + (1.0 - self.det) * self.corners)
+        else:
+            v_in = self.c_i + B @ (self.det * self.cp) + self.lb_eval(B * (1.0 - self.det)[None, :])
+        v = np.minimum(np.minimum(c_none, self._pm_values(B)), v_in)
         return v, c_none
 
     def lb_sweep(self) -> float:
-        """Back up every point (after re-triangulating); returns ``C_lower(e_H)``."""
+        """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``."""
         if self.use_delaunay:
             self.retriangulate()
         B = self.points
         v, c_none = self.lb_backup(B)
-        self.corners[0] = max(self.corners[0], min(self.c_p, c_none[0]))
+        self.corners[0] = max(self.corners[0], v[0])
+        others = np.flatnonzero(~self.exact[1:]) + 1
+        if others.size:
+            vc, _ = self.lb_backup(np.eye(self.m)[others])
+            self.corners[others] = np.maximum(self.corners[others], vc)
         self.values = np.maximum(self.values, v[1:])
-        return float(self.lb_backup(E_H[None, :])[1][0])
+        return float(self.lb_backup(self.e0[None, :])[1][0])
 
     # ------------------------------------------------------------------ belief points
     def expand(self, g: float, rng: np.random.Generator, n_traj: int = 64, max_depth: int = 60,
                max_new: int = 400) -> int:
         """Add decision beliefs visited by simulated cycles; returns the number added."""
         dyn = self.dyn
-        B = np.repeat(E_H[None, :], n_traj, axis=0)
+        B = np.repeat(self.e0[None, :], n_traj, axis=0)
         found = []
         alive = np.ones(n_traj, dtype=bool)
         for _ in range(max_depth):
@@ -342,14 +390,14 @@ class CBMBounds:
         return self.add_points(np.concatenate(found), max_new, rng)
 
     def trial(self, g: float, eps: float, max_depth: int = 200) -> int:
-        """One HSVI-style trial from ``e_H``; returns the number of beliefs it backed up.
+        """One HSVI-style trial from ``e_new``; returns the number of beliefs it backed up.
 
         At each belief the action is greedy for the lower bound (optimistic for a cost); the trial
         follows the symbol with the largest weighted gap ``P(o, not F | b) (UB - LB)(b'_o)`` and
         stops when it is below ``eps`` or the action stops the cycle. The visited beliefs join the
         set (or map to a point within ``resolution``) and are backed up in reverse order.
         """
-        b = E_H
+        b = self.e0
         path = []
         for _ in range(max_depth):
             _, joint, succ = self.dyn.successors(b)
@@ -378,7 +426,7 @@ class CBMBounds:
         return len(idx)
 
     def _index_of(self, b: np.ndarray) -> int:
-        """Index of the point within ``resolution`` of ``b`` (appended if none; never 0 = e_H)."""
+        """Index of the point within ``resolution`` of ``b`` (appended if none; never 0 = e_new)."""
         d = np.abs(self.points[1:] - b).sum(axis=1)
         if d.size and d.min() <= self.resolution:
             return int(np.argmin(d)) + 1
@@ -388,10 +436,10 @@ class CBMBounds:
         return len(self.points) - 1
 
     def add_points(self, C: np.ndarray, max_new: int, rng: np.random.Generator) -> int:
-        """Add the beliefs of ``C (m, 4)`` farther than ``resolution`` (L1) from every point."""
+        """Add the beliefs of ``C (k, m)`` farther than ``resolution`` (L1) from every point."""
         C = C[rng.permutation(len(C))]
         added = []
-        for sl in _chunks(len(C), 4 * len(self.points)):
+        for sl in _chunks(len(C), self.m * len(self.points)):
             cand = C[sl]
             d = np.abs(cand[:, None, :] - self.points[None, :, :]).sum(axis=2).min(axis=1)
             cand = cand[d > self.resolution]
