@@ -320,6 +320,11 @@ class CBMBounds:
 
     def lb_backup(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(V_lower (n,), C_lower (n,))`` one backup of the lower bound at beliefs ``B`` (at ``g_lb``)."""
+        c_none, pm, v_in = self.lb_q(B)
+        return np.minimum(np.minimum(c_none, pm), v_in), c_none
+
+    def lb_q(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lower bounds ``(NONE, PM, IN)`` (each ``(n,)``) on the Q-values at beliefs ``B`` (at ``g_lb``)."""
         g = self.g_lb
         O, m = self.M.shape[0], self.m
         n = B.shape[0]
@@ -333,8 +338,7 @@ class CBMBounds:
             v_in = self.c_i + B @ (self.det * self.cp + (1.0 - self.det) * self.corners)
         else:
             v_in = self.c_i + B @ (self.det * self.cp) + self.lb_eval(B * (1.0 - self.det)[None, :])
-        v = np.minimum(np.minimum(c_none, self._pm_values(B)), v_in)
-        return v, c_none
+        return c_none, self._pm_values(B), v_in
 
     def lb_sweep(self) -> float:
         """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``."""
@@ -385,6 +389,14 @@ class CBMBounds:
                 a_lb = a_ub
             a = np.where(rng.random(go.size) < 0.5, a_ub, a_lb)
             alive[go[a != int(Action.NONE)]] = False
+            if not self.perfect:  # after a clean inspection the cycle goes on from b_clean
+                ins = np.flatnonzero(a == int(Action.IN))
+                if ins.size:
+                    p_clean, clean = dyn.inspect(nb[ins])
+                    ok = rng.random(ins.size) < p_clean
+                    B[go[ins[ok]]] = clean[ok]
+                    alive[go[ins[ok]]] = True
+                    found.append(clean[ok])
         if not found:
             return 0
         return self.add_points(np.concatenate(found), max_new, rng)
@@ -408,9 +420,12 @@ class CBMBounds:
                 break
             b = S[o]
             path.append(b)
-            v, c = self.lb_backup(b[None, :])
-            if c[0] > v[0]:
-                break
+            c, pm, v_in = (x[0] for x in self.lb_q(b[None, :]))
+            if c > min(pm, v_in):
+                if self.perfect or v_in > pm:
+                    break
+                b = self.dyn.inspect(b[None, :])[1][0]  # the optimistic action inspects: go on from b_clean
+                path.append(b)
         if not path:
             return 0
         idx = [self._index_of(p) for p in path]
