@@ -85,6 +85,7 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.grid_policy import GridPolicy
 from cbm_pomdp.results import SolveResult, Status
+from cbm_pomdp.solvers.pbvi import require_average
 
 __all__ = [
     "DEFAULT_RESOLUTION",
@@ -370,6 +371,7 @@ class GridLP:
         ``policy`` = :class:`GridPolicy`; ``extra`` has ``resolution``, ``grid_points``, ``nnz``,
         ``build_seconds``, ``lp_seconds`` and ``methods`` (one row, role ``lower``)."""
         t0 = time.perf_counter()
+        require_average(pomdp.problem, "GridLP")
         gm = build_grid_mdp(pomdp, self.resolution, self.memory_bytes)
         opts = dict(GRID_SOLVER_OPTS if self.solver_opts is None else self.solver_opts)
         res = average_cost_lp(gm.mdp, renewal=gm.renewal_state, solver_opts=opts, method="grid-lp")

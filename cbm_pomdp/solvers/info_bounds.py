@@ -2,24 +2,27 @@
 
 Both are semi-Markov MDPs with the timing of :mod:`cbm_pomdp.solvers.grid_lp` (one period = one Markov
 move; replacements and inspections take no time; ``F`` and ``R`` as there) solved by the unichain
-average-cost LP of :mod:`cbm_pomdp.finite.lp_mdp` with renewal state ``R``.
+average-cost LP of :mod:`cbm_pomdp.finite.lp_mdp` with renewal state ``R``, on the ``m`` alive states
+of any problem (canonical order, 0 = new; per-state ``cp``, operating costs ``op`` charged on arrival).
 
 Full information (``full_information``)
-    States H, O, I, B (the decision point of a step, state known), F, R; actions continue or PM.
-    A lower bound on every policy's cost rate (``oracle <= POMDP optimum``). On the paper's case the
-    optimum replaces at the first fault: ``g = c_p (1 - p_HH) = 2.5`` (:func:`oracle_rate`, the
-    closed form of that policy).
+    States: the alive states (the decision point of a step, state known), F, R; actions continue or
+    PM. A lower bound on every policy's cost rate (``oracle <= POMDP optimum``). On the paper's case
+    the optimum replaces at the first fault: ``g = c_p (1 - p_HH) = 2.5`` (:func:`oracle_rate`, the
+    closed form of "replace at the first departure from new").
 
 Inspection only (``inspection_only``: no diagnostics)
     Without observations the decision belief depends only on the age ``k`` (periods since the new
-    component or the last clean inspection): ``b_k = e_H Q^k / |e_H Q^k|`` with ``Q = P[:4, :4]``.
-    States: ages ``1..K``, the known faults ``e_O, e_I, e_B`` (after an inspection found one), F, R.
-    At age ``k``: continue (``k < K``), PM, IN (``c_i``; H -> ``R``, which is the same decision
-    point as a clean reset; a fault -> its known state, where the policy replaces or runs it to
-    failure) or IN+PM. ``K`` (default 200) caps the age at which the policy must act; run to failure
-    (never acting) is added in closed form. This is the optimum of the POMDP with an uninformative
-    observation model, at most the best time-based inspection schedule (TBI tau=1: 4.5 on the
-    paper's case). ``extra['first_action_age']`` reports the age of the first action of the optimal
+    component or the last clean inspection, under perfect inspection): ``b_k = e_new Q^k / |e_new Q^k|``
+    with ``Q = P[:m, :m]``. States: ages ``1..K``, F, R. At age ``k``: continue (``k < K``), PM, IN
+    (``c_i + b_k . (det cp)``: a reported defect is replaced, a clean report leaves a new component, the
+    decision point ``R``) or IN+PM. ``K`` (default 200) caps the age at which the policy must act; run
+    to failure (never acting) is added in closed form. This is the optimum of the POMDP with an
+    uninformative observation model, at most the best time-based inspection schedule (TBI tau=1: 4.5
+    on the paper's case). Under **imperfect** inspection a clean report does not reset the age (the
+    belief after it depends on the history), so the model keeps only continue and PM (``extra
+    ['inspections'] = False``): the best age-replacement schedule, still a realizable policy and hence
+    an upper bound. ``extra['first_action_age']`` reports the age of the first action of the optimal
     policy (a value equal to ``K`` means the cap binds: increase ``horizon``).
 """
 
@@ -34,10 +37,11 @@ import scipy.sparse as sp
 
 from cbm_common import InputError
 from cbm_pomdp.finite.lp_mdp import SparseMDP, average_cost_lp
-from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.grid_lp import method_row
+from cbm_pomdp.solvers.pbvi import require_average
 
 __all__ = [
     "InformationBounds",
@@ -49,18 +53,21 @@ __all__ = [
     "run_to_failure_rate",
 ]
 
-_F = int(State.F)
-
-
 def oracle_rate(problem: CBMProblem) -> float:
-    """Cost rate of the oracle (replace at the first fault): ``c_p (1 - p_HH)``."""
-    return problem.c_p * (1.0 - problem.p_hh)
+    """Cost rate of the oracle policy "replace at the first departure from new" with the state seen:
+    ``Q[0, 0] op[0] + fail[0] c_c + Q[0, 1:] . (op[1:] + cp[1:])`` (``c_p (1 - p_HH)`` on the paper's case)."""
+    m = problem.n_alive
+    Q = problem.transition[0, :m]
+    return float(Q[0] * problem.op[0] + problem.p_fail[0] * problem.c_c + Q[1:] @ (problem.op[1:] + problem.cp[1:]))
 
 
 def run_to_failure_rate(problem: CBMProblem) -> float:
-    """Cost rate of never acting: ``c_c / E[L]`` with ``E[L] = 1 / (1 - p_HH) + sum_f q_f / p_f``."""
-    q = problem.onset / (1.0 - problem.p_hh)
-    return problem.c_c / (1.0 / (1.0 - problem.p_hh) + q @ (1.0 / problem.fail_prob))
+    """Cost rate of never acting: ``(c_c + E[operating cost]) / E[L]`` (renewal reward from a new component)."""
+    m = problem.n_alive
+    Q = problem.transition[:m, :m]
+    life = problem.mean_life
+    op = np.linalg.solve(np.eye(m) - Q, Q @ problem.op)[0] if np.any(problem.op) else 0.0
+    return float((problem.c_c + op) / life)
 
 
 def _mdp(n: int, rows: list[tuple[int, int, dict[int, float], float, float]]) -> SparseMDP:
@@ -78,28 +85,32 @@ def _mdp(n: int, rows: list[tuple[int, int, dict[int, float], float, float]]) ->
 
 
 def full_information_mdp(problem: CBMProblem) -> SparseMDP:
-    """States 0..3 = H, O, I, B (decision points), 4 = F, 5 = R (renewal)."""
-    P = problem.transition
-    F, R = 4, 5
+    """States ``0..m-1`` = the alive states (decision points), ``m`` = F, ``m + 1`` = R (renewal)."""
+    m = problem.n_alive
+    Pa = problem.Pa
+    step_op = Pa[:, :m] @ problem.op
+    F, R = m, m + 1
     rows = []
-    for s in range(4):
-        rows.append((s, int(Action.NONE), {j: P[s, j] for j in range(5)}, 0.0, 1.0))
-        rows.append((s, int(Action.PM), {R: 1.0}, problem.c_p, 0.0))
+    for s in range(m):
+        rows.append((s, int(Action.NONE), {j: Pa[s, j] for j in range(m + 1)}, float(step_op[s]), 1.0))
+        rows.append((s, int(Action.PM), {R: 1.0}, float(problem.cp[s]), 0.0))
     rows.append((F, int(Action.PM), {R: 1.0}, problem.c_c, 0.0))
-    rows.append((R, int(Action.NONE), {j: P[State.H, j] for j in range(5)}, 0.0, 1.0))
-    return _mdp(6, rows)
+    rows.append((R, int(Action.NONE), {j: Pa[0, j] for j in range(m + 1)}, float(step_op[0]), 1.0))
+    return _mdp(m + 2, rows)
 
 
 def full_information(problem: CBMProblem) -> SolveResult:
     """The optimal cost rate when the state is observed (``method="lp-mdp"``).
 
-    ``policy`` is an :class:`~cbm_pomdp.finite.lp_mdp.MDPPolicy` over H, O, I, B, F, R; ``extra`` adds
-    ``actions`` (the action name at H, O, I, B) and ``oracle`` (:func:`oracle_rate`).
+    ``policy`` is an :class:`~cbm_pomdp.finite.lp_mdp.MDPPolicy` over the alive states, F, R; ``extra``
+    adds ``actions`` (the action name at each alive state) and ``oracle`` (:func:`oracle_rate`).
     """
     t0 = time.perf_counter()
-    res = average_cost_lp(full_information_mdp(problem), renewal=5, method="lp-mdp")
+    m = problem.n_alive
+    res = average_cost_lp(full_information_mdp(problem), renewal=m + 1, method="lp-mdp")
     if res.success:
-        res.extra["actions"] = {n: Action(int(a)).name for n, a in zip("HOIB", res.policy.actions[:4], strict=True)}
+        res.extra["actions"] = {n: Action(int(a)).name for n, a in zip(problem.alive, res.policy.actions[:m],
+                                                                          strict=True)}
     res.extra["oracle"] = oracle_rate(problem)
     res.extra["model"] = "full information"
     return _timed(res, t0)
@@ -110,42 +121,41 @@ def _timed(res: SolveResult, t0: float) -> SolveResult:
 
 
 def inspection_only_mdp(problem: CBMProblem, horizon: int = 200) -> tuple[SparseMDP, np.ndarray]:
-    """The age MDP (module docstring) and the ``(K, 4)`` age beliefs ``b_1..b_K``.
+    """The age MDP (module docstring) and the ``(K, m)`` age beliefs ``b_1..b_K``.
 
-    States: ``0..K-1`` = ages ``1..K``; ``K, K+1, K+2`` = known O, I, B; ``K+3`` = F; ``K+4`` = R.
+    States: ``0..K-1`` = ages ``1..K``; ``K`` = F; ``K + 1`` = R. IN rows only under perfect inspection.
     """
     K = int(horizon)
     if K < 1:
         raise InputError("horizon", horizon, "must be an integer >= 1")
-    P = problem.transition
-    Q = P[:4, :4]
-    fail = P[:4, _F]
-    pi = np.zeros((K + 1, 4))
-    pi[0] = [1.0, 0.0, 0.0, 0.0]
+    m = problem.n_alive
+    Pa = problem.Pa
+    Q = Pa[:, :m]
+    fail = Pa[:, m]
+    step_op = Q @ problem.op
+    pi = np.zeros((K + 1, m))
+    pi[0, 0] = 1.0
     for k in range(1, K + 1):
         pi[k] = pi[k - 1] @ Q
         pi[k] /= pi[k].sum()  # b_k: the decision belief at age k given no failure
     beliefs = pi[1:]
-    known = {1: K, 2: K + 1, 3: K + 2}
-    F, R = K + 3, K + 4
-    c_i, c_p, c_c = problem.c_i, problem.c_p, problem.c_c
+    F, R = K, K + 1
+    c_i, cp, c_c = problem.c_i, problem.cp, problem.c_c
+    inspect = problem.perfect_inspection
     rows = []
     for k in range(K):
         b = beliefs[k]
         pf = float(b @ fail)
         if k + 1 < K:
-            rows.append((k, int(Action.NONE), {k + 1: 1.0 - pf, F: pf}, 0.0, 1.0))
-        rows.append((k, int(Action.PM), {R: 1.0}, c_p, 0.0))
-        nxt = {R: b[0], **{known[f]: b[f] for f in (1, 2, 3)}}
-        rows.append((k, int(Action.IN), nxt, c_i, 0.0))
-        rows.append((k, int(Action.IN_PM), {R: 1.0}, c_i + c_p, 0.0))
-    for f, st in known.items():
-        rows.append((st, int(Action.NONE), {st: P[f, f], F: P[f, _F]}, 0.0, 1.0))
-        rows.append((st, int(Action.PM), {R: 1.0}, c_p, 0.0))
+            rows.append((k, int(Action.NONE), {k + 1: 1.0 - pf, F: pf}, float(b @ step_op), 1.0))
+        rows.append((k, int(Action.PM), {R: 1.0}, float(b @ cp), 0.0))
+        if inspect:  # a reported defect is replaced, a clean report leaves a new component: both renew
+            rows.append((k, int(Action.IN), {R: 1.0}, float(c_i + b @ (problem.detect * cp)), 0.0))
+        rows.append((k, int(Action.IN_PM), {R: 1.0}, float(c_i + b @ cp), 0.0))
     rows.append((F, int(Action.PM), {R: 1.0}, c_c, 0.0))
-    p0 = float(P[State.H, _F])
-    rows.append((R, int(Action.NONE), {0: 1.0 - p0, F: p0}, 0.0, 1.0))
-    return _mdp(K + 5, rows), beliefs
+    p0 = float(fail[0])
+    rows.append((R, int(Action.NONE), {0: 1.0 - p0, F: p0}, float(step_op[0]), 1.0))
+    return _mdp(K + 2, rows), beliefs
 
 
 def inspection_only(problem: CBMProblem, horizon: int = 200) -> SolveResult:
@@ -158,14 +168,15 @@ def inspection_only(problem: CBMProblem, horizon: int = 200) -> SolveResult:
     t0 = time.perf_counter()
     mdp, _ = inspection_only_mdp(problem, horizon)
     K = int(horizon)
-    res = average_cost_lp(mdp, renewal=K + 4, method="inspection-only")
+    res = average_cost_lp(mdp, renewal=K + 1, method="inspection-only")
     rtf = run_to_failure_rate(problem)
     if not res.success:
         return res
     acts = res.policy.actions[:K]
     first = int(np.argmax(acts != int(Action.NONE))) if np.any(acts != int(Action.NONE)) else K - 1
     extra = {**res.extra, "run_to_failure": rtf, "horizon": K, "first_action_age": first + 1,
-             "first_action": Action(int(acts[first])).name, "model": "inspection only"}
+             "first_action": Action(int(acts[first])).name, "model": "inspection only",
+             "inspections": bool(problem.perfect_inspection)}
     if rtf < res.value:
         msg = "optimal: run to failure"
         extra["first_action"] = "none (run to failure)"
@@ -194,6 +205,7 @@ class InformationBounds:
 
     def solve(self, pomdp: MaintenancePOMDP | CBMProblem) -> SolveResult:
         problem = pomdp if isinstance(pomdp, CBMProblem) else pomdp.problem
+        require_average(problem, "InformationBounds")
         t0 = time.perf_counter()
         full = full_information(problem)
         if not full.success:

@@ -28,7 +28,7 @@ from cbm_pomdp.solvers.dinkelbach import dinkelbach
 from cbm_pomdp.solvers.full_info import fi_rate
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal
 
-__all__ = ["RenewalPBVI", "check_limits"]
+__all__ = ["RenewalPBVI", "check_limits", "require_average"]
 
 
 def check_limits(rel_gap: float | None = None, time_limit: float | None = None, abs_gap: float | None = None) -> None:
@@ -38,6 +38,13 @@ def check_limits(rel_gap: float | None = None, time_limit: float | None = None, 
             raise InputError(name, v, "must be a number >= 0")
     if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
         raise InputError("time_limit", time_limit, "must be > 0 (seconds)")
+
+
+def require_average(problem: CBMProblem, method: str) -> None:
+    """Refuse a discounted problem in an average-cost solver (naming the objective and what to use)."""
+    if problem.discount is not None:
+        raise InputError("objective.kind", "discounted", f"{method} solves the long-run average cost; solve a "
+                         "discounted problem with solve(pomdp, 'auto' | 'hsvi' | 'sarsop' | 'pbvi')")
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,7 @@ class RenewalPBVI:
         """The POMDP optimum with certified bounds (module docstring)."""
         t0 = time.perf_counter()
         problem, gap, time_limit, max_iter = pomdp.problem, self.rel_gap, self.time_limit, self.max_iter
+        require_average(problem, "RenewalPBVI")
         bounds = CBMBounds(pomdp, resolution=self.belief_resolution)
         inner = CBMRenewal(bounds, seed=_seed_int(self.seed), target=max(gap, 1e-9) * 0.1)
         g0 = _start_rate(problem)

@@ -18,6 +18,11 @@ method      maintenance POMDP (:class:`MaintenancePOMDP`)    finite POMDP (:clas
             the renewal problem)                             FiniteAuto` (HSVI, then PBVI; or a horizon)
 =========== ================================================ ==============================================
 
+A maintenance POMDP whose problem has a discount (``problem.discount``, objective ``"discounted"``) is
+of kind ``"discounted"``: ``auto``, ``hsvi``, ``sarsop`` and ``pbvi`` solve its flat finite POMDP
+(:mod:`cbm_pomdp.solvers.discounted`: the expected discounted cost from a new component, certified
+bounds); the average-cost methods (``lp-mdp``, ``grid-lp``, ``all``) are refused for it.
+
 Every solver is a frozen dataclass of its settings (checked when it is built, naming the parameter)
 and follows :class:`~cbm_pomdp.protocols.Solver`: ``solve(model) -> SolveResult``. :func:`make_solver`
 builds one from a method name and keyword settings (an unknown setting is an error, not ignored);
@@ -47,22 +52,26 @@ if TYPE_CHECKING:  # the models' modules load numpy and pandas: not at the comma
 
 __all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solve", "solve_cbm", "solver_class"]
 
-#: method -> {model kind -> "module:Class"}; model kinds are ``"maintenance"`` and ``"finite"``.
+#: method -> {model kind -> "module:Class"}; model kinds are ``"maintenance"`` (average cost),
+#: ``"discounted"`` (a maintenance POMDP with a discount) and ``"finite"``.
 #: (Classes are named, not imported: their modules load numba and cvxpy, and the command line reads
 #: this table at start-up for its ``--solver`` choices.)
 METHODS: dict[str, dict[str, str]] = {
-    "pbvi": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI", "finite": "cbm_pomdp.finite.pbvi:PBVI"},
+    "pbvi": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI", "finite": "cbm_pomdp.finite.pbvi:PBVI",
+             "discounted": "cbm_pomdp.solvers.discounted:DiscountedPBVI"},
     "lp-mdp": {"maintenance": "cbm_pomdp.solvers.info_bounds:InformationBounds",
                "finite": "cbm_pomdp.solvers.finite_methods:FiniteMDPBound"},
     "grid-lp": {"maintenance": "cbm_pomdp.solvers.grid_lp:GridLP",
                 "finite": "cbm_pomdp.solvers.finite_methods:FiniteGridBound"},
     "all": {"maintenance": "cbm_pomdp.solvers.combined:CombinedBounds",
             "finite": "cbm_pomdp.solvers.finite_methods:FiniteCombined"},
-    "hsvi": {"finite": "cbm_pomdp.finite.hsvi:HSVI"},
-    "sarsop": {"finite": "cbm_pomdp.finite.hsvi:SARSOP"},
+    "hsvi": {"finite": "cbm_pomdp.finite.hsvi:HSVI", "discounted": "cbm_pomdp.solvers.discounted:DiscountedHSVI"},
+    "sarsop": {"finite": "cbm_pomdp.finite.hsvi:SARSOP",
+               "discounted": "cbm_pomdp.solvers.discounted:DiscountedSARSOP"},
     # the maintenance POMDP's renewal problem has one point-based solver, which certifies: auto is it
     "auto": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI",
-             "finite": "cbm_pomdp.solvers.finite_methods:FiniteAuto"},
+             "finite": "cbm_pomdp.solvers.finite_methods:FiniteAuto",
+             "discounted": "cbm_pomdp.solvers.discounted:DiscountedSolver"},
 }
 
 
@@ -72,13 +81,14 @@ def method_names(kind: str | None = None) -> tuple[str, ...]:
 
 
 def model_kind(model: Any) -> str:
-    """``"maintenance"`` for a :class:`MaintenancePOMDP`, ``"finite"`` for a :class:`FinitePOMDP`."""
+    """``"maintenance"`` for a :class:`MaintenancePOMDP` (``"discounted"`` when its problem has a discount),
+    ``"finite"`` for a :class:`FinitePOMDP`."""
     # here, not at the top: the command line imports this module at start-up (numpy, pandas)
     from cbm_pomdp.finite.model import FinitePOMDP
     from cbm_pomdp.observe.belief import MaintenancePOMDP
 
     if isinstance(model, MaintenancePOMDP):
-        return "maintenance"
+        return "maintenance" if model.problem.discount is None else "discounted"
     if isinstance(model, FinitePOMDP):
         return "finite"
     raise InputError("model", type(model).__name__, "must be a MaintenancePOMDP or a FinitePOMDP")
@@ -87,6 +97,9 @@ def model_kind(model: Any) -> str:
 def solver_class(method: str, kind: str) -> type:
     """The solver class of ``method`` for models of ``kind``."""
     name = str(method).strip().lower()
+    if kind == "discounted" and name in METHODS and kind not in METHODS[name]:
+        raise InputError("method", method, "an average-cost method; a discounted maintenance problem is solved by "
+                         f"{', '.join(method_names(kind))}")
     if name not in METHODS or kind not in METHODS[name]:
         raise InputError("method", method, f"unknown method (known: {', '.join(method_names(kind))})")
     module, cls = METHODS[name][kind].split(":")

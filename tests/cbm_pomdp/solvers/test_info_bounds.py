@@ -39,7 +39,7 @@ def full_info_closed_form(pr: CBMProblem) -> float:
 
 
 def inspection_schedule_closed_form(pr: CBMProblem, K: int = 200) -> float:
-    """min over 'continue to age tau, then PM / IN (+ replace or run each fault found)' and run to failure.
+    """min over 'continue to age tau, then PM / IN (replacing each fault found)' and run to failure.
 
     A clean inspection returns to the new-component decision point, so each such episode is a renewal
     cycle of the belief process.
@@ -55,12 +55,8 @@ def inspection_schedule_closed_form(pr: CBMProblem, K: int = 200) -> float:
         ecl_f += f * tau
         pi = pi @ Q
         alive = pi.sum()
-        cands = [(pr.c_p * alive, 0.0)]
-        for run in itertools.product([False, True], repeat=3):
-            run = np.array(run)
-            c = alive * pr.c_i + pi[1:] @ np.where(run, pr.c_c, pr.c_p)
-            extra = pi[1:] @ np.where(run, 1 / pr.fail_prob, 0.0)
-            cands.append((c, extra))
+        # PM, or IN: a fault it reports is replaced in the same step (the model's timing)
+        cands = [(pr.c_p * alive, 0.0), (alive * pr.c_i + pi[1:] @ np.full(3, pr.c_p), 0.0)]
         for c, extra in cands:
             best = min(best, (ecc_f + c) / (ecl_f + alive * tau + extra))
     return best
