@@ -323,9 +323,8 @@ class CBMBounds:
         c_none, pm, v_in = self.lb_q(B)
         return np.minimum(np.minimum(c_none, pm), v_in), c_none
 
-    def lb_q(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Lower bounds ``(NONE, PM, IN)`` (each ``(n,)``) on the Q-values at beliefs ``B`` (at ``g_lb``)."""
-        g = self.g_lb
+    def _lb_cont(self, B: np.ndarray) -> np.ndarray:
+        """``(n,)`` the lower bound of ``sum_o V(B M[o])`` (homogeneous: ``B`` may be unnormalised)."""
         O, m = self.M.shape[0], self.m
         n = B.shape[0]
         cont = np.empty(n)
@@ -333,11 +332,17 @@ class CBMBounds:
             BM = np.einsum("ns,ost->not", B[sl], self.M)
             k = BM.shape[0]
             cont[sl] = self.lb_eval(BM.reshape(k * O, m)).reshape(k, O).sum(axis=1)
-        c_none = -g + B @ self.step + cont
+        return cont
+
+    def lb_q(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lower bounds ``(NONE, PM, IN)`` (each ``(n,)``) on the Q-values at beliefs ``B`` (at ``g_lb``)."""
+        g = self.g_lb
+        c_none = -g + B @ self.step + self._lb_cont(B)
         if self.perfect:  # P(clean | b) C(b_clean) = b(0) C(e_new) >= b(0) V(e_new)
             v_in = self.c_i + B @ (self.det * self.cp + (1.0 - self.det) * self.corners)
-        else:
-            v_in = self.c_i + B @ (self.det * self.cp) + self.lb_eval(B * (1.0 - self.det)[None, :])
+        else:  # P(clean | b) C(b_clean) at the unnormalised q = b (1 - det): the component must go on
+            q = B * (1.0 - self.det)[None, :]
+            v_in = self.c_i + B @ (self.det * self.cp) + (-g * q.sum(axis=1) + q @ self.step + self._lb_cont(q))
         return c_none, self._pm_values(B), v_in
 
     def lb_sweep(self) -> float:
