@@ -141,7 +141,8 @@ class DiscountedSolver:
         res = make_solver(self.method, "finite", strict=False, **settings).solve(flat)
         extra = {**res.extra, "objective": "discounted", "discount": pomdp.problem.discount,
                  "maintenance_method": self.method, "flat_states": list(flat.states),
-                 "flat_model": {"states": len(flat.states), "actions": len(flat.actions), "observations": len(flat.observations)}}
+                 "flat_model": {"states": len(flat.states), "actions": len(flat.actions),
+                                "observations": len(flat.observations)}}
         return replace(res, extra=extra, wall_time_s=time.perf_counter() - t0)
 
 

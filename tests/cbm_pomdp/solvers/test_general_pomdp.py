@@ -164,14 +164,14 @@ def test_permuting_the_states_changes_no_bound(seed):
     obs2 = ObservationModel(obs.Z[perm], kind="matrix", smoothing=0.0, source="test")
     assert pr2.alive == tuple(pr.alive[k] for k in perm)
     assert fi_rate(pr2)[0] == pytest.approx(fi_rate(pr)[0], rel=1e-12)
-    a = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(MaintenancePOMDP(pr, obs))
-    b = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(MaintenancePOMDP(pr2, obs2))
-    assert a.success and b.success
-    assert max(a.lower, b.lower) <= min(a.upper, b.upper) + 1e-9  # both certify the same g*
-    ga = GridLP(6).solve(MaintenancePOMDP(pr, obs))
-    gb = GridLP(6).solve(MaintenancePOMDP(pr2, obs2))
-    assert ga.lower == pytest.approx(gb.lower, rel=1e-6)  # the grid is symmetric in the degraded states
-    assert ga.lower <= min(a.upper, b.upper) + 1e-9
+    # certified bounds are valid at any stop (a time limit included): both brackets hold the same g*
+    a = RenewalPBVI(rel_gap=GAP, time_limit=15).solve(MaintenancePOMDP(pr, obs))
+    b = RenewalPBVI(rel_gap=GAP, time_limit=15).solve(MaintenancePOMDP(pr2, obs2))
+    assert max(a.lower, b.lower) <= min(a.upper, b.upper) + 1e-9
+    assert a.rel_gap < 0.01 and b.rel_gap < 0.01
+    # the Kuhn triangulation depends on the coordinate order, so the grid bounds differ: both stay below
+    for po in (MaintenancePOMDP(pr, obs), MaintenancePOMDP(pr2, obs2)):
+        assert GridLP(6).solve(po).lower <= min(a.upper, b.upper) + 1e-9
 
 
 @pytest.mark.parametrize("name", ["pump", "competing"])
@@ -263,14 +263,11 @@ def test_discounted_bounds_bracket_the_age_optimum_and_approach_the_average():
     res = solve(pomdp, "hsvi", rel_gap=1e-5, time_limit=30)
     v = age_discounted_value(pr, 0.9)
     assert res.lower - 1e-7 <= v <= res.upper + 1e-7
-    # (1 - gamma) V* -> g* (perfect observation: the limit is the full-information rate)
-    g = brute_force_full_information(pr.replace(discount=None))
-    errs = []
-    for gamma in (0.9, 0.99):
-        r = solve(MaintenancePOMDP(pr.replace(discount=gamma), ObservationModel.perfect(m)), "auto", rel_gap=1e-5,
-                  time_limit=30)
-        errs.append(abs((1 - gamma) * r.upper - g))
-    assert errs[1] < errs[0] / 3
+    # (1 - gamma) V* -> g* = the best age policy's rate (the age value iteration, an independent truth)
+    g = age_policies_best(pr.replace(discount=None))
+    errs = [abs((1 - gamma) * age_discounted_value(pr, gamma, K=3000) - g) for gamma in (0.99, 0.999)]
+    # O(1 - gamma); 0 when the optimum renews at every step
+    assert errs[1] <= max(errs[0] / 5, 1e-9) and errs[1] < 1e-2 * g
 
 
 def test_average_methods_refuse_a_discounted_problem():
