@@ -1,4 +1,4 @@
-"""Compiled (numba) cycle kernels of the Monte Carlo evaluator; no validation here.
+"""Compiled (numba) cycle kernels of the Monte Carlo evaluator, for any maintenance chain; no validation here.
 
 Random streams (why not numpy's generators): common random numbers across policies and results
 independent of chunking and threads need a stream *per cycle* that a compiled loop can open in O(1).
@@ -10,24 +10,41 @@ stream: a splitmix64 sequence (Steele, Lea and Flood 2014) started at a 64-bit c
 
 with ``G = 0x9E3779B97F4A7C15``, ``mix64`` the splitmix64 finaliser and ``(key0, key1)`` the chunk's
 key from :func:`cbm_common.spawn` (see :mod:`cbm_pomdp.evaluation.montecarlo`). Step ``t`` (1-based) uses
-``draw(2 t)``: its high 32 bits give the uniform of the Markov move, its low 32 bits the bank row
-(multiply-shift ``(lo * count) >> 32``). ``draw(2 t + 1)`` (low 32 bits) picks the defect at a fault
-onset in the defect-persistent mode. So the same cycle index sees the same path and the same rows for
-every policy compared, until the policies' cycles end.
 
-Bank layout: rows sorted by (state, defect); ``state_start/state_count`` (4,) index each state's
-rows, ``group_start/group_count`` each defect's rows, ``mode_group_start/mode_group_count`` (4,)
-each fault mode's defects (entry 0 unused).
+* ``draw(2 t)``: its high 32 bits give the uniform of the Markov move, its low 32 bits the bank row
+  (uniform: multiply-shift ``(lo * count) >> 32``; weighted: the first row whose cumulative weight
+  threshold exceeds ``lo``);
+* ``draw(2 t + 1)``: its low 32 bits pick the defect on entering a degraded state in the
+  defect-persistent mode, its high 32 bits decide an imperfect inspection (a defect is reported iff
+  ``hi < ceil(detect[s] 2**32)``; drawn only when ``0 < detect[s] < 1``).
 
-Per-cycle result: ``(length, inspections, corrective)``; the cost is
-``C_I * inspections + C_P * (1 - corrective) + C_C * corrective``.
+The paper's case (uniform rows, perfect inspection) reads exactly the stream positions it read before
+the general model; the new draws use positions it never reads. So the same cycle index sees the same
+path and the same rows for every policy compared, until the policies' cycles end.
 
-Step cap: a cycle that reaches ``max_steps`` steps (default :data:`MAX_STEPS`) ends there and is counted in the last sum
-(``TRUNCATED``); the evaluator refuses such a result (never a hang, never a silent bias). With the
+States: ``0..m-1`` the non-failed states (0 = new), ``m`` failure (every failed state merged). A move
+from ``s`` counts the thresholds ``thr[s, 0..m-1]`` (``ceil(cumsum(Pa[s]) 2**32)``) that the high 32
+bits pass (:func:`thresholds`).
+
+Bank layout: rows sorted by (state, defect); ``state_start/state_count`` (m,) index each state's
+rows, ``group_start/group_count`` each defect's rows, ``mode_group_start/mode_group_count`` (m,)
+each degraded state's defects (entry 0 unused). Weighted banks add the cumulative thresholds
+``row_thr_state`` (within each state), ``row_thr_group`` (within each defect) and ``group_thr`` (the
+defects within each state, by total weight); unweighted banks draw uniformly and ignore them.
+
+Costs (``costs = (c_i, c_c, gamma, cp, op)``): a cycle costs ``c_i`` per inspection, ``op[s]`` per step
+spent in a non-failed state ``s`` (after the move) and ends with ``cp[s]`` (PM in ``s``; an inspection
+that reports a defect included) or ``c_c`` (failure): ``C = c_i * inspections + end + operating``, the
+paper's ``C_I * inspections + C_P or C_C`` when there is no operating cost. ``gamma > 0``: also the
+discounted cost ``C_gamma`` (step ``t`` weighted ``gamma^(t-1)``) and ``gamma^L``.
+
+Step cap: a cycle that reaches ``max_steps`` steps (default :data:`MAX_STEPS`) ends there and is counted in
+column ``TRUNCATED``; the evaluator refuses such a result (never a hang, never a silent bias). With the
 problem's cap on the expected cycle length (``cbm_pomdp.model.MAX_EXPECTED_CYCLE``) it is not reached
 in practice: a geometric tail with mean 1e6 steps exceeds 1e9 steps with probability ``e**-1000``.
 
-Sums returned per chunk (``N_SUMS`` columns): n, L, L^2, C, C^2, C L, IN, IN^2, CM, TRUNCATED.
+Sums returned per chunk (``N_SUMS`` columns): n, L, L^2, C, C^2, C L, IN, IN^2, CM, TRUNCATED, OP,
+C_gamma, C_gamma^2, gamma^L, gamma^2L, C_gamma gamma^L (the last five 0 for the average cost).
 """
 
 from __future__ import annotations
@@ -55,11 +72,11 @@ M2 = np.uint64(0x94D049BB133111EB)
 MASK32 = np.uint64(0xFFFFFFFF)
 S30, S27, S31, S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
 INV32 = 2.0**-32
-N_SUMS = 10
+N_SUMS = 16
 #: Steps after which a simulated cycle is cut (and the run refused): the loops' guarantee to end.
 MAX_STEPS = 1_000_000_000
 NONE, PM, IN, IN_PM = 0, 1, 2, 3
-F = 4
+TWO32 = np.uint64(1 << 32)
 
 _M64 = (1 << 64) - 1
 
@@ -113,146 +130,203 @@ def py_lo_index(h: int, count: int) -> int:
 
 # ---------------------------------------------------------------------- environment pieces
 @numba.njit(inline="always", cache=True)
-def pick_group(ck, t, s, mode_group_start, mode_group_count):
-    h2 = draw(ck, 2 * t + 1)
-    return mode_group_start[s] + lo_index(h2, mode_group_count[s])
+def pick_in(lo, start, count, weighted, cum_thr):
+    """A row of the segment ``start..start+count-1`` from the low 32 bits ``lo``: uniform (multiply-shift)
+    or, weighted, the first row whose cumulative threshold exceeds ``lo`` (binary search)."""
+    if not weighted:
+        return start + np.int64((lo * np.uint64(count)) >> S32)
+    a = start
+    b = start + count - 1
+    while a < b:
+        mid = (a + b) >> 1
+        if lo < cum_thr[mid]:
+            b = mid
+        else:
+            a = mid + 1
+    return a
 
 
 @numba.njit(inline="always", cache=True)
-def pick_row(h, s, g, persistent, state_start, state_count, group_start, group_count):
+def pick_group(ck, t, s, weighted, mode_group_start, mode_group_count, group_thr):
+    h2 = draw(ck, 2 * t + 1)
+    return pick_in(h2 & MASK32, mode_group_start[s], mode_group_count[s], weighted, group_thr)
+
+
+@numba.njit(inline="always", cache=True)
+def pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start, group_count, row_thr_state,
+             row_thr_group):
     if persistent and s > 0:
-        return group_start[g] + lo_index(h, group_count[g])
-    return state_start[s] + lo_index(h, state_count[s])
+        return pick_in(h & MASK32, group_start[g], group_count[g], weighted, row_thr_group)
+    return pick_in(h & MASK32, state_start[s], state_count[s], weighted, row_thr_state)
 
 
-# ---------------------------------------------------------------------- table policies
+@numba.njit(inline="always", cache=True)
+def reports_defect(ck, t, s, det_thr):
+    """Whether an inspection in state ``s`` in step ``t`` reports a defect (high bits of ``draw(2t+1)``)."""
+    d = det_thr[s]
+    if d == 0:
+        return False
+    if d >= TWO32:
+        return True
+    return (draw(ck, 2 * t + 1) >> S32) < d
+
+
 def thresholds(cum: np.ndarray) -> np.ndarray:
-    """``(5, 5)`` uint64 ``ceil(cum * 2**32)``: ``hi32 < thr[s, j]`` iff ``hi32 * 2**-32 < cum[s, j]`` exactly."""
-    return np.ascontiguousarray(np.ceil(cum * 2.0**32).astype(np.uint64))
+    """``ceil(cum * 2**32)`` as uint64: ``hi32 < thr`` iff ``hi32 * 2**-32 < cum`` exactly (any shape)."""
+    return np.ascontiguousarray(np.ceil(np.asarray(cum) * 2.0**32).astype(np.uint64))
 
 
 @numba.njit(inline="always", cache=True)
 def move_int(thr, s, hi):
-    """Next state from ``s`` given the high 32 bits ``hi`` of the step's draw (thresholds ``thr``, see
-    :func:`thresholds`): the number of cumulative thresholds passed, branch-free."""
-    return np.int64(hi >= thr[s, 0]) + np.int64(hi >= thr[s, 1]) + np.int64(hi >= thr[s, 2]) + np.int64(
-        hi >= thr[s, 3])
+    """Next state from ``s`` given the high 32 bits ``hi`` of the step's draw (thresholds ``thr`` (m, m+1),
+    see :func:`thresholds`): the number of the first ``m`` cumulative thresholds passed (``m`` = failure)."""
+    s_new = np.int64(0)
+    for j in range(thr.shape[0]):
+        s_new += np.int64(hi >= thr[s, j])
+    return s_new
 
 
+# ---------------------------------------------------------------------- one cycle of a table policy
 @numba.njit(inline="always", cache=True)
-def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start, state_count,
-                 group_start, group_count, mode_group_start, mode_group_count, max_steps):
+def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
+                 group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
+                 group_thr, det_thr, c_i, c_c, gamma, cp, op, max_steps):
+    """``(length, inspections, cm, cost, operating, cost_gamma, gamma^length)``; ``cm`` 0 PM, 1 CM, 2 cut."""
+    m = thr.shape[0]
     L = age_actions.shape[0]
+    disc = gamma > 0.0
     s = 0
     g = -1
     ai = 0
     n_in = 0
     t = 0
+    c_op = 0.0
+    c_g = 0.0
+    w = 1.0
     while True:
         t += 1
         if t >= max_steps:
-            return t, n_in, 2  # truncated (see the module docstring)
+            return t, n_in, 2, 0.0, 0.0, 0.0, 0.0  # truncated (see the module docstring)
         h = draw(ck, 2 * t)
         s_new = move_int(thr, s, h >> S32)
-        if s_new == F:
-            return t, n_in, 1
+        if s_new == m:
+            if disc:
+                c_g += w * c_c
+            return t, n_in, 1, c_i * n_in + c_c + c_op, c_op, c_g, w * gamma
         if persistent and s_new != s and s_new > 0:
-            g = pick_group(ck, t, s_new, mode_group_start, mode_group_count)
+            g = pick_group(ck, t, s_new, weighted, mode_group_start, mode_group_count, group_thr)
         s = s_new
+        c_op += op[s]
+        if disc:
+            c_g += w * op[s]
         act = age_actions[ai]
         if act == NONE:
-            act = row_actions[pick_row(h, s, g, persistent, state_start, state_count, group_start, group_count)]
+            act = row_actions[pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start,
+                                       group_count, row_thr_state, row_thr_group)]
         if act != NONE:
             if act == PM:
-                return t, n_in, 0
+                if disc:
+                    c_g += w * cp[s]
+                return t, n_in, 0, c_i * n_in + cp[s] + c_op, c_op, c_g, w * gamma
             n_in += 1
-            if act == IN_PM or s > 0:
-                return t, n_in, 0
+            if disc:
+                c_g += w * c_i
+            if act == IN_PM or reports_defect(ck, t, s, det_thr):
+                if disc:
+                    c_g += w * cp[s]
+                return t, n_in, 0, c_i * n_in + cp[s] + c_op, c_op, c_g, w * gamma
         ai += 1
         if ai >= L:
             ai = 0 if cyclic else L - 1
+        w *= gamma
 
 
 @numba.njit(inline="always", cache=True)
-def _accumulate(out, length, n_in, cm, c_i, c_p, c_c):
+def _accumulate(out, length, n_in, cm, c, c_op, c_g, d):
     if cm == 2:
         out[9] += 1.0
         return
-    c = c_i * n_in + (c_c if cm else c_p)
+    fl = np.float64(length)
     out[0] += 1.0
-    out[1] += length
-    out[2] += length * length
+    out[1] += fl
+    out[2] += fl * fl
     out[3] += c
     out[4] += c * c
-    out[5] += c * length
+    out[5] += c * fl
     out[6] += n_in
     out[7] += n_in * n_in
     out[8] += cm
+    out[10] += c_op
+    out[11] += c_g
+    out[12] += c_g * c_g
+    out[13] += d
+    out[14] += d * d
+    out[15] += c_g * d
 
 
 @numba.njit(cache=True)
-def _table_chunk(key0, key1, n, c_i, c_p, c_c, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps):
-    s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = s_tr = 0.0
+def _table_chunk(key0, key1, n, costs, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start,
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+                 row_thr_group, group_thr, det_thr, max_steps):
+    c_i, c_c, gamma, cp, op = costs
+    out = np.zeros(N_SUMS)
     for i in range(n):
         ck = cycle_key(key0, key1, i)
-        length, n_in, cm = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                                        state_count, group_start, group_count, mode_group_start, mode_group_count,
-                                        max_steps)
-        if cm == 2:
-            s_tr += 1.0
-            continue
-        c = c_i * n_in + (c_c if cm else c_p)
-        fl = np.float64(length)
-        s_l += fl
-        s_ll += fl * fl
-        s_c += c
-        s_cc += c * c
-        s_cl += c * fl
-        s_i += n_in
-        s_ii += n_in * n_in
-        s_cm += cm
-    return np.array([np.float64(n), s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm, s_tr])
+        length, n_in, cm, c, c_op, c_g, d = _table_cycle(
+            ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count, group_start,
+            group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, c_i,
+            c_c, gamma, cp, op, max_steps)
+        _accumulate(out, length, n_in, cm, c, c_op, c_g, d)
+    return out
 
 
 @numba.njit(parallel=True, cache=True)
-def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps=MAX_STEPS):
+def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, persistent, weighted,
+                 state_start, state_count, group_start, group_count, mode_group_start, mode_group_count,
+                 row_thr_state, row_thr_group, group_thr, det_thr, max_steps=MAX_STEPS):
     """Sums ``(n_chunks, N_SUMS)`` over cycles ``0..n_total-1``; chunk ``k`` holds cycles ``k*chunk..``."""
     n_chunks = keys.shape[0]
     out = np.zeros((n_chunks, N_SUMS))
     for k in numba.prange(n_chunks):
         n = min(chunk, n_total - k * chunk)
-        out[k] = _table_chunk(keys[k, 0], keys[k, 1], n, costs[0], costs[1], costs[2], thr, age_actions, cyclic,
-                              row_actions, persistent, state_start, state_count, group_start, group_count,
-                              mode_group_start, mode_group_count, max_steps)
+        out[k] = _table_chunk(keys[k, 0], keys[k, 1], n, costs, thr, age_actions, cyclic, row_actions, persistent,
+                              weighted, state_start, state_count, group_start, group_count, mode_group_start,
+                              mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, max_steps)
     return out
 
 
 @numba.njit(cache=True)
-def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count, max_steps=MAX_STEPS):
+def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start,
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+                 row_thr_group, group_thr, det_thr, max_steps=MAX_STEPS):
     """Per-cycle ``(length, inspections, corrective)`` arrays ``(n_total,)`` (tests and diagnostics)."""
     length = np.empty(n_total, dtype=np.int64)
     n_in = np.empty(n_total, dtype=np.int64)
     cm = np.empty(n_total, dtype=np.int64)
+    zero = np.zeros(thr.shape[0])
     for j in range(n_total):
         k, i = j // chunk, j % chunk
         ck = cycle_key(keys[k, 0], keys[k, 1], i)
-        length[j], n_in[j], cm[j] = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent,
-                                                 state_start, state_count, group_start, group_count,
-                                                 mode_group_start, mode_group_count, max_steps)
+        r = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
+                         group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
+                         group_thr, det_thr, 0.0, 0.0, 0.0, zero, zero, max_steps)
+        length[j], n_in[j], cm[j] = r[0], r[1], r[2]
     return length, n_in, cm
 
 
 # ---------------------------------------------------------------------- policies with their own kernel
 @numba.njit(cache=False)
-def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, group_start, group_count,
-               mode_group_start, mode_group_count, init, act, update, params, mem, per_cycle, max_steps=MAX_STEPS):
+def hook_chunk(key0, key1, n, costs, thr, persistent, weighted, state_start, state_count, group_start, group_count,
+               mode_group_start, mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, init, act,
+               update, params, mem, per_cycle, max_steps=MAX_STEPS):
     """One chunk of a policy with memory given by compiled ``init/act/update`` (see montecarlo).
 
-    Returns the sums ``(N_SUMS,)`` and, if ``per_cycle``, the ``(n, 3)`` per-cycle results.
+    The environment is the table kernel's (same streams, timing and costs). Returns the sums
+    ``(N_SUMS,)`` and, if ``per_cycle``, the ``(n, 3)`` per-cycle ``(length, inspections, corrective)``.
     """
+    c_i, c_c, gamma, cp, op = costs
+    m = thr.shape[0]
+    disc = gamma > 0.0
     out = np.zeros(N_SUMS)
     cycles = np.zeros((n if per_cycle else 0, 3), dtype=np.int64)
     for i in range(n):
@@ -263,6 +337,10 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, 
         n_in = 0
         t = 0
         cm = 0
+        c_op = 0.0
+        c_g = 0.0
+        w = 1.0
+        end = 0.0
         while True:
             t += 1
             if t >= max_steps:
@@ -270,27 +348,36 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, state_start, state_count, 
                 break
             h = draw(ck, 2 * t)
             s_new = move_int(thr, s, h >> S32)
-            if s_new == F:
+            if s_new == m:
                 cm = 1
+                end = c_c
                 break
             if persistent and s_new != s and s_new > 0:
-                g = pick_group(ck, t, s_new, mode_group_start, mode_group_count)
+                g = pick_group(ck, t, s_new, weighted, mode_group_start, mode_group_count, group_thr)
             s = s_new
-            r = pick_row(h, s, g, persistent, state_start, state_count, group_start, group_count)
+            c_op += op[s]
+            if disc:
+                c_g += w * op[s]
+            r = pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start, group_count,
+                         row_thr_state, row_thr_group)
             a = act(mem, r, params)
             if a == PM:
+                end = cp[s]
                 break
             revealed = -1
-            if a == IN:
+            if a == IN or a == IN_PM:
                 n_in += 1
-                if s > 0:
+                if disc:
+                    c_g += w * c_i
+                if a == IN_PM or reports_defect(ck, t, s, det_thr):
+                    end = cp[s]
                     break
                 revealed = 0
-            elif a == IN_PM:
-                n_in += 1
-                break
             update(mem, a, r, revealed, params)
-        _accumulate(out, t, n_in, cm, costs[0], costs[1], costs[2])
+            w *= gamma
+        if disc and cm != 2:
+            c_g += w * end
+        _accumulate(out, t, n_in, cm, c_i * n_in + end + c_op, c_op, c_g, w * gamma)
         if per_cycle:
             cycles[i, 0] = t
             cycles[i, 1] = n_in

@@ -1,37 +1,42 @@
-"""Maintenance policies of the paper (section 3.3, 4.2): time-based, threshold, RTF and the oracle.
+"""Maintenance policies (paper, sections 3.3 and 4.2) on any maintenance problem: time-based, threshold,
+RTF and the full-information oracle.
 
 Every policy follows :class:`~cbm_pomdp.protocols.Policy`. Semantics (``docs/decision-model.md``);
 ``info`` is the age, i.e. the number of steps completed since the last renewal (0 during step 1);
-``p`` is the step's ``(4,)`` posterior over H, O, I, B and ``s_hat = argmax p`` with ties broken
-towards the lower index, so towards H:
+``p`` is the step's posterior over the bank's labels and ``l_hat = argmax p`` its most likely label
+(ties towards the lower index). A label *is a fault* when it stands for a degraded state
+(:attr:`~cbm_pomdp.observe.bank.PosteriorBank.fault_labels`; in the paper's case labels O, I, B):
 
 ========================== ==================================================================
 policy                     action in a step
 ========================== ==================================================================
 ``TBR(tau=k)``             PM in step k (age k-1): a component is replaced at age k.
-``TBI(tau=k)``             IN in steps k, 2k, ... (a defect found is replaced in the same step).
-``CBR0``                   PM if ``s_hat`` in {O, I, B}.
-``CBR1(eta1=e)``           PM if ``s_hat`` in {O, I, B} and ``p[s_hat] > e``.
+``TBI(tau=k)``             IN in steps k, 2k, ... (a defect reported is replaced in the same step).
+``CBR0``                   PM if ``l_hat`` is a fault.
+``CBR1(eta1=e)``           PM if ``l_hat`` is a fault and ``p[l_hat] > e``.
 ``CBR2(eta2=e)``           IN if ``max p < e``; otherwise as CBR0.
 ``RTF``                    never acts: run to failure (corrective replacement only).
-``Oracle``                 perfect information: PM at the first fault (a lower bound).
+``Oracle``                 sees the true state and acts optimally: the full-information optimum
+                           (:func:`full_information`), a lower bound on every policy's cost. In
+                           the paper's case: PM at the first fault (2.5000).
 ========================== ==================================================================
 
-The oracle needs the true state. It declares ``uses_true_state = True`` and evaluators then feed
-it the one-hot posterior ``e_s`` of the true state instead of a bank draw (:func:`perfect_bank`);
-with that posterior it is CBR0, so it needs no special code path anywhere else.
+The oracle needs the true state and the problem. It declares ``uses_true_state = True``; evaluators
+then draw from the perfect bank of the problem (:func:`perfect_bank`: one one-hot row per non-failed
+state) and pass the problem to :meth:`Oracle.tables`, whose row rule is the optimal action of the
+state the row's label stands for.
 
 Kernel tables
 -------------
 Policies whose action depends only on the age and on the current posterior describe themselves as
-arrays (:meth:`tables`, :class:`PolicyTables`) for the exact evaluator and the compiled Monte Carlo
-kernels: ``age_actions[a]`` is the action forced at age ``a`` (``NONE`` = defer to the posterior
+arrays (``tables(bank, problem)``, :class:`PolicyTables`) for the exact evaluator and the compiled Monte
+Carlo kernels: ``age_actions[a]`` is the action forced at age ``a`` (``NONE`` = defer to the posterior
 rule), ages past the table wrap around (``cyclic``) or stay at the last entry; ``row_actions[r]`` is
-the posterior rule applied to row ``r`` of the bank. The Python :meth:`action` is the reference the
-tables and kernels are tested against. Policies with memory (the POMDP belief policy) have no
-tables; the Monte Carlo evaluator runs them through the protocol or through their own compiled
-kernel (``mc_kernel``, see :mod:`cbm_pomdp.evaluation.montecarlo`).
-
+the posterior rule applied to row ``r`` of the (bound) bank. The Python :meth:`action` is the
+reference the tables and kernels are tested against; without ``bank`` it reads label 0 as the new
+state and the others as faults (the paper's layout), with it the bank's label roles. Policies with
+memory (the POMDP belief policy) have no tables; the Monte Carlo evaluator runs them through the
+protocol or through their own compiled kernel (``mc_kernel``, see :mod:`cbm_pomdp.evaluation.montecarlo`).
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError
-from cbm_pomdp.model import Action, State
+from cbm_pomdp.model import STATE_NAMES, Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = [
@@ -55,6 +60,7 @@ __all__ = [
     "Oracle",
     "PolicyTables",
     "RunToFailure",
+    "full_information",
     "perfect_bank",
 ]
 
@@ -88,16 +94,32 @@ class PolicyTables:
         return age % L if self.cyclic else min(age, L - 1)
 
 
+@dataclass(frozen=True)
+class _Labels:
+    """What the row rules need to know of a bank's labels: which are faults, which state each names."""
+
+    fault: np.ndarray
+    state: np.ndarray
+
+    @classmethod
+    def of(cls, bank: PosteriorBank | None, n_labels: int) -> _Labels:
+        if bank is None:  # the paper's layout: label k stands for state k, label 0 for the new state
+            return cls(np.arange(n_labels) > 0, np.arange(n_labels))
+        return cls(np.asarray(bank.fault_labels), np.asarray(bank.label_states))
+
+
 def _argmax_rows(probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     probs = np.atleast_2d(np.asarray(probs, dtype=float))
-    s_hat = np.argmax(probs, axis=1)  # first maximum: ties towards H
-    return s_hat, probs[np.arange(len(probs)), s_hat]
+    l_hat = np.argmax(probs, axis=1)  # first maximum: ties towards the lower label index
+    return l_hat, probs[np.arange(len(probs)), l_hat]
 
 
 class _TablePolicy:
     """Shared plumbing: ``action`` from the same vectorised rule that builds the tables."""
 
     uses_true_state = False
+    #: The action never depends on the posterior (TBR, TBI, RTF): any bank of the problem will do.
+    ignores_posterior = False
     name: str
 
     def initial_info(self) -> int:
@@ -110,21 +132,30 @@ class _TablePolicy:
     def _age_actions(self) -> tuple[np.ndarray, bool]:
         return np.array([Action.NONE], dtype=np.int64), True
 
-    def _row_actions(self, probs: np.ndarray) -> np.ndarray:
+    def _row_actions(self, probs: np.ndarray, labels: _Labels, problem: CBMProblem | None) -> np.ndarray:
         return np.full(len(np.atleast_2d(probs)), int(Action.NONE), dtype=np.int64)
 
-    def tables(self, probs: np.ndarray) -> PolicyTables:
-        """The policy as arrays for the bank posteriors ``probs`` ``(N, 4)``."""
-        ages, cyclic = self._age_actions()
-        return PolicyTables(_frozen(ages.astype(np.int64)), bool(cyclic), _frozen(self._row_actions(probs)))
+    def tables(self, bank: PosteriorBank, problem: CBMProblem | None = None) -> PolicyTables:
+        """The policy as arrays on the rows of ``bank`` (its label roles: :attr:`PosteriorBank.fault_labels`).
 
-    def action(self, info: int, posterior: np.ndarray) -> Action:
+        ``problem`` is needed only by the oracle (its optimal actions); the others ignore it.
+        """
+        if not isinstance(bank, PosteriorBank):
+            raise InputError("bank", type(bank).__name__, "tables() needs the (bound) posterior bank")
+        ages, cyclic = self._age_actions()
+        rows = self._row_actions(bank.probs, _Labels.of(bank, bank.n_labels), problem)
+        return PolicyTables(_frozen(ages.astype(np.int64)), bool(cyclic), _frozen(rows))
+
+    def action(self, info: int, posterior: np.ndarray, bank: PosteriorBank | None = None,
+               problem: CBMProblem | None = None) -> Action:
+        """The action in a step at age ``info`` for ``posterior`` over ``bank``'s labels (module docstring)."""
         ages, cyclic = self._age_actions()
         L = len(ages)
         forced = int(ages[info % L if cyclic else min(info, L - 1)])
         if forced != Action.NONE:
             return Action(forced)
-        return Action(int(self._row_actions(np.asarray(posterior, dtype=float)[None, :])[0]))
+        p = np.asarray(posterior, dtype=float)[None, :]
+        return Action(int(self._row_actions(p, _Labels.of(bank, p.shape[1]), problem)[0]))
 
     def __repr__(self) -> str:
         return self.name
@@ -158,6 +189,8 @@ def _fmt(x: float) -> str:
 class TBR(_TablePolicy):
     """Time-based replacement: PM at age ``tau`` (in step ``tau``), whatever the diagnostics say."""
 
+    ignores_posterior = True
+
     def __init__(self, tau: int) -> None:
         self.tau = _check_tau(tau)
         self.name = f"TBR(tau={self.tau})"
@@ -169,7 +202,9 @@ class TBR(_TablePolicy):
 
 
 class TBI(_TablePolicy):
-    """Time-based inspection: IN in steps ``tau, 2 tau, ...``; a defect found is replaced."""
+    """Time-based inspection: IN in steps ``tau, 2 tau, ...``; a reported defect is replaced."""
+
+    ignores_posterior = True
 
     def __init__(self, tau: int) -> None:
         self.tau = _check_tau(tau)
@@ -182,52 +217,57 @@ class TBI(_TablePolicy):
 
 
 class CBR0(_TablePolicy):
-    """Point-estimate replacement: PM whenever ``argmax p`` is a fault mode."""
+    """Point-estimate replacement: PM whenever the most likely label is a fault."""
 
     def __init__(self) -> None:
         self.name = "CBR0"
 
-    def _row_actions(self, probs: np.ndarray) -> np.ndarray:
-        s_hat, _ = _argmax_rows(probs)
-        return np.where(s_hat > 0, int(Action.PM), int(Action.NONE)).astype(np.int64)
+    def _row_actions(self, probs: np.ndarray, labels: _Labels, problem: CBMProblem | None) -> np.ndarray:
+        l_hat, _ = _argmax_rows(probs)
+        return np.where(labels.fault[l_hat], int(Action.PM), int(Action.NONE)).astype(np.int64)
 
 
 class CBR1(_TablePolicy):
-    """Confident replacement: PM if ``argmax p`` is a fault mode and ``p[argmax] > eta1``."""
+    """Confident replacement: PM if the most likely label is a fault and its posterior ``> eta1``."""
 
     def __init__(self, eta1: float) -> None:
         self.eta1 = _check_eta(eta1)
         self.name = f"CBR1(eta1={_fmt(self.eta1)})"
 
-    def _row_actions(self, probs: np.ndarray) -> np.ndarray:
-        s_hat, p_max = _argmax_rows(probs)
-        return np.where((s_hat > 0) & (p_max > self.eta1), int(Action.PM), int(Action.NONE)).astype(np.int64)
+    def _row_actions(self, probs: np.ndarray, labels: _Labels, problem: CBMProblem | None) -> np.ndarray:
+        l_hat, p_max = _argmax_rows(probs)
+        pm = labels.fault[l_hat] & (p_max > self.eta1)
+        return np.where(pm, int(Action.PM), int(Action.NONE)).astype(np.int64)
 
 
 class CBR2(_TablePolicy):
-    """Inspect when unsure: IN if ``max p < eta2`` (PM if a defect is found), otherwise CBR0."""
+    """Inspect when unsure: IN if ``max p < eta2`` (PM if a defect is reported), otherwise CBR0."""
 
     def __init__(self, eta2: float) -> None:
         self.eta2 = _check_eta(eta2)
         self.name = f"CBR2(eta2={_fmt(self.eta2)})"
 
-    def _row_actions(self, probs: np.ndarray) -> np.ndarray:
-        s_hat, p_max = _argmax_rows(probs)
-        out = np.where(s_hat > 0, int(Action.PM), int(Action.NONE))
+    def _row_actions(self, probs: np.ndarray, labels: _Labels, problem: CBMProblem | None) -> np.ndarray:
+        l_hat, p_max = _argmax_rows(probs)
+        out = np.where(labels.fault[l_hat], int(Action.PM), int(Action.NONE))
         return np.where(p_max < self.eta2, int(Action.IN), out).astype(np.int64)
 
 
 class RunToFailure(_TablePolicy):
     """Never act: every cycle ends with a corrective replacement."""
 
+    ignores_posterior = True
+
     def __init__(self) -> None:
         self.name = "RTF"
 
 
-class Oracle(CBR0):
-    """Perfect information: PM at the first fault (a lower bound on every policy's cost).
+class Oracle(_TablePolicy):
+    """Full information: sees the true state and takes the optimal action of :func:`full_information`.
 
-    ``uses_true_state = True``: evaluators show it the one-hot posterior of the true state.
+    ``uses_true_state = True``: evaluators show it the perfect bank of the problem and pass the problem
+    to :meth:`tables`. Without a problem (``action`` called bare) it is the paper's rule, PM at the
+    first fault.
     """
 
     uses_true_state = True
@@ -235,7 +275,93 @@ class Oracle(CBR0):
     def __init__(self) -> None:
         self.name = "Oracle"
 
+    def _row_actions(self, probs: np.ndarray, labels: _Labels, problem: CBMProblem | None) -> np.ndarray:
+        l_hat, _ = _argmax_rows(probs)
+        state = labels.state[l_hat]
+        if problem is None:
+            return np.where(state > 0, int(Action.PM), int(Action.NONE)).astype(np.int64)
+        acts = full_information(problem)[0]
+        if len(labels.state) and labels.state.max() >= len(acts):
+            raise InputError("bank", int(labels.state.max()), f"the oracle's bank must be over the {len(acts)} "
+                             "non-failed states of the problem (perfect_bank(problem))")
+        return acts[state].astype(np.int64)
 
-def perfect_bank() -> PosteriorBank:
-    """The bank of a perfect diagnostic: one one-hot row per state (what the oracle sees)."""
-    return PosteriorBank(np.arange(4), np.eye(4), np.array([-1, 0, 1, 2]), source="true state (oracle)")
+
+def perfect_bank(problem: CBMProblem | None = None) -> PosteriorBank:
+    """The bank of a perfect diagnostic: one one-hot row per non-failed state of ``problem`` (what the
+    oracle sees); without a problem the paper's H, O, I, B."""
+    names = tuple(problem.alive) if problem is not None else STATE_NAMES[:4]
+    return PosteriorBank.perfect(names)
+
+
+# ---------------------------------------------------------------------- the full-information optimum
+#: Policy-iteration sweeps after which :func:`full_information` gives up (each sweep strictly improves
+#: a finite set of replace sets, so it ends long before; the cap only guards against rounding loops).
+MAX_SWEEPS = 500
+
+
+def _continue_values(problem: CBMProblem, replace: np.ndarray) -> np.ndarray:
+    """Under the stationary rule "PM in the states ``replace``, else continue", per alive state ``s`` at
+    the start of a step: ``(U, W)`` with ``U(s)`` the expected cost to the end of the cycle (average:
+    ``(cost, length)`` stacked as ``U[:, 0], U[:, 1]``) or the discounted cost from there on, including
+    the later cycles (discounted). The timing is the model's (``cbm_pomdp.model``)."""
+    m = problem.n_alive
+    P, pf = problem.Pa[:, :m], problem.p_fail
+    rep = replace.astype(float)
+    r = P @ (problem.op + rep * problem.cp) + pf * problem.c_c
+    A = P * (1.0 - rep)[None, :]
+    if problem.discount is None:
+        return np.linalg.solve(np.eye(m) - A, np.column_stack([r, np.ones(m)]))
+    g = problem.discount
+    A = g * A
+    A[:, 0] += g * (P @ rep + pf)  # a renewal (PM or failure) restarts from the new state a step later
+    return np.linalg.solve(np.eye(m) - A, r)
+
+
+def _full_information(problem: CBMProblem) -> tuple[np.ndarray, float]:
+    m = problem.n_alive
+    replace = np.zeros(m, dtype=bool)
+    for _ in range(MAX_SWEEPS):
+        U = _continue_values(problem, replace)
+        if problem.discount is None:
+            value = float(U[0, 0] / U[0, 1])
+            keep = U[:, 0] - value * U[:, 1]  # relative cost of continuing (Dinkelbach, lambda = g)
+            stop = problem.cp
+        else:
+            value = float(U[0])
+            keep = problem.discount * U
+            stop = problem.cp + problem.discount * U[0]
+        tol = 1e-12 * max(1.0, float(np.max(np.abs(keep))), float(np.max(np.abs(stop))))
+        better = np.where(replace, keep < stop - tol, stop < keep - tol)  # switch only when strictly better
+        better[0] = False  # PM of a new component only costs C_P: never optimal
+        if not better.any():
+            acts = np.where(replace, int(Action.PM), int(Action.NONE)).astype(np.int64)
+            return _frozen(acts), value
+        replace = replace ^ better
+    raise InputError("problem", problem.name, f"the full-information optimum did not settle in {MAX_SWEEPS} "
+                     "policy-iteration sweeps (rounding)")
+
+
+_FULL_CACHE: dict[int, tuple[CBMProblem, tuple[np.ndarray, float]]] = {}
+
+
+def full_information(problem: CBMProblem) -> tuple[np.ndarray, float]:
+    """The full-information optimum: the stationary policy that sees the true state and, in each
+    non-failed state, continues or replaces (PM), minimising the problem's objective.
+
+    Returns ``(actions, value)``: ``(m,)`` int64 :class:`Action` values (``NONE`` or ``PM``) per
+    non-failed state in canonical order, and the optimal long-run cost per step (average) or
+    discounted cost from a new component (discounted). Inspection is never needed with the true state
+    in view (its outcome is a lottery between PM and going on, at an extra ``C_I``), so the optimum
+    over these two actions is the optimum over all four, and ``value`` is a lower bound on the
+    objective of every policy. Policy iteration: for the average cost on the ratio ``ECC / ECL``
+    (Dinkelbach: improve the relative cost ``C - g L`` at the current ``g``), for the discounted cost
+    on ``V`` directly; each sweep strictly improves, so it ends at the optimum. Memoised per problem.
+    """
+    hit = _FULL_CACHE.get(id(problem))
+    if hit is None or hit[0] is not problem:
+        if len(_FULL_CACHE) > 64:
+            _FULL_CACHE.clear()
+        hit = (problem, _full_information(problem))
+        _FULL_CACHE[id(problem)] = hit
+    return hit[1]

@@ -85,7 +85,7 @@ def test_the_kernel_step_cap_counts_exactly_the_cycles_that_reach_it():
     keys = mc._keys(7, -(-n // mc.CHUNK))
     length, _, _ = K.table_cycles(keys, mc.CHUNK, n, mc._thr(cum), ages, cyclic, rows, *mc._layout_args(lay))
     cap = 12
-    sums = K.table_chunks(keys, mc.CHUNK, n, np.array([2.0, 10.0, 50.0]), mc._thr(cum), ages, cyclic, rows,
+    sums = K.table_chunks(keys, mc.CHUNK, n, mc._costs(prob), mc._thr(cum), ages, cyclic, rows,
                           *mc._layout_args(lay), cap).sum(axis=0)
     assert sums[9] == np.sum(length >= cap) > 0
     with pytest.raises(SolverError, match="reached"):
@@ -100,7 +100,7 @@ def test_batched_kernel_calls_give_the_same_sums_as_one_call(monkeypatch):
     lay, cum = mc._setup(prob, TBR(4), bank, False)
     ages, cyclic, rows = mc._table_arrays(TBR(4), lay)
     keys = mc._keys(3, -(-n // mc.CHUNK))
-    costs = np.array([2.0, 10.0, 50.0])
+    costs = mc._costs(prob)
     one = K.table_chunks(keys, mc.CHUNK, n, costs, mc._thr(cum), ages, cyclic, rows, *mc._layout_args(lay))
     ev = evaluate_mc(prob, TBR(4), bank, cycles=n, seed=3)
     assert ev.cost_rate == one.sum(axis=0)[3] / one.sum(axis=0)[1]

@@ -112,7 +112,7 @@ def _memoryless_pm(problem: CBMProblem, q: list[np.ndarray]) -> tuple[float, flo
 @pytest.mark.parametrize("policy", [CBR0(), CBR1(0.4), CBR1(0.6)], ids=lambda p: p.name)
 @pytest.mark.parametrize("problem", [PAPER, OTHER], ids=["paper", "other"])
 def test_cbr_matches_closed_form_iid_and_persistent(policy, problem, bank):
-    pm = policy.tables(bank.probs).row_actions == Action.PM
+    pm = policy.tables(bank).row_actions == Action.PM
     q_iid = [np.array([pm[bank.states == s].mean()]) for s in range(4)]
     q_per = [q_iid[0]] + [
         np.array([pm[(bank.states == s) & (bank.defect_ids == d)].mean() for d in bank.defects_of(s)])

@@ -116,10 +116,10 @@ class AgeThenCBR1:
     def update(self, info, action, posterior, revealed):
         return {"age": info["age"] + 1}
 
-    def exact_tables(self, probs) -> PolicyTables:
+    def exact_tables(self, bank) -> PolicyTables:
         ages = np.zeros(self.tau, dtype=np.int64)
         ages[-1] = Action.PM
-        return PolicyTables(ages, False, self.cbr1.tables(probs).row_actions)
+        return PolicyTables(ages, False, self.cbr1.tables(bank).row_actions)
 
 
 @numba.njit
@@ -143,7 +143,8 @@ class CompiledAgeThenCBR1(AgeThenCBR1):
     """The same policy with its own compiled kernel (the ``mc_kernel`` hook)."""
 
     def mc_kernel(self, probs):
-        return MCKernel(_init, _act, _update, (float(self.tau), self.cbr1.tables(probs).row_actions), 1)
+        rows = np.array([self.cbr1.action(0, p) for p in probs], dtype=np.int64)  # the paper's labels
+        return MCKernel(_init, _act, _update, (float(self.tau), rows), 1)
 
 
 def test_engines_are_chosen_by_capability():
@@ -158,7 +159,7 @@ def test_memory_policies_python_and_hook(persistent, bank):
     a = simulate_cycles(PAPER, py, bank, cycles=3000, seed=2, persistent=persistent, engine="python")
     b = simulate_cycles(PAPER, hook, bank, cycles=3000, seed=2, persistent=persistent, engine="hook")
     np.testing.assert_array_equal(a, b)
-    exact = evaluate_tables(PAPER, py.exact_tables(bank.probs), bank, persistent=persistent).cost_rate
+    exact = evaluate_tables(PAPER, py.exact_tables(bank), bank, persistent=persistent).cost_rate
     ev_hook = evaluate_mc(PAPER, hook, bank, cycles=300_000, seed=8, persistent=persistent)
     assert _within(ev_hook, exact)
     if not persistent:

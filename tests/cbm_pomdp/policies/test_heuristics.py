@@ -63,7 +63,7 @@ def test_oracle_sees_the_true_state():
 def test_tables_agree_with_action_on_every_row_and_age():
     bank = synthetic_bank(seed=5)
     for p in [*default_policies(), TBR(2), TBI(3), CBR1(0.9), CBR2(0.55)]:
-        tab = p.tables(bank.probs)
+        tab = p.tables(bank)
         assert not tab.age_actions.flags.writeable and not tab.row_actions.flags.writeable
         for age in range(7):
             forced = tab.age_actions[tab.age_index(age)]
