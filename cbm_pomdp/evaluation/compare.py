@@ -11,10 +11,10 @@ from typing import Any
 import pandas as pd
 
 from cbm_common import InputError
-from cbm_pomdp.evaluation.exact import Evaluation, evaluate_exact
+from cbm_pomdp.evaluation.exact import Evaluation, bound_bank, evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES, evaluate_mc
 from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["evaluate", "evaluate_policies"]
 
@@ -34,14 +34,18 @@ def evaluate_policies(
 
     Monte Carlo uses common random numbers: the same ``seed`` gives every policy the same cycles. A
     policy that still needs solving (the spec ``pomdp`` without ``file=``: it has ``resolve``) is solved
-    for ``problem`` and ``bank`` first. ``bank=None`` is the embedded default bank.
+    for ``problem`` and ``bank`` first. Any problem: the bank is bound to it
+    (:func:`~cbm_pomdp.evaluation.exact.bound_bank`); ``bank=None`` is the embedded default bank, which
+    covers the paper's states (for another problem only the policies that ignore the posterior run
+    without a bank).
     """
     m = str(method).strip().lower()
     if m not in ("exact", "mc"):
         raise InputError("method", method, "must be 'exact' or 'mc'")
-    bank = default_bank() if bank is None else bank
-    if persistent:
-        bank.require_defects()
+    if bank is not None or problem.is_paper_layout:
+        bank = bound_bank(problem, bank)
+        if persistent:
+            bank.require_defects()
     policies = [p.resolve(problem, bank) if hasattr(p, "resolve") else p for p in policies]
     if m == "exact":
         return [evaluate_exact(problem, p, bank, persistent) for p in policies]

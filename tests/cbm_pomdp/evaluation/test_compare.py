@@ -45,3 +45,17 @@ def test_evaluate_policies_are_the_single_evaluations(bank):
                                          for p in (TBR(4), CBR0())]  # common random numbers, same seed
     assert all(e.status == Status.CONVERGED and e.cost_rate_est.contains(x.cost_rate) for e, x in zip(mc, exact,
                                                                                                    strict=True))
+
+
+def test_evaluate_policies_on_a_general_problem():
+    from cbm_pomdp.case import example
+
+    case = example("pump")
+    pols = [TBR(4), CBR0(), Oracle()]
+    exact = evaluate_policies(case.problem, pols, case.bank)
+    assert [e.cost_rate for e in exact] == [evaluate_exact(case.problem, p, case.bank).cost_rate for p in pols]
+    assert exact[2].cost_rate == min(e.cost_rate for e in exact)  # the oracle bounds the others
+    # without a bank only the policies that ignore the posterior run (the embedded bank is over H, O, I, B)
+    assert evaluate_policies(case.problem, [TBR(4)])[0].cost_rate == exact[0].cost_rate
+    with pytest.raises(InputError, match="bank"):
+        evaluate_policies(case.problem, [CBR0()])

@@ -92,3 +92,49 @@ def test_bad_kind():
             optimize(PAPER, bad)
     with pytest.raises(InputError, match="tau_max"):
         optimize(PAPER, "tbr", tau_max=0)
+
+
+# ---------------------------------------------------------------------- the general model
+def _general_cases():
+    from cbm_pomdp.case import example
+
+    pump, comp = example("pump"), example("competing")
+    return [(pump.problem, pump.bank), (pump.problem.replace(discount=0.95), pump.bank),
+            (comp.problem, comp.bank), (comp.problem.replace(discount=0.9), comp.bank)]
+
+
+@pytest.mark.parametrize("kind,cls", [("tbr", TBR), ("tbi", TBI)])
+@pytest.mark.parametrize("case", range(4), ids=["pump", "pump-discounted", "competing", "competing-discounted"])
+def test_general_tau_search_equals_brute_force(kind, cls, case):
+    problem, _ = _general_cases()[case]
+    r = optimize(problem, kind, tau_max=300)
+    values = [evaluate_exact(problem, cls(t)).value for t in range(1, 121)]
+    assert r.evaluation.value == pytest.approx(min(values), rel=1e-12)
+    assert r.value == int(np.argmin(values)) + 1
+    assert r.stop_reason.startswith("lower bound")  # the bound holds and ends the search
+
+
+@pytest.mark.parametrize("kind,cls", [("cbr1", CBR1), ("cbr2", CBR2)])
+@pytest.mark.parametrize("case", range(4), ids=["pump", "pump-discounted", "competing", "competing-discounted"])
+def test_general_eta_search_is_exact(kind, cls, case):
+    problem, bank = _general_cases()[case]
+    r = optimize(problem, kind, bank)
+    grid = np.unique(np.r_[np.linspace(0.01, 1.0, 200), bank.probs.max(axis=1)])
+    values = np.array([evaluate_exact(problem, cls(e), bank).value for e in grid])
+    assert r.evaluation.value == pytest.approx(values.min(), rel=1e-12)
+    for row in r.curve.itertuples():
+        ev = evaluate_exact(problem, cls(row.eta), bank)
+        got = (row.cost_rate, row.ecl, row.inspections) + ((row.value,) if problem.discount else ())
+        want = (ev.cost_rate, ev.ecl, ev.inspections) + ((ev.value,) if problem.discount else ())
+        assert got == pytest.approx(want, rel=1e-10, abs=1e-12)
+
+
+def test_discounted_tau_bound_is_below_every_later_tau():
+    from cbm_pomdp.evaluation.optimize import _tau_bounds
+
+    problem = _general_cases()[1][0]
+    bounds, _ = _tau_bounds(problem)
+    lb = [next(bounds) for _ in range(40)]
+    for tau in range(1, 41):
+        later = min(evaluate_exact(problem, cls(t)).value for cls in (TBR, TBI) for t in range(tau, 60))
+        assert lb[tau - 1] <= later * (1 + 1e-12)
