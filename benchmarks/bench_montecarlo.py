@@ -1,4 +1,5 @@
-"""Monte Carlo throughput: compiled kernels vs plain per-cycle Python loops, on one core.
+"""Monte Carlo throughput: compiled kernels vs plain per-cycle Python loops, and the general kernel vs the
+frozen 5-state kernel (``baseline_mc5.py``), on one core.
 
 For each memoryless policy (TBR(4), TBI(1), CBR0, CBR1(0.4), CBR2(0.4)) on the paper's case and
 the default bank it measures, in this process:
@@ -10,18 +11,25 @@ the default bank it measures, in this process:
 
 It prints cycles/s for each and the ratio kernel/loop (target: >= 20x and >= 1e7 cycles/s), plus the
 steps/s of the ``mc_kernel`` hook with a compiled policy with memory (target for the POMDP policy:
->= 1e6 steps/s). Run: ``.venv/bin/python benchmarks/bench_montecarlo.py [--cycles N]``.
+>= 1e6 steps/s). Then, on the same cycles of the paper's case, the general table kernel (any chain,
+per-state costs, imperfect inspection, weighted banks, discounting) against the frozen copy of the
+5-state kernel it replaced (``benchmarks/baseline_mc5.py``, a baseline): cycles/s of both, the ratio
+(target: the general kernel loses at most 20 %) and a check that their sums are bit-identical.
+Run: ``.venv/bin/python benchmarks/bench_montecarlo.py [--cycles N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import random
 import time
 
 import numba
 import numpy as np
 
+from cbm_pomdp.evaluation import _mc_kernels as K
+from cbm_pomdp.evaluation import montecarlo as mc
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import default_bank
@@ -33,7 +41,7 @@ def plain_loop(problem: CBMProblem, policy, bank, cycles: int, seed: int = 0) ->
     """Cost rate by a plain Python loop over cycles and steps (i.i.d. draws)."""
     rng = random.Random(seed)
     cum = np.cumsum(problem.transition, axis=1).tolist()
-    tab = policy.tables(bank.probs)
+    tab = policy.tables(bank, problem)
     ages, cyclic, rows = tab.age_actions.tolist(), tab.cyclic, tab.row_actions.tolist()
     by_state = [bank.rows_of(s).tolist() for s in range(4)]
     L = len(ages)
@@ -95,8 +103,45 @@ class _HookPolicy:
     name = "hook(age + score)"
 
     def mc_kernel(self, probs):
-        pm = (CBR1(0.4).tables(probs).row_actions == Action.PM).astype(np.float64)
+        pm = np.array([CBR1(0.4).action(0, p) == Action.PM for p in probs], dtype=np.float64)
         return MCKernel(_init, _act, _update, (6.0, pm), 2)
+
+
+def _best_rate(fn, n: int, repeats: int = 3) -> float:
+    """Best of ``repeats`` cycles per CPU second (the machine is shared: the best run is the least disturbed)."""
+    best = 0.0
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        best = max(best, n / (time.process_time() - c0))
+    return best
+
+
+def general_vs_baseline(problem: CBMProblem, bank, cycles: int) -> None:
+    """The general table kernel vs the frozen 5-state kernel on the same chunks of the paper's case."""
+    import baseline_mc5 as B
+
+    n_chunks = -(-cycles // mc.CHUNK)
+    keys = mc._keys(1, n_chunks)
+    old_thr = B.thresholds(np.cumsum(problem.transition, axis=1))
+    print(f"\ngeneral kernel vs the frozen 5-state kernel (baseline_mc5.py), {cycles:.0e} cycles, one thread; "
+          "cycles/s per CPU second, best of 3")
+    print(f"{'policy':16s} {'baseline':>10s} {'general':>10s} {'general/baseline':>17s} {'sums equal':>11s}")
+    for policy in (TBR(4), TBI(1), CBR0(), CBR1(0.4), CBR2(0.4)):
+        lay, cum = mc._setup(problem, policy, bank, False)
+        ages, cyclic, rows = mc._table_arrays(policy, lay)
+        costs, thr, env = mc._costs(problem), mc._thr(cum), mc._layout_args(lay)
+        old_env = (lay.persistent, lay.state_start, lay.state_count, lay.group_start, lay.group_count,
+                   lay.mode_group_start, lay.mode_group_count)
+        old_costs = np.array([problem.c_i, problem.c_p, problem.c_c])
+
+        run_new = functools.partial(K.table_chunks, keys, mc.CHUNK, cycles, costs, thr, ages, cyclic, rows, *env)
+        run_old = functools.partial(B.table_chunks, keys, mc.CHUNK, cycles, old_costs, old_thr, ages, cyclic, rows,
+                                    *old_env)
+
+        same = np.array_equal(run_new().sum(axis=0)[:10], run_old().sum(axis=0))  # also compiles both
+        r_old, r_new = _best_rate(run_old, cycles), _best_rate(run_new, cycles)
+        print(f"{policy.name:16s} {r_old:10.3e} {r_new:10.3e} {r_new / r_old:16.2f}x {str(same):>11s}")
 
 
 def main() -> None:
@@ -124,6 +169,7 @@ def main() -> None:
     h_wall, h_cpu, ev = _rate(lambda n: evaluate_mc(problem, hook, bank, cycles=n, seed=1), args.cycles)
     print(f"{hook.name}: {h_cpu:.3e} cycles/s cpu ({h_wall:.3e} wall), {h_cpu * ev.ecl:.3e} steps/s cpu "
           "(mc_kernel hook)")
+    general_vs_baseline(problem, bank, args.cycles)
 
 
 if __name__ == "__main__":

@@ -179,10 +179,15 @@ def thresholds(cum: np.ndarray) -> np.ndarray:
 @numba.njit(inline="always", cache=True)
 def move_int(thr, s, hi):
     """Next state from ``s`` given the high 32 bits ``hi`` of the step's draw (thresholds ``thr`` (m, m+1),
-    see :func:`thresholds`): the number of the first ``m`` cumulative thresholds passed (``m`` = failure)."""
-    s_new = np.int64(0)
-    for j in range(thr.shape[0]):
-        s_new += np.int64(hi >= thr[s, j])
+    see :func:`thresholds`): the number of the first ``m`` cumulative thresholds passed (``m`` = failure);
+    unrolled and branch-free for ``m = 4`` (the paper's size), a scan that stops early otherwise."""
+    m = thr.shape[0]
+    if m == 4:  # the paper's size, unrolled (branch-free)
+        return np.int64(hi >= thr[s, 0]) + np.int64(hi >= thr[s, 1]) + np.int64(hi >= thr[s, 2]) + np.int64(
+            hi >= thr[s, 3])
+    s_new = 0
+    while s_new < m and hi >= thr[s, s_new]:  # thresholds are non-decreasing: stop at the first not passed
+        s_new += 1
     return s_new
 
 
@@ -190,8 +195,9 @@ def move_int(thr, s, hi):
 @numba.njit(inline="always", cache=True)
 def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
                  group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
-                 group_thr, det_thr, c_i, c_c, gamma, cp, op, max_steps):
-    """``(length, inspections, cm, cost, operating, cost_gamma, gamma^length)``; ``cm`` 0 PM, 1 CM, 2 cut."""
+                 group_thr, det_thr, c_i, c_c, gamma, cp, op, has_op, max_steps):
+    """``(length, inspections, cm, cost, operating, cost_gamma, gamma^length)``; ``cm`` 0 PM, 1 CM, 2 cut.
+    ``has_op``: some operating cost is not 0 (else ``op`` is not read)."""
     m = thr.shape[0]
     L = age_actions.shape[0]
     disc = gamma > 0.0
@@ -216,9 +222,10 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted
         if persistent and s_new != s and s_new > 0:
             g = pick_group(ck, t, s_new, weighted, mode_group_start, mode_group_count, group_thr)
         s = s_new
-        c_op += op[s]
-        if disc:
-            c_g += w * op[s]
+        if has_op:
+            c_op += op[s]
+            if disc:
+                c_g += w * op[s]
         act = age_actions[ai]
         if act == NONE:
             act = row_actions[pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start,
@@ -238,7 +245,8 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted
         ai += 1
         if ai >= L:
             ai = 0 if cyclic else L - 1
-        w *= gamma
+        if disc:
+            w *= gamma
 
 
 @numba.njit(inline="always", cache=True)
@@ -257,11 +265,12 @@ def _accumulate(out, length, n_in, cm, c, c_op, c_g, d):
     out[7] += n_in * n_in
     out[8] += cm
     out[10] += c_op
-    out[11] += c_g
-    out[12] += c_g * c_g
-    out[13] += d
-    out[14] += d * d
-    out[15] += c_g * d
+    if d > 0.0:  # discounted (gamma^L > 0)
+        out[11] += c_g
+        out[12] += c_g * c_g
+        out[13] += d
+        out[14] += d * d
+        out[15] += c_g * d
 
 
 @numba.njit(cache=True)
@@ -269,15 +278,37 @@ def _table_chunk(key0, key1, n, costs, thr, age_actions, cyclic, row_actions, pe
                  state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
                  row_thr_group, group_thr, det_thr, max_steps):
     c_i, c_c, gamma, cp, op = costs
-    out = np.zeros(N_SUMS)
+    has_op = np.any(op != 0.0)
+    # local accumulators (registers; the sums of _accumulate, in the same order)
+    s_n = s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = s_tr = s_op = 0.0
+    s_g = s_gg = s_d = s_dd = s_gd = 0.0
     for i in range(n):
         ck = cycle_key(key0, key1, i)
         length, n_in, cm, c, c_op, c_g, d = _table_cycle(
             ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count, group_start,
             group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, c_i,
-            c_c, gamma, cp, op, max_steps)
-        _accumulate(out, length, n_in, cm, c, c_op, c_g, d)
-    return out
+            c_c, gamma, cp, op, has_op, max_steps)
+        if cm == 2:
+            s_tr += 1.0
+            continue
+        fl = np.float64(length)
+        s_n += 1.0
+        s_l += fl
+        s_ll += fl * fl
+        s_c += c
+        s_cc += c * c
+        s_cl += c * fl
+        s_i += n_in
+        s_ii += n_in * n_in
+        s_cm += cm
+        s_op += c_op
+        if d > 0.0:
+            s_g += c_g
+            s_gg += c_g * c_g
+            s_d += d
+            s_dd += d * d
+            s_gd += c_g * d
+    return np.array([s_n, s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm, s_tr, s_op, s_g, s_gg, s_d, s_dd, s_gd])
 
 
 @numba.njit(parallel=True, cache=True)
@@ -309,7 +340,7 @@ def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, pe
         ck = cycle_key(keys[k, 0], keys[k, 1], i)
         r = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
                          group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
-                         group_thr, det_thr, 0.0, 0.0, 0.0, zero, zero, max_steps)
+                         group_thr, det_thr, 0.0, 0.0, 0.0, zero, zero, False, max_steps)
         length[j], n_in[j], cm[j] = r[0], r[1], r[2]
     return length, n_in, cm
 
