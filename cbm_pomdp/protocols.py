@@ -5,21 +5,24 @@ Policy
 A maintenance policy maps an *information state* ``info`` and the step's diagnostic posterior to
 an :class:`~cbm_pomdp.model.Action`. ``info`` is whatever the policy remembers since the last
 renewal: the age for TBR/TBI, nothing for CBR0-2, the belief for the POMDP policy. The simulator
-loop that every evaluator obeys (``docs/decision-model.md``)::
+loop that every evaluator obeys (``docs/decision-model.md``; the timing of :mod:`cbm_pomdp.model`)::
 
-    info = policy.initial_info()                 # new component: age 0, belief e_H
+    info = policy.initial_info()                 # new component: age 0, belief e_new
     for t in 1, 2, ...:
-        state = step(state)                      # Markov move
-        if state == F: corrective replacement, cycle ends
-        posterior = draw_from_bank(state)        # (4,) over H, O, I, B
+        state = step(state)                      # Markov move over the non-failed states and failure
+        if state failed: corrective replacement, cycle ends
+        posterior = draw_from_bank(state)        # over the bank's labels
         a = policy.action(info, posterior)
         if a in (PM, IN_PM) -> replace, cycle ends
-        if a == IN: defect found -> replace (same step), cycle ends; else revealed = H
+        if a == IN: defect reported (prob detect[state]) -> replace (same step), cycle ends
+                    else revealed = the new state (a clean report; the state itself is unchanged)
         info = policy.update(info, a, posterior, revealed)   # revealed: State.H after a clean IN, else None
 
-Memoryless and age-based policies additionally describe themselves as arrays (``tables()``) so that
-the compiled kernels can run them; the Python ``action`` is the reference the kernels are tested
-against.
+Under perfect inspection a clean report means the component is new; under imperfect inspection it
+only lowers the weight of the degraded states (a belief policy updates ``b(s) ∝ b(s)(1 - detect[s])``).
+Memoryless and age-based policies additionally describe themselves as arrays (``tables(bank, problem)``)
+so that the exact evaluator and the compiled kernels can run them; the Python ``action`` is the
+reference the kernels are tested against.
 
 Solver
 ------
@@ -47,11 +50,11 @@ class Policy(Protocol):
     name: str
 
     def initial_info(self) -> Any:
-        """Information state right after a renewal (age 0, belief e_H)."""
+        """Information state right after a renewal (age 0, belief e_new)."""
         ...
 
     def action(self, info: Any, posterior: np.ndarray) -> Action:
-        """Action for this step given the memory ``info`` and the ``(4,)`` posterior over H, O, I, B."""
+        """Action for this step given the memory ``info`` and the posterior over the bank's labels."""
         ...
 
     def update(self, info: Any, action: Action, posterior: np.ndarray, revealed: State | None) -> Any:

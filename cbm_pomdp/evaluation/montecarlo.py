@@ -3,7 +3,9 @@
 Estimator. Cycles ``i = 1..n`` are i.i.d. renewal cycles with cost ``C_i`` and length ``L_i``; the
 cost rate is estimated by the ratio ``R = sum C / sum L``. Its 95 % confidence interval comes from
 the delta method: ``Var(R) ~ Var(C - R L) / (n mean(L)^2)``, half-width ``1.96 sqrt(Var(R))``.
-ECC, ECL and the event counts are plain means with normal half-widths.
+ECC, ECL and the event counts are plain means with normal half-widths. Discounted problems: with
+``C_gamma`` the discounted cost of a cycle and ``D = gamma^L``, ``V = mean(C_gamma) / (1 - mean(D))``,
+``Var(V) ~ Var(C_gamma + V D) / (n (1 - mean(D))^2)``.
 
 Random numbers. Cycle ``i`` belongs to chunk ``i // CHUNK`` (``CHUNK = 65536`` cycles, fixed); chunk
 ``k`` draws its 128-bit key from the ``k``-th child of :func:`cbm_common.spawn` of the seed, and each
@@ -16,8 +18,9 @@ for any number of numba threads.
 Engines (chosen per policy):
 
 * ``tables``: policies with :meth:`~cbm_pomdp.policies.heuristics.PolicyTables` (TBR, TBI, CBR0-2, RTF,
-  Oracle) run in one compiled loop (:func:`~cbm_pomdp.evaluation._mc_kernels.table_chunks`, parallel over
-  chunks).
+  Oracle) on any chain (per-state costs, operating costs, imperfect inspection, weighted banks,
+  discounting) run in one compiled loop (:func:`~cbm_pomdp.evaluation._mc_kernels.table_chunks`, parallel
+  over chunks).
 * ``hook``: a policy with memory may supply its own compiled decision functions through
   ``policy.mc_kernel(probs) -> MCKernel`` (below); the evaluator runs the environment loop (same
   streams, same timing) and calls them. This is how the POMDP belief policy runs fast.
@@ -26,14 +29,17 @@ Engines (chosen per policy):
 
 The ``mc_kernel`` hook
 ----------------------
-``policy.mc_kernel(probs)`` receives the bank posteriors ``probs`` ``(N, 4)`` *in the evaluator's row
-order* (row indices ``r`` below refer to it) and returns :class:`MCKernel` ``(init, act, update,
-params, mem_size)`` with three ``numba.njit`` functions::
+``policy.mc_kernel(probs)`` receives the bound bank's posteriors ``probs`` ``(N, n_labels)`` *in the
+evaluator's row order* (row indices ``r`` below refer to it) and returns :class:`MCKernel` ``(init, act,
+update, params, mem_size)`` with three ``numba.njit`` functions::
 
-    init(mem, params) -> None                       # renewal: reset memory (e.g. belief = e_H)
+    init(mem, params) -> None                       # renewal: reset memory (e.g. belief = e_new)
     act(mem, r, params) -> int                      # Action value for this step's row r
     update(mem, action, r, revealed, params) -> None  # called only if the cycle goes on;
-                                                      # revealed = 0 (H) after a clean IN, else -1
+                                                      # revealed = 0 after a clean IN, else -1
+                                                      # (imperfect inspection: a clean report does
+                                                      # not prove the new state; the policy's update
+                                                      # applies detect itself)
 
 ``mem`` is a float64 work array of ``mem_size`` entries owned by the evaluator (one per chunk, reset
 by ``init`` at every renewal); ``act`` may change it (e.g. filter the belief with row ``r``'s

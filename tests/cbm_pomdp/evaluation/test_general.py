@@ -319,3 +319,14 @@ def test_the_rules_read_the_label_roles_not_their_order():
         assert CBR0().action(0, bank.probs[r], bank=bank) == tab.row_actions[r]
     same = evaluate_exact(prob, CBR0(), COMPETING.bank).cost_rate
     assert evaluate_exact(prob, CBR0(), bank).cost_rate == pytest.approx(same, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_full_information_agrees_with_the_lp_of_the_information_bounds(seed):
+    """Two methods: policy iteration here, the average-cost LP of ``solvers.info_bounds`` (paper layout)."""
+    from cbm_pomdp.solvers.info_bounds import full_information as lp_full_information
+
+    rng = np.random.default_rng(seed)
+    prob = CBMProblem.from_rates(rng.uniform(0.01, 0.1, 3), rng.uniform(0.05, 0.5, 3), c_i=1.0,
+                                 c_p=float(rng.uniform(5, 20)), c_c=float(rng.uniform(15, 60)))
+    assert full_information(prob)[1] == pytest.approx(lp_full_information(prob).value, rel=1e-8)
