@@ -329,4 +329,7 @@ def test_full_information_agrees_with_the_lp_of_the_information_bounds(seed):
     rng = np.random.default_rng(seed)
     prob = CBMProblem.from_rates(rng.uniform(0.01, 0.1, 3), rng.uniform(0.05, 0.5, 3), c_i=1.0,
                                  c_p=float(rng.uniform(5, 20)), c_c=float(rng.uniform(15, 60)))
-    assert full_information(prob)[1] == pytest.approx(lp_full_information(prob).value, rel=1e-8)
+    acts, value = full_information(prob)
+    lp = lp_full_information(prob)
+    assert [Action[a] for a in lp.extra["actions"].values()] == acts.tolist()  # the same optimal policy
+    assert abs(lp.value - value) <= 1e-6 * value  # the interior-point LP is exact to its solver tolerance
