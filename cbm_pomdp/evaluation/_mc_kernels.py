@@ -168,6 +168,12 @@ def reports_defect(ck, t, s, det_thr):
         return False
     if d >= TWO32:
         return True
+    return _imperfect_report(ck, t, d)
+
+
+@numba.njit(cache=True)
+def _imperfect_report(ck, t, d):
+    """The draw of an imperfect inspection, out of line: the perfect case keeps the step loop small."""
     return (draw(ck, 2 * t + 1) >> S32) < d
 
 
