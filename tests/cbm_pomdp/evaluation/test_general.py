@@ -333,3 +333,21 @@ def test_full_information_agrees_with_the_lp_of_the_information_bounds(seed):
     lp = lp_full_information(prob)
     assert [Action[a] for a in lp.extra["actions"].values()] == acts.tolist()  # the same optimal policy
     assert abs(lp.value - value) <= 1e-6 * value  # the interior-point LP is exact to its solver tolerance
+
+
+def test_general_mc_is_thread_and_chunk_independent(monkeypatch):
+    """Weighted rows, imperfect inspection, operating costs, discounting: the same bits on 1 thread."""
+    import numba
+
+    from cbm_pomdp.evaluation import montecarlo
+
+    prob = PUMP.problem.replace(discount=0.95)
+    a = evaluate_mc(prob, TBI(2), PUMP.bank, cycles=150_000, seed=4)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert evaluate_mc(prob, TBI(2), PUMP.bank, cycles=150_000, seed=4) == a
+    finally:
+        numba.set_num_threads(threads)
+    monkeypatch.setattr(montecarlo, "BATCH", 1)  # one chunk per compiled call
+    assert evaluate_mc(prob, TBI(2), PUMP.bank, cycles=150_000, seed=4) == a
