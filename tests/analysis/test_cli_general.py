@@ -19,7 +19,6 @@ from analysis.cli import app
 from cbm_pomdp.case import EXAMPLES, example, example_text, load_case
 
 runner = CliRunner()
-NEEDS_GENERAL = pytest.mark.xfail(reason="needs the general evaluators", strict=False)
 PUMP = example_text("pump")
 
 
@@ -200,7 +199,6 @@ def test_paper_only_studies_refuse_a_general_config(tmp_path, study):
     assert not out.exists()
 
 
-@NEEDS_GENERAL
 @pytest.mark.parametrize("name", ["pump", "competing"])
 def test_evaluate_default_set_on_a_general_example(tmp_path, name):
     cfg = tmp_path / f"{name}.toml"
@@ -217,7 +215,6 @@ def test_evaluate_default_set_on_a_general_example(tmp_path, name):
     assert g["Oracle"] <= min(g.values()) + 1e-9  # the full-information optimum bounds every policy
 
 
-@NEEDS_GENERAL
 def test_sweep_on_the_pump_names_its_states(tmp_path):
     cfg = tmp_path / "pump.toml"
     cfg.write_text(PUMP)
