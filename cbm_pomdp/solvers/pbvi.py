@@ -23,9 +23,9 @@ from cbm_common import InputError
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
+from cbm_pomdp.policies.full_info import fi_rate
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.dinkelbach import dinkelbach
-from cbm_pomdp.solvers.full_info import fi_rate
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal
 
 __all__ = ["RenewalPBVI", "check_limits", "require_average"]
@@ -116,5 +116,5 @@ def _start_rate(problem: CBMProblem) -> float:
 
 def _oracle_rate(problem: CBMProblem) -> float:
     """A floor for ``g*``: the optimal rate of the fully observed problem
-    (:func:`~cbm_pomdp.solvers.full_info.fi_rate`; ``c_p (1 - p_HH)`` on the paper's case)."""
+    (:func:`~cbm_pomdp.policies.full_info.fi_rate`; ``c_p (1 - p_HH)`` on the paper's case)."""
     return fi_rate(problem)[0]

@@ -39,7 +39,7 @@ else the best stored continue plan at ``b_clean``); NONE ``step + sum_o M[o] cos
 
 Lower bound (sawtooth)
 ----------------------
-Corner values ``v_c`` start from the fully observed problem (:mod:`cbm_pomdp.solvers.full_info`, a lower
+Corner values ``v_c`` start from the fully observed problem (:mod:`cbm_pomdp.policies.full_info`, a lower
 bound at every ``g``), exact at states that only stay or fail (recomputed at every ``g``), backed up
 at the others; point values ``(b_i, v_i)``; since ``V_g`` is concave,
 ``LB(b) = b . v_c + max_i phi_i(b) (v_i - b_i . v_c)`` with ``phi_i(b) = min_s b(s) / b_i(s)``
@@ -64,7 +64,7 @@ from scipy.spatial import Delaunay
 from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
-from cbm_pomdp.solvers.full_info import fi_values, stay_or_fail
+from cbm_pomdp.policies.full_info import fi_values, stay_or_fail
 
 __all__ = ["CBMBounds", "remaining_steps"]
 

@@ -17,8 +17,8 @@ from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies._belief_kernels import belief_act, belief_init, belief_update
+from cbm_pomdp.policies.full_info import fi_rate
 from cbm_pomdp.solvers.discounted import to_finite
-from cbm_pomdp.solvers.full_info import fi_rate
 from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
