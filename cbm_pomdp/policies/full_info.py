@@ -13,6 +13,10 @@ information never costs more), and it is exact at a state that only stays or fai
 ``e_s`` then never changes). Policies are replace-sets ``R`` (PM where ``s in R``); the optimum rate
 ``g_FI`` is found by Dinkelbach over policy iteration (exact linear solves).
 
+The discounted objective (:func:`fi_discounted`): policy iteration on the expected discounted cost
+``V`` from the start of a step, over the same replace-sets. :func:`full_information_policy` is the
+one entry point for both objectives (the oracle policy acts by it).
+
 For chains whose degraded states only stay or fail (the paper's structure) the values are in
 closed form (:func:`stay_or_fail`): ``V(e_s) = min(cp[s], c_c + (Q[s, s] op[s] - g) / fail[s])``.
 """
@@ -21,9 +25,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbm_pomdp.model import CBMProblem
+from cbm_common import InputError
+from cbm_pomdp.model import Action, CBMProblem
 
-__all__ = ["fi_rate", "fi_values", "replace_set_rate", "stay_or_fail"]
+__all__ = ["fi_discounted", "fi_rate", "fi_values", "full_information_policy", "replace_set_rate", "stay_or_fail"]
+
+#: Policy-iteration sweeps after which the discounted search gives up (each sweep strictly improves a
+#: finite set of replace-sets, so it ends long before; the cap only guards against rounding loops).
+MAX_SWEEPS = 500
 
 
 def stay_or_fail(problem: CBMProblem) -> np.ndarray:
@@ -107,3 +116,60 @@ def fi_rate(problem: CBMProblem) -> tuple[float, np.ndarray]:
     if not replace[0] and np.all(replace[1:]):
         g = float(Q[0, 0] * problem.op[0] + fail[0] * problem.c_c + Q[0, 1:] @ (problem.op[1:] + cp[1:]))
     return float(g), replace
+
+
+def _discounted_values(problem: CBMProblem, replace: np.ndarray) -> np.ndarray:
+    """``(m,)`` expected discounted cost from the start of a step in each alive state under the
+    replace-set ``replace``, the later cycles included (a renewal restarts from the new state, one step
+    later; costs of step ``t`` weighted ``gamma^(t-1)``)."""
+    m, Q, fail, _ = _terms(problem)
+    gam = problem.discount
+    rep = replace.astype(float)
+    r = Q @ (problem.op + rep * problem.cp) + fail * problem.c_c
+    A = gam * Q * (1.0 - rep)[None, :]
+    A[:, 0] += gam * (Q @ rep + fail)
+    return np.linalg.solve(np.eye(m) - A, r)
+
+
+def fi_discounted(problem: CBMProblem) -> tuple[float, np.ndarray]:
+    """``(V_FI, replace)``: the optimal expected discounted cost from a new component when the state is
+    seen, and its replace-set (policy iteration: switch a state only when strictly better)."""
+    m = problem.n_alive
+    gam = problem.discount
+    replace = np.zeros(m, dtype=bool)
+    for _ in range(MAX_SWEEPS):
+        U = _discounted_values(problem, replace)
+        keep, stop = gam * U, problem.cp + gam * U[0]
+        tol = 1e-12 * max(1.0, float(np.max(np.abs(keep))), float(np.max(np.abs(stop))))
+        better = np.where(replace, keep < stop - tol, stop < keep - tol)
+        better[0] = False  # replacing a new component only costs C_P
+        if not better.any():
+            return float(U[0]), replace
+        replace = replace ^ better
+    raise InputError("problem", problem.name, f"the full-information optimum did not settle in {MAX_SWEEPS} "
+                     "policy-iteration sweeps (rounding)")
+
+
+_CACHE: dict[int, tuple[CBMProblem, tuple[np.ndarray, float]]] = {}
+
+
+def full_information_policy(problem: CBMProblem) -> tuple[np.ndarray, float]:
+    """The full-information optimum: the stationary policy that sees the true state and, in each
+    non-failed state, continues or replaces (PM), minimising the problem's objective.
+
+    Returns ``(actions, value)``: ``(m,)`` int64 :class:`~cbm_pomdp.model.Action` values (``NONE`` or
+    ``PM``) per non-failed state in canonical order, and the optimal long-run cost per step
+    (:func:`fi_rate`) or discounted cost from a new component (:func:`fi_discounted`). Inspection is
+    never needed with the true state in view, so this is the optimum over all four actions and
+    ``value`` is a lower bound on the objective of every policy. Memoised per problem object.
+    """
+    hit = _CACHE.get(id(problem))
+    if hit is None or hit[0] is not problem:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        value, replace = fi_rate(problem) if problem.discount is None else fi_discounted(problem)
+        acts = np.where(replace, int(Action.PM), int(Action.NONE)).astype(np.int64)
+        acts.setflags(write=False)
+        hit = (problem, (acts, float(value)))
+        _CACHE[id(problem)] = hit
+    return hit[1]

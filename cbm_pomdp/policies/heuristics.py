@@ -17,8 +17,8 @@ policy                     action in a step
 ``CBR2(eta2=e)``           IN if ``max p < e``; otherwise as CBR0.
 ``RTF``                    never acts: run to failure (corrective replacement only).
 ``Oracle``                 sees the true state and acts optimally: the full-information optimum
-                           (:func:`full_information`), a lower bound on every policy's cost. In
-                           the paper's case: PM at the first fault (2.5000).
+                           (``full_info.full_information_policy``), a lower bound on every
+                           policy's cost. In the paper's case: PM at the first fault (2.5000).
 ========================== ==================================================================
 
 The oracle needs the true state and the problem. It declares ``uses_true_state = True``; evaluators
@@ -50,6 +50,7 @@ import numpy as np
 from cbm_common import InputError
 from cbm_pomdp.model import STATE_NAMES, Action, CBMProblem, State
 from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.policies.full_info import full_information_policy
 
 __all__ = [
     "CBR0",
@@ -60,7 +61,6 @@ __all__ = [
     "Oracle",
     "PolicyTables",
     "RunToFailure",
-    "full_information",
     "perfect_bank",
 ]
 
@@ -263,7 +263,8 @@ class RunToFailure(_TablePolicy):
 
 
 class Oracle(_TablePolicy):
-    """Full information: sees the true state and takes the optimal action of :func:`full_information`.
+    """Full information: sees the true state and acts by
+    :func:`~cbm_pomdp.policies.full_info.full_information_policy`.
 
     ``uses_true_state = True``: evaluators show it the perfect bank of the problem and pass the problem
     to :meth:`tables`. Without a problem (``action`` called bare) it is the paper's rule, PM at the
@@ -280,7 +281,7 @@ class Oracle(_TablePolicy):
         state = labels.state[l_hat]
         if problem is None:
             return np.where(state > 0, int(Action.PM), int(Action.NONE)).astype(np.int64)
-        acts = full_information(problem)[0]
+        acts = full_information_policy(problem)[0]
         if len(labels.state) and labels.state.max() >= len(acts):
             raise InputError("bank", int(labels.state.max()), f"the oracle's bank must be over the {len(acts)} "
                              "non-failed states of the problem (perfect_bank(problem))")
@@ -292,76 +293,3 @@ def perfect_bank(problem: CBMProblem | None = None) -> PosteriorBank:
     oracle sees); without a problem the paper's H, O, I, B."""
     names = tuple(problem.alive) if problem is not None else STATE_NAMES[:4]
     return PosteriorBank.perfect(names)
-
-
-# ---------------------------------------------------------------------- the full-information optimum
-#: Policy-iteration sweeps after which :func:`full_information` gives up (each sweep strictly improves
-#: a finite set of replace sets, so it ends long before; the cap only guards against rounding loops).
-MAX_SWEEPS = 500
-
-
-def _continue_values(problem: CBMProblem, replace: np.ndarray) -> np.ndarray:
-    """Under the stationary rule "PM in the states ``replace``, else continue", per alive state ``s`` at
-    the start of a step: ``(U, W)`` with ``U(s)`` the expected cost to the end of the cycle (average:
-    ``(cost, length)`` stacked as ``U[:, 0], U[:, 1]``) or the discounted cost from there on, including
-    the later cycles (discounted). The timing is the model's (``cbm_pomdp.model``)."""
-    m = problem.n_alive
-    P, pf = problem.Pa[:, :m], problem.p_fail
-    rep = replace.astype(float)
-    r = P @ (problem.op + rep * problem.cp) + pf * problem.c_c
-    A = P * (1.0 - rep)[None, :]
-    if problem.discount is None:
-        return np.linalg.solve(np.eye(m) - A, np.column_stack([r, np.ones(m)]))
-    g = problem.discount
-    A = g * A
-    A[:, 0] += g * (P @ rep + pf)  # a renewal (PM or failure) restarts from the new state a step later
-    return np.linalg.solve(np.eye(m) - A, r)
-
-
-def _full_information(problem: CBMProblem) -> tuple[np.ndarray, float]:
-    m = problem.n_alive
-    replace = np.zeros(m, dtype=bool)
-    for _ in range(MAX_SWEEPS):
-        U = _continue_values(problem, replace)
-        if problem.discount is None:
-            value = float(U[0, 0] / U[0, 1])
-            keep = U[:, 0] - value * U[:, 1]  # relative cost of continuing (Dinkelbach, lambda = g)
-            stop = problem.cp
-        else:
-            value = float(U[0])
-            keep = problem.discount * U
-            stop = problem.cp + problem.discount * U[0]
-        tol = 1e-12 * max(1.0, float(np.max(np.abs(keep))), float(np.max(np.abs(stop))))
-        better = np.where(replace, keep < stop - tol, stop < keep - tol)  # switch only when strictly better
-        better[0] = False  # PM of a new component only costs C_P: never optimal
-        if not better.any():
-            acts = np.where(replace, int(Action.PM), int(Action.NONE)).astype(np.int64)
-            return _frozen(acts), value
-        replace = replace ^ better
-    raise InputError("problem", problem.name, f"the full-information optimum did not settle in {MAX_SWEEPS} "
-                     "policy-iteration sweeps (rounding)")
-
-
-_FULL_CACHE: dict[int, tuple[CBMProblem, tuple[np.ndarray, float]]] = {}
-
-
-def full_information(problem: CBMProblem) -> tuple[np.ndarray, float]:
-    """The full-information optimum: the stationary policy that sees the true state and, in each
-    non-failed state, continues or replaces (PM), minimising the problem's objective.
-
-    Returns ``(actions, value)``: ``(m,)`` int64 :class:`Action` values (``NONE`` or ``PM``) per
-    non-failed state in canonical order, and the optimal long-run cost per step (average) or
-    discounted cost from a new component (discounted). Inspection is never needed with the true state
-    in view (its outcome is a lottery between PM and going on, at an extra ``C_I``), so the optimum
-    over these two actions is the optimum over all four, and ``value`` is a lower bound on the
-    objective of every policy. Policy iteration: for the average cost on the ratio ``ECC / ECL``
-    (Dinkelbach: improve the relative cost ``C - g L`` at the current ``g``), for the discounted cost
-    on ``V`` directly; each sweep strictly improves, so it ends at the optimum. Memoised per problem.
-    """
-    hit = _FULL_CACHE.get(id(problem))
-    if hit is None or hit[0] is not problem:
-        if len(_FULL_CACHE) > 64:
-            _FULL_CACHE.clear()
-        hit = (problem, _full_information(problem))
-        _FULL_CACHE[id(problem)] = hit
-    return hit[1]

@@ -18,6 +18,7 @@ from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.observe.source import ObservationSource
+from cbm_pomdp.policies.full_info import full_information_policy
 from cbm_pomdp.policies.heuristics import (
     CBR0,
     CBR1,
@@ -27,7 +28,6 @@ from cbm_pomdp.policies.heuristics import (
     Oracle,
     PolicyTables,
     RunToFailure,
-    full_information,
     perfect_bank,
 )
 
@@ -282,7 +282,7 @@ def test_oracle_is_the_best_replace_set_by_brute_force(case, discounted):
     values = {S: evaluate_tables(prob, _replace_set_tables(prob, S), perfect).value
               for r in range(len(degraded) + 1) for S in itertools.combinations(degraded, r)}
     best = min(values.values())
-    acts, value = full_information(prob)
+    acts, value = full_information_policy(prob)
     assert value == pytest.approx(best, rel=1e-10)
     assert values[tuple(np.flatnonzero(acts == Action.PM))] == pytest.approx(best, rel=1e-10)
     oracle = evaluate_exact(prob, Oracle(), bank)
@@ -292,7 +292,7 @@ def test_oracle_is_the_best_replace_set_by_brute_force(case, discounted):
 
 
 def test_oracle_of_the_paper_replaces_at_the_first_fault():
-    acts, value = full_information(CBMProblem.paper())
+    acts, value = full_information_policy(CBMProblem.paper())
     assert acts.tolist() == [Action.NONE, Action.PM, Action.PM, Action.PM]
     assert value == pytest.approx(2.5, abs=1e-12)
 
@@ -329,7 +329,7 @@ def test_full_information_agrees_with_the_lp_of_the_information_bounds(seed):
     rng = np.random.default_rng(seed)
     prob = CBMProblem.from_rates(rng.uniform(0.01, 0.1, 3), rng.uniform(0.05, 0.5, 3), c_i=1.0,
                                  c_p=float(rng.uniform(5, 20)), c_c=float(rng.uniform(15, 60)))
-    acts, value = full_information(prob)
+    acts, value = full_information_policy(prob)
     lp = lp_full_information(prob)
     assert [Action[a] for a in lp.extra["actions"].values()] == acts.tolist()  # the same optimal policy
     assert abs(lp.value - value) <= 1e-6 * value  # the interior-point LP is exact to its solver tolerance
