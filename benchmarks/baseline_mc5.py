@@ -16,41 +16,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-G = np.uint64(0x9E3779B97F4A7C15)
-M1 = np.uint64(0xBF58476D1CE4E5B9)
-M2 = np.uint64(0x94D049BB133111EB)
-MASK32 = np.uint64(0xFFFFFFFF)
-S30, S27, S31, S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
-INV32 = 2.0**-32
-N_SUMS = 10
-#: Steps after which a simulated cycle is cut (and the run refused): the loops' guarantee to end.
-MAX_STEPS = 1_000_000_000
+from cbm_pomdp.evaluation._mc_kernels import MAX_STEPS, N_SUMS, S32, cycle_key, draw, lo_index
+
+# the random streams (mix64, cycle keys, draws) are the package's, unchanged since 022475e: imported, not
+# copied; what is frozen below is the 5-state environment and the table cycle
 NONE, PM, IN, IN_PM = 0, 1, 2, 3
 F = 4
-
-
-
-# ---------------------------------------------------------------------- streams (compiled and Python)
-@numba.njit(inline="always", cache=True)
-def mix64(z):
-    z = (z ^ (z >> S30)) * M1
-    z = (z ^ (z >> S27)) * M2
-    return z ^ (z >> S31)
-
-
-@numba.njit(inline="always", cache=True)
-def cycle_key(key0, key1, cycle):
-    return mix64(key0 + np.uint64(cycle) * G) ^ key1
-
-
-@numba.njit(inline="always", cache=True)
-def draw(ck, n):
-    return mix64(ck + np.uint64(n) * G)
-
-
-@numba.njit(inline="always", cache=True)
-def lo_index(h, count):
-    return np.int64(((h & MASK32) * np.uint64(count)) >> S32)
 
 
 # ---------------------------------------------------------------------- environment pieces
@@ -68,11 +39,6 @@ def pick_row(h, s, g, persistent, state_start, state_count, group_start, group_c
 
 
 # ---------------------------------------------------------------------- table policies
-def thresholds(cum: np.ndarray) -> np.ndarray:
-    """``(5, 5)`` uint64 ``ceil(cum * 2**32)``: ``hi32 < thr[s, j]`` iff ``hi32 * 2**-32 < cum[s, j]`` exactly."""
-    return np.ascontiguousarray(np.ceil(cum * 2.0**32).astype(np.uint64))
-
-
 @numba.njit(inline="always", cache=True)
 def move_int(thr, s, hi):
     """Next state from ``s`` given the high 32 bits ``hi`` of the step's draw (thresholds ``thr``, see
