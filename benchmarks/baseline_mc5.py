@@ -16,12 +16,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from cbm_pomdp.evaluation._mc_kernels import MAX_STEPS, N_SUMS, S32, cycle_key, draw, lo_index
+from cbm_pomdp.evaluation._mc_kernels import MAX_STEPS, S32, cycle_key, draw, lo_index, thresholds
+
+__all__ = ["table_chunks", "thresholds"]
 
 # the random streams (mix64, cycle keys, draws) are the package's, unchanged since 022475e: imported, not
 # copied; what is frozen below is the 5-state environment and the table cycle
 NONE, PM, IN, IN_PM = 0, 1, 2, 3
 F = 4
+N_SUMS = 10  # the sums of that kernel (today's has more)
 
 
 # ---------------------------------------------------------------------- environment pieces
