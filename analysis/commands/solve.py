@@ -175,12 +175,18 @@ def register(app: typer.Typer) -> None:
             if pomdp is None and max_memory is not None:
                 fail(f"--max-memory: only applies with --pomdp (got {max_memory!r})")
             model, head = _model(pomdp, config, bank, discount, max_memory)
+            if kind == "maintenance":
+                from cbm_pomdp.solvers.registry import model_kind
+
+                if model_kind(model) == "discounted":  # the config's objective: its flat discounted POMDP
+                    kind = "discounted"
+                    method = make_solver(solver.value, kind, strict=False, **settings)
             if kind == "finite" and model.discount >= 1.0 and horizon is None:
                 from cbm_pomdp.finite.finite_horizon import undiscounted_message
 
                 fail(f"--pomdp: {undiscounted_message(model)}; e.g. --solver auto --horizon 50 (got {str(pomdp)!r})")
             result = method.solve(model)
-            if pomdp is None and out is None and solver == SolverName.pbvi:
+            if pomdp is None and out is None and solver == SolverName.pbvi and kind == "maintenance":
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH
 
                 out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)

@@ -239,3 +239,25 @@ def test_an_error_in_the_bank_a_config_names_is_not_blamed_on_the_bank_flag(tmp_
     assert msg.startswith("error: bank.p[row 0]:"), msg
     msg = _one_line_error(runner.invoke(app, ["evaluate", "--config", str(cfg), "--bank", str(bank), "-p", "cbr0"]))
     assert msg.startswith("error: --bank.p[row 0]:"), msg
+
+
+def test_solve_a_discounted_config_routes_to_its_flat_pomdp(tmp_path):
+    """``[objective] kind = "discounted"``: ``cbm solve`` (default solver) solves the expected discounted
+    cost from a new component with certified bounds, between the oracle's and CBR0's exact values."""
+    import json
+
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.policies.heuristics import CBR0, Oracle
+
+    text = example_text("competing").replace("[costs]", '[objective]\nkind = "discounted"\ndiscount = 0.95\n\n[costs]')
+    cfg = tmp_path / "comp.toml"
+    cfg.write_text(text)
+    res = runner.invoke(app, ["solve", "--config", str(cfg), "--format", "json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["status"] == "converged" and d["objective"] == "discounted"
+    case = load_case(cfg)
+    lo = evaluate_exact(case.problem, Oracle(), case.bank).value
+    hi = evaluate_exact(case.problem, CBR0(), case.bank).value
+    assert lo - 1e-9 <= d["lower_bound"] <= d["upper_bound"] <= hi + 1e-9
+    assert not (tmp_path / "cbm_pomdp_policy.json").exists()
