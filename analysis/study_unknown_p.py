@@ -33,11 +33,31 @@ from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
+from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
 __all__ = ["run_unknown_p", "unknown_p_study"]
 
 _FREE = {"p_HO": (0, 1), "p_HI": (0, 2), "p_HB": (0, 3), "p_OF": (1, 4), "p_IF": (2, 4), "p_BF": (3, 4)}
+
+
+def free_entries(problem: CBMProblem) -> dict[str, tuple[int, int]]:
+    """The estimated entries, by name: the paper's six rates (``p_HO`` ...), or for any other chain every
+    positive off-diagonal entry of a non-failed row (``P[worn][severe]``; the self-loops follow)."""
+    if problem.is_paper_layout:
+        return dict(_FREE)
+    P, names = problem.transition, problem.states
+    return {f"P[{names[i]}][{names[j]}]": (i, j) for i in range(problem.n_alive) for j in range(problem.n_states)
+            if j != i and P[i, j] > 0}
+
+
+def _start(problem: CBMProblem) -> CBMProblem | None:
+    """EM's start: the paper's default (None), or the chain's zero pattern (what an analyst knows: which
+    transitions can happen) with every allowed move of a row equally likely."""
+    if problem.is_paper_layout:
+        return None
+    S = (problem.transition > 0).astype(float)
+    return problem.replace(transition=S / S.sum(axis=1, keepdims=True))
 
 
 def run_unknown_p(
@@ -49,8 +69,13 @@ def run_unknown_p(
     cycles: int = 200_000,
     gap: float = 0.01,
     seed: int = 0,
+    obs: ObservationModel | None = None,
 ) -> StudyOutput:
-    """Run the study; tables ``unknown_p`` (costs per log size) and ``unknown_p_estimates`` (P_hat)."""
+    """Run the study; tables ``unknown_p`` (costs per log size) and ``unknown_p_estimates`` (P_hat).
+
+    ``obs`` is the POMDP's observation model (default: estimated from ``bank``; a confusion-matrix
+    config passes its own matrix). The logged diagnostics are the most likely labels, with the bank's
+    confusion matrix."""
 
     true = problem or CBMProblem.paper()
     bnk = bank or default_bank()
@@ -60,14 +85,15 @@ def run_unknown_p(
     Z = (Z + 1e-3) / (Z + 1e-3).sum(axis=1, keepdims=True)  # every symbol possible in every state
     seeds = spawn(seed, len(sizes))
     solver = RenewalPBVI(rel_gap=gap, seed=seed)
-    obs = MaintenancePOMDP.from_bank(true, bnk).obs
+    obs = obs if obs is not None else MaintenancePOMDP.from_bank(true, bnk).obs
+    free = free_entries(true)
     ref = solver.solve(MaintenancePOMDP(true, obs))
     ref_mc = evaluate_mc(true, ref.policy, bnk, cycles=cycles, seed=seed)
     ref_thr = {k: optimize(true, k, bnk).evaluation.cost_rate for k in ("cbr1", "cbr2")}
     rows, est_rows = [], []
     for n, ss in zip(sizes, seeds, strict=True):
         hist = simulate_histories(true, Z, int(n), inspect_every=inspect_every, seed=ss)
-        em = estimate_transition(hist, Z)
+        em = estimate_transition(hist, Z, start=_start(true))
         p_hat = em.problem(true)
         sol = solver.solve(MaintenancePOMDP(p_hat, obs))
         mc = evaluate_mc(true, sol.policy, bnk, cycles=cycles, seed=seed)
@@ -82,8 +108,8 @@ def run_unknown_p(
                      "g_cbr1_hat": thr["cbr1"], "g_cbr2_hat": thr["cbr2"], "g_pomdp_true": ref_mc.cost_rate,
                      "hw_pomdp_true": ref_mc.cost_rate_half_width, "g_cbr1_true": ref_thr["cbr1"],
                      "g_cbr2_true": ref_thr["cbr2"], "g_pomdp_hat_believed": sol.upper})
-        est_rows.append({"n_cycles": int(n), **{k: float(em.transition[i, j]) for k, (i, j) in _FREE.items()}})
-    est_rows.append({"n_cycles": "true", **{k: float(true.transition[i, j]) for k, (i, j) in _FREE.items()}})
+        est_rows.append({"n_cycles": int(n), **{k: float(em.transition[i, j]) for k, (i, j) in free.items()}})
+    est_rows.append({"n_cycles": "true", **{k: float(true.transition[i, j]) for k, (i, j) in free.items()}})
     frame, est = pd.DataFrame(rows), pd.DataFrame(est_rows)
     fig = plot_lines(
         frame, "n_cycles", ["g_pomdp_hat", "g_cbr1_hat", "g_cbr2_hat", "g_pomdp_true"], out / "unknown_p.png",
@@ -95,6 +121,8 @@ def run_unknown_p(
     last = frame.iloc[-1]
     first = frame.iloc[0]
     best_thr_first = min(first["g_cbr1_hat"], first["g_cbr2_hat"])
+    believed_word = "lower (optimistic)" if first["g_pomdp_hat_believed"] < first["g_pomdp_hat"] else \
+        "higher (pessimistic)"
     text = (
         f"P is estimated by EM from n simulated maintenance cycles (inspection every {inspect_every} steps; "
         "failures observed) and the POMDP policy solved under the estimate is evaluated under "
@@ -102,9 +130,11 @@ def run_unknown_p(
         f"{first['g_pomdp_hat']:.4f} ± {first['hw_pomdp_hat']:.4f} against {best_thr_first:.4f} for the best "
         f"threshold policy tuned on the same estimate; with n = {int(last['n_cycles'])} it costs "
         f"{last['g_pomdp_hat']:.4f} ± {last['hw_pomdp_hat']:.4f}, against {last['g_pomdp_true']:.4f} with the true "
-        "P. `g_pomdp_hat_believed` is what the solver believes under the estimate: with small logs it is far too "
-        "optimistic (a fault that never failed in the log is believed harmless), so a P learnt from few cycles must "
-        "not be trusted for cost forecasts even where its policy works. The second table lists the estimates."
+        f"P. `g_pomdp_hat_believed` is what the solver believes under the estimate: with n = {int(first['n_cycles'])} "
+        f"it believes {first['g_pomdp_hat_believed']:.4f}, {believed_word} than the {first['g_pomdp_hat']:.4f} its "
+        "policy costs under the true P (a fault that never failed in a short log is believed harmless, one that "
+        "failed early believed worse than it is), so a P learnt from few cycles must not be trusted for cost "
+        "forecasts even where its policy works. The second table lists the estimates."
     )
     return StudyOutput("Unknown P: learning the degradation model from maintenance logs", text,
                        {"unknown_p": frame, "unknown_p_estimates": est.astype({"n_cycles": str})},

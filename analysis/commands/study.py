@@ -41,8 +41,8 @@ def register(app: typer.Typer) -> None:
 
         sensor and uq run the bearing simulator and the CNN: they stay on the paper's states (H, O, I,
         B, F) and refuse a --config with other states. correlation takes any --config whose
-        observations are a bank with defect ids. unknown-p takes a --config with the paper's states
-        and any costs, rates, inspection and objective (its EM estimator fits the structure of eq. 14).
+        observations are a bank with defect ids. unknown-p takes any --config: EM starts from the
+        chain's zero pattern (which transitions can happen) and estimates every allowed entry.
 
         Example: cbm study correlation --out corr-report --quick   (see docs/sweeps-and-studies.md)
         """
@@ -56,10 +56,8 @@ def register(app: typer.Typer) -> None:
             target = _check_out(Path(out))
             case = load_case(Path(config) if config else None, Path(bank) if bank else None)
             problem, bnk = case.problem, case.bank
-            if name in (StudyName.sensor, StudyName.uq, StudyName.unknown_p) and not problem.is_paper_layout:
-                why = ("runs the bearing simulator and the CNN, whose states are H, O, I, B, F" if name in (
-                    StudyName.sensor, StudyName.uq) else "estimates P by EM in the structure of eq. 14 (states H, "
-                    "O, I, B, F)")
+            if name in (StudyName.sensor, StudyName.uq) and not problem.is_paper_layout:
+                why = "runs the bearing simulator and the CNN, whose states are H, O, I, B, F"
                 raise InputError("--config", config, f"the {name.value} study {why}; this config has states "
                                  f"{', '.join(problem.states)}")
             if name == StudyName.correlation and case.source.kind != "bank":
@@ -75,7 +73,8 @@ def register(app: typer.Typer) -> None:
                     from analysis.study_unknown_p import run_unknown_p
 
                     res = run_unknown_p(work, problem, bnk, sizes=(50, 500) if quick else (30, 100, 300, 1000),
-                                        cycles=20_000 if quick else 200_000, gap=0.05 if quick else 0.01, seed=seed)
+                                        cycles=20_000 if quick else 200_000, gap=0.05 if quick else 0.01, seed=seed,
+                                        obs=case.source.observation_model())
                 elif name == StudyName.sensor:
                     from analysis.study_sensor import DEFAULT_NOISE, QUICK_NOISE, run_sensor
 

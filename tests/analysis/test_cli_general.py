@@ -189,7 +189,7 @@ def test_sweep_refuses_bad_general_parameters_before_any_work(tmp_path, spec, ne
     assert not out.exists()
 
 
-@pytest.mark.parametrize("study", ["sensor", "uq", "unknown-p"])
+@pytest.mark.parametrize("study", ["sensor", "uq"])
 def test_paper_only_studies_refuse_a_general_config(tmp_path, study):
     cfg = tmp_path / "pump.toml"
     cfg.write_text(PUMP)

@@ -148,3 +148,20 @@ def test_study_out_must_be_missing_empty_or_a_previous_report(tmp_path):
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and "--out" in lines[0] and problem in lines[0] and "Traceback" not in res.output
     assert a_file.read_text() == "mine" and sorted(p.name for p in foreign.iterdir()) == ["thesis.tex"]
+
+
+def test_unknown_p_study_on_the_pump_estimates_every_allowed_transition(tmp_path):
+    """A general chain: EM starts from the pump's zero pattern, so the estimates name its transitions,
+    keep its zeros, and the policy solved on the estimate is evaluated under the true chain."""
+    from cbm_pomdp.case import example
+
+    case = example("pump")
+    res = run_unknown_p(tmp_path, case.problem, case.bank, sizes=(400,), cycles=20_000, gap=0.05, seed=1,
+                        obs=case.source.observation_model())
+    est = res.tables["unknown_p_estimates"]
+    assert list(est.columns) == ["n_cycles", "P[new][worn]", "P[worn][severe]", "P[worn][failed]",
+                                 "P[severe][failed]"]
+    true = est[est["n_cycles"] == "true"].iloc[0]
+    assert true["P[worn][severe]"] == 0.12
+    frame = res.tables["unknown_p"]
+    assert np.all(frame["g_pomdp_hat"] + frame["hw_pomdp_hat"] >= 0.95 * frame["g_pomdp_true"] - frame["hw_pomdp_true"])
