@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
-from cbm_pomdp.model import FAULTS, CBMProblem, State
+from cbm_pomdp.model import FAULTS, MAX_EXPECTED_CYCLE, CBMProblem, State
 
 PAPER_P = CBMProblem.paper().transition
 
@@ -114,8 +114,9 @@ def test_bad_config_tables(tmp_path):
     fail=st.lists(st.floats(0.01, 1.0), min_size=3, max_size=3),
 )
 def test_every_eq14_matrix_is_accepted(onset, fail):
-    if sum(onset) < 1e-6:
-        return
+    h = sum(onset)
+    if h <= 0 or 1 / h + sum(o / h / q for o, q in zip(onset, fail, strict=True)) > 0.99 * MAX_EXPECTED_CYCLE:
+        return  # over (or at, up to rounding) the expected-life limit, tested on its own
     P = np.zeros((5, 5))
     P[0, 1:4] = onset
     P[0, 0] = 1.0 - sum(onset)
