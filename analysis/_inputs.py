@@ -9,14 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bank_note", "load_bank", "load_case", "load_problem", "observation_note", "problem_line"]
-
-
-def load_problem(config: Path | None) -> Any:
-    """The problem of ``--config`` (its ``[model]``/``[costs]``), or the embedded paper case."""
-    from cbm_pomdp.model import CBMProblem
-
-    return CBMProblem.paper() if config is None else CBMProblem.from_toml(config)
+__all__ = ["bank_note", "load_case", "observation_note", "problem_line"]
 
 
 def load_case(config: Path | None, bank: Path | None = None) -> Any:
@@ -26,13 +19,6 @@ def load_case(config: Path | None, bank: Path | None = None) -> Any:
     from cbm_pomdp.observe.bank import PosteriorBank
 
     return _load_case(config, None if bank is None else PosteriorBank.read(bank))
-
-
-def load_bank(bank: Path | None) -> Any:
-    """The bank of ``--bank``, or the embedded default bank."""
-    from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-
-    return default_bank() if bank is None else PosteriorBank.read(bank)
 
 
 def bank_note(bank: Any, persistent: bool) -> str:
