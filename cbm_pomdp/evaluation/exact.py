@@ -129,10 +129,7 @@ class Evaluation:
 def bound_bank(problem: CBMProblem, bank: PosteriorBank | None) -> PosteriorBank:
     """``bank`` (default: the embedded bank) bound to ``problem`` (:meth:`PosteriorBank.for_problem`),
     unless it already is: its states are the problem's non-failed states and its labels are mapped."""
-    b = default_bank() if bank is None else bank
-    if tuple(b.state_names) != tuple(problem.alive) or b.label_states is None:
-        b = b.for_problem(problem)
-    return b
+    return (default_bank() if bank is None else bank).bind(problem)
 
 
 def policy_bank(policy: Any, bank: PosteriorBank | None, problem: CBMProblem | None = None) -> PosteriorBank:

@@ -294,6 +294,13 @@ class PosteriorBank:
         return self._with(states=states, state_names=alive, label_states=np.array(ls, dtype=np.int64),
                           defect_ids=None if ids is None else np.asarray(ids))
 
+    def bind(self, problem) -> PosteriorBank:
+        """This bank bound to ``problem`` (:meth:`for_problem` with the default label map), or the bank
+        itself when it already is: its states are the problem's non-failed states and its labels mapped."""
+        if tuple(self.state_names) == tuple(problem.alive) and self.label_states is not None:
+            return self
+        return self.for_problem(problem)
+
     @classmethod
     def from_confusion(cls, Z: np.ndarray, labels: tuple[str, ...], state_names: tuple[str, ...],
                        label_states: np.ndarray, source: str = "confusion matrix") -> PosteriorBank:

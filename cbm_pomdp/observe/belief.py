@@ -120,9 +120,7 @@ class MaintenancePOMDP:
         and its other options; ``smoothing=None`` keeps that method's default)."""
         if smoothing is not None:
             options["smoothing"] = smoothing
-        if tuple(bank.state_names) != tuple(problem.alive):
-            bank = bank.for_problem(problem)
-        return cls(problem, ObservationModel.from_bank(bank, kind=kind, **options))
+        return cls(problem, ObservationModel.from_bank(bank.bind(problem), kind=kind, **options))
 
     @property
     def n_obs(self) -> int:
