@@ -38,6 +38,13 @@ that reports a defect included) or ``c_c`` (failure): ``C = c_i * inspections + 
 paper's ``C_I * inspections + C_P or C_C`` when there is no operating cost. ``gamma > 0``: also the
 discounted cost ``C_gamma`` (step ``t`` weighted ``gamma^(t-1)``) and ``gamma^L``.
 
+Compiled variants: :func:`table_chunks` picks, in Python, a kernel compiled for the problem's flags
+(:func:`variant`: defect-persistent, weighted bank, imperfect inspection, operating costs, discounting) with
+the flags as compile-time constants, so that the paper's case (none of them) runs a step loop without their
+branches and a cycle loop without their sums; every variant is the same source (the inlined
+``_table_cycle`` and ``_table_chunk``), compiled on first use and cached on disk by numba. A cycle has one
+exit (the loop breaks with its end cost), which keeps the inlined loop small.
+
 Step cap: a cycle that reaches ``max_steps`` steps (default :data:`MAX_STEPS`) ends there and is counted in
 column ``TRUNCATED``; the evaluator refuses such a result (never a hang, never a silent bias). With the
 problem's cap on the expected cycle length (``cbm_pomdp.model.MAX_EXPECTED_CYCLE``) it is not reached
@@ -48,6 +55,8 @@ C_gamma, C_gamma^2, gamma^L, gamma^2L, C_gamma gamma^L (the last five 0 for the 
 """
 
 from __future__ import annotations
+
+import functools
 
 import numba
 import numpy as np
@@ -64,6 +73,7 @@ __all__ = [
     "table_chunks",
     "table_cycles",
     "thresholds",
+    "variant",
 ]
 
 G = np.uint64(0x9E3779B97F4A7C15)
@@ -129,6 +139,8 @@ def py_lo_index(h: int, count: int) -> int:
 
 
 # ---------------------------------------------------------------------- environment pieces
+# ``bank`` below is the tuple ``(state_start, state_count, group_start, group_count, mode_group_start,
+# mode_group_count, row_thr_state, row_thr_group, group_thr)`` of the module docstring's bank layout.
 @numba.njit(inline="always", cache=True)
 def pick_in(lo, start, count, weighted, cum_thr):
     """A row of the segment ``start..start+count-1`` from the low 32 bits ``lo``: uniform (multiply-shift)
@@ -147,34 +159,26 @@ def pick_in(lo, start, count, weighted, cum_thr):
 
 
 @numba.njit(inline="always", cache=True)
-def pick_group(ck, t, s, weighted, mode_group_start, mode_group_count, group_thr):
+def pick_group(ck, t, s, weighted, bank):
     h2 = draw(ck, 2 * t + 1)
-    return pick_in(h2 & MASK32, mode_group_start[s], mode_group_count[s], weighted, group_thr)
+    return pick_in(h2 & MASK32, bank[4][s], bank[5][s], weighted, bank[8])
 
 
 @numba.njit(inline="always", cache=True)
-def pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start, group_count, row_thr_state,
-             row_thr_group):
+def pick_row(h, s, g, persistent, weighted, bank):
     if persistent and s > 0:
-        return pick_in(h & MASK32, group_start[g], group_count[g], weighted, row_thr_group)
-    return pick_in(h & MASK32, state_start[s], state_count[s], weighted, row_thr_state)
+        return pick_in(h & MASK32, bank[2][g], bank[3][g], weighted, bank[7])
+    return pick_in(h & MASK32, bank[0][s], bank[1][s], weighted, bank[6])
 
 
 @numba.njit(inline="always", cache=True)
-def reports_defect(ck, t, s, det_thr):
-    """Whether an inspection in state ``s`` in step ``t`` reports a defect (high bits of ``draw(2t+1)``)."""
+def reports_defect(ck, t, s, det_thr, imperfect):
+    """Whether an inspection in state ``s`` in step ``t`` reports a defect. ``imperfect``: some state has
+    ``0 < detect < 1`` (its outcome is the high bits of ``draw(2t+1)``); else no draw is made."""
     d = det_thr[s]
-    if d == 0:
-        return False
-    if d >= TWO32:
-        return True
-    return _imperfect_report(ck, t, d)
-
-
-@numba.njit(cache=True)
-def _imperfect_report(ck, t, d):
-    """The draw of an imperfect inspection, out of line: the perfect case keeps the step loop small."""
-    return (draw(ck, 2 * t + 1) >> S32) < d
+    if imperfect and d != 0 and d < TWO32:
+        return (draw(ck, 2 * t + 1) >> S32) < d
+    return d != 0
 
 
 def thresholds(cum: np.ndarray) -> np.ndarray:
@@ -197,16 +201,17 @@ def move_int(thr, s, hi):
     return s_new
 
 
-# ---------------------------------------------------------------------- one cycle of a table policy
+# ---------------------------------------------------------------------- table policies
+# The flags ``persistent, weighted, imperfect, has_op, disc`` (see :func:`variant`) are arguments of the
+# inlined loops below; :func:`table_chunks` compiles one kernel per combination with the flags as constants,
+# so the compiler drops the branches (and the sums) of the features a problem does not use.
 @numba.njit(inline="always", cache=True)
-def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
-                 group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
-                 group_thr, det_thr, c_i, c_c, gamma, cp, op, has_op, max_steps):
+def _table_cycle(ck, thr, age_actions, cyclic, row_actions, bank, det_thr, c_i, c_c, gamma, cp, op, persistent,
+                 weighted, imperfect, has_op, disc, max_steps):
     """``(length, inspections, cm, cost, operating, cost_gamma, gamma^length)``; ``cm`` 0 PM, 1 CM, 2 cut.
-    ``has_op``: some operating cost is not 0 (else ``op`` is not read)."""
+    ``op`` is read only if ``has_op``, ``gamma`` only if ``disc`` (else the last three are 0)."""
     m = thr.shape[0]
     L = age_actions.shape[0]
-    disc = gamma > 0.0
     s = 0
     g = -1
     ai = 0
@@ -222,11 +227,10 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted
         h = draw(ck, 2 * t)
         s_new = move_int(thr, s, h >> S32)
         if s_new == m:
-            if disc:
-                c_g += w * c_c
-            return t, n_in, 1, c_i * n_in + c_c + c_op, c_op, c_g, w * gamma
+            end = c_c
+            break
         if persistent and s_new != s and s_new > 0:
-            g = pick_group(ck, t, s_new, weighted, mode_group_start, mode_group_count, group_thr)
+            g = pick_group(ck, t, s_new, weighted, bank)
         s = s_new
         if has_op:
             c_op += op[s]
@@ -234,66 +238,40 @@ def _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted
                 c_g += w * op[s]
         act = age_actions[ai]
         if act == NONE:
-            act = row_actions[pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start,
-                                       group_count, row_thr_state, row_thr_group)]
+            act = row_actions[pick_row(h, s, g, persistent, weighted, bank)]
         if act != NONE:
             if act == PM:
-                if disc:
-                    c_g += w * cp[s]
-                return t, n_in, 0, c_i * n_in + cp[s] + c_op, c_op, c_g, w * gamma
+                end = cp[s]
+                break
             n_in += 1
             if disc:
                 c_g += w * c_i
-            if act == IN_PM or reports_defect(ck, t, s, det_thr):
-                if disc:
-                    c_g += w * cp[s]
-                return t, n_in, 0, c_i * n_in + cp[s] + c_op, c_op, c_g, w * gamma
+            if act == IN_PM or reports_defect(ck, t, s, det_thr, imperfect):
+                end = cp[s]
+                break
         ai += 1
         if ai >= L:
             ai = 0 if cyclic else L - 1
         if disc:
             w *= gamma
+    if disc:
+        return t, n_in, np.int64(s_new == m), c_i * n_in + end + c_op, c_op, c_g + w * end, w * gamma
+    return t, n_in, np.int64(s_new == m), c_i * n_in + end + c_op, c_op, 0.0, 0.0
 
 
 @numba.njit(inline="always", cache=True)
-def _accumulate(out, length, n_in, cm, c, c_op, c_g, d):
-    if cm == 2:
-        out[9] += 1.0
-        return
-    fl = np.float64(length)
-    out[0] += 1.0
-    out[1] += fl
-    out[2] += fl * fl
-    out[3] += c
-    out[4] += c * c
-    out[5] += c * fl
-    out[6] += n_in
-    out[7] += n_in * n_in
-    out[8] += cm
-    out[10] += c_op
-    if d > 0.0:  # discounted (gamma^L > 0)
-        out[11] += c_g
-        out[12] += c_g * c_g
-        out[13] += d
-        out[14] += d * d
-        out[15] += c_g * d
-
-
-@numba.njit(cache=True)
-def _table_chunk(key0, key1, n, costs, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
-                 row_thr_group, group_thr, det_thr, max_steps):
+def _table_chunk(out, key0, key1, n, costs, thr, age_actions, cyclic, row_actions, bank, det_thr, persistent,
+                 weighted, imperfect, has_op, disc, max_steps):
+    """The sums (module docstring) of cycles ``0..n-1`` of one chunk, written to ``out`` ``(N_SUMS,)``."""
     c_i, c_c, gamma, cp, op = costs
-    has_op = np.any(op != 0.0)
-    # local accumulators (registers; the sums of _accumulate, in the same order)
+    # local accumulators (registers), in the order of the sums
     s_n = s_l = s_ll = s_c = s_cc = s_cl = s_i = s_ii = s_cm = s_tr = s_op = 0.0
     s_g = s_gg = s_d = s_dd = s_gd = 0.0
     for i in range(n):
         ck = cycle_key(key0, key1, i)
         length, n_in, cm, c, c_op, c_g, d = _table_cycle(
-            ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count, group_start,
-            group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, c_i,
-            c_c, gamma, cp, op, has_op, max_steps)
+            ck, thr, age_actions, cyclic, row_actions, bank, det_thr, c_i, c_c, gamma, cp, op, persistent, weighted,
+            imperfect, has_op, disc, max_steps)
         if cm == 2:
             s_tr += 1.0
             continue
@@ -307,36 +285,56 @@ def _table_chunk(key0, key1, n, costs, thr, age_actions, cyclic, row_actions, pe
         s_i += n_in
         s_ii += n_in * n_in
         s_cm += cm
-        s_op += c_op
-        if d > 0.0:
+        if has_op:
+            s_op += c_op
+        if disc:
             s_g += c_g
             s_gg += c_g * c_g
             s_d += d
             s_dd += d * d
             s_gd += c_g * d
-    return np.array([s_n, s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm, s_tr, s_op, s_g, s_gg, s_d, s_dd, s_gd])
+    sums = (s_n, s_l, s_ll, s_c, s_cc, s_cl, s_i, s_ii, s_cm, s_tr, s_op, s_g, s_gg, s_d, s_dd, s_gd)
+    for j in range(N_SUMS):
+        out[j] = sums[j]
 
 
-@numba.njit(parallel=True, cache=True)
+def variant(persistent: bool, weighted: bool, det_thr: np.ndarray, gamma: float, op: np.ndarray) -> tuple:
+    """The flags ``(persistent, weighted, imperfect, has_op, disc)`` of a problem's table kernel:
+    ``imperfect`` some ``0 < detect < 1``, ``has_op`` some operating cost not 0, ``disc`` ``gamma > 0``."""
+    det_thr = np.asarray(det_thr)
+    return (bool(persistent), bool(weighted), bool(np.any((det_thr > 0) & (det_thr < TWO32))),
+            bool(np.any(np.asarray(op) != 0.0)), bool(gamma > 0.0))
+
+
+@functools.cache
+def _compiled_table_chunks(persistent: bool, weighted: bool, imperfect: bool, has_op: bool, disc: bool):
+    """The parallel table kernel with the flags compiled in as constants (one per combination, cached)."""
+
+    @numba.njit(parallel=True, cache=True)
+    def run(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, bank, det_thr, max_steps):
+        n_chunks = keys.shape[0]
+        out = np.zeros((n_chunks, N_SUMS))
+        for k in numba.prange(n_chunks):
+            _table_chunk(out[k], keys[k, 0], keys[k, 1], min(chunk, n_total - k * chunk), costs, thr, age_actions,
+                         cyclic, row_actions, bank, det_thr, persistent, weighted, imperfect, has_op, disc, max_steps)
+        return out
+
+    return run
+
+
 def table_chunks(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, persistent, weighted,
                  state_start, state_count, group_start, group_count, mode_group_start, mode_group_count,
                  row_thr_state, row_thr_group, group_thr, det_thr, max_steps=MAX_STEPS):
     """Sums ``(n_chunks, N_SUMS)`` over cycles ``0..n_total-1``; chunk ``k`` holds cycles ``k*chunk..``."""
-    n_chunks = keys.shape[0]
-    out = np.zeros((n_chunks, N_SUMS))
-    for k in numba.prange(n_chunks):
-        n = min(chunk, n_total - k * chunk)
-        out[k] = _table_chunk(keys[k, 0], keys[k, 1], n, costs, thr, age_actions, cyclic, row_actions, persistent,
-                              weighted, state_start, state_count, group_start, group_count, mode_group_start,
-                              mode_group_count, row_thr_state, row_thr_group, group_thr, det_thr, max_steps)
-    return out
+    bank = (state_start, state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+            row_thr_group, group_thr)
+    run = _compiled_table_chunks(*variant(persistent, weighted, det_thr, costs[2], costs[4]))
+    return run(keys, chunk, n_total, costs, thr, age_actions, cyclic, row_actions, bank, det_thr, max_steps)
 
 
 @numba.njit(cache=True)
-def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start,
-                 state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
-                 row_thr_group, group_thr, det_thr, max_steps=MAX_STEPS):
-    """Per-cycle ``(length, inspections, corrective)`` arrays ``(n_total,)`` (tests and diagnostics)."""
+def _table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, weighted, bank, det_thr,
+                  max_steps):
     length = np.empty(n_total, dtype=np.int64)
     n_in = np.empty(n_total, dtype=np.int64)
     cm = np.empty(n_total, dtype=np.int64)
@@ -344,11 +342,20 @@ def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, pe
     for j in range(n_total):
         k, i = j // chunk, j % chunk
         ck = cycle_key(keys[k, 0], keys[k, 1], i)
-        r = _table_cycle(ck, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start, state_count,
-                         group_start, group_count, mode_group_start, mode_group_count, row_thr_state, row_thr_group,
-                         group_thr, det_thr, 0.0, 0.0, 0.0, zero, zero, False, max_steps)
+        r = _table_cycle(ck, thr, age_actions, cyclic, row_actions, bank, det_thr, 0.0, 0.0, 0.0, zero, zero,
+                         persistent, weighted, True, False, False, max_steps)
         length[j], n_in[j], cm[j] = r[0], r[1], r[2]
     return length, n_in, cm
+
+
+def table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, weighted, state_start,
+                 state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+                 row_thr_group, group_thr, det_thr, max_steps=MAX_STEPS):
+    """Per-cycle ``(length, inspections, corrective)`` arrays ``(n_total,)`` (tests and diagnostics)."""
+    bank = (state_start, state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+            row_thr_group, group_thr)
+    return _table_cycles(keys, chunk, n_total, thr, age_actions, cyclic, row_actions, persistent, weighted, bank,
+                         det_thr, max_steps)
 
 
 # ---------------------------------------------------------------------- policies with their own kernel
@@ -362,6 +369,8 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, weighted, state_start, sta
     ``(N_SUMS,)`` and, if ``per_cycle``, the ``(n, 3)`` per-cycle ``(length, inspections, corrective)``.
     """
     c_i, c_c, gamma, cp, op = costs
+    bank = (state_start, state_count, group_start, group_count, mode_group_start, mode_group_count, row_thr_state,
+            row_thr_group, group_thr)
     m = thr.shape[0]
     disc = gamma > 0.0
     out = np.zeros(N_SUMS)
@@ -390,13 +399,12 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, weighted, state_start, sta
                 end = c_c
                 break
             if persistent and s_new != s and s_new > 0:
-                g = pick_group(ck, t, s_new, weighted, mode_group_start, mode_group_count, group_thr)
+                g = pick_group(ck, t, s_new, weighted, bank)
             s = s_new
             c_op += op[s]
             if disc:
                 c_g += w * op[s]
-            r = pick_row(h, s, g, persistent, weighted, state_start, state_count, group_start, group_count,
-                         row_thr_state, row_thr_group)
+            r = pick_row(h, s, g, persistent, weighted, bank)
             a = act(mem, r, params)
             if a == PM:
                 end = cp[s]
@@ -406,7 +414,7 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, weighted, state_start, sta
                 n_in += 1
                 if disc:
                     c_g += w * c_i
-                if a == IN_PM or reports_defect(ck, t, s, det_thr):
+                if a == IN_PM or reports_defect(ck, t, s, det_thr, True):
                     end = cp[s]
                     break
                 revealed = 0
@@ -414,9 +422,33 @@ def hook_chunk(key0, key1, n, costs, thr, persistent, weighted, state_start, sta
             w *= gamma
         if disc and cm != 2:
             c_g += w * end
-        _accumulate(out, t, n_in, cm, c_i * n_in + end + c_op, c_op, c_g, w * gamma)
+        _accumulate(out, t, n_in, cm, c_i * n_in + end + c_op, c_op, c_g, w * gamma, disc)
         if per_cycle:
             cycles[i, 0] = t
             cycles[i, 1] = n_in
             cycles[i, 2] = cm
     return out, cycles
+
+
+@numba.njit(inline="always", cache=True)
+def _accumulate(out, length, n_in, cm, c, c_op, c_g, d, disc):
+    if cm == 2:
+        out[9] += 1.0
+        return
+    fl = np.float64(length)
+    out[0] += 1.0
+    out[1] += fl
+    out[2] += fl * fl
+    out[3] += c
+    out[4] += c * c
+    out[5] += c * fl
+    out[6] += n_in
+    out[7] += n_in * n_in
+    out[8] += cm
+    out[10] += c_op
+    if disc:
+        out[11] += c_g
+        out[12] += c_g * c_g
+        out[13] += d
+        out[14] += d * d
+        out[15] += c_g * d
