@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numba
 import numpy as np
 import pytest
 from scipy.stats import norm
 
 from cbm_common import InputError
+from cbm_pomdp.case import example
+from cbm_pomdp.evaluation import _mc_kernels as K
 from cbm_pomdp.evaluation import montecarlo
 from cbm_pomdp.evaluation.exact import evaluate_exact, evaluate_tables
 from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES, engine_of, evaluate_mc, simulate_cycles
@@ -18,6 +22,7 @@ from cbm_pomdp.protocols import MCKernel
 from cbm_pomdp.specs import default_policies
 
 PAPER = CBMProblem.paper()
+PUMP, COMPETING = example("pump"), example("competing")
 POLICIES = [*default_policies(), TBR(3), TBI(2), CBR1(0.6), CBR2(0.5)]
 #: Bonferroni over the exact-vs-MC comparisons of this module (cost rate and ECL x 2 modes x policies,
 #: + 2 others).
@@ -95,6 +100,44 @@ def test_seeded_prefix_stable_and_thread_independent(bank):
     finally:
         numba.set_num_threads(threads)
     assert one == a
+
+
+def _weighted(bank):
+    """``bank`` with unequal row weights (a weighted bank that keeps its defect ids)."""
+    return dataclasses.replace(bank, weights=np.random.default_rng(5).uniform(0.2, 2.0, bank.n))
+
+
+#: (problem, bank, persistent, the kernel variant's flags: persistent, weighted, imperfect, has_op, disc)
+VARIANTS = {
+    "paper": (PAPER, None, False, (False, False, False, False, False)),
+    "paper-persistent": (PAPER, None, True, (True, False, False, False, False)),
+    "paper-discounted": (PAPER.replace(discount=0.9), None, False, (False, False, False, False, True)),
+    "weighted-persistent": (PAPER, "weighted", True, (True, True, False, False, False)),
+    "pump": (PUMP.problem, PUMP.bank, False, (False, True, True, True, False)),
+    "pump-discounted": (PUMP.problem.replace(discount=0.95), PUMP.bank, False, (False, True, True, True, True)),
+    "competing": (COMPETING.problem, COMPETING.bank, False, None),
+}
+
+
+@pytest.mark.parametrize("case", list(VARIANTS))
+def test_every_kernel_variant_sums_as_the_python_reference(case, bank, monkeypatch):
+    """Each compiled variant (flags as constants) against the reference path over the Policy protocol:
+    the same 16 sums (lengths, costs, operating and discounted costs), up to the order of summation."""
+    monkeypatch.setattr(montecarlo, "CHUNK", 700)  # cross chunk boundaries
+    prob, b, persistent, flags = VARIANTS[case]
+    b = bank if b is None else _weighted(bank) if b == "weighted" else b
+    n = 2000
+    keys = montecarlo._keys(6, -(-n // montecarlo.CHUNK))
+    costs = montecarlo._costs(prob)
+    for p in (TBR(3), TBI(2), CBR2(0.5)):
+        lay, cum = montecarlo._setup(prob, p, b, persistent)
+        args = montecarlo._layout_args(lay)
+        if flags is not None:
+            assert K.variant(args[0], args[1], args[-1], costs[2], costs[4]) == flags
+        ages, cyclic, rows = montecarlo._table_arrays(p, lay)
+        sums = K.table_chunks(keys, montecarlo.CHUNK, n, costs, montecarlo._thr(cum), ages, cyclic, rows, *args)
+        ref = montecarlo._sums_of_cycles(montecarlo._python_cycles(p, keys, n, cum, lay, costs))
+        np.testing.assert_allclose(sums.sum(axis=0), ref, rtol=1e-12, atol=0, err_msg=f"{case} {p.name}")
 
 
 # ---------------------------------------------------------------------- policies with memory
