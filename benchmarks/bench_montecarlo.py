@@ -14,7 +14,8 @@ steps/s of the ``mc_kernel`` hook with a compiled policy with memory (target for
 >= 1e6 steps/s). Then, on the same cycles of the paper's case, the general table kernel (any chain,
 per-state costs, imperfect inspection, weighted banks, discounting) against the frozen copy of the
 5-state kernel it replaced (``benchmarks/baseline_mc5.py``, a baseline): cycles/s of both, the ratio
-(target: the general kernel loses at most 20 %) and a check that their sums are bit-identical.
+(target: the general kernel loses at most 20 %) and a check that their sums are bit-identical; then the
+absolute throughput of the general features (the pump example, average and discounted).
 Run: ``.venv/bin/python benchmarks/bench_montecarlo.py [--cycles N]``.
 """
 
@@ -144,6 +145,25 @@ def general_vs_baseline(problem: CBMProblem, bank, cycles: int) -> None:
         print(f"{policy.name:16s} {r_old:10.3e} {r_new:10.3e} {r_new / r_old:16.2f}x {str(same):>11s}")
 
 
+def general_features(cycles: int) -> None:
+    """Absolute throughput of the kernel variants the paper's case does not use (no baseline: the frozen kernel
+    has none of these features): the pump example (weighted confusion bank, imperfect inspection, operating
+    cost), average and discounted."""
+    from cbm_pomdp.case import example
+
+    pump = example("pump")
+    print(f"\ngeneral features (pump: weighted bank, imperfect inspection, operating cost), {cycles:.0e} cycles, "
+          "one thread; cycles/s per CPU second, best of 3")
+    print(f"{'policy':16s} {'average':>10s} {'discounted':>11s}")
+    for policy in (TBR(4), TBI(2), CBR0()):
+        rates = []
+        for prob in (pump.problem, pump.problem.replace(discount=0.95)):
+            evaluate_mc(prob, policy, pump.bank, cycles=1000)  # compile outside the timing
+            rates.append(_best_rate(lambda p=prob, q=policy: evaluate_mc(p, q, pump.bank, cycles=cycles, seed=1),
+                                    cycles))
+        print(f"{policy.name:16s} {rates[0]:10.3e} {rates[1]:11.3e}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=4_000_000, help="kernel cycles per policy")
@@ -170,6 +190,7 @@ def main() -> None:
     print(f"{hook.name}: {h_cpu:.3e} cycles/s cpu ({h_wall:.3e} wall), {h_cpu * ev.ecl:.3e} steps/s cpu "
           "(mc_kernel hook)")
     general_vs_baseline(problem, bank, args.cycles)
+    general_features(args.cycles)
 
 
 if __name__ == "__main__":
