@@ -220,8 +220,8 @@ def _keys(seed: Any, n_chunks: int) -> np.ndarray:
     return np.array([c.generate_state(2, np.uint64) for c in spawn(seed, n_chunks)], dtype=np.uint64).reshape(-1, 2)
 
 
-#: Most cycles one evaluation simulates: about ten minutes of one policy on two cores (1.1e7-1.7e7
-#: cycles/s, benchmarks/bench_montecarlo.py) and 2.4 MB of chunk keys; a larger request is refused.
+#: Most cycles one evaluation simulates: a few minutes of one policy on two cores (table kernels 1.3e7-5e7
+#: cycles/s per core, benchmarks/bench_montecarlo.py) and 2.4 MB of chunk keys; a larger request is refused.
 MAX_CYCLES = 10**10
 #: Chunks per compiled call: between calls the evaluator reports progress and sees Ctrl-C.
 BATCH = 64
@@ -232,7 +232,7 @@ def _check_cycles(cycles: Any) -> int:
         raise InputError("cycles", cycles, "must be an integer >= 2")
     if cycles > MAX_CYCLES:
         raise InputError("cycles", cycles, f"more than the limit of {MAX_CYCLES:.0e} cycles per evaluation "
-                         "(about ten minutes of one policy on two cores)")
+                         "(minutes of one policy on two cores)")
     return int(cycles)
 
 
