@@ -25,19 +25,31 @@ __all__ = ["belief_act", "belief_init", "belief_update", "filter_step", "sawtoot
 
 
 @nb.njit(cache=True)
-def _sawtooth_sorted(Q, corners, pts_inv, pts_pos, exc, out):
+def _sawtooth_sorted(Q, corners, alphas, pts_inv, pts_pos, pts_c, pts_a, vals, exc, out):
     m = Q.shape[0]
     n = Q.shape[1]
     P = exc.shape[0]
+    K = alphas.shape[0]
+    qa = np.empty(K)
     for j in range(m):
-        base = 0.0
+        base_c = 0.0
         tot = 0.0
         for s in range(n):
-            base += Q[j, s] * corners[s]
+            base_c += Q[j, s] * corners[s]
             tot += Q[j, s]
-        best = 0.0
+        base = base_c
+        for k in range(K):
+            v = 0.0
+            for s in range(n):
+                v += Q[j, s] * alphas[k, s]
+            qa[k] = v
+        if K > 0:
+            fq = qa.min()
+            if fq > base:
+                base = fq
+        best = base
         for i in range(P):
-            if exc[i] * tot <= best:
+            if base + exc[i] * tot <= best:
                 break
             phi = np.inf
             for s in range(n):
@@ -45,29 +57,49 @@ def _sawtooth_sorted(Q, corners, pts_inv, pts_pos, exc, out):
                     r = Q[j, s] * pts_inv[i, s]
                     if r < phi:
                         phi = r
-            v = phi * exc[i]
+            if K == 0:  # the plain sawtooth (the same arithmetic as the reference)
+                v = base + phi * exc[i]
+            else:  # the residual q - phi b_i on the corners or on the linear lower bounds
+                rest = base_c - phi * pts_c[i]
+                fr = qa[0] - phi * pts_a[i, 0]
+                for k in range(1, K):
+                    fr = min(fr, qa[k] - phi * pts_a[i, k])
+                v = phi * vals[i] + max(rest, fr)
             if v > best:
                 best = v
-        out[j] = base + best
+        out[j] = best
 
 
-def sawtooth_lower(Q: np.ndarray, corners: np.ndarray, points: np.ndarray, values: np.ndarray) -> np.ndarray:
+def sawtooth_lower(Q: np.ndarray, corners: np.ndarray, points: np.ndarray, values: np.ndarray,
+                   alphas: np.ndarray | None = None) -> np.ndarray:
     """Sawtooth **lower** bound of a concave (cost) value at ``Q (k, m)`` (unnormalised allowed).
 
     ``Q . corners + max(0, max_i (values_i - points_i . corners) * min_{s: points_i(s) > 0} Q(s) / points_i(s))``
     for lower bounds ``corners (m,)`` at the corners and ``values (P,)`` at normalised ``points (P, m)``.
+
+    With ``alphas (K, m)``, vectors whose minimum ``f(b) = min_k b . alphas_k`` is a lower bound too
+    (e.g. the fast informed bound), the residual ``r = q - phi_i b_i`` is bounded by the larger of
+    ``r . corners`` and ``f(r)``, and ``f(q)`` joins the base: for a concave value extended with degree 1,
+    ``V(q) >= V(phi b_i) + V(r) >= phi v_i + max(r . corners, f(r))``. The early exit uses
+    ``f(r) <= f(q) - phi f(b_i)`` (superadditivity of ``f``) with ``exc_i`` the larger of both excesses.
     """
     Q = np.ascontiguousarray(Q, dtype=np.float64)
+    corners = np.ascontiguousarray(corners, dtype=np.float64)
+    A = np.zeros((0, Q.shape[1])) if alphas is None else np.ascontiguousarray(alphas, dtype=np.float64)
     out = np.empty(Q.shape[0])
-    exc = values - points @ corners
+    pc = points @ corners
+    pa = points @ A.T                                  # (P, K)
+    exc = values - pc
+    if len(A):
+        exc = np.maximum(exc, values - pa.min(axis=1))
     useful = exc > 0
-    pts, exc = points[useful], exc[useful]
-    order = np.argsort(-exc)
-    pts, exc = pts[order], np.ascontiguousarray(exc[order])
+    order = np.argsort(-exc[useful])
+    pts, exc = points[useful][order], np.ascontiguousarray(exc[useful][order])
     pos = pts > 0
     inv = np.where(pos, 1.0 / np.where(pos, pts, 1.0), 0.0)
-    _sawtooth_sorted(Q, np.ascontiguousarray(corners, dtype=np.float64), np.ascontiguousarray(inv),
-                     np.ascontiguousarray(pos), exc, out)
+    _sawtooth_sorted(Q, corners, A, np.ascontiguousarray(inv), np.ascontiguousarray(pos),
+                     np.ascontiguousarray(pc[useful][order]), np.ascontiguousarray(pa[useful][order]),
+                     np.ascontiguousarray(values[useful][order], dtype=np.float64), exc, out)
     return out
 
 

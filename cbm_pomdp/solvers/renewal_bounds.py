@@ -72,6 +72,8 @@ _CHUNK = 2_000_000  # elements per temporary array
 #: The Delaunay interpolation of the lower bound is used for 3..5 alive states (1-D is not supported by
 #: Qhull; in more dimensions the triangulation's size grows too fast to pay off).
 DELAUNAY_STATES = (3, 5)
+#: Points per block of the lower bound's Gauss-Seidel sweep.
+GS_BLOCK = 128
 
 
 def _chunks(n: int, per_row: int):
@@ -142,6 +144,7 @@ class CBMBounds:
         self.g_lb = np.nan
         self.corners = np.zeros(m)
         self.values = np.zeros(0)                     # lower bounds at points[1:]
+        self.alphas = np.zeros((0, m))                # fast informed bound vectors at g_lb
         lo, hi = DELAUNAY_STATES
         self.use_delaunay = lo <= m <= hi
         self._tri = None
@@ -260,6 +263,29 @@ class CBMBounds:
         return c - g * l, c, l
 
     # ------------------------------------------------------------------ lower bound
+    def informed_vectors(self, g: float, tol: float = 1e-12, max_iter: int = 20_000) -> np.ndarray:
+        """``(3, m)`` the fast informed bound at rate ``g``: vectors (NONE, PM, IN) whose minimum is a lower bound.
+
+        The relaxation lets each next-step vector be chosen per current state and symbol::
+
+            aN(s) = -g + step(s) + sum_o min_k sum_t M[o, s, t] a_k(t)
+            aPM = cp,    aIN = c_i + det cp + (1 - det) aN
+
+        Starting from the fully observed values (a lower bound by concavity), every iterate stays one
+        (``T_FIB f <= T f <= T V = V`` for ``f <= V``), so the cap on iterations costs no validity.
+        """
+        A = self.exact_corners(g)[None, :]
+        keep, base = 1.0 - self.det, self.c_i + self.det * self.cp
+        for _ in range(max_iter):
+            W = np.einsum("ost,kt->oks", self.M, A).min(axis=1).sum(axis=0)
+            aN = -g + self.step + W
+            new = np.stack([aN, self.cp, base + keep * aN])
+            done = new.shape == A.shape and np.max(np.abs(new - A)) <= tol
+            A = new
+            if done:
+                break
+        return A
+
     def set_lb_rate(self, g: float) -> None:
         """Move the lower bound to cost rate ``g`` (initialised from the fully observed problem).
 
@@ -275,11 +301,12 @@ class CBMBounds:
             self.corners = self.corners - d * self.rtf
             self.values = self.values - d * (self.points[1:] @ self.rtf)
         self.corners[self.exact] = fi[self.exact]
+        self.alphas = self.informed_vectors(g)
         self.g_lb = float(g)
 
     def lb_eval(self, Q: np.ndarray) -> np.ndarray:
         """Lower bound at (unnormalised) beliefs ``Q (k, m)``; homogeneous of degree 1."""
-        out = sawtooth_lower(Q, self.corners, self.points[1:], self.values)
+        out = sawtooth_lower(Q, self.corners, self.points[1:], self.values, self.alphas)
         if self.use_delaunay and self._tri is not None:
             out = np.maximum(out, self._delaunay_eval(Q))
         return out
@@ -346,18 +373,25 @@ class CBMBounds:
         return c_none, self._pm_values(B), v_in
 
     def lb_sweep(self) -> float:
-        """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``."""
+        """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``.
+
+        Every backup of a lower bound is one, so the values may be raised in place (block by block)."""
         if self.use_delaunay:
             self.retriangulate()
-        B = self.points
-        v, c_none = self.lb_backup(B)
-        self.corners[0] = max(self.corners[0], v[0])
+        # Gauss-Seidel: the most worn points first (their successors are mostly more worn still), in
+        # blocks, each block backed up with the values the earlier blocks raised
+        order = np.argsort(self.points[1:] @ self.rtf, kind="stable")
+        for i in range(0, len(order), GS_BLOCK):
+            idx = order[i: i + GS_BLOCK]
+            v, _ = self.lb_backup(self.points[1 + idx])
+            self.values[idx] = np.maximum(self.values[idx], v)
         others = np.flatnonzero(~self.exact[1:]) + 1
         if others.size:
             vc, _ = self.lb_backup(np.eye(self.m)[others])
             self.corners[others] = np.maximum(self.corners[others], vc)
-        self.values = np.maximum(self.values, v[1:])
-        return float(self.lb_backup(self.e0[None, :])[1][0])
+        v0, c0 = self.lb_backup(self.e0[None, :])
+        self.corners[0] = max(self.corners[0], v0[0])
+        return float(c0[0])
 
     # ------------------------------------------------------------------ belief points
     def expand(self, g: float, rng: np.random.Generator, n_traj: int = 64, max_depth: int = 60,
