@@ -72,6 +72,10 @@ _CHUNK = 2_000_000  # elements per temporary array
 #: The Delaunay interpolation of the lower bound is used for 3..5 alive states (1-D is not supported by
 #: Qhull; in more dimensions the triangulation's size grows too fast to pay off).
 DELAUNAY_STATES = (3, 5)
+#: A new belief point drops the probabilities below this floor (renormalised): a point's sawtooth weight
+#: ``phi_i(q) = min_s q(s) / b_i(s)`` is otherwise set by its tiniest coordinates (1e-13 is common in
+#: 9 states), and any belief is a valid point (its value is a backup there).
+SUPPORT_FLOOR = 1e-6
 #: Points per block of the lower bound's Gauss-Seidel sweep.
 GS_BLOCK = 128
 
@@ -110,7 +114,7 @@ class CBMBounds:
         Minimum L1 distance between belief points.
     """
 
-    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3) -> None:
+    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3, support_floor: float = SUPPORT_FLOOR) -> None:
         pr = dyn.problem
         m = dyn.m
         self.dyn = dyn
@@ -127,6 +131,7 @@ class CBMBounds:
         #: (m,) expected failure and operating cost of one continue step from e_s
         self.step = self.fail * self.c_c + Q @ pr.op
         self.resolution = float(resolution)
+        self.support_floor = float(support_floor)
         #: (m,) expected steps to failure from a decision belief e_s (run to failure), linear in b.
         self.rtf = remaining_steps(dyn)
         #: (m,) states whose corner value is exact (they only stay or fail)
@@ -479,8 +484,14 @@ class CBMBounds:
             self.values[i - 1] = max(self.values[i - 1], v[0])
         return len(idx)
 
+    def _floored(self, C: np.ndarray) -> np.ndarray:
+        """Beliefs ``C (k, m)`` with the probabilities below :attr:`support_floor` set to 0, renormalised."""
+        C = np.where(C < self.support_floor, 0.0, C)
+        return C / C.sum(axis=-1, keepdims=True)
+
     def _index_of(self, b: np.ndarray) -> int:
         """Index of the point within ``resolution`` of ``b`` (appended if none; never 0 = e_new)."""
+        b = self._floored(b)
         d = np.abs(self.points[1:] - b).sum(axis=1)
         if d.size and d.min() <= self.resolution:
             return int(np.argmin(d)) + 1
@@ -490,8 +501,9 @@ class CBMBounds:
         return len(self.points) - 1
 
     def add_points(self, C: np.ndarray, max_new: int, rng: np.random.Generator) -> int:
-        """Add the beliefs of ``C (k, m)`` farther than ``resolution`` (L1) from every point."""
-        C = C[rng.permutation(len(C))]
+        """Add the beliefs of ``C (k, m)`` (floored, :data:`SUPPORT_FLOOR`) farther than ``resolution`` (L1)
+        from every point."""
+        C = self._floored(C[rng.permutation(len(C))])
         added = []
         for sl in _chunks(len(C), self.m * len(self.points)):
             cand = C[sl]
