@@ -16,6 +16,12 @@ Printed: the time of :class:`~cbm_pomdp.solvers.pbvi.RenewalPBVI` to a certified
 * the grid LP lower bound (:class:`~cbm_pomdp.solvers.grid_lp.GridLP`) on the 9-state simplex at
   resolution 3 (the largest that fits in a few seconds: ``C(11, 8) = 165`` points), which
   gives an independent lower bound to check against.
+
+Also printed: when the certified gap first fell below 1 %, 0.5 %, ... 0.1 % (from the solver's history).
+Measured (2-core shared machine, ``--time-limit 120``): gap 1 % after 7 s, 0.5 % after 26 s, 0.325 % at
+125 s (g* in [4.547141, 4.561972], 5010 beliefs); before the informed-bound sawtooth, the support floor
+and the Gauss-Seidel sweeps: 1.10 % at 60 s, 0.81 % at 240 s. The upper bound (a realizable plan) settles
+within 1e-5 in the first seconds; what remains is the lower bound's interpolation error in 9 dimensions.
 """
 
 from __future__ import annotations
@@ -77,6 +83,9 @@ def main() -> None:
     print(f"chain10 (9 alive states, 8 labels, imperfect inspection): {res.status.value} in {t_res:.2f} s, "
           f"g* in [{res.lower:.6f}, {res.upper:.6f}], gap {100 * res.rel_gap:.3f} %, "
           f"{res.extra['n_alpha']} plans, {res.extra['n_beliefs']} beliefs, {res.n_iter} rounds")
+    for target in (1e-2, 5e-3, 3e-3, 2e-3, 1e-3):
+        hit = next((h for h in res.history if h["upper"] - h["lower"] <= target * h["upper"]), None)
+        print(f"  gap <= {100 * target:.1f} %: " + (f"after {hit['seconds']:.1f} s" if hit else "not reached"))
     print(f"baseline paper (4 alive states, default bank): {base.status.value} in {t_base:.2f} s, "
           f"g* in [{base.lower:.6f}, {base.upper:.6f}]")
     print(f"baseline grid LP at resolution 3 on chain10: lower bound {grid.lower:.6f} in {t_grid:.2f} s "

@@ -529,8 +529,8 @@ class CBMBounds:
 class CBMRenewal:
     """:class:`~cbm_pomdp.solvers.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
-    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 4,
-                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 300) -> None:
+    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 1,
+                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 8) -> None:
         self.b = bounds
         self.rng = np.random.default_rng(seed)
         self.sweeps = int(sweeps)
