@@ -44,8 +44,14 @@ bound at every ``g``), exact at states that only stay or fail (recomputed at eve
 at the others; point values ``(b_i, v_i)``; since ``V_g`` is concave,
 ``LB(b) = b . v_c + max_i phi_i(b) (v_i - b_i . v_c)`` with ``phi_i(b) = min_s b(s) / b_i(s)``
 lies below ``V_g`` (homogeneous of degree 1: it bounds ``P(clean | b) V_g(b_clean)`` at the
-unnormalised ``b * (1 - det)``, and ``V_g <= C_g``). Backups only raise values. The bound is kept at
-a cost rate ``g_lb``; raising it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)``, where
+unnormalised ``b * (1 - det)``, and ``V_g <= C_g``). The fast informed bound (:meth:`CBMBounds.informed_vectors`:
+three vectors whose minimum ``f`` is a lower bound, the next vector chosen per current state and symbol)
+tightens it: ``LB(b) = max(b . v_c, f(b), max_i phi_i v_i + max(r_i . v_c, f(r_i)))`` with the residual
+``r_i = b - phi_i b_i`` (superadditivity of the degree-1 extension of the concave ``V_g``); on a mixed
+belief ``f`` keeps the minimum over actions that the linear corner interpolation loses. Belief points
+drop probabilities below :data:`SUPPORT_FLOOR`. Backups only raise values (Gauss-Seidel sweeps).
+The bound is kept at a cost rate ``g_lb`` (the informed vectors are recomputed at each rate); raising
+it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)`` from the corner and point values, where
 ``rtf(b) = b . (I - Q)^{-1} 1`` is the expected number of remaining steps if nothing is ever done, an
 upper bound on the remaining steps of any policy, so the shifted bound stays valid.
 

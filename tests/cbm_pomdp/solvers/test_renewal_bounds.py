@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cbm_pomdp.case import example
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.finite.pbvi import sawtooth
@@ -13,6 +14,7 @@ from cbm_pomdp.observe.bank import default_bank
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
+from cbm_pomdp.policies.full_info import fi_rate, fi_values
 from cbm_pomdp.policies.heuristics import CBR1, CBR2
 from cbm_pomdp.results import Status
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
@@ -245,3 +247,55 @@ def test_compiled_sawtooth_matches_the_generic_one():
     Q = rng.dirichlet(np.ones(4), size=300) * rng.uniform(0.1, 2.0, size=(300, 1))
     np.testing.assert_allclose(sawtooth_lower(Q, corners, pts, values), -sawtooth(Q, -corners, pts, -values),
                                rtol=1e-12, atol=1e-12)
+
+
+def _informed_sawtooth_reference(Q, corners, pts, values, alphas):
+    """Plain numpy: ``max(q . c, f(q), max_i phi_i v_i + max(r_i . c, f(r_i)))``, ``r_i = q - phi_i b_i``,
+    ``f = min_k . alpha_k``."""
+    out = []
+    for q in Q:
+        best = max(q @ corners, (alphas @ q).min())
+        for b, v in zip(pts, values, strict=True):
+            phi = np.min(q[b > 0] / b[b > 0])
+            r = q - phi * b
+            best = max(best, phi * v + max(r @ corners, (alphas @ r).min()))
+        out.append(best)
+    return np.array(out)
+
+
+def test_compiled_informed_sawtooth_matches_the_plain_formula():
+    rng = np.random.default_rng(2)
+    pts = rng.dirichlet(np.ones(5) * 0.5, size=30)
+    pts[:5, 4] = 0.0  # some points on a face
+    pts /= pts.sum(axis=1, keepdims=True)
+    corners = rng.uniform(0, 5, size=5)
+    alphas = rng.uniform(-1, 6, size=(3, 5))
+    values = pts @ corners + rng.uniform(-1, 2, size=30)
+    Q = rng.dirichlet(np.ones(5), size=200) * rng.uniform(0.1, 2.0, size=(200, 1))
+    np.testing.assert_allclose(sawtooth_lower(Q, corners, pts, values, alphas),
+                               _informed_sawtooth_reference(Q, corners, pts, values, alphas), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["paper", "pump", "competing"])
+def test_informed_bound_is_the_fully_observed_value_under_perfect_observation(name):
+    """Seeing the next state makes the fast informed bound's relaxation exact: min_k alpha_k(s) = V_FI(s)."""
+    pr = example(name).problem
+    bd = CBMBounds(MaintenancePOMDP(pr, ObservationModel.perfect(pr.n_alive)))
+    for g in (0.5 * fi_rate(pr)[0], fi_rate(pr)[0], 2.0 * fi_rate(pr)[0]):
+        np.testing.assert_allclose(bd.informed_vectors(g).min(axis=0), fi_values(pr, g), rtol=1e-9, atol=1e-9)
+
+
+def test_informed_bound_lies_between_the_full_information_values_and_the_plans():
+    """Under the vendor model of the pump: b . V_FI <= f(b) <= the solved plans' value, at random beliefs."""
+    case = example("pump")
+    bd = CBMBounds(case.pomdp())
+    g = fi_rate(case.problem)[0] * 1.3
+    rng = np.random.default_rng(3)
+    B = rng.dirichlet(np.ones(case.problem.n_alive) * 0.5, size=300)
+    for _ in range(4):
+        bd.expand(g, rng)
+        for _ in range(10):
+            bd.ub_sweep(g)
+    f = B @ bd.informed_vectors(g).T
+    assert np.all(B @ fi_values(case.problem, g) <= f.min(axis=1) + 1e-9)
+    assert np.all(f.min(axis=1) <= bd.ub_values(B, g)[0] + 1e-9)
