@@ -44,8 +44,14 @@ bound at every ``g``), exact at states that only stay or fail (recomputed at eve
 at the others; point values ``(b_i, v_i)``; since ``V_g`` is concave,
 ``LB(b) = b . v_c + max_i phi_i(b) (v_i - b_i . v_c)`` with ``phi_i(b) = min_s b(s) / b_i(s)``
 lies below ``V_g`` (homogeneous of degree 1: it bounds ``P(clean | b) V_g(b_clean)`` at the
-unnormalised ``b * (1 - det)``, and ``V_g <= C_g``). Backups only raise values. The bound is kept at
-a cost rate ``g_lb``; raising it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)``, where
+unnormalised ``b * (1 - det)``, and ``V_g <= C_g``). The fast informed bound (:meth:`CBMBounds.informed_vectors`:
+three vectors whose minimum ``f`` is a lower bound, the next vector chosen per current state and symbol)
+tightens it: ``LB(b) = max(b . v_c, f(b), max_i phi_i v_i + max(r_i . v_c, f(r_i)))`` with the residual
+``r_i = b - phi_i b_i`` (superadditivity of the degree-1 extension of the concave ``V_g``); on a mixed
+belief ``f`` keeps the minimum over actions that the linear corner interpolation loses. Belief points
+drop probabilities below :data:`SUPPORT_FLOOR`. Backups only raise values (Gauss-Seidel sweeps).
+The bound is kept at a cost rate ``g_lb`` (the informed vectors are recomputed at each rate); raising
+it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)`` from the corner and point values, where
 ``rtf(b) = b . (I - Q)^{-1} 1`` is the expected number of remaining steps if nothing is ever done, an
 upper bound on the remaining steps of any policy, so the shifted bound stays valid.
 
@@ -72,6 +78,12 @@ _CHUNK = 2_000_000  # elements per temporary array
 #: The Delaunay interpolation of the lower bound is used for 3..5 alive states (1-D is not supported by
 #: Qhull; in more dimensions the triangulation's size grows too fast to pay off).
 DELAUNAY_STATES = (3, 5)
+#: A new belief point drops the probabilities below this floor (renormalised): a point's sawtooth weight
+#: ``phi_i(q) = min_s q(s) / b_i(s)`` is otherwise set by its tiniest coordinates (1e-13 is common in
+#: 9 states), and any belief is a valid point (its value is a backup there).
+SUPPORT_FLOOR = 1e-6
+#: Points per block of the lower bound's Gauss-Seidel sweep.
+GS_BLOCK = 128
 
 
 def _chunks(n: int, per_row: int):
@@ -108,7 +120,7 @@ class CBMBounds:
         Minimum L1 distance between belief points.
     """
 
-    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3) -> None:
+    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3, support_floor: float = SUPPORT_FLOOR) -> None:
         pr = dyn.problem
         m = dyn.m
         self.dyn = dyn
@@ -125,6 +137,7 @@ class CBMBounds:
         #: (m,) expected failure and operating cost of one continue step from e_s
         self.step = self.fail * self.c_c + Q @ pr.op
         self.resolution = float(resolution)
+        self.support_floor = float(support_floor)
         #: (m,) expected steps to failure from a decision belief e_s (run to failure), linear in b.
         self.rtf = remaining_steps(dyn)
         #: (m,) states whose corner value is exact (they only stay or fail)
@@ -142,6 +155,7 @@ class CBMBounds:
         self.g_lb = np.nan
         self.corners = np.zeros(m)
         self.values = np.zeros(0)                     # lower bounds at points[1:]
+        self.alphas = np.zeros((0, m))                # fast informed bound vectors at g_lb
         lo, hi = DELAUNAY_STATES
         self.use_delaunay = lo <= m <= hi
         self._tri = None
@@ -260,6 +274,29 @@ class CBMBounds:
         return c - g * l, c, l
 
     # ------------------------------------------------------------------ lower bound
+    def informed_vectors(self, g: float, tol: float = 1e-12, max_iter: int = 20_000) -> np.ndarray:
+        """``(3, m)`` the fast informed bound at rate ``g``: vectors (NONE, PM, IN) whose minimum is a lower bound.
+
+        The relaxation lets each next-step vector be chosen per current state and symbol::
+
+            aN(s) = -g + step(s) + sum_o min_k sum_t M[o, s, t] a_k(t)
+            aPM = cp,    aIN = c_i + det cp + (1 - det) aN
+
+        Starting from the fully observed values (a lower bound by concavity), every iterate stays one
+        (``T_FIB f <= T f <= T V = V`` for ``f <= V``), so the cap on iterations costs no validity.
+        """
+        A = self.exact_corners(g)[None, :]
+        keep, base = 1.0 - self.det, self.c_i + self.det * self.cp
+        for _ in range(max_iter):
+            W = np.einsum("ost,kt->oks", self.M, A).min(axis=1).sum(axis=0)
+            aN = -g + self.step + W
+            new = np.stack([aN, self.cp, base + keep * aN])
+            done = new.shape == A.shape and np.max(np.abs(new - A)) <= tol
+            A = new
+            if done:
+                break
+        return A
+
     def set_lb_rate(self, g: float) -> None:
         """Move the lower bound to cost rate ``g`` (initialised from the fully observed problem).
 
@@ -275,11 +312,12 @@ class CBMBounds:
             self.corners = self.corners - d * self.rtf
             self.values = self.values - d * (self.points[1:] @ self.rtf)
         self.corners[self.exact] = fi[self.exact]
+        self.alphas = self.informed_vectors(g)
         self.g_lb = float(g)
 
     def lb_eval(self, Q: np.ndarray) -> np.ndarray:
         """Lower bound at (unnormalised) beliefs ``Q (k, m)``; homogeneous of degree 1."""
-        out = sawtooth_lower(Q, self.corners, self.points[1:], self.values)
+        out = sawtooth_lower(Q, self.corners, self.points[1:], self.values, self.alphas)
         if self.use_delaunay and self._tri is not None:
             out = np.maximum(out, self._delaunay_eval(Q))
         return out
@@ -346,18 +384,25 @@ class CBMBounds:
         return c_none, self._pm_values(B), v_in
 
     def lb_sweep(self) -> float:
-        """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``."""
+        """Back up every point and the inexact corners (after re-triangulating); returns ``C_lower(e_new)``.
+
+        Every backup of a lower bound is one, so the values may be raised in place (block by block)."""
         if self.use_delaunay:
             self.retriangulate()
-        B = self.points
-        v, c_none = self.lb_backup(B)
-        self.corners[0] = max(self.corners[0], v[0])
+        # Gauss-Seidel: the most worn points first (their successors are mostly more worn still), in
+        # blocks, each block backed up with the values the earlier blocks raised
+        order = np.argsort(self.points[1:] @ self.rtf, kind="stable")
+        for i in range(0, len(order), GS_BLOCK):
+            idx = order[i: i + GS_BLOCK]
+            v, _ = self.lb_backup(self.points[1 + idx])
+            self.values[idx] = np.maximum(self.values[idx], v)
         others = np.flatnonzero(~self.exact[1:]) + 1
         if others.size:
             vc, _ = self.lb_backup(np.eye(self.m)[others])
             self.corners[others] = np.maximum(self.corners[others], vc)
-        self.values = np.maximum(self.values, v[1:])
-        return float(self.lb_backup(self.e0[None, :])[1][0])
+        v0, c0 = self.lb_backup(self.e0[None, :])
+        self.corners[0] = max(self.corners[0], v0[0])
+        return float(c0[0])
 
     # ------------------------------------------------------------------ belief points
     def expand(self, g: float, rng: np.random.Generator, n_traj: int = 64, max_depth: int = 60,
@@ -445,8 +490,14 @@ class CBMBounds:
             self.values[i - 1] = max(self.values[i - 1], v[0])
         return len(idx)
 
+    def _floored(self, C: np.ndarray) -> np.ndarray:
+        """Beliefs ``C (k, m)`` with the probabilities below :attr:`support_floor` set to 0, renormalised."""
+        C = np.where(C < self.support_floor, 0.0, C)
+        return C / C.sum(axis=-1, keepdims=True)
+
     def _index_of(self, b: np.ndarray) -> int:
         """Index of the point within ``resolution`` of ``b`` (appended if none; never 0 = e_new)."""
+        b = self._floored(b)
         d = np.abs(self.points[1:] - b).sum(axis=1)
         if d.size and d.min() <= self.resolution:
             return int(np.argmin(d)) + 1
@@ -456,8 +507,9 @@ class CBMBounds:
         return len(self.points) - 1
 
     def add_points(self, C: np.ndarray, max_new: int, rng: np.random.Generator) -> int:
-        """Add the beliefs of ``C (k, m)`` farther than ``resolution`` (L1) from every point."""
-        C = C[rng.permutation(len(C))]
+        """Add the beliefs of ``C (k, m)`` (floored, :data:`SUPPORT_FLOOR`) farther than ``resolution`` (L1)
+        from every point."""
+        C = self._floored(C[rng.permutation(len(C))])
         added = []
         for sl in _chunks(len(C), self.m * len(self.points)):
             cand = C[sl]
@@ -483,8 +535,8 @@ class CBMBounds:
 class CBMRenewal:
     """:class:`~cbm_pomdp.solvers.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
-    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 4,
-                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 300) -> None:
+    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 1,
+                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 8) -> None:
         self.b = bounds
         self.rng = np.random.default_rng(seed)
         self.sweeps = int(sweeps)
