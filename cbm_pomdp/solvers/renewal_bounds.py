@@ -84,6 +84,13 @@ DELAUNAY_STATES = (3, 5)
 SUPPORT_FLOOR = 1e-6
 #: Points per block of the lower bound's Gauss-Seidel sweep.
 GS_BLOCK = 128
+#: Above the Delaunay range (more than 5 alive states) the lower bound is *informed*: the fast informed
+#: bound joins the sawtooth, points drop tiny probabilities, sweeps are Gauss-Seidel, and every round
+#: expands the belief set with at most 8 sweeps. In 3..5 states the Delaunay interpolation already
+#: covers mixed beliefs and the plain scheme converges faster (the paper's case: 0.7 s against 2.6 s
+#: to the 0.1 % gap); in 9 states the informed scheme brings a 10-state chain from 1.1 % to about
+#: 0.35 % at 60 s (``benchmarks/bench_general_pomdp.py``).
+INFORMED_MIN_STATES = DELAUNAY_STATES[1] + 1
 
 
 def _chunks(n: int, per_row: int):
@@ -156,6 +163,8 @@ class CBMBounds:
         self.corners = np.zeros(m)
         self.values = np.zeros(0)                     # lower bounds at points[1:]
         self.alphas = np.zeros((0, m))                # fast informed bound vectors at g_lb
+        #: the informed lower-bound scheme (:data:`INFORMED_MIN_STATES`)
+        self.informed = m >= INFORMED_MIN_STATES
         lo, hi = DELAUNAY_STATES
         self.use_delaunay = lo <= m <= hi
         self._tri = None
@@ -312,7 +321,8 @@ class CBMBounds:
             self.corners = self.corners - d * self.rtf
             self.values = self.values - d * (self.points[1:] @ self.rtf)
         self.corners[self.exact] = fi[self.exact]
-        self.alphas = self.informed_vectors(g)
+        if self.informed:
+            self.alphas = self.informed_vectors(g)
         self.g_lb = float(g)
 
     def lb_eval(self, Q: np.ndarray) -> np.ndarray:
@@ -389,6 +399,16 @@ class CBMBounds:
         Every backup of a lower bound is one, so the values may be raised in place (block by block)."""
         if self.use_delaunay:
             self.retriangulate()
+        if not self.informed:  # Jacobi: every point backed up with the values of the last sweep
+            B = self.points
+            v, _ = self.lb_backup(B)
+            self.corners[0] = max(self.corners[0], v[0])
+            others = np.flatnonzero(~self.exact[1:]) + 1
+            if others.size:
+                vc, _ = self.lb_backup(np.eye(self.m)[others])
+                self.corners[others] = np.maximum(self.corners[others], vc)
+            self.values = np.maximum(self.values, v[1:])
+            return float(self.lb_backup(self.e0[None, :])[1][0])
         # Gauss-Seidel: the most worn points first (their successors are mostly more worn still), in
         # blocks, each block backed up with the values the earlier blocks raised
         order = np.argsort(self.points[1:] @ self.rtf, kind="stable")
@@ -491,7 +511,10 @@ class CBMBounds:
         return len(idx)
 
     def _floored(self, C: np.ndarray) -> np.ndarray:
-        """Beliefs ``C (k, m)`` with the probabilities below :attr:`support_floor` set to 0, renormalised."""
+        """Beliefs ``C (k, m)`` with the probabilities below :attr:`support_floor` set to 0, renormalised
+        (informed scheme only)."""
+        if not self.informed:
+            return C
         C = np.where(C < self.support_floor, 0.0, C)
         return C / C.sum(axis=-1, keepdims=True)
 
@@ -535,8 +558,13 @@ class CBMBounds:
 class CBMRenewal:
     """:class:`~cbm_pomdp.solvers.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
-    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int = 1,
-                 trials: int = 20, target: float = 1e-3, max_sweeps: int = 8) -> None:
+    def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int | None = None,
+                 trials: int = 20, target: float = 1e-3, max_sweeps: int | None = None) -> None:
+        # the informed scheme expands every round and caps its sweeps (module docstring)
+        if expand_every is None:
+            expand_every = 1 if bounds.informed else 4
+        if max_sweeps is None:
+            max_sweeps = 8 if bounds.informed else 300
         self.b = bounds
         self.rng = np.random.default_rng(seed)
         self.sweeps = int(sweeps)
