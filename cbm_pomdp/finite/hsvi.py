@@ -80,7 +80,14 @@ import numpy as np
 
 from cbm_common import InputError
 from cbm_common.progress import progress_bar
-from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
+from cbm_pomdp.finite._hsvi_kernels import (
+    lp_prune_points,
+    lp_sweep,
+    lp_upper,
+    sawtooth_excluding_self,
+    sawtooth_ordered,
+    support_masks,
+)
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import blind_lower_bound, fib
@@ -107,6 +114,8 @@ class HSVI:
     kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
     lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors (run from K = 32 on).
+    lp_upper_max : largest number of states for which the upper bound interpolates its points by the LP lower
+        envelope (tightest given the points) instead of the sawtooth; 0: the sawtooth always.
     lower_trials : FSVI-style trials for the lower bound (see the module docstring).
     lower_depth : their depth is at most ``lower_depth / (1 - gamma)`` steps.
     n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
@@ -126,6 +135,7 @@ class HSVI:
     kappa: float = 0.5
     corner_budget: int = 50_000
     lp_prune_max: int = 4_000
+    lp_upper_max: int = 128
     lower_trials: bool = True
     lower_depth: float = 1.0
     sweeps: bool = True
@@ -233,12 +243,15 @@ def _q_mdp(T: np.ndarray, R: np.ndarray, g: float, tol: float = 1e-8, max_iter: 
 
 
 class _Points:
-    """Sawtooth point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``), and the
-    fast informed bound's vectors ``planes (A, S)``: ``V_U = min(sawtooth, max_a planes[a] . b)``."""
+    """Upper-bound point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``), and the
+    fast informed bound's vectors ``planes (A, S)``: ``V_U = min(interpolation, max_a planes[a] . b)``, the
+    interpolation being the sawtooth or, with ``lp``, the LP lower envelope (:func:`lp_upper`)."""
 
-    def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray) -> None:
-        self.S, self.c, self.planesT = S, corners, np.ascontiguousarray(planes.T)
+    def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray, lp: bool = False) -> None:
+        self.S, self.c, self.planesT, self.lp = S, corners, np.ascontiguousarray(planes.T), lp
         self.P, self.nnz = 0, 0
+        self.mask = np.zeros((64, (S + 63) // 64), dtype=np.uint64)
+        self.lp_iter = 4 * S + 50
         self.dense = np.empty((64, S))
         self.val = np.empty(64)
         self.exc = np.empty(64)
@@ -255,9 +268,14 @@ class _Points:
         fibv = (X @ self.planesT).max(axis=1)
         if self.P == 0:
             return np.minimum(base, fibv)
+        out = np.empty(X.shape[0])
+        if self.lp:
+            P = self.P
+            lp_upper(X, X.sum(axis=1), self.dense[:P], self.val[:P], self.c, self.mask[:P], np.ones(P, dtype=np.bool_),
+                     out, self.lp_iter)
+            return np.minimum(out, fibv)
         if self.order is None:
             self.order = np.argsort(self.exc[:self.P], kind="stable")
-        out = np.empty(X.shape[0])
         sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
                          self.inv[:self.nnz], self.exc[:self.P], out)
         return np.minimum(base + out, fibv)
@@ -273,9 +291,9 @@ class _Points:
         nz = np.flatnonzero(b > 0)
         if self.P + 1 >= self.dense.shape[0]:
             n = 2 * self.dense.shape[0]
-            for name in ("dense", "val", "exc"):
+            for name in ("dense", "val", "exc", "mask"):
                 arr = getattr(self, name)
-                new = np.empty((n,) + arr.shape[1:])
+                new = np.empty((n,) + arr.shape[1:], dtype=arr.dtype)
                 new[:self.P] = arr[:self.P]
                 setattr(self, name, new)
             ptr = np.zeros(n + 1, dtype=np.int64)
@@ -288,6 +306,7 @@ class _Points:
             self.ind, self.inv = ind, inv
         j = self.P
         self.dense[j], self.val[j], self.exc[j] = b, v, v - b @ self.c
+        self.mask[j] = support_masks(b[None])[0]
         self.ind[self.nnz:self.nnz + nz.size] = nz
         self.inv[self.nnz:self.nnz + nz.size] = 1.0 / b[nz]
         self.nnz += nz.size
@@ -307,14 +326,24 @@ class _Points:
         if P < 2:
             return
         X = np.ascontiguousarray(self.dense[:P])
-        corr = np.empty(P)
-        sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P], corr)
         v = self.val[:P]
-        other = X @ self.c + corr
-        keep = other > v + 1e-12 * (1.0 + np.abs(v))
         j0 = self.key.get(keep_key)
-        if j0 is not None:
-            keep[j0] = True
+        if self.lp:
+            keep = np.ones(P, dtype=np.bool_)
+            order = np.arange(P) if j0 is None else np.concatenate([np.delete(np.arange(P), j0), [j0]])
+            kp = keep[order]
+            lp_prune_points(X[order], v[order], self.c, self.mask[:P][order], kp, self.lp_iter)
+            keep[order] = kp
+            if j0 is not None:
+                keep[j0] = True
+        else:
+            corr = np.empty(P)
+            sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P],
+                                    corr)
+            other = X @ self.c + corr
+            keep = other > v + 1e-12 * (1.0 + np.abs(v))
+            if j0 is not None:
+                keep[j0] = True
         if keep.all():
             return
         keys = {j: k for k, j in self.key.items()}
@@ -419,7 +448,8 @@ class _Run:
             self._add_alpha(self.R[a] + self.g * (self.T[a] @ y), a)
         vl = max(vl_old, float(qL[a]))
         vu = min(float(qU.max()), vu_old)
-        self.U.set(b, vu, key)
+        if not self.U.lp or vu < vu_old - 1e-12 * (1.0 + abs(vu_old)):      # a point on the envelope adds nothing
+            self.U.set(b, vu, key)
         self.n_backups += 1
         if self.cfg.sampling == "sarsop":
             bin_ = self._bin(b)
@@ -524,12 +554,23 @@ class _Run:
                 L = (Lp - rb[a] - g * (lo[a].sum() - lo[a, o])) / (g * p[o])
                 U = (Up - rb[a] - g * (up[a].sum() - up[a, o])) / (g * p[o])
             path.append(b)
+            if self.U.lp:
+                self._store_siblings(tau[a], p, up[a], o)
             b = tau[a, o] / p[o]
         for bb in reversed(path):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 break
             self.backup(bb)
+
+    def _store_siblings(self, tau: np.ndarray, p: np.ndarray, up: np.ndarray, o: int) -> None:
+        """Store the successors ``tau[o'] / p[o']`` (o' != o, ``p[o'] > 1e-9``) of the trial's action as points
+        at their current envelope value: nothing changes now, but the next sweep backs them up, so the hull
+        covers the beliefs next to the trial's path, not only the path."""
+        for oo in np.flatnonzero(p > 1e-9):
+            if oo != o:
+                bo = tau[oo] / p[oo]
+                self.U.set(bo, float(up[oo] / p[oo]), self._register(bo))
 
     def sweep(self) -> None:
         """Synchronous backups of both bounds at every sawtooth point at once (vectorised, chunked).
@@ -545,10 +586,27 @@ class _Run:
         if P == 0:
             return
         X = self.U.dense[:P].copy()
+        if self.U.lp:
+            self._lp_sweep(P)
+        else:
+            self._sawtooth_sweep(X)
+        if self.timed_out:
+            return
+        al, ac, val = backup(self.alphas, X, self.T, self.m.Z, self.R, self.g)
+        cur = (X @ self.alphas.T).max(axis=1)
+        good = np.flatnonzero(val > cur + 1e-12 * (1.0 + np.abs(cur)))
+        if good.size:
+            _, first = np.unique(np.round(al[good], 12), axis=0, return_index=True)
+            for r in good[np.sort(first)]:
+                self._add_alpha(al[r], int(ac[r]))
+        self.n_backups += P
+
+    def _sawtooth_sweep(self, X: np.ndarray) -> None:
+        """Synchronous (Jacobi) upper backups at the points ``X``, vectorised in chunks."""
         A, S, O = self.A, self.S, self.O
         TS = self.T.transpose(1, 0, 2).reshape(S, A * S)
         step = max(1, 2_000_000 // (A * O * S))
-        for i in range(0, P, step):
+        for i in range(0, X.shape[0], step):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 return
@@ -565,14 +623,21 @@ class _Run:
                 self.U.val[jb] = vu[better]
                 self.U.exc[jb] = vu[better] - X[jb] @ self.U.c
                 self.U.order = None
-        al, ac, val = backup(self.alphas, X, self.T, self.m.Z, self.R, self.g)
-        cur = (X @ self.alphas.T).max(axis=1)
-        good = np.flatnonzero(val > cur + 1e-12 * (1.0 + np.abs(cur)))
-        if good.size:
-            _, first = np.unique(np.round(al[good], 12), axis=0, return_index=True)
-            for r in good[np.sort(first)]:
-                self._add_alpha(al[r], int(ac[r]))
-        self.n_backups += P
+
+    def _lp_sweep(self, P: int) -> None:
+        """Gauss-Seidel upper backups at the points (:func:`lp_sweep`), the lowest values first: in a
+        maintenance chain these are the worn beliefs, whose improvements then flow to the less worn ones
+        within the same pass. Blocks of 32 points, the clock checked between them."""
+        U = self.U
+        order = np.argsort(U.val[:P], kind="stable")
+        for i in range(0, P, 32):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                break
+            lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R, self.g,
+                     U.planesT, U.lp_iter)
+        U.exc[:P] = U.val[:P] - U.dense[:P] @ U.c
+        U.order = None
 
     def corners_backup(self) -> None:
         """``c(s) <- min(c(s), max_a Q_U(e_s, a))`` for every state at once."""
@@ -615,7 +680,7 @@ class _Run:
         self.cw = max(float(self.c0.max()) - self.cmin, 1e-12) / 10.0
         self.hw = max(math.log(self.S), 1e-12) / 10.0
         self.bins: dict = {}
-        self.U = _Points(self.S, self.c0.copy(), Q)
+        self.U = _Points(self.S, self.c0.copy(), Q, lp=self.S <= cfg.lp_upper_max)
         self.best_up = math.inf
         corners_ok = self.S * self.A * self.O <= cfg.corner_budget
         root_key = np.round(self.b0, 11).tobytes()
