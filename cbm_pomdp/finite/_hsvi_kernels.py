@@ -80,6 +80,174 @@ def support_masks(X):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis, warm):  # pragma: no cover - compiled
+    """The LP of :func:`lp_upper` at one query ``Qm (S,)`` of mass ``tot``; returns ``(value, n)``.
+
+    ``basis (S,)`` holds on return the final basis over the ``n`` support rows (point i >= 0, slack of
+    support row r: ``-1 - r``); with ``warm`` it is also the start, used when it is still primal feasible
+    at this query (the same belief, only the values changed: a sweep), else the slack basis is.
+    """
+    S = Qm.shape[0]
+    P = dense.shape[0]
+    nw = pmask.shape[1]
+    qm = np.zeros(nw, dtype=np.uint64)
+    sup = np.empty(S, dtype=np.int64)
+    n = 0
+    for s in range(S):
+        if Qm[s] > 0.0:
+            sup[n] = s
+            n += 1
+            qm[s // 64] |= np.uint64(1) << np.uint64(s % 64)
+    b = np.empty(n)
+    base = 0.0
+    for r in range(n):
+        b[r] = Qm[sup[r]] / tot
+        base += b[r] * c[sup[r]]
+    elig = np.empty(P, dtype=np.int64)
+    ne = 0
+    for i in range(P):
+        if not active[i]:
+            continue
+        ok = True
+        for w in range(nw):
+            if pmask[i, w] & ~qm[w]:
+                ok = False
+                break
+        if ok:
+            elig[ne] = i
+            ne += 1
+    if ne == 0:
+        for r in range(n):
+            basis[r] = -1 - r
+        return base, n
+    Binv = np.zeros((n, n))
+    x = b.copy()
+    cB = np.empty(n)
+    inbasis = np.zeros(P, dtype=np.bool_)
+    slack_in = np.zeros(n, dtype=np.bool_)
+    started = False
+    if warm:
+        Bm = np.zeros((n, n))
+        ok = True
+        for r in range(n):
+            i = basis[r]
+            if i >= 0:
+                if i >= P or not active[i] or inbasis[i]:
+                    ok = False
+                    break
+                inbasis[i] = True
+                for q in range(n):
+                    Bm[q, r] = dense[i, sup[q]]
+            else:
+                if -1 - i >= n or slack_in[-1 - i]:
+                    ok = False
+                    break
+                slack_in[-1 - i] = True
+                Bm[-1 - i, r] = 1.0
+        if ok and abs(np.linalg.det(Bm)) > 1e-14:
+            Binv = np.linalg.inv(Bm)
+            x = Binv @ b
+            if x.min() >= -1e-10:
+                started = True
+                for r in range(n):
+                    x[r] = max(x[r], 0.0)
+                    i = basis[r]
+                    cB[r] = val[i] if i >= 0 else c[sup[-1 - i]]
+    if not started:
+        Binv = np.zeros((n, n))
+        x = b.copy()
+        inbasis[:] = False
+        for r in range(n):
+            basis[r] = -1 - r
+            Binv[r, r] = 1.0
+            cB[r] = c[sup[r]]
+            slack_in[r] = True
+    y = np.empty(n)
+    col = np.empty(n)
+    scale = 1.0 + abs(base)
+    for _ in range(max_iter):
+        for r in range(n):
+            acc = 0.0
+            for q in range(n):
+                acc += cB[q] * Binv[q, r]
+            y[r] = acc
+        best = -1e-12 * scale
+        enter = 0
+        found = False
+        for r in range(n):
+            if not slack_in[r]:
+                d = c[sup[r]] - y[r]
+                if d < best:
+                    best, enter, found = d, -1 - r, True
+        for e in range(ne):
+            i = elig[e]
+            if inbasis[i]:
+                continue
+            d = val[i]
+            for r in range(n):
+                d -= dense[i, sup[r]] * y[r]
+            if d < best:
+                best, enter, found = d, i, True
+        if not found:
+            break
+        for r in range(n):
+            acc = 0.0
+            if enter >= 0:
+                for q in range(n):
+                    acc += Binv[r, q] * dense[enter, sup[q]]
+            else:
+                acc = Binv[r, -1 - enter]
+            col[r] = acc
+        leave = -1
+        theta = np.inf
+        for r in range(n):
+            if col[r] > 1e-11:
+                t = x[r] / col[r]
+                if t < theta:
+                    theta, leave = t, r
+        if leave < 0:
+            break
+        piv = col[leave]
+        for q in range(n):
+            Binv[leave, q] /= piv
+        for r in range(n):
+            if r != leave and col[r] != 0.0:
+                f = col[r]
+                for q in range(n):
+                    Binv[r, q] -= f * Binv[leave, q]
+                x[r] = max(x[r] - f * theta, 0.0)
+        x[leave] = theta
+        old = basis[leave]
+        if old >= 0:
+            inbasis[old] = False
+        else:
+            slack_in[-1 - old] = False
+        basis[leave] = enter
+        if enter >= 0:
+            inbasis[enter] = True
+            cB[leave] = val[enter]
+        else:
+            slack_in[-1 - enter] = True
+            cB[leave] = c[sup[-1 - enter]]
+    # certificate: clipped weights, scaled so that their mixture stays inside b
+    mix = np.zeros(n)
+    corr = 0.0
+    for r in range(n):
+        i = basis[r]
+        if i >= 0 and x[r] > 0.0:
+            e = val[i]
+            for q in range(n):
+                mix[q] += x[r] * dense[i, sup[q]]
+                e -= dense[i, sup[q]] * c[sup[q]]
+            corr += x[r] * e
+    t = 1.0
+    for q in range(n):
+        if mix[q] > b[q]:
+            t = min(t, b[q] / mix[q])
+    return base + min(t * corr, 0.0), n
+
+
+@njit(cache=True)
 def lp_upper(Q, mass, dense, val, c, pmask, active, out, max_iter):  # pragma: no cover - compiled
     """Lower convex envelope of the points ``(dense[i], val[i])`` and the corners ``c`` at each row of ``Q``.
 
@@ -91,145 +259,13 @@ def lp_upper(Q, mass, dense, val, c, pmask, active, out, max_iter):  # pragma: n
     ``sum_i lam_i dense[i] <= b`` holds in floating point, then ``out[m] = mass[m] * (b . c +
     sum_i lam_i (val_i - dense[i] . c))`` (never above ``mass[m] * b . c``).
     """
-    M, S = Q.shape
-    P = dense.shape[0]
-    nw = pmask.shape[1]
-    qm = np.zeros(nw, dtype=np.uint64)
-    sup = np.empty(S, dtype=np.int64)
-    elig = np.empty(P, dtype=np.int64)
-    for m in range(M):
-        tot = mass[m]
-        if tot <= 0.0:
+    basis = np.empty(Q.shape[1], dtype=np.int64)
+    for m in range(Q.shape[0]):
+        if mass[m] <= 0.0:
             out[m] = 0.0
             continue
-        n = 0
-        for w in range(nw):
-            qm[w] = np.uint64(0)
-        for s in range(S):
-            if Q[m, s] > 0.0:
-                sup[n] = s
-                n += 1
-                qm[s // 64] |= np.uint64(1) << np.uint64(s % 64)
-        b = np.empty(n)
-        for r in range(n):
-            b[r] = Q[m, sup[r]] / tot
-        base = 0.0
-        for r in range(n):
-            base += b[r] * c[sup[r]]
-        ne = 0
-        for i in range(P):
-            if not active[i]:
-                continue
-            ok = True
-            for w in range(nw):
-                if pmask[i, w] & ~qm[w]:
-                    ok = False
-                    break
-            if ok:
-                elig[ne] = i
-                ne += 1
-        if ne == 0:
-            out[m] = tot * base
-            continue
-        # basis: column index (point i >= 0, slack of support row r: -1 - r), inverse, values
-        basis = np.empty(n, dtype=np.int64)
-        Binv = np.zeros((n, n))
-        x = b.copy()
-        cB = np.empty(n)
-        for r in range(n):
-            basis[r] = -1 - r
-            Binv[r, r] = 1.0
-            cB[r] = c[sup[r]]
-        y = np.empty(n)
-        col = np.empty(n)
-        inbasis = np.zeros(P, dtype=np.bool_)
-        slack_in = np.ones(n, dtype=np.bool_)
-        scale = 1.0 + abs(base)
-        for _ in range(max_iter):
-            for r in range(n):
-                acc = 0.0
-                for q in range(n):
-                    acc += cB[q] * Binv[q, r]
-                y[r] = acc
-            best = -1e-12 * scale
-            enter = 0
-            found = False
-            for r in range(n):
-                if not slack_in[r]:
-                    d = c[sup[r]] - y[r]
-                    if d < best:
-                        best, enter, found = d, -1 - r, True
-            for e in range(ne):
-                i = elig[e]
-                if inbasis[i]:
-                    continue
-                d = val[i]
-                for r in range(n):
-                    d -= dense[i, sup[r]] * y[r]
-                if d < best:
-                    best, enter, found = d, i, True
-            if not found:
-                break
-            for r in range(n):
-                acc = 0.0
-                if enter >= 0:
-                    for q in range(n):
-                        acc += Binv[r, q] * dense[enter, sup[q]]
-                else:
-                    acc = Binv[r, -1 - enter]
-                col[r] = acc
-            leave = -1
-            theta = np.inf
-            for r in range(n):
-                if col[r] > 1e-11:
-                    t = x[r] / col[r]
-                    if t < theta:
-                        theta, leave = t, r
-            if leave < 0:
-                break
-            piv = col[leave]
-            for q in range(n):
-                Binv[leave, q] /= piv
-            for r in range(n):
-                if r != leave and col[r] != 0.0:
-                    f = col[r]
-                    for q in range(n):
-                        Binv[r, q] -= f * Binv[leave, q]
-                    x[r] -= f * theta
-            x[leave] = theta
-            old = basis[leave]
-            if old >= 0:
-                inbasis[old] = False
-            else:
-                slack_in[-1 - old] = False
-            basis[leave] = enter
-            if enter >= 0:
-                inbasis[enter] = True
-                cB[leave] = val[enter]
-            else:
-                slack_in[-1 - enter] = True
-                cB[leave] = c[sup[-1 - enter]]
-        # certificate: clipped weights, scaled so that their mixture stays inside b
-        mix = np.zeros(n)
-        for r in range(n):
-            i = basis[r]
-            if i >= 0 and x[r] > 0.0:
-                for q in range(n):
-                    mix[q] += x[r] * dense[i, sup[q]]
-        t = 1.0
-        for q in range(n):
-            if mix[q] > b[q]:
-                t = min(t, b[q] / mix[q])
-        corr = 0.0
-        for r in range(n):
-            i = basis[r]
-            if i >= 0 and x[r] > 0.0:
-                e = val[i]
-                for q in range(n):
-                    e -= dense[i, sup[q]] * c[sup[q]]
-                corr += x[r] * e
-        corr *= t
-        out[m] = tot * (base + min(corr, 0.0))
+        v, _ = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis, False)
+        out[m] = mass[m] * v
 
 
 @njit(cache=True)
@@ -251,21 +287,22 @@ def lp_prune_points(dense, val, c, pmask, keep, max_iter):  # pragma: no cover -
 
 
 @njit(cache=True)
-def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter):  # pragma: no cover - compiled
+def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter, wb, wn):  # pragma: no cover - compiled
     """One Gauss-Seidel pass of upper-bound backups over the points, visited by ``order``.
 
     For point ``j``: ``v <- min(v, max_a R[a] . b_j + g sum_o U(tau[a, o]))`` with ``tau[a, o] = (b_j @ T[a]) *
     ZT[a, o]`` and ``U = min(lp_upper, max_k tau . planesT[:, k])``, the envelope of the current values, so a
     point visited later already sees the new values of the earlier ones. Every value stays an upper bound
-    (the backup of an upper bound is one). Returns the number of points whose value fell.
+    (the backup of an upper bound is one). Each LP starts from the basis it ended with in the last sweep,
+    ``wb[j, a * O + o, :wn[j, a * O + o]]`` (``wn < 0``: none yet), updated in place: the belief is the same,
+    so that basis is still feasible and a few pivots restore optimality. Returns the number of points
+    whose value fell.
     """
     A, S, _ = T.shape
     O = ZT.shape[1]
     P = dense.shape[0]
     keep = np.ones(P, dtype=np.bool_)
-    Q = np.empty((O, S))
-    mass = np.empty(O)
-    out = np.empty(O)
+    basis = np.empty(S, dtype=np.int64)
     n_better = 0
     for j in order:
         best = -np.inf
@@ -276,25 +313,34 @@ def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter):  # pr
                 if bs != 0.0:
                     for s2 in range(S):
                         pred[s2] += bs * T[a, s, s2]
-            for o in range(O):
-                tot = 0.0
-                for s2 in range(S):
-                    Q[o, s2] = pred[s2] * ZT[a, o, s2]
-                    tot += Q[o, s2]
-                mass[o] = tot
-            lp_upper(Q, mass, dense, val, c, pmask, keep, out, max_iter)
             q = 0.0
             for s in range(S):
                 q += dense[j, s] * R[a, s]
+            Qo = np.empty(S)
             for o in range(O):
+                tot = 0.0
+                for s2 in range(S):
+                    Qo[s2] = pred[s2] * ZT[a, o, s2]
+                    tot += Qo[s2]
+                if tot <= 0.0:
+                    continue
+                k = a * O + o
+                warm = wn[j, k] >= 0
+                if warm:
+                    for r in range(wn[j, k]):
+                        basis[r] = wb[j, k, r]
+                v, n = _lp_one(Qo, tot, dense, val, c, pmask, keep, max_iter, basis, warm)
+                wn[j, k] = n
+                for r in range(n):
+                    wb[j, k, r] = basis[r]
                 fv = -np.inf
-                for k in range(planesT.shape[1]):
+                for kk in range(planesT.shape[1]):
                     acc = 0.0
                     for s2 in range(S):
-                        acc += Q[o, s2] * planesT[s2, k]
+                        acc += Qo[s2] * planesT[s2, kk]
                     if acc > fv:
                         fv = acc
-                q += g * min(out[o], fv)
+                q += g * min(tot * v, fv)
             if q > best:
                 best = q
         if best < val[j]:

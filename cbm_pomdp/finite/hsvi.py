@@ -114,8 +114,11 @@ class HSVI:
     kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
     lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors (run from K = 32 on).
-    lp_upper_max : largest number of states for which the upper bound interpolates its points by the LP lower
-        envelope (tightest given the points) instead of the sawtooth; 0: the sawtooth always.
+    lp_upper_budget : largest ``S * O`` for which the upper bound interpolates its points by the LP lower
+        envelope (tightest given the points) instead of the sawtooth, with Gauss-Seidel LP sweeps and the
+        siblings of each trial step stored as points; 0: the sawtooth always. Measured (60 s): the LP wins
+        on the maintenance chains (S * O = 72 .. 520), loses on tiger-grid (612) and hallway (1260), where
+        each LP sweep is too slow for the number of successors.
     lower_trials : FSVI-style trials for the lower bound (see the module docstring).
     lower_depth : their depth is at most ``lower_depth / (1 - gamma)`` steps.
     n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
@@ -135,7 +138,7 @@ class HSVI:
     kappa: float = 0.5
     corner_budget: int = 50_000
     lp_prune_max: int = 4_000
-    lp_upper_max: int = 128
+    lp_upper_budget: int = 600
     lower_trials: bool = True
     lower_depth: float = 1.0
     sweeps: bool = True
@@ -177,6 +180,8 @@ def _check(cfg: HSVI, model: FinitePOMDP) -> None:
         raise InputError("time_limit", cfg.time_limit, "must be > 0 seconds")
     if cfg.max_trials < 1 or cfg.max_depth < 1:
         raise InputError("max_trials", (cfg.max_trials, cfg.max_depth), "max_trials and max_depth must be >= 1")
+    if not (isinstance(cfg.lp_upper_budget, (int, np.integer)) and cfg.lp_upper_budget >= 0):
+        raise InputError("lp_upper_budget", cfg.lp_upper_budget, "must be an integer >= 0 (0: the sawtooth always)")
     if cfg.sampling not in _SAMPLING:
         raise InputError("sampling", cfg.sampling, f"must be one of {', '.join(_SAMPLING)}")
     if not (0 < cfg.kappa <= 1):
@@ -252,6 +257,7 @@ class _Points:
         self.P, self.nnz = 0, 0
         self.mask = np.zeros((64, (S + 63) // 64), dtype=np.uint64)
         self.lp_iter = 4 * S + 50
+        self.version = 0                                        # bumped when prune renumbers the points
         self.dense = np.empty((64, S))
         self.val = np.empty(64)
         self.exc = np.empty(64)
@@ -349,6 +355,7 @@ class _Points:
         keys = {j: k for k, j in self.key.items()}
         old = (X[keep].copy(), v[keep].copy(), [keys[j] for j in np.flatnonzero(keep)])
         self.P, self.nnz, self.key = 0, 0, {}
+        self.version += 1
         for b, val, k in zip(*old, strict=True):
             self.set(b, float(val), k)
 
@@ -367,6 +374,7 @@ class _Run:
         self.b0 = np.array(model.start)
         self.n_backups = 0
         self.timed_out = False
+        self._wb, self._wn, self._wb_version = None, None, -1
 
     # ---------------------------------------------------------------- stores
     def _add_alpha(self, alpha: np.ndarray, action: int) -> None:
@@ -627,15 +635,23 @@ class _Run:
     def _lp_sweep(self, P: int) -> None:
         """Gauss-Seidel upper backups at the points (:func:`lp_sweep`), the lowest values first: in a
         maintenance chain these are the worn beliefs, whose improvements then flow to the less worn ones
-        within the same pass. Blocks of 32 points, the clock checked between them."""
+        within the same pass. Each LP starts from its basis of the last sweep (reset when the points are
+        pruned, since their indices change). Blocks of 32 points, the clock checked between them."""
         U = self.U
+        AO = self.A * self.O
+        if self._wb is None or self._wb.shape[0] < P or self._wb_version != U.version:
+            wb, wn = np.zeros((max(2 * P, 64), AO, self.S), dtype=np.int32), np.full((max(2 * P, 64), AO), -1,
+                                                                                   dtype=np.int32)
+            if self._wb is not None and self._wb_version == U.version:          # grown: keep the old bases
+                wb[:self._wb.shape[0]], wn[:self._wn.shape[0]] = self._wb, self._wn
+            self._wb, self._wn, self._wb_version = wb, wn, U.version
         order = np.argsort(U.val[:P], kind="stable")
         for i in range(0, P, 32):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 break
             lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R, self.g,
-                     U.planesT, U.lp_iter)
+                     U.planesT, U.lp_iter, self._wb, self._wn)
         U.exc[:P] = U.val[:P] - U.dense[:P] @ U.c
         U.order = None
 
@@ -680,7 +696,7 @@ class _Run:
         self.cw = max(float(self.c0.max()) - self.cmin, 1e-12) / 10.0
         self.hw = max(math.log(self.S), 1e-12) / 10.0
         self.bins: dict = {}
-        self.U = _Points(self.S, self.c0.copy(), Q, lp=self.S <= cfg.lp_upper_max)
+        self.U = _Points(self.S, self.c0.copy(), Q, lp=self.S * self.O <= cfg.lp_upper_budget)
         self.best_up = math.inf
         corners_ok = self.S * self.A * self.O <= cfg.corner_budget
         root_key = np.round(self.b0, 11).tobytes()

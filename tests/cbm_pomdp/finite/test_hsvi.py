@@ -11,10 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
-from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
+from cbm_pomdp.finite._hsvi_kernels import (
+    lp_prune_points,
+    lp_sweep,
+    lp_upper,
+    sawtooth_excluding_self,
+    sawtooth_ordered,
+    support_masks,
+)
 from cbm_pomdp.finite.auto import solve_auto
 from cbm_pomdp.finite.finite_horizon import finite_horizon_value
 from cbm_pomdp.finite.hsvi import HSVI, SARSOP, lp_prune
+from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI, fib, sawtooth
 from cbm_pomdp.finite.pomdp_io import read_pomdp
@@ -252,6 +260,7 @@ def test_discount_one_without_horizon_is_refused_with_the_reason(benchmarks_dir)
 @pytest.mark.parametrize(("kwargs", "field"), [
     ({"abs_gap": -1.0}, "abs_gap"), ({"rel_gap": math.nan}, "rel_gap"), ({"abs_gap": None, "rel_gap": None}, "abs_gap"),
     ({"time_limit": 0.0}, "time_limit"), ({"sampling": "fsvi"}, "sampling"), ({"kappa": 0.0}, "kappa"),
+    ({"lp_upper_budget": -1}, "lp_upper_budget"),
 ])
 def test_bad_configuration_names_the_parameter(kwargs, field):
     with pytest.raises(InputError) as err:
@@ -267,3 +276,82 @@ def test_bad_horizon_names_the_parameter():
     with pytest.raises(InputError) as err:
         finite_horizon_value(tiger(), 3, method="exact")
     assert err.value.field == "method"
+
+
+# ------------------------------------------------------------------------------------ LP upper bound
+def _envelope_by_highs(Q, pts, vals, corners):
+    """The LP ``min lam . vals + mu . corners``, ``pts^T lam + mu = q``, ``lam, mu >= 0`` by scipy's HiGHS."""
+    from scipy.optimize import linprog
+
+    S = pts.shape[1]
+    A = np.hstack([pts.T, np.eye(S)])
+    return np.array([linprog(np.concatenate([vals, corners]), A_eq=A, b_eq=q, bounds=(0, None), method="highs").fun
+                     for q in Q])
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), S=st.integers(2, 9), P=st.integers(1, 40))
+def test_lp_envelope_matches_highs_and_is_below_the_sawtooth(seed, S, P):
+    rng = np.random.default_rng(seed)
+    pts = rng.dirichlet(np.full(S, 0.5), size=P)
+    pts[rng.random(pts.shape) < 0.3] = 0.0
+    pts = pts[pts.sum(1) > 0]
+    pts /= pts.sum(1, keepdims=True)
+    corners = rng.normal(size=S) + 3.0
+    vals = pts @ corners - rng.uniform(0, 2, size=len(pts))
+    Q = rng.dirichlet(np.ones(S), size=12) * rng.uniform(0.1, 2.0, size=(12, 1))
+    Q[rng.random(Q.shape) < 0.2] = 0.0
+    Q = Q[Q.sum(1) > 0]
+    out = np.empty(len(Q))
+    lp_upper(Q, Q.sum(1), pts, vals, corners, support_masks(pts), np.ones(len(pts), dtype=bool), out, 4 * S + 50)
+    np.testing.assert_allclose(out, _envelope_by_highs(Q, pts, vals, corners), atol=1e-8)
+    assert np.all(out <= sawtooth(Q, corners, pts, vals) + 1e-12)          # the tightest interpolation
+
+
+def test_lp_prune_points_keeps_the_envelope():
+    rng = np.random.default_rng(7)
+    S = 4
+    pts = rng.dirichlet(np.ones(S), size=60)
+    corners = np.full(S, 5.0)
+    vals = pts @ corners - rng.uniform(0, 1, size=60)
+    vals[::3] += 0.8                                                    # some points lie above the others' hull
+    keep = np.ones(60, dtype=bool)
+    lp_prune_points(pts, vals, corners, support_masks(pts), keep, 100)
+    assert 0 < keep.sum() < 60
+    Q = rng.dirichlet(np.ones(S), size=300)
+    full, kept = np.empty(300), np.empty(300)
+    lp_upper(Q, Q.sum(1), pts, vals, corners, support_masks(pts), np.ones(60, dtype=bool), full, 100)
+    lp_upper(Q, Q.sum(1), pts, vals, corners, support_masks(pts), keep, kept, 100)
+    np.testing.assert_allclose(kept, full, atol=1e-9)
+
+
+def test_lp_sweep_from_a_warm_basis_equals_a_cold_one():
+    """A sweep's LPs restart from their last basis; the values must be those of a cold start."""
+    m = maintenance_chain(5)
+    rng = np.random.default_rng(2)
+    pts = rng.dirichlet(np.ones(m.n_states), size=30)
+    R = m.rewards()
+    Q = fib(m.T, m.Z, R, m.discount)
+    corners = Q.max(axis=0)
+    vals = pts @ corners - rng.uniform(0, 0.5, size=30)
+    ZT = np.ascontiguousarray(m.Z.transpose(0, 2, 1))
+    planesT = np.ascontiguousarray(Q.T)
+    AO = m.n_actions * m.n_obs
+    args = (pts, corners, support_masks(pts), np.ascontiguousarray(m.T), ZT, R, m.discount, planesT, 100)
+    warm_v, cold_v = vals.copy(), vals.copy()
+    wb, wn = np.zeros((30, AO, m.n_states), dtype=np.int32), np.full((30, AO), -1, dtype=np.int32)
+    order = np.argsort(vals)
+    for _ in range(3):
+        lp_sweep(order, args[0], warm_v, *args[1:], wb, wn)
+        lp_sweep(order, args[0], cold_v, *args[1:], wb.copy(), np.full((30, AO), -1, dtype=np.int32))
+        np.testing.assert_allclose(warm_v, cold_v, atol=1e-9)
+    assert np.any(wn >= 0) and np.all(cold_v <= vals)
+
+
+def test_chain_bounds_with_lp_and_sawtooth_bracket_each_other():
+    """Both interpolations give valid bounds on the same V*(b0): each side brackets the other's."""
+    m = maintenance_chain(4)
+    lp = HSVI(rel_gap=5e-3, time_limit=20).solve(m)
+    st_ = HSVI(rel_gap=5e-3, time_limit=20, lp_upper_budget=0).solve(m)
+    assert lp.lower <= st_.upper + 1e-9 and st_.lower <= lp.upper + 1e-9
+    assert lp.status == Status.CONVERGED
