@@ -16,7 +16,8 @@ Everything runs in one process, so the ratios compare solvers on the same machin
    ``DIR/trajectories/*.csv`` and ``DIR/values.png``.
 3. ``chains``: maintenance chains (``cbm_pomdp.finite.maintenance_chain``) with 8, 16, 32 and 64 wear levels
    plus failure, relative gap after ``--time-limit`` seconds (target 0.5 % for 9, 17 and 33 states), HSVI
-   beside PBVI; ``DIR/chains.png``.
+   (LP upper bound) beside HSVI with the sawtooth (``hsvi-st``, ``lp_upper_budget=0``) and PBVI;
+   ``DIR/chains.png``.
 4. ``correctness``: every reference problem's bounds bracket the reference value (REFERENCE_VALUES part A,
    ``tests/data/pomdp/reference_values.csv`` plus the CC BY-NC rows), and the simulated discounted return of
    the returned policy (``--runs`` runs, default 5000, to a horizon where ``gamma^t`` is below 1e-6) is
@@ -176,11 +177,12 @@ def values(names: list[str], limit: float, out: Path) -> list[dict]:
 
 def chains(levels: list[int], limit: float, out: Path) -> list[dict]:
     print(f"\n3. Maintenance chains (k wear levels + failure, discount 0.95, costs): relative gap after {limit:g} s")
-    print(f"{'states':>6s} {'solver':6s} {'lower':>9s} {'upper':>9s} {'rel gap':>8s} {'t(0.5 %)':>9s}")
+    print(f"{'states':>6s} {'solver':7s} {'lower':>9s} {'upper':>9s} {'rel gap':>8s} {'t(0.5 %)':>9s}")
     rows, curves = [], {}
     for k in levels:
         m = maintenance_chain(k)
         for tag, solver in (("hsvi", HSVI(rel_gap=5e-3, time_limit=limit)),
+                            ("hsvi-st", HSVI(rel_gap=5e-3, time_limit=limit, lp_upper_budget=0)),
                             ("pbvi", PBVI(abs_gap=0.0, time_limit=limit))):
             r = solver.solve(m)
             tr = trajectory(r)
@@ -189,7 +191,7 @@ def chains(levels: list[int], limit: float, out: Path) -> list[dict]:
             rows.append({"states": k + 1, "solver": tag, "lower": r.lower, "upper": r.upper, "rel_gap": rel,
                          "t_half_percent_s": t_hit})
             curves[(f"chain{k + 1}", tag)] = tr
-            print(f"{k + 1:6d} {tag:6s} {r.lower:9.4f} {r.upper:9.4f} {rel:8.3%} {t_hit:9.1f}", flush=True)
+            print(f"{k + 1:6d} {tag:7s} {r.lower:9.4f} {r.upper:9.4f} {rel:8.3%} {t_hit:9.1f}", flush=True)
             write_csv(out / "trajectories" / f"chain{k + 1}_{tag}.csv", tr, ["seconds", "lower", "upper"])
     write_csv(out / "chains.csv", [list(r.values()) for r in rows], list(rows[0]) if rows else [])
     plot(curves, out / "chains.png", "bounds at b0 (cost)")

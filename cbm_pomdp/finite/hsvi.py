@@ -27,6 +27,16 @@ operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(
   up as well (``c(s) <- min(c(s), max_a Q_U(e_s, a))``) while ``S * A * O`` is small. Points that the
   others dominate at their own belief are dropped when the set has doubled (b0's point never is).
   The reported upper bound at b0 is the minimum ever reached, so it never increases.
+* **LP upper bound** (when ``S * O <= lp_upper_budget``): instead of the sawtooth, the lower convex
+  envelope of the points and corners, ``V_U(b) = min sum_i lam_i v_i + mu . c`` s.t. ``sum_i lam_i b_i + mu = b``,
+  ``lam, mu >= 0``: the tightest bound that convexity of V* allows given the points (the sawtooth is its
+  one-point special case). A numba primal simplex on b's support (``_hsvi_kernels.lp_upper``); every
+  iterate is feasible, and the value is certified from the final weights. A point is stored only when
+  it lowers the envelope, points on the others' envelope are pruned by LP (sequentially, so the envelope
+  is unchanged), the other successors of each trial step's action are stored at their envelope value
+  (so that the hull covers the beliefs beside the path), and sweeps are Gauss-Seidel, lowest values first
+  (in a maintenance chain the worn beliefs, whose gains flow to the less worn ones in the same pass),
+  each LP restarting from its basis of the last sweep.
 * **Trials** (HSVI, Smith and Simmons 2004/2005): from b0 with precision ``eps = max(target,
   kappa * (V_U(b0) - V_L(b0)))``, at depth t take ``a* = argmax_a Q_U(b, a)`` and the observation with the
   largest weighted excess gap ``P(o) ((V_U - V_L)(b') - eps gamma^-(t+1))``; stop when
@@ -55,8 +65,8 @@ Stopping rules
 ``CONVERGED`` when ``V_U(b0) - V_L(b0) <= target``, with ``target = max(abs_gap, rel_gap *
 max(|V_L(b0)|, |V_U(b0)|))`` over the criteria given (either met is enough); ``TIME_LIMIT`` when
 ``time_limit`` seconds have passed (the clock is checked before every backup and every trial step, so
-the overrun is one backup); ``MAX_ITER`` after ``max_trials`` trials. Only ``CONVERGED`` is
-certified; the others return both bounds, which are valid at every moment.
+the overrun is one backup, or a block of 32 point backups in an LP sweep); ``MAX_ITER`` after ``max_trials``
+trials. Only ``CONVERGED`` is certified; the others return both bounds, which are valid at every moment.
 
 Why it is written here
 ----------------------
