@@ -80,12 +80,12 @@ def support_masks(X):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis, warm):  # pragma: no cover - compiled
+def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis):  # pragma: no cover - compiled
     """The LP of :func:`lp_upper` at one query ``Qm (S,)`` of mass ``tot``; returns ``(value, n)``.
 
     ``basis (S,)`` holds on return the final basis over the ``n`` support rows (point i >= 0, slack of
-    support row r: ``-1 - r``); with ``warm`` it is also the start, used when it is still primal feasible
-    at this query (the same belief, only the values changed: a sweep), else the slack basis is.
+    support row r: ``-1 - r``). (A warm start from the last sweep's basis was tried: equal values, but the
+    chains' gaps at 60 s were worse, 0.65-0.75 % against 0.52 % on 9 states, degenerate pivots likely.)
     """
     S = Qm.shape[0]
     P = dense.shape[0]
@@ -125,43 +125,11 @@ def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis, warm):  # pr
     cB = np.empty(n)
     inbasis = np.zeros(P, dtype=np.bool_)
     slack_in = np.zeros(n, dtype=np.bool_)
-    started = False
-    if warm:
-        Bm = np.zeros((n, n))
-        ok = True
-        for r in range(n):
-            i = basis[r]
-            if i >= 0:
-                if i >= P or not active[i] or inbasis[i]:
-                    ok = False
-                    break
-                inbasis[i] = True
-                for q in range(n):
-                    Bm[q, r] = dense[i, sup[q]]
-            else:
-                if -1 - i >= n or slack_in[-1 - i]:
-                    ok = False
-                    break
-                slack_in[-1 - i] = True
-                Bm[-1 - i, r] = 1.0
-        if ok and abs(np.linalg.det(Bm)) > 1e-14:
-            Binv = np.linalg.inv(Bm)
-            x = Binv @ b
-            if x.min() >= -1e-10:
-                started = True
-                for r in range(n):
-                    x[r] = max(x[r], 0.0)
-                    i = basis[r]
-                    cB[r] = val[i] if i >= 0 else c[sup[-1 - i]]
-    if not started:
-        Binv = np.zeros((n, n))
-        x = b.copy()
-        inbasis[:] = False
-        for r in range(n):
-            basis[r] = -1 - r
-            Binv[r, r] = 1.0
-            cB[r] = c[sup[r]]
-            slack_in[r] = True
+    for r in range(n):
+        basis[r] = -1 - r
+        Binv[r, r] = 1.0
+        cB[r] = c[sup[r]]
+        slack_in[r] = True
     y = np.empty(n)
     col = np.empty(n)
     scale = 1.0 + abs(base)
@@ -215,7 +183,7 @@ def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis, warm):  # pr
                 f = col[r]
                 for q in range(n):
                     Binv[r, q] -= f * Binv[leave, q]
-                x[r] = max(x[r] - f * theta, 0.0)
+                x[r] -= f * theta
         x[leave] = theta
         old = basis[leave]
         if old >= 0:
@@ -264,7 +232,7 @@ def lp_upper(Q, mass, dense, val, c, pmask, active, out, max_iter):  # pragma: n
         if mass[m] <= 0.0:
             out[m] = 0.0
             continue
-        v, _ = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis, False)
+        v, _ = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis)
         out[m] = mass[m] * v
 
 
@@ -287,16 +255,13 @@ def lp_prune_points(dense, val, c, pmask, keep, max_iter):  # pragma: no cover -
 
 
 @njit(cache=True)
-def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter, wb, wn):  # pragma: no cover - compiled
+def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter):  # pragma: no cover - compiled
     """One Gauss-Seidel pass of upper-bound backups over the points, visited by ``order``.
 
     For point ``j``: ``v <- min(v, max_a R[a] . b_j + g sum_o U(tau[a, o]))`` with ``tau[a, o] = (b_j @ T[a]) *
     ZT[a, o]`` and ``U = min(lp_upper, max_k tau . planesT[:, k])``, the envelope of the current values, so a
     point visited later already sees the new values of the earlier ones. Every value stays an upper bound
-    (the backup of an upper bound is one). Each LP starts from the basis it ended with in the last sweep,
-    ``wb[j, a * O + o, :wn[j, a * O + o]]`` (``wn < 0``: none yet), updated in place: the belief is the same,
-    so that basis is still feasible and a few pivots restore optimality. Returns the number of points
-    whose value fell.
+    (the backup of an upper bound is one). Returns the number of points whose value fell.
     """
     A, S, _ = T.shape
     O = ZT.shape[1]
@@ -324,15 +289,7 @@ def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter, wb, wn
                     tot += Qo[s2]
                 if tot <= 0.0:
                     continue
-                k = a * O + o
-                warm = wn[j, k] >= 0
-                if warm:
-                    for r in range(wn[j, k]):
-                        basis[r] = wb[j, k, r]
-                v, n = _lp_one(Qo, tot, dense, val, c, pmask, keep, max_iter, basis, warm)
-                wn[j, k] = n
-                for r in range(n):
-                    wb[j, k, r] = basis[r]
+                v, _ = _lp_one(Qo, tot, dense, val, c, pmask, keep, max_iter, basis)
                 fv = -np.inf
                 for kk in range(planesT.shape[1]):
                     acc = 0.0

@@ -35,8 +35,7 @@ operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(
   it lowers the envelope, points on the others' envelope are pruned by LP (sequentially, so the envelope
   is unchanged), the other successors of each trial step's action are stored at their envelope value
   (so that the hull covers the beliefs beside the path), and sweeps are Gauss-Seidel, lowest values first
-  (in a maintenance chain the worn beliefs, whose gains flow to the less worn ones in the same pass),
-  each LP restarting from its basis of the last sweep.
+  (in a maintenance chain the worn beliefs, whose gains flow to the less worn ones in the same pass).
 * **Trials** (HSVI, Smith and Simmons 2004/2005): from b0 with precision ``eps = max(target,
   kappa * (V_U(b0) - V_L(b0)))``, at depth t take ``a* = argmax_a Q_U(b, a)`` and the observation with the
   largest weighted excess gap ``P(o) ((V_U - V_L)(b') - eps gamma^-(t+1))``; stop when
@@ -384,7 +383,6 @@ class _Run:
         self.b0 = np.array(model.start)
         self.n_backups = 0
         self.timed_out = False
-        self._wb, self._wn, self._wb_version = None, None, -1
 
     # ---------------------------------------------------------------- stores
     def _add_alpha(self, alpha: np.ndarray, action: int) -> None:
@@ -645,23 +643,15 @@ class _Run:
     def _lp_sweep(self, P: int) -> None:
         """Gauss-Seidel upper backups at the points (:func:`lp_sweep`), the lowest values first: in a
         maintenance chain these are the worn beliefs, whose improvements then flow to the less worn ones
-        within the same pass. Each LP starts from its basis of the last sweep (reset when the points are
-        pruned, since their indices change). Blocks of 32 points, the clock checked between them."""
+        within the same pass. Blocks of 32 points, the clock checked between them."""
         U = self.U
-        AO = self.A * self.O
-        if self._wb is None or self._wb.shape[0] < P or self._wb_version != U.version:
-            wb, wn = np.zeros((max(2 * P, 64), AO, self.S), dtype=np.int32), np.full((max(2 * P, 64), AO), -1,
-                                                                                   dtype=np.int32)
-            if self._wb is not None and self._wb_version == U.version:          # grown: keep the old bases
-                wb[:self._wb.shape[0]], wn[:self._wn.shape[0]] = self._wb, self._wn
-            self._wb, self._wn, self._wb_version = wb, wn, U.version
         order = np.argsort(U.val[:P], kind="stable")
         for i in range(0, P, 32):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 break
             lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R, self.g,
-                     U.planesT, U.lp_iter, self._wb, self._wn)
+                     U.planesT, U.lp_iter)
         U.exc[:P] = U.val[:P] - U.dense[:P] @ U.c
         U.order = None
 

@@ -325,27 +325,31 @@ def test_lp_prune_points_keeps_the_envelope():
     np.testing.assert_allclose(kept, full, atol=1e-9)
 
 
-def test_lp_sweep_from_a_warm_basis_equals_a_cold_one():
-    """A sweep's LPs restart from their last basis; the values must be those of a cold start."""
+def test_lp_sweep_is_a_gauss_seidel_pass_of_lp_backups():
+    """Point j's new value is the one-step backup over the envelope that holds when j is visited."""
     m = maintenance_chain(5)
     rng = np.random.default_rng(2)
-    pts = rng.dirichlet(np.ones(m.n_states), size=30)
+    pts = rng.dirichlet(np.ones(m.n_states), size=12)
     R = m.rewards()
     Q = fib(m.T, m.Z, R, m.discount)
     corners = Q.max(axis=0)
-    vals = pts @ corners - rng.uniform(0, 0.5, size=30)
+    vals = pts @ corners - rng.uniform(0, 0.5, size=12)
     ZT = np.ascontiguousarray(m.Z.transpose(0, 2, 1))
-    planesT = np.ascontiguousarray(Q.T)
-    AO = m.n_actions * m.n_obs
-    args = (pts, corners, support_masks(pts), np.ascontiguousarray(m.T), ZT, R, m.discount, planesT, 100)
-    warm_v, cold_v = vals.copy(), vals.copy()
-    wb, wn = np.zeros((30, AO, m.n_states), dtype=np.int32), np.full((30, AO), -1, dtype=np.int32)
-    order = np.argsort(vals)
-    for _ in range(3):
-        lp_sweep(order, args[0], warm_v, *args[1:], wb, wn)
-        lp_sweep(order, args[0], cold_v, *args[1:], wb.copy(), np.full((30, AO), -1, dtype=np.int32))
-        np.testing.assert_allclose(warm_v, cold_v, atol=1e-9)
-    assert np.any(wn >= 0) and np.all(cold_v <= vals)
+    masks, order = support_masks(pts), np.argsort(vals)
+    got = vals.copy()
+    lp_sweep(order, pts, got, corners, masks, np.ascontiguousarray(m.T), ZT, R, m.discount, np.ascontiguousarray(Q.T),
+             100)
+    want = vals.copy()
+    for j in order:                                                     # the same pass, written out
+        q = np.empty(m.n_actions)
+        for a in range(m.n_actions):
+            tau = (pts[j] @ m.T[a])[None, :] * ZT[a]                      # (O, S)
+            live = tau.sum(1) > 0
+            env = _envelope_by_highs(tau[live], pts, want, corners)
+            q[a] = R[a] @ pts[j] + m.discount * np.minimum(env, (tau[live] @ Q.T).max(1)).sum()
+        want[j] = min(want[j], q.max())
+    np.testing.assert_allclose(got, want, atol=1e-7)
+    assert np.all(got <= vals)
 
 
 def test_chain_bounds_with_lp_and_sawtooth_bracket_each_other():
