@@ -27,6 +27,15 @@ operator is ``(H V)(b) = max_a Q(b, a)``, ``Q(b, a) = b . R~[a] + gamma sum_o V(
   up as well (``c(s) <- min(c(s), max_a Q_U(e_s, a))``) while ``S * A * O`` is small. Points that the
   others dominate at their own belief are dropped when the set has doubled (b0's point never is).
   The reported upper bound at b0 is the minimum ever reached, so it never increases.
+* **LP upper bound** (when ``S * O <= lp_upper_budget``): instead of the sawtooth, the lower convex
+  envelope of the points and corners, ``V_U(b) = min sum_i lam_i v_i + mu . c`` s.t. ``sum_i lam_i b_i + mu = b``,
+  ``lam, mu >= 0``: the tightest bound that convexity of V* allows given the points (the sawtooth is its
+  one-point special case). A numba primal simplex on b's support (``_hsvi_kernels.lp_upper``); every
+  iterate is feasible, and the value is certified from the final weights. A point is stored only when
+  it lowers the envelope, points on the others' envelope are pruned by LP (sequentially, so the envelope
+  is unchanged), the other successors of each trial step's action are stored at their envelope value
+  (so that the hull covers the beliefs beside the path), and sweeps are Gauss-Seidel, lowest values first
+  (in a maintenance chain the worn beliefs, whose gains flow to the less worn ones in the same pass).
 * **Trials** (HSVI, Smith and Simmons 2004/2005): from b0 with precision ``eps = max(target,
   kappa * (V_U(b0) - V_L(b0)))``, at depth t take ``a* = argmax_a Q_U(b, a)`` and the observation with the
   largest weighted excess gap ``P(o) ((V_U - V_L)(b') - eps gamma^-(t+1))``; stop when
@@ -55,8 +64,8 @@ Stopping rules
 ``CONVERGED`` when ``V_U(b0) - V_L(b0) <= target``, with ``target = max(abs_gap, rel_gap *
 max(|V_L(b0)|, |V_U(b0)|))`` over the criteria given (either met is enough); ``TIME_LIMIT`` when
 ``time_limit`` seconds have passed (the clock is checked before every backup and every trial step, so
-the overrun is one backup); ``MAX_ITER`` after ``max_trials`` trials. Only ``CONVERGED`` is
-certified; the others return both bounds, which are valid at every moment.
+the overrun is one backup, or a block of 32 point backups in an LP sweep); ``MAX_ITER`` after ``max_trials``
+trials. Only ``CONVERGED`` is certified; the others return both bounds, which are valid at every moment.
 
 Why it is written here
 ----------------------
@@ -80,7 +89,14 @@ import numpy as np
 
 from cbm_common import InputError
 from cbm_common.progress import progress_bar
-from cbm_pomdp.finite._hsvi_kernels import sawtooth_excluding_self, sawtooth_ordered
+from cbm_pomdp.finite._hsvi_kernels import (
+    lp_prune_points,
+    lp_sweep,
+    lp_upper,
+    sawtooth_excluding_self,
+    sawtooth_ordered,
+    support_masks,
+)
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import blind_lower_bound, fib
@@ -107,6 +123,11 @@ class HSVI:
     kappa : trial precision ``eps = max(target, kappa * current gap)`` (successive refinement).
     corner_budget : largest ``S * A * O`` for which the corners are backed up every 8 trials.
     lp_prune_max : largest ``K * S`` for the final LP-dominance pruning of the vectors (run from K = 32 on).
+    lp_upper_budget : largest ``S * O`` for which the upper bound interpolates its points by the LP lower
+        envelope (tightest given the points) instead of the sawtooth, with Gauss-Seidel LP sweeps and the
+        siblings of each trial step stored as points; 0: the sawtooth always. Measured (60 s): the LP wins
+        on the maintenance chains (S * O = 72 .. 520), loses on tiger-grid (612) and hallway (1260), where
+        each LP sweep is too slow for the number of successors.
     lower_trials : FSVI-style trials for the lower bound (see the module docstring).
     lower_depth : their depth is at most ``lower_depth / (1 - gamma)`` steps.
     n_random : beliefs from random-action runs added to the point set at the start (swept with the rest).
@@ -126,6 +147,7 @@ class HSVI:
     kappa: float = 0.5
     corner_budget: int = 50_000
     lp_prune_max: int = 4_000
+    lp_upper_budget: int = 600
     lower_trials: bool = True
     lower_depth: float = 1.0
     sweeps: bool = True
@@ -167,6 +189,8 @@ def _check(cfg: HSVI, model: FinitePOMDP) -> None:
         raise InputError("time_limit", cfg.time_limit, "must be > 0 seconds")
     if cfg.max_trials < 1 or cfg.max_depth < 1:
         raise InputError("max_trials", (cfg.max_trials, cfg.max_depth), "max_trials and max_depth must be >= 1")
+    if not (isinstance(cfg.lp_upper_budget, (int, np.integer)) and cfg.lp_upper_budget >= 0):
+        raise InputError("lp_upper_budget", cfg.lp_upper_budget, "must be an integer >= 0 (0: the sawtooth always)")
     if cfg.sampling not in _SAMPLING:
         raise InputError("sampling", cfg.sampling, f"must be one of {', '.join(_SAMPLING)}")
     if not (0 < cfg.kappa <= 1):
@@ -233,12 +257,16 @@ def _q_mdp(T: np.ndarray, R: np.ndarray, g: float, tol: float = 1e-8, max_iter: 
 
 
 class _Points:
-    """Sawtooth point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``), and the
-    fast informed bound's vectors ``planes (A, S)``: ``V_U = min(sawtooth, max_a planes[a] . b)``."""
+    """Upper-bound point set ``(b_i, v_i)`` as growing dense and CSR arrays (see ``_hsvi_kernels``), and the
+    fast informed bound's vectors ``planes (A, S)``: ``V_U = min(interpolation, max_a planes[a] . b)``, the
+    interpolation being the sawtooth or, with ``lp``, the LP lower envelope (:func:`lp_upper`)."""
 
-    def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray) -> None:
-        self.S, self.c, self.planesT = S, corners, np.ascontiguousarray(planes.T)
+    def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray, lp: bool = False) -> None:
+        self.S, self.c, self.planesT, self.lp = S, corners, np.ascontiguousarray(planes.T), lp
         self.P, self.nnz = 0, 0
+        self.mask = np.zeros((64, (S + 63) // 64), dtype=np.uint64)
+        self.lp_iter = 4 * S + 50
+        self.version = 0                                        # bumped when prune renumbers the points
         self.dense = np.empty((64, S))
         self.val = np.empty(64)
         self.exc = np.empty(64)
@@ -255,9 +283,14 @@ class _Points:
         fibv = (X @ self.planesT).max(axis=1)
         if self.P == 0:
             return np.minimum(base, fibv)
+        out = np.empty(X.shape[0])
+        if self.lp:
+            P = self.P
+            lp_upper(X, X.sum(axis=1), self.dense[:P], self.val[:P], self.c, self.mask[:P], np.ones(P, dtype=np.bool_),
+                     out, self.lp_iter)
+            return np.minimum(out, fibv)
         if self.order is None:
             self.order = np.argsort(self.exc[:self.P], kind="stable")
-        out = np.empty(X.shape[0])
         sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
                          self.inv[:self.nnz], self.exc[:self.P], out)
         return np.minimum(base + out, fibv)
@@ -273,9 +306,9 @@ class _Points:
         nz = np.flatnonzero(b > 0)
         if self.P + 1 >= self.dense.shape[0]:
             n = 2 * self.dense.shape[0]
-            for name in ("dense", "val", "exc"):
+            for name in ("dense", "val", "exc", "mask"):
                 arr = getattr(self, name)
-                new = np.empty((n,) + arr.shape[1:])
+                new = np.empty((n,) + arr.shape[1:], dtype=arr.dtype)
                 new[:self.P] = arr[:self.P]
                 setattr(self, name, new)
             ptr = np.zeros(n + 1, dtype=np.int64)
@@ -288,6 +321,7 @@ class _Points:
             self.ind, self.inv = ind, inv
         j = self.P
         self.dense[j], self.val[j], self.exc[j] = b, v, v - b @ self.c
+        self.mask[j] = support_masks(b[None])[0]
         self.ind[self.nnz:self.nnz + nz.size] = nz
         self.inv[self.nnz:self.nnz + nz.size] = 1.0 / b[nz]
         self.nnz += nz.size
@@ -307,19 +341,30 @@ class _Points:
         if P < 2:
             return
         X = np.ascontiguousarray(self.dense[:P])
-        corr = np.empty(P)
-        sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P], corr)
         v = self.val[:P]
-        other = X @ self.c + corr
-        keep = other > v + 1e-12 * (1.0 + np.abs(v))
         j0 = self.key.get(keep_key)
-        if j0 is not None:
-            keep[j0] = True
+        if self.lp:
+            keep = np.ones(P, dtype=np.bool_)
+            order = np.arange(P) if j0 is None else np.concatenate([np.delete(np.arange(P), j0), [j0]])
+            kp = keep[order]
+            lp_prune_points(X[order], v[order], self.c, self.mask[:P][order], kp, self.lp_iter)
+            keep[order] = kp
+            if j0 is not None:
+                keep[j0] = True
+        else:
+            corr = np.empty(P)
+            sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P],
+                                    corr)
+            other = X @ self.c + corr
+            keep = other > v + 1e-12 * (1.0 + np.abs(v))
+            if j0 is not None:
+                keep[j0] = True
         if keep.all():
             return
         keys = {j: k for k, j in self.key.items()}
         old = (X[keep].copy(), v[keep].copy(), [keys[j] for j in np.flatnonzero(keep)])
         self.P, self.nnz, self.key = 0, 0, {}
+        self.version += 1
         for b, val, k in zip(*old, strict=True):
             self.set(b, float(val), k)
 
@@ -419,7 +464,8 @@ class _Run:
             self._add_alpha(self.R[a] + self.g * (self.T[a] @ y), a)
         vl = max(vl_old, float(qL[a]))
         vu = min(float(qU.max()), vu_old)
-        self.U.set(b, vu, key)
+        if not self.U.lp or vu < vu_old - 1e-12 * (1.0 + abs(vu_old)):      # a point on the envelope adds nothing
+            self.U.set(b, vu, key)
         self.n_backups += 1
         if self.cfg.sampling == "sarsop":
             bin_ = self._bin(b)
@@ -524,12 +570,23 @@ class _Run:
                 L = (Lp - rb[a] - g * (lo[a].sum() - lo[a, o])) / (g * p[o])
                 U = (Up - rb[a] - g * (up[a].sum() - up[a, o])) / (g * p[o])
             path.append(b)
+            if self.U.lp:
+                self._store_siblings(tau[a], p, up[a], o)
             b = tau[a, o] / p[o]
         for bb in reversed(path):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 break
             self.backup(bb)
+
+    def _store_siblings(self, tau: np.ndarray, p: np.ndarray, up: np.ndarray, o: int) -> None:
+        """Store the successors ``tau[o'] / p[o']`` (o' != o, ``p[o'] > 1e-9``) of the trial's action as points
+        at their current envelope value: nothing changes now, but the next sweep backs them up, so the hull
+        covers the beliefs next to the trial's path, not only the path."""
+        for oo in np.flatnonzero(p > 1e-9):
+            if oo != o:
+                bo = tau[oo] / p[oo]
+                self.U.set(bo, float(up[oo] / p[oo]), self._register(bo))
 
     def sweep(self) -> None:
         """Synchronous backups of both bounds at every sawtooth point at once (vectorised, chunked).
@@ -545,10 +602,27 @@ class _Run:
         if P == 0:
             return
         X = self.U.dense[:P].copy()
+        if self.U.lp:
+            self._lp_sweep(P)
+        else:
+            self._sawtooth_sweep(X)
+        if self.timed_out:
+            return
+        al, ac, val = backup(self.alphas, X, self.T, self.m.Z, self.R, self.g)
+        cur = (X @ self.alphas.T).max(axis=1)
+        good = np.flatnonzero(val > cur + 1e-12 * (1.0 + np.abs(cur)))
+        if good.size:
+            _, first = np.unique(np.round(al[good], 12), axis=0, return_index=True)
+            for r in good[np.sort(first)]:
+                self._add_alpha(al[r], int(ac[r]))
+        self.n_backups += P
+
+    def _sawtooth_sweep(self, X: np.ndarray) -> None:
+        """Synchronous (Jacobi) upper backups at the points ``X``, vectorised in chunks."""
         A, S, O = self.A, self.S, self.O
         TS = self.T.transpose(1, 0, 2).reshape(S, A * S)
         step = max(1, 2_000_000 // (A * O * S))
-        for i in range(0, P, step):
+        for i in range(0, X.shape[0], step):
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 return
@@ -565,14 +639,21 @@ class _Run:
                 self.U.val[jb] = vu[better]
                 self.U.exc[jb] = vu[better] - X[jb] @ self.U.c
                 self.U.order = None
-        al, ac, val = backup(self.alphas, X, self.T, self.m.Z, self.R, self.g)
-        cur = (X @ self.alphas.T).max(axis=1)
-        good = np.flatnonzero(val > cur + 1e-12 * (1.0 + np.abs(cur)))
-        if good.size:
-            _, first = np.unique(np.round(al[good], 12), axis=0, return_index=True)
-            for r in good[np.sort(first)]:
-                self._add_alpha(al[r], int(ac[r]))
-        self.n_backups += P
+
+    def _lp_sweep(self, P: int) -> None:
+        """Gauss-Seidel upper backups at the points (:func:`lp_sweep`), the lowest values first: in a
+        maintenance chain these are the worn beliefs, whose improvements then flow to the less worn ones
+        within the same pass. Blocks of 32 points, the clock checked between them."""
+        U = self.U
+        order = np.argsort(U.val[:P], kind="stable")
+        for i in range(0, P, 32):
+            if time.perf_counter() > self.deadline:
+                self.timed_out = True
+                break
+            lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R, self.g,
+                     U.planesT, U.lp_iter)
+        U.exc[:P] = U.val[:P] - U.dense[:P] @ U.c
+        U.order = None
 
     def corners_backup(self) -> None:
         """``c(s) <- min(c(s), max_a Q_U(e_s, a))`` for every state at once."""
@@ -615,7 +696,7 @@ class _Run:
         self.cw = max(float(self.c0.max()) - self.cmin, 1e-12) / 10.0
         self.hw = max(math.log(self.S), 1e-12) / 10.0
         self.bins: dict = {}
-        self.U = _Points(self.S, self.c0.copy(), Q)
+        self.U = _Points(self.S, self.c0.copy(), Q, lp=self.S * self.O <= cfg.lp_upper_budget)
         self.best_up = math.inf
         corners_ok = self.S * self.A * self.O <= cfg.corner_budget
         root_key = np.round(self.b0, 11).tobytes()
