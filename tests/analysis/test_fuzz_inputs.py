@@ -64,6 +64,8 @@ def grid_spec(draw):
 
 def _obviously_invalid(parts) -> bool:
     name, start, stop, count, sep = parts
+    if any("_" in v for v in (start, stop, count)):
+        return True  # Python reads "1_000" as 1000; the grid's numbers are plain decimals
     try:
         c = int(count)
     except ValueError:
