@@ -158,7 +158,8 @@ class ObservationSource:
                     raise InputError(f"observation.matrix.{miss[0]}", None, "missing row")
                 matrix = [matrix[s] for s in problem.alive]
                 return cls.confusion(problem, matrix, labs, label_map)
-            given_alive = [s for s in _given_order(problem, t) if s not in problem.failed]
+            # rows follow the user's order of [model] states (the problem keeps it as given_states)
+            given_alive = [s for s in problem.given_states if s not in problem.failed]
             rows = matrix if isinstance(matrix, list) else None
             if rows is not None and len(rows) == len(given_alive):
                 rows = [rows[given_alive.index(s)] for s in problem.alive]
@@ -195,11 +196,6 @@ class ObservationSource:
                                  f"config (labels: {', '.join(labs)})")
         return cls("bank", b.for_problem(problem, label_map), encoder=str(encoder),
                    smoothing=None if smoothing is None else float(smoothing))
-
-
-def _given_order(problem: CBMProblem, t: dict[str, Any]) -> list[str]:
-    """The user's state order (``[model] states``), recorded by the problem when it was read."""
-    return list(getattr(problem, "given_states", problem.states))
 
 
 def _label_states(problem: CBMProblem, labels: tuple[str, ...], label_map: dict[str, str] | None,

@@ -133,3 +133,21 @@ def test_any_confusion_matrix_is_accepted_iff_its_rows_are_distributions(rows):
     else:
         assert ok
         np.testing.assert_allclose(src.bank.confusion()[np.array(rows).sum(1) > 0], np.array(rows), atol=1e-6)
+
+
+def test_confusion_rows_follow_the_users_order_of_states(tmp_path):
+    """States listed worn, new, severe, failed: the matrix rows are read in that order, whatever the
+    problem's canonical order (new first)."""
+    text = (
+        '[model]\nstates = ["worn", "new", "severe", "failed"]\nnew = "new"\n'
+        "transition = [[0.85, 0.0, 0.12, 0.03], [0.08, 0.92, 0.0, 0.0], [0.0, 0.0, 0.75, 0.25], [0, 0, 0, 1.0]]\n"
+        '[observation]\nkind = "confusion"\nlabels = ["ok", "warning", "alarm"]\n'
+        'map = {ok = "new", warning = "worn", alarm = "severe"}\n'
+        "matrix = [[0.25, 0.60, 0.15], [0.90, 0.08, 0.02], [0.05, 0.25, 0.70]]\n"
+    )
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    case = load_case(cfg)
+    assert case.problem.alive == ("new", "worn", "severe")
+    np.testing.assert_allclose(case.source.matrix, MATRIX)
+    np.testing.assert_allclose(case.problem.transition, example("pump").problem.transition)
