@@ -57,7 +57,7 @@ def problem_line(problem: Any) -> str:
         parts.append(f"inspection: false alarm {problem.detect[0]:g}, detection {{{det}}}")
     if problem.discount is not None:
         parts.append(f"objective: expected discounted cost, discount {problem.discount:g} per step")
-    step = getattr(problem, "step", None)
+    step = problem.step
     if step:
         parts.append(f"step {step}")
     return f"problem: {problem.name} ({'; '.join(parts)})"

@@ -230,6 +230,8 @@ class CBMProblem:
         only some states (missing degraded states 1, the new state 0).
     discount:
         ``None`` for the long-run cost per step, or a per-step discount factor in (0, 1).
+    step:
+        The length of one step in words (``"1 week"``), for reports; ``""`` when not stated.
     """
 
     transition: np.ndarray
@@ -243,6 +245,7 @@ class CBMProblem:
     operating: Any = 0.0
     detection: Any = None
     discount: float | None = None
+    step: str = ""
 
     def __post_init__(self) -> None:
         fn = "model.transition"
@@ -382,6 +385,8 @@ class CBMProblem:
             d[0] = 0.0
         object.__setattr__(self, "detection", _ro(d))
         object.__setattr__(self, "detect", self.detection)
+        if not isinstance(self.step, str):
+            raise InputError("model.step", self.step, 'must be a string such as "1 week"')
         if self.discount is not None:
             g = _as_float("objective", "discount", self.discount)
             if not 0.0 < g < 1.0:
@@ -495,9 +500,8 @@ class CBMProblem:
             c_c=_as_float("costs", "corrective", costs.get("corrective", base.c_c)),
             name=name, states=states, new=new, failed=failed,
             operating=costs.get("operating", 0.0), detection=detection, discount=discount,
+            step=model.get("step", ""),
         )
-        if "step" in model:
-            object.__setattr__(prob, "step", model["step"])
         return prob
 
     @classmethod
@@ -522,7 +526,7 @@ class CBMProblem:
         if not self.is_paper_layout:
             model.update(states=list(self.states), new=self.new, failed=list(self.failed))
         model["transition"] = self.transition.tolist()
-        if getattr(self, "step", None):
+        if self.step:
             model["step"] = self.step
         costs: dict[str, Any] = {"inspection": self.c_i, "preventive": per_state(self.cp), "corrective": self.c_c}
         if np.any(self.op != 0):
@@ -539,15 +543,12 @@ class CBMProblem:
         """A copy with some fields changed (validated again)."""
         kw = {"transition": self.transition, "c_i": self.c_i, "c_p": self.cp, "c_c": self.c_c, "name": self.name,
               "states": () if self.is_paper_layout else self.states, "new": self.new, "failed": self.failed,
-              "operating": self.op, "detection": self.detect, "discount": self.discount}
+              "operating": self.op, "detection": self.detect, "discount": self.discount, "step": self.step}
         if "states" in changes and "transition" in changes and "failed" not in changes:
             kw["failed"] = ()
             kw["new"] = ""
         kw.update(changes)
-        out = CBMProblem(**kw)
-        if getattr(self, "step", None):
-            object.__setattr__(out, "step", self.step)
-        return out
+        return CBMProblem(**kw)
 
     # ------------------------------------------------------------------ structure
     @property
