@@ -52,16 +52,23 @@ def _csr(pts):
     return ptr, cols.astype(np.int64), 1.0 / pts[rows, cols]
 
 
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 10_000), S=st.integers(2, 6), P=st.integers(1, 8))
-def test_ordered_sawtooth_and_self_exclusion_match_naive(seed, S, P):
-    rng = np.random.default_rng(seed)
+def _random_points(rng: np.random.Generator, S: int, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``P`` sparse beliefs over ``S`` states, corner values and point values below the corners'
+    interpolation (a valid upper-bound point set)."""
     pts = rng.dirichlet(np.full(S, 0.5), size=P)
     pts[rng.random(pts.shape) < 0.3] = 0.0
     pts = pts[pts.sum(1) > 0]
     pts /= pts.sum(1, keepdims=True)
     corners = rng.normal(size=S) + 3.0
     vals = pts @ corners - rng.uniform(0, 2, size=len(pts))
+    return pts, corners, vals
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), S=st.integers(2, 6), P=st.integers(1, 8))
+def test_ordered_sawtooth_and_self_exclusion_match_naive(seed, S, P):
+    rng = np.random.default_rng(seed)
+    pts, corners, vals = _random_points(rng, S, P)
     exc = vals - pts @ corners
     Q = rng.dirichlet(np.ones(S), size=20) * rng.uniform(0.1, 2.0, size=(20, 1))
     ptr, ind, inv = _csr(pts)
@@ -293,12 +300,7 @@ def _envelope_by_highs(Q, pts, vals, corners):
 @given(seed=st.integers(0, 10_000), S=st.integers(2, 9), P=st.integers(1, 40))
 def test_lp_envelope_matches_highs_and_is_below_the_sawtooth(seed, S, P):
     rng = np.random.default_rng(seed)
-    pts = rng.dirichlet(np.full(S, 0.5), size=P)
-    pts[rng.random(pts.shape) < 0.3] = 0.0
-    pts = pts[pts.sum(1) > 0]
-    pts /= pts.sum(1, keepdims=True)
-    corners = rng.normal(size=S) + 3.0
-    vals = pts @ corners - rng.uniform(0, 2, size=len(pts))
+    pts, corners, vals = _random_points(rng, S, P)
     Q = rng.dirichlet(np.ones(S), size=12) * rng.uniform(0.1, 2.0, size=(12, 1))
     Q[rng.random(Q.shape) < 0.2] = 0.0
     Q = Q[Q.sum(1) > 0]
