@@ -69,7 +69,7 @@ from cbm_common import InputError
 
 __all__ = [
     "CONFIG_SECTIONS", "FAULTS", "MAX_COST", "MAX_EXPECTED_CYCLE", "MAX_STATES", "OBJECTIVES", "STATE_NAMES", "Action",
-    "CBMProblem", "State", "check_sections", "load_toml",
+    "CBMProblem", "State", "check_sections", "load_toml", "readonly",
 ]
 
 #: Tolerance on row sums of the transition matrix.
@@ -194,7 +194,8 @@ def _per_state(field_name: str, value: Any, names: tuple[str, ...], default: flo
     return out
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
+def readonly(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous read-only array (the arrays of frozen models and tables)."""
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
@@ -332,7 +333,7 @@ class CBMProblem:
         if not 0 < mean_life <= MAX_EXPECTED_CYCLE:
             raise InputError(fn, P.tolist(), f"the expected time to failure is {mean_life:.3g} steps, more "
                              f"than the limit of {MAX_EXPECTED_CYCLE:.0e} (a failure probability near 0?)")
-        object.__setattr__(self, "transition", _ro(P))
+        object.__setattr__(self, "transition", readonly(P))
         object.__setattr__(self, "states", canon)
         object.__setattr__(self, "given_states", names)  # the user's order (per-state lists follow it)
         object.__setattr__(self, "new", canon[0])
@@ -362,10 +363,10 @@ class CBMProblem:
             miss = alive[int(np.flatnonzero(np.isnan(cp))[0])]
             raise InputError(f"costs.preventive.{miss}", None,
                              "missing: give a preventive cost for every non-failed state")
-        object.__setattr__(self, "cp", _ro(cp))
+        object.__setattr__(self, "cp", readonly(cp))
         object.__setattr__(self, "c_p", float(cp[0]) if np.all(cp == cp[0]) else self.cp)
         op = per_state("costs.operating", self.operating, 0.0, MAX_COST)
-        object.__setattr__(self, "op", _ro(op))
+        object.__setattr__(self, "op", readonly(op))
         object.__setattr__(self, "operating", float(op[0]) if np.all(op == op[0]) else self.op)
         det = self.detection
         if det is None:
@@ -383,7 +384,7 @@ class CBMProblem:
                 raise InputError("inspection.detection", x, "must lie in [0, 1]")
             d = np.full(m, x)
             d[0] = 0.0
-        object.__setattr__(self, "detection", _ro(d))
+        object.__setattr__(self, "detection", readonly(d))
         object.__setattr__(self, "detect", self.detection)
         if not isinstance(self.step, str):
             raise InputError("model.step", self.step, 'must be a string such as "1 week"')

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError
-from cbm_pomdp.model import STATE_NAMES, Action, CBMProblem, State
+from cbm_pomdp.model import STATE_NAMES, Action, CBMProblem, State, readonly
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.policies.full_info import full_information_policy
 
@@ -63,12 +63,6 @@ __all__ = [
     "RunToFailure",
     "perfect_bank",
 ]
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,7 +138,7 @@ class _TablePolicy:
             raise InputError("bank", type(bank).__name__, "tables() needs the (bound) posterior bank")
         ages, cyclic = self._age_actions()
         rows = self._row_actions(bank.probs, _Labels.of(bank, bank.n_labels), problem)
-        return PolicyTables(_frozen(ages.astype(np.int64)), bool(cyclic), _frozen(rows))
+        return PolicyTables(readonly(ages.astype(np.int64)), bool(cyclic), readonly(rows))
 
     def action(self, info: int, posterior: np.ndarray, bank: PosteriorBank | None = None,
                problem: CBMProblem | None = None) -> Action:
