@@ -8,9 +8,10 @@ The sawtooth upper bound is stored as CSR rows of its points: for point ``i`` th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-__all__ = ["lp_prune_points", "lp_sweep", "lp_upper", "sawtooth_excluding_self", "sawtooth_ordered", "support_masks"]
+__all__ = ["lp_prune_points", "lp_sweep", "lp_upper", "lp_weights", "sawtooth_excluding_self", "sawtooth_ordered",
+           "support_masks"]
 
 
 @njit(cache=True, inline="always")
@@ -80,12 +81,14 @@ def support_masks(X):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis):  # pragma: no cover - compiled
+def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis, lam):  # pragma: no cover - compiled
     """The LP of :func:`lp_upper` at one query ``Qm (S,)`` of mass ``tot``; returns ``(value, n)``.
 
     ``basis (S,)`` holds on return the final basis over the ``n`` support rows (point i >= 0, slack of
-    support row r: ``-1 - r``). (A warm start from the last sweep's basis was tried: equal values, but the
-    chains' gaps at 60 s were worse, 0.65-0.75 % against 0.52 % on 9 states, degenerate pivots likely.)
+    support row r: ``-1 - r``) and ``lam (S,)`` the certified weight of each (the clipped and scaled
+    simplex weight of a point, 0 for a slack), so that ``sum_r lam[r] dense[basis[r]] <= b``.
+    (A warm start from the last sweep's basis was tried: equal values, but the chains' gaps at 60 s
+    were worse, 0.65-0.75 % against 0.52 % on 9 states, degenerate pivots likely.)
     """
     S = Qm.shape[0]
     P = dense.shape[0]
@@ -119,6 +122,7 @@ def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis):  # pragma: 
     if ne == 0:
         for r in range(n):
             basis[r] = -1 - r
+            lam[r] = 0.0
         return base, n
     Binv = np.zeros((n, n))
     x = b.copy()
@@ -212,6 +216,8 @@ def _lp_one(Qm, tot, dense, val, c, pmask, active, max_iter, basis):  # pragma: 
     for q in range(n):
         if mix[q] > b[q]:
             t = min(t, b[q] / mix[q])
+    for r in range(n):
+        lam[r] = t * x[r] if (basis[r] >= 0 and x[r] > 0.0) else 0.0
     return base + min(t * corr, 0.0), n
 
 
@@ -228,12 +234,38 @@ def lp_upper(Q, mass, dense, val, c, pmask, active, out, max_iter):  # pragma: n
     sum_i lam_i (val_i - dense[i] . c))`` (never above ``mass[m] * b . c``).
     """
     basis = np.empty(Q.shape[1], dtype=np.int64)
+    lam = np.empty(Q.shape[1])
     for m in range(Q.shape[0]):
         if mass[m] <= 0.0:
             out[m] = 0.0
             continue
-        v, _ = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis)
+        v, _ = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis, lam)
         out[m] = mass[m] * v
+
+
+@njit(cache=True, parallel=True)
+def lp_weights(Q, mass, dense, val, c, pmask, active, max_iter, idx, w):  # pragma: no cover - compiled
+    """The mixtures that :func:`lp_upper` finds, returned instead of their values (rows in parallel).
+
+    For each row ``m`` of ``Q (k, S)`` (mass ``mass[m]``): ``idx[m, :]`` the points of the final basis (-1
+    for a slack or an unused slot) and ``w[m, :]`` their weights scaled by the mass, so that
+    ``sum_r w[m, r] dense[idx[m, r]] <= Q[m]`` (the remainder goes to the corners). Every row is solved on
+    its own, so the result does not depend on the number of threads."""
+    S = Q.shape[1]
+    for m in prange(Q.shape[0]):
+        basis = np.empty(S, dtype=np.int64)
+        lam = np.empty(S)
+        for r in range(S):
+            idx[m, r] = -1
+            w[m, r] = 0.0
+        if mass[m] > 0.0:
+            _, n = _lp_one(Q[m], mass[m], dense, val, c, pmask, active, max_iter, basis, lam)
+            k = 0
+            for r in range(n):
+                if basis[r] >= 0 and lam[r] > 0.0:
+                    idx[m, k] = basis[r]
+                    w[m, k] = mass[m] * lam[r]
+                    k += 1
 
 
 @njit(cache=True)
@@ -268,6 +300,7 @@ def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter):  # pr
     P = dense.shape[0]
     keep = np.ones(P, dtype=np.bool_)
     basis = np.empty(S, dtype=np.int64)
+    lam = np.empty(S)
     n_better = 0
     for j in order:
         best = -np.inf
@@ -289,7 +322,7 @@ def lp_sweep(order, dense, val, c, pmask, T, ZT, R, g, planesT, max_iter):  # pr
                     tot += Qo[s2]
                 if tot <= 0.0:
                     continue
-                v, _ = _lp_one(Qo, tot, dense, val, c, pmask, keep, max_iter, basis)
+                v, _ = _lp_one(Qo, tot, dense, val, c, pmask, keep, max_iter, basis, lam)
                 fv = -np.inf
                 for kk in range(planesT.shape[1]):
                     acc = 0.0
