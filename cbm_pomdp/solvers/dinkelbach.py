@@ -54,6 +54,9 @@ class RenewalSSP(Protocol):
     def lower(self, g: float) -> float:
         """A lower bound on ``h_g`` (``g`` as last passed to :meth:`improve` as ``g_lower``)."""
 
+    def rate_floor(self) -> float:
+        """A lower bound on ``g*`` that the inner problem certified on its own (``-inf`` if none)."""
+
 
 @dataclass(frozen=True)
 class DinkelbachResult:
@@ -108,7 +111,7 @@ def dinkelbach(inner: RenewalSSP, g0: float, ecl_max: float, gap: float = 1e-3, 
             U, ecc, ecl = c / ln, c, ln
         U = min(U, rate_bounds(g, -math.inf, hi, ecl_max)[1])
         lo = inner.lower(g_lb)
-        L = max(L, rate_bounds(g_lb, lo, math.inf, ecl_max)[0])
+        L = max(L, rate_bounds(g_lb, lo, math.inf, ecl_max)[0], inner.rate_floor())
         # next time work just below where the lower bound would cross 0 (Newton step, slope ~ -ECL)
         root = g_lb + lo / ecl if (math.isfinite(lo) and math.isfinite(ecl) and ecl > 0) else math.inf
         hist.append({"iteration": it, "g": g, "g_lower_side": g_lb, "h_upper": hi, "h_lower": lo,

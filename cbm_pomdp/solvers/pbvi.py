@@ -90,7 +90,7 @@ class RenewalPBVI:
         obs = pomdp.obs
         extra = {"cost_rate": res.upper, "ecc": res.ecc, "ecl": res.ecl, "n_alpha": int(len(bounds.action)),
                  "n_beliefs": int(len(bounds.points)), "observation": obs.kind, "n_obs": obs.n_obs,
-                 "smoothing": obs.smoothing}
+                 "smoothing": obs.smoothing, "hull_builds": inner.hull_builds}
         return SolveResult(res.status, msg, policy, res.upper, res.lower, res.upper, method="pbvi",
                            n_iter=res.n_iter, wall_time_s=time.perf_counter() - t0, history=res.history, extra=extra)
 

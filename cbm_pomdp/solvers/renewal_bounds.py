@@ -55,6 +55,15 @@ it to ``g'`` subtracts ``(g' - g_lb) * rtf(b)`` from the corner and point values
 ``rtf(b) = b . (I - Q)^{-1} 1`` is the expected number of remaining steps if nothing is ever done, an
 upper bound on the remaining steps of any policy, so the shifted bound stays valid.
 
+Hull bound (informed scheme)
+----------------------------
+From the round where the rate has settled, :class:`CBMRenewal` ends each round by building
+:class:`~cbm_pomdp.solvers.hull_bound.HullSSP` on the points: LP interpolation weights turn them into a
+finite SSP whose value iteration (never below the sawtooth values) raises the point values, and whose
+root is certified as a floor for ``g*`` (:meth:`CBMRenewal.rate_floor`). Once it exists it replaces the
+lower-bound sweeps and the trials, and a build is skipped when its expected time (the last build's,
+scaled by the square of the point count) would pass the deadline.
+
 Belief points come from simulated cycles from ``e_new``, taking the action greedy for either bound
 (the lower one is optimistic) and drawing the symbols from the model; a new belief joins the set
 when its L1 distance to every point exceeds ``resolution``.
@@ -71,6 +80,7 @@ from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP, e_new
 from cbm_pomdp.policies._belief_kernels import sawtooth_lower
 from cbm_pomdp.policies.full_info import fi_values, stay_or_fail
+from cbm_pomdp.solvers.hull_bound import HullSSP
 
 __all__ = ["CBMBounds", "remaining_steps"]
 
@@ -89,7 +99,8 @@ GS_BLOCK = 128
 #: expands the belief set with at most 8 sweeps. In 3..5 states the Delaunay interpolation already
 #: covers mixed beliefs and the plain scheme converges faster (the paper's case: 0.7 s against 2.6 s
 #: to the 0.1 % gap); in 9 states the informed scheme brings a 10-state chain from 1.1 % to about
-#: 0.35 % at 60 s (``benchmarks/bench_general_pomdp.py``).
+#: 0.35 % at 60 s (``benchmarks/bench_general_pomdp.py``), and with the hull bound
+#: (:mod:`cbm_pomdp.solvers.hull_bound`, informed scheme only) to 0.1 % in about 15 s.
 INFORMED_MIN_STATES = DELAUNAY_STATES[1] + 1
 
 
@@ -559,7 +570,8 @@ class CBMRenewal:
     """:class:`~cbm_pomdp.solvers.dinkelbach.RenewalSSP` over :class:`CBMBounds` (one round = expand + sweeps)."""
 
     def __init__(self, bounds: CBMBounds, seed: int = 0, sweeps: int = 2, expand_every: int | None = None,
-                 trials: int = 20, target: float = 1e-3, max_sweeps: int | None = None) -> None:
+                 trials: int = 20, target: float = 1e-3, max_sweeps: int | None = None,
+                 hull: bool | None = None) -> None:
         # the informed scheme expands every round and caps its sweeps (module docstring)
         if expand_every is None:
             expand_every = 1 if bounds.informed else 4
@@ -575,20 +587,33 @@ class CBMRenewal:
         self.target = float(target)
         self._h_lo = -np.inf
         self._h_gap = np.inf
+        self._floor = -np.inf
         self._last_g: float | None = None
+        #: the hull lower bound (:mod:`cbm_pomdp.solvers.hull_bound`), in the informed scheme only
+        self.hull = bounds.informed if hull is None else bool(hull)
+        self._hull: HullSSP | None = None
+        #: hull builds so far
+        self.hull_builds = 0
         #: Trials stop after this ``time.perf_counter()`` value (the driver sets it from its time limit).
         self.deadline = np.inf
 
     def improve(self, g_upper: float, g_lower: float) -> None:
         """One round: expand (every ``expand_every`` rounds), trials once the rate has settled
         (within 1 % of the previous round's), then ``sweeps`` sweeps of both bounds and a prune.
-        Trials stop at :attr:`deadline` (``time.perf_counter()`` seconds, set by the driver)."""
+        Trials stop at :attr:`deadline` (``time.perf_counter()`` seconds, set by the driver).
+
+        With the hull bound (:attr:`hull`), every settled round ends with a hull build (while the
+        deadline allows); once one exists, its value iteration replaces the lower-bound sweeps and the
+        trials, and the upper bound gets ``sweeps`` sweeps."""
         b = self.b
         b.set_lb_rate(g_lower)
+        settled = self._last_g is not None and abs(g_upper - self._last_g) <= 0.01 * abs(g_upper)
+        hull_on = self._hull is not None
+        if hull_on:  # the renewal value at the new rate (the shifted values; the hull raises it)
+            self._h_lo = float(b.lb_backup(b.e0[None, :])[1][0])
         if self.rounds % self.expand_every == 0:
             b.expand(g_upper, self.rng, max_depth=int(min(1000, 3 * b.rtf[0] + 20)))
-        settled = self._last_g is not None and abs(g_upper - self._last_g) <= 0.01 * abs(g_upper)
-        if settled:
+        if settled and not hull_on:
             eps = max(self.target, 0.25 * self._h_gap) if np.isfinite(self._h_gap) else 1.0
             for _ in range(self.trials):
                 if b.trial(g_upper, eps, max_depth=int(min(1000, 3 * b.rtf[0] + 20))) == 0:
@@ -597,17 +622,41 @@ class CBMRenewal:
                 if time.perf_counter() > self.deadline:
                     break
         prev = (np.inf, np.inf)
-        for k in range(self.max_sweeps):
+        for k in range(self.sweeps if hull_on else self.max_sweeps):
             b.ub_sweep(g_upper)
-            self._h_lo = b.lb_sweep()
+            if not hull_on:
+                self._h_lo = b.lb_sweep()
             now = (b.renewal_upper(g_upper)[0], self._h_lo)
             change = max(abs(now[0] - prev[0]), abs(now[1] - prev[1]))
             prev = now
             if k + 1 >= self.sweeps and (change <= self.target or time.perf_counter() > self.deadline):
                 break
         b.prune(g_upper)
+        if self.hull and settled and self._hull_fits():
+            self._hull_round(g_upper)
         self._last_g = g_upper
         self.rounds += 1
+
+    def _hull_fits(self) -> bool:
+        """Whether a hull build is expected to end before the deadline (its LPs grow with the square of
+        the number of points)."""
+        now = time.perf_counter()
+        if self._hull is None:
+            return now < self.deadline
+        grow = len(self.b.points) / len(self._hull.beliefs)
+        return now + self._hull.seconds * grow * grow < self.deadline
+
+    def _hull_round(self, g_upper: float) -> None:
+        """Build the hull SSP on the current points (mixtures for the current values), raise the lower
+        values to its solution at ``g_lb`` and certify its root as a floor for ``g*``."""
+        b = self.b
+        self._hull = hull = HullSSP.build(b)
+        self.hull_builds += 1
+        ref = np.concatenate([b.corners, b.values])
+        V, h = hull.values(b.g_lb, ref, floor=ref)
+        b.corners, b.values = V[:b.m], V[b.m:]
+        self._h_lo = max(self._h_lo, h)
+        self._floor = max(self._floor, hull.rate_floor(g_upper, V, b.g_lb))
 
     def upper(self, g: float) -> tuple[float, float, float]:
         out = self.b.renewal_upper(g)
@@ -616,3 +665,6 @@ class CBMRenewal:
 
     def lower(self, g: float) -> float:
         return self._h_lo
+
+    def rate_floor(self) -> float:
+        return self._floor

@@ -54,6 +54,9 @@ class FiniteRenewal:
     def lower(self, g: float) -> float:
         return float(self.h(g)[0][0])
 
+    def rate_floor(self) -> float:
+        return -np.inf
+
     def discounted(self, gamma: float) -> float:
         """V_gamma(0) of the discounted problem where a renewal returns to state 0 (value iteration)."""
         V = np.zeros(self.n)
