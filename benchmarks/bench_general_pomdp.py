@@ -18,10 +18,13 @@ Printed: the time of :class:`~cbm_pomdp.solvers.pbvi.RenewalPBVI` to a certified
   gives an independent lower bound to check against.
 
 Also printed: when the certified gap first fell below 1 %, 0.5 %, ... 0.1 % (from the solver's history).
-Measured (2-core shared machine, ``--time-limit 120``): gap 1 % after 7 s, 0.5 % after 26 s, 0.325 % at
-125 s (g* in [4.547141, 4.561972], 5010 beliefs); before the informed-bound sawtooth, the support floor
-and the Gauss-Seidel sweeps: 1.10 % at 60 s, 0.81 % at 240 s. The upper bound (a realizable plan) settles
-within 1e-5 in the first seconds; what remains is the lower bound's interpolation error in 9 dimensions.
+Measured (2-core shared machine, default ``--time-limit 300``): converged in 37.5 s at a 0.055 % gap
+(g* in [4.559491, 4.562001], 2941 beliefs, 3 hull builds); 1 % after 5.2 s, 0.5 % after 24.8 s, 0.1 % at
+37.5 s. With ``--gap 1e-4 --time-limit 240``: 0.1 % after 33.6 s and 0.018 % at 240 s ([4.561129,
+4.561969], 13 hull builds). The lower bound is the
+hull bound (:mod:`cbm_pomdp.solvers.hull_bound`); with the sawtooth and the fast informed bound alone the
+gap was 0.40 % at 60 s and 0.24 % at 480 s, and before the informed-bound sawtooth, the support floor
+and the Gauss-Seidel sweeps 1.10 % at 60 s.
 """
 
 from __future__ import annotations
@@ -82,7 +85,8 @@ def main() -> None:
 
     print(f"chain10 (9 alive states, 8 labels, imperfect inspection): {res.status.value} in {t_res:.2f} s, "
           f"g* in [{res.lower:.6f}, {res.upper:.6f}], gap {100 * res.rel_gap:.3f} %, "
-          f"{res.extra['n_alpha']} plans, {res.extra['n_beliefs']} beliefs, {res.n_iter} rounds")
+          f"{res.extra['n_alpha']} plans, {res.extra['n_beliefs']} beliefs, {res.n_iter} rounds, "
+          f"{res.extra['hull_builds']} hull builds")
     for target in (1e-2, 5e-3, 3e-3, 2e-3, 1e-3):
         hit = next((h for h in res.history if h["upper"] - h["lower"] <= target * h["upper"]), None)
         print(f"  gap <= {100 * target:.1f} %: " + (f"after {hit['seconds']:.1f} s" if hit else "not reached"))

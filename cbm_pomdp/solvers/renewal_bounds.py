@@ -100,7 +100,7 @@ GS_BLOCK = 128
 #: covers mixed beliefs and the plain scheme converges faster (the paper's case: 0.7 s against 2.6 s
 #: to the 0.1 % gap); in 9 states the informed scheme brings a 10-state chain from 1.1 % to about
 #: 0.35 % at 60 s (``benchmarks/bench_general_pomdp.py``), and with the hull bound
-#: (:mod:`cbm_pomdp.solvers.hull_bound`, informed scheme only) to 0.1 % in about 15 s.
+#: (:mod:`cbm_pomdp.solvers.hull_bound`, informed scheme only) to 0.1 % in about 35 s.
 INFORMED_MIN_STATES = DELAUNAY_STATES[1] + 1
 
 
