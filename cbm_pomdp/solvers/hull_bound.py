@@ -65,17 +65,25 @@ __all__ = ["HullSSP"]
 
 #: Simplex pivots per LP (the certificate holds at any iterate; the chains rarely need 30).
 LP_ITER = 100
+#: LP rows per kernel call (the deadline is checked between calls).
+CHUNK = 4096
 
 
 def _decompose(Q: np.ndarray, dense: np.ndarray, vals: np.ndarray, corners: np.ndarray, mask: np.ndarray,
-               src: np.ndarray, m: int, n_nodes: int) -> sp.csr_matrix:
+               src: np.ndarray, m: int, n_nodes: int, deadline: float) -> sp.csr_matrix | None:
     """Sparse ``(n_nodes, n_nodes)`` weights of the LP decompositions of the rows of ``Q`` (row ``r``
-    belongs to node ``src[r]``; points are nodes ``m + j``, the remainder goes to the corner nodes)."""
+    belongs to node ``src[r]``; points are nodes ``m + j``, the remainder goes to the corner nodes).
+    ``None`` when ``deadline`` (``time.perf_counter()`` seconds) passes first (checked every
+    :data:`CHUNK` rows)."""
     Q = np.ascontiguousarray(Q)
-    mass = Q.sum(axis=1)
     idx = np.empty(Q.shape, dtype=np.int64)
     w = np.empty(Q.shape)
-    lp_weights(Q, mass, dense, -vals, -corners, mask, np.ones(len(dense), dtype=np.bool_), LP_ITER, idx, w)
+    neg_v, neg_c, active = -vals, -corners, np.ones(len(dense), dtype=np.bool_)
+    for i in range(0, len(Q), CHUNK):
+        if time.perf_counter() > deadline:
+            return None
+        sl = slice(i, i + CHUNK)
+        lp_weights(Q[sl], Q[sl].sum(axis=1), dense, neg_v, neg_c, mask, active, LP_ITER, idx[sl], w[sl])
     r, k = np.nonzero(idx >= 0)
     mix = np.zeros_like(Q)
     np.add.at(mix, r, w[r, k][:, None] * dense[idx[r, k]])
@@ -111,9 +119,10 @@ class HullSSP:
     seconds: float
 
     @classmethod
-    def build(cls, bounds) -> HullSSP:
+    def build(cls, bounds, deadline: float = math.inf) -> HullSSP | None:
         """The SSP for the points of a :class:`~cbm_pomdp.solvers.renewal_bounds.CBMBounds`, the mixtures
-        chosen for its current lower values (``bounds.corners``, ``bounds.values``)."""
+        chosen for its current lower values (``bounds.corners``, ``bounds.values``); ``None`` if the
+        ``time.perf_counter()`` value ``deadline`` passes during the LPs."""
         t0 = time.perf_counter()
         m = bounds.m
         dense = np.ascontiguousarray(bounds.points[1:])
@@ -122,16 +131,15 @@ class HullSSP:
         mask = support_masks(dense)
         vals, corners = np.ascontiguousarray(bounds.values), np.ascontiguousarray(bounds.corners)
         succ = np.einsum("ns,ost->not", beliefs, bounds.M).reshape(N * O, m)
-        w_none = _decompose(succ, dense, vals, corners, mask, np.repeat(np.arange(N), O), m, N)
+        w_none = _decompose(succ, dense, vals, corners, mask, np.repeat(np.arange(N), O), m, N, deadline)
         clean = beliefs * (1.0 - bounds.det)[None, :]
-        w_in = _decompose(clean, dense, vals, corners, mask, np.arange(N), m, N)
+        w_in = None if w_none is None else _decompose(clean, dense, vals, corners, mask, np.arange(N), m, N,
+                                                      deadline)
+        if w_in is None:
+            return None
         return cls(beliefs, w_none, w_in, beliefs @ bounds.step, beliefs @ bounds.cp,
                    bounds.c_i + beliefs @ (bounds.det * bounds.cp), beliefs @ bounds.rtf, float(bounds.rtf[0]),
                    time.perf_counter() - t0)
-
-    @property
-    def m(self) -> int:
-        return self.beliefs.shape[1]
 
     def shift(self, ref: np.ndarray, g_ref: float, g: float) -> np.ndarray:
         """A lower bound at rate ``g`` from one at ``g_ref`` (``V_g`` decreases in ``g``, by at most

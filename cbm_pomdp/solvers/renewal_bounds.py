@@ -648,9 +648,13 @@ class CBMRenewal:
 
     def _hull_round(self, g_upper: float) -> None:
         """Build the hull SSP on the current points (mixtures for the current values), raise the lower
-        values to its solution at ``g_lb`` and certify its root as a floor for ``g*``."""
+        values to its solution at ``g_lb`` and certify its root as a floor for ``g*``; nothing if the
+        deadline passes during the LPs."""
         b = self.b
-        self._hull = hull = HullSSP.build(b)
+        hull = HullSSP.build(b, self.deadline)
+        if hull is None:  # the time limit came first: nothing changes
+            return
+        self._hull = hull
         self.hull_builds += 1
         ref = np.concatenate([b.corners, b.values])
         V, h = hull.values(b.g_lb, ref, floor=ref)

@@ -4,6 +4,8 @@ policies' renewal equations written out here."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -131,3 +133,12 @@ def test_a_six_level_chain_is_solved_to_the_gap_with_the_hull():
     assert res.upper - res.lower <= 1e-3 * res.upper
     assert res.lower <= age_rates(pr).min()
     assert res.lower >= fi_rate(pr)[0]
+
+
+def test_a_build_past_its_deadline_gives_nothing():
+    """The LPs stop at the deadline (checked between chunks): the build then returns None, so a solver keeps
+    its bounds as they were."""
+    pr, obs = wear_chain(0, 6)
+    bd = bounds_with_points(MaintenancePOMDP(pr, obs), 1.2 * fi_rate(pr)[0], rounds=1)
+    assert HullSSP.build(bd, deadline=time.perf_counter() - 1.0) is None
+    assert HullSSP.build(bd) is not None
