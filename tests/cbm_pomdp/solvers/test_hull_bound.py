@@ -1,6 +1,6 @@
 """The hull lower bound (:mod:`cbm_pomdp.solvers.hull_bound`) against independent truth: the mass balance of
-its decompositions, the fully observed optimum under a perfect sensor, the realizable plans and the age
-policies' renewal equations written out here."""
+its decompositions, the fully observed optimum under a perfect sensor, the realizable plans and the exact
+cost rates of the age policies."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cbm_pomdp.evaluation.optimize import optimize
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
@@ -56,21 +57,9 @@ def bounds_with_points(pomdp: MaintenancePOMDP, g: float, rounds: int = 3) -> CB
     return bd
 
 
-def age_rates(pr: CBMProblem, K: int = 300) -> np.ndarray:
-    """Exact cost rates of TBR(tau), tau = 1..K, by the renewal equations over the age (no observation used)."""
-    m = pr.n_alive
-    Q, fail = pr.transition[:m, :m], pr.p_fail
-    pi = np.eye(m)[0]
-    ecc = ecl = 0.0
-    out = []
-    for tau in range(1, K + 1):
-        f = pi @ fail
-        nxt = pi @ Q
-        ecc += f * pr.c_c + nxt @ pr.op
-        ecl += f * tau
-        pi = nxt
-        out.append((ecc + pi @ pr.cp) / (ecl + pi.sum() * tau))
-    return np.array(out)
+def best_age_rate(pr: CBMProblem) -> float:
+    """The exact cost rate of the best of TBR(tau) and TBI(tau) (the exact evaluator, not the solver)."""
+    return min(optimize(pr, kind, tau_max=300).evaluation.cost_rate for kind in ("tbr", "tbi"))
 
 
 @SETTINGS
@@ -120,7 +109,7 @@ def test_hull_values_lie_below_the_plans_and_its_root_below_every_age_policy(see
     cost, length = bd.h_plan
     floor = hull.rate_floor(cost / length, Vf, g)
     assert floor <= cost / length + 1e-12
-    assert floor <= age_rates(pr).min() + 1e-12
+    assert floor <= best_age_rate(pr) + 1e-12
 
 
 def test_a_six_level_chain_is_solved_to_the_gap_with_the_hull():
@@ -131,7 +120,7 @@ def test_a_six_level_chain_is_solved_to_the_gap_with_the_hull():
     assert res.status is Status.CONVERGED
     assert res.extra["hull_builds"] >= 1
     assert res.upper - res.lower <= 1e-3 * res.upper
-    assert res.lower <= age_rates(pr).min()
+    assert res.lower <= best_age_rate(pr)
     assert res.lower >= fi_rate(pr)[0]
 
 
