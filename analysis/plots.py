@@ -37,7 +37,7 @@ __all__ = [
     "plot_tau_curves",
 ]
 
-_COST_COLORS = {"inspection": "#6c8ebf", "preventive": "#82b366", "corrective": "#d6604d"}
+_COST_COLORS = {"inspection": "#6c8ebf", "preventive": "#82b366", "corrective": "#d6604d", "operating": "#c9a227"}
 _DPI = 110
 
 
@@ -206,9 +206,9 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
     Parameters
     ----------
     decomposition:
-        Columns ``policy``, ``inspection``, ``preventive``, ``corrective`` (excess cost per step of
-        each kind; negative where the policy spends less on that kind than the reference) and
-        ``excess`` (their sum).
+        Columns ``policy``, ``inspection``, ``preventive``, ``corrective`` and, if the problem has
+        operating costs, ``operating`` (excess cost per step of each kind; negative where the policy
+        spends less on that kind than the reference) and ``excess`` (their sum).
     """
     n = len(decomposition)
     fig = _figure(6.8, 0.42 * n + 2.1)
@@ -216,7 +216,8 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
     y = np.arange(n)[::-1]
     pos = np.zeros(n)
     neg = np.zeros(n)
-    for kind, color in _COST_COLORS.items():
+    kinds = {k: c for k, c in _COST_COLORS.items() if k in decomposition.columns}
+    for kind, color in kinds.items():
         v = decomposition[kind].to_numpy(dtype=float)
         left = np.where(v >= 0, pos, neg)
         ax.barh(y, v, left=left, height=0.6, color=color, label=kind)
@@ -231,6 +232,7 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
     ax.set_yticks(y, decomposition["policy"].astype(str).tolist(), fontsize=8.5)
     ax.set_xlabel(f"cost per step above the {reference}")
     ax.set_title(f"Where each heuristic loses money (vs the {reference})", fontsize=10)
-    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=4, frameon=False)
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=len(kinds) + 1,
+              frameon=False)
     ax.grid(axis="x", alpha=0.3)
     return _save(fig, path)

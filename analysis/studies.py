@@ -233,17 +233,20 @@ class ReproduceResult:
 
 
 # ---------------------------------------------------------------------- output directory
-def check_out_dir(out_dir: str | os.PathLike) -> Path:
-    """Validate ``--out`` before any work (see the module docstring); return it as a Path."""
+def check_out_dir(out_dir: str | os.PathLike, kind: str = SUMMARY_KIND, command: str = "cbm reproduce") -> Path:
+    """Validate ``--out`` before any work (see the module docstring); return it as a Path.
+
+    ``kind`` is the ``summary.json`` kind of an output that may be replaced, ``command`` its name in
+    the message (``cbm report`` passes its own)."""
     if "\x00" in os.fspath(out_dir):
         raise InputError("--out", os.fspath(out_dir), "contains a NUL character")
     try:
-        return _check_out_dir(Path(out_dir))
+        return _check_out_dir(Path(out_dir), kind, command)
     except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
         raise InputError("--out", os.fspath(out_dir), f"cannot be used ({exc.strerror or exc})") from None
 
 
-def _check_out_dir(out: Path) -> Path:
+def _check_out_dir(out: Path, kind_wanted: str = SUMMARY_KIND, command: str = "cbm reproduce") -> Path:
     parent = out.parent if str(out.parent) else Path(".")
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "exists and is not a directory")
@@ -253,8 +256,8 @@ def _check_out_dir(out: Path) -> Path:
             kind = json.loads(summary.read_text()).get("kind")
         except (OSError, ValueError, AttributeError):
             kind = None
-        if kind != SUMMARY_KIND:
-            raise InputError("--out", str(out), "is a non-empty directory that is not a previous cbm reproduce output")
+        if kind != kind_wanted:
+            raise InputError("--out", str(out), f"is a non-empty directory that is not a previous {command} output")
     if not parent.is_dir():
         raise InputError("--out", str(out), f"parent directory {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
