@@ -256,12 +256,19 @@ def _pomdp_model(case: Any, etas: Sequence[float]) -> Any:
     return case.pomdp(kind="bins", edges=sorted(set(ETA_GRID) | {float(e) for e in etas}), smoothing=0.0)
 
 
+def _model_dict(problem: Any) -> dict[str, Any]:
+    """What a policy's optimality depends on: the problem without its step length (a label for reports)."""
+    d = problem.to_dict()
+    d["model"] = {k: v for k, v in d["model"].items() if k != "step"}
+    return d
+
+
 def _load_policy(policy: Any, case: Any) -> Any:
     from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
     pol = POMDPPolicy.load(policy) if isinstance(policy, (str, os.PathLike)) else policy
     where = str(policy) if isinstance(policy, (str, os.PathLike)) else pol.name
-    if pol.problem.to_dict() != case.problem.to_dict():
+    if _model_dict(pol.problem) != _model_dict(case.problem):
         raise InputError("policy", where, f"was solved for another problem ({pol.problem!r}), not this config's "
                          f"({case.problem!r}); solve it for this config or leave the policy file out")
     if tuple(pol.obs.labels) != tuple(case.bank.labels):
@@ -347,6 +354,7 @@ def policy_report(
 
     _check_inputs(case, horizon, mc_cycles, seed, time_limit, rel_gap)
     base_pol = _baseline_policy(baseline)
+    saved = None if policy is None else _load_policy(policy, case)  # a wrong file fails before any work
     problem, bank = case.problem, case.bank
     has_monitor = case.source.kind != "none"
     prog = _Progress(5 + has_monitor, progress)
@@ -387,7 +395,7 @@ def policy_report(
             value = float(sol.value)
         else:
             sol = None
-            pomdp_pol = _load_policy(policy, case)
+            pomdp_pol = saved
             lower, upper, value = pomdp_pol.lower, pomdp_pol.upper, pomdp_pol.upper
             if not math.isfinite(value):
                 value = pomdp_pol.rate
@@ -507,9 +515,9 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
                    saving_per_year_mc95=[c * per_year for c in mc], per_year_note=None)
     else:
         out.update(saving_per_year=None, saving_per_year_certified=None, saving_per_year_mc95=None,
-                   per_year_note=("the config states no step length ([model] step)" if not step else
-                                  f"the step length {step!r} is not understood (e.g. \"1 week\", \"8 hours\")")
-                   + "; per-year figures are not available")
+                   per_year_note="not available: " + (
+                       "the config states no step length ([model] step = \"1 week\")" if not step else
+                       f"the step length {step!r} is not understood (e.g. \"1 week\", \"8 hours\")"))
     return out
 
 
@@ -618,7 +626,7 @@ def _recommendation_text(r: PolicyReport) -> str:
                      f"**{_money(rec['saving_per_year'])}** (certified {_interval(rec['saving_per_year_certified'])}; "
                      f"Monte Carlo 95 % CI {_interval(rec['saving_per_year_mc95'])}).")
     else:
-        lines.append(f"- Per year: not available ({rec['per_year_note']}).")
+        lines.append(f"- Per year: {rec['per_year_note']}.")
     lo, hi = rec["optimal_cost_bounds"]
     lines.append(f"- **How sure:** the saving per step lies in {_interval(rec['saving_per_step_certified'], _f4)} "
                  f"for certain (the optimal cost is certified in [{lo:.4f}, {hi:.4f}] and the baseline's cost is "
@@ -699,7 +707,7 @@ def _display_policies(t: pd.DataFrame) -> pd.DataFrame:
         star = " *" if r["role"] == "optimised" else ""
         rows.append({
             "policy": r["policy"] + star + (" (baseline)" if r["baseline"] else ""),
-            "parameter": r["parameter"],
+            "parameter": r["parameter"] or "–",
             "cost per step": _f4(r["cost_per_step"]),
             "certified": f"[{_f4(r['cost_lo'])}, {_f4(r['cost_hi'])}]" if pomdp else "exact",
             "Monte Carlo ± 95 %": f"{_f4(r['mc_cost_rate'])} ± {format_value(r['mc_half_width'], 3)}",

@@ -103,7 +103,7 @@ def register(app: typer.Typer) -> None:
             if rec["saving_per_year"] is not None:
                 lines.append(f"saving per year ({rec['steps_per_year']:.2f} steps): {rec['saving_per_year']:,.2f}")
             else:
-                lines.append(f"saving per year: not available ({rec['per_year_note']})")
+                lines.append(f"saving per year: {rec['per_year_note']}")
             lines.append(f"report: {files['report.html']}")
             typer.echo("\n".join(lines))
             if not progress:
