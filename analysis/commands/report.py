@@ -82,9 +82,14 @@ def register(app: typer.Typer) -> None:
             if solver.strip().lower() not in ("pbvi", "auto"):
                 raise InputError("--solver", solver, "must give a belief policy: pbvi (or auto, the same)")
             case = load_case(config, bank)
-            result = policy_report(case, baseline=baseline, horizon=horizon, policy=policy_file,
-                                   solver=solver.strip().lower(), time_limit=time_limit, rel_gap=gap,
-                                   mc_cycles=mc_cycles, seed=seed, progress=progress)
+            try:
+                result = policy_report(case, baseline=baseline, horizon=horizon, policy=policy_file,
+                                       solver=solver.strip().lower(), time_limit=time_limit, rel_gap=gap,
+                                       mc_cycles=mc_cycles, seed=seed, progress=progress)
+            except InputError as exc:
+                if exc.field != "policy":  # the library's `policy` is this command's --policy-file
+                    raise
+                raise InputError("--policy-file", exc.value, exc.problem) from None
             files = write_policy_report(result, out, progress=progress)
             if fmt == Format.json:
                 echo_json(result.summary)
