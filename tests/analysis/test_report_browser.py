@@ -7,7 +7,9 @@ by the page's own script in ``data-images-*`` attributes on <body>) and every ta
 screenshot is taken and checked to be a PNG of the window size. A broken image must be detected
 (negative control), so the check can fail. The report that :func:`analysis.studies.reproduce`
 writes (tiny sizes, seconds) gets the same checks: its six figures (confusion matrix, posterior
-bars, cost against eta and tau, policy costs, excess) decode and its seven tables have rows.
+bars, cost against eta and tau, policy costs, excess) decode and its seven tables have rows. So does
+the report of ``cbm report`` on the pump example (:mod:`analysis.policy_report`): four figures, nine
+tables, no empty cell.
 
 Skips with a clear message when Chromium is absent (``.ci/run`` installs Debian's ``chromium``).
 """
@@ -186,3 +188,47 @@ def test_reproduce_report_has_no_empty_table(reproduced):
         assert all(c.strip() for c in cells), f"empty cell in table {name}"
     t3 = reproduced["result"].table3
     assert len(re.findall(r"<tr[^>]*>\s*<td", tables["table3"])) == len(t3)
+
+
+# ---------------------------------------------------------------------- the real `cbm report` report
+_POLICY_REPORT_FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta")
+_POLICY_REPORT_TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings",
+                         "settings")
+
+
+@pytest.fixture(scope="module")
+def policy_reported(tmp_path_factory) -> dict:
+    """The report that ``cbm report`` writes for the pump example (2,000 cycles: seconds), rendered by Chromium."""
+    from analysis.policy_report import policy_report, write_policy_report
+    from cbm_pomdp.case import example
+
+    tmp = tmp_path_factory.mktemp("policy-report-browser")
+    res = policy_report(example("pump"), mc_cycles=2000, time_limit=20.0, progress=False)
+    files = write_policy_report(res, tmp / "rep")
+    dom = _run(["--dump-dom", files["report.html"].as_uri()], tmp)
+    return {"result": res, "dom": dom}
+
+
+def test_policy_report_shows_every_figure(policy_reported):
+    dom = policy_reported["dom"]
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    shown = set(re.findall(r'data-figure="([^"]+)"', dom.stdout))
+    assert shown == set(_POLICY_REPORT_FIGURES)
+    attrs = _body_attrs(dom.stdout)
+    assert attrs.get("data-images-decoded") == attrs.get("data-images-total") == str(len(_POLICY_REPORT_FIGURES))
+    assert attrs.get("data-images-ok") == "true"
+
+
+def test_policy_report_has_no_empty_table(policy_reported):
+    tables = dict(re.findall(r'<table[^>]*data-table="([^"]+)"[^>]*>(.*?)</table>', policy_reported["dom"].stdout,
+                             flags=re.S))
+    assert set(tables) == set(_POLICY_REPORT_TABLES)
+    for name, body in tables.items():
+        assert re.findall(r"<tr[^>]*>\s*<td", body), f"table {name} has no rows"
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", body, flags=re.S)
+        assert all(c.strip() for c in cells), f"empty cell in table {name}"
+    n = len(policy_reported["result"].policies)
+    assert len(re.findall(r"<tr[^>]*>\s*<td", tables["policies"])) == n
+    # the user's state names are in the rendered page
+    for name in ("worn", "severe"):
+        assert name in policy_reported["dom"].stdout
