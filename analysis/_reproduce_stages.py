@@ -19,6 +19,7 @@ import pandas as pd
 
 from analysis import plots
 from analysis._paper import PAPER_TABLE3
+from analysis.policy_report import excess_table
 from cbm_common import spawn
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
@@ -292,26 +293,13 @@ def _bounds_table(run: Run) -> pd.DataFrame:
 
 
 def _excess_table(run: Run) -> pd.DataFrame:
-    """Excess cost per step of every heuristic over the POMDP policy, split by cost kind."""
-    p = run.problem
+    """Excess cost per step of every heuristic over the POMDP policy, split by cost kind
+    (:func:`analysis.policy_report.excess_table`: heuristics exact, the POMDP policy by Monte Carlo)."""
     t3 = run.tables["table3"]
     ref = t3.loc[t3["kind"] == "POMDP"]
     if ref.empty:
         return pd.DataFrame(columns=["policy", "inspection", "preventive", "corrective", "excess", "excess_pct"])
-    ref = ref.iloc[0]
-
-    def parts(row: pd.Series, pre: str) -> np.ndarray:
-        ecl = row[f"{pre}_ecl"]
-        return np.array([p.c_i * row[f"{pre}_inspections"], p.c_p * row[f"{pre}_preventive"],
-                         p.c_c * row[f"{pre}_corrective"]]) / ecl
-
-    base = parts(ref, "mc")
-    rows = []
-    for _, row in t3.loc[~t3["kind"].isin(["POMDP", "Oracle", "RTF"])].iterrows():
-        d = parts(row, "exact") - base
-        rows.append({"policy": row["policy"], "inspection": d[0], "preventive": d[1], "corrective": d[2],
-                     "excess": float(d.sum()), "excess_pct": 100.0 * float(d.sum()) / base.sum()})
-    return pd.DataFrame(rows)
+    return excess_table(run.problem, t3.loc[~t3["kind"].isin(["POMDP", "Oracle", "RTF"])], ref.iloc[0])
 
 
 def stage_tables(run: Run) -> None:
