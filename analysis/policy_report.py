@@ -480,7 +480,7 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
     """The recommended policy and the savings against the baseline (see ``docs/report.md``)."""
     base = table.loc[table["policy"] == base_name].iloc[0]
     p = table.loc[table["kind"] == "POMDP"].iloc[0]
-    heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
+    heur = table.loc[~table["kind"].isin(["POMDP", "Oracle"])]  # every rule one could run instead, RTF included
     best = heur.loc[heur["cost_per_step"].idxmin()]
     g_best = float(best["cost_per_step"])
     tol = max(upper - lower, rel_gap * abs(upper)) if math.isfinite(upper) and math.isfinite(lower) else -math.inf
@@ -615,9 +615,13 @@ def _recommendation_text(r: PolicyReport) -> str:
     rec, p = r.recommendation, r.problem
     unit = "step" if not p.step else f"step ({p.step})"
     lines = [f"- **Recommended policy: {rec['policy']}.** Why: {rec['reason']}."]
-    lines.append(f"- **Against the baseline {rec['baseline']}** ({rec['baseline_cost_per_step']:.4f} per {unit}), it "
-                 f"costs {rec['cost_per_step']:.4f} per step: it saves **{_money(rec['saving_per_step'])} per step** "
-                 f"({rec['saving_pct']:.1f} % of the baseline's cost).")
+    if rec["policy"] == rec["baseline"]:
+        lines.append(f"- **The baseline {rec['baseline']} is already optimal** within the certified gap "
+                     f"({rec['baseline_cost_per_step']:.4f} per {unit}): keep it; no policy saves measurably more.")
+    else:
+        lines.append(f"- **Against the baseline {rec['baseline']}** ({rec['baseline_cost_per_step']:.4f} per {unit}), "
+                     f"it costs {rec['cost_per_step']:.4f} per step: it saves **{_money(rec['saving_per_step'])} per "
+                     f"step** ({rec['saving_pct']:.1f} % of the baseline's cost).")
     lines.append(f"- Over {rec['horizon_steps']} steps: **{_money(rec['saving_horizon'])}** (certified "
                  f"{_interval(rec['saving_horizon_certified'])}; Monte Carlo 95 % CI "
                  f"{_interval(rec['saving_horizon_mc95'])}).")
@@ -629,8 +633,9 @@ def _recommendation_text(r: PolicyReport) -> str:
         lines.append(f"- Per year: {rec['per_year_note']}.")
     lo, hi = rec["optimal_cost_bounds"]
     lines.append(f"- **How sure:** the saving per step lies in {_interval(rec['saving_per_step_certified'], _f4)} "
-                 f"for certain (the optimal cost is certified in [{lo:.4f}, {hi:.4f}] and the baseline's cost is "
-                 f"exact); simulated, its 95 % CI is {_interval(rec['saving_per_step_mc95'], _f4)} "
+                 f"for certain (the optimal cost is certified in [{lo:.4f}, {hi:.4f}], the heuristics' costs are "
+                 f"exact); as a check by simulation, the baseline's exact cost minus the recommended policy's "
+                 f"simulated cost gives the 95 % CI {_interval(rec['saving_per_step_mc95'], _f4)} "
                  f"({r.settings['mc_cycles']:,} renewal cycles per policy).")
     if r.no_monitor is not None:
         worth = r.no_monitor.value - r.policies.loc[r.policies["kind"] == "POMDP", "cost_per_step"].iloc[0]

@@ -192,3 +192,42 @@ def test_bad_inputs_are_refused(pump, report):
         with pytest.raises(InputError):
             policy_report(pump, progress=False, **kw)
     assert math.isfinite(report.recommendation["saving_per_step"])
+
+
+NO_MONITOR = """
+[model]
+states = ["new", "worn", "severe", "failed"]
+new = "new"
+failed = ["failed"]
+step = "8 hours"
+transition = [[0.92, 0.08, 0.00, 0.00], [0.00, 0.85, 0.12, 0.03], [0.00, 0.00, 0.75, 0.25], [0.0, 0.0, 0.0, 1.0]]
+
+[costs]
+inspection = 2.0
+preventive = {new = 15.0, worn = 15.0, severe = 25.0}
+corrective = 120.0
+
+[observation]
+kind = "none"
+"""
+
+
+def test_a_heuristic_within_the_certified_gap_is_recommended(tmp_path):
+    """No monitor and perfect inspection: a clean inspection proves the state new, so every policy acts at one
+    age and the best of TBR/TBI/RTF is optimal; the solver certifies it and the simpler rule is recommended."""
+    from analysis._inputs import load_case
+
+    cfg = tmp_path / "blind.toml"
+    cfg.write_text(NO_MONITOR)
+    case = load_case(cfg)
+    r = policy_report(case, mc_cycles=CYCLES, time_limit=20.0, progress=False)
+    p = case.problem
+    best = min(min(evaluate_exact(p, cls(t), case.bank).cost_rate for t in range(1, 80)) for cls in (TBR, TBI))
+    rec = r.recommendation
+    assert rec["kind"] in ("TBR", "TBI") and rec["cost_per_step"] == pytest.approx(best, rel=1e-12)
+    lo, hi = rec["optimal_cost_bounds"]
+    assert lo <= best + 1e-12 and best - lo <= max(hi - lo, 1e-3 * hi)
+    assert rec["saving_per_step_certified"] == [rec["saving_per_step"]] * 2
+    assert rec["policy"] == rec["baseline"] and rec["saving_per_step"] == 0.0
+    assert rec["steps_per_year"] == pytest.approx(3 * 365.25, rel=1e-15) and rec["horizon_steps"] == 1096
+    assert r.no_monitor is None  # the case has no monitor: nothing to compare it with
