@@ -207,6 +207,13 @@ class PolicyReport:
 
 # ---------------------------------------------------------------------- computation
 _MC_FIELDS = ("cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective", "operating")
+#: The columns of :attr:`PolicyReport.policies`, in order (``docs/report.md``).
+POLICY_COLUMNS = (
+    ["policy", "kind", "role", "baseline", "parameter", "cost_per_step", "cost_lo", "cost_hi", "saving_per_step",
+     "mc_cost_rate", "mc_ci95_lo", "mc_ci95_hi", "mc_half_width", "mc_cycles"]
+    + [f"{k}_per_step" for k in COST_KINDS] + ["breakdown_from"]
+    + [f"{src}_{f}" for src in ("exact", "mc") for f in _MC_FIELDS[1:]]
+)
 _SEEDS = ("mc", "pomdp", "no_monitor")
 
 
@@ -418,6 +425,7 @@ def policy_report(
         table.insert(3, "baseline", table["policy"] == base_pol.name)
         base_cost = float(table.loc[table["baseline"], "cost_per_step"].iloc[0])
         table["saving_per_step"] = base_cost - table["cost_per_step"]
+        table = table[POLICY_COLUMNS]
         h = default_horizon(problem.step) if horizon is None else int(horizon)
         rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, problem.step)
         bounds = _bounds(table, lower, upper, sol, pomdp_pol, no_monitor, problem)
