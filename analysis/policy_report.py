@@ -56,6 +56,7 @@ __all__ = [
     "cost_parts",
     "default_horizon",
     "excess_table",
+    "make_figures",
     "policy_report",
     "report_sections",
     "steps_per_year",
@@ -749,8 +750,8 @@ def report_sections(result: PolicyReport, figures: Mapping[str, Path] | None = N
     """The report's sections: the recommendation, then ``extra_sections`` (for example the optimal
     policy explained), the problem, every policy's cost, the bounds, the excess and the cost curves.
 
-    ``figures`` are the PNGs of :func:`make_figures` (``name -> path``); without them the sections
-    carry tables only.
+    ``figures`` are the PNGs of :func:`make_figures` (``name -> path``; an embedding report makes them in
+    its own scratch directory); without them the sections carry tables only.
     """
     figs = dict(figures or {})
     t = result.policies

@@ -49,7 +49,8 @@ def register(app: typer.Typer) -> None:
                  "when the new run succeeds); anything else is refused."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Stage messages and bars on stderr."),
         fmt: Format = typer.Option(Format.table, "--format", case_sensitive=False,
-                                   help="stdout at the end: table (the recommendation) or json (summary.json)."),
+                                   help="stdout at the end: table (the recommendation), json (summary.json) or csv "
+                                        "(tables/policies.csv)."),
     ) -> None:
         """Compare every policy on your problem and recommend one, with the money it saves.
 
