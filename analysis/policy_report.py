@@ -247,6 +247,10 @@ def _baseline_policy(baseline: Any) -> Any:
         pol = parse_policy_spec(baseline)
     except InputError as exc:
         raise InputError("baseline", baseline, exc.problem) from None
+    from cbm_pomdp.evaluation.exact import policy_uses_true_state
+
+    if policy_uses_true_state(pol):
+        raise InputError("baseline", baseline, "the oracle sees the true state: it is a bound, not a practice")
     if not hasattr(pol, "tables"):
         raise InputError("baseline", baseline, "must be a policy with an exact cost (tbr, tbi, cbr0, cbr1, cbr2, "
                          "rtf, oracle): the baseline is the current practice the savings are measured against")
@@ -389,7 +393,7 @@ def policy_report(
             base_pol = min((opt["tbr"], opt["tbi"]), key=lambda r: r.evaluation.cost_rate).policy
         names = [e[0].name for e in entries]
         if base_pol.name not in names:
-            entries.append((base_pol, "baseline", "baseline", ""))
+            entries.append((base_pol, base_pol.name.split("(")[0], "baseline", ""))
         rows = []
         for pol, kind, role, param in entries:
             ex = evaluate_exact(problem, pol, bank)
@@ -429,6 +433,10 @@ def policy_report(
         table = table[POLICY_COLUMNS]
         h = default_horizon(problem.step) if horizon is None else int(horizon)
         rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, problem.step)
+        rec["solver_status"] = sol.status.value if sol is not None else "policy file"
+        if sol is not None and not sol.success:
+            rec["reason"] += (f" (the solver stopped with status {sol.status.value} before its gap; its bounds are "
+                              "still certified, only wider)")
         bounds = _bounds(table, lower, upper, sol, pomdp_pol, no_monitor, problem)
         heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
         ref = table.loc[table["kind"] == "POMDP"].iloc[0]

@@ -137,7 +137,8 @@ def test_table_output_names_the_recommendation(run, pump_toml, tmp_path):
 
 
 @pytest.mark.parametrize("spec, needle", [("tbr:tau=0", "tau"), ("nonsense", "unknown policy kind"),
-                                          ("pomdp", "exact cost"), ("cbr1:eta=7", "eta")])
+                                          ("pomdp", "exact cost"), ("cbr1:eta=7", "eta"),
+                                          ("oracle", "not a practice")])
 def test_bad_baseline(spec, needle, pump_toml, tmp_path):
     out = tmp_path / "r"
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--baseline", spec, "--out", str(out), *FAST])

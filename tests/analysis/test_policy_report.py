@@ -173,7 +173,9 @@ def test_explicit_baseline_and_a_saved_policy(pump, report):
     assert rec["saving_per_year"] is None and "fortnightly" in rec["per_year_note"]
     assert rec["horizon_steps"] == 100
     assert r.solve is None and r.policy is report.policy
-    assert "TBR(tau=3)" in set(r.policies["policy"])
+    row = r.policies.loc[r.policies["policy"] == "TBR(tau=3)"].iloc[0]
+    assert row["kind"] == "TBR" and row["role"] == "baseline" and row["baseline"]
+    assert row["cost_per_step"] == pytest.approx(base, rel=1e-12)
 
 
 def test_bad_inputs_are_refused(pump, report):
