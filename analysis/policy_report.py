@@ -637,7 +637,7 @@ def _recommendation_text(r: PolicyReport) -> str:
                      f"({rec['baseline_cost_per_step']:.4f} per {unit}): keep it; no policy saves measurably more.")
     else:
         lines.append(f"- **Against the baseline {rec['baseline']}** ({rec['baseline_cost_per_step']:.4f} per {unit}), "
-                     f"it costs {rec['cost_per_step']:.4f} per step: it saves **{_money(rec['saving_per_step'])} per "
+                     f"it costs {rec['cost_per_step']:.4f} per step: it saves **{rec['saving_per_step']:.4f} per "
                      f"step** ({rec['saving_pct']:.1f} % of the baseline's cost).")
     lines.append(f"- Over {rec['horizon_steps']} steps: **{_money(rec['saving_horizon'])}** (certified "
                  f"{_interval(rec['saving_horizon_certified'])}; Monte Carlo 95 % CI "
@@ -772,8 +772,10 @@ def report_sections(result: PolicyReport, figures: Mapping[str, Path] | None = N
     secs.append(ReportSection(
         "The problem", _problem_text(result),
         tables={"states": result.problem_table, "labels": result.observation_table},
-        captions={"states": "States: role, preventive cost C_P, operating cost per step, probability that an "
-                            "inspection reports a defect, transition probabilities",
+        display={"states": _states_view(result.problem_table)},
+        captions={"states": "States: role, preventive cost C_P, operating cost per step, corrective cost C_C, "
+                            "probability that an inspection reports a defect, and the transition probability to "
+                            "each state (→ state)",
                   "labels": "The monitor's labels and the state each stands for"},
     ))
     secs.append(ReportSection(
@@ -808,6 +810,14 @@ def report_sections(result: PolicyReport, figures: Mapping[str, Path] | None = N
                               tables={"timings": result.timings,
                                       "settings": pd.DataFrame([{k: str(v) for k, v in result.settings.items()}])}))
     return secs
+
+
+def _states_view(states: pd.DataFrame) -> pd.DataFrame:
+    """The states table with short headers (the CSV keeps the long ones)."""
+    names = {"preventive_cost": "C_P", "operating_cost_per_step": "operating / step", "corrective_cost": "C_C",
+             "inspection_reports_defect": "P(inspection reports a defect)"}
+    view = states.rename(columns=names)
+    return view.rename(columns={c: "→ " + c[len("P(next = "):-1] for c in view.columns if c.startswith("P(next = ")})
 
 
 def _curve_view(cv: pd.DataFrame, max_rows: int = 15) -> pd.DataFrame:
