@@ -78,7 +78,7 @@ def plot_costs(costs: pd.DataFrame, path: str | Path, unit: str = "cost per step
     """Box plot of each fixed strategy's cost over the draws (columns of ``costs``)."""
     fig = _figure(6.8, 3.8)
     ax = fig.add_subplot()
-    ax.boxplot([costs[c].to_numpy(float) for c in costs.columns], vert=False, showfliers=False)
+    ax.boxplot([costs[c].to_numpy(float) for c in costs.columns], orientation="horizontal", showfliers=False)
     ax.set_yticks(np.arange(1, len(costs.columns) + 1), list(costs.columns), fontsize=8)
     ax.set_xlabel(unit)
     ax.set_title("Cost of each base-case policy over the draws", fontsize=10)

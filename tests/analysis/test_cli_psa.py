@@ -1,0 +1,126 @@
+"""`cbm psa`: the report against the library, resuming, bad [psa] input, an unreachable scheduler."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+import socket
+import time
+import tomllib
+
+import pandas as pd
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from analysis.cli import app
+from analysis.psa import PSASettings, parse_psa, run_psa, summarize
+from cbm_pomdp.case import load_case
+
+runner = CliRunner()
+FAST = ["--no-pomdp", "--workers", "1", "--no-progress"]
+
+CONFIG = """
+[model]
+step = "1 week"
+[costs]
+inspection = 2.0
+preventive = 10.0
+corrective = 50.0
+[psa]
+transition = { concentration = 300 }
+[psa.costs]
+inspection = { dist = "lognormal", median = 2.0, sdlog = 0.3 }
+corrective = { dist = "uniform", low = 40, high = 60 }
+"""
+
+
+@pytest.fixture
+def config(tmp_path):
+    p = tmp_path / "case.toml"
+    p.write_text(CONFIG)
+    return p
+
+
+def test_report_matches_the_library_and_resumes(tmp_path, config):
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "4", "--out", str(out),
+                              "--format", "json", *FAST])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary == json.loads((out / "summary.json").read_text())
+    assert (summary["n_draws"], summary["n_computed"]) == (4, 4)
+    case = load_case(config)
+    lib = run_psa(case, parse_psa(tomllib.loads(CONFIG), case), 4, None, PSASettings(pomdp=False), progress=False)
+    expect, tables = summarize(lib)
+    for key in ("p_optimal", "evpi", "evpi_fixed", "monitoring", "base_policies", "steps_per_year"):
+        assert summary[key] == json.loads(json.dumps(expect[key])), key
+    assert summary["evpi"]["per_year"] == pytest.approx(summary["evpi"]["per_step"] * 365.25 / 7)
+    # the store beside the report, readable as one table; the report's tables hold rows
+    store = tmp_path / "r-draws"
+    assert len(pd.read_parquet(store)) == 4
+    for name in ("psa_p_optimal", "psa_evpi", "psa_ceac", "psa_draws", "psa_mean_cost"):
+        assert len(pd.read_csv(out / "tables" / f"{name}.csv")) > 0
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "tables" / "psa_ceac.parquet"), tables["psa_ceac"])
+    # every figure of the HTML decodes as a PNG
+    html = (out / "report.html").read_text()
+    uris = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
+    assert len(uris) == 4
+    for u in uris:
+        img = Image.open(io.BytesIO(base64.b64decode(u)))
+        img.load()
+        assert img.format == "PNG" and img.size[0] > 100
+    # more draws on the same store: only the new ones are computed, the first ones kept
+    again = runner.invoke(app, ["psa", "--config", str(config), "--draws", "6", "--out", str(out),
+                                "--format", "json", *FAST])
+    assert again.exit_code == 0, again.output
+    s2 = json.loads(again.stdout)
+    assert (s2["n_computed"], s2["n_reused"]) == (2, 4)
+    draws = pd.read_parquet(out / "tables" / "psa_draws.parquet")
+    first = tables["psa_draws"].drop(columns="seconds")
+    pd.testing.assert_frame_equal(draws.iloc[:4].drop(columns="seconds"), first)
+
+
+BAD = [
+    ('transition = { concentration = -1 }', "psa.transition.concentration"),
+    ('[psa.costs]\ncorrective = { dist = "uniform", low = 90, high = 50 }', "psa.costs.corrective.high"),
+    ('[psa.costs]\ninspection = { dist = "beta", a = 1, b = 2 }', "psa.costs.inspection.dist"),
+]
+
+
+@pytest.mark.parametrize(("body", "field"), BAD)
+def test_bad_psa_entry_exits_2_naming_the_field_and_writes_nothing(tmp_path, body, field):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[costs]\ncorrective = 50.0\n[psa]\n" + body + "\n")
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["psa", "--config", str(cfg), "--draws", "2", "--out", str(out), *FAST])
+    assert res.exit_code == 2
+    assert field in res.stderr and "Traceback" not in res.output
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "r-draws").exists()
+
+
+def test_bad_options_exit_2(tmp_path, config):
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "x.txt").write_text("mine")
+    for extra, field in ((["--wtp", "5:1:3"], "--wtp"), (["--out", str(tmp_path / "busy")], "--out"),
+                         (["--store", str(tmp_path / "r" / "inside")], "--out")):
+        args = ["psa", "--config", str(config), "--draws", "2", "--out", str(tmp_path / "r"), *FAST, *extra]
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2 and field in res.stderr, (extra, res.output)
+    assert (tmp_path / "busy" / "x.txt").read_text() == "mine"
+    assert not (tmp_path / "r").exists()
+
+
+def test_unreachable_scheduler_fails_fast(tmp_path, config):
+    with socket.socket() as s:  # a free port: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.monotonic()
+    res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "2", "--out", str(tmp_path / "r"),
+                              "--scheduler", f"tcp://127.0.0.1:{port}", "--no-pomdp", "--no-progress"])
+    assert res.exit_code == 2 and "--scheduler" in res.stderr
+    assert time.monotonic() - t0 < 10
+    assert not (tmp_path / "r").exists() and not (tmp_path / "r-draws").exists()
