@@ -701,13 +701,14 @@ def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[st
     def per_year(x: float) -> float | None:
         return None if spy is None else x * spy
 
+    tuned = [k for k in FAMILIES if k not in ("CBR0", "RTF")]  # CBR0 and RTF have no parameter: as fixed
+    reopt = {**{f"{k}* (re-optimised)": f[f"g_{k}"] for k in tuned},
+             **({"POMDP* (re-optimised)": f["g_pomdp"]} if pomdp else {})}
     mean_cost = pd.DataFrame({
-        "strategy": [*fixed.columns, *(f"{k}* (re-optimised)" for k in FAMILIES),
-                     *(["POMDP* (re-optimised)"] if pomdp else [])],
-        "mean_cost": [*fixed.mean().tolist(), *(f[f"g_{k}"].mean() for k in FAMILIES),
-                      *([f["g_pomdp"].mean()] if pomdp else [])],
-        "sd_cost": [*fixed.std(ddof=1).tolist(), *(f[f"g_{k}"].std(ddof=1) for k in FAMILIES),
-                    *([f["g_pomdp"].std(ddof=1)] if pomdp else [])],
+        "strategy": [*fixed.columns, *reopt],
+        "kind": ["fixed"] * fixed.shape[1] + ["re-optimised"] * len(reopt),
+        "mean_cost": [*fixed.mean().tolist(), *(v.mean() for v in reopt.values())],
+        "sd_cost": [*fixed.std(ddof=1).tolist(), *(v.std(ddof=1) for v in reopt.values())],
     })
     mean_cost["se"] = mean_cost["sd_cost"] / math.sqrt(len(f))
     ev_rows = []

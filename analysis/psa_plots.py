@@ -41,13 +41,17 @@ def plot_p_optimal(table: pd.DataFrame, path: str | Path) -> Path:
     return _save(fig, path)
 
 
-def plot_ceac(curve: pd.DataFrame, path: str | Path, unit: str = "per step") -> Path:
-    """P(monitoring is optimal) and P(no monitoring) against the willingness to pay; frontier marked."""
+def plot_ceac(curve: pd.DataFrame, path: str | Path, unit: str = "per step",
+              names: tuple[str, str] = ("condition-based", "time-based")) -> Path:
+    """P(monitoring is optimal) and P(no monitoring) against the willingness to pay; frontier marked.
+
+    ``names``: the policies of the two strategies (monitoring, no monitoring), shown in the legend.
+    """
     fig = _figure(6.4, 3.8)
     ax = fig.add_subplot()
     w = curve["wtp"].to_numpy(float)
-    ax.plot(w, curve["p_monitoring"], color=_COLORS["POMDP"], label="monitoring (condition-based)")
-    ax.plot(w, 1 - curve["p_monitoring"], color=_COLORS["TBI"], label="no monitoring (time-based)")
+    ax.plot(w, curve["p_monitoring"], color=_COLORS["POMDP"], label=f"monitoring: {names[0]}")
+    ax.plot(w, 1 - curve["p_monitoring"], color=_COLORS["TBI"], label=f"no monitoring: {names[1]}")
     front = curve["frontier"].to_numpy() == "monitoring"
     ax.plot(w[front], curve["p_monitoring"][front], "o", ms=3, color=_COLORS["POMDP"], label="frontier")
     ax.plot(w[~front], 1 - curve["p_monitoring"][~front], "o", ms=3, color=_COLORS["TBI"])
@@ -96,7 +100,8 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
     unit = "expected discounted cost" if discounted else "per step"
     figs = {
         "psa_p_optimal": plot_p_optimal(tables["psa_p_optimal"], figure_dir / "psa_p_optimal.png"),
-        "psa_ceac": plot_ceac(tables["psa_ceac"], figure_dir / "psa_ceac.png", unit),
+        "psa_ceac": plot_ceac(tables["psa_ceac"], figure_dir / "psa_ceac.png", unit,
+                              (summary["monitoring"]["monitoring"], summary["monitoring"]["no_monitoring"])),
         "psa_expected_loss": plot_expected_loss(tables["psa_ceac"], figure_dir / "psa_expected_loss.png", unit),
         "psa_costs": plot_costs(costs, figure_dir / "psa_costs.png", unit),
     }

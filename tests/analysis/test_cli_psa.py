@@ -124,3 +124,19 @@ def test_unreachable_scheduler_fails_fast(tmp_path, config):
     assert res.exit_code == 2 and "--scheduler" in res.stderr
     assert time.monotonic() - t0 < 10
     assert not (tmp_path / "r").exists() and not (tmp_path / "r-draws").exists()
+
+
+def test_dask_scheduler_gives_the_serial_draws(tmp_path, config):
+    distributed = pytest.importorskip("distributed")
+    serial = tmp_path / "a"
+    res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "3", "--out", str(serial), *FAST])
+    assert res.exit_code == 0, res.output
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
+                                  protocol="tcp", host="127.0.0.1") as cluster:
+        res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "3", "--out", str(tmp_path / "b"),
+                                  "--scheduler", cluster.scheduler_address, "--no-pomdp", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    a = pd.read_parquet(tmp_path / "a-draws").drop(columns="seconds")
+    b = pd.read_parquet(tmp_path / "b-draws").drop(columns="seconds")
+    pd.testing.assert_frame_equal(a.sort_values("point_id").reset_index(drop=True),
+                                  b.sort_values("point_id").reset_index(drop=True))
