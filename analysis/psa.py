@@ -59,7 +59,7 @@ from cbm_pomdp.policies import heuristics as H
 __all__ = [
     "COST_KEYS", "DISTRIBUTIONS", "FAMILIES", "PSA_KEYS", "STREAMS", "CostDistribution", "PSAResult",
     "PSASettings", "PSASpec", "BaseCase", "base_case", "ceac", "draw_case", "evaluate_draw", "evpi",
-    "p_optimal", "parse_psa", "parse_wtp", "run_psa", "steps_per_year", "summarize",
+    "p_optimal", "p_optimal_fixed", "parse_psa", "parse_wtp", "run_psa", "steps_per_year", "summarize",
 ]
 
 PSA_KEYS = ("transition", "observation", "costs")
@@ -578,6 +578,16 @@ def winners(frame: pd.DataFrame, pomdp: bool = True) -> pd.DataFrame:
     return pd.DataFrame({"draw": frame["draw"].to_numpy(), "winner": win, "tie": tie})
 
 
+def p_optimal_fixed(costs: pd.DataFrame) -> pd.DataFrame:
+    """P(strategy is the cheapest) among the fixed strategies (columns of ``costs``; ties to the first)."""
+    C = costs.to_numpy(dtype=float)
+    win = np.argmin(C, axis=1)
+    n = len(C)
+    p = np.bincount(win, minlength=C.shape[1]) / n
+    return pd.DataFrame({"strategy": list(costs.columns), "p_optimal": p,
+                         "se": np.sqrt(p * (1 - p) / n), "mean_cost": C.mean(axis=0)})
+
+
 def evpi(costs: pd.DataFrame, perfect: Sequence[float] | np.ndarray | None = None) -> dict[str, Any]:
     """Expected value of perfect information of a cost table (one row per draw, one column per strategy).
 
@@ -734,6 +744,8 @@ def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[st
                        "max_saving_per_step": float(np.max(delta))},
         "fixed_pomdp_evaluation": "monte carlo" if pomdp else None,
     }
-    tables = {"psa_draws": f, "psa_p_optimal": popt, "psa_evpi": evpi_table, "psa_ceac": curve,
-              "psa_mean_cost": mean_cost}
+    pfix = p_optimal_fixed(fixed)
+    summary["p_optimal_fixed"] = dict(zip(pfix["strategy"], pfix["p_optimal"].astype(float), strict=True))
+    tables = {"psa_draws": f, "psa_p_optimal": popt, "psa_p_optimal_fixed": pfix, "psa_evpi": evpi_table,
+              "psa_ceac": curve, "psa_mean_cost": mean_cost}
     return summary, tables

@@ -107,11 +107,14 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
     }
     e, ef, mon = summary["evpi"], summary["evpi_fixed"], summary["monitoring"]
     best = max(summary["p_optimal"].items(), key=lambda kv: kv[1])
+    fixed_best = max(summary["p_optimal_fixed"].items(), key=lambda kv: kv[1])
     year = "" if e["per_year"] is None else f" ({_fmt(e['per_year'])} per year)"
     text = (
         f"{summary['n_draws']} draws of the uncertain inputs (seed {summary['seed']}). "
         f"**{best[0]}** is the cost-optimal policy in {100 * best[1]:.1f} % of the draws "
         f"(ties within the POMDP's certified gap: {100 * summary['p_tie']:.1f} %).\n\n"
+        f"Among the policies fixed on the base case, **{fixed_best[0]}** is the cheapest in "
+        f"{100 * fixed_best[1]:.1f} % of the draws.\n\n"
         f"Deciding now, the best choice is **{e['decision']}** (least expected cost). Learning the inputs "
         f"exactly and re-optimising would save on average **{_fmt(e['per_step'])} ± {_fmt(1.96 * e['se'])}** "
         f"{unit}{year}: the expected value of perfect information (EVPI; 95 % Monte Carlo interval). "
@@ -130,6 +133,8 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
                          display={"psa_draws": draws[narrow].head(20)},
                          captions={"psa_draws": "the first 20 draws: drawn costs and the fixed policies' costs "
                                                 "(every column of every draw in tables/psa_draws.csv)",
+                                   "psa_p_optimal_fixed": "P(cheapest) among the base-case policies "
+                                                          "evaluated under each draw (the EVPI's decision set)",
                                    "psa_ceac": "acceptability and expected loss over the willingness to pay",
                                    "psa_evpi": "EVPI against the decision fixed now; per year when the step is "
                                                "stated"})

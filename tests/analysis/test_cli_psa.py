@@ -140,3 +140,15 @@ def test_dask_scheduler_gives_the_serial_draws(tmp_path, config):
     b = pd.read_parquet(tmp_path / "b-draws").drop(columns="seconds")
     pd.testing.assert_frame_equal(a.sort_values("point_id").reset_index(drop=True),
                                   b.sort_values("point_id").reset_index(drop=True))
+
+
+def test_one_draw_writes_strict_json(tmp_path, config):
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "1", "--out", str(out), "--wtp", "0:3:4",
+                              "--format", "json", *FAST])
+    assert res.exit_code == 0, res.output
+    text = (out / "summary.json").read_text()
+    summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    # one draw: the fixed decision is that draw's cheapest fixed policy, so its EVPI is 0; no standard error
+    assert summary["evpi"]["se"] is None and summary["evpi_fixed"]["per_step"] == 0.0
+    assert len(pd.read_csv(out / "tables" / "psa_ceac.csv")) == 4

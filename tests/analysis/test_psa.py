@@ -347,3 +347,31 @@ def test_pump_observation_draws_feed_the_policies(tmp_path):
     prob, src, _ = draw_case(case, spec, 2, 0)
     assert not np.allclose(src.matrix, case.source.matrix)
     assert evaluate_exact(prob, H.CBR0(), src.bank).cost_rate != evaluate_exact(prob, H.CBR0(), case.bank).cost_rate
+
+
+def test_p_optimal_fixed_by_hand():
+    from analysis.psa import p_optimal_fixed
+
+    costs = pd.DataFrame({"A": [1.0, 3.0, 2.0, 2.0], "B": [2.0, 1.0, 2.5, 2.0]})
+    t = p_optimal_fixed(costs)  # winners A, B, A, A (the tie goes to the first column)
+    assert t["p_optimal"].tolist() == [0.75, 0.25]
+    assert t["se"].iloc[0] == pytest.approx(math.sqrt(0.75 * 0.25 / 4))
+
+
+def test_preventive_and_operating_draws_scale_every_state_together():
+    case = example("pump")
+    text = example_text("pump") + """
+[psa.costs]
+preventive = { dist = "lognormal", median = 25, sdlog = 0.2 }
+operating = { dist = "uniform", low = 1, high = 3 }
+"""
+    spec = parse_psa(tomllib.loads(text), case)
+    base = case.problem
+    for i in range(5):
+        prob, _, values = draw_case(case, spec, 0, i)
+        np.testing.assert_allclose(prob.cp, base.cp * values["preventive"] / 25.0, rtol=1e-12)
+        np.testing.assert_allclose(prob.op, base.op * values["operating"] / 2.0, rtol=1e-12)
+        assert max(prob.cp) == pytest.approx(values["preventive"]) and 1 <= values["operating"] <= 3
+        # the other inputs are not drawn: exactly the base case's
+        np.testing.assert_array_equal(prob.transition, base.transition)
+        assert (prob.c_i, prob.c_c) == (base.c_i, base.c_c)
