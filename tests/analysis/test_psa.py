@@ -375,3 +375,16 @@ operating = { dist = "uniform", low = 1, high = 3 }
         # the other inputs are not drawn: exactly the base case's
         np.testing.assert_array_equal(prob.transition, base.transition)
         assert (prob.c_i, prob.c_c) == (base.c_i, base.c_c)
+
+
+def test_confusion_draws_in_the_rows(tmp_path):
+    case = example("pump")
+    text = example_text("pump") + "\n[psa]\nobservation = { concentration = 40 }\n"
+    spec = parse_psa(tomllib.loads(text), case)
+    res = run_psa(case, spec, 2, None, FAST, progress=False)
+    for i in range(2):
+        prob, src, _ = draw_case(case, spec, 0, i)
+        row = res.frame.iloc[i]
+        assert row["Z[worn][alarm]"] == src.matrix[prob.alive.index("worn"), src.labels.index("alarm")]
+        assert row["f_CBR0"] == evaluate_exact(prob, H.CBR0(), src.bank).cost_rate
+        assert row["f_TBI"] == res.base.row["g_TBI"]  # a time-based policy ignores the observations
