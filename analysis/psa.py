@@ -383,7 +383,7 @@ class PSASettings:
     pomdp_gap: float = 0.01
     pomdp_time_limit_s: float = 20.0
     tau_max: int = 30
-    mc_cycles: int = 20_000
+    mc_cycles: int = 200_000
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
                                         "solve stops."),
         pomdp_time_limit: float = typer.Option(20.0, "--pomdp-time-limit", help="Seconds per POMDP solve "
                                                "(safety limit)."),
-        mc_cycles: int = typer.Option(20_000, "--mc-cycles", min=2, help="Monte Carlo renewal cycles of the "
+        mc_cycles: int = typer.Option(200_000, "--mc-cycles", min=2, help="Monte Carlo renewal cycles of the "
                                       "base POMDP policy under each draw."),
         tau_max: int = typer.Option(30, "--tau-max", help="Largest period searched for TBR and TBI."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar over the draws "
