@@ -132,7 +132,8 @@ def _run(case, spec, draws, store, report_dir, settings, workers, scheduler, pro
                       executor=executor)
     summary, tables = summarize(res, grid)
     summary.update(store=str(store), report=str(report_dir / "report.html"))
-    meta = {"problem": problem_line(case.problem).removeprefix("problem: "), "observations": observation_note(case),
+    meta = {"problem": problem_line(case.problem).removeprefix("problem: "),
+            "observations": observation_note(case).removeprefix("observations: "),
             "uncertain inputs": "; ".join([*(f"{k}: {v}" for k, v in spec.source.items()),
                                            *(f"{c.key}: {c.dist}" for c in spec.costs)]),
             "draws": f"{summary['n_draws']} (seed {settings.seed}; store {store})"}
