@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -74,8 +75,10 @@ def register(app: typer.Typer) -> None:
             spec = parse_psa(load_toml(config), case)
             settings = PSASettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
                                    tau_max=tau_max, mc_cycles=mc_cycles, seed=seed)
-            check_store(store_dir, fingerprint(description(case, spec, settings)))
-            summary = _run(case, spec, draws, store_dir, report_dir, settings, workers, scheduler, progress, grid)
+            with _store_errors(store_dir):  # the sweep runner names its store --out; here it is --store
+                check_store(store_dir, fingerprint(description(case, spec, settings)))
+                summary = _run(case, spec, draws, store_dir, report_dir, settings, workers, scheduler, progress,
+                               grid)
             if fmt == Format.json:
                 echo_json(summary)
             elif fmt == Format.csv:
@@ -85,6 +88,19 @@ def register(app: typer.Typer) -> None:
             else:
                 for k in ("n_draws", "n_computed", "n_reused", "p_optimal", "evpi", "monitoring", "report", "store"):
                     typer.echo(f"{k}: {summary[k]}")
+
+
+@contextlib.contextmanager
+def _store_errors(store: Path):
+    """Re-raise the sweep runner's errors about its store (field ``--out``) as errors about ``--store``."""
+    from cbm_common import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        if exc.field == "--out" and str(exc.value) == str(store):
+            raise InputError("--store", exc.value, exc.problem) from None
+        raise
 
 
 def _default_store(report: Path) -> Path:

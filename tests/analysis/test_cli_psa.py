@@ -152,3 +152,11 @@ def test_one_draw_writes_strict_json(tmp_path, config):
     # one draw: the fixed decision is that draw's cheapest fixed policy, so its EVPI is 0; no standard error
     assert summary["evpi"]["se"] is None and summary["evpi_fixed"]["per_step"] == 0.0
     assert len(pd.read_csv(out / "tables" / "psa_ceac.csv")) == 4
+
+
+def test_a_store_of_another_psa_is_refused_naming_store(tmp_path, config):
+    args = ["psa", "--config", str(config), "--draws", "1", "--store", str(tmp_path / "s"), *FAST]
+    assert runner.invoke(app, [*args, "--out", str(tmp_path / "r1")]).exit_code == 0
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "r2"), "--seed", "1"])
+    assert res.exit_code == 2 and "--store" in res.stderr and "different" in res.stderr
+    assert not (tmp_path / "r2").exists()
