@@ -28,7 +28,8 @@ infinite concentration (TOML ``inf``), ``sdlog = 0``, ``sd = 0`` or ``low = high
 Reproducibility: draw ``i`` uses ``SeedSequence(seed, spawn_key=(i,))``
 (:func:`analysis.sweeps.point_seed`) and, inside it, one child per input (:data:`STREAMS`), so its
 parameters depend only on ``(seed, i)`` and on the input's own distribution: never on the number of
-draws, the workers or the scheduler. The rows are kept in a sweep store
+draws, the workers or the scheduler. The Monte Carlo of the base POMDP policy uses the same streams
+in every draw (:func:`mc_seed`, common random numbers). The rows are kept in a sweep store
 (:func:`analysis.sweep_runner.run_points`): a killed run resumes and a larger ``--draws`` computes
 only the new draws.
 
@@ -75,7 +76,10 @@ FAMILIES = ("TBR", "TBI", "CBR0", "CBR1", "CBR2", "RTF")
 TIME_BASED, CONDITION_BASED = ("TBR", "TBI", "RTF"), ("CBR0", "CBR1", "CBR2")
 #: Child index of each input's random stream inside a draw's SeedSequence.
 STREAMS: Mapping[str, int] = {"transition": 0, "observation": 1, "inspection": 2, "preventive": 3,
-                              "corrective": 4, "operating": 5, "solver": 6, "mc": 7}
+                              "corrective": 4, "operating": 5, "solver": 6}
+#: Second entropy word of the Monte Carlo streams of the base POMDP policy: ``SeedSequence((seed, MC_ENTROPY))``,
+#: the same in every draw (common random numbers), and never the SeedSequence of a draw.
+MC_ENTROPY = 0x6D63
 #: Relative tolerance of cost comparisons (ties).
 TOL = 1e-9
 
@@ -477,12 +481,19 @@ def evaluate_draw(case: MaintenanceCase, spec: PSASpec, base: BaseCase, settings
         row[f"f_{fam}"] = _objective(prob, evaluate_exact(prob, pol, src.bank))
     row["f_POMDP"] = row["f_POMDP_hw"] = math.nan
     if base.pomdp is not None:
-        mc_ss = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, STREAMS["mc"]))
+        mc_ss = mc_seed(settings.seed)
         ev = evaluate_mc(prob, base.pomdp, src.bank, cycles=int(settings.mc_cycles), seed=mc_ss)
         est = ev.value_est
         row["f_POMDP"], row["f_POMDP_hw"] = float(est.mean), float(est.half_width)
     row["seconds"] = time.perf_counter() - t0
     return row
+
+
+def mc_seed(seed: int) -> np.random.SeedSequence:
+    """The Monte Carlo streams of the base POMDP policy, common to every draw: with the same random
+    numbers in each, the draws' estimates differ only through their inputs (a draw with the base
+    inputs gives the same estimate every time)."""
+    return np.random.SeedSequence((int(seed), MC_ENTROPY))
 
 
 # ---------------------------------------------------------------------- running

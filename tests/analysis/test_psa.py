@@ -388,3 +388,18 @@ def test_confusion_draws_in_the_rows(tmp_path):
         assert row["Z[worn][alarm]"] == src.matrix[prob.alive.index("worn"), src.labels.index("alarm")]
         assert row["f_CBR0"] == evaluate_exact(prob, H.CBR0(), src.bank).cost_rate
         assert row["f_TBI"] == res.base.row["g_TBI"]  # a time-based policy ignores the observations
+
+
+def test_degenerate_draws_with_the_pomdp_have_no_fixed_evpi(tmp_path):
+    text = PAPER + "\n[psa]\ntransition = { concentration = inf }\n"
+    case, data = _case(tmp_path, text)
+    res = run_psa(case, parse_psa(data, case), 3, None, PSASettings(pomdp_gap=0.02, mc_cycles=3000), progress=False)
+    f = res.frame
+    # common random numbers: the base POMDP policy's estimate is the same in every (identical) draw
+    assert f["f_POMDP"].nunique() == 1 and f["f_POMDP_hw"].iloc[0] > 0
+    summary, _ = summarize(res)
+    assert summary["evpi_fixed"]["per_step"] == 0.0
+    # what is left: the estimate's error (within 3 half-widths of the policy's cost, itself between the
+    # certified bounds) and the solver's bracket
+    hw, bracket = f["f_POMDP_hw"].iloc[0], (f["g_pomdp"] - f["pomdp_lower"]).max()
+    assert 0 <= summary["evpi"]["per_step"] <= bracket + 6 * hw
