@@ -59,7 +59,7 @@ from cbm_pomdp.policies import heuristics as H
 
 __all__ = [
     "COST_KEYS", "DISTRIBUTIONS", "FAMILIES", "PSA_KEYS", "STREAMS", "CostDistribution", "PSAResult",
-    "PSASettings", "PSASpec", "BaseCase", "base_case", "ceac", "draw_case", "evaluate_draw", "evpi",
+    "PSASettings", "PSASpec", "BaseCase", "base_case", "ceac", "convergence", "draw_case", "evaluate_draw", "evpi",
     "p_optimal", "p_optimal_fixed", "parse_psa", "parse_wtp", "run_psa", "steps_per_year", "summarize",
 ]
 
@@ -702,6 +702,24 @@ def monitoring_split(frame: pd.DataFrame, base: BaseCase) -> tuple[np.ndarray, n
     return (frame[f"f_{tb}"].to_numpy(float), frame[f"f_{cb}"].to_numpy(float), names[tb], names[cb])
 
 
+def convergence(frame: pd.DataFrame, base: BaseCase, points: int = 50) -> pd.DataFrame:
+    """The running estimates over the first ``n`` draws, at up to ``points`` values of ``n``: the EVPI
+    (:func:`summarize`'s headline, with its standard error) and P(optimal) of every re-optimised policy.
+
+    A curve still moving at ``n = N`` says that more draws are needed.
+    """
+    pomdp = base.pomdp is not None
+    fixed, best = strategy_costs(frame, base), draw_optimum(frame)
+    win = winners(frame, pomdp)["winner"].to_numpy()
+    names = [*FAMILIES, *(["POMDP"] if pomdp else [])]
+    rows = []
+    for n in sorted({int(round(x)) for x in np.linspace(1, len(frame), min(points, len(frame)))}):
+        e = evpi(fixed.iloc[:n], best[:n])
+        rows.append({"n": n, "evpi": e["evpi"], "se": e["se"],
+                     **{f"p_{k}": float(np.mean(win[:n] == k)) for k in names}})
+    return pd.DataFrame(rows)
+
+
 def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[str, Any], dict[str, pd.DataFrame]]:
     """``(summary, tables)`` of a PSA: P(optimal), EVPI (per step, per year when ``[model] step`` is
     stated), the CEAC over ``wtp`` (default ``0 .. 1.2 max saving``, 51 points) and the draws."""
@@ -758,5 +776,5 @@ def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[st
     pfix = p_optimal_fixed(fixed)
     summary["p_optimal_fixed"] = dict(zip(pfix["strategy"], pfix["p_optimal"].astype(float), strict=True))
     tables = {"psa_draws": f, "psa_p_optimal": popt, "psa_p_optimal_fixed": pfix, "psa_evpi": evpi_table,
-              "psa_ceac": curve, "psa_mean_cost": mean_cost}
+              "psa_ceac": curve, "psa_mean_cost": mean_cost, "psa_convergence": convergence(f, base)}
     return summary, tables

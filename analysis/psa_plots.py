@@ -4,7 +4,8 @@
 * :func:`plot_ceac`: the cost-effectiveness acceptability curve, P(monitoring is optimal) against
   the willingness to pay per step for the monitoring service;
 * :func:`plot_expected_loss`: the expected-loss curves of both strategies and the frontier (EVPI);
-* :func:`plot_costs`: the distribution over the draws of each fixed strategy's cost.
+* :func:`plot_costs`: the distribution over the draws of each fixed strategy's cost;
+* :func:`plot_convergence`: the running EVPI and P(optimal) against the number of draws.
 
 :func:`psa_section` assembles them with the tables into one :class:`~analysis.reports.ReportSection`.
 """
@@ -22,7 +23,7 @@ from analysis.plots import _figure, _save
 from analysis.reports import ReportSection, format_value
 from analysis.sweep_plots import POLICY_COLORS
 
-__all__ = ["plot_ceac", "plot_costs", "plot_expected_loss", "plot_p_optimal", "psa_section"]
+__all__ = ["plot_ceac", "plot_convergence", "plot_costs", "plot_expected_loss", "plot_p_optimal", "psa_section"]
 
 _COLORS = {**POLICY_COLORS, "RTF": "#444444"}
 
@@ -89,6 +90,28 @@ def plot_costs(costs: pd.DataFrame, path: str | Path, unit: str = "cost per step
     return _save(fig, path)
 
 
+def plot_convergence(table: pd.DataFrame, path: str | Path, unit: str = "per step") -> Path:
+    """Running EVPI (with 1.96 se) and running P(optimal) of each policy that wins a draw, against n."""
+    fig = _figure(7.2, 3.4)
+    left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    n = table["n"].to_numpy(float)
+    ev, se = table["evpi"].to_numpy(float), np.nan_to_num(table["se"].to_numpy(float))
+    left.plot(n, ev, color="#444444")
+    left.fill_between(n, ev - 1.96 * se, ev + 1.96 * se, color="#999999", alpha=0.3)
+    left.set_xlabel("draws")
+    left.set_ylabel(f"EVPI ({unit})")
+    left.set_title("Running EVPI (95 % band)", fontsize=10)
+    for col in [c for c in table.columns if c.startswith("p_") and table[c].max() > 0]:
+        k = col.removeprefix("p_")
+        right.plot(n, table[col], label=k, color=_COLORS.get(k, "#777777"))
+    right.set_ylim(-0.02, 1.02)
+    right.set_xlabel("draws")
+    right.set_ylabel("P(cost-optimal)")
+    right.legend(fontsize=8, frameon=False)
+    right.set_title("Running P(optimal)", fontsize=10)
+    return _save(fig, path)
+
+
 def _fmt(x: Any) -> str:
     return "n/a" if x is None else format_value(x)
 
@@ -104,6 +127,7 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
                               (summary["monitoring"]["monitoring"], summary["monitoring"]["no_monitoring"])),
         "psa_expected_loss": plot_expected_loss(tables["psa_ceac"], figure_dir / "psa_expected_loss.png", unit),
         "psa_costs": plot_costs(costs, figure_dir / "psa_costs.png", unit),
+        "psa_convergence": plot_convergence(tables["psa_convergence"], figure_dir / "psa_convergence.png", unit),
     }
     e, ef, mon = summary["evpi"], summary["evpi_fixed"], summary["monitoring"]
     best = max(summary["p_optimal"].items(), key=lambda kv: kv[1])

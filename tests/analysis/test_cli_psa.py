@@ -61,13 +61,14 @@ def test_report_matches_the_library_and_resumes(tmp_path, config):
     # the store beside the report, readable as one table; the report's tables hold rows
     store = tmp_path / "r-draws"
     assert len(pd.read_parquet(store)) == 4
-    for name in ("psa_p_optimal", "psa_evpi", "psa_ceac", "psa_draws", "psa_mean_cost"):
+    for name in ("psa_p_optimal", "psa_p_optimal_fixed", "psa_evpi", "psa_ceac", "psa_draws", "psa_mean_cost",
+                 "psa_convergence"):
         assert len(pd.read_csv(out / "tables" / f"{name}.csv")) > 0
     pd.testing.assert_frame_equal(pd.read_parquet(out / "tables" / "psa_ceac.parquet"), tables["psa_ceac"])
     # every figure of the HTML decodes as a PNG
     html = (out / "report.html").read_text()
     uris = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
-    assert len(uris) == 4
+    assert len(uris) == 5
     for u in uris:
         img = Image.open(io.BytesIO(base64.b64decode(u)))
         img.load()

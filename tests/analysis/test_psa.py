@@ -403,3 +403,18 @@ def test_degenerate_draws_with_the_pomdp_have_no_fixed_evpi(tmp_path):
     # certified bounds) and the solver's bracket
     hw, bracket = f["f_POMDP_hw"].iloc[0], (f["g_pomdp"] - f["pomdp_lower"]).max()
     assert 0 <= summary["evpi"]["per_step"] <= bracket + 6 * hw
+
+
+def test_convergence_ends_at_the_summary(tmp_path):
+    case, data = _case(tmp_path, PAPER_PSA)
+    res = run_psa(case, parse_psa(data, case), 5, None, FAST, progress=False)
+    summary, tables = summarize(res)
+    conv = tables["psa_convergence"]
+    assert conv["n"].tolist() == [1, 2, 3, 4, 5]
+    last = conv.iloc[-1]
+    assert last["evpi"] == summary["evpi"]["per_step"] and last["se"] == summary["evpi"]["se"]
+    for k, p in summary["p_optimal"].items():
+        assert last[f"p_{k}"] == p
+    # the first n draws' EVPI is the EVPI of a run of n draws (draw i does not depend on N)
+    three = run_psa(case, parse_psa(data, case), 3, None, FAST, progress=False, base=res.base)
+    assert conv.iloc[2]["evpi"] == summarize(three)[0]["evpi"]["per_step"]
