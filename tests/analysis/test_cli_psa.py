@@ -5,10 +5,15 @@ from __future__ import annotations
 import base64
 import io
 import json
+import os
 import re
+import signal
 import socket
+import subprocess
+import sys
 import time
 import tomllib
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -17,6 +22,7 @@ from typer.testing import CliRunner
 
 from analysis.cli import app
 from analysis.psa import PSASettings, parse_psa, run_psa, summarize
+from analysis.sweep_runner import read_store
 from cbm_pomdp.case import load_case
 
 runner = CliRunner()
@@ -161,3 +167,34 @@ def test_a_store_of_another_psa_is_refused_naming_store(tmp_path, config):
     res = runner.invoke(app, [*args, "--out", str(tmp_path / "r2"), "--seed", "1"])
     assert res.exit_code == 2 and "--store" in res.stderr and "different" in res.stderr
     assert not (tmp_path / "r2").exists()
+
+
+@pytest.mark.skipif(os.name != "posix", reason="kill -9 as an operating system delivers it")
+def test_a_killed_run_resumes_with_the_same_draws(tmp_path, config):
+    store, n = tmp_path / "s", 40
+    args = ["psa", "--config", str(config), "--draws", str(n), "--store", str(store), *FAST]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]),
+                                                        os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-c", "from analysis.cli import main; main()", *args, "--out", str(tmp_path / "r1")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(store.glob("part-*.parquet")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    kept = len(read_store(store))
+    assert 0 < kept < n
+    assert not (tmp_path / "r1").exists()  # no report from the killed run
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "r2"), "--format", "json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    assert (s["n_reused"], s["n_computed"]) == (kept, n - kept)
+    case = load_case(config)
+    fresh = run_psa(case, parse_psa(tomllib.loads(CONFIG), case), n, None, PSASettings(pomdp=False), progress=False)
+    got = read_store(store).rename(columns={"point_id": "draw"}).drop(columns="seconds")
+    pd.testing.assert_frame_equal(got, fresh.frame.drop(columns="seconds"))
