@@ -455,6 +455,9 @@ def _objective(problem: CBMProblem, ev: Any) -> float:
 
 def base_case(case: MaintenanceCase, settings: PSASettings) -> BaseCase:
     """Optimise every family (and solve the POMDP) on the base case: the fixed decisions."""
+    if settings.pomdp and case.problem.discount is not None:
+        raise InputError("--pomdp", True, "the per-draw POMDP solver (as in cbm sweep) is average-cost; for a "
+                         "discounted problem use --no-pomdp")
     row, res, _ = _evaluate(case.problem, case.source, settings, as_seed_sequence(settings.seed))
     pol = {"TBR": H.TBR(int(row["param_TBR"])), "TBI": H.TBI(int(row["param_TBI"])), "CBR0": H.CBR0(),
            "CBR1": H.CBR1(float(row["param_CBR1"])), "CBR2": H.CBR2(float(row["param_CBR2"])),
@@ -510,6 +513,7 @@ class PSAResult:
     wall_time_s: float
     store: Any = None
     step: str = ""
+    discount: float | None = None
 
 
 def description(case: MaintenanceCase, spec: PSASpec, settings: PSASettings) -> dict[str, Any]:
@@ -546,7 +550,7 @@ def run_psa(case: MaintenanceCase, spec: PSASpec, n_draws: int, store: str | os.
                      scheduler=scheduler, executor=executor, progress=progress, desc="psa")
     frame = res.frame[res.frame["point_id"] < n_draws].rename(columns={"point_id": "draw"}).reset_index(drop=True)
     return PSAResult(frame, b, spec, st, res.n_computed, res.n_reused, res.wall_time_s, res.store,
-                     case.problem.step)
+                     case.problem.step, case.problem.discount)
 
 
 # ---------------------------------------------------------------------- the figures of the draws
@@ -639,7 +643,7 @@ def parse_wtp(spec: str) -> np.ndarray:
     return np.linspace(a, b, n)
 
 
-def ceac(no_monitoring: np.ndarray, monitoring: np.ndarray, wtp: np.ndarray) -> pd.DataFrame:
+def ceac(no_monitoring: np.ndarray, monitoring: np.ndarray, wtp: np.ndarray, per_step: float = 1.0) -> pd.DataFrame:
     """The cost-effectiveness acceptability curve and the expected-loss curves of buying monitoring.
 
     Net benefit view with the willingness to pay ``w`` as the price per step of the monitoring
@@ -648,15 +652,17 @@ def ceac(no_monitoring: np.ndarray, monitoring: np.ndarray, wtp: np.ndarray) -> 
     its price), ``p_monitoring(w) = P(delta > w)`` (ties go to no monitoring), the expected losses are
     ``loss_monitoring = E[max(0, w - delta)]`` and ``loss_no_monitoring = E[max(0, delta - w)]``, the
     *frontier* strategy is the one of least expected cost (monitoring while ``w < E[delta]``) and its
-    loss is the EVPI at ``w``.
+    loss is the EVPI at ``w``. ``per_step``: what a price of 1 per step adds to a cost (1 for a cost
+    per step; ``1 / (1 - discount)`` for an expected discounted cost, the price paid every step); the
+    losses are in the costs' unit, ``wtp`` stays a price per step.
     """
     delta = np.asarray(no_monitoring, float) - np.asarray(monitoring, float)
-    w = np.asarray(wtp, float)[:, None]
+    w = float(per_step) * np.asarray(wtp, float)[:, None]
     d = delta[None, :]
     lm = np.maximum(0.0, w - d).mean(axis=1)
     ln = np.maximum(0.0, d - w).mean(axis=1)
     frontier = np.where(w[:, 0] < delta.mean(), "monitoring", "no monitoring")
-    return pd.DataFrame({"wtp": w[:, 0], "p_monitoring": (d > w).mean(axis=1), "loss_monitoring": lm,
+    return pd.DataFrame({"wtp": np.asarray(wtp, float), "p_monitoring": (d > w).mean(axis=1), "loss_monitoring": lm,
                          "loss_no_monitoring": ln, "frontier": frontier, "evpi": np.minimum(lm, ln)})
 
 
@@ -731,10 +737,12 @@ def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[st
     e_full = evpi(fixed, draw_optimum(f))
     no_mon, mon, name_no, name_mon = monitoring_split(f, base)
     delta = no_mon - mon
+    disc = result.discount
+    per_step = 1.0 if disc is None else 1.0 / (1.0 - disc)
     if wtp is None:
-        top = float(np.max(delta))
+        top = float(np.max(delta)) / per_step
         wtp = np.linspace(0.0, 1.2 * top if top > 0 else 1.0, 51)
-    curve = ceac(no_mon, mon, wtp)
+    curve = ceac(no_mon, mon, wtp, per_step)
     spy = steps_per_year(result.step)
 
     def per_year(x: float) -> float | None:
@@ -768,9 +776,10 @@ def summarize(result: PSAResult, wtp: np.ndarray | None = None) -> tuple[dict[st
                  "decision": e_full["decision"]},
         "evpi_fixed": {"per_step": e_fixed["evpi"], "se": e_fixed["se"], "per_year": per_year(e_fixed["evpi"])},
         "base_policies": base.names,
-        "monitoring": {"no_monitoring": name_no, "monitoring": name_mon, "mean_saving_per_step": crossing,
+        "objective": "average" if disc is None else f"discounted {disc:g}",
+        "monitoring": {"no_monitoring": name_no, "monitoring": name_mon, "mean_saving_per_step": crossing / per_step,
                        "p_cheaper_at_zero_price": float(np.mean(delta > 0)),
-                       "max_saving_per_step": float(np.max(delta))},
+                       "max_saving_per_step": float(np.max(delta)) / per_step},
         "fixed_pomdp_evaluation": "monte carlo" if pomdp else None,
     }
     pfix = p_optimal_fixed(fixed)

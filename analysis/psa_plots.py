@@ -42,7 +42,7 @@ def plot_p_optimal(table: pd.DataFrame, path: str | Path) -> Path:
     return _save(fig, path)
 
 
-def plot_ceac(curve: pd.DataFrame, path: str | Path, unit: str = "per step",
+def plot_ceac(curve: pd.DataFrame, path: str | Path,
               names: tuple[str, str] = ("condition-based", "time-based")) -> Path:
     """P(monitoring is optimal) and P(no monitoring) against the willingness to pay; frontier marked.
 
@@ -57,7 +57,7 @@ def plot_ceac(curve: pd.DataFrame, path: str | Path, unit: str = "per step",
     ax.plot(w[front], curve["p_monitoring"][front], "o", ms=3, color=_COLORS["POMDP"], label="frontier")
     ax.plot(w[~front], 1 - curve["p_monitoring"][~front], "o", ms=3, color=_COLORS["TBI"])
     ax.set_ylim(-0.02, 1.02)
-    ax.set_xlabel(f"willingness to pay for monitoring ({unit})")
+    ax.set_xlabel("willingness to pay for monitoring (price per step)")
     ax.set_ylabel("P(strategy is cost-optimal)")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("Cost-effectiveness acceptability curve", fontsize=10)
@@ -72,7 +72,7 @@ def plot_expected_loss(curve: pd.DataFrame, path: str | Path, unit: str = "per s
     ax.plot(w, curve["loss_monitoring"], color=_COLORS["POMDP"], label="monitoring")
     ax.plot(w, curve["loss_no_monitoring"], color=_COLORS["TBI"], label="no monitoring")
     ax.fill_between(w, 0, curve["evpi"], color="#999999", alpha=0.3, label="frontier (EVPI)")
-    ax.set_xlabel(f"willingness to pay for monitoring ({unit})")
+    ax.set_xlabel("willingness to pay for monitoring (price per step)")
     ax.set_ylabel(f"expected loss ({unit})")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("Expected loss curves", fontsize=10)
@@ -123,7 +123,7 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
     unit = "expected discounted cost" if discounted else "per step"
     figs = {
         "psa_p_optimal": plot_p_optimal(tables["psa_p_optimal"], figure_dir / "psa_p_optimal.png"),
-        "psa_ceac": plot_ceac(tables["psa_ceac"], figure_dir / "psa_ceac.png", unit,
+        "psa_ceac": plot_ceac(tables["psa_ceac"], figure_dir / "psa_ceac.png",
                               (summary["monitoring"]["monitoring"], summary["monitoring"]["no_monitoring"])),
         "psa_expected_loss": plot_expected_loss(tables["psa_ceac"], figure_dir / "psa_expected_loss.png", unit),
         "psa_costs": plot_costs(costs, figure_dir / "psa_costs.png", unit),
@@ -145,8 +145,9 @@ def psa_section(summary: Mapping[str, Any], tables: Mapping[str, pd.DataFrame], 
         f"Among the fixed base-case policies only, it is {_fmt(ef['per_step'])} ± {_fmt(1.96 * ef['se'])}.\n\n"
         f"Monitoring: the best base-case condition-based policy ({mon['monitoring']}) against the best "
         f"time-based one ({mon['no_monitoring']}). It is cheaper in "
-        f"{100 * mon['p_cheaper_at_zero_price']:.1f} % of the draws when monitoring is free, saves "
-        f"{_fmt(mon['mean_saving_per_step'])} on average and at most {_fmt(mon['max_saving_per_step'])}; "
+        f"{100 * mon['p_cheaper_at_zero_price']:.1f} % of the draws when monitoring is free, and worth a "
+        f"price of {_fmt(mon['mean_saving_per_step'])} per step on average, at most "
+        f"{_fmt(mon['max_saving_per_step'])}; "
         "the acceptability curve gives the probability that it stays optimal when the monitoring "
         "service costs the willingness to pay on the x-axis. The base POMDP policy is evaluated under "
         "each draw by Monte Carlo (its half-width is in the draws table), the other fixed policies exactly."

@@ -228,7 +228,7 @@ def test_draws_reproducible_for_any_count_workers_and_resumed_store(tmp_path):
     prob, _, values = draw_case(case, spec, 0, 4)
     row = fresh.frame.iloc[4]
     assert row["draw.inspection"] == values["inspection"] and row["C_C"] == prob.c_c
-    assert row["f_TBR"] == evaluate_exact(prob, base.policies["TBR"], case.bank).cost_rate
+    assert row["f_TBR"] == pytest.approx(evaluate_exact(prob, base.policies["TBR"], case.bank).cost_rate, rel=1e-12)
     assert row["p_HO"] == prob.transition[0, 1]
     # another seed draws other values
     other = run_psa(case, spec, 2, None, PSASettings(pomdp=False, seed=1), progress=False)
@@ -418,3 +418,31 @@ def test_convergence_ends_at_the_summary(tmp_path):
     # the first n draws' EVPI is the EVPI of a run of n draws (draw i does not depend on N)
     three = run_psa(case, parse_psa(data, case), 3, None, FAST, progress=False, base=res.base)
     assert conv.iloc[2]["evpi"] == summarize(three)[0]["evpi"]["per_step"]
+
+
+def test_ceac_of_a_discounted_cost_prices_every_step():
+    no_mon, mon = np.array([50.0, 40.0, 60.0]), np.array([30.0, 35.0, 30.0])  # savings 20, 5, 30
+    w = np.array([0.0, 0.2, 0.5, 1.0, 2.0])
+    c = ceac(no_mon, mon, w, per_step=20.0)  # a discount of 0.95: a price w every step costs 20 w
+    assert c["wtp"].tolist() == w.tolist()
+    assert c["p_monitoring"].tolist() == [1.0, 1.0, 2 / 3, 1 / 3, 0.0]  # P(delta > 20 w)
+    assert c["loss_monitoring"].iloc[3] == pytest.approx((0 + 15 + 0) / 3)
+
+
+def test_discounted_problem(tmp_path):
+    text = PAPER_PSA + '\n[objective]\nkind = "discounted"\ndiscount = 0.95\n'
+    case, data = _case(tmp_path, text)
+    spec = parse_psa(data, case)
+    with pytest.raises(InputError) as err:
+        run_psa(case, spec, 2, None, PSASettings(), progress=False)
+    assert err.value.field == "--pomdp"
+    res = run_psa(case, spec, 3, None, FAST, progress=False)
+    prob, src, _ = draw_case(case, spec, 0, 1)
+    ev = evaluate_exact(prob, res.base.policies["TBI"], src.bank)  # the expected discounted cost
+    assert res.frame["f_TBI"].iloc[1] == pytest.approx(ev.value, rel=1e-12) and ev.value > 10 * ev.cost_rate
+    summary, tables = summarize(res)
+    f = res.frame
+    saving = (f["f_TBI"] - f["f_CBR2"]).to_numpy()  # the base case's best of each kind on the paper's case
+    assert summary["monitoring"]["mean_saving_per_step"] == pytest.approx(saving.mean() * 0.05)
+    c = tables["psa_ceac"]
+    assert np.all(c.loc[c["wtp"] * 20 >= saving.max() * (1 + 1e-12), "p_monitoring"] == 0)
