@@ -29,7 +29,7 @@ _COLORS = {**POLICY_COLORS, "RTF": "#444444"}
 
 
 def plot_p_optimal(table: pd.DataFrame, path: str | Path) -> Path:
-    """Bar chart of ``p_optimal`` per policy (:func:`analysis.psa.p_optimal`), with 1.96 se bars."""
+    """Bar chart of ``p_optimal`` per policy (:func:`analysis.psa_summary.p_optimal`), with 1.96 se bars."""
     fig = _figure(6.0, 3.4)
     ax = fig.add_subplot()
     x = np.arange(len(table))

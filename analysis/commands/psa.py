@@ -63,7 +63,8 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from analysis._inputs import load_case
-            from analysis.psa import PSASettings, description, parse_psa, parse_wtp
+            from analysis.psa import PSASettings, description, parse_psa
+            from analysis.psa_summary import parse_wtp
             from analysis.sweep_runner import check_store, fingerprint
             from cbm_pomdp.model import load_toml
 
@@ -136,8 +137,9 @@ def _check_out(report: Path, store: Path) -> None:
 def _run(case, spec, draws, store, report_dir, settings, workers, scheduler, progress, grid) -> dict:
     from analysis._fsutil import staged_dir
     from analysis._inputs import observation_note, problem_line
-    from analysis.psa import base_case, run_psa, strategy_costs, summarize
+    from analysis.psa import base_case, run_psa
     from analysis.psa_plots import psa_section
+    from analysis.psa_summary import strategy_costs, summarize
     from analysis.reports import Report, write_report
     from analysis.sweep_runner import open_executor
     from cbm_common.atomic import atomic_output

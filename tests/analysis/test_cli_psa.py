@@ -21,7 +21,8 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from analysis.cli import app
-from analysis.psa import PSASettings, parse_psa, run_psa, summarize
+from analysis.psa import PSASettings, parse_psa, run_psa
+from analysis.psa_summary import summarize
 from analysis.sweep_runner import read_store
 from cbm_pomdp.case import load_case
 

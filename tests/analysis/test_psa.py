@@ -9,18 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.psa import (
-    FAMILIES,
-    BaseCase,
-    CostDistribution,
-    PSASettings,
+from analysis.psa import FAMILIES, BaseCase, CostDistribution, PSASettings, draw_case, parse_psa, run_psa
+from analysis.psa_summary import (
     ceac,
-    draw_case,
     evpi,
     p_optimal,
-    parse_psa,
+    p_optimal_fixed,
     parse_wtp,
-    run_psa,
     steps_per_year,
     summarize,
     winners,
@@ -350,8 +345,6 @@ def test_pump_observation_draws_feed_the_policies(tmp_path):
 
 
 def test_p_optimal_fixed_by_hand():
-    from analysis.psa import p_optimal_fixed
-
     costs = pd.DataFrame({"A": [1.0, 3.0, 2.0, 2.0], "B": [2.0, 1.0, 2.5, 2.0]})
     t = p_optimal_fixed(costs)  # winners A, B, A, A (the tie goes to the first column)
     assert t["p_optimal"].tolist() == [0.75, 0.25]
