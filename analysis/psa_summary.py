@@ -25,12 +25,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.policy_report import steps_per_year  # the per-year convention of every report
 from analysis.psa import CONDITION_BASED, FAMILIES, TIME_BASED, TOL, BaseCase, PSAResult
 from cbm_common import InputError
 
 __all__ = [
     "ceac", "convergence", "draw_optimum", "evpi", "monitoring_split", "p_optimal", "p_optimal_fixed",
-    "parse_wtp", "steps_per_year", "strategy_costs", "summarize", "winners",
+    "parse_wtp", "strategy_costs", "summarize", "winners",
 ]
 
 
@@ -144,18 +145,6 @@ def ceac(no_monitoring: np.ndarray, monitoring: np.ndarray, wtp: np.ndarray, per
     frontier = np.where(w[:, 0] < delta.mean(), "monitoring", "no monitoring")
     return pd.DataFrame({"wtp": np.asarray(wtp, float), "p_monitoring": (d > w).mean(axis=1), "loss_monitoring": lm,
                          "loss_no_monitoring": ln, "frontier": frontier, "evpi": np.minimum(lm, ln)})
-
-
-_UNIT_DAYS = {"hour": 1 / 24, "day": 1.0, "week": 7.0, "month": 365.25 / 12, "year": 365.25}
-
-
-def steps_per_year(step: str) -> float | None:
-    """Steps per year of ``[model] step`` (``"1 week"`` -> 365.25 / 7 = 52.18); None when not parsable."""
-    m = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)?\s*([a-z]+?)s?\s*", str(step or "").lower())
-    if m is None or m.group(2) not in _UNIT_DAYS:
-        return None
-    k = float(m.group(1) or 1.0)
-    return 365.25 / (k * _UNIT_DAYS[m.group(2)]) if k > 0 else None
 
 
 def strategy_costs(frame: pd.DataFrame, base: BaseCase) -> pd.DataFrame:

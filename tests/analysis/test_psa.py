@@ -16,7 +16,6 @@ from analysis.psa_summary import (
     p_optimal,
     p_optimal_fixed,
     parse_wtp,
-    steps_per_year,
     summarize,
     winners,
 )
@@ -321,17 +320,12 @@ def test_ceac_of_a_run(tmp_path):
     assert isinstance(res.base, BaseCase)
 
 
-def test_wtp_and_steps_per_year():
+def test_wtp_grid():
     np.testing.assert_array_equal(parse_wtp("0:50:26"), np.linspace(0, 50, 26))
     for bad in ("0:50", "5:1:3", "-1:2:3", "0:1:1", "a:b:3"):
         with pytest.raises(InputError) as err:
             parse_wtp(bad)
         assert err.value.field == "--wtp"
-    assert steps_per_year("1 week") == pytest.approx(365.25 / 7)
-    assert steps_per_year("2 weeks") == pytest.approx(365.25 / 14)
-    assert steps_per_year("8 hours") == pytest.approx(365.25 * 3)
-    assert steps_per_year("month") == pytest.approx(12)
-    assert steps_per_year("") is None and steps_per_year("a fortnight") is None
 
 
 def test_pump_observation_draws_feed_the_policies(tmp_path):
