@@ -1,0 +1,167 @@
+"""``cbm fit``: fit the transition matrix (and confusion matrix) of a config from maintenance logs.
+
+Reads the log (:mod:`cbm_pomdp.observe.logs`), runs the multi-start EM and the asset bootstrap
+(:mod:`cbm_pomdp.observe.fit`), writes the fitted config atomically and, with ``--report``, a report
+directory with the estimates and the robustness of the policy solved on them
+(:mod:`analysis.fit_report`). Nothing is written when anything fails.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import typer
+
+from analysis._options import BankOpt, Format, FormatOpt, SeedOpt, echo_err, echo_json, handle_errors
+
+__all__ = ["REPORT_KIND", "REPORT_MARKER", "register"]
+
+#: The marker file of a fit report directory (how a previous report is recognised and replaced).
+REPORT_MARKER = "fit-report.json"
+REPORT_KIND = "cbm-fit-report"
+
+
+def _check_report_dir(report: Path, out: Path) -> Path:
+    from cbm_common import InputError
+
+    r = Path(os.path.abspath(report))
+    if r == Path(os.path.abspath(out)):
+        raise InputError("--report", str(report), "must differ from --out")
+    if r.exists() and not r.is_dir():
+        raise InputError("--report", str(report), "exists and is not a directory")
+    if r.is_dir() and any(r.iterdir()):
+        try:
+            kind = json.loads((r / REPORT_MARKER).read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            kind = None
+        if kind != REPORT_KIND:
+            raise InputError("--report", str(report), "is a non-empty directory that is not a previous cbm fit report")
+    if not r.parent.is_dir():
+        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} does not exist")
+    return report
+
+
+def _estimates_table(fit) -> str:
+    """The fitted transition matrix with its intervals, one line per allowed entry."""
+    from analysis.fit_report import estimate_tables
+
+    frame = estimate_tables(fit)["fit_transition"]
+    pct = f"{fit.level * 100:g} %"
+    lines = [f"{'from':>10} -> {'to':<10} {'estimate':>9}  {pct + ' interval':>20}  {'expected count':>14}"]
+    for r in frame.itertuples():
+        lines.append(f"{r[1]:>10} -> {r[2]:<10} {r.estimate:9.4f}  [{r.lo:8.4f}, {r.hi:8.4f}]  "
+                     f"{r.expected_count:14.1f}")
+    return "\n".join(lines)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("fit")
+    def fit(
+        logs: Path = typer.Option(..., "--logs", help="Maintenance log (CSV or Parquet): one row per asset and step "
+                                  "with columns asset, [cycle], step, label or p_<label>..., inspection, replacement, "
+                                  "cause (docs/fitting.md)."),
+        config: Path = typer.Option(..., "--config", help="Structure config (TOML, docs/configuration.md): its "
+                                    "[model] transition gives the allowed transitions (zero = impossible; the "
+                                    "positive values are EM's first start), the rest of it is copied to --out."),
+        out: Path = typer.Option(..., "--out", help="Fitted config to write (TOML): the structure with the fitted "
+                                 "matrices and a [fit] section; `cbm solve --config OUT` reads it."),
+        bank: Path = BankOpt,
+        starts: int = typer.Option(5, "--starts", min=1, help="EM starts: the structure's matrix and STARTS - 1 "
+                                   "random ones; the best likelihood is kept."),
+        bootstrap: int = typer.Option(200, "--bootstrap", min=0, help="Bootstrap resamples of the assets for the "
+                                      "intervals and the robustness report (0: none)."),
+        level: float = typer.Option(0.9, "--level", help="Level of the bootstrap percentile intervals, in (0, 1)."),
+        fit_confusion: bool = typer.Option(False, "--fit-confusion", help="Also fit the confusion matrix (needs "
+                                           "[observation] kind = \"confusion\"; its matrix is the start)."),
+        seed: int = SeedOpt,
+        workers: int = typer.Option(1, "--workers", min=1, help="Processes for the bootstrap (the result does not "
+                                    "depend on it)."),
+        report: Path = typer.Option(None, "--report", help="Also write a report directory: report.html/.md, "
+                                    "tables (CSV and Parquet) of the estimates with intervals, and the robustness "
+                                    "of the policy solved on the estimate (its regret under the resamples)."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars on stderr (shown only "
+                                      "when stderr is a terminal)."),
+        fmt: Format = FormatOpt,
+    ) -> None:
+        """Fit the transition matrix P of a config (and, if asked, its confusion matrix) to maintenance logs.
+
+        EM over the logged histories (censored cycles included: an asset still running, a preventive
+        replacement with the state unknown; imperfect inspections weighed by the config's detection
+        probabilities), from several starts; bootstrap percentile intervals for every entry by
+        resampling assets; the log-likelihood and the log's size and censoring are reported. Example:
+
+            cbm fit --logs pump_logs.csv --config pump.toml --out fitted.toml --report fit-report
+        """
+        with handle_errors():
+            from analysis._fsutil import staged_dir
+            from analysis._inputs import load_case
+            from analysis.fit_report import fit_report, robustness
+            from analysis.reports import write_report
+            from cbm_common import InputError, atomic_output, check_writable
+            from cbm_pomdp.model import load_toml
+            from cbm_pomdp.observe.fit import dump_config, fit_logs, fitted_config
+            from cbm_pomdp.observe.logs import read_logs
+
+            if not 0.0 < level < 1.0:
+                raise InputError("--level", level, "must lie in (0, 1)")
+            out_path = check_writable(out, "--out")
+            if Path(os.path.abspath(out)) in (Path(os.path.abspath(config)), Path(os.path.abspath(logs))):
+                raise InputError("--out", str(out), "must not overwrite --config or --logs")
+            report_dir = _check_report_dir(report, out) if report is not None else None
+            case = load_case(config, bank)
+            obs = case.source.observation_model()
+            log = read_logs(logs, case.problem, obs, labels=case.source.labels)
+            res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level,
+                           fit_confusion=fit_confusion, seed=seed, workers=workers, progress=progress)
+            structure = load_toml(config)
+            data = fitted_config(res, structure, config, out_path)
+            header = (f"Fitted by `cbm fit` from the log {log.source} ({log.n_assets} assets, {log.n_cycles} cycles, "
+                      f"{log.n_steps} steps) on the structure {Path(config).name}.\n"
+                      f"log-likelihood {res.log_likelihood:.6f}; {starts} EM starts; {bootstrap} bootstrap resamples "
+                      f"({level * 100:g} % intervals in [fit]); seed {seed}.")
+            text = dump_config(data, header)
+            robust = robustness(res, case, progress=progress) if report_dir is not None else None
+            if report_dir is not None:
+                with staged_dir(report_dir, "--report", "cbm fit") as (new, scratch):
+                    (scratch / "figures").mkdir()
+                    rep = fit_report(res, case, scratch / "figures", robust, Path(config).name)
+                    write_report(rep, new)
+                    with atomic_output(new / REPORT_MARKER) as tmp:
+                        tmp.write_text(json.dumps({"kind": REPORT_KIND, "config": str(config), "logs": str(logs),
+                                                   "robustness": robust[0]}, indent=2))
+            with atomic_output(out_path, "--out") as tmp:
+                tmp.write_text(text, encoding="utf-8")
+            summary = {"out": str(out), "logs": log.source, "n_assets": log.n_assets, "n_cycles": log.n_cycles,
+                       "n_steps": log.n_steps, "censoring": log.censoring(), "log_likelihood": res.log_likelihood,
+                       "starts": starts, "best_start": res.em.best_start,
+                       "start_log_likelihoods": [float(x) for x in res.em.start_log_likelihoods],
+                       "em_iterations": res.em.n_iter, "converged": bool(res.em.converged),
+                       "bootstrap": bootstrap, "level": level, "fit": data["fit"]}
+            if report_dir is not None:
+                summary["report"] = str(Path(report_dir) / "report.html")
+                summary["robustness"] = robust[0]
+            if fmt == Format.json:
+                echo_json(summary)
+                return
+            if fmt == Format.csv:
+                from analysis.fit_report import estimate_tables
+
+                typer.echo(estimate_tables(res)["fit_transition"].to_csv(index=False), nl=False)
+                echo_err(f"wrote {out}")
+                return
+            c = log.censoring()
+            typer.echo(f"log: {log.source}: {log.n_assets} assets, {log.n_cycles} cycles, {log.n_steps} steps; cycles "
+                       f"ended by failure {c['corrective']}, by preventive replacement {c['preventive']} (after a "
+                       f"reported defect {c['defect']}), still running {c['running']}")
+            typer.echo(f"log-likelihood {res.log_likelihood:.6f} (best of {starts} starts: start {res.em.best_start}; "
+                       f"{res.em.n_iter} EM iterations, {'converged' if res.em.converged else 'NOT converged'})")
+            typer.echo(_estimates_table(res))
+            if robust is not None and robust[1].shape[0]:
+                s = robust[0]
+                typer.echo(f"robustness: {s['policy']} (solved on the estimate) has regret mean "
+                           f"{s['regret_mean']:.4g}, "
+                           f"90 % quantile {s['regret_q90']:.4g}, P(regret > 1 %) = {s['p_regret_over_1pct']:.3f} "
+                           f"over {s['resamples']} resamples")
+            typer.echo(f"wrote {out}" + (f" and {report_dir}/" if report_dir is not None else ""))

@@ -1,0 +1,188 @@
+"""The report of ``cbm fit``: the estimates with their intervals, and how robust a policy solved on them is.
+
+**Robustness.** The policy an analyst would deploy is solved on the estimate: the best of the
+optimisable heuristics (TBR, TBI and, with condition monitoring, CBR1 and CBR2), each at its exact
+optimum (:func:`cbm_pomdp.evaluation.optimize.optimize`). Each bootstrap resample ``b`` gives another
+plausible model ``P_b`` (and ``Z_b`` when the confusion matrix was fitted). Under it the deployed
+policy costs ``g_b`` (exact evaluation) while the best heuristic of the same families solved on
+``P_b`` costs ``g*_b``: the regret ``g_b - g*_b >= 0`` is what the estimation error costs if ``P_b``
+is the truth. The report gives its distribution (mean, quantiles, ``P(regret > 1 % of g*_b)``) and
+the resamples' costs of the deployed policy (the uncertainty of its cost forecast). The costs are
+the problem's objective: the long-run cost per step, or the expected discounted cost.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.plots import _figure, _save
+from analysis.reports import Report, ReportSection
+from cbm_common.progress import progress_bar
+from cbm_pomdp.case import MaintenanceCase
+from cbm_pomdp.observe.fit import FitResult
+
+__all__ = ["estimate_tables", "fit_report", "robustness"]
+
+#: ``P(regret > REGRET_TOL * own optimum)`` is reported.
+REGRET_TOL = 0.01
+
+
+def estimate_tables(fit: FitResult) -> dict[str, pd.DataFrame]:
+    """``fit_transition`` (one row per allowed entry of a non-failed row) and, when fitted,
+    ``fit_confusion`` (one row per state and label): estimate, interval, expected count."""
+    p = fit.problem
+    names, m = p.states, p.n_alive
+    allowed = fit.problem.transition > 0
+    start = fit.em.transition > 0
+    rows = [{"from": names[i], "to": names[j], "estimate": float(fit.transition[i, j]), "lo": float(fit.lo[i, j]),
+             "hi": float(fit.hi[i, j]), "expected_count": float(fit.em.counts[i, j])}
+            for i in range(m) for j in range(p.n_states) if allowed[i, j] or start[i, j]]
+    out = {"fit_transition": pd.DataFrame(rows)}
+    if fit.fit_confusion:
+        labels = _labels(fit)
+        out["fit_confusion"] = pd.DataFrame([
+            {"state": names[s], "label": labels[k], "estimate": float(fit.emission[s, k]),
+             "lo": float(fit.emission_lo[s, k]), "hi": float(fit.emission_hi[s, k]),
+             "expected_count": float(fit.em.emission_counts[s, k])}
+            for s in range(m) for k in range(fit.emission.shape[1])])
+    return out
+
+
+def _labels(fit: FitResult) -> tuple[str, ...]:
+    return tuple(fit.labels) if fit.labels else tuple(f"o{k}" for k in range(fit.emission.shape[1]))
+
+
+def _families(case: MaintenanceCase) -> tuple[str, ...]:
+    return ("tbr", "tbi") if case.source.kind == "none" else ("tbr", "tbi", "cbr1", "cbr2")
+
+
+def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> tuple[dict[str, Any], pd.DataFrame]:
+    """The deployed policy (best heuristic on the estimate) and its regret under each resample (module
+    docstring): ``(summary, frame)`` with one row per resample (``resample, cost, optimum,
+    best_policy, regret, relative_regret``)."""
+    from cbm_common import InputError
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.optimize import optimize
+    from cbm_pomdp.observe.bank import PosteriorBank
+
+    fams = _families(case)
+    base_bank = case.bank.bind(fit.problem)
+    if fit.fit_confusion:
+        base_bank = PosteriorBank.from_confusion(fit.emission, case.bank.labels, fit.problem.alive,
+                                                 case.bank.label_states)
+    opts = {k: optimize(fit.problem, k, base_bank) for k in fams}
+    best_kind = min(opts, key=lambda k: opts[k].evaluation.value)
+    policy = opts[best_kind].policy
+    rows, skipped = [], 0
+    m = fit.problem.n_alive
+    for b in progress_bar(range(fit.bootstrap), enabled=progress, desc="robustness", unit="resample"):
+        P = np.array(fit.boot_transition[b])
+        P[:m] /= P[:m].sum(axis=1, keepdims=True)
+        try:
+            prob = fit.problem.replace(transition=P, name=f"resample-{b}")
+        except InputError:  # a resample whose chain never fails from some state: no finite cost
+            skipped += 1
+            continue
+        bank = base_bank.bind(prob) if not fit.fit_confusion else PosteriorBank.from_confusion(
+            fit.boot_emission[b], case.bank.labels, prob.alive, case.bank.label_states)
+        cost = evaluate_exact(prob, policy, bank).value
+        own = {k: optimize(prob, k, bank).evaluation.value for k in fams}
+        k_own = min(own, key=own.get)
+        opt = own[k_own]
+        rows.append({"resample": b, "cost": cost, "optimum": opt, "best_policy": k_own.upper(),
+                     "regret": max(cost - opt, 0.0), "relative_regret": max(cost - opt, 0.0) / opt if opt else 0.0})
+    frame = pd.DataFrame(rows, columns=["resample", "cost", "optimum", "best_policy", "regret", "relative_regret"])
+    summary: dict[str, Any] = {"policy": policy.name, "family": best_kind.upper(),
+                               "cost_on_estimate": float(opts[best_kind].evaluation.value),
+                               "objective": fit.problem.objective, "resamples": int(len(frame)),
+                               "resamples_skipped": skipped}
+    if len(frame):
+        r = frame["regret"].to_numpy()
+        summary.update(
+            regret_mean=float(r.mean()), regret_median=float(np.quantile(r, 0.5)),
+            regret_q90=float(np.quantile(r, 0.9)), regret_q95=float(np.quantile(r, 0.95)), regret_max=float(r.max()),
+            p_regret_over_1pct=float(np.mean(frame["relative_regret"].to_numpy() > REGRET_TOL)),
+            cost_lo=float(np.quantile(frame["cost"], (1 - fit.level) / 2)),
+            cost_hi=float(np.quantile(frame["cost"], (1 + fit.level) / 2)),
+            same_family_share=float(np.mean(frame["best_policy"] == best_kind.upper())))
+    return summary, frame
+
+
+def _plot_regret(frame: pd.DataFrame, path: Path, policy: str) -> Path:
+    fig = _figure(6.4, 3.4)
+    ax = fig.add_subplot(1, 1, 1)
+    r = frame["relative_regret"].to_numpy() * 100.0
+    ax.hist(r, bins=min(30, max(5, len(r) // 5)), color="#6c8ebf", edgecolor="white")
+    ax.axvline(REGRET_TOL * 100, color="#d6604d", linestyle="--", label="1 %")
+    ax.set_xlabel("regret, % of the resample's own optimum")
+    ax.set_ylabel("bootstrap resamples")
+    ax.set_title(f"Regret of {policy} under the bootstrap resamples")
+    ax.legend()
+    return _save(fig, path)
+
+
+def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: tuple[dict, pd.DataFrame] | None,
+               config_name: str) -> Report:
+    """The report: summary, estimates, robustness (``robust`` from :func:`robustness`, or ``None``)."""
+    c = fit.censoring
+    pct = f"{fit.level * 100:g} %"
+    summary = pd.DataFrame([
+        {"quantity": "log", "value": fit.logs},
+        {"quantity": "assets", "value": fit.n_assets},
+        {"quantity": "cycles", "value": fit.n_cycles},
+        {"quantity": "steps", "value": fit.n_steps},
+        {"quantity": "cycles ended by a failure (corrective)", "value": c.get("corrective", 0)},
+        {"quantity": "cycles ended by a preventive replacement (censored)", "value": c.get("preventive", 0)},
+        {"quantity": "  of which after a reported defect", "value": c.get("defect", 0)},
+        {"quantity": "cycles still running at the end of the log (censored)", "value": c.get("running", 0)},
+        {"quantity": "log-likelihood", "value": f"{fit.log_likelihood:.6f}"},
+        {"quantity": "EM starts (best)", "value": f"{fit.starts} (start {fit.em.best_start})"},
+        {"quantity": "EM iterations (converged)", "value": f"{fit.em.n_iter} ({fit.em.converged})"},
+        {"quantity": "bootstrap resamples of assets", "value": fit.bootstrap},
+        {"quantity": "seed", "value": fit.seed},
+    ]).astype({"value": str})
+    lls = ", ".join(f"{x:.4f}" for x in fit.em.start_log_likelihoods)
+    sections = [ReportSection("Fit", (
+        f"EM fitted the transition matrix{' and the confusion matrix' if fit.fit_confusion else ''} of "
+        f"`{config_name}` to the log `{fit.logs}`. Final log-likelihood of each start: {lls}. The intervals are "
+        f"{pct} bootstrap percentile intervals over {fit.bootstrap} resamples of the assets "
+        "(docs/fitting.md)."), tables={"fit_summary": summary})]
+    tables = estimate_tables(fit)
+    sections.append(ReportSection("Transition estimates", (
+        f"Every allowed transition of a working state: the estimate, its {pct} interval and the expected number of "
+        "such transitions in the log (few expected transitions mean a wide interval)."),
+        tables={"fit_transition": tables["fit_transition"]}))
+    if "fit_confusion" in tables:
+        sections.append(ReportSection("Confusion-matrix estimates", (
+            f"P(label | state) re-estimated from the expected state occupancy; {pct} intervals."),
+            tables={"fit_confusion": tables["fit_confusion"]}))
+    if robust is not None:
+        s, frame = robust
+        if len(frame):
+            fig = _plot_regret(frame, figure_dir / "fit_regret.png", s["policy"])
+            unit = "(expected discounted total)" if s["objective"] == "discounted" else "per step"
+            text = (
+                f"The policy solved on the estimate is **{s['policy']}** (the best of "
+                f"{', '.join(k.upper() for k in _families(case))} by exact evaluation), expected cost "
+                f"{s['cost_on_estimate']:.4f} {unit}. Under the {s['resamples']} bootstrap resamples its cost lies in "
+                f"[{s['cost_lo']:.4f}, {s['cost_hi']:.4f}] "
+                f"({pct}); its regret against each resample's own best heuristic has mean {s['regret_mean']:.4g}, "
+                f"median {s['regret_median']:.4g}, 90 % quantile {s['regret_q90']:.4g}, maximum {s['regret_max']:.4g}; "
+                f"P(regret > 1 %) = {s['p_regret_over_1pct']:.3f}. The same family is best in "
+                f"{s['same_family_share'] * 100:.0f} % of the resamples.")
+            if s["resamples_skipped"]:
+                text += (f" {s['resamples_skipped']} resamples gave a chain without failure from some state and were "
+                         "left out.")
+            stab = pd.DataFrame([{"quantity": k, "value": v} for k, v in s.items()]).astype({"value": str})
+            sections.append(ReportSection("Robustness", text, tables={"robustness_summary": stab,
+                                                                      "robustness_regret": frame},
+                                          figures={"fit_regret": fig},
+                                          display={"robustness_regret": frame.head(20)}))
+        else:
+            sections.append(ReportSection("Robustness", "No bootstrap resamples (`--bootstrap 0`): no regret "
+                                          "distribution."))
+    return Report("cbm fit", sections, {"config": config_name, "logs": fit.logs})

@@ -1,0 +1,292 @@
+"""Fitting a case's transition matrix (and confusion matrix) from a maintenance log, with bootstrap CIs.
+
+:func:`fit_logs` runs the multi-start EM of :mod:`cbm_pomdp.observe.estimation` on a validated log
+(:mod:`cbm_pomdp.observe.logs`), starting from the structure config's transition matrix (its zeros
+are the transitions that cannot happen, its positive entries the first start). The uncertainty of
+every estimated entry comes from the **nonparametric bootstrap over assets**: resample ``B`` times
+the log's assets with replacement (all cycles of a drawn asset together, since an asset's cycles
+share its conditions), refit from the estimate (a warm start: one EM run), and take the percentile
+interval ``[q_(1-level)/2, q_(1+level)/2]`` of each entry over the resamples. Resample ``b`` draws
+from the ``b``-th :func:`cbm_common.spawn` child of the bootstrap seed, so the result is the same for
+any number of worker processes.
+
+:func:`fitted_config` writes the result back as a complete config (``docs/fitting.md``): the structure
+with the fitted matrices and a ``[fit]`` section, which :func:`cbm_pomdp.case.load_case` ignores.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import re
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbm_common import InputError, as_generator, spawn
+from cbm_common.progress import progress_bar
+from cbm_pomdp.case import MaintenanceCase
+from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
+from cbm_pomdp.observe.logs import MaintenanceLog
+
+__all__ = ["FitResult", "dump_config", "fit_logs", "fitted_config"]
+
+#: An innermost TOML array of numbers (or strings) as tomli_w writes it, one item per line.
+_FLAT_ARRAY = re.compile(r"\[\n(?:[ ]+(?:[-+0-9.eE]+|true|false|\"[^\"\n]*\"),\n)+[ ]*\]")
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    """An EM fit of a log with its bootstrap (arrays in canonical state order).
+
+    Attributes
+    ----------
+    problem:
+        The structure's problem with the fitted transition matrix.
+    em:
+        The multi-start EM result on the whole log.
+    emission:
+        ``(m, K)`` the observation matrix used (fitted when ``fit_confusion``).
+    fit_confusion:
+        Whether Z was fitted.
+    boot_transition, boot_emission:
+        ``(B, n, n)`` and ``(B, m, K)`` (or ``None``) the estimates of each bootstrap resample.
+    level:
+        Level of the percentile intervals.
+    lo, hi, emission_lo, emission_hi:
+        The intervals of each entry of P and Z (``emission_*`` ``None`` unless fitted); with ``B = 0``
+        they are the estimate itself.
+    n_assets, n_cycles, n_steps, censoring:
+        Size of the log and how its cycles end (:meth:`MaintenanceLog.censoring`).
+    starts, bootstrap, seed, logs:
+        The settings and the log's file name.
+    labels:
+        The observation labels (the columns of Z).
+    """
+
+    problem: CBMProblem
+    em: EMResult
+    emission: np.ndarray
+    fit_confusion: bool
+    boot_transition: np.ndarray
+    boot_emission: np.ndarray | None
+    level: float
+    lo: np.ndarray
+    hi: np.ndarray
+    emission_lo: np.ndarray | None
+    emission_hi: np.ndarray | None
+    n_assets: int
+    n_cycles: int
+    n_steps: int
+    censoring: dict[str, int] = field(default_factory=dict)
+    starts: int = 1
+    bootstrap: int = 0
+    seed: int = 0
+    logs: str = "logs"
+    labels: tuple[str, ...] = ()
+
+    @property
+    def log_likelihood(self) -> float:
+        return self.em.final_log_likelihood
+
+    @property
+    def transition(self) -> np.ndarray:
+        return self.em.transition
+
+
+def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """One bootstrap resample (a worker's task): asset multiplicities -> cycle weights -> warm EM."""
+    hist, Z, start, asset, n_assets, ss, fit_z, max_iter, tol = args
+    draw = as_generator(ss).integers(0, n_assets, n_assets)
+    weights = np.bincount(draw, minlength=n_assets)[asset].astype(float)
+    try:
+        em = estimate_transition(hist, Z, start=start, max_iter=max_iter, tol=tol, fit_emission=fit_z,
+                                 weights=weights)
+    except ImpossibleHistory:  # pragma: no cover - a resample of a possible log stays possible
+        raise
+    return np.asarray(em.transition), np.asarray(em.emission)
+
+
+def fit_logs(
+    log: MaintenanceLog,
+    case: MaintenanceCase,
+    *,
+    n_starts: int = 5,
+    bootstrap: int = 200,
+    level: float = 0.90,
+    fit_confusion: bool = False,
+    seed: int = 0,
+    workers: int = 1,
+    max_iter: int = 1000,
+    tol: float = 1e-9,
+    progress: bool = True,
+) -> FitResult:
+    """Fit P (and Z with ``fit_confusion``) of ``case`` to ``log`` (module docstring).
+
+    Parameters
+    ----------
+    log:
+        The validated log, over ``case.problem``'s states.
+    case:
+        The structure: its transition's zeros are kept, its positive entries are EM's first start;
+        its observation model gives Z (the start of Z with ``fit_confusion``, which needs a confusion
+        matrix: ``[observation] kind = "confusion"``).
+    n_starts:
+        EM starts (the structure's matrix and ``n_starts - 1`` random ones).
+    bootstrap:
+        Bootstrap resamples ``B`` (0: no intervals).
+    level:
+        Level of the percentile intervals, in (0, 1).
+    seed:
+        Seed: its first child seeds the random starts, its second the resamples.
+    workers:
+        Processes for the bootstrap (the result does not depend on it).
+    """
+    if isinstance(n_starts, bool) or int(n_starts) < 1:
+        raise InputError("starts", n_starts, "must be an integer >= 1")
+    if isinstance(bootstrap, bool) or int(bootstrap) < 0:
+        raise InputError("bootstrap", bootstrap, "must be an integer >= 0")
+    if not 0.0 < float(level) < 1.0:
+        raise InputError("level", level, "must lie in (0, 1)")
+    if int(workers) < 1:
+        raise InputError("workers", workers, "must be an integer >= 1")
+    if fit_confusion and case.source.kind != "confusion":
+        raise InputError("fit_confusion", True, f'needs [observation] kind = "confusion" (this config\'s '
+                         f'observations: {case.source.kind})')
+    problem = case.problem
+    Z = np.asarray(case.source.observation_model().Z, dtype=float)
+    seed_starts, seed_boot = spawn(seed, 2)
+    try:
+        em = estimate_transition(log.histories, Z, start=problem, max_iter=max_iter, tol=tol,
+                                 fit_emission=fit_confusion, n_starts=int(n_starts), seed=seed_starts)
+    except ImpossibleHistory as exc:
+        row = int(log.rows[exc.cycle, exc.step - 1])
+        a = log.assets[int(log.asset[exc.cycle])]
+        raise InputError(f"{log.source} row {row} (header = row 1)", f"asset {a}, cycle {int(log.cycle[exc.cycle])}, "
+                         f"step {exc.step}", "impossible under the structure config: a transition its zero pattern "
+                         "forbids, or an observation or inspection outcome of probability 0") from None
+    try:
+        fitted = problem.replace(transition=_clean_rows(em.transition, problem.n_alive))
+    except InputError as exc:
+        raise InputError("logs", log.source, f"the fitted chain is not a valid model ({exc}); the log holds too "
+                         "little about some state (no failure from it?)") from None
+    B = int(bootstrap)
+    tasks = [(log.histories, np.asarray(em.emission), fitted, log.asset, log.n_assets, ss, fit_confusion,
+              max_iter, 1e-7) for ss in spawn(seed_boot, B)]
+    results: list[tuple[np.ndarray, np.ndarray]] = []
+    bar = progress_bar(total=B, enabled=progress, desc="bootstrap", unit="resample")
+    try:
+        if int(workers) == 1 or B < 2:
+            for t in tasks:
+                results.append(_refit(t))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=min(int(workers), os.cpu_count() or 1)) as pool:
+                for r in pool.map(_refit, tasks, chunksize=max(1, B // (4 * int(workers)))):
+                    results.append(r)
+                    bar.update(1)
+    finally:
+        bar.close()
+    n = problem.n_states
+    boot_p = np.array([r[0] for r in results]) if results else np.zeros((0, n, n))
+    boot_z = (np.array([r[1] for r in results]) if results else np.zeros((0, *Z.shape))) if fit_confusion else None
+    q = [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
+    if B:
+        lo, hi = np.quantile(boot_p, q, axis=0)
+        zlo, zhi = np.quantile(boot_z, q, axis=0) if fit_confusion else (None, None)
+    else:
+        lo = hi = np.asarray(em.transition)
+        zlo = zhi = np.asarray(em.emission) if fit_confusion else None
+    return FitResult(fitted, em, np.asarray(em.emission), bool(fit_confusion), boot_p, boot_z, float(level),
+                     lo, hi, zlo, zhi, log.n_assets, log.n_cycles, log.n_steps, log.censoring(), int(n_starts), B,
+                     int(seed), log.source, tuple(case.source.labels))
+
+
+def _clean_rows(P: np.ndarray, m: int) -> np.ndarray:
+    """Rows renormalised against round-off (the config reader checks sums to 1e-9)."""
+    out = np.array(P, dtype=float)
+    out[:m] /= out[:m].sum(axis=1, keepdims=True)
+    return out
+
+
+def _given(problem: CBMProblem, M: np.ndarray, rows_alive: bool = False, cols: bool = True) -> list:
+    """A canonical-order matrix in the user's order of ``[model] states`` (rows: all or the alive ones)."""
+    given = [s for s in problem.given_states if not rows_alive or s not in problem.failed]
+    ri = [problem.states.index(s) for s in given]
+    ci = [problem.states.index(s) for s in problem.given_states] if cols else list(range(M.shape[1]))
+    return np.asarray(M)[np.ix_(ri, ci)].tolist()
+
+
+def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str | Path | None = None,
+                  out_path: str | Path | None = None) -> dict[str, Any]:
+    """The structure config (its TOML tables) with the fitted matrices and a ``[fit]`` section.
+
+    Matrices are in the order of the structure's ``[model] states`` (rows and columns of P; rows of
+    the confusion matrix). ``transition_counts`` are the expected transitions of the last E-step (zero
+    rows for the failed states, which are absorbing and not estimated); ``transition_lo/hi`` the
+    percentile interval (a failed row's is its fixed row). A relative ``[observation] bank`` path is
+    rewritten relative to ``out_path``'s folder so that the written file still finds it.
+    """
+    out = copy.deepcopy(structure)
+    p = fit.problem
+    model = out.setdefault("model", {})
+    model["transition"] = _given(p, fit.problem.transition)
+    obs = out.get("observation")
+    if isinstance(obs, dict) and isinstance(obs.get("bank"), str) and structure_path and out_path:
+        bank = Path(obs["bank"])
+        if not bank.is_absolute():
+            target = (Path(structure_path).parent / bank).resolve()
+            obs["bank"] = os.path.relpath(target, Path(out_path).resolve().parent)
+    sec: dict[str, Any] = {
+        "logs": fit.logs,
+        "states": list(p.given_states),
+        "log_likelihood": fit.log_likelihood,
+        "n_assets": fit.n_assets,
+        "n_cycles": fit.n_cycles,
+        "n_steps": fit.n_steps,
+        "n_corrective": fit.censoring.get("corrective", 0),
+        "n_preventive": fit.censoring.get("preventive", 0),
+        "n_defect": fit.censoring.get("defect", 0),
+        "n_running": fit.censoring.get("running", 0),
+        "starts": fit.starts,
+        "best_start": fit.em.best_start,
+        "em_iterations": fit.em.n_iter,
+        "converged": bool(fit.em.converged),
+        "bootstrap": fit.bootstrap,
+        "seed": fit.seed,
+        "level": fit.level,
+        "transition_counts": _given(p, fit.em.counts),
+        "transition_lo": _given(p, fit.lo),
+        "transition_hi": _given(p, fit.hi),
+    }
+    if fit.fit_confusion:
+        o = out.setdefault("observation", {})
+        matrix = _given(p, fit.emission, rows_alive=True, cols=False)
+        if isinstance(o.get("matrix"), dict):
+            alive = [s for s in p.given_states if s not in p.failed]
+            o["matrix"] = dict(zip(alive, matrix, strict=True))
+        else:
+            o["matrix"] = matrix
+        sec["confusion_counts"] = _given(p, fit.em.emission_counts, rows_alive=True, cols=False)
+        sec["confusion_lo"] = _given(p, fit.emission_lo, rows_alive=True, cols=False)
+        sec["confusion_hi"] = _given(p, fit.emission_hi, rows_alive=True, cols=False)
+    out["fit"] = sec
+    return out
+
+
+def dump_config(data: dict[str, Any], header: str = "") -> str:
+    """TOML text of a config, each innermost array on one line (a matrix row per line), after a ``#``
+    comment ``header``; checked to read back as ``data``."""
+    import tomli_w
+
+    text = _FLAT_ARRAY.sub(lambda mt: "[" + ", ".join(x.strip().rstrip(",") for x in mt.group(0)[1:-1].split("\n")
+                                                      if x.strip()) + "]", tomli_w.dumps(data))
+    if tomllib.loads(text) != tomllib.loads(tomli_w.dumps(data)):  # pragma: no cover - the regex is exact
+        text = tomli_w.dumps(data)
+    lines = "".join(f"# {ln}\n" if ln else "#\n" for ln in header.splitlines())
+    return lines + ("\n" if lines else "") + text
