@@ -177,7 +177,7 @@ def fit_logs(
                          "little about some state (no failure from it?)") from None
     B = int(bootstrap)
     tasks = [(log.histories, np.asarray(em.emission), fitted, log.asset, log.n_assets, ss, fit_confusion,
-              max_iter, 1e-7) for ss in spawn(seed_boot, B)]
+              max_iter, tol) for ss in spawn(seed_boot, B)]
     results: list[tuple[np.ndarray, np.ndarray]] = []
     bar = progress_bar(total=B, enabled=progress, desc="bootstrap", unit="resample")
     try:
