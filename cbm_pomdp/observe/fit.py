@@ -67,6 +67,8 @@ class FitResult:
         The settings and the log's file name.
     labels:
         The observation labels (the columns of Z).
+    given_states:
+        The structure's ``[model] states`` in the user's order (the order of the written matrices).
     """
 
     problem: CBMProblem
@@ -89,6 +91,7 @@ class FitResult:
     seed: int = 0
     logs: str = "logs"
     labels: tuple[str, ...] = ()
+    given_states: tuple[str, ...] = ()
 
     @property
     def log_likelihood(self) -> float:
@@ -204,7 +207,8 @@ def fit_logs(
         zlo = zhi = np.asarray(em.emission) if fit_confusion else None
     return FitResult(fitted, em, np.asarray(em.emission), bool(fit_confusion), boot_p, boot_z, float(level),
                      lo, hi, zlo, zhi, log.n_assets, log.n_cycles, log.n_steps, log.censoring(), int(n_starts), B,
-                     int(seed), log.source, tuple(case.source.labels))
+                     int(seed), log.source, tuple(case.source.labels),
+                     tuple(problem.given_states))
 
 
 def _clean_rows(P: np.ndarray, m: int) -> np.ndarray:
@@ -214,11 +218,13 @@ def _clean_rows(P: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def _given(problem: CBMProblem, M: np.ndarray, rows_alive: bool = False, cols: bool = True) -> list:
+def _given(fit: FitResult, M: np.ndarray, rows_alive: bool = False, cols: bool = True) -> list:
     """A canonical-order matrix in the user's order of ``[model] states`` (rows: all or the alive ones)."""
-    given = [s for s in problem.given_states if not rows_alive or s not in problem.failed]
+    problem = fit.problem
+    order = fit.given_states or problem.states
+    given = [s for s in order if not rows_alive or s not in problem.failed]
     ri = [problem.states.index(s) for s in given]
-    ci = [problem.states.index(s) for s in problem.given_states] if cols else list(range(M.shape[1]))
+    ci = [problem.states.index(s) for s in order] if cols else list(range(M.shape[1]))
     return np.asarray(M)[np.ix_(ri, ci)].tolist()
 
 
@@ -235,7 +241,7 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
     out = copy.deepcopy(structure)
     p = fit.problem
     model = out.setdefault("model", {})
-    model["transition"] = _given(p, fit.problem.transition)
+    model["transition"] = _given(fit, fit.problem.transition)
     obs = out.get("observation")
     if isinstance(obs, dict) and isinstance(obs.get("bank"), str) and structure_path and out_path:
         bank = Path(obs["bank"])
@@ -244,7 +250,7 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
             obs["bank"] = os.path.relpath(target, Path(out_path).resolve().parent)
     sec: dict[str, Any] = {
         "logs": fit.logs,
-        "states": list(p.given_states),
+        "states": list(fit.given_states or p.states),
         "log_likelihood": fit.log_likelihood,
         "n_assets": fit.n_assets,
         "n_cycles": fit.n_cycles,
@@ -260,21 +266,21 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
         "bootstrap": fit.bootstrap,
         "seed": fit.seed,
         "level": fit.level,
-        "transition_counts": _given(p, fit.em.counts),
-        "transition_lo": _given(p, fit.lo),
-        "transition_hi": _given(p, fit.hi),
+        "transition_counts": _given(fit, fit.em.counts),
+        "transition_lo": _given(fit, fit.lo),
+        "transition_hi": _given(fit, fit.hi),
     }
     if fit.fit_confusion:
         o = out.setdefault("observation", {})
-        matrix = _given(p, fit.emission, rows_alive=True, cols=False)
+        matrix = _given(fit, fit.emission, rows_alive=True, cols=False)
         if isinstance(o.get("matrix"), dict):
-            alive = [s for s in p.given_states if s not in p.failed]
+            alive = [s for s in (fit.given_states or p.states) if s not in p.failed]
             o["matrix"] = dict(zip(alive, matrix, strict=True))
         else:
             o["matrix"] = matrix
-        sec["confusion_counts"] = _given(p, fit.em.emission_counts, rows_alive=True, cols=False)
-        sec["confusion_lo"] = _given(p, fit.emission_lo, rows_alive=True, cols=False)
-        sec["confusion_hi"] = _given(p, fit.emission_hi, rows_alive=True, cols=False)
+        sec["confusion_counts"] = _given(fit, fit.em.emission_counts, rows_alive=True, cols=False)
+        sec["confusion_lo"] = _given(fit, fit.emission_lo, rows_alive=True, cols=False)
+        sec["confusion_hi"] = _given(fit, fit.emission_hi, rows_alive=True, cols=False)
     out["fit"] = sec
     return out
 
