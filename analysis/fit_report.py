@@ -25,10 +25,20 @@ from cbm_common.progress import progress_bar
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.observe.fit import FitResult
 
-__all__ = ["estimate_tables", "fit_report", "robustness"]
+__all__ = ["estimate_tables", "fit_report", "robustness", "weak_rows"]
 
 #: ``P(regret > REGRET_TOL * own optimum)`` is reported.
 REGRET_TOL = 0.01
+#: A row whose state is left fewer times than this (expected transitions out of it) is flagged as poorly determined.
+FEW_TRANSITIONS = 10.0
+
+
+def weak_rows(fit: FitResult) -> dict[str, float]:
+    """``state -> expected transitions out of it`` for the non-failed states left fewer than
+    :data:`FEW_TRANSITIONS` times in the log: their rows (and intervals) rest on little data."""
+    p = fit.problem
+    out = fit.em.counts[: p.n_alive].sum(axis=1)
+    return {p.states[i]: float(x) for i, x in enumerate(out) if x < FEW_TRANSITIONS}
 
 
 def estimate_tables(fit: FitResult) -> dict[str, pd.DataFrame]:
@@ -152,9 +162,14 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
         f"{pct} bootstrap percentile intervals over {fit.bootstrap} resamples of the assets "
         "(docs/fitting.md)."), tables={"fit_summary": summary})]
     tables = estimate_tables(fit)
+    weak = weak_rows(fit)
+    caution = "" if not weak else (" **Poorly determined:** " + ", ".join(
+        f"`{s}` (left {x:.1f} times)" for s, x in weak.items()) + f": fewer than {FEW_TRANSITIONS:g} expected "
+        "transitions out of the state, so its row rests on little data (an estimate at 0 or 1 may only mean that "
+        "the move was never seen); more logs, or inspections that find this state, would pin it down.")
     sections.append(ReportSection("Transition estimates", (
         f"Every allowed transition of a working state: the estimate, its {pct} interval and the expected number of "
-        "such transitions in the log (few expected transitions mean a wide interval)."),
+        "such transitions in the log (few expected transitions mean a wide interval)." + caution),
         tables={"fit_transition": tables["fit_transition"]}))
     if "fit_confusion" in tables:
         sections.append(ReportSection("Confusion-matrix estimates", (

@@ -97,11 +97,11 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from analysis._fsutil import staged_dir
             from analysis._inputs import load_case
-            from analysis.fit_report import fit_report, robustness
+            from analysis.fit_report import fit_report, robustness, weak_rows
             from analysis.reports import write_report
             from cbm_common import InputError, atomic_output, check_writable
             from cbm_pomdp.model import load_toml
-            from cbm_pomdp.observe.fit import dump_config, fit_logs, fitted_config
+            from cbm_pomdp.observe.fit import check_fit_confusion, dump_config, fit_logs, fitted_config
             from cbm_pomdp.observe.logs import read_logs
 
             if not 0.0 < level < 1.0:
@@ -111,6 +111,8 @@ def register(app: typer.Typer) -> None:
                 raise InputError("--out", str(out), "must not overwrite --config or --logs")
             report_dir = _check_report_dir(report, out) if report is not None else None
             case = load_case(config, bank)
+            if fit_confusion:
+                check_fit_confusion(case)
             obs = case.source.observation_model()
             log = read_logs(logs, case.problem, obs, labels=case.source.labels)
             res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level,
@@ -138,7 +140,8 @@ def register(app: typer.Typer) -> None:
                        "starts": starts, "best_start": res.em.best_start,
                        "start_log_likelihoods": [float(x) for x in res.em.start_log_likelihoods],
                        "em_iterations": res.em.n_iter, "converged": bool(res.em.converged),
-                       "bootstrap": bootstrap, "level": level, "fit": data["fit"]}
+                       "bootstrap": bootstrap, "level": level, "poorly_determined": weak_rows(res),
+                       "fit": data["fit"]}
             if report_dir is not None:
                 summary["report"] = str(Path(report_dir) / "report.html")
                 summary["robustness"] = robust[0]
@@ -158,6 +161,11 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"log-likelihood {res.log_likelihood:.6f} (best of {starts} starts: start {res.em.best_start}; "
                        f"{res.em.n_iter} EM iterations, {'converged' if res.em.converged else 'NOT converged'})")
             typer.echo(_estimates_table(res))
+            from analysis.fit_report import FEW_TRANSITIONS, weak_rows
+
+            for state, left in weak_rows(res).items():
+                echo_err(f"note: the log leaves state {state} only {left:.1f} times (expected; fewer than "
+                         f"{FEW_TRANSITIONS:g}): its row is poorly determined")
             if robust is not None and robust[1].shape[0]:
                 s = robust[0]
                 typer.echo(f"robustness: {s['policy']} (solved on the estimate) has regret mean "

@@ -5,8 +5,9 @@
 are the transitions that cannot happen, its positive entries the first start). The uncertainty of
 every estimated entry comes from the **nonparametric bootstrap over assets**: resample ``B`` times
 the log's assets with replacement (all cycles of a drawn asset together, since an asset's cycles
-share its conditions), refit from the estimate (a warm start: one EM run), and take the percentile
-interval ``[q_(1-level)/2, q_(1+level)/2]`` of each entry over the resamples. Resample ``b`` draws
+share its conditions), refit from near the estimate (one EM run from ``0.9 * estimate + 0.1 *
+even rows``: warm, but off the boundary, since EM keeps a zero where it starts), and take the
+percentile interval ``[q_(1-level)/2, q_(1+level)/2]`` of each entry over the resamples. Resample ``b`` draws
 from the ``b``-th :func:`cbm_common.spawn` child of the bootstrap seed, so the result is the same for
 any number of worker processes.
 
@@ -34,7 +35,10 @@ from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
 from cbm_pomdp.observe.logs import MaintenanceLog
 
-__all__ = ["FitResult", "dump_config", "fit_logs", "fitted_config"]
+__all__ = ["FitResult", "check_fit_confusion", "dump_config", "fit_logs", "fitted_config"]
+
+#: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
+WARM_MIX = 0.1
 
 #: An innermost TOML array of numbers (or strings) as tomli_w writes it, one item per line.
 _FLAT_ARRAY = re.compile(r"\[\n(?:[ ]+(?:[-+0-9.eE]+|true|false|\"[^\"\n]*\"),\n)+[ ]*\]")
@@ -102,6 +106,13 @@ class FitResult:
         return self.em.transition
 
 
+def check_fit_confusion(case: MaintenanceCase) -> None:
+    """Refuse to fit Z unless the observations are a confusion matrix (the matrix the fit replaces)."""
+    if case.source.kind != "confusion":
+        raise InputError("fit_confusion", True, f'needs [observation] kind = "confusion" (this config\'s '
+                         f'observations: {case.source.kind})')
+
+
 def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray]:
     """One bootstrap resample (a worker's task): asset multiplicities -> cycle weights -> warm EM."""
     hist, Z, start, asset, n_assets, ss, fit_z, max_iter, tol = args
@@ -158,9 +169,8 @@ def fit_logs(
         raise InputError("level", level, "must lie in (0, 1)")
     if int(workers) < 1:
         raise InputError("workers", workers, "must be an integer >= 1")
-    if fit_confusion and case.source.kind != "confusion":
-        raise InputError("fit_confusion", True, f'needs [observation] kind = "confusion" (this config\'s '
-                         f'observations: {case.source.kind})')
+    if fit_confusion:
+        check_fit_confusion(case)
     problem = case.problem
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
     seed_starts, seed_boot = spawn(seed, 2)
@@ -179,8 +189,17 @@ def fit_logs(
         raise InputError("logs", log.source, f"the fitted chain is not a valid model ({exc}); the log holds too "
                          "little about some state (no failure from it?)") from None
     B = int(bootstrap)
-    tasks = [(log.histories, np.asarray(em.emission), fitted, log.asset, log.n_assets, ss, fit_confusion,
-              max_iter, tol) for ss in spawn(seed_boot, B)]
+    # the resamples start near the estimate, pulled off the boundary: an entry the estimate drove to 0 (an
+    # allowed transition never seen) would otherwise stay 0 in every resample (EM keeps zeros)
+    m = problem.n_alive
+    P0 = np.array(fitted.transition)
+    P0[:m] = (1 - WARM_MIX) * P0[:m] + WARM_MIX * _flat(problem.transition[:m] > 0)
+    Z0 = np.asarray(em.emission)
+    if fit_confusion:
+        Z0 = (1 - WARM_MIX) * Z0 + WARM_MIX * _flat(Z > 0)
+    warm = problem.replace(transition=P0)
+    tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, max_iter, tol)
+             for ss in spawn(seed_boot, B)]
     results: list[tuple[np.ndarray, np.ndarray]] = []
     bar = progress_bar(total=B, enabled=progress, desc="bootstrap", unit="resample")
     try:
@@ -209,6 +228,12 @@ def fit_logs(
                      lo, hi, zlo, zhi, log.n_assets, log.n_cycles, log.n_steps, log.censoring(), int(n_starts), B,
                      int(seed), log.source, tuple(case.source.labels),
                      tuple(problem.given_states))
+
+
+def _flat(support: np.ndarray) -> np.ndarray:
+    """Rows spread evenly over their allowed entries."""
+    S = np.asarray(support, dtype=float)
+    return S / S.sum(axis=1, keepdims=True)
 
 
 def _clean_rows(P: np.ndarray, m: int) -> np.ndarray:

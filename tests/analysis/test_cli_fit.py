@@ -1,0 +1,160 @@
+"""``cbm fit``: the fitted config, the report, and the bad-input contract (exit 2, one line, nothing written)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from analysis.cli import app
+from cbm_pomdp.case import example, example_text, load_case
+from cbm_pomdp.observe.fit import fit_logs
+from cbm_pomdp.observe.logs import read_logs, simulate_logs, write_logs
+from cbm_pomdp.solvers.registry import make_solver
+
+runner = CliRunner()
+PUMP = example("pump")
+OBS = PUMP.source.observation_model()
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fit")
+    (d / "pump.toml").write_text(example_text("pump"))
+    write_logs(simulate_logs(PUMP.problem, OBS, 40, 60, inspect_every=4, seed=7), d / "logs.csv")
+    return d
+
+
+def run(*args: str):
+    return runner.invoke(app, ["fit", *args])
+
+
+def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
+    out, rep = tmp_path / "fitted.toml", tmp_path / "rep"
+    res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+              "--bootstrap", "20", "--starts", "3", "--report", str(rep), "--format", "json", "--no-progress")
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    # the same numbers as the library call
+    log = read_logs(files / "logs.csv", PUMP.problem, OBS)
+    lib = fit_logs(log, PUMP, n_starts=3, bootstrap=20, seed=0, progress=False)
+    assert summary["log_likelihood"] == pytest.approx(lib.log_likelihood, rel=1e-12)
+    case = load_case(out)
+    np.testing.assert_allclose(case.problem.transition, lib.transition, atol=1e-12)
+    # everything but the transition is the structure's
+    assert case.problem.to_dict()["costs"] == PUMP.problem.to_dict()["costs"]
+    np.testing.assert_array_equal(case.problem.detect, PUMP.problem.detect)
+    np.testing.assert_array_equal(case.source.matrix, PUMP.source.matrix)
+    fit = tomllib.loads(out.read_text())["fit"]
+    for key in ("transition_counts", "transition_lo", "transition_hi"):
+        assert np.array(fit[key]).shape == (4, 4), key
+    np.testing.assert_allclose(fit["transition_lo"], lib.lo, atol=1e-12)
+    for key, value in (("level", 0.9), ("n_assets", 40), ("n_cycles", log.n_cycles), ("n_steps", 2400),
+                       ("starts", 3), ("bootstrap", 20), ("seed", 0), ("logs", "logs.csv")):
+        assert fit[key] == value, key
+    assert "confusion_counts" not in fit
+    sol = make_solver("pbvi", case.pomdp(), rel_gap=1e-2, time_limit=30).solve(case.pomdp())
+    assert sol.success and sol.lower <= sol.upper
+    # the report: every figure decodes as a PNG, the tables are not empty
+    html = (rep / "report.html").read_text()
+    uris = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
+    assert uris and all(base64.b64decode(u).startswith(b"\x89PNG") for u in uris)
+    for name in ("fit_transition", "fit_summary", "robustness_regret", "robustness_summary"):
+        frame = pd.read_parquet(rep / "tables" / f"{name}.parquet")
+        assert len(frame) > 0, name
+        pd.testing.assert_frame_equal(frame, pd.read_csv(rep / "tables" / f"{name}.csv"), check_dtype=False)
+    regret = pd.read_parquet(rep / "tables" / "robustness_regret.parquet")
+    assert np.all(regret["regret"] >= 0) and np.all(regret["cost"] >= regret["optimum"] - 1e-12)
+    assert summary["robustness"]["resamples"] == len(regret)
+    # a second run replaces its own report
+    again = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+                "--bootstrap", "0", "--report", str(rep), "--no-progress")
+    assert again.exit_code == 0, again.output
+    assert "No bootstrap resamples" in (rep / "report.md").read_text()
+
+
+def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
+    out = tmp_path / "f.toml"
+    res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+              "--bootstrap", "5", "--starts", "1", "--fit-confusion", "--no-progress")
+    assert res.exit_code == 0, res.output
+    case = load_case(out)
+    lib = fit_logs(read_logs(files / "logs.csv", PUMP.problem, OBS), PUMP, n_starts=1, bootstrap=5,
+                   fit_confusion=True, progress=False)
+    np.testing.assert_allclose(case.source.matrix, lib.emission, atol=1e-12)
+    assert not np.allclose(case.source.matrix, PUMP.source.matrix, atol=1e-6)  # it moved
+    fit = tomllib.loads(out.read_text())["fit"]
+    np.testing.assert_allclose(fit["confusion_counts"], lib.em.emission_counts, atol=1e-9)
+    np.testing.assert_allclose(fit["confusion_lo"], lib.emission_lo, atol=1e-12)
+    np.testing.assert_allclose(fit["confusion_hi"], lib.emission_hi, atol=1e-12)
+
+
+def _bad(files, tmp_path, edit):
+    frame = pd.read_csv(files / "logs.csv", dtype=str, keep_default_na=False)
+    edit(frame)
+    path = tmp_path / "bad.csv"
+    frame.to_csv(path, index=False)
+    out, rep = tmp_path / "fitted.toml", tmp_path / "rep"
+    res = run("--logs", str(path), "--config", str(files / "pump.toml"), "--out", str(out), "--report", str(rep),
+              "--bootstrap", "3", "--no-progress")
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert not out.exists() and not rep.exists()
+    assert not list(tmp_path.glob(".fitted.toml*"))
+    return lines[0]
+
+
+def test_a_bad_log_row_names_row_and_column_and_writes_nothing(files, tmp_path):
+    def unknown_label(f):
+        f.loc[6, "label"] = "alrm"
+
+    msg = _bad(files, tmp_path, unknown_label)
+    assert "bad.csv row 8 (header = row 1), column 'label': unknown label (labels: ok, warning, alarm)" in msg
+
+    def not_a_number(f):
+        f.loc[10, "step"] = "ten"
+
+    assert "row 12 (header = row 1), column 'step': must be an integer >= 1" in _bad(files, tmp_path, not_a_number)
+
+    def corrective_with_label(f):
+        i = int(np.flatnonzero(f["replacement"] == "corrective")[0])
+        f.loc[i, "label"] = "ok"
+        f.attrs["row"] = i + 2
+
+    frame = pd.read_csv(files / "logs.csv", dtype=str, keep_default_na=False)
+    row = int(np.flatnonzero(frame["replacement"] == "corrective")[0]) + 2
+    assert f"row {row} (header = row 1), column 'label': a corrective row" in _bad(files, tmp_path,
+                                                                                 corrective_with_label)
+
+
+def test_bad_options_and_structures(files, tmp_path):
+    base = ["--logs", str(files / "logs.csv"), "--out", str(tmp_path / "o.toml"), "--no-progress"]
+    res = run(*base, "--config", str(files / "pump.toml"), "--level", "1.5")
+    assert res.exit_code == 2 and "--level" in res.stderr
+    paper = tmp_path / "paper.toml"
+    paper.write_text(example_text("paper"))
+    res = run(*base, "--config", str(paper), "--fit-confusion")
+    assert res.exit_code == 2 and 'error: --fit-confusion: needs [observation] kind = "confusion"' in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    res = run(*base, "--config", str(files / "pump.toml"), "--out", str(files / "logs.csv"))
+    assert res.exit_code == 2 and "must not overwrite" in res.stderr
+    assert not (tmp_path / "o.toml").exists()
+
+
+def test_the_shipped_example_log_is_what_its_docs_say():
+    """docs/fitting.md: the example log is simulate_logs(pump, 20 assets, 40 weeks, inspect every 4 weeks,
+    replace on "alarm", seed 2026)."""
+    ref = resources.files("cbm_pomdp") / "data" / "examples" / "pump_logs.csv"
+    with resources.as_file(ref) as path:
+        shipped = pd.read_csv(path, dtype=str, keep_default_na=False)
+    again = simulate_logs(PUMP.problem, OBS, 20, 40, inspect_every=4, replace_labels=("alarm",), seed=2026)
+    again = again.fillna("").astype(str)
+    pd.testing.assert_frame_equal(shipped, again)
