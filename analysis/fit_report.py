@@ -190,8 +190,8 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
                 f"P(regret > 1 %) = {s['p_regret_over_1pct']:.3f}. The same family is best in "
                 f"{s['same_family_share'] * 100:.0f} % of the resamples.")
             if s["resamples_skipped"]:
-                text += (f" {s['resamples_skipped']} resamples gave a chain without failure from some state and were "
-                         "left out.")
+                text += (f" Left out: {s['resamples_skipped']} resample(s) whose chain cannot fail from some state "
+                         "(no finite cost).")
             stab = pd.DataFrame([{"quantity": k, "value": v} for k, v in s.items()]).astype({"value": str})
             sections.append(ReportSection("Robustness", text, tables={"robustness_summary": stab,
                                                                       "robustness_regret": frame},
