@@ -127,11 +127,6 @@ class Histories:
     def n_steps(self) -> int:
         return int(self.length.sum())
 
-    def take(self, cycles: np.ndarray) -> Histories:
-        """The histories of the cycles ``cycles`` (indices, repeats allowed)."""
-        idx = np.asarray(cycles, dtype=np.int64)
-        return Histories(self.obs[idx], self.revealed[idx], self.length[idx], self.inspection[idx])
-
 
 @dataclass(frozen=True, eq=False)
 class EMResult:

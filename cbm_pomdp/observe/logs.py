@@ -109,12 +109,6 @@ class MaintenanceLog:
         out["defect"] = int(np.sum(h.inspection[np.arange(h.n_cycles), last] == DEFECT))
         return out
 
-    def take_assets(self, assets: np.ndarray) -> np.ndarray:
-        """Indices of the cycles of ``assets`` (asset indices, repeats allowed), asset by asset."""
-        by_asset = [np.flatnonzero(self.asset == a) for a in range(self.n_assets)]
-        picked = [by_asset[int(a)] for a in np.asarray(assets)]
-        return np.concatenate(picked) if picked else np.zeros(0, dtype=np.int64)
-
 
 def _where(source: str, row: int, column: str) -> str:
     return f"{source} row {row} (header = row 1), column {column!r}"

@@ -81,10 +81,13 @@ def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
 
 
 def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
-    out = tmp_path / "f.toml"
+    out, rep = tmp_path / "f.toml", tmp_path / "rep"
     res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
-              "--bootstrap", "5", "--starts", "1", "--fit-confusion", "--no-progress")
+              "--bootstrap", "5", "--starts", "1", "--fit-confusion", "--no-progress", "--report", str(rep))
     assert res.exit_code == 0, res.output
+    conf = pd.read_parquet(rep / "tables" / "fit_confusion.parquet")
+    assert len(conf) == 9 and set(conf["label"]) == {"ok", "warning", "alarm"}
+    assert np.all(conf["lo"] <= conf["hi"])
     case = load_case(out)
     lib = fit_logs(read_logs(files / "logs.csv", PUMP.problem, OBS), PUMP, n_starts=1, bootstrap=5,
                    fit_confusion=True, progress=False)
@@ -146,6 +149,12 @@ def test_bad_options_and_structures(files, tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1
     res = run(*base, "--config", str(files / "pump.toml"), "--out", str(files / "logs.csv"))
     assert res.exit_code == 2 and "must not overwrite" in res.stderr
+    foreign = tmp_path / "thesis"
+    foreign.mkdir()
+    (foreign / "chapter.tex").write_text("mine")
+    res = run(*base, "--config", str(files / "pump.toml"), "--report", str(foreign))
+    assert res.exit_code == 2 and "not a previous cbm fit report" in res.stderr
+    assert (foreign / "chapter.tex").read_text() == "mine"
     assert not (tmp_path / "o.toml").exists()
 
 

@@ -238,3 +238,30 @@ def test_a_log_the_structure_forbids_names_its_row():
     case = type(PUMP)(strict, PUMP.source, "strict")
     with pytest.raises(InputError, match=r"^logs.csv row 4 \(header = row 1\): impossible under the structure config"):
         fit_logs(log, case, bootstrap=0, progress=False)
+
+
+def test_posterior_logs_fit_the_paper_chain_and_the_bank_path_follows_the_output(tmp_path):
+    """A bank-driven config: the log holds posteriors, encoded by the config's observation model; the
+    fitted config names the structure's bank relative to its own folder."""
+    paper = example("paper")
+    bank_dir, out_dir = tmp_path / "case", tmp_path / "out"
+    bank_dir.mkdir()
+    out_dir.mkdir()
+    paper.bank.write(bank_dir / "bank.parquet")
+    structure = {**paper.problem.to_dict(), "observation": {"bank": "bank.parquet"}}
+    (bank_dir / "s.toml").write_text(dump_config(structure))
+    case = load_case(bank_dir / "s.toml")
+    obs = case.source.observation_model()
+    frame = simulate_logs(case.problem, obs, 150, 40, inspect_every=3, posteriors=case.bank.probs,
+                          posterior_states=case.bank.states, labels=case.bank.labels, seed=6)
+    log = parse_logs(frame, case.problem, obs, labels=case.bank.labels)
+    fit = fit_logs(log, case, n_starts=2, bootstrap=0, progress=False)
+    # the onsets are seen often enough to be near the truth (the fault rows rest on fewer steps)
+    np.testing.assert_allclose(fit.transition[0], paper.problem.transition[0], atol=0.03)
+    out = out_dir / "fitted.toml"
+    data = fitted_config(fit, structure, bank_dir / "s.toml", out)
+    assert data["observation"]["bank"] == "../case/bank.parquet"
+    out.write_text(dump_config(data))
+    back = load_case(out)
+    np.testing.assert_allclose(back.problem.transition, fit.transition, atol=1e-12)
+    assert back.bank.n == paper.bank.n
