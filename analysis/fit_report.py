@@ -9,6 +9,12 @@ policy costs ``g_b`` (exact evaluation) while the best heuristic of the same fam
 is the truth. The report gives its distribution (mean, quantiles, ``P(regret > 1 % of g*_b)``) and
 the resamples' costs of the deployed policy (the uncertainty of its cost forecast). The costs are
 the problem's objective: the long-run cost per step, or the expected discounted cost.
+
+**The POMDP** (:func:`pomdp_robustness`, ``cbm fit --pomdp-draws N``): the POMDP solved on the estimate
+(PBVI to a 1 % certified gap) is simulated under each of the first ``N`` resamples (Monte Carlo, 95 %
+half-width; its belief filter keeps the estimate, as a deployed policy would) and compared with the
+upper bound of the POMDP solved on that resample: each regret is known to within the gap and the
+Monte Carlo error.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from cbm_common.progress import progress_bar
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.observe.fit import FitResult
 
-__all__ = ["estimate_tables", "fit_report", "robustness", "weak_rows"]
+__all__ = ["estimate_tables", "fit_report", "pomdp_robustness", "robustness", "weak_rows"]
 
 #: ``P(regret > REGRET_TOL * own optimum)`` is reported.
 REGRET_TOL = 0.01
@@ -74,7 +80,6 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> 
     """The deployed policy (best heuristic on the estimate) and its regret under each resample (module
     docstring): ``(summary, frame)`` with one row per resample (``resample, cost, optimum,
     best_policy, regret, relative_regret``)."""
-    from cbm_common import InputError
     from cbm_pomdp.evaluation.exact import evaluate_exact
     from cbm_pomdp.evaluation.optimize import optimize
     from cbm_pomdp.observe.bank import PosteriorBank
@@ -88,17 +93,12 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> 
     best_kind = min(opts, key=lambda k: opts[k].evaluation.value)
     policy = opts[best_kind].policy
     rows, skipped = [], 0
-    m = fit.problem.n_alive
     for b in progress_bar(range(fit.bootstrap), enabled=progress, desc="robustness", unit="resample"):
-        P = np.array(fit.boot_transition[b])
-        P[:m] /= P[:m].sum(axis=1, keepdims=True)
-        try:
-            prob = fit.problem.replace(transition=P, name=f"resample-{b}")
-        except InputError:  # a resample whose chain never fails from some state: no finite cost
+        rc = _resample_case(fit, case, b)
+        if rc is None:  # a resample whose chain never fails from some state: no finite cost
             skipped += 1
             continue
-        bank = base_bank.bind(prob) if not fit.fit_confusion else PosteriorBank.from_confusion(
-            fit.boot_emission[b], case.bank.labels, prob.alive, case.bank.label_states)
+        prob, bank, _ = rc
         cost = evaluate_exact(prob, policy, bank).value
         own = {k: optimize(prob, k, bank).evaluation.value for k in fams}
         k_own = min(own, key=own.get)
@@ -122,6 +122,69 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> 
     return summary, frame
 
 
+def _resample_case(fit: FitResult, case: MaintenanceCase, b: int):
+    """The problem, bank and POMDP observation model of resample ``b`` (``None`` if its chain is invalid)."""
+    from cbm_common import InputError
+    from cbm_pomdp.observe.bank import PosteriorBank
+    from cbm_pomdp.observe.observation import ObservationModel
+
+    m = fit.problem.n_alive
+    P = np.array(fit.boot_transition[b])
+    P[:m] /= P[:m].sum(axis=1, keepdims=True)
+    try:
+        prob = fit.problem.replace(transition=P, name=f"resample-{b}")
+    except InputError:
+        return None
+    if fit.fit_confusion:
+        Z = fit.boot_emission[b]
+        return (prob, PosteriorBank.from_confusion(Z, case.bank.labels, prob.alive, case.bank.label_states),
+                ObservationModel.confusion(Z, case.bank.labels))
+    return prob, case.bank.bind(prob), case.source.observation_model()
+
+
+def pomdp_robustness(fit: FitResult, case: MaintenanceCase, draws: int, gap: float = 0.01, time_limit: float = 30.0,
+                     cycles: int = 100_000, seed: int = 0,
+                     progress: bool = True) -> tuple[dict[str, Any], pd.DataFrame]:
+    """The POMDP policy solved on the estimate (PBVI to ``gap``) and its regret under the first ``draws``
+    resamples: its Monte Carlo cost under resample ``b`` (``cycles`` cycles, the same streams for every
+    resample) minus the upper bound of the POMDP solved on ``b`` (its own optimum, within ``gap``)."""
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.observe.observation import ObservationModel
+    from cbm_pomdp.solvers.registry import make_solver
+
+    def solve(problem, obs):
+        pomdp = MaintenancePOMDP(problem, obs)
+        return make_solver("pbvi", pomdp, rel_gap=gap, time_limit=time_limit, seed=seed).solve(pomdp)
+
+    obs = ObservationModel.confusion(fit.emission, case.bank.labels) if fit.fit_confusion else \
+        case.source.observation_model()
+    sol = solve(fit.problem, obs)
+    rows, skipped = [], 0
+    for b in progress_bar(range(min(int(draws), fit.bootstrap)), enabled=progress, desc="POMDP robustness",
+                          unit="resample"):
+        rc = _resample_case(fit, case, b)
+        if rc is None:
+            skipped += 1
+            continue
+        prob, bank, obs_b = rc
+        mc = evaluate_mc(prob, sol.policy, bank, cycles=cycles, seed=seed)
+        own = solve(prob, obs_b)
+        rows.append({"resample": b, "cost": mc.value, "cost_half_width": mc.value_half_width,
+                     "optimum_lower": own.lower, "optimum_upper": own.upper, "regret": mc.value - own.upper,
+                     "relative_regret": (mc.value - own.upper) / own.upper})
+    frame = pd.DataFrame(rows, columns=["resample", "cost", "cost_half_width", "optimum_lower", "optimum_upper",
+                                        "regret", "relative_regret"])
+    summary: dict[str, Any] = {"policy": "POMDP", "cost_on_estimate_lower": float(sol.lower),
+                               "cost_on_estimate_upper": float(sol.upper), "gap": gap, "mc_cycles": cycles,
+                               "resamples": int(len(frame)), "resamples_skipped": skipped}
+    if len(frame):
+        r = frame["regret"].to_numpy()
+        summary.update(regret_mean=float(r.mean()), regret_q90=float(np.quantile(r, 0.9)), regret_max=float(r.max()),
+                       p_regret_over_1pct=float(np.mean(frame["relative_regret"].to_numpy() > REGRET_TOL)))
+    return summary, frame
+
+
 def _plot_regret(frame: pd.DataFrame, path: Path, policy: str) -> Path:
     fig = _figure(6.4, 3.4)
     ax = fig.add_subplot(1, 1, 1)
@@ -136,8 +199,9 @@ def _plot_regret(frame: pd.DataFrame, path: Path, policy: str) -> Path:
 
 
 def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: tuple[dict, pd.DataFrame] | None,
-               config_name: str) -> Report:
-    """The report: summary, estimates, robustness (``robust`` from :func:`robustness`, or ``None``)."""
+               config_name: str, pomdp: tuple[dict, pd.DataFrame] | None = None) -> Report:
+    """The report: summary, estimates, robustness (``robust`` from :func:`robustness`, ``pomdp`` from
+    :func:`pomdp_robustness`, or ``None``)."""
     c = fit.censoring
     pct = f"{fit.level * 100:g} %"
     summary = pd.DataFrame([
@@ -200,4 +264,15 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
         else:
             sections.append(ReportSection("Robustness", "No bootstrap resamples (`--bootstrap 0`): no regret "
                                           "distribution."))
+    if pomdp is not None and len(pomdp[1]):
+        s, frame = pomdp
+        sections.append(ReportSection("Robustness of the POMDP policy", (
+            f"The POMDP solved on the estimate (PBVI, certified gap {s['gap'] * 100:g} %: optimum in "
+            f"[{s['cost_on_estimate_lower']:.4f}, {s['cost_on_estimate_upper']:.4f}]) is simulated under "
+            f"{s['resamples']} resamples ({s['mc_cycles']} Monte Carlo cycles each, `cost_half_width` the 95 % "
+            "half-width) and compared with each resample's own POMDP optimum (its upper bound): each regret is "
+            "known to within the gap and the Monte Carlo error, so a slightly negative one is noise. Regret: mean "
+            f"{s['regret_mean']:.4g}, 90 % quantile {s['regret_q90']:.4g}, maximum {s['regret_max']:.4g}; "
+            f"P(regret > 1 %) = {s['p_regret_over_1pct']:.3f}."),
+            tables={"robustness_pomdp": frame}))
     return Report("cbm fit", sections, {"config": config_name, "logs": fit.logs})

@@ -81,6 +81,10 @@ def register(app: typer.Typer) -> None:
         report: Path = typer.Option(None, "--report", help="Also write a report directory: report.html/.md, "
                                     "tables (CSV and Parquet) of the estimates with intervals, and the robustness "
                                     "of the policy solved on the estimate (its regret under the resamples)."),
+        pomdp_draws: int = typer.Option(0, "--pomdp-draws", min=0, help="With --report: also solve the POMDP "
+                                        "(PBVI, 1 %% gap) on the estimate and on the first N resamples and report its "
+                                        "regret (Monte Carlo cost under each resample minus that resample's POMDP "
+                                        "optimum). About two solves per resample: seconds each on small chains."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars on stderr (shown only "
                                       "when stderr is a terminal)."),
         fmt: Format = FormatOpt,
@@ -97,7 +101,7 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from analysis._fsutil import staged_dir
             from analysis._inputs import load_case
-            from analysis.fit_report import fit_report, robustness, weak_rows
+            from analysis.fit_report import fit_report, pomdp_robustness, robustness, weak_rows
             from analysis.reports import write_report
             from cbm_common import InputError, atomic_output, check_writable
             from cbm_pomdp.model import load_toml
@@ -110,6 +114,8 @@ def register(app: typer.Typer) -> None:
             if Path(os.path.abspath(out)) in (Path(os.path.abspath(config)), Path(os.path.abspath(logs))):
                 raise InputError("--out", str(out), "must not overwrite --config or --logs")
             report_dir = _check_report_dir(report, out) if report is not None else None
+            if pomdp_draws and report_dir is None:
+                raise InputError("--pomdp-draws", pomdp_draws, "needs --report (the regret goes into the report)")
             case = load_case(config, bank)
             if fit_confusion:
                 check_fit_confusion(case)
@@ -125,14 +131,17 @@ def register(app: typer.Typer) -> None:
                       f"({level * 100:g} % intervals in [fit]); seed {seed}.")
             text = dump_config(data, header)
             robust = robustness(res, case, progress=progress) if report_dir is not None else None
+            robust_pomdp = pomdp_robustness(res, case, pomdp_draws, seed=seed, progress=progress) \
+                if pomdp_draws else None
             if report_dir is not None:
                 with staged_dir(report_dir, "--report", "cbm fit") as (new, scratch):
                     (scratch / "figures").mkdir()
-                    rep = fit_report(res, case, scratch / "figures", robust, Path(config).name)
+                    rep = fit_report(res, case, scratch / "figures", robust, Path(config).name, robust_pomdp)
                     write_report(rep, new)
                     with atomic_output(new / REPORT_MARKER) as tmp:
                         tmp.write_text(json.dumps({"kind": REPORT_KIND, "config": str(config), "logs": str(logs),
-                                                   "robustness": robust[0]}, indent=2))
+                                                   "robustness": robust[0],
+                                                   "robustness_pomdp": robust_pomdp and robust_pomdp[0]}, indent=2))
             with atomic_output(out_path, "--out") as tmp:
                 tmp.write_text(text, encoding="utf-8")
             summary = {"out": str(out), "logs": log.source, "n_assets": log.n_assets, "n_cycles": log.n_cycles,
@@ -145,6 +154,8 @@ def register(app: typer.Typer) -> None:
             if report_dir is not None:
                 summary["report"] = str(Path(report_dir) / "report.html")
                 summary["robustness"] = robust[0]
+                if robust_pomdp is not None:
+                    summary["robustness_pomdp"] = robust_pomdp[0]
             if fmt == Format.json:
                 echo_json(summary)
                 return

@@ -167,3 +167,19 @@ def test_the_shipped_example_log_is_what_its_docs_say():
     again = simulate_logs(PUMP.problem, OBS, 20, 40, inspect_every=4, replace_labels=("alarm",), seed=2026)
     again = again.fillna("").astype(str)
     pd.testing.assert_frame_equal(shipped, again)
+
+
+def test_pomdp_robustness_respects_the_solver_bounds(files, tmp_path):
+    out, rep = tmp_path / "f.toml", tmp_path / "rep"
+    base = ["--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+            "--bootstrap", "3", "--starts", "1", "--no-progress"]
+    res = run(*base, "--pomdp-draws", "2")
+    assert res.exit_code == 2 and "--pomdp-draws" in res.stderr and "needs --report" in res.stderr
+    res = run(*base, "--pomdp-draws", "2", "--report", str(rep), "--format", "json")
+    assert res.exit_code == 0, res.output
+    frame = pd.read_parquet(rep / "tables" / "robustness_pomdp.parquet")
+    assert frame["resample"].tolist() == [0, 1]
+    # no policy beats a resample's optimum: the Monte Carlo cost stays above its lower bound (within 4 half-widths)
+    assert np.all(frame["optimum_lower"] <= frame["optimum_upper"])
+    assert np.all(frame["cost"] + 4 * frame["cost_half_width"] >= frame["optimum_lower"])
+    assert json.loads(res.stdout)["robustness_pomdp"]["resamples"] == 2
