@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
                                     "tables (CSV and Parquet) of the estimates with intervals, and the robustness "
                                     "of the policy solved on the estimate (its regret under the resamples)."),
         pomdp_draws: int = typer.Option(0, "--pomdp-draws", min=0, help="With --report: also solve the POMDP "
-                                        "(PBVI, 1 %% gap) on the estimate and on the first N resamples and report its "
+                                        "(PBVI, 1 % gap) on the estimate and on the first N resamples and report its "
                                         "regret (Monte Carlo cost under each resample minus that resample's POMDP "
                                         "optimum). About two solves per resample: seconds each on small chains."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars on stderr (shown only "
@@ -94,9 +94,12 @@ def register(app: typer.Typer) -> None:
         EM over the logged histories (censored cycles included: an asset still running, a preventive
         replacement with the state unknown; imperfect inspections weighed by the config's detection
         probabilities), from several starts; bootstrap percentile intervals for every entry by
-        resampling assets; the log-likelihood and the log's size and censoring are reported. Example:
+        resampling assets; the log-likelihood and the log's size and censoring are reported. Table
+        output: the estimates with their intervals; json: the whole summary with the [fit] section;
+        csv: the estimates table. Example:
 
-            cbm fit --logs pump_logs.csv --config pump.toml --out fitted.toml --report fit-report
+        \b
+            cbm fit --logs logs.csv --config pump.toml --out fitted.toml --report rep
         """
         with handle_errors():
             from analysis._fsutil import staged_dir
