@@ -76,11 +76,23 @@ def _families(case: MaintenanceCase) -> tuple[str, ...]:
     return ("tbr", "tbi") if case.source.kind == "none" else ("tbr", "tbi", "cbr1", "cbr2")
 
 
-def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> tuple[dict[str, Any], pd.DataFrame]:
+def _regret_task(args: tuple) -> tuple[float, dict[str, float]]:
+    """One resample (a worker's task): the deployed policy's exact cost and each family's optimum."""
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.optimize import optimize
+
+    prob, bank, policy, fams = args
+    return evaluate_exact(prob, policy, bank).value, {k: optimize(prob, k, bank).evaluation.value for k in fams}
+
+
+def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True,
+               workers: int = 1) -> tuple[dict[str, Any], pd.DataFrame]:
     """The deployed policy (best heuristic on the estimate) and its regret under each resample (module
     docstring): ``(summary, frame)`` with one row per resample (``resample, cost, optimum,
-    best_policy, regret, relative_regret``)."""
-    from cbm_pomdp.evaluation.exact import evaluate_exact
+    best_policy, regret, relative_regret``). ``workers`` processes share the resamples (exact
+    evaluations: the result does not depend on it)."""
+    from concurrent.futures import ProcessPoolExecutor
+
     from cbm_pomdp.evaluation.optimize import optimize
     from cbm_pomdp.observe.bank import PosteriorBank
 
@@ -92,15 +104,26 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True) -> 
     opts = {k: optimize(fit.problem, k, base_bank) for k in fams}
     best_kind = min(opts, key=lambda k: opts[k].evaluation.value)
     policy = opts[best_kind].policy
-    rows, skipped = [], 0
-    for b in progress_bar(range(fit.bootstrap), enabled=progress, desc="robustness", unit="resample"):
-        rc = _resample_case(fit, case, b)
-        if rc is None:  # a resample whose chain never fails from some state: no finite cost
-            skipped += 1
-            continue
-        prob, bank, _ = rc
-        cost = evaluate_exact(prob, policy, bank).value
-        own = {k: optimize(prob, k, bank).evaluation.value for k in fams}
+    cases = {b: _resample_case(fit, case, b) for b in range(fit.bootstrap)}
+    skipped = sum(rc is None for rc in cases.values())  # a chain that never fails from some state: no finite cost
+    valid = [b for b, rc in cases.items() if rc is not None]
+    tasks = [(cases[b][0], cases[b][1], policy, fams) for b in valid]
+    bar = progress_bar(total=len(tasks), enabled=progress, desc="robustness", unit="resample")
+    results = []
+    try:
+        if int(workers) <= 1 or len(tasks) < 2:
+            for t in tasks:
+                results.append(_regret_task(t))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+                for r in pool.map(_regret_task, tasks, chunksize=max(1, len(tasks) // (4 * int(workers)))):
+                    results.append(r)
+                    bar.update(1)
+    finally:
+        bar.close()
+    rows = []
+    for b, (cost, own) in zip(valid, results, strict=True):
         k_own = min(own, key=own.get)
         opt = own[k_own]
         rows.append({"resample": b, "cost": cost, "optimum": opt, "best_policy": k_own.upper(),

@@ -76,8 +76,8 @@ def register(app: typer.Typer) -> None:
         fit_confusion: bool = typer.Option(False, "--fit-confusion", help="Also fit the confusion matrix (needs "
                                            "[observation] kind = \"confusion\"; its matrix is the start)."),
         seed: int = SeedOpt,
-        workers: int = typer.Option(1, "--workers", min=1, help="Processes for the bootstrap (the result does not "
-                                    "depend on it)."),
+        workers: int = typer.Option(1, "--workers", min=1, help="Processes for the bootstrap and the robustness "
+                                    "report (the result does not depend on it)."),
         report: Path = typer.Option(None, "--report", help="Also write a report directory: report.html/.md, "
                                     "tables (CSV and Parquet) of the estimates with intervals, and the robustness "
                                     "of the policy solved on the estimate (its regret under the resamples)."),
@@ -133,7 +133,7 @@ def register(app: typer.Typer) -> None:
                       f"log-likelihood {res.log_likelihood:.6f}; {starts} EM starts; {bootstrap} bootstrap resamples "
                       f"({level * 100:g} % intervals in [fit]); seed {seed}.")
             text = dump_config(data, header)
-            robust = robustness(res, case, progress=progress) if report_dir is not None else None
+            robust = robustness(res, case, progress=progress, workers=workers) if report_dir is not None else None
             robust_pomdp = pomdp_robustness(res, case, pomdp_draws, seed=seed, progress=progress) \
                 if pomdp_draws else None
             if report_dir is not None:

@@ -183,3 +183,15 @@ def test_pomdp_robustness_respects_the_solver_bounds(files, tmp_path):
     assert np.all(frame["optimum_lower"] <= frame["optimum_upper"])
     assert np.all(frame["cost"] + 4 * frame["cost_half_width"] >= frame["optimum_lower"])
     assert json.loads(res.stdout)["robustness_pomdp"]["resamples"] == 2
+
+
+def test_robustness_is_the_same_for_any_number_of_workers(files):
+    from analysis.fit_report import robustness
+
+    log = read_logs(files / "logs.csv", PUMP.problem, OBS)
+    fit = fit_logs(log, PUMP, n_starts=1, bootstrap=6, seed=2, progress=False)
+    one, two = robustness(fit, PUMP, progress=False), robustness(fit, PUMP, progress=False, workers=2)
+    pd.testing.assert_frame_equal(one[1], two[1])
+    assert one[0] == two[0]
+    # the deployed policy is one of the families' optima, so no resample's best is beaten
+    assert np.all(one[1]["cost"] >= one[1]["optimum"] - 1e-12)
