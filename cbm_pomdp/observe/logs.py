@@ -214,7 +214,7 @@ def parse_logs(frame: pd.DataFrame, problem: CBMProblem, observation: Observatio
     labs = tuple(observation.label_names if labels is None else labels)
     if not isinstance(frame, pd.DataFrame) or len(frame) == 0:
         raise InputError(source, "empty", "a log needs a header and at least one row")
-    cols = [str(c) for c in frame.columns]
+    cols = [str(c).strip() for c in frame.columns]
     frame = frame.set_axis(cols, axis=1).reset_index(drop=True)
     for c in cols:
         if c not in LOG_COLUMNS and not c.startswith(PROB_PREFIX):
@@ -334,7 +334,8 @@ def read_logs(path: str | Path, problem: CBMProblem, observation: ObservationMod
     suffix = p.suffix.lower()
     if suffix == ".csv":
         try:
-            frame = pd.read_csv(p, dtype=str, keep_default_na=False, skip_blank_lines=True)
+            # utf-8-sig: a spreadsheet's byte-order mark is not part of the first column's name
+            frame = pd.read_csv(p, dtype=str, keep_default_na=False, skip_blank_lines=True, encoding="utf-8-sig")
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
             raise InputError("logs", str(p), f"not a readable CSV ({' '.join(str(exc).split())})") from None
     elif suffix in (".parquet", ".pq"):

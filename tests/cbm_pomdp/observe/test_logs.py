@@ -201,6 +201,13 @@ def test_file_level_errors(tmp_path):
         parse_logs(frame.rename(columns={"label": "lable"}), PUMP.problem, OBS)
     with pytest.raises(InputError, match="at least one row"):
         parse_logs(frame.iloc[:0], PUMP.problem, OBS)
+    # a spreadsheet's byte-order mark and padded headers read as the plain names
+    text = frame.to_csv(index=False).replace("asset,cycle,step", "asset, cycle ,step", 1)
+    (tmp_path / "excel.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert read_logs(tmp_path / "excel.csv", PUMP.problem, OBS).n_steps == len(frame)
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(InputError, match="not a readable CSV"):
+        read_logs(tmp_path / "empty.csv", PUMP.problem, OBS)
     two = pd.DataFrame({"asset": "A", "cycle": [1] * 10 + [2], "step": [*range(1, 11), 1], "label": "ok"})
     with pytest.raises(InputError, match=r"row 11 \(header = row 1\), column 'replacement': asset 'A', cycle 1 ends "
                        "without a replacement but a later cycle follows"):
