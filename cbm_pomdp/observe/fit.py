@@ -103,7 +103,8 @@ class FitResult:
 
     @property
     def transition(self) -> np.ndarray:
-        return self.em.transition
+        """``(n, n)`` the estimate (canonical order), as written to the fitted config."""
+        return self.problem.transition
 
 
 def check_fit_confusion(case: MaintenanceCase) -> None:
@@ -118,11 +119,8 @@ def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray]:
     hist, Z, start, asset, n_assets, ss, fit_z, max_iter, tol = args
     draw = as_generator(ss).integers(0, n_assets, n_assets)
     weights = np.bincount(draw, minlength=n_assets)[asset].astype(float)
-    try:
-        em = estimate_transition(hist, Z, start=start, max_iter=max_iter, tol=tol, fit_emission=fit_z,
-                                 weights=weights)
-    except ImpossibleHistory:  # pragma: no cover - a resample of a possible log stays possible
-        raise
+    # a resample of a possible log stays possible: its cycles are the log's
+    em = estimate_transition(hist, Z, start=start, max_iter=max_iter, tol=tol, fit_emission=fit_z, weights=weights)
     return np.asarray(em.transition), np.asarray(em.emission)
 
 
