@@ -83,8 +83,14 @@ def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
 def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
     out, rep = tmp_path / "f.toml", tmp_path / "rep"
     res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
-              "--bootstrap", "5", "--starts", "1", "--fit-confusion", "--no-progress", "--report", str(rep))
+              "--bootstrap", "5", "--starts", "1", "--fit-confusion", "--no-progress", "--report", str(rep),
+              "--format", "csv")
     assert res.exit_code == 0, res.output
+    # csv: the transition estimates, as the report's table
+    from io import StringIO
+
+    pd.testing.assert_frame_equal(pd.read_csv(StringIO(res.stdout)),
+                                  pd.read_csv(rep / "tables" / "fit_transition.csv"))
     conf = pd.read_parquet(rep / "tables" / "fit_confusion.parquet")
     assert len(conf) == 9 and set(conf["label"]) == {"ok", "warning", "alarm"}
     assert np.all(conf["lo"] <= conf["hi"])
