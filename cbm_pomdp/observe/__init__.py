@@ -9,6 +9,9 @@ module              what it holds
                     argmax, k-means) and ``Z = P(symbol | state)`` with smoothing
 ``belief``          :class:`MaintenancePOMDP` (problem + observation model, built once) and the
                     vectorised belief filter every solver and policy uses
-``estimation``      EM for the transition matrix from censored inspection histories
+``estimation``      EM for the transition matrix (and optionally the confusion matrix) from
+                    censored histories under imperfect inspection; multi-start
+``logs``            the maintenance-log format (``docs/fitting.md``): reader, validator, simulator
+``fit``             :func:`fit_logs`: a log fitted with bootstrap intervals, and the fitted config
 =================== ==========================================================================
 """
