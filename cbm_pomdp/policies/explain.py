@@ -1,0 +1,723 @@
+"""The optimal belief policy explained: its decision table, a finite-state controller, a plain rule.
+
+Everything here walks the beliefs that a policy can reach from a new component, with the timing of
+:mod:`cbm_pomdp.observe.belief` (``docs/decision-model.md``, ``docs/general-model.md``): a *pre-step*
+belief ``pi`` (a new component, or the belief after continuing) moves by ``Pa``; the component fails
+with ``P(F | pi)`` (corrective replacement, the cycle ends) or shows a label ``o`` with joint
+probability ``P(o, not F | pi)``; at the *decision* belief ``b'_o`` the policy acts: NONE (``b'_o`` is
+the next pre-step belief), PM (the cycle ends) or IN (a defect is reported with ``b . detect`` and
+replaced; a clean report gives the pre-step belief ``b(s) (1 - detect[s])`` normalised).
+
+Beliefs are merged when they agree to :data:`TOL` in max-norm (they are keyed by their entries
+rounded to ``TOL``), so the tree of label sequences becomes a DAG.
+
+* :func:`decision_table` enumerates the decision beliefs reachable within ``depth`` steps with the
+  probability of reaching each (``prob``: the probability that the cycle is at this belief at the
+  decision of step ``depth``; per depth they sum to the probability that the cycle reaches that
+  decision, less what was dropped below ``min_prob`` or over the node budget, which is reported).
+* :func:`belief_graph` explores the reachable pre-step beliefs of a policy (merged across depths)
+  until the set closes or a node budget is met; :func:`evaluate_graph` evaluates the policy on it as a
+  renewal-reward process (``docs/explain-and-decide.md``): with ``c``, ``l`` the expected cost and
+  length of one step from each node and ``T`` the node-to-node transition probabilities,
+  ``(I - T) C = c`` and ``(I - T) L = l`` give the cycle's ``ECC = C(e_new)`` and ``ECL = L(e_new)``,
+  and ``g = ECC / ECL`` exactly when the graph closes. Otherwise the unexplored ("open") nodes are
+  bounded: below by the fully observed problem's relative value at the trial rate (no policy does
+  better, :func:`cbm_pomdp.policies.full_info.fi_values`) and above by
+  ``max(C_C, max C_P) + max(0, C_I + max op - g) E[T_F | pi]`` (every step costs at most an
+  inspection and the operating cost, the cycle ends by failure at the latest); the cost rate is
+  then certified in an interval ``[g_lo, g_hi]`` (roots of the bounded relative value at ``e_new``).
+* :func:`finite_state_controller`: when the reachable decision beliefs close (no open node, node
+  budget :data:`FSC_BUDGET`), the policy is a finite-state controller: node, action, label -> node.
+* :func:`find_rule`: a readable :class:`BeliefRule` ("replace when P(S) >= t1, inspect when
+  P(S) >= t2, after label X always ...", ``S`` a set of the most failure-prone states) chosen to
+  agree with the policy on the most expected visits of its decision beliefs, and
+  :func:`rule_distance`: the rule's cost rate against the policy's, both by :func:`evaluate_graph`.
+
+The figures of the belief space are in :mod:`cbm_pomdp.policies._explain_plots`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba as nb
+import numpy as np
+import pandas as pd
+import scipy.sparse as sp
+from scipy.optimize import brentq
+from scipy.sparse.linalg import spsolve
+
+from cbm_common import InputError
+from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
+from cbm_pomdp.policies import _belief_kernels as PK
+from cbm_pomdp.policies.full_info import fi_values
+from cbm_pomdp.protocols import MCKernel
+
+__all__ = [
+    "ACTION_NAMES",
+    "DEFAULT_DEPTH",
+    "FSC_BUDGET",
+    "TOL",
+    "BeliefGraph",
+    "BeliefRule",
+    "GraphEvaluation",
+    "RuleDistance",
+    "belief_graph",
+    "decision_table",
+    "evaluate_graph",
+    "find_rule",
+    "finite_state_controller",
+    "policy_decider",
+    "rule_distance",
+]
+
+#: Beliefs within this max-norm distance are one node (keys: entries rounded to this step).
+TOL = 1e-9
+#: The default depth of the decision table (steps from a new component).
+DEFAULT_DEPTH = 6
+#: Node budget of the closure test of :func:`finite_state_controller`.
+FSC_BUDGET = 2000
+#: Node budget and pruning probability of the graph behind the exact cost rates.
+GRAPH_BUDGET = 20000
+GRAPH_MIN_PROB = 1e-10
+#: Nodes expanded per vectorised batch.
+BATCH = 256
+#: Action names as the technician reads them (index = :class:`~cbm_pomdp.model.Action` value).
+ACTION_NAMES = ("none", "replace", "inspect", "inspect+replace")
+
+
+def _keys(B: np.ndarray, tol: float = TOL) -> np.ndarray:
+    return np.round(np.asarray(B, dtype=float) / tol).astype(np.int64)
+
+
+def policy_decider(policy: Any):
+    """``decide(B (n, m), sym (n,)) -> (n,) int actions`` of a :class:`POMDPPolicy` or :class:`BeliefRule`."""
+    if isinstance(policy, BeliefRule):
+        return policy.decide
+    A, acts = policy.A, policy.actions
+
+    def decide(B: np.ndarray, sym: np.ndarray) -> np.ndarray:
+        return acts[np.argmin(np.atleast_2d(B) @ A.T, axis=1)]
+
+    return decide
+
+
+def _labels_of(pomdp: MaintenancePOMDP) -> tuple[str, ...]:
+    return tuple(pomdp.obs.labels)
+
+
+# ---------------------------------------------------------------------- the decision table
+def decision_table(pomdp: MaintenancePOMDP, policy: Any, depth: int = DEFAULT_DEPTH, *, min_prob: float = 1e-6,
+                   max_nodes: int = 5000, tol: float = TOL) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The decision beliefs reachable from a new component within ``depth`` steps.
+
+    Returns ``(nodes, depths)``. ``nodes``: one row per merged decision belief and step: ``node``
+    (id), ``depth`` (the step, 1 = the first after the renewal), ``parents`` (the ids of the
+    decision nodes of the step before that lead here, ``;``-joined; empty at depth 1), ``path`` (the
+    most probable label sequence leading here; ``[clean]`` marks a clean inspection), ``label`` (this
+    step's label), ``prob`` (the probability that the cycle is at this belief at this step's
+    decision), one ``P(state)`` column per non-failed state, ``action`` (none / replace / inspect),
+    ``plan`` (the chosen plan of a :class:`POMDPPolicy`, else -1). ``depths``: per step ``reached``
+    (sum of ``prob``), ``failed`` (the failure probability in the step), ``replaced``, ``defect_found``,
+    ``dropped`` (mass of nodes below ``min_prob`` or over ``max_nodes``, not followed further).
+    """
+    depth = int(depth)
+    if depth < 1 or depth > 50:
+        raise InputError("depth", depth, "must be an integer in 1..50")
+    decide = policy_decider(policy)
+    uses_label = isinstance(policy, BeliefRule) and bool(policy.exceptions)
+    labels = _labels_of(pomdp)
+    states = pomdp.problem.alive
+    m = pomdp.m
+    pre_B = e_new(m)[None, :]
+    pre_w = np.ones(1)
+    pre_parents: list[tuple[int, ...]] = [()]
+    pre_path = [""]
+    rows: list[dict[str, Any]] = []
+    summary = []
+    nid = 0
+    for t in range(1, depth + 1):
+        p_fail, joint, succ = pomdp.successors(pre_B)
+        mass = pre_w[:, None] * joint
+        ii, oo = np.nonzero(mass > 0)
+        D, pm = succ[ii, oo], mass[ii, oo]
+        key = _keys(D, tol)
+        if uses_label:
+            key = np.column_stack([key, oo])
+        uniq, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        gprob = np.bincount(inv, weights=pm, minlength=len(uniq))
+        # representative of each group: its most probable contributing edge
+        order = np.lexsort((-pm, inv))
+        rep = order[np.r_[0, np.flatnonzero(np.diff(inv[order])) + 1]]
+        keep = gprob >= min_prob
+        if keep.sum() > max_nodes:
+            top = np.argsort(-gprob)[:max_nodes]
+            keep = np.zeros(len(gprob), dtype=bool)
+            keep[top] = True
+        dropped = float(gprob[~keep].sum())
+        groups = np.flatnonzero(keep)
+        groups = groups[np.argsort(-gprob[groups], kind="stable")]
+        Dg = D[rep[groups]]
+        og = oo[rep[groups]]
+        acts = np.asarray(decide(Dg, og), dtype=np.int64)
+        plans = (np.argmin(Dg @ policy.A.T, axis=1) if hasattr(policy, "A") else np.full(len(groups), -1))
+        ids = np.arange(nid, nid + len(groups))
+        nid += len(groups)
+        parents_of = {}
+        for g_, e in zip(inv, ii, strict=True):
+            parents_of.setdefault(int(g_), set()).update(pre_parents[e])
+        nxt_B, nxt_w, nxt_par, nxt_path = [], [], [], []
+        replaced = defect = 0.0
+        for k, g_ in enumerate(groups):
+            e = rep[g_]
+            path = (pre_path[ii[e]] + " > " if pre_path[ii[e]] else "") + labels[og[k]]
+            row = {"node": int(ids[k]), "depth": t, "parents": ";".join(str(p) for p in sorted(parents_of[int(g_)])),
+                   "path": path, "label": labels[og[k]], "prob": float(gprob[g_])}
+            row.update({f"P({s})": float(x) for s, x in zip(states, Dg[k], strict=True)})
+            row.update({"action": ACTION_NAMES[acts[k]], "plan": int(plans[k])})
+            rows.append(row)
+            w = float(gprob[g_])
+            if acts[k] == Action.NONE:
+                nxt_B.append(Dg[k])
+                nxt_w.append(w)
+                nxt_par.append((int(ids[k]),))
+                nxt_path.append(path)
+            elif acts[k] == Action.IN:
+                pc, bc = pomdp.inspect(Dg[k])
+                defect += w * (1.0 - pc[0])
+                if pc[0] > 0:
+                    nxt_B.append(bc[0])
+                    nxt_w.append(w * pc[0])
+                    nxt_par.append((int(ids[k]),))
+                    nxt_path.append(path + " > [clean]")
+            else:
+                replaced += w
+        summary.append({"depth": t, "reached": float(gprob[keep].sum()), "failed": float((pre_w * p_fail).sum()),
+                        "replaced": replaced, "defect_found": defect, "dropped": dropped})
+        if not nxt_B:
+            break
+        # merge the next pre-step beliefs (a belief reached by continuing and by a clean report)
+        NB = np.array(nxt_B)
+        u2, inv2 = np.unique(_keys(NB, tol), axis=0, return_inverse=True)
+        inv2 = inv2.ravel()
+        pre_w = np.bincount(inv2, weights=np.array(nxt_w), minlength=len(u2))
+        pre_B = np.empty((len(u2), m))
+        pre_parents, pre_path = [()] * len(u2), [""] * len(u2)
+        best = np.full(len(u2), -1.0)
+        for j, g_ in enumerate(inv2):
+            pre_parents[g_] = tuple(sorted(set(pre_parents[g_]) | set(nxt_par[j])))
+            if nxt_w[j] > best[g_]:
+                best[g_] = nxt_w[j]
+                pre_B[g_] = NB[j]
+                pre_path[g_] = nxt_path[j]
+    return pd.DataFrame(rows), pd.DataFrame(summary)
+
+
+# ---------------------------------------------------------------------- the reachable-belief graph
+@dataclass(frozen=True, eq=False)
+class BeliefGraph:
+    """The reachable pre-step beliefs of a policy and its one-step expectations (module docstring).
+
+    Attributes
+    ----------
+    beliefs:
+        ``(n, m)`` pre-step beliefs; node 0 is ``e_new`` (the renewal).
+    expanded:
+        ``(n,)`` bool; False for an *open* node (found but not explored: over the budget or below
+        the pruning probability).
+    T:
+        ``(n, n)`` sparse sub-stochastic transitions between pre-step beliefs (rows of open nodes 0).
+    step_cost, step_len:
+        ``(n,)`` expected cost of one step from each node (failure, operating cost, the action at the
+        decision) and its length (1).
+    dec_beliefs, dec_from, dec_weight, dec_sym, dec_action:
+        The decision beliefs met from the expanded nodes: belief, source node, ``P(o, not F | pi)``,
+        the label's symbol and the action taken.
+    """
+
+    pomdp: MaintenancePOMDP
+    beliefs: np.ndarray
+    expanded: np.ndarray
+    T: Any
+    step_cost: np.ndarray
+    step_len: np.ndarray
+    dec_beliefs: np.ndarray
+    dec_from: np.ndarray
+    dec_weight: np.ndarray
+    dec_sym: np.ndarray
+    dec_action: np.ndarray
+    dec_next: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.beliefs)
+
+    @property
+    def closed(self) -> bool:
+        """Whether every reachable belief was explored (the set closes under the updates)."""
+        return bool(self.expanded.all())
+
+    def visits(self) -> np.ndarray:
+        """``(n,)`` expected visits of each node per cycle (open nodes: the visits that reach them)."""
+        n = self.n
+        A = (sp.identity(n, format="csc") - self.T.tocsc()).T.tocsc()
+        e0 = np.zeros(n)
+        e0[0] = 1.0
+        return np.asarray(spsolve(A, e0)).ravel() if n > 1 else e0
+
+
+def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH_BUDGET,
+                 min_prob: float = GRAPH_MIN_PROB, tol: float = TOL) -> BeliefGraph:
+    """Explore the pre-step beliefs that ``policy`` reaches from a new component (breadth first, merged
+    to ``tol``) until the set closes, ``max_nodes`` are found, or a node's first-found reach
+    probability is below ``min_prob`` (such nodes stay open; :func:`evaluate_graph` bounds them)."""
+    if pomdp.problem.discount is not None:
+        raise InputError("policy", pomdp.problem.name, "the explanation covers the average-cost objective only")
+    decide = policy_decider(policy)
+    prob = pomdp.problem
+    m = pomdp.m
+    cp, det, op = prob.cp, pomdp.detect, prob.op
+    index: dict[bytes, int] = {}
+    beliefs: list[np.ndarray] = []
+    reach: list[float] = []
+
+    index[_keys(e_new(m), tol).tobytes()] = 0
+    beliefs.append(e_new(m))
+    reach.append(1.0)
+    expanded = [False]
+    cost: dict[int, float] = {}
+    rows, cols, vals = [], [], []
+    dec: dict[str, list] = {k: [] for k in ("b", "src", "w", "sym", "act", "next")}
+    heap = [(-1.0, 0)]  # best first: the most probable unexplored beliefs
+    n_expanded = 0
+    while heap and n_expanded < max_nodes:
+        frontier = []
+        while heap and len(frontier) < BATCH and n_expanded + len(frontier) < max_nodes:
+            r, i = heapq.heappop(heap)
+            if -r >= min_prob or i == 0:
+                frontier.append(i)
+        if not frontier:
+            break
+        n_expanded += len(frontier)
+        B = np.array([beliefs[i] for i in frontier])
+        p_fail, joint, succ = pomdp.successors(B)
+        q = pomdp.predict(B)
+        base = p_fail * prob.c_c + q[:, :m] @ op
+        ii, oo = np.nonzero(joint > 0)
+        D, w = succ[ii, oo], joint[ii, oo]
+        a = np.asarray(decide(D, oo), dtype=np.int64)
+        extra = np.zeros(len(ii))
+        pm = (a == Action.PM) | (a == Action.IN_PM)
+        extra[pm] = D[pm] @ cp + np.where(a[pm] == Action.IN_PM, prob.c_i, 0.0)
+        isin = a == Action.IN
+        nxt_B, nxt_w = D.copy(), w.copy()
+        if isin.any():
+            pc, Bc = pomdp.inspect(D[isin])
+            extra[isin] = prob.c_i + (D[isin] * det * cp).sum(axis=1)
+            nxt_B[isin] = Bc
+            nxt_w[isin] = w[isin] * pc
+        goes_on = (a == Action.NONE) | (isin & (nxt_w > 0))
+        step_cost = base + np.bincount(ii, weights=w * extra, minlength=len(frontier))
+        keys = _keys(nxt_B, tol)
+        src_all = np.asarray(frontier, dtype=np.int64)[ii]
+        tgt = np.full(len(ii), -1, dtype=np.int64)
+        for k in np.flatnonzero(goes_on):
+            src = int(src_all[k])
+            kb = keys[k].tobytes()
+            j = index.get(kb)
+            if j is None:
+                j = len(beliefs)
+                index[kb] = j
+                beliefs.append(nxt_B[k])
+                rr = reach[src] * nxt_w[k]
+                reach.append(rr)
+                expanded.append(False)
+                heapq.heappush(heap, (-rr, j))
+            tgt[k] = j
+        on = np.flatnonzero(goes_on)
+        rows.extend(src_all[on].tolist())
+        cols.extend(tgt[on].tolist())
+        vals.extend(nxt_w[on].tolist())
+        for key, v in zip(("b", "src", "w", "sym", "act", "next"), (D, src_all, w, oo, a, tgt), strict=True):
+            dec[key].append(v)
+        for i, src in enumerate(frontier):
+            expanded[src] = True
+            cost[src] = float(step_cost[i])
+    n = len(beliefs)
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    step_cost = np.array([cost.get(i, 0.0) for i in range(n)])
+    ex = np.array(expanded, dtype=bool)
+    return BeliefGraph(pomdp, np.array(beliefs), ex, T, step_cost, ex.astype(float),
+                       *(np.concatenate(dec[k]) for k in ("b", "src", "w", "sym", "act", "next")))
+
+
+@dataclass(frozen=True)
+class GraphEvaluation:
+    """The cost rate of a belief policy on its reachable-belief graph.
+
+    ``cost_rate`` is exact when ``exact`` (the graph closed); otherwise ``[lower, upper]`` is a
+    certified interval (open nodes bounded, module docstring) and ``cost_rate`` its midpoint.
+    ``ecc``/``ecl`` are the cycle's expected cost and length (``nan`` unless exact); ``open_mass`` is
+    the probability that a cycle reaches an open node.
+    """
+
+    name: str
+    cost_rate: float
+    lower: float
+    upper: float
+    ecc: float
+    ecl: float
+    exact: bool
+    n_nodes: int
+    n_open: int
+    open_mass: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _tail_bounds(problem: CBMProblem) -> tuple[Any, Any]:
+    """``lo(g, B)`` and ``hi(g, B)``: bounds on the relative value ``C - g L`` from pre-step beliefs ``B``."""
+    m = problem.n_alive
+    Q = problem.transition[:m, :m]
+    stepc = problem.p_fail * problem.c_c + Q @ problem.op
+    ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))  # E[T_F | s]: steps to failure doing nothing
+    end = max(problem.c_c, float(np.max(problem.cp)))
+    per_step = problem.c_i + float(np.max(problem.op))
+
+    def lo(g: float, B: np.ndarray) -> np.ndarray:
+        return B @ (stepc - g + Q @ fi_values(problem, g))
+
+    def hi(g: float, B: np.ndarray) -> np.ndarray:
+        return end + max(0.0, per_step - g) * (B @ ttf)
+
+    return lo, hi
+
+
+def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
+    """Renewal-reward evaluation of the policy that built ``graph`` (module docstring)."""
+    n = graph.n
+    ex = graph.expanded
+    A = (sp.identity(n, format="csc") - graph.T.tocsc())
+    e0 = np.zeros(n)
+    e0[0] = 1.0
+    y = np.asarray(spsolve(A.T.tocsc(), e0)).ravel() if n > 1 else e0  # expected visits of each node
+    ecc, ecl = float(y[ex] @ graph.step_cost[ex]), float(y[ex] @ graph.step_len[ex])
+    n_open = int((~ex).sum())
+    if n_open == 0:
+        g = ecc / ecl
+        return GraphEvaluation(name, g, g, g, ecc, ecl, True, n, 0, 0.0)
+    r = y[~ex]  # probability of reaching each open node (they are not left again)
+    Bo = graph.beliefs[~ex]
+    lo, hi = _tail_bounds(graph.pomdp.problem)
+    g_top = 4.0 * (max(graph.pomdp.problem.c_c, float(np.max(graph.pomdp.problem.cp)))
+                   + graph.pomdp.problem.c_i + float(np.max(graph.pomdp.problem.op))) + 1.0
+
+    def root(f) -> float:
+        a, b = 0.0, g_top
+        while f(b) > 0:
+            b *= 2.0
+        return float(brentq(f, a, b, xtol=1e-13, rtol=1e-12)) if f(a) > 0 else 0.0
+
+    g_lo = root(lambda g: ecc - g * ecl + r @ lo(g, Bo))
+    g_hi = root(lambda g: ecc - g * ecl + r @ hi(g, Bo))
+    return GraphEvaluation(name, 0.5 * (g_lo + g_hi), g_lo, g_hi, math.nan, math.nan, False, n, n_open,
+                           float(r.sum()))
+
+
+# ---------------------------------------------------------------------- finite-state controller
+def finite_state_controller(pomdp: MaintenancePOMDP, policy: Any, budget: int = FSC_BUDGET,
+                            tol: float = TOL) -> pd.DataFrame | None:
+    """The policy as a finite-state controller, when its reachable decision beliefs close within
+    ``budget`` pre-step nodes (else ``None``).
+
+    One row per (controller node, label): ``node`` (a pre-step belief; 0 = new component), the
+    node's belief ``P(state)``, ``label``, ``prob`` (``P(label, not failed | node)``), ``action`` at
+    the decision belief that label gives, ``next`` (the node after that decision: -1 when the cycle
+    ends with a replacement; after an inspection, the node of a clean report)."""
+    g = belief_graph(pomdp, policy, max_nodes=budget, min_prob=0.0, tol=tol)
+    if not g.closed:
+        return None
+    labels = _labels_of(pomdp)
+    states = pomdp.problem.alive
+    rows = []
+    for k in range(len(g.dec_from)):
+        src = int(g.dec_from[k])
+        row = {"node": src}
+        row.update({f"P({s})": float(x) for s, x in zip(states, g.beliefs[src], strict=True)})
+        row.update({"label": labels[g.dec_sym[k]], "prob": float(g.dec_weight[k]),
+                    "action": ACTION_NAMES[g.dec_action[k]], "next": int(g.dec_next[k])})
+        rows.append(row)
+    return pd.DataFrame(rows).sort_values(["node", "label"], kind="stable").reset_index(drop=True)
+
+
+# ---------------------------------------------------------------------- the plain rule
+@nb.njit(cache=True)
+def _rule_act(mem, r, params):
+    _, P4, Z, sym, ind, thr, acts, exc = params
+    m = P4.shape[0]
+    o = sym[r]
+    PK.filter_step(mem, P4, Z, o)
+    if exc[o] >= 0:
+        return exc[o]
+    s = 0.0
+    for t in range(m):
+        s += ind[t] * mem[m + t]
+    if s >= thr[0]:
+        return acts[0]
+    if s >= thr[1]:
+        return acts[1]
+    return 0
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefRule:
+    """A plain rule over the same belief filter as the optimal policy (a :class:`~cbm_pomdp.protocols.Policy`).
+
+    At a decision belief ``b`` after label ``o``: if ``o``'s diagnostic label has an exception, take
+    its action; else with ``P(S) = sum_{s in S} b(s)``: ``high`` if ``P(S) >= t_high``, ``mid`` if
+    ``P(S) >= t_mid``, else none. A clean inspection updates the belief as the policy does
+    (``b(s) (1 - detect[s])`` normalised).
+
+    Attributes
+    ----------
+    pomdp:
+        The maintenance POMDP whose belief the rule reads.
+    states:
+        ``S``: indices of the non-failed states whose mass is thresholded.
+    t_high, t_mid:
+        Thresholds in [0, 1] (``inf``: never).
+    high, mid:
+        The actions (PM / IN) of the two bands.
+    exceptions:
+        ``{diagnostic label name: action}``.
+    """
+
+    pomdp: MaintenancePOMDP
+    states: tuple[int, ...]
+    t_high: float
+    high: int
+    t_mid: float
+    mid: int
+    exceptions: dict[str, int] = field(default_factory=dict)
+    name: str = "rule"
+
+    def __post_init__(self) -> None:
+        obs = self.pomdp.obs
+        group = np.arange(obs.n_obs) // obs.n_bins if obs.kind == "bins" else np.arange(obs.n_obs)
+        names = obs.label_names if obs.kind in ("bins", "argmax") else obs.labels
+        exc = np.full(obs.n_obs, -1, dtype=np.int64)
+        for lab, a in self.exceptions.items():
+            if lab not in names:
+                raise InputError("rule.exceptions", lab, f"unknown label (labels: {', '.join(names)})")
+            exc[group == names.index(lab)] = int(a)
+        ind = np.zeros(self.pomdp.m)
+        ind[list(self.states)] = 1.0
+        object.__setattr__(self, "_exc", exc)
+        object.__setattr__(self, "_ind", ind)
+        object.__setattr__(self, "_group_names", tuple(names[k] for k in group))
+        if self.name == "rule":
+            object.__setattr__(self, "name", self.describe(short=True))
+
+    # the vectorised rule
+    def decide(self, B: np.ndarray, sym: np.ndarray) -> np.ndarray:
+        s = np.atleast_2d(B) @ self._ind
+        a = np.where(s >= self.t_high, self.high, np.where(s >= self.t_mid, self.mid, 0)).astype(np.int64)
+        e = self._exc[np.asarray(sym, dtype=np.int64)]
+        return np.where(e >= 0, e, a)
+
+    # the Policy protocol
+    def initial_info(self) -> np.ndarray:
+        return e_new(self.pomdp.m)
+
+    def _step(self, info: np.ndarray, posterior: np.ndarray) -> tuple[np.ndarray, int]:
+        o = int(self.pomdp.obs.encode(posterior)[0])
+        return bayes_update(info, o, self.pomdp.P4, self.pomdp.Z)[0], o
+
+    def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
+        b, o = self._step(info, posterior)
+        return Action(int(self.decide(b[None, :], np.array([o]))[0]))
+
+    def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
+        b, _ = self._step(info, posterior)
+        if revealed is not None and int(revealed) == 0:
+            return self.pomdp.inspect(b)[1][0]
+        return b
+
+    def mc_kernel(self, probs: np.ndarray) -> MCKernel:
+        """The compiled Monte Carlo hook (:mod:`cbm_pomdp.evaluation.montecarlo`)."""
+        d = self.pomdp
+        sym = np.ascontiguousarray(d.obs.encode(probs), dtype=np.int64)
+        thr = np.array([self.t_high, self.t_mid], dtype=np.float64)
+        acts = np.array([self.high, self.mid], dtype=np.int64)
+        params = (np.ascontiguousarray(d.detect, dtype=np.float64), np.ascontiguousarray(d.P4),
+                  np.ascontiguousarray(d.Z), sym, self._ind, thr, acts, self._exc)
+        return MCKernel(PK.belief_init, _rule_act, PK.belief_update, params, 3 * d.m)
+
+    def describe(self, short: bool = False) -> str:
+        """The rule in words (``short``: one line for a table's policy column)."""
+        alive = self.pomdp.problem.alive
+        sset = [alive[k] for k in self.states]
+        what = f"P({sset[0]})" if len(sset) == 1 else f"P({' or '.join(sset)})"
+        parts = [f"after label {lab}: {ACTION_NAMES[a]}" for lab, a in self.exceptions.items()]
+        bands = []
+        if math.isfinite(self.t_high):
+            bands.append(f"{ACTION_NAMES[self.high]} when {what} >= {_fmt(self.t_high)}")
+        if math.isfinite(self.t_mid) and self.t_mid < self.t_high:
+            bands.append(f"{ACTION_NAMES[self.mid]} when {what} >= {_fmt(self.t_mid)}")
+        if not bands:
+            bands.append("otherwise never act")
+        body = "; ".join(parts + bands)
+        return f"rule({body})" if short else body[0].upper() + body[1:] + ("; otherwise none" if
+                                                                           len(bands) and "never" not in bands[0]
+                                                                           else "") + "."
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def _nice(lo: float, hi: float) -> float:
+    """The shortest decimal in ``(lo, hi]`` (a readable threshold between two scores)."""
+    for digits in range(1, 12):
+        step = 10.0 ** -digits
+        c = math.ceil(lo / step + 1e-9) * step
+        if c <= lo:
+            c += step
+        if lo < c <= hi:
+            return round(c, digits)
+    return hi
+
+
+def _best_bands(s: np.ndarray, w: np.ndarray, a: np.ndarray, high: int, mid: int) -> tuple[float, float, float]:
+    """Thresholds ``(t_high, t_mid, agreement)`` maximising the weight on which "high if s >= t_high, mid if
+    s >= t_mid, else none" equals ``a`` (an exact search over the cuts between the sorted scores)."""
+    order = np.argsort(s, kind="stable")
+    s, w, a = s[order], w[order], a[order]
+    u, start = np.unique(s, return_index=True)
+    cuts = np.r_[start, len(s)]  # cut k: scores below u[k] are under the threshold
+    cw = np.zeros((3, len(s) + 1))
+    for j, act in enumerate((0, mid, high)):
+        cw[j, 1:] = np.cumsum(w * (a == act))
+    CN, CM, CH = (cw[j, cuts] for j in range(3))
+    tot_h = cw[2, -1]
+    left = CN - CM  # choose the mid cut k2 <= k1
+    best_left = np.maximum.accumulate(left)
+    arg_left = np.array([int(np.argmax(left[: k + 1])) for k in range(len(cuts))]) if len(cuts) < 2000 else None
+    score = best_left + (CM - CH) + tot_h
+    k1 = int(np.argmax(score))
+    k2 = int(arg_left[k1]) if arg_left is not None else int(np.argmax(left[: k1 + 1]))
+
+    def thr(k: int) -> float:
+        if k >= len(u):
+            return math.inf
+        if k == 0:
+            return 0.0
+        return _nice(float(u[k - 1]), float(u[k]))
+
+    return thr(k1), thr(k2), float(score[k1])
+
+
+def _severity_sets(problem: CBMProblem) -> list[tuple[int, ...]]:
+    """The candidate sets ``S``: the ``j`` most failure-prone non-failed states (shortest expected time to
+    failure), ``j = 1..m-1`` (``j = m-1``: every degraded state, i.e. P(not new))."""
+    m = problem.n_alive
+    Q = problem.transition[:m, :m]
+    ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))
+    order = [int(k) for k in np.argsort(ttf[1:], kind="stable") + 1]
+    out = [tuple(sorted(order[:j])) for j in range(1, m)]
+    return out or [(0,)]
+
+
+def find_rule(pomdp: MaintenancePOMDP, policy: Any, graph: BeliefGraph | None = None,
+              min_gain: float = 0.005) -> tuple[BeliefRule, float]:
+    """The readable rule closest to ``policy``; returns ``(rule, agreement)``.
+
+    The candidates are :class:`BeliefRule` with ``S`` one of :func:`_severity_sets`, the band orders
+    (replace above inspect, or inspect above replace) and the thresholds at the best cuts between the
+    scores of the policy's decision beliefs; per diagnostic label, an exception ("after label X:
+    action") is added when it raises the agreement by more than ``min_gain``. ``agreement`` is the
+    share of the policy's expected decision visits per cycle (on its reachable-belief graph) on which
+    the rule takes the same action.
+    """
+    g = graph if graph is not None else belief_graph(pomdp, policy)
+    y = g.visits()
+    w = y[g.dec_from] * g.dec_weight
+    w = w / w.sum()
+    D, a, sym = g.dec_beliefs, g.dec_action, g.dec_sym
+    obs = pomdp.obs
+    group = (sym // obs.n_bins) if obs.kind == "bins" else sym
+    names = obs.label_names if obs.kind in ("bins", "argmax") else obs.labels
+    best: tuple[float, int, BeliefRule] | None = None
+    for S in _severity_sets(pomdp.problem):
+        s = D[:, list(S)].sum(axis=1)
+        for high, mid in ((Action.PM, Action.IN), (Action.IN, Action.PM)):
+            exc: dict[int, int] = {}
+            for _ in range(3):
+                free = ~np.isin(group, list(exc))
+                th, tm, _agree = _best_bands(s[free], w[free], a[free], int(high), int(mid))
+                ra = np.where(s >= th, int(high), np.where(s >= tm, int(mid), 0))
+                new_exc: dict[int, int] = {}
+                for lab in np.unique(group):
+                    sel = group == lab
+                    here = float(w[sel & (ra == a)].sum())
+                    per = [float(w[sel & (a == act)].sum()) for act in range(3)]
+                    k = int(np.argmax(per))
+                    if per[k] - here > min_gain:
+                        new_exc[int(lab)] = k
+                if new_exc == exc:
+                    break
+                exc = new_exc
+            rule = BeliefRule(pomdp, S, th, int(high), tm, int(mid), {names[k]: v for k, v in sorted(exc.items())})
+            agree = float(w[rule.decide(D, sym) == a].sum())
+            cand = (agree - 1e-9 * (len(exc) + len(S) / 100.0), -len(exc), rule)
+            if best is None or cand[:2] > best[:2]:
+                best = cand
+    assert best is not None
+    rule = best[2]
+    return rule, float(w[rule.decide(D, sym) == a].sum())
+
+
+@dataclass(frozen=True)
+class RuleDistance:
+    """How far a rule's cost rate is from the policy's, both on their reachable-belief graphs.
+
+    ``gap_lower``/``gap_upper`` bound ``g_rule - g_policy`` (certified: each side's interval, equal
+    bounds when both graphs closed); ``rel_gap_*`` are the same over the policy's upper bound."""
+
+    rule: str
+    agreement: float
+    policy: GraphEvaluation
+    rule_eval: GraphEvaluation
+
+    @property
+    def gap_lower(self) -> float:
+        return self.rule_eval.lower - self.policy.upper
+
+    @property
+    def gap_upper(self) -> float:
+        return self.rule_eval.upper - self.policy.lower
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rule": self.rule, "agreement": self.agreement, "gap_lower": self.gap_lower,
+                "gap_upper": self.gap_upper, "rel_gap_lower": self.gap_lower / self.policy.upper,
+                "rel_gap_upper": self.gap_upper / self.policy.lower if self.policy.lower > 0 else math.nan,
+                "policy": self.policy.to_dict(), "rule_eval": self.rule_eval.to_dict()}
+
+
+def rule_distance(pomdp: MaintenancePOMDP, policy: Any, rule: BeliefRule | None = None, *,
+                  max_nodes: int = GRAPH_BUDGET, min_prob: float = GRAPH_MIN_PROB) -> tuple[BeliefRule, RuleDistance]:
+    """The plain rule (:func:`find_rule` unless given) and its certified cost distance from ``policy``."""
+    gp = belief_graph(pomdp, policy, max_nodes=max_nodes, min_prob=min_prob)
+    agreement = math.nan
+    if rule is None:
+        rule, agreement = find_rule(pomdp, policy, gp)
+    ev_p = evaluate_graph(gp, getattr(policy, "name", "policy"))
+    gr = belief_graph(pomdp, rule, max_nodes=max_nodes, min_prob=min_prob)
+    ev_r = evaluate_graph(gr, rule.name)
+    return rule, RuleDistance(rule.describe(), agreement, ev_p, ev_r)
