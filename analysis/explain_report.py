@@ -1,0 +1,359 @@
+"""The report section "The optimal policy, explained" and its belief-space pictures.
+
+:func:`explain_policy` runs the library (:mod:`cbm_pomdp.policies.explain`): the decision table to a
+depth, the finite-state controller when the reachable beliefs close, the plain rule and its cost
+distance from the policy. :func:`explain_sections` turns that into report sections
+(:class:`analysis.reports.ReportSection`) that ``cbm explain --out`` writes and any other report can
+embed; :func:`plot_belief_space` draws the picture (``docs/explain-and-decide.md``):
+
+* 2 non-failed states: the action along the belief line ``P(state 2)`` in ``[0, 1]``;
+* 3: a ternary plot (the simplex drawn directly: corner = certainty of that state);
+* more: the action on the plane through the reachable beliefs spanned by their two principal
+  directions (weighted PCA; the axes are printed as the state weights of each direction).
+
+On each: the regions of the optimal policy's action, the reachable beliefs (dots, area ~ probability),
+the plain rule's thresholds (lines ``P(S) = t``: exact in belief space) and, when the labels' meaning
+is known, crosses on the reachable beliefs at which CBR0 replaces (the threshold heuristics act on the
+label's posterior, not on the belief, so they have no line in belief space).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.reports import ReportSection
+
+__all__ = ["Explanation", "explain_policy", "explain_sections", "plot_belief_space"]
+
+#: Action colours of the pictures (none, replace, inspect, inspect+replace).
+COLOURS = ("#d9f0d3", "#f4a582", "#fee08b", "#b2abd2")
+#: Decision-table rows shown in a report (the files keep every row).
+SHOWN_ROWS = 40
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """The policy explained (fields: the library's results, see :mod:`cbm_pomdp.policies.explain`)."""
+
+    policy: Any
+    depth: int
+    table: pd.DataFrame
+    depths: pd.DataFrame
+    fsc: pd.DataFrame | None
+    rule: Any
+    distance: Any
+    mc: dict[str, Any] | None
+    label_states: tuple[int, ...] | None
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (rule, distance, controller size, Monte Carlo check)."""
+        d = self.distance.to_dict()
+        return {"policy": self.policy.name, "rate": self.policy.rate, "lower_bound": self.policy.lower,
+                "upper_bound": self.policy.upper, "depth": self.depth, "rule": self.rule.describe(),
+                "agreement": d["agreement"], "distance": d,
+                "fsc_nodes": None if self.fsc is None else int(self.fsc["node"].nunique()),
+                "monte_carlo": self.mc}
+
+    def distance_lines(self) -> list[str]:
+        """The rule's cost distance in words."""
+        d = self.distance
+        p, r = d.policy, d.rule_eval
+        if p.exact and r.exact:
+            gap = r.cost_rate - p.cost_rate
+            rel = gap / p.cost_rate if p.cost_rate > 0 else math.nan
+            return [f"cost rate: rule {r.cost_rate:.6g}, optimal policy {p.cost_rate:.6g}: the rule costs "
+                    f"{gap:+.4g} per step ({100 * rel:+.3g} %), exact (both reachable-belief graphs close: "
+                    f"{r.n_nodes} and {p.n_nodes} beliefs)"]
+        out = [f"cost rate: rule in [{r.lower:.6g}, {r.upper:.6g}], optimal policy in [{p.lower:.6g}, {p.upper:.6g}]; "
+               f"rule - policy in [{d.gap_lower:+.4g}, {d.gap_upper:+.4g}] per step (certified: the beliefs do not "
+               f"close; {r.n_nodes} and {p.n_nodes} explored, the unexplored tail (probability {r.open_mass:.3g} and "
+               f"{p.open_mass:.3g} per cycle) bounded by the fully observed problem below and by its cost limits above)"]
+        if self.mc is not None:
+            out.append(f"Monte Carlo check ({self.mc['cycles']:,} cycles, same seed): rule {self.mc['rule']:.6g} "
+                       f"± {self.mc['rule_hw']:.2g}, optimal policy {self.mc['policy']:.6g} ± {self.mc['policy_hw']:.2g}")
+        return out
+
+
+def _label_states(policy: Any, case: Any | None) -> tuple[int, ...] | None:
+    """The non-failed state each diagnostic label stands for (the case's map; else labels named as states)."""
+    if case is not None:
+        return tuple(int(k) for k in case.bank.label_states)
+    alive = policy.problem.alive
+    names = policy.obs.label_names
+    if all(n in alive for n in names):
+        return tuple(alive.index(n) for n in names)
+    return None
+
+
+def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_prob: float = 1e-6,
+                   budget: int | None = None, mc_cycles: int = 200_000, seed: int = 0) -> Explanation:
+    """Explain a :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` (module docstring).
+
+    ``case`` (optional) gives the labels' meaning (for the CBR0 marks) and the bank of the Monte Carlo
+    check, which runs (``mc_cycles`` cycles, both policies on the same seed) only when the distance is
+    not exact."""
+    from cbm_pomdp.policies import explain as E
+
+    dyn = policy.dyn
+    table, depths = E.decision_table(dyn, policy, depth, min_prob=min_prob)
+    fsc = E.finite_state_controller(dyn, policy)
+    kw = {} if budget is None else {"max_nodes": int(budget)}
+    rule, dist = E.rule_distance(dyn, policy, **kw)
+    mc = None
+    if not (dist.policy.exact and dist.rule_eval.exact) and case is not None and mc_cycles > 0:
+        from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+
+        er = evaluate_mc(case.problem, rule, case.bank, cycles=mc_cycles, seed=seed)
+        ep = evaluate_mc(case.problem, policy, case.bank, cycles=mc_cycles, seed=seed)
+        mc = {"cycles": int(mc_cycles), "seed": seed, "rule": er.cost_rate, "rule_hw": er.cost_rate_half_width,
+              "policy": ep.cost_rate, "policy_hw": ep.cost_rate_half_width}
+    return Explanation(policy, int(depth), table, depths, fsc, rule, dist, mc, _label_states(policy, case))
+
+
+# ---------------------------------------------------------------------- the picture
+def _simplex_grid(m: int, res: int) -> np.ndarray:
+    if m == 2:
+        x = np.linspace(0.0, 1.0, res + 1)
+        return np.column_stack([1.0 - x, x])
+    i, j = np.meshgrid(np.arange(res + 1), np.arange(res + 1), indexing="ij")
+    keep = i + j <= res
+    a, b = i[keep] / res, j[keep] / res
+    return np.column_stack([1.0 - a - b, a, b])
+
+
+def _tern(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian coordinates of 3-state beliefs: corners (0, 0), (1, 0), (1/2, sqrt(3)/2)."""
+    return B[:, 1] + 0.5 * B[:, 2], B[:, 2] * math.sqrt(3.0) / 2.0
+
+
+def _pca_plane(B: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(centre (m,), directions (2, m))``: the weighted mean and two leading principal directions
+    (orthogonal, summing to 0, so the plane stays in the belief hyperplane)."""
+    w = w / w.sum()
+    mu = w @ B
+    X = (B - mu) * np.sqrt(w)[:, None]
+    _, sv, vt = np.linalg.svd(X, full_matrices=True)
+    m = B.shape[1]
+    one = np.ones(m) / math.sqrt(m)
+    dirs = []
+    for v in vt:
+        v = v - (v @ one) * one
+        for d in dirs:
+            v = v - (v @ d) * d
+        nv = np.linalg.norm(v)
+        if nv > 1e-9:
+            dirs.append(v / nv)
+        if len(dirs) == 2:
+            break
+    return mu, np.array(dirs)
+
+
+def _axis_label(v: np.ndarray, names: tuple[str, ...], k: int) -> str:
+    top = np.argsort(-np.abs(v))[:3]
+    return f"direction {k}: " + " ".join(f"{v[j]:+.2f} P({names[j]})" for j in top)
+
+
+def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, weights: np.ndarray,
+                      rule: Any | None = None, cbr0_marks: np.ndarray | None = None, res: int = 160) -> Path:
+    """Draw the action regions of ``policy`` in belief space into the PNG ``path`` (module docstring).
+
+    ``beliefs (n, m)``/``weights (n,)`` are reachable decision beliefs; ``cbr0_marks (n,)`` bool marks
+    those at which CBR0 replaces; ``rule`` a :class:`~cbm_pomdp.policies.explain.BeliefRule` whose
+    thresholds are drawn."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+    from matplotlib.tri import Triangulation
+
+    from cbm_pomdp.policies.explain import ACTION_NAMES
+
+    names = policy.problem.alive
+    m = policy.dyn.m
+    fig = Figure(figsize=(7.2, 5.6 if m >= 3 else 3.2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    size = 12.0 + 300.0 * np.sqrt(weights / max(float(weights.max()), 1e-300)) if len(weights) else np.zeros(0)
+    ind = None if rule is None else rule._ind
+    thr = [] if rule is None else [t for t in (rule.t_high, rule.t_mid) if math.isfinite(t) and 0 < t <= 1]
+    used = set()
+    if m == 1:
+        a = int(policy.act(np.ones(1)))
+        ax.text(0.5, 0.5, f"one non-failed state: the policy always takes '{ACTION_NAMES[a]}'", ha="center")
+        ax.set_axis_off()
+    elif m == 2:
+        G = _simplex_grid(2, res * 4)
+        act = np.array([int(policy.act(b)) for b in G])
+        x = G[:, 1]
+        edges = np.r_[0, np.flatnonzero(np.diff(act)) + 1, len(act)]
+        for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
+            ax.axvspan(x[s0], x[min(s1, len(x) - 1)], color=COLOURS[act[s0]], lw=0)
+            used.add(int(act[s0]))
+        ax.scatter(beliefs[:, 1], np.full(len(beliefs), 0.5), s=size, c="k", alpha=0.5, lw=0, zorder=3)
+        if cbr0_marks is not None and cbr0_marks.any():
+            ax.scatter(beliefs[cbr0_marks, 1], np.full(int(cbr0_marks.sum()), 0.5), marker="x", s=22, linewidths=0.8, c="#b2182b",
+                       zorder=4, label="CBR0 replaces (alarm label)")
+        if ind is not None and ind[1] == 1.0 and ind[0] == 0.0:
+            for t in thr:
+                ax.axvline(t, color="#2166ac", ls="--", lw=1.5)
+        ax.set_xlim(0, 1)
+        ax.set_yticks([])
+        ax.set_xlabel(f"P({names[1]}) (decision belief; P({names[0]}) = 1 - P({names[1]}))")
+    else:
+        if m == 3:
+            G = _simplex_grid(3, res)
+            gx, gy = _tern(G)
+            px, py = _tern(beliefs)
+        else:
+            mu, V = _pca_plane(beliefs, weights)
+            P = (beliefs - mu) @ V.T
+            lo, hi = P.min(axis=0), P.max(axis=0)
+            pad = 0.15 * np.maximum(hi - lo, 0.05)
+            u = np.linspace(lo[0] - pad[0], hi[0] + pad[0], res)
+            v = np.linspace(lo[1] - pad[1], hi[1] + pad[1], res)
+            U1, U2 = np.meshgrid(u, v)
+            G = mu + U1.ravel()[:, None] * V[0] + U2.ravel()[:, None] * V[1]
+            ok = np.all(G >= -1e-12, axis=1)
+            G = np.clip(G[ok], 0.0, None)
+            G = G / G.sum(axis=1, keepdims=True)
+            gx, gy = U1.ravel()[ok], U2.ravel()[ok]
+            px, py = P[:, 0], P[:, 1]
+        tri = Triangulation(gx, gy)
+        cent = G[tri.triangles].mean(axis=1)  # each triangle takes the action at its centre
+        act = policy.actions[np.argmin(cent @ policy.A.T, axis=1)]
+        from matplotlib.colors import ListedColormap
+
+        ax.tripcolor(tri, facecolors=act.astype(float), cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=3.5)
+        used.update(int(a) for a in np.unique(act))
+        if ind is not None:
+            score = G @ ind
+            for t in thr:
+                if score.min() < t < score.max():
+                    ax.tricontour(tri, score, levels=[t], colors="#2166ac", linestyles="--", linewidths=1.5)
+        ax.scatter(px, py, s=size, c="k", alpha=0.5, lw=0, zorder=3)
+        if cbr0_marks is not None and cbr0_marks.any():
+            ax.scatter(px[cbr0_marks], py[cbr0_marks], marker="x", s=22, linewidths=0.8, c="#b2182b", zorder=4,
+                       label="CBR0 replaces (alarm label)")
+        if m == 3:
+            h = math.sqrt(3.0) / 2.0
+            ax.plot([0, 1, 0.5, 0], [0, 0, h, 0], color="k", lw=1)
+            for (cx, cy), nm, al in (((0, 0), names[0], "right"), ((1, 0), names[1], "left"),
+                                     ((0.5, h), names[2], "center")):
+                ax.text(cx, cy + (0.03 if cy > 0 else -0.05), nm, ha=al)
+            ax.set_aspect("equal")
+            ax.set_axis_off()
+        else:
+            ax.set_xlabel(_axis_label(V[0], names, 1))
+            ax.set_ylabel(_axis_label(V[1], names, 2))
+    handles = [Patch(color=COLOURS[a], label=f"optimal: {ACTION_NAMES[a]}") for a in sorted(used)]
+    if thr:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="#2166ac", ls="--", label="plain rule: " + ", ".join(
+            f"P(S) = {t:.3g}" for t in thr)))
+    h2, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + h2, loc="upper right", fontsize=8, framealpha=0.9)
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, format="png", dpi=110)
+    return p
+
+
+# ---------------------------------------------------------------------- the sections
+def _table_display(table: pd.DataFrame, states: tuple[str, ...]) -> pd.DataFrame:
+    shown = table.sort_values(["depth", "prob"], ascending=[True, False]).groupby("depth").head(8)
+    shown = shown.head(SHOWN_ROWS)
+    cols = ["node", "depth", "path", "prob", *(f"P({s})" for s in states), "action"]
+    out = shown[cols].copy()
+    for c in cols[3:-1]:
+        out[c] = out[c].map(lambda x: f"{x:.3g}")
+    return out
+
+
+def explain_sections(policy: Any, *, depth: int = 6, figure_dir: str | Path, case: Any | None = None,
+                     explanation: Explanation | None = None) -> list[ReportSection]:
+    """The report sections of the policy explained (decision table, controller, rule, pictures).
+
+    ``figure_dir`` receives the PNG; ``case`` (optional) gives the labels' meaning and the Monte Carlo
+    check (:func:`explain_policy`); a ready ``explanation`` is used as it is."""
+    ex = explanation if explanation is not None else explain_policy(policy, depth=depth, case=case)
+    states = policy.problem.alive
+    d = ex.distance
+    ev = ex.depths
+    lines = [
+        f"The optimal policy ({policy.name}, cost rate {policy.rate:.6g} per step) acts on its belief over "
+        f"the non-failed states ({', '.join(states)}), updated by every label and inspection result.",
+        "",
+        f"**The plain rule.** {ex.rule.describe()} It takes the policy's action on "
+        f"{100 * d.agreement:.3f} % of the policy's decisions (weighted by how often a cycle meets them).",
+        "",
+        *[f"- {s}" for s in ex.distance_lines()],
+        "",
+        f"**Decision table.** The beliefs reachable from a new component within {ex.depth} steps, one row per "
+        f"belief and step (label sequences that lead to the same belief are merged); `prob` is the probability "
+        f"that a cycle is at that belief at that step's decision. The report shows the most probable rows of "
+        f"each step ({len(ex.table)} rows in the table file).",
+    ]
+    if ev["dropped"].sum() > 0:
+        lines.append(f"Beliefs reached with probability below 1e-6 are not listed (total "
+                     f"{ev['dropped'].sum():.2g}).")
+    sections = [ReportSection(
+        "The optimal policy, explained", "\n".join(lines),
+        tables={"explain_decision_table": ex.table, "explain_depths": ex.depths,
+                "explain_rule": pd.DataFrame([{k: v for k, v in d.to_dict().items() if not isinstance(v, dict)}])},
+        display={"explain_decision_table": _table_display(ex.table, states)},
+        captions={"explain_decision_table": "Decision table (most probable beliefs per step)",
+                  "explain_depths": "Per step: probability of reaching its decision, of failing, of a replacement, "
+                                    "of a defect found, and the probability left out",
+                  "explain_rule": "The plain rule against the optimal policy (cost rates per step)"},
+    )]
+    if ex.fsc is not None:
+        k = int(ex.fsc["node"].nunique())
+        sections.append(ReportSection(
+            "The policy as a finite-state controller",
+            f"The beliefs the policy reaches close under the updates: {k} controller nodes (node 0: a new "
+            "component). A technician runs it as a table: in node `node`, after label `label`, take `action` "
+            "and go to `next` (-1: the component was replaced; after an inspection, `next` is the node of a "
+            "clean report, a defect found is replaced).",
+            tables={"explain_fsc": ex.fsc},
+            captions={"explain_fsc": "Finite-state controller: node, label -> action, next node"},
+        ))
+    else:
+        sections[0] = ReportSection(sections[0].title, sections[0].markdown + "\n\nThe reachable beliefs do not "
+                                    "close within 2,000 nodes: the policy is not shown as a finite-state controller.",
+                                    tables=sections[0].tables, display=sections[0].display,
+                                    captions=sections[0].captions)
+    fig_dir = Path(figure_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    cols = [f"P({s})" for s in states]
+    B = ex.table[cols].to_numpy(dtype=float)
+    w = ex.table["prob"].to_numpy(dtype=float)
+    marks = None
+    if ex.label_states is not None:
+        obs = policy.obs
+        lab = ex.table["label"].to_numpy()
+        sym_names = list(obs.labels)
+        sym = np.array([sym_names.index(x) for x in lab], dtype=np.int64)
+        group = sym // obs.n_bins if obs.kind == "bins" else sym
+        ls = np.asarray(ex.label_states)
+        marks = (ls[group] > 0) if obs.kind in ("bins", "argmax") else None
+    fig = plot_belief_space(policy, fig_dir / "explain_belief_space.png", beliefs=B, weights=w, rule=ex.rule,
+                            cbr0_marks=marks)
+    m = len(states)
+    what = ("the action along the belief line" if m == 2 else "a ternary plot: each corner is certainty of its "
+            "state, each point a belief" if m == 3 else "the action on the plane through the reachable beliefs "
+            "spanned by their two principal directions (axes: the change of each state's probability along it)")
+    cap = (f"Belief space, {what}: colours are the optimal policy's action; dots the beliefs reachable within "
+           f"{ex.depth} steps (area ~ probability); dashed lines the plain rule's thresholds P(S) = t with S = "
+           f"{{{', '.join(states[k] for k in ex.rule.states)}}}")
+    if marks is not None:
+        cap += ("; crosses the reachable beliefs at which CBR0 replaces (its label stands for a degraded state). "
+                "CBR1/CBR2 thresholds apply to the label's posterior, not to the belief, and have no line here")
+    sections.append(ReportSection("The policy in belief space", cap + ".", figures={"explain_belief_space": fig},
+                                  captions={"explain_belief_space": "Action regions in belief space"}))
+    return sections
