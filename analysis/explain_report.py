@@ -73,10 +73,12 @@ class Explanation:
         out = [f"cost rate: rule in [{r.lower:.6g}, {r.upper:.6g}], optimal policy in [{p.lower:.6g}, {p.upper:.6g}]; "
                f"rule - policy in [{d.gap_lower:+.4g}, {d.gap_upper:+.4g}] per step (certified: the beliefs do not "
                f"close; {r.n_nodes} and {p.n_nodes} explored, the unexplored tail (probability {r.open_mass:.3g} and "
-               f"{p.open_mass:.3g} per cycle) bounded by the fully observed problem below and by its cost limits above)"]
+               f"{p.open_mass:.3g} per cycle) bounded by the fully observed problem below and by its cost limits "
+               "above)"]
         if self.mc is not None:
             out.append(f"Monte Carlo check ({self.mc['cycles']:,} cycles, same seed): rule {self.mc['rule']:.6g} "
-                       f"± {self.mc['rule_hw']:.2g}, optimal policy {self.mc['policy']:.6g} ± {self.mc['policy_hw']:.2g}")
+                       f"± {self.mc['rule_hw']:.2g}, optimal policy {self.mc['policy']:.6g} "
+                       f"± {self.mc['policy_hw']:.2g}")
         return out
 
 
@@ -196,8 +198,8 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
             used.add(int(act[s0]))
         ax.scatter(beliefs[:, 1], np.full(len(beliefs), 0.5), s=size, c="k", alpha=0.5, lw=0, zorder=3)
         if cbr0_marks is not None and cbr0_marks.any():
-            ax.scatter(beliefs[cbr0_marks, 1], np.full(int(cbr0_marks.sum()), 0.5), marker="x", s=22, linewidths=0.8, c="#b2182b",
-                       zorder=4, label="CBR0 replaces (alarm label)")
+            ax.scatter(beliefs[cbr0_marks, 1], np.full(int(cbr0_marks.sum()), 0.5), marker="x", s=22,
+                       linewidths=0.8, c="#b2182b", zorder=4, label="CBR0 replaces (alarm label)")
         if ind is not None and ind[1] == 1.0 and ind[0] == 0.0:
             for t in thr:
                 ax.axvline(t, color="#2166ac", ls="--", lw=1.5)

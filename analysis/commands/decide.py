@@ -63,8 +63,9 @@ def register(app: typer.Typer) -> None:
                     else:
                         result.to_csv(tmp, index=False)
                 counts = result["action"].value_counts()
-                echo_err(f"{len(result):,} assets ({len(frame):,} rows; read {t1 - t0:.2f} s, decided {t2 - t1:.2f} s): "
-                         + ", ".join(f"{k} {v:,}" for k, v in counts.items()) + f"; written to {out}")
+                tally = ", ".join(f"{k} {v:,}" for k, v in counts.items())
+                echo_err(f"{len(result):,} assets ({len(frame):,} rows; read {t1 - t0:.2f} s, "
+                         f"decided {t2 - t1:.2f} s): {tally}; written to {out}")
             elif fmt == Format.json:
                 typer.echo(result.to_json(orient="records", indent=2))
             elif fmt == Format.csv:

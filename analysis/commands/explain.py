@@ -112,9 +112,11 @@ def register(app: typer.Typer) -> None:
             elif fmt == Format.csv:
                 typer.echo(ex.table.to_csv(index=False), nl=False)
             else:
-                lines = [f"policy: {pol.name} (cost rate {pol.rate:.6g} per step; states {', '.join(pol.problem.alive)})",
+                states = ", ".join(pol.problem.alive)
+                lines = [f"policy: {pol.name} (cost rate {pol.rate:.6g} per step; states {states})",
                          f"plain rule: {ex.rule.describe()}",
-                         f"agreement: {100 * summary['agreement']:.3f} % of the policy's decisions (weighted by how often a cycle meets them)",
+                         f"agreement: {100 * summary['agreement']:.3f} % of the policy's decisions (weighted by how "
+                         "often a cycle meets them)",
                          *ex.distance_lines(),
                          ("finite-state controller: " + (f"{summary['fsc_nodes']} nodes (see --format json or the "
                                                          "report)" if ex.fsc is not None else
