@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
         min_prob: float = typer.Option(1e-6, "--min-prob", min=0.0, max=1.0,
                                        help="Leave out of the decision table the beliefs reached with a smaller "
                                             "probability (their total is reported per step)."),
-        budget: int = typer.Option(50_000, "--budget", min=100,
+        budget: int = typer.Option(100_000, "--budget", min=100,
                                    help="Beliefs explored (most probable first) to compute the rule's and the "
                                         "policy's cost rates; exact when the reachable beliefs close within it, "
                                         "else a certified interval."),

@@ -24,8 +24,9 @@ rounded to ``TOL``), so the tree of label sequences becomes a DAG.
   bounded: below by the fully observed problem's relative value at the trial rate (no policy does
   better, :func:`cbm_pomdp.policies.full_info.fi_values`) and above by
   ``max(C_C, max C_P) + max(0, C_I + max op - g) E[T_F | pi]`` (every step costs at most an
-  inspection and the operating cost, the cycle ends by failure at the latest); the cost rate is
-  then certified in an interval ``[g_lo, g_hi]`` (roots of the bounded relative value at ``e_new``).
+  inspection, counted only for a policy that can inspect, and the operating cost; the cycle ends
+  by failure at the latest); the cost rate is then certified in an interval ``[g_lo, g_hi]``
+  (the roots of the bounded relative value at ``e_new``).
 * :func:`finite_state_controller`: when the reachable decision beliefs close (no open node, node
   budget :data:`FSC_BUDGET`), the policy is a finite-state controller: node, action, label -> node.
 * :func:`find_rule`: a readable :class:`BeliefRule` ("replace when P(S) >= t1, inspect when
@@ -33,7 +34,7 @@ rounded to ``TOL``), so the tree of label sequences becomes a DAG.
   agree with the policy on the most expected visits of its decision beliefs, and
   :func:`rule_distance`: the rule's cost rate against the policy's, both by :func:`evaluate_graph`.
 
-The figures of the belief space are in :mod:`cbm_pomdp.policies._explain_plots`.
+The figures of the belief space are drawn by :mod:`analysis.explain_report`.
 """
 
 from __future__ import annotations
@@ -82,7 +83,9 @@ DEFAULT_DEPTH = 6
 #: Node budget of the closure test of :func:`finite_state_controller`.
 FSC_BUDGET = 2000
 #: Node budget and pruning probability of the graph behind the exact cost rates.
-GRAPH_BUDGET = 20000
+GRAPH_BUDGET = 100_000
+#: Graphs up to this size are solved by sparse LU, larger ones by the Neumann series.
+DIRECT_LIMIT = 20_000
 GRAPH_MIN_PROB = 1e-10
 #: Nodes expanded per vectorised batch.
 BATCH = 256
@@ -252,6 +255,7 @@ class BeliefGraph:
     dec_sym: np.ndarray
     dec_action: np.ndarray
     dec_next: np.ndarray
+    can_inspect: bool = True
 
     @property
     def n(self) -> int:
@@ -263,12 +267,29 @@ class BeliefGraph:
         return bool(self.expanded.all())
 
     def visits(self) -> np.ndarray:
-        """``(n,)`` expected visits of each node per cycle (open nodes: the visits that reach them)."""
+        """``(n,)`` expected visits of each node per cycle (open nodes: the visits that reach them):
+        ``y = e_0 + T' y``, a sparse LU solve for graphs up to :data:`DIRECT_LIMIT` nodes, else the
+        Neumann series ``sum_k (T')^k e_0`` until the mass still in the cycle is below 1e-15."""
+        cached = self.__dict__.get("_visits")
+        if cached is not None:
+            return cached
         n = self.n
-        A = (sp.identity(n, format="csc") - self.T.tocsc()).T.tocsc()
         e0 = np.zeros(n)
         e0[0] = 1.0
-        return np.asarray(spsolve(A, e0)).ravel() if n > 1 else e0
+        if n == 1:
+            y = e0
+        elif n <= DIRECT_LIMIT:
+            y = np.asarray(spsolve((sp.identity(n, format="csc") - self.T.tocsc()).T.tocsc(), e0)).ravel()
+        else:
+            TT = self.T.T.tocsr()
+            y, r = e0.copy(), e0
+            for _ in range(10**6):
+                r = TT @ r
+                y += r
+                if r.sum() < 1e-15:
+                    break
+        object.__setattr__(self, "_visits", y)
+        return y
 
 
 def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH_BUDGET,
@@ -353,7 +374,16 @@ def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH
     step_cost = np.array([cost.get(i, 0.0) for i in range(n)])
     ex = np.array(expanded, dtype=bool)
     return BeliefGraph(pomdp, np.array(beliefs), ex, T, step_cost, ex.astype(float),
-                       *(np.concatenate(dec[k]) for k in ("b", "src", "w", "sym", "act", "next")))
+                       *(np.concatenate(dec[k]) for k in ("b", "src", "w", "sym", "act", "next")),
+                       can_inspect=_can_inspect(policy))
+
+
+def _can_inspect(policy: Any) -> bool:
+    """Whether the policy ever inspects (an upper bound on the tail's per-step cost needs ``C_I`` then)."""
+    if isinstance(policy, BeliefRule):
+        return Action.IN in (policy.high, policy.mid, *policy.exceptions.values()) and (
+            math.isfinite(policy.t_mid) or math.isfinite(policy.t_high) or bool(policy.exceptions))
+    return bool(np.isin(np.asarray(getattr(policy, "actions", [Action.IN])), [Action.IN, Action.IN_PM]).any())
 
 
 @dataclass(frozen=True)
@@ -381,14 +411,14 @@ class GraphEvaluation:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _tail_bounds(problem: CBMProblem) -> tuple[Any, Any]:
+def _tail_bounds(problem: CBMProblem, can_inspect: bool = True) -> tuple[Any, Any]:
     """``lo(g, B)`` and ``hi(g, B)``: bounds on the relative value ``C - g L`` from pre-step beliefs ``B``."""
     m = problem.n_alive
     Q = problem.transition[:m, :m]
     stepc = problem.p_fail * problem.c_c + Q @ problem.op
     ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))  # E[T_F | s]: steps to failure doing nothing
     end = max(problem.c_c, float(np.max(problem.cp)))
-    per_step = problem.c_i + float(np.max(problem.op))
+    per_step = (problem.c_i if can_inspect else 0.0) + float(np.max(problem.op))
 
     def lo(g: float, B: np.ndarray) -> np.ndarray:
         return B @ (stepc - g + Q @ fi_values(problem, g))
@@ -403,10 +433,7 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
     """Renewal-reward evaluation of the policy that built ``graph`` (module docstring)."""
     n = graph.n
     ex = graph.expanded
-    A = (sp.identity(n, format="csc") - graph.T.tocsc())
-    e0 = np.zeros(n)
-    e0[0] = 1.0
-    y = np.asarray(spsolve(A.T.tocsc(), e0)).ravel() if n > 1 else e0  # expected visits of each node
+    y = graph.visits()  # expected visits of each node per cycle
     ecc, ecl = float(y[ex] @ graph.step_cost[ex]), float(y[ex] @ graph.step_len[ex])
     n_open = int((~ex).sum())
     if n_open == 0:
@@ -414,7 +441,7 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
         return GraphEvaluation(name, g, g, g, ecc, ecl, True, n, 0, 0.0)
     r = y[~ex]  # probability of reaching each open node (they are not left again)
     Bo = graph.beliefs[~ex]
-    lo, hi = _tail_bounds(graph.pomdp.problem)
+    lo, hi = _tail_bounds(graph.pomdp.problem, graph.can_inspect)
     g_top = 4.0 * (max(graph.pomdp.problem.c_c, float(np.max(graph.pomdp.problem.cp)))
                    + graph.pomdp.problem.c_i + float(np.max(graph.pomdp.problem.op))) + 1.0
 
