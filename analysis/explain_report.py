@@ -72,7 +72,8 @@ class Explanation:
                     f"{r.n_nodes} and {p.n_nodes} beliefs)"]
         out = [f"cost rate: rule in [{r.lower:.6g}, {r.upper:.6g}], optimal policy in [{p.lower:.6g}, {p.upper:.6g}]; "
                f"rule - policy in [{d.gap_lower:+.4g}, {d.gap_upper:+.4g}] per step (certified: the beliefs do not "
-               f"close; {r.n_nodes} and {p.n_nodes} explored, the unexplored tail (probability {r.open_mass:.3g} and "
+               f"close; {r.n_nodes - r.n_open} and {p.n_nodes - p.n_open} explored, the unexplored tail (probability "
+               f"{r.open_mass:.3g} and "
                f"{p.open_mass:.3g} per cycle) bounded by the fully observed problem below and by its cost limits "
                "above)"]
         if self.mc is not None:

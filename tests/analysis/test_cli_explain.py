@@ -83,3 +83,33 @@ def test_bad_input_exits_2(policies, tmp_path):
     assert sorted(p.name for p in other.iterdir()) == ["keep.txt"]
     res = run("--policy", str(policies["paper"]), "--config", PUMP)
     assert res.exit_code == 2 and "not the policy's" in res.output
+
+
+def _two_state_policy():
+    import numpy as np
+
+    from cbm_pomdp.model import CBMProblem
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.observe.observation import ObservationModel
+
+    prob = CBMProblem(np.array([[0.9, 0.1, 0.0], [0.0, 0.8, 0.2], [0.0, 0.0, 1.0]]), c_i=1.0, c_p=10.0, c_c=60.0,
+                      states=("new", "worn", "failed"), new="new", failed=("failed",), name="two")
+    pomdp = MaintenancePOMDP(prob, ObservationModel.confusion(np.array([[0.8, 0.2], [0.3, 0.7]]), ("ok", "alarm")))
+    return solve(pomdp, "pbvi", rel_gap=1e-3, time_limit=30.0).policy
+
+
+@pytest.mark.parametrize("which", ["two", "paper"])
+def test_sections_for_two_and_four_states(policies, tmp_path, which):
+    """The belief line (2 states) and the principal-direction plane (4 states) decode; tables are not empty."""
+    from analysis.explain_report import explain_sections
+
+    pol = _two_state_policy() if which == "two" else POMDPPolicy.load(policies["paper"])
+    secs = explain_sections(pol, depth=4, figure_dir=tmp_path)
+    assert secs[0].title == "The optimal policy, explained"
+    figs = [p for s in secs for p in s.figures.values()]
+    assert len(figs) == 1
+    assert mpimg.imread(figs[0]).shape[0] > 100
+    for s in secs:
+        for frame in s.tables.values():
+            assert len(frame) > 0
+    assert any(s.title == "The policy as a finite-state controller" for s in secs)  # both close
