@@ -7,7 +7,8 @@ column          meaning
 ==============  ======================================================================================
 ``asset``       the asset's id (any text)
 ``step``        1, 2, ... consecutive: the steps since the renewal (step 1 = the first after it)
-``label``       the step's observation, one of the policy's labels; **or** one posterior column
+``label``       the step's observation, one of the policy's labels (not needed by a policy without
+                condition monitoring, whose single observation says nothing); **or** one posterior column
                 ``p_<label>`` per label (:func:`cbm_common.bank_format.prob_column`), summing to 1,
                 encoded by the policy's observation model (``obs.encode``)
 ``inspection``  optional: empty (no inspection this step) or ``clean`` (inspected, no defect found).
@@ -116,7 +117,8 @@ def encode_fleet(policy: POMDPPolicy, df: pd.DataFrame) -> FleetRows:
     names = list(obs.label_names) if obs.kind in ("bins", "argmax") else list(obs.labels)
     pcols = [prob_column(lab) for lab in obs.label_names]
     has_probs = all(c in df.columns for c in pcols) and obs.kind != "matrix"
-    if "label" not in df.columns and not has_probs:
+    blind = obs.n_obs == 1  # no condition monitoring: every step shows the one symbol, whatever its label
+    if "label" not in df.columns and not has_probs and not blind:
         some = [c for c in pcols if c in df.columns]
         what = f"posterior columns {', '.join(c for c in pcols if c not in df.columns)} missing" if some else \
             f"give a label column or the posterior columns {', '.join(pcols)}"
@@ -145,7 +147,9 @@ def encode_fleet(policy: POMDPPolicy, df: pd.DataFrame) -> FleetRows:
             f"step gap: the previous step of this asset is {prev[i]}; steps must be consecutive")
         raise _bad(df, int(order[i]), "step", what)
     n = len(df)
-    if has_probs:
+    if blind:
+        sym = np.zeros(n, dtype=np.int64)
+    elif has_probs:
         P = np.empty((n, len(pcols)))
         for j, c in enumerate(pcols):
             v = pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float)
