@@ -634,11 +634,9 @@ def _best_bands(s: np.ndarray, w: np.ndarray, a: np.ndarray, high: int, mid: int
     CN, CM, CH = (cw[j, cuts] for j in range(3))
     tot_h = cw[2, -1]
     left = CN - CM  # choose the mid cut k2 <= k1
-    best_left = np.maximum.accumulate(left)
-    arg_left = np.array([int(np.argmax(left[: k + 1])) for k in range(len(cuts))]) if len(cuts) < 2000 else None
-    score = best_left + (CM - CH) + tot_h
+    score = np.maximum.accumulate(left) + (CM - CH) + tot_h
     k1 = int(np.argmax(score))
-    k2 = int(arg_left[k1]) if arg_left is not None else int(np.argmax(left[: k1 + 1]))
+    k2 = int(np.argmax(left[: k1 + 1]))
 
     def thr(k: int) -> float:
         if k >= len(u):
@@ -652,13 +650,16 @@ def _best_bands(s: np.ndarray, w: np.ndarray, a: np.ndarray, high: int, mid: int
 
 def _severity_sets(problem: CBMProblem) -> list[tuple[int, ...]]:
     """The candidate sets ``S``: the ``j`` most failure-prone non-failed states (shortest expected time to
-    failure), ``j = 1..m-1`` (``j = m-1``: every degraded state, i.e. P(not new))."""
+    failure), ``j = 1, 2, 3`` and ``j = m-1`` (every degraded state, i.e. P(not new)); at most four sets,
+    so that the search stays fast for long chains (and the rule short)."""
     m = problem.n_alive
+    if m == 1:
+        return [(0,)]
     Q = problem.transition[:m, :m]
     ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))
     order = [int(k) for k in np.argsort(ttf[1:], kind="stable") + 1]
-    out = [tuple(sorted(order[:j])) for j in range(1, m)]
-    return out or [(0,)]
+    out = [tuple(sorted(order[:j])) for j in sorted({*range(1, min(3, m - 1) + 1), m - 1})]
+    return out
 
 
 def find_rule(pomdp: MaintenancePOMDP, policy: Any, graph: BeliefGraph | None = None,
