@@ -273,8 +273,24 @@ def _table_display(table: pd.DataFrame, states: tuple[str, ...]) -> pd.DataFrame
     shown = shown.head(SHOWN_ROWS)
     cols = ["node", "depth", "path", "prob", *(f"P({s})" for s in states), "action"]
     out = shown[cols].copy()
+    out["path"] = out["path"].str.replace("|", " ", regex=False)  # a bin label's "|" would split a Markdown cell
     for c in cols[3:-1]:
         out[c] = out[c].map(lambda x: f"{x:.3g}")
+    return out
+
+
+def _fsc_display(fsc: pd.DataFrame, states: tuple[str, ...]) -> pd.DataFrame:
+    """The controller grouped: per node and (action, next node), the labels that lead there."""
+    rows = []
+    for (node, action, nxt), g in fsc.groupby(["node", "action", "next"], sort=True):
+        labs = [str(x).replace("|", " ") for x in g.sort_values("prob", ascending=False)["label"]]
+        shown = ", ".join(labs[:6]) + (f" (+{len(labs) - 6} more)" if len(labs) > 6 else "")
+        first = g.iloc[0]
+        belief = ", ".join(f"{s} {first[f'P({s})']:.3g}" for s in states)
+        rows.append({"node": int(node), "belief": belief, "labels": shown, "prob": float(g["prob"].sum()),
+                     "action": action, "next": "replaced" if nxt < 0 else int(nxt)})
+    out = pd.DataFrame(rows).sort_values(["node", "prob"], ascending=[True, False])
+    out["prob"] = out["prob"].map(lambda x: f"{x:.3g}")
     return out
 
 
@@ -323,8 +339,9 @@ def explain_sections(policy: Any, *, depth: int = 6, figure_dir: str | Path, cas
             "component). A technician runs it as a table: in node `node`, after label `label`, take `action` "
             "and go to `next` (-1: the component was replaced; after an inspection, `next` is the node of a "
             "clean report, a defect found is replaced).",
-            tables={"explain_fsc": ex.fsc},
-            captions={"explain_fsc": "Finite-state controller: node, label -> action, next node"},
+            tables={"explain_fsc": ex.fsc}, display={"explain_fsc": _fsc_display(ex.fsc, states)},
+            captions={"explain_fsc": "Finite-state controller: in a node, the labels that lead to each action and "
+                                     "next node, with their total probability (the file has one row per label)"},
         ))
     else:
         sections[0] = ReportSection(sections[0].title, sections[0].markdown + "\n\nThe reachable beliefs do not "
