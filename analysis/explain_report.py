@@ -8,13 +8,16 @@ embed; :func:`plot_belief_space` draws the picture (``docs/explain-and-decide.md
 
 * 2 non-failed states: the action along the belief line ``P(state 2)`` in ``[0, 1]``;
 * 3: a ternary plot (the simplex drawn directly: corner = certainty of that state);
-* more: the action on the plane through the reachable beliefs spanned by their two principal
-  directions (weighted PCA; the axes are printed as the state weights of each direction).
+* more: ternary plots of the 2-D faces of the simplex "new + two degraded states" that carry the most
+  reachable probability (up to three faces; on a face the other states have probability 0, so the
+  regions drawn are exact there); a reachable belief is drawn on a face when at least 99 % of its
+  mass lies on the face's states.
 
 On each: the regions of the optimal policy's action, the reachable beliefs (dots, area ~ probability),
-the plain rule's thresholds (lines ``P(S) = t``: exact in belief space) and, when the labels' meaning
-is known, crosses on the reachable beliefs at which CBR0 replaces (the threshold heuristics act on the
-label's posterior, not on the belief, so they have no line in belief space).
+the plain rule's thresholds (lines ``P(S) = t``: exact in belief space), crosses on the reachable
+beliefs at which CBR0 replaces (when the labels' meaning is known) and squares on those at the age
+where the best TBR replaces. The threshold heuristics CBR1/CBR2 compare the label's posterior with
+``eta``, not the belief, so they have no line in belief space and none is drawn.
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ class Explanation:
     distance: Any
     mc: dict[str, Any] | None
     label_states: tuple[int, ...] | None
+    tbr_tau: int | None = None
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (rule, distance, controller size, Monte Carlo check)."""
@@ -116,7 +120,10 @@ def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_
         ep = evaluate_mc(case.problem, policy, case.bank, cycles=mc_cycles, seed=seed)
         mc = {"cycles": int(mc_cycles), "seed": seed, "rule": er.cost_rate, "rule_hw": er.cost_rate_half_width,
               "policy": ep.cost_rate, "policy_hw": ep.cost_rate_half_width}
-    return Explanation(policy, int(depth), table, depths, fsc, rule, dist, mc, _label_states(policy, case))
+    from cbm_pomdp.evaluation.optimize import optimize
+
+    tau = int(optimize(policy.problem, "tbr").value)  # the best age replacement (exact; needs no bank)
+    return Explanation(policy, int(depth), table, depths, fsc, rule, dist, mc, _label_states(policy, case), tau)
 
 
 # ---------------------------------------------------------------------- the picture
@@ -135,128 +142,120 @@ def _tern(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return B[:, 1] + 0.5 * B[:, 2], B[:, 2] * math.sqrt(3.0) / 2.0
 
 
-def _pca_plane(B: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(centre (m,), directions (2, m))``: the weighted mean and two leading principal directions
-    (orthogonal, summing to 0, so the plane stays in the belief hyperplane)."""
-    w = w / w.sum()
-    mu = w @ B
-    X = (B - mu) * np.sqrt(w)[:, None]
-    _, sv, vt = np.linalg.svd(X, full_matrices=True)
-    m = B.shape[1]
-    one = np.ones(m) / math.sqrt(m)
-    dirs = []
-    for v in vt:
-        v = v - (v @ one) * one
-        for d in dirs:
-            v = v - (v @ d) * d
-        nv = np.linalg.norm(v)
-        if nv > 1e-9:
-            dirs.append(v / nv)
-        if len(dirs) == 2:
-            break
-    return mu, np.array(dirs)
+_MARK_STYLES = (("x", "#b2182b", None), ("s", "none", "#053061"), ("^", "none", "#4d4d4d"))
 
 
-def _axis_label(v: np.ndarray, names: tuple[str, ...], k: int) -> str:
-    top = np.argsort(-np.abs(v))[:3]
-    return f"direction {k}: " + " ".join(f"{v[j]:+.2f} P({names[j]})" for j in top)
+def _marks(ax: Any, x: np.ndarray, y: np.ndarray, marks: list[tuple[np.ndarray, str]]) -> None:
+    for (mask, label), (marker, face, edge) in zip(marks, _MARK_STYLES, strict=False):
+        if mask.any():
+            style = {"c": face} if edge is None else {"facecolors": face, "edgecolors": edge}
+            ax.scatter(x[mask], y[mask], marker=marker, s=26, linewidths=0.9, zorder=4, label=label, **style)
+
+
+def _faces(beliefs: np.ndarray, weights: np.ndarray, m: int, n_faces: int = 3) -> list[tuple[int, int, int]]:
+    """The faces ``(new, d1, d2)`` of the simplex to draw: for ``m = 3`` the simplex itself; else the pairs of
+    degraded states carrying the most reachable probability (``weights``-weighted belief mass)."""
+    if m == 3:
+        return [(0, 1, 2)]
+    mass = weights @ beliefs
+    pairs = [(i, j) for i in range(1, m) for j in range(i + 1, m)]
+    pairs.sort(key=lambda p: -(mass[p[0]] + mass[p[1]]))
+    return [(0, i, j) for i, j in pairs[:n_faces]]
+
+
+#: A reachable belief is drawn on a face when at least this share of its mass lies on the face's states.
+ON_FACE = 0.99
+
+
+def _ternary(ax: Any, policy: Any, face: tuple[int, int, int], beliefs: np.ndarray, size: np.ndarray, rule: Any,
+             thr: list[float], marks: list[tuple[np.ndarray, str]], res: int) -> set[int]:
+    """One face of the belief simplex as a ternary plot: action regions (exact on the face), the rule's
+    threshold lines and the reachable beliefs lying on the face (renormalised to it)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.tri import Triangulation
+
+    m = policy.dyn.m
+    names = policy.problem.alive
+    sub = _simplex_grid(3, res)
+    G = np.zeros((len(sub), m))
+    G[:, list(face)] = sub
+    gx, gy = _tern(sub)
+    tri = Triangulation(gx, gy)
+    cent = G[tri.triangles].mean(axis=1)  # each triangle takes the action at its centre
+    act = policy.actions[np.argmin(cent @ policy.A.T, axis=1)]
+    ax.tripcolor(tri, facecolors=act.astype(float), cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=3.5)
+    if rule is not None:
+        score = G @ rule._ind
+        for t in thr:
+            if score.min() < t < score.max():
+                ax.tricontour(tri, score, levels=[t], colors="#2166ac", linestyles="--", linewidths=1.5)
+    on = beliefs[:, list(face)].sum(axis=1) >= ON_FACE
+    Bf = beliefs[on][:, list(face)]
+    Bf = Bf / Bf.sum(axis=1, keepdims=True)
+    px, py = _tern(Bf)
+    ax.scatter(px, py, s=size[on], c="k", alpha=0.5, lw=0, zorder=3)
+    _marks(ax, px, py, [(mk[on], lab) for mk, lab in marks])
+    h = math.sqrt(3.0) / 2.0
+    ax.plot([0, 1, 0.5, 0], [0, 0, h, 0], color="k", lw=1)
+    for (cx, cy), k, al in (((0, 0), face[0], "right"), ((1, 0), face[1], "left"), ((0.5, h), face[2], "center")):
+        ax.text(cx, cy + (0.03 if cy > 0 else -0.06), names[k], ha=al)
+    if m > 3:
+        ax.set_title(f"P({names[face[0]]}) + P({names[face[1]]}) + P({names[face[2]]}) = 1", fontsize=9)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    return {int(a) for a in np.unique(act)}
 
 
 def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, weights: np.ndarray,
-                      rule: Any | None = None, cbr0_marks: np.ndarray | None = None, res: int = 160) -> Path:
+                      rule: Any | None = None, marks: list[tuple[np.ndarray, str]] = (), res: int = 160) -> Path:
     """Draw the action regions of ``policy`` in belief space into the PNG ``path`` (module docstring).
 
-    ``beliefs (n, m)``/``weights (n,)`` are reachable decision beliefs; ``cbr0_marks (n,)`` bool marks
-    those at which CBR0 replaces; ``rule`` a :class:`~cbm_pomdp.policies.explain.BeliefRule` whose
-    thresholds are drawn."""
+    ``beliefs (n, m)``/``weights (n,)`` are reachable decision beliefs; ``marks`` are ``(mask (n,) bool,
+    label)`` pairs of beliefs at which a heuristic acts (up to three: crosses, squares, triangles);
+    ``rule`` a :class:`~cbm_pomdp.policies.explain.BeliefRule` whose thresholds are drawn."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
-    from matplotlib.tri import Triangulation
 
     from cbm_pomdp.policies.explain import ACTION_NAMES
 
     names = policy.problem.alive
     m = policy.dyn.m
-    fig = Figure(figsize=(7.2, 5.6 if m >= 3 else 3.2))
+    faces = _faces(beliefs, weights, m) if m >= 3 else []
+    nf = max(len(faces), 1)
+    fig = Figure(figsize=(7.2 if nf == 1 else 4.2 * nf, 5.8 if m >= 3 else 3.2))
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    axes = [fig.add_subplot(1, nf, k + 1) for k in range(nf)]
     size = 12.0 + 300.0 * np.sqrt(weights / max(float(weights.max()), 1e-300)) if len(weights) else np.zeros(0)
-    ind = None if rule is None else rule._ind
     thr = [] if rule is None else [t for t in (rule.t_high, rule.t_mid) if math.isfinite(t) and 0 < t <= 1]
-    used = set()
+    used: set[int] = set()
+    ax = axes[0]
     if m == 1:
         a = int(policy.act(np.ones(1)))
         ax.text(0.5, 0.5, f"one non-failed state: the policy always takes '{ACTION_NAMES[a]}'", ha="center")
         ax.set_axis_off()
     elif m == 2:
         G = _simplex_grid(2, res * 4)
-        act = np.array([int(policy.act(b)) for b in G])
+        act = policy.actions[np.argmin(G @ policy.A.T, axis=1)]
         x = G[:, 1]
         edges = np.r_[0, np.flatnonzero(np.diff(act)) + 1, len(act)]
         for s0, s1 in zip(edges[:-1], edges[1:], strict=True):
             ax.axvspan(x[s0], x[min(s1, len(x) - 1)], color=COLOURS[act[s0]], lw=0)
             used.add(int(act[s0]))
         ax.scatter(beliefs[:, 1], np.full(len(beliefs), 0.5), s=size, c="k", alpha=0.5, lw=0, zorder=3)
-        if cbr0_marks is not None and cbr0_marks.any():
-            ax.scatter(beliefs[cbr0_marks, 1], np.full(int(cbr0_marks.sum()), 0.5), marker="x", s=22,
-                       linewidths=0.8, c="#b2182b", zorder=4, label="CBR0 replaces (alarm label)")
-        if ind is not None and ind[1] == 1.0 and ind[0] == 0.0:
+        _marks(ax, beliefs[:, 1], np.full(len(beliefs), 0.5), marks)
+        if rule is not None and rule._ind[1] == 1.0 and rule._ind[0] == 0.0:
             for t in thr:
                 ax.axvline(t, color="#2166ac", ls="--", lw=1.5)
         ax.set_xlim(0, 1)
         ax.set_yticks([])
         ax.set_xlabel(f"P({names[1]}) (decision belief; P({names[0]}) = 1 - P({names[1]}))")
     else:
-        if m == 3:
-            G = _simplex_grid(3, res)
-            gx, gy = _tern(G)
-            px, py = _tern(beliefs)
-        else:
-            mu, V = _pca_plane(beliefs, weights)
-            P = (beliefs - mu) @ V.T
-            lo, hi = P.min(axis=0), P.max(axis=0)
-            pad = 0.15 * np.maximum(hi - lo, 0.05)
-            u = np.linspace(lo[0] - pad[0], hi[0] + pad[0], res)
-            v = np.linspace(lo[1] - pad[1], hi[1] + pad[1], res)
-            U1, U2 = np.meshgrid(u, v)
-            G = mu + U1.ravel()[:, None] * V[0] + U2.ravel()[:, None] * V[1]
-            ok = np.all(G >= -1e-12, axis=1)
-            G = np.clip(G[ok], 0.0, None)
-            G = G / G.sum(axis=1, keepdims=True)
-            gx, gy = U1.ravel()[ok], U2.ravel()[ok]
-            px, py = P[:, 0], P[:, 1]
-        tri = Triangulation(gx, gy)
-        cent = G[tri.triangles].mean(axis=1)  # each triangle takes the action at its centre
-        act = policy.actions[np.argmin(cent @ policy.A.T, axis=1)]
-        from matplotlib.colors import ListedColormap
-
-        ax.tripcolor(tri, facecolors=act.astype(float), cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=3.5)
-        used.update(int(a) for a in np.unique(act))
-        if ind is not None:
-            score = G @ ind
-            for t in thr:
-                if score.min() < t < score.max():
-                    ax.tricontour(tri, score, levels=[t], colors="#2166ac", linestyles="--", linewidths=1.5)
-        ax.scatter(px, py, s=size, c="k", alpha=0.5, lw=0, zorder=3)
-        if cbr0_marks is not None and cbr0_marks.any():
-            ax.scatter(px[cbr0_marks], py[cbr0_marks], marker="x", s=22, linewidths=0.8, c="#b2182b", zorder=4,
-                       label="CBR0 replaces (alarm label)")
-        if m == 3:
-            h = math.sqrt(3.0) / 2.0
-            ax.plot([0, 1, 0.5, 0], [0, 0, h, 0], color="k", lw=1)
-            for (cx, cy), nm, al in (((0, 0), names[0], "right"), ((1, 0), names[1], "left"),
-                                     ((0.5, h), names[2], "center")):
-                ax.text(cx, cy + (0.03 if cy > 0 else -0.05), nm, ha=al)
-            ax.set_aspect("equal")
-            ax.set_axis_off()
-        else:
-            ax.set_xlabel(_axis_label(V[0], names, 1))
-            ax.set_ylabel(_axis_label(V[1], names, 2))
+        for axk, face in zip(axes, faces, strict=True):
+            used |= _ternary(axk, policy, face, beliefs, size, rule, thr, marks, res)
     handles = [Patch(color=COLOURS[a], label=f"optimal: {ACTION_NAMES[a]}") for a in sorted(used)]
     if thr:
-        from matplotlib.lines import Line2D
-
         handles.append(Line2D([], [], color="#2166ac", ls="--", label="plain rule: " + ", ".join(
             f"P(S) = {t:.3g}" for t in thr)))
     h2, _ = ax.get_legend_handles_labels()
@@ -353,27 +352,33 @@ def explain_sections(policy: Any, *, depth: int = 6, figure_dir: str | Path, cas
     cols = [f"P({s})" for s in states]
     B = ex.table[cols].to_numpy(dtype=float)
     w = ex.table["prob"].to_numpy(dtype=float)
-    marks = None
-    if ex.label_states is not None:
-        obs = policy.obs
-        lab = ex.table["label"].to_numpy()
+    marks, notes = [], []
+    obs = policy.obs
+    if ex.label_states is not None and obs.kind in ("bins", "argmax"):
         sym_names = list(obs.labels)
-        sym = np.array([sym_names.index(x) for x in lab], dtype=np.int64)
+        sym = np.array([sym_names.index(x) for x in ex.table["label"]], dtype=np.int64)
         group = sym // obs.n_bins if obs.kind == "bins" else sym
-        ls = np.asarray(ex.label_states)
-        marks = (ls[group] > 0) if obs.kind in ("bins", "argmax") else None
+        marks.append((np.asarray(ex.label_states)[group] > 0, "CBR0 replaces (alarm label)"))
+        notes.append("crosses the reachable beliefs at which CBR0 replaces (the step's label stands for a degraded "
+                     "state)")
+    if ex.tbr_tau is not None and ex.tbr_tau <= ex.depth:
+        marks.append(((ex.table["depth"] == ex.tbr_tau).to_numpy(), f"TBR(tau={ex.tbr_tau}) replaces (age)"))
+        notes.append(f"squares the beliefs at step {ex.tbr_tau}, where the best age replacement TBR(tau="
+                     f"{ex.tbr_tau}) replaces whatever it saw")
     fig = plot_belief_space(policy, fig_dir / "explain_belief_space.png", beliefs=B, weights=w, rule=ex.rule,
-                            cbr0_marks=marks)
+                            marks=marks)
     m = len(states)
     what = ("the action along the belief line" if m == 2 else "a ternary plot: each corner is certainty of its "
-            "state, each point a belief" if m == 3 else "the action on the plane through the reachable beliefs "
-            "spanned by their two principal directions (axes: the change of each state's probability along it)")
+            "state, each point a belief" if m == 3 else "ternary plots of the faces 'new + two degraded states' "
+            "of the belief simplex that carry the most reachable probability (the other states at probability "
+            "0; a reachable belief is drawn on a face when 99 % of its mass lies there)")
     cap = (f"Belief space, {what}: colours are the optimal policy's action; dots the beliefs reachable within "
            f"{ex.depth} steps (area ~ probability); dashed lines the plain rule's thresholds P(S) = t with S = "
            f"{{{', '.join(states[k] for k in ex.rule.states)}}}")
-    if marks is not None:
-        cap += ("; crosses the reachable beliefs at which CBR0 replaces (its label stands for a degraded state). "
-                "CBR1/CBR2 thresholds apply to the label's posterior, not to the belief, and have no line here")
+    for note in notes:
+        cap += "; " + note
+    cap += (". CBR1/CBR2 compare the label's posterior with eta, not the belief, so their thresholds have no line "
+            "in belief space and none is drawn")
     sections.append(ReportSection("The policy in belief space", cap + ".", figures={"explain_belief_space": fig},
                                   captions={"explain_belief_space": "Action regions in belief space"}))
     return sections

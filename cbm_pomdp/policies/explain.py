@@ -707,8 +707,46 @@ def find_rule(pomdp: MaintenancePOMDP, policy: Any, graph: BeliefGraph | None = 
             if best is None or cand[:2] > best[:2]:
                 best = cand
     assert best is not None
-    rule = best[2]
+    rule = _refined(best[2], policy, D, sym)
     return rule, float(w[rule.decide(D, sym) == a].sum())
+
+
+def _refined(rule: BeliefRule, policy: Any, D: np.ndarray, sym: np.ndarray) -> BeliefRule:
+    """The rule with each threshold moved, within its gap between reachable scores (so that the rule acts
+    the same on every reachable belief), to a two-decimal value near where the policy itself switches on
+    the segment between the two beliefs that bracket the gap (the rule then extends the policy's boundary
+    rather than an arbitrary point of the gap)."""
+    decide = policy_decider(policy)
+    s = D @ rule._ind
+    out = {}
+    for key in ("t_high", "t_mid"):
+        t = getattr(rule, key)
+        below, above = np.flatnonzero(s < t), np.flatnonzero(s >= t)
+        if not math.isfinite(t) or t <= 0 or not len(below) or not len(above):
+            continue
+        i, j = below[np.argmax(s[below])], above[np.argmin(s[above])]
+        lo, hi = float(s[i]), float(s[j])
+        a0 = decide(D[i][None, :], sym[i:i + 1])[0]
+        if decide(D[j][None, :], sym[j:j + 1])[0] == a0:
+            continue
+        x0, x1 = 0.0, 1.0  # bisection on the segment for the policy's switch point
+        for _ in range(50):
+            xm = 0.5 * (x0 + x1)
+            bm = (1 - xm) * D[i] + xm * D[j]
+            if decide(bm[None, :], sym[j:j + 1])[0] == a0:
+                x0 = xm
+            else:
+                x1 = xm
+        star = lo + x1 * (hi - lo)
+        for digits in range(2, 10):
+            c = round(star, digits)
+            if lo < c <= hi:
+                out[key] = c
+                break
+    if not out:
+        return rule
+    return BeliefRule(rule.pomdp, rule.states, out.get("t_high", rule.t_high), rule.high,
+                      out.get("t_mid", rule.t_mid), rule.mid, dict(rule.exceptions))
 
 
 @dataclass(frozen=True)
