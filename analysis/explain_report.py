@@ -200,7 +200,7 @@ def _ternary(ax: Any, policy: Any, face: tuple[int, int, int], beliefs: np.ndarr
     for (cx, cy), k, al in (((0, 0), face[0], "right"), ((1, 0), face[1], "left"), ((0.5, h), face[2], "center")):
         ax.text(cx, cy + (0.03 if cy > 0 else -0.06), names[k], ha=al)
     if m > 3:
-        ax.set_title(f"P({names[face[0]]}) + P({names[face[1]]}) + P({names[face[2]]}) = 1", fontsize=9)
+        ax.set_title(f"P({names[face[0]]}) + P({names[face[1]]}) + P({names[face[2]]}) = 1", fontsize=9, pad=16)
     ax.set_aspect("equal")
     ax.set_axis_off()
     return {int(a) for a in np.unique(act)}
@@ -259,8 +259,12 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
         handles.append(Line2D([], [], color="#2166ac", ls="--", label="plain rule: " + ", ".join(
             f"P(S) = {t:.3g}" for t in thr)))
     h2, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + h2, loc="upper right", fontsize=8, framealpha=0.9)
-    fig.tight_layout()
+    if nf > 1:  # side-by-side faces: one legend under them
+        fig.tight_layout(rect=(0, 0.12, 1, 1))
+        fig.legend(handles=handles + h2, loc="lower center", ncol=min(4, len(handles) + len(h2)), fontsize=8)
+    else:
+        ax.legend(handles=handles + h2, loc="upper right", fontsize=8, framealpha=0.9)
+        fig.tight_layout()
     p = Path(path)
     fig.savefig(p, format="png", dpi=110)
     return p
