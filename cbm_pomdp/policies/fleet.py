@@ -134,7 +134,11 @@ def encode_fleet(policy: POMDPPolicy, df: pd.DataFrame) -> FleetRows:
     if badstep.any():
         raise _bad(df, _first(badstep), "step", "must be an integer >= 1")
     codes, uniq = pd.factorize(asset, sort=False)  # assets in order of first appearance
-    order = np.lexsort((stepv, codes))
+    same = codes[1:] == codes[:-1]
+    if np.all((codes[1:] > codes[:-1]) | (same & (stepv[1:] > stepv[:-1]))):
+        order = np.arange(len(codes))  # already grouped by asset, steps increasing (the usual file)
+    else:
+        order = np.lexsort((stepv, codes))
     a = codes[order]
     st = stepv[order].astype(np.int64)
     first = np.r_[True, a[1:] != a[:-1]]
