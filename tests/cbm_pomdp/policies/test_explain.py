@@ -219,3 +219,17 @@ def test_depth_is_validated(pump):
     _, pol = pump
     with pytest.raises(Exception, match="depth"):
         E.decision_table(pol.dyn, pol, depth=0)
+
+
+def test_rule_with_exception_in_table_and_graph(pump):
+    """A rule whose action depends on the label: the table keeps (belief, label) apart and its mass still
+    flows; its graph evaluation agrees with Monte Carlo's interval when it closes or brackets it."""
+    case, pol = pump
+    rule = E.BeliefRule(pol.dyn, (1, 2), 0.9, int(Action.PM), math.inf, int(Action.IN), {"alarm": int(Action.PM)})
+    table, d = E.decision_table(pol.dyn, rule, depth=5, min_prob=0.0)
+    assert (table.loc[table["label"] == "alarm", "action"] == "replace").all()
+    r = d["reached"].to_numpy()
+    np.testing.assert_allclose(r[1:], r[:-1] - d["replaced"].to_numpy()[:-1] - d["failed"].to_numpy()[1:], atol=1e-12)
+    ev = E.evaluate_graph(E.belief_graph(pol.dyn, rule, max_nodes=20000))
+    mc = evaluate_mc(case.problem, rule, case.bank, cycles=100_000, seed=2)
+    assert ev.lower <= mc.cost_rate_ci95[1] and mc.cost_rate_ci95[0] <= ev.upper
