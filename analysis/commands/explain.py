@@ -13,7 +13,7 @@ from pathlib import Path
 
 import typer
 
-from analysis._options import ConfigOpt, Format, FormatOpt, echo_err, echo_json, handle_errors
+from analysis._options import Format, FormatOpt, echo_err, echo_json, handle_errors
 
 __all__ = ["SUMMARY_KIND", "register"]
 
@@ -58,7 +58,10 @@ def register(app: typer.Typer) -> None:
                                          "(default ./cbm_pomdp_policy.json)."),
         depth: int = typer.Option(6, "--depth", min=1, max=50,
                                   help="Steps from a new component covered by the decision table."),
-        config: Path = ConfigOpt,
+        config: Path = typer.Option(None, "--config", dir_okay=False,
+                                    help="The policy's problem config (TOML; the paper's case: `cbm config show "
+                                         "--example paper`): what its labels stand for (the CBR0 marks of the "
+                                         "pictures) and the observations of the Monte Carlo check. Optional."),
         min_prob: float = typer.Option(1e-6, "--min-prob", min=0.0, max=1.0,
                                        help="Leave out of the decision table the beliefs reached with a smaller "
                                             "probability (their total is reported per step)."),
