@@ -99,30 +99,44 @@ def _label_states(policy: Any, case: Any | None) -> tuple[int, ...] | None:
 
 
 def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_prob: float = 1e-6,
-                   budget: int | None = None, mc_cycles: int = 200_000, seed: int = 0) -> Explanation:
+                   budget: int | None = None, mc_cycles: int = 200_000, seed: int = 0,
+                   progress: bool = False) -> Explanation:
     """Explain a :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` (module docstring).
 
     ``case`` (optional) gives the labels' meaning (for the CBR0 marks) and the bank of the Monte Carlo
     check, which runs (``mc_cycles`` cycles, both policies on the same seed) only when the distance is
-    not exact."""
+    not exact. ``progress``: a bar over the stages on stderr (a terminal only)."""
+    from cbm_common.progress import progress_bar
+    from cbm_pomdp.evaluation.optimize import optimize
     from cbm_pomdp.policies import explain as E
 
     dyn = policy.dyn
-    table, depths = E.decision_table(dyn, policy, depth, min_prob=min_prob)
-    fsc = E.finite_state_controller(dyn, policy)
-    kw = {} if budget is None else {"max_nodes": int(budget)}
-    rule, dist = E.rule_distance(dyn, policy, **kw)
-    mc = None
-    if not (dist.policy.exact and dist.rule_eval.exact) and case is not None and mc_cycles > 0:
-        from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    bar = progress_bar(total=5, enabled=progress, desc="explain")
+    try:
+        bar.set_postfix_str("decision table")
+        table, depths = E.decision_table(dyn, policy, depth, min_prob=min_prob)
+        bar.update()
+        bar.set_postfix_str("controller")
+        fsc = E.finite_state_controller(dyn, policy)
+        bar.update()
+        bar.set_postfix_str("rule and exact cost rates")
+        kw = {} if budget is None else {"max_nodes": int(budget)}
+        rule, dist = E.rule_distance(dyn, policy, **kw)
+        bar.update()
+        mc = None
+        if not (dist.policy.exact and dist.rule_eval.exact) and case is not None and mc_cycles > 0:
+            from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 
-        er = evaluate_mc(case.problem, rule, case.bank, cycles=mc_cycles, seed=seed)
-        ep = evaluate_mc(case.problem, policy, case.bank, cycles=mc_cycles, seed=seed)
-        mc = {"cycles": int(mc_cycles), "seed": seed, "rule": er.cost_rate, "rule_hw": er.cost_rate_half_width,
-              "policy": ep.cost_rate, "policy_hw": ep.cost_rate_half_width}
-    from cbm_pomdp.evaluation.optimize import optimize
-
-    tau = int(optimize(policy.problem, "tbr").value)  # the best age replacement (exact; needs no bank)
+            bar.set_postfix_str("Monte Carlo check")
+            er = evaluate_mc(case.problem, rule, case.bank, cycles=mc_cycles, seed=seed)
+            ep = evaluate_mc(case.problem, policy, case.bank, cycles=mc_cycles, seed=seed)
+            mc = {"cycles": int(mc_cycles), "seed": seed, "rule": er.cost_rate, "rule_hw": er.cost_rate_half_width,
+                  "policy": ep.cost_rate, "policy_hw": ep.cost_rate_half_width}
+        bar.update()
+        tau = int(optimize(policy.problem, "tbr").value)  # the best age replacement (exact; needs no bank)
+        bar.update()
+    finally:
+        bar.close()
     return Explanation(policy, int(depth), table, depths, fsc, rule, dist, mc, _label_states(policy, case), tau)
 
 

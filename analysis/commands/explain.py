@@ -107,7 +107,8 @@ def register(app: typer.Typer) -> None:
 
                     raise InputError("--config", str(config), f"its states ({', '.join(case.problem.alive)}) are "
                                      f"not the policy's ({', '.join(pol.problem.alive)})")
-            ex = explain_policy(pol, depth=depth, case=case, min_prob=min_prob, budget=budget, seed=seed)
+            ex = explain_policy(pol, depth=depth, case=case, min_prob=min_prob, budget=budget, seed=seed,
+                                progress=True)
             summary = ex.summary()
             if fmt == Format.json:
                 echo_json({**summary, "fsc": None if ex.fsc is None else ex.fsc.to_dict("records"),
