@@ -68,18 +68,21 @@ class Explanation:
         """The rule's cost distance in words."""
         d = self.distance
         p, r = d.policy, d.rule_eval
+        opt = (f"the optimum is certified in [{d.opt_lower:.6g}, {d.opt_upper:.6g}], so the rule costs between "
+               f"{d.opt_gap_lower:+.4g} and {d.opt_gap_upper:+.4g} per step more than the optimum (at most "
+               f"{100 * d.opt_gap_upper / d.opt_lower:.3g} %)")
         if p.exact and r.exact:
-            gap = r.cost_rate - p.cost_rate
-            rel = gap / p.cost_rate if p.cost_rate > 0 else math.nan
-            return [f"cost rate: rule {r.cost_rate:.6g}, optimal policy {p.cost_rate:.6g}: the rule costs "
-                    f"{gap:+.4g} per step ({100 * rel:+.3g} %), exact (both reachable-belief graphs close: "
-                    f"{r.n_nodes} and {p.n_nodes} beliefs)"]
-        out = [f"cost rate: rule in [{r.lower:.6g}, {r.upper:.6g}], optimal policy in [{p.lower:.6g}, {p.upper:.6g}]; "
-               f"rule - policy in [{d.gap_lower:+.4g}, {d.gap_upper:+.4g}] per step (certified: the beliefs do not "
-               f"close; {r.n_nodes - r.n_open} and {p.n_nodes - p.n_open} explored, the unexplored tail (probability "
-               f"{r.open_mass:.3g} and "
-               f"{p.open_mass:.3g} per cycle) bounded by the fully observed problem below and by its cost limits "
-               "above)"]
+            return [f"cost rate: rule {r.cost_rate:.6g}, optimal policy {p.cost_rate:.6g}, exact (both reachable-"
+                    f"belief graphs close: {r.n_nodes} and {p.n_nodes} beliefs): the rule costs "
+                    f"{r.cost_rate - p.cost_rate:+.4g} per step more than the policy; {opt}"]
+        out = [f"cost rate of the rule certified in [{r.lower:.6g}, {r.upper:.6g}]"
+               + ("" if r.exact else f" (its beliefs do not close: {r.n_nodes - r.n_open} explored, probability "
+                                     f"{r.open_mass:.3g} per cycle left unexplored, bounded by the fully observed "
+                                     "problem below and by a linear bound from the rule's own Bellman inequality "
+                                     "or its cost limits above)")
+               + f"; {opt}",
+               f"the optimal policy's own cost rate: in [{p.lower:.6g}, {p.upper:.6g}] on its graph"
+               + (" (exact)" if p.exact else f" ({p.n_nodes - p.n_open} beliefs explored)")]
         if self.mc is not None:
             out.append(f"Monte Carlo check ({self.mc['cycles']:,} cycles, same seed): rule {self.mc['rule']:.6g} "
                        f"± {self.mc['rule_hw']:.2g}, optimal policy {self.mc['policy']:.6g} "

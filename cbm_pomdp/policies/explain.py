@@ -55,7 +55,7 @@ from cbm_common import InputError
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
 from cbm_pomdp.policies import _belief_kernels as PK
-from cbm_pomdp.policies.full_info import fi_values
+from cbm_pomdp.policies.full_info import fi_rate, fi_values
 from cbm_pomdp.protocols import MCKernel
 
 __all__ = [
@@ -256,6 +256,7 @@ class BeliefGraph:
     dec_action: np.ndarray
     dec_next: np.ndarray
     can_inspect: bool = True
+    policy: Any = None
 
     @property
     def n(self) -> int:
@@ -375,7 +376,7 @@ def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH
     ex = np.array(expanded, dtype=bool)
     return BeliefGraph(pomdp, np.array(beliefs), ex, T, step_cost, ex.astype(float),
                        *(np.concatenate(dec[k]) for k in ("b", "src", "w", "sym", "act", "next")),
-                       can_inspect=_can_inspect(policy))
+                       can_inspect=_can_inspect(policy), policy=policy)
 
 
 def _can_inspect(policy: Any) -> bool:
@@ -453,8 +454,111 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
 
     g_lo = root(lambda g: ecc - g * ecl + r @ lo(g, Bo))
     g_hi = root(lambda g: ecc - g * ecl + r @ hi(g, Bo))
+    if isinstance(graph.policy, BeliefRule):  # a linear sup-solution of the rule's own Bellman operator
+        u = rule_sup_solution(graph.policy, g_lo, r @ Bo)
+        if u is not None:
+            tail = np.minimum(Bo @ u, hi(g_lo, Bo))  # both bound C - g L at every g >= g_lo
+
+            g_hi = min(g_hi, max(g_lo, (ecc + float(r @ tail)) / ecl))  # the root of ecc - g ecl + r . tail
     return GraphEvaluation(name, 0.5 * (g_lo + g_hi), g_lo, g_hi, math.nan, math.nan, False, n, n_open,
                            float(r.sum()))
+
+
+#: The largest number of per-label action combinations for which :func:`rule_sup_solution` builds its LP.
+MAX_COMBOS = 729
+
+
+def rule_sup_solution(rule: BeliefRule, g: float, weight: np.ndarray) -> np.ndarray | None:
+    """A linear upper bound ``U(pi) = pi . u`` on the rule's relative value ``C - g L`` from any pre-step
+    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails.
+
+    ``U`` is a sup-solution of the rule's Bellman operator, ``T_mu U <= U`` on the whole simplex, which
+    with a proper policy (every cycle ends) gives ``W_mu <= U``. After label ``o`` the decision belief is
+    ``pi N_o`` normalised (``N_o = Pa[:, :m] * Z[:, o]``), so each of the rule's bands
+    (``P(S) >= t``) is a linear inequality in ``pi`` and, for a fixed action per label, ``T_mu U`` is
+    linear in ``pi``: ``-g + pi . step + sum_o pi N_o (c_a + D_a u)`` (none: ``c = 0, D = I``; replace:
+    ``c = cp, D = 0``; inspect: ``c = C_I + det cp, D = diag(1 - det)``). For every combination of
+    actions the inequality must hold on the polytope of beliefs where the rule takes it, which LP
+    duality turns into linear constraints on ``u`` and multipliers; the LP minimises ``weight . u``
+    (the tail's weight in the bound). Thresholds are closed (``>=``/``<=``): the polytopes cover their
+    strict versions, so the bound stays valid.
+    """
+    from itertools import product
+
+    from scipy.optimize import linprog
+
+    d = rule.pomdp
+    prob = d.problem
+    m, n_obs = d.m, d.n_obs
+    free = [o for o in range(n_obs) if rule._exc[o] < 0]
+    options = []
+    for o in range(n_obs):
+        if rule._exc[o] >= 0:
+            options.append([(int(rule._exc[o]), [])])
+            continue
+        N = d.M[o]  # (m, m): pi @ N is the unnormalised decision belief
+        w_hi = N @ (rule._ind - (rule.t_high if math.isfinite(rule.t_high) else 0.0))
+        w_mid = N @ (rule._ind - (rule.t_mid if math.isfinite(rule.t_mid) else 0.0))
+        opts = []
+        if math.isfinite(rule.t_high):
+            opts.append((rule.high, [-w_hi]))  # score >= t_high
+        if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high:
+            opts.append((rule.mid, [-w_mid] + ([w_hi] if math.isfinite(rule.t_high) else [])))
+        lower_t = rule.t_mid if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high else rule.t_high
+        w_low = N @ (rule._ind - (lower_t if math.isfinite(lower_t) else 0.0))
+        opts.append((int(Action.NONE), [w_low] if math.isfinite(lower_t) else []))
+        options.append(opts)
+    n_comb = int(np.prod([len(x) for x in options]))
+    if n_comb > MAX_COMBOS or not free and n_obs > 12:
+        return None
+    Q = prob.transition[:m, :m]
+    step = prob.p_fail * prob.c_c + Q @ prob.op
+    det, cp = d.detect, prob.cp
+    blocks, rhs, n_dual = [], [], 0
+    combos = list(product(*options))
+    dual_sizes = [1 + sum(len(rows) for _, rows in c) for c in combos]  # lambda, then one mu per row
+    n_var = m + sum(dual_sizes)
+    off = m
+    for combo, size in zip(combos, dual_sizes, strict=True):
+        q = step - g
+        Mu = np.zeros((m, m))
+        rows = []
+        for o, (a, cons) in enumerate(combo):
+            N = d.M[o]
+            if a == Action.NONE:
+                Mu += N
+            elif a == Action.PM:
+                q = q + N @ cp
+            elif a == Action.IN:
+                q = q + N @ (prob.c_i + det * cp)
+                Mu += N * (1.0 - det)[None, :]
+            else:  # inspect and replace
+                q = q + N @ (prob.c_i + cp)
+            rows.extend(cons)
+        # q + (Mu - I) u - lam 1 - A' mu <= 0 (A: the rows r . pi <= 0), lam <= 0, mu >= 0
+        block = np.zeros((m, n_var))
+        block[:, :m] = Mu - np.eye(m)
+        block[:, off] = -1.0
+        for k, row in enumerate(rows):
+            block[:, off + 1 + k] = -row
+        blocks.append(block)
+        rhs.append(-q)
+        off += size
+        n_dual += size
+    c = np.zeros(n_var)
+    c[:m] = weight
+    bounds = [(None, None)] * m
+    for size in dual_sizes:
+        bounds += [(None, 0.0)] + [(0.0, None)] * (size - 1)
+    res = linprog(c, A_ub=np.vstack(blocks), b_ub=np.concatenate(rhs), bounds=bounds, method="highs")
+    if res.status != 0:
+        return None
+    u = np.asarray(res.x[:m], dtype=float)
+    # guard against the LP's tolerances: keep u only if it verifies the inequalities with a margin
+    slack = np.vstack(blocks) @ res.x + np.concatenate([-r for r in rhs])
+    if np.max(slack) > 1e-7:
+        return None
+    return u + 1e-6 * (1.0 + np.abs(u))  # a small safety margin over the LP's tolerance
 
 
 # ---------------------------------------------------------------------- finite-state controller
@@ -751,15 +855,20 @@ def _refined(rule: BeliefRule, policy: Any, D: np.ndarray, sym: np.ndarray) -> B
 
 @dataclass(frozen=True)
 class RuleDistance:
-    """How far a rule's cost rate is from the policy's, both on their reachable-belief graphs.
+    """How far a rule's cost rate is from the policy's and from the optimum.
 
-    ``gap_lower``/``gap_upper`` bound ``g_rule - g_policy`` (certified: each side's interval, equal
-    bounds when both graphs closed); ``rel_gap_*`` are the same over the policy's upper bound."""
+    ``policy`` and ``rule_eval`` are both policies' rates on their reachable-belief graphs
+    (:func:`evaluate_graph`); ``opt_lower``/``opt_upper`` certify the optimum ``g*`` (the solver's bounds
+    stored with the policy, tightened by the policy's own upper bound and the fully observed rate).
+    ``gap_lower``/``gap_upper`` bound ``g_rule - g_policy``; ``opt_gap_lower``/``opt_gap_upper`` bound
+    ``g_rule - g*`` (every bound certified; equal bounds when exact)."""
 
     rule: str
     agreement: float
     policy: GraphEvaluation
     rule_eval: GraphEvaluation
+    opt_lower: float
+    opt_upper: float
 
     @property
     def gap_lower(self) -> float:
@@ -769,10 +878,19 @@ class RuleDistance:
     def gap_upper(self) -> float:
         return self.rule_eval.upper - self.policy.lower
 
+    @property
+    def opt_gap_lower(self) -> float:
+        return max(self.rule_eval.lower, self.opt_lower) - self.opt_upper
+
+    @property
+    def opt_gap_upper(self) -> float:
+        return self.rule_eval.upper - self.opt_lower
+
     def to_dict(self) -> dict[str, Any]:
         return {"rule": self.rule, "agreement": self.agreement, "gap_lower": self.gap_lower,
-                "gap_upper": self.gap_upper, "rel_gap_lower": self.gap_lower / self.policy.upper,
-                "rel_gap_upper": self.gap_upper / self.policy.lower if self.policy.lower > 0 else math.nan,
+                "gap_upper": self.gap_upper, "optimum_lower": self.opt_lower, "optimum_upper": self.opt_upper,
+                "opt_gap_lower": self.opt_gap_lower, "opt_gap_upper": self.opt_gap_upper,
+                "rel_opt_gap_upper": self.opt_gap_upper / self.opt_lower if self.opt_lower > 0 else math.nan,
                 "policy": self.policy.to_dict(), "rule_eval": self.rule_eval.to_dict()}
 
 
@@ -786,4 +904,13 @@ def rule_distance(pomdp: MaintenancePOMDP, policy: Any, rule: BeliefRule | None 
     ev_p = evaluate_graph(gp, getattr(policy, "name", "policy"))
     gr = belief_graph(pomdp, rule, max_nodes=max_nodes, min_prob=min_prob)
     ev_r = evaluate_graph(gr, rule.name)
-    return rule, RuleDistance(rule.describe(), agreement, ev_p, ev_r)
+    # the optimum: the solver's certificate when the policy carries one; the fully observed rate below it
+    # (no policy does better) and the policy's own cost above it (no policy beats the optimum)
+    lo = fi_rate(pomdp.problem)[0]
+    hi = ev_p.upper
+    plo, phi = float(getattr(policy, "lower", math.nan)), float(getattr(policy, "upper", math.nan))
+    if math.isfinite(plo):
+        lo = max(lo, plo)
+    if math.isfinite(phi):
+        hi = min(hi, phi)
+    return rule, RuleDistance(rule.describe(), agreement, ev_p, ev_r, lo, max(hi, lo))

@@ -185,14 +185,71 @@ def test_rule_cost_agrees_with_monte_carlo(paper_exact_bank):
 
 
 def test_certified_interval_contains_monte_carlo(pump):
-    """When the beliefs do not close, the certified interval holds the Monte Carlo estimate."""
+    """When the beliefs do not close, the certified interval holds the Monte Carlo estimate; the rule's
+    linear tail bound keeps it narrow (under 5 % of the rate at 5,000 explored beliefs)."""
     case, pol = pump
     rule, dist = E.rule_distance(pol.dyn, pol, max_nodes=5000)
     assert not dist.rule_eval.exact and dist.rule_eval.lower < dist.rule_eval.upper
     assert dist.policy.lower <= pol.upper * (1 + 1e-9) and pol.lower <= dist.policy.upper
     mc = evaluate_mc(case.problem, rule, case.bank, cycles=100_000, seed=5)
     assert dist.rule_eval.lower <= mc.cost_rate_ci95[1] and mc.cost_rate_ci95[0] <= dist.rule_eval.upper
+    assert dist.rule_eval.upper - dist.rule_eval.lower < 0.05 * pol.upper
+    assert dist.opt_lower == pytest.approx(pol.lower) and dist.opt_upper == pytest.approx(pol.upper)
+    assert dist.opt_gap_lower <= 0 <= dist.opt_gap_upper
     assert dist.agreement > 0.95
+
+
+def _bellman(rule: E.BeliefRule, g: float, pi: np.ndarray, u: np.ndarray) -> float:
+    """``(T_mu U)(pi)`` for ``U(b) = b . u``, straight from the step timing (filter, rule, inspection)."""
+    d, prob = rule.pomdp, rule.pomdp.problem
+    p_fail, joint, succ = d.successors(pi)
+    q = d.predict(pi)[0]
+    val = -g + p_fail[0] * prob.c_c + q[: d.m] @ prob.op
+    for o in range(d.n_obs):
+        b = succ[0, o]
+        a = int(rule.decide(b[None, :], np.array([o]))[0])
+        if a == Action.NONE:
+            val += joint[0, o] * (b @ u)
+        elif a == Action.PM:
+            val += joint[0, o] * (b @ prob.cp)
+        else:
+            pc, bc = d.inspect(b)
+            val += joint[0, o] * (prob.c_i + b @ (d.detect * prob.cp) + pc[0] * (bc[0] @ u))
+    return float(val)
+
+
+def test_rule_tail_bound_is_a_sup_solution(pump):
+    """The linear bound satisfies T_mu U <= U at random beliefs (its certificate, checked directly)."""
+    _, pol = pump
+    rule, _ = E.find_rule(pol.dyn, pol, E.belief_graph(pol.dyn, pol, max_nodes=3000))
+    rule = E.BeliefRule(pol.dyn, rule.states, rule.t_high, rule.high, rule.t_mid, rule.mid, {"ok": int(Action.NONE)})
+    g = 1.7
+    u = E.rule_sup_solution(rule, g, np.ones(pol.dyn.m) / pol.dyn.m)
+    assert u is not None
+    rng = np.random.default_rng(4)
+    for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=400):
+        assert _bellman(rule, g, pi, u) <= pi @ u + 1e-9
+
+
+def test_rule_tail_bound_is_above_the_exact_value():
+    """On a chain whose beliefs close, the linear bound lies above the rule's exact relative value at
+    every reachable belief."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    prob = CBMProblem(np.array([[0.9, 0.1, 0.0], [0.0, 0.8, 0.2], [0.0, 0.0, 1.0]]), c_i=1.0, c_p=10.0, c_c=60.0,
+                      states=("new", "worn", "failed"), new="new", failed=("failed",), name="two")
+    pomdp = MaintenancePOMDP(prob, ObservationModel.confusion(np.array([[0.8, 0.2], [0.3, 0.7]]), ("ok", "alarm")))
+    rule = E.BeliefRule(pomdp, (1,), 0.6, int(Action.PM), 0.08, int(Action.IN))
+    graph = E.belief_graph(pomdp, rule, min_prob=0.0)
+    ev = E.evaluate_graph(graph)
+    assert ev.exact
+    A = (sp.identity(graph.n, format="csc") - graph.T.tocsc())
+    W = spsolve(A, graph.step_cost) - ev.cost_rate * spsolve(A, graph.step_len)
+    u = E.rule_sup_solution(rule, ev.cost_rate, np.ones(2) / 2)
+    assert u is not None
+    assert np.all(graph.beliefs @ u >= W - 1e-9)
+    assert abs(W[0]) < 1e-9  # the relative value of a renewal is 0 at the rule's own rate
 
 
 def test_rule_kernel_equals_protocol(pump):
