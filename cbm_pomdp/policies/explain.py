@@ -25,14 +25,16 @@ rounded to ``TOL``), so the tree of label sequences becomes a DAG.
   better, :func:`cbm_pomdp.policies.full_info.fi_values`) and above by
   ``max(C_C, max C_P) + max(0, C_I + max op - g) E[T_F | pi]`` (every step costs at most an
   inspection, counted only for a policy that can inspect, and the operating cost; the cycle ends
-  by failure at the latest); the cost rate is then certified in an interval ``[g_lo, g_hi]``
-  (the roots of the bounded relative value at ``e_new``).
+  by failure at the latest) and, for a :class:`BeliefRule`, by a linear sup-solution of the rule's own
+  Bellman operator (:func:`rule_sup_solution`, one LP); the cost rate is then certified in an interval
+  ``[g_lo, g_hi]`` (the roots of the bounded relative value at ``e_new``).
 * :func:`finite_state_controller`: when the reachable decision beliefs close (no open node, node
   budget :data:`FSC_BUDGET`), the policy is a finite-state controller: node, action, label -> node.
 * :func:`find_rule`: a readable :class:`BeliefRule` ("replace when P(S) >= t1, inspect when
   P(S) >= t2, after label X always ...", ``S`` a set of the most failure-prone states) chosen to
   agree with the policy on the most expected visits of its decision beliefs, and
-  :func:`rule_distance`: the rule's cost rate against the policy's, both by :func:`evaluate_graph`.
+  :func:`rule_distance`: the rule's cost rate against the policy's, both by :func:`evaluate_graph`,
+  and against the optimum certified by the solver's bounds stored with the policy.
 
 The figures of the belief space are drawn by :mod:`analysis.explain_report`.
 """
