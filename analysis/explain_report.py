@@ -229,7 +229,7 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
 
     ``beliefs (n, m)``/``weights (n,)`` are reachable decision beliefs; ``marks`` are ``(mask (n,) bool,
     label)`` pairs of beliefs at which a heuristic acts (up to three: crosses, squares, triangles);
-    ``rule`` a :class:`~cbm_pomdp.policies.explain.BeliefRule` whose thresholds are drawn."""
+    ``rule`` a :class:`~cbm_pomdp.policies.plain_rule.BeliefRule` whose thresholds are drawn."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D

@@ -1,0 +1,345 @@
+"""A plain maintenance rule over the belief, and a certified bound on its cost from any belief.
+
+:class:`BeliefRule` reads the decision belief of the optimal policy's own filter
+(:mod:`cbm_pomdp.observe.belief`): after label ``o``, an exception of that label if any, else
+``high`` when ``P(S) = sum_{s in S} b(s) >= t_high``, ``mid`` when ``P(S) >= t_mid``, else none. It is a
+:class:`~cbm_pomdp.protocols.Policy` with a compiled Monte Carlo hook (``mc_kernel``).
+:func:`best_bands` and :func:`severity_sets` are the pieces of the rule search of
+:func:`cbm_pomdp.policies.explain.find_rule`; :func:`rule_sup_solution` bounds the rule's relative value
+``C - g L`` from any pre-step belief by a linear function (one LP), which
+:func:`cbm_pomdp.policies.explain.evaluate_graph` uses for the beliefs it has not explored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from cbm_common import InputError
+from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
+from cbm_pomdp.policies import _belief_kernels as PK
+from cbm_pomdp.protocols import MCKernel
+
+__all__ = ["ACTION_NAMES", "MAX_COMBOS", "BeliefRule", "best_bands", "nice_threshold", "refined",
+           "rule_sup_solution", "severity_sets"]
+
+#: Action names as the technician reads them (index = :class:`~cbm_pomdp.model.Action` value).
+ACTION_NAMES = ("none", "replace", "inspect", "inspect+replace")
+
+
+@nb.njit(cache=True)
+def _rule_act(mem, r, params):
+    _, P4, Z, sym, ind, thr, acts, exc = params
+    m = P4.shape[0]
+    o = sym[r]
+    PK.filter_step(mem, P4, Z, o)
+    if exc[o] >= 0:
+        return exc[o]
+    s = 0.0
+    for t in range(m):
+        s += ind[t] * mem[m + t]
+    if s >= thr[0]:
+        return acts[0]
+    if s >= thr[1]:
+        return acts[1]
+    return 0
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefRule:
+    """A plain rule over the same belief filter as the optimal policy (a :class:`~cbm_pomdp.protocols.Policy`).
+
+    At a decision belief ``b`` after label ``o``: if ``o``'s diagnostic label has an exception, take
+    its action; else with ``P(S) = sum_{s in S} b(s)``: ``high`` if ``P(S) >= t_high``, ``mid`` if
+    ``P(S) >= t_mid``, else none. A clean inspection updates the belief as the policy does
+    (``b(s) (1 - detect[s])`` normalised).
+
+    Attributes
+    ----------
+    pomdp:
+        The maintenance POMDP whose belief the rule reads.
+    states:
+        ``S``: indices of the non-failed states whose mass is thresholded.
+    t_high, t_mid:
+        Thresholds in [0, 1] (``inf``: never).
+    high, mid:
+        The actions (PM / IN) of the two bands.
+    exceptions:
+        ``{diagnostic label name: action}``.
+    """
+
+    pomdp: MaintenancePOMDP
+    states: tuple[int, ...]
+    t_high: float
+    high: int
+    t_mid: float
+    mid: int
+    exceptions: dict[str, int] = field(default_factory=dict)
+    name: str = "rule"
+
+    def __post_init__(self) -> None:
+        obs = self.pomdp.obs
+        group = np.arange(obs.n_obs) // obs.n_bins if obs.kind == "bins" else np.arange(obs.n_obs)
+        names = obs.label_names if obs.kind in ("bins", "argmax") else obs.labels
+        exc = np.full(obs.n_obs, -1, dtype=np.int64)
+        for lab, a in self.exceptions.items():
+            if lab not in names:
+                raise InputError("rule.exceptions", lab, f"unknown label (labels: {', '.join(names)})")
+            exc[group == names.index(lab)] = int(a)
+        ind = np.zeros(self.pomdp.m)
+        ind[list(self.states)] = 1.0
+        object.__setattr__(self, "_exc", exc)
+        object.__setattr__(self, "_ind", ind)
+        object.__setattr__(self, "_group_names", tuple(names[k] for k in group))
+        if self.name == "rule":
+            object.__setattr__(self, "name", self.describe(short=True))
+
+    # the vectorised rule
+    def decide(self, B: np.ndarray, sym: np.ndarray) -> np.ndarray:
+        s = np.atleast_2d(B) @ self._ind
+        a = np.where(s >= self.t_high, self.high, np.where(s >= self.t_mid, self.mid, 0)).astype(np.int64)
+        e = self._exc[np.asarray(sym, dtype=np.int64)]
+        return np.where(e >= 0, e, a)
+
+    # the Policy protocol
+    def initial_info(self) -> np.ndarray:
+        return e_new(self.pomdp.m)
+
+    def _step(self, info: np.ndarray, posterior: np.ndarray) -> tuple[np.ndarray, int]:
+        o = int(self.pomdp.obs.encode(posterior)[0])
+        return bayes_update(info, o, self.pomdp.P4, self.pomdp.Z)[0], o
+
+    def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
+        b, o = self._step(info, posterior)
+        return Action(int(self.decide(b[None, :], np.array([o]))[0]))
+
+    def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
+        b, _ = self._step(info, posterior)
+        if revealed is not None and int(revealed) == 0:
+            return self.pomdp.inspect(b)[1][0]
+        return b
+
+    def mc_kernel(self, probs: np.ndarray) -> MCKernel:
+        """The compiled Monte Carlo hook (:mod:`cbm_pomdp.evaluation.montecarlo`)."""
+        d = self.pomdp
+        sym = np.ascontiguousarray(d.obs.encode(probs), dtype=np.int64)
+        thr = np.array([self.t_high, self.t_mid], dtype=np.float64)
+        acts = np.array([self.high, self.mid], dtype=np.int64)
+        params = (np.ascontiguousarray(d.detect, dtype=np.float64), np.ascontiguousarray(d.P4),
+                  np.ascontiguousarray(d.Z), sym, self._ind, thr, acts, self._exc)
+        return MCKernel(PK.belief_init, _rule_act, PK.belief_update, params, 3 * d.m)
+
+    def describe(self, short: bool = False) -> str:
+        """The rule in words (``short``: one line for a table's policy column)."""
+        alive = self.pomdp.problem.alive
+        sset = [alive[k] for k in self.states]
+        what = f"P({sset[0]})" if len(sset) == 1 else f"P({' or '.join(sset)})"
+        parts = [f"after label {lab}: {ACTION_NAMES[a]}" for lab, a in self.exceptions.items()]
+        bands = []
+        if math.isfinite(self.t_high):
+            bands.append(f"{ACTION_NAMES[self.high]} when {what} >= {_fmt(self.t_high)}")
+        if math.isfinite(self.t_mid) and self.t_mid < self.t_high:
+            bands.append(f"{ACTION_NAMES[self.mid]} when {what} >= {_fmt(self.t_mid)}")
+        if not bands:
+            bands.append("otherwise never act")
+        body = "; ".join(parts + bands)
+        return f"rule({body})" if short else body[0].upper() + body[1:] + ("; otherwise none" if
+                                                                           len(bands) and "never" not in bands[0]
+                                                                           else "") + "."
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def nice_threshold(lo: float, hi: float) -> float:
+    """The shortest decimal in ``(lo, hi]`` (a readable threshold between two scores)."""
+    for digits in range(1, 12):
+        step = 10.0 ** -digits
+        c = math.ceil(lo / step + 1e-9) * step
+        if c <= lo:
+            c += step
+        if lo < c <= hi:
+            return round(c, digits)
+    return hi
+
+
+def best_bands(s: np.ndarray, w: np.ndarray, a: np.ndarray, high: int, mid: int) -> tuple[float, float, float]:
+    """Thresholds ``(t_high, t_mid, agreement)`` maximising the weight on which "high if s >= t_high, mid if
+    s >= t_mid, else none" equals ``a`` (an exact search over the cuts between the sorted scores)."""
+    order = np.argsort(s, kind="stable")
+    s, w, a = s[order], w[order], a[order]
+    u, start = np.unique(s, return_index=True)
+    cuts = np.r_[start, len(s)]  # cut k: scores below u[k] are under the threshold
+    cw = np.zeros((3, len(s) + 1))
+    for j, act in enumerate((0, mid, high)):
+        cw[j, 1:] = np.cumsum(w * (a == act))
+    CN, CM, CH = (cw[j, cuts] for j in range(3))
+    tot_h = cw[2, -1]
+    left = CN - CM  # choose the mid cut k2 <= k1
+    score = np.maximum.accumulate(left) + (CM - CH) + tot_h
+    k1 = int(np.argmax(score))
+    k2 = int(np.argmax(left[: k1 + 1]))
+
+    def thr(k: int) -> float:
+        if k >= len(u):
+            return math.inf
+        if k == 0:
+            return 0.0
+        return nice_threshold(float(u[k - 1]), float(u[k]))
+
+    return thr(k1), thr(k2), float(score[k1])
+
+
+def severity_sets(problem: CBMProblem) -> list[tuple[int, ...]]:
+    """The candidate sets ``S``: the ``j`` most failure-prone non-failed states (shortest expected time to
+    failure), ``j = 1, 2, 3`` and ``j = m-1`` (every degraded state, i.e. P(not new)); at most four sets,
+    so that the search stays fast for long chains (and the rule short)."""
+    m = problem.n_alive
+    if m == 1:
+        return [(0,)]
+    Q = problem.transition[:m, :m]
+    ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))
+    order = [int(k) for k in np.argsort(ttf[1:], kind="stable") + 1]
+    out = [tuple(sorted(order[:j])) for j in sorted({*range(1, min(3, m - 1) + 1), m - 1})]
+    return out
+
+
+#: The largest number of per-label action combinations for which :func:`rule_sup_solution` builds its LP.
+MAX_COMBOS = 729
+
+
+def rule_sup_solution(rule: BeliefRule, g: float, weight: np.ndarray) -> np.ndarray | None:
+    """A linear upper bound ``U(pi) = pi . u`` on the rule's relative value ``C - g L`` from any pre-step
+    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails.
+
+    ``U`` is a sup-solution of the rule's Bellman operator, ``T_mu U <= U`` on the whole simplex, which
+    with a proper policy (every cycle ends) gives ``W_mu <= U``. After label ``o`` the decision belief is
+    ``pi N_o`` normalised (``N_o = Pa[:, :m] * Z[:, o]``), so each of the rule's bands
+    (``P(S) >= t``) is a linear inequality in ``pi`` and, for a fixed action per label, ``T_mu U`` is
+    linear in ``pi``: ``-g + pi . step + sum_o pi N_o (c_a + D_a u)`` (none: ``c = 0, D = I``; replace:
+    ``c = cp, D = 0``; inspect: ``c = C_I + det cp, D = diag(1 - det)``). For every combination of
+    actions the inequality must hold on the polytope of beliefs where the rule takes it, which LP
+    duality turns into linear constraints on ``u`` and multipliers; the LP minimises ``weight . u``
+    (the tail's weight in the bound). Thresholds are closed (``>=``/``<=``): the polytopes cover their
+    strict versions, so the bound stays valid.
+    """
+    from itertools import product
+
+    from scipy.optimize import linprog
+
+    d = rule.pomdp
+    prob = d.problem
+    m, n_obs = d.m, d.n_obs
+    free = [o for o in range(n_obs) if rule._exc[o] < 0]
+    options = []
+    for o in range(n_obs):
+        if rule._exc[o] >= 0:
+            options.append([(int(rule._exc[o]), [])])
+            continue
+        N = d.M[o]  # (m, m): pi @ N is the unnormalised decision belief
+        w_hi = N @ (rule._ind - (rule.t_high if math.isfinite(rule.t_high) else 0.0))
+        w_mid = N @ (rule._ind - (rule.t_mid if math.isfinite(rule.t_mid) else 0.0))
+        opts = []
+        if math.isfinite(rule.t_high):
+            opts.append((rule.high, [-w_hi]))  # score >= t_high
+        if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high:
+            opts.append((rule.mid, [-w_mid] + ([w_hi] if math.isfinite(rule.t_high) else [])))
+        lower_t = rule.t_mid if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high else rule.t_high
+        w_low = N @ (rule._ind - (lower_t if math.isfinite(lower_t) else 0.0))
+        opts.append((int(Action.NONE), [w_low] if math.isfinite(lower_t) else []))
+        options.append(opts)
+    n_comb = int(np.prod([len(x) for x in options]))
+    if n_comb > MAX_COMBOS or not free and n_obs > 12:
+        return None
+    Q = prob.transition[:m, :m]
+    step = prob.p_fail * prob.c_c + Q @ prob.op
+    det, cp = d.detect, prob.cp
+    blocks, rhs, n_dual = [], [], 0
+    combos = list(product(*options))
+    dual_sizes = [1 + sum(len(rows) for _, rows in c) for c in combos]  # lambda, then one mu per row
+    n_var = m + sum(dual_sizes)
+    off = m
+    for combo, size in zip(combos, dual_sizes, strict=True):
+        q = step - g
+        Mu = np.zeros((m, m))
+        rows = []
+        for o, (a, cons) in enumerate(combo):
+            N = d.M[o]
+            if a == Action.NONE:
+                Mu += N
+            elif a == Action.PM:
+                q = q + N @ cp
+            elif a == Action.IN:
+                q = q + N @ (prob.c_i + det * cp)
+                Mu += N * (1.0 - det)[None, :]
+            else:  # inspect and replace
+                q = q + N @ (prob.c_i + cp)
+            rows.extend(cons)
+        # q + (Mu - I) u - lam 1 - A' mu <= 0 (A: the rows r . pi <= 0), lam <= 0, mu >= 0
+        block = np.zeros((m, n_var))
+        block[:, :m] = Mu - np.eye(m)
+        block[:, off] = -1.0
+        for k, row in enumerate(rows):
+            block[:, off + 1 + k] = -row
+        blocks.append(block)
+        rhs.append(-q)
+        off += size
+        n_dual += size
+    c = np.zeros(n_var)
+    c[:m] = weight
+    bounds = [(None, None)] * m
+    for size in dual_sizes:
+        bounds += [(None, 0.0)] + [(0.0, None)] * (size - 1)
+    res = linprog(c, A_ub=np.vstack(blocks), b_ub=np.concatenate(rhs), bounds=bounds, method="highs")
+    if res.status != 0:
+        return None
+    u = np.asarray(res.x[:m], dtype=float)
+    # the LP's tolerance: a violation eps of its inequalities means T U <= U + eps; adding eps E[T_F | pi]
+    # (whose own Bellman step gives back at most that less eps) makes U an exact sup-solution
+    eps = max(float(np.max(np.vstack(blocks) @ res.x - np.concatenate(rhs))), 0.0) + 1e-9 * (1.0 + np.abs(u).max())
+    if eps > 1e-6:
+        return None
+    return u + eps * np.linalg.solve(np.eye(m) - Q, np.ones(m))
+
+
+def refined(rule: BeliefRule, decide: Any, D: np.ndarray, sym: np.ndarray) -> BeliefRule:
+    """The rule with each threshold moved (``decide(B, sym)``: the policy's actions) inside its gap between
+    reachable scores (so that the rule acts the same on every reachable belief) to a two-decimal value
+    near where the policy itself switches on the segment between the two beliefs that bracket the gap
+    (the rule then extends the policy's boundary rather than an arbitrary point of the gap)."""
+    s = D @ rule._ind
+    out = {}
+    for key in ("t_high", "t_mid"):
+        t = getattr(rule, key)
+        below, above = np.flatnonzero(s < t), np.flatnonzero(s >= t)
+        if not math.isfinite(t) or t <= 0 or not len(below) or not len(above):
+            continue
+        i, j = below[np.argmax(s[below])], above[np.argmin(s[above])]
+        lo, hi = float(s[i]), float(s[j])
+        a0 = decide(D[i][None, :], sym[i:i + 1])[0]
+        if decide(D[j][None, :], sym[j:j + 1])[0] == a0:
+            continue
+        x0, x1 = 0.0, 1.0  # bisection on the segment for the policy's switch point
+        for _ in range(50):
+            xm = 0.5 * (x0 + x1)
+            bm = (1 - xm) * D[i] + xm * D[j]
+            if decide(bm[None, :], sym[j:j + 1])[0] == a0:
+                x0 = xm
+            else:
+                x1 = xm
+        star = lo + x1 * (hi - lo)
+        for digits in range(2, 10):
+            c = round(star, digits)
+            if lo < c <= hi:
+                out[key] = c
+                break
+    if not out:
+        return rule
+    return BeliefRule(rule.pomdp, rule.states, out.get("t_high", rule.t_high), rule.high,
+                      out.get("t_mid", rule.t_mid), rule.mid, dict(rule.exceptions))
