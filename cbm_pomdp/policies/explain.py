@@ -60,7 +60,9 @@ from cbm_pomdp.policies.plain_rule import (
     ACTION_NAMES,
     BeliefRule,
     best_bands,
+    linear_sup_solution,
     refined,
+    rule_regions,
     rule_sup_solution,
     severity_sets,
 )
@@ -80,7 +82,10 @@ __all__ = [
     "find_rule",
     "finite_state_controller",
     "policy_decider",
+    "policy_regions",
     "rule_distance",
+    "linear_sup_solution",
+    "rule_sup_solution",
 ]
 
 #: Beliefs within this max-norm distance are one node (keys: entries rounded to this step).
@@ -459,14 +464,36 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
 
     g_lo = root(lambda g: ecc - g * ecl + r @ lo(g, Bo))
     g_hi = root(lambda g: ecc - g * ecl + r @ hi(g, Bo))
-    if isinstance(graph.policy, BeliefRule):  # a linear sup-solution of the rule's own Bellman operator
-        u = rule_sup_solution(graph.policy, g_lo, r @ Bo)
+    regions = policy_regions(graph.policy)
+    if regions is not None:  # a linear sup-solution of the policy's own Bellman operator
+        u = linear_sup_solution(graph.pomdp, regions, g_lo, r @ Bo)
         if u is not None:
             tail = np.minimum(Bo @ u, hi(g_lo, Bo))  # both bound C - g L at every g >= g_lo
 
             g_hi = min(g_hi, max(g_lo, (ecc + float(r @ tail)) / ecl))  # the root of ecc - g ecl + r . tail
     return GraphEvaluation(name, 0.5 * (g_lo + g_hi), g_lo, g_hi, math.nan, math.nan, False, n, n_open,
                            float(r.sum()))
+
+
+def policy_regions(policy: Any) -> list[list[tuple[int, list[np.ndarray]]]] | None:
+    """The policy's actions per label as polytopes of pre-step beliefs (for
+    :func:`~cbm_pomdp.policies.plain_rule.linear_sup_solution`): a rule's bands
+    (:func:`~cbm_pomdp.policies.plain_rule.rule_regions`), or for a :class:`POMDPPolicy` the region of each
+    plan ``k`` after label ``o``, ``pi N_o (A_k - A_j) <= 0`` for every other plan ``j`` (the argmin is
+    homogeneous, so the decision belief need not be normalised); ``None`` for any other policy."""
+    if isinstance(policy, BeliefRule):
+        return rule_regions(policy)
+    A = getattr(policy, "A", None)
+    if A is None or not hasattr(policy, "dyn"):
+        return None
+    acts = policy.actions
+    out = []
+    for o in range(policy.dyn.n_obs):
+        N = policy.dyn.M[o]
+        NA = N @ A.T  # (m, K): column k is N_o A_k
+        out.append([(int(acts[k]), [NA[:, k] - NA[:, j] for j in range(len(acts)) if j != k])
+                    for k in range(len(acts))])
+    return out
 
 
 # ---------------------------------------------------------------------- finite-state controller

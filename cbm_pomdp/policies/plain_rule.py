@@ -25,8 +25,8 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
 from cbm_pomdp.policies import _belief_kernels as PK
 from cbm_pomdp.protocols import MCKernel
 
-__all__ = ["ACTION_NAMES", "MAX_COMBOS", "BeliefRule", "best_bands", "nice_threshold", "refined",
-           "rule_sup_solution", "severity_sets"]
+__all__ = ["ACTION_NAMES", "MAX_COMBOS", "BeliefRule", "best_bands", "linear_sup_solution", "nice_threshold",
+           "refined", "rule_regions", "rule_sup_solution", "severity_sets"]
 
 #: Action names as the technician reads them (index = :class:`~cbm_pomdp.model.Action` value).
 ACTION_NAMES = ("none", "replace", "inspect", "inspect+replace")
@@ -210,102 +210,153 @@ def severity_sets(problem: CBMProblem) -> list[tuple[int, ...]]:
     return out
 
 
-#: The largest number of per-label action combinations for which :func:`rule_sup_solution` builds its LP.
+#: The largest number of per-label action combinations for which the joint LP is built (beyond it, the
+#: per-label decoupled LP of :func:`linear_sup_solution`).
 MAX_COMBOS = 729
+#: The largest LP (rows of constraints) :func:`linear_sup_solution` builds.
+MAX_LP_ROWS = 200_000
 
 
-def rule_sup_solution(rule: BeliefRule, g: float, weight: np.ndarray) -> np.ndarray | None:
-    """A linear upper bound ``U(pi) = pi . u`` on the rule's relative value ``C - g L`` from any pre-step
-    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails.
-
-    ``U`` is a sup-solution of the rule's Bellman operator, ``T_mu U <= U`` on the whole simplex, which
-    with a proper policy (every cycle ends) gives ``W_mu <= U``. After label ``o`` the decision belief is
-    ``pi N_o`` normalised (``N_o = Pa[:, :m] * Z[:, o]``), so each of the rule's bands
-    (``P(S) >= t``) is a linear inequality in ``pi`` and, for a fixed action per label, ``T_mu U`` is
-    linear in ``pi``: ``-g + pi . step + sum_o pi N_o (c_a + D_a u)`` (none: ``c = 0, D = I``; replace:
-    ``c = cp, D = 0``; inspect: ``c = C_I + det cp, D = diag(1 - det)``). For every combination of
-    actions the inequality must hold on the polytope of beliefs where the rule takes it, which LP
-    duality turns into linear constraints on ``u`` and multipliers; the LP minimises ``weight . u``
-    (the tail's weight in the bound). Thresholds are closed (``>=``/``<=``): the polytopes cover their
-    strict versions, so the bound stays valid.
-    """
-    from itertools import product
-
-    from scipy.optimize import linprog
-
+def rule_regions(rule: BeliefRule) -> list[list[tuple[int, list[np.ndarray]]]]:
+    """Per label ``o``, the rule's alternatives ``(action, rows)``: the action it takes on the polytope
+    ``{pi : r . pi <= 0 for r in rows}`` of pre-step beliefs (the bands ``P(S) >= t`` of the decision
+    belief ``pi N_o`` normalised are linear in ``pi``; closed, so they cover the strict versions)."""
     d = rule.pomdp
-    prob = d.problem
-    m, n_obs = d.m, d.n_obs
-    free = [o for o in range(n_obs) if rule._exc[o] < 0]
-    options = []
-    for o in range(n_obs):
+    out = []
+    for o in range(d.n_obs):
         if rule._exc[o] >= 0:
-            options.append([(int(rule._exc[o]), [])])
+            out.append([(int(rule._exc[o]), [])])
             continue
         N = d.M[o]  # (m, m): pi @ N is the unnormalised decision belief
         w_hi = N @ (rule._ind - (rule.t_high if math.isfinite(rule.t_high) else 0.0))
         w_mid = N @ (rule._ind - (rule.t_mid if math.isfinite(rule.t_mid) else 0.0))
         opts = []
         if math.isfinite(rule.t_high):
-            opts.append((rule.high, [-w_hi]))  # score >= t_high
+            opts.append((int(rule.high), [-w_hi]))  # score >= t_high
         if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high:
-            opts.append((rule.mid, [-w_mid] + ([w_hi] if math.isfinite(rule.t_high) else [])))
+            opts.append((int(rule.mid), [-w_mid] + ([w_hi] if math.isfinite(rule.t_high) else [])))
         lower_t = rule.t_mid if math.isfinite(rule.t_mid) and rule.t_mid < rule.t_high else rule.t_high
         w_low = N @ (rule._ind - (lower_t if math.isfinite(lower_t) else 0.0))
         opts.append((int(Action.NONE), [w_low] if math.isfinite(lower_t) else []))
-        options.append(opts)
-    n_comb = int(np.prod([len(x) for x in options]))
-    if n_comb > MAX_COMBOS or not free and n_obs > 12:
-        return None
+        out.append(opts)
+    return out
+
+
+def rule_sup_solution(rule: BeliefRule, g: float, weight: np.ndarray) -> np.ndarray | None:
+    """:func:`linear_sup_solution` of the rule (its regions: :func:`rule_regions`)."""
+    return linear_sup_solution(rule.pomdp, rule_regions(rule), g, weight)
+
+
+def linear_sup_solution(pomdp: MaintenancePOMDP, regions: list[list[tuple[int, list[np.ndarray]]]], g: float,
+                        weight: np.ndarray) -> np.ndarray | None:
+    """A linear upper bound ``U(pi) = pi . u`` on a policy's relative value ``C - g L`` from any pre-step
+    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails.
+
+    ``regions[o]`` lists the policy's alternatives after label ``o``: ``(action, rows)``, the action it
+    takes on the polytope ``{pi in simplex : r . pi <= 0 for r in rows}``; the polytopes of a label
+    must cover the simplex. ``U`` is a sup-solution of the policy's Bellman operator, ``T_mu U <= U``
+    on the whole simplex, which with a proper policy (every cycle ends) gives ``W_mu <= U``. For a
+    fixed action per label, ``T_mu U`` is linear in ``pi``: ``-g + pi . step + sum_o pi N_o (c_a + D_a u)``
+    (``N_o = Pa[:, :m] * Z[:, o]``; none: ``c = 0, D = I``; replace: ``c = cp, D = 0``; inspect:
+    ``c = C_I + det cp, D = diag(1 - det)``). *Joint* (at most :data:`MAX_COMBOS` combinations): the
+    inequality must hold on the polytope of every combination of actions over the labels. *Per label*
+    (otherwise): each label's term is bounded on each of its polytopes by a linear ``pi . v_o`` and
+    ``step - g + sum_o v_o <= u`` (a relaxation, still valid). LP duality turns "a linear function is
+    ``<= 0`` on a polytope" into linear constraints on ``u`` and multipliers; the LP (HiGHS) minimises
+    ``weight . u``. The LP's tolerance ``eps`` (``T U <= U + eps``) is absorbed exactly by adding
+    ``eps E[T_F | pi]`` (whose own Bellman step gives back at most that less ``eps``).
+    """
+    from itertools import product
+
+    from scipy.optimize import linprog
+
+    d = pomdp
+    prob = d.problem
+    m, n_obs = d.m, d.n_obs
     Q = prob.transition[:m, :m]
     step = prob.p_fail * prob.c_c + Q @ prob.op
     det, cp = d.detect, prob.cp
-    blocks, rhs, n_dual = [], [], 0
-    combos = list(product(*options))
-    dual_sizes = [1 + sum(len(rows) for _, rows in c) for c in combos]  # lambda, then one mu per row
-    n_var = m + sum(dual_sizes)
-    off = m
-    for combo, size in zip(combos, dual_sizes, strict=True):
-        q = step - g
-        Mu = np.zeros((m, m))
-        rows = []
-        for o, (a, cons) in enumerate(combo):
-            N = d.M[o]
-            if a == Action.NONE:
-                Mu += N
-            elif a == Action.PM:
-                q = q + N @ cp
-            elif a == Action.IN:
-                q = q + N @ (prob.c_i + det * cp)
-                Mu += N * (1.0 - det)[None, :]
-            else:  # inspect and replace
-                q = q + N @ (prob.c_i + cp)
-            rows.extend(cons)
-        # q + (Mu - I) u - lam 1 - A' mu <= 0 (A: the rows r . pi <= 0), lam <= 0, mu >= 0
-        block = np.zeros((m, n_var))
-        block[:, :m] = Mu - np.eye(m)
-        block[:, off] = -1.0
-        for k, row in enumerate(rows):
-            block[:, off + 1 + k] = -row
-        blocks.append(block)
-        rhs.append(-q)
-        off += size
-        n_dual += size
-    c = np.zeros(n_var)
+
+    def term(o: int, a: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(N_o c_a, N_o D_a)``: label ``o``'s contribution ``pi . (c + D u)`` under action ``a``."""
+        N = d.M[o]
+        if a == Action.NONE:
+            return np.zeros(m), N
+        if a == Action.PM:
+            return N @ cp, np.zeros((m, m))
+        if a == Action.IN:
+            return N @ (prob.c_i + det * cp), N * (1.0 - det)[None, :]
+        return N @ (prob.c_i + cp), np.zeros((m, m))
+
+    n_comb = 1
+    for r in regions:
+        n_comb *= len(r)
+        if n_comb > MAX_COMBOS:
+            break
+    joint = n_comb <= MAX_COMBOS
+    # each block: coefficient rows over (u, v_1..v_O) and its own dual variables (lambda <= 0, mu >= 0)
+    blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (coef on u|v, coef on duals, rhs)
+    n_prim = m if joint else m * (1 + n_obs)
+    if joint:
+        for combo in product(*regions):
+            q = step - g
+            Du = -np.eye(m)
+            rows: list[np.ndarray] = []
+            for o, (a, cons) in enumerate(combo):
+                c_o, D_o = term(o, a)
+                q, Du = q + c_o, Du + D_o
+                rows.extend(cons)
+            blocks.append((Du, _duals(rows, m), -q))
+    else:
+        for o, alts in enumerate(regions):
+            for a, cons in alts:
+                c_o, D_o = term(o, a)
+                coef = np.zeros((m, n_prim))
+                coef[:, :m] = D_o
+                coef[:, m * (1 + o): m * (2 + o)] = -np.eye(m)
+                blocks.append((coef, _duals(cons, m), -c_o))
+        total = np.zeros((m, n_prim))  # step - g + sum_o v_o - u <= 0
+        total[:, :m] = -np.eye(m)
+        for o in range(n_obs):
+            total[:, m * (1 + o): m * (2 + o)] = np.eye(m)
+        blocks.append((total, np.zeros((m, 0)), -(step - g)))
+    n_rows = m * len(blocks)
+    if n_rows > MAX_LP_ROWS:
+        return None
+    n_dual = sum(b[1].shape[1] for b in blocks)
+    A = np.zeros((n_rows, n_prim + n_dual))
+    bounds = [(None, None)] * n_prim
+    off = n_prim
+    for k, (cp_, cd, _) in enumerate(blocks):
+        A[k * m:(k + 1) * m, :n_prim] = cp_
+        A[k * m:(k + 1) * m, off:off + cd.shape[1]] = cd
+        if cd.shape[1]:
+            bounds += [(None, 0.0)] + [(0.0, None)] * (cd.shape[1] - 1)
+        off += cd.shape[1]
+    b = np.concatenate([blk[2] for blk in blocks])
+    c = np.zeros(n_prim + n_dual)
     c[:m] = weight
-    bounds = [(None, None)] * m
-    for size in dual_sizes:
-        bounds += [(None, 0.0)] + [(0.0, None)] * (size - 1)
-    res = linprog(c, A_ub=np.vstack(blocks), b_ub=np.concatenate(rhs), bounds=bounds, method="highs")
+    import scipy.sparse as sp
+
+    res = linprog(c, A_ub=sp.csr_matrix(A), b_ub=b, bounds=bounds, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9})
     if res.status != 0:
         return None
     u = np.asarray(res.x[:m], dtype=float)
-    # the LP's tolerance: a violation eps of its inequalities means T U <= U + eps; adding eps E[T_F | pi]
-    # (whose own Bellman step gives back at most that less eps) makes U an exact sup-solution
-    eps = max(float(np.max(np.vstack(blocks) @ res.x - np.concatenate(rhs))), 0.0) + 1e-9 * (1.0 + np.abs(u).max())
-    if eps > 1e-6:
-        return None
+    # each violated row adds at most its violation to T U - U (joint: one row per belief; per label: one
+    # per label and the sum), absorbed exactly by eps E[T_F | pi]
+    viol = max(float(np.max(A @ res.x - b)), 0.0)
+    eps = viol * (1 if joint else n_obs + 1) + 1e-9 * (1.0 + np.abs(u).max())
     return u + eps * np.linalg.solve(np.eye(m) - Q, np.ones(m))
+
+
+def _duals(rows: list[np.ndarray], m: int) -> np.ndarray:
+    """``(m, 1 + len(rows))``: the dual columns ``-lambda 1 - A' mu`` of "max over the polytope <= 0"."""
+    out = np.empty((m, 1 + len(rows)))
+    out[:, 0] = -1.0
+    for k, r in enumerate(rows):
+        out[:, 1 + k] = -r
+    return out
 
 
 def refined(rule: BeliefRule, decide: Any, D: np.ndarray, sym: np.ndarray) -> BeliefRule:

@@ -190,6 +190,7 @@ def test_certified_interval_contains_monte_carlo(pump):
     case, pol = pump
     rule, dist = E.rule_distance(pol.dyn, pol, max_nodes=5000)
     assert not dist.rule_eval.exact and dist.rule_eval.lower < dist.rule_eval.upper
+    assert dist.policy.upper - dist.policy.lower < 0.05 * pol.upper  # the policy's own linear tail bound
     assert dist.policy.lower <= pol.upper * (1 + 1e-9) and pol.lower <= dist.policy.upper
     mc = evaluate_mc(case.problem, rule, case.bank, cycles=100_000, seed=5)
     assert dist.rule_eval.lower <= mc.cost_rate_ci95[1] and mc.cost_rate_ci95[0] <= dist.rule_eval.upper
@@ -199,15 +200,15 @@ def test_certified_interval_contains_monte_carlo(pump):
     assert dist.agreement > 0.95
 
 
-def _bellman(rule: E.BeliefRule, g: float, pi: np.ndarray, u: np.ndarray) -> float:
-    """``(T_mu U)(pi)`` for ``U(b) = b . u``, straight from the step timing (filter, rule, inspection)."""
-    d, prob = rule.pomdp, rule.pomdp.problem
+def _bellman(d: MaintenancePOMDP, decide, g: float, pi: np.ndarray, u: np.ndarray) -> float:
+    """``(T_mu U)(pi)`` for ``U(b) = b . u``, straight from the step timing (filter, policy, inspection)."""
+    prob = d.problem
     p_fail, joint, succ = d.successors(pi)
     q = d.predict(pi)[0]
     val = -g + p_fail[0] * prob.c_c + q[: d.m] @ prob.op
     for o in range(d.n_obs):
         b = succ[0, o]
-        a = int(rule.decide(b[None, :], np.array([o]))[0])
+        a = int(decide(b[None, :], np.array([o]))[0])
         if a == Action.NONE:
             val += joint[0, o] * (b @ u)
         elif a == Action.PM:
@@ -228,7 +229,25 @@ def test_rule_tail_bound_is_a_sup_solution(pump):
     assert u is not None
     rng = np.random.default_rng(4)
     for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=400):
-        assert _bellman(rule, g, pi, u) <= pi @ u + 1e-9
+        assert _bellman(pol.dyn, rule.decide, g, pi, u) <= pi @ u + 1e-9
+
+
+@pytest.mark.parametrize("which", ["pump", "paper"])
+def test_policy_tail_bound_is_a_sup_solution(which, pump, paper):
+    """The per-label (decoupled) LP for the optimal policy's plan regions (pump: 47 plans x 3 labels) and
+    for a rule over 64 labels (paper): T_mu U <= U at random beliefs."""
+    case, pol = pump if which == "pump" else paper
+    if which == "pump":
+        decide, regions = E.policy_decider(pol), E.policy_regions(pol)
+    else:
+        rule = E.BeliefRule(pol.dyn, (1, 2, 3), 0.8, int(Action.PM), 0.21, int(Action.IN))
+        decide, regions = rule.decide, E.policy_regions(rule)
+    g = pol.rate - 0.05
+    u = E.linear_sup_solution(pol.dyn, regions, g, np.ones(pol.dyn.m) / pol.dyn.m)
+    assert u is not None and np.all(np.isfinite(u))
+    rng = np.random.default_rng(5)
+    for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=300):
+        assert _bellman(pol.dyn, decide, g, pi, u) <= pi @ u + 1e-9
 
 
 def test_rule_tail_bound_is_above_the_exact_value():
