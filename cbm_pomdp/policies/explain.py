@@ -465,12 +465,22 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
     g_lo = root(lambda g: ecc - g * ecl + r @ lo(g, Bo))
     g_hi = root(lambda g: ecc - g * ecl + r @ hi(g, Bo))
     regions = policy_regions(graph.policy)
-    if regions is not None:  # a linear sup-solution of the policy's own Bellman operator
+    if regions is not None:  # linear sub- and sup-solutions of the policy's own Bellman operator
         u = linear_sup_solution(graph.pomdp, regions, g_lo, r @ Bo)
         if u is not None:
             tail = np.minimum(Bo @ u, hi(g_lo, Bo))  # both bound C - g L at every g >= g_lo
-
             g_hi = min(g_hi, max(g_lo, (ecc + float(r @ tail)) / ecl))  # the root of ecc - g ecl + r . tail
+        v = linear_sup_solution(graph.pomdp, regions, g_hi, r @ Bo, lower=True)
+        if v is not None:
+            base = Bo @ v  # bounds C - g L from below at every g <= g_hi
+
+            def f_lo(g: float) -> float:
+                return ecc - g * ecl + float(r @ np.maximum(base, lo(g, Bo)))
+
+            if f_lo(g_hi) >= 0:
+                g_lo = g_hi
+            elif f_lo(g_lo) > 0:
+                g_lo = float(brentq(f_lo, g_lo, g_hi, xtol=1e-13, rtol=1e-12))
     return GraphEvaluation(name, 0.5 * (g_lo + g_hi), g_lo, g_hi, math.nan, math.nan, False, n, n_open,
                            float(r.sum()))
 

@@ -248,9 +248,11 @@ def rule_sup_solution(rule: BeliefRule, g: float, weight: np.ndarray) -> np.ndar
 
 
 def linear_sup_solution(pomdp: MaintenancePOMDP, regions: list[list[tuple[int, list[np.ndarray]]]], g: float,
-                        weight: np.ndarray) -> np.ndarray | None:
+                        weight: np.ndarray, lower: bool = False) -> np.ndarray | None:
     """A linear upper bound ``U(pi) = pi . u`` on a policy's relative value ``C - g L`` from any pre-step
-    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails.
+    belief ``pi`` (valid at every rate ``>= g``), or ``None`` when the LP is too large or fails. With
+    ``lower``, a linear *lower* bound instead (a sub-solution, ``T_mu U >= U``: every inequality below
+    reversed, ``weight . u`` maximised; valid at every rate ``<= g``).
 
     ``regions[o]`` lists the policy's alternatives after label ``o``: ``(action, rows)``, the action it
     takes on the polytope ``{pi in simplex : r . pi <= 0 for r in rows}``; the polytopes of a label
@@ -334,8 +336,11 @@ def linear_sup_solution(pomdp: MaintenancePOMDP, regions: list[list[tuple[int, l
             bounds += [(None, 0.0)] + [(0.0, None)] * (cd.shape[1] - 1)
         off += cd.shape[1]
     b = np.concatenate([blk[2] for blk in blocks])
+    if lower:  # "max of -(T U - U) <= 0 on each polytope": the primal part and the right side change sign
+        A[:, :n_prim] *= -1.0
+        b = -b
     c = np.zeros(n_prim + n_dual)
-    c[:m] = weight
+    c[:m] = -weight if lower else weight
     import scipy.sparse as sp
 
     res = linprog(c, A_ub=sp.csr_matrix(A), b_ub=b, bounds=bounds, method="highs",
@@ -347,7 +352,7 @@ def linear_sup_solution(pomdp: MaintenancePOMDP, regions: list[list[tuple[int, l
     # per label and the sum), absorbed exactly by eps E[T_F | pi]
     viol = max(float(np.max(A @ res.x - b)), 0.0)
     eps = viol * (1 if joint else n_obs + 1) + 1e-9 * (1.0 + np.abs(u).max())
-    return u + eps * np.linalg.solve(np.eye(m) - Q, np.ones(m))
+    return u + (-eps if lower else eps) * np.linalg.solve(np.eye(m) - Q, np.ones(m))
 
 
 def _duals(rows: list[np.ndarray], m: int) -> np.ndarray:

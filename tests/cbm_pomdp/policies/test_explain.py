@@ -232,10 +232,11 @@ def test_rule_tail_bound_is_a_sup_solution(pump):
         assert _bellman(pol.dyn, rule.decide, g, pi, u) <= pi @ u + 1e-9
 
 
+@pytest.mark.parametrize("lower", [False, True])
 @pytest.mark.parametrize("which", ["pump", "paper"])
-def test_policy_tail_bound_is_a_sup_solution(which, pump, paper):
+def test_policy_tail_bound_is_a_sup_solution(which, lower, pump, paper):
     """The per-label (decoupled) LP for the optimal policy's plan regions (pump: 47 plans x 3 labels) and
-    for a rule over 64 labels (paper): T_mu U <= U at random beliefs."""
+    for a rule over 64 labels (paper): T_mu U <= U at random beliefs (>= for the lower bound)."""
     case, pol = pump if which == "pump" else paper
     if which == "pump":
         decide, regions = E.policy_decider(pol), E.policy_regions(pol)
@@ -243,16 +244,17 @@ def test_policy_tail_bound_is_a_sup_solution(which, pump, paper):
         rule = E.BeliefRule(pol.dyn, (1, 2, 3), 0.8, int(Action.PM), 0.21, int(Action.IN))
         decide, regions = rule.decide, E.policy_regions(rule)
     g = pol.rate - 0.05
-    u = E.linear_sup_solution(pol.dyn, regions, g, np.ones(pol.dyn.m) / pol.dyn.m)
+    u = E.linear_sup_solution(pol.dyn, regions, g, np.ones(pol.dyn.m) / pol.dyn.m, lower=lower)
     assert u is not None and np.all(np.isfinite(u))
     rng = np.random.default_rng(5)
     for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=300):
-        assert _bellman(pol.dyn, decide, g, pi, u) <= pi @ u + 1e-9
+        step = _bellman(pol.dyn, decide, g, pi, u)
+        assert (step >= pi @ u - 1e-9) if lower else (step <= pi @ u + 1e-9)
 
 
-def test_rule_tail_bound_is_above_the_exact_value():
-    """On a chain whose beliefs close, the linear bound lies above the rule's exact relative value at
-    every reachable belief."""
+def test_rule_tail_bounds_bracket_the_exact_value():
+    """On a chain whose beliefs close, the linear bounds lie above and below the rule's exact relative
+    value at every reachable belief."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
@@ -266,8 +268,9 @@ def test_rule_tail_bound_is_above_the_exact_value():
     A = (sp.identity(graph.n, format="csc") - graph.T.tocsc())
     W = spsolve(A, graph.step_cost) - ev.cost_rate * spsolve(A, graph.step_len)
     u = E.rule_sup_solution(rule, ev.cost_rate, np.ones(2) / 2)
-    assert u is not None
-    assert np.all(graph.beliefs @ u >= W - 1e-9)
+    v = E.linear_sup_solution(pomdp, E.policy_regions(rule), ev.cost_rate, np.ones(2) / 2, lower=True)
+    assert u is not None and v is not None
+    assert np.all(graph.beliefs @ v <= W + 1e-9) and np.all(W <= graph.beliefs @ u + 1e-9)
     assert abs(W[0]) < 1e-9  # the relative value of a renewal is 0 at the rule's own rate
 
 
