@@ -77,9 +77,9 @@ class Explanation:
                     f"{r.cost_rate - p.cost_rate:+.4g} per step more than the policy; {opt}"]
         out = [f"cost rate of the rule certified in [{r.lower:.6g}, {r.upper:.6g}]"
                + ("" if r.exact else f" (its beliefs do not close: {r.n_nodes - r.n_open} explored, probability "
-                                     f"{r.open_mass:.3g} per cycle left unexplored, bounded by the fully observed "
-                                     "problem below and by a linear bound from the rule's own Bellman inequality "
-                                     "or its cost limits above)")
+                                     f"{r.open_mass:.3g} per cycle left unexplored, bounded on both sides by "
+                                     "linear sub- and sup-solutions of the rule's own Bellman equation, the fully "
+                                     "observed problem and the cost limits)")
                + f"; {opt}",
                f"the optimal policy's own cost rate: in [{p.lower:.6g}, {p.upper:.6g}] on its graph"
                + (" (exact)" if p.exact else f" ({p.n_nodes - p.n_open} beliefs explored)")]
