@@ -147,5 +147,8 @@ def test_read_fleet_csv_roundtrip(pump, tmp_path):
     got = read_fleet(path)
     assert list(got["asset"]) == ["007", "007", "12"]  # ids stay text
     pd.testing.assert_frame_equal(decide_fleet(pump, got), decide_fleet(pump, frame))
+    pq = tmp_path / "fleet.parquet"
+    frame.to_parquet(pq, index=False)
+    pd.testing.assert_frame_equal(decide_fleet(pump, read_fleet(pq)), decide_fleet(pump, frame))
     with pytest.raises(InputError, match="not found"):
         read_fleet(tmp_path / "none.csv")
