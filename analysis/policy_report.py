@@ -871,17 +871,31 @@ def check_report_dir(out: str | os.PathLike) -> Path:
 
 
 def write_policy_report(result: PolicyReport, out: str | os.PathLike, *,
-                        extra_sections: Sequence[ReportSection] = (), progress: bool = False) -> dict[str, Path]:
+                        extra_sections: Sequence[ReportSection] = (), explain_depth: int = 6,
+                        progress: bool = False) -> dict[str, Path]:
     """Write the report directory ``out`` (replaced only when everything was written; a directory that is
     not a previous ``cbm report`` output is refused). Returns ``{relative name: path}``.
 
-    ``extra_sections`` follow the recommendation (:func:`report_sections`).
+    ``explain_depth`` > 0 adds the section "The optimal policy, explained" right after the recommendation
+    (:func:`analysis.explain_report.explain_sections`: the decision table of the beliefs reachable within
+    that many steps, the controller, the plain rule with its certified cost distance, the belief-space
+    pictures); 0 leaves it out. ``extra_sections`` follow it (:func:`report_sections`).
     """
     from analysis._fsutil import staged_dir
 
+    if isinstance(explain_depth, bool) or not isinstance(explain_depth, int) or explain_depth < 0:
+        raise InputError("explain_depth", explain_depth, "must be an integer >= 0 (0: no explanation)")
     target = check_report_dir(out)
     with staged_dir(target, "--out", "cbm report") as (tmp, scratch):
         figs = make_figures(result, scratch / "figures")
+        if explain_depth > 0:
+            from analysis.explain_report import explain_sections
+
+            if progress:
+                print("explaining the optimal policy", file=sys.stderr)
+            explained = explain_sections(result.policy, depth=explain_depth, figure_dir=scratch / "figures",
+                                         case=result.case)
+            extra_sections = (*explained, *extra_sections)
         secs = report_sections(result, figs, extra_sections)
         case = result.case
         meta = {"config": case.name, "observations": case.source.kind, "seed": str(result.settings["seed"]),

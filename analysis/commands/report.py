@@ -43,6 +43,11 @@ def register(app: typer.Typer) -> None:
         mc_cycles: int = typer.Option(100_000, "--mc-cycles", min=2, metavar="N",
                                       help="Monte Carlo renewal cycles per policy (common random numbers)."),
         seed: int = SeedOpt,
+        explain_depth: int = typer.Option(
+            6, "--explain-depth", min=0, metavar="K",
+            help="Explain the optimal policy in the report (`cbm explain`): its decisions at the beliefs reachable "
+                 "within K steps of a new component, the plain rule with its exact cost distance, and belief-space "
+                 "pictures. 0: leave the section out."),
         out: Path = typer.Option(
             Path("cbm-policy-report"), "--out", file_okay=True, dir_okay=True,
             help="Report directory. It may be missing, empty, or a previous `cbm report` output (replaced only "
@@ -91,7 +96,7 @@ def register(app: typer.Typer) -> None:
                 if exc.field != "policy":  # the library's `policy` is this command's --policy-file
                     raise
                 raise InputError("--policy-file", exc.value, exc.problem) from None
-            files = write_policy_report(result, out, progress=progress)
+            files = write_policy_report(result, out, explain_depth=explain_depth, progress=progress)
             if fmt == Format.json:
                 echo_json(result.summary)
                 return

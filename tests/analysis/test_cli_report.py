@@ -23,8 +23,11 @@ from cbm_pomdp.policies.heuristics import TBR
 
 runner = CliRunner()
 FAST = ["--mc-cycles", "2000", "--time-limit", "20", "--no-progress"]
-TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings", "settings")
-FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta")
+#: the later runs leave out the explanation (seconds each); the first run has it
+NO_EXPLAIN = [*FAST, "--explain-depth", "0"]
+TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings", "settings",
+          "explain_decision_table", "explain_depths", "explain_rule")
+FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta", "explain_belief_space")
 
 
 def _one_line_error(res, *needles: str) -> None:
@@ -112,7 +115,7 @@ def test_baseline_spec_with_the_saved_policy_replaces_a_previous_report(run, pum
     saved = tmp_path / "policy.json"
     shutil.copyfile(run["out"] / "policy.json", saved)
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--baseline", "tbr:tau=3", "--policy-file",
-                              str(saved), "--horizon", "10", "--out", str(prev), "--format", "json", *FAST])
+                              str(saved), "--horizon", "10", "--out", str(prev), "--format", "json", *NO_EXPLAIN])
     assert res.exit_code == 0, res.output
     s = json.loads(res.stdout)
     assert json.loads((prev / "summary.json").read_text()) == s
@@ -125,13 +128,17 @@ def test_baseline_spec_with_the_saved_policy_replaces_a_previous_report(run, pum
     assert rec["baseline_cost_per_step"] == pytest.approx(base, rel=1e-12)
     assert rec["horizon_steps"] == 10
     assert rec["saving_horizon"] == pytest.approx(10 * rec["saving_per_step"], rel=1e-12)
+    # --explain-depth 0 leaves the explanation out, and the replaced report keeps none of its files
+    assert "The optimal policy, explained" in (run["out"] / "report.md").read_text()
+    assert "The optimal policy, explained" not in (prev / "report.md").read_text()
+    assert not list((prev / "tables").glob("explain_*")) and not list((prev / "figures").glob("explain_*"))
     assert s["pomdp"]["upper"] == run["json"]["pomdp"]["upper"]
     assert s["settings"]["solver"] == "policy file"
 
 
 def test_table_output_names_the_recommendation(run, pump_toml, tmp_path):
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--policy-file", str(run["out"] / "policy.json"),
-                              "--out", str(tmp_path / "r"), *FAST])
+                              "--out", str(tmp_path / "r"), *NO_EXPLAIN])
     assert res.exit_code == 0, res.output
     assert "recommended: " in res.stdout and "saving per year (52.18 steps)" in res.stdout
 
@@ -141,7 +148,7 @@ def test_table_output_names_the_recommendation(run, pump_toml, tmp_path):
                                           ("oracle", "not a practice")])
 def test_bad_baseline(spec, needle, pump_toml, tmp_path):
     out = tmp_path / "r"
-    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--baseline", spec, "--out", str(out), *FAST])
+    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--baseline", spec, "--out", str(out), *NO_EXPLAIN])
     _one_line_error(res, "--baseline", needle)
     assert list(tmp_path.iterdir()) == []
 
@@ -150,7 +157,7 @@ def test_bad_config(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(example_text("pump").replace("[0.92, 0.08, 0.00, 0.00]", "[0.92, 0.18, 0.00, 0.00]"))
     out = tmp_path / "r"
-    res = runner.invoke(app, ["report", "--config", str(bad), "--out", str(out), *FAST])
+    res = runner.invoke(app, ["report", "--config", str(bad), "--out", str(out), *NO_EXPLAIN])
     _one_line_error(res, "transition")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
 
@@ -158,7 +165,7 @@ def test_bad_config(tmp_path):
 def test_discounted_config_is_refused(tmp_path):
     cfg = tmp_path / "disc.toml"
     cfg.write_text(example_text("pump") + '\n[objective]\nkind = "discounted"\ndiscount = 0.95\n')
-    res = runner.invoke(app, ["report", "--config", str(cfg), "--out", str(tmp_path / "r"), *FAST])
+    res = runner.invoke(app, ["report", "--config", str(cfg), "--out", str(tmp_path / "r"), *NO_EXPLAIN])
     _one_line_error(res, "objective.kind", "discounted")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["disc.toml"]
 
@@ -167,7 +174,7 @@ def test_policy_file_of_another_problem(run, tmp_path):
     cfg = tmp_path / "competing.toml"
     cfg.write_text(example_text("competing"))
     res = runner.invoke(app, ["report", "--config", str(cfg), "--policy-file", str(run["out"] / "policy.json"),
-                              "--out", str(tmp_path / "r"), *FAST])
+                              "--out", str(tmp_path / "r"), *NO_EXPLAIN])
     _one_line_error(res, "--policy-file", "another problem")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["competing.toml"]
 
@@ -176,21 +183,21 @@ def test_foreign_out_dir_is_refused(pump_toml, tmp_path):
     d = tmp_path / "mine"
     d.mkdir()
     (d / "thesis.tex").write_text("keep")
-    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(d), *FAST])
+    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(d), *NO_EXPLAIN])
     _one_line_error(res, "--out", "not a previous cbm report output")
     assert [p.name for p in d.iterdir()] == ["thesis.tex"]
     # nor is a cbm reproduce output: the two commands do not replace each other's directories
     (d / "thesis.tex").unlink()
     (d / "summary.json").write_text(json.dumps({"kind": "cbm-pomdp reproduce"}))
-    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(d), *FAST])
+    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(d), *NO_EXPLAIN])
     _one_line_error(res, "--out", "not a previous cbm report output")
 
 
 def test_bad_numbers(pump_toml, tmp_path):
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--time-limit", "0", "--out", str(tmp_path / "r"),
-                              *FAST[:2]])
+                              *NO_EXPLAIN[:2]])
     _one_line_error(res, "--time-limit")
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--solver", "grid-lp",
-                              "--out", str(tmp_path / "r"), *FAST])
+                              "--out", str(tmp_path / "r"), *NO_EXPLAIN])
     _one_line_error(res, "--solver")
     assert list(tmp_path.iterdir()) == []

@@ -8,8 +8,8 @@ screenshot is taken and checked to be a PNG of the window size. A broken image m
 (negative control), so the check can fail. The report that :func:`analysis.studies.reproduce`
 writes (tiny sizes, seconds) gets the same checks: its six figures (confusion matrix, posterior
 bars, cost against eta and tau, policy costs, excess) decode and its seven tables have rows. So does
-the report of ``cbm report`` on the pump example (:mod:`analysis.policy_report`): four figures, nine
-tables, no empty cell.
+the report of ``cbm report`` on the pump example (:mod:`analysis.policy_report`): five figures (one
+of them the optimal policy in belief space), twelve tables, no empty cell.
 
 Skips with a clear message when Chromium is absent (``.ci/run`` installs Debian's ``chromium``).
 """
@@ -191,9 +191,9 @@ def test_reproduce_report_has_no_empty_table(reproduced):
 
 
 # ---------------------------------------------------------------------- the real `cbm report` report
-_POLICY_REPORT_FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta")
+_POLICY_REPORT_FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta", "explain_belief_space")
 _POLICY_REPORT_TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings",
-                         "settings")
+                         "settings", "explain_decision_table", "explain_depths", "explain_rule")
 
 
 @pytest.fixture(scope="module")
