@@ -47,7 +47,8 @@ def register(app: typer.Typer) -> None:
         (states in canonical order: new, degraded, failed), [costs], [inspection] and [objective] when
         they differ from the defaults, and [observation] (kind, labels, the state each label stands
         for, the confusion matrix). The simulator's [bearing] and [operation] are added for the
-        paper's states or when the file has them, [transfer]/[background] when the file has them.
+        paper's states or when the file has them, [transfer]/[background] when the file has them, and
+        [fit] (written by `cbm fit`) and [psa] (checked as `cbm psa` reads it) as the file has them.
         Any error of the file is one line naming the field (exit code 2). --example NAME prints a
         shipped example as it is (save it, edit it, pass it as --config).
         """
@@ -79,6 +80,11 @@ def register(app: typer.Typer) -> None:
                 sim = config_sections(config)
                 if not case.problem.is_paper_layout:
                     sim = {k: v for k, v in sim.items() if k in present}
-                typer.echo(dumps({**tables, **sim}), nl=False)
+                if "psa" in present:  # checked as `cbm psa` reads it, printed as written
+                    from analysis.psa import parse_psa
+
+                    parse_psa(present, case)
+                later = {k: present[k] for k in ("fit", "psa") if k in present}
+                typer.echo(dumps({**tables, **sim, **later}), nl=False)
 
     app.add_typer(group, name="config")

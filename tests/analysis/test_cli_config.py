@@ -100,3 +100,26 @@ def test_calibrate_writes_a_machine_config_the_simulator_reads(tmp_path):
     assert abs(tp.resonances[0].frequency_hz - 7000.0) < 100 and bg.broadband_m_s2 > 0
     res = runner.invoke(app, ["calibrate", "--healthy", str(tmp_path / "h.npz"), "--out", str(tmp_path / "m.txt")])
     assert res.exit_code == 2 and ".toml" in res.stderr
+
+
+def test_config_show_keeps_fit_and_psa_and_checks_psa(tmp_path):
+    """[fit] and [psa] belong to later commands: printed back as written (a round trip gives the same
+    tables), and a bad [psa] entry is refused as `cbm psa` refuses it."""
+    import tomllib
+
+    from cbm_pomdp.case import example_text
+
+    body = example_text("pump") + (
+        "\n[fit]\nlogs = \"x.csv\"\nlog_likelihood = -1.5\n"
+        "\n[psa]\ntransition = { concentration = 50 }\n[psa.costs]\n"
+        "corrective = { dist = \"uniform\", low = 90, high = 150 }\n")
+    path = tmp_path / "c.toml"
+    path.write_text(body)
+    res = runner.invoke(app, ["config", "show", "--config", str(path)])
+    assert res.exit_code == 0, res.output
+    shown, given = tomllib.loads(res.stdout), tomllib.loads(body)
+    assert shown["fit"] == given["fit"] and shown["psa"] == given["psa"]
+    path.write_text(body.replace("high = 150", "high = 80"))
+    res = runner.invoke(app, ["config", "show", "--config", str(path)])
+    assert res.exit_code == 2 and "psa.costs.corrective" in res.stderr, res.output
+    assert len(res.stderr.strip().splitlines()) == 1
