@@ -74,7 +74,7 @@ def _obviously_invalid(parts) -> bool:
         a, b = float(start), float(stop)
     except ValueError:
         return True
-    return (sep.strip() != ":" or name not in PARAMETERS or c < 1 or not (math.isfinite(a) and math.isfinite(b))
+    return (sep.strip() != ":" or name.strip() not in PARAMETERS or c < 1 or not (math.isfinite(a) and math.isfinite(b))
             or (c > 1 and a == b) or len(count) > 30)
 
 
@@ -137,10 +137,10 @@ def test_grid_specs_end_in_a_grid_or_a_one_line_error(tmp_path_factory, validate
         for (name, start, stop, count), parts in zip(axes, built, strict=True):
             assert name in PARAMETERS and count >= 1 and math.isfinite(start) and math.isfinite(stop)
             if parts is not None:  # the very numbers that were written
-                assert (name, start, stop, count) == (parts[0], float(parts[1]), float(parts[2]), int(parts[3]))
+                assert (name, start, stop, count) == (parts[0].strip(), float(parts[1]), float(parts[2]), int(parts[3]))
     elif all(p is not None and not _obviously_invalid(p) for p in built):
         counts = [int(p[3]) for p in built]
-        names = [p[0] for p in built]
+        names = [p[0].strip() for p in built]
         over = math.prod(counts) > (max_points or 100_000)
         # the only other reasons: a repeated name, or a corner of the grid that is no valid problem
         assert over or len(set(names)) < len(names) or "gives an invalid problem" in res.stderr, res.stderr
