@@ -1,8 +1,9 @@
 """Output directories that are never half-written, and one writer per output.
 
-Two commands write a whole directory: ``cbm reproduce --out`` (the report) and ``cbm sweep`` (its
-report directory; the sweep store itself is appended part by part, :mod:`analysis.sweep_runner`).
-Both follow the same protocol, :func:`staged_dir`:
+Several commands write a whole directory: ``cbm reproduce``, ``cbm report``, ``cbm explain``, ``cbm psa``
+(their ``--out``), ``cbm sweep`` and ``cbm fit`` (their report directory; a sweep or PSA store itself is
+appended part by part, :mod:`analysis.sweep_runner`). Each validates the directory before any work with
+:func:`check_output_dir` and writes it by the same protocol, :func:`staged_dir`:
 
 * **One writer.** The run holds an exclusive lock on ``.<name>.lock`` beside the output (a POSIX
   record lock, :func:`exclusive`). A second run on the same output is refused at once with an
@@ -43,7 +44,7 @@ try:  # POSIX only; elsewhere outputs are not locked (one writer is then the use
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["exchange", "exclusive", "recover", "staged_dir"]
+__all__ = ["check_output_dir", "exchange", "exclusive", "recover", "staged_dir"]
 
 # lock files held by this process: path -> [fd, depth] (a POSIX lock is per process, and closing any
 # descriptor of the file would drop it, so a nested request for the same lock reuses the first one)
@@ -198,7 +199,7 @@ def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[
 
     Yields ``(new, scratch)``: fill ``new`` with the output; ``scratch`` is for working files. When
     the block succeeds ``new`` replaces ``out``; when it fails (an exception, Ctrl-C) ``out`` is left
-    as it was. The caller validates ``out`` (:func:`check_out_dir`-style) before calling.
+    as it was. The caller validates ``out`` (:func:`check_output_dir`) before calling.
     """
     target = Path(os.path.abspath(out))
     with exclusive(target.parent / f".{target.name}.lock", field, str(out), what):
@@ -214,3 +215,47 @@ def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[
             _publish(box / "new", target)
         finally:
             shutil.rmtree(box, ignore_errors=True)
+
+
+def check_output_dir(out: str | os.PathLike, *, field: str = "--out", marker: str = "summary.json", kind: str,
+                     what: str, apart_from: str | os.PathLike | None = None, apart_name: str = "store") -> Path:
+    """Validate a directory output before any work, so that a refusal comes before minutes of computing.
+
+    ``out`` may be missing, empty, or a previous output of the same command: a directory whose
+    ``marker`` file is JSON with ``"kind": kind`` (what :func:`staged_dir` may replace). Anything else
+    (a file, a foreign non-empty directory, a missing or unwritable parent, a NUL in the name, a name
+    the file system refuses) is an :class:`~cbm_common.InputError` naming ``field``; ``what`` names the
+    output in the message (``"cbm sweep report"``: "... is a non-empty directory that is not a
+    previous cbm sweep report"). With ``apart_from`` (a store of appended parts), ``out`` must neither
+    lie inside it nor hold it (``apart_name`` names it in the message). Returns ``out`` as a Path.
+    """
+    if "\x00" in os.fspath(out):
+        raise InputError(field, os.fspath(out), "contains a NUL character")
+    try:
+        return _check_output_dir(Path(out), field, marker, kind, what, apart_from, apart_name)
+    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
+        raise InputError(field, os.fspath(out), f"cannot be used ({exc.strerror or exc})") from None
+
+
+def _check_output_dir(out: Path, field: str, marker: str, kind_wanted: str, what: str,
+                      apart_from: str | os.PathLike | None, apart_name: str) -> Path:
+    if apart_from is not None:
+        r, s = Path(os.path.abspath(out)), Path(os.path.abspath(apart_from))
+        if r == s or s in r.parents or r in s.parents:
+            raise InputError(field, str(out),
+                             f"must lie outside the {apart_name} {str(apart_from)!r} (and not hold it)")
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.exists() and not out.is_dir():
+        raise InputError(field, str(out), "exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        try:
+            kind = json.loads((out / marker).read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            kind = None
+        if kind != kind_wanted:
+            raise InputError(field, str(out), f"is a non-empty directory that is not a previous {what}")
+    if not parent.is_dir():
+        raise InputError(field, str(out), f"parent directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(field, str(out), f"parent directory {str(parent)!r} is not writable")
+    return out

@@ -49,7 +49,6 @@ carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.eval
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import shutil
 import sys
@@ -237,32 +236,10 @@ def check_out_dir(out_dir: str | os.PathLike, kind: str = SUMMARY_KIND, command:
     """Validate ``--out`` before any work (see the module docstring); return it as a Path.
 
     ``kind`` is the ``summary.json`` kind of an output that may be replaced, ``command`` its name in
-    the message (``cbm report`` passes its own)."""
-    if "\x00" in os.fspath(out_dir):
-        raise InputError("--out", os.fspath(out_dir), "contains a NUL character")
-    try:
-        return _check_out_dir(Path(out_dir), kind, command)
-    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
-        raise InputError("--out", os.fspath(out_dir), f"cannot be used ({exc.strerror or exc})") from None
+    the message (``cbm report`` passes its own); :func:`analysis._fsutil.check_output_dir`."""
+    from analysis._fsutil import check_output_dir
 
-
-def _check_out_dir(out: Path, kind_wanted: str = SUMMARY_KIND, command: str = "cbm reproduce") -> Path:
-    parent = out.parent if str(out.parent) else Path(".")
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", str(out), "exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        summary = out / "summary.json"
-        try:
-            kind = json.loads(summary.read_text()).get("kind")
-        except (OSError, ValueError, AttributeError):
-            kind = None
-        if kind != kind_wanted:
-            raise InputError("--out", str(out), f"is a non-empty directory that is not a previous {command} output")
-    if not parent.is_dir():
-        raise InputError("--out", str(out), f"parent directory {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError("--out", str(out), f"parent directory {str(parent)!r} is not writable")
-    return out
+    return check_output_dir(out_dir, kind=kind, what=f"{command} output")
 
 
 #: Scratch folders of runs before the scratch moved beside ``--out``: removed once a day old.

@@ -8,7 +8,6 @@ the report (``report.html``, ``report.md``, ``tables/*.csv|parquet``, ``figures/
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import typer
@@ -22,24 +21,9 @@ SUMMARY_KIND = "cbm-explain"
 
 
 def _check_out(out: Path) -> None:
-    import json
+    from analysis._fsutil import check_output_dir
 
-    from cbm_common import InputError
-
-    if "\x00" in os.fspath(out):
-        raise InputError("--out", os.fspath(out), "contains a NUL character")
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", str(out), "exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        try:
-            kind = json.loads((out / "summary.json").read_text()).get("kind")
-        except (OSError, ValueError, AttributeError):
-            kind = None
-        if kind != SUMMARY_KIND:
-            raise InputError("--out", str(out), "is a non-empty directory that is not a previous cbm explain output")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError("--out", str(out), f"parent directory {str(parent)!r} does not exist")
+    check_output_dir(out, kind=SUMMARY_KIND, what="cbm explain output")
 
 
 def _table_text(ex) -> str:

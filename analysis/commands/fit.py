@@ -24,23 +24,12 @@ REPORT_KIND = "cbm-fit-report"
 
 
 def _check_report_dir(report: Path, out: Path) -> Path:
+    from analysis._fsutil import check_output_dir
     from cbm_common import InputError
 
-    r = Path(os.path.abspath(report))
-    if r == Path(os.path.abspath(out)):
+    if Path(os.path.abspath(report)) == Path(os.path.abspath(out)):
         raise InputError("--report", str(report), "must differ from --out")
-    if r.exists() and not r.is_dir():
-        raise InputError("--report", str(report), "exists and is not a directory")
-    if r.is_dir() and any(r.iterdir()):
-        try:
-            kind = json.loads((r / REPORT_MARKER).read_text()).get("kind")
-        except (OSError, ValueError, AttributeError):
-            kind = None
-        if kind != REPORT_KIND:
-            raise InputError("--report", str(report), "is a non-empty directory that is not a previous cbm fit report")
-    if not r.parent.is_dir():
-        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} does not exist")
-    return report
+    return check_output_dir(report, field="--report", marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm fit report")
 
 
 def _estimates_table(fit) -> str:

@@ -112,26 +112,9 @@ def _default_store(report: Path) -> Path:
 
 def _check_out(report: Path, store: Path) -> None:
     """``--out`` must be missing, empty or a previous PSA report, and apart from the store."""
-    from cbm_common import InputError
+    from analysis._fsutil import check_output_dir
 
-    if "\x00" in str(report):
-        raise InputError("--out", str(report), "contains a NUL character")
-    r, s = Path(os.path.abspath(report)), Path(os.path.abspath(store))
-    if r == s or s in r.parents or r in s.parents:
-        raise InputError("--out", str(report), f"must lie outside the store {str(store)!r} (and not hold it)")
-    if r.exists() and not r.is_dir():
-        raise InputError("--out", str(report), "exists and is not a directory")
-    if r.is_dir() and any(r.iterdir()):
-        try:
-            kind = json.loads((r / REPORT_MARKER).read_text()).get("kind")
-        except (OSError, ValueError, AttributeError):
-            kind = None
-        if kind != REPORT_KIND:
-            raise InputError("--out", str(report), "is a non-empty directory that is not a previous cbm psa report")
-    if not r.parent.is_dir():
-        raise InputError("--out", str(report), f"parent directory {str(r.parent)!r} does not exist")
-    if not os.access(r.parent, os.W_OK | os.X_OK):
-        raise InputError("--out", str(report), f"parent directory {str(r.parent)!r} is not writable")
+    check_output_dir(report, marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm psa report", apart_from=store)
 
 
 def _run(case, spec, draws, store, report_dir, settings, workers, scheduler, progress, grid) -> dict:

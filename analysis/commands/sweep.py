@@ -132,37 +132,10 @@ def default_report_dir(store: Path) -> Path:
 
 def check_report_dir(report: Path, store: Path) -> Path:
     """Validate ``--report`` before any work: missing, empty, or a previous sweep report; not in the store."""
-    from cbm_common import InputError
+    from analysis._fsutil import check_output_dir
 
-    if "\x00" in str(report):
-        raise InputError("--report", str(report), "contains a NUL character")
-    try:
-        return _check_report_dir(report, store)
-    except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
-        raise InputError("--report", str(report), f"cannot be used ({exc.strerror or exc})") from None
-
-
-def _check_report_dir(report: Path, store: Path) -> Path:
-    from cbm_common import InputError
-
-    r, s = Path(os.path.abspath(report)), Path(os.path.abspath(store))
-    if r == s or s in r.parents or r in s.parents:
-        raise InputError("--report", str(report), f"must lie outside the sweep store {str(store)!r} (and not hold it)")
-    if r.exists() and not r.is_dir():
-        raise InputError("--report", str(report), "exists and is not a directory")
-    if r.is_dir() and any(r.iterdir()):
-        try:
-            kind = json.loads((r / REPORT_MARKER).read_text()).get("kind")
-        except (OSError, ValueError, AttributeError):
-            kind = None
-        if kind != REPORT_KIND:
-            raise InputError("--report", str(report),
-                             "is a non-empty directory that is not a previous cbm sweep report")
-    if not r.parent.is_dir():
-        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} does not exist")
-    if not os.access(r.parent, os.W_OK | os.X_OK):
-        raise InputError("--report", str(report), f"parent directory {str(r.parent)!r} is not writable")
-    return Path(report)
+    return check_output_dir(report, field="--report", marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm sweep report",
+                            apart_from=store, apart_name="sweep store")
 
 
 def _migrate(store: Path) -> None:

@@ -540,3 +540,32 @@ def test_ctrl_c_stops_reproduce_leaving_nothing(tmp_path):
                         lambda: any(tmp_path.glob(".rep.tmp-*")), delay=2.0)
     assert res.returncode == 130 and res.stderr.strip() == "error: interrupted", res.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("apart", [False, True])
+def test_one_check_of_an_output_directory_serves_every_command(tmp_path, apart):
+    """:func:`_fsutil.check_output_dir`: missing, empty or the same command's previous output pass;
+    a file, a foreign directory, another command's output, a missing parent, a path inside (or holding)
+    the store are refused naming the field."""
+    store = tmp_path / "store"
+    store.mkdir()
+    kw = {"field": "--report", "marker": "m.json", "kind": "k", "what": "cbm x report",
+          "apart_from": store if apart else None}
+    check = _fsutil.check_output_dir
+    assert check(tmp_path / "new", **kw) == tmp_path / "new"
+    (tmp_path / "empty").mkdir()
+    check(tmp_path / "empty", **kw)
+    prev = tmp_path / "prev"
+    prev.mkdir()
+    (prev / "m.json").write_text(json.dumps({"kind": "k"}))
+    check(prev, **kw)
+    (prev / "m.json").write_text(json.dumps({"kind": "other"}))
+    (tmp_path / "file").write_text("x")
+    bad = {prev: "not a previous cbm x report", tmp_path / "file": "not a directory",
+           tmp_path / "no" / "out": "does not exist"}
+    if apart:
+        bad.update({store / "r": "must lie outside the store", store: "must lie outside the store"})
+    for path, needle in bad.items():
+        with pytest.raises(InputError) as err:
+            check(path, **kw)
+        assert err.value.field == "--report" and needle in str(err.value), (path, str(err.value))
