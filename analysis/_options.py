@@ -33,6 +33,7 @@ __all__ = [
     "fail",
     "flag_of",
     "handle_errors",
+    "jsonable",
     "reported",
     "set_debug",
 ]
@@ -154,22 +155,22 @@ def handle_errors() -> Iterator[None]:
 
 def echo_json(obj: Any) -> None:
     """Print ``obj`` as JSON on stdout (NaN becomes null)."""
-    typer.echo(json.dumps(_jsonable(obj), indent=2, allow_nan=False))
+    typer.echo(json.dumps(jsonable(obj), indent=2, allow_nan=False))
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
     import math
 
     import numpy as np
 
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
+        return jsonable(obj.item())
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, Path):

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.plots import _figure, _save
+from analysis.plots import new_figure, save_png
 from analysis.reports import Report, ReportSection
 from cbm_common.progress import progress_bar
 from cbm_pomdp.case import MaintenanceCase
@@ -209,7 +209,7 @@ def pomdp_robustness(fit: FitResult, case: MaintenanceCase, draws: int, gap: flo
 
 
 def _plot_regret(frame: pd.DataFrame, path: Path, policy: str) -> Path:
-    fig = _figure(6.4, 3.4)
+    fig = new_figure(6.4, 3.4)
     ax = fig.add_subplot(1, 1, 1)
     r = frame["relative_regret"].to_numpy() * 100.0
     ax.hist(r, bins=min(30, max(5, len(r) // 5)), color="#6c8ebf", edgecolor="white")
@@ -218,7 +218,7 @@ def _plot_regret(frame: pd.DataFrame, path: Path, policy: str) -> Path:
     ax.set_ylabel("bootstrap resamples")
     ax.set_title(f"Regret of {policy} under the bootstrap resamples")
     ax.legend()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: tuple[dict, pd.DataFrame] | None,

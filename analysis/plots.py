@@ -29,25 +29,29 @@ from cbm_common import atomic_output
 from diagnostics import plots as diagnostics_plots
 
 __all__ = [
+    "new_figure",
     "plot_confusion",
     "plot_eta_curves",
     "plot_excess",
     "plot_policy_costs",
     "plot_posterior_bars",
     "plot_tau_curves",
+    "save_png",
 ]
 
 _COST_COLORS = {"inspection": "#6c8ebf", "preventive": "#82b366", "corrective": "#d6604d", "operating": "#c9a227"}
 _DPI = 110
 
 
-def _figure(width: float, height: float) -> Figure:
+def new_figure(width: float, height: float) -> Figure:
+    """A figure of ``width`` x ``height`` inches on the Agg canvas (no pyplot state: safe in workers)."""
     fig = Figure(figsize=(width, height), dpi=_DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def save_png(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG to ``path`` atomically (nothing half-written on failure); return the path."""
     p = Path(path)
     with atomic_output(p) as tmp:
         fig.savefig(tmp, format="png", dpi=_DPI)
@@ -104,7 +108,7 @@ def plot_eta_curves(
     paper_eta:
         The paper's eta (0.4), drawn as a vertical line; ``None`` to omit.
     """
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     for k, (name, grp) in enumerate(curves.groupby("policy", sort=False)):
         grp = grp.sort_values("eta")
@@ -135,7 +139,7 @@ def plot_tau_curves(
     curves:
         Long frame with columns ``policy``, ``tau`` (steps, integer) and ``cost_rate``.
     """
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     for k, (name, grp) in enumerate(curves.groupby("policy", sort=False)):
         grp = grp.sort_values("tau")
@@ -158,7 +162,7 @@ def _finish_curves(fig: Figure, ax, path: str | Path, bounds: Mapping[str, float
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_policy_costs(
@@ -175,7 +179,7 @@ def plot_policy_costs(
         Vertical reference lines, ``label -> cost rate``.
     """
     n = len(table)
-    fig = _figure(6.8, 0.42 * n + 2.1)
+    fig = new_figure(6.8, 0.42 * n + 2.1)
     ax = fig.add_subplot()
     y = np.arange(n)[::-1]
     exact = table["exact"].to_numpy(dtype=float)
@@ -197,7 +201,7 @@ def plot_policy_costs(
     ax.set_title("Long-run cost rate of every policy", fontsize=10)
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=2, frameon=False)
     ax.grid(axis="x", alpha=0.3)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = "POMDP optimum") -> Path:
@@ -211,7 +215,7 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
         spends less on that kind than the reference) and ``excess`` (their sum).
     """
     n = len(decomposition)
-    fig = _figure(6.8, 0.42 * n + 2.1)
+    fig = new_figure(6.8, 0.42 * n + 2.1)
     ax = fig.add_subplot()
     y = np.arange(n)[::-1]
     pos = np.zeros(n)
@@ -235,4 +239,4 @@ def plot_excess(decomposition: pd.DataFrame, path: str | Path, reference: str = 
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=len(kinds) + 1,
               frameon=False)
     ax.grid(axis="x", alpha=0.3)
-    return _save(fig, path)
+    return save_png(fig, path)

@@ -51,8 +51,9 @@ from analysis.reports import Report, ReportSection, format_value, write_report
 from cbm_common import InputError, atomic_output, spawn
 
 __all__ = [
-    "REPORT_KIND",
     "PolicyReport",
+    "REPORT_KIND",
+    "baseline_policy",
     "cost_parts",
     "default_horizon",
     "excess_table",
@@ -237,7 +238,7 @@ def _check_inputs(case: Any, horizon: Any, mc_cycles: Any, seed: Any, time_limit
                          "are rates); for the expected discounted cost use `cbm evaluate` and `cbm solve`")
 
 
-def _baseline_policy(baseline: Any) -> Any:
+def baseline_policy(baseline: Any) -> Any:
     """The baseline policy of a spec (or a policy object); refused when it has no exact cost."""
     if baseline is None or not isinstance(baseline, str):
         return baseline
@@ -356,7 +357,7 @@ def policy_report(
     progress:
         One line per stage on stderr, and progress bars on a terminal.
     """
-    from analysis.studies import _Progress
+    from analysis.studies import StageProgress
     from cbm_pomdp.evaluation.exact import evaluate_exact
     from cbm_pomdp.evaluation.montecarlo import evaluate_mc
     from cbm_pomdp.evaluation.optimize import optimize
@@ -365,11 +366,11 @@ def policy_report(
     from cbm_pomdp.policies.heuristics import CBR0, Oracle, RunToFailure
 
     _check_inputs(case, horizon, mc_cycles, seed, time_limit, rel_gap)
-    base_pol = _baseline_policy(baseline)
+    base_pol = baseline_policy(baseline)
     saved = None if policy is None else _load_policy(policy, case)  # a wrong file fails before any work
     problem, bank = case.problem, case.bank
     has_monitor = case.source.kind != "none"
-    prog = _Progress(5 + has_monitor, progress)
+    prog = StageProgress(5 + has_monitor, progress)
     t_start = time.perf_counter()
     mc_seed = _seed(int(seed), "mc")
 

@@ -47,12 +47,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.sweeps import SweepSettings, _bank_digest, apply_params, evaluate_point, point_seed
+from analysis.sweeps import SweepSettings, apply_params, bank_digest, evaluate_point, point_seed
 from cbm_common import InputError, as_seed_sequence
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.model import CBMProblem, _number_matrix
+from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.source import ObservationSource
 from cbm_pomdp.policies import heuristics as H
 
@@ -241,7 +241,7 @@ def _counts(data: dict[str, Any], key: str, shape: tuple[int, int]) -> np.ndarra
         raise InputError("fit", fit, "must be a table")
     if key not in fit:
         return None
-    arr = _number_matrix(f"fit.{key}", fit[key])
+    arr = number_matrix(f"fit.{key}", fit[key])
     if arr.shape != shape:
         raise InputError(f"fit.{key}", list(arr.shape), f"must be {shape[0]}x{shape[1]}")
     return arr
@@ -523,7 +523,7 @@ def description(case: MaintenanceCase, spec: PSASpec, settings: PSASettings) -> 
         obs["matrix"] = np.asarray(src.matrix).tolist()
     elif src.kind == "bank":
         b = src.bank
-        obs.update(source=b.source, n=b.n, digest=_bank_digest(b), encoder=src.encoder, smoothing=src.smoothing)
+        obs.update(source=b.source, n=b.n, digest=bank_digest(b), encoder=src.encoder, smoothing=src.smoothing)
     obs["labels"] = list(src.labels)
     return {"kind": "psa", "problem": case.problem.to_dict(), "observation": obs, "psa": spec.to_dict(),
             "settings": settings.to_dict()}

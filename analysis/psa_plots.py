@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.plots import _figure, _save
+from analysis.plots import new_figure, save_png
 from analysis.reports import ReportSection, format_value
 from analysis.sweep_plots import POLICY_COLORS
 
@@ -30,7 +30,7 @@ _COLORS = {**POLICY_COLORS, "RTF": "#444444"}
 
 def plot_p_optimal(table: pd.DataFrame, path: str | Path) -> Path:
     """Bar chart of ``p_optimal`` per policy (:func:`analysis.psa_summary.p_optimal`), with 1.96 se bars."""
-    fig = _figure(6.0, 3.4)
+    fig = new_figure(6.0, 3.4)
     ax = fig.add_subplot()
     x = np.arange(len(table))
     ax.bar(x, table["p_optimal"], yerr=1.96 * table["se"], capsize=3,
@@ -39,7 +39,7 @@ def plot_p_optimal(table: pd.DataFrame, path: str | Path) -> Path:
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("P(cost-optimal)")
     ax.set_title("Probability that each policy is optimal (re-optimised per draw)", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_ceac(curve: pd.DataFrame, path: str | Path,
@@ -48,7 +48,7 @@ def plot_ceac(curve: pd.DataFrame, path: str | Path,
 
     ``names``: the policies of the two strategies (monitoring, no monitoring), shown in the legend.
     """
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     w = curve["wtp"].to_numpy(float)
     ax.plot(w, curve["p_monitoring"], color=_COLORS["POMDP"], label=f"monitoring: {names[0]}")
@@ -61,12 +61,12 @@ def plot_ceac(curve: pd.DataFrame, path: str | Path,
     ax.set_ylabel("P(strategy is cost-optimal)")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("Cost-effectiveness acceptability curve", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_expected_loss(curve: pd.DataFrame, path: str | Path, unit: str = "per step") -> Path:
     """Expected loss of each strategy against the willingness to pay, the frontier's loss (EVPI) shaded."""
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     w = curve["wtp"].to_numpy(float)
     ax.plot(w, curve["loss_monitoring"], color=_COLORS["POMDP"], label="monitoring")
@@ -76,23 +76,23 @@ def plot_expected_loss(curve: pd.DataFrame, path: str | Path, unit: str = "per s
     ax.set_ylabel(f"expected loss ({unit})")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("Expected loss curves", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_costs(costs: pd.DataFrame, path: str | Path, unit: str = "cost per step") -> Path:
     """Box plot of each fixed strategy's cost over the draws (columns of ``costs``)."""
-    fig = _figure(6.8, 3.8)
+    fig = new_figure(6.8, 3.8)
     ax = fig.add_subplot()
     ax.boxplot([costs[c].to_numpy(float) for c in costs.columns], orientation="horizontal", showfliers=False)
     ax.set_yticks(np.arange(1, len(costs.columns) + 1), list(costs.columns), fontsize=8)
     ax.set_xlabel(unit)
     ax.set_title("Cost of each base-case policy over the draws", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_convergence(table: pd.DataFrame, path: str | Path, unit: str = "per step") -> Path:
     """Running EVPI (with 1.96 se) and running P(optimal) of each policy that wins a draw, against n."""
-    fig = _figure(7.2, 3.4)
+    fig = new_figure(7.2, 3.4)
     left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     n = table["n"].to_numpy(float)
     ev, se = table["evpi"].to_numpy(float), np.nan_to_num(table["se"].to_numpy(float))
@@ -109,7 +109,7 @@ def plot_convergence(table: pd.DataFrame, path: str | Path, unit: str = "per ste
     right.set_ylabel("P(cost-optimal)")
     right.legend(fontsize=8, frameon=False)
     right.set_title("Running P(optimal)", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def _fmt(x: Any) -> str:

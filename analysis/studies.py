@@ -76,6 +76,7 @@ __all__ = [
     "PAPER_TABLE3",
     "ReproduceConfig",
     "ReproduceResult",
+    "StageProgress",
     "StudyContext",
     "check_out_dir",
     "named_study",
@@ -265,7 +266,7 @@ def _clean_legacy_scratch() -> None:
 
 
 # ---------------------------------------------------------------------- progress
-class _Progress:
+class StageProgress:
     """Stage messages on stderr (``[k/n] stage ...  done in x s``) and the per-stage timings."""
 
     def __init__(self, n_stages: int, enabled: bool) -> None:
@@ -324,7 +325,7 @@ def reproduce(
     prob = problem or CBMProblem.paper()
     out = check_out_dir(out_dir)
     n_stages = len(st.STAGES) + len(extra_studies)
-    prog = _Progress(n_stages, progress)
+    prog = StageProgress(n_stages, progress)
     t_start = time.perf_counter()
     _clean_legacy_scratch()
     with staged_dir(out, "--out", "cbm reproduce") as (tmp, scratch):

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._study_common import StudyOutput, policy_costs
-from analysis.sweep_plots import POLICY_COLORS, _figure, _save
+from analysis.sweep_plots import POLICY_COLORS, new_figure, save_png
 from cbm_common import InputError
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
 from cbm_pomdp.model import CBMProblem
@@ -66,7 +66,7 @@ def run_correlation(
     frame["change"] = frame["g_persistent"] - frame["g_iid"]
     frame["change_pct"] = 100 * frame["change"] / frame["g_iid"]
 
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     x = np.arange(len(frame))
     ax.bar(x - 0.2, frame["g_iid"], 0.4, yerr=frame["hw_iid"], label="i.i.d. draws", color="#6c8ebf")
@@ -77,7 +77,7 @@ def run_correlation(
     ax.set_ylabel("cost rate per step")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("The same policies on i.i.d. and on defect-persistent observations", fontsize=10)
-    fig_path = _save(fig, out / "correlation.png")
+    fig_path = save_png(fig, out / "correlation.png")
 
     pomdp = frame.iloc[0]
     best_per = frame.iloc[1:].sort_values("g_persistent").iloc[0]

@@ -17,7 +17,7 @@ import pandas as pd
 
 from analysis import _sweep_core as core
 from analysis._study_common import StudyOutput, diagnostic_banks, policy_costs
-from analysis.sweep_plots import POLICY_COLORS, _figure, _save
+from analysis.sweep_plots import POLICY_COLORS, new_figure, save_png
 from analysis.sweeps import SweepSettings, point_seed
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
@@ -53,7 +53,7 @@ def run_uq(
         row["g_pomdp"] = float(core.pomdp(prob, bank, settings, point_seed(seed, k)).upper) if pomdp else np.nan
         rows.append(row)
     frame = pd.DataFrame(rows)
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     x = np.arange(len(frame))
     cols = ["g_CBR0", "g_CBR1", "g_CBR2", "g_pomdp"]
@@ -64,7 +64,7 @@ def run_uq(
     ax.set_ylabel("optimised cost rate per step")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title(f"Maintenance cost by UQ method (sensor noise {noise_std:g} m/s^2)", fontsize=10)
-    fig_path = _save(fig, out / "uq.png")
+    fig_path = save_png(fig, out / "uq.png")
     key = "g_pomdp" if pomdp else "g_CBR2"
     best = frame.loc[frame[key].idxmin()]
     text = (f"Lowest {'POMDP' if pomdp else 'CBR2*'} cost with {best['method']} ({best[key]:.4f}); range over the "

@@ -18,7 +18,7 @@ import pandas as pd
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.patches import Patch
 
-from analysis.plots import _figure, _save
+from analysis.plots import new_figure, save_png
 
 __all__ = ["POLICY_COLORS", "plot_lines", "plot_tornado", "plot_voi", "plot_winner_map"]
 
@@ -49,7 +49,7 @@ def plot_winner_map(
     cmap = ListedColormap([colors[n] for n in names])
     norm = BoundaryNorm(np.arange(len(names) + 1) - 0.5, len(names))
     xs, ys = winners.columns.to_numpy(dtype=float), winners.index.to_numpy(dtype=float)
-    fig = _figure(6.4, 4.6)
+    fig = new_figure(6.4, 4.6)
     ax = fig.add_subplot()
     ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_less(z, 0), cmap=cmap, norm=norm, shading="flat")
     if winners.size <= 400:
@@ -68,7 +68,7 @@ def plot_winner_map(
     ax.set_title(title or "Winning policy, POMDP included (cell: margin over the next best, %)", fontsize=10)
     handles = [Patch(color=colors[n], label="tie (within the certified gap)" if n == "tie" else n) for n in names]
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
@@ -80,7 +80,7 @@ def _edges(v: np.ndarray) -> np.ndarray:
 
 def plot_tornado(frame: pd.DataFrame, path: str | Path, metric_label: str = "optimal cost rate") -> Path:
     """Tornado bars from :func:`analysis.sensitivity.tornado` (largest swing on top)."""
-    fig = _figure(6.4, 0.45 * len(frame) + 1.4)
+    fig = new_figure(6.4, 0.45 * len(frame) + 1.4)
     ax = fig.add_subplot()
     base = float(frame["g_base"].iloc[0]) if len(frame) else 0.0
     y = np.arange(len(frame))[::-1]
@@ -94,7 +94,7 @@ def plot_tornado(frame: pd.DataFrame, path: str | Path, metric_label: str = "opt
     ax.legend(handles=[Patch(color="#6c8ebf", label="low value"), Patch(color="#d6604d", label="high value")],
               fontsize=8, frameon=False, loc="lower right")
     ax.set_title("One-at-a-time sensitivity (re-optimised at each point)", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_voi(frame: pd.DataFrame, x: str, path: str | Path, observations: str = "the diagnostics") -> Path:
@@ -106,7 +106,7 @@ def plot_voi(frame: pd.DataFrame, x: str, path: str | Path, observations: str = 
     """
     f = frame.sort_values(x)
     xs = f[x].to_numpy(dtype=float)
-    fig = _figure(6.4, 4.0)
+    fig = new_figure(6.4, 4.0)
     ax = fig.add_subplot()
     curves = (("g_no_diag", "no diagnostics (inspections only)", "no diagnostics"),
               ("g_pomdp", f"with {observations} (POMDP optimum)", "POMDP"),
@@ -120,7 +120,7 @@ def plot_voi(frame: pd.DataFrame, x: str, path: str | Path, observations: str = 
     ax.set_ylabel("cost rate per step")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title("Value of information", fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_lines(
@@ -130,7 +130,7 @@ def plot_lines(
 ) -> Path:
     """Lines of ``columns`` against ``x``; ``err[col]`` names a half-width column drawn as error bars."""
     f = frame.sort_values(x)
-    fig = _figure(6.4, 4.0)
+    fig = new_figure(6.4, 4.0)
     ax = fig.add_subplot()
     for i, col in enumerate(columns):
         label = labels[i] if labels else col
@@ -145,4 +145,4 @@ def plot_lines(
     ax.legend(fontsize=8, frameon=False)
     if title:
         ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save_png(fig, path)

@@ -50,25 +50,26 @@ from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
-    "SCHEMA_VERSION",
-    "STORE_FORMAT",
+    "GridAxis",
     "HEURISTICS",
     "PARAMETERS",
+    "PARAMETER_HELP",
     "ROW_COLUMNS",
-    "VOLATILE_COLUMNS",
-    "GridAxis",
+    "SCHEMA_VERSION",
+    "STORE_FORMAT",
     "SerialExecutor",
     "SweepResult",
     "SweepSettings",
-    "PARAMETER_HELP",
+    "VOLATILE_COLUMNS",
     "apply_params",
+    "bank_digest",
     "check_parameter",
     "evaluate_point",
-    "is_parameter",
-    "parameter_names",
     "grid_points",
+    "is_parameter",
     "open_executor",
     "param_values",
+    "parameter_names",
     "parse_grid",
     "point_seed",
     "read_store",
@@ -432,7 +433,7 @@ ROW_COLUMNS: tuple[str, ...] = (
 VOLATILE_COLUMNS: tuple[str, ...] = ("seconds",)
 
 
-def _bank_digest(bank: PosteriorBank) -> str:
+def bank_digest(bank: PosteriorBank) -> str:
     h = hashlib.sha256()
     for arr in (bank.states, bank.probs, bank.defect_ids if bank.defect_ids is not None else np.zeros(0)):
         h.update(np.ascontiguousarray(arr).tobytes())
@@ -487,7 +488,7 @@ def sweep_points(
         tasks.append((pid, args if observation is None else (*args, observation)))
     description = {
         "kind": label, "points": points.to_dict("list"), "problem": prob.to_dict(), "settings": st.to_dict(),
-        "bank": {"source": bnk.source, "synthetic": bnk.synthetic, "n": bnk.n, "digest": _bank_digest(bnk)},
+        "bank": {"source": bnk.source, "synthetic": bnk.synthetic, "n": bnk.n, "digest": bank_digest(bnk)},
         **({} if observation is None else {"observation": np.asarray(observation.Z).tolist()}),
         **(extra or {}),
     }

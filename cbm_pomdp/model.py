@@ -68,8 +68,20 @@ import numpy as np
 from cbm_common import InputError
 
 __all__ = [
-    "CONFIG_SECTIONS", "FAULTS", "MAX_COST", "MAX_EXPECTED_CYCLE", "MAX_STATES", "OBJECTIVES", "STATE_NAMES", "Action",
-    "CBMProblem", "State", "check_sections", "load_toml", "readonly",
+    "Action",
+    "CBMProblem",
+    "CONFIG_SECTIONS",
+    "FAULTS",
+    "MAX_COST",
+    "MAX_EXPECTED_CYCLE",
+    "MAX_STATES",
+    "OBJECTIVES",
+    "STATE_NAMES",
+    "State",
+    "check_sections",
+    "load_toml",
+    "number_matrix",
+    "readonly",
 ]
 
 #: Tolerance on row sums of the transition matrix.
@@ -131,7 +143,7 @@ def _as_float(section: str, key: str, value: Any) -> float:
     return out
 
 
-def _number_matrix(field_name: str, value: Any) -> np.ndarray:
+def number_matrix(field_name: str, value: Any) -> np.ndarray:
     """A matrix of plain numbers: strings (``"0.75"``) and booleans are refused, not converted."""
     rows = value.tolist() if isinstance(value, np.ndarray) else value
     if not isinstance(rows, (list, tuple)) or not all(isinstance(r, (list, tuple)) for r in rows):
@@ -457,7 +469,7 @@ class CBMProblem:
         base = cls.paper()
         if "states" in model and "transition" not in model:
             raise InputError("model.transition", None, "required when [model] names its states")
-        arr = _number_matrix("model.transition", model.get("transition", base.transition))
+        arr = number_matrix("model.transition", model.get("transition", base.transition))
         states = _names("model.states", model["states"]) if "states" in model else ()
         new = model.get("new", "")
         if not isinstance(new, str):

@@ -124,7 +124,7 @@ def register(app: typer.Typer) -> None:
                         meta["step"] = pol.problem.step
                     write_report(Report(f"The optimal policy explained: {pol.name}", sections, meta), new)
                     with atomic_output(new / "summary.json") as tmp:
-                        from analysis._options import _jsonable
+                        from analysis._options import jsonable
 
-                        Path(tmp).write_text(json.dumps({"kind": SUMMARY_KIND, **_jsonable(summary)}, indent=2))
+                        Path(tmp).write_text(json.dumps({"kind": SUMMARY_KIND, **jsonable(summary)}, indent=2))
                 echo_err(f"report written to {out}")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from analysis._options import BankOpt, Format, FormatOpt, SeedOpt, _jsonable, echo_json, handle_errors
+from analysis._options import BankOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors, jsonable
 
 __all__ = ["register"]
 
@@ -143,7 +143,7 @@ def _run(case, spec, draws, store, report_dir, settings, workers, scheduler, pro
                               discounted=case.problem.discount is not None)
         write_report(Report("cbm psa", [section], meta), new)
         with atomic_output(new / "summary.json") as tmp:
-            tmp.write_text(json.dumps(_jsonable(summary), indent=2, allow_nan=False))  # NaN as null, as --format json
+            tmp.write_text(json.dumps(jsonable(summary), indent=2, allow_nan=False))  # NaN as null, as --format json
         with atomic_output(new / REPORT_MARKER) as tmp:
             tmp.write_text(json.dumps({"kind": REPORT_KIND, "store": os.path.abspath(store)}, indent=2))
     return summary

@@ -80,11 +80,11 @@ def register(app: typer.Typer) -> None:
             if gap <= 0:
                 raise InputError("--gap", gap, "must be > 0")
             from analysis._inputs import load_case
-            from analysis.policy_report import _baseline_policy, check_report_dir, policy_report, write_policy_report
+            from analysis.policy_report import baseline_policy, check_report_dir, policy_report, write_policy_report
 
             check_report_dir(out)
             if baseline is not None:
-                _baseline_policy(baseline)  # a bad spec fails before any work
+                baseline_policy(baseline)  # a bad spec fails before any work
             if solver.strip().lower() not in ("pbvi", "auto"):
                 raise InputError("--solver", solver, "must give a belief policy: pbvi (or auto, the same)")
             case = load_case(config, bank)

@@ -30,7 +30,7 @@ import numpy as np
 
 from cbm_common import InputError
 from cbm_common.bank_format import DEFAULT_LABELS, check_labels, prob_column
-from cbm_pomdp.model import CBMProblem, _number_matrix
+from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel
 
@@ -93,7 +93,7 @@ class ObservationSource:
                   field: str = "observation") -> ObservationSource:
         """A confusion matrix ``matrix[state][label]`` (rows the non-failed states, canonical order)."""
         labs = check_labels(labels, f"{field}.labels")
-        Z = _number_matrix(f"{field}.matrix", matrix)
+        Z = number_matrix(f"{field}.matrix", matrix)
         m = problem.n_alive
         if Z.shape != (m, len(labs)):
             raise InputError(f"{field}.matrix", list(Z.shape), f"must be {m}x{len(labs)}: one row per non-failed "
