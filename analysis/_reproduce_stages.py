@@ -324,7 +324,8 @@ def stage_figures(run: Run) -> None:
         run.figures["confusion"] = plots.plot_confusion(tb.states, tb.probs, fig / "confusion.png")
         run.figures["posteriors"] = plots.plot_posterior_bars(run.test_bank.probs, run.test_bank.states,
                                                               fig / "posteriors.png")
-    run.figures["cost_vs_eta"] = plots.plot_eta_curves(run.tables["eta_curves"], fig / "cost_vs_eta.png", bounds=bounds)
+    run.figures["cost_vs_eta"] = plots.plot_eta_curves(run.tables["eta_curves"], fig / "cost_vs_eta.png", bounds=bounds,
+                                                        paper_eta=PAPER_TABLE3["CBR1"]["param"])
     run.figures["cost_vs_tau"] = plots.plot_tau_curves(
         run.tables["tau_curves"], fig / "cost_vs_tau.png",
         bounds={k: v for k, v in bounds.items() if k != "grid lower bound"},

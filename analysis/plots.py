@@ -94,7 +94,7 @@ def plot_eta_curves(
     curves: pd.DataFrame,
     path: str | Path,
     bounds: Mapping[str, float] | None = None,
-    paper_eta: float | None = 0.4,
+    paper_eta: float | None = None,
 ) -> Path:
     """Exact cost rate against eta, one line per policy (CBR1, CBR2), the optimum of each marked.
 
@@ -106,7 +106,8 @@ def plot_eta_curves(
     bounds:
         Horizontal reference lines, ``label -> cost rate`` (e.g. the POMDP optimum, the oracle).
     paper_eta:
-        The paper's eta (0.4), drawn as a vertical line; ``None`` to omit.
+        The paper's eta (``cbm reproduce`` passes 0.4), drawn as a vertical line; ``None`` (the default)
+        omits it.
     """
     fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()

@@ -859,7 +859,7 @@ def make_figures(result: PolicyReport, fig_dir: Path) -> dict[str, Path]:
         figs["cost_vs_tau"] = plots.plot_tau_curves(tau, fig_dir / "cost_vs_tau.png", bounds=lines)
     eta = cv.loc[cv["param"] == "eta"]
     if not eta.empty:
-        figs["cost_vs_eta"] = plots.plot_eta_curves(eta, fig_dir / "cost_vs_eta.png", bounds=lines, paper_eta=None)
+        figs["cost_vs_eta"] = plots.plot_eta_curves(eta, fig_dir / "cost_vs_eta.png", bounds=lines)
     return figs
 
 
