@@ -284,8 +284,10 @@ def _load_policy(policy: Any, case: Any) -> Any:
     if _model_dict(pol.problem) != _model_dict(case.problem):
         raise InputError("policy", where, f"was solved for another problem ({pol.problem!r}), not this config's "
                          f"({case.problem!r}); solve it for this config or leave the policy file out")
-    if tuple(pol.obs.labels) != tuple(case.bank.labels):
-        raise InputError("policy", where, f"its labels ({', '.join(pol.obs.labels)}) are not this config's "
+    # the labels the policy's encoder reads (a bank's posterior columns; the symbols it makes of them, such
+    # as argmax x confidence bins, are the policy's own business)
+    if tuple(pol.obs.label_names) != tuple(case.bank.labels):
+        raise InputError("policy", where, f"its labels ({', '.join(pol.obs.label_names)}) are not this config's "
                          f"({', '.join(case.bank.labels)})")
     return pol
 

@@ -8,6 +8,7 @@ money of the breakdown by two formulas that must agree.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -233,3 +234,26 @@ def test_a_heuristic_within_the_certified_gap_is_recommended(tmp_path):
     assert rec["policy"] == rec["baseline"] and rec["saving_per_step"] == 0.0
     assert rec["steps_per_year"] == pytest.approx(3 * 365.25, rel=1e-15) and rec["horizon_steps"] == 1096
     assert r.no_monitor is None  # the case has no monitor: nothing to compare it with
+
+
+def test_a_saved_bank_policy_is_read_back_for_its_bank(tmp_path):
+    """On a bank-driven case the policy's symbols are confidence bins of the bank's labels: its saved
+    file is accepted for that case (the labels compared are the posterior columns it reads), and gives
+    the same certified cost without a solve; a policy over other labels is refused."""
+    from cbm_pomdp.case import load_case
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.policies.belief_policy import POMDPPolicy
+
+    paper = load_case(None)
+    first = policy_report(paper, mc_cycles=CYCLES, time_limit=20.0, progress=False)
+    assert first.policy.obs.kind == "bins" and first.policy.obs.labels != paper.bank.labels
+    path = first.policy.save(tmp_path / "policy.json")
+    again = policy_report(paper, policy=path, mc_cycles=CYCLES, progress=False)
+    assert again.solve is None
+    assert again.recommendation["cost_per_step"] == pytest.approx(first.recommendation["cost_per_step"], rel=1e-12)
+    other = dataclasses.replace(first.policy.obs, label_names=("H", "O", "I", "X"))
+    foreign = POMDPPolicy(MaintenancePOMDP(paper.problem, other), first.policy.cost[:, :], first.policy.length,
+                          first.policy.actions, first.policy.rate)
+    with pytest.raises(InputError) as err:
+        policy_report(paper, policy=foreign, mc_cycles=CYCLES, progress=False)
+    assert err.value.field == "policy" and "labels" in str(err.value)
