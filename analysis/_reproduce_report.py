@@ -167,7 +167,13 @@ score, expected calibration error (15 bins) and recall per state.
 def report_sections(run: Any) -> list[ReportSection]:
     """The built-in sections of the reproduce report."""
     t3 = run.tables["table3"]
-    secs = [ReportSection("Summary", _summary_text(run))]
+    secs = []
+    rep = run.info.get("policy_report")
+    if rep is not None:  # the recommendation, as `cbm report` gives it for any problem
+        from analysis.policy_report import report_sections as policy_sections
+
+        secs.append(policy_sections(rep)[0])
+    secs.append(ReportSection("Summary", _summary_text(run)))
     secs.append(ReportSection(
         "Table 3 rebuilt", _TABLE3_TEXT.format(cycles=run.config.mc_cycles),
         tables={"table3": t3}, display={"table3": table3_display(t3)},
@@ -261,6 +267,9 @@ def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
         "policies": policies,
         "seconds": _num(float(timings["seconds"].iloc[-1])),
     }
+    rep = run.info.get("policy_report")
+    if rep is not None:
+        out["recommendation"] = rep.summary["recommendation"]
     for key in ("pomdp", "grid", "no_diagnostics"):
         res = run.info.get(key)
         if res is not None:

@@ -307,6 +307,21 @@ def stage_tables(run: Run) -> None:
     run.tables["excess"] = _excess_table(run)
 
 
+def stage_recommend(run: Run) -> None:
+    """The recommendation of ``cbm report`` (:func:`analysis.policy_report.policy_report`) for the paper's
+    case: the same machinery, fed with this run's bank, its POMDP policy (no second solve) and the Monte
+    Carlo seed of Table 3, so that its figures are Table 3's."""
+    from analysis.policy_report import policy_report
+    from cbm_pomdp.case import MaintenanceCase
+    from cbm_pomdp.observe.source import ObservationSource
+
+    case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
+    run.info["policy_report"] = policy_report(
+        case, policy=run.info["pomdp"].policy, mc_cycles=run.config.mc_cycles, seed=run.seed,
+        mc_seed=run.seed_of("mc"), time_limit=run.config.pomdp_time_limit_s, rel_gap=run.config.pomdp_gap,
+        progress=False)
+
+
 # ---------------------------------------------------------------------- 7. figures
 def stage_figures(run: Run) -> None:
 
@@ -348,5 +363,6 @@ STAGES = (
     ("solve the POMDP", stage_pomdp),
     ("grid LP lower bound and information bounds", stage_grid),
     ("tables", stage_tables),
+    ("recommendation (the machinery of cbm report)", stage_recommend),
     ("figures", stage_figures),
 )

@@ -333,6 +333,7 @@ def policy_report(
     rel_gap: float = 1e-3,
     mc_cycles: int = 100_000,
     seed: int = 0,
+    mc_seed: int | None = None,
     progress: bool = True,
 ) -> PolicyReport:
     """Compare every policy on the case's problem and recommend one (module docstring).
@@ -356,6 +357,9 @@ def policy_report(
         Monte Carlo renewal cycles per policy (common random numbers across the policies).
     seed:
         Seed of the Monte Carlo draws and of the solver.
+    mc_seed:
+        Seed of the Monte Carlo draws when they must be another study's (``cbm reproduce`` passes the
+        seed of its Table 3, so that both show the same simulated figures); default: derived from ``seed``.
     progress:
         One line per stage on stderr, and progress bars on a terminal.
     """
@@ -374,7 +378,10 @@ def policy_report(
     has_monitor = case.source.kind != "none"
     prog = StageProgress(5 + has_monitor, progress)
     t_start = time.perf_counter()
-    mc_seed = _seed(int(seed), "mc")
+    if mc_seed is None:
+        mc_seed = _seed(int(seed), "mc")
+    elif isinstance(mc_seed, bool) or not isinstance(mc_seed, (int, np.integer)) or mc_seed < 0:
+        raise InputError("mc_seed", mc_seed, "must be an integer >= 0")
 
     with prog.stage("optimise tau and eta (exact)"):
         opt = {k: optimize(problem, k, bank) for k in ("tbr", "tbi", "cbr1", "cbr2")}
@@ -416,7 +423,8 @@ def policy_report(
                 value = pomdp_pol.rate
     with prog.stage("Monte Carlo of the POMDP policy"):
         mc = evaluate_mc(problem, pomdp_pol, bank, cycles=mc_cycles, seed=mc_seed, progress=progress)
-        prow = _row("POMDP optimum" if sol is not None else f"POMDP ({pomdp_pol.name}, policy file)", "POMDP",
+        from_file = isinstance(policy, (str, os.PathLike))
+        prow = _row(f"POMDP ({pomdp_pol.name}, policy file)" if from_file else "POMDP optimum", "POMDP",
                     "optimum", "", None, mc, problem)
         prow["exact_cost_rate"] = value
         rows.append(prow)
@@ -436,7 +444,8 @@ def policy_report(
         table = table[POLICY_COLUMNS]
         h = default_horizon(problem.step) if horizon is None else int(horizon)
         rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, problem.step)
-        rec["solver_status"] = sol.status.value if sol is not None else "policy file"
+        given = "policy file" if from_file else "given policy"
+        rec["solver_status"] = sol.status.value if sol is not None else given
         if sol is not None and not sol.success:
             rec["reason"] += (f" (the solver stopped with status {sol.status.value} before its gap; its bounds are "
                               "still certified, only wider)")
@@ -448,7 +457,7 @@ def policy_report(
         excess.insert(len(excess.columns), "excess_certified_hi", heur["cost_per_step"].to_numpy() - lower)
     timings = pd.DataFrame(prog.timings)
     timings.loc[len(timings)] = {"stage": "total", "seconds": time.perf_counter() - t_start}
-    settings = {"solver": solver if sol is not None else "policy file", "time_limit_s": float(time_limit),
+    settings = {"solver": solver if sol is not None else given, "time_limit_s": float(time_limit),
                 "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "seed": int(seed), "horizon": h,
                 "policy_file": None if policy is None or not isinstance(policy, (str, os.PathLike)) else str(policy)}
     out = PolicyReport(case=case, policies=table, bounds=bounds, excess=excess, curves=curve_frame,

@@ -7,7 +7,7 @@ by the page's own script in ``data-images-*`` attributes on <body>) and every ta
 screenshot is taken and checked to be a PNG of the window size. A broken image must be detected
 (negative control), so the check can fail. The report that :func:`analysis.studies.reproduce`
 writes (tiny sizes, seconds) gets the same checks: its six figures (confusion matrix, posterior
-bars, cost against eta and tau, policy costs, excess) decode and its seven tables have rows. So does
+bars, cost against eta and tau, policy costs, excess) decode and its eight tables have rows. So does
 the report of ``cbm report`` on the pump example (:mod:`analysis.policy_report`): five figures (one
 of them the optimal policy in belief space), twelve tables, no empty cell.
 
@@ -154,7 +154,8 @@ def test_a_broken_image_is_detected(rendered):
 
 # ---------------------------------------------------------------------- the real `cbm reproduce` report
 _REPRODUCE_FIGURES = ("confusion", "posteriors", "cost_vs_eta", "cost_vs_tau", "policy_costs", "excess")
-_REPRODUCE_TABLES = ("table3", "bounds", "excess", "tau_curves", "eta_curves", "diagnostics", "timings")
+_REPRODUCE_TABLES = ("recommendation", "table3", "bounds", "excess", "tau_curves", "eta_curves", "diagnostics",
+                     "timings")
 
 
 @pytest.fixture(scope="module")

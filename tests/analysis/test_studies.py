@@ -145,6 +145,23 @@ def test_files_and_tables_on_disk(result):
     assert all(p.exists() for p in result.files.values())
 
 
+def test_the_recommendation_is_cbm_reports_on_table_3s_figures(result):
+    """reproduce is an instance of ``cbm report``: its recommendation (analysis.policy_report) is computed
+    from this run's bank, POMDP policy and Monte Carlo seed, so it restates Table 3's figures."""
+    rec, t3 = result.summary["recommendation"], result.table3
+    pomdp = _row(t3, "POMDP")
+    time_based = t3.loc[t3["kind"].isin(["TBR", "TBI"]) & (t3["role"] == "optimised")]
+    base = time_based.loc[time_based["exact_cost_rate"].idxmin()]
+    assert rec["baseline"] == base["policy"] and rec["baseline_cost_per_step"] == base["exact_cost_rate"]
+    assert rec["cost_per_step"] == pytest.approx(result.summary["pomdp"]["upper"], rel=1e-12)
+    assert rec["saving_per_step"] == pytest.approx(base["exact_cost_rate"] - pomdp["exact_cost_rate"], rel=1e-12)
+    lo, hi = rec["saving_per_step_mc95"]  # the baseline's exact cost minus Table 3's simulated POMDP CI
+    assert (lo, hi) == pytest.approx((base["exact_cost_rate"] - pomdp["mc_ci95_hi"],
+                                      base["exact_cost_rate"] - pomdp["mc_ci95_lo"]), rel=1e-12)
+    md = (result.out_dir / "report.md").read_text()
+    assert md.index("## Recommendation") < md.index("## Table 3 rebuilt")
+
+
 def test_extra_studies_land_in_the_report(result):
     out = result.out_dir
     html = (out / "report.html").read_text()
