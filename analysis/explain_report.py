@@ -273,8 +273,10 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
             used |= _ternary(axk, policy, face, beliefs, size, rule, thr, marks, res)
     handles = [Patch(color=COLOURS[a], label=f"optimal: {ACTION_NAMES[a]}") for a in sorted(used)]
     if thr:
-        handles.append(Line2D([], [], color="#2166ac", ls="--", label="plain rule: " + ", ".join(
-            f"P(S) = {t:.3g}" for t in thr)))
+        s_names = " or ".join(policy.problem.alive[i] for i in rule.states)
+        acts = [(rule.t_high, rule.high), (rule.t_mid, rule.mid)]
+        what = "; ".join(f"{ACTION_NAMES[a]} at P({s_names}) >= {t:.3g}" for t, a in acts if t in thr)
+        handles.append(Line2D([], [], color="#2166ac", ls="--", label=f"plain rule: {what}"))
     h2, _ = ax.get_legend_handles_labels()
     if nf > 1:  # side-by-side faces: one legend under them
         fig.tight_layout(rect=(0, 0.12, 1, 1))

@@ -68,6 +68,7 @@ import numpy as np
 from cbm_common import InputError
 
 __all__ = [
+    "ACTION_NAMES",
     "Action",
     "CBMProblem",
     "CONFIG_SECTIONS",
@@ -120,6 +121,9 @@ class Action(IntEnum):
     IN = 2
     IN_PM = 3
 
+
+#: Plain names of the actions (indexed by :class:`Action`), for tables a technician reads.
+ACTION_NAMES: tuple[str, ...] = ("none", "replace", "inspect", "inspect+replace")
 
 STATE_NAMES: tuple[str, ...] = tuple(s.name for s in State)
 #: The paper's fault modes, in state order.

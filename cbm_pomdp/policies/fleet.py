@@ -45,12 +45,11 @@ import pandas as pd
 
 from cbm_common import InputError
 from cbm_common.bank_format import prob_column
-from cbm_pomdp.model import Action
+from cbm_pomdp.model import ACTION_NAMES, Action
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
 __all__ = ["ACTION_NAMES", "FleetRows", "decide_fleet", "encode_fleet", "filter_fleet", "read_fleet"]
 
-ACTION_NAMES = ("none", "replace", "inspect", "inspect+replace")
 #: Tolerance on a posterior row's sum.
 SUM_TOL = 1e-6
 

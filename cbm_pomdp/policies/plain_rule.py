@@ -20,7 +20,7 @@ import numba as nb
 import numpy as np
 
 from cbm_common import InputError
-from cbm_pomdp.model import Action, CBMProblem, State
+from cbm_pomdp.model import ACTION_NAMES, Action, CBMProblem, State
 from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update, e_new
 from cbm_pomdp.policies import _belief_kernels as PK
 from cbm_pomdp.protocols import MCKernel
@@ -29,7 +29,6 @@ __all__ = ["ACTION_NAMES", "MAX_COMBOS", "BeliefRule", "best_bands", "linear_sup
            "refined", "rule_regions", "rule_sup_solution", "severity_sets"]
 
 #: Action names as the technician reads them (index = :class:`~cbm_pomdp.model.Action` value).
-ACTION_NAMES = ("none", "replace", "inspect", "inspect+replace")
 
 
 @nb.njit(cache=True)
