@@ -26,8 +26,10 @@ app = typer.Typer(
     name="cbm",
     help=(
         "cbm-pomdp: from bearing vibration physics to optimal condition-based maintenance.\n\n"
-        "Pipeline: simulate (vibration) -> train/diagnose (posterior bank) -> evaluate/optimize/solve "
-        "(maintenance policies) -> reproduce/sweep (studies and reports)."
+        "Pipeline: simulate (vibration) -> train/diagnose (posterior bank) -> fit (the chain from maintenance "
+        "logs) -> evaluate/optimize/solve (maintenance policies) -> report/explain/decide (your problem's "
+        "recommendation, the optimal policy read and run on a fleet) -> sweep/psa/study/reproduce (sensitivity, "
+        "studies, the paper's case)."
     ),
     no_args_is_help=True,
     add_completion=False,
