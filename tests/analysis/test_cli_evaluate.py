@@ -14,22 +14,14 @@ from analysis.cli import app
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import default_bank, synthetic_bank
 
+from ._cli import one_line_error as _one_line_error
+
 runner = CliRunner()
 KEYS = ["policy", "method", "cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective"]
 
 
 def run(*args: str):
     return runner.invoke(app, ["evaluate", *args])
-
-
-def _one_line_error(res, *needles: str) -> None:
-    assert res.exit_code == 2, (res.exit_code, res.output)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    assert "Traceback" not in res.output
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    assert res.stdout == ""
 
 
 def test_default_table_lists_every_policy_and_names_the_bank():

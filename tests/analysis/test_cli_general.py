@@ -18,16 +18,10 @@ from typer.testing import CliRunner
 from analysis.cli import app
 from cbm_pomdp.case import EXAMPLES, example, example_text, load_case
 
+from ._cli import one_line_error as _one_line_error
+
 runner = CliRunner()
 PUMP = example_text("pump")
-
-
-def _one_line_error(res) -> str:
-    assert res.exit_code == 2, (res.exit_code, res.output)
-    assert "Traceback" not in res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    return lines[0]
 
 
 # ---------------------------------------------------------------------- cbm config show

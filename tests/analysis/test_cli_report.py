@@ -21,6 +21,8 @@ from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.heuristics import TBR
 
+from ._cli import one_line_error as _one_line_error
+
 runner = CliRunner()
 FAST = ["--mc-cycles", "2000", "--time-limit", "20", "--no-progress"]
 #: the later runs leave out the explanation (seconds each); the first run has it
@@ -28,15 +30,6 @@ NO_EXPLAIN = [*FAST, "--explain-depth", "0"]
 TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings", "settings",
           "explain_decision_table", "explain_depths", "explain_rule")
 FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta", "explain_belief_space")
-
-
-def _one_line_error(res, *needles: str) -> None:
-    assert res.exit_code == 2, res.output
-    assert "Traceback" not in res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")

@@ -17,16 +17,9 @@ from typer.testing import CliRunner
 from analysis.cli import app
 from analysis.studies import ReproduceConfig
 
+from ._cli import one_line_error as _one_line_error
+
 runner = CliRunner()
-
-
-def _one_line_error(res, *needles: str) -> None:
-    assert res.exit_code == 2, res.output
-    assert "Traceback" not in res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    for n in needles:
-        assert n in lines[0]
 
 
 def test_help_documents_the_options():

@@ -33,19 +33,11 @@ from analysis.studies import ReproduceConfig
 from analysis.sweep_runner import LOCK, MAX_POINTS, check_size, read_store, run_points
 from cbm_common import InputError
 
+from ._cli import one_line_error as _one_line_error
+
 runner = CliRunner()
 CLI = [sys.executable, "-m", "analysis.cli"]
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _one_line_error(res, *needles: str, code: int = 2) -> str:
-    assert res.exit_code == code, res.output
-    assert "Traceback" not in res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 def _python(script: str, *args: str, **kw) -> subprocess.Popen:

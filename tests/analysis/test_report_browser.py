@@ -169,24 +169,32 @@ def reproduced(tmp_path_factory) -> dict:
     return {"result": res, "dom": dom}
 
 
-def test_reproduce_report_shows_every_figure(reproduced):
-    dom = reproduced["dom"]
+def _every_figure_decoded(dom, names) -> None:
+    """The page shows exactly these figures and every one of them decoded."""
     assert dom.returncode == 0, dom.stderr[-2000:]
-    shown = set(re.findall(r'data-figure="([^"]+)"', dom.stdout))
-    assert shown == set(_REPRODUCE_FIGURES)
+    assert set(re.findall(r'data-figure="([^"]+)"', dom.stdout)) == set(names)
     attrs = _body_attrs(dom.stdout)
-    assert attrs.get("data-images-decoded") == attrs.get("data-images-total") == str(len(_REPRODUCE_FIGURES))
+    assert attrs.get("data-images-decoded") == attrs.get("data-images-total") == str(len(names))
     assert attrs.get("data-images-ok") == "true"
 
 
-def test_reproduce_report_has_no_empty_table(reproduced):
-    tables = dict(re.findall(r'<table[^>]*data-table="([^"]+)"[^>]*>(.*?)</table>', reproduced["dom"].stdout,
-                             flags=re.S))
-    assert set(tables) == set(_REPRODUCE_TABLES)
+def _tables_filled(dom, names) -> dict[str, str]:
+    """The page has exactly these tables, each with rows and no empty cell; ``name -> HTML body``."""
+    tables = dict(re.findall(r'<table[^>]*data-table="([^"]+)"[^>]*>(.*?)</table>', dom.stdout, flags=re.S))
+    assert set(tables) == set(names)
     for name, body in tables.items():
         assert re.findall(r"<tr[^>]*>\s*<td", body), f"table {name} has no rows"
         cells = re.findall(r"<td[^>]*>(.*?)</td>", body, flags=re.S)
         assert all(c.strip() for c in cells), f"empty cell in table {name}"
+    return tables
+
+
+def test_reproduce_report_shows_every_figure(reproduced):
+    _every_figure_decoded(reproduced["dom"], _REPRODUCE_FIGURES)
+
+
+def test_reproduce_report_has_no_empty_table(reproduced):
+    tables = _tables_filled(reproduced["dom"], _REPRODUCE_TABLES)
     t3 = reproduced["result"].table3
     assert len(re.findall(r"<tr[^>]*>\s*<td", tables["table3"])) == len(t3)
 
@@ -211,23 +219,11 @@ def policy_reported(tmp_path_factory) -> dict:
 
 
 def test_policy_report_shows_every_figure(policy_reported):
-    dom = policy_reported["dom"]
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    shown = set(re.findall(r'data-figure="([^"]+)"', dom.stdout))
-    assert shown == set(_POLICY_REPORT_FIGURES)
-    attrs = _body_attrs(dom.stdout)
-    assert attrs.get("data-images-decoded") == attrs.get("data-images-total") == str(len(_POLICY_REPORT_FIGURES))
-    assert attrs.get("data-images-ok") == "true"
+    _every_figure_decoded(policy_reported["dom"], _POLICY_REPORT_FIGURES)
 
 
 def test_policy_report_has_no_empty_table(policy_reported):
-    tables = dict(re.findall(r'<table[^>]*data-table="([^"]+)"[^>]*>(.*?)</table>', policy_reported["dom"].stdout,
-                             flags=re.S))
-    assert set(tables) == set(_POLICY_REPORT_TABLES)
-    for name, body in tables.items():
-        assert re.findall(r"<tr[^>]*>\s*<td", body), f"table {name} has no rows"
-        cells = re.findall(r"<td[^>]*>(.*?)</td>", body, flags=re.S)
-        assert all(c.strip() for c in cells), f"empty cell in table {name}"
+    tables = _tables_filled(policy_reported["dom"], _POLICY_REPORT_TABLES)
     n = len(policy_reported["result"].policies)
     assert len(re.findall(r"<tr[^>]*>\s*<td", tables["policies"])) == n
     # the user's state names are in the rendered page
