@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ import pandas as pd
 from analysis._paper import SCHEMA_VERSION, SUMMARY_KIND
 from analysis.reports import Report, ReportSection, format_value, write_report
 from cbm_common import atomic_output
+from cbm_common.version import package_version
 
 __all__ = ["report_sections", "summary", "timing_section", "write_outputs"]
 
@@ -170,7 +170,7 @@ def report_sections(run: Any) -> list[ReportSection]:
     secs = []
     rep = run.info.get("policy_report")
     if rep is not None:  # the recommendation, as `cbm report` gives it for any problem
-        from analysis.policy_report import report_sections as policy_sections
+        from analysis.policy_report_sections import report_sections as policy_sections
 
         secs.append(policy_sections(rep)[0])
     secs.append(ReportSection("Summary", _summary_text(run)))
@@ -241,13 +241,6 @@ def timing_section(timings: pd.DataFrame) -> ReportSection:
     return ReportSection("Run", "Wall time of every stage of this run.", tables={"timings": timings})
 
 
-def _package_version() -> str:
-    try:
-        return version("cbm-pomdp")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
 def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
     """The JSON summary (``summary.json``)."""
 
@@ -260,7 +253,7 @@ def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
             "paper": _num(r["paper_cost_rate"]),
         }
     out: dict[str, Any] = {
-        "kind": SUMMARY_KIND, "schema_version": SCHEMA_VERSION, "version": _package_version(),
+        "kind": SUMMARY_KIND, "schema_version": SCHEMA_VERSION, "version": package_version(),
         "seed": run.seed, "config": run.config.to_dict(), "problem": run.problem.to_dict(),
         "bank": {"source": run.bank.source, "rows": run.bank.n, "synthetic": bool(run.bank.synthetic)},
         "datasets": run.info.get("datasets", {}), "training": run.info.get("training", {}),
@@ -287,7 +280,7 @@ def write_outputs(run: Any, sections: list[ReportSection], summary_obj: dict[str
     """Write the report, the tables, the figures and ``summary.json`` into ``run.out``."""
     meta = {
         "seed": str(run.seed), "configuration": run.config.name, "bank": run.bank.source,
-        "cbm-pomdp": _package_version(),
+        "cbm-pomdp": package_version(),
     }
     report = Report("cbm-pomdp: the paper's case study, reproduced", sections, meta)
     files = write_report(report, run.out)

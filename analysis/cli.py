@@ -13,12 +13,12 @@ import importlib
 import pkgutil
 import signal
 import sys
-from importlib.metadata import PackageNotFoundError, version
 
 import typer
 
 from analysis import commands
 from analysis._options import reported, set_debug
+from cbm_common.version import package_version
 
 __all__ = ["app", "main"]
 
@@ -39,16 +39,9 @@ app = typer.Typer(
 )
 
 
-def _package_version() -> str:
-    try:
-        return version("cbm-pomdp")
-    except PackageNotFoundError:  # running from a source tree without installation
-        return "0+unknown"
-
-
 def _version_callback(value: bool) -> None:
     if value:
-        typer.echo(f"cbm-pomdp {_package_version()}")
+        typer.echo(f"cbm-pomdp {package_version()}")
         raise typer.Exit()
 
 

@@ -1,6 +1,6 @@
 """``cbm report``: the policy-comparison report for any config, with a recommendation (docs/report.md).
 
-Calls :func:`analysis.policy_report.policy_report` and :func:`~analysis.policy_report.write_policy_report`;
+Calls :func:`analysis.policy_report.policy_report` and :func:`~analysis.policy_report_sections.write_policy_report`;
 prints the recommendation on stdout (``--format json``: ``summary.json``).
 """
 
@@ -80,7 +80,8 @@ def register(app: typer.Typer) -> None:
             if gap <= 0:
                 raise InputError("--gap", gap, "must be > 0")
             from analysis._inputs import load_case
-            from analysis.policy_report import baseline_policy, check_report_dir, policy_report, write_policy_report
+            from analysis.policy_report import baseline_policy, policy_report
+            from analysis.policy_report_sections import check_report_dir, write_policy_report
 
             check_report_dir(out)
             if baseline is not None:

@@ -208,7 +208,8 @@ _POLICY_REPORT_TABLES = ("recommendation", "states", "labels", "policies", "boun
 @pytest.fixture(scope="module")
 def policy_reported(tmp_path_factory) -> dict:
     """The report that ``cbm report`` writes for the pump example (2,000 cycles: seconds), rendered by Chromium."""
-    from analysis.policy_report import policy_report, write_policy_report
+    from analysis.policy_report import policy_report
+    from analysis.policy_report_sections import write_policy_report
     from cbm_pomdp.case import example
 
     tmp = tmp_path_factory.mktemp("policy-report-browser")
