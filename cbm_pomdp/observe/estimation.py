@@ -357,6 +357,17 @@ def log_likelihood(transition: np.ndarray, hist: Histories, emission: np.ndarray
     return _e(P, np.ascontiguousarray(Z), flat, _weights(weights, hist.n_cycles), m)[0]
 
 
+def _m_step(M: np.ndarray, counts: np.ndarray, support: np.ndarray, rows: int) -> np.ndarray:
+    """The M-step of a stochastic matrix: each of the first ``rows`` rows becomes its expected counts on
+    the allowed entries (``support``), normalised; a row with no counts and the later rows are kept."""
+    new = M.copy()
+    for i in range(rows):
+        row = np.where(support[i], counts[i], 0.0)
+        if row.sum() > 0:
+            new[i] = row / row.sum()
+    return new
+
+
 def _em_run(P: np.ndarray, Z: np.ndarray, flat: _Flat, w: np.ndarray, m: int, fit_emission: bool,
             max_iter: int, tol: float) -> tuple:
     """One EM run from ``(P, Z)``; the zeros of both are kept."""
@@ -372,19 +383,9 @@ def _em_run(P: np.ndarray, Z: np.ndarray, flat: _Flat, w: np.ndarray, m: int, fi
             converged = True
             it -= 1
             break
-        new = P.copy()
-        for i in range(m):
-            row = np.where(support[i], counts[i], 0.0)
-            if row.sum() > 0:
-                new[i] = row / row.sum()
-        P = new
+        P = _m_step(P, counts, support, m)
         if fit_emission:
-            newz = Z.copy()
-            for s in range(m):
-                row = np.where(zsupport[s], zc[s], 0.0)
-                if row.sum() > 0:
-                    newz[s] = row / row.sum()
-            Z = newz
+            Z = _m_step(Z, zc, zsupport, m)
     else:
         ll, counts, zc = _e(P, Z, flat, w, m)
         trace.append(ll)
