@@ -23,7 +23,9 @@ Determinism
 -----------
 Seeds ``torch.manual_seed(seed)``, a seeded shuffling generator, and runs under
 ``torch.use_deterministic_algorithms(True)`` with a fixed thread count (restored afterwards), so
-on the CPU a seed (and thread count) fixes the weights bit for bit.
+on the CPU a seed (and thread count) fixes the weights bit for bit on one CPU model. Across instruction
+sets (AVX-512 against AVX2, say) the float32 kernels round differently and the weights differ
+(docs/assumptions.md, section 4, gives the effect on the reproduction).
 """
 
 from __future__ import annotations
