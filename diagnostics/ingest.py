@@ -368,6 +368,23 @@ def _read_npz(p: Path) -> Recordings:
 _META_SKIP = {"signals", "fs", "fs_hz", "labels", "label", "defect_id", "defect_ids", "schema_version", "header"}
 
 
+def _defect_ids(a: np.ndarray, source: str) -> np.ndarray:
+    """``defect_id`` as int64: integers, or floats that are whole numbers (a cast would truncate 1.5 to
+    1, which merges two defects' validation groups, and turn NaN into -2**63)."""
+    if np.issubdtype(a.dtype, np.integer):
+        if a.dtype.kind != "u" or not a.size or a.max() <= np.iinfo(np.int64).max:
+            return a.astype(np.int64)
+        first = int(a.max())
+    elif np.issubdtype(a.dtype, np.floating):
+        bad = ~np.isfinite(a) | (a != np.round(a)) | (np.abs(a) >= 2.0**63)
+        if not bad.any():
+            return a.astype(np.int64)
+        first = float(a[np.argmax(bad)])
+    else:
+        first = a[0].item() if a.size else str(a.dtype)
+    raise InputError("defect_id", first, f"{source}: defect ids must be whole numbers within int64 (-1: healthy)")
+
+
 def _recordings_from_fields(f: dict, source: str) -> Recordings:
     if "signals" not in f:
         raise InputError("--data", source, "signal bank has no 'signals' array")
@@ -385,7 +402,7 @@ def _recordings_from_fields(f: dict, source: str) -> Recordings:
     labels = f.get("labels", f.get("label"))
     labels = None if labels is None else encode_labels(np.asarray(labels).reshape(-1))
     ids = f.get("defect_id", f.get("defect_ids"))
-    ids = None if ids is None else np.asarray(ids).reshape(-1).astype(np.int64)
+    ids = None if ids is None else _defect_ids(np.asarray(ids).reshape(-1), source)
     meta = {}
     for k, v in f.items():
         if k in _META_SKIP:

@@ -121,6 +121,23 @@ def test_unknown_labels_rejected(label):
         encode_labels([label])
 
 
+@pytest.mark.parametrize("ids, got", [([np.nan, 1.0, 2.0], "nan"), ([1.5, 2.0, 3.0], "1.5"),
+                                       (["a", "b", "c"], "'a'"), ([True, False, True], "True")])
+def test_defect_ids_that_are_not_whole_numbers_are_refused(tmp_path, ids, got):
+    # a cast would truncate 1.5 to 1 (merging two defects' validation groups) and turn NaN into -2**63
+    np.savez(tmp_path / "ids.npz", signals=np.zeros((3, 1, 64)), fs=np.float64(1000.0), defect_id=np.array(ids))
+    with pytest.raises(InputError, match=r"defect_id: .*whole numbers") as err:
+        read_recordings(tmp_path / "ids.npz")
+    assert f"(got {got})" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_whole_float_defect_ids_are_read_as_integers(tmp_path):
+    np.savez(tmp_path / "ids.npz", signals=np.zeros((3, 1, 64)), fs=np.float64(1000.0),
+             defect_id=np.array([4.0, -1.0, 4.0]))
+    rec = read_recordings(tmp_path / "ids.npz")
+    assert rec.defect_ids.dtype == np.int64 and rec.defect_ids.tolist() == [4, -1, 4]
+
+
 def test_plain_npz_and_broken_npz(tmp_path):
     np.savez(tmp_path / "plain.npz", signals=np.zeros((3, 2, 100), dtype=np.float32), fs=np.float64(1000.0))
     rec = read_recordings(tmp_path / "plain.npz")
