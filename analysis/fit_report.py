@@ -47,9 +47,20 @@ def weak_rows(fit: FitResult) -> dict[str, float]:
     return {p.states[i]: float(x) for i, x in enumerate(out) if x < FEW_TRANSITIONS}
 
 
+def weak_inspections(fit: FitResult) -> dict[str, float]:
+    """``state -> expected inspections in it`` for the working states inspected fewer than
+    :data:`FEW_TRANSITIONS` times in the log when the inspection quality is fitted: their false-alarm
+    or detection probabilities rest on little data (none without ``fit_detect``)."""
+    if not fit.fit_detect:
+        return {}
+    seen = fit.em.detect_counts.sum(axis=1)
+    return {fit.problem.states[i]: float(x) for i, x in enumerate(seen) if x < FEW_TRANSITIONS}
+
+
 def estimate_tables(fit: FitResult) -> dict[str, pd.DataFrame]:
     """``fit_transition`` (one row per allowed entry of a non-failed row) and, when fitted,
-    ``fit_confusion`` (one row per state and label): estimate, interval, expected count."""
+    ``fit_confusion`` (one row per state and label) and ``fit_inspection`` (the false-alarm and detection
+    probabilities, one row per non-failed state): estimate, interval, expected count."""
     p = fit.problem
     names, m = p.states, p.n_alive
     allowed = fit.problem.transition > 0
@@ -65,6 +76,13 @@ def estimate_tables(fit: FitResult) -> dict[str, pd.DataFrame]:
              "lo": float(fit.emission_lo[s, k]), "hi": float(fit.emission_hi[s, k]),
              "expected_count": float(fit.em.emission_counts[s, k])}
             for s in range(m) for k in range(fit.emission.shape[1])])
+    if fit.fit_detect:
+        dc = fit.em.detect_counts
+        out["fit_inspection"] = pd.DataFrame([
+            {"state": names[s], "quantity": ("false alarm" if s == 0 else "detection") + f" ({names[s]})",
+             "estimate": float(fit.detect[s]), "lo": float(fit.detect_lo[s]), "hi": float(fit.detect_hi[s]),
+             "expected_inspections": float(dc[s].sum()), "expected_defect_reports": float(dc[s, 1])}
+            for s in range(m)])
     return out
 
 
@@ -154,8 +172,9 @@ def _resample_case(fit: FitResult, case: MaintenanceCase, b: int):
     m = fit.problem.n_alive
     P = np.array(fit.boot_transition[b])
     P[:m] /= P[:m].sum(axis=1, keepdims=True)
+    extra = {"detection": np.clip(fit.boot_detect[b], 0.0, 1.0)} if fit.fit_detect else {}
     try:
-        prob = fit.problem.replace(transition=P, name=f"resample-{b}")
+        prob = fit.problem.replace(transition=P, name=f"resample-{b}", **extra)
     except InputError:
         return None
     if fit.fit_confusion:
@@ -243,8 +262,10 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
         {"quantity": "seed", "value": fit.seed},
     ]).astype({"value": str})
     lls = ", ".join(f"{x:.4f}" for x in fit.em.start_log_likelihoods)
+    fitted = "".join([" and the confusion matrix" if fit.fit_confusion else "",
+                      " and the inspection quality" if fit.fit_detect else ""])
     sections = [ReportSection("Fit", (
-        f"EM fitted the transition matrix{' and the confusion matrix' if fit.fit_confusion else ''} of "
+        f"EM fitted the transition matrix{fitted} of "
         f"`{config_name}` to the log `{fit.logs}`. Final log-likelihood of each start: {lls}. The intervals are "
         f"{pct} bootstrap percentile intervals over {fit.bootstrap} resamples of the assets "
         "(docs/fitting.md)."), tables={"fit_summary": summary})]
@@ -262,6 +283,15 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
         sections.append(ReportSection("Confusion-matrix estimates", (
             f"P(label | state) re-estimated from the expected state occupancy; {pct} intervals."),
             tables={"fit_confusion": tables["fit_confusion"]}))
+    if "fit_inspection" in tables:
+        sections.append(ReportSection("Inspection-quality estimates", (
+            "P(an inspection reports a defect | state): the false-alarm probability of the new state and the "
+            f"detection probability of each degraded state, from the expected state at each clean or defect "
+            f"inspection outcome; {pct} intervals. Few expected inspections of a state mean a wide interval."
+            + ("" if not weak_inspections(fit) else " **Poorly determined:** " + ", ".join(
+                f"`{st}` (inspected {x:.1f} times)" for st, x in weak_inspections(fit).items())
+               + f": fewer than {FEW_TRANSITIONS:g} expected inspections of the state.")),
+            tables={"fit_inspection": tables["fit_inspection"]}))
     if robust is not None:
         s, frame = robust
         if len(frame):

@@ -45,6 +45,18 @@ def _estimates_table(fit) -> str:
     return "\n".join(lines)
 
 
+def _detect_table(fit) -> str:
+    """The fitted inspection quality with its intervals, one line per non-failed state."""
+    from analysis.fit_report import estimate_tables
+
+    frame = estimate_tables(fit)["fit_inspection"]
+    pct = f"{fit.level * 100:g} %"
+    lines = [f"{'inspection':<22} {'estimate':>9}  {pct + ' interval':>20}  {'inspections':>11}"]
+    for r in frame.itertuples():
+        lines.append(f"{r.quantity:<22} {r.estimate:9.4f}  [{r.lo:8.4f}, {r.hi:8.4f}]  {r.expected_inspections:11.1f}")
+    return "\n".join(lines)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("fit")
     def fit(
@@ -64,6 +76,9 @@ def register(app: typer.Typer) -> None:
         level: float = typer.Option(0.9, "--level", help="Level of the bootstrap percentile intervals, in (0, 1)."),
         fit_confusion: bool = typer.Option(False, "--fit-confusion", help="Also fit the confusion matrix (needs "
                                            "[observation] kind = \"confusion\"; its matrix is the start)."),
+        fit_detect: bool = typer.Option(False, "--fit-detect", help="Also fit the inspection quality ([inspection] "
+                                        "false_alarm and detection) from the log's clean/defect outcomes; the "
+                                        "config's values, pulled towards 1/2, are the start."),
         seed: int = SeedOpt,
         workers: int = typer.Option(1, "--workers", min=1, help="Processes for the bootstrap and the robustness "
                                     "report (the result does not depend on it)."),
@@ -78,14 +93,14 @@ def register(app: typer.Typer) -> None:
                                       "when stderr is a terminal)."),
         fmt: Format = FormatOpt,
     ) -> None:
-        """Fit the transition matrix P of a config (and, if asked, its confusion matrix) to maintenance logs.
+        """Fit a config's transition matrix P (and its confusion matrix, inspection quality) to maintenance logs.
 
         EM over the logged histories (censored cycles included: an asset still running, a preventive
         replacement with the state unknown; imperfect inspections weighed by the config's detection
-        probabilities), from several starts; bootstrap percentile intervals for every entry by
-        resampling assets; the log-likelihood and the log's size and censoring are reported. Table
-        output: the estimates with their intervals; json: the whole summary with the [fit] section;
-        csv: the estimates table. Example:
+        probabilities, or fitted with --fit-detect), from several starts; bootstrap percentile intervals
+        for every entry by resampling assets; the log-likelihood and the log's size and censoring are
+        reported. Table output: the estimates with their intervals; json: the whole summary with the
+        [fit] section; csv: the estimates table. Example:
 
         \b
             cbm fit --logs logs.csv --config pump.toml --out fitted.toml --report rep
@@ -93,11 +108,17 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from analysis._fsutil import staged_dir
             from analysis._inputs import load_case
-            from analysis.fit_report import fit_report, pomdp_robustness, robustness, weak_rows
+            from analysis.fit_report import fit_report, pomdp_robustness, robustness, weak_inspections, weak_rows
             from analysis.reports import write_report
             from cbm_common import InputError, atomic_output, check_writable
             from cbm_pomdp.model import load_toml
-            from cbm_pomdp.observe.fit import check_fit_confusion, dump_config, fit_logs, fitted_config
+            from cbm_pomdp.observe.fit import (
+                check_fit_confusion,
+                check_fit_detect,
+                dump_config,
+                fit_logs,
+                fitted_config,
+            )
             from cbm_pomdp.observe.logs import read_logs
 
             if not 0.0 < level < 1.0:
@@ -113,8 +134,10 @@ def register(app: typer.Typer) -> None:
                 check_fit_confusion(case)
             obs = case.source.observation_model()
             log = read_logs(logs, case.problem, obs, labels=case.source.labels)
-            res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level,
-                           fit_confusion=fit_confusion, seed=seed, workers=workers, progress=progress)
+            if fit_detect:
+                check_fit_detect(log)
+            res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level, fit_confusion=fit_confusion,
+                           fit_detect=fit_detect, seed=seed, workers=workers, progress=progress)
             structure = load_toml(config)
             data = fitted_config(res, structure, config, out_path)
             header = (f"Fitted by `cbm fit` from the log {log.source} ({log.n_assets} assets, {log.n_cycles} cycles, "
@@ -142,6 +165,7 @@ def register(app: typer.Typer) -> None:
                        "start_log_likelihoods": [float(x) for x in res.em.start_log_likelihoods],
                        "em_iterations": res.em.n_iter, "converged": bool(res.em.converged),
                        "bootstrap": bootstrap, "level": level, "poorly_determined": weak_rows(res),
+                       "poorly_inspected": weak_inspections(res),
                        "fit": data["fit"]}
             if report_dir is not None:
                 summary["report"] = str(Path(report_dir) / "report.html")
@@ -164,11 +188,17 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"log-likelihood {res.log_likelihood:.6f} (best of {starts} starts: start {res.em.best_start}; "
                        f"{res.em.n_iter} EM iterations, {'converged' if res.em.converged else 'NOT converged'})")
             typer.echo(_estimates_table(res))
-            from analysis.fit_report import FEW_TRANSITIONS, weak_rows
+            if res.fit_detect:
+                typer.echo(_detect_table(res))
+            from analysis.fit_report import FEW_TRANSITIONS, weak_inspections, weak_rows
 
             for state, left in weak_rows(res).items():
                 echo_err(f"note: the log leaves state {state} only {left:.1f} times (expected; fewer than "
                          f"{FEW_TRANSITIONS:g}): its row is poorly determined")
+            for state, seen in weak_inspections(res).items():
+                echo_err(f"note: the log inspects state {state} only {seen:.1f} times (expected; fewer than "
+                         f"{FEW_TRANSITIONS:g}): its {'false-alarm' if state == res.problem.new else 'detection'} "
+                         "probability is poorly determined")
             if robust is not None and robust[1].shape[0]:
                 s = robust[0]
                 typer.echo(f"robustness: {s['policy']} (solved on the estimate) has regret mean "

@@ -28,8 +28,10 @@ failure mode is recorded. The forward recursion ``alpha_t = (alpha_{t-1} P) * e_
 the expected transition counts ``N[i, j] = sum_t E[1{S_{t-1} = i, S_t = j} | data]`` and state
 occupancies ``gamma_t(s)`` (Baum and Welch). The M-step is ``P[i, j] = N[i, j] / sum_j N[i, j]`` for
 the non-failed rows; failed states stay absorbing. With ``fit_emission`` it also sets
-``Z[s, o] = sum_t gamma_t(s) [o_t = o] / sum_t gamma_t(s) [o_t seen]`` (hard symbols). Entries that
-are zero in the start stay zero, so the structure (the allowed transitions) is kept. Each EM
+``Z[s, o] = sum_t gamma_t(s) [o_t = o] / sum_t gamma_t(s) [o_t seen]`` (hard symbols), and with
+``fit_detect`` ``detect[s] = sum_t gamma_t(s) [r_t = defect] / sum_t gamma_t(s) [r_t recorded]`` over
+the inspected steps. Entries that are zero in the start stay zero (and a detection probability of 0
+or 1 stays there), so the structure (the allowed transitions) is kept. Each EM
 iteration cannot decrease the likelihood (Dempster, Laird and Rubin 1977); a run stops when the
 relative log-likelihood gain falls below ``tol`` or after ``max_iter`` iterations and returns the
 whole trace.
@@ -151,6 +153,12 @@ class EMResult:
         ``(n_starts,)`` the final log-likelihood of each start (start 0 is the given matrix).
     best_start:
         Index of the start kept.
+    detect:
+        ``(m,)`` the inspection quality (false alarm, then detection per degraded state): fitted when
+        ``fit_detect``, else the given one.
+    detect_counts:
+        ``(m, 2)`` expected state occupancies at the clean (column 0) and defect (column 1) inspection
+        outcomes of the last E-step.
     """
 
     transition: np.ndarray
@@ -162,6 +170,8 @@ class EMResult:
     emission_counts: np.ndarray | None = None
     start_log_likelihoods: np.ndarray | None = None
     best_start: int = 0
+    detect: np.ndarray | None = None
+    detect_counts: np.ndarray | None = None
 
     @property
     def status(self) -> Status:
@@ -183,13 +193,14 @@ class _Flat:
     """The histories as flat step arrays: cycle ``c`` is steps ``start[c] .. start[c] + length[c] - 1``."""
 
     obs: np.ndarray      # (S,) symbol or -1
-    other: np.ndarray    # (S, n) evidence of everything but the symbol
+    other: np.ndarray    # (S, n) evidence of everything but the symbol and the inspection outcome
+    insp: np.ndarray     # (S,) inspection outcome: -1 none, 0 clean, 1 defect
     start: np.ndarray    # (N,)
     length: np.ndarray   # (N,)
 
 
-def _flatten(hist: Histories, n_states: int, m: int, detect: np.ndarray, n_symbols: int) -> _Flat:
-    """The evidence factors of every step, apart from ``Z[s, o_t]`` (module docstring)."""
+def _flatten(hist: Histories, n_states: int, m: int, n_symbols: int) -> _Flat:
+    """The evidence factors of every step, apart from ``Z[s, o_t]`` and ``q_t(s)`` (module docstring)."""
     steps = np.arange(hist.obs.shape[1])[None, :] < hist.length[:, None]
     obs, rev, insp = hist.obs[steps], hist.revealed[steps], hist.inspection[steps]
     if np.any(rev >= n_states):
@@ -202,9 +213,6 @@ def _flatten(hist: Histories, n_states: int, m: int, detect: np.ndarray, n_symbo
         raise InputError("histories", "failure step", "a failure step has no observation and no inspection")
     other = np.zeros((obs.shape[0], n_states))
     other[~failed, :m] = 1.0
-    clean, defect = insp == CLEAN, insp == DEFECT
-    other[clean, :m] *= 1.0 - detect[None, :]
-    other[defect, :m] *= detect[None, :]
     known = ~failed & (rev >= 0)
     keep = np.zeros_like(other, dtype=bool)
     keep[np.flatnonzero(known), rev[known]] = True
@@ -213,18 +221,20 @@ def _flatten(hist: Histories, n_states: int, m: int, detect: np.ndarray, n_symbo
     other[np.flatnonzero(named), rev[named]] = 1.0
     other[failed & (rev == FAILED_ANY), m:] = 1.0
     start = np.concatenate([[0], np.cumsum(hist.length)[:-1]]).astype(np.int64)
-    return _Flat(np.where(failed, -1, obs).astype(np.int64), np.ascontiguousarray(other), start,
-                 hist.length.astype(np.int64))
+    return _Flat(np.where(failed, -1, obs).astype(np.int64), np.ascontiguousarray(other),
+                 np.where(failed, NO_INSPECTION, insp).astype(np.int64), start, hist.length.astype(np.int64))
 
 
 @numba.njit(cache=True)
-def _e_step(P, Z, obs, other, start, length, weight, m):  # pragma: no cover - compiled
-    """Weighted log-likelihood, transition counts ``(n, n)`` and state-symbol counts ``(m, K)``;
-    ``(bad_cycle, bad_step)`` of the first impossible step (``-1, -1`` if none)."""
+def _e_step(P, Z, d, obs, other, insp, start, length, weight, m):  # pragma: no cover - compiled
+    """Weighted log-likelihood, transition counts ``(n, n)``, state-symbol counts ``(m, K)`` and
+    state-outcome counts ``(m, 2)`` of the inspections; ``(bad_cycle, bad_step)`` of the first
+    impossible step (``-1, -1`` if none)."""
     ns = P.shape[0]
     K = Z.shape[1]
     counts = np.zeros((ns, ns))
     zc = np.zeros((m, K))
+    dc = np.zeros((m, 2))
     ll = 0.0
     tmax = 1
     for c in range(length.shape[0]):
@@ -243,10 +253,15 @@ def _e_step(P, Z, obs, other, start, length, weight, m):  # pragma: no cover - c
         s0 = start[c]
         for k in range(L):
             o = obs[s0 + k]
+            r = insp[s0 + k]
             for s in range(ns):
                 e = other[s0 + k, s]
                 if o >= 0 and s < m:
                     e *= Z[s, o]
+                if r == 0 and s < m:
+                    e *= 1.0 - d[s]
+                elif r == 1 and s < m:
+                    e *= d[s]
                 ev[k, s] = e
         for k in range(L):
             tot = 0.0
@@ -261,7 +276,7 @@ def _e_step(P, Z, obs, other, start, length, weight, m):  # pragma: no cover - c
                 alpha[k, j] = a
                 tot += a
             if not tot > 0.0:
-                return -np.inf, counts, zc, c, k
+                return -np.inf, counts, zc, dc, c, k
             for j in range(ns):
                 alpha[k, j] /= tot
             scale[k] = tot
@@ -273,6 +288,10 @@ def _e_step(P, Z, obs, other, start, length, weight, m):  # pragma: no cover - c
             if o >= 0:
                 for s in range(m):
                     zc[s, o] += w * alpha[k, s] * beta[s]
+            r = insp[s0 + k]
+            if r >= 0:
+                for s in range(m):
+                    dc[s, r] += w * alpha[k, s] * beta[s]
             for j in range(ns):
                 wv[j] = ev[k, j] * beta[j] / scale[k]
             for i in range(ns):
@@ -286,7 +305,7 @@ def _e_step(P, Z, obs, other, start, length, weight, m):  # pragma: no cover - c
                 nb[i] = acc
             for i in range(ns):
                 beta[i] = nb[i]
-    return ll, counts, zc, -1, -1
+    return ll, counts, zc, dc, -1, -1
 
 
 class ImpossibleHistory(InputError):
@@ -299,11 +318,12 @@ class ImpossibleHistory(InputError):
                          "impossible under the current model (zero likelihood)")
 
 
-def _e(P: np.ndarray, Z: np.ndarray, flat: _Flat, weight: np.ndarray, m: int):
-    ll, counts, zc, bad_c, bad_k = _e_step(P, Z, flat.obs, flat.other, flat.start, flat.length, weight, m)
+def _e(P: np.ndarray, Z: np.ndarray, d: np.ndarray, flat: _Flat, weight: np.ndarray, m: int):
+    ll, counts, zc, dc, bad_c, bad_k = _e_step(P, Z, d, flat.obs, flat.other, flat.insp, flat.start, flat.length,
+                                               weight, m)
     if bad_c >= 0:
         raise ImpossibleHistory(bad_c, bad_k + 1)
-    return float(ll), counts, zc
+    return float(ll), counts, zc, dc
 
 
 def _check_emission(emission: np.ndarray, n_states: int = 5) -> np.ndarray:
@@ -353,8 +373,8 @@ def log_likelihood(transition: np.ndarray, hist: Histories, emission: np.ndarray
     P = np.ascontiguousarray(transition, dtype=float)
     Z = _check_emission(emission, P.shape[0])
     m = Z.shape[0]
-    flat = _flatten(hist, P.shape[0], m, _check_detect(detect, m), Z.shape[1])
-    return _e(P, np.ascontiguousarray(Z), flat, _weights(weights, hist.n_cycles), m)[0]
+    flat = _flatten(hist, P.shape[0], m, Z.shape[1])
+    return _e(P, np.ascontiguousarray(Z), _check_detect(detect, m), flat, _weights(weights, hist.n_cycles), m)[0]
 
 
 def _m_step(M: np.ndarray, counts: np.ndarray, support: np.ndarray, rows: int) -> np.ndarray:
@@ -368,16 +388,23 @@ def _m_step(M: np.ndarray, counts: np.ndarray, support: np.ndarray, rows: int) -
     return new
 
 
-def _em_run(P: np.ndarray, Z: np.ndarray, flat: _Flat, w: np.ndarray, m: int, fit_emission: bool,
-            max_iter: int, tol: float) -> tuple:
-    """One EM run from ``(P, Z)``; the zeros of both are kept."""
+def _detect_step(d: np.ndarray, dc: np.ndarray) -> np.ndarray:
+    """The M-step of the inspection quality: per state, its expected defect reports over its expected
+    inspections (a state never inspected keeps its value)."""
+    seen = dc.sum(axis=1)
+    return np.where(seen > 0, dc[:, 1] / np.where(seen > 0, seen, 1.0), d)
+
+
+def _em_run(P: np.ndarray, Z: np.ndarray, d: np.ndarray, flat: _Flat, w: np.ndarray, m: int, fit_emission: bool,
+            fit_detect: bool, max_iter: int, tol: float) -> tuple:
+    """One EM run from ``(P, Z, d)``; the zeros of P and Z (and a ``d`` of 0 or 1) are kept."""
     support, zsupport = P > 0, Z > 0
     trace: list[float] = []
     converged = False
-    counts, zc = np.zeros_like(P), np.zeros_like(Z)
+    counts, zc, dc = np.zeros_like(P), np.zeros_like(Z), np.zeros((m, 2))
     it = 0
     for it in range(1, max_iter + 1):
-        ll, counts, zc = _e(P, Z, flat, w, m)
+        ll, counts, zc, dc = _e(P, Z, d, flat, w, m)
         trace.append(ll)
         if len(trace) > 1 and trace[-1] - trace[-2] <= tol * abs(trace[-1]):
             converged = True
@@ -386,10 +413,12 @@ def _em_run(P: np.ndarray, Z: np.ndarray, flat: _Flat, w: np.ndarray, m: int, fi
         P = _m_step(P, counts, support, m)
         if fit_emission:
             Z = _m_step(Z, zc, zsupport, m)
+        if fit_detect:
+            d = _detect_step(d, dc)
     else:
-        ll, counts, zc = _e(P, Z, flat, w, m)
+        ll, counts, zc, dc = _e(P, Z, d, flat, w, m)
         trace.append(ll)
-    return P, Z, np.asarray(trace), it, converged, counts, zc
+    return P, Z, d, np.asarray(trace), it, converged, counts, zc, dc
 
 
 def _random_start(rng: np.random.Generator, M: np.ndarray, rows: int) -> np.ndarray:
@@ -411,11 +440,13 @@ def estimate_transition(
     *,
     detect: np.ndarray | None = None,
     fit_emission: bool = False,
+    fit_detect: bool = False,
     n_starts: int = 1,
     seed: int | np.random.SeedSequence | None = 0,
     weights: np.ndarray | None = None,
 ) -> EMResult:
-    """EM estimate of P (and of Z with ``fit_emission``) from ``hist`` (see the module docstring).
+    """EM estimate of P (and of Z with ``fit_emission``, of ``detect`` with ``fit_detect``) from ``hist``
+    (see the module docstring).
 
     Parameters
     ----------
@@ -435,6 +466,10 @@ def estimate_transition(
         degraded state). Default: the start problem's ``detect``, else perfect inspection.
     fit_emission:
         Also estimate Z (hard symbols).
+    fit_detect:
+        Also estimate ``detect`` from the inspection outcomes. The start is ``detect`` (EM keeps a 0 or
+        a 1: a perfect inspection stays perfect, so start from an interior value to fit it); the random
+        starts draw each entry uniformly from (0, 1).
     n_starts:
         Starts of EM: the given one and ``n_starts - 1`` random ones (module docstring); the run of the
         largest final log-likelihood is returned.
@@ -450,32 +485,34 @@ def estimate_transition(
     if int(n_starts) < 1:
         raise InputError("n_starts", n_starts, "must be >= 1")
     d = _check_detect(problem_detect if detect is None else detect, m)
-    flat = _flatten(hist, P.shape[0], m, d, Z.shape[1])
+    flat = _flatten(hist, P.shape[0], m, Z.shape[1])
     w = _weights(weights, hist.n_cycles)
-    starts = [(P, Z)]
+    starts = [(P, Z, d)]
     for ss in spawn(seed, int(n_starts) - 1):
         rng = as_generator(ss)
-        starts.append((_random_start(rng, P, m), _random_start(rng, Z, m) if fit_emission else Z))
+        starts.append((_random_start(rng, P, m), _random_start(rng, Z, m) if fit_emission else Z,
+                       rng.uniform(0.0, 1.0, m) if fit_detect else d))
     best, finals = None, []
-    for k, (P0, Z0) in enumerate(starts):
+    for k, (P0, Z0, d0) in enumerate(starts):
         try:
-            run = _em_run(P0, Z0, flat, w, m, fit_emission, int(max_iter), float(tol))
+            run = _em_run(P0, Z0, d0, flat, w, m, fit_emission, fit_detect, int(max_iter), float(tol))
         except ImpossibleHistory:
             if k == 0:
                 raise
             finals.append(-np.inf)  # a random start can make an observed path impossible: dropped
             continue
-        finals.append(float(run[2][-1]))
-        if best is None or finals[-1] > best[0][2][-1]:
+        finals.append(float(run[3][-1]))
+        if best is None or finals[-1] > best[0][3][-1]:
             best = (run, k)
     if best is None:  # pragma: no cover - start 0 raised above
         raise ImpossibleHistory(0, 1)
-    (P, Z, trace, it, converged, counts, zc), k_best = best
+    (P, Z, d, trace, it, converged, counts, zc, dc), k_best = best
     counts = counts.copy()
     counts[m:] = 0.0
-    for a in (P, Z, counts, zc):
+    d = np.array(d, dtype=float)
+    for a in (P, Z, d, counts, zc, dc):
         a.setflags(write=False)
-    return EMResult(P, trace, it, converged, counts, Z, zc, np.asarray(finals), k_best)
+    return EMResult(P, trace, it, converged, counts, Z, zc, np.asarray(finals), k_best, d, dc)
 
 
 def simulate_histories(

@@ -1,4 +1,5 @@
-"""Fitting a case's transition matrix (and confusion matrix) from a maintenance log, with bootstrap CIs.
+"""Fitting a case's transition matrix (and confusion matrix, inspection quality) from a maintenance log, with
+bootstrap CIs.
 
 :func:`fit_logs` runs the multi-start EM of :mod:`cbm_pomdp.observe.estimation` on a validated log
 (:mod:`cbm_pomdp.observe.logs`), starting from the structure config's transition matrix (its zeros
@@ -7,7 +8,10 @@ every estimated entry comes from the **nonparametric bootstrap over assets**: re
 the log's assets with replacement (all cycles of a drawn asset together, since an asset's cycles
 share its conditions), refit from near the estimate (one EM run from ``0.9 * estimate + 0.1 *
 even rows``: warm, but off the boundary, since EM keeps a zero where it starts), and take the
-percentile interval ``[q_(1-level)/2, q_(1+level)/2]`` of each entry over the resamples. Resample ``b`` draws
+percentile interval ``[q_(1-level)/2, q_(1+level)/2]`` of each entry over the resamples. The inspection
+quality (``fit_detect``: the false-alarm and detection probabilities) is fitted the same way; EM keeps a
+probability of 0 or 1 where it starts, so its start is the structure's value pulled towards 1/2 by
+:data:`WARM_MIX` (a perfect inspection starts at 0.05 and 0.95). Resample ``b`` draws
 from the ``b``-th :func:`cbm_common.spawn` child of the bootstrap seed, so the result is the same for
 any number of worker processes.
 
@@ -35,7 +39,7 @@ from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
 from cbm_pomdp.observe.logs import MaintenanceLog
 
-__all__ = ["FitResult", "check_fit_confusion", "dump_config", "fit_logs", "fitted_config"]
+__all__ = ["FitResult", "check_fit_confusion", "check_fit_detect", "dump_config", "fit_logs", "fitted_config"]
 
 #: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
 WARM_MIX = 0.1
@@ -73,6 +77,12 @@ class FitResult:
         The observation labels (the columns of Z).
     given_states:
         The structure's ``[model] states`` in the user's order (the order of the written matrices).
+    fit_detect:
+        Whether the inspection quality was fitted.
+    boot_detect:
+        ``(B, m)`` the inspection quality of each bootstrap resample (``None`` unless fitted).
+    detect_lo, detect_hi:
+        The intervals of the false-alarm and detection probabilities (``None`` unless fitted).
     """
 
     problem: CBMProblem
@@ -96,6 +106,10 @@ class FitResult:
     logs: str = "logs"
     labels: tuple[str, ...] = ()
     given_states: tuple[str, ...] = ()
+    fit_detect: bool = False
+    boot_detect: np.ndarray | None = None
+    detect_lo: np.ndarray | None = None
+    detect_hi: np.ndarray | None = None
 
     @property
     def log_likelihood(self) -> float:
@@ -106,6 +120,12 @@ class FitResult:
         """``(n, n)`` the estimate (canonical order), as written to the fitted config."""
         return self.problem.transition
 
+    @property
+    def detect(self) -> np.ndarray:
+        """``(m,)`` the inspection quality (false alarm, then detection per degraded state): the fitted
+        one with ``fit_detect``, else the structure's."""
+        return self.problem.detect
+
 
 def check_fit_confusion(case: MaintenanceCase) -> None:
     """Refuse to fit Z unless the observations are a confusion matrix (the matrix the fit replaces)."""
@@ -114,14 +134,22 @@ def check_fit_confusion(case: MaintenanceCase) -> None:
                          f'observations: {case.source.kind})')
 
 
-def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray]:
+def check_fit_detect(log: MaintenanceLog) -> None:
+    """Refuse to fit the inspection quality from a log without inspection outcomes."""
+    if not np.any(log.histories.inspection >= 0):
+        raise InputError("fit_detect", True, f"{log.source} records no inspection outcome (clean or defect), so it "
+                         "says nothing about the inspection quality")
+
+
+def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One bootstrap resample (a worker's task): asset multiplicities -> cycle weights -> warm EM."""
-    hist, Z, start, asset, n_assets, ss, fit_z, max_iter, tol = args
+    hist, Z, start, asset, n_assets, ss, fit_z, fit_d, max_iter, tol = args
     draw = as_generator(ss).integers(0, n_assets, n_assets)
     weights = np.bincount(draw, minlength=n_assets)[asset].astype(float)
     # a resample of a possible log stays possible: its cycles are the log's
-    em = estimate_transition(hist, Z, start=start, max_iter=max_iter, tol=tol, fit_emission=fit_z, weights=weights)
-    return np.asarray(em.transition), np.asarray(em.emission)
+    em = estimate_transition(hist, Z, start=start, max_iter=max_iter, tol=tol, fit_emission=fit_z,
+                             fit_detect=fit_d, weights=weights)
+    return np.asarray(em.transition), np.asarray(em.emission), np.asarray(em.detect)
 
 
 def fit_logs(
@@ -132,13 +160,15 @@ def fit_logs(
     bootstrap: int = 200,
     level: float = 0.90,
     fit_confusion: bool = False,
+    fit_detect: bool = False,
     seed: int = 0,
     workers: int = 1,
     max_iter: int = 1000,
     tol: float = 1e-9,
     progress: bool = True,
 ) -> FitResult:
-    """Fit P (and Z with ``fit_confusion``) of ``case`` to ``log`` (module docstring).
+    """Fit P (and Z with ``fit_confusion``, the inspection quality with ``fit_detect``) of ``case`` to
+    ``log`` (module docstring).
 
     Parameters
     ----------
@@ -150,6 +180,9 @@ def fit_logs(
         matrix: ``[observation] kind = "confusion"``).
     n_starts:
         EM starts (the structure's matrix and ``n_starts - 1`` random ones).
+    fit_detect:
+        Also fit the false-alarm and detection probabilities (needs inspection outcomes in the log);
+        the structure's ``[inspection]`` values, pulled towards 1/2, are EM's first start.
     bootstrap:
         Bootstrap resamples ``B`` (0: no intervals).
     level:
@@ -169,12 +202,16 @@ def fit_logs(
         raise InputError("workers", workers, "must be an integer >= 1")
     if fit_confusion:
         check_fit_confusion(case)
+    if fit_detect:
+        check_fit_detect(log)
     problem = case.problem
+    d_start = (1 - WARM_MIX) * np.asarray(problem.detect) + WARM_MIX * 0.5 if fit_detect else None
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
     seed_starts, seed_boot = spawn(seed, 2)
     try:
-        em = estimate_transition(log.histories, Z, start=problem, max_iter=max_iter, tol=tol,
-                                 fit_emission=fit_confusion, n_starts=int(n_starts), seed=seed_starts)
+        em = estimate_transition(log.histories, Z, start=problem, max_iter=max_iter, tol=tol, detect=d_start,
+                                 fit_emission=fit_confusion, fit_detect=bool(fit_detect), n_starts=int(n_starts),
+                                 seed=seed_starts)
     except ImpossibleHistory as exc:
         row = int(log.rows[exc.cycle, exc.step - 1])
         a = log.assets[int(log.asset[exc.cycle])]
@@ -182,7 +219,8 @@ def fit_logs(
                          f"step {exc.step}", "impossible under the structure config: a transition its zero pattern "
                          "forbids, or an observation or inspection outcome of probability 0") from None
     try:
-        fitted = problem.replace(transition=_clean_rows(em.transition, problem.n_alive))
+        fitted = problem.replace(transition=_clean_rows(em.transition, problem.n_alive),
+                                 **({"detection": np.clip(em.detect, 0.0, 1.0)} if fit_detect else {}))
     except InputError as exc:
         raise InputError("logs", log.source, f"the fitted chain is not a valid model ({exc}); the log holds too "
                          "little about some state (no failure from it?)") from None
@@ -195,10 +233,11 @@ def fit_logs(
     Z0 = np.asarray(em.emission)
     if fit_confusion:
         Z0 = (1 - WARM_MIX) * Z0 + WARM_MIX * _flat(Z > 0)
-    warm = problem.replace(transition=P0)
-    tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, max_iter, tol)
+    d0 = (1 - WARM_MIX) * np.asarray(em.detect) + WARM_MIX * 0.5 if fit_detect else problem.detect
+    warm = problem.replace(transition=P0, detection=d0)
+    tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, bool(fit_detect), max_iter, tol)
              for ss in spawn(seed_boot, B)]
-    results: list[tuple[np.ndarray, np.ndarray]] = []
+    results: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     bar = progress_bar(total=B, enabled=progress, desc="bootstrap", unit="resample")
     try:
         if int(workers) == 1 or B < 2:
@@ -215,17 +254,20 @@ def fit_logs(
     n = problem.n_states
     boot_p = np.array([r[0] for r in results]) if results else np.zeros((0, n, n))
     boot_z = (np.array([r[1] for r in results]) if results else np.zeros((0, *Z.shape))) if fit_confusion else None
+    boot_d = (np.array([r[2] for r in results]) if results else np.zeros((0, m))) if fit_detect else None
     q = [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
     if B:
         lo, hi = np.quantile(boot_p, q, axis=0)
         zlo, zhi = np.quantile(boot_z, q, axis=0) if fit_confusion else (None, None)
+        dlo, dhi = np.quantile(boot_d, q, axis=0) if fit_detect else (None, None)
     else:
         lo = hi = np.asarray(em.transition)
         zlo = zhi = np.asarray(em.emission) if fit_confusion else None
+        dlo = dhi = np.asarray(fitted.detect) if fit_detect else None
     return FitResult(fitted, em, np.asarray(em.emission), bool(fit_confusion), boot_p, boot_z, float(level),
                      lo, hi, zlo, zhi, log.n_assets, log.n_cycles, log.n_steps, log.censoring(), int(n_starts), B,
                      int(seed), log.source, tuple(case.source.labels),
-                     tuple(problem.given_states))
+                     tuple(problem.given_states), bool(fit_detect), boot_d, dlo, dhi)
 
 
 def _flat(support: np.ndarray) -> np.ndarray:
@@ -304,6 +346,15 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
         sec["confusion_counts"] = _given(fit, fit.em.emission_counts, rows_alive=True, cols=False)
         sec["confusion_lo"] = _given(fit, fit.emission_lo, rows_alive=True, cols=False)
         sec["confusion_hi"] = _given(fit, fit.emission_hi, rows_alive=True, cols=False)
+    if fit.fit_detect:
+        alive = [s for s in (fit.given_states or p.states) if s not in p.failed]
+        canon = [p.states.index(s) for s in alive]  # the alive states' canonical indices = detect's
+        det = {s: float(fit.detect[i]) for s, i in zip(alive, canon, strict=True)}
+        out["inspection"] = {"detection": {s: v for s, v in det.items() if s != p.new}, "false_alarm": det[p.new]}
+        sec["inspection_counts"] = {s: [float(x) for x in fit.em.detect_counts[i]] for s, i in
+                                    zip(alive, canon, strict=True)}
+        sec["detection_lo"] = {s: float(fit.detect_lo[i]) for s, i in zip(alive, canon, strict=True)}
+        sec["detection_hi"] = {s: float(fit.detect_hi[i]) for s, i in zip(alive, canon, strict=True)}
     out["fit"] = sec
     return out
 

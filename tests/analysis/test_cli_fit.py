@@ -105,6 +105,46 @@ def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
     np.testing.assert_allclose(fit["confusion_hi"], lib.emission_hi, atol=1e-12)
 
 
+def test_fit_detect_writes_the_fitted_inspection_quality(files, tmp_path):
+    out, rep = tmp_path / "d.toml", tmp_path / "rep"
+    res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+              "--bootstrap", "8", "--starts", "2", "--fit-detect", "--no-progress", "--report", str(rep))
+    assert res.exit_code == 0, res.output
+    assert "false alarm (new)" in res.stdout and "detection (severe)" in res.stdout
+    lib = fit_logs(read_logs(files / "logs.csv", PUMP.problem, OBS), PUMP, n_starts=2, bootstrap=8, fit_detect=True,
+                   progress=False)
+    case = load_case(out)
+    np.testing.assert_allclose(case.problem.detect, lib.em.detect, atol=1e-12)
+    np.testing.assert_allclose(case.problem.transition, lib.transition, atol=1e-12)
+    assert not np.allclose(case.problem.detect, PUMP.problem.detect, atol=1e-6)  # it moved
+    data = tomllib.loads(out.read_text())
+    assert set(data["inspection"]["detection"]) == {"worn", "severe"} and "false_alarm" in data["inspection"]
+    fit = data["fit"]
+    for i, state in enumerate(("new", "worn", "severe")):
+        assert fit["detection_lo"][state] == pytest.approx(lib.detect_lo[i], abs=1e-12)
+        assert fit["detection_hi"][state] == pytest.approx(lib.detect_hi[i], abs=1e-12)
+        assert fit["detection_lo"][state] <= fit["detection_hi"][state]
+        assert sum(fit["inspection_counts"][state]) == pytest.approx(lib.em.detect_counts[i].sum(), rel=1e-9)
+    insp = pd.read_csv(rep / "tables" / "fit_inspection.csv")
+    assert list(insp["state"]) == ["new", "worn", "severe"]
+    np.testing.assert_allclose(insp["estimate"], lib.em.detect, atol=1e-12)
+    # every inspection outcome counted once: the expected inspections add up to the log's inspections
+    frame = pd.read_csv(files / "logs.csv", keep_default_na=False)
+    assert insp["expected_inspections"].sum() == pytest.approx((frame["inspection"] != "").sum(), rel=1e-9)
+    assert insp["expected_defect_reports"].sum() == pytest.approx((frame["inspection"] == "defect").sum(), rel=1e-9)
+
+
+def test_fit_detect_needs_inspection_outcomes(files, tmp_path):
+    path, out = tmp_path / "noinsp.csv", tmp_path / "o.toml"
+    write_logs(simulate_logs(PUMP.problem, OBS, 20, 40, inspect_every=None, seed=3), path)  # labels and failures
+    res = run("--logs", str(path), "--config", str(files / "pump.toml"), "--out", str(out), "--fit-detect",
+              "--bootstrap", "2", "--no-progress")
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --fit-detect: ") and "no inspection outcome" in lines[0]
+    assert not out.exists()
+
+
 def _bad(files, tmp_path, edit):
     frame = pd.read_csv(files / "logs.csv", dtype=str, keep_default_na=False)
     edit(frame)
@@ -173,6 +213,20 @@ def test_the_shipped_example_log_is_what_its_docs_say():
     again = simulate_logs(PUMP.problem, OBS, 20, 40, inspect_every=4, replace_labels=("alarm",), seed=2026)
     again = again.fillna("").astype(str)
     pd.testing.assert_frame_equal(shipped, again)
+
+
+def test_a_state_rarely_inspected_is_flagged_when_detection_is_fitted(tmp_path):
+    # the shipped log replaces on the first alarm, so the severe state is inspected about twice in all
+    ref = resources.files("cbm_pomdp") / "data" / "examples" / "pump_logs.csv"
+    (tmp_path / "pump.toml").write_text(example_text("pump"))
+    with resources.as_file(ref) as path:
+        res = run("--logs", str(path), "--config", str(tmp_path / "pump.toml"), "--out", str(tmp_path / "f.toml"),
+                  "--fit-detect", "--bootstrap", "3", "--no-progress", "--format", "json")
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    counts = summary["fit"]["inspection_counts"]
+    assert set(summary["poorly_inspected"]) == {s for s, c in counts.items() if sum(c) < 10} == {"severe"}
+    assert summary["poorly_inspected"]["severe"] == pytest.approx(sum(counts["severe"]))
 
 
 def test_pomdp_robustness_respects_the_solver_bounds(files, tmp_path):

@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from scipy.stats import binomtest
+from scipy.stats import binomtest, chi2
 
 from cbm_common import InputError, spawn
 from cbm_pomdp.case import example, load_case
@@ -57,9 +57,10 @@ def _evidence(s, o, r, q, problem, Z):
 
 
 def _brute(P, problem, Z):
-    """Likelihood, expected transition counts and state-symbol counts by enumerating every state path."""
+    """Likelihood, expected transition counts, state-symbol counts and state-outcome counts of the
+    inspections (clean, defect) by enumerating every state path."""
     n = P.shape[0]
-    ll, N, G = 0.0, np.zeros((n, n)), np.zeros(Z.shape)
+    ll, N, G, D = 0.0, np.zeros((n, n)), np.zeros(Z.shape), np.zeros((problem.n_alive, 2))
     for obs, rev, insp in CYCLES:
         paths = {}
         for path in itertools.product(range(n), repeat=len(obs)):
@@ -73,18 +74,20 @@ def _brute(P, problem, Z):
         ll += np.log(total)
         for path, w in paths.items():
             prev = 0
-            for s, o in zip(path, obs, strict=True):
+            for s, o, q in zip(path, obs, insp, strict=True):
                 N[prev, s] += w / total
                 if o >= 0:
                     G[s, o] += w / total
+                if q >= 0:
+                    D[s, q] += w / total
                 prev = s
-    return ll, N, G
+    return ll, N, G, D
 
 
 def test_imperfect_inspection_evidence_equals_brute_force_enumeration():
     P = TWO.transition
     hist = _histories()
-    ll, N, G = _brute(P, TWO, Z2)
+    ll, N, G, _ = _brute(P, TWO, Z2)
     assert log_likelihood(P, hist, Z2, detect=TWO.detect) == pytest.approx(ll, rel=1e-12)
     # one EM step: P1 = expected counts normalised per row, Z1 = expected occupancy per symbol
     em = estimate_transition(hist, Z2, start=TWO, max_iter=1, fit_emission=True)
@@ -95,6 +98,40 @@ def test_imperfect_inspection_evidence_equals_brute_force_enumeration():
     doubled = _histories([*CYCLES, CYCLES[1]])
     w = np.array([1.0, 2.0, 1.0, 1.0, 1.0])
     assert log_likelihood(P, hist, Z2, TWO.detect, w) == pytest.approx(log_likelihood(P, doubled, Z2, TWO.detect))
+
+
+def test_one_em_step_of_the_inspection_quality_equals_brute_force_enumeration():
+    hist = _histories()
+    _, N, _, D = _brute(TWO.transition, TWO, Z2)
+    em = estimate_transition(hist, Z2, start=TWO, max_iter=1, fit_detect=True)
+    # the M-step: expected defect reports of each state over its expected inspections
+    np.testing.assert_allclose(em.detect, D[:, 1] / D.sum(axis=1), rtol=1e-10)
+    m = TWO.n_alive
+    np.testing.assert_allclose(em.transition[:m], N[:m] / N[:m].sum(axis=1, keepdims=True), rtol=1e-10, atol=1e-14)
+    # EM keeps a probability of 0 or 1 where it starts (no false alarms, a crack always found)
+    edge = estimate_transition(hist, Z2, start=TWO.replace(detection=[0.0, 0.7, 1.0]), max_iter=20, fit_detect=True)
+    assert edge.detect[0] == 0.0 and edge.detect[2] == 1.0 and 0.0 < edge.detect[1] < 1.0
+    # without fit_detect the given quality is kept; the counts (of the last E-step: with no iteration, at
+    # the start) are reported all the same
+    kept = estimate_transition(hist, Z2, start=TWO, max_iter=0)
+    np.testing.assert_array_equal(kept.detect, TWO.detect)
+    np.testing.assert_allclose(kept.detect_counts, D, rtol=1e-10)
+
+
+def test_the_fitted_inspection_quality_passes_a_likelihood_ratio_test_and_a_wrong_one_fails():
+    # 2 (l(fitted P, d) - l(P fitted with d fixed)) ~ chi2(3) when d is the truth (Wilks): 0.1 % level
+    log = _two_logs(300, 80, seed=5)
+    start = TWO.replace(detection=[0.5, 0.5, 0.5])
+    full = estimate_transition(log.histories, Z2, start=start, fit_detect=True, tol=1e-12)
+    at_truth = estimate_transition(log.histories, Z2, start=TWO, tol=1e-12)
+    wrong = estimate_transition(log.histories, Z2, start=TWO.replace(detection=[0.2, 0.4, 0.6]), tol=1e-12)
+    crit = chi2.ppf(0.999, 3)
+    assert full.final_log_likelihood >= at_truth.final_log_likelihood - 1e-6
+    assert 2 * (full.final_log_likelihood - at_truth.final_log_likelihood) < crit
+    assert 2 * (full.final_log_likelihood - wrong.final_log_likelihood) > crit
+    ll = full.log_likelihood
+    assert np.all(np.diff(ll) >= -1e-10 * np.abs(ll[1:]))
+    assert np.array_equal(full.transition > 0, TWO.transition > 0)
 
 
 def test_an_impossible_step_is_refused():
