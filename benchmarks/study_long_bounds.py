@@ -20,7 +20,6 @@ machine without changing each other's times much. Written: ``benchmarks/results/
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 from pathlib import Path
@@ -79,10 +78,7 @@ def main() -> None:
     HSVI(time_limit=5).solve(maintenance_chain(3))  # compile the numba kernels before the clock runs
     rows = [r for p in args.problems if (r := study(p, args.solver, args.time_limit)) is not None]
     if rows:
-        with open(OUT / "summary.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        write_csv(OUT / "summary.csv", [list(r.values()) for r in rows], list(rows[0]))
         print(f"\nwritten: {OUT}")
 
 
