@@ -284,12 +284,13 @@ def fit_report(fit: FitResult, case: MaintenanceCase, figure_dir: Path, robust: 
             f"P(label | state) re-estimated from the expected state occupancy; {pct} intervals."),
             tables={"fit_confusion": tables["fit_confusion"]}))
     if "fit_inspection" in tables:
+        rare = weak_inspections(fit)
         sections.append(ReportSection("Inspection-quality estimates", (
             "P(an inspection reports a defect | state): the false-alarm probability of the new state and the "
             f"detection probability of each degraded state, from the expected state at each clean or defect "
             f"inspection outcome; {pct} intervals. Few expected inspections of a state mean a wide interval."
-            + ("" if not weak_inspections(fit) else " **Poorly determined:** " + ", ".join(
-                f"`{st}` (inspected {x:.1f} times)" for st, x in weak_inspections(fit).items())
+            + ("" if not rare else " **Poorly determined:** " + ", ".join(
+                f"`{st}` (inspected {x:.1f} times)" for st, x in rare.items())
                + f": fewer than {FEW_TRANSITIONS:g} expected inspections of the state.")),
             tables={"fit_inspection": tables["fit_inspection"]}))
     if robust is not None:
