@@ -114,7 +114,6 @@ def register(app: typer.Typer) -> None:
             from cbm_pomdp.model import load_toml
             from cbm_pomdp.observe.fit import (
                 check_fit_confusion,
-                check_fit_detect,
                 dump_config,
                 fit_logs,
                 fitted_config,
@@ -134,8 +133,6 @@ def register(app: typer.Typer) -> None:
                 check_fit_confusion(case)
             obs = case.source.observation_model()
             log = read_logs(logs, case.problem, obs, labels=case.source.labels)
-            if fit_detect:
-                check_fit_detect(log)
             res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level, fit_confusion=fit_confusion,
                            fit_detect=fit_detect, seed=seed, workers=workers, progress=progress)
             structure = load_toml(config)

@@ -205,7 +205,7 @@ def fit_logs(
     if fit_detect:
         check_fit_detect(log)
     problem = case.problem
-    d_start = (1 - WARM_MIX) * np.asarray(problem.detect) + WARM_MIX * 0.5 if fit_detect else None
+    d_start = _off_boundary(problem.detect) if fit_detect else None
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
     seed_starts, seed_boot = spawn(seed, 2)
     try:
@@ -233,7 +233,7 @@ def fit_logs(
     Z0 = np.asarray(em.emission)
     if fit_confusion:
         Z0 = (1 - WARM_MIX) * Z0 + WARM_MIX * _flat(Z > 0)
-    d0 = (1 - WARM_MIX) * np.asarray(em.detect) + WARM_MIX * 0.5 if fit_detect else problem.detect
+    d0 = _off_boundary(em.detect) if fit_detect else problem.detect
     warm = problem.replace(transition=P0, detection=d0)
     tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, bool(fit_detect), max_iter, tol)
              for ss in spawn(seed_boot, B)]
@@ -268,6 +268,11 @@ def fit_logs(
                      lo, hi, zlo, zhi, log.n_assets, log.n_cycles, log.n_steps, log.censoring(), int(n_starts), B,
                      int(seed), log.source, tuple(case.source.labels),
                      tuple(problem.given_states), bool(fit_detect), boot_d, dlo, dhi)
+
+
+def _off_boundary(detect: np.ndarray) -> np.ndarray:
+    """Probabilities pulled towards 1/2 by :data:`WARM_MIX` (EM keeps a 0 or a 1 where it starts)."""
+    return (1 - WARM_MIX) * np.asarray(detect, dtype=float) + WARM_MIX * 0.5
 
 
 def _flat(support: np.ndarray) -> np.ndarray:
