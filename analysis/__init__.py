@@ -9,19 +9,19 @@ import importlib
 from typing import Any
 
 _LAZY = {
-    "reproduce": "analysis.studies",
-    "ReproduceConfig": "analysis.studies",
-    "ReproduceResult": "analysis.studies",
-    "StudyContext": "analysis.studies",
-    "Report": "analysis.reports",
-    "ReportSection": "analysis.reports",
-    "write_report": "analysis.reports",
-    "run_sweep": "analysis.sweeps",
-    "SweepSettings": "analysis.sweeps",
-    "read_store": "analysis.sweeps",
-    "tornado": "analysis.sensitivity",
-    "winner_map": "analysis.sensitivity",
-    "value_of_information": "analysis.sensitivity",
+    "reproduce": "analysis.studies.reproduce",
+    "ReproduceConfig": "analysis.studies.reproduce",
+    "ReproduceResult": "analysis.studies.reproduce",
+    "StudyContext": "analysis.studies.reproduce",
+    "Report": "analysis.output.render",
+    "ReportSection": "analysis.output.render",
+    "write_report": "analysis.output.render",
+    "run_sweep": "analysis.sweeps.grid",
+    "SweepSettings": "analysis.sweeps.grid",
+    "read_store": "analysis.sweeps.grid",
+    "tornado": "analysis.sweeps.sensitivity",
+    "winner_map": "analysis.sweeps.sensitivity",
+    "value_of_information": "analysis.sweeps.sensitivity",
 }
 
 __all__ = sorted(_LAZY)

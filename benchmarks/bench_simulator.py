@@ -94,9 +94,9 @@ def versus_solve_ivp(duration_s: float, reps: int) -> dict:
 def peak_memory(n: int, duration_s: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bank.npz"
-        cbm = [sys.executable, "-c", "from analysis.cli import main; main()"]
+        cbm = [sys.executable, "-c", "from analysis.cli.app import main; main()"]
         idle = subprocess.run(
-            [sys.executable, "-c", "import resource, numpy, scipy.signal, pandas, numba, simulator, analysis.cli;"
+            [sys.executable, "-c", "import resource, numpy, scipy.signal, pandas, numba, simulator, analysis.cli.app;"
              "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"],
             capture_output=True, text=True, check=True, cwd=ROOT)
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss

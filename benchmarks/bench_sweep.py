@@ -16,7 +16,7 @@ import pandas as pd
 
 
 def main() -> None:
-    from analysis.sweeps import VOLATILE_COLUMNS, SweepSettings, run_sweep
+    from analysis.sweeps.grid import VOLATILE_COLUMNS, SweepSettings, run_sweep
     from cbm_pomdp.observe.bank import default_bank
 
     ap = argparse.ArgumentParser()

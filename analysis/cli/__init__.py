@@ -1,0 +1,14 @@
+"""The ``cbm`` command line (the top room of :mod:`analysis`; it may import every other room).
+
+Files:
+
+* ``app.py``: the Typer app, command discovery, the error contract, :func:`main` (the console script);
+* ``options.py``: shared options and flags, :func:`~analysis.cli.options.handle_errors` (one line, exit 2);
+* ``inputs.py``: the case of ``--config``/``--bank``;
+* ``config_doc.py``: the embedded default configuration and the TOML text of ``cbm config show``;
+* ``commands/``: one module per ``cbm`` command, each with ``register(app)``.
+"""
+
+from analysis.cli.app import app, main
+
+__all__ = ["app", "main"]

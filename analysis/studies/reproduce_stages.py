@@ -1,0 +1,368 @@
+"""The stages of :func:`analysis.studies.reproduce.reproduce` (internal; the public API is in that module).
+
+Each stage is a function ``stage(run)`` that reads and fills the mutable working state :class:`Run`.
+Upstream stages are called through their Python APIs: :func:`simulator.simulate`,
+:func:`diagnostics.train.fit`, :func:`diagnostics.predict.diagnose`, :mod:`cbm_pomdp` (exact and
+Monte Carlo evaluation, optimisation, POMDP and LP solvers). Report assembly (the sections' text
+and tables) is in :mod:`analysis.studies.reproduce_report`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.output import figures as plots
+from analysis.reports.policy import excess_table
+from analysis.studies.paper import PAPER_TABLE3
+from cbm_common import spawn
+from cbm_pomdp.evaluation.exact import evaluate_exact
+from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+from cbm_pomdp.evaluation.optimize import optimize
+from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
+from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+from cbm_pomdp.solvers.grid_lp import GridLP
+from cbm_pomdp.solvers.info_bounds import inspection_only
+from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from diagnostics.calibration import calibration_report
+from diagnostics.ingest import Recordings, encode_labels
+from diagnostics.modeldir import save_model
+from diagnostics.predict import write_diagnosis
+from diagnostics.train import TrainConfig, fit
+from simulator.config import Operation
+from simulator.dataset import simulate
+
+__all__ = ["STAGES", "Run"]
+
+# seed children, one per random stage (so that changing one stage's size leaves the others alone)
+_FIELDS = ("cost_rate", "ecc", "ecl", "inspections", "preventive", "corrective")
+_SEEDS = ("sim_train", "sim_test", "sim_bank", "train", "post_test", "post_bank", "mc", "pomdp")
+
+
+@dataclass(eq=False)
+class Run:
+    """Working state of one reproduce run (filled stage by stage)."""
+
+    problem: CBMProblem
+    config: Any
+    seed: int
+    out: Path
+    scratch: Path
+    progress: bool = True
+    bank: PosteriorBank | None = None
+    test_bank: PosteriorBank | None = None
+    model: Any = None
+    datasets: dict[str, Any] = field(default_factory=dict)
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    figures: dict[str, Path] = field(default_factory=dict)
+    policies: dict[str, Any] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def seed_of(self, what: str) -> int:
+        child = spawn(self.seed, len(_SEEDS))[_SEEDS.index(what)]
+        return int(child.generate_state(1, np.uint32)[0])
+
+
+# ---------------------------------------------------------------------- 1. simulate
+def as_recordings(sb: Any, source: str) -> Any:
+    """A simulator signal bank as :class:`diagnostics.ingest.Recordings` (labels encoded, defect ids kept)."""
+
+    meta = sb.meta.reset_index(drop=True)
+    return Recordings(sb.signals, sb.fs_hz, encode_labels(sb.labels), meta["defect_id"].to_numpy(dtype=np.int64),
+                      meta, source)
+
+
+def stage_simulate(run: Run) -> None:
+
+    cfg = run.config
+    op = Operation() if cfg.duration_s is None else Operation(duration_s=cfg.duration_s)
+    common = {"operation": op, "progress": run.progress}
+    if cfg.n_train is None:
+        train = simulate("paper-train", seed=run.seed_of("sim_train"), **common)
+    else:
+        train = simulate("random", n=cfg.n_train, signals_per_defect=3, seed=run.seed_of("sim_train"), **common)
+    if cfg.n_test is None:
+        test = simulate("paper-test", seed=run.seed_of("sim_test"), **common)
+    else:
+        test = simulate("random", n=cfg.n_test, signals_per_defect=1, seed=run.seed_of("sim_test"), **common)
+    bank = simulate("random", n=cfg.n_bank, signals_per_defect=cfg.signals_per_defect,
+                    seed=run.seed_of("sim_bank"), **common)
+    names = {"train": "paper-train" if cfg.n_train is None else f"random (n={cfg.n_train})",
+             "test": "paper-test" if cfg.n_test is None else f"random (n={cfg.n_test})",
+             "bank": f"random (n={cfg.n_bank}, {cfg.signals_per_defect} signals per defect)"}
+    for key, sb in (("train", train), ("test", test), ("bank", bank)):
+        run.datasets[key] = as_recordings(sb, names[key])
+    run.info["datasets"] = {
+        k: {"protocol": names[k], "signals": int(run.datasets[k].n), "fs_hz": float(run.datasets[k].fs_hz),
+            "duration_s": float(run.datasets[k].signals.shape[2] / run.datasets[k].fs_hz)}
+        for k in names
+    }
+
+
+# ---------------------------------------------------------------------- 2. train
+def stage_train(run: Run) -> None:
+
+    cfg = run.config
+    # one torch thread: deterministic for any core count, and much faster than 2 contended threads
+    tcfg = TrainConfig(seed=run.seed_of("train"), max_epochs=cfg.max_epochs, patience=cfg.patience, device="cpu",
+                       n_threads=1)
+    run.model = fit(run.datasets["train"], tcfg)
+    save_model(run.model, run.out / "model")
+    m = run.model.metrics
+    run.info["training"] = {k: m.get(k) for k in ("n_train", "n_val", "best_epoch", "epochs_run", "train_wall_time_s")}
+
+
+# ---------------------------------------------------------------------- 3. diagnose
+def stage_diagnose(run: Run) -> None:
+
+    k = run.config.mc_passes
+    (run.out / "data").mkdir(exist_ok=True)
+    frames = {}
+    for key, seed_key, fname in (("test", "post_test", "test_bank.parquet"), ("bank", "post_bank", "bank.parquet")):
+        frame = write_diagnosis(run.model, run.datasets[key], run.out / "data" / fname, k=k,
+                                seed=run.seed_of(seed_key), device="cpu")
+        frames[key] = frame
+    run.test_bank = PosteriorBank.from_frame(frames["test"], source=f"test set ({run.datasets['test'].source})")
+    run.bank = PosteriorBank.from_frame(frames["bank"], source=f"held-out set ({run.datasets['bank'].source})")
+    rows = []
+    for key, bank in (("test", run.test_bank), ("bank", run.bank)):
+        rep = calibration_report(bank.probs, bank.states)
+        rec = np.diag(bank.confusion(normalize=True))
+        row = {"dataset": "test set" if key == "test" else "decision bank", "n": bank.n}
+        row.update({m: rep.get(m, math.nan) for m in ("accuracy", "nll", "brier", "ece")})
+        row.update({f"recall_{s}": float(r) for s, r in zip("HOIB", rec, strict=True)})
+        rows.append(row)
+    run.tables["diagnostics"] = pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------- 4. optimise
+def stage_optimise(run: Run) -> None:
+    """Optimal tau (TBR, TBI) and eta (CBR1, CBR2) with their exact cost curves.
+
+    The tau search stops by its lower-bound rule; for the figure the curve is continued up to
+    ``config.tau_max`` with exact evaluations.
+    """
+
+    curves_tau, curves_eta = [], []
+    for kind in ("tbr", "tbi", "cbr1", "cbr2"):
+        res = optimize(run.problem, kind, bank=run.bank)
+        run.policies[kind.upper()] = res.policy
+        curve = res.curve.copy()
+        if res.param == "tau":
+            cls = type(res.policy)
+            more = [{"tau": t, **{f: getattr(evaluate_exact(run.problem, cls(t)), f) for f in _FIELDS}}
+                    for t in range(int(curve["tau"].max()) + 1, run.config.tau_max + 1)]
+            curve = pd.concat([curve, pd.DataFrame(more)], ignore_index=True) if more else curve
+        curve.insert(0, "policy", kind.upper())
+        (curves_tau if res.param == "tau" else curves_eta).append(curve)
+    run.tables["tau_curves"] = pd.concat(curves_tau, ignore_index=True)
+    run.tables["eta_curves"] = pd.concat(curves_eta, ignore_index=True)
+
+
+# ---------------------------------------------------------------------- 5. evaluate
+def _paper_variants(run: Run) -> list[tuple[str, Any]]:
+    """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
+
+    opt = run.policies
+    rows: list[tuple[str, Any]] = []
+    for kind, cls, attr in (("TBR", TBR, "tau"), ("TBI", TBI, "tau")):
+        rows.append((kind, opt[kind]))
+        if getattr(opt[kind], attr) != PAPER_TABLE3[kind]["param"]:
+            rows.append((kind, cls(int(PAPER_TABLE3[kind]["param"]))))
+    rows.append(("CBR0", CBR0()))
+    for kind, cls, attr in (("CBR1", CBR1, "eta1"), ("CBR2", CBR2, "eta2")):
+        rows.append((kind, opt[kind]))
+        if not math.isclose(getattr(opt[kind], attr), PAPER_TABLE3[kind]["param"]):
+            rows.append((kind, cls(PAPER_TABLE3[kind]["param"])))
+    rows += [("RTF", RunToFailure()), ("Oracle", Oracle())]
+    return rows
+
+
+def stage_evaluate(run: Run) -> None:
+
+    rows = []
+    for kind, pol in _paper_variants(run):
+        ex = evaluate_exact(run.problem, pol, run.bank)
+        mc = evaluate_mc(run.problem, pol, run.bank, cycles=run.config.mc_cycles, seed=run.seed_of("mc"))
+        row = {"policy": pol.name, "kind": kind, "role": _role(kind, pol, run)}
+        row.update({f"exact_{f}": getattr(ex, f) for f in _FIELDS})
+        row.update(_mc_fields(mc))
+        row.update(_paper_fields(kind, pol, PAPER_TABLE3))
+        rows.append(row)
+        run.policies.setdefault("evaluated", []).append(pol)
+    run.tables["table3"] = pd.DataFrame(rows)
+
+
+def _role(kind: str, pol: Any, run: Run) -> str:
+    if kind in ("RTF",):
+        return "reference"
+    if kind == "Oracle":
+        return "bound"
+    if kind in run.policies and run.policies[kind] is pol:
+        return "optimised"
+    return "paper's parameter" if kind != "CBR0" else "no parameter"
+
+
+def _mc_fields(mc: Any) -> dict[str, float]:
+    d = {f"mc_{f}": getattr(mc, f) for f in _FIELDS}
+    d["mc_ci95_lo"], d["mc_ci95_hi"] = (float(x) for x in mc.cost_rate_ci95)
+    d["mc_half_width"] = float(mc.cost_rate_half_width)
+    d["mc_cycles"] = int(mc.cycles)
+    return d
+
+
+def _paper_fields(kind: str, pol: Any, paper: Any) -> dict[str, float]:
+    ref = paper.get(kind)
+    param = {"TBR": "tau", "TBI": "tau", "CBR1": "eta1", "CBR2": "eta2"}.get(kind)
+    same = ref is not None and (param is None or math.isclose(float(getattr(pol, param)), float(ref["param"])))
+    return {f"paper_{f}": (float(ref[f]) if same else math.nan) for f in _FIELDS}
+
+
+# ---------------------------------------------------------------------- 6. solve
+def _observation_model(run: Run) -> Any:
+    """The POMDP's observation model: argmax x max-posterior bins, without smoothing.
+
+    The bin edges are the default grid plus the optimised eta of CBR1 and CBR2, so that every
+    threshold policy of Table 3 is a policy of the POMDP (decision-model.md); no smoothing, so that
+    ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
+    evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
+    """
+
+    etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
+    return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
+
+
+def stage_pomdp(run: Run) -> None:
+
+    cfg = run.config
+    run.info["pomdp_model"] = pomdp = MaintenancePOMDP(run.problem, _observation_model(run))
+    res = RenewalPBVI(rel_gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s, seed=run.seed_of("pomdp")).solve(pomdp)
+    run.info["pomdp"] = res
+    mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
+    row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
+    row.update({f"exact_{f}": math.nan for f in _FIELDS})
+    row["exact_cost_rate"] = float(res.value)
+    row.update(_mc_fields(mc))
+    row.update({f"paper_{f}": math.nan for f in _FIELDS})
+    t3 = run.tables["table3"]
+    run.tables["table3"] = pd.concat([t3, pd.DataFrame([row])], ignore_index=True)
+
+
+def stage_grid(run: Run) -> None:
+
+    res = GridLP(resolution=run.config.grid_resolution).solve(run.info["pomdp_model"])
+    run.info["grid"] = res
+    if res.policy is not None:  # the grid policy as a controller: an achievable cost
+        run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
+                                                 seed=run.seed_of("mc"))
+    run.info["no_diagnostics"] = inspection_only(run.problem)
+
+
+def _bounds_table(run: Run) -> pd.DataFrame:
+    t3 = run.tables["table3"]
+    oracle = t3.loc[t3["kind"] == "Oracle"].iloc[0]
+    rows = [{"quantity": "oracle (perfect information)", "method": "exact", "value": oracle["exact_cost_rate"],
+             "lower": oracle["exact_cost_rate"], "upper": oracle["exact_cost_rate"], "status": "exact",
+             "seconds": math.nan}]
+    for key, label in (("pomdp", "POMDP optimum (point-based)"), ("grid", "belief-grid LP lower bound"),
+                       ("no_diagnostics", "no diagnostics (inspections only, optimal)")):
+        res = run.info.get(key)
+        if res is None:
+            continue
+        rows.append({"quantity": label, "method": res.method, "value": float(res.value), "lower": float(res.lower),
+                     "upper": float(res.upper), "status": res.status.value, "seconds": float(res.wall_time_s)})
+    mc = run.info.get("grid_policy_mc")
+    if mc is not None:
+        lo, hi = (float(x) for x in mc.cost_rate_ci95)
+        rows.append({"quantity": "grid policy as a controller (Monte Carlo, 95 % CI)", "method": "mc",
+                     "value": float(mc.cost_rate), "lower": lo, "upper": hi, "status": "estimate",
+                     "seconds": math.nan})
+    heur = t3.loc[t3["role"].isin(["optimised", "no parameter"])]
+    best = heur.loc[heur["exact_cost_rate"].idxmin()]
+    rows.append({"quantity": f"best heuristic: {best['policy']}", "method": "exact", "value": best["exact_cost_rate"],
+                 "lower": math.nan, "upper": math.nan, "status": "exact", "seconds": math.nan})
+    return pd.DataFrame(rows)
+
+
+def _excess_table(run: Run) -> pd.DataFrame:
+    """Excess cost per step of every heuristic over the POMDP policy, split by cost kind
+    (:func:`analysis.reports.policy.excess_table`: heuristics exact, the POMDP policy by Monte Carlo)."""
+    t3 = run.tables["table3"]
+    ref = t3.loc[t3["kind"] == "POMDP"]
+    if ref.empty:
+        return pd.DataFrame(columns=["policy", "inspection", "preventive", "corrective", "excess", "excess_pct"])
+    return excess_table(run.problem, t3.loc[~t3["kind"].isin(["POMDP", "Oracle", "RTF"])], ref.iloc[0])
+
+
+def stage_tables(run: Run) -> None:
+    run.tables["bounds"] = _bounds_table(run)
+    run.tables["excess"] = _excess_table(run)
+
+
+def stage_recommend(run: Run) -> None:
+    """The recommendation of ``cbm report`` (:func:`analysis.reports.policy.policy_report`) for the paper's
+    case: the same machinery, fed with this run's bank, its POMDP policy (no second solve) and the Monte
+    Carlo seed of Table 3, so that its figures are Table 3's."""
+    from analysis.reports.policy import policy_report
+    from cbm_pomdp.case import MaintenanceCase
+    from cbm_pomdp.observe.source import ObservationSource
+
+    case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
+    run.info["policy_report"] = policy_report(
+        case, policy=run.info["pomdp"].policy, mc_cycles=run.config.mc_cycles, seed=run.seed,
+        mc_seed=run.seed_of("mc"), time_limit=run.config.pomdp_time_limit_s, rel_gap=run.config.pomdp_gap,
+        progress=False)
+
+
+# ---------------------------------------------------------------------- 7. figures
+def stage_figures(run: Run) -> None:
+
+    fig = run.scratch / "figures"
+    fig.mkdir(exist_ok=True)
+    t3 = run.tables["table3"]
+    b = run.tables["bounds"]
+    bounds = {}
+    for label, key in (("POMDP optimum", "POMDP optimum"), ("grid lower bound", "belief-grid"), ("oracle", "oracle")):
+        hit = b.loc[b["quantity"].str.startswith(key)]
+        if not hit.empty:
+            bounds[label] = float(hit.iloc[0]["lower" if key == "belief-grid" else "value"])
+    if run.test_bank is not None:
+        tb = run.test_bank
+        run.figures["confusion"] = plots.plot_confusion(tb.states, tb.probs, fig / "confusion.png")
+        run.figures["posteriors"] = plots.plot_posterior_bars(run.test_bank.probs, run.test_bank.states,
+                                                              fig / "posteriors.png")
+    run.figures["cost_vs_eta"] = plots.plot_eta_curves(run.tables["eta_curves"], fig / "cost_vs_eta.png", bounds=bounds,
+                                                        paper_eta=PAPER_TABLE3["CBR1"]["param"])
+    run.figures["cost_vs_tau"] = plots.plot_tau_curves(
+        run.tables["tau_curves"], fig / "cost_vs_tau.png",
+        bounds={k: v for k, v in bounds.items() if k != "grid lower bound"},
+    )
+    # every row of Table 3, run-to-failure included: it is what no maintenance policy at all costs
+    costs = pd.DataFrame({"policy": t3["policy"], "exact": t3["exact_cost_rate"], "mc": t3["mc_cost_rate"],
+                          "mc_lo": t3["mc_ci95_lo"], "mc_hi": t3["mc_ci95_hi"]})
+    run.figures["policy_costs"] = plots.plot_policy_costs(
+        costs, fig / "policy_costs.png", bounds={k: v for k, v in bounds.items() if k != "POMDP optimum"})
+    if not run.tables["excess"].empty:
+        run.figures["excess"] = plots.plot_excess(run.tables["excess"], fig / "excess.png")
+
+
+STAGES = (
+    ("simulate vibration datasets", stage_simulate),
+    ("train the CNN", stage_train),
+    ("diagnose (MC dropout posteriors)", stage_diagnose),
+    ("optimise tau and eta", stage_optimise),
+    ("evaluate policies (exact and Monte Carlo)", stage_evaluate),
+    ("solve the POMDP", stage_pomdp),
+    ("grid LP lower bound and information bounds", stage_grid),
+    ("tables", stage_tables),
+    ("recommendation (the machinery of cbm report)", stage_recommend),
+    ("figures", stage_figures),
+)
