@@ -36,7 +36,7 @@ rounded to ``TOL``), so the tree of label sequences becomes a DAG.
   :func:`rule_distance`: the rule's cost rate against the policy's, both by :func:`evaluate_graph`,
   and against the optimum certified by the solver's bounds stored with the policy.
 
-The figures of the belief space are drawn by :mod:`analysis.explain_report`.
+The figures of the belief space are drawn by :mod:`analysis.reports.explain`.
 """
 
 from __future__ import annotations
