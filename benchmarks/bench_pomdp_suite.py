@@ -14,7 +14,7 @@ Everything runs in one process, so the ratios compare solvers on the same machin
    hallway2, tiger-grid and RockSample_4_4 (targets: lower >= 1.00, 0.47, 2.25, 17.92; upper within 5 % of
    the lower bound on hallway and tiger-grid), for HSVI and PBVI; trajectories (seconds, lower, upper) to
    ``DIR/trajectories/*.csv`` and ``DIR/values.png``.
-3. ``chains``: maintenance chains (``cbm_pomdp.finite.maintenance_chain``) with 8, 16, 32 and 64 wear levels
+3. ``chains``: maintenance chains (``cbm_pomdp.maintenance_chain``) with 8, 16, 32 and 64 wear levels
    plus failure, relative gap after ``--time-limit`` seconds (target 0.5 % for 9, 17 and 33 states), HSVI
    (LP upper bound) beside HSVI with the sawtooth (``hsvi-st``, ``lp_upper_budget=0``) and PBVI;
    ``DIR/chains.png``.
@@ -44,9 +44,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline_pbvi import pbvi_time_to
 
 from cbm_pomdp.finite.hsvi import HSVI, SARSOP
-from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.pbvi import PBVI
 from cbm_pomdp.finite.pomdp_io import read_pomdp
+from cbm_pomdp.maintenance_chain import maintenance_chain
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "pomdp"

@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pomdp_suite import locate, trajectory, write_csv
 
 from cbm_pomdp.finite.hsvi import HSVI, SARSOP
-from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.pomdp_io import read_pomdp
+from cbm_pomdp.maintenance_chain import maintenance_chain
 
 OUT = Path(__file__).resolve().parent / "results" / "long_bounds"
 MARKS = (1.0, 6.0, 60.0, 180.0, 600.0)

@@ -23,10 +23,10 @@ from cbm_pomdp.finite._hsvi_kernels import (
 from cbm_pomdp.finite.auto import solve_auto
 from cbm_pomdp.finite.finite_horizon import finite_horizon_value
 from cbm_pomdp.finite.hsvi import HSVI, SARSOP, _Run, lp_prune
-from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI, fib, sawtooth
 from cbm_pomdp.finite.pomdp_io import read_pomdp
+from cbm_pomdp.maintenance_chain import maintenance_chain
 from cbm_pomdp.results import Status
 
 

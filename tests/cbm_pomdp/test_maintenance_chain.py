@@ -8,9 +8,9 @@ import pytest
 from cbm_common import InputError
 from cbm_pomdp.finite.finite_horizon import finite_horizon_value
 from cbm_pomdp.finite.hsvi import HSVI
-from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.pbvi import PBVI
 from cbm_pomdp.finite.pomdp_io import format_pomdp, parse_pomdp
+from cbm_pomdp.maintenance_chain import maintenance_chain
 from cbm_pomdp.results import Status
 
 
