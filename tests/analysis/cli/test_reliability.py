@@ -36,7 +36,7 @@ from cbm_common import InputError
 from ._cli import one_line_error as _one_line_error
 
 runner = CliRunner()
-CLI = [sys.executable, "-m", "analysis.cli.app"]
+CLI = [sys.executable, "-m", "analysis.cli"]
 ROOT = Path(__file__).resolve().parents[3]
 
 
