@@ -32,19 +32,23 @@ saved belief policy is the average-cost one (use ``cbm evaluate`` and ``cbm solv
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from cbm_common import InputError, spawn
 from cbm_common.version import package_version
+
+if TYPE_CHECKING:
+    from cbm_pomdp.case import MaintenanceCase
 
 __all__ = [
     "PolicyReport",
@@ -178,9 +182,13 @@ class PolicyReport:
         The content of ``summary.json``.
     timings:
         Wall time of every stage (s).
+    settings:
+        The settings of the run (solver, limits, Monte Carlo cycles, seed, horizon, policy file).
+    optimised:
+        ``family -> OptimizeResult`` of TBR, TBI (tau) and CBR1, CBR2 (eta), with their cost curves.
     """
 
-    case: Any
+    case: MaintenanceCase
     policies: pd.DataFrame
     bounds: pd.DataFrame
     excess: pd.DataFrame
@@ -194,6 +202,7 @@ class PolicyReport:
     summary: Mapping[str, Any]
     timings: pd.DataFrame
     settings: Mapping[str, Any] = field(default_factory=dict)
+    optimised: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def problem(self) -> Any:
@@ -217,7 +226,8 @@ def _seed(seed: int, what: str) -> int:
     return int(child.generate_state(1, np.uint32)[0])
 
 
-def _check_inputs(case: Any, horizon: Any, mc_cycles: Any, seed: Any, time_limit: Any, rel_gap: Any) -> None:
+def _check_inputs(case: MaintenanceCase, horizon: Any, mc_cycles: Any, seed: Any, time_limit: Any,
+                 rel_gap: Any) -> None:
     for name, v, lo in (("horizon", horizon, 1), ("mc_cycles", mc_cycles, 2), ("seed", seed, 0)):
         if v is None and name == "horizon":
             continue
@@ -251,7 +261,7 @@ def baseline_policy(baseline: Any) -> Any:
     return pol
 
 
-def _pomdp_model(case: Any, etas: Sequence[float]) -> Any:
+def _pomdp_model(case: MaintenanceCase, etas: Sequence[float]) -> Any:
     """The POMDP of the case. A bank is encoded as argmax x max-posterior bins whose edges include the
     optimised etas, without smoothing: every CBR policy of the report is then a policy of the POMDP and
     the POMDP optimum <= every heuristic exactly (as in ``cbm reproduce``)."""
@@ -269,7 +279,7 @@ def _model_dict(problem: Any) -> dict[str, Any]:
     return d
 
 
-def _load_policy(policy: Any, case: Any) -> Any:
+def _load_policy(policy: Any, case: MaintenanceCase) -> Any:
     from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
     pol = POMDPPolicy.load(policy) if isinstance(policy, (str, os.PathLike)) else policy
@@ -316,7 +326,7 @@ def _row(name: str, kind: str, role: str, param: str, ex: Any, mc: Any, problem:
 
 
 def policy_report(
-    case: Any,
+    case: MaintenanceCase,
     *,
     baseline: Any = None,
     horizon: int | None = None,
@@ -327,6 +337,7 @@ def policy_report(
     mc_cycles: int = 100_000,
     seed: int = 0,
     mc_seed: int | None = None,
+    pomdp_seed: int | None = None,
     progress: bool = True,
 ) -> PolicyReport:
     """Compare every policy on the case's problem and recommend one (module docstring).
@@ -350,115 +361,170 @@ def policy_report(
         Monte Carlo renewal cycles per policy (common random numbers across the policies).
     seed:
         Seed of the Monte Carlo draws and of the solver.
-    mc_seed:
-        Seed of the Monte Carlo draws when they must be another study's (``cbm reproduce`` passes the
-        seed of its Table 3, so that both show the same simulated figures); default: derived from ``seed``.
+    mc_seed, pomdp_seed:
+        Seeds of the Monte Carlo draws and of the POMDP solver when they must be another study's
+        (``cbm reproduce`` passes its own, so that its Table 3 and this report are one computation);
+        default: derived from ``seed``.
     progress:
         One line per stage on stderr, and progress bars on a terminal.
     """
     from analysis.output.progress import StageProgress
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.evaluation.optimize import optimize
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.observe.observation import ObservationModel
-    from cbm_pomdp.policies.heuristics import CBR0, Oracle, RunToFailure
 
     _check_inputs(case, horizon, mc_cycles, seed, time_limit, rel_gap)
+    mc_seed = _seed(int(seed), "mc") if mc_seed is None else _checked_seed("mc_seed", mc_seed)
+    pomdp_seed = _seed(int(seed), "pomdp") if pomdp_seed is None else _checked_seed("pomdp_seed", pomdp_seed)
     base_pol = baseline_policy(baseline)
     saved = None if policy is None else _load_policy(policy, case)  # a wrong file fails before any work
-    problem, bank = case.problem, case.bank
     has_monitor = case.source.kind != "none"
     prog = StageProgress(5 + has_monitor, progress)
     t_start = time.perf_counter()
-    if mc_seed is None:
-        mc_seed = _seed(int(seed), "mc")
-    elif isinstance(mc_seed, bool) or not isinstance(mc_seed, (int, np.integer)) or mc_seed < 0:
-        raise InputError("mc_seed", mc_seed, "must be an integer >= 0")
 
     with prog.stage("optimise tau and eta (exact)"):
-        opt = {k: optimize(problem, k, bank) for k in ("tbr", "tbi", "cbr1", "cbr2")}
-        curves = []
-        for k, res in opt.items():
-            c = res.curve.copy()
-            c.insert(0, "param", res.param)
-            c.insert(0, "policy", k.upper())
-            curves.append(c)
-        curve_frame = pd.concat(curves, ignore_index=True)
+        opt = optimise_families(case)
     with prog.stage("evaluate the heuristics (exact and Monte Carlo)"):
-        entries = [(opt["tbr"].policy, "TBR", "optimised", f"tau = {opt['tbr'].value}"),
-                   (opt["tbi"].policy, "TBI", "optimised", f"tau = {opt['tbi'].value}"),
-                   (CBR0(), "CBR0", "no parameter", ""),
-                   (opt["cbr1"].policy, "CBR1", "optimised", _eta_text(opt["cbr1"])),
-                   (opt["cbr2"].policy, "CBR2", "optimised", _eta_text(opt["cbr2"])),
-                   (RunToFailure(), "RTF", "reference", ""), (Oracle(), "Oracle", "bound", "")]
+        entries = _heuristic_entries(opt)
         if base_pol is None:
             base_pol = min((opt["tbr"], opt["tbi"]), key=lambda r: r.evaluation.cost_rate).policy
-        names = [e[0].name for e in entries]
-        if base_pol.name not in names:
-            entries.append((base_pol, base_pol.name.split("(")[0], "baseline", ""))
-        rows = []
-        for pol, kind, role, param in entries:
-            ex = evaluate_exact(problem, pol, bank)
-            mc = evaluate_mc(problem, pol, bank, cycles=mc_cycles, seed=mc_seed, progress=progress)
-            rows.append(_row(pol.name, kind, role, param, ex, mc, problem))
-    with prog.stage("solve the POMDP" if policy is None else "read the POMDP policy"):
-        if policy is None:
+        if base_pol.name not in [e.policy.name for e in entries]:
+            entries.append(PolicyEntry(base_pol, base_pol.name.split("(")[0], "baseline"))
+        rows = evaluate_policies(case, entries, mc_cycles=mc_cycles, mc_seed=mc_seed, progress=progress)
+    with prog.stage("solve the POMDP" if saved is None else "read the POMDP policy"):
+        if saved is None:
             model = _pomdp_model(case, [opt["cbr1"].value, opt["cbr2"].value])
-            sol = _solve(model, solver, time_limit, rel_gap, _seed(int(seed), "pomdp"), progress)
-            pomdp_pol, lower, upper = sol.policy, float(sol.lower), float(sol.upper)
-            value = float(sol.value)
+            sol = _solve(model, solver, time_limit, rel_gap, pomdp_seed, progress)
+            pomdp_pol, lower, upper, value = sol.policy, float(sol.lower), float(sol.upper), float(sol.value)
         else:
-            sol = None
-            pomdp_pol = saved
-            lower, upper, value = pomdp_pol.lower, pomdp_pol.upper, pomdp_pol.upper
-            if not math.isfinite(value):
-                value = pomdp_pol.rate
+            sol, pomdp_pol = None, saved
+            lower, upper = pomdp_pol.lower, pomdp_pol.upper
+            value = upper if math.isfinite(upper) else pomdp_pol.rate
     with prog.stage("Monte Carlo of the POMDP policy"):
-        mc = evaluate_mc(problem, pomdp_pol, bank, cycles=mc_cycles, seed=mc_seed, progress=progress)
         from_file = isinstance(policy, (str, os.PathLike))
-        prow = _row(f"POMDP ({pomdp_pol.name}, policy file)" if from_file else "POMDP optimum", "POMDP",
-                    "optimum", "", None, mc, problem)
-        prow["exact_cost_rate"] = value
+        name = f"POMDP ({pomdp_pol.name}, policy file)" if from_file else "POMDP optimum"
+        prow = evaluate_policies(case, [PolicyEntry(pomdp_pol, "POMDP", "optimum")], mc_cycles=mc_cycles,
+                                 mc_seed=mc_seed, progress=progress, exact=False)[0]
+        prow.update(policy=name, exact_cost_rate=value)
         rows.append(prow)
     no_monitor = None
     if has_monitor:
         with prog.stage("POMDP without the monitor (age and inspections only)"):
-            blind = MaintenancePOMDP(problem, ObservationModel.uninformative(problem.n_alive))
-            no_monitor = _solve(blind, "pbvi", time_limit, rel_gap, _seed(int(seed), "no_monitor"), progress)
+            no_monitor = _no_monitor(case, time_limit, rel_gap, _seed(int(seed), "no_monitor"), progress)
     with prog.stage("tables and recommendation"):
-        table = pd.DataFrame(rows)
-        table.insert(4, "cost_lo", np.where(table["kind"] == "POMDP", lower, table["exact_cost_rate"]))
-        table.insert(5, "cost_hi", np.where(table["kind"] == "POMDP", upper, table["exact_cost_rate"]))
-        table = table.rename(columns={"exact_cost_rate": "cost_per_step"})
-        table.insert(3, "baseline", table["policy"] == base_pol.name)
-        base_cost = float(table.loc[table["baseline"], "cost_per_step"].iloc[0])
-        table["saving_per_step"] = base_cost - table["cost_per_step"]
-        table = table[POLICY_COLUMNS]
-        h = default_horizon(problem.step) if horizon is None else int(horizon)
-        rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, problem.step)
+        h = default_horizon(case.problem.step) if horizon is None else int(horizon)
+        table = _policy_table(rows, base_pol.name, lower, upper)
         given = "policy file" if from_file else "given policy"
+        rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, case.problem.step)
         rec["solver_status"] = sol.status.value if sol is not None else given
         if sol is not None and not sol.success:
             rec["reason"] += (f" (the solver stopped with status {sol.status.value} before its gap; its bounds are "
                               "still certified, only wider)")
-        bounds = _bounds(table, lower, upper, sol, pomdp_pol, no_monitor, problem)
-        heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
-        ref = table.loc[table["kind"] == "POMDP"].iloc[0]
-        excess = excess_table(problem, heur.rename(columns={"cost_per_step": "exact_cost_rate"}), ref)
-        excess.insert(len(excess.columns), "excess_certified_lo", heur["cost_per_step"].to_numpy() - upper)
-        excess.insert(len(excess.columns), "excess_certified_hi", heur["cost_per_step"].to_numpy() - lower)
+        bounds = _bounds(table, lower, upper, sol, pomdp_pol, no_monitor, case.problem)
+        excess = _certified_excess(case.problem, table, lower, upper)
     timings = pd.DataFrame(prog.timings)
     timings.loc[len(timings)] = {"stage": "total", "seconds": time.perf_counter() - t_start}
     settings = {"solver": solver if sol is not None else given, "time_limit_s": float(time_limit),
                 "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "seed": int(seed), "horizon": h,
-                "policy_file": None if policy is None or not isinstance(policy, (str, os.PathLike)) else str(policy)}
-    out = PolicyReport(case=case, policies=table, bounds=bounds, excess=excess, curves=curve_frame,
-                       problem_table=_problem_table(problem), observation_table=_observation_table(case),
+                "policy_file": str(policy) if from_file else None}
+    out = PolicyReport(case=case, policies=table, bounds=bounds, excess=excess, curves=_curves(opt),
+                       problem_table=_problem_table(case.problem), observation_table=_observation_table(case),
                        recommendation=rec, policy=pomdp_pol, solve=sol, no_monitor=no_monitor, summary={},
-                       timings=timings, settings=settings)
-    object.__setattr__(out, "summary", _summary(out))
-    return out
+                       timings=timings, settings=settings, optimised=opt)
+    return dataclasses.replace(out, summary=_summary(out))
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """A policy to evaluate, with its row labels: ``kind`` (TBR, CBR0, POMDP, ...), ``role`` (optimised, no
+    parameter, reference, bound, baseline, optimum, ...) and ``parameter`` (its optimised value, in words)."""
+
+    policy: Any
+    kind: str
+    role: str
+    parameter: str = ""
+
+
+def optimise_families(case: MaintenanceCase) -> dict[str, Any]:
+    """The exact optimum of each one-parameter family (``tbr``, ``tbi``: tau; ``cbr1``, ``cbr2``: eta),
+    :func:`~cbm_pomdp.evaluation.optimize.optimize` with its cost curve."""
+    from cbm_pomdp.evaluation.optimize import optimize
+
+    return {k: optimize(case.problem, k, case.bank) for k in ("tbr", "tbi", "cbr1", "cbr2")}
+
+
+def _heuristic_entries(opt: Mapping[str, Any]) -> list[PolicyEntry]:
+    from cbm_pomdp.policies.heuristics import CBR0, Oracle, RunToFailure
+
+    return [PolicyEntry(opt["tbr"].policy, "TBR", "optimised", f"tau = {opt['tbr'].value}"),
+            PolicyEntry(opt["tbi"].policy, "TBI", "optimised", f"tau = {opt['tbi'].value}"),
+            PolicyEntry(CBR0(), "CBR0", "no parameter"),
+            PolicyEntry(opt["cbr1"].policy, "CBR1", "optimised", _eta_text(opt["cbr1"])),
+            PolicyEntry(opt["cbr2"].policy, "CBR2", "optimised", _eta_text(opt["cbr2"])),
+            PolicyEntry(RunToFailure(), "RTF", "reference"), PolicyEntry(Oracle(), "Oracle", "bound")]
+
+
+def evaluate_policies(case: MaintenanceCase, entries: Sequence[PolicyEntry], *, mc_cycles: int, mc_seed: int,
+                      progress: bool = False, exact: bool = True) -> list[dict[str, Any]]:
+    """Evaluate each policy once, exactly (unless ``exact`` is false: a belief policy has memory) and by
+    Monte Carlo with common random numbers (every policy on the draws of ``mc_seed``); one row each
+    (:func:`_row`: the figures per cycle, the cost per step and its breakdown by kind)."""
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+
+    problem, bank = case.problem, case.bank
+    rows = []
+    for e in entries:
+        ex = evaluate_exact(problem, e.policy, bank) if exact else None
+        mc = evaluate_mc(problem, e.policy, bank, cycles=mc_cycles, seed=mc_seed, progress=progress)
+        rows.append(_row(e.policy.name, e.kind, e.role, e.parameter, ex, mc, problem))
+    return rows
+
+
+def _no_monitor(case: MaintenanceCase, time_limit: float, rel_gap: float, seed: int, progress: bool) -> Any:
+    """The optimum without the monitor: the POMDP with observations that carry no information."""
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.observe.observation import ObservationModel
+
+    blind = MaintenancePOMDP(case.problem, ObservationModel.uninformative(case.problem.n_alive))
+    return _solve(blind, "pbvi", time_limit, rel_gap, seed, progress)
+
+
+def _policy_table(rows: list[dict[str, Any]], base_name: str, lower: float, upper: float) -> pd.DataFrame:
+    """The policies table (:data:`POLICY_COLUMNS`): the POMDP's cost with its certified bounds, every other
+    policy's exact cost, and the saving against the baseline."""
+    table = pd.DataFrame(rows)
+    table.insert(4, "cost_lo", np.where(table["kind"] == "POMDP", lower, table["exact_cost_rate"]))
+    table.insert(5, "cost_hi", np.where(table["kind"] == "POMDP", upper, table["exact_cost_rate"]))
+    table = table.rename(columns={"exact_cost_rate": "cost_per_step"})
+    table.insert(3, "baseline", table["policy"] == base_name)
+    base_cost = float(table.loc[table["baseline"], "cost_per_step"].iloc[0])
+    table["saving_per_step"] = base_cost - table["cost_per_step"]
+    return table[POLICY_COLUMNS]
+
+
+def _certified_excess(problem: Any, table: pd.DataFrame, lower: float, upper: float) -> pd.DataFrame:
+    """:func:`excess_table` of the heuristics over the POMDP policy, with the certified excess beside it."""
+    heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
+    ref = table.loc[table["kind"] == "POMDP"].iloc[0]
+    excess = excess_table(problem, heur.rename(columns={"cost_per_step": "exact_cost_rate"}), ref)
+    excess.insert(len(excess.columns), "excess_certified_lo", heur["cost_per_step"].to_numpy() - upper)
+    excess.insert(len(excess.columns), "excess_certified_hi", heur["cost_per_step"].to_numpy() - lower)
+    return excess
+
+
+def _curves(opt: Mapping[str, Any]) -> pd.DataFrame:
+    """Every family's cost curve in one frame (columns ``policy``, ``param``, then the curve's)."""
+    curves = []
+    for k, res in opt.items():
+        c = res.curve.copy()
+        c.insert(0, "param", res.param)
+        c.insert(0, "policy", k.upper())
+        curves.append(c)
+    return pd.concat(curves, ignore_index=True)
+
+
+def _checked_seed(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise InputError(name, value, "must be an integer >= 0")
+    return int(value)
 
 
 def _eta_text(res: Any) -> str:
@@ -564,7 +630,7 @@ def _problem_table(problem: Any) -> pd.DataFrame:
     return frame
 
 
-def _observation_table(case: Any) -> pd.DataFrame:
+def _observation_table(case: MaintenanceCase) -> pd.DataFrame:
     bank, src = case.bank, case.source
     names = bank.state_names
     rows = []

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.output.render import Report, ReportSection, format_value, write_report
+from analysis.reports.policy_sections import report_sections as policy_sections
 from analysis.studies.paper import SCHEMA_VERSION, SUMMARY_KIND
 from cbm_common import atomic_output
 from cbm_common.version import package_version
@@ -79,8 +80,8 @@ def _summary_text(run: Any) -> str:
     b = run.tables["bounds"]
     bank = run.bank
     lines = []
-    pomdp = run.info.get("pomdp")
-    grid = run.info.get("grid")
+    pomdp = run.report.solve
+    grid = run.grid
     heur = t3.loc[t3["role"].isin(["optimised", "no parameter"])]
     best = heur.loc[heur["exact_cost_rate"].idxmin()]
     oracle = float(b.loc[b["quantity"].str.startswith("oracle"), "value"].iloc[0])
@@ -106,7 +107,7 @@ def _summary_text(run: Any) -> str:
         lines.append(f"- Belief-grid LP lower bound (m = {run.config.grid_resolution}): {grid.lower:.4f} "
                      f"(status {grid.status.value}).")
     lines.append(f"- Oracle (perfect information): {oracle:.4f}, a lower bound on every policy.")
-    nodiag = run.info.get("no_diagnostics")
+    nodiag = run.no_diagnostics
     if nodiag is not None and pomdp is not None:
         lines.append(f"- Without diagnostics (inspections only, optimal): {nodiag.value:.4f}; the CNN's posteriors, "
                      f"used optimally, are worth {nodiag.value - pomdp.value:.4f} per step.")
@@ -168,11 +169,8 @@ def report_sections(run: Any) -> list[ReportSection]:
     """The built-in sections of the reproduce report."""
     t3 = run.tables["table3"]
     secs = []
-    rep = run.info.get("policy_report")
-    if rep is not None:  # the recommendation, as `cbm report` gives it for any problem
-        from analysis.reports.policy_sections import report_sections as policy_sections
-
-        secs.append(policy_sections(rep)[0])
+    # the recommendation, as `cbm report` gives it for any problem
+    secs.append(policy_sections(run.report)[0])
     secs.append(ReportSection("Summary", _summary_text(run)))
     secs.append(ReportSection(
         "Table 3 rebuilt", _TABLE3_TEXT.format(cycles=run.config.mc_cycles),
@@ -256,15 +254,12 @@ def summary(run: Any, timings: pd.DataFrame) -> dict[str, Any]:
         "kind": SUMMARY_KIND, "schema_version": SCHEMA_VERSION, "version": package_version(),
         "seed": run.seed, "config": run.config.to_dict(), "problem": run.problem.to_dict(),
         "bank": {"source": run.bank.source, "rows": run.bank.n, "synthetic": bool(run.bank.synthetic)},
-        "datasets": run.info.get("datasets", {}), "training": run.info.get("training", {}),
+        "datasets": run.datasets_info, "training": run.training,
         "policies": policies,
         "seconds": _num(float(timings["seconds"].iloc[-1])),
     }
-    rep = run.info.get("policy_report")
-    if rep is not None:
-        out["recommendation"] = rep.summary["recommendation"]
-    for key in ("pomdp", "grid", "no_diagnostics"):
-        res = run.info.get(key)
+    out["recommendation"] = run.report.summary["recommendation"]
+    for key, res in (("pomdp", run.report.solve), ("grid", run.grid), ("no_diagnostics", run.no_diagnostics)):
         if res is not None:
             out[key] = {"status": res.status.value, "value": _num(res.value), "lower": _num(res.lower),
                         "upper": _num(res.upper), "method": res.method, "seconds": _num(res.wall_time_s)}

@@ -18,20 +18,17 @@ import numpy as np
 import pandas as pd
 
 from analysis.output import figures as plots
-from analysis.reports.policy import excess_table
+from analysis.reports.policy import PolicyEntry, PolicyReport, evaluate_policies, excess_table, policy_report
 from analysis.studies.paper import PAPER_TABLE3
 from cbm_common import spawn
 from cbm_pomdp.evaluation.exact import evaluate_exact
-from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.evaluation.optimize import optimize
+from cbm_pomdp.evaluation.montecarlo import MCEvaluation, evaluate_mc
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
-from cbm_pomdp.observe.belief import MaintenancePOMDP
-from cbm_pomdp.observe.observation import ETA_GRID, ObservationModel
-from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
+from cbm_pomdp.policies.heuristics import CBR1, CBR2, TBI, TBR
+from cbm_pomdp.results import SolveResult
 from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.info_bounds import inspection_only
-from cbm_pomdp.solvers.pbvi import RenewalPBVI
 from diagnostics.calibration import calibration_report
 from diagnostics.ingest import Recordings, encode_labels
 from diagnostics.modeldir import save_model
@@ -63,8 +60,12 @@ class Run:
     datasets: dict[str, Any] = field(default_factory=dict)
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     figures: dict[str, Path] = field(default_factory=dict)
-    policies: dict[str, Any] = field(default_factory=dict)
-    info: dict[str, Any] = field(default_factory=dict)
+    datasets_info: dict[str, Any] = field(default_factory=dict)
+    training: dict[str, Any] = field(default_factory=dict)
+    report: PolicyReport | None = None
+    grid: SolveResult | None = None
+    grid_policy_mc: MCEvaluation | None = None
+    no_diagnostics: SolveResult | None = None
 
     def seed_of(self, what: str) -> int:
         child = spawn(self.seed, len(_SEEDS))[_SEEDS.index(what)]
@@ -100,7 +101,7 @@ def stage_simulate(run: Run) -> None:
              "bank": f"random (n={cfg.n_bank}, {cfg.signals_per_defect} signals per defect)"}
     for key, sb in (("train", train), ("test", test), ("bank", bank)):
         run.datasets[key] = as_recordings(sb, names[key])
-    run.info["datasets"] = {
+    run.datasets_info = {
         k: {"protocol": names[k], "signals": int(run.datasets[k].n), "fs_hz": float(run.datasets[k].fs_hz),
             "duration_s": float(run.datasets[k].signals.shape[2] / run.datasets[k].fs_hz)}
         for k in names
@@ -117,7 +118,7 @@ def stage_train(run: Run) -> None:
     run.model = fit(run.datasets["train"], tcfg)
     save_model(run.model, run.out / "model")
     m = run.model.metrics
-    run.info["training"] = {k: m.get(k) for k in ("n_train", "n_val", "best_epoch", "epochs_run", "train_wall_time_s")}
+    run.training = {k: m.get(k) for k in ("n_train", "n_val", "best_epoch", "epochs_run", "train_wall_time_s")}
 
 
 # ---------------------------------------------------------------------- 3. diagnose
@@ -143,18 +144,62 @@ def stage_diagnose(run: Run) -> None:
     run.tables["diagnostics"] = pd.DataFrame(rows)
 
 
-# ---------------------------------------------------------------------- 4. optimise
-def stage_optimise(run: Run) -> None:
-    """Optimal tau (TBR, TBI) and eta (CBR1, CBR2) with their exact cost curves.
+# ---------------------------------------------------------------------- 4. the policy report
+def stage_report(run: Run) -> None:
+    """Every policy optimised, evaluated and the POMDP solved by the machinery of ``cbm report``
+    (:func:`analysis.reports.policy.policy_report`) on this run's bank, with the Monte Carlo and solver
+    seeds of this run: one computation gives Table 3's rows, the POMDP optimum and the recommendation."""
+    from cbm_pomdp.case import MaintenanceCase
+    from cbm_pomdp.observe.source import ObservationSource
 
-    The tau search stops by its lower-bound rule; for the figure the curve is continued up to
-    ``config.tau_max`` with exact evaluations.
-    """
+    cfg = run.config
+    case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
+    run.report = policy_report(case, mc_cycles=cfg.mc_cycles, seed=run.seed, mc_seed=run.seed_of("mc"),
+                               pomdp_seed=run.seed_of("pomdp"), time_limit=cfg.pomdp_time_limit_s,
+                               rel_gap=cfg.pomdp_gap, progress=False)
 
+
+# ---------------------------------------------------------------------- 5. the paper's parameters
+def _paper_variants(opt: dict[str, Any]) -> list[PolicyEntry]:
+    """The policies at the paper's parameters where they differ from the optimised ones."""
+
+    rows = []
+    for kind, cls, attr in (("TBR", TBR, "tau"), ("TBI", TBI, "tau"), ("CBR1", CBR1, "eta1"), ("CBR2", CBR2, "eta2")):
+        paper = PAPER_TABLE3[kind]["param"]
+        ours = getattr(opt[kind.lower()].policy, attr)
+        if (ours != paper) if attr == "tau" else not math.isclose(ours, paper):
+            rows.append(PolicyEntry(cls(int(paper)) if attr == "tau" else cls(paper), kind, "paper's parameter"))
+    return rows
+
+
+#: Table 3's rows, in the paper's order (each optimised family followed by its paper's parameter).
+_TABLE3_ORDER = ("TBR", "TBI", "CBR0", "CBR1", "CBR2", "RTF", "Oracle", "POMDP")
+
+
+def stage_paper(run: Run) -> None:
+    """Table 3: the report's rows, and the policies at the paper's parameters (evaluated here, the only
+    policies the report does not have), beside the paper's numbers; the tau curves continued to
+    ``config.tau_max`` for the figure."""
+
+    rep = run.report
+    entries = _paper_variants(rep.optimised)
+    variants = evaluate_policies(rep.case, entries, mc_cycles=run.config.mc_cycles, mc_seed=run.seed_of("mc"))
+    rows = []
+    for _, r in rep.policies.iterrows():
+        if r["role"] == "baseline":
+            continue
+        pol = rep.optimised[r["kind"].lower()].policy if r["role"] == "optimised" else None
+        rows.append(({**r.to_dict(), "exact_cost_rate": r["cost_per_step"]}, pol))
+    rows += [(row, e.policy) for row, e in zip(variants, entries, strict=True)]
+    rows.sort(key=lambda rp: (_TABLE3_ORDER.index(rp[0]["kind"]), rp[0]["role"] == "paper's parameter"))
+    cols = (["policy", "kind", "role"] + [f"exact_{f}" for f in _FIELDS] + [f"mc_{f}" for f in _FIELDS]
+            + ["mc_ci95_lo", "mc_ci95_hi", "mc_half_width", "mc_cycles"])
+    t3 = pd.DataFrame([{**{c: r[c] for c in cols}, **_paper_fields(r["kind"], pol)} for r, pol in rows])
+    t3["mc_cycles"] = t3["mc_cycles"].astype(int)
+    run.tables["table3"] = t3
     curves_tau, curves_eta = [], []
     for kind in ("tbr", "tbi", "cbr1", "cbr2"):
-        res = optimize(run.problem, kind, bank=run.bank)
-        run.policies[kind.upper()] = res.policy
+        res = rep.optimised[kind]
         curve = res.curve.copy()
         if res.param == "tau":
             cls = type(res.policy)
@@ -167,103 +212,26 @@ def stage_optimise(run: Run) -> None:
     run.tables["eta_curves"] = pd.concat(curves_eta, ignore_index=True)
 
 
-# ---------------------------------------------------------------------- 5. evaluate
-def _paper_variants(run: Run) -> list[tuple[str, Any]]:
-    """The policies of Table 3: optimised ones, and the paper's parameters where they differ."""
-
-    opt = run.policies
-    rows: list[tuple[str, Any]] = []
-    for kind, cls, attr in (("TBR", TBR, "tau"), ("TBI", TBI, "tau")):
-        rows.append((kind, opt[kind]))
-        if getattr(opt[kind], attr) != PAPER_TABLE3[kind]["param"]:
-            rows.append((kind, cls(int(PAPER_TABLE3[kind]["param"]))))
-    rows.append(("CBR0", CBR0()))
-    for kind, cls, attr in (("CBR1", CBR1, "eta1"), ("CBR2", CBR2, "eta2")):
-        rows.append((kind, opt[kind]))
-        if not math.isclose(getattr(opt[kind], attr), PAPER_TABLE3[kind]["param"]):
-            rows.append((kind, cls(PAPER_TABLE3[kind]["param"])))
-    rows += [("RTF", RunToFailure()), ("Oracle", Oracle())]
-    return rows
-
-
-def stage_evaluate(run: Run) -> None:
-
-    rows = []
-    for kind, pol in _paper_variants(run):
-        ex = evaluate_exact(run.problem, pol, run.bank)
-        mc = evaluate_mc(run.problem, pol, run.bank, cycles=run.config.mc_cycles, seed=run.seed_of("mc"))
-        row = {"policy": pol.name, "kind": kind, "role": _role(kind, pol, run)}
-        row.update({f"exact_{f}": getattr(ex, f) for f in _FIELDS})
-        row.update(_mc_fields(mc))
-        row.update(_paper_fields(kind, pol, PAPER_TABLE3))
-        rows.append(row)
-        run.policies.setdefault("evaluated", []).append(pol)
-    run.tables["table3"] = pd.DataFrame(rows)
-
-
-def _role(kind: str, pol: Any, run: Run) -> str:
-    if kind in ("RTF",):
-        return "reference"
-    if kind == "Oracle":
-        return "bound"
-    if kind in run.policies and run.policies[kind] is pol:
-        return "optimised"
-    return "paper's parameter" if kind != "CBR0" else "no parameter"
-
-
-def _mc_fields(mc: Any) -> dict[str, float]:
-    d = {f"mc_{f}": getattr(mc, f) for f in _FIELDS}
-    d["mc_ci95_lo"], d["mc_ci95_hi"] = (float(x) for x in mc.cost_rate_ci95)
-    d["mc_half_width"] = float(mc.cost_rate_half_width)
-    d["mc_cycles"] = int(mc.cycles)
-    return d
-
-
-def _paper_fields(kind: str, pol: Any, paper: Any) -> dict[str, float]:
-    ref = paper.get(kind)
+def _paper_fields(kind: str, pol: Any) -> dict[str, float]:
+    """The paper's figures of a Table-3 row at the paper's own parameter (NaN for another parameter, and for
+    the POMDP, whose figures the paper gives from another solver)."""
+    ref = None if kind == "POMDP" else PAPER_TABLE3.get(kind)
     param = {"TBR": "tau", "TBI": "tau", "CBR1": "eta1", "CBR2": "eta2"}.get(kind)
     same = ref is not None and (param is None or math.isclose(float(getattr(pol, param)), float(ref["param"])))
     return {f"paper_{f}": (float(ref[f]) if same else math.nan) for f in _FIELDS}
 
 
-# ---------------------------------------------------------------------- 6. solve
-def _observation_model(run: Run) -> Any:
-    """The POMDP's observation model: argmax x max-posterior bins, without smoothing.
-
-    The bin edges are the default grid plus the optimised eta of CBR1 and CBR2, so that every
-    threshold policy of Table 3 is a policy of the POMDP (decision-model.md); no smoothing, so that
-    ``P(o | s)`` is exactly the law of i.i.d. draws from the bank, the law under which every policy is
-    evaluated. Then ``POMDP optimum <= every policy of Table 3`` holds exactly.
-    """
-
-    etas = {float(run.policies["CBR1"].eta1), float(run.policies["CBR2"].eta2)}
-    return ObservationModel.from_bank(run.bank, kind="bins", edges=sorted(set(ETA_GRID) | etas), smoothing=0.0)
-
-
-def stage_pomdp(run: Run) -> None:
-
-    cfg = run.config
-    run.info["pomdp_model"] = pomdp = MaintenancePOMDP(run.problem, _observation_model(run))
-    res = RenewalPBVI(rel_gap=cfg.pomdp_gap, time_limit=cfg.pomdp_time_limit_s, seed=run.seed_of("pomdp")).solve(pomdp)
-    run.info["pomdp"] = res
-    mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=cfg.mc_cycles, seed=run.seed_of("mc"))
-    row = {"policy": "POMDP optimum", "kind": "POMDP", "role": "optimum"}
-    row.update({f"exact_{f}": math.nan for f in _FIELDS})
-    row["exact_cost_rate"] = float(res.value)
-    row.update(_mc_fields(mc))
-    row.update({f"paper_{f}": math.nan for f in _FIELDS})
-    t3 = run.tables["table3"]
-    run.tables["table3"] = pd.concat([t3, pd.DataFrame([row])], ignore_index=True)
-
-
+# ---------------------------------------------------------------------- 6. bounds beyond the report
 def stage_grid(run: Run) -> None:
+    """The belief-grid LP lower bound on the report's POMDP (and its grid policy run as a controller),
+    and the optimum with inspections only."""
 
-    res = GridLP(resolution=run.config.grid_resolution).solve(run.info["pomdp_model"])
-    run.info["grid"] = res
+    res = GridLP(resolution=run.config.grid_resolution).solve(run.report.policy.dyn)
+    run.grid = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
-        run.info["grid_policy_mc"] = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
+        run.grid_policy_mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
                                                  seed=run.seed_of("mc"))
-    run.info["no_diagnostics"] = inspection_only(run.problem)
+    run.no_diagnostics = inspection_only(run.problem)
 
 
 def _bounds_table(run: Run) -> pd.DataFrame:
@@ -272,14 +240,14 @@ def _bounds_table(run: Run) -> pd.DataFrame:
     rows = [{"quantity": "oracle (perfect information)", "method": "exact", "value": oracle["exact_cost_rate"],
              "lower": oracle["exact_cost_rate"], "upper": oracle["exact_cost_rate"], "status": "exact",
              "seconds": math.nan}]
-    for key, label in (("pomdp", "POMDP optimum (point-based)"), ("grid", "belief-grid LP lower bound"),
-                       ("no_diagnostics", "no diagnostics (inspections only, optimal)")):
-        res = run.info.get(key)
+    for res, label in ((run.report.solve, "POMDP optimum (point-based)"),
+                       (run.grid, "belief-grid LP lower bound"),
+                       (run.no_diagnostics, "no diagnostics (inspections only, optimal)")):
         if res is None:
             continue
         rows.append({"quantity": label, "method": res.method, "value": float(res.value), "lower": float(res.lower),
                      "upper": float(res.upper), "status": res.status.value, "seconds": float(res.wall_time_s)})
-    mc = run.info.get("grid_policy_mc")
+    mc = run.grid_policy_mc
     if mc is not None:
         lo, hi = (float(x) for x in mc.cost_rate_ci95)
         rows.append({"quantity": "grid policy as a controller (Monte Carlo, 95 % CI)", "method": "mc",
@@ -293,33 +261,16 @@ def _bounds_table(run: Run) -> pd.DataFrame:
 
 
 def _excess_table(run: Run) -> pd.DataFrame:
-    """Excess cost per step of every heuristic over the POMDP policy, split by cost kind
+    """Excess cost per step of every heuristic of Table 3 over the POMDP policy, split by cost kind
     (:func:`analysis.reports.policy.excess_table`: heuristics exact, the POMDP policy by Monte Carlo)."""
     t3 = run.tables["table3"]
     ref = t3.loc[t3["kind"] == "POMDP"]
-    if ref.empty:
-        return pd.DataFrame(columns=["policy", "inspection", "preventive", "corrective", "excess", "excess_pct"])
     return excess_table(run.problem, t3.loc[~t3["kind"].isin(["POMDP", "Oracle", "RTF"])], ref.iloc[0])
 
 
 def stage_tables(run: Run) -> None:
     run.tables["bounds"] = _bounds_table(run)
     run.tables["excess"] = _excess_table(run)
-
-
-def stage_recommend(run: Run) -> None:
-    """The recommendation of ``cbm report`` (:func:`analysis.reports.policy.policy_report`) for the paper's
-    case: the same machinery, fed with this run's bank, its POMDP policy (no second solve) and the Monte
-    Carlo seed of Table 3, so that its figures are Table 3's."""
-    from analysis.reports.policy import policy_report
-    from cbm_pomdp.case import MaintenanceCase
-    from cbm_pomdp.observe.source import ObservationSource
-
-    case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
-    run.info["policy_report"] = policy_report(
-        case, policy=run.info["pomdp"].policy, mc_cycles=run.config.mc_cycles, seed=run.seed,
-        mc_seed=run.seed_of("mc"), time_limit=run.config.pomdp_time_limit_s, rel_gap=run.config.pomdp_gap,
-        progress=False)
 
 
 # ---------------------------------------------------------------------- 7. figures
@@ -358,11 +309,9 @@ STAGES = (
     ("simulate vibration datasets", stage_simulate),
     ("train the CNN", stage_train),
     ("diagnose (MC dropout posteriors)", stage_diagnose),
-    ("optimise tau and eta", stage_optimise),
-    ("evaluate policies (exact and Monte Carlo)", stage_evaluate),
-    ("solve the POMDP", stage_pomdp),
+    ("optimise, evaluate (exact and Monte Carlo) and solve the POMDP: the policy report", stage_report),
+    ("Table 3 at the paper's parameters", stage_paper),
     ("grid LP lower bound and information bounds", stage_grid),
     ("tables", stage_tables),
-    ("recommendation (the machinery of cbm report)", stage_recommend),
     ("figures", stage_figures),
 )
