@@ -24,7 +24,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=8)
     ap.add_argument("--no-pomdp", action="store_true")
     args = ap.parse_args()
-    settings = SweepSettings(pomdp=not args.no_pomdp, pomdp_gap=0.05, pomdp_time_limit_s=120)
+    settings = SweepSettings(pomdp=not args.no_pomdp, rel_gap=0.05, time_limit=120)
     axes = [f"C_I=0.5:8:{args.points}"]
     bank = default_bank()
     # warm-up: numba compilation in this process (the pool's workers compile on their own)

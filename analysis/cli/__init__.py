@@ -9,6 +9,6 @@ Files:
 * ``commands/``: one module per ``cbm`` command, each with ``register(app)``.
 """
 
-from analysis.cli.app import app, main
+from analysis.cli.app import main
 
-__all__ = ["app", "main"]
+__all__ = ["main"]

@@ -29,11 +29,13 @@ __all__ = [
     "PersistentOpt",
     "SeedOpt",
     "debug_enabled",
+    "deprecated_option",
     "echo_json",
     "fail",
     "flag_of",
     "handle_errors",
     "jsonable",
+    "renamed",
     "reported",
     "set_debug",
 ]
@@ -75,7 +77,7 @@ def reported(clear: bool = False) -> bool:
 
 
 #: Library parameter names whose command-line option is named otherwise (parameter -> option name).
-PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy"}
+PARAMETER_ALIASES = {"method": "solver", "spec": "policy"}
 
 BUG_HINT = ("this is a bug in cbm-pomdp, not a problem with your input: rerun with `cbm --debug ...` and "
             "report the traceback")
@@ -206,3 +208,25 @@ FormatOpt = typer.Option(Format.table, "--format", help="Output format.", case_s
 def echo_err(message: str) -> None:
     """Print a line to stderr (progress notes, warnings), keeping stdout clean for data."""
     print(message, file=sys.stderr)
+
+
+#: The release that drops the option spellings this one renamed (until then they work, with a note).
+RENAMED_OPTIONS_REMOVED_IN = "0.2.0"
+
+
+def deprecated_option(old: str, new: str) -> Any:
+    """A hidden option ``old``: the spelling of ``new`` before this release, kept for one release
+    (read it with :func:`renamed`)."""
+    return typer.Option(None, old, hidden=True,
+                        help=f"Deprecated spelling of {new}; removed in {RENAMED_OPTIONS_REMOVED_IN}.")
+
+
+def renamed(value: Any, old_value: Any, new: str, old: str, default: Any) -> Any:
+    """The value given as ``new`` or, with a note on stderr, as its deprecated spelling ``old``; ``default``
+    when neither was given. Both at once is refused (one line naming ``old``)."""
+    if old_value is None:
+        return default if value is None else value
+    if value is not None:
+        raise InputError(old, old_value, f"give {new} only ({old} is its deprecated spelling)")
+    echo_err(f"note: {old} is deprecated and will be removed in cbm-pomdp {RENAMED_OPTIONS_REMOVED_IN}; use {new}")
+    return old_value

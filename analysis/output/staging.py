@@ -34,6 +34,7 @@ import socket
 import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from cbm_common import InputError
@@ -44,7 +45,7 @@ try:  # POSIX only; elsewhere outputs are not locked (one writer is then the use
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["check_output_dir", "exchange", "exclusive", "recover", "staged_dir"]
+__all__ = ["OutputKind", "check_output_dir", "exchange", "exclusive", "recover", "staged_dir"]
 
 # lock files held by this process: path -> [fd, depth] (a POSIX lock is per process, and closing any
 # descriptor of the file would drop it, so a nested request for the same lock reuses the first one)
@@ -217,22 +218,35 @@ def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[
             shutil.rmtree(box, ignore_errors=True)
 
 
-def check_output_dir(out: str | os.PathLike, *, field: str = "--out", marker: str = "summary.json", kind: str,
-                     what: str, apart_from: str | os.PathLike | None = None, apart_name: str = "store") -> Path:
+@dataclass(frozen=True)
+class OutputKind:
+    """A directory that a command writes, and how a previous one is recognised (and so may be replaced).
+
+    ``what`` names it in messages (``"cbm sweep report"``); its ``marker`` file (written last, inside the
+    directory) holds JSON with ``"kind": kind``.
+    """
+
+    what: str
+    kind: str
+    marker: str = "summary.json"
+
+
+def check_output_dir(out: str | os.PathLike, output: OutputKind, *, field: str = "--out",
+                     apart_from: str | os.PathLike | None = None, apart_name: str = "store") -> Path:
     """Validate a directory output before any work, so that a refusal comes before minutes of computing.
 
-    ``out`` may be missing, empty, or a previous output of the same command: a directory whose
-    ``marker`` file is JSON with ``"kind": kind`` (what :func:`staged_dir` may replace). Anything else
+    ``out`` may be missing, empty, or a previous ``output`` of the same command: a directory whose
+    marker file is JSON with its ``"kind"`` (what :func:`staged_dir` may replace). Anything else
     (a file, a foreign non-empty directory, a missing or unwritable parent, a NUL in the name, a name
-    the file system refuses) is an :class:`~cbm_common.InputError` naming ``field``; ``what`` names the
-    output in the message (``"cbm sweep report"``: "... is a non-empty directory that is not a
-    previous cbm sweep report"). With ``apart_from`` (a store of appended parts), ``out`` must neither
-    lie inside it nor hold it (``apart_name`` names it in the message). Returns ``out`` as a Path.
+    the file system refuses) is an :class:`~cbm_common.InputError` naming ``field`` ("... is a non-empty
+    directory that is not a previous cbm sweep report"). With ``apart_from`` (a store of appended parts,
+    or another output of the same run), ``out`` must neither lie inside it nor hold it (``apart_name``
+    names it in the message). Returns ``out`` as a Path.
     """
     if "\x00" in os.fspath(out):
         raise InputError(field, os.fspath(out), "contains a NUL character")
     try:
-        return _check_output_dir(Path(out), field, marker, kind, what, apart_from, apart_name)
+        return _check_output_dir(Path(out), field, output.marker, output.kind, output.what, apart_from, apart_name)
     except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
         raise InputError(field, os.fspath(out), f"cannot be used ({exc.strerror or exc})") from None
 

@@ -383,8 +383,8 @@ class PSASettings:
     """
 
     pomdp: bool = True
-    pomdp_gap: float = 0.01
-    pomdp_time_limit_s: float = 20.0
+    rel_gap: float = 0.01
+    time_limit: float = 20.0
     tau_max: int = 30
     mc_cycles: int = 200_000
     seed: int = 0
@@ -395,7 +395,7 @@ class PSASettings:
             raise InputError("--mc-cycles", self.mc_cycles, "must be >= 2")
 
     def sweep(self, seed: int) -> SweepSettings:
-        return SweepSettings(pomdp=self.pomdp, pomdp_gap=self.pomdp_gap, pomdp_time_limit_s=self.pomdp_time_limit_s,
+        return SweepSettings(pomdp=self.pomdp, rel_gap=self.rel_gap, time_limit=self.time_limit,
                              tau_max=self.tau_max, seed=seed)
 
     def to_dict(self) -> dict[str, Any]:

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from analysis.output.staging import OutputKind
 from cbm_common import InputError, spawn
 from cbm_common.version import package_version
 
@@ -51,6 +52,7 @@ if TYPE_CHECKING:
     from cbm_pomdp.case import MaintenanceCase
 
 __all__ = [
+    "POLICY_REPORT",
     "PolicyReport",
     "REPORT_KIND",
     "baseline_policy",
@@ -63,6 +65,8 @@ __all__ = [
 
 #: ``summary.json``'s ``kind``: how a later run recognises a directory it may replace.
 REPORT_KIND = "cbm-pomdp policy report"
+#: The report directory of ``cbm report``.
+POLICY_REPORT = OutputKind("cbm report output", REPORT_KIND)
 SCHEMA_VERSION = 1
 #: Days in a year (Julian year): the convention of every per-year figure.
 DAYS_PER_YEAR = 365.25

@@ -22,13 +22,13 @@ import pandas as pd
 from analysis.output.render import Report, ReportSection, format_value, write_report
 from analysis.reports.policy import (
     COST_KINDS,
-    REPORT_KIND,
+    POLICY_REPORT,
     PolicyReport,
 )
 from cbm_common import InputError, atomic_output
 from cbm_common.version import package_version
 
-__all__ = ["check_report_dir", "make_figures", "report_sections", "write_policy_report"]
+__all__ = ["make_figures", "report_sections", "write_policy_report"]
 
 
 def _money(x: float) -> str:
@@ -274,13 +274,6 @@ def make_figures(result: PolicyReport, fig_dir: Path) -> dict[str, Path]:
 
 
 # ---------------------------------------------------------------------- files
-def check_report_dir(out: str | os.PathLike) -> Path:
-    """Validate ``--out`` before any work: missing, empty, or a previous ``cbm report`` output."""
-    from analysis.output.staging import check_output_dir
-
-    return check_output_dir(out, kind=REPORT_KIND, what="cbm report output")
-
-
 def write_policy_report(result: PolicyReport, out: str | os.PathLike, *,
                         extra_sections: Sequence[ReportSection] = (), explain_depth: int = 6,
                         progress: bool = False) -> dict[str, Path]:
@@ -292,11 +285,11 @@ def write_policy_report(result: PolicyReport, out: str | os.PathLike, *,
     that many steps, the controller, the plain rule with its certified cost distance, the belief-space
     pictures); 0 leaves it out. ``extra_sections`` follow it (:func:`report_sections`).
     """
-    from analysis.output.staging import staged_dir
+    from analysis.output.staging import check_output_dir, staged_dir
 
     if isinstance(explain_depth, bool) or not isinstance(explain_depth, int) or explain_depth < 0:
         raise InputError("explain_depth", explain_depth, "must be an integer >= 0 (0: no explanation)")
-    target = check_report_dir(out)
+    target = check_output_dir(out, POLICY_REPORT)
     with staged_dir(target, "--out", "cbm report") as (tmp, scratch):
         figs = make_figures(result, scratch / "figures")
         if explain_depth > 0:

@@ -36,7 +36,7 @@ def run_correlation(
     problem: CBMProblem | None = None,
     bank: PosteriorBank | None = None,
     cycles: int = 200_000,
-    gap: float = 0.01,
+    rel_gap: float = 0.01,
     seed: int = 0,
 ) -> StudyOutput:
     """Run the study; figures go to ``out_dir``.
@@ -51,7 +51,7 @@ def run_correlation(
         raise InputError("--bank", bnk.source, "needs defect ids for defect-persistent draws")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    res = RenewalPBVI(rel_gap=gap, seed=seed).solve(MaintenancePOMDP.from_bank(prob, bnk))
+    res = RenewalPBVI(rel_gap=rel_gap, seed=seed).solve(MaintenancePOMDP.from_bank(prob, bnk))
     rows = []
     mc = {m: evaluate_mc(prob, res.policy, bnk, cycles=cycles, seed=seed, persistent=m) for m in (False, True)}
     rows.append({"policy": "POMDP", "method": "mc", "g_iid": mc[False].cost_rate,
@@ -83,7 +83,7 @@ def run_correlation(
     best_per = frame.iloc[1:].sort_values("g_persistent").iloc[0]
     still = pomdp["g_persistent"] < best_per["g_persistent"]
     text = (
-        f"POMDP policy (solved with the i.i.d. observation model, gap {gap:g}): {pomdp['g_iid']:.4f} ± "
+        f"POMDP policy (solved with the i.i.d. observation model, gap {rel_gap:g}): {pomdp['g_iid']:.4f} ± "
         f"{pomdp['hw_iid']:.4f} on i.i.d. draws, {pomdp['g_persistent']:.4f} ± {pomdp['hw_persistent']:.4f} on "
         f"defect-persistent draws ({pomdp['change_pct']:+.1f} %), {cycles} cycles each, common random numbers. "
         f"The best threshold policy re-optimised for persistent draws is {best_per['policy']} at "
@@ -101,5 +101,5 @@ def run_correlation(
 def correlation_study(ctx):
     """``cbm reproduce`` extra study (``StudyContext`` -> ``ReportSection``) on the run's own bank."""
     cycles = min(int(ctx.config.mc_cycles), 200_000)
-    return run_correlation(ctx.work_dir, ctx.problem, ctx.bank, cycles=cycles, gap=max(ctx.config.pomdp_gap, 5e-3),
+    return run_correlation(ctx.work_dir, ctx.problem, ctx.bank, cycles=cycles, rel_gap=max(ctx.config.rel_gap, 5e-3),
                            seed=ctx.seed).section()

@@ -48,11 +48,8 @@ carries its 95 % half-width (ratio estimator, delta method; :mod:`cbm_pomdp.eval
 
 from __future__ import annotations
 
-import contextlib
 import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -64,7 +61,7 @@ import pandas as pd
 
 from analysis.output.progress import StageProgress
 from analysis.output.render import ReportSection
-from analysis.output.staging import staged_dir
+from analysis.output.staging import OutputKind, check_output_dir, staged_dir
 from analysis.studies import reproduce_report as rp
 from analysis.studies import reproduce_stages as st
 from analysis.studies.paper import PAPER_TABLE3, SUMMARY_KIND
@@ -78,10 +75,13 @@ __all__ = [
     "ReproduceConfig",
     "ReproduceResult",
     "StudyContext",
-    "check_out_dir",
+    "REPRODUCE_OUTPUT",
     "named_study",
     "reproduce",
 ]
+
+#: The report directory of ``cbm reproduce``.
+REPRODUCE_OUTPUT = OutputKind("cbm reproduce output", SUMMARY_KIND)
 
 #: An entry of ``extra_studies``: a ReportSection or a callable(StudyContext) returning section(s).
 ReportSectionLike = Any
@@ -131,7 +131,7 @@ class ReproduceConfig:
         MC-dropout passes K per posterior.
     mc_cycles:
         Monte Carlo renewal cycles per policy.
-    pomdp_gap, pomdp_time_limit_s:
+    rel_gap, time_limit:
         Stopping rule of the point-based POMDP solver (relative gap; a safety time limit in seconds).
         A run is reproducible from its seed when the solver stops at the gap (status ``converged``);
         a stop at the time limit depends on the machine's speed and is reported as ``time_limit``.
@@ -151,8 +151,8 @@ class ReproduceConfig:
     patience: int = 25
     mc_passes: int = 100
     mc_cycles: int = 400_000
-    pomdp_gap: float = 1e-3
-    pomdp_time_limit_s: float = 120.0
+    rel_gap: float = 1e-3
+    time_limit: float = 120.0
     grid_resolution: int = 20
     tau_max: int = 15
 
@@ -165,14 +165,14 @@ class ReproduceConfig:
     def quick(cls) -> ReproduceConfig:
         """Same pipeline, smaller sets, fewer epochs and cycles (``cbm reproduce --quick``, under 2 min)."""
         return cls(name="quick", duration_s=0.5, n_bank=160, signals_per_defect=4, max_epochs=25, patience=8,
-                   mc_passes=30, mc_cycles=100_000, pomdp_gap=5e-3, pomdp_time_limit_s=60.0, grid_resolution=10)
+                   mc_passes=30, mc_cycles=100_000, rel_gap=5e-3, time_limit=60.0, grid_resolution=10)
 
     @classmethod
     def tiny(cls) -> ReproduceConfig:
         """A seconds-long configuration for tests (numbers are not meaningful)."""
         return cls(name="tiny", n_train=64, n_test=24, n_bank=48, signals_per_defect=3, duration_s=0.25,
-                   max_epochs=3, patience=2, mc_passes=8, mc_cycles=5_000, pomdp_gap=5e-2,
-                   pomdp_time_limit_s=60.0, grid_resolution=4, tau_max=8)
+                   max_epochs=3, patience=2, mc_passes=8, mc_cycles=5_000, rel_gap=5e-2,
+                   time_limit=60.0, grid_resolution=4, tau_max=8)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -232,39 +232,6 @@ class ReproduceResult:
     files: Mapping[str, Path] = field(default_factory=dict)
 
 
-# ---------------------------------------------------------------------- output directory
-def check_out_dir(out_dir: str | os.PathLike, kind: str = SUMMARY_KIND, command: str = "cbm reproduce") -> Path:
-    """Validate ``--out`` before any work (see the module docstring); return it as a Path.
-
-    ``kind`` is the ``summary.json`` kind of an output that may be replaced, ``command`` its name in
-    the message (``cbm report`` passes its own); :func:`analysis.output.staging.check_output_dir`."""
-    from analysis.output.staging import check_output_dir
-
-    return check_output_dir(out_dir, kind=kind, what=f"{command} output")
-
-
-#: Scratch folders of runs before the scratch moved beside ``--out``: removed once a day old.
-_LEGACY_SCRATCH = "cbm-reproduce-"
-_LEGACY_AGE_S = 24 * 3600
-
-
-def _clean_legacy_scratch() -> None:
-    """Remove this user's ``cbm-reproduce-*`` folders in the temp directory that no run touched for a day.
-
-    Earlier versions kept their scratch there and a killed run left it behind; runs now keep it in
-    their staging directory beside ``--out``, which the next run recovers (:mod:`analysis.output.staging`).
-    """
-    now = time.time()
-    with contextlib.suppress(OSError):
-        for p in Path(tempfile.gettempdir()).glob(f"{_LEGACY_SCRATCH}*"):
-            with contextlib.suppress(OSError):
-                if p.is_symlink() or not p.is_dir() or p.stat().st_uid != os.getuid():
-                    continue
-                touched = max([p.stat().st_mtime, *(c.stat().st_mtime for c in p.iterdir())])
-                if now - touched > _LEGACY_AGE_S:
-                    shutil.rmtree(p, ignore_errors=True)
-
-
 # ---------------------------------------------------------------------- the study
 def reproduce(
     out_dir: str | os.PathLike = "cbm-report",
@@ -300,11 +267,10 @@ def reproduce(
         raise InputError("--seed", seed, "must be an integer >= 0")
     cfg = config or (ReproduceConfig.quick() if quick else ReproduceConfig.default())
     prob = problem or CBMProblem.paper()
-    out = check_out_dir(out_dir)
+    out = check_output_dir(out_dir, REPRODUCE_OUTPUT)
     n_stages = len(st.STAGES) + len(extra_studies)
     prog = StageProgress(n_stages, progress)
     t_start = time.perf_counter()
-    _clean_legacy_scratch()
     with staged_dir(out, "--out", "cbm reproduce") as (tmp, scratch):
         run = st.Run(problem=prob, config=cfg, seed=int(seed), out=tmp, scratch=scratch, progress=progress)
         for name, fn in st.STAGES:

@@ -155,8 +155,8 @@ def stage_report(run: Run) -> None:
     cfg = run.config
     case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
     run.report = policy_report(case, mc_cycles=cfg.mc_cycles, seed=run.seed, mc_seed=run.seed_of("mc"),
-                               pomdp_seed=run.seed_of("pomdp"), time_limit=cfg.pomdp_time_limit_s,
-                               rel_gap=cfg.pomdp_gap, progress=False)
+                               pomdp_seed=run.seed_of("pomdp"), time_limit=cfg.time_limit,
+                               rel_gap=cfg.rel_gap, progress=False)
 
 
 # ---------------------------------------------------------------------- 5. the paper's parameters

@@ -55,7 +55,7 @@ def run_sensor(
     out.mkdir(parents=True, exist_ok=True)
     sizes = dict(n_train=64, n_bank=64, max_epochs=4, mc_passes=10) if quick else dict(
         n_train=160, n_bank=160, max_epochs=25, mc_passes=30)
-    settings = SweepSettings(pomdp_gap=0.05 if quick else 0.01)
+    settings = SweepSettings(rel_gap=0.05 if quick else 0.01)
     rows = []
     levels = list(banks) if banks is not None else list(noise_levels)
     for k, noise in enumerate(levels):

@@ -67,7 +67,7 @@ def run_unknown_p(
     sizes: Sequence[int] = (30, 100, 300, 1000),
     inspect_every: int = 3,
     cycles: int = 200_000,
-    gap: float = 0.01,
+    rel_gap: float = 0.01,
     seed: int = 0,
     obs: ObservationModel | None = None,
 ) -> StudyOutput:
@@ -84,7 +84,7 @@ def run_unknown_p(
     Z = bnk.confusion(normalize=True)
     Z = (Z + 1e-3) / (Z + 1e-3).sum(axis=1, keepdims=True)  # every symbol possible in every state
     seeds = spawn(seed, len(sizes))
-    solver = RenewalPBVI(rel_gap=gap, seed=seed)
+    solver = RenewalPBVI(rel_gap=rel_gap, seed=seed)
     obs = obs if obs is not None else MaintenancePOMDP.from_bank(true, bnk).obs
     free = free_entries(true)
     ref = solver.solve(MaintenancePOMDP(true, obs))
@@ -147,5 +147,5 @@ def unknown_p_study(ctx):
     """``cbm reproduce`` extra study (``StudyContext`` -> ``ReportSection``)."""
     quick = ctx.config.name != "default"
     return run_unknown_p(ctx.work_dir, ctx.problem, ctx.bank, sizes=(50, 500) if quick else (30, 100, 300, 1000),
-                         cycles=min(int(ctx.config.mc_cycles), 200_000), gap=max(ctx.config.pomdp_gap, 5e-3),
+                         cycles=min(int(ctx.config.mc_cycles), 200_000), rel_gap=max(ctx.config.rel_gap, 5e-3),
                          seed=ctx.seed).section()

@@ -44,7 +44,7 @@ def run_uq(
         n_train=160, n_bank=160, max_epochs=25, mc_passes=30, n_members=4)
     if banks is None:
         banks = diagnostic_banks(noise_std, METHODS, seed=seed, **sizes)
-    settings = SweepSettings(pomdp_gap=0.05 if quick else 0.01)
+    settings = SweepSettings(rel_gap=0.05 if quick else 0.01)
     rows = []
     for k, (m, bank) in enumerate(banks.items()):
         rep = calibration_report(bank.probs, bank.states)

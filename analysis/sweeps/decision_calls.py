@@ -51,7 +51,7 @@ def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.rand
     """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds);
     ``observation`` is the observation model (default: estimated from ``bank``)."""
 
-    solver = RenewalPBVI(rel_gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
+    solver = RenewalPBVI(rel_gap=settings.rel_gap, time_limit=settings.time_limit,
                          seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))
     model = MaintenancePOMDP.from_bank(problem, bank) if observation is None else MaintenancePOMDP(problem, observation)
     return solver.solve(model)

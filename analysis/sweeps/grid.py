@@ -342,7 +342,7 @@ class SweepSettings:
     ----------
     pomdp:
         Solve the POMDP at every point (the slow part); otherwise ``g_pomdp`` is NaN.
-    pomdp_gap, pomdp_time_limit_s:
+    rel_gap, time_limit:
         The solver's stopping rule per point: a relative gap and a wall-clock safety limit. Sweeps use
         a looser gap than a single solve (1 % by default) so that they stay feasible; every row keeps
         the solver's status and both bounds. Results are reproducible as long as the gap, not the time
@@ -358,20 +358,20 @@ class SweepSettings:
     """
 
     pomdp: bool = True
-    pomdp_gap: float = 0.01
-    pomdp_time_limit_s: float = 20.0
+    rel_gap: float = 0.01
+    time_limit: float = 20.0
     info: bool = True
     tau_max: int = 30
     persistent: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not self.pomdp_gap > 0:
-            raise InputError("--pomdp-gap", self.pomdp_gap, "must be > 0")
-        if not self.pomdp_time_limit_s > 0:
-            raise InputError("--pomdp-time-limit", self.pomdp_time_limit_s, "must be > 0")
+        if not self.rel_gap > 0:
+            raise InputError("rel_gap", self.rel_gap, "must be > 0")
+        if not self.time_limit > 0:
+            raise InputError("time_limit", self.time_limit, "must be > 0")
         if int(self.tau_max) < 1:
-            raise InputError("--tau-max", self.tau_max, "must be >= 1")
+            raise InputError("tau_max", self.tau_max, "must be >= 1")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}

@@ -297,8 +297,8 @@ def sweep_section(
     if bank is not None:
         text.append(f"Posterior bank: {bank.source or 'given'}" + (" (**synthetic**)." if bank.synthetic else "."))
     if settings is not None:
-        text.append(f"POMDP per point: point-based solver stopped at a relative gap of {settings.pomdp_gap:g} or "
-                    f"{settings.pomdp_time_limit_s:g} s (a sweep-sized setting; `g_pomdp` is the achievable "
+        text.append(f"POMDP per point: point-based solver stopped at a relative gap of {settings.rel_gap:g} or "
+                    f"{settings.time_limit:g} s (a sweep-sized setting; `g_pomdp` is the achievable "
                     "upper bound and `pomdp_lower` the certified lower bound of each point).")
     if len(varying) >= 2:
         x, y = varying[0], varying[1]

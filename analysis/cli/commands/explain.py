@@ -20,12 +20,6 @@ __all__ = ["SUMMARY_KIND", "register"]
 SUMMARY_KIND = "cbm-explain"
 
 
-def _check_out(out: Path) -> None:
-    from analysis.output.staging import check_output_dir
-
-    check_output_dir(out, kind=SUMMARY_KIND, what="cbm explain output")
-
-
 def _table_text(ex) -> str:
     states = ex.policy.problem.alive
     cols = ["node", "depth", "path", "prob", *(f"P({s})" for s in states), "action"]
@@ -79,7 +73,9 @@ def register(app: typer.Typer) -> None:
             from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
             if out is not None:
-                _check_out(out)
+                from analysis.output.staging import OutputKind, check_output_dir
+
+                check_output_dir(out, OutputKind("cbm explain output", SUMMARY_KIND))
             pol = POMDPPolicy.load(policy)
             case = None
             if config is not None:

@@ -23,15 +23,6 @@ REPORT_MARKER = "fit-report.json"
 REPORT_KIND = "cbm-fit-report"
 
 
-def _check_report_dir(report: Path, out: Path) -> Path:
-    from analysis.output.staging import check_output_dir
-    from cbm_common import InputError
-
-    if Path(os.path.abspath(report)) == Path(os.path.abspath(out)):
-        raise InputError("--report", str(report), "must differ from --out")
-    return check_output_dir(report, field="--report", marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm fit report")
-
-
 def _estimates_table(fit) -> str:
     """The fitted transition matrix with its intervals, one line per allowed entry."""
     from analysis.reports.fit import estimate_tables
@@ -125,7 +116,12 @@ def register(app: typer.Typer) -> None:
             out_path = check_writable(out, "--out")
             if Path(os.path.abspath(out)) in (Path(os.path.abspath(config)), Path(os.path.abspath(logs))):
                 raise InputError("--out", str(out), "must not overwrite --config or --logs")
-            report_dir = _check_report_dir(report, out) if report is not None else None
+            report_dir = None
+            if report is not None:
+                from analysis.output.staging import OutputKind, check_output_dir
+
+                report_dir = check_output_dir(report, OutputKind("cbm fit report", REPORT_KIND, REPORT_MARKER),
+                                              field="--report", apart_from=out, apart_name="fitted config (--out)")
             if pomdp_draws and report_dir is None:
                 raise InputError("--pomdp-draws", pomdp_draws, "needs --report (the regret goes into the report)")
             case = load_case(config, bank)

@@ -9,7 +9,17 @@ from pathlib import Path
 
 import typer
 
-from analysis.cli.options import BankOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors, jsonable
+from analysis.cli.options import (
+    BankOpt,
+    Format,
+    FormatOpt,
+    SeedOpt,
+    deprecated_option,
+    echo_json,
+    handle_errors,
+    jsonable,
+    renamed,
+)
 
 __all__ = ["register"]
 
@@ -41,10 +51,12 @@ def register(app: typer.Typer) -> None:
                                 "cost units (default 0 to 1.2 x the largest saving of monitoring, 51 points)."),
         pomdp: bool = typer.Option(True, "--pomdp/--no-pomdp", help="Solve the POMDP in every draw and "
                                    "evaluate the base-case POMDP policy under it (Monte Carlo)."),
-        pomdp_gap: float = typer.Option(0.01, "--pomdp-gap", help="Relative gap at which each draw's POMDP "
-                                        "solve stops."),
-        pomdp_time_limit: float = typer.Option(20.0, "--pomdp-time-limit", help="Seconds per POMDP solve "
-                                               "(safety limit)."),
+        rel_gap: float = typer.Option(None, "--rel-gap", help="Relative gap at which each draw's POMDP "
+                                      "solve stops (default 0.01)."),
+        time_limit: float = typer.Option(None, "--time-limit", help="Seconds per POMDP solve (safety limit; "
+                                         "default 20)."),
+        old_gap: float = deprecated_option("--pomdp-gap", "--rel-gap"),
+        old_limit: float = deprecated_option("--pomdp-time-limit", "--time-limit"),
         mc_cycles: int = typer.Option(200_000, "--mc-cycles", min=2, help="Monte Carlo renewal cycles of the "
                                       "base POMDP policy under each draw."),
         tau_max: int = typer.Option(30, "--tau-max", help="Largest period searched for TBR and TBI."),
@@ -63,18 +75,21 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from analysis.cli.inputs import load_case
+            from analysis.output.staging import OutputKind, check_output_dir
             from analysis.psa.draws import PSASettings, description, parse_psa
             from analysis.psa.summary import parse_wtp
             from analysis.sweeps.runner import check_store, fingerprint
             from cbm_pomdp.model import load_toml
 
+            rel_gap = renamed(rel_gap, old_gap, "--rel-gap", "--pomdp-gap", 0.01)
+            time_limit = renamed(time_limit, old_limit, "--time-limit", "--pomdp-time-limit", 20.0)
             grid = None if wtp is None else parse_wtp(wtp)
             report_dir = Path(out)
             store_dir = Path(store) if store else _default_store(report_dir)
-            _check_out(report_dir, store_dir)
+            check_output_dir(report_dir, OutputKind("cbm psa report", REPORT_KIND, REPORT_MARKER), apart_from=store_dir)
             case = load_case(Path(config), Path(bank) if bank else None)
             spec = parse_psa(load_toml(config), case)
-            settings = PSASettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
+            settings = PSASettings(pomdp=pomdp, rel_gap=rel_gap, time_limit=time_limit,
                                    tau_max=tau_max, mc_cycles=mc_cycles, seed=seed)
             with _store_errors(store_dir):  # the sweep runner names its store --out; here it is --store
                 check_store(store_dir, fingerprint(description(case, spec, settings)))
@@ -108,13 +123,6 @@ def _default_store(report: Path) -> Path:
     target = Path(os.path.abspath(report))
     beside = target.with_name(f"{target.name}-draws")
     return beside if report.is_absolute() else Path(os.path.relpath(beside))
-
-
-def _check_out(report: Path, store: Path) -> None:
-    """``--out`` must be missing, empty or a previous PSA report, and apart from the store."""
-    from analysis.output.staging import check_output_dir
-
-    check_output_dir(report, marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm psa report", apart_from=store)
 
 
 def _run(case, spec, draws, store, report_dir, settings, workers, scheduler, progress, grid) -> dict:

@@ -10,7 +10,17 @@ from pathlib import Path
 
 import typer
 
-from analysis.cli.options import BankOpt, ConfigOpt, Format, SeedOpt, echo_err, echo_json, handle_errors
+from analysis.cli.options import (
+    BankOpt,
+    ConfigOpt,
+    Format,
+    SeedOpt,
+    deprecated_option,
+    echo_err,
+    echo_json,
+    handle_errors,
+    renamed,
+)
 
 __all__ = ["register"]
 
@@ -37,9 +47,11 @@ def register(app: typer.Typer) -> None:
                                    help="POMDP method of the solver registry that gives a belief policy (pbvi)."),
         time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, metavar="S",
                                          help="Wall-time limit of each POMDP solve, in seconds."),
-        gap: float = typer.Option(1e-3, "--gap", min=0.0, metavar="G",
-                                  help="Relative gap at which the POMDP solver stops (1e-3: 0.1 % of the cost); a "
-                                       "heuristic within the certified gap is recommended instead of the POMDP."),
+        rel_gap: float = typer.Option(None, "--rel-gap", min=0.0, metavar="G",
+                                      help="Relative gap at which the POMDP solver stops (default 1e-3: 0.1 % of the "
+                                           "cost); a heuristic within the certified gap is recommended instead of "
+                                           "the POMDP."),
+        gap: float = deprecated_option("--gap", "--rel-gap"),
         mc_cycles: int = typer.Option(100_000, "--mc-cycles", min=2, metavar="N",
                                       help="Monte Carlo renewal cycles per policy (common random numbers)."),
         seed: int = SeedOpt,
@@ -77,13 +89,15 @@ def register(app: typer.Typer) -> None:
 
             if time_limit <= 0:
                 raise InputError("--time-limit", time_limit, "must be > 0")
-            if gap <= 0:
-                raise InputError("--gap", gap, "must be > 0")
+            rel_gap = renamed(rel_gap, gap, "--rel-gap", "--gap", 1e-3)
+            if rel_gap <= 0:
+                raise InputError("--rel-gap", rel_gap, "must be > 0")
             from analysis.cli.inputs import load_case
-            from analysis.reports.policy import baseline_policy, policy_report
-            from analysis.reports.policy_sections import check_report_dir, write_policy_report
+            from analysis.output.staging import check_output_dir
+            from analysis.reports.policy import POLICY_REPORT, baseline_policy, policy_report
+            from analysis.reports.policy_sections import write_policy_report
 
-            check_report_dir(out)
+            check_output_dir(out, POLICY_REPORT)
             if baseline is not None:
                 baseline_policy(baseline)  # a bad spec fails before any work
             if solver.strip().lower() not in ("pbvi", "auto"):
@@ -91,7 +105,7 @@ def register(app: typer.Typer) -> None:
             case = load_case(config, bank)
             try:
                 result = policy_report(case, baseline=baseline, horizon=horizon, policy=policy_file,
-                                       solver=solver.strip().lower(), time_limit=time_limit, rel_gap=gap,
+                                       solver=solver.strip().lower(), time_limit=time_limit, rel_gap=rel_gap,
                                        mc_cycles=mc_cycles, seed=seed, progress=progress)
             except InputError as exc:
                 if exc.field != "policy":  # the library's `policy` is this command's --policy-file

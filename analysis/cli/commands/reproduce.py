@@ -49,9 +49,10 @@ def register(app: typer.Typer) -> None:
         cbm reproduce --out report --study correlation --study unknown-p
         """
         with handle_errors():
-            from analysis.studies.reproduce import NAMED_STUDIES, check_out_dir, named_study, reproduce
+            from analysis.output.staging import check_output_dir
+            from analysis.studies.reproduce import NAMED_STUDIES, REPRODUCE_OUTPUT, named_study, reproduce
 
-            check_out_dir(out)
+            check_output_dir(out, REPRODUCE_OUTPUT)
             names = list(NAMED_STUDIES) if "all" in [s.strip().lower() for s in study] else list(study)
             extra = tuple(named_study(n) for n in names)
             result = reproduce(out, quick=quick, seed=seed, progress=progress, extra_studies=extra)

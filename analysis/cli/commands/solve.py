@@ -34,10 +34,12 @@ from analysis.cli.options import (
     Format,
     FormatOpt,
     PersistentOpt,
+    deprecated_option,
     echo_err,
     echo_json,
     fail,
     handle_errors,
+    renamed,
 )
 from cbm_pomdp.solvers.registry import METHODS
 
@@ -105,8 +107,7 @@ def register(app: typer.Typer) -> None:
         rel_gap: float = typer.Option(None, "--rel-gap", min=0.0,
                                       help="CBM problem: stop when (upper - lower) / upper <= REL_GAP (default "
                                            "1e-3, i.e. 0.1 % of the cost rate)."),
-        gap: float = typer.Option(None, "--gap", min=0.0,
-                                  help="Deprecated: --abs-gap with --pomdp, --rel-gap for the CBM problem."),
+        gap: float = deprecated_option("--gap", "--abs-gap (with --pomdp) or --rel-gap"),
         time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
         resolution: int = typer.Option(None, "--resolution", min=1,
                                        help="Grid resolution m of grid-lp/all (CBM: default 30; --pomdp: "
@@ -147,9 +148,10 @@ def register(app: typer.Typer) -> None:
                 fail(f"--rel-gap: applies to the CBM problem; with --pomdp use --abs-gap (got {rel_gap!r})")
             if pomdp is None and abs_gap is not None:
                 fail(f"--abs-gap: applies with --pomdp; the CBM problem stops at --rel-gap (got {abs_gap!r})")
-            if gap is not None and (abs_gap is not None or rel_gap is not None):
-                fail(f"--gap: give --abs-gap or --rel-gap, not --gap as well (got {gap!r})")
-            stop_gap = next((g for g in (abs_gap, rel_gap, gap) if g is not None), 1e-3)
+            if pomdp is not None:
+                stop_gap = renamed(abs_gap, gap, "--abs-gap", "--gap", 1e-3)
+            else:
+                stop_gap = renamed(rel_gap, gap, "--rel-gap", "--gap", 1e-3)
             if pomdp is None and discount is not None:
                 fail(f"--discount: only applies with --pomdp (got {discount!r})")
             if pomdp is not None and persistent:

@@ -11,6 +11,9 @@ from analysis.cli.options import ConfigOpt, SeedOpt, handle_errors
 
 __all__ = ["register"]
 
+#: The ``kind`` in a study report's ``summary.json`` (how a later run recognises a report it may replace).
+STUDY_KIND = "cbm-study"
+
 
 class StudyName(str, Enum):
     sensor = "sensor"
@@ -47,13 +50,14 @@ def register(app: typer.Typer) -> None:
         Example: cbm study correlation --out corr-report --quick   (see docs/sweeps-and-studies.md)
         """
         with handle_errors():
-            import tempfile
+            import json
 
             from analysis.cli.inputs import load_case
             from analysis.output.render import Report, write_report
-            from cbm_common import InputError
+            from analysis.output.staging import OutputKind, check_output_dir, staged_dir
+            from cbm_common import InputError, atomic_output
 
-            target = _check_out(Path(out))
+            target = check_output_dir(Path(out), OutputKind("cbm study report", STUDY_KIND))
             case = load_case(Path(config) if config else None, Path(bank) if bank else None)
             problem, bnk = case.problem, case.bank
             if name in (StudyName.sensor, StudyName.uq) and not problem.is_paper_layout:
@@ -63,17 +67,17 @@ def register(app: typer.Typer) -> None:
             if name == StudyName.correlation and case.source.kind != "bank":
                 raise InputError("--config", config, f"the correlation study needs a posterior bank with defect ids "
                                  f"(this config's observations: {case.source.kind})")
-            with tempfile.TemporaryDirectory(prefix="cbm-study-") as work:
+            with staged_dir(target, "--out", "cbm study") as (new, work):
                 if name == StudyName.correlation:
                     from analysis.studies.correlation import run_correlation
 
                     res = run_correlation(work, problem, bnk, cycles=50_000 if quick else 400_000,
-                                          gap=0.02 if quick else 0.005, seed=seed)
+                                          rel_gap=0.02 if quick else 0.005, seed=seed)
                 elif name == StudyName.unknown_p:
                     from analysis.studies.unknown_p import run_unknown_p
 
                     res = run_unknown_p(work, problem, bnk, sizes=(50, 500) if quick else (30, 100, 300, 1000),
-                                        cycles=20_000 if quick else 200_000, gap=0.05 if quick else 0.01, seed=seed,
+                                        cycles=20_000 if quick else 200_000, rel_gap=0.05 if quick else 0.01, seed=seed,
                                         obs=case.source.observation_model())
                 elif name == StudyName.sensor:
                     from analysis.studies.sensor import DEFAULT_NOISE, QUICK_NOISE, run_sensor
@@ -83,18 +87,7 @@ def register(app: typer.Typer) -> None:
                     from analysis.studies.uq import run_uq
 
                     res = run_uq(work, problem, quick=quick, seed=seed)
-                target.mkdir(parents=True, exist_ok=True)
-                write_report(Report(f"cbm study {name.value}", [res.section()], {"seed": str(seed)}), target)
+                write_report(Report(f"cbm study {name.value}", [res.section()], {"seed": str(seed)}), new)
+                with atomic_output(new / "summary.json") as tmp:
+                    tmp.write_text(json.dumps({"kind": STUDY_KIND, "study": name.value, "seed": seed}, indent=2))
             typer.echo(res.markdown)
-
-
-def _check_out(target: Path) -> Path:
-    """``--out`` may be missing, empty or a previous report (it has report.md); nothing else, before any work."""
-    from cbm_common import InputError, check_writable
-
-    if target.exists() and not target.is_dir():
-        raise InputError("--out", str(target), "exists and is not a directory")
-    if target.is_dir() and any(target.iterdir()) and not (target / "report.md").is_file():
-        raise InputError("--out", str(target), "is a non-empty directory that is not a previous report")
-    check_writable(target / "report.md" if target.is_dir() else target, "--out")
-    return target

@@ -8,7 +8,17 @@ from pathlib import Path
 
 import typer
 
-from analysis.cli.options import BankOpt, ConfigOpt, Format, FormatOpt, SeedOpt, echo_json, handle_errors
+from analysis.cli.options import (
+    BankOpt,
+    ConfigOpt,
+    Format,
+    FormatOpt,
+    SeedOpt,
+    deprecated_option,
+    echo_json,
+    handle_errors,
+    renamed,
+)
 
 __all__ = ["register"]
 
@@ -40,9 +50,12 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(None, "--workers", min=1, help="Local worker processes (default: all cores; "
                                     "1 runs in this process). Ignored with --scheduler."),
         pomdp: bool = typer.Option(True, "--pomdp/--no-pomdp", help="Solve the POMDP at every point."),
-        pomdp_gap: float = typer.Option(0.01, "--pomdp-gap", help="Relative gap at which the POMDP solver stops "
-                                        "at each point (looser than `cbm solve` so that sweeps stay feasible)."),
-        pomdp_time_limit: float = typer.Option(20.0, "--pomdp-time-limit", help="Seconds per point (safety limit)."),
+        rel_gap: float = typer.Option(None, "--rel-gap", help="Relative gap at which the POMDP solver stops "
+                                      "at each point (default 0.01: looser than `cbm solve` so that sweeps stay "
+                                      "feasible)."),
+        time_limit: float = typer.Option(None, "--time-limit", help="Seconds per point (safety limit; default 20)."),
+        old_gap: float = deprecated_option("--pomdp-gap", "--rel-gap"),
+        old_limit: float = deprecated_option("--pomdp-time-limit", "--time-limit"),
         tau_max: int = typer.Option(30, "--tau-max", help="Largest period searched for TBR and TBI "
                                      "(the search usually stops earlier, at a proven bound)."),
         tornado_rel: float = typer.Option(0.5, "--tornado", help="Relative change of each parameter in the "
@@ -80,7 +93,11 @@ def register(app: typer.Typer) -> None:
             check_size(math.prod(a.count for a in axes), max_points or MAX_POINTS, "--grid", " ".join(grid),
                        None if max_memory is None else max_memory * 2**30)
             store = Path(out)
-            report_dir = check_report_dir(Path(report) if report else default_report_dir(store), store)
+            from analysis.output.staging import OutputKind, check_output_dir
+
+            report_dir = check_output_dir(Path(report) if report else default_report_dir(store),
+                                          OutputKind("cbm sweep report", REPORT_KIND, REPORT_MARKER), field="--report",
+                                          apart_from=store, apart_name="sweep store")
             if not 0 <= tornado_rel < 1:
                 from cbm_common import InputError
 
@@ -102,7 +119,9 @@ def register(app: typer.Typer) -> None:
                 if not chosen:
                     raise InputError("--tornado-params", tornado_params, "names parameters of "
                                      f"{', '.join(parameter_names(problem))}, comma-separated")
-            settings = SweepSettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
+            rel_gap = renamed(rel_gap, old_gap, "--rel-gap", "--pomdp-gap", 0.01)
+            time_limit = renamed(time_limit, old_limit, "--time-limit", "--pomdp-time-limit", 20.0)
+            settings = SweepSettings(pomdp=pomdp, rel_gap=rel_gap, time_limit=time_limit,
                                      tau_max=tau_max, seed=seed)
             observation = None if case.source.kind == "bank" else case.source.observation_model()
             summary = _run(axes, problem, posterior_bank, store, report_dir, settings, workers, scheduler,
@@ -130,36 +149,6 @@ def default_report_dir(store: Path) -> Path:
     return beside if store.is_absolute() else Path(os.path.relpath(beside))
 
 
-def check_report_dir(report: Path, store: Path) -> Path:
-    """Validate ``--report`` before any work: missing, empty, or a previous sweep report; not in the store."""
-    from analysis.output.staging import check_output_dir
-
-    return check_output_dir(report, field="--report", marker=REPORT_MARKER, kind=REPORT_KIND, what="cbm sweep report",
-                            apart_from=store, apart_name="sweep store")
-
-
-def _migrate(store: Path) -> None:
-    """Move what earlier versions kept inside the store out of the way of ``pandas.read_parquet(STORE)``.
-
-    ``tornado/`` (a store) becomes ``_tornado/``; ``report/`` and ``figures/`` (outputs that the new
-    report directory replaces) are removed when they are recognisably a sweep's.
-    """
-    import shutil
-
-    from analysis.output.staging import exclusive
-    from analysis.sweeps.runner import LOCK, MARKER
-
-    with exclusive(store / LOCK, "--out", str(store), "cbm sweep"):
-        legacy, tornado = store / "tornado", store / TORNADO_STORE
-        if (legacy / MARKER).is_file() and not tornado.exists():
-            os.replace(legacy, tornado)
-        if (store / "report" / "report.html").is_file():
-            shutil.rmtree(store / "report", ignore_errors=True)
-        figures = store / "figures"
-        if figures.is_dir() and all(f.name.startswith("sweep_") and f.suffix == ".png" for f in figures.iterdir()):
-            shutil.rmtree(figures, ignore_errors=True)
-
-
 #: The tornado's points, a store of its own inside the grid's (skipped by Parquet readers: leading "_").
 TORNADO_STORE = "_tornado"
 
@@ -176,7 +165,6 @@ def _run(axes, problem, bank, store, report_dir, settings, workers, scheduler, t
     obs = {} if observation is None else {"observation": observation}
     res = run_sweep(axes, problem, bank, store, settings, workers=workers, scheduler=scheduler, progress=progress,
                     **obs)
-    _migrate(store)
     tornado = None
     if tornado_rel > 0:
         tornado, _ = run_tornado(problem, bank, rel=tornado_rel, parameters=tornado_params,

@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from analysis.cli.app import app
 from analysis.output import staging as _fsutil
 from analysis.studies.paper import SUMMARY_KIND
-from analysis.studies.reproduce import check_out_dir
+from analysis.studies.reproduce import REPRODUCE_OUTPUT
 from analysis.sweeps.grid import PARAMETERS, SweepResult
 from analysis.sweeps.runner import LOCK, MARKER, read_store, run_points
 from cbm_common import InputError
@@ -265,7 +265,7 @@ def test_reproduce_out_ends_in_a_report_or_a_one_line_error(tmp_path_factory, pa
     t0 = time.monotonic()
     new = json.dumps({"kind": SUMMARY_KIND, "seed": 99})
     try:
-        out = check_out_dir(path)
+        out = _fsutil.check_output_dir(path, REPRODUCE_OUTPUT)
         with _fsutil.staged_dir(out, "--out", "cbm reproduce") as (staging, scratch):
             (staging / "summary.json").write_text(new)
             (scratch / "work").write_text("x")

@@ -52,7 +52,7 @@ def _dead_pid() -> int:
 
 # ---------------------------------------------------------------------- reproduce: staging and recovery
 def _previous_report(out: Path) -> dict:
-    """A directory that check_out_dir takes for a previous cbm reproduce output; its files."""
+    """A directory that check_output_dir takes for a previous cbm reproduce output; its files."""
     out.mkdir()
     files = {"summary.json": json.dumps({"kind": SUMMARY_KIND, "seed": 41}), "report.html": "<p>previous</p>"}
     for name, text in files.items():
@@ -183,23 +183,6 @@ def test_a_second_reproduce_on_the_same_out_is_refused_naming_the_first(tmp_path
         holder.wait()
 
 
-def test_legacy_scratch_in_the_temp_directory_is_cleaned(tmp_path, monkeypatch, failing_stages):
-    import tempfile
-
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    old, fresh = tmp_path / "cbm-reproduce-old", tmp_path / "cbm-reproduce-fresh"
-    for d in (old, fresh):
-        d.mkdir()
-        (d / "f").write_text("x")
-    day_ago = time.time() - 25 * 3600
-    for p in (old / "f", old):
-        os.utime(p, (day_ago, day_ago))
-    res = runner.invoke(app, ["reproduce", "--out", str(tmp_path / "rep"), "--no-progress"])
-    assert res.exit_code == 2
-    assert not old.exists() and fresh.is_dir()  # a folder touched within the day may be a live run's
-    assert list(tmp_path.glob("cbm-reproduce-*")) == [fresh]  # and today's run left none
-
-
 def test_reproduce_keeps_its_scratch_beside_out(tmp_path, monkeypatch):
     """A tiny successful run: nothing is left in the temp directory nor beside --out."""
     import tempfile
@@ -289,7 +272,7 @@ def test_two_sweeps_on_one_store_at_once(tmp_path, slowmod):
 def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     store = tmp_path / "s"
     args = [*CLI, "sweep", "--grid", "C_I=1:8:6", "--out", str(store), "--tornado", "0", "--workers", "1",
-            "--pomdp-gap", "1e-12", "--pomdp-time-limit", "1.5",  # each point runs to its 1.5 s limit: ~9 s
+            "--rel-gap", "1e-12", "--time-limit", "1.5",  # each point runs to its 1.5 s limit: ~9 s
             "--no-progress", "--format", "json"]
     first = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: (store / LOCK).exists())
@@ -541,7 +524,7 @@ def test_one_check_of_an_output_directory_serves_every_command(tmp_path, apart):
     the store are refused naming the field."""
     store = tmp_path / "store"
     store.mkdir()
-    kw = {"field": "--report", "marker": "m.json", "kind": "k", "what": "cbm x report",
+    kw = {"output": _fsutil.OutputKind("cbm x report", "k", "m.json"), "field": "--report",
           "apart_from": store if apart else None}
     check = _fsutil.check_output_dir
     assert check(tmp_path / "new", **kw) == tmp_path / "new"

@@ -51,7 +51,7 @@ def test_help_documents_the_options():
     res = runner.invoke(app, ["report", "--help"])
     assert res.exit_code == 0
     for opt in ("--config", "--bank", "--baseline", "--horizon", "--policy-file", "--solver", "--time-limit",
-                "--gap", "--mc-cycles", "--seed", "--out", "--no-progress", "report.html", "policy.json"):
+                "--rel-gap", "--mc-cycles", "--seed", "--out", "--no-progress", "report.html", "policy.json"):
         assert opt in res.stdout, opt
 
 

@@ -50,14 +50,14 @@ def test_sweep_store_matches_the_core_optimisers(tmp_path):
 
 def test_dask_local_cluster_matches_serial_exactly(tmp_path):
     distributed = pytest.importorskip("distributed")
-    settings = SweepSettings(pomdp_gap=0.05, pomdp_time_limit_s=60.0)
+    settings = SweepSettings(rel_gap=0.05, time_limit=60.0)
     axes = ["C_I=1:3:2", "C_C=50:50:1"]
     serial = run_sweep(axes, settings=settings, store=tmp_path / "a", workers=1, progress=False)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
                                   protocol="tcp", host="127.0.0.1") as cluster:
         res = runner.invoke(app, ["sweep", "--grid", axes[0], "--grid", axes[1], "--out", str(tmp_path / "b"),
-                                  "--scheduler", cluster.scheduler_address, "--pomdp-gap", "0.05",
-                                  "--pomdp-time-limit", "60", "--tornado", "0", "--no-progress"])
+                                  "--scheduler", cluster.scheduler_address, "--rel-gap", "0.05",
+                                  "--time-limit", "60", "--tornado", "0", "--no-progress"])
     assert res.exit_code == 0, res.output
     pd.testing.assert_frame_equal(_stable(read_store(tmp_path / "b")), _stable(serial.frame), check_exact=True)
 

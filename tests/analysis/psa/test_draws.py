@@ -235,7 +235,7 @@ def test_draws_reproducible_for_any_count_workers_and_resumed_store(tmp_path):
 def test_pomdp_draws_and_the_fixed_pomdp_policy(tmp_path):
     case, data = _case(tmp_path, PAPER_PSA)
     spec = parse_psa(data, case)
-    st = PSASettings(pomdp=True, pomdp_gap=0.02, mc_cycles=4000)
+    st = PSASettings(pomdp=True, rel_gap=0.02, mc_cycles=4000)
     res = run_psa(case, spec, 2, None, st, progress=False)
     f = res.frame
     assert np.all(f["pomdp_lower"] <= f["g_pomdp"])
@@ -380,7 +380,7 @@ def test_confusion_draws_in_the_rows(tmp_path):
 def test_degenerate_draws_with_the_pomdp_have_no_fixed_evpi(tmp_path):
     text = PAPER + "\n[psa]\ntransition = { concentration = inf }\n"
     case, data = _case(tmp_path, text)
-    res = run_psa(case, parse_psa(data, case), 3, None, PSASettings(pomdp_gap=0.02, mc_cycles=3000), progress=False)
+    res = run_psa(case, parse_psa(data, case), 3, None, PSASettings(rel_gap=0.02, mc_cycles=3000), progress=False)
     f = res.frame
     # common random numbers: the base POMDP policy's estimate is the same in every (identical) draw
     assert f["f_POMDP"].nunique() == 1 and f["f_POMDP_hw"].iloc[0] > 0

@@ -22,7 +22,7 @@ def bank():
 
 
 def test_correlation_study(tmp_path, bank):
-    res = run_correlation(tmp_path, PAPER, bank, cycles=20_000, gap=0.05, seed=1)
+    res = run_correlation(tmp_path, PAPER, bank, cycles=20_000, rel_gap=0.05, seed=1)
     frame = res.tables["correlation"]
     assert frame["policy"].tolist() == ["POMDP", "TBR*", "TBI*", "CBR0", "CBR1*", "CBR2*"]
     # time-based policies ignore the observations: both modes give the same exact cost (4.5, 5.6653)
@@ -39,7 +39,7 @@ def test_correlation_study(tmp_path, bank):
 
 
 def test_unknown_p_study(tmp_path, bank):
-    res = run_unknown_p(tmp_path, PAPER, bank, sizes=(40, 400), cycles=20_000, gap=0.05, seed=2)
+    res = run_unknown_p(tmp_path, PAPER, bank, sizes=(40, 400), cycles=20_000, rel_gap=0.05, seed=2)
     frame, est = res.tables["unknown_p"], res.tables["unknown_p_estimates"]
     assert frame["n_cycles"].tolist() == [40, 400] and len(est) == 3
     # the POMDP policy under the estimated P can never beat the true optimum by more than the MC error
@@ -142,7 +142,7 @@ def test_study_out_must_be_missing_empty_or_a_previous_report(tmp_path):
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("mine")
-    for out, problem in ((a_file, "not a directory"), (foreign, "not a previous report")):
+    for out, problem in ((a_file, "not a directory"), (foreign, "not a previous cbm study report")):
         res = runner.invoke(app, ["study", "correlation", "--out", str(out), "--quick"])
         assert res.exit_code == 2, res.output
         lines = res.stderr.strip().splitlines()
@@ -156,7 +156,7 @@ def test_unknown_p_study_on_the_pump_estimates_every_allowed_transition(tmp_path
     from cbm_pomdp.case import example
 
     case = example("pump")
-    res = run_unknown_p(tmp_path, case.problem, case.bank, sizes=(400,), cycles=20_000, gap=0.05, seed=1,
+    res = run_unknown_p(tmp_path, case.problem, case.bank, sizes=(400,), cycles=20_000, rel_gap=0.05, seed=1,
                         obs=case.source.observation_model())
     est = res.tables["unknown_p_estimates"]
     assert list(est.columns) == ["n_cycles", "P[new][worn]", "P[worn][severe]", "P[worn][failed]",

@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 
 from analysis.output.render import ReportSection
-from analysis.studies.reproduce import PAPER_TABLE3, ReproduceConfig, StudyContext, check_out_dir, reproduce
+from analysis.output.staging import check_output_dir
+from analysis.studies.reproduce import PAPER_TABLE3, REPRODUCE_OUTPUT, ReproduceConfig, StudyContext, reproduce
 from cbm_common import InputError
 
 # z of a two-sided 99.99 % interval: exact vs Monte Carlo may differ by this many standard errors
@@ -197,22 +198,22 @@ def _tinier() -> ReproduceConfig:
 
 
 def test_check_out_dir(tmp_path):
-    assert check_out_dir(tmp_path / "new") == tmp_path / "new"
+    assert check_output_dir(tmp_path / "new", REPRODUCE_OUTPUT) == tmp_path / "new"
     (tmp_path / "empty").mkdir()
-    check_out_dir(tmp_path / "empty")
+    check_output_dir(tmp_path / "empty", REPRODUCE_OUTPUT)
     (tmp_path / "file").write_text("x")
     with pytest.raises(InputError, match="not a directory"):
-        check_out_dir(tmp_path / "file")
+        check_output_dir(tmp_path / "file", REPRODUCE_OUTPUT)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("keep me")
     with pytest.raises(InputError, match="not a previous cbm reproduce output"):
-        check_out_dir(tmp_path / "other")
+        check_output_dir(tmp_path / "other", REPRODUCE_OUTPUT)
     with pytest.raises(InputError, match="does not exist"):
-        check_out_dir(tmp_path / "missing" / "out")
+        check_output_dir(tmp_path / "missing" / "out", REPRODUCE_OUTPUT)
     prev = tmp_path / "prev"
     prev.mkdir()
     (prev / "summary.json").write_text(json.dumps({"kind": "cbm-pomdp reproduce"}))
-    check_out_dir(prev)
+    check_output_dir(prev, REPRODUCE_OUTPUT)
 
 
 @pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
