@@ -1,4 +1,4 @@
-"""Baseline: a frozen copy of the 5-state Monte Carlo table kernel before the general model (issue 11).
+"""Baseline: a frozen copy of the 5-state Monte Carlo table kernel before the general model.
 
 Labelled as a baseline, like ``baseline_pbvi.py``: ``benchmarks/bench_montecarlo.py`` and
 ``bench_general_eval.py`` time it against :mod:`cbm_pomdp.evaluation._mc_kernels` in the same process.

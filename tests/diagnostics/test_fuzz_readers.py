@@ -1,4 +1,4 @@
-"""Fuzz (issue 12): whatever an .npz signal bank or a model directory's config.json holds, the
+"""Fuzz: whatever an .npz signal bank or a model directory's config.json holds, the
 readers end in a result or an InputError, never another exception, and quickly."""
 
 from __future__ import annotations

@@ -169,7 +169,7 @@ def test_csv_reader_property(n_rows, header, swap, seed):
     np.testing.assert_array_equal(rec.signals[0], expect.T.astype(np.float32))
 
 
-# ---------------------------------------------------------------------- issue 15: real-machine ingest
+# ---------------------------------------------------------------------- real-machine ingest
 def test_mat_struct_path_and_rate_field(tmp_path):
     x = np.random.default_rng(1).normal(size=4000)
     savemat(tmp_path / "rig.mat", {"bearing": {"gs": x[:, None], "sr": 48000.0, "rpm": 1750.0}})

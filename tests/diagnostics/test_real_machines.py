@@ -1,4 +1,4 @@
-"""Issue 15/12 on the diagnostics side: training on a label subset and on one channel, the model's
+"""Real machines on the diagnostics side: training on a label subset and on one channel, the model's
 channel layout enforced, the OOD score ranking shifted windows above in-domain ones, and a model
 directory that is not what it should be refused with one line before anything is written."""
 
@@ -25,7 +25,7 @@ CFG = TrainConfig(f_cutoff_hz=500.0, max_epochs=15, patience=15, seed=1, lr=0.01
 @pytest.fixture(scope="module")
 def three_class_one_channel():
     rec = synth_recordings(n_healthy=12, n_defects=4, per_defect=3, duration=0.25, amp=1.5, seed=2)
-    keep = np.flatnonzero(rec.labels != 3)  # no ball faults, as on the rig of issue 15
+    keep = np.flatnonzero(rec.labels != 3)  # no ball faults, as on a rig that has none
     rec = rec.subset(keep)
     return Recordings(rec.signals[:, :1], rec.fs_hz, rec.labels, rec.defect_ids, None, "synthetic")
 

@@ -1,4 +1,4 @@
-"""Fuzzing the sweep's --grid parser and the --out handling of sweep and reproduce (issue 12).
+"""Fuzzing the sweep's --grid parser and the --out handling of sweep and reproduce.
 
 Every generated input must end in a valid result or in an :class:`InputError` (exit 2, one line
 ``error: --flag: ...``), never in another exception, and every example must finish within seconds.

@@ -1,4 +1,4 @@
-"""The command line on general configs (issue 11): examples, checked configs, named output, bad input.
+"""The command line on general configs: examples, checked configs, named output, bad input.
 
 End-to-end runs on a non-paper config need the general evaluators and solvers; until those land they
 are marked xfail (non-strict). Everything before the first evaluation (validation, headers, grids)

@@ -1,4 +1,5 @@
-"""Issue 12's defects in the sweep, reproduce and CLI layers, each against an independent truth.
+"""Reliability of the sweep, reproduce and CLI layers under failures (kills, interrupts, locks, bad servers), each
+against an independent truth.
 
 * ``cbm reproduce`` staging: a run killed (SIGKILL, in a child process) before, between or after
   its renames is recovered by the next run on the same ``--out``; a second run on it is refused.
@@ -118,7 +119,7 @@ def test_killed_reproduce_is_recovered_by_the_next_run(tmp_path, where, failing_
     previous = _previous_report(out)
     _kill_a_run(out, where)
     left = sorted(p.name for p in tmp_path.iterdir())
-    if where == "between":  # the defect of issue 12: --out missing, the previous report hidden
+    if where == "between":  # a kill between the two renames: --out missing, the previous report hidden
         assert not out.exists() and any(n.startswith(".rep.old-") for n in left)
         assert _tree(next(tmp_path.glob(".rep.old-*")) / "previous") == previous
     elif where == "after":  # the one exchange happened: --out is the new report

@@ -114,7 +114,7 @@ def test_config_show_sections_load_back(tmp_path):
     assert load_signals(out).header["operation"]["noise_std_m_s2"] == 0.0
 
 
-# ---------------------------------------------------------------------- issue 15 / issue 12
+# ---------------------------------------------------------------------- real machines, bad input
 def test_one_channel_ranges_machine_config_and_merge(tmp_path):
     cfg = tmp_path / "machine.toml"
     cfg.write_text("[operation]\nfs_hz = 40000.0\n[transfer]\nresonances = [[9000.0, 0.03, 10.0]]\n"

@@ -169,7 +169,7 @@ def test_diagnose_mat_with_var(model_dir, tmp_path):
     assert len(frame) == 4 and (frame["state"] == "H").all()  # 4000 samples at 4 kHz: four 0.25 s windows
 
 
-# ---------------------------------------------------------------------- issue 15 / issue 12
+# ---------------------------------------------------------------------- real machines, bad input
 def _invoke(args):
     res = CliRunner().invoke(app, [str(a) for a in args])
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]

@@ -108,7 +108,7 @@ def test_perfect_diagnostics_make_cbr0_the_oracle():
     settings = SweepSettings(pomdp=False)
     row = evaluate_point(PAPER, perfect_bank(), {}, settings, point_seed(0, 0))
     # decision-model.md: the oracle (replace at the first fault) costs 2.5 on the paper's case
-    # the full-information LP is solved to ~1e-8 (issue 4 asks for 1e-6)
+    # the full-information LP is solved to ~1e-8 (1e-6 is asked of it)
     assert row["g_oracle"] == pytest.approx(2.5, abs=1e-6)
     assert row["g_CBR0"] == pytest.approx(2.5, abs=1e-9)
     # with perfect information the inspection-only optimum is still TBI*=4.5 (no diagnostics used)

@@ -38,7 +38,7 @@ def test_unknown_methods_and_settings_are_refused_by_name():
         make_solver("pbvi", "maintenance", rel_gap=-1)
     with pytest.raises(InputError, match="^model: must be a MaintenancePOMDP or a FinitePOMDP"):
         solve(CBMProblem.paper())
-    # every method serves both kinds (heuristic search too, since issue 14: RenewalHSVI / RenewalSARSOP)
+    # every method serves both kinds (heuristic search too: RenewalHSVI / RenewalSARSOP)
     assert set(method_names("finite")) == set(METHODS) == set(method_names("maintenance"))
     with pytest.raises(InputError, match="^kappa: must be a number in"):
         make_solver("hsvi", "maintenance", kappa=0)
