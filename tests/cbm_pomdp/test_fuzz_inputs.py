@@ -40,6 +40,7 @@ def _problem_or_input_error(build):
     return prob
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.dictionaries(st.sampled_from(["model", "costs", "cost", "bearing"]), values, max_size=3))
 def test_config_tables(data):
@@ -67,6 +68,7 @@ columns = st.lists(st.sampled_from(["state", "p_H", "p_O", "p_I", "p_B", "defect
                    min_size=1, max_size=8)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(cols=columns, body=st.lists(st.lists(cells, min_size=1, max_size=8), max_size=12))
 def test_bank_csv(tmp_path_factory, cols, body):
@@ -97,6 +99,7 @@ pomdp_text = st.lists(st.sampled_from(_POMDP_WORDS), max_size=60).map(" ".join)
 _VALID_HEAD = "discount: 0.95\nvalues: reward\nstates: 2\nactions: 2\nobservations: 2\n"
 
 
+@pytest.mark.slow
 @FUZZ
 @given(text=st.one_of(pomdp_text, pomdp_text.map(lambda t: _VALID_HEAD + t), st.text(string.printable, max_size=200)))
 def test_pomdp_text(text):

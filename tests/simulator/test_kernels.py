@@ -28,6 +28,7 @@ def _rel(a, b):
         (Defect("ball", 0.5, -90), OP.replace(ball_kinematics="paper")),
     ],
 )
+@pytest.mark.slow
 def test_kernel_matches_solve_ivp(defect, op):
     # default step: within the 1 % accuracy the step was chosen for; half of it: 10x closer
     for q, tol in ((op.steps_per_sample, 1e-2), (2 * op.steps_per_sample, 1e-3)):

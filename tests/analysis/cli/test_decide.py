@@ -25,6 +25,7 @@ def pump_policy(tmp_path_factory):
 FLEET = "asset,step,label,inspection\nP1,1,ok,\nP1,2,alarm,clean\nP1,3,warning,\nP2,1,alarm,\nP3,1,ok,\nP3,2,ok,\n"
 
 
+@pytest.mark.slow
 def test_decisions_file_equals_library(pump_policy, tmp_path):
     fleet = tmp_path / "fleet.csv"
     fleet.write_text(FLEET)

@@ -34,6 +34,7 @@ def run(*args: str):
     return runner.invoke(app, ["explain", *args])
 
 
+@pytest.mark.slow
 def test_table_output_prints_rule_and_table(policies):
     res = run("--policy", str(policies["paper"]), "--depth", "2")
     assert res.exit_code == 0, res.output
@@ -52,6 +53,7 @@ def test_json_equals_library(policies):
     assert len(d["table"]) == len(ex.table) > 0 and d["fsc_nodes"] == ex.fsc["node"].nunique()
 
 
+@pytest.mark.slow
 def test_report_files(policies, tmp_path):
     out = tmp_path / "explained"
     res = run("--policy", str(policies["pump"]), "--config", PUMP, "--depth", "4", "--budget", "3000",
@@ -98,6 +100,7 @@ def _two_state_policy():
     return solve(pomdp, "pbvi", rel_gap=1e-3, time_limit=30.0).policy
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["two", "paper"])
 def test_sections_for_two_and_four_states(policies, tmp_path, which):
     """The belief line (2 states) and the principal-direction plane (4 states) decode; tables are not empty."""

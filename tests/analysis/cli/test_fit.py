@@ -36,6 +36,7 @@ def run(*args: str):
     return runner.invoke(app, ["fit", *args])
 
 
+@pytest.mark.slow
 def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
     out, rep = tmp_path / "fitted.toml", tmp_path / "rep"
     res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
@@ -80,6 +81,7 @@ def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
     assert "No bootstrap resamples" in (rep / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
     out, rep = tmp_path / "f.toml", tmp_path / "rep"
     res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
@@ -105,6 +107,7 @@ def test_fit_confusion_writes_the_fitted_matrix(files, tmp_path):
     np.testing.assert_allclose(fit["confusion_hi"], lib.emission_hi, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_fit_detect_writes_the_fitted_inspection_quality(files, tmp_path):
     out, rep = tmp_path / "d.toml", tmp_path / "rep"
     res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
@@ -229,6 +232,7 @@ def test_a_state_rarely_inspected_is_flagged_when_detection_is_fitted(tmp_path):
     assert summary["poorly_inspected"]["severe"] == pytest.approx(sum(counts["severe"]))
 
 
+@pytest.mark.slow
 def test_pomdp_robustness_respects_the_solver_bounds(files, tmp_path):
     out, rep = tmp_path / "f.toml", tmp_path / "rep"
     base = ["--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
@@ -245,6 +249,7 @@ def test_pomdp_robustness_respects_the_solver_bounds(files, tmp_path):
     assert json.loads(res.stdout)["robustness_pomdp"]["resamples"] == 2
 
 
+@pytest.mark.slow
 def test_robustness_is_the_same_for_any_number_of_workers(files):
     from analysis.reports.fit import robustness
 

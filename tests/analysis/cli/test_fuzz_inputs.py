@@ -113,6 +113,7 @@ def _check_cli_outcome(res, t0) -> None:
         assert lines[0].startswith(("error: --", "error: Invalid value", "error: Option")), lines[0]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(specs=st.lists(grid_spec(), min_size=1, max_size=3), max_points=st.one_of(st.none(), st.integers(1, 10**7)))
 def test_grid_specs_end_in_a_grid_or_a_one_line_error(tmp_path_factory, validated, specs, max_points):
@@ -224,6 +225,7 @@ SWEEP_OK = ("missing", "empty", "store", "lock-only", "between-renames")
 REPRODUCE_OK = ("missing", "empty", "report", "report-leftovers", "between-renames")
 
 
+@pytest.mark.slow
 @FUZZ
 @given(path=PATHS, state=STATES)
 def test_sweep_out_ends_in_a_store_or_a_one_line_error(tmp_path_factory, monkeypatch, path, state):
@@ -251,6 +253,7 @@ def test_sweep_out_ends_in_a_store_or_a_one_line_error(tmp_path_factory, monkeyp
     assert time.monotonic() - t0 < SECONDS
 
 
+@pytest.mark.slow
 @FUZZ
 @given(path=PATHS, state=STATES)
 def test_reproduce_out_ends_in_a_report_or_a_one_line_error(tmp_path_factory, path, state):

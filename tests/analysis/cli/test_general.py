@@ -209,6 +209,7 @@ def test_evaluate_default_set_on_a_general_example(tmp_path, name):
     assert g["Oracle"] <= min(g.values()) + 1e-9  # the full-information optimum bounds every policy
 
 
+@pytest.mark.slow
 def test_sweep_on_the_pump_names_its_states(tmp_path):
     cfg = tmp_path / "pump.toml"
     cfg.write_text(PUMP)

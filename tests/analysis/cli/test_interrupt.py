@@ -11,6 +11,7 @@ import time
 import pytest
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT delivery as on a terminal")
 def test_ctrl_c_interrupts_monte_carlo():
     cmd = [sys.executable, "-c", "from analysis.cli.app import main; main()", "evaluate", "--method", "mc",

@@ -51,6 +51,7 @@ def config(tmp_path):
     return p
 
 
+@pytest.mark.slow
 def test_report_matches_the_library_and_resumes(tmp_path, config):
     out = tmp_path / "r"
     res = runner.invoke(app, ["psa", "--config", str(config), "--draws", "4", "--out", str(out),
@@ -134,6 +135,7 @@ def test_unreachable_scheduler_fails_fast(tmp_path, config):
     assert not (tmp_path / "r").exists() and not (tmp_path / "r-draws").exists()
 
 
+@pytest.mark.slow
 def test_dask_scheduler_gives_the_serial_draws(tmp_path, config):
     distributed = pytest.importorskip("distributed")
     serial = tmp_path / "a"
@@ -170,6 +172,7 @@ def test_a_store_of_another_psa_is_refused_naming_store(tmp_path, config):
     assert not (tmp_path / "r2").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.name != "posix", reason="kill -9 as an operating system delivers it")
 def test_a_killed_run_resumes_with_the_same_draws(tmp_path, config):
     store, n = tmp_path / "s", 40

@@ -184,6 +184,7 @@ def test_a_second_reproduce_on_the_same_out_is_refused_naming_the_first(tmp_path
         holder.wait()
 
 
+@pytest.mark.slow
 def test_reproduce_keeps_its_scratch_beside_out(tmp_path, monkeypatch):
     """A tiny successful run: nothing is left in the temp directory nor beside --out."""
     import tempfile
@@ -252,6 +253,7 @@ def _wait_for(pred, timeout=60.0):
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_two_sweeps_on_one_store_at_once(tmp_path, slowmod):
     store = tmp_path / "store"
     first = _driver(tmp_path, store, n=12, delay=0.3)
@@ -270,6 +272,7 @@ def test_two_sweeps_on_one_store_at_once(tmp_path, slowmod):
     assert third.communicate(timeout=60)[0].strip() == "computed 0"
 
 
+@pytest.mark.slow
 def test_two_cbm_sweeps_on_one_store_at_once(tmp_path):
     store = tmp_path / "s"
     args = [*CLI, "sweep", "--grid", "C_I=1:8:6", "--out", str(store), "--tornado", "0", "--workers", "1",
@@ -308,6 +311,7 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and PR_SET_PDEATHSIG are Linux's")
 def test_kill_with_two_workers_loses_no_finished_point(tmp_path, slowmod):
     # the two workers finish a point each every 0.4 s; the kill comes when 14 are done: a writer that
@@ -406,6 +410,7 @@ class _Server:
             c.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reply", [b"\xff" * 64, b"HTTP/1.1 200 OK\r\n\r\nhello", None])
 def test_a_server_that_is_not_a_scheduler_is_refused_within_the_timeout(tmp_path, reply, capfd):
     import gc
@@ -503,6 +508,7 @@ def _sigint_after(args: list[str], ready, delay: float = 0.0, timeout: float = 1
     return subprocess.CompletedProcess(args, proc.returncode, out, err)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_a_sweep_with_workers_keeping_its_rows(tmp_path):
     store = tmp_path / "s"
     res = _sigint_after([*CLI, "sweep", "--grid", "C_I=1:8:60", "--out", str(store), "--workers", "2", "--tornado",
@@ -511,6 +517,7 @@ def test_ctrl_c_stops_a_sweep_with_workers_keeping_its_rows(tmp_path):
     assert 1 <= len(read_store(store)) < 60 and not (store / LOCK).exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_reproduce_leaving_nothing(tmp_path):
     res = _sigint_after([*CLI, "reproduce", "--quick", "--out", str(tmp_path / "rep"), "--no-progress"],
                         lambda: any(tmp_path.glob(".rep.tmp-*")), delay=2.0)

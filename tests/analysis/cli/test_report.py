@@ -55,6 +55,7 @@ def test_help_documents_the_options():
         assert opt in res.stdout, opt
 
 
+@pytest.mark.slow
 def test_every_file_is_written(run):
     out = run["out"]
     for name in ("report.html", "report.md", "summary.json", "policy.json"):
@@ -102,6 +103,7 @@ def test_summary_recommendation_is_consistent(run, pump_toml):
     assert list(pol.problem.alive) == ["new", "worn", "severe"]
 
 
+@pytest.mark.slow
 def test_baseline_spec_with_the_saved_policy_replaces_a_previous_report(run, pump_toml, tmp_path):
     prev = tmp_path / "again"
     shutil.copytree(run["out"], prev)
@@ -129,6 +131,7 @@ def test_baseline_spec_with_the_saved_policy_replaces_a_previous_report(run, pum
     assert s["settings"]["solver"] == "policy file"
 
 
+@pytest.mark.slow
 def test_table_output_names_the_recommendation(run, pump_toml, tmp_path):
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--policy-file", str(run["out"] / "policy.json"),
                               "--out", str(tmp_path / "r"), *NO_EXPLAIN])

@@ -67,6 +67,7 @@ def tiny_quick(monkeypatch):
     return tiny
 
 
+@pytest.mark.slow
 def test_quick_run_prints_the_summary(tmp_path, tiny_quick):
     out = tmp_path / "report"
     res = runner.invoke(app, ["reproduce", "--quick", "--out", str(out), "--seed", "2", "--format", "json"])

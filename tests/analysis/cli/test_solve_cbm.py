@@ -20,6 +20,7 @@ def solved(tmp_path_factory):
     return res, out
 
 
+@pytest.mark.slow
 def test_solve_prints_bounds_and_saves_the_policy(solved):
     res, out = solved
     assert res.exit_code == 0, res.output

@@ -48,6 +48,7 @@ def test_sweep_store_matches_the_core_optimisers(tmp_path):
     assert again.exit_code == 0 and json.loads(again.stdout)["n_computed"] == 0
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_serial_exactly(tmp_path):
     distributed = pytest.importorskip("distributed")
     settings = SweepSettings(rel_gap=0.05, time_limit=60.0)

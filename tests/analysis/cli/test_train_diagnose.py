@@ -61,6 +61,7 @@ def test_train_writes_the_model_directory(model_dir):
     assert cfg["schema_version"] == 1 and cfg["features"]["fs_hz"] == FS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_diagnose_writes_bank_and_figures_matching_the_library(model_dir, tmp_path, suffix):
     from diagnostics.predict import diagnose

@@ -86,6 +86,7 @@ preventive = { dist = "gamma", mean = 10, sd = 0 }
 
 
 # ---------------------------------------------------------------------- the laws of the draws
+@pytest.mark.slow
 def test_dirichlet_rows_mean_variance_and_zero_pattern():
     case = example("pump")
     text = example_text("pump") + "\n[psa]\ntransition = { concentration = 50 }\nobservation = { concentration = 30 }\n"
@@ -109,6 +110,7 @@ def test_dirichlet_rows_mean_variance_and_zero_pattern():
     assert np.all(np.array(Ps)[:, -1, -1] == 1.0)
 
 
+@pytest.mark.slow
 def test_fit_counts_give_the_concentrations_in_the_users_state_order(tmp_path):
     # states listed failed-first: the counts follow the user's order, not the canonical one
     text = """
@@ -208,6 +210,7 @@ def test_no_psa_section(tmp_path):
 
 
 # ---------------------------------------------------------------------- seeds, workers, store
+@pytest.mark.slow
 def test_draws_reproducible_for_any_count_workers_and_resumed_store(tmp_path):
     case, data = _case(tmp_path, PAPER_PSA)
     spec = parse_psa(data, case)
@@ -232,6 +235,7 @@ def test_draws_reproducible_for_any_count_workers_and_resumed_store(tmp_path):
         run_psa(case, spec, 2, tmp_path / "store", PSASettings(pomdp=False, seed=1), progress=False)
 
 
+@pytest.mark.slow
 def test_pomdp_draws_and_the_fixed_pomdp_policy(tmp_path):
     case, data = _case(tmp_path, PAPER_PSA)
     spec = parse_psa(data, case)
@@ -377,6 +381,7 @@ def test_confusion_draws_in_the_rows(tmp_path):
         assert row["f_TBI"] == res.base.row["g_TBI"]  # a time-based policy ignores the observations
 
 
+@pytest.mark.slow
 def test_degenerate_draws_with_the_pomdp_have_no_fixed_evpi(tmp_path):
     text = PAPER + "\n[psa]\ntransition = { concentration = inf }\n"
     case, data = _case(tmp_path, text)

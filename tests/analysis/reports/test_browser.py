@@ -44,10 +44,11 @@ def _chromium() -> str | None:
 
 
 CHROMIUM = _chromium()
-pytestmark = pytest.mark.skipif(
-    CHROMIUM is None,
-    reason="headless Chromium not found (install Debian's `chromium`; .ci/run does so when it can)",
-)
+pytestmark = [
+    pytest.mark.slow,  # a browser run per test
+    pytest.mark.skipif(CHROMIUM is None,
+                       reason="headless Chromium not found (install Debian's `chromium`; .ci/run does so when it can)"),
+]
 
 
 def _run(args: list[str], tmp: Path) -> subprocess.CompletedProcess:

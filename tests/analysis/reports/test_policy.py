@@ -57,6 +57,7 @@ def test_steps_per_year_by_the_calendar():
     assert default_horizon(None) == default_horizon("fortnightly") == 100
 
 
+@pytest.mark.slow
 def test_baseline_is_the_cheaper_time_based_optimum(pump, report):
     p, bank = pump.problem, pump.bank
     best = min(min(evaluate_exact(p, cls(t), bank).cost_rate for t in range(1, 80)) for cls in (TBR, TBI))
@@ -162,6 +163,7 @@ def test_user_names_everywhere(report):
     assert report.summary["states"] == ["new", "worn", "severe"]
 
 
+@pytest.mark.slow
 def test_explicit_baseline_and_a_saved_policy(pump, report):
     """A baseline spec and a saved policy: no solve; the step length does not matter for the policy."""
     case = MaintenanceCase(pump.problem.replace(step="fortnightly"), pump.source, "pump")
@@ -236,6 +238,7 @@ def test_a_heuristic_within_the_certified_gap_is_recommended(tmp_path):
     assert r.no_monitor is None  # the case has no monitor: nothing to compare it with
 
 
+@pytest.mark.slow
 def test_a_saved_bank_policy_is_read_back_for_its_bank(tmp_path):
     """On a bank-driven case the policy's symbols are confidence bins of the bank's labels: its saved
     file is accepted for that case (the labels compared are the posterior columns it reads), and gives

@@ -21,6 +21,7 @@ def bank():
     return synthetic_bank(seed=0)
 
 
+@pytest.mark.slow
 def test_correlation_study(tmp_path, bank):
     res = run_correlation(tmp_path, PAPER, bank, cycles=20_000, rel_gap=0.05, seed=1)
     frame = res.tables["correlation"]
@@ -38,6 +39,7 @@ def test_correlation_study(tmp_path, bank):
     assert isinstance(section, ReportSection) and res.figures["correlation"].is_file()
 
 
+@pytest.mark.slow
 def test_unknown_p_study(tmp_path, bank):
     res = run_unknown_p(tmp_path, PAPER, bank, sizes=(40, 400), cycles=20_000, rel_gap=0.05, seed=2)
     frame, est = res.tables["unknown_p"], res.tables["unknown_p_estimates"]
@@ -103,6 +105,7 @@ def test_uq_study_table_from_given_banks(tmp_path):
     assert res.figures["uq"].is_file()
 
 
+@pytest.mark.slow
 def test_studies_plug_into_reproduce_as_extra_studies(tmp_path, bank):
     from analysis.studies.reproduce import ReproduceConfig, StudyContext, named_study
 
@@ -150,6 +153,7 @@ def test_study_out_must_be_missing_empty_or_a_previous_report(tmp_path):
     assert a_file.read_text() == "mine" and sorted(p.name for p in foreign.iterdir()) == ["thesis.tex"]
 
 
+@pytest.mark.slow
 def test_unknown_p_study_on_the_pump_estimates_every_allowed_transition(tmp_path):
     """A general chain: EM starts from the pump's zero pattern, so the estimates name its transitions,
     keep its zeros, and the policy solved on the estimate is evaluated under the true chain."""

@@ -52,6 +52,7 @@ def _row(t3: pd.DataFrame, kind: str, role: str | None = None) -> pd.Series:
     return t3.loc[sel].iloc[0]
 
 
+@pytest.mark.slow
 def test_policies_that_ignore_diagnostics_match_the_closed_form(result):
     t3 = result.table3
     # decision-model.md: tau_R* = 4 (5.6653, ECL 3.7585), tau_I* = 1 (4.5), oracle 2.5, RTF 6.3830
@@ -176,6 +177,7 @@ def test_extra_studies_land_in_the_report(result):
     assert {"Extra static", "_extra_study"} <= set(result.timings["stage"])
 
 
+@pytest.mark.slow
 def test_a_failing_run_leaves_the_previous_report_intact(result, tmp_path):
     def broken(ctx: StudyContext):
         return "not a section"

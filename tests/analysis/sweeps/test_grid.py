@@ -205,6 +205,7 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
 
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://host", "foo://a:1", "localhost:99999", "inproc://x"])
 def test_malformed_scheduler_address_is_refused_before_connecting(tmp_path, address, capfd):
     """A malformed address fails at once: no 5 s connection wait, no 10 s Client teardown noise on stderr."""
@@ -231,6 +232,7 @@ def slow_point(x, y, seed):
 '''
 
 
+@pytest.mark.slow
 def test_sigkilled_sweep_resumes_without_losing_rows(tmp_path, monkeypatch):
     import importlib
     import os

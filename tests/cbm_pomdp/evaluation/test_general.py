@@ -124,6 +124,7 @@ def test_competing_cbr0_reads_the_label_map():
     assert evaluate_exact(COMPETING.problem, CBR0(), COMPETING.bank).cost_rate == pytest.approx(g, rel=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", [PUMP, COMPETING], ids=["pump", "competing"])
 def test_examples_mc_agrees_with_exact(case):
     z = float(norm.ppf(1 - 0.05 / (2 * 5)))
@@ -191,18 +192,21 @@ def _agree(prob, bank, persistent, key):
         assert abs(est.mean - exact) <= est.half_width * Z_RANDOM / 1.96 + 1e-9 * abs(exact), (p.name, mc, ex)
 
 
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problems())
 def test_random_problems_exact_within_the_mc_interval(case):
     _agree(*case, "cost_rate")
 
 
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problems(discount=True))
 def test_random_discounted_problems_exact_within_the_mc_interval(case):
     _agree(*case, "value")
 
 
+@pytest.mark.slow
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problems())
 def test_kernel_equals_python_reference_on_random_problems(case):

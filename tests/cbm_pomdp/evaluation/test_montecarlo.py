@@ -40,6 +40,7 @@ def _within(ev, exact_value: float, key: str = "cost_rate") -> bool:
     return abs(getattr(ev, key) - exact_value) <= getattr(ev, f"{key}_half_width") * Z_FAMILY / 1.959963984540054
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("persistent", [False, True], ids=["iid", "persistent"])
 @pytest.mark.parametrize("policy", POLICIES, ids=lambda p: p.name)
 def test_mc_agrees_with_exact(policy, persistent, bank):
@@ -57,12 +58,14 @@ def test_default_cycles_reach_half_percent(bank):
         assert ev.cost_rate_half_width <= 0.005 * ev.cost_rate, ev
 
 
+@pytest.mark.slow
 def test_delta_method_interval_covers_at_its_level():
     exact = evaluate_exact(PAPER, TBR(4)).cost_rate
     hits = [evaluate_mc(PAPER, TBR(4), cycles=2000, seed=s).contains(exact) for s in range(100)]
     assert 88 <= sum(hits) <= 100  # Binomial(100, 0.95): P(< 88) ~ 0.3 %
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("persistent", [False, True], ids=["iid", "persistent"])
 def test_kernel_equals_python_reference_cycle_by_cycle(persistent, bank, monkeypatch):
     monkeypatch.setattr(montecarlo, "CHUNK", 700)  # cross chunk boundaries in both engines
@@ -119,6 +122,7 @@ VARIANTS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(VARIANTS))
 def test_every_kernel_variant_sums_as_the_python_reference(case, bank, monkeypatch):
     """Each compiled variant (flags as constants) against the reference path over the Policy protocol:
@@ -196,6 +200,7 @@ def test_engines_are_chosen_by_capability():
     assert engine_of(CompiledAgeThenCBR1(3, 0.4)) == "hook"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("persistent", [False, True], ids=["iid", "persistent"])
 def test_memory_policies_python_and_hook(persistent, bank):
     py, hook = AgeThenCBR1(5, 0.45), CompiledAgeThenCBR1(5, 0.45)

@@ -48,6 +48,7 @@ def test_tau_search_stops_at_tau_max_when_run_to_failure_wins():
     assert "tau_max" in r.stop_reason and r.value == 30
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,cls", [("cbr1", CBR1), ("cbr2", CBR2)])
 @pytest.mark.parametrize("persistent", [False, True], ids=["iid", "persistent"])
 def test_eta_search_is_exact(kind, cls, persistent):
@@ -103,6 +104,7 @@ def _general_cases():
             (comp.problem, comp.bank), (comp.problem.replace(discount=0.9), comp.bank)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,cls", [("tbr", TBR), ("tbi", TBI)])
 @pytest.mark.parametrize("case", range(4), ids=["pump", "pump-discounted", "competing", "competing-discounted"])
 def test_general_tau_search_equals_brute_force(kind, cls, case):
@@ -114,6 +116,7 @@ def test_general_tau_search_equals_brute_force(kind, cls, case):
     assert r.stop_reason.startswith("lower bound")  # the bound holds and ends the search
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,cls", [("cbr1", CBR1), ("cbr2", CBR2)])
 @pytest.mark.parametrize("case", range(4), ids=["pump", "pump-discounted", "competing", "competing-discounted"])
 def test_general_eta_search_is_exact(kind, cls, case):
@@ -129,6 +132,7 @@ def test_general_eta_search_is_exact(kind, cls, case):
         assert got == pytest.approx(want, rel=1e-10, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_discounted_tau_bound_is_below_every_later_tau():
     from cbm_pomdp.evaluation.optimize import _tau_bounds
 

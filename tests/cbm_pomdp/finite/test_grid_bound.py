@@ -42,6 +42,7 @@ def random_pomdp(seed: int, values: str = "reward") -> FinitePOMDP:
     return FinitePOMDP(T, Z, R, 0.9, values=values)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(4))
 def test_bracket_with_point_based_lower_bound_on_random_pomdps(seed):
     model = random_pomdp(seed)

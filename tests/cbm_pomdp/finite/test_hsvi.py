@@ -65,6 +65,7 @@ def _random_points(rng: np.random.Generator, S: int, P: int) -> tuple[np.ndarray
     return pts, corners, vals
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), S=st.integers(2, 6), P=st.integers(1, 8))
 def test_ordered_sawtooth_and_self_exclusion_match_naive(seed, S, P):
@@ -114,6 +115,7 @@ LOOSE = {"network.POMDP": (293.18529, 380.88480), "web-ad.POMDP": (0.80382, 0.81
          "4x5x2.95.POMDP": (2.08251, 3.36964), "4x3.95.POMDP": (1.88988, 2.11188)}
 
 
+@pytest.mark.slow
 @pytest.mark.pomdp_files(*sorted(EXACT))
 @pytest.mark.parametrize("cls", [HSVI, SARSOP])
 def test_bounds_bracket_the_reference_value(pomdp_file, pomdp_name, cls):
@@ -125,6 +127,7 @@ def test_bounds_bracket_the_reference_value(pomdp_file, pomdp_name, cls):
     assert r.value == r.lower and r.policy.value(r.policy.initial_belief()) == pytest.approx(r.lower, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.pomdp_files(*sorted(LOOSE))
 def test_bounds_lie_between_the_reference_lower_bound_and_fib(pomdp_file, pomdp_name):
     lb, fibv = LOOSE[pomdp_name]
@@ -133,6 +136,7 @@ def test_bounds_lie_between_the_reference_lower_bound_and_fib(pomdp_file, pomdp_
     assert r.upper >= lb - 1e-5                    # V* >= the reference LB, so a valid upper bound is above it
 
 
+@pytest.mark.slow
 def test_rocksample_4_4_certified_above_the_reference_lower_bound(benchmarks_dir):
     """REFERENCE_VALUES: computed LB 16.73938, FIB 22.41007, published about 18.0 (HSVI2, SARSOP)."""
     r = HSVI(rel_gap=1e-3, time_limit=120).solve(read_pomdp(benchmarks_dir / "RockSample_4_4.pomdp"))
@@ -190,6 +194,7 @@ def test_fully_observed_problem_equals_the_mdp():
 
 
 # ------------------------------------------------------------------------------------ trajectories, limits
+@pytest.mark.slow
 @pytest.mark.parametrize("values", ["reward", "cost"])
 def test_bounds_are_monotone_along_the_trajectory(values):
     m = random_model(5, S=8, A=3, O=4, discount=0.95, values=values)
@@ -199,6 +204,7 @@ def test_bounds_are_monotone_along_the_trajectory(values):
     assert np.all(lo <= up + 1e-12) and (lo[-1], up[-1]) == (r.lower, r.upper)
 
 
+@pytest.mark.slow
 def test_time_limit_returns_valid_bounds_without_claiming_convergence(benchmarks_dir):
     m = read_pomdp(benchmarks_dir / "hallway.POMDP")
     r = HSVI(rel_gap=0.0, time_limit=1.0).solve(m)
@@ -308,6 +314,7 @@ def _envelope_by_highs(Q, pts, vals, corners):
                              options={"primal_feasibility_tolerance": 1e-10}).fun for q in Q])
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), S=st.integers(2, 9), P=st.integers(1, 40))
 def test_lp_envelope_matches_highs_and_is_below_the_sawtooth(seed, S, P):
@@ -419,6 +426,7 @@ def _chain_points(k: int, n: int, seed: int):
     return m, pts, vals, corners, Q, ZT, R
 
 
+@pytest.mark.slow
 def test_lp_sweep_warm_start_is_valid_and_as_tight():
     """A pass whose LPs start from the last pass's bases keeps every value an upper bound of the exact
     Gauss-Seidel backup (HiGHS on the envelope it sees), within 1e-7 of it, and not above the cold pass."""
@@ -469,6 +477,7 @@ def test_lp_envelope_with_tiny_query_coordinates_matches_highs():
     np.testing.assert_allclose(out, ref, atol=1e-4)                     # and near the optimum (was 0.01 off)
 
 
+@pytest.mark.slow
 def test_support_floor_is_checked_and_applied():
     m = maintenance_chain(8)
     with pytest.raises(InputError, match="support_floor"):
@@ -491,6 +500,7 @@ def test_chain_bounds_with_lp_and_sawtooth_bracket_each_other():
     assert lp.status == Status.CONVERGED
 
 
+@pytest.mark.slow
 def test_warm_store_is_capped_and_points_beyond_it_start_cold(monkeypatch):
     """With the stored bases capped at 64 points, later points' LPs start from the slack basis: the store
     stops growing and both bounds still bracket those of an uncapped run."""

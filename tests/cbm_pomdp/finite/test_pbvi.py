@@ -158,6 +158,7 @@ def test_fully_observed_two_state_equals_mdp():
     assert r.status == Status.CONVERGED and r.value == pytest.approx(want, abs=1e-7)
 
 
+@pytest.mark.slow
 def test_tiger_reward_and_cost_sense():
     """V*(b0) = 19.3714 (REFERENCE_VALUES part A; SARSOP's log brackets it by [19.3711, 19.3721])."""
     r = solve_pomdp(tiger(), abs_gap=1e-3, time_limit=30)
@@ -196,6 +197,7 @@ EXACT = {"tiger.aaai.POMDP": 1.93344, "1d.POMDP": 1.26034, "mcc-example1.POMDP":
 LOOSE = {"network.POMDP": (293.18529, 380.88480), "4x3.95.POMDP": (1.88988, 2.11188)}
 
 
+@pytest.mark.slow
 @pytest.mark.pomdp_files(*sorted(EXACT))
 def test_value_matches_reference(pomdp_file, pomdp_name):
     ref = EXACT[pomdp_name]

@@ -33,6 +33,7 @@ def model(text: str) -> FinitePOMDP:
     return parse_pomdp(text, "t.pomdp")
 
 
+@pytest.mark.slow
 @pytest.mark.pomdp_files("*")  # every .pomdp file in tests/data/pomdp and ../shared
 def test_benchmark_file_parses_and_round_trips(pomdp_file, pomdp_name):
     name, path = pomdp_name, pomdp_file(pomdp_name)

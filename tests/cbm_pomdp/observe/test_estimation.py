@@ -49,6 +49,7 @@ def test_fully_observed_logs_give_the_counting_mle():
     assert res.converged
 
 
+@pytest.mark.slow
 def test_likelihood_increases_monotonically_and_structure_is_kept():
     hist = simulate_histories(PAPER, Z, 500, inspect_every=4, replace_age=9, seed=1)
     res = estimate_transition(hist, Z, max_iter=200, tol=0.0)

@@ -84,6 +84,7 @@ def _brute(P, problem, Z):
     return ll, N, G, D
 
 
+@pytest.mark.slow
 def test_imperfect_inspection_evidence_equals_brute_force_enumeration():
     P = TWO.transition
     hist = _histories()
@@ -118,6 +119,7 @@ def test_one_em_step_of_the_inspection_quality_equals_brute_force_enumeration():
     np.testing.assert_allclose(kept.detect_counts, D, rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_the_fitted_inspection_quality_passes_a_likelihood_ratio_test_and_a_wrong_one_fails():
     # 2 (l(fitted P, d) - l(P fitted with d fixed)) ~ chi2(3) when d is the truth (Wilks): 0.1 % level
     log = _two_logs(300, 80, seed=5)
@@ -240,6 +242,7 @@ def test_fitted_config_reads_back_in_any_state_order(tmp_path):
     assert np.all(lo <= hi)
 
 
+@pytest.mark.slow
 def test_fit_confusion_recovers_the_vendor_matrix_and_needs_one():
     """Over R simulated logs the fitted P and Z scatter around the truth: a t-test per entry (|t| < 4.5,
     about the 0.999 two-sided quantile of t with R - 1 = 11 degrees of freedom)."""

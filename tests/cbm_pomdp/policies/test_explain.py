@@ -48,6 +48,7 @@ def _never(pomdp: MaintenancePOMDP) -> E.BeliefRule:
     return E.BeliefRule(pomdp, (1,), math.inf, int(Action.PM), math.inf, int(Action.IN))
 
 
+@pytest.mark.slow
 def test_table_mass_is_survival_without_actions(pump):
     """Never acting, the decision at step t is reached with probability P(T_F > t) = e_new Q^t 1."""
     _, pol = pump
@@ -60,6 +61,7 @@ def test_table_mass_is_survival_without_actions(pump):
     assert (table["action"] == "none").all()
 
 
+@pytest.mark.slow
 def test_table_mass_conserved_and_matches_simulation(pump):
     """Mass flows: reached(t+1) = reached(t) - replaced(t) - defect(t) - failed(t+1); and the reach
     probabilities agree with a direct simulation of the step timing."""
@@ -172,6 +174,7 @@ def test_perfect_information_is_the_oracle():
     assert dist.agreement == pytest.approx(1.0) and rule.states == (1, 2, 3) and rule.high == Action.PM
 
 
+@pytest.mark.slow
 def test_rule_cost_agrees_with_monte_carlo(paper_exact_bank):
     """The rule's and the policy's exact cost rates lie in their Monte Carlo intervals on the bank (at the
     99.9 % level: z = 3.29, the evaluator's half-width is at 95 %, z = 1.96)."""
@@ -274,6 +277,7 @@ def test_rule_tail_bounds_bracket_the_exact_value():
     assert abs(W[0]) < 1e-9  # the relative value of a renewal is 0 at the rule's own rate
 
 
+@pytest.mark.slow
 def test_rule_kernel_equals_protocol(pump):
     """The rule's compiled Monte Carlo hook and its Python Policy methods give the same cycles."""
     case, pol = pump

@@ -50,6 +50,7 @@ histories = st.lists(st.lists(st.tuples(st.integers(0, 2), st.booleans()), min_s
                      min_size=1, max_size=6)
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(histories)
 def test_fleet_filter_equals_policy_update(pump, hist):
@@ -75,6 +76,7 @@ def test_fleet_filter_equals_policy_update(pump, hist):
             assert row["action"] == "none" and row["inspected_today"]
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.lists(st.integers(0, 10_000), min_size=4, max_size=4), min_size=1, max_size=10))
 def test_posterior_columns_are_encoded_by_the_policy(paper, rows):

@@ -110,6 +110,7 @@ def test_dinkelbach_finds_the_brute_force_optimum(model):
     assert res.ecc / res.ecl == pytest.approx(g_star, rel=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", [age_replacement(), random_renewal(3)])
 def test_discounted_values_approach_the_average_cost(model):
     """(1 - gamma) V_gamma(0) -> g* with an O(1 - gamma) error."""

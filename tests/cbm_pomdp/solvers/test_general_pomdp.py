@@ -152,6 +152,7 @@ def test_uninformative_observation_gives_the_best_age_policy(seed, m):
     assert inspection_only(pr, horizon=300).value == pytest.approx(g_age, rel=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 8])
 def test_permuting_the_states_changes_no_bound(seed):
     m = 4
@@ -174,6 +175,7 @@ def test_permuting_the_states_changes_no_bound(seed):
         assert GridLP(6).solve(po).lower <= min(a.upper, b.upper) + 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["pump", "competing"])
 def test_bounds_bracket_the_simulated_cost_of_the_solved_policy(name):
     case = example(name)
@@ -254,6 +256,7 @@ def age_discounted_value(pr: CBMProblem, gamma: float, K: int = 400) -> float:
     raise AssertionError("no convergence")
 
 
+@pytest.mark.slow
 def test_discounted_bounds_bracket_the_age_optimum_and_approach_the_average():
     m = 3
     pr = random_problem(5, m, discount=0.9)

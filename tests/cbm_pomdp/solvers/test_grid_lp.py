@@ -84,6 +84,7 @@ def random_variant(seed: int):
     return problem, bank
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))
 def test_lower_bound_never_exceeds_upper_bounds_on_random_variants(seed):
     problem, bank = random_variant(seed)

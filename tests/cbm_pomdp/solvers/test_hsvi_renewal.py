@@ -29,6 +29,7 @@ def paper():
     return pomdp, RenewalPBVI(rel_gap=GAP, time_limit=30).solve(pomdp)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", SOLVERS)
 def test_paper_case_certifies_the_gap_inside_pbvis_interval(paper, cls):
     pomdp, ref = paper
@@ -59,6 +60,7 @@ def competing_imperfect() -> MaintenancePOMDP:
                                                   source="test"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", SOLVERS)
 def test_general_problem_bounds_bracket_independent_values(cls):
     pomdp = competing_imperfect()
@@ -76,6 +78,7 @@ def test_general_problem_bounds_bracket_independent_values(cls):
         assert ev.cost_rate == pytest.approx(res.upper, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_a_time_limit_keeps_valid_bounds():
     pomdp = competing_imperfect()
     ref = RenewalPBVI(rel_gap=GAP, time_limit=30).solve(pomdp)

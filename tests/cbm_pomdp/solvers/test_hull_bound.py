@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -62,6 +63,7 @@ def best_age_rate(pr: CBMProblem) -> float:
     return min(optimize(pr, kind, tau_max=300).evaluation.cost_rate for kind in ("tbr", "tbi"))
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(seed=st.integers(0, 10_000), k=st.integers(6, 8))
 def test_every_decomposition_keeps_the_successor_mass_on_each_state(seed, k):
@@ -91,6 +93,7 @@ def test_perfect_sensor_hull_root_is_the_fully_observed_optimum(seed, k):
     assert floor >= g_fi * (1 - 1e-8)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(seed=st.integers(0, 10_000), k=st.integers(6, 8))
 def test_hull_values_lie_below_the_plans_and_its_root_below_every_age_policy(seed, k):
@@ -112,6 +115,7 @@ def test_hull_values_lie_below_the_plans_and_its_root_below_every_age_policy(see
     assert floor <= best_age_rate(pr) + 1e-12
 
 
+@pytest.mark.slow
 def test_a_six_level_chain_is_solved_to_the_gap_with_the_hull():
     """The solver (hull on, 6 alive states) certifies 0.1 % (in about 20 s; the time limit is only a guard);
     its floor lies below every age policy's rate and above the fully observed optimum."""
@@ -124,6 +128,7 @@ def test_a_six_level_chain_is_solved_to_the_gap_with_the_hull():
     assert res.lower >= fi_rate(pr)[0]
 
 
+@pytest.mark.slow
 def test_the_hull_is_built_every_round_from_the_second_and_certifies_a_sixteen_level_chain():
     """A hull build ends every Dinkelbach round from the second on (the time limit is only a guard, so none
     is skipped): a 16-level chain (17 states) then certifies 0.5 % within 6 rounds, its interval between the

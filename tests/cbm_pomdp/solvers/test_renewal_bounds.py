@@ -167,6 +167,7 @@ def test_uninformative_model_gives_the_best_age_schedule(bank):
     assert res.lower <= 4.5 and res.upper <= 4.5 * (1 + GAP)  # g* = g_dp <= 4.5; upper within the gap
 
 
+@pytest.mark.slow
 def test_discounted_values_approach_the_average_cost(bank):
     """(1 - gamma) V_gamma at a renewal -> g* (O(1 - gamma)), on the uninformative model where V_gamma is exact."""
     res = RenewalPBVI(rel_gap=1e-4, time_limit=30).solve(MaintenancePOMDP(PAPER, ObservationModel.uninformative()))
@@ -174,6 +175,7 @@ def test_discounted_values_approach_the_average_cost(bank):
     assert errs[1] < errs[0] / 5 and errs[1] < 5e-3
 
 
+@pytest.mark.slow
 def test_uninformative_on_other_costs(bank):
     """A case where the age schedule is not TBI(1): cheap replacement, dear inspection."""
     prob = PAPER.replace(c_i=4.0, c_p=6.0)
@@ -221,6 +223,7 @@ def test_persistent_is_refused(bank):
 
 
 # ---------------------------------------------------------------- the bounds themselves
+@pytest.mark.slow
 def test_lower_bound_lies_below_the_plans(solved_unsmoothed):
     obs, _ = solved_unsmoothed
     bd = CBMBounds(MaintenancePOMDP(PAPER, obs))
