@@ -14,10 +14,11 @@ from importlib import resources
 from pathlib import Path
 
 from cbm_common import InputError
-from cbm_pomdp.model import CBMProblem, check_sections, load_toml
+from cbm_common.config import ConfigDocument, read_config
+from cbm_pomdp.model import DECISION_SECTIONS, CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.observe.belief import MaintenancePOMDP
-from cbm_pomdp.observe.source import ObservationSource
+from cbm_pomdp.observe.source import OBSERVATION, ObservationSource
 
 __all__ = ["EXAMPLES", "MaintenanceCase", "example", "example_text", "load_case"]
 
@@ -52,17 +53,17 @@ class MaintenanceCase:
         return MaintenancePOMDP(self.problem, self.source.observation_model(**options))
 
 
-def load_case(config: str | Path | None = None, bank: PosteriorBank | None = None) -> MaintenanceCase:
-    """The case of a config file (``None``: the paper's case). ``bank`` overrides the config's bank."""
+def load_case(config: str | Path | ConfigDocument | None = None, bank: PosteriorBank | None = None) -> MaintenanceCase:
+    """The case of a config file, or of a document already read (:func:`cbm_common.config.read_config`);
+    ``None``: the paper's case. ``bank`` overrides the config's bank."""
     if config is None:
         problem = CBMProblem.paper()
         return MaintenanceCase(problem, ObservationSource.from_config(problem, None, bank=bank), "paper")
-    p = Path(config)
-    data = load_toml(p)
-    check_sections(data)
-    problem = CBMProblem.from_dict(data, name=p.stem)
-    source = ObservationSource.from_config(problem, data.get("observation"), base_dir=p.parent, bank=bank)
-    return MaintenanceCase(problem, source, p.stem)
+    doc = read_config(config).check(*DECISION_SECTIONS, OBSERVATION)
+    problem = CBMProblem.from_dict(doc, name=doc.name)
+    table = doc.table(OBSERVATION) if OBSERVATION.name in doc else None
+    source = ObservationSource.from_config(problem, table, base_dir=doc.base_dir, bank=bank)
+    return MaintenanceCase(problem, source, doc.name)
 
 
 def _example_ref(name: str):

@@ -56,8 +56,7 @@ The TOML layout (``docs/configuration.md``)::
 
 from __future__ import annotations
 
-import difflib
-import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
@@ -66,21 +65,24 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError
+from cbm_common.config import ConfigDocument, Section, read_config
 
 __all__ = [
     "ACTION_NAMES",
     "Action",
+    "COSTS",
     "CBMProblem",
-    "CONFIG_SECTIONS",
+    "DECISION_SECTIONS",
     "FAULTS",
+    "INSPECTION",
     "MAX_COST",
     "MAX_EXPECTED_CYCLE",
     "MAX_STATES",
+    "MODEL",
+    "OBJECTIVE",
     "OBJECTIVES",
     "STATE_NAMES",
     "State",
-    "check_sections",
-    "load_toml",
     "number_matrix",
     "readonly",
 ]
@@ -98,9 +100,12 @@ MAX_COST = 1e15
 MAX_STATES = 200
 #: The objectives: long-run cost per step, or expected discounted cost from a new component.
 OBJECTIVES = ("average", "discounted")
-#: The sections a cbm-pomdp TOML file may have (each read by the stage that owns it).
-CONFIG_SECTIONS = ("model", "costs", "inspection", "objective", "observation", "bearing", "operation", "transfer",
-                   "background", "fit", "psa")
+#: The decision model's sections of a config file (``docs/configuration.md``), read by :meth:`CBMProblem.from_dict`.
+MODEL = Section("model", ("states", "new", "failed", "transition", "step"))
+COSTS = Section("costs", ("inspection", "preventive", "corrective", "operating"))
+INSPECTION = Section("inspection", ("detection", "false_alarm"))
+OBJECTIVE = Section("objective", ("kind", "discount"))
+DECISION_SECTIONS = (MODEL, COSTS, INSPECTION, OBJECTIVE)
 
 
 class State(IntEnum):
@@ -449,26 +454,15 @@ class CBMProblem:
         return cls(P, c_i=c_i, c_p=c_p, c_c=c_c, name=name)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], name: str = "custom") -> CBMProblem:
+    def from_dict(cls, data: Mapping[str, Any], name: str = "custom") -> CBMProblem:
         """Build from the ``[model]``, ``[costs]``, ``[inspection]`` and ``[objective]`` tables of a
-        config (missing entries: the paper's values; a chain with ``states`` needs its ``transition``)."""
-        if not isinstance(data, dict):
+        config (missing entries: the paper's values; a chain with ``states`` needs its ``transition``).
+
+        ``data`` is the whole parsed file (a :class:`~cbm_common.config.ConfigDocument` or a dict); the
+        other sections are left to their stages."""
+        if not isinstance(data, Mapping):
             raise InputError("config", data, "must be a table")
-        tables = {}
-        for sec in ("model", "costs", "inspection", "objective"):
-            tbl = data.get(sec, {})
-            if not isinstance(tbl, dict):
-                raise InputError(sec, tbl, "must be a table")
-            tables[sec] = tbl
-        allowed = {"model": ("states", "new", "failed", "transition", "step"),
-                   "costs": ("inspection", "preventive", "corrective", "operating"),
-                   "inspection": ("detection", "false_alarm"),
-                   "objective": ("kind", "discount")}
-        for sec, keys in allowed.items():
-            unknown = sorted(set(tables[sec]) - set(keys))
-            if unknown:
-                raise InputError(f"{sec}.{unknown[0]}", tables[sec][unknown[0]],
-                                 f"unknown key (allowed: {', '.join(keys)})")
+        tables = {sec.name: sec.check(data.get(sec.name, {})) for sec in DECISION_SECTIONS}
         model, costs, insp, obj = (tables[k] for k in ("model", "costs", "inspection", "objective"))
         base = cls.paper()
         if "states" in model and "transition" not in model:
@@ -522,15 +516,15 @@ class CBMProblem:
         return prob
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> CBMProblem:
-        """Load the decision sections of a TOML file (see :meth:`from_dict`).
+    def from_toml(cls, path: str | Path | ConfigDocument) -> CBMProblem:
+        """Load the decision sections of a TOML file (see :meth:`from_dict`), or of a document already read.
 
-        The other sections (:data:`CONFIG_SECTIONS`) belong to other stages; an unknown section (a typo
-        such as ``[cost]``, which would silently leave the defaults in force) is refused.
+        The file is read by :func:`cbm_common.config.read_config`: the other sections belong to other
+        stages, and an unknown section (a typo such as ``[cost]``, which would silently leave the
+        defaults in force) is refused.
         """
-        data = load_toml(path)
-        check_sections(data)
-        return cls.from_dict(data, name=Path(path).stem)
+        doc = read_config(path)
+        return cls.from_dict(doc, name=doc.name)
 
     def to_dict(self) -> dict[str, Any]:
         """The decision tables, as read by :meth:`from_dict` (states in canonical order)."""
@@ -645,25 +639,3 @@ class CBMProblem:
         cp = self.c_p if isinstance(self.c_p, float) else self.cp.tolist()
         extra = "" if self.is_paper_layout else f", states={list(self.states)}"
         return f"CBMProblem(name={self.name!r}{extra}, c_i={self.c_i}, c_p={cp}, c_c={self.c_c})"
-
-
-def check_sections(data: dict[str, Any]) -> None:
-    """Refuse an unknown section of a config (with the nearest known one)."""
-    for section in data:
-        if section not in CONFIG_SECTIONS:
-            near = difflib.get_close_matches(section, CONFIG_SECTIONS, n=1)
-            hint = f"; did you mean [{near[0]}]?" if near else ""
-            raise InputError(f"config.{section}", section,
-                             f"unknown section (known: {', '.join(CONFIG_SECTIONS)}){hint}")
-
-
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a syntax error becomes an :class:`InputError` naming the file."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("config", str(p), "file not found")
-    try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError("config", str(p), f"invalid TOML: {exc}") from None

@@ -37,11 +37,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 from scipy.ndimage import median_filter
 from scipy.signal import find_peaks, welch
 
-from cbm_common import InputError, atomic_output
+from cbm_common import InputError
+from cbm_common.config import write_config
 from diagnostics.ingest import Recordings, shaft_speed_rpm
 
 __all__ = ["FLOOR_QUANTILE", "MAX_RESONANCES", "MIN_PEAK_RATIO", "MIN_RESONANCE_HZ", "SMOOTH_HZ", "Calibration",
@@ -210,13 +210,11 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
 def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = ()) -> Path:
     """Write the machine as a simulator config TOML (``[operation]``, ``[transfer]``, ``[background]``)."""
 
-    lines = ["# cbm calibrate: simulator configuration fitted to healthy recordings",
-             f"# {len(cal.rms_m_s2)} recording(s) at {cal.fs_hz:g} Hz, median RMS {np.median(cal.rms_m_s2):.4g} m/s^2,"
+    lines = ["cbm calibrate: simulator configuration fitted to healthy recordings",
+             f"{len(cal.rms_m_s2)} recording(s) at {cal.fs_hz:g} Hz, median RMS {np.median(cal.rms_m_s2):.4g} m/s^2,"
              f" floor {cal.floor_psd:.4g} m^2/s^4/Hz"]
     if sources:
-        lines.append("# from: " + ", ".join(map(str, sources))[:400])
-    lines.append("# transfer.resonances: [frequency_hz, damping, gain]; see docs/simulator.md")
-    text = "\n".join(lines) + "\n\n" + tomli_w.dumps(cal.sections())
-    with atomic_output(path, "--out") as tmp:
-        tmp.write_text(text)
-    return Path(path)
+        lines.append("from: " + ", ".join(map(str, sources))[:400])
+    return write_config(path, cal.sections(), "\n".join(lines), field="--out",
+                        comments={"transfer.resonances": "[frequency_hz, damping, gain] per resonance; see "
+                                                         "docs/simulator.md"})

@@ -1,20 +1,18 @@
 """Helpers shared by the frozen input dataclasses (:class:`~simulator.geometry.BearingGeometry`,
 :class:`~simulator.config.Operation`, :class:`~simulator.defects.Defect`, the machine tables of
-:mod:`simulator.machine`): the number check, reading a TOML file, and building a dataclass from a
-TOML table with unknown keys rejected.
+:mod:`simulator.machine`): the number check and building a dataclass from its config table. Files are
+read by :func:`cbm_common.config.read_config`, once per command.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import fields
-from pathlib import Path
 from typing import Any, TypeVar
 
-from cbm_common import InputError
+from cbm_common.config import Section
 
-__all__ = ["from_table", "is_finite_number", "read_toml"]
+__all__ = ["from_table", "is_finite_number", "section_of"]
 
 T = TypeVar("T")
 
@@ -24,25 +22,12 @@ def is_finite_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def from_table(cls: type[T], data: Any, section: str) -> T:
-    """``cls(**data)`` for the ``[section]`` table; missing keys take the defaults, unknown keys are errors."""
-    if not isinstance(data, dict):
-        raise InputError(section, data, "must be a table")
-    allowed = {f.name for f in fields(cls)}
-    for key in data:
-        if key not in allowed:
-            raise InputError(f"{section}.{key}", data[key], f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    return cls(**data)
+def section_of(cls: type, name: str, nested: dict[str, Section] | None = None) -> Section:
+    """The config section whose keys are the fields of the dataclass ``cls``."""
+    return Section(name, tuple(f.name for f in fields(cls)), nested or {})
 
 
-def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
-    """Parse a TOML file; a missing file or a syntax error is an :class:`InputError` naming ``field``."""
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(field, str(p), "file not found")
-    try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(field, str(p), f"not valid TOML: {exc}") from None
+def from_table(cls: type[T], data: Any, section: Section, where: str | None = None) -> T:
+    """``cls(**data)`` for a table of ``section``; missing keys take the defaults, unknown keys are errors.
+    ``where`` names the table in errors (default the section's name)."""
+    return cls(**section.check(data, where))

@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number, read_toml
+from cbm_common.config import ConfigDocument, read_config
+from simulator._tables import from_table, is_finite_number, section_of
 from simulator.defects import BALL_KINEMATICS, PROFILES
-from simulator.geometry import BearingGeometry
+from simulator.geometry import BEARING, BearingGeometry
 
-__all__ = ["SECTIONS", "Operation", "config_sections", "default_sections", "load_config"]
+__all__ = ["OPERATION", "SECTIONS", "Operation", "config_sections", "default_sections", "load_config"]
 
 
 @dataclass(frozen=True)
@@ -130,11 +131,15 @@ class Operation:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Operation:
         """Build from an ``[operation]`` table; missing keys take the defaults, unknown keys are errors."""
-        return from_table(cls, data, "operation")
+        return from_table(cls, data, OPERATION)
 
 
-#: The TOML sections the simulator reads (``[transfer]`` and ``[background]`` are optional,
-#: :mod:`simulator.machine`); a reader that refuses unknown sections must know these.
+#: The ``[operation]`` section of a config file: the fields of :class:`Operation`.
+OPERATION = section_of(Operation, "operation")
+
+
+#: The simulator's sections of a config file (``[transfer]`` and ``[background]`` are optional,
+#: :mod:`simulator.machine`).
 SECTIONS = ("bearing", "operation", "transfer", "background")
 
 
@@ -143,15 +148,17 @@ def default_sections() -> dict[str, dict[str, Any]]:
     return {"bearing": BearingGeometry().to_dict(), "operation": Operation().to_dict()}
 
 
-def config_sections(path: str | Path) -> dict[str, dict[str, Any]]:
-    """The checked simulator tables of a TOML file: ``bearing``, ``operation`` (defaults filled in), and
-    ``transfer``/``background`` when present. Unknown keys and bad values are :class:`InputError`.
+def config_sections(path: str | Path | ConfigDocument) -> dict[str, dict[str, Any]]:
+    """The checked simulator tables of a config file (or of a document already read): ``bearing``,
+    ``operation`` (defaults filled in), and ``transfer``/``background`` when present. Unknown keys and
+    bad values are :class:`InputError`.
     """
     from simulator.machine import load_machine
 
-    geometry, operation = load_config(path)
+    doc = read_config(path)
+    geometry, operation = load_config(doc)
     out: dict[str, dict[str, Any]] = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}
-    transfer, background = load_machine(path)
+    transfer, background = load_machine(doc)
     if transfer is not None:
         out["transfer"] = transfer.to_dict()
     if background is not None:
@@ -159,12 +166,13 @@ def config_sections(path: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
-def load_config(path: str | Path | None) -> tuple[BearingGeometry, Operation]:
-    """Read ``[bearing]`` and ``[operation]`` from a TOML file (other sections are ignored).
+def load_config(path: str | Path | ConfigDocument | None) -> tuple[BearingGeometry, Operation]:
+    """Read ``[bearing]`` and ``[operation]`` from a config file, or from a document already read
+    (:func:`cbm_common.config.read_config`); the other sections are left to their stages.
 
     ``None`` gives the defaults. A missing file, a syntax error or a bad value is an :class:`InputError`.
     """
     if path is None:
         return BearingGeometry(), Operation()
-    data = read_toml(path)
-    return BearingGeometry.from_dict(data.get("bearing", {})), Operation.from_dict(data.get("operation", {}))
+    doc = read_config(path)
+    return BearingGeometry.from_dict(doc.table(BEARING)), Operation.from_dict(doc.table(OPERATION))

@@ -15,9 +15,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number
+from simulator._tables import from_table, is_finite_number, section_of
 
-__all__ = ["BearingGeometry"]
+__all__ = ["BEARING", "BearingGeometry"]
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -102,4 +102,8 @@ class BearingGeometry:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BearingGeometry:
         """Build from a ``[bearing]`` table; missing keys take the Table-1 values, unknown keys are errors."""
-        return from_table(cls, data, "bearing")
+        return from_table(cls, data, BEARING)
+
+
+#: The ``[bearing]`` section of a config file: the fields of :class:`BearingGeometry`.
+BEARING = section_of(BearingGeometry, "bearing")

@@ -35,6 +35,7 @@ the operating conditions and the sensor noise, so switching the background on le
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,9 +44,10 @@ import numpy as np
 from scipy.signal import iirpeak, sosfilt, sosfilt_zi, sosfreqz, tf2sos
 
 from cbm_common import InputError
-from simulator._tables import from_table, is_finite_number, read_toml
+from cbm_common.config import ConfigDocument, read_config
+from simulator._tables import from_table, is_finite_number, section_of
 
-__all__ = ["Background", "Resonance", "TransferPath", "load_machine", "machine_sections"]
+__all__ = ["BACKGROUND", "TRANSFER", "Background", "Resonance", "TransferPath", "load_machine", "machine_sections"]
 
 #: Second seed word of the background's generator (``default_rng([seed, BACKGROUND_STREAM])``).
 BACKGROUND_STREAM = 0xB6
@@ -108,8 +110,7 @@ class TransferPath:
     def __post_init__(self) -> None:
         if not is_finite_number(self.direct_gain) or self.direct_gain < 0:
             raise InputError("transfer.direct_gain", self.direct_gain, "must be a finite number >= 0")
-        res = tuple(r if isinstance(r, Resonance) else from_table(Resonance, r, "transfer.resonances")
-                    for r in self.resonances)
+        res = tuple(r if isinstance(r, Resonance) else _resonance(r, k) for k, r in enumerate(self.resonances))
         object.__setattr__(self, "resonances", res)
 
     @property
@@ -160,19 +161,18 @@ class TransferPath:
         ``resonances`` is a list whose items are ``[frequency_hz, damping, gain]`` triples or tables
         with those keys (``[[transfer.resonances]]``).
         """
-        if not isinstance(data, dict):
-            raise InputError("transfer", data, "must be a table")
+        data = TRANSFER.check(data)
         res = data.get("resonances", [])
         if not isinstance(res, list):
             raise InputError("transfer.resonances", res, "must be a list of [frequency_hz, damping, gain]")
         items = []
-        for r in res:
+        for k, r in enumerate(res):
             if isinstance(r, list):
                 if len(r) != 3:
-                    raise InputError("transfer.resonances", r, "each resonance is [frequency_hz, damping, gain]")
+                    raise InputError(f"transfer.resonances[{k}]", r, "each resonance is [frequency_hz, damping, gain]")
                 r = dict(zip(("frequency_hz", "damping", "gain"), r, strict=True))
             items.append(r)
-        return from_table(cls, {**data, "resonances": tuple(items)}, "transfer")
+        return from_table(cls, {**data, "resonances": tuple(items)}, TRANSFER)
 
 
 @dataclass(frozen=True)
@@ -221,7 +221,26 @@ class Background:
         """Build from a ``[background]`` table; unknown keys are errors."""
         if isinstance(data, dict) and isinstance(data.get("shaft_harmonics_m_s2"), list):
             data = {**data, "shaft_harmonics_m_s2": tuple(data["shaft_harmonics_m_s2"])}
-        return from_table(cls, data, "background")
+        return from_table(cls, data, BACKGROUND)
+
+
+#: The ``[transfer]`` and ``[background]`` sections of a config file: the fields of :class:`TransferPath`
+#: (each of its ``resonances`` a :class:`Resonance` table or triple) and of :class:`Background`.
+RESONANCE = section_of(Resonance, "transfer.resonances")
+TRANSFER = section_of(TransferPath, "transfer", {"resonances": RESONANCE})
+BACKGROUND = section_of(Background, "background")
+
+
+def _resonance(item: Any, k: int) -> Resonance:
+    """Resonance ``k`` of ``[transfer] resonances`` from its table; its errors name it (``transfer.resonances[k]``)."""
+    try:
+        return from_table(Resonance, item, RESONANCE, f"transfer.resonances[{k}]")
+    except InputError as exc:
+        field = str(exc.field)
+        if field.startswith("transfer.resonances.") or field == "transfer.resonances":
+            raise InputError(f"transfer.resonances[{k}]{field.removeprefix('transfer.resonances')}", exc.value,
+                             exc.problem) from None
+        raise
 
 
 def measured(acc: np.ndarray, fs_hz: float, shaft_hz: float, seed: int, transfer: TransferPath | None,
@@ -244,15 +263,17 @@ def measured(acc: np.ndarray, fs_hz: float, shaft_hz: float, seed: int, transfer
     return x
 
 
-def machine_sections(data: dict[str, Any]) -> tuple[TransferPath | None, Background | None]:
-    """The ``[transfer]`` and ``[background]`` tables of a parsed config (``None`` when absent)."""
+def machine_sections(data: Mapping[str, Any]) -> tuple[TransferPath | None, Background | None]:
+    """The ``[transfer]`` and ``[background]`` tables of a parsed config (a
+    :class:`~cbm_common.config.ConfigDocument` or a dict; ``None`` each when absent)."""
     t = TransferPath.from_dict(data["transfer"]) if "transfer" in data else None
     b = Background.from_dict(data["background"]) if "background" in data else None
     return t, b
 
 
-def load_machine(path: str | Path | None) -> tuple[TransferPath | None, Background | None]:
-    """Read ``[transfer]`` and ``[background]`` from a TOML file (``None`` each when absent)."""
+def load_machine(path: str | Path | ConfigDocument | None) -> tuple[TransferPath | None, Background | None]:
+    """Read ``[transfer]`` and ``[background]`` from a config file, or from a document already read
+    (``None`` each when absent)."""
     if path is None:
         return None, None
-    return machine_sections(read_toml(path))
+    return machine_sections(read_config(path))

@@ -1,19 +1,17 @@
-"""The configuration file: one TOML document with a section per stage.
+"""The embedded default configuration that ``cbm config show`` prints (the paper's case).
 
-``[model]`` and ``[costs]`` are read by :class:`cbm_pomdp.model.CBMProblem`; later stages add their
-own sections (``[bearing]``, ``[operation]``, ...), each read by the stage that owns it. This module
-only assembles the embedded default document for ``cbm config show``.
+One TOML document holds a section per stage (``docs/configuration.md``); each stage gives the
+default of its own sections (:meth:`cbm_pomdp.model.CBMProblem.to_dict`,
+:func:`simulator.config.default_sections`), and :func:`cbm_common.config.dumps` writes them.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import tomli_w
-
 from cbm_pomdp.model import CBMProblem
 
-__all__ = ["default_config", "default_config_toml", "dumps"]
+__all__ = ["default_config", "default_config_toml"]
 
 
 def default_config() -> dict[str, Any]:
@@ -25,38 +23,8 @@ def default_config() -> dict[str, Any]:
 
 def default_config_toml() -> str:
     """The embedded default configuration as TOML text."""
-    header = (
-        "# cbm-pomdp configuration: the embedded default (the paper's case).\n"
-        "# model.transition: rows and columns H, O, I, B, F (eq. 14 of the paper).\n"
-    )
-    return header + dumps(default_config())
+    from cbm_common.config import dumps
 
-
-def dumps(data: dict[str, Any]) -> str:
-    """TOML text of a config: one table per section, matrices written one row per line, per-state
-    values (mappings) as inline tables ``{new = 15.0, severe = 25.0}``."""
-    parts = []
-    for section, table in data.items():
-        lines = [f"[{section}]"]
-        for key, value in table.items():
-            if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
-                rows = ",\n".join("    " + _inline(r) for r in value)
-                lines.append(f"{_key(key)} = [\n{rows},\n]")
-            else:
-                lines.append(f"{_key(key)} = {_inline(value)}")
-        parts.append("\n".join(lines))
-    return "\n\n".join(parts) + "\n"
-
-
-def _key(key: str) -> str:
-    """A bare key when TOML allows one, else a quoted key (a state named ``"very worn"``)."""
-    return tomli_w.dumps({key: 0}).split("=", 1)[0].strip()
-
-
-def _inline(value: Any) -> str:
-    """One value in TOML's inline syntax (lists and mappings on one line)."""
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{_key(k)} = {_inline(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_inline(v) for v in value) + "]"
-    return tomli_w.dumps({"x": value}).split("=", 1)[1].strip()
+    header = ("cbm-pomdp configuration: the embedded default (the paper's case).\n"
+              "model.transition: rows and columns H, O, I, B, F (eq. 14 of the paper).")
+    return dumps(default_config(), header)

@@ -49,15 +49,17 @@ import pandas as pd
 
 from analysis.sweeps.grid import SweepSettings, apply_params, bank_digest, evaluate_point, point_seed
 from cbm_common import InputError, as_seed_sequence
+from cbm_common.config import Section
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.model import CBMProblem, number_matrix
+from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.observe.fit import read_fit
 from cbm_pomdp.observe.source import ObservationSource
 from cbm_pomdp.policies import heuristics as H
 
 __all__ = [
-    "COST_KEYS", "DISTRIBUTIONS", "FAMILIES", "PSA_KEYS", "STREAMS", "CostDistribution", "PSAResult",
+    "COST_KEYS", "DISTRIBUTIONS", "FAMILIES", "PSA", "PSA_KEYS", "STREAMS", "CostDistribution", "PSAResult",
     "PSASettings", "PSASpec", "BaseCase", "base_case", "description", "draw_case", "evaluate_draw", "mc_seed",
     "parse_psa", "run_psa",
 ]
@@ -65,6 +67,10 @@ __all__ = [
 PSA_KEYS = ("transition", "observation", "costs")
 #: The costs a ``[psa.costs]`` table may draw (``[costs]`` names).
 COST_KEYS = ("inspection", "preventive", "corrective", "operating")
+#: The ``[psa]`` section of a config file, read by :func:`parse_psa` (a cost's keys depend on its ``dist``).
+PSA = Section("psa", PSA_KEYS, {"transition": Section("psa.transition", ("concentration",)),
+                                "observation": Section("psa.observation", ("concentration",)),
+                                "costs": Section("psa.costs", COST_KEYS)})
 #: Distribution -> its parameters.
 DISTRIBUTIONS: Mapping[str, tuple[str, ...]] = {
     "lognormal": ("median", "sdlog"), "uniform": ("low", "high"), "gamma": ("mean", "sd"),
@@ -195,11 +201,6 @@ def _cost(key: str, t: Any) -> CostDistribution:
     return CostDistribution(key, dist, a, b)
 
 
-def _given_rows(problem: CBMProblem, rows: list[str]) -> list[int]:
-    """Canonical index of each name of ``rows`` (the user's order)."""
-    return [problem.states.index(s) for s in rows]
-
-
 def _dirichlet_table(name: str, value: Any, base: np.ndarray, row_names: Sequence[str], col_names: Sequence[str],
                      counts: Any, counts_field: str) -> tuple[np.ndarray, str]:
     """Dirichlet parameters of the rows of ``base`` (``(r, c)``, canonical order): ``{ concentration = c }``
@@ -221,9 +222,6 @@ def _dirichlet_table(name: str, value: Any, base: np.ndarray, row_names: Sequenc
         return alpha.astype(float), "fit"
     if not isinstance(value, dict):
         raise InputError(name, value, 'must be { concentration = c } (c > 0; inf: no uncertainty) or "fit"')
-    unknown = sorted(set(value) - {"concentration"})
-    if unknown:
-        raise InputError(f"{name}.{unknown[0]}", value[unknown[0]], "unknown key (allowed: concentration)")
     if "concentration" not in value:
         raise InputError(f"{name}.concentration", None, "required")
     c = _number(f"{name}.concentration", value["concentration"])
@@ -233,20 +231,6 @@ def _dirichlet_table(name: str, value: Any, base: np.ndarray, row_names: Sequenc
     return alpha, f"concentration {c:g}"
 
 
-def _counts(data: dict[str, Any], key: str, shape: tuple[int, int]) -> np.ndarray | None:
-    fit = data.get("fit")
-    if fit is None:
-        return None
-    if not isinstance(fit, dict):
-        raise InputError("fit", fit, "must be a table")
-    if key not in fit:
-        return None
-    arr = number_matrix(f"fit.{key}", fit[key])
-    if arr.shape != shape:
-        raise InputError(f"fit.{key}", list(arr.shape), f"must be {shape[0]}x{shape[1]}")
-    return arr
-
-
 def parse_psa(data: Mapping[str, Any], case: MaintenanceCase) -> PSASpec:
     """The :class:`PSASpec` of a config's tables ``data`` (the whole TOML) for its ``case``.
 
@@ -254,25 +238,17 @@ def parse_psa(data: Mapping[str, Any], case: MaintenanceCase) -> PSASpec:
     and when the section is missing or declares no uncertain input.
     """
     problem = case.problem
-    t = data.get("psa")
-    if t is None:
+    if PSA.name not in data:
         raise InputError("psa", None, "the config has no [psa] section: declare the uncertain inputs (docs/psa.md)")
-    if not isinstance(t, dict):
-        raise InputError("psa", t, "must be a table")
-    unknown = sorted(set(t) - set(PSA_KEYS))
-    if unknown:
-        raise InputError(f"psa.{unknown[0]}", t[unknown[0]], f"unknown key (allowed: {', '.join(PSA_KEYS)})")
+    t = PSA.check(data[PSA.name])
+    fit = read_fit(data, case)  # [fit] counts (canonical order), written by cbm fit
     source: dict[str, str] = {}
     P_alpha = None
     if "transition" in t:
-        given = list(problem.given_states)  # [fit] counts follow the user's order of [model] states
         n, m = problem.n_states, problem.n_alive
-        counts = _counts(data, "transition_counts", (n, n))
+        counts = fit.get("transition_counts")
         if counts is not None:
-            perm = _given_rows(problem, given)
-            canon = np.zeros_like(counts)
-            canon[np.ix_(perm, perm)] = counts
-            counts = canon[:m]
+            counts = counts[:m]
         alpha, source["transition"] = _dirichlet_table(
             "psa.transition", t["transition"], problem.transition[:m], problem.alive, problem.states, counts,
             "fit.transition_counts")
@@ -285,19 +261,12 @@ def parse_psa(data: Mapping[str, Any], case: MaintenanceCase) -> PSASpec:
             raise InputError("psa.observation", t["observation"], 'only for [observation] kind = "confusion" '
                              f"(this config's observations: {src.kind})")
         Z = np.asarray(src.matrix)
-        counts = _counts(data, "confusion_counts", Z.shape)
-        if counts is not None:  # rows in the user's order of the non-failed states, as [observation] matrix
-            given_alive = [s for s in problem.given_states if s not in problem.failed]
-            counts = counts[[given_alive.index(s) for s in problem.alive]]
+        counts = fit.get("confusion_counts")
         Z_alpha, source["observation"] = _dirichlet_table(
             "psa.observation", t["observation"], Z, problem.alive, src.labels, counts, "fit.confusion_counts")
     costs_t = t.get("costs", {})
     if not isinstance(costs_t, dict):
         raise InputError("psa.costs", costs_t, "must be a table of cost distributions")
-    unknown = sorted(set(costs_t) - set(COST_KEYS))
-    if unknown:
-        raise InputError(f"psa.costs.{unknown[0]}", costs_t[unknown[0]],
-                         f"unknown cost (allowed: {', '.join(COST_KEYS)})")
     costs = tuple(_cost(k, costs_t[k]) for k in COST_KEYS if k in costs_t)
     for c in costs:
         if c.key == "operating" and not np.any(problem.op > 0):

@@ -16,15 +16,18 @@ from the ``b``-th :func:`cbm_common.spawn` child of the bootstrap seed, so the r
 any number of worker processes.
 
 :func:`fitted_config` writes the result back as a complete config (``docs/fitting.md``): the structure
-with the fitted matrices and a ``[fit]`` section, which :func:`cbm_pomdp.case.load_case` ignores.
+with the fitted matrices and a ``[fit]`` section (:data:`FIT`), the record of the fit, which
+:func:`cbm_pomdp.case.load_case` ignores and :func:`read_fit` checks: counts are expected numbers of
+transitions (or of observations, inspections) over the log, intervals are probabilities, every
+matrix follows the user's order of ``[model] states`` (``[fit] states``).
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import os
-import re
-import tomllib
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,19 +36,26 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError, as_generator, spawn
+from cbm_common.config import Section
 from cbm_common.progress import progress_bar
 from cbm_pomdp.case import MaintenanceCase
-from cbm_pomdp.model import CBMProblem
+from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
 from cbm_pomdp.observe.logs import MaintenanceLog
 
-__all__ = ["FitResult", "check_fit_confusion", "check_fit_detect", "dump_config", "fit_logs", "fitted_config"]
+__all__ = ["FIT", "FitResult", "check_fit_confusion", "check_fit_detect", "fit_logs", "fitted_config", "read_fit"]
 
 #: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
 WARM_MIX = 0.1
 
-#: An innermost TOML array of numbers (or strings) as tomli_w writes it, one item per line.
-_FLAT_ARRAY = re.compile(r"\[\n(?:[ ]+(?:[-+0-9.eE]+|true|false|\"[^\"\n]*\"),\n)+[ ]*\]")
+#: The counts of a ``[fit]`` section (integers >= 0), and its other keys (:func:`fitted_config`).
+_FIT_COUNTS = ("n_assets", "n_cycles", "n_steps", "n_corrective", "n_preventive", "n_defect", "n_running",
+               "bootstrap", "em_iterations", "best_start", "seed")
+#: The ``[fit]`` section of a config file, written by :func:`fitted_config`, checked by :func:`read_fit`.
+FIT = Section("fit", ("logs", "states", "log_likelihood", *_FIT_COUNTS[:7], "starts", "best_start",
+                      "em_iterations", "converged", "bootstrap", "seed", "level", "transition_counts",
+                      "transition_lo", "transition_hi", "confusion_counts", "confusion_lo", "confusion_hi",
+                      "inspection_counts", "detection_lo", "detection_hi"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,9 +308,10 @@ def _given(fit: FitResult, M: np.ndarray, rows_alive: bool = False, cols: bool =
     return np.asarray(M)[np.ix_(ri, ci)].tolist()
 
 
-def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str | Path | None = None,
+def fitted_config(fit: FitResult, structure: Mapping[str, Any], structure_path: str | Path | None = None,
                   out_path: str | Path | None = None) -> dict[str, Any]:
-    """The structure config (its TOML tables) with the fitted matrices and a ``[fit]`` section.
+    """The structure config (its TOML tables, or the :class:`~cbm_common.config.ConfigDocument` read from
+    it) with the fitted matrices and a ``[fit]`` section (write it with :func:`cbm_common.config.dumps`).
 
     Matrices are in the order of the structure's ``[model] states`` (rows and columns of P; rows of
     the confusion matrix). ``transition_counts`` are the expected transitions of the last E-step (zero
@@ -308,7 +319,7 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
     percentile interval (a failed row's is its fixed row). A relative ``[observation] bank`` path is
     rewritten relative to ``out_path``'s folder so that the written file still finds it.
     """
-    out = copy.deepcopy(structure)
+    out = {name: copy.deepcopy(table) for name, table in structure.items()}
     p = fit.problem
     model = out.setdefault("model", {})
     model["transition"] = _given(fit, fit.problem.transition)
@@ -364,14 +375,89 @@ def fitted_config(fit: FitResult, structure: dict[str, Any], structure_path: str
     return out
 
 
-def dump_config(data: dict[str, Any], header: str = "") -> str:
-    """TOML text of a config, each innermost array on one line (a matrix row per line), after a ``#``
-    comment ``header``; checked to read back as ``data``."""
-    import tomli_w
+def read_fit(data: Mapping[str, Any], case: MaintenanceCase) -> dict[str, Any]:
+    """The checked ``[fit]`` section of a config (``data``: the whole parsed file) for its ``case``;
+    ``{}`` when the file has none.
 
-    text = _FLAT_ARRAY.sub(lambda mt: "[" + ", ".join(x.strip().rstrip(",") for x in mt.group(0)[1:-1].split("\n")
-                                                      if x.strip()) + "]", tomli_w.dumps(data))
-    if tomllib.loads(text) != tomllib.loads(tomli_w.dumps(data)):  # pragma: no cover - the regex is exact
-        text = tomli_w.dumps(data)
-    lines = "".join(f"# {ln}\n" if ln else "#\n" for ln in header.splitlines())
-    return lines + ("\n" if lines else "") + text
+    Scalars keep their TOML values; the matrices become arrays in the **canonical** state order (as
+    :class:`FitResult`'s): ``transition_*`` ``(n, n)``, ``confusion_*`` ``(m, K)`` over the case's labels;
+    ``inspection_counts`` ``(m, 2)`` (clean, defect), ``detection_lo/hi`` ``(m,)`` in the alive states'
+    order. Every error names its key (``fit.transition_counts[new][worn]``, ``fit.level``).
+    """
+    if FIT.name not in data:
+        return {}
+    t = FIT.check(data[FIT.name])
+    p = case.problem
+    given = list(p.given_states)
+    if "states" in t and list(t["states"]) != given:
+        raise InputError("fit.states", t["states"], f"the [fit] matrices follow these states, but [model] lists "
+                         f"{', '.join(given)} (fit again, or list them in the same order)")
+    out: dict[str, Any] = {}
+    for key, value in t.items():
+        name = f"fit.{key}"
+        if key in ("logs",) and not isinstance(value, str):
+            raise InputError(name, value, "must be a file name")
+        elif key == "converged" and not isinstance(value, bool):
+            raise InputError(name, value, "must be true or false")
+        elif key in _FIT_COUNTS or key == "starts":
+            low = 1 if key == "starts" else 0
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise InputError(name, value, f"must be an integer >= {low}")
+        elif key == "log_likelihood":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(name, value, "must be a finite number")
+        elif key == "level":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 1:
+                raise InputError(name, value, "must lie in (0, 1)")
+        out[key] = value
+    alive_given = [s for s in given if s not in p.failed]
+    rows = {"transition": (given, list(p.states), given, list(p.states)),
+            "confusion": (alive_given, list(p.alive), list(case.source.labels), list(case.source.labels))}
+    for kind, (rnames, rcanon, cnames, ccanon) in rows.items():
+        for part in ("counts", "lo", "hi"):
+            key = f"{kind}_{part}"
+            if key not in t:
+                continue
+            M = number_matrix(f"fit.{key}", t[key])
+            if M.shape != (len(rnames), len(cnames)):
+                raise InputError(f"fit.{key}", list(M.shape), f"must be {len(rnames)}x{len(cnames)}: rows "
+                                 f"{', '.join(rnames)}; columns {', '.join(cnames)}")
+            hi = math.inf if part == "counts" else 1.0
+            bad = np.argwhere(~(np.isfinite(M) & (M >= 0) & (M <= hi)))
+            if bad.size:
+                i, j = bad[0]
+                raise InputError(f"fit.{key}[{rnames[i]}][{cnames[j]}]", float(M[i, j]),
+                                 "counts must be finite and >= 0" if part == "counts" else "must lie in [0, 1]")
+            out[key] = M[np.ix_([rnames.index(s) for s in rcanon], [cnames.index(c) for c in ccanon])]
+        lo, hi = out.get(f"{kind}_lo"), out.get(f"{kind}_hi")
+        if lo is not None and hi is not None and np.any(lo > hi + 1e-12):
+            i, j = np.argwhere(lo > hi + 1e-12)[0]
+            raise InputError(f"fit.{kind}_lo[{rcanon[i]}][{ccanon[j]}]", float(lo[i, j]),
+                             f"must be <= {kind}_hi there ({hi[i, j]:g})")
+    for key, width, hi in (("inspection_counts", 2, math.inf), ("detection_lo", 0, 1.0), ("detection_hi", 0, 1.0)):
+        if key not in t:
+            continue
+        table = t[key]
+        if not isinstance(table, dict):
+            raise InputError(f"fit.{key}", table, "must be a table {state = ...} over the non-failed states")
+        for s in table:
+            if s not in p.alive:
+                raise InputError(f"fit.{key}.{s}", table[s], f"not a non-failed state (states: {', '.join(p.alive)})")
+        vals = []
+        for s in p.alive:
+            if s not in table:
+                raise InputError(f"fit.{key}.{s}", None, "missing state")
+            v = table[s]
+            if width:
+                if not (isinstance(v, list) and len(v) == width and all(_count(x, hi) for x in v)):
+                    raise InputError(f"fit.{key}.{s}", v, "must be [clean, defect]: expected counts >= 0")
+            elif not _count(v, hi):
+                raise InputError(f"fit.{key}.{s}", v, "must be a probability in [0, 1]")
+            vals.append(v)
+        out[key] = np.array(vals, dtype=float)
+    return out
+
+
+def _count(x: Any, hi: float) -> bool:
+    """A finite number in ``[0, hi]`` (booleans are not numbers)."""
+    return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) and 0 <= x <= hi

@@ -30,14 +30,17 @@ import numpy as np
 
 from cbm_common import InputError
 from cbm_common.bank_format import DEFAULT_LABELS, check_labels, prob_column
+from cbm_common.config import Section
 from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel
 
-__all__ = ["OBSERVATION_KEYS", "OBSERVATION_KINDS", "ObservationSource"]
+__all__ = ["OBSERVATION", "OBSERVATION_KEYS", "OBSERVATION_KINDS", "ObservationSource"]
 
 OBSERVATION_KINDS = ("bank", "confusion", "none")
 OBSERVATION_KEYS = ("kind", "bank", "labels", "map", "matrix", "encoder", "smoothing")
+#: The ``[observation]`` section of a config file, read by :meth:`ObservationSource.from_config`.
+OBSERVATION = Section("observation", OBSERVATION_KEYS)
 #: Tolerance on the row sums of a confusion matrix.
 ROW_TOL = 1e-6
 
@@ -121,13 +124,7 @@ class ObservationSource:
                     bank: PosteriorBank | None = None) -> ObservationSource:
         """Read an ``[observation]`` table. ``bank`` (the command line's ``--bank``) overrides the
         table's ``bank`` file; a relative file name is read from ``base_dir`` (the config's folder)."""
-        t = {} if table is None else table
-        if not isinstance(t, dict):
-            raise InputError("observation", t, "must be a table")
-        unknown = sorted(set(t) - set(OBSERVATION_KEYS))
-        if unknown:
-            raise InputError(f"observation.{unknown[0]}", t[unknown[0]],
-                             f"unknown key (allowed: {', '.join(OBSERVATION_KEYS)})")
+        t = OBSERVATION.check({} if table is None else table)
         kind = t.get("kind", "bank")
         if kind not in OBSERVATION_KINDS:
             raise InputError("observation.kind", kind, f"must be one of {', '.join(OBSERVATION_KINDS)}")

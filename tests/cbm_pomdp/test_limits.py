@@ -159,8 +159,8 @@ R: 2 : 1 : * : * 10
 
 
 def test_every_stage_section_is_a_known_config_section():
-    """The simulator's own sections are accepted by the decision layer's reader (one file serves every stage)."""
-    from cbm_pomdp.model import CONFIG_SECTIONS
+    """The simulator's own sections are accepted by the one reader (one file serves every stage)."""
+    from cbm_common.config import SECTIONS as KNOWN
     from simulator.config import SECTIONS
 
-    assert set(SECTIONS) <= set(CONFIG_SECTIONS)
+    assert set(SECTIONS) <= set(KNOWN)

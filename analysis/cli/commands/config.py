@@ -67,24 +67,24 @@ def register(app: typer.Typer) -> None:
 
                 typer.echo(default_config_toml(), nl=False)
             else:
-                from analysis.cli.config_doc import dumps
-                from analysis.cli.inputs import load_case
-                from cbm_pomdp.model import load_toml
+                from analysis.cli.inputs import load_case, read_config
+                from analysis.psa.draws import parse_psa
+                from cbm_common.config import dumps
+                from cbm_pomdp.observe.fit import read_fit
                 from simulator.config import config_sections
 
-                case = load_case(config)
-                present = load_toml(config)
+                doc = read_config(config)  # parsed once; every section below reads this document
+                case = load_case(doc)
                 tables = case.problem.to_dict()
-                if "observation" in present or not case.problem.is_paper_layout:
-                    tables["observation"] = observation_table(case, present.get("observation"))
-                sim = config_sections(config)
+                if "observation" in doc or not case.problem.is_paper_layout:
+                    tables["observation"] = observation_table(case, doc.get("observation"))
+                sim = config_sections(doc)
                 if not case.problem.is_paper_layout:
-                    sim = {k: v for k, v in sim.items() if k in present}
-                if "psa" in present:  # checked as `cbm psa` reads it, printed as written
-                    from analysis.psa.draws import parse_psa
-
-                    parse_psa(present, case)
-                later = {k: present[k] for k in ("fit", "psa") if k in present}
+                    sim = {k: v for k, v in sim.items() if k in doc}
+                read_fit(doc, case)  # [fit] and [psa]: checked as `cbm psa` reads them, printed as written
+                if "psa" in doc:
+                    parse_psa(doc, case)
+                later = {k: doc[k] for k in ("fit", "psa") if k in doc}
                 typer.echo(dumps({**tables, **sim, **later}), nl=False)
 
     app.add_typer(group, name="config")

@@ -106,18 +106,13 @@ def register(app: typer.Typer) -> None:
             cbm fit --logs logs.csv --config pump.toml --out fitted.toml --report rep
         """
         with handle_errors():
-            from analysis.cli.inputs import load_case
+            from analysis.cli.inputs import load_case, read_config
             from analysis.output.render import write_report
             from analysis.output.staging import staged_dir
             from analysis.reports.fit import fit_report, pomdp_robustness, robustness, weak_inspections, weak_rows
             from cbm_common import InputError, atomic_output, check_writable
-            from cbm_pomdp.model import load_toml
-            from cbm_pomdp.observe.fit import (
-                check_fit_confusion,
-                dump_config,
-                fit_logs,
-                fitted_config,
-            )
+            from cbm_common.config import dumps
+            from cbm_pomdp.observe.fit import check_fit_confusion, fit_logs, fitted_config
             from cbm_pomdp.observe.logs import read_logs
 
             if not 0.0 < level < 1.0:
@@ -128,20 +123,20 @@ def register(app: typer.Typer) -> None:
             report_dir = _check_report_dir(report, out) if report is not None else None
             if pomdp_draws and report_dir is None:
                 raise InputError("--pomdp-draws", pomdp_draws, "needs --report (the regret goes into the report)")
-            case = load_case(config, bank)
+            structure = read_config(config)  # parsed once: the case, then copied into the fitted config
+            case = load_case(structure, bank)
             if fit_confusion:
                 check_fit_confusion(case)
             obs = case.source.observation_model()
             log = read_logs(logs, case.problem, obs, labels=case.source.labels)
             res = fit_logs(log, case, n_starts=starts, bootstrap=bootstrap, level=level, fit_confusion=fit_confusion,
                            fit_detect=fit_detect, seed=seed, workers=workers, progress=progress)
-            structure = load_toml(config)
             data = fitted_config(res, structure, config, out_path)
             header = (f"Fitted by `cbm fit` from the log {log.source} ({log.n_assets} assets, {log.n_cycles} cycles, "
                       f"{log.n_steps} steps) on the structure {Path(config).name}.\n"
                       f"log-likelihood {res.log_likelihood:.6f}; {starts} EM starts; {bootstrap} bootstrap resamples "
                       f"({level * 100:g} % intervals in [fit]); seed {seed}.")
-            text = dump_config(data, header)
+            text = dumps(data, header)
             robust = robustness(res, case, progress=progress, workers=workers) if report_dir is not None else None
             robust_pomdp = pomdp_robustness(res, case, pomdp_draws, seed=seed, progress=progress) \
                 if pomdp_draws else None

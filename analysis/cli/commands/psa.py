@@ -62,18 +62,18 @@ def register(app: typer.Typer) -> None:
             cbm psa --config pump.toml --draws 500 --out pump-psa --workers 4
         """
         with handle_errors():
-            from analysis.cli.inputs import load_case
+            from analysis.cli.inputs import load_case, read_config
             from analysis.psa.draws import PSASettings, description, parse_psa
             from analysis.psa.summary import parse_wtp
             from analysis.sweeps.runner import check_store, fingerprint
-            from cbm_pomdp.model import load_toml
 
             grid = None if wtp is None else parse_wtp(wtp)
             report_dir = Path(out)
             store_dir = Path(store) if store else _default_store(report_dir)
             _check_out(report_dir, store_dir)
-            case = load_case(Path(config), Path(bank) if bank else None)
-            spec = parse_psa(load_toml(config), case)
+            doc = read_config(config)  # parsed once: the case and the [psa] section read the same document
+            case = load_case(doc, Path(bank) if bank else None)
+            spec = parse_psa(doc, case)
             settings = PSASettings(pomdp=pomdp, pomdp_gap=pomdp_gap, pomdp_time_limit_s=pomdp_time_limit,
                                    tau_max=tau_max, mc_cycles=mc_cycles, seed=seed)
             with _store_errors(store_dir):  # the sweep runner names its store --out; here it is --store

@@ -128,6 +128,7 @@ def register(app: typer.Typer) -> None:
         `cbm simulate --defect inner --width 0.5 --position 0 --duration 2 --out one.npz`.
         """
         with handle_errors():
+            from analysis.cli.inputs import read_config
             from cbm_common import InputError, check_writable
             from simulator.config import Operation, load_config
             from simulator.dataset import merge as merge_banks
@@ -150,8 +151,9 @@ def register(app: typer.Typer) -> None:
                 bank.write(out)
                 typer.echo(f"wrote {len(bank)} signals from {len(merge)} banks to {out}")
                 return
-            geometry, operation = load_config(config)
-            transfer, background = load_machine(config)
+            doc = read_config(config)  # parsed once, read by both
+            geometry, operation = load_config(doc)
+            transfer, background = load_machine(doc)
             if defect is not None and defect not in DEFECT_TYPES:
                 raise InputError("--defect", defect, f"unknown defect type (allowed: {', '.join(DEFECT_TYPES)})")
             tables = {"bearing": geometry.to_dict(), "operation": operation.to_dict()}

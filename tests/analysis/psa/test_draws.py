@@ -145,11 +145,16 @@ transition = "fit"
     with pytest.raises(InputError) as err:
         parse_psa(data2, case2)
     assert err.value.field == "fit.transition_counts[new][worn]"
-    missing = text.replace("transition_counts", "other_counts")
+    missing = text.replace("transition_counts = [[0, 0, 0], [0, 180, 20], [8, 0, 32]]", 'logs = "x.csv"')
     case3, data3 = _case(tmp_path, missing, "missing")
     with pytest.raises(InputError) as err:
         parse_psa(data3, case3)
     assert err.value.field == "psa.transition"
+    misspelt = text.replace("transition_counts", "transition_count")
+    case4, data4 = _case(tmp_path, misspelt, "misspelt")
+    with pytest.raises(InputError, match="did you mean transition_counts") as err:
+        parse_psa(data4, case4)
+    assert err.value.field == "fit.transition_count"
 
 
 @pytest.mark.parametrize("dist", [CostDistribution("inspection", "lognormal", 2.0, 0.3),

@@ -10,10 +10,11 @@ import pytest
 from scipy.stats import binomtest, chi2
 
 from cbm_common import InputError, spawn
+from cbm_common.config import dumps
 from cbm_pomdp.case import example, load_case
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.estimation import FAILED_ANY, Histories, estimate_transition, log_likelihood
-from cbm_pomdp.observe.fit import dump_config, fit_logs, fitted_config
+from cbm_pomdp.observe.fit import fit_logs, fitted_config
 from cbm_pomdp.observe.logs import parse_logs, simulate_logs
 from cbm_pomdp.observe.observation import ObservationModel
 
@@ -217,12 +218,12 @@ def test_fitted_config_reads_back_in_any_state_order(tmp_path):
                  "observation": {"kind": "confusion", "labels": ["ok", "warning", "alarm"],
                                  "map": {"ok": "new", "warning": "worn", "alarm": "severe"},
                                  "matrix": PUMP.source.matrix.tolist()}}
-    text.write_text(dump_config(structure))
+    text.write_text(dumps(structure))
     case = load_case(text)
     log = parse_logs(simulate_logs(case.problem, PUMP_OBS, 30, 50, inspect_every=4, seed=8), case.problem, PUMP_OBS)
     fit = fit_logs(log, case, n_starts=2, bootstrap=5, fit_confusion=True, seed=1, progress=False)
     out = tmp_path / "fitted.toml"
-    out.write_text(dump_config(fitted_config(fit, structure, text, out), "header"))
+    out.write_text(dumps(fitted_config(fit, structure, text, out), "header"))
     back = load_case(out)
     np.testing.assert_allclose(back.problem.transition, fit.transition, atol=1e-12)
     np.testing.assert_allclose(back.source.matrix, fit.emission, atol=1e-12)
@@ -286,7 +287,7 @@ def test_posterior_logs_fit_the_paper_chain_and_the_bank_path_follows_the_output
     out_dir.mkdir()
     paper.bank.write(bank_dir / "bank.parquet")
     structure = {**paper.problem.to_dict(), "observation": {"bank": "bank.parquet"}}
-    (bank_dir / "s.toml").write_text(dump_config(structure))
+    (bank_dir / "s.toml").write_text(dumps(structure))
     case = load_case(bank_dir / "s.toml")
     obs = case.source.observation_model()
     frame = simulate_logs(case.problem, obs, 150, 40, inspect_every=3, posteriors=case.bank.probs,
@@ -298,7 +299,7 @@ def test_posterior_logs_fit_the_paper_chain_and_the_bank_path_follows_the_output
     out = out_dir / "fitted.toml"
     data = fitted_config(fit, structure, bank_dir / "s.toml", out)
     assert data["observation"]["bank"] == "../case/bank.parquet"
-    out.write_text(dump_config(data))
+    out.write_text(dumps(data))
     back = load_case(out)
     np.testing.assert_allclose(back.problem.transition, fit.transition, atol=1e-12)
     assert back.bank.n == paper.bank.n
