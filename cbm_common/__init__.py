@@ -3,7 +3,12 @@
 Data flows one way (simulator -> diagnostics -> cbm_pomdp -> analysis); this package sits below all
 four, so each of them may import it and it imports none of them. It holds only what every stage
 needs in the same form: the input-error type that the CLI turns into exit code 2, atomic file
-writes (nothing half-written on failure), and seeding from :class:`numpy.random.SeedSequence`.
+writes (nothing half-written on failure), seeding from :class:`numpy.random.SeedSequence`, the
+posterior-bank format, and the config file's one reader and one writer.
+
+Files: ``errors.py`` (:class:`InputError`), ``atomic.py``, ``seeding.py``, ``bank_format.py``,
+``memory.py``, ``progress.py``, ``version.py`` and ``config/`` (``sections.py``, ``reader.py``,
+``writer.py``: :mod:`cbm_common.config`).
 """
 
 from cbm_common.atomic import atomic_output, check_writable

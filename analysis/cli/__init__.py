@@ -4,8 +4,8 @@ Files:
 
 * ``app.py``: the Typer app, command discovery, the error contract, :func:`main` (the console script);
 * ``options.py``: shared options and flags, :func:`~analysis.cli.options.handle_errors` (one line, exit 2);
-* ``inputs.py``: the case of ``--config``/``--bank``;
-* ``config_doc.py``: the embedded default configuration and the TOML text of ``cbm config show``;
+* ``inputs.py``: ``--config`` read once and checked against every stage's sections, and its case with ``--bank``;
+* ``config_doc.py``: the embedded default configuration that ``cbm config show`` prints;
 * ``commands/``: one module per ``cbm`` command, each with ``register(app)``.
 """
 

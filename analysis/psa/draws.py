@@ -50,6 +50,7 @@ import pandas as pd
 from analysis.sweeps.grid import SweepSettings, apply_params, bank_digest, evaluate_point, point_seed
 from cbm_common import InputError, as_seed_sequence
 from cbm_common.config import Section
+from cbm_common.config.sections import hint
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc
@@ -174,7 +175,8 @@ def _cost(key: str, t: Any) -> CostDistribution:
     pa, pb = DISTRIBUTIONS[dist]
     unknown = sorted(set(t) - {"dist", pa, pb})
     if unknown:
-        raise InputError(f"{name}.{unknown[0]}", t[unknown[0]], f"unknown key for {dist} (keys: dist, {pa}, {pb})")
+        raise InputError(f"{name}.{unknown[0]}", t[unknown[0]],
+                         hint(unknown[0], ("dist", pa, pb), "key", context=f" for dist = {dist!r}"))
     for p in (pa, pb):
         if p not in t:
             raise InputError(f"{name}.{p}", None, f"required for dist = {dist!r}")

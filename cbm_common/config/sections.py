@@ -43,14 +43,14 @@ SECTIONS: Mapping[str, str] = {
 }
 
 
-def hint(name: str, known: Iterable[str], what: str, brackets: bool = False) -> str:
-    """``"unknown <what>; did you mean <nearest>? (<what>s: a, b, c)"``; the nearest name by
+def hint(name: str, known: Iterable[str], what: str, brackets: bool = False, context: str = "") -> str:
+    """``"unknown <what><context>; did you mean <nearest>? (<what>s: a, b, c)"``; the nearest name by
     :func:`difflib.get_close_matches`, omitted when none is close."""
     names = list(known)
     near = difflib.get_close_matches(str(name), names, n=1)
     fmt = "[{}]" if brackets else "{}"
     mean = f"; did you mean {fmt.format(near[0])}?" if near else ""
-    return f"unknown {what}{mean} ({what}s: {', '.join(names) or 'none'})"
+    return f"unknown {what}{context}{mean} ({what}s: {', '.join(names) or 'none'})"
 
 
 @dataclass(frozen=True)

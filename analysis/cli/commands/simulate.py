@@ -66,8 +66,8 @@ def register(app: typer.Typer) -> None:
         workers: int | None = typer.Option(None, "--workers", min=1, help="Threads (the result does not depend on it)"),
         config: str | None = typer.Option(
             None, "--config", dir_okay=False, help="TOML file with [bearing] and [operation] tables, and optionally "
-            "[transfer] and [background] (a machine.toml of `cbm calibrate`); other sections ignored; see `cbm config "
-            "show`. The options below override it."),
+            "[transfer] and [background] (a machine.toml of `cbm calibrate`); the other sections are left to their "
+            "commands (their names and keys are still checked); see `cbm config show`. The options below override it."),
         defect: str | None = typer.Option(None, "--defect", help="Single-defect run (no --protocol): none, outer, "
                                           "inner or ball [none]."),
         width: float | None = typer.Option(None, "--width", help="Dent width in mm, 0 < w < ball diameter (needed "

@@ -175,3 +175,15 @@ def test_the_fitted_config_and_the_checked_copy_have_the_one_layout(tmp_path):
     for key in ("transition", "transition_counts", "transition_lo", "transition_hi"):
         start = text.index(f"\n{key} = [\n") + 1
         assert text[start:].split("\n")[1 + n] == "]", key  # one row per line, n rows
+
+
+def test_the_python_example_of_the_configuration_docs_runs(tmp_path, monkeypatch):
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "configuration.md").read_text(encoding="utf-8")
+    block = doc.split("## From Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "case.toml").write_text(PUMP + "\n[operation]\nfs_hz = 48000.0\n")
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(block, "configuration.md", "exec"), scope)  # the project's own docs
+    assert scope["case"].problem.states == ("new", "worn", "severe", "failed")
+    assert scope["operation"].fs_hz == 48000.0 and dict(scope["doc"])["operation"] == {"fs_hz": 48000.0}
+    assert scope["text"] == "# my costs\n\n[costs]\npreventive = 10.0\n"
