@@ -15,7 +15,7 @@ from pathlib import Path
 
 from cbm_common import InputError
 from cbm_common.config import ConfigDocument, read_config
-from cbm_pomdp.model import DECISION_SECTIONS, CBMProblem
+from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.source import OBSERVATION, ObservationSource
@@ -59,7 +59,7 @@ def load_case(config: str | Path | ConfigDocument | None = None, bank: Posterior
     if config is None:
         problem = CBMProblem.paper()
         return MaintenanceCase(problem, ObservationSource.from_config(problem, None, bank=bank), "paper")
-    doc = read_config(config).check(*DECISION_SECTIONS, OBSERVATION)
+    doc = read_config(config)
     problem = CBMProblem.from_dict(doc, name=doc.name)
     table = doc.table(OBSERVATION) if OBSERVATION.name in doc else None
     source = ObservationSource.from_config(problem, table, base_dir=doc.base_dir, bank=bank)

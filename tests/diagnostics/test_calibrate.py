@@ -4,13 +4,17 @@ and shaft harmonics within the resolution of the spectrum."""
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cbm_common import InputError
-from diagnostics.calibrate import calibrate, write_machine
+from diagnostics.calibrate import Calibration, calibrate, write_machine
 from diagnostics.ingest import Recordings, encode_labels
-from simulator.config import Operation
+from simulator.config import Operation, load_config
 from simulator.dataset import simulate
 from simulator.machine import Background, Resonance, TransferPath, load_machine
 
@@ -50,3 +54,26 @@ def test_refuses_faulty_or_mixed_rate_recordings(healthy):
         calibrate([healthy, other])
     with pytest.raises(InputError, match="--healthy"):
         calibrate([])
+
+
+_positive = st.floats(1e-6, 1e6)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(fs=st.floats(1e3, 2e5), rpm=st.none() | _positive,
+       res=st.lists(st.tuples(st.floats(1.0, 500.0), st.floats(1e-3, 0.99), st.floats(0.0, 1e3)), max_size=3),
+       broadband=st.floats(0.0, 1e3), harmonics=st.lists(st.floats(0.0, 1e3), max_size=5),
+       spread=st.floats(0.0, 2.0), sources=st.lists(st.text(max_size=20), max_size=3))
+def test_a_written_machine_reads_back_to_the_same_values(tmp_path, fs, rpm, res, broadband, harmonics, spread,
+                                                         sources):
+    """Whatever was fitted (and whatever the recordings' names), machine.toml reads back to the same
+    [operation], [transfer] and [background] values through the simulator's own reader."""
+    cal = Calibration(fs, rpm, 1e-3, tuple(res), broadband, tuple(harmonics), spread, np.zeros(2), np.zeros(2),
+                      np.ones(1))
+    out = write_machine(cal, tmp_path / "machine.toml", sources)
+    assert tomllib.loads(out.read_text()) == cal.sections()
+    tp, bg = load_machine(out)
+    assert [(r.frequency_hz, r.damping, r.gain) for r in tp.resonances] == list(res)
+    assert (bg.broadband_m_s2, bg.shaft_harmonics_m_s2, bg.level_spread) == (broadband, tuple(harmonics), spread)
+    assert load_config(out)[1].fs_hz == fs
+    assert "resonances = [\n" in out.read_text() or not res  # one resonance per line

@@ -117,7 +117,8 @@ def _pump_with_psa(tmp_path: Path) -> Path:
     return cfg
 
 
-def test_psa_fit_simulate_and_config_show_parse_their_config_once(tmp_path, parses):
+def test_psa_fit_simulate_and_config_show_parse_their_config_once(tmp_path, parses, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # cbm solve writes its policy file into the working directory
     cfg = _pump_with_psa(tmp_path)
     res = runner.invoke(app, ["psa", "--config", str(cfg), "--draws", "2", "--out", str(tmp_path / "psa"),
                               "--no-pomdp", "--workers", "1", "--no-progress", "--tau-max", "6"])
