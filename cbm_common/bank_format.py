@@ -107,7 +107,12 @@ def prob_column(label: str) -> str:
 
 def check_labels(labels: Iterable[str], field: str = "labels") -> tuple[str, ...]:
     """Validate diagnostic labels (non-empty, distinct, letters/digits/_) and return them as a tuple."""
-    out = tuple(str(v) for v in labels)
+    if isinstance(labels, (str, bytes)) or not isinstance(labels, Iterable):
+        raise InputError(field, labels, "must be a list of label names")
+    out = tuple(labels)
+    for v in out:
+        if not isinstance(v, str):
+            raise InputError(field, v, "a label is a name (a string of letters, digits and _)")
     if not out:
         raise InputError(field, [], "need at least one label")
     for v in out:

@@ -7,9 +7,10 @@ read by :func:`cbm_common.config.read_config`, once per command.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import MISSING, fields
 from typing import Any, TypeVar
 
+from cbm_common import InputError
 from cbm_common.config import Section
 
 __all__ = ["from_table", "is_finite_number", "section_of"]
@@ -30,4 +31,8 @@ def section_of(cls: type, name: str, nested: dict[str, Section] | None = None) -
 def from_table(cls: type[T], data: Any, section: Section, where: str | None = None) -> T:
     """``cls(**data)`` for a table of ``section``; missing keys take the defaults, unknown keys are errors.
     ``where`` names the table in errors (default the section's name)."""
-    return cls(**section.check(data, where))
+    table = section.check(data, where)
+    for f in fields(cls):
+        if f.name not in table and f.default is MISSING and f.default_factory is MISSING:
+            raise InputError(f"{where or section.name}.{f.name}", None, "required")
+    return cls(**table)

@@ -170,7 +170,7 @@ def _cost(key: str, t: Any) -> CostDistribution:
     if not isinstance(t, dict):
         raise InputError(name, t, 'must be a table such as { dist = "lognormal", median = 2.0, sdlog = 0.3 }')
     dist = t.get("dist")
-    if dist not in DISTRIBUTIONS:
+    if not isinstance(dist, str) or dist not in DISTRIBUTIONS:
         raise InputError(f"{name}.dist", dist, f"must be one of {', '.join(DISTRIBUTIONS)}")
     pa, pb = DISTRIBUTIONS[dist]
     unknown = sorted(set(t) - {"dist", pa, pb})

@@ -389,7 +389,9 @@ def read_fit(data: Mapping[str, Any], case: MaintenanceCase) -> dict[str, Any]:
     t = FIT.check(data[FIT.name])
     p = case.problem
     given = list(p.given_states)
-    if "states" in t and list(t["states"]) != given:
+    if "states" in t and not (isinstance(t["states"], list) and all(isinstance(x, str) for x in t["states"])):
+        raise InputError("fit.states", t["states"], "must be a list of state names")
+    if "states" in t and t["states"] != given:
         raise InputError("fit.states", t["states"], f"the [fit] matrices follow these states, but [model] lists "
                          f"{', '.join(given)} (fit again, or list them in the same order)")
     out: dict[str, Any] = {}

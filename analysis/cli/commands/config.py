@@ -8,7 +8,7 @@ import typer
 
 from analysis.cli.options import ConfigOpt, handle_errors
 
-__all__ = ["observation_table", "register"]
+__all__ = ["checked_config", "observation_table", "register"]
 
 
 def observation_table(case: Any, raw: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -30,6 +30,29 @@ def observation_table(case: Any, raw: dict[str, Any] | None = None) -> dict[str,
         if src.smoothing is not None:
             out["smoothing"] = src.smoothing
     return out
+
+
+def checked_config(doc: Any) -> dict[str, Any]:
+    """Every section of a config document checked by the stage that owns it, as ``cbm config show``
+    prints it: the decision sections and ``[observation]`` with defaults filled in, the simulator's
+    sections (for a general chain only those the file has), ``[fit]`` and ``[psa]`` as written.
+    Raises :class:`~cbm_common.InputError` naming the first bad entry."""
+    from analysis.cli.inputs import load_case
+    from analysis.psa.draws import parse_psa
+    from cbm_pomdp.observe.fit import read_fit
+    from simulator.config import config_sections
+
+    case = load_case(doc)
+    tables = case.problem.to_dict()
+    if "observation" in doc or not case.problem.is_paper_layout:
+        tables["observation"] = observation_table(case, doc.get("observation"))
+    sim = config_sections(doc)
+    if not case.problem.is_paper_layout:
+        sim = {k: v for k, v in sim.items() if k in doc}
+    read_fit(doc, case)  # [fit] and [psa]: checked as `cbm psa` reads them, printed as written
+    if "psa" in doc:
+        parse_psa(doc, case)
+    return {**tables, **sim, **{k: doc[k] for k in ("fit", "psa") if k in doc}}
 
 
 def register(app: typer.Typer) -> None:
@@ -67,24 +90,10 @@ def register(app: typer.Typer) -> None:
 
                 typer.echo(default_config_toml(), nl=False)
             else:
-                from analysis.cli.inputs import load_case, read_config
-                from analysis.psa.draws import parse_psa
+                from analysis.cli.inputs import read_config
                 from cbm_common.config import dumps
-                from cbm_pomdp.observe.fit import read_fit
-                from simulator.config import config_sections
 
-                doc = read_config(config)  # parsed once; every section below reads this document
-                case = load_case(doc)
-                tables = case.problem.to_dict()
-                if "observation" in doc or not case.problem.is_paper_layout:
-                    tables["observation"] = observation_table(case, doc.get("observation"))
-                sim = config_sections(doc)
-                if not case.problem.is_paper_layout:
-                    sim = {k: v for k, v in sim.items() if k in doc}
-                read_fit(doc, case)  # [fit] and [psa]: checked as `cbm psa` reads them, printed as written
-                if "psa" in doc:
-                    parse_psa(doc, case)
-                later = {k: doc[k] for k in ("fit", "psa") if k in doc}
-                typer.echo(dumps({**tables, **sim, **later}), nl=False)
+                doc = read_config(config)  # parsed once; every section's reader gets this document
+                typer.echo(dumps(checked_config(doc)), nl=False)
 
     app.add_typer(group, name="config")

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections import Counter
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import cbm_common.config.reader as reader
 from analysis.cli.app import app
 from analysis.cli.inputs import SCHEMA_OF, config_schemas
-from cbm_common.config import SECTIONS, dumps
+from cbm_common import InputError
+from cbm_common.config import SECTIONS, dumps, parse_config
+from cbm_common.config.writer import same_values
 from cbm_pomdp.case import example, example_text
 from cbm_pomdp.observe.logs import simulate_logs, write_logs
 
@@ -188,3 +193,117 @@ def test_the_python_example_of_the_configuration_docs_runs(tmp_path, monkeypatch
     assert scope["case"].problem.states == ("new", "worn", "severe", "failed")
     assert scope["operation"].fs_hz == 48000.0 and dict(scope["doc"])["operation"] == {"fs_hz": 48000.0}
     assert scope["text"] == "# my costs\n\n[costs]\npreventive = 10.0\n"
+
+
+# ---------------------------------------------------------------------- every section, any values
+_WORDS = ["H", "O", "I", "B", "F", "new", "worn", "failed", "ok", "alarm", "bins", "argmax", "confusion", "none",
+          "bank", "average", "discounted", "cosine", "paper", "fit", "uniform", "lognormal", "gamma", "1 week"]
+_KEYS = ["H", "O", "I", "B", "F", "new", "worn", "failed", "ok", "alarm", "concentration", "dist", "low", "high",
+         "median", "sdlog", "mean", "sd", "inspection", "preventive", "corrective", "operating", "frequency_hz",
+         "damping", "gain"]
+_leaf = st.one_of(st.integers(-3, 12), st.sampled_from([0.0, 0.05, 0.2, 0.5, 0.95, 1.0, 1.5, -1.0, 1e300]),
+                  st.floats(allow_nan=True), st.booleans(), st.sampled_from(_WORDS), st.text(max_size=3))
+_any = st.recursive(_leaf, lambda inner: st.one_of(
+    st.lists(inner, max_size=5), st.dictionaries(st.sampled_from(_KEYS), inner, max_size=4)), max_leaves=16)
+
+
+def _section(schema):
+    keys = [*schema.keys, f"{schema.keys[0]}x"]  # now and then a misspelt key
+    nested = {k: st.dictionaries(st.sampled_from([*sub.keys, "x"]), _any, max_size=3) for k, sub in
+              schema.nested.items()}
+    return st.dictionaries(st.sampled_from(keys), _any, max_size=4).flatmap(
+        lambda t: st.fixed_dictionaries({k: nested[k] if k in nested and isinstance(v, dict) else st.just(v)
+                                         for k, v in t.items()}))
+
+
+_configs = st.fixed_dictionaries({}, optional={s.name: _section(s) for s in config_schemas()})
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_configs)
+def test_any_document_is_either_checked_or_refused_with_one_input_error(data):
+    """Whatever the values in whichever sections (wrong types, nesting, NaN, misspelt keys), checking a
+    document ends in its checked copy or in one InputError naming a section's entry, never a crash."""
+    from analysis.cli.commands.config import checked_config
+
+    doc = parse_config(dumps(data))
+    try:
+        checked = checked_config(doc)
+    except InputError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and " (got " in msg, msg
+        assert re.split(r"[.\[]", str(exc.field))[0] in {*data, "bank", "model"}, msg
+        return
+    assert same_values(tomllib.loads(dumps(checked)), checked)
+
+
+_FULL = PUMP + """
+[operation]
+fs_hz = 48000.0
+
+[transfer]
+resonances = [[9000.0, 0.03, 10.0]]
+
+[background]
+broadband_m_s2 = 0.5
+shaft_harmonics_m_s2 = [0.1, 0.05]
+
+[fit]
+logs = "logs.csv"
+states = ["new", "worn", "severe", "failed"]
+n_assets = 40
+level = 0.9
+transition_counts = [[100.0, 8.0, 0.0, 0.0], [0.0, 85.0, 12.0, 3.0], [0.0, 0.0, 30.0, 10.0], [0.0, 0.0, 0.0, 0.0]]
+transition_lo = [[0.9, 0.05, 0.0, 0.0], [0.0, 0.8, 0.1, 0.01], [0.0, 0.0, 0.7, 0.2], [0.0, 0.0, 0.0, 1.0]]
+transition_hi = [[0.95, 0.1, 0.0, 0.0], [0.0, 0.9, 0.15, 0.05], [0.0, 0.0, 0.8, 0.3], [0.0, 0.0, 0.0, 1.0]]
+confusion_counts = [[90.0, 8.0, 2.0], [25.0, 60.0, 15.0], [5.0, 25.0, 70.0]]
+inspection_counts = {new = [10.0, 1.0], worn = [2.0, 8.0], severe = [1.0, 9.0]}
+detection_lo = {new = 0.01, worn = 0.7, severe = 0.9}
+
+[psa]
+transition = "fit"
+observation = "fit"
+
+[psa.costs]
+corrective = { dist = "uniform", low = 100, high = 140 }
+"""
+
+
+def _paths(value, prefix=()):
+    """Every path into a parsed document (tables by key, lists by index)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield (*prefix, k)
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield (*prefix, i)
+            yield from _paths(v, (*prefix, i))
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_a_full_config_with_any_entry_changed_is_checked_or_refused_with_one_input_error(data):
+    """The full config (every section, valid) with one entry anywhere replaced by any value: the
+    checks reach deep into each stage, and still end in a checked copy or one InputError."""
+    from analysis.cli.commands.config import checked_config
+
+    base = tomllib.loads(_FULL)
+    path = data.draw(st.sampled_from(list(_paths(base))))
+    target = base
+    for step in path[:-1]:
+        target = target[step]
+    target[path[-1]] = data.draw(_any)
+    try:
+        checked_config(parse_config(dumps(base)))
+    except InputError as exc:
+        assert "\n" not in str(exc) and " (got " in str(exc), str(exc)
+
+
+def test_the_full_config_is_valid():
+    from analysis.cli.commands.config import checked_config
+
+    checked = checked_config(parse_config(_FULL))
+    assert set(checked) == set(SECTIONS) - {"bearing", "objective"} and checked["fit"]["n_assets"] == 40
