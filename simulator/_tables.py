@@ -28,9 +28,12 @@ def section_of(cls: type, name: str, nested: dict[str, Section] | None = None) -
     return Section(name, tuple(f.name for f in fields(cls)), nested or {})
 
 
-def from_table(cls: type[T], data: Any, section: Section, where: str | None = None) -> T:
-    """``cls(**data)`` for a table of ``section``; missing keys take the defaults, unknown keys are errors.
+def from_table(cls: type[T], data: Any, section: Section | str, where: str | None = None) -> T:
+    """``cls(**data)`` for a table of ``section`` (its :class:`Section`, or its name: the keys are then
+    ``cls``'s fields); missing keys take the defaults, missing required keys and unknown keys are errors.
     ``where`` names the table in errors (default the section's name)."""
+    if isinstance(section, str):
+        section = section_of(cls, section)
     table = section.check(data, where)
     for f in fields(cls):
         if f.name not in table and f.default is MISSING and f.default_factory is MISSING:

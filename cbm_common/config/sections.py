@@ -45,9 +45,12 @@ SECTIONS: Mapping[str, str] = {
 
 def hint(name: str, known: Iterable[str], what: str, brackets: bool = False, context: str = "") -> str:
     """``"unknown <what><context>; did you mean <nearest>? (<what>s: a, b, c)"``; the nearest name by
-    :func:`difflib.get_close_matches`, omitted when none is close."""
+    :func:`difflib.get_close_matches`, else the first known name that begins with or contains the
+    given one (``fs`` -> ``fs_hz``); omitted when none is near (every name is listed anyway)."""
     names = list(known)
-    near = difflib.get_close_matches(str(name), names, n=1)
+    text = str(name).lower()
+    near = difflib.get_close_matches(str(name), names, n=1) or [
+        n for n in names if len(text) >= 2 and (n.lower().startswith(text) or text in n.lower())][:1]
     fmt = "[{}]" if brackets else "{}"
     mean = f"; did you mean {fmt.format(near[0])}?" if near else ""
     return f"unknown {what}{context}{mean} ({what}s: {', '.join(names) or 'none'})"

@@ -197,3 +197,11 @@ def test_damaged_configs_give_a_document_or_one_input_error(data):
         else:
             del raw[at:at + len(junk)]
     _outcome(bytes(raw))
+
+
+def test_the_hint_falls_back_to_a_name_that_begins_with_or_contains_the_typo():
+    from cbm_common.config.sections import hint
+
+    assert hint("fs", ("speed_rpm", "fs_hz"), "key") == "unknown key; did you mean fs_hz? (keys: speed_rpm, fs_hz)"
+    assert hint("balls", ("n_balls", "pitch_diameter_m"), "key").startswith("unknown key; did you mean n_balls?")
+    assert hint("colour", ("speed_rpm", "fs_hz"), "key") == "unknown key (keys: speed_rpm, fs_hz)"
