@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 import tomllib
 
@@ -43,16 +42,16 @@ def test_file_problems_are_one_line_naming_the_file(tmp_path):
     assert err.value.field == "--structure"
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs file permissions (not root)")
-def test_an_unreadable_file_is_refused(tmp_path):
+def test_an_unreadable_file_is_refused(tmp_path, monkeypatch):
     path = tmp_path / "secret.toml"
     path.write_text("[model]\n")
-    path.chmod(0)
-    try:
-        with pytest.raises(InputError, match="cannot be read"):
-            read_config(path)
-    finally:
-        path.chmod(0o600)
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(type(path), "read_bytes", denied)  # as for a file without read permission (root reads all)
+    with pytest.raises(InputError, match=r"^config: cannot be read \(Permission denied\) \(got '.*secret.toml'\)$"):
+        read_config(path)
 
 
 def test_a_latin1_file_names_the_offset_of_its_first_bad_byte(tmp_path):
