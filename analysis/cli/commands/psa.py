@@ -74,12 +74,11 @@ def register(app: typer.Typer) -> None:
             cbm psa --config pump.toml --draws 500 --out pump-psa --workers 4
         """
         with handle_errors():
-            from analysis.cli.inputs import load_case
+            from analysis.cli.inputs import load_case, read_config
             from analysis.output.staging import OutputKind, check_output_dir
             from analysis.psa.draws import PSASettings, description, parse_psa
             from analysis.psa.summary import parse_wtp
             from analysis.sweeps.runner import check_store, fingerprint
-            from cbm_pomdp.model import load_toml
 
             rel_gap = renamed(rel_gap, old_gap, "--rel-gap", "--pomdp-gap", 0.01)
             time_limit = renamed(time_limit, old_limit, "--time-limit", "--pomdp-time-limit", 20.0)
@@ -87,8 +86,9 @@ def register(app: typer.Typer) -> None:
             report_dir = Path(out)
             store_dir = Path(store) if store else _default_store(report_dir)
             check_output_dir(report_dir, OutputKind("cbm psa report", REPORT_KIND, REPORT_MARKER), apart_from=store_dir)
-            case = load_case(Path(config), Path(bank) if bank else None)
-            spec = parse_psa(load_toml(config), case)
+            doc = read_config(config)  # parsed once: the case and the [psa] section read the same document
+            case = load_case(doc, Path(bank) if bank else None)
+            spec = parse_psa(doc, case)
             settings = PSASettings(pomdp=pomdp, rel_gap=rel_gap, time_limit=time_limit,
                                    tau_max=tau_max, mc_cycles=mc_cycles, seed=seed)
             with _store_errors(store_dir):  # the sweep runner names its store --out; here it is --store
