@@ -34,10 +34,10 @@ from cbm_pomdp.solvers.registry import solve
 def simulate_fleet(policy, n_assets: int, n_steps: int, seed: int = 0) -> pd.DataFrame:
     """A fleet: per asset, a wear path conditioned on not failing, one label per step from ``Z``."""
     rng = np.random.default_rng(seed)
-    m = policy.dyn.m
+    m = policy.pomdp.m
     Q = policy.problem.transition[:m, :m]
     cq = np.cumsum(Q / Q.sum(axis=1, keepdims=True), axis=1)
-    cz = np.cumsum(policy.dyn.Z, axis=1)
+    cz = np.cumsum(policy.pomdp.Z, axis=1)
     s = np.zeros(n_assets, dtype=np.int64)
     lab = np.empty((n_assets, n_steps), dtype=np.int64)
     for t in range(n_steps):

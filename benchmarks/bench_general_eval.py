@@ -89,12 +89,12 @@ def dense_baseline(problem: CBMProblem, policy, bank) -> tuple[float, float]:
             r_end[i] += T[k, K]
             for k2 in np.flatnonzero(T[k, :K]):
                 s2, p = st[k2], T[k, k2]
-                d = problem.detect[s2]
+                d = problem.detection[s2]
                 go = pi[k2, Action.NONE] + pi[k2, Action.IN] * (1 - d)
                 end = pi[k2, Action.PM] + pi[k2, Action.IN_PM] + pi[k2, Action.IN] * d
                 ins = pi[k2, Action.IN] + pi[k2, Action.IN_PM]
                 Q[i, b * K + k2] += p * go
-                r_cost[i] += p * (problem.op[s2] + end * problem.cp[s2] + ins * problem.c_i)
+                r_cost[i] += p * (problem.operating[s2] + end * problem.c_p[s2] + ins * problem.c_i)
                 r_end[i] += p * end
     e0 = np.zeros(n)
     e0[0] = 1.0

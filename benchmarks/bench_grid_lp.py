@@ -55,8 +55,8 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     # --- baseline 1: barycentric coordinates, vectorised vs loop
     grid = FreudenthalGrid(4, 10)
-    dyn = MaintenancePOMDP(problem, obs)
-    succ = dyn.successors(grid.points)[2].reshape(-1, 4)
+    pomdp = MaintenancePOMDP(problem, obs)
+    succ = pomdp.successors(grid.points)[2].reshape(-1, 4)
     t_vec = _timeit(lambda: grid.barycentric(succ), repeat=3)
     sub = succ[:2000]
     t_loop = _timeit(lambda: barycentric_loop(grid, sub)) * len(succ) / len(sub)
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         N = grid.size
         D = np.zeros((N, N + 1))
         for i in range(N):
-            p_fail, joint, s = dyn.successors(grid.points[i:i + 1])
+            p_fail, joint, s = pomdp.successors(grid.points[i:i + 1])
             idx, lam = barycentric_loop(grid, s[0])
             for o in range(obs.n_obs):
                 for k in range(4):

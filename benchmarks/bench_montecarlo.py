@@ -63,7 +63,7 @@ def plain_loop(problem: CBMProblem, policy, bank, cycles: int, seed: int = 0) ->
                 act = rows[r[int(rng.random() * len(r))]]
             if act == Action.PM or act == Action.IN_PM or (act == Action.IN and s > 0):
                 n_in += act != Action.PM
-                cost = problem.c_p
+                cost = problem.c_p[s]
                 break
             n_in += act == Action.IN
             a += 1
@@ -134,7 +134,7 @@ def general_vs_baseline(problem: CBMProblem, bank, cycles: int) -> None:
         costs, thr, env = mc._costs(problem), mc._thr(cum), mc._layout_args(lay)
         old_env = (lay.persistent, lay.state_start, lay.state_count, lay.group_start, lay.group_count,
                    lay.mode_group_start, lay.mode_group_count)
-        old_costs = np.array([problem.c_i, problem.c_p, problem.c_c])
+        old_costs = np.array([problem.c_i, problem.c_p[0], problem.c_c])
 
         run_new = functools.partial(K.table_chunks, keys, mc.CHUNK, cycles, costs, thr, ages, cyclic, rows, *env)
         run_old = functools.partial(B.table_chunks, keys, mc.CHUNK, cycles, old_costs, old_thr, ages, cyclic, rows,

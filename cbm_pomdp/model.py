@@ -21,14 +21,14 @@ A new component starts in the new state at step 0. In each step ``t = 1, 2, ...`
 
 1. the state moves by ``P`` from ``s`` to ``s'``;
 2. if ``s'`` is failed: corrective replacement ``c_c``, the cycle ends;
-3. otherwise the operating cost ``op[s']`` of the step is charged (default 0: lost output in a
+3. otherwise the operating cost ``operating[s']`` of the step is charged (default 0: lost output in a
    degraded state), an observation arrives and the policy acts (:class:`Action`):
-   NONE; PM (``cp[s']``, the cycle ends); IN (``c_i``: the inspection reports a defect with
-   probability ``detect[s']``, and a reported defect is replaced in the same step, ``+ cp[s']``, the
-   cycle ends; otherwise the component goes on); IN+PM (``c_i + cp[s']``, the cycle ends).
+   NONE; PM (``c_p[s']``, the cycle ends); IN (``c_i``: the inspection reports a defect with
+   probability ``detection[s']``, and a reported defect is replaced in the same step, ``+ c_p[s']``,
+   the cycle ends; otherwise the component goes on); IN+PM (``c_i + c_p[s']``, the cycle ends).
 
-``detect[0]`` is the false-alarm probability of an inspection of a new component, ``detect[k]`` for
-a degraded state ``k`` its detection probability; the default (perfect inspection) is 0 and 1.
+``detection[0]`` is the false-alarm probability of an inspection of a new component, ``detection[k]``
+for a degraded state ``k`` its detection probability; the default (perfect inspection) is 0 and 1.
 
 Objective: the long-run cost per step ``g = ECC / ECL`` (renewal reward, ``discount = None``), or the
 expected discounted cost from a new component ``V = E sum_t gamma^(t-1) c_t`` with a per-step discount
@@ -221,6 +221,11 @@ def readonly(a: np.ndarray) -> np.ndarray:
 class CBMProblem:
     """A validated maintenance problem (module docstring: roles, canonical order, timing, costs).
 
+    Each concept has one name. The per-state fields accept several forms and are normalised once,
+    here: after construction ``c_p``, ``operating`` and ``detection`` are read-only ``(m,)`` arrays
+    over the non-failed states in canonical order (:attr:`alive`), and :attr:`p_fail` is the
+    ``(m,)`` per-step failure probability (``p_fail[1:]``: the degraded states').
+
     Parameters
     ----------
     transition:
@@ -230,8 +235,7 @@ class CBMProblem:
     c_p:
         Preventive replacement cost: a number, or one per non-failed state (a list in the order of
         ``states`` without the failed ones, or a mapping ``{state: cost}`` naming every non-failed
-        state). After validation a float when all are equal, else a read-only ``(m,)`` array in
-        canonical order; :attr:`cp` is always the array.
+        state). After validation a read-only ``(m,)`` array in canonical order.
     states:
         State names (default the paper's ``H, O, I, B, F``).
     new:
@@ -239,12 +243,14 @@ class CBMProblem:
     failed:
         The failed states (default: ``F`` for the paper's names, else every absorbing state).
     operating:
-        Operating cost per step in each non-failed state (a number, a list or a mapping; default 0).
+        Operating cost per step in each non-failed state (a number, a list or a mapping; default 0);
+        after validation a read-only ``(m,)`` array.
     detection:
         Per non-failed state, the probability that an inspection reports a defect: the false-alarm
         probability for the new state, the detection probability for a degraded one. ``None``:
         perfect inspection (0 and 1). A number applies to every degraded state; a mapping may name
-        only some states (missing degraded states 1, the new state 0).
+        only some states (missing degraded states 1, the new state 0). After validation a read-only
+        ``(m,)`` array.
     discount:
         ``None`` for the long-run cost per step, or a per-step discount factor in (0, 1).
     step:
@@ -379,11 +385,9 @@ class CBMProblem:
             miss = alive[int(np.flatnonzero(np.isnan(cp))[0])]
             raise InputError(f"costs.preventive.{miss}", None,
                              "missing: give a preventive cost for every non-failed state")
-        object.__setattr__(self, "cp", readonly(cp))
-        object.__setattr__(self, "c_p", float(cp[0]) if np.all(cp == cp[0]) else self.cp)
+        object.__setattr__(self, "c_p", readonly(cp))
         op = per_state("costs.operating", self.operating, 0.0, MAX_COST)
-        object.__setattr__(self, "op", readonly(op))
-        object.__setattr__(self, "operating", float(op[0]) if np.all(op == op[0]) else self.op)
+        object.__setattr__(self, "operating", readonly(op))
         det = self.detection
         if det is None:
             d = np.ones(m)
@@ -401,7 +405,6 @@ class CBMProblem:
             d = np.full(m, x)
             d[0] = 0.0
         object.__setattr__(self, "detection", readonly(d))
-        object.__setattr__(self, "detect", self.detection)
         if not isinstance(self.step, str):
             raise InputError("model.step", self.step, 'must be a string such as "1 week"')
         if self.discount is not None:
@@ -513,7 +516,7 @@ class CBMProblem:
         prob = cls(
             arr,
             c_i=_as_float("costs", "inspection", costs.get("inspection", base.c_i)),
-            c_p=costs.get("preventive", base.c_p),
+            c_p=costs.get("preventive", float(base.c_p[0])),
             c_c=_as_float("costs", "corrective", costs.get("corrective", base.c_c)),
             name=name, states=states, new=new, failed=failed,
             operating=costs.get("operating", 0.0), detection=detection, discount=discount,
@@ -545,22 +548,22 @@ class CBMProblem:
         model["transition"] = self.transition.tolist()
         if self.step:
             model["step"] = self.step
-        costs: dict[str, Any] = {"inspection": self.c_i, "preventive": per_state(self.cp), "corrective": self.c_c}
-        if np.any(self.op != 0):
-            costs["operating"] = per_state(self.op)
+        costs: dict[str, Any] = {"inspection": self.c_i, "preventive": per_state(self.c_p), "corrective": self.c_c}
+        if np.any(self.operating != 0):
+            costs["operating"] = per_state(self.operating)
         out: dict[str, Any] = {"model": model, "costs": costs}
         if not self.perfect_inspection:
-            out["inspection"] = {"detection": {s: float(x) for s, x in zip(alive[1:], self.detect[1:], strict=True)},
-                                 "false_alarm": float(self.detect[0])}
+            out["inspection"] = {"detection": {s: float(x) for s, x in zip(alive[1:], self.detection[1:], strict=True)},
+                                 "false_alarm": float(self.detection[0])}
         if self.discount is not None:
             out["objective"] = {"kind": "discounted", "discount": self.discount}
         return out
 
     def replace(self, **changes: Any) -> CBMProblem:
         """A copy with some fields changed (validated again)."""
-        kw = {"transition": self.transition, "c_i": self.c_i, "c_p": self.cp, "c_c": self.c_c, "name": self.name,
+        kw = {"transition": self.transition, "c_i": self.c_i, "c_p": self.c_p, "c_c": self.c_c, "name": self.name,
               "states": () if self.is_paper_layout else self.states, "new": self.new, "failed": self.failed,
-              "operating": self.op, "detection": self.detect, "discount": self.discount, "step": self.step}
+              "operating": self.operating, "detection": self.detection, "discount": self.discount, "step": self.step}
         if "states" in changes and "transition" in changes and "failed" not in changes:
             kw["failed"] = ()
             kw["new"] = ""
@@ -614,7 +617,7 @@ class CBMProblem:
 
     @property
     def perfect_inspection(self) -> bool:
-        return bool(self.detect[0] == 0.0 and np.all(self.detect[1:] == 1.0))
+        return bool(self.detection[0] == 0.0 and np.all(self.detection[1:] == 1.0))
 
     @property
     def objective(self) -> str:
@@ -636,13 +639,8 @@ class CBMProblem:
         """``(m-1,)`` probabilities new -> each degraded state per step (H -> O, I, B in the paper)."""
         return self.transition[0, 1: self.n_alive].copy()
 
-    @property
-    def fail_prob(self) -> np.ndarray:
-        """``(m-1,)`` per-step failure probabilities of the degraded states (O, I, B in the paper)."""
-        return self.p_fail[1:].copy()
-
     def __repr__(self) -> str:
-        cp = self.c_p if isinstance(self.c_p, float) else self.cp.tolist()
+        cp = float(self.c_p[0]) if np.all(self.c_p == self.c_p[0]) else self.c_p.tolist()
         extra = "" if self.is_paper_layout else f", states={list(self.states)}"
         return f"CBMProblem(name={self.name!r}{extra}, c_i={self.c_i}, c_p={cp}, c_c={self.c_c})"
 

@@ -33,18 +33,18 @@ def _fmt_per_state(names: tuple[str, ...], values: Any) -> str:
 def problem_line(problem: Any) -> str:
     """One line naming the problem: its states, costs (per-state C_P and operating costs), inspection
     quality and objective. The paper's case keeps its short form ``paper (C_I=2, C_P=10, C_C=50)``."""
-    costs = f"C_I={problem.c_i:g}, C_P={_fmt_per_state(problem.alive, problem.cp)}, C_C={problem.c_c:g}"
+    costs = f"C_I={problem.c_i:g}, C_P={_fmt_per_state(problem.alive, problem.c_p)}, C_C={problem.c_c:g}"
     import numpy as np
 
-    if np.any(problem.op != 0):
-        costs += f", operating={_fmt_per_state(problem.alive, problem.op)}"
+    if np.any(problem.operating != 0):
+        costs += f", operating={_fmt_per_state(problem.alive, problem.operating)}"
     parts = [costs]
     if not problem.is_paper_layout:
         roles = [f"{problem.states[0]} (new)", *problem.degraded, *(f"{f} (failed)" for f in problem.failed)]
         parts.insert(0, f"states {', '.join(roles)}")
     if not problem.perfect_inspection:
-        det = ", ".join(f"{s}: {x:g}" for s, x in zip(problem.degraded, problem.detect[1:], strict=True))
-        parts.append(f"inspection: false alarm {problem.detect[0]:g}, detection {{{det}}}")
+        det = ", ".join(f"{s}: {x:g}" for s, x in zip(problem.degraded, problem.detection[1:], strict=True))
+        parts.append(f"inspection: false alarm {problem.detection[0]:g}, detection {{{det}}}")
     if problem.discount is not None:
         parts.append(f"objective: expected discounted cost, discount {problem.discount:g} per step")
     step = problem.step

@@ -300,7 +300,7 @@ def parse_psa(data: Mapping[str, Any], case: MaintenanceCase) -> PSASpec:
                          f"unknown cost (allowed: {', '.join(COST_KEYS)})")
     costs = tuple(_cost(k, costs_t[k]) for k in COST_KEYS if k in costs_t)
     for c in costs:
-        if c.key == "operating" and not np.any(problem.op > 0):
+        if c.key == "operating" and not np.any(problem.operating > 0):
             raise InputError("psa.costs.operating", c.to_dict(), "the problem has no operating cost to scale "
                              "([costs] operating)")
     spec = PSASpec(P_alpha, Z_alpha, costs, source)
@@ -359,7 +359,7 @@ def draw_case(case: MaintenanceCase, spec: PSASpec, seed: int, i: int) -> tuple[
         elif c.key == "corrective":
             changes["c_c"] = x
         else:
-            v = prob.cp if c.key == "preventive" else prob.op
+            v = prob.c_p if c.key == "preventive" else prob.operating
             top = float(np.max(v))
             new = np.full_like(v, x) if top == 0 else v * (x / top)
             changes["c_p" if c.key == "preventive" else "operating"] = new

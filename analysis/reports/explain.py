@@ -113,18 +113,18 @@ def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_
     from cbm_pomdp.evaluation.optimize import optimize
     from cbm_pomdp.policies import explain as E
 
-    dyn = policy.dyn
+    pomdp = policy.pomdp
     bar = progress_bar(total=5, enabled=progress, desc="explain")
     try:
         bar.set_postfix_str("decision table")
-        table, depths = E.decision_table(dyn, policy, depth, min_prob=min_prob)
+        table, depths = E.decision_table(pomdp, policy, depth, min_prob=min_prob)
         bar.update()
         bar.set_postfix_str("controller")
-        fsc = E.finite_state_controller(dyn, policy)
+        fsc = E.finite_state_controller(pomdp, policy)
         bar.update()
         bar.set_postfix_str("rule and exact cost rates")
         kw = {} if budget is None else {"max_nodes": int(budget)}
-        rule, dist = E.rule_distance(dyn, policy, **kw)
+        rule, dist = E.rule_distance(pomdp, policy, **kw)
         bar.update()
         mc = None
         if not (dist.policy.exact and dist.rule_eval.exact) and case is not None and mc_cycles > 0:
@@ -191,7 +191,7 @@ def _ternary(ax: Any, policy: Any, face: tuple[int, int, int], beliefs: np.ndarr
     from matplotlib.colors import ListedColormap
     from matplotlib.tri import Triangulation
 
-    m = policy.dyn.m
+    m = policy.pomdp.m
     names = policy.problem.alive
     sub = _simplex_grid(3, res)
     G = np.zeros((len(sub), m))
@@ -238,7 +238,7 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
     from cbm_pomdp.policies.explain import ACTION_NAMES
 
     names = policy.problem.alive
-    m = policy.dyn.m
+    m = policy.pomdp.m
     faces = _faces(beliefs, weights, m) if m >= 3 else []
     nf = max(len(faces), 1)
     fig = Figure(figsize=(7.2 if nf == 1 else 4.2 * nf, 5.8 if m >= 3 else 3.2))

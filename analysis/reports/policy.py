@@ -106,8 +106,8 @@ def cost_parts(problem: Any, inspections: float, preventive: float, corrective: 
     preventive ``C_P x PM / ECL`` when every state's C_P is the same, else the rest of the cycle cost
     ``(ECC - C_I x inspections - C_C x CM - OP) / ECL`` (the C_P of the state each replacement met).
     """
-    cp = np.asarray(problem.cp, dtype=float)
-    has_op = bool(np.any(np.asarray(problem.op) != 0))
+    cp = np.asarray(problem.c_p, dtype=float)
+    has_op = bool(np.any(np.asarray(problem.operating) != 0))
     if np.all(cp == cp[0]):
         prev = cp[0] * preventive
     else:
@@ -125,7 +125,7 @@ def excess_table(problem: Any, rows: pd.DataFrame, reference: Mapping[str, Any],
     sum: the money per step the policy pays beyond the reference) and ``excess_pct`` (of the
     reference's cost per step).
     """
-    has_op = bool(np.any(np.asarray(problem.op) != 0))
+    has_op = bool(np.any(np.asarray(problem.operating) != 0))
     kinds = list(COST_KINDS if has_op else COST_KINDS[:3])
 
     def parts(row: Mapping[str, Any], pre: str) -> np.ndarray:
@@ -551,10 +551,10 @@ def _problem_table(problem: Any) -> pd.DataFrame:
     for s in problem.states:
         k = alive.index(s) if s in alive else None
         row = {"state": s, "role": roles[s]}
-        row["preventive_cost"] = float(problem.cp[k]) if k is not None else math.nan
-        row["operating_cost_per_step"] = float(problem.op[k]) if k is not None else math.nan
+        row["preventive_cost"] = float(problem.c_p[k]) if k is not None else math.nan
+        row["operating_cost_per_step"] = float(problem.operating[k]) if k is not None else math.nan
         row["corrective_cost"] = float(problem.c_c) if k is None else math.nan
-        det = float(problem.detect[k]) if k is not None else math.nan
+        det = float(problem.detection[k]) if k is not None else math.nan
         row["inspection_reports_defect"] = det
         rows.append(row)
     frame = pd.DataFrame(rows)

@@ -45,8 +45,7 @@ from analysis.sweeps.runner import (
 )
 from cbm_common import InputError, as_seed_sequence
 from cbm_common.bank_format import DEFAULT_LABELS
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank, default_bank
+from cbm_pomdp import CBMProblem, PosteriorBank, default_bank
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -218,6 +217,11 @@ def _check_parameter(problem: CBMProblem, name: str) -> str:
     raise InputError("--grid", name, f"unknown parameter (allowed: {PARAMETER_HELP})")
 
 
+def _uniform(values: np.ndarray) -> bool:
+    """One value for every state (a per-state cost that is a single parameter)."""
+    return bool(np.all(values == values[0]))
+
+
 def parameter_names(problem: CBMProblem) -> tuple[str, ...]:
     """The default parameters of ``problem`` (those of its tornado; independent coordinates).
 
@@ -227,12 +231,12 @@ def parameter_names(problem: CBMProblem) -> tuple[str, ...]:
     ``false_alarm`` and ``detection.<state>`` under imperfect inspection; ``discount`` when discounted.
     """
     if problem.is_paper_layout and problem.perfect_inspection and problem.discount is None \
-            and not np.any(problem.op != 0) and isinstance(problem.c_p, float):
+            and not np.any(problem.operating != 0) and _uniform(problem.c_p):
         return PARAMETERS
     names = ["C_I"]
-    names += ["C_P"] if isinstance(problem.c_p, float) else [f"C_P.{s}" for s in problem.alive]
+    names += ["C_P"] if _uniform(problem.c_p) else [f"C_P.{s}" for s in problem.alive]
     names.append("C_C")
-    names += [f"C_O.{s}" for s, v in zip(problem.alive, problem.op, strict=True) if v != 0]
+    names += [f"C_O.{s}" for s, v in zip(problem.alive, problem.operating, strict=True) if v != 0]
     P, st = problem.transition, problem.states
     names += [f"P[{st[i]}][{st[j]}]" for i in range(problem.n_alive) for j in range(len(st))
               if i != j and P[i, j] > 0]
@@ -252,19 +256,19 @@ def param_values(problem: CBMProblem, names: Sequence[str] | None = None) -> dic
         if ij is not None:
             out[n] = float(problem.transition[ij])
         elif n == "C_P":
-            out[n] = float(np.max(problem.cp))
+            out[n] = float(np.max(problem.c_p))
         elif n in _COST_FIELD:
             out[n] = float(getattr(problem, _COST_FIELD[n]))
         elif n == "false_alarm":
-            out[n] = float(problem.detect[0])
+            out[n] = float(problem.detection[0])
         elif n == "detection":
-            out[n] = float(np.max(problem.detect[1:])) if problem.n_alive > 1 else 1.0
+            out[n] = float(np.max(problem.detection[1:])) if problem.n_alive > 1 else 1.0
         elif n == "discount":
             out[n] = float(problem.discount)
         else:
             head, _, state = n.partition(".")
             k = problem.alive.index(state)
-            out[n] = float({"C_P": problem.cp, "C_O": problem.op, "detection": problem.detect}[head][k])
+            out[n] = float({"C_P": problem.c_p, "C_O": problem.operating, "detection": problem.detection}[head][k])
     return out
 
 
@@ -280,7 +284,7 @@ def apply_params(problem: CBMProblem, params: dict[str, float]) -> CBMProblem:
     for k in params:
         check_parameter(problem, k)
     P = problem.transition.copy()
-    cp, op, det = problem.cp.copy(), problem.op.copy(), problem.detect.copy()
+    cp, op, det = problem.c_p.copy(), problem.operating.copy(), problem.detection.copy()
     kw: dict[str, Any] = {}
     rows = set()
     for k, v in params.items():
@@ -316,7 +320,7 @@ def apply_params(problem: CBMProblem, params: dict[str, float]) -> CBMProblem:
             out = CBMProblem.from_rates(P[0, 1:4], P[1:4, 4], c_i=kw.get("c_i", problem.c_i),
                                         c_p=cp if np.any(cp != cp[0]) else float(cp[0]),
                                         c_c=kw.get("c_c", problem.c_c), name=problem.name)
-            same = (np.array_equal(op, out.op) and np.array_equal(det, out.detect)
+            same = (np.array_equal(op, out.operating) and np.array_equal(det, out.detection)
                     and kw.get("discount", problem.discount) is None)
             return out if same else out.replace(operating=op, detection=det,
                                                 discount=kw.get("discount", problem.discount))

@@ -264,7 +264,7 @@ def evaluate_tables(
             pi[a, :, ages[a]] = 1.0
         else:
             pi[a] = row_freq
-    det = problem.detect[st][None, :]
+    det = problem.detection[st][None, :]
     cont = pi[..., Action.NONE] + pi[..., Action.IN] * (1.0 - det)  # (L, K)
     pm = pi[..., Action.PM] + pi[..., Action.IN_PM] + pi[..., Action.IN] * det
     insp = pi[..., Action.IN] + pi[..., Action.IN_PM]
@@ -278,8 +278,8 @@ def evaluate_tables(
     r_cm = np.tile(T[:, K], L)
     r_pm = (pm @ Tk.T).ravel()  # (L, K): row a is Tk @ pm[a]
     r_in = (insp @ Tk.T).ravel()
-    r_op = np.tile(Tk @ problem.op[st], L)
-    r_cost = problem.c_c * r_cm + ((pm * problem.cp[st][None, :]) @ Tk.T).ravel() + problem.c_i * r_in + r_op
+    r_op = np.tile(Tk @ problem.operating[st], L)
+    r_cost = problem.c_c * r_cm + ((pm * problem.c_p[st][None, :]) @ Tk.T).ravel() + problem.c_i * r_in + r_op
     start = np.zeros(n)
     start[0] = 1.0  # age 0, the new state
     eye = scipy.sparse.identity(n, format="csc")

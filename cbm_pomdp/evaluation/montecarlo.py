@@ -196,7 +196,7 @@ def _layout(bank: PosteriorBank, persistent: bool, problem: CBMProblem) -> _Layo
         thr = (np.zeros(1, np.uint64),) * 3  # unused: uniform draws
     return _Layout(order, np.ascontiguousarray(bank.probs[order]), state_start, state_count, group_start,
                    group_count, mode_group_start, mode_group_count, persistent, weighted, *thr,
-                   K.thresholds(problem.detect), bank, problem)
+                   K.thresholds(problem.detection), bank, problem)
 
 
 def _cum(problem: CBMProblem) -> np.ndarray:
@@ -213,7 +213,7 @@ def _thr(cum: np.ndarray) -> np.ndarray:
 def _costs(problem: CBMProblem) -> tuple:
     """The kernels' ``costs``: ``(c_i, c_c, gamma (0 for the average cost), cp (m,), op (m,))``."""
     return (float(problem.c_i), float(problem.c_c), float(problem.discount or 0.0),
-            np.ascontiguousarray(problem.cp, dtype=float), np.ascontiguousarray(problem.op, dtype=float))
+            np.ascontiguousarray(problem.c_p, dtype=float), np.ascontiguousarray(problem.operating, dtype=float))
 
 
 def _keys(seed: Any, n_chunks: int) -> np.ndarray:

@@ -108,7 +108,7 @@ class OptimizeResult:
 
 def _columns(problem: CBMProblem) -> tuple[str, ...]:
     """The evaluation columns of a curve: ``operating`` with operating costs, ``value`` when discounted."""
-    cols = _EVAL_COLUMNS + (("operating",) if problem.op.any() else ())
+    cols = _EVAL_COLUMNS + (("operating",) if problem.operating.any() else ())
     return cols + (("value",) if problem.discount is not None else ())
 
 
@@ -120,7 +120,7 @@ def _tau_bounds(problem: CBMProblem):
     """A generator of ``LB(tau)`` for tau = 1, 2, ... (module docstring) and the objective's symbol."""
     m = problem.n_alive
     P, pf = problem.Pa[:, :m], problem.p_fail
-    c_min = float(np.min(problem.cp))
+    c_min = float(np.min(problem.c_p))
     lo, extra = min(c_min, problem.c_c), max(problem.c_c - c_min, 0.0)
     g = problem.discount
 
@@ -232,13 +232,13 @@ def _memoryless_curve(problem: CBMProblem, kind: str, bank: PosteriorBank, persi
             p_in[:, k] = (tot - _weight_above(p_max[r], w, etas, "left")) / tot
             p_pm[:, k] = _weight_above(p_max[r][f], w[f], etas, "left") / tot
     p_none = 1.0 - p_pm - p_in
-    det = problem.detect[st][None, :]
+    det = problem.detection[st][None, :]
     cont = p_none + p_in * (1.0 - det)
     end_pm = p_pm + p_in * det
     Tk = T[:, :K]
-    r_cm, r_op = T[:, K], Tk @ problem.op[st]
+    r_cm, r_op = T[:, K], Tk @ problem.operating[st]
     r_pm, r_in = end_pm @ Tk.T, p_in @ Tk.T  # (n_pts, K)
-    r_cost = problem.c_c * r_cm + (end_pm * problem.cp[st][None, :]) @ Tk.T + problem.c_i * r_in + r_op
+    r_cost = problem.c_c * r_cm + (end_pm * problem.c_p[st][None, :]) @ Tk.T + problem.c_i * r_in + r_op
     gammas = (1.0,) if problem.discount is None else (1.0, problem.discount)
     visits = [np.empty((n_pts, K)) for _ in gammas]
     step = max(1, _BATCH_ENTRIES // (K * K))
@@ -253,7 +253,7 @@ def _memoryless_curve(problem: CBMProblem, kind: str, bank: PosteriorBank, persi
     cm, pm, insp = x @ r_cm, (x * r_pm).sum(axis=1), (x * r_in).sum(axis=1)
     ecc = (x * r_cost).sum(axis=1)
     out = {"cost_rate": ecc / ecl, "ecc": ecc, "ecl": ecl, "inspections": insp, "preventive": pm, "corrective": cm}
-    if problem.op.any():
+    if problem.operating.any():
         out["operating"] = x @ r_op
     if problem.discount is not None:
         xg, g = visits[1], problem.discount

@@ -17,8 +17,8 @@ Conventions
      ``P(o, not F | b) = sum_s' q[s'] Z[s', o]`` (these sum to ``1 - P(F | b)`` over ``o``);
   4. the next decision belief is ``b'_o(s') = q[s'] Z[s', o] / P(o, not F | b)``.
 
-* An inspection (IN) reports a defect with probability ``b . detect``; otherwise the belief becomes
-  ``b_clean(s) = b(s) (1 - detect[s]) / P(clean | b)`` (``e_new`` under perfect inspection).
+* An inspection (IN) reports a defect with probability ``b . detection``; otherwise the belief becomes
+  ``b_clean(s) = b(s) (1 - detection[s]) / P(clean | b)`` (``e_new`` under perfect inspection).
 * With ``M[o] = Pa[:, :m] * Z[:, o]`` (the ``(n_obs, m, m)`` array :attr:`MaintenancePOMDP.M`),
   the unnormalised successor is ``b @ M[o]``; point-based backups use ``M`` directly.
 * A successor whose joint probability is 0 is set to the normalised prediction ``q[:4] / (1 - q[F])``
@@ -40,11 +40,7 @@ from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.observe.observation import ObservationModel
 
-__all__ = ["E_H", "MaintenancePOMDP", "bayes_update", "e_new"]
-
-#: The belief of a new component in the paper's case (m = 4).
-E_H = np.array([1.0, 0.0, 0.0, 0.0])
-E_H.setflags(write=False)
+__all__ = ["MaintenancePOMDP", "bayes_update", "e_new"]
 
 
 def e_new(m: int) -> np.ndarray:
@@ -54,16 +50,16 @@ def e_new(m: int) -> np.ndarray:
     return out
 
 
-def bayes_update(b: np.ndarray, o: int, P4: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, float, float]:
+def bayes_update(b: np.ndarray, o: int, Pa: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, float, float]:
     """One step of the filter for a single ``(m,)`` decision belief and the observed symbol ``o``
-    (``P4`` is the ``(m, m+1)`` matrix :attr:`MaintenancePOMDP.Pa`).
+    (``Pa`` is the ``(m, m+1)`` matrix :attr:`MaintenancePOMDP.Pa`).
 
     Returns ``(b_next, p_fail, p_joint)``: the next decision belief (given not F and ``o``),
     ``P(F | b)`` and ``P(o, not F | b)``. The reference implementation the compiled kernel is tested
     against.
     """
-    q = np.asarray(b, dtype=float) @ P4
-    m = P4.shape[0]
+    q = np.asarray(b, dtype=float) @ Pa
+    m = Pa.shape[0]
     un = q[:m] * Z[:, int(o)]
     tot = un.sum()
     nxt = un / tot if tot > 0 else q[:m] / max(q[:m].sum(), 1e-300)
@@ -82,14 +78,16 @@ class MaintenancePOMDP:
     m:
         The number of non-failed states.
     Pa:
-        ``(m, m+1)`` transition rows of the non-failed states (columns: those states, then failure).
-        ``P4`` is the same array (its name from the paper's case, m = 4).
+        ``(m, m+1)`` transition rows of the non-failed states (columns: those states, then failure;
+        :attr:`CBMProblem.Pa`).
     Z:
         ``(m, n_obs)`` observation matrix ``P(o | s)``.
     M:
         ``(n_obs, m, m)``, ``M[o, s, s'] = P[s, s'] Z[s', o]``.
-    fail:
-        ``(m,)`` per-step failure probabilities ``P(s -> failed)``.
+    p_fail:
+        ``(m,)`` per-step failure probabilities ``P(s -> failed)`` (:attr:`CBMProblem.p_fail`).
+    detection:
+        ``(m,)`` the probability that an inspection reports a defect (:attr:`CBMProblem.detection`).
     b0:
         ``(m,)`` the belief of a new component, ``e_new``.
     """
@@ -102,15 +100,14 @@ class MaintenancePOMDP:
         if self.obs.n_states != m:
             raise InputError("observation.Z", list(self.obs.Z.shape),
                              f"needs one row per non-failed state ({m}: {', '.join(self.problem.alive)})")
-        P4 = np.ascontiguousarray(self.problem.Pa)
+        Pa = np.ascontiguousarray(self.problem.Pa)
         Z = np.ascontiguousarray(self.obs.Z)
-        M = np.ascontiguousarray(np.einsum("st,to->ost", P4[:, :m], Z))
+        M = np.ascontiguousarray(np.einsum("st,to->ost", Pa[:, :m], Z))
         object.__setattr__(self, "m", m)
-        for name, arr in (("P4", P4), ("Z", Z), ("M", M), ("fail", np.ascontiguousarray(P4[:, m])),
-                          ("b0", e_new(m)), ("detect", np.ascontiguousarray(self.problem.detect))):
+        for name, arr in (("Pa", Pa), ("Z", Z), ("M", M), ("p_fail", np.ascontiguousarray(Pa[:, m])),
+                          ("b0", e_new(m)), ("detection", np.ascontiguousarray(self.problem.detection))):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        object.__setattr__(self, "Pa", self.P4)
 
     @classmethod
     def from_bank(cls, problem: CBMProblem, bank: PosteriorBank, kind: str = "bins",
@@ -128,7 +125,7 @@ class MaintenancePOMDP:
 
     def predict(self, B: np.ndarray) -> np.ndarray:
         """``(n, m+1)`` predicted state distributions ``B @ Pa`` of ``(n, m)`` decision beliefs."""
-        return _as_beliefs(B, self.m) @ self.P4
+        return _as_beliefs(B, self.m) @ self.Pa
 
     def successors(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One continue-step from each decision belief.
@@ -149,7 +146,7 @@ class MaintenancePOMDP:
         """
         B = _as_beliefs(B, self.m)
         m = self.m
-        q = B @ self.P4
+        q = B @ self.Pa
         un = q[:, None, :m] * self.Z.T[None, :, :]  # (n, n_obs, m)
         joint = un.sum(axis=2)
         alive = q[:, :m]
@@ -162,10 +159,10 @@ class MaintenancePOMDP:
         """An inspection at decision beliefs ``B (n, m)``: ``(P(clean | b) (n,), b_clean (n, m))``.
 
         A reported defect is replaced (the cycle ends); ``b_clean`` is the belief after a clean
-        report, ``b(s) (1 - detect[s])`` normalised (``e_new`` under perfect inspection; a belief
+        report, ``b(s) (1 - detection[s])`` normalised (``e_new`` under perfect inspection; a belief
         whose clean probability is 0 gets ``e_new``, with weight 0)."""
         B = _as_beliefs(B, self.m)
-        un = B * (1.0 - self.detect)[None, :]
+        un = B * (1.0 - self.detection)[None, :]
         p = un.sum(axis=1)
         safe = p > 0
         out = np.where(safe[:, None], un / np.where(safe, p, 1.0)[:, None], self.b0[None, :])
@@ -175,7 +172,7 @@ class MaintenancePOMDP:
         """The next decision belief after continuing from ``b`` and observing symbol ``o`` (not F)."""
         if not 0 <= int(o) < self.n_obs:
             raise InputError("observation", o, f"symbol must be in 0..{self.n_obs - 1}")
-        return bayes_update(b, o, self.P4, self.Z)[0]
+        return bayes_update(b, o, self.Pa, self.Z)[0]
 
     def filter(self, probs: np.ndarray, b0: np.ndarray | None = None) -> np.ndarray:
         """``(T, m)`` decision beliefs along a sequence of ``(T, n_labels)`` diagnostic posteriors (no
@@ -184,7 +181,7 @@ class MaintenancePOMDP:
         out = np.empty((len(syms), self.m))
         b = self.b0 if b0 is None else np.asarray(b0, dtype=float)
         for t, o in enumerate(syms):
-            b = bayes_update(b, o, self.P4, self.Z)[0]
+            b = bayes_update(b, o, self.Pa, self.Z)[0]
             out[t] = b
         return out
 

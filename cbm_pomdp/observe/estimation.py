@@ -347,7 +347,7 @@ def _check_detect(detect: np.ndarray | None, m: int) -> np.ndarray:
 def _start_matrix(start: np.ndarray | CBMProblem | None) -> tuple[np.ndarray, int, np.ndarray | None]:
     """The starting matrix, the number of non-failed states and the problem's ``detect`` (if any)."""
     if isinstance(start, CBMProblem):
-        return start.transition.copy(), start.n_alive, np.asarray(start.detect, dtype=float)
+        return start.transition.copy(), start.n_alive, np.asarray(start.detection, dtype=float)
     if start is None:
         P = np.array([[0.7, 0.1, 0.1, 0.1, 0], [0, 0.5, 0, 0, 0.5], [0, 0, 0.5, 0, 0.5], [0, 0, 0, 0.5, 0.5],
                       [0, 0, 0, 0, 1.0]])

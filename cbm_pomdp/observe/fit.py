@@ -124,7 +124,7 @@ class FitResult:
     def detect(self) -> np.ndarray:
         """``(m,)`` the inspection quality (false alarm, then detection per degraded state): the fitted
         one with ``fit_detect``, else the structure's."""
-        return self.problem.detect
+        return self.problem.detection
 
 
 def check_fit_confusion(case: MaintenanceCase) -> None:
@@ -205,7 +205,7 @@ def fit_logs(
     if fit_detect:
         check_fit_detect(log)
     problem = case.problem
-    d_start = _off_boundary(problem.detect) if fit_detect else None
+    d_start = _off_boundary(problem.detection) if fit_detect else None
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
     seed_starts, seed_boot = spawn(seed, 2)
     try:
@@ -233,7 +233,7 @@ def fit_logs(
     Z0 = np.asarray(em.emission)
     if fit_confusion:
         Z0 = (1 - WARM_MIX) * Z0 + WARM_MIX * _flat(Z > 0)
-    d0 = _off_boundary(em.detect) if fit_detect else problem.detect
+    d0 = _off_boundary(em.detect) if fit_detect else problem.detection
     warm = problem.replace(transition=P0, detection=d0)
     tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, bool(fit_detect), max_iter, tol)
              for ss in spawn(seed_boot, B)]

@@ -387,7 +387,7 @@ def simulate_logs(
     (or, with ``posteriors``, a posterior row drawn among the rows of ``posterior_states`` equal to
     the state, logged as ``p_<label>`` columns), then the rule acts: a label in ``replace_labels``
     or the age reaching ``replace_age`` replaces preventively; else every ``inspect_every`` steps
-    an inspection reports a defect with probability ``problem.detect[s]`` (replaced in the same
+    an inspection reports a defect with probability ``problem.detection[s]`` (replaced in the same
     step) or is clean. With ``teardown`` a preventive row's cause is the true state.
 
     Parameters
@@ -434,7 +434,7 @@ def simulate_logs(
                 if o in repl or (replace_age is not None and age >= replace_age):
                     row["replacement"] = "preventive"
                 elif inspect_every is not None and age % inspect_every == 0:
-                    found = rng.random() < problem.detect[s]
+                    found = rng.random() < problem.detection[s]
                     row["inspection"] = "defect" if found else "clean"
                     if found:
                         row["replacement"] = "preventive"

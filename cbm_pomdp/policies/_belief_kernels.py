@@ -8,7 +8,7 @@
   :mod:`cbm_pomdp.evaluation.montecarlo` for ``m`` alive states (canonical order, 0 = new);
   ``mem[0:m]`` is the decision belief of the previous step (``e_new`` after a renewal),
   ``mem[m:2m]`` the belief after this step's observation and ``mem[2m:3m]`` the prediction
-  (``mem`` has ``3 m`` entries). ``params`` is ``(detect (m,), P4 (m, m+1), Z (m, O), sym (N,) int64,
+  (``mem`` has ``3 m`` entries). ``params`` is ``(detect (m,), Pa (m, m+1), Z (m, O), sym (N,) int64,
   A (K, m), act (K,) int64)`` with the plans' values ``A = cost - g * length`` at the solved rate and
   ``sym[r]`` the symbol of bank row ``r``. Every belief-based controller puts ``detect`` (the
   inspection's report probabilities) first in its ``params``: after a clean inspection
@@ -112,21 +112,21 @@ def belief_init(mem, params):
 
 
 @nb.njit(cache=True)
-def filter_step(mem, P4, Z, o):
+def filter_step(mem, Pa, Z, o):
     """One belief-filter step in place: ``mem[m:2m]`` <- posterior after symbol ``o``, ``mem[2m:3m]`` <- prediction.
 
-    ``mem[0:m]`` is the previous decision belief; ``P4 (m, m+1)`` the transition rows of the alive
+    ``mem[0:m]`` is the previous decision belief; ``Pa (m, m+1)`` the transition rows of the alive
     states and ``Z (m, O)`` the observation model. The step is conditioned on survival (failure is
     observed); a symbol the model deems impossible keeps the (normalised) prediction. Shared by
     every belief-based controller (the POMDP policy and the grid policy).
     """
-    m = P4.shape[0]
+    m = Pa.shape[0]
     tot = 0.0
     alive = 0.0
     for t in range(m):
         q = 0.0
         for s in range(m):
-            q += mem[s] * P4[s, t]
+            q += mem[s] * Pa[s, t]
         alive += q
         u = q * Z[t, o]
         mem[m + t] = u
@@ -138,9 +138,9 @@ def filter_step(mem, P4, Z, o):
 
 @nb.njit(cache=True)
 def belief_act(mem, r, params):
-    _, P4, Z, sym, A, act = params
-    m = P4.shape[0]
-    filter_step(mem, P4, Z, sym[r])
+    _, Pa, Z, sym, A, act = params
+    m = Pa.shape[0]
+    filter_step(mem, Pa, Z, sym[r])
     best = np.inf
     a = 0
     for k in range(A.shape[0]):

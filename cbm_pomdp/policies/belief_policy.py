@@ -77,7 +77,7 @@ class POMDPPolicy:
             raise InputError("policy.plans.action", action.tolist()[:10], "one action 0/1/2 (NONE/PM/IN) per plan")
         if not (np.all(np.isfinite(cost)) and np.all(np.isfinite(length)) and math.isfinite(rate)):
             raise InputError("policy.plans", "non-finite", "plans and rate must be finite")
-        self.dyn = pomdp
+        self.pomdp = pomdp
         self.problem, self.obs = pomdp.problem, pomdp.obs
         self.cost, self.length, self.actions = cost, length, action
         self.rate = float(rate)
@@ -95,12 +95,12 @@ class POMDPPolicy:
         return Action(int(self.actions[int(np.argmin(self.A @ np.asarray(b, dtype=float)))]))
 
     def initial_info(self) -> np.ndarray:
-        return e_new(self.dyn.m)
+        return e_new(self.pomdp.m)
 
     def belief_after(self, info: np.ndarray, posterior: np.ndarray) -> np.ndarray:
         """The decision belief after this step's posterior (the step did not fail)."""
         o = int(self.obs.encode(posterior)[0])
-        return bayes_update(info, o, self.dyn.P4, self.dyn.Z)[0]
+        return bayes_update(info, o, self.pomdp.Pa, self.pomdp.Z)[0]
 
     def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
         return self.act(self.belief_after(info, posterior))
@@ -108,15 +108,15 @@ class POMDPPolicy:
     def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
         b = self.belief_after(info, posterior)
         if revealed is not None and int(revealed) == 0:  # a clean inspection
-            return self.dyn.inspect(b)[1][0]
+            return self.pomdp.inspect(b)[1][0]
         return b
 
     def mc_kernel(self, probs: np.ndarray):
         """The compiled hook of :mod:`cbm_pomdp.evaluation.montecarlo` (symbols of the evaluator's rows precomputed)."""
         sym = np.ascontiguousarray(self.obs.encode(probs), dtype=np.int64)
-        params = (np.ascontiguousarray(self.dyn.detect, dtype=np.float64), np.ascontiguousarray(self.dyn.P4),
-                  np.ascontiguousarray(self.dyn.Z), sym, self.A, self.actions)
-        return MCKernel(PK.belief_init, PK.belief_act, PK.belief_update, params, 3 * self.dyn.m)
+        params = (np.ascontiguousarray(self.pomdp.detection, dtype=np.float64), np.ascontiguousarray(self.pomdp.Pa),
+                  np.ascontiguousarray(self.pomdp.Z), sym, self.A, self.actions)
+        return MCKernel(PK.belief_init, PK.belief_act, PK.belief_update, params, 3 * self.pomdp.m)
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:

@@ -313,7 +313,7 @@ def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH
     decide = policy_decider(policy)
     prob = pomdp.problem
     m = pomdp.m
-    cp, det, op = prob.cp, pomdp.detect, prob.op
+    cp, det, op = prob.c_p, pomdp.detection, prob.operating
     index: dict[bytes, int] = {}
     beliefs: list[np.ndarray] = []
     reach: list[float] = []
@@ -426,10 +426,10 @@ def _tail_bounds(problem: CBMProblem, can_inspect: bool = True) -> tuple[Any, An
     """``lo(g, B)`` and ``hi(g, B)``: bounds on the relative value ``C - g L`` from pre-step beliefs ``B``."""
     m = problem.n_alive
     Q = problem.transition[:m, :m]
-    stepc = problem.p_fail * problem.c_c + Q @ problem.op
+    stepc = problem.p_fail * problem.c_c + Q @ problem.operating
     ttf = np.linalg.solve(np.eye(m) - Q, np.ones(m))  # E[T_F | s]: steps to failure doing nothing
-    end = max(problem.c_c, float(np.max(problem.cp)))
-    per_step = (problem.c_i if can_inspect else 0.0) + float(np.max(problem.op))
+    end = max(problem.c_c, float(np.max(problem.c_p)))
+    per_step = (problem.c_i if can_inspect else 0.0) + float(np.max(problem.operating))
 
     def lo(g: float, B: np.ndarray) -> np.ndarray:
         return B @ (stepc - g + Q @ fi_values(problem, g))
@@ -453,8 +453,8 @@ def evaluate_graph(graph: BeliefGraph, name: str = "policy") -> GraphEvaluation:
     r = y[~ex]  # probability of reaching each open node (they are not left again)
     Bo = graph.beliefs[~ex]
     lo, hi = _tail_bounds(graph.pomdp.problem, graph.can_inspect)
-    g_top = 4.0 * (max(graph.pomdp.problem.c_c, float(np.max(graph.pomdp.problem.cp)))
-                   + graph.pomdp.problem.c_i + float(np.max(graph.pomdp.problem.op))) + 1.0
+    g_top = 4.0 * (max(graph.pomdp.problem.c_c, float(np.max(graph.pomdp.problem.c_p)))
+                   + graph.pomdp.problem.c_i + float(np.max(graph.pomdp.problem.operating))) + 1.0
 
     def root(f) -> float:
         a, b = 0.0, g_top
@@ -494,12 +494,12 @@ def policy_regions(policy: Any) -> list[list[tuple[int, list[np.ndarray]]]] | No
     if isinstance(policy, BeliefRule):
         return rule_regions(policy)
     A = getattr(policy, "A", None)
-    if A is None or not hasattr(policy, "dyn"):
+    if A is None or not hasattr(policy, "pomdp"):
         return None
     acts = policy.actions
     out = []
-    for o in range(policy.dyn.n_obs):
-        N = policy.dyn.M[o]
+    for o in range(policy.pomdp.n_obs):
+        N = policy.pomdp.M[o]
         NA = N @ A.T  # (m, K): column k is N_o A_k
         out.append([(int(acts[k]), [NA[:, k] - NA[:, j] for j in range(len(acts)) if j != k])
                     for k in range(len(acts))])

@@ -214,11 +214,11 @@ def filter_fleet(policy: POMDPPolicy, asset_start: np.ndarray, lengths: np.ndarr
     Step ``t`` updates the assets with at least ``t`` steps together. ``B`` is the belief after each
     asset's last row (after its clean inspection if it has one). ``taken`` (optional, ``(N,)`` int, -1
     unknown) counts the steps whose recorded action differs from the policy's."""
-    d = policy.dyn
+    d = policy.pomdp
     m = d.m
-    P = np.ascontiguousarray(d.P4[:, :m])
+    P = np.ascontiguousarray(d.Pa[:, :m])
     ZT = np.ascontiguousarray(d.Z.T)
-    keep = 1.0 - d.detect
+    keep = 1.0 - d.detection
     n = len(lengths)
     B = np.zeros((n, m))
     B[:, 0] = 1.0

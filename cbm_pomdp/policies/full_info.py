@@ -50,7 +50,7 @@ def _terms(problem: CBMProblem):
     m = problem.n_alive
     Q = problem.transition[:m, :m]
     fail = problem.p_fail
-    return m, Q, fail, fail * problem.c_c + Q @ problem.op
+    return m, Q, fail, fail * problem.c_c + Q @ problem.operating
 
 
 def _evaluate(Q: np.ndarray, rhs: np.ndarray, replace: np.ndarray, cp: np.ndarray) -> np.ndarray:
@@ -62,12 +62,12 @@ def _evaluate(Q: np.ndarray, rhs: np.ndarray, replace: np.ndarray, cp: np.ndarra
 def fi_values(problem: CBMProblem, g: float) -> np.ndarray:
     """``(m,)`` ``V_g(s)`` of the fully observed problem (module docstring)."""
     m, Q, fail, step = _terms(problem)
-    cp = problem.cp
+    cp = problem.c_p
     exact = stay_or_fail(problem)
     if np.all(exact[1:]):
         v = np.empty(m)
         s = np.arange(1, m)
-        v[1:] = np.minimum(cp[1:], problem.c_c + (Q[s, s] * problem.op[1:] - g) / fail[1:])
+        v[1:] = np.minimum(cp[1:], problem.c_c + (Q[s, s] * problem.operating[1:] - g) / fail[1:])
         # state 0: it stays, fails or moves to a degraded state of known value
         rest = -g + Q[0, 1:] @ v[1:] + step[0]
         c_cont = rest / (1.0 - Q[0, 0])                 # continue at 0 until it leaves
@@ -90,7 +90,7 @@ def replace_set_rate(problem: CBMProblem, replace: np.ndarray) -> tuple[float, f
     """``(ECC, ECL)`` of the fully observed policy "PM in the states of ``replace``" (first step forced)."""
     m, Q, _, step = _terms(problem)
     replace = np.asarray(replace, dtype=bool)
-    C = _evaluate(Q, step, replace, problem.cp)
+    C = _evaluate(Q, step, replace, problem.c_p)
     L = _evaluate(Q, np.ones(m), replace, np.zeros(m))
     return float(C[0]), float(L[0])
 
@@ -102,7 +102,7 @@ def fi_rate(problem: CBMProblem) -> tuple[float, np.ndarray]:
     closed form ``Q[0, 0] op[0] + fail[0] c_c + Q[0, 1:] . (op[1:] + cp[1:])`` (the paper's
     ``c_p (1 - p_HH)`` = 2.5)."""
     m, Q, fail, step = _terms(problem)
-    cp = problem.cp
+    cp = problem.c_p
     replace = np.zeros(m, dtype=bool)  # run to failure
     g = np.inf
     for _ in range(4 * m + 10):
@@ -114,7 +114,7 @@ def fi_rate(problem: CBMProblem) -> tuple[float, np.ndarray]:
             break
         replace = new
     if not replace[0] and np.all(replace[1:]):
-        g = float(Q[0, 0] * problem.op[0] + fail[0] * problem.c_c + Q[0, 1:] @ (problem.op[1:] + cp[1:]))
+        g = float(Q[0, 0] * problem.operating[0] + fail[0] * problem.c_c + Q[0, 1:] @ (problem.operating[1:] + cp[1:]))
     return float(g), replace
 
 
@@ -125,7 +125,7 @@ def _discounted_values(problem: CBMProblem, replace: np.ndarray) -> np.ndarray:
     m, Q, fail, _ = _terms(problem)
     gam = problem.discount
     rep = replace.astype(float)
-    r = Q @ (problem.op + rep * problem.cp) + fail * problem.c_c
+    r = Q @ (problem.operating + rep * problem.c_p) + fail * problem.c_c
     A = gam * Q * (1.0 - rep)[None, :]
     A[:, 0] += gam * (Q @ rep + fail)
     return np.linalg.solve(np.eye(m) - A, r)
@@ -139,7 +139,7 @@ def fi_discounted(problem: CBMProblem) -> tuple[float, np.ndarray]:
     replace = np.zeros(m, dtype=bool)
     for _ in range(MAX_SWEEPS):
         U = _discounted_values(problem, replace)
-        keep, stop = gam * U, problem.cp + gam * U[0]
+        keep, stop = gam * U, problem.c_p + gam * U[0]
         tol = 1e-12 * max(1.0, float(np.max(np.abs(keep))), float(np.max(np.abs(stop))))
         better = np.where(replace, keep < stop - tol, stop < keep - tol)
         better[0] = False  # replacing a new component only costs C_P

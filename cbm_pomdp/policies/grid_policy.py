@@ -50,9 +50,9 @@ class GridPolicy:
         after a clean inspection under perfect inspection.
     c_i:
         Inspection cost.
-    cp:
+    c_p:
         ``(m,)`` preventive replacement cost per alive state.
-    dyn:
+    pomdp:
         Belief dynamics (filter, inspection).
     """
 
@@ -60,16 +60,16 @@ class GridPolicy:
     q_none: np.ndarray
     h_renewal: float
     c_i: float
-    cp: np.ndarray
-    dyn: MaintenancePOMDP
+    c_p: np.ndarray
+    pomdp: MaintenancePOMDP
     name: str = "GridLP"
 
     def initial_info(self) -> np.ndarray:
-        return e_new(self.dyn.m)
+        return e_new(self.pomdp.m)
 
     def _belief(self, info: np.ndarray, posterior: np.ndarray) -> np.ndarray:
-        o = int(self.dyn.obs.encode(posterior)[0])
-        return self.dyn.update(info, o)
+        o = int(self.pomdp.obs.encode(posterior)[0])
+        return self.pomdp.update(info, o)
 
     def q_values(self, b: np.ndarray) -> np.ndarray:
         """``(n, 4)`` Q-values of NONE, PM, IN, IN+PM at decision beliefs ``b`` ``(n, m)``."""
@@ -77,16 +77,16 @@ class GridPolicy:
         idx, lam = self.grid.barycentric(b)
         q = np.empty((len(b), 4))
         q[:, Action.NONE] = np.einsum("nk,nk->n", lam, self.q_none[idx])
-        pm = b @ self.cp
-        det = self.dyn.detect
+        pm = b @ self.c_p
+        det = self.pomdp.detection
         q[:, Action.PM] = pm
-        p_clean, clean = self.dyn.inspect(b)
-        if self.dyn.problem.perfect_inspection:
+        p_clean, clean = self.pomdp.inspect(b)
+        if self.pomdp.problem.perfect_inspection:
             q_clean = np.full(len(b), float(self.h_renewal))
         else:
             ci, cl = self.grid.barycentric(clean)
             q_clean = np.einsum("nk,nk->n", cl, self.q_none[ci])
-        q[:, Action.IN] = self.c_i + b @ (det * self.cp) + p_clean * q_clean
+        q[:, Action.IN] = self.c_i + b @ (det * self.c_p) + p_clean * q_clean
         q[:, Action.IN_PM] = self.c_i + pm
         return q
 
@@ -100,18 +100,18 @@ class GridPolicy:
     def update(self, info: np.ndarray, action: Action, posterior: np.ndarray, revealed: State | None) -> np.ndarray:
         b = self._belief(info, posterior)
         if revealed is not None and int(revealed) == 0:  # a clean inspection
-            return self.dyn.inspect(b)[1][0]
+            return self.pomdp.inspect(b)[1][0]
         return b
 
     def mc_kernel(self, probs: np.ndarray):
         """Compiled decision functions for :func:`cbm_pomdp.evaluation.montecarlo.evaluate_mc` (the ``hook`` engine)."""
-        sym = np.ascontiguousarray(self.dyn.obs.encode(probs), dtype=np.int64)
+        sym = np.ascontiguousarray(self.pomdp.obs.encode(probs), dtype=np.int64)
         binom = np.ascontiguousarray(self.grid._binom)
-        params = (np.ascontiguousarray(self.dyn.detect, dtype=np.float64), np.ascontiguousarray(self.dyn.P4),
-                  np.ascontiguousarray(self.dyn.Z), sym, np.ascontiguousarray(self.q_none, dtype=np.float64),
+        params = (np.ascontiguousarray(self.pomdp.detection, dtype=np.float64), np.ascontiguousarray(self.pomdp.Pa),
+                  np.ascontiguousarray(self.pomdp.Z), sym, np.ascontiguousarray(self.q_none, dtype=np.float64),
                   float(self.h_renewal), binom, float(self.grid.m), float(self.c_i),
-                  np.ascontiguousarray(self.cp, dtype=np.float64), bool(self.dyn.problem.perfect_inspection))
-        return MCKernel(belief_init, _grid_act, belief_update, params, 4 * self.dyn.m)
+                  np.ascontiguousarray(self.c_p, dtype=np.float64), bool(self.pomdp.problem.perfect_inspection))
+        return MCKernel(belief_init, _grid_act, belief_update, params, 4 * self.pomdp.m)
 
 
 @nb.njit(cache=True)
@@ -165,9 +165,9 @@ def _interp(b, q, binom, m):
 
 @nb.njit(cache=True)
 def _grid_act(mem, r, params):
-    det, P4, Z, sym, q_none, h_renewal, binom, m, c_i, cp, perfect = params
-    n = P4.shape[0]
-    filter_step(mem, P4, Z, sym[r])
+    det, Pa, Z, sym, q_none, h_renewal, binom, m, c_i, cp, perfect = params
+    n = Pa.shape[0]
+    filter_step(mem, Pa, Z, sym[r])
     b = mem[n:2 * n]
     best = _interp(b, q_none, binom, m)
     a = 0

@@ -33,10 +33,10 @@ __all__ = ["ACTION_NAMES", "MAX_COMBOS", "BeliefRule", "best_bands", "linear_sup
 
 @nb.njit(cache=True)
 def _rule_act(mem, r, params):
-    _, P4, Z, sym, ind, thr, acts, exc = params
-    m = P4.shape[0]
+    _, Pa, Z, sym, ind, thr, acts, exc = params
+    m = Pa.shape[0]
     o = sym[r]
-    PK.filter_step(mem, P4, Z, o)
+    PK.filter_step(mem, Pa, Z, o)
     if exc[o] >= 0:
         return exc[o]
     s = 0.0
@@ -111,7 +111,7 @@ class BeliefRule:
 
     def _step(self, info: np.ndarray, posterior: np.ndarray) -> tuple[np.ndarray, int]:
         o = int(self.pomdp.obs.encode(posterior)[0])
-        return bayes_update(info, o, self.pomdp.P4, self.pomdp.Z)[0], o
+        return bayes_update(info, o, self.pomdp.Pa, self.pomdp.Z)[0], o
 
     def action(self, info: np.ndarray, posterior: np.ndarray) -> Action:
         b, o = self._step(info, posterior)
@@ -129,7 +129,7 @@ class BeliefRule:
         sym = np.ascontiguousarray(d.obs.encode(probs), dtype=np.int64)
         thr = np.array([self.t_high, self.t_mid], dtype=np.float64)
         acts = np.array([self.high, self.mid], dtype=np.int64)
-        params = (np.ascontiguousarray(d.detect, dtype=np.float64), np.ascontiguousarray(d.P4),
+        params = (np.ascontiguousarray(d.detection, dtype=np.float64), np.ascontiguousarray(d.Pa),
                   np.ascontiguousarray(d.Z), sym, self._ind, thr, acts, self._exc)
         return MCKernel(PK.belief_init, _rule_act, PK.belief_update, params, 3 * d.m)
 
@@ -275,8 +275,8 @@ def linear_sup_solution(pomdp: MaintenancePOMDP, regions: list[list[tuple[int, l
     prob = d.problem
     m, n_obs = d.m, d.n_obs
     Q = prob.transition[:m, :m]
-    step = prob.p_fail * prob.c_c + Q @ prob.op
-    det, cp = d.detect, prob.cp
+    step = prob.p_fail * prob.c_c + Q @ prob.operating
+    det, cp = d.detection, prob.c_p
 
     def term(o: int, a: int) -> tuple[np.ndarray, np.ndarray]:
         """``(N_o c_a, N_o D_a)``: label ``o``'s contribution ``pi . (c + D u)`` under action ``a``."""

@@ -59,10 +59,10 @@ def to_finite(pomdp: MaintenancePOMDP) -> FinitePOMDP:
                          "(the long-run average is solved by the renewal solvers)")
     gamma = float(pr.discount)
     m, n_obs = pomdp.m, pomdp.n_obs
-    Pa, Z, det, cp = pomdp.Pa, pomdp.Z, pomdp.detect, pr.cp
+    Pa, Z, det, cp = pomdp.Pa, pomdp.Z, pomdp.detection, pr.c_p
     n = 2 * m + 1
     ren = 2 * m
-    step = pomdp.fail * pr.c_c + Pa[:, :m] @ pr.op
+    step = pomdp.p_fail * pr.c_c + Pa[:, :m] @ pr.operating
 
     def move(frm: np.ndarray, fresh: bool) -> np.ndarray:
         """``(n,)`` next-state distribution of a step from the distribution ``frm`` over alive states."""

@@ -129,7 +129,7 @@ class GridMDP:
         The MDP over all ``N + 2`` states (used to extend the controller to unreachable points).
     vertex:
         ``(m,)`` grid indices of the corners ``e_s`` (``e_new`` first).
-    dyn:
+    pomdp:
         The belief dynamics it was built from.
     build_seconds:
         Construction time.
@@ -138,7 +138,7 @@ class GridMDP:
     grid: FreudenthalGrid
     mdp: SparseMDP
     vertex: np.ndarray
-    dyn: MaintenancePOMDP
+    pomdp: MaintenancePOMDP
     build_seconds: float
     states: np.ndarray
     full: SparseMDP
@@ -206,17 +206,17 @@ def merge_symbols(obs: ObservationModel, decimals: int = 12) -> ObservationModel
     return ObservationModel(merged, kind="matrix", smoothing=obs.smoothing, source=obs.source)
 
 
-def _transition_block(grid: FreudenthalGrid, dyn: MaintenancePOMDP, B: np.ndarray) -> tuple[np.ndarray, ...]:
+def _transition_block(grid: FreudenthalGrid, pomdp: MaintenancePOMDP, B: np.ndarray) -> tuple[np.ndarray, ...]:
     """COO pieces ``(row, col, val)`` of the continue-transition from beliefs ``B`` (local row numbers).
 
     Columns are grid indices, and ``grid.size`` for ``F``.
     """
-    n, n_obs, k = len(B), dyn.n_obs, dyn.m
+    n, n_obs, k = len(B), pomdp.n_obs, pomdp.m
     rows, cols, vals = [], [], []
     step = max(1, _CHUNK_BELIEFS // max(1, n_obs))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
-        p_fail, joint, succ = dyn.successors(B[lo:hi])
+        p_fail, joint, succ = pomdp.successors(B[lo:hi])
         idx, lam = grid.barycentric(succ.reshape(-1, k))
         w = (joint.reshape(-1, 1) * lam).ravel()
         r = np.repeat(np.arange(lo, hi), n_obs * k)
@@ -233,7 +233,7 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     The LP merges symbols with identical likelihoods (:func:`merge_symbols`: same bound, fewer rows).
     """
     t0 = time.perf_counter()
-    problem, dyn = pomdp.problem, pomdp
+    problem = pomdp.problem
     k = pomdp.m
     perfect = problem.perfect_inspection
     m = check_resolution(m, pomdp.n_obs, memory_bytes, k, perfect)
@@ -245,8 +245,8 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     pts = grid.points
     vertex = grid.index_of(np.eye(k))
     c_i, c_c = problem.c_i, problem.c_c
-    cp, det = problem.cp, problem.detect
-    step_op = problem.transition[:k, :k] @ problem.op
+    cp, det = problem.c_p, problem.detection
+    step_op = problem.transition[:k, :k] @ problem.operating
     # row blocks: NONE (N), PM (N), IN (N), IN+PM (N), F, R
     r_none, c_none, v_none = _transition_block(grid, lp_dyn, pts)
     r_r, c_r, v_r = _transition_block(grid, lp_dyn, e_new(k)[None, :])
@@ -285,7 +285,7 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     tau = np.concatenate([np.ones(N), np.zeros(N), in_tau, np.zeros(N), [0.0], [1.0]])
     full = SparseMDP(S, row_state, row_action, P.tocsr(), cost, tau, tuple(a.name for a in Action))
     mdp, states = _reachable(full, R)
-    return GridMDP(grid, mdp, vertex, dyn, time.perf_counter() - t0, states, full)
+    return GridMDP(grid, mdp, vertex, pomdp, time.perf_counter() - t0, states, full)
 
 
 def _reachable(mdp: SparseMDP, root: int) -> tuple[SparseMDP, np.ndarray]:
@@ -338,9 +338,9 @@ def _policy_from(gm: GridMDP, res: SolveResult) -> GridPolicy:
     h = _full_bias(gm, np.asarray(res.extra["bias"]), g)
     none_rows = np.arange(gm.n_points)  # NONE rows come first, in grid order
     q_none = gm.full.cost[none_rows] - g + gm.full.P[none_rows] @ h
-    pr = gm.dyn.problem
-    return GridPolicy(gm.grid, np.asarray(q_none), float(h[gm.grid.size + 1]), pr.c_i, np.asarray(pr.cp, float),
-                      gm.dyn, name=f"GridLP(m={gm.grid.m})")
+    pr = gm.pomdp.problem
+    return GridPolicy(gm.grid, np.asarray(q_none), float(h[gm.grid.size + 1]), pr.c_i, np.asarray(pr.c_p, float),
+                      gm.pomdp, name=f"GridLP(m={gm.grid.m})")
 
 
 # ---------------------------------------------------------------------- solve

@@ -58,7 +58,8 @@ def oracle_rate(problem: CBMProblem) -> float:
     ``Q[0, 0] op[0] + fail[0] c_c + Q[0, 1:] . (op[1:] + cp[1:])`` (``c_p (1 - p_HH)`` on the paper's case)."""
     m = problem.n_alive
     Q = problem.transition[0, :m]
-    return float(Q[0] * problem.op[0] + problem.p_fail[0] * problem.c_c + Q[1:] @ (problem.op[1:] + problem.cp[1:]))
+    op, cp = problem.operating, problem.c_p
+    return float(Q[0] * op[0] + problem.p_fail[0] * problem.c_c + Q[1:] @ (op[1:] + cp[1:]))
 
 
 def run_to_failure_rate(problem: CBMProblem) -> float:
@@ -66,7 +67,7 @@ def run_to_failure_rate(problem: CBMProblem) -> float:
     m = problem.n_alive
     Q = problem.transition[:m, :m]
     life = problem.mean_life
-    op = np.linalg.solve(np.eye(m) - Q, Q @ problem.op)[0] if np.any(problem.op) else 0.0
+    op = np.linalg.solve(np.eye(m) - Q, Q @ problem.operating)[0] if np.any(problem.operating) else 0.0
     return float((problem.c_c + op) / life)
 
 
@@ -88,12 +89,12 @@ def full_information_mdp(problem: CBMProblem) -> SparseMDP:
     """States ``0..m-1`` = the alive states (decision points), ``m`` = F, ``m + 1`` = R (renewal)."""
     m = problem.n_alive
     Pa = problem.Pa
-    step_op = Pa[:, :m] @ problem.op
+    step_op = Pa[:, :m] @ problem.operating
     F, R = m, m + 1
     rows = []
     for s in range(m):
         rows.append((s, int(Action.NONE), {j: Pa[s, j] for j in range(m + 1)}, float(step_op[s]), 1.0))
-        rows.append((s, int(Action.PM), {R: 1.0}, float(problem.cp[s]), 0.0))
+        rows.append((s, int(Action.PM), {R: 1.0}, float(problem.c_p[s]), 0.0))
     rows.append((F, int(Action.PM), {R: 1.0}, problem.c_c, 0.0))
     rows.append((R, int(Action.NONE), {j: Pa[0, j] for j in range(m + 1)}, float(step_op[0]), 1.0))
     return _mdp(m + 2, rows)
@@ -132,7 +133,7 @@ def inspection_only_mdp(problem: CBMProblem, horizon: int = 200) -> tuple[Sparse
     Pa = problem.Pa
     Q = Pa[:, :m]
     fail = Pa[:, m]
-    step_op = Q @ problem.op
+    step_op = Q @ problem.operating
     pi = np.zeros((K + 1, m))
     pi[0, 0] = 1.0
     for k in range(1, K + 1):
@@ -140,7 +141,7 @@ def inspection_only_mdp(problem: CBMProblem, horizon: int = 200) -> tuple[Sparse
         pi[k] /= pi[k].sum()  # b_k: the decision belief at age k given no failure
     beliefs = pi[1:]
     F, R = K, K + 1
-    c_i, cp, c_c = problem.c_i, problem.cp, problem.c_c
+    c_i, cp, c_c = problem.c_i, problem.c_p, problem.c_c
     inspect = problem.perfect_inspection
     rows = []
     for k in range(K):
@@ -150,7 +151,7 @@ def inspection_only_mdp(problem: CBMProblem, horizon: int = 200) -> tuple[Sparse
             rows.append((k, int(Action.NONE), {k + 1: 1.0 - pf, F: pf}, float(b @ step_op), 1.0))
         rows.append((k, int(Action.PM), {R: 1.0}, float(b @ cp), 0.0))
         if inspect:  # a reported defect is replaced, a clean report leaves a new component: both renew
-            rows.append((k, int(Action.IN), {R: 1.0}, float(c_i + b @ (problem.detect * cp)), 0.0))
+            rows.append((k, int(Action.IN), {R: 1.0}, float(c_i + b @ (problem.detection * cp)), 0.0))
         rows.append((k, int(Action.IN_PM), {R: 1.0}, float(c_i + b @ cp), 0.0))
     rows.append((F, int(Action.PM), {R: 1.0}, c_c, 0.0))
     p0 = float(fail[0])

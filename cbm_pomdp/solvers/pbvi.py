@@ -120,9 +120,9 @@ def _start_rate(problem: CBMProblem) -> float:
     a realizable policy under perfect inspection; only a starting point otherwise)."""
     m = problem.n_alive
     Q = problem.transition[0, :m]
-    step = problem.p_fail[0] * problem.c_c + Q @ problem.op
-    replace = step + Q @ problem.cp
-    inspect = step + problem.c_i * Q.sum() + Q @ (problem.detect * problem.cp)
+    step = problem.p_fail[0] * problem.c_c + Q @ problem.operating
+    replace = step + Q @ problem.c_p
+    inspect = step + problem.c_i * Q.sum() + Q @ (problem.detection * problem.c_p)
     return float(min(replace, inspect))
 
 

@@ -115,13 +115,13 @@ def _chunks(n: int, per_row: int):
         yield slice(i, min(n, i + step))
 
 
-def remaining_steps(dyn: MaintenancePOMDP) -> np.ndarray:
+def remaining_steps(pomdp: MaintenancePOMDP) -> np.ndarray:
     """``(m,)`` expected steps to failure from a decision belief ``e_s`` if nothing is done, ``(I - Q)^{-1} 1``.
 
     Closed form when the degraded states only stay or fail (``1 / fail`` there)."""
-    pr, m = dyn.problem, dyn.m
+    pr, m = pomdp.problem, pomdp.m
     if np.all(stay_or_fail(pr)[1:]):
-        pf = dyn.fail[1:]
+        pf = pomdp.p_fail[1:]
         onset = pr.transition[0, 1:m]
         t_h = (1.0 + onset @ (1.0 / pf)) / (1.0 - pr.p_hh)
         return np.concatenate([[t_h], 1.0 / pf])
@@ -155,32 +155,32 @@ class CBMBounds:
 
     Parameters
     ----------
-    dyn:
+    pomdp:
         The belief dynamics (problem and observation model).
     resolution:
         Minimum L1 distance between belief points.
     """
 
-    def __init__(self, dyn: MaintenancePOMDP, resolution: float = 1e-3, support_floor: float = SUPPORT_FLOOR) -> None:
-        pr = dyn.problem
-        m = dyn.m
-        self.dyn = dyn
+    def __init__(self, pomdp: MaintenancePOMDP, resolution: float = 1e-3, support_floor: float = SUPPORT_FLOOR) -> None:
+        pr = pomdp.problem
+        m = pomdp.m
+        self.pomdp = pomdp
         self.m = m
         self.c_i, self.c_c = pr.c_i, pr.c_c
-        self.cp = np.ascontiguousarray(pr.cp, dtype=float)
+        self.cp = np.ascontiguousarray(pr.c_p, dtype=float)
         #: one preventive cost for every state (then PM is the constant ``c_p``, as in the paper)
         self.c_p = float(self.cp[0]) if np.all(self.cp == self.cp[0]) else None
-        self.fail = dyn.fail                          # (m,)
-        self.M = dyn.M                                # (O, m, m)
-        self.det = np.asarray(dyn.detect, dtype=float)
+        self.fail = pomdp.p_fail                      # (m,)
+        self.M = pomdp.M                              # (O, m, m)
+        self.det = np.asarray(pomdp.detection, dtype=float)
         self.perfect = bool(pr.perfect_inspection)
-        Q = dyn.Pa[:, :m]
+        Q = pomdp.Pa[:, :m]
         #: (m,) expected failure and operating cost of one continue step from e_s
-        self.step = self.fail * self.c_c + Q @ pr.op
+        self.step = self.fail * self.c_c + Q @ pr.operating
         self.resolution = float(resolution)
         self.support_floor = float(support_floor)
         #: (m,) expected steps to failure from a decision belief e_s (run to failure), linear in b.
-        self.rtf = remaining_steps(dyn)
+        self.rtf = remaining_steps(pomdp)
         #: (m,) states whose corner value is exact (they only stay or fail)
         self.exact = stay_or_fail(pr)
         self.e0 = e_new(m)
@@ -219,7 +219,7 @@ class CBMBounds:
     # ------------------------------------------------------------------ known-state values
     def exact_corners(self, g: float) -> np.ndarray:
         """``(m,)`` the fully observed values ``V_g(e_s)``: lower bounds, exact where :attr:`exact`."""
-        return fi_values(self.dyn.problem, g)
+        return fi_values(self.pomdp.problem, g)
 
     # ------------------------------------------------------------------ upper bound
     def ub_values(self, B: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
@@ -239,7 +239,7 @@ class CBMBounds:
         none = np.flatnonzero(self.action == int(Action.NONE))
         cc = np.concatenate([self.h_cost[None, :], self.cost[none]])
         cl = np.concatenate([self.h_len[None, :], self.length[none]])
-        _, clean = self.dyn.inspect(B)
+        _, clean = self.pomdp.inspect(B)
         j = (clean @ (cc - g * cl).T).argmin(axis=1)
         return base[None, :] + keep[None, :] * cc[j], keep[None, :] * cl[j]
 
@@ -466,7 +466,7 @@ class CBMBounds:
     def expand(self, g: float, rng: np.random.Generator, n_traj: int = 64, max_depth: int = 60,
                max_new: int = 400) -> int:
         """Add decision beliefs visited by simulated cycles; returns the number added."""
-        dyn = self.dyn
+        pomdp = self.pomdp
         B = np.repeat(self.e0[None, :], n_traj, axis=0)
         found = []
         alive = np.ones(n_traj, dtype=bool)
@@ -474,7 +474,7 @@ class CBMBounds:
             idx = np.flatnonzero(alive)
             if idx.size == 0:
                 break
-            pf, joint, succ = dyn.successors(B[idx])
+            pf, joint, succ = pomdp.successors(B[idx])
             u = rng.random(idx.size)
             cum = np.cumsum(np.concatenate([pf[:, None], joint], axis=1), axis=1)
             pick = (u[:, None] > cum).sum(axis=1)            # 0 = failure, 1 + o = symbol o
@@ -500,7 +500,7 @@ class CBMBounds:
             if not self.perfect:  # after a clean inspection the cycle goes on from b_clean
                 ins = np.flatnonzero(a == int(Action.IN))
                 if ins.size:
-                    p_clean, clean = dyn.inspect(nb[ins])
+                    p_clean, clean = pomdp.inspect(nb[ins])
                     ok = rng.random(ins.size) < p_clean
                     B[go[ins[ok]]] = clean[ok]
                     alive[go[ins[ok]]] = True
@@ -532,7 +532,7 @@ class CBMBounds:
         if cut is not None:
             cut.start(self, g, eps)
         for _ in range(max_depth):
-            _, joint, succ = self.dyn.successors(b)
+            _, joint, succ = self.pomdp.successors(b)
             S, p = succ[0], joint[0]
             ub, lb = self.ub_values(S, g)[0], self.lb_eval(S)
             w = p * (ub - lb - eps) if excess else p * (ub - lb)
@@ -552,7 +552,7 @@ class CBMBounds:
             if c > min(pm, v_in):
                 if self.perfect or v_in > pm:
                     break
-                p_clean, clean = self.dyn.inspect(b[None, :])  # the optimistic action inspects: go on from b_clean
+                p_clean, clean = self.pomdp.inspect(b[None, :])  # the optimistic action inspects: go on from b_clean
                 if cut is not None:
                     cut.inspect(self, b, float(p_clean[0]))
                 b = clean[0]

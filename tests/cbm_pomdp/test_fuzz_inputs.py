@@ -6,7 +6,6 @@ configs (as parsed TOML tables, and as raw TOML text) and posterior-bank CSV fil
 
 from __future__ import annotations
 
-import math
 import string
 
 import numpy as np
@@ -36,7 +35,7 @@ def _problem_or_input_error(build):
         return None
     assert isinstance(prob, CBMProblem)
     P = prob.transition
-    assert np.allclose(P.sum(axis=1), 1.0) and math.isfinite(prob.c_i + prob.c_p + prob.c_c)
+    assert np.allclose(P.sum(axis=1), 1.0) and np.all(np.isfinite(prob.c_i + prob.c_p + prob.c_c))
     return prob
 
 

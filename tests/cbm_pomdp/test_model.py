@@ -16,9 +16,10 @@ PAPER_P = CBMProblem.paper().transition
 
 def test_paper_case():
     p = CBMProblem.paper()
-    assert p.c_i == 2 and p.c_p == 10 and p.c_c == 50
+    assert p.c_i == 2 and p.c_c == 50
+    np.testing.assert_array_equal(p.c_p, [10.0] * 4)
     np.testing.assert_allclose(p.onset, [0.1, 0.1, 0.05])
-    np.testing.assert_allclose(p.fail_prob, [0.2, 0.3, 0.4])
+    np.testing.assert_allclose(p.p_fail[1:], [0.2, 0.3, 0.4])
     assert p.p_hh == 0.75
     assert not p.transition.flags.writeable
 
@@ -31,14 +32,16 @@ def test_toml_round_trip(tmp_path):
     f.write_text(tomli_w.dumps(p.to_dict()))
     q = CBMProblem.from_toml(f)
     np.testing.assert_array_equal(q.transition, p.transition)
-    assert (q.c_i, q.c_p, q.c_c, q.name) == (1.25, 10.0, 80.0, "case")
+    assert (q.c_i, q.c_c, q.name) == (1.25, 80.0, "case")
+    np.testing.assert_array_equal(q.c_p, [10.0] * 4)
 
 
 def test_missing_entries_default_to_the_paper(tmp_path):
     f = tmp_path / "c.toml"
     f.write_text("[costs]\ninspection = 3\n")
     q = CBMProblem.from_toml(f)
-    assert q.c_i == 3.0 and q.c_p == 10.0
+    assert q.c_i == 3.0
+    np.testing.assert_array_equal(q.c_p, [10.0] * 4)
     np.testing.assert_array_equal(q.transition, PAPER_P)
 
 
@@ -158,8 +161,8 @@ def test_canonical_order_puts_new_first_and_failed_last():
                       c_p={"new": 15, "worn": 15, "severe": 25}, operating=[0.0, 0.0, 1.0])  # worn, new, severe
     assert prob.states == names and prob.alive == names[:3] and prob.degraded == ("worn", "severe")
     np.testing.assert_array_equal(prob.transition, PUMP)
-    np.testing.assert_array_equal(prob.cp, [15, 15, 25])
-    np.testing.assert_array_equal(prob.op, [0, 0, 1.0])  # the list followed the given order
+    np.testing.assert_array_equal(prob.c_p, [15, 15, 25])
+    np.testing.assert_array_equal(prob.operating, [0, 0, 1.0])  # the list followed the given order
     np.testing.assert_allclose(prob.Pa, [[0.92, 0.08, 0, 0], [0, 0.85, 0.12, 0.03], [0, 0, 0.75, 0.25]])
     # expected life from new, by hand: 1/0.08 + (1 + 0.12 * 4) / 0.15
     assert prob.mean_life == pytest.approx(1 / 0.08 + (1 + 0.12 / 0.25) / 0.15)
@@ -209,7 +212,7 @@ def test_a_general_config_round_trips(tmp_path):
     f.write_text(tomli_w.dumps(prob.to_dict()))
     back = CBMProblem.from_toml(f)
     assert back.to_dict() == prob.to_dict() and back.objective == "discounted"
-    np.testing.assert_array_equal(back.detect, [0.02, 0.8, 0.95])
+    np.testing.assert_array_equal(back.detection, [0.02, 0.8, 0.95])
 
 
 @pytest.mark.parametrize(

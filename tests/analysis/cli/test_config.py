@@ -23,7 +23,8 @@ def test_config_show_round_trips(tmp_path):
     problem = CBMProblem.from_toml(path)
     paper = CBMProblem.paper()
     np.testing.assert_array_equal(problem.transition, paper.transition)
-    assert (problem.c_i, problem.c_p, problem.c_c) == (2.0, 10.0, 50.0)
+    assert (problem.c_i, problem.c_c) == (2.0, 50.0)
+    np.testing.assert_array_equal(problem.c_p, [10.0] * 4)
 
 
 def test_config_show_rejects_bad_config_with_exit_2(tmp_path):

@@ -50,7 +50,7 @@ def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
     np.testing.assert_allclose(case.problem.transition, lib.transition, atol=1e-12)
     # everything but the transition is the structure's
     assert case.problem.to_dict()["costs"] == PUMP.problem.to_dict()["costs"]
-    np.testing.assert_array_equal(case.problem.detect, PUMP.problem.detect)
+    np.testing.assert_array_equal(case.problem.detection, PUMP.problem.detection)
     np.testing.assert_array_equal(case.source.matrix, PUMP.source.matrix)
     fit = tomllib.loads(out.read_text())["fit"]
     for key in ("transition_counts", "transition_lo", "transition_hi"):
@@ -114,9 +114,9 @@ def test_fit_detect_writes_the_fitted_inspection_quality(files, tmp_path):
     lib = fit_logs(read_logs(files / "logs.csv", PUMP.problem, OBS), PUMP, n_starts=2, bootstrap=8, fit_detect=True,
                    progress=False)
     case = load_case(out)
-    np.testing.assert_allclose(case.problem.detect, lib.em.detect, atol=1e-12)
+    np.testing.assert_allclose(case.problem.detection, lib.em.detect, atol=1e-12)
     np.testing.assert_allclose(case.problem.transition, lib.transition, atol=1e-12)
-    assert not np.allclose(case.problem.detect, PUMP.problem.detect, atol=1e-6)  # it moved
+    assert not np.allclose(case.problem.detection, PUMP.problem.detection, atol=1e-6)  # it moved
     data = tomllib.loads(out.read_text())
     assert set(data["inspection"]["detection"]) == {"worn", "severe"} and "false_alarm" in data["inspection"]
     fit = data["fit"]

@@ -74,7 +74,8 @@ preventive = { dist = "gamma", mean = 10, sd = 0 }
     for i in (0, 7):
         prob, src, values = draw_case(case, spec, 3, i)
         np.testing.assert_array_equal(prob.transition, case.problem.transition)
-        assert (prob.c_i, prob.c_c, prob.c_p) == (2.0, 50.0, 10.0)
+        assert (prob.c_i, prob.c_c) == (2.0, 50.0)
+        np.testing.assert_array_equal(prob.c_p, [10.0] * 4)
         assert values == {"inspection": 2.0, "corrective": 50.0, "preventive": 10.0}
     res = run_psa(case, spec, 3, settings=FAST, progress=False)
     summary, _ = summarize(res)
@@ -356,9 +357,9 @@ operating = { dist = "uniform", low = 1, high = 3 }
     base = case.problem
     for i in range(5):
         prob, _, values = draw_case(case, spec, 0, i)
-        np.testing.assert_allclose(prob.cp, base.cp * values["preventive"] / 25.0, rtol=1e-12)
-        np.testing.assert_allclose(prob.op, base.op * values["operating"] / 2.0, rtol=1e-12)
-        assert max(prob.cp) == pytest.approx(values["preventive"]) and 1 <= values["operating"] <= 3
+        np.testing.assert_allclose(prob.c_p, base.c_p * values["preventive"] / 25.0, rtol=1e-12)
+        np.testing.assert_allclose(prob.operating, base.operating * values["operating"] / 2.0, rtol=1e-12)
+        assert max(prob.c_p) == pytest.approx(values["preventive"]) and 1 <= values["operating"] <= 3
         # the other inputs are not drawn: exactly the base case's
         np.testing.assert_array_equal(prob.transition, base.transition)
         assert (prob.c_i, prob.c_c) == (base.c_i, base.c_c)

@@ -31,7 +31,7 @@ def test_a_transition_entry_moves_only_its_row_and_the_self_loop_absorbs():
     expected = PUMP.transition.copy()
     expected[w] = [0.0, 1.0 - 0.2 - 0.03, 0.2, 0.03]
     np.testing.assert_allclose(q.transition, expected, rtol=0, atol=1e-15)
-    assert q.states == PUMP.states and np.array_equal(q.cp, PUMP.cp) and np.array_equal(q.detect, PUMP.detect)
+    assert q.states == PUMP.states and np.array_equal(q.c_p, PUMP.c_p) and np.array_equal(q.detection, PUMP.detection)
 
 
 def test_an_entry_names_the_same_transition_whatever_the_input_order():
@@ -49,15 +49,15 @@ def test_an_entry_names_the_same_transition_whatever_the_input_order():
 
 def test_costs_and_inspection_parameters():
     q = apply_params(PUMP, {"C_P": 50.0})
-    np.testing.assert_allclose(q.cp, [30.0, 30.0, 50.0])  # scaled so that the largest is the value
+    np.testing.assert_allclose(q.c_p, [30.0, 30.0, 50.0])  # scaled so that the largest is the value
     q = apply_params(PUMP, {"C_P": 50.0, "C_P.new": 1.0, "C_O.worn": 0.5, "C_I": 3.0})
-    np.testing.assert_allclose(q.cp, [1.0, 30.0, 50.0])
-    np.testing.assert_allclose(q.op, [0.0, 0.5, 2.0])
+    np.testing.assert_allclose(q.c_p, [1.0, 30.0, 50.0])
+    np.testing.assert_allclose(q.operating, [0.0, 0.5, 2.0])
     assert q.c_i == 3.0
     q = apply_params(PUMP, {"detection": 0.6, "false_alarm": 0.1})
-    np.testing.assert_allclose(q.detect, [0.1, 0.6, 0.6])
+    np.testing.assert_allclose(q.detection, [0.1, 0.6, 0.6])
     q = apply_params(PUMP, {"detection.severe": 0.7})
-    np.testing.assert_allclose(q.detect, [0.02, 0.8, 0.7])
+    np.testing.assert_allclose(q.detection, [0.02, 0.8, 0.7])
 
 
 @pytest.mark.parametrize("name", parameter_names(PUMP))

@@ -29,7 +29,8 @@ def test_apply_params_keeps_eq14_and_moves_only_the_named_entries():
     P = prob.transition
     assert P[0, 1] == 0.2 and P[0, 0] == pytest.approx(0.65) and P[3, 4] == 0.5 and P[3, 3] == pytest.approx(0.5)
     np.testing.assert_array_equal(P[1:3], PAPER.transition[1:3])
-    assert (prob.c_i, prob.c_p, prob.c_c) == (3.0, 10.0, 50.0)
+    assert (prob.c_i, prob.c_c) == (3.0, 50.0)
+    np.testing.assert_array_equal(prob.c_p, [10.0] * 4)
     assert param_values(prob)["p_HO"] == 0.2
     with pytest.raises(InputError, match="--grid"):
         apply_params(PAPER, {"p_HO": 0.9})  # p_HH would be negative

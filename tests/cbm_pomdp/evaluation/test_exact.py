@@ -73,20 +73,20 @@ def test_tbr_matches_failure_time_formula(problem, tau):
     ev = evaluate_exact(problem, TBR(tau))
     assert ev.ecl == pytest.approx(ecl, rel=1e-12)
     assert ev.corrective == pytest.approx(cm, rel=1e-12)
-    assert ev.ecc == pytest.approx(problem.c_c * cm + problem.c_p * (1 - cm), rel=1e-12)
+    assert ev.ecc == pytest.approx(problem.c_c * cm + problem.c_p[0] * (1 - cm), rel=1e-12)
 
 
 @pytest.mark.parametrize("problem", [PAPER, OTHER], ids=["paper", "other"])
 def test_rtf_oracle_and_tbi1_closed_forms(problem):
     leave = 1.0 - problem.p_hh
-    e_tf = 1.0 / leave + np.sum(problem.onset / leave / problem.fail_prob)
+    e_tf = 1.0 / leave + np.sum(problem.onset / leave / problem.p_fail[1:])
     rtf = evaluate_exact(problem, RunToFailure())
     assert rtf.ecl == pytest.approx(e_tf, rel=1e-12) and rtf.cost_rate == pytest.approx(problem.c_c / e_tf)
     oracle = evaluate_exact(problem, Oracle())
-    assert oracle.cost_rate == pytest.approx(problem.c_p * leave, rel=1e-12)
+    assert oracle.cost_rate == pytest.approx(problem.c_p[0] * leave, rel=1e-12)
     tbi = evaluate_exact(problem, TBI(1))
     assert tbi.inspections == pytest.approx(1.0 / leave)
-    assert tbi.cost_rate == pytest.approx(problem.c_i + problem.c_p * leave, rel=1e-12)
+    assert tbi.cost_rate == pytest.approx(problem.c_i + problem.c_p[0] * leave, rel=1e-12)
 
 
 def _memoryless_pm(problem: CBMProblem, q: list[np.ndarray]) -> tuple[float, float]:
@@ -100,7 +100,7 @@ def _memoryless_pm(problem: CBMProblem, q: list[np.ndarray]) -> tuple[float, flo
     r = problem.p_hh * (1.0 - qh)
     ecl, cm = 1.0 / (1.0 - r), 0.0
     for m in (1, 2, 3):
-        p_f = problem.fail_prob[m - 1]
+        p_f = problem.p_fail[m]
         qd = q[m]
         s = p_f + (1 - p_f) * qd
         w = problem.onset[m - 1] / (1.0 - r)
@@ -123,7 +123,7 @@ def test_cbr_matches_closed_form_iid_and_persistent(policy, problem, bank):
         ev = evaluate_exact(problem, policy, bank, persistent=persistent)
         assert ev.ecl == pytest.approx(ecl, rel=1e-10)
         assert ev.corrective == pytest.approx(cm, rel=1e-10)
-        assert ev.cost_rate == pytest.approx((problem.c_c * cm + problem.c_p * (1 - cm)) / ecl, rel=1e-10)
+        assert ev.cost_rate == pytest.approx((problem.c_c * cm + problem.c_p[0] * (1 - cm)) / ecl, rel=1e-10)
 
 
 def test_persistence_matters_only_when_defects_differ(bank):

@@ -52,7 +52,7 @@ def _evidence(s, o, r, q, problem, Z):
     if s >= m:
         return 0.0
     e = Z[s, o] if o >= 0 else 1.0
-    e *= {-1: 1.0, 0: 1.0 - problem.detect[s], 1: problem.detect[s]}[q]
+    e *= {-1: 1.0, 0: 1.0 - problem.detection[s], 1: problem.detection[s]}[q]
     return e * (1.0 if r < 0 or r == s else 0.0)
 
 
@@ -88,7 +88,7 @@ def test_imperfect_inspection_evidence_equals_brute_force_enumeration():
     P = TWO.transition
     hist = _histories()
     ll, N, G, _ = _brute(P, TWO, Z2)
-    assert log_likelihood(P, hist, Z2, detect=TWO.detect) == pytest.approx(ll, rel=1e-12)
+    assert log_likelihood(P, hist, Z2, detect=TWO.detection) == pytest.approx(ll, rel=1e-12)
     # one EM step: P1 = expected counts normalised per row, Z1 = expected occupancy per symbol
     em = estimate_transition(hist, Z2, start=TWO, max_iter=1, fit_emission=True)
     m = TWO.n_alive
@@ -97,7 +97,7 @@ def test_imperfect_inspection_evidence_equals_brute_force_enumeration():
     # cycle weights multiply: weighting a cycle by 2 equals listing it twice
     doubled = _histories([*CYCLES, CYCLES[1]])
     w = np.array([1.0, 2.0, 1.0, 1.0, 1.0])
-    assert log_likelihood(P, hist, Z2, TWO.detect, w) == pytest.approx(log_likelihood(P, doubled, Z2, TWO.detect))
+    assert log_likelihood(P, hist, Z2, TWO.detection, w) == pytest.approx(log_likelihood(P, doubled, Z2, TWO.detection))
 
 
 def test_one_em_step_of_the_inspection_quality_equals_brute_force_enumeration():
@@ -114,7 +114,7 @@ def test_one_em_step_of_the_inspection_quality_equals_brute_force_enumeration():
     # without fit_detect the given quality is kept; the counts (of the last E-step: with no iteration, at
     # the start) are reported all the same
     kept = estimate_transition(hist, Z2, start=TWO, max_iter=0)
-    np.testing.assert_array_equal(kept.detect, TWO.detect)
+    np.testing.assert_array_equal(kept.detect, TWO.detection)
     np.testing.assert_allclose(kept.detect_counts, D, rtol=1e-10)
 
 
@@ -160,7 +160,7 @@ def test_likelihood_is_monotone_with_imperfect_inspection_and_a_fitted_confusion
     assert ll[-1] > ll[0] + 50
     assert np.array_equal(em.transition > 0, TWO.transition > 0)
     # the end is at least as likely as the truth (a maximum; the truth is one point)
-    assert ll[-1] >= log_likelihood(TWO.transition, log.histories, Z2, TWO.detect) - 1e-6
+    assert ll[-1] >= log_likelihood(TWO.transition, log.histories, Z2, TWO.detection) - 1e-6
 
 
 def test_multi_start_is_at_least_as_good_as_the_single_start():

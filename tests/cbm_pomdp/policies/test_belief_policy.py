@@ -11,12 +11,15 @@ from cbm_common import InputError
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem, State
 from cbm_pomdp.observe.bank import default_bank
-from cbm_pomdp.observe.belief import E_H, MaintenancePOMDP
+from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.protocols import Policy
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
 from cbm_pomdp.specs import parse_policy_spec
+
+#: The belief of a new component of the paper's case (all mass on H).
+NEW = np.array([1.0, 0.0, 0.0, 0.0])
 
 PAPER = CBMProblem.paper()
 
@@ -36,12 +39,12 @@ def solved(bank):
 def test_is_a_policy(solved):
     pol = solved.policy
     assert isinstance(pol, Policy)
-    np.testing.assert_array_equal(pol.initial_info(), E_H)
+    np.testing.assert_array_equal(pol.initial_info(), NEW)
     # a clean inspection resets the belief; otherwise the filter moves it
     p = np.array([0.2, 0.7, 0.05, 0.05])
-    assert np.array_equal(pol.update(E_H, Action.IN, p, State.H), E_H)
-    b = pol.update(E_H, Action.NONE, p, None)
-    np.testing.assert_allclose(b, pol.dyn.update(E_H, int(pol.obs.encode(p)[0])))
+    assert np.array_equal(pol.update(NEW, Action.IN, p, State.H), NEW)
+    b = pol.update(NEW, Action.NONE, p, None)
+    np.testing.assert_allclose(b, pol.pomdp.update(NEW, int(pol.obs.encode(p)[0])))
 
 
 def test_compiled_kernel_runs_the_same_cycles_as_the_protocol(solved, bank):

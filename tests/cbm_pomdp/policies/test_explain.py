@@ -51,8 +51,8 @@ def _never(pomdp: MaintenancePOMDP) -> E.BeliefRule:
 def test_table_mass_is_survival_without_actions(pump):
     """Never acting, the decision at step t is reached with probability P(T_F > t) = e_new Q^t 1."""
     _, pol = pump
-    table, depths = E.decision_table(pol.dyn, _never(pol.dyn), depth=8, min_prob=0.0)
-    m = pol.dyn.m
+    table, depths = E.decision_table(pol.pomdp, _never(pol.pomdp), depth=8, min_prob=0.0)
+    m = pol.pomdp.m
     Q = pol.problem.transition[:m, :m]
     surv = [np.linalg.matrix_power(Q, t).sum(axis=1)[0] for t in range(1, 9)]
     np.testing.assert_allclose(depths["reached"], surv, rtol=1e-12)
@@ -64,13 +64,13 @@ def test_table_mass_conserved_and_matches_simulation(pump):
     """Mass flows: reached(t+1) = reached(t) - replaced(t) - defect(t) - failed(t+1); and the reach
     probabilities agree with a direct simulation of the step timing."""
     case, pol = pump
-    _, d = E.decision_table(pol.dyn, pol, depth=6, min_prob=0.0)
+    _, d = E.decision_table(pol.pomdp, pol, depth=6, min_prob=0.0)
     r = d["reached"].to_numpy()
     np.testing.assert_allclose(r[1:], r[:-1] - d["replaced"].to_numpy()[:-1] - d["defect_found"].to_numpy()[:-1]
                                - d["failed"].to_numpy()[1:], atol=1e-12)
     # an independent simulation (true states, labels from Z, the policy's own belief and action)
     rng = np.random.default_rng(7)
-    P, Z, det, m = pol.problem.transition, pol.dyn.Z, pol.dyn.detect, pol.dyn.m
+    P, Z, det, m = pol.problem.transition, pol.pomdp.Z, pol.pomdp.detection, pol.pomdp.m
     n, reached = 8000, np.zeros(6)
     for _ in range(n):
         s, b = 0, pol.initial_info()
@@ -79,12 +79,12 @@ def test_table_mass_conserved_and_matches_simulation(pump):
             if s >= m:
                 break
             reached[t] += 1
-            b = bayes_update(b, rng.choice(Z.shape[1], p=Z[s]), pol.dyn.P4, Z)[0]
+            b = bayes_update(b, rng.choice(Z.shape[1], p=Z[s]), pol.pomdp.Pa, Z)[0]
             a = pol.act(b)
             if a == Action.PM or (a == Action.IN and rng.random() < det[s]):
                 break
             if a == Action.IN:
-                b = pol.dyn.inspect(b)[1][0]
+                b = pol.pomdp.inspect(b)[1][0]
     est = reached / n
     se = np.sqrt(est * (1 - est) / n)
     assert np.all(np.abs(est - r) < 4.5 * se + 1e-12), (est, r)
@@ -95,8 +95,8 @@ def _brute(pol: POMDPPolicy, depth: int):
     out = []
 
     def walk(b, w, t):
-        p_fail, joint, succ = pol.dyn.successors(b)
-        for o in range(pol.dyn.n_obs):
+        p_fail, joint, succ = pol.pomdp.successors(b)
+        for o in range(pol.pomdp.n_obs):
             if joint[0, o] <= 0:
                 continue
             d, wd = succ[0, o], w * joint[0, o]
@@ -105,7 +105,7 @@ def _brute(pol: POMDPPolicy, depth: int):
             if t == depth or a == Action.PM:
                 continue
             if a == Action.IN:
-                pc, bc = pol.dyn.inspect(d)
+                pc, bc = pol.pomdp.inspect(d)
                 if pc[0] > 0:
                     walk(bc[0], wd * pc[0], t + 1)
             else:
@@ -119,7 +119,7 @@ def test_merged_nodes_are_equal_beliefs(pump):
     """Each brute-force path belongs to the node of its belief (max-norm <= TOL) and the path probabilities
     add up to the node's; nodes of one step are distinct beliefs."""
     _, pol = pump
-    table, _ = E.decision_table(pol.dyn, pol, depth=4, min_prob=0.0)
+    table, _ = E.decision_table(pol.pomdp, pol, depth=4, min_prob=0.0)
     cols = [f"P({s})" for s in pol.problem.alive]
     paths = _brute(pol, 4)
     total = np.zeros(len(table))
@@ -141,18 +141,18 @@ def test_paper_policy_is_a_controller_with_exact_cost(paper):
     """The paper's beliefs close (perfect inspection resets them): the controller's transitions are the
     belief updates, and its exact cost rate is the solver's upper bound (the policy's own plans)."""
     _, pol = paper
-    fsc = E.finite_state_controller(pol.dyn, pol)
+    fsc = E.finite_state_controller(pol.pomdp, pol)
     assert fsc is not None and len(fsc) > 0
-    g = E.belief_graph(pol.dyn, pol, min_prob=0.0)
+    g = E.belief_graph(pol.pomdp, pol, min_prob=0.0)
     cols = [f"P({s})" for s in pol.problem.alive]
     labels = list(pol.obs.labels)
     for row in fsc.sample(60, random_state=1).itertuples(index=False):
         b = np.array([getattr(row, f"_{k + 1}") for k in range(len(cols))])
-        nxt, _, joint = bayes_update(b, labels.index(row.label), pol.dyn.P4, pol.dyn.Z)
+        nxt, _, joint = bayes_update(b, labels.index(row.label), pol.pomdp.Pa, pol.pomdp.Z)
         assert joint == pytest.approx(row.prob, rel=1e-12)
         assert row.action == E.ACTION_NAMES[int(pol.act(nxt))]
         if row.next >= 0:
-            target = pol.dyn.inspect(nxt)[1][0] if row.action == "inspect" else nxt
+            target = pol.pomdp.inspect(nxt)[1][0] if row.action == "inspect" else nxt
             assert np.abs(g.beliefs[row.next] - target).max() <= 1e-8
     ev = E.evaluate_graph(g)
     assert ev.exact and ev.n_open == 0
@@ -176,7 +176,7 @@ def test_rule_cost_agrees_with_monte_carlo(paper_exact_bank):
     """The rule's and the policy's exact cost rates lie in their Monte Carlo intervals on the bank (at the
     99.9 % level: z = 3.29, the evaluator's half-width is at 95 %, z = 1.96)."""
     case, pol = paper_exact_bank
-    rule, dist = E.rule_distance(pol.dyn, pol)
+    rule, dist = E.rule_distance(pol.pomdp, pol)
     assert dist.rule_eval.exact and dist.policy.exact
     assert dist.gap_lower == dist.gap_upper  # exact both sides
     for p, exact in ((rule, dist.rule_eval.cost_rate), (pol, dist.policy.cost_rate)):
@@ -188,7 +188,7 @@ def test_certified_interval_contains_monte_carlo(pump):
     """When the beliefs do not close, the certified interval holds the Monte Carlo estimate; the rule's
     linear tail bound keeps it narrow (under 5 % of the rate at 5,000 explored beliefs)."""
     case, pol = pump
-    rule, dist = E.rule_distance(pol.dyn, pol, max_nodes=5000)
+    rule, dist = E.rule_distance(pol.pomdp, pol, max_nodes=5000)
     assert not dist.rule_eval.exact and dist.rule_eval.lower < dist.rule_eval.upper
     assert dist.policy.upper - dist.policy.lower < 0.05 * pol.upper  # the policy's own linear tail bound
     assert dist.policy.lower <= pol.upper * (1 + 1e-9) and pol.lower <= dist.policy.upper
@@ -205,31 +205,31 @@ def _bellman(d: MaintenancePOMDP, decide, g: float, pi: np.ndarray, u: np.ndarra
     prob = d.problem
     p_fail, joint, succ = d.successors(pi)
     q = d.predict(pi)[0]
-    val = -g + p_fail[0] * prob.c_c + q[: d.m] @ prob.op
+    val = -g + p_fail[0] * prob.c_c + q[: d.m] @ prob.operating
     for o in range(d.n_obs):
         b = succ[0, o]
         a = int(decide(b[None, :], np.array([o]))[0])
         if a == Action.NONE:
             val += joint[0, o] * (b @ u)
         elif a == Action.PM:
-            val += joint[0, o] * (b @ prob.cp)
+            val += joint[0, o] * (b @ prob.c_p)
         else:
             pc, bc = d.inspect(b)
-            val += joint[0, o] * (prob.c_i + b @ (d.detect * prob.cp) + pc[0] * (bc[0] @ u))
+            val += joint[0, o] * (prob.c_i + b @ (d.detection * prob.c_p) + pc[0] * (bc[0] @ u))
     return float(val)
 
 
 def test_rule_tail_bound_is_a_sup_solution(pump):
     """The linear bound satisfies T_mu U <= U at random beliefs (its certificate, checked directly)."""
     _, pol = pump
-    rule, _ = E.find_rule(pol.dyn, pol, E.belief_graph(pol.dyn, pol, max_nodes=3000))
-    rule = E.BeliefRule(pol.dyn, rule.states, rule.t_high, rule.high, rule.t_mid, rule.mid, {"ok": int(Action.NONE)})
+    rule, _ = E.find_rule(pol.pomdp, pol, E.belief_graph(pol.pomdp, pol, max_nodes=3000))
+    rule = E.BeliefRule(pol.pomdp, rule.states, rule.t_high, rule.high, rule.t_mid, rule.mid, {"ok": int(Action.NONE)})
     g = 1.7
-    u = E.rule_sup_solution(rule, g, np.ones(pol.dyn.m) / pol.dyn.m)
+    u = E.rule_sup_solution(rule, g, np.ones(pol.pomdp.m) / pol.pomdp.m)
     assert u is not None
     rng = np.random.default_rng(4)
-    for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=400):
-        assert _bellman(pol.dyn, rule.decide, g, pi, u) <= pi @ u + 1e-9
+    for pi in rng.dirichlet(np.full(pol.pomdp.m, 0.3), size=400):
+        assert _bellman(pol.pomdp, rule.decide, g, pi, u) <= pi @ u + 1e-9
 
 
 @pytest.mark.parametrize("lower", [False, True])
@@ -241,14 +241,14 @@ def test_policy_tail_bound_is_a_sup_solution(which, lower, pump, paper):
     if which == "pump":
         decide, regions = E.policy_decider(pol), E.policy_regions(pol)
     else:
-        rule = E.BeliefRule(pol.dyn, (1, 2, 3), 0.8, int(Action.PM), 0.21, int(Action.IN))
+        rule = E.BeliefRule(pol.pomdp, (1, 2, 3), 0.8, int(Action.PM), 0.21, int(Action.IN))
         decide, regions = rule.decide, E.policy_regions(rule)
     g = pol.rate - 0.05
-    u = E.linear_sup_solution(pol.dyn, regions, g, np.ones(pol.dyn.m) / pol.dyn.m, lower=lower)
+    u = E.linear_sup_solution(pol.pomdp, regions, g, np.ones(pol.pomdp.m) / pol.pomdp.m, lower=lower)
     assert u is not None and np.all(np.isfinite(u))
     rng = np.random.default_rng(5)
-    for pi in rng.dirichlet(np.full(pol.dyn.m, 0.3), size=300):
-        step = _bellman(pol.dyn, decide, g, pi, u)
+    for pi in rng.dirichlet(np.full(pol.pomdp.m, 0.3), size=300):
+        step = _bellman(pol.pomdp, decide, g, pi, u)
         assert (step >= pi @ u - 1e-9) if lower else (step <= pi @ u + 1e-9)
 
 
@@ -277,7 +277,7 @@ def test_rule_tail_bounds_bracket_the_exact_value():
 def test_rule_kernel_equals_protocol(pump):
     """The rule's compiled Monte Carlo hook and its Python Policy methods give the same cycles."""
     case, pol = pump
-    rule, _ = E.find_rule(pol.dyn, pol, E.belief_graph(pol.dyn, pol, max_nodes=3000))
+    rule, _ = E.find_rule(pol.pomdp, pol, E.belief_graph(pol.pomdp, pol, max_nodes=3000))
     a = simulate_cycles(case.problem, rule, case.bank, cycles=3000, seed=11, engine="hook")
     b = simulate_cycles(case.problem, rule, case.bank, cycles=3000, seed=11, engine="python")
     np.testing.assert_array_equal(a, b)
@@ -286,29 +286,29 @@ def test_rule_kernel_equals_protocol(pump):
 
 def test_rule_exceptions_and_bad_label(pump):
     _, pol = pump
-    r = E.BeliefRule(pol.dyn, (2,), 0.5, int(Action.PM), 0.2, int(Action.IN), {"alarm": int(Action.IN)})
+    r = E.BeliefRule(pol.pomdp, (2,), 0.5, int(Action.PM), 0.2, int(Action.IN), {"alarm": int(Action.IN)})
     B = np.array([[0.1, 0.1, 0.8], [0.1, 0.1, 0.8], [0.7, 0.0, 0.3]])
     np.testing.assert_array_equal(r.decide(B, np.array([0, 2, 1])), [Action.PM, Action.IN, Action.IN])
     assert "after label alarm: inspect" in r.describe().lower()
     with pytest.raises(Exception, match="unknown label"):
-        E.BeliefRule(pol.dyn, (2,), 0.5, 1, 0.2, 2, {"nope": 1})
+        E.BeliefRule(pol.pomdp, (2,), 0.5, 1, 0.2, 2, {"nope": 1})
 
 
 def test_depth_is_validated(pump):
     _, pol = pump
     with pytest.raises(Exception, match="depth"):
-        E.decision_table(pol.dyn, pol, depth=0)
+        E.decision_table(pol.pomdp, pol, depth=0)
 
 
 def test_rule_with_exception_in_table_and_graph(pump):
     """A rule whose action depends on the label: the table keeps (belief, label) apart and its mass still
     flows; its graph evaluation agrees with Monte Carlo's interval when it closes or brackets it."""
     case, pol = pump
-    rule = E.BeliefRule(pol.dyn, (1, 2), 0.9, int(Action.PM), math.inf, int(Action.IN), {"alarm": int(Action.PM)})
-    table, d = E.decision_table(pol.dyn, rule, depth=5, min_prob=0.0)
+    rule = E.BeliefRule(pol.pomdp, (1, 2), 0.9, int(Action.PM), math.inf, int(Action.IN), {"alarm": int(Action.PM)})
+    table, d = E.decision_table(pol.pomdp, rule, depth=5, min_prob=0.0)
     assert (table.loc[table["label"] == "alarm", "action"] == "replace").all()
     r = d["reached"].to_numpy()
     np.testing.assert_allclose(r[1:], r[:-1] - d["replaced"].to_numpy()[:-1] - d["failed"].to_numpy()[1:], atol=1e-12)
-    ev = E.evaluate_graph(E.belief_graph(pol.dyn, rule, max_nodes=20000))
+    ev = E.evaluate_graph(E.belief_graph(pol.pomdp, rule, max_nodes=20000))
     mc = evaluate_mc(case.problem, rule, case.bank, cycles=100_000, seed=2)
     assert ev.lower <= mc.cost_rate_ci95[1] and mc.cost_rate_ci95[0] <= ev.upper

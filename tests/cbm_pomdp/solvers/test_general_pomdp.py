@@ -60,12 +60,12 @@ def brute_force_full_information(pr: CBMProblem) -> float:
     """min over every replace-set R of the alive states of ECC / ECL (renewal reward, linear solves)."""
     m = pr.n_alive
     Q = pr.transition[:m, :m]
-    step = pr.p_fail * pr.c_c + Q @ pr.op
+    step = pr.p_fail * pr.c_c + Q @ pr.operating
     best = np.inf
     for R in itertools.product([False, True], repeat=m):
         R = np.array(R)
         A = np.eye(m) - Q * (~R)[None, :]
-        cost = np.linalg.solve(A, step + Q @ np.where(R, pr.cp, 0.0))[0]
+        cost = np.linalg.solve(A, step + Q @ np.where(R, pr.c_p, 0.0))[0]
         length = np.linalg.solve(A, np.ones(m))[0]
         best = min(best, cost / length)
     return best
@@ -82,46 +82,46 @@ def age_policies_best(pr: CBMProblem, K: int = 400) -> float:
     for tau in range(1, K + 1):
         f = pi @ fail
         nxt = pi @ Q
-        ecc += f * pr.c_c + nxt @ pr.op
+        ecc += f * pr.c_c + nxt @ pr.operating
         ecl += f * tau
         pi = nxt
         alive = pi.sum()
-        best = min(best, (ecc + pi @ pr.cp) / (ecl + alive * tau))                 # TBR(tau)
+        best = min(best, (ecc + pi @ pr.c_p) / (ecl + alive * tau))                 # TBR(tau)
         # TBI(tau): a clean report leaves a new component (the cycle of the belief process restarts)
-        found = pi[1:] @ pr.cp[1:]
+        found = pi[1:] @ pr.c_p[1:]
         best = min(best, (ecc + alive * pr.c_i + found) / (ecl + alive * tau))
     life = np.linalg.solve(np.eye(m) - Q, np.ones(m))[0]
-    op_life = np.linalg.solve(np.eye(m) - Q, Q @ pr.op)[0]
+    op_life = np.linalg.solve(np.eye(m) - Q, Q @ pr.operating)[0]
     return min(best, (pr.c_c + op_life) / life)                                       # run to failure
 
 
 def simulate(policy, pr: CBMProblem, obs: ObservationModel, cycles: int, seed: int) -> tuple[float, float]:
     """Cost rate and its 95 % half-width of the belief policy, by a plain-Python simulation of the model's timing."""
     rng = np.random.default_rng(seed)
-    m, P, Z, det, dyn = pr.n_alive, pr.transition, obs.Z, pr.detect, policy.dyn
+    m, P, Z, det, pomdp = pr.n_alive, pr.transition, obs.Z, pr.detection, policy.pomdp
     cost = np.zeros(cycles)
     length = np.zeros(cycles)
     for i in range(cycles):
-        s, b, c, t = 0, dyn.b0, 0.0, 0
+        s, b, c, t = 0, pomdp.b0, 0.0, 0
         while True:
             t += 1
             s = int(rng.choice(P.shape[0], p=P[s]))
             if s >= m:
                 c += pr.c_c
                 break
-            c += pr.op[s]
+            c += pr.operating[s]
             o = int(rng.choice(Z.shape[1], p=Z[s]))
-            b = dyn.update(b, o)
+            b = pomdp.update(b, o)
             a = policy.act(b)
             if a == Action.PM:
-                c += pr.cp[s]
+                c += pr.c_p[s]
                 break
             if a == Action.IN:
                 c += pr.c_i
                 if rng.random() < det[s]:
-                    c += pr.cp[s]
+                    c += pr.c_p[s]
                     break
-                b = dyn.inspect(b)[1][0]
+                b = pomdp.inspect(b)[1][0]
         cost[i], length[i] = c, t
     g = cost.sum() / length.sum()
     r = cost - g * length  # delta method for the ratio estimator
@@ -159,8 +159,8 @@ def test_permuting_the_states_changes_no_bound(seed):
     obs = random_obs(seed, m)
     perm = [0, 3, 1, 2]  # the degraded states given in another order (canonical order follows it)
     full = perm + [m]
-    pr2 = CBMProblem(pr.transition[np.ix_(full, full)], c_i=pr.c_i, c_p=pr.cp[perm], c_c=pr.c_c,
-                     states=[pr.states[k] for k in full], operating=pr.op[perm], detection=pr.detect[perm])
+    pr2 = CBMProblem(pr.transition[np.ix_(full, full)], c_i=pr.c_i, c_p=pr.c_p[perm], c_c=pr.c_c,
+                     states=[pr.states[k] for k in full], operating=pr.operating[perm], detection=pr.detection[perm])
     obs2 = ObservationModel(obs.Z[perm], kind="matrix", smoothing=0.0, source="test")
     assert pr2.alive == tuple(pr.alive[k] for k in perm)
     assert fi_rate(pr2)[0] == pytest.approx(fi_rate(pr)[0], rel=1e-12)
@@ -211,7 +211,7 @@ def test_belief_kernels_match_the_python_filter_and_inspection():
             np.testing.assert_allclose(mem[: pomdp.m], info, atol=1e-12)
     # a clean inspection: b (1 - detect) normalised
     b = np.array([0.5, 0.3, 0.2])
-    expect = b * (1 - pomdp.detect) / (b * (1 - pomdp.detect)).sum()
+    expect = b * (1 - pomdp.detection) / (b * (1 - pomdp.detection)).sum()
     np.testing.assert_allclose(pomdp.inspect(b)[1][0], expect)
 
 
@@ -237,15 +237,15 @@ def age_discounted_value(pr: CBMProblem, gamma: float, K: int = 400) -> float:
     for k in range(K + 2):
         B[k] = d / d.sum()
         d = d @ Q
-    step = B @ (fail * pr.c_c + Q @ pr.op)
+    step = B @ (fail * pr.c_c + Q @ pr.operating)
     qF = B @ fail
     V = np.zeros(K + 2)   # V[k]: decision point at age k (k >= 1); V[K + 1] stands for every later age
     W = 0.0
     for _ in range(200_000):
         nxt = np.append(V[1:], V[-1])
         cont = gamma * (step + (1 - qF) * nxt + qF * gamma * W)
-        pm = B @ pr.cp + gamma * W
-        insp = pr.c_i + B @ (pr.detect * pr.cp) + gamma * W  # a clean report leaves a new component
+        pm = B @ pr.c_p + gamma * W
+        insp = pr.c_i + B @ (pr.detection * pr.c_p) + gamma * W  # a clean report leaves a new component
         newV = np.minimum(np.minimum(cont, pm), insp)
         newW = step[0] + (1 - qF[0]) * V[1] + qF[0] * gamma * W
         if max(np.abs(newV - V).max(), abs(newW - W)) < 1e-11:

@@ -51,7 +51,7 @@ def competing_imperfect() -> MaintenancePOMDP:
     pr = example("competing").problem
     m = pr.n_alive
     det = {s: 0.7 for s in pr.alive[1:]} | {pr.alive[0]: 0.05}
-    pr2 = CBMProblem(pr.transition, c_i=pr.c_i, c_p=pr.cp, c_c=pr.c_c, states=pr.states, operating=pr.op,
+    pr2 = CBMProblem(pr.transition, c_i=pr.c_i, c_p=pr.c_p, c_c=pr.c_c, states=pr.states, operating=pr.operating,
                      detection=det)
     rng = np.random.default_rng(4)
     Z = rng.dirichlet(np.ones(3), size=m) + 0.8 * np.eye(m, 3)

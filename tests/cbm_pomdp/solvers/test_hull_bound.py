@@ -72,7 +72,7 @@ def test_every_decomposition_keeps_the_successor_mass_on_each_state(seed, k):
     hull = HullSSP.build(bd)
     assert len(hull.beliefs) > 2 * k  # points beyond the corners
     Q = pr.transition[:k, :k]
-    for W, target in ((hull.w_none, hull.beliefs @ Q), (hull.w_in, hull.beliefs * (1.0 - pr.detect)[None, :])):
+    for W, target in ((hull.w_none, hull.beliefs @ Q), (hull.w_in, hull.beliefs * (1.0 - pr.detection)[None, :])):
         assert W.data.min() >= 0.0
         np.testing.assert_allclose(W @ hull.beliefs, target, rtol=0, atol=1e-12)
 

@@ -32,8 +32,8 @@ def full_info_closed_form(pr: CBMProblem) -> float:
     best = np.inf
     for run in itertools.product([False, True], repeat=3):
         run = np.array(run)
-        cost = q @ np.where(run, pr.c_c, pr.c_p)
-        length = 1 / (1 - pr.p_hh) + q @ np.where(run, 1 / pr.fail_prob, 0.0)
+        cost = q @ np.where(run, pr.c_c, pr.c_p[1:])
+        length = 1 / (1 - pr.p_hh) + q @ np.where(run, 1 / pr.p_fail[1:], 0.0)
         best = min(best, cost / length)
     return best
 
@@ -56,7 +56,7 @@ def inspection_schedule_closed_form(pr: CBMProblem, K: int = 200) -> float:
         pi = pi @ Q
         alive = pi.sum()
         # PM, or IN: a fault it reports is replaced in the same step (the model's timing)
-        cands = [(pr.c_p * alive, 0.0), (alive * pr.c_i + pi[1:] @ np.full(3, pr.c_p), 0.0)]
+        cands = [(pr.c_p[0] * alive, 0.0), (alive * pr.c_i + pi[1:] @ pr.c_p[1:], 0.0)]
         for c, extra in cands:
             best = min(best, (ecc_f + c) / (ecl_f + alive * tau + extra))
     return best

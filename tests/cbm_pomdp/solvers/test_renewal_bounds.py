@@ -40,28 +40,28 @@ def age_dp_rate(problem: CBMProblem, horizon: int = 150) -> float:
     for _ in range(horizon):
         dists.append(dists[-1] @ P)
     beliefs = [d[:4] / d[:4].sum() for d in dists]
-    pf = problem.fail_prob
+    pf = problem.p_fail[1:]
 
     def c0(g: float, v0: float, v_fault: np.ndarray) -> float:
-        V_next = problem.c_p  # beyond the horizon (survival < 1e-14): replace, a negligible restriction
+        V_next = problem.c_p[0]  # beyond the horizon (survival < 1e-14): replace, a negligible restriction
         for a in range(horizon - 1, -1, -1):
             b = beliefs[a]
             q = b @ P[:4]
             cont = -g + q[4] * problem.c_c + (1 - q[4]) * V_next
             if a == 0:
                 return cont
-            V_next = min(cont, problem.c_p, problem.c_i + b[0] * v0 + b[1:] @ v_fault)
+            V_next = min(cont, problem.c_p[0], problem.c_i + b[0] * v0 + b[1:] @ v_fault)
         raise AssertionError
 
     def h(g: float) -> float:
-        v_fault = np.minimum(problem.c_p, problem.c_c - g / pf)
-        lo, hi = -100.0 * problem.c_c, problem.c_p
+        v_fault = np.minimum(problem.c_p[0], problem.c_c - g / pf)
+        lo, hi = -100.0 * problem.c_c, problem.c_p[0]
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if min(problem.c_p, c0(g, mid, v_fault)) > mid else (lo, mid)
+            lo, hi = (mid, hi) if min(problem.c_p[0], c0(g, mid, v_fault)) > mid else (lo, mid)
         return c0(g, 0.5 * (lo + hi), v_fault)
 
-    lo, hi = 0.0, problem.c_p
+    lo, hi = 0.0, problem.c_p[0]
     for _ in range(50):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if h(mid) > 0 else (lo, mid)
@@ -79,16 +79,16 @@ def age_discounted_renewal_value(problem: CBMProblem, gamma: float, horizon: int
         d = d @ P
     B = np.array(B)
     qF = (B @ P[:4])[:, 4]
-    pf = problem.fail_prob
+    pf = problem.p_fail[1:]
     V = np.zeros(horizon + 1)
     Vk = np.zeros(3)
     W = 0.0
     for _ in range(200_000):
-        cont = gamma * (qF * (problem.c_c + W) + (1 - qF) * np.append(V[1:], problem.c_p + W))
+        cont = gamma * (qF * (problem.c_c + W) + (1 - qF) * np.append(V[1:], problem.c_p[0] + W))
         insp = problem.c_i + B[:, 0] * V[0] + B[:, 1:] @ Vk
-        newV = np.minimum(np.minimum(cont, problem.c_p + W), insp)
-        newV[0] = min(cont[0], problem.c_p + W)  # V after a clean inspection (a decision point at age 0)
-        newVk = np.minimum(problem.c_p + W, gamma * (pf * (problem.c_c + W) + (1 - pf) * Vk))
+        newV = np.minimum(np.minimum(cont, problem.c_p[0] + W), insp)
+        newV[0] = min(cont[0], problem.c_p[0] + W)  # V after a clean inspection (a decision point at age 0)
+        newVk = np.minimum(problem.c_p[0] + W, gamma * (pf * (problem.c_c + W) + (1 - pf) * Vk))
         newW = cont[0]
         if max(np.abs(newV - V).max(), np.abs(newVk - Vk).max(), abs(newW - W)) < 1e-10:
             return newW
@@ -111,9 +111,9 @@ def memoryless_rate(problem: CBMProblem, Z: np.ndarray, act: np.ndarray) -> floa
                 if act[o] == 0:
                     A[s, t] += w
                 elif act[o] == 1:
-                    rc[s] += w * problem.c_p
+                    rc[s] += w * problem.c_p[0]
                 else:
-                    rc[s] += w * (problem.c_i + (problem.c_p if t > 0 else 0.0))
+                    rc[s] += w * (problem.c_i + (problem.c_p[0] if t > 0 else 0.0))
                     if t == 0:
                         A[s, 0] += w
     x = np.linalg.solve(np.eye(4) - A, rc)
