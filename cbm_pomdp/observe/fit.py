@@ -28,18 +28,19 @@ import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from cbm_common import InputError, as_generator, spawn
 from cbm_common.progress import progress_bar
-from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
 from cbm_pomdp.observe.logs import MaintenanceLog
+from cbm_pomdp.observe.source import ObservationSource
 
-__all__ = ["FitResult", "check_fit_confusion", "check_fit_detect", "dump_config", "fit_logs", "fitted_config"]
+__all__ = ["FitResult", "Structure", "check_fit_confusion", "check_fit_detect", "dump_config", "fit_logs",
+           "fitted_config"]
 
 #: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
 WARM_MIX = 0.1
@@ -127,7 +128,15 @@ class FitResult:
         return self.problem.detection
 
 
-def check_fit_confusion(case: MaintenanceCase) -> None:
+class Structure(Protocol):
+    """What a fit reads of a case: its problem and its observations (a
+    :class:`~cbm_pomdp.case.MaintenanceCase` is one; this module sits below ``case``, so it names only these)."""
+
+    problem: CBMProblem
+    source: ObservationSource
+
+
+def check_fit_confusion(case: Structure) -> None:
     """Refuse to fit Z unless the observations are a confusion matrix (the matrix the fit replaces)."""
     if case.source.kind != "confusion":
         raise InputError("fit_confusion", True, f'needs [observation] kind = "confusion" (this config\'s '
@@ -154,7 +163,7 @@ def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def fit_logs(
     log: MaintenanceLog,
-    case: MaintenanceCase,
+    case: Structure,
     *,
     n_starts: int = 5,
     bootstrap: int = 200,
