@@ -75,7 +75,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--loop-assets", type=int, default=400)
     args = ap.parse_args()
-    policy = solve(example("pump").pomdp(), "pbvi", rel_gap=1e-3, time_limit=60.0).policy
+    policy = solve(example("pump").pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy
     fleet = simulate_fleet(policy, args.assets, args.steps)
     n = len(fleet)
     with tempfile.TemporaryDirectory() as tmp:

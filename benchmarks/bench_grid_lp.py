@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     from cbm_pomdp.observe.bank import default_bank
     from cbm_pomdp.observe.belief import MaintenancePOMDP
     from cbm_pomdp.observe.observation import ObservationModel
-    from cbm_pomdp.solvers.grid_lp import GRID_SOLVER_OPTS, build_grid_mdp, merge_symbols, solve_grid_lp
+    from cbm_pomdp.solvers.grid_lp import GRID_SOLVER_OPTS, GridLP, build_grid_mdp, merge_symbols
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolutions", type=int, nargs="+", default=[5, 10, 20, 30])
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
 
     rows = []
     for m in args.resolutions:
-        r = solve_grid_lp(problem, resolution=m, obs=obs)
+        r = GridLP(m).solve(MaintenancePOMDP(problem, obs))
         rows.append({"m": m, "grid_points": r.extra["grid_points"], "lp_states": r.extra["lp_states"],
                      "nnz": r.extra["nnz"], "build_s": r.extra["build_seconds"], "lp_s": r.extra["lp_seconds"],
                      "total_s": r.wall_time_s, "lower_bound": r.lower, "status": r.status.value,

@@ -1,7 +1,36 @@
 """cbm_pomdp: the maintenance decision layer (stage 3).
 
-Subpackages by role (``docs/architecture.md`` has the diagram); dependencies point down this table
-only, so there is no import cycle:
+The way in
+----------
+One problem object and three functions (:mod:`cbm_pomdp.api`)::
+
+    import cbm_pomdp as cp
+
+    case = cp.load_case("my_config.toml")          # or cp.example("pump"), cp.load_case() (the paper's)
+    table = cp.evaluate(case, ["tbr:tau=4", "cbr1:eta=0.4", "oracle"])          # DataFrame, one row each
+    best = cp.optimize(case, "cbr1")                                              # OptimizeResult
+    result = cp.solve(case, "pbvi", rel_gap=1e-3, time_limit=60)                  # SolveResult
+    tiger = cp.solve(cp.read_pomdp("tiger.95.POMDP"), "auto", abs_gap=1e-3)       # any finite POMDP
+
+* :class:`MaintenanceCase` binds the problem (:class:`CBMProblem`), its observations (the posterior
+  bank, bound to the problem's states) and its belief model (:class:`MaintenancePOMDP`, built once on
+  first use: ``case.pomdp``). :func:`load_case` reads one from a config, :func:`example` gives a
+  shipped one, :meth:`MaintenanceCase.from_problem` wraps a problem and a bank.
+* :func:`solve` takes a case, a :class:`MaintenancePOMDP` or a :class:`FinitePOMDP`; ``method`` picks
+  the solver from the registry (:data:`METHODS`: ``auto``, ``pbvi``, ``hsvi``, ``sarsop``, ``lp-mdp``,
+  ``grid-lp``, ``all``) and the keyword settings are its fields (:func:`solver_settings`), checked when
+  the solver is built; an unknown setting is refused with one line naming it. Every method returns
+  the same :class:`SolveResult`.
+* :func:`evaluate` (``method="exact"`` or ``"mc"``) returns one row per policy; policies are objects
+  (:class:`TBR`, :class:`CBR1`, :class:`POMDPPolicy`, ...) or specs (:func:`parse_policy_spec`).
+* :func:`optimize` finds the exact optimum of a one-parameter family (``tbr``, ``tbi``, ``cbr1``,
+  ``cbr2``).
+
+The solver classes (:class:`RenewalPBVI`, :class:`HSVI`, ...) are the registry's configurations: frozen
+dataclasses of settings with ``solve(model)``; ``solve(case, "pbvi", **settings)`` builds and runs one.
+
+Subpackages by role (``docs/architecture.md`` has the diagram); each module imports only those above
+it in this table, so there is no import cycle:
 
 ================ ==================================================================================
 module           what it holds
@@ -10,19 +39,22 @@ module           what it holds
                  reaches failure, costs, inspection quality, objective), ``State``/``Action`` enums
 ``results``      :class:`Status`, :class:`SolveResult`, :class:`Estimate`, warnings and errors
 ``protocols``    the one :class:`Policy` protocol, the one :class:`Solver` protocol, the MC hook
+``finite/``      the generic finite (PO)MDP toolkit: model, ``.pomdp``/``.alpha`` I/O, PBVI, HSVI,
+                 alpha-vector policy, Freudenthal grid, grid bounds, sparse MDP + LPs
 ``observe/``     posterior banks over any labels, observation sources (bank, confusion matrix,
                  none), the observation model, :class:`MaintenancePOMDP` (belief filter),
-                 estimation of the transition matrix from histories (EM)
+                 estimation of the transition matrix from histories (EM), maintenance logs, fits
 ``policies/``    TBR, TBI, CBR0-2, RTF, oracle (``heuristics``); the POMDP belief policy; the grid
-                 controller; their compiled belief kernels
-``evaluation/``  exact renewal-reward evaluation, Monte Carlo (+ numba kernels), tau/eta optimisers,
-                 several policies side by side (``compare``)
-``solvers/``     the method registry (``registry``: :func:`solve`), Dinkelbach / renewal PBVI, the
-                 grid LP bound, the information bounds, the combined certificate, finite-POMDP methods
-``finite/``      the generic finite (PO)MDP toolkit: model, ``.pomdp``/``.alpha`` I/O, PBVI,
-                 alpha-vector policy, Freudenthal grid, grid bounds, sparse MDP + LPs
+                 controller; explanations; fleet decisions; their compiled belief kernels
+``evaluation/``  exact renewal-reward evaluation, Monte Carlo (+ numba kernels), tau/eta optimisers
+``solvers/``     the method registry (``registry``), Dinkelbach / renewal PBVI, HSVI, SARSOP, the
+                 grid LP bound, the information bounds, the combined certificate, discounted and
+                 finite-POMDP methods
 ``specs``        the policy-spec table (``tbr:tau=4``, ``cbr1:eta=0.4``, ``pomdp:file=...``)
-``case``         a problem and its observations read from one config; the shipped examples
+``maintenance_chain`` the maintenance chain as a flat finite POMDP (``.pomdp`` export)
+``case``         :class:`MaintenanceCase`: a problem, its observations and belief model, bound once;
+                 read from one config; the shipped examples
+``api``          the way in: :func:`solve`, :func:`evaluate`, :func:`optimize`
 ================ ==================================================================================
 
 The names below import from :mod:`cbm_pomdp` directly; each is imported on first use
@@ -32,151 +64,33 @@ The names below import from :mod:`cbm_pomdp` directly; each is imported on first
 from __future__ import annotations
 
 import importlib
-import warnings
-
-__all__ = [
-    "CBR0",
-    "CBR1",
-    "EXAMPLES",
-    "CBR2",
-    "FAILED",
-    "FAULTS",
-    "SARSOP",
-    "SOLUTION_PRESENT",
-    "STATE_NAMES",
-    "TBI",
-    "TBR",
-    "Action",
-    "AlphaVectorPolicy",
-    "CBMProblem",
-    "CBMWarning",
-    "CombinedBounds",
-    "EMResult",
-    "Estimate",
-    "Evaluation",
-    "FinitePOMDP",
-    "FreudenthalGrid",
-    "GridLP",
-    "GridPolicy",
-    "HSVI",
-    "Histories",
-    "InformationBounds",
-    "MCEvaluation",
-    "MaintenanceCase",
-    "MaintenancePOMDP",
-    "ObservationSource",
-    "OptimizeResult",
-    "Oracle",
-    "ObservationModel",
-    "PBVI",
-    "POMDPPolicy",
-    "Policy",
-    "PomdpFormatError",
-    "PosteriorBank",
-    "RenewalHSVI",
-    "RenewalPBVI",
-    "RenewalSARSOP",
-    "RunToFailure",
-    "SolveResult",
-    "Solver",
-    "SolverError",
-    "SparseMDP",
-    "State",
-    "Status",
-    "average_cost_lp",
-    "default_bank",
-    "default_policies",
-    "discounted_grid_bound",
-    "discounted_lp",
-    "estimate_transition",
-    "evaluate",
-    "evaluate_exact",
-    "evaluate_mc",
-    "example",
-    "full_information",
-    "grid_bound_table",
-    "inspection_only",
-    "load_case",
-    "make_solver",
-    "optimize",
-    "parse_policy_spec",
-    "read_alpha",
-    "read_pomdp",
-    "register_policy_kind",
-    "simulate_cycles",
-    "simulate_histories",
-    "solve",
-    "solve_cbm",
-    "solve_grid_lp",
-    "solve_mdp_lp",
-    "synthetic_bank",
-    "write_alpha",
-    "write_pomdp",
-]
 
 #: Every public name -> its module, imported on first use (numpy, pandas, numba and cvxpy load with
 #: them; ``cbm --help`` and the command line's start-up import none of them).
 _LAZY = {
-    "Action": "model",
-    "AlphaVectorPolicy": "finite.alpha",
-    "CBMProblem": "model",
-    "CBMWarning": "results",
-    "CBR0": "policies.heuristics",
-    "CBR1": "policies.heuristics",
-    "CBR2": "policies.heuristics",
-    "EMResult": "observe.estimation",
-    "Estimate": "results",
-    "Evaluation": "evaluation.exact",
-    "FAILED": "results",
-    "FAULTS": "model",
-    "FinitePOMDP": "finite.model",
-    "Histories": "observe.estimation",
-    "MaintenancePOMDP": "observe.belief",
-    "ObservationModel": "observe.observation",
-    "OptimizeResult": "evaluation.optimize",
-    "Oracle": "policies.heuristics",
-    "Policy": "protocols",
-    "PomdpFormatError": "finite.pomdp_io",
-    "PosteriorBank": "observe.bank",
-    "RunToFailure": "policies.heuristics",
-    "SOLUTION_PRESENT": "results",
-    "STATE_NAMES": "model",
-    "SolveResult": "results",
-    "Solver": "protocols",
-    "SolverError": "results",
-    "State": "model",
-    "Status": "results",
-    "TBI": "policies.heuristics",
-    "TBR": "policies.heuristics",
-    "default_bank": "observe.bank",
-    "estimate_transition": "observe.estimation",
-    "evaluate_exact": "evaluation.exact",
-    "optimize": "evaluation.optimize",
-    "read_alpha": "finite.pomdp_io",
-    "read_pomdp": "finite.pomdp_io",
-    "simulate_histories": "observe.estimation",
-    "synthetic_bank": "observe.bank",
-    "write_alpha": "finite.pomdp_io",
-    "write_pomdp": "finite.pomdp_io",
-    "MCEvaluation": "evaluation.montecarlo", "evaluate_mc": "evaluation.montecarlo",
-    "simulate_cycles": "evaluation.montecarlo",
-    "evaluate": "evaluation.compare",
-    "POMDPPolicy": "policies.belief_policy", "GridPolicy": "policies.grid_policy",
+    "MaintenanceCase": "case", "load_case": "case", "example": "case", "EXAMPLES": "case", "solve": "api",
+    "evaluate": "api", "optimize": "api", "solver_settings": "api", "METHODS": "solvers.registry",
+    "CBMProblem": "model", "State": "model", "Action": "model", "STATE_NAMES": "model", "FAULTS": "model",
+    "SolveResult": "results", "Status": "results", "Estimate": "results", "CBMWarning": "results",
+    "SolverError": "results", "SOLUTION_PRESENT": "results", "FAILED": "results", "Evaluation": "evaluation.exact",
+    "MCEvaluation": "evaluation.montecarlo", "OptimizeResult": "evaluation.optimize",
+    "simulate_cycles": "evaluation.montecarlo", "Policy": "protocols", "Solver": "protocols",
+    "PosteriorBank": "observe.bank", "default_bank": "observe.bank", "synthetic_bank": "observe.bank",
+    "ObservationModel": "observe.observation", "ObservationSource": "observe.source",
+    "MaintenancePOMDP": "observe.belief", "Histories": "observe.estimation", "EMResult": "observe.estimation",
+    "estimate_transition": "observe.estimation", "simulate_histories": "observe.estimation",
+    "TBR": "policies.heuristics", "TBI": "policies.heuristics", "CBR0": "policies.heuristics",
+    "CBR1": "policies.heuristics", "CBR2": "policies.heuristics", "RunToFailure": "policies.heuristics",
+    "Oracle": "policies.heuristics", "POMDPPolicy": "policies.belief_policy", "GridPolicy": "policies.grid_policy",
     "default_policies": "specs", "parse_policy_spec": "specs", "register_policy_kind": "specs",
-    "PBVI": "finite.pbvi", "FreudenthalGrid": "finite.grid", "discounted_grid_bound": "finite.grid_bound",
-    "SparseMDP": "finite.lp_mdp", "average_cost_lp": "finite.lp_mdp", "discounted_lp": "finite.lp_mdp",
-    "solve_mdp_lp": "finite.lp_mdp",
-    "solve": "solvers.registry", "make_solver": "solvers.registry", "solve_cbm": "solvers.registry",
     "RenewalPBVI": "solvers.pbvi", "RenewalHSVI": "solvers.hsvi_renewal", "RenewalSARSOP": "solvers.hsvi_renewal",
-    "HSVI": "finite.hsvi", "SARSOP": "finite.hsvi", "GridLP": "solvers.grid_lp", "solve_grid_lp": "solvers.grid_lp",
-    "grid_bound_table": "solvers.grid_lp", "CombinedBounds": "solvers.combined",
-    "InformationBounds": "solvers.info_bounds", "full_information": "solvers.info_bounds",
-    "inspection_only": "solvers.info_bounds",
-    "EXAMPLES": "case", "MaintenanceCase": "case", "example": "case", "load_case": "case",
-    "ObservationSource": "observe.source",
+    "GridLP": "solvers.grid_lp", "InformationBounds": "solvers.info_bounds", "CombinedBounds": "solvers.combined",
+    "PBVI": "finite.pbvi", "HSVI": "finite.hsvi", "SARSOP": "finite.hsvi", "FinitePOMDP": "finite.model",
+    "AlphaVectorPolicy": "finite.alpha", "FreudenthalGrid": "finite.grid", "PomdpFormatError": "finite.pomdp_io",
+    "read_pomdp": "finite.pomdp_io", "write_pomdp": "finite.pomdp_io", "read_alpha": "finite.pomdp_io",
+    "write_alpha": "finite.pomdp_io",
 }
-#: Former names -> (module, current name): still importable, with a DeprecationWarning.
-_DEPRECATED = {"BeliefDynamics": ("observe.belief", "MaintenancePOMDP")}
+__all__ = sorted(_LAZY)
 
 
 def __dir__() -> list[str]:
@@ -186,8 +100,4 @@ def __dir__() -> list[str]:
 def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(f"cbm_pomdp.{_LAZY[name]}"), name)
-    if name in _DEPRECATED:
-        module, new = _DEPRECATED[name]
-        warnings.warn(f"cbm_pomdp.{name} is deprecated; use cbm_pomdp.{new}", DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module(f"cbm_pomdp.{module}"), new)
     raise AttributeError(f"module 'cbm_pomdp' has no attribute {name!r}")

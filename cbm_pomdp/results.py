@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -126,12 +125,6 @@ class SolveResult:
             return math.nan
         scale = max(abs(self.upper), abs(self.lower))
         return gap / scale if scale > 0 else 0.0
-
-    @property
-    def gap(self) -> float:
-        """Deprecated: :attr:`abs_gap` (``gap`` meant absolute here and relative elsewhere)."""
-        warnings.warn("SolveResult.gap is deprecated: use abs_gap or rel_gap", DeprecationWarning, stacklevel=2)
-        return self.abs_gap
 
     def to_dict(self) -> dict[str, Any]:
         return {

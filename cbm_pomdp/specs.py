@@ -15,9 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from cbm_common import InputError
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import default_bank
-from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_common.deprecation import deprecated
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.heuristics import CBR0, CBR1, CBR2, TBI, TBR, Oracle, RunToFailure
 from cbm_pomdp.protocols import Policy
@@ -114,19 +112,19 @@ def default_policies() -> list[Policy]:
 
 
 class _UnsolvedPOMDP:
-    """``pomdp`` without a file: solved on the fly once the problem and bank are known (:meth:`resolve`)."""
+    """``pomdp`` without a file: solved on the fly on the case it is evaluated on (:meth:`resolve`)."""
 
     name = "POMDP"
 
-    def __init__(self, gap: float, time_limit: float) -> None:
-        self.gap, self.time_limit = gap, time_limit
+    def __init__(self, rel_gap: float, time_limit: float) -> None:
+        self.rel_gap, self.time_limit = rel_gap, time_limit
 
-    def resolve(self, problem: CBMProblem, bank: Any) -> POMDPPolicy:
-        pomdp = MaintenancePOMDP.from_bank(problem, bank if bank is not None else default_bank())
-        return RenewalPBVI(rel_gap=self.gap, time_limit=self.time_limit).solve(pomdp).policy
+    def resolve(self, case: Any) -> POMDPPolicy:
+        """The policy of the case's belief model (``case.pomdp``: a :class:`~cbm_pomdp.case.MaintenanceCase`)."""
+        return RenewalPBVI(rel_gap=self.rel_gap, time_limit=self.time_limit).solve(case.pomdp).policy
 
     def _unresolved(self, *args: Any) -> Any:
-        raise InputError("policy", "pomdp", "resolve(problem, bank) the on-the-fly POMDP policy before use")
+        raise InputError("policy", "pomdp", "resolve(case) the on-the-fly POMDP policy before use")
 
     initial_info = action = update = _unresolved
 
@@ -143,6 +141,8 @@ def _pomdp_from_spec(params: dict[str, str]) -> Any:
         return POMDPPolicy.load(params["file"])
     if "gap" in params and "rel_gap" in params:
         raise InputError("policy", "pomdp", "give rel_gap (or its old name gap), not both")
+    if "gap" in params:
+        deprecated("the policy spec parameter pomdp:gap", "pomdp:rel_gap", "0.2.0")
     try:
         gap = float(params.get("rel_gap", params.get("gap", 1e-3)))
         tl = float(params.get("time_limit", 60.0))

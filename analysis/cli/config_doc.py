@@ -11,7 +11,7 @@ from typing import Any
 
 import tomli_w
 
-from cbm_pomdp.model import CBMProblem
+from cbm_pomdp import CBMProblem
 
 __all__ = ["default_config", "default_config_toml", "dumps"]
 

@@ -15,7 +15,7 @@ __all__ = ["load_case"]
 def load_case(config: Path | None, bank: Path | None = None) -> Any:
     """The case of ``--config`` (problem and ``[observation]``) with the bank of ``--bank`` if given
     (it overrides the config's bank); without ``--config`` the paper's case."""
-    from cbm_pomdp.case import load_case as _load_case
-    from cbm_pomdp.observe.bank import PosteriorBank
+    from cbm_pomdp import PosteriorBank
+    from cbm_pomdp import load_case as _load_case
 
     return _load_case(config, None if bank is None else PosteriorBank.read(bank))

@@ -19,7 +19,7 @@ from typing import Any
 import typer
 
 from cbm_common import InputError
-from cbm_pomdp.results import SolverError
+from cbm_pomdp import SolverError
 
 __all__ = [
     "BankOpt",
@@ -75,7 +75,7 @@ def reported(clear: bool = False) -> bool:
 
 
 #: Library parameter names whose command-line option is named otherwise (parameter -> option name).
-PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy"}
+PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy", "family": "policy"}
 
 BUG_HINT = ("this is a bug in cbm-pomdp, not a problem with your input: rerun with `cbm --debug ...` and "
             "report the traceback")

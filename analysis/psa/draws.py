@@ -49,12 +49,8 @@ import pandas as pd
 
 from analysis.sweeps.grid import SweepSettings, apply_params, bank_digest, evaluate_point, point_seed
 from cbm_common import InputError, as_seed_sequence
-from cbm_pomdp.case import MaintenanceCase
-from cbm_pomdp.evaluation.exact import evaluate_exact
-from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.model import CBMProblem, number_matrix
-from cbm_pomdp.observe.source import ObservationSource
-from cbm_pomdp.policies import heuristics as H
+from cbm_pomdp import CBR0, CBR1, CBR2, TBI, TBR, CBMProblem, MaintenanceCase, ObservationSource, RunToFailure, evaluate
+from cbm_pomdp.model import number_matrix
 
 __all__ = [
     "COST_KEYS", "DISTRIBUTIONS", "FAMILIES", "PSA_KEYS", "STREAMS", "CostDistribution", "PSAResult",
@@ -441,15 +437,16 @@ def _evaluate(problem: CBMProblem, src: ObservationSource, settings: PSASettings
         res = core.pomdp(prob, src.bank, st, solver_ss, _observation(src))
         row.update(g_pomdp=float(res.upper), pomdp_lower=float(res.lower), pomdp_rel_gap=float(res.rel_gap),
                    pomdp_status=str(res.status.value), pomdp_iter=int(res.n_iter))
-    row["g_RTF"] = _objective(prob, evaluate_exact(prob, H.RunToFailure(), src.bank))
+    row["g_RTF"] = _objective(prob, evaluate(MaintenanceCase(prob, src), "rtf").iloc[0])
     row["param_RTF"] = math.nan
     for k in ("winner", "best_heuristic", "g_best_heuristic", "seconds"):
         row.pop(k, None)
     return row, res, prob
 
 
-def _objective(problem: CBMProblem, ev: Any) -> float:
-    return float(ev.cost_rate if problem.discount is None else ev.value)
+def _objective(problem: CBMProblem, row: Any) -> float:
+    """The objective of an evaluation row: the cost rate, or the expected discounted cost."""
+    return float(row["cost_rate"] if problem.discount is None else row["value"])
 
 
 def base_case(case: MaintenanceCase, settings: PSASettings) -> BaseCase:
@@ -458,9 +455,9 @@ def base_case(case: MaintenanceCase, settings: PSASettings) -> BaseCase:
         raise InputError("--pomdp", True, "the per-draw POMDP solver (as in cbm sweep) is average-cost; for a "
                          "discounted problem use --no-pomdp")
     row, res, _ = _evaluate(case.problem, case.source, settings, as_seed_sequence(settings.seed))
-    pol = {"TBR": H.TBR(int(row["param_TBR"])), "TBI": H.TBI(int(row["param_TBI"])), "CBR0": H.CBR0(),
-           "CBR1": H.CBR1(float(row["param_CBR1"])), "CBR2": H.CBR2(float(row["param_CBR2"])),
-           "RTF": H.RunToFailure()}
+    pol = {"TBR": TBR(int(row["param_TBR"])), "TBI": TBI(int(row["param_TBI"])), "CBR0": CBR0(),
+           "CBR1": CBR1(float(row["param_CBR1"])), "CBR2": CBR2(float(row["param_CBR2"])),
+           "RTF": RunToFailure()}
     return BaseCase(row, pol, None if res is None else res.policy)
 
 
@@ -479,14 +476,15 @@ def evaluate_draw(case: MaintenanceCase, spec: PSASpec, base: BaseCase, settings
         for k, s in enumerate(prob.alive):
             for j, lab in enumerate(src.labels):
                 row[f"Z[{s}][{lab}]"] = float(src.matrix[k, j])
-    for fam, pol in base.policies.items():
-        row[f"f_{fam}"] = _objective(prob, evaluate_exact(prob, pol, src.bank))
+    drawn = MaintenanceCase(prob, src)
+    fixed = evaluate(drawn, list(base.policies.values()))
+    for fam, (_, ev) in zip(base.policies, fixed.iterrows(), strict=True):
+        row[f"f_{fam}"] = _objective(prob, ev)
     row["f_POMDP"] = row["f_POMDP_hw"] = math.nan
     if base.pomdp is not None:
-        mc_ss = mc_seed(settings.seed)
-        ev = evaluate_mc(prob, base.pomdp, src.bank, cycles=int(settings.mc_cycles), seed=mc_ss)
-        est = ev.value_est
-        row["f_POMDP"], row["f_POMDP_hw"] = float(est.mean), float(est.half_width)
+        ev = evaluate(drawn, base.pomdp, "mc", cycles=int(settings.mc_cycles), seed=mc_seed(settings.seed)).iloc[0]
+        head = "cost_rate" if prob.discount is None else "value"
+        row["f_POMDP"], row["f_POMDP_hw"] = float(ev[head]), float(ev[f"{head}_half_width"])
     row["seconds"] = time.perf_counter() - t0
     return row
 

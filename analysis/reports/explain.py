@@ -110,7 +110,7 @@ def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_
     check, which runs (``mc_cycles`` cycles, both policies on the same seed) only when the distance is
     not exact. ``progress``: a bar over the stages on stderr (a terminal only)."""
     from cbm_common.progress import progress_bar
-    from cbm_pomdp.evaluation.optimize import optimize
+    from cbm_pomdp import MaintenanceCase, ObservationSource, evaluate, optimize
     from cbm_pomdp.policies import explain as E
 
     pomdp = policy.pomdp
@@ -128,15 +128,14 @@ def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_
         bar.update()
         mc = None
         if not (dist.policy.exact and dist.rule_eval.exact) and case is not None and mc_cycles > 0:
-            from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-
             bar.set_postfix_str("Monte Carlo check")
-            er = evaluate_mc(case.problem, rule, case.bank, cycles=mc_cycles, seed=seed)
-            ep = evaluate_mc(case.problem, policy, case.bank, cycles=mc_cycles, seed=seed)
-            mc = {"cycles": int(mc_cycles), "seed": seed, "rule": er.cost_rate, "rule_hw": er.cost_rate_half_width,
-                  "policy": ep.cost_rate, "policy_hw": ep.cost_rate_half_width}
+            er, ep = (r for _, r in evaluate(case, [rule, policy], "mc", cycles=mc_cycles, seed=seed).iterrows())
+            mc = {"cycles": int(mc_cycles), "seed": seed, "rule": float(er["cost_rate"]),
+                  "rule_hw": float(er["cost_rate_half_width"]), "policy": float(ep["cost_rate"]),
+                  "policy_hw": float(ep["cost_rate_half_width"])}
         bar.update()
-        tau = int(optimize(policy.problem, "tbr").value)  # the best age replacement (exact; needs no bank)
+        # the best age replacement of the policy's own problem (exact; TBR reads no observation)
+        tau = int(optimize(MaintenanceCase(policy.problem, ObservationSource.none(policy.problem)), "tbr").value)
         bar.update()
     finally:
         bar.close()

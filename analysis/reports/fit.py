@@ -2,7 +2,7 @@
 
 **Robustness.** The policy an analyst would deploy is solved on the estimate: the best of the
 optimisable heuristics (TBR, TBI and, with condition monitoring, CBR1 and CBR2), each at its exact
-optimum (:func:`cbm_pomdp.evaluation.optimize.optimize`). Each bootstrap resample ``b`` gives another
+optimum (:func:`cbm_pomdp.optimize`). Each bootstrap resample ``b`` gives another
 plausible model ``P_b`` (and ``Z_b`` when the confusion matrix was fitted). Under it the deployed
 policy costs ``g_b`` (exact evaluation) while the best heuristic of the same families solved on
 ``P_b`` costs ``g*_b``: the regret ``g_b - g*_b >= 0`` is what the estimation error costs if ``P_b``
@@ -28,7 +28,7 @@ import pandas as pd
 from analysis.output.figures import new_figure, save_png
 from analysis.output.render import Report, ReportSection
 from cbm_common.progress import progress_bar
-from cbm_pomdp.case import MaintenanceCase
+from cbm_pomdp import MaintenanceCase, ObservationSource, PosteriorBank, evaluate, optimize, solve
 from cbm_pomdp.observe.fit import FitResult
 
 __all__ = ["estimate_tables", "fit_report", "pomdp_robustness", "robustness", "weak_rows"]
@@ -94,13 +94,22 @@ def _families(case: MaintenanceCase) -> tuple[str, ...]:
     return ("tbr", "tbi") if case.source.kind == "none" else ("tbr", "tbi", "cbr1", "cbr2")
 
 
+def _value(row: Any) -> float:
+    """The objective of an evaluation row (the cost rate, or the expected discounted cost)."""
+    return float(row["value"] if "value" in row else row["cost_rate"])
+
+
 def _regret_task(args: tuple) -> tuple[float, dict[str, float]]:
     """One resample (a worker's task): the deployed policy's exact cost and each family's optimum."""
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.optimize import optimize
+    resampled, policy, fams = args
+    return (_value(evaluate(resampled, policy).iloc[0]),
+            {k: optimize(resampled, k).evaluation.value for k in fams})
 
-    prob, bank, policy, fams = args
-    return evaluate_exact(prob, policy, bank).value, {k: optimize(prob, k, bank).evaluation.value for k in fams}
+
+def _confusion_case(problem: Any, Z: np.ndarray, case: MaintenanceCase) -> MaintenanceCase:
+    """``problem`` observed through the confusion matrix ``Z`` over the case's labels."""
+    bank = PosteriorBank.from_confusion(Z, case.bank.labels, problem.alive, case.bank.label_states)
+    return MaintenanceCase(problem, ObservationSource("confusion", bank, matrix=Z), case.name)
 
 
 def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True,
@@ -111,21 +120,16 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True,
     evaluations: the result does not depend on it)."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from cbm_pomdp.evaluation.optimize import optimize
-    from cbm_pomdp.observe.bank import PosteriorBank
-
     fams = _families(case)
-    base_bank = case.bank.bind(fit.problem)
-    if fit.fit_confusion:
-        base_bank = PosteriorBank.from_confusion(fit.emission, case.bank.labels, fit.problem.alive,
-                                                 case.bank.label_states)
-    opts = {k: optimize(fit.problem, k, base_bank) for k in fams}
+    estimate = (_confusion_case(fit.problem, fit.emission, case) if fit.fit_confusion
+                else case.with_problem(fit.problem))
+    opts = {k: optimize(estimate, k) for k in fams}
     best_kind = min(opts, key=lambda k: opts[k].evaluation.value)
     policy = opts[best_kind].policy
     cases = {b: _resample_case(fit, case, b) for b in range(fit.bootstrap)}
     skipped = sum(rc is None for rc in cases.values())  # a chain that never fails from some state: no finite cost
     valid = [b for b, rc in cases.items() if rc is not None]
-    tasks = [(cases[b][0], cases[b][1], policy, fams) for b in valid]
+    tasks = [(cases[b], policy, fams) for b in valid]
     bar = progress_bar(total=len(tasks), enabled=progress, desc="robustness", unit="resample")
     results = []
     try:
@@ -163,11 +167,9 @@ def robustness(fit: FitResult, case: MaintenanceCase, progress: bool = True,
     return summary, frame
 
 
-def _resample_case(fit: FitResult, case: MaintenanceCase, b: int):
-    """The problem, bank and POMDP observation model of resample ``b`` (``None`` if its chain is invalid)."""
+def _resample_case(fit: FitResult, case: MaintenanceCase, b: int) -> MaintenanceCase | None:
+    """The case of resample ``b``: its problem, bank and belief model (``None`` if its chain is invalid)."""
     from cbm_common import InputError
-    from cbm_pomdp.observe.bank import PosteriorBank
-    from cbm_pomdp.observe.observation import ObservationModel
 
     m = fit.problem.n_alive
     P = np.array(fit.boot_transition[b])
@@ -178,10 +180,8 @@ def _resample_case(fit: FitResult, case: MaintenanceCase, b: int):
     except InputError:
         return None
     if fit.fit_confusion:
-        Z = fit.boot_emission[b]
-        return (prob, PosteriorBank.from_confusion(Z, case.bank.labels, prob.alive, case.bank.label_states),
-                ObservationModel.confusion(Z, case.bank.labels))
-    return prob, case.bank.bind(prob), case.source.observation_model()
+        return _confusion_case(prob, fit.boot_emission[b], case)
+    return case.with_problem(prob)
 
 
 def pomdp_robustness(fit: FitResult, case: MaintenanceCase, draws: int, gap: float = 0.01, time_limit: float = 30.0,
@@ -190,18 +190,12 @@ def pomdp_robustness(fit: FitResult, case: MaintenanceCase, draws: int, gap: flo
     """The POMDP policy solved on the estimate (PBVI to ``gap``) and its regret under the first ``draws``
     resamples: its Monte Carlo cost under resample ``b`` (``cycles`` cycles, the same streams for every
     resample) minus the upper bound of the POMDP solved on ``b`` (its own optimum, within ``gap``)."""
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.observe.observation import ObservationModel
-    from cbm_pomdp.solvers.registry import make_solver
+    def solved(c: MaintenanceCase):
+        return solve(c, "pbvi", rel_gap=gap, time_limit=time_limit, seed=seed)
 
-    def solve(problem, obs):
-        pomdp = MaintenancePOMDP(problem, obs)
-        return make_solver("pbvi", pomdp, rel_gap=gap, time_limit=time_limit, seed=seed).solve(pomdp)
-
-    obs = ObservationModel.confusion(fit.emission, case.bank.labels) if fit.fit_confusion else \
-        case.source.observation_model()
-    sol = solve(fit.problem, obs)
+    estimate = (_confusion_case(fit.problem, fit.emission, case) if fit.fit_confusion
+                else case.with_problem(fit.problem))
+    sol = solved(estimate)
     rows, skipped = [], 0
     for b in progress_bar(range(min(int(draws), fit.bootstrap)), enabled=progress, desc="POMDP robustness",
                           unit="resample"):
@@ -209,12 +203,13 @@ def pomdp_robustness(fit: FitResult, case: MaintenanceCase, draws: int, gap: flo
         if rc is None:
             skipped += 1
             continue
-        prob, bank, obs_b = rc
-        mc = evaluate_mc(prob, sol.policy, bank, cycles=cycles, seed=seed)
-        own = solve(prob, obs_b)
-        rows.append({"resample": b, "cost": mc.value, "cost_half_width": mc.value_half_width,
-                     "optimum_lower": own.lower, "optimum_upper": own.upper, "regret": mc.value - own.upper,
-                     "relative_regret": (mc.value - own.upper) / own.upper})
+        mc = evaluate(rc, sol.policy, "mc", cycles=cycles, seed=seed).iloc[0]
+        head = "value" if "value" in mc else "cost_rate"
+        cost, hw = float(mc[head]), float(mc[f"{head}_half_width"])
+        own = solved(rc)
+        rows.append({"resample": b, "cost": cost, "cost_half_width": hw,
+                     "optimum_lower": own.lower, "optimum_upper": own.upper, "regret": cost - own.upper,
+                     "relative_regret": (cost - own.upper) / own.upper})
     frame = pd.DataFrame(rows, columns=["resample", "cost", "cost_half_width", "optimum_lower", "optimum_upper",
                                         "regret", "relative_regret"])
     summary: dict[str, Any] = {"policy": "POMDP", "cost_on_estimate_lower": float(sol.lower),

@@ -256,10 +256,11 @@ def _pomdp_model(case: Any, etas: Sequence[float]) -> Any:
     optimised etas, without smoothing: every CBR policy of the report is then a policy of the POMDP and
     the POMDP optimum <= every heuristic exactly (as in ``cbm reproduce``)."""
     if case.source.kind != "bank":
-        return case.pomdp()
+        return case.pomdp
     from cbm_pomdp.observe.observation import ETA_GRID
 
-    return case.pomdp(kind="bins", edges=sorted(set(ETA_GRID) | {float(e) for e in etas}), smoothing=0.0)
+    edges = sorted(set(ETA_GRID) | {float(e) for e in etas})
+    return case.with_observation(kind="bins", edges=edges, smoothing=0.0).pomdp
 
 
 def _model_dict(problem: Any) -> dict[str, Any]:

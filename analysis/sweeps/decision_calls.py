@@ -1,7 +1,9 @@
 """The sweep's calls into the decision core, in one place (optimisers, POMDP solver, information bounds).
 
 :func:`analysis.sweeps.grid.evaluate_point` only talks to these three functions, so the sweep's row
-schema does not depend on the core's call signatures.
+schema does not depend on the core's call signatures. Each goes through the decision layer's way in
+(:func:`cbm_pomdp.evaluate`, :func:`cbm_pomdp.optimize`, :func:`cbm_pomdp.solve`) on the point's
+:class:`~cbm_pomdp.case.MaintenanceCase`.
 """
 
 from __future__ import annotations
@@ -11,16 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from cbm_pomdp.evaluation import exact
-from cbm_pomdp.evaluation.optimize import optimize
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
-from cbm_pomdp.observe.belief import MaintenancePOMDP
-from cbm_pomdp.policies import heuristics as policies
-from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
-from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from cbm_pomdp import CBMProblem, MaintenanceCase, PosteriorBank, evaluate, optimize, solve
 
 __all__ = ["information_bounds", "optimised", "pomdp"]
+
+
+def _case(problem: CBMProblem, bank: PosteriorBank, observation: Any = None) -> MaintenanceCase:
+    """The point's case: ``bank`` bound to ``problem`` (a no-op when it already is, as for every point of
+    one sweep), and ``observation`` as the belief model's observation model when given."""
+    return MaintenanceCase.from_problem(problem, bank, observation)
 
 
 def optimised(
@@ -28,31 +29,27 @@ def optimised(
 ) -> tuple[float, float]:
     """``(parameter, objective)`` of policy ``kind`` at its optimum (NaN parameter for CBR0): the exact
     cost rate, or for a discounted problem the expected discounted cost (the evaluation's ``value``)."""
-
+    case = _case(problem, bank)
     if kind == "CBR0":
-        return math.nan, _objective(problem, exact.evaluate_exact(problem, policies.CBR0(), bank, persistent))
-
-    res = optimize(problem, kind.lower(), bank, persistent=persistent, tau_max=tau_max)
-    return float(res.value), _objective(problem, res.evaluation)
-
-
-def _objective(problem: CBMProblem, evaluation: Any) -> float:
-    return float(evaluation.cost_rate if problem.discount is None else evaluation.value)
+        row = evaluate(case, "cbr0", persistent=persistent).iloc[0]
+        return math.nan, float(row["cost_rate"] if problem.discount is None else row["value"])
+    res = optimize(case, kind.lower(), persistent=persistent, tau_max=tau_max)
+    return float(res.value), float(res.evaluation.cost_rate if problem.discount is None else res.evaluation.value)
 
 
 def information_bounds(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence):
-    """``(g_oracle, g_no_diag)``: the full-information optimum, and inspections without diagnostics."""
-
-    return float(full_information(problem).value), float(inspection_only(problem).value)
+    """``(g_oracle, g_no_diag)``: the full-information optimum, and inspections without diagnostics
+    (the ``lp-mdp`` method's bracket; average cost only, so NaN for a discounted problem)."""
+    if problem.discount is not None:
+        return math.nan, math.nan
+    res = solve(_case(problem, bank), "lp-mdp")
+    return float(res.extra.get("full_information", res.value)), float(res.extra.get("inspection_only", math.nan))
 
 
 def pomdp(problem: CBMProblem, bank: PosteriorBank, settings: Any, seed: np.random.SeedSequence,
           observation: Any = None):
     """The POMDP optimum (a :class:`~cbm_pomdp.results.SolveResult` with lower and upper bounds);
     ``observation`` is the observation model (default: estimated from ``bank``)."""
-
-    solver = RenewalPBVI(rel_gap=settings.pomdp_gap, time_limit=settings.pomdp_time_limit_s,
-                         seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))
-    model = MaintenancePOMDP.from_bank(problem, bank) if observation is None else MaintenancePOMDP(problem, observation)
-    return solver.solve(model)
-
+    return solve(_case(problem, bank, observation), "pbvi", rel_gap=settings.pomdp_gap,
+                 time_limit=settings.pomdp_time_limit_s,
+                 seed=int(seed.generate_state(1, np.uint64)[0] >> np.uint64(1)))

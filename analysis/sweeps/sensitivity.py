@@ -47,8 +47,7 @@ from analysis.sweeps.grid import (
     sweep_points,
 )
 from cbm_common import InputError
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp import CBMProblem, PosteriorBank
 
 __all__ = [
     "HEURISTICS",

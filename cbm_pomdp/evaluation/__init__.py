@@ -7,6 +7,8 @@ module              what it holds
 ``montecarlo``      :func:`evaluate_mc` (common random numbers, delta-method CI, any policy)
 ``_mc_kernels``     numba cycle loops of the Monte Carlo evaluator
 ``optimize``        exact optimum of tau (TBR, TBI) and eta (CBR1, CBR2; every piece of the bank)
-``compare``         several policies side by side (:func:`evaluate_policies`, :func:`evaluate`)
 =================== ==========================================================================
+
+Several policies side by side on a case: :func:`cbm_pomdp.evaluate` (:mod:`cbm_pomdp.api`), one
+row per policy; the optimisers on a case: :func:`cbm_pomdp.optimize`.
 """

@@ -1,4 +1,6 @@
-"""``solve_auto``: one entry point that picks the method for a finite POMDP and certifies when it can.
+"""The ``auto`` method of a finite POMDP: it picks the method and certifies when it can.
+
+:class:`~cbm_pomdp.solvers.finite_methods.FiniteAuto` (``cbm_pomdp.solve(model, "auto")``) runs it.
 
 The rule (measured on the benchmark suite, ``benchmarks/bench_pomdp_suite.py``):
 
@@ -27,10 +29,10 @@ from cbm_common import InputError
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.results import SolveResult, Status
 
-__all__ = ["solve_auto"]
+__all__: list[str] = []  # run through the registry: cbm_pomdp.solve(model, "auto")
 
 
-def solve_auto(model: FinitePOMDP, abs_gap: float | None = None, rel_gap: float | None = 1e-3,
+def _solve_auto(model: FinitePOMDP, abs_gap: float | None = None, rel_gap: float | None = 1e-3,
                time_limit: float = 60.0, horizon: int | None = None, seed: int = 0,
                progress: bool = False) -> SolveResult:
     """Solve ``model`` by the rule of the module docstring.

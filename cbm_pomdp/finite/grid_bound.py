@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cbm_common import InputError
-from cbm_pomdp.finite.lp_mdp import SparseMDP, discounted_lp, solve_mdp_lp
+from cbm_pomdp.finite.lp_mdp import SparseMDP, _dense_mdp_lp, discounted_lp
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import successors
 from cbm_pomdp.results import SolveResult, Status
@@ -212,7 +212,7 @@ def mdp_bound(model: FinitePOMDP, solver_opts: dict | None = None) -> SolveResul
     certified side of the discounted (or, for ``discount = 1``, multichain average) LP.
     """
     T, R, d, values = model.mdp()
-    res = solve_mdp_lp(T, R, discount=d, sense=values, start=model.start, solver_opts=solver_opts)
+    res = _dense_mdp_lp(T, R, discount=d, sense=values, start=model.start, solver_opts=solver_opts)
     if not res.success:
         return res
     if values == "reward":

@@ -100,7 +100,6 @@ __all__ = [
     "discounted_lp",
     "evaluate_average",
     "evaluate_discounted",
-    "solve_mdp_lp",
 ]
 
 #: Occupation below this (times the largest) counts as zero when reading the policy.
@@ -357,7 +356,7 @@ def discounted_lp(
                        time.perf_counter() - t0, extra=base)
 
 
-def solve_mdp_lp(
+def _dense_mdp_lp(
     P: np.ndarray,
     r: np.ndarray,
     discount: float | None = None,

@@ -78,7 +78,6 @@ __all__ = [
     "perseus_stage",
     "prune",
     "sawtooth",
-    "solve_pomdp",
     "successors",
     "transition_ops",
     "upper_backup",
@@ -376,11 +375,6 @@ class PBVI:
     def solve(self, model: FinitePOMDP) -> SolveResult:
         """Solve ``model`` from its start belief; returns a :class:`SolveResult` (see module docstring)."""
         return _Run(self, model).run()
-
-
-def solve_pomdp(model: FinitePOMDP, abs_gap: float = 1e-3, time_limit: float = 60.0, **options) -> SolveResult:
-    """Shortcut for ``PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)``."""
-    return PBVI(abs_gap=abs_gap, time_limit=time_limit, **options).solve(model)
 
 
 class _Run:

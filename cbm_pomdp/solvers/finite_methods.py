@@ -8,7 +8,7 @@ belief, in the file's own sense (reward or cost), like :class:`~cbm_pomdp.finite
   (:func:`~cbm_pomdp.finite.grid_bound.discounted_grid_bound`).
 * :class:`FiniteCombined` (``all``): PBVI (its alpha vectors: the bound on the reward side) against
   the grid LP (the other side), two independent methods, with the certified gap at the start belief.
-* :class:`FiniteAuto` (``auto``): :func:`~cbm_pomdp.finite.auto.solve_auto` (HSVI, then PBVI if HSVI has
+* :class:`FiniteAuto` (``auto``): :mod:`cbm_pomdp.finite.auto` (HSVI, then PBVI if HSVI has
   not certified, with the tightest bounds of both), or with ``horizon`` the finite-horizon value
   (:func:`~cbm_pomdp.finite.finite_horizon.finite_horizon_value`, the route for ``discount: 1`` files).
 
@@ -21,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass
 
-from cbm_pomdp.finite.auto import solve_auto
+from cbm_pomdp.finite.auto import _solve_auto
 from cbm_pomdp.finite.grid_bound import DEFAULT_MAX_POINTS, discounted_grid_bound, mdp_bound
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI
@@ -97,7 +97,7 @@ class FiniteCombined:
 
 @dataclass(frozen=True)
 class FiniteAuto:
-    """The fastest method that certifies (:func:`~cbm_pomdp.finite.auto.solve_auto`; its docstring has the rule).
+    """The fastest method that certifies (:mod:`cbm_pomdp.finite.auto`; its docstring has the rule).
 
     ``horizon`` (decisions) gives the finite-horizon value instead, for any discount (1 included).
     """
@@ -113,5 +113,5 @@ class FiniteAuto:
         check_limits(abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit)
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
-        return solve_auto(model, abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit,
+        return _solve_auto(model, abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit,
                           horizon=self.horizon, seed=self.seed, progress=self.progress)

@@ -49,7 +49,7 @@ on ``g_grid`` whatever the LP's tolerance, hence on ``g*``.
 The grid controller
 -------------------
 :class:`~cbm_pomdp.policies.grid_policy.GridPolicy` (in :mod:`cbm_pomdp.policies.grid_policy`; built here from the
-LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the barycentric lookup of the grid
+LP's bias by :class:`GridLP`) runs the exact belief filter and acts by the barycentric lookup of the grid
 MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE (and at ``b_clean`` for IN), with
 ``b . cp`` (PM) and ``c_i + b . cp`` (IN+PM); its Monte Carlo
 cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
@@ -97,7 +97,6 @@ __all__ = [
     "grid_bound_table",
     "grid_lp_size",
     "merge_symbols",
-    "solve_grid_lp",
 ]
 
 #: Default resolution of the CBM grid (certified gap <= 1 % with the default bank; docs/lp-bounds.md).
@@ -398,21 +397,6 @@ class GridLP:
         return out
 
 
-def solve_grid_lp(
-    problem: CBMProblem,
-    bank: PosteriorBank | None = None,
-    resolution: int = DEFAULT_RESOLUTION,
-    obs: ObservationModel | None = None,
-    solver_opts: dict | None = None,
-    memory_bytes: int | None = None,
-) -> SolveResult:
-    """``GridLP(resolution, memory_bytes, solver_opts).solve(pomdp)`` with the POMDP of ``problem``
-    observed through ``obs`` (default: estimated from ``bank``, or the embedded bank)."""
-    if obs is None:
-        obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
-    return GridLP(resolution, memory_bytes, solver_opts).solve(MaintenancePOMDP(problem, obs))
-
-
 def grid_bound_table(
     problem: CBMProblem,
     bank: PosteriorBank | None = None,
@@ -433,7 +417,7 @@ def grid_bound_table(
         obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
     rows = []
     for m in progress_bar(resolutions, enabled=progress, desc="grid LP"):
-        r = solve_grid_lp(problem, resolution=m, obs=obs)
+        r = GridLP(m).solve(MaintenancePOMDP(problem, obs))
         rows.append({
             "resolution": int(m), "grid_points": r.extra.get("grid_points"), "nnz": r.extra.get("nnz"),
             "lower_bound": r.lower, "lp_value": r.value, "build_s": r.extra.get("build_seconds"),

@@ -46,21 +46,17 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import warnings
 from typing import TYPE_CHECKING, Any
 
 from cbm_common import InputError
 
 if TYPE_CHECKING:  # the models' modules load numpy and pandas: not at the command line's start-up
     from cbm_pomdp.finite.model import FinitePOMDP
-    from cbm_pomdp.model import CBMProblem
-    from cbm_pomdp.observe.bank import PosteriorBank
     from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.observe.observation import ObservationModel
     from cbm_pomdp.protocols import Solver
     from cbm_pomdp.results import SolveResult
 
-__all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solve", "solve_cbm", "solver_class"]
+__all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solve", "solver_class"]
 
 #: method -> {model kind -> "module:Class"}; model kinds are ``"maintenance"`` (average cost),
 #: ``"discounted"`` (a maintenance POMDP with a discount) and ``"finite"``.
@@ -139,36 +135,3 @@ def make_solver(method: str, model: Any | str, *, strict: bool = True, **setting
 def solve(model: MaintenancePOMDP | FinitePOMDP, method: str = "pbvi", **settings: Any) -> SolveResult:
     """``make_solver(method, model, **settings).solve(model)``."""
     return make_solver(method, model, **settings).solve(model)
-
-
-def solve_cbm(problem: CBMProblem, bank: PosteriorBank | None = None, solver: str = "pbvi", gap: float = 1e-3,
-              time_limit: float = 60.0, resolution: int | None = None, persistent: bool = False,
-              seed: Any = 0, observation: ObservationModel | None = None, obs_kind: str = "bins",
-              smoothing: float | None = None, **settings: Any) -> SolveResult:
-    """Deprecated: build the POMDP once and call :func:`solve` (or a solver's ``solve``) instead::
-
-        pomdp = MaintenancePOMDP.from_bank(problem, bank, kind=obs_kind, smoothing=smoothing)
-        solve(pomdp, method, rel_gap=gap, time_limit=time_limit, resolution=resolution, seed=seed)
-
-    ``gap`` is the relative gap; ``persistent=True`` is refused (the POMDP assumes i.i.d.
-    observations given the state; evaluate its policy under persistent draws instead).
-    """
-    warnings.warn("solve_cbm is deprecated: use cbm_pomdp.solve(MaintenancePOMDP.from_bank(problem, bank), "
-                  "method, rel_gap=...)", DeprecationWarning, stacklevel=2)
-    from cbm_pomdp.observe.bank import default_bank  # start-up time, as in model_kind
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-
-    if persistent:
-        raise InputError("persistent", True, "the POMDP assumes i.i.d. observations given the state; solve "
-                         "without it and evaluate the policy with persistent draws")
-    if observation is not None:
-        pomdp = MaintenancePOMDP(problem, observation)
-    else:
-        pomdp = MaintenancePOMDP.from_bank(problem, bank if bank is not None else default_bank(), kind=obs_kind,
-                                           smoothing=smoothing)
-    name = str(solver).strip().lower()
-    if name in ("pbvi", "hsvi", "sarsop", "all"):
-        settings.update(rel_gap=gap, time_limit=time_limit, seed=seed)
-    if name in ("grid-lp", "all"):
-        settings.update(resolution=resolution)
-    return solve(pomdp, name, **settings)

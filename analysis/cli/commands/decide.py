@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
             import time
 
             from cbm_common import InputError, atomic_output, check_writable
-            from cbm_pomdp.policies.belief_policy import POMDPPolicy
+            from cbm_pomdp import POMDPPolicy
             from cbm_pomdp.policies.fleet import decide_fleet, read_fleet
 
             if out is not None:

@@ -1,6 +1,6 @@
 """``cbm evaluate``: cost rate, ECC, ECL and events per cycle of maintenance policies.
 
-Calls :func:`cbm_pomdp.evaluation.compare.evaluate_policies` and renders its results; also holds the
+Calls :func:`cbm_pomdp.evaluate` on the config's case and renders its table; also holds the
 evaluation-table renderers that ``cbm optimize`` shares.
 """
 
@@ -25,7 +25,7 @@ from analysis.cli.options import (
 )
 from analysis.output.describe import observation_note, problem_line
 
-__all__ = ["OPTIMISED_DEFAULTS", "csv_frame", "default_policies", "register", "render_table"]
+__all__ = ["OPTIMISED_DEFAULTS", "csv_frame", "default_policies", "evaluation_rows", "register", "render_table"]
 
 _POLICY_HELP = (
     "Policy spec, repeatable: tbr:tau=4, tbi:tau=1, cbr0, cbr1:eta=0.4, cbr2:eta=0.4, rtf, oracle "
@@ -38,27 +38,45 @@ _POLICY_HELP = (
 OPTIMISED_DEFAULTS = ("tbr", "tbi", "cbr0", "cbr1", "cbr2", "rtf", "oracle")
 
 
-def default_policies(problem: Any, bank: Any, persistent: bool) -> list[Any]:
+def default_policies(case: Any, persistent: bool) -> list[Any]:
     """The policies of ``cbm evaluate`` without ``--policy``.
 
     The paper's states keep the paper's set (:data:`cbm_pomdp.specs.DEFAULT_POLICY_SPECS`: TBR(4),
     TBI(1), CBR0, CBR1(0.4), CBR2(0.4), RTF, Oracle). Any other problem has no paper parameters to
     borrow, so TBR/TBI get their optimal tau and CBR1/CBR2 their optimal eta (exact search,
-    :func:`cbm_pomdp.evaluation.optimize.optimize`), next to CBR0, RTF and Oracle.
+    :func:`cbm_pomdp.optimize`), next to CBR0, RTF and Oracle.
     """
-    from cbm_pomdp.specs import DEFAULT_POLICY_SPECS, parse_policy_spec
+    from cbm_pomdp import default_policies as paper_policies
+    from cbm_pomdp import optimize, parse_policy_spec
 
-    if problem.is_paper_layout:
-        return [parse_policy_spec(s) for s in DEFAULT_POLICY_SPECS]
-    from cbm_pomdp.evaluation.optimize import optimize
-
+    if case.problem.is_paper_layout:
+        return paper_policies()
     out = []
     for kind in OPTIMISED_DEFAULTS:
         if kind in ("tbr", "tbi", "cbr1", "cbr2"):
-            out.append(optimize(problem, kind, bank, persistent=persistent).policy)
+            out.append(optimize(case, kind, persistent=persistent).policy)
         else:
             out.append(parse_policy_spec(kind))
     return out
+
+
+def evaluation_rows(frame: Any) -> list[dict[str, Any]]:
+    """The JSON objects of ``cbm evaluate`` (each evaluation's ``to_dict()``) from the table of
+    :func:`cbm_pomdp.evaluate`: its interval columns become ``cost_rate_ci95`` / ``value_ci95`` = ``[lo, hi]``,
+    and a zero (or absent) ``operating`` is left out, as ``to_dict`` leaves it out."""
+    rows = []
+    for rec in frame.to_dict("records"):
+        d: dict[str, Any] = {}
+        for k, v in rec.items():
+            if k == "operating" and (v is None or v != v or v == 0):
+                continue
+            if k in ("cost_rate_lo", "value_lo"):
+                head = k[: -len("_lo")]
+                d[f"{head}_ci95"] = [rec[f"{head}_lo"], rec[f"{head}_hi"]]
+            elif k not in ("cost_rate_hi", "cost_rate_half_width", "value_hi", "value_half_width"):
+                d[k] = v
+        rows.append(d)
+    return rows
 
 
 def csv_frame(rows: list[dict[str, Any]]) -> Any:
@@ -156,26 +174,25 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from cbm_common import InputError
-            from cbm_pomdp.evaluation.compare import evaluate_policies
-            from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES
-            from cbm_pomdp.specs import parse_policy_spec
+            from cbm_pomdp import evaluate as evaluate_case
+            from cbm_pomdp import parse_policy_spec
+            from cbm_pomdp.api import EVALUATE_SETTINGS
 
             m = str(method).strip().lower()
             if cycles is not None and m != "mc":
                 raise InputError("--cycles", cycles, "only applies to --method mc")
-            n_cycles = DEFAULT_CYCLES if cycles is None else cycles
+            n_cycles = EVALUATE_SETTINGS["mc"]["cycles"] if cycles is None else cycles
             specs = [parse_policy_spec(s) for s in policy] if policy else None
             case = load_case(config, bank)
             problem, bank_obj = case.problem, case.bank
-            policies = specs if specs is not None else default_policies(problem, bank_obj, persistent)
-            results = evaluate_policies(problem, policies, bank_obj, m, persistent, cycles=n_cycles, seed=seed,
-                                        progress=True)
+            policies = specs if specs is not None else default_policies(case, persistent)
+            settings = {"cycles": n_cycles, "seed": seed, "progress": True} if m == "mc" else {}
+            rows = evaluation_rows(evaluate_case(case, policies, m, persistent=persistent, **settings))
             for p in policies:  # a saved POMDP policy keeps the model it was solved for: say so if it differs
                 own = getattr(p, "problem", None)
                 if own is not None and own.to_dict() != problem.to_dict():
                     echo_err(f"note: policy {p.name} was solved for another problem ({own!r}); its belief filter "
                              "and plans use that model, the costs and draws here use this one")
-            rows = [r.to_dict() for r in results]
             note = observation_note(case, persistent)
             if fmt == Format.json:
                 echo_err(note)

@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
             import json
 
             from analysis.reports.explain import explain_policy, explain_sections
-            from cbm_pomdp.policies.belief_policy import POMDPPolicy
+            from cbm_pomdp import POMDPPolicy
 
             if out is not None:
                 _check_out(out)

@@ -48,7 +48,7 @@ def register(app: typer.Typer) -> None:
             from analysis.cli.inputs import load_case
             from analysis.output.describe import observation_note, problem_line
             from cbm_common import InputError
-            from cbm_pomdp.evaluation.optimize import optimize as run_optimize
+            from cbm_pomdp import optimize as run_optimize
 
             if tau_max < 1:
                 raise InputError("--tau-max", tau_max, "must be an integer >= 1")
@@ -56,10 +56,9 @@ def register(app: typer.Typer) -> None:
             problem = case.problem
             kind = policy.strip().lower()
             uses_bank = kind in ("cbr1", "cbr2")
-            bank_obj = case.bank if uses_bank or bank is not None else None
-            if persistent and bank_obj is not None:
-                bank_obj.require_defects()
-            result = run_optimize(problem, kind, bank_obj, persistent=persistent, tau_max=tau_max)
+            if persistent and (uses_bank or bank is not None):
+                case.bank.require_defects()
+            result = run_optimize(case, kind, persistent=persistent, tau_max=tau_max)
             note = observation_note(case, persistent) if uses_bank else "bank: not used (time-based policy)"
             if fmt == Format.json:
                 echo_err(note)

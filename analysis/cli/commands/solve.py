@@ -7,8 +7,8 @@ Two paths share the command:
   file's own sense (reward or cost).
 * ``cbm solve [--config] [--bank] --solver ...``: the CBM problem.
 
-Both build the method's solver from the registry (:func:`cbm_pomdp.solvers.registry.make_solver`,
-imported lazily so that ``cbm --help`` stays fast) and call ``solver.solve(model)``.
+Both call :func:`cbm_pomdp.solve` (imported lazily so that ``cbm --help`` stays fast): the method's
+solver from the registry, with the options the method takes (:func:`cbm_pomdp.solver_settings`).
 
 An option that the chosen path would ignore (``--resolution`` without grid-lp/all, ``--out`` for a
 result without a policy file, ``--discount`` without ``--pomdp``, ``--persistent`` with it) is refused
@@ -39,12 +39,12 @@ from analysis.cli.options import (
     fail,
     handle_errors,
 )
-from cbm_pomdp.solvers.registry import METHODS
+from cbm_pomdp import METHODS
 
 __all__ = ["SolverName", "register", "render"]
 
 
-#: ``--solver`` choices: the methods of the registry (:data:`cbm_pomdp.solvers.registry.METHODS`).
+#: ``--solver`` choices: the methods of the registry (:data:`cbm_pomdp.METHODS`).
 SolverName = Enum("SolverName", {m.replace("-", "_"): m for m in METHODS}, type=str)
 
 
@@ -71,7 +71,7 @@ def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount:
     """The model to solve: the ``.POMDP`` file, or the CBM problem observed through the bank; and the
     header lines naming a general problem's states, costs and labels (none for a file or the paper's states)."""
     if pomdp is not None:
-        from cbm_pomdp.finite.pomdp_io import read_pomdp
+        from cbm_pomdp import read_pomdp
 
         limit = None if max_memory_gib is None else max_memory_gib * 2**30
         return read_pomdp(pomdp, discount=discount, max_memory=limit), []
@@ -80,7 +80,7 @@ def _model(pomdp: Path | None, config: Path | None, bank: Path | None, discount:
 
     case = load_case(config, bank)
     head = [] if case.problem.is_paper_layout else [problem_line(case.problem), observation_note(case)]
-    return case.pomdp(), head
+    return case.pomdp, head
 
 
 def register(app: typer.Typer) -> None:
@@ -163,7 +163,8 @@ def register(app: typer.Typer) -> None:
                 check_writable(out, "--out")
             if pomdp is not None and (config is not None or bank is not None):
                 fail("--pomdp cannot be combined with --config or --bank")
-            from cbm_pomdp.solvers.registry import make_solver
+            from cbm_pomdp import solve as solve_model
+            from cbm_pomdp import solver_settings
 
             kind = "finite" if pomdp is not None else "maintenance"
             if horizon is not None and (kind != "finite" or solver.value != "auto"):
@@ -174,22 +175,20 @@ def register(app: typer.Typer) -> None:
                 settings.update(abs_gap=stop_gap, rel_gap=0.0)
             else:
                 settings["rel_gap"] = stop_gap
-            # the options every method is offered; each solver keeps its own (checked before any file is read)
-            method = make_solver(solver.value, kind, strict=False, **settings)
+            # the options every method is offered; each solver takes its own (the method is checked before
+            # any file is read)
+            solver_settings(solver.value, kind)
             if pomdp is None and max_memory is not None:
                 fail(f"--max-memory: only applies with --pomdp (got {max_memory!r})")
             model, head = _model(pomdp, config, bank, discount, max_memory)
-            if kind == "maintenance":
-                from cbm_pomdp.solvers.registry import model_kind
-
-                if model_kind(model) == "discounted":  # the config's objective: its flat discounted POMDP
-                    kind = "discounted"
-                    method = make_solver(solver.value, kind, strict=False, **settings)
+            if kind == "maintenance" and model.problem.discount is not None:
+                kind = "discounted"  # the config's objective: its flat discounted POMDP's solver
+            own = solver_settings(solver.value, model)
             if kind == "finite" and model.discount >= 1.0 and horizon is None:
                 from cbm_pomdp.finite.finite_horizon import undiscounted_message
 
                 fail(f"--pomdp: {undiscounted_message(model)}; e.g. --solver auto --horizon 50 (got {str(pomdp)!r})")
-            result = method.solve(model)
+            result = solve_model(model, solver.value, **{k: v for k, v in settings.items() if k in own})
             if (pomdp is None and out is None and kind == "maintenance"
                     and solver in (SolverName.pbvi, SolverName.hsvi, SolverName.sarsop)):
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH

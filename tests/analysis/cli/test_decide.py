@@ -18,7 +18,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def pump_policy(tmp_path_factory):
     path = tmp_path_factory.mktemp("pol") / "pump.json"
-    solve(example("pump").pomdp(), "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
+    solve(example("pump").pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
     return path
 
 

@@ -25,7 +25,7 @@ def policies(tmp_path_factory):
     out = {}
     for name in ("paper", "pump"):
         path = d / f"{name}.json"
-        solve(example(name).pomdp(), "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
+        solve(example(name).pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
         out[name] = path
     return out
 

@@ -60,7 +60,7 @@ def test_fit_writes_a_config_that_loads_and_solves(files, tmp_path):
                        ("starts", 3), ("bootstrap", 20), ("seed", 0), ("logs", "logs.csv")):
         assert fit[key] == value, key
     assert "confusion_counts" not in fit
-    sol = make_solver("pbvi", case.pomdp(), rel_gap=1e-2, time_limit=30).solve(case.pomdp())
+    sol = make_solver("pbvi", case.pomdp, rel_gap=1e-2, time_limit=30).solve(case.pomdp)
     assert sol.success and sol.lower <= sol.upper
     # the report: every figure decodes as a PNG, the tables are not empty
     html = (rep / "report.html").read_text()

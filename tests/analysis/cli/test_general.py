@@ -106,33 +106,27 @@ def test_the_bad_input_cases_differ_from_the_good_config_only_where_meant(tmp_pa
 
 
 # ---------------------------------------------------------------------- named output
-class _Row:
-    def __init__(self, d):
-        self.d = d
-
-    def to_dict(self):
-        return dict(self.d)
-
-
 def _stub_rows(discounted: bool):
-    def fake(problem, policies, bank=None, method="exact", persistent=False, cycles=0, seed=0, progress=False):
+    def fake(case, policies=None, method="exact", **settings):
+        import pandas as pd
+
         out = []
         for k, p in enumerate(policies):
             d = {"policy": p.name, "method": "exact", "cost_rate": 1.0 + k, "ecc": 10.0, "ecl": 10.0 / (1.0 + k),
                  "inspections": 0.0, "preventive": 0.5, "corrective": 0.5, "operating": 0.25}
             if discounted:
                 d.update(objective="discounted", value=20.0 + k)
-            out.append(_Row(d))
-        return out
+            out.append(d)
+        return pd.DataFrame(out)
     return fake
 
 
 @pytest.mark.parametrize("discounted", [False, True])
 def test_evaluate_header_names_states_costs_inspection_labels_and_objective(tmp_path, monkeypatch, discounted):
     """The rendering of a general config (the figures are a stand-in: the evaluators are tested elsewhere)."""
-    import cbm_pomdp.evaluation.compare as compare
+    import cbm_pomdp.api as api
 
-    monkeypatch.setattr(compare, "evaluate_policies", _stub_rows(discounted))
+    monkeypatch.setattr(api, "evaluate", _stub_rows(discounted))
     text = PUMP
     if discounted:
         text = text.replace("[costs]", '[objective]\nkind = "discounted"\ndiscount = 0.95\n\n[costs]', 1)

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
-from cbm_pomdp.finite.pbvi import solve_pomdp
+from cbm_pomdp import solve
 from cbm_pomdp.finite.pomdp_io import parse_pomdp, read_alpha
 
 runner = CliRunner()
@@ -51,7 +51,7 @@ def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     d = json.loads(res.stdout)
     assert {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha", "n_beliefs",
             "status"} <= set(d)
-    lib = solve_pomdp(parse_pomdp(TIGER), abs_gap=1e-3).to_dict()
+    lib = solve(parse_pomdp(TIGER), "pbvi", abs_gap=1e-3).to_dict()
     for k in ("value", "lower_bound", "upper_bound", "iterations", "n_alpha", "n_beliefs", "status"):
         assert d[k] == lib[k], k
     assert d["status"] == "converged" and d["upper_bound"] - d["lower_bound"] <= 1e-3

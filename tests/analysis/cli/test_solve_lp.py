@@ -8,9 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.observation import ObservationModel
-from cbm_pomdp.solvers.grid_lp import solve_grid_lp
+from cbm_pomdp import CBMProblem, MaintenanceCase, solve
 
 runner = CliRunner()
 
@@ -43,7 +41,8 @@ def test_grid_lp_json_equals_the_library_call(bank_file):
                                   "--format", "json"]))
     from cbm_pomdp.observe.bank import PosteriorBank
 
-    lib = solve_grid_lp(CBMProblem.paper(), resolution=6, obs=ObservationModel.from_bank(PosteriorBank.read(bank_file)))
+    case = MaintenanceCase.from_problem(CBMProblem.paper(), PosteriorBank.read(bank_file))
+    lib = solve(case, "grid-lp", resolution=6)
     assert d["lower_bound"] == pytest.approx(lib.lower, abs=1e-12)
     assert d["resolution"] == 6 and d["methods"][0]["resolution"] == 6
     assert d["upper_bound"] is None and d["rel_gap"] is None

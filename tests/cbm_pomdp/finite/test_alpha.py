@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
-from cbm_pomdp.finite.pbvi import solve_pomdp
 
 
 def tiger(values: str = "reward") -> FinitePOMDP:
@@ -21,7 +21,7 @@ def tiger(values: str = "reward") -> FinitePOMDP:
 
 @pytest.fixture(scope="module")
 def solved():
-    return solve_pomdp(tiger(), abs_gap=1e-4, time_limit=30)
+    return solve(tiger(), "pbvi", abs_gap=1e-4, time_limit=30)
 
 
 def test_act_and_value_both_senses():
@@ -64,7 +64,7 @@ def test_monte_carlo_return_matches_bellman_value(solved):
     est = solved.policy.simulate(n_runs=4000, max_steps=200, seed=1)
     assert est.n == 4000 and est.half_width < 1.5
     assert est.lo - 0.05 <= solved.value <= est.hi + 0.05       # 0.95**200 * 100 < 0.004 truncation
-    cost = solve_pomdp(tiger("cost"), abs_gap=1e-3, time_limit=30).policy.simulate(n_runs=2000, max_steps=200, seed=2)
+    cost = solve(tiger("cost"), "pbvi", abs_gap=1e-3, time_limit=30).policy.simulate(n_runs=2000, max_steps=200, seed=2)
     assert cost.lo - 0.05 <= -solved.value <= cost.hi + 0.05
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.finite.grid_bound import discounted_grid_bound, mdp_bound
 from cbm_pomdp.finite.model import FinitePOMDP
-from cbm_pomdp.finite.pbvi import solve_pomdp
 from cbm_pomdp.finite.pomdp_io import read_pomdp
 
 # file: (V* lower, V* upper) from REFERENCE_VALUES.md part A (tests/data/pomdp/PROVENANCE.md); cheese.95
@@ -46,7 +46,7 @@ def random_pomdp(seed: int, values: str = "reward") -> FinitePOMDP:
 def test_bracket_with_point_based_lower_bound_on_random_pomdps(seed):
     model = random_pomdp(seed)
     up = discounted_grid_bound(model, max_points=150, resolution=6, time_limit=10).upper
-    pb = solve_pomdp(model, abs_gap=1e-3, time_limit=2)  # any stop: valid bounds
+    pb = solve(model, "pbvi", abs_gap=1e-3, time_limit=2)  # any stop: valid bounds
     assert pb.lower <= up + 1e-7
     assert up <= mdp_bound(model).upper + 1e-7
 
@@ -57,7 +57,7 @@ def test_cost_files_give_a_lower_bound_on_the_cost():
     r1 = discounted_grid_bound(rew, max_points=60, time_limit=10)
     r2 = discounted_grid_bound(cost, max_points=60, time_limit=10)
     assert np.isnan(r2.upper) and r2.lower == pytest.approx(-r1.upper, abs=1e-9)
-    assert r2.lower <= solve_pomdp(cost, abs_gap=1e-3, time_limit=2).upper + 1e-7
+    assert r2.lower <= solve(cost, "pbvi", abs_gap=1e-3, time_limit=2).upper + 1e-7
 
 
 def test_bad_input():

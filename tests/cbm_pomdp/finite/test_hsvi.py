@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.finite._hsvi_kernels import (
     lp_prune_points,
     lp_sweep,
@@ -20,7 +21,6 @@ from cbm_pomdp.finite._hsvi_kernels import (
     sawtooth_ordered,
     support_masks,
 )
-from cbm_pomdp.finite.auto import solve_auto
 from cbm_pomdp.finite.finite_horizon import finite_horizon_value
 from cbm_pomdp.finite.hsvi import HSVI, SARSOP, _Run, lp_prune
 from cbm_pomdp.finite.model import FinitePOMDP
@@ -243,20 +243,20 @@ def test_undiscounted_file_with_a_horizon(benchmarks_dir):
     pb = finite_horizon_value(m, 4, method="point", n_beliefs=300)
     assert exact.method == "finite-horizon-tree" and pb.lower - 1e-9 <= exact.value <= pb.upper + 1e-9
     assert exact.value == pytest.approx(naive_value(m, m.start, 4), abs=1e-9)
-    auto = solve_auto(m, horizon=4)
+    auto = solve(m, "auto", horizon=4)
     assert auto.value == pytest.approx(exact.value)
 
 
 # ------------------------------------------------------------------------------------ auto, bad input
 def test_auto_certifies_tiger_and_reports_its_methods():
-    r = solve_auto(tiger(), abs_gap=1e-3, rel_gap=None, time_limit=30)
+    r = solve(tiger(), "auto", abs_gap=1e-3, rel_gap=None, time_limit=30)
     assert r.status == Status.CONVERGED and r.lower <= 19.37137 + 1e-5 <= r.upper + 2e-5
     assert r.method == "hsvi" and [d["method"] for d in r.extra["methods"]] == ["hsvi"]
 
 
 def test_auto_combines_bounds_when_the_first_method_stops_short():
     m = random_model(9, S=12, A=4, O=5, discount=0.97)
-    r = solve_auto(m, abs_gap=0.0, rel_gap=None, time_limit=2.0)
+    r = solve(m, "auto", abs_gap=0.0, rel_gap=None, time_limit=2.0)
     runs = r.extra["methods"]
     assert r.status == Status.TIME_LIMIT and [d["method"] for d in runs] == ["hsvi", "pbvi"]
     assert r.lower == max(d["lower"] for d in runs) and r.upper == min(d["upper"] for d in runs)
@@ -265,7 +265,7 @@ def test_auto_combines_bounds_when_the_first_method_stops_short():
 
 def test_discount_one_without_horizon_is_refused_with_the_reason(benchmarks_dir):
     m = read_pomdp(benchmarks_dir / "cheng.D3-1.POMDP")
-    for call in (lambda: HSVI().solve(m), lambda: solve_auto(m)):
+    for call in (lambda: HSVI().solve(m), lambda: solve(m, "auto")):
         with pytest.raises(InputError, match="ill-posed") as err:
             call()
         assert err.value.field == "discount" and err.value.value == 1.0

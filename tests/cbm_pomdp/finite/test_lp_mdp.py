@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 from cbm_common import InputError
 from cbm_pomdp.finite.lp_mdp import (
     SparseMDP,
+    _dense_mdp_lp,
     average_cost_lp,
     check_renewal,
     discounted_lp,
     evaluate_average,
-    solve_mdp_lp,
 )
 from cbm_pomdp.results import Status
 
@@ -137,8 +137,8 @@ def test_reward_sense_flips_bounds():
     rng = np.random.default_rng(3)
     P, r = random_mdp(rng, 4, 3)
     start = np.array([0.7, 0.1, 0.1, 0.1])
-    cost = solve_mdp_lp(P, -r, discount=0.95, start=start)
-    rew = solve_mdp_lp(P, r, discount=0.95, sense="reward", start=start)
+    cost = _dense_mdp_lp(P, -r, discount=0.95, start=start)
+    rew = _dense_mdp_lp(P, r, discount=0.95, sense="reward", start=start)
     v = -value_iteration(P, -r, 0.95)  # optimal reward
     assert rew.value == pytest.approx(start @ v, abs=1e-6)
     assert rew.lower == pytest.approx(-cost.upper) and rew.upper == pytest.approx(-cost.lower)
@@ -184,7 +184,7 @@ def test_multichain_average_lp_matches_brute_force(size):
     g_pol = cesaro_gain(mdp.P[rows].toarray(), mdp.cost[rows])
     np.testing.assert_allclose(g_pol, g_star, atol=1e-6)
     w = rng.dirichlet(np.ones(S))
-    res_w = solve_mdp_lp(P, c, start=w)
+    res_w = _dense_mdp_lp(P, c, start=w)
     assert res_w.value == pytest.approx(w @ g_star, abs=1e-6)
 
 

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import (
     PBVI,
@@ -17,7 +18,6 @@ from cbm_pomdp.finite.pbvi import (
     perseus_stage,
     prune,
     sawtooth,
-    solve_pomdp,
     transition_ops,
     upper_backup,
 )
@@ -131,7 +131,7 @@ def test_bound_ordering_qmdp_fib_upper_value_lower():
     Qf = fib(m.T, m.Z, m.R, m.discount, tol=1e-12)
     Qm = mdp_q(m.T, m.R, m.discount)
     assert np.all(Qf <= Qm + 1e-9)
-    r = solve_pomdp(m, abs_gap=1e-2, time_limit=30)
+    r = solve(m, "pbvi", abs_gap=1e-2, time_limit=30)
     assert r.status == Status.CONVERGED
     assert m.start @ Qf.max(0) >= r.upper - 1e-9 and r.upper >= r.lower and r.upper - r.lower <= 1e-2
     assert r.lower >= (blind_lower_bound(m.T, m.R, m.discount) @ m.start).max() - 1e-12
@@ -142,7 +142,7 @@ def test_bound_ordering_qmdp_fib_upper_value_lower():
 # ------------------------------------------------------------------------------------ closed forms
 def test_one_state_value_is_best_reward_over_one_minus_gamma():
     m = FinitePOMDP(np.ones((2, 1, 1)), np.ones((2, 1, 1)), np.array([[1.0], [3.0]]), 0.9)
-    r = solve_pomdp(m, abs_gap=1e-9, time_limit=10)
+    r = solve(m, "pbvi", abs_gap=1e-9, time_limit=10)
     assert r.status == Status.CONVERGED and r.value == pytest.approx(30.0, abs=1e-8)
     assert r.policy.act(np.ones(1)) == 1
 
@@ -154,16 +154,16 @@ def test_fully_observed_two_state_equals_mdp():
     R = rng.normal(size=(3, 2))
     m = FinitePOMDP(T, np.tile(np.eye(2), (3, 1, 1)), R, 0.9, [0.3, 0.7])
     want = (mdp_q(T, R, 0.9) @ m.start).max()
-    r = solve_pomdp(m, abs_gap=1e-8, time_limit=10)
+    r = solve(m, "pbvi", abs_gap=1e-8, time_limit=10)
     assert r.status == Status.CONVERGED and r.value == pytest.approx(want, abs=1e-7)
 
 
 def test_tiger_reward_and_cost_sense():
     """V*(b0) = 19.3714 (REFERENCE_VALUES part A; SARSOP's log brackets it by [19.3711, 19.3721])."""
-    r = solve_pomdp(tiger(), abs_gap=1e-3, time_limit=30)
+    r = solve(tiger(), "pbvi", abs_gap=1e-3, time_limit=30)
     assert r.status == Status.CONVERGED and r.success and r.abs_gap <= 1e-3
     assert r.lower <= 19.37137 + 1e-5 and r.upper >= 19.37137 - 1e-5
-    c = solve_pomdp(tiger("cost"), abs_gap=1e-3, time_limit=30)
+    c = solve(tiger("cost"), "pbvi", abs_gap=1e-3, time_limit=30)
     assert c.value == pytest.approx(-r.value) and c.lower == pytest.approx(-r.upper)
     assert c.upper == pytest.approx(-r.lower)
     assert set(r.to_dict()) >= {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha",
@@ -181,7 +181,7 @@ def test_limits_are_reported_not_claimed():
 
 def test_bad_configuration():
     with pytest.raises(InputError, match="discount"):
-        solve_pomdp(FinitePOMDP(np.ones((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1)), 1.0))
+        solve(FinitePOMDP(np.ones((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1)), 1.0), "pbvi")
     with pytest.raises(InputError):
         PBVI(abs_gap=-1).solve(tiger())
 
@@ -200,7 +200,7 @@ LOOSE = {"network.POMDP": (293.18529, 380.88480), "4x3.95.POMDP": (1.88988, 2.11
 def test_value_matches_reference(pomdp_file, pomdp_name):
     ref = EXACT[pomdp_name]
     lo, hi = ref if isinstance(ref, tuple) else (ref, ref)
-    r = solve_pomdp(read_pomdp(pomdp_file(pomdp_name)), abs_gap=1e-5, time_limit=30)
+    r = solve(read_pomdp(pomdp_file(pomdp_name)), "pbvi", abs_gap=1e-5, time_limit=30)
     assert lo - 1e-4 <= r.value <= hi + 1e-4
     assert r.lower <= hi + 1e-5 and r.upper >= lo - 1e-5          # the bounds bracket V*
 

@@ -76,7 +76,7 @@ def test_general_beliefs_range_over_the_alive_states_and_agree_with_bayes():
     written out per symbol, and the joint probabilities add up to the survival probability."""
     from cbm_pomdp.case import example
 
-    pomdp = example("pump").pomdp()
+    pomdp = example("pump").pomdp
     assert pomdp.m == 3 and pomdp.Pa.shape == (3, 4) and pomdp.M.shape == (3, 3, 3)
     rng = np.random.default_rng(4)
     B = rng.dirichlet(np.ones(3), size=6)
@@ -95,7 +95,7 @@ def test_general_beliefs_range_over_the_alive_states_and_agree_with_bayes():
 def test_an_imperfect_inspection_updates_the_belief_by_its_miss_probabilities():
     from cbm_pomdp.case import example
 
-    pomdp = example("pump").pomdp()  # false alarm 0.02, detection 0.8 (worn), 0.95 (severe)
+    pomdp = example("pump").pomdp  # false alarm 0.02, detection 0.8 (worn), 0.95 (severe)
     b = np.array([0.5, 0.3, 0.2])
     p_clean, after = pomdp.inspect(b)
     miss = np.array([0.98, 0.2, 0.05])

@@ -24,7 +24,7 @@ def test_every_example_loads_and_its_text_is_the_shipped_file():
         case = example(name)
         assert case.name == name and case.problem.n_alive == len(case.bank.state_names)
         assert "[model]" in example_text(name)
-        assert case.pomdp().Z.shape[0] == case.problem.n_alive
+        assert case.pomdp.Z.shape[0] == case.problem.n_alive
     with pytest.raises(InputError, match="example: unknown example"):
         example("boiler")
 

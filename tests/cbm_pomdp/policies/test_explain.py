@@ -27,13 +27,13 @@ def _solved(pomdp: MaintenancePOMDP, tmp_path_factory, name: str) -> POMDPPolicy
 @pytest.fixture(scope="module")
 def pump(tmp_path_factory):
     case = example("pump")
-    return case, _solved(case.pomdp(), tmp_path_factory, "pump")
+    return case, _solved(case.pomdp, tmp_path_factory, "pump")
 
 
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     case = example("paper")
-    return case, _solved(case.pomdp(), tmp_path_factory, "paper")
+    return case, _solved(case.pomdp, tmp_path_factory, "paper")
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def paper_exact_bank(tmp_path_factory):
     """The paper's case observed through the bank's own i.i.d. law (no smoothing): Monte Carlo on the
     bank then draws exactly what the POMDP's model says."""
     case = example("paper")
-    return case, _solved(case.pomdp(smoothing=0.0), tmp_path_factory, "paper0")
+    return case, _solved(case.with_observation(smoothing=0.0).pomdp, tmp_path_factory, "paper0")
 
 
 def _never(pomdp: MaintenancePOMDP) -> E.BeliefRule:

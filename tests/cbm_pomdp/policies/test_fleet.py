@@ -17,7 +17,7 @@ from cbm_pomdp.solvers.registry import solve
 
 
 def _solved(name: str, tmp_path_factory) -> POMDPPolicy:
-    res = solve(example(name).pomdp(), "pbvi", rel_gap=1e-3, time_limit=60.0)
+    res = solve(example(name).pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0)
     path = tmp_path_factory.mktemp("pol") / f"{name}.json"
     res.policy.save(path)
     return POMDPPolicy.load(path)

@@ -177,7 +177,7 @@ def test_permuting_the_states_changes_no_bound(seed):
 @pytest.mark.parametrize("name", ["pump", "competing"])
 def test_bounds_bracket_the_simulated_cost_of_the_solved_policy(name):
     case = example(name)
-    pomdp = case.pomdp()
+    pomdp = case.pomdp
     res = RenewalPBVI(rel_gap=GAP, time_limit=60).solve(pomdp)
     assert res.success
     g, hw = simulate(res.policy, case.problem, pomdp.obs, cycles=6000, seed=1)
@@ -188,7 +188,7 @@ def test_bounds_bracket_the_simulated_cost_of_the_solved_policy(name):
 
 def test_belief_kernels_match_the_python_filter_and_inspection():
     case = example("pump")
-    pomdp = case.pomdp()
+    pomdp = case.pomdp
     res = RenewalPBVI(rel_gap=1e-2, time_limit=20).solve(pomdp)
     pol = res.policy
     probs = case.bank.probs
@@ -217,7 +217,7 @@ def test_belief_kernels_match_the_python_filter_and_inspection():
 
 def test_policy_file_keeps_names(tmp_path):
     case = example("competing")
-    res = RenewalPBVI(rel_gap=1e-2, time_limit=20).solve(case.pomdp())
+    res = RenewalPBVI(rel_gap=1e-2, time_limit=20).solve(case.pomdp)
     path = res.policy.save(tmp_path / "p.json")
     back = type(res.policy).load(path)
     assert back.problem.alive == case.problem.alive and back.obs.labels == res.policy.obs.labels

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.bank import synthetic_bank
@@ -19,7 +20,6 @@ from cbm_pomdp.solvers.grid_lp import (
     build_grid_mdp,
     check_resolution,
     grid_bound_table,
-    solve_grid_lp,
 )
 from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
@@ -45,7 +45,7 @@ def best_threshold_cost(problem, bank) -> float:
 
 def test_perfect_observations_give_the_full_information_optimum():
     for m in (1, 3, 7):
-        res = solve_grid_lp(PAPER, obs=ObservationModel.perfect(), resolution=m)
+        res = solve(MaintenancePOMDP(PAPER, ObservationModel.perfect()), "grid-lp", resolution=m)
         assert res.success
         assert res.lower == pytest.approx(2.5, abs=1e-9)
         assert res.lower == pytest.approx(full_information(PAPER).upper, abs=1e-9)
@@ -53,11 +53,11 @@ def test_perfect_observations_give_the_full_information_optimum():
 
 def test_uninformative_observations_give_at_most_the_inspection_only_cost():
     best = inspection_only(PAPER).upper  # 4.5: inspect at age 1
+    blind = MaintenancePOMDP(PAPER, ObservationModel.uninformative())
     for m in (5, 10):
-        assert solve_grid_lp(PAPER, obs=ObservationModel.uninformative(), resolution=m).lower < best - 1e-3
+        assert solve(blind, "grid-lp", resolution=m).lower < best - 1e-3
     # at m = 20 the age-1 belief (0.75, 0.1, 0.1, 0.05) is a grid point: the grid MDP holds the optimum
-    assert solve_grid_lp(PAPER, obs=ObservationModel.uninformative(), resolution=20).lower == pytest.approx(
-        best, abs=1e-9)
+    assert solve(blind, "grid-lp", resolution=20).lower == pytest.approx(best, abs=1e-9)
 
 
 def test_bound_increases_under_refinement_and_stays_below_every_policy(bank, obs):
@@ -88,7 +88,7 @@ def random_variant(seed: int):
 def test_lower_bound_never_exceeds_upper_bounds_on_random_variants(seed):
     problem, bank = random_variant(seed)
     obs = ObservationModel.from_bank(bank)
-    res = solve_grid_lp(problem, obs=obs, resolution=5)
+    res = solve(MaintenancePOMDP(problem, obs), "grid-lp", resolution=5)
     assert res.success
     assert full_information(problem).upper - 1e-9 <= res.lower
     assert res.lower <= inspection_only(problem, horizon=100).upper + 1e-9
@@ -98,7 +98,7 @@ def test_lower_bound_never_exceeds_upper_bounds_on_random_variants(seed):
 
 
 def test_controller_kernel_matches_python_and_its_cost_is_achievable(bank, obs):
-    res = solve_grid_lp(PAPER, obs=obs, resolution=8)
+    res = solve(MaintenancePOMDP(PAPER, obs), "grid-lp", resolution=8)
     pol = res.policy
     probs = bank.probs
     params = pol.mc_kernel(probs).params
@@ -143,12 +143,12 @@ def test_resolution_refused_up_front_with_its_size():
     with pytest.raises(InputError, match=r"resolution.*GiB"):
         check_resolution(500, 64)
     with pytest.raises(InputError, match="resolution"):
-        solve_grid_lp(PAPER, obs=ObservationModel.perfect(), resolution=30, memory_bytes=10**6)
+        solve(MaintenancePOMDP(PAPER, ObservationModel.perfect()), "grid-lp", resolution=30, memory_bytes=10**6)
     with pytest.raises(InputError, match="resolution"):
         check_resolution(0, 4)
 
 
 def test_non_optimal_lp_status_is_reported_not_read(obs):
-    res = solve_grid_lp(PAPER, obs=obs, resolution=6, solver_opts={"max_iter": 2})
+    res = solve(MaintenancePOMDP(PAPER, obs), "grid-lp", resolution=6, solver_opts={"max_iter": 2})
     assert res.status in (Status.INACCURATE, Status.ERROR, Status.INFEASIBLE)
     assert not res.success and res.policy is None and np.isnan(res.value) and np.isnan(res.lower)

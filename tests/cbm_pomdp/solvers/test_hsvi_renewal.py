@@ -25,7 +25,7 @@ SOLVERS = [RenewalHSVI, RenewalSARSOP]
 
 @pytest.fixture(scope="module")
 def paper():
-    pomdp = load_case().pomdp()
+    pomdp = load_case().pomdp
     return pomdp, RenewalPBVI(rel_gap=GAP, time_limit=30).solve(pomdp)
 
 
@@ -98,7 +98,7 @@ def test_registry_and_a_discounted_problem():
     assert make_solver("sarsop", "maintenance", kappa=0.25).kappa == 0.25
     with pytest.raises(InputError, match="kappa"):
         make_solver("hsvi", "maintenance", kappa=2.0)
-    pomdp = load_case().pomdp()
+    pomdp = load_case().pomdp
     assert solve(pomdp, "hsvi", rel_gap=1e-2, time_limit=10).method == "hsvi"
     disc = MaintenancePOMDP(pomdp.problem.replace(discount=0.9), pomdp.obs)
     with pytest.raises(InputError, match="objective"):

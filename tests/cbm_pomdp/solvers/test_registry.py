@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from pathlib import Path
 
 import pytest
@@ -16,7 +15,7 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.protocols import Solver
 from cbm_pomdp.results import SolveResult
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
-from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solve, solve_cbm, solver_class
+from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solve, solver_class
 
 TIGER = Path(__file__).resolve().parents[2] / "data" / "pomdp" / "tiger.95.POMDP"
 
@@ -61,14 +60,15 @@ def test_the_same_methods_serve_a_finite_pomdp():
     assert pb.lower <= pb.upper <= mdp.upper + 1e-6  # QMDP >= FIB >= the POMDP value
 
 
-def test_solve_cbm_is_a_deprecated_wrapper_with_the_same_result():
-    pomdp = MaintenancePOMDP.from_bank(CBMProblem.paper(), default_bank())
-    new = RenewalPBVI(rel_gap=1e-2, time_limit=30).solve(pomdp)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        old = solve_cbm(CBMProblem.paper(), default_bank(), gap=1e-2, time_limit=30)
-    assert any(issubclass(w.category, DeprecationWarning) for w in caught)
-    assert (old.lower, old.upper) == (new.lower, new.upper)
+def test_the_public_solve_of_a_case_is_the_registry_on_its_belief_model():
+    import cbm_pomdp
+    from cbm_pomdp.case import load_case
+
+    case = load_case()
+    new = RenewalPBVI(rel_gap=1e-2, time_limit=30).solve(MaintenancePOMDP.from_bank(CBMProblem.paper(), default_bank()))
+    via_case = cbm_pomdp.solve(case, "pbvi", rel_gap=1e-2, time_limit=30)
+    assert (via_case.lower, via_case.upper, via_case.n_iter) == (new.lower, new.upper, new.n_iter)
+    assert case.pomdp is case.pomdp  # bound once
 
 
 def test_rel_gap_is_nan_without_bounds():

@@ -18,7 +18,6 @@ from cbm_pomdp.policies.full_info import fi_rate, fi_values
 from cbm_pomdp.policies.heuristics import CBR1, CBR2
 from cbm_pomdp.results import Status
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
-from cbm_pomdp.solvers.registry import solve_cbm
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds
 
 PAPER = CBMProblem.paper()
@@ -213,11 +212,13 @@ def test_time_limit_returns_bounds_without_claiming_convergence(bank):
 
 
 def test_persistent_is_refused(bank):
+    """The POMDP assumes i.i.d. observations given the state: no solver takes ``persistent``."""
+    import cbm_pomdp
     from cbm_common import InputError
+    from cbm_pomdp.case import MaintenanceCase
 
-    with pytest.raises(InputError, match="persistent"):
-        with pytest.warns(DeprecationWarning):
-            solve_cbm(PAPER, bank, persistent=True)
+    with pytest.raises(InputError, match="^persistent: is not a setting of method 'pbvi'"):
+        cbm_pomdp.solve(MaintenanceCase.from_problem(PAPER, bank), "pbvi", persistent=True)
 
 
 # ---------------------------------------------------------------- the bounds themselves
@@ -288,7 +289,7 @@ def test_informed_bound_is_the_fully_observed_value_under_perfect_observation(na
 def test_informed_bound_lies_between_the_full_information_values_and_the_plans():
     """Under the vendor model of the pump: b . V_FI <= f(b) <= the solved plans' value, at random beliefs."""
     case = example("pump")
-    bd = CBMBounds(case.pomdp())
+    bd = CBMBounds(case.pomdp)
     g = fi_rate(case.problem)[0] * 1.3
     rng = np.random.default_rng(3)
     B = rng.dirichlet(np.ones(case.problem.n_alive) * 0.5, size=300)
