@@ -5,6 +5,8 @@ module              what it holds
 =================== ==========================================================================
 ``bank``            :class:`PosteriorBank`: posteriors with their true state (the diagnostics
                     hand-off, ``docs/formats.md``); i.i.d. or defect-persistent draws
+``source``          :class:`ObservationSource`: where a problem's observations come from (the
+                    ``[observation]`` section: a bank, a confusion matrix, none), bound to it
 ``observation``     :class:`ObservationModel`: posteriors -> symbols (argmax x max-posterior bins,
                     argmax, k-means) and ``Z = P(symbol | state)`` with smoothing
 ``belief``          :class:`MaintenancePOMDP` (problem + observation model, built once) and the
