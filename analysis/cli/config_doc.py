@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from cbm_pomdp.model import CBMProblem
+from cbm_pomdp import CBMProblem
 
 __all__ = ["default_config", "default_config_toml"]
 

@@ -59,8 +59,8 @@ def read_config(config: Path | str | None) -> Any:
 def load_case(config: Any, bank: Path | None = None) -> Any:
     """The case of ``--config`` (a file name, or the document :func:`read_config` gave) with the bank of
     ``--bank`` if given (it overrides the config's bank); without ``--config`` the paper's case."""
-    from cbm_pomdp.case import load_case as _load_case
-    from cbm_pomdp.observe.bank import PosteriorBank
+    from cbm_pomdp import PosteriorBank
+    from cbm_pomdp import load_case as _load_case
 
     doc = read_config(config) if isinstance(config, (str, Path)) else config
     return _load_case(doc, None if bank is None else PosteriorBank.read(bank))

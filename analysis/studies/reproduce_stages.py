@@ -21,13 +21,13 @@ from analysis.output import figures as plots
 from analysis.reports.policy import PolicyEntry, PolicyReport, evaluate_policies, excess_table, policy_report
 from analysis.studies.paper import PAPER_TABLE3
 from cbm_common import spawn
+from cbm_pomdp.api import solve
 from cbm_pomdp.evaluation.exact import evaluate_exact
 from cbm_pomdp.evaluation.montecarlo import MCEvaluation, evaluate_mc
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import PosteriorBank
 from cbm_pomdp.policies.heuristics import CBR1, CBR2, TBI, TBR
 from cbm_pomdp.results import SolveResult
-from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.info_bounds import inspection_only
 from diagnostics.calibration import calibration_report
 from diagnostics.ingest import Recordings, encode_labels
@@ -226,7 +226,7 @@ def stage_grid(run: Run) -> None:
     """The belief-grid LP lower bound on the report's POMDP (and its grid policy run as a controller),
     and the optimum with inspections only."""
 
-    res = GridLP(resolution=run.config.grid_resolution).solve(run.report.policy.dyn)
+    res = solve(run.report.policy.pomdp, "grid-lp", resolution=run.config.grid_resolution)
     run.grid = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
         run.grid_policy_mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,

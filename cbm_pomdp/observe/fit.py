@@ -31,19 +31,20 @@ from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from cbm_common import InputError, as_generator, spawn
 from cbm_common.config import Section
 from cbm_common.progress import progress_bar
-from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.estimation import EMResult, ImpossibleHistory, estimate_transition
 from cbm_pomdp.observe.logs import MaintenanceLog
+from cbm_pomdp.observe.source import ObservationSource
 
-__all__ = ["FIT", "FitResult", "check_fit_confusion", "check_fit_detect", "fit_logs", "fitted_config", "read_fit"]
+__all__ = ["FIT", "FitResult", "Structure", "check_fit_confusion", "check_fit_detect", "fit_logs", "fitted_config",
+           "read_fit"]
 
 #: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
 WARM_MIX = 0.1
@@ -134,10 +135,18 @@ class FitResult:
     def detect(self) -> np.ndarray:
         """``(m,)`` the inspection quality (false alarm, then detection per degraded state): the fitted
         one with ``fit_detect``, else the structure's."""
-        return self.problem.detect
+        return self.problem.detection
 
 
-def check_fit_confusion(case: MaintenanceCase) -> None:
+class Structure(Protocol):
+    """What a fit reads of a case: its problem and its observations (a
+    :class:`~cbm_pomdp.case.MaintenanceCase` is one; this module sits below ``case``, so it names only these)."""
+
+    problem: CBMProblem
+    source: ObservationSource
+
+
+def check_fit_confusion(case: Structure) -> None:
     """Refuse to fit Z unless the observations are a confusion matrix (the matrix the fit replaces)."""
     if case.source.kind != "confusion":
         raise InputError("fit_confusion", True, f'needs [observation] kind = "confusion" (this config\'s '
@@ -164,7 +173,7 @@ def _refit(args: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def fit_logs(
     log: MaintenanceLog,
-    case: MaintenanceCase,
+    case: Structure,
     *,
     n_starts: int = 5,
     bootstrap: int = 200,
@@ -215,7 +224,7 @@ def fit_logs(
     if fit_detect:
         check_fit_detect(log)
     problem = case.problem
-    d_start = _off_boundary(problem.detect) if fit_detect else None
+    d_start = _off_boundary(problem.detection) if fit_detect else None
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
     seed_starts, seed_boot = spawn(seed, 2)
     try:
@@ -243,7 +252,7 @@ def fit_logs(
     Z0 = np.asarray(em.emission)
     if fit_confusion:
         Z0 = (1 - WARM_MIX) * Z0 + WARM_MIX * _flat(Z > 0)
-    d0 = _off_boundary(em.detect) if fit_detect else problem.detect
+    d0 = _off_boundary(em.detect) if fit_detect else problem.detection
     warm = problem.replace(transition=P0, detection=d0)
     tasks = [(log.histories, Z0, warm, log.asset, log.n_assets, ss, fit_confusion, bool(fit_detect), max_iter, tol)
              for ss in spawn(seed_boot, B)]
@@ -375,7 +384,7 @@ def fitted_config(fit: FitResult, structure: Mapping[str, Any], structure_path: 
     return out
 
 
-def read_fit(data: Mapping[str, Any], case: MaintenanceCase) -> dict[str, Any]:
+def read_fit(data: Mapping[str, Any], case: Structure) -> dict[str, Any]:
     """The checked ``[fit]`` section of a config (``data``: the whole parsed file) for its ``case``;
     ``{}`` when the file has none.
 

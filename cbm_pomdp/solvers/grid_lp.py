@@ -49,7 +49,7 @@ on ``g_grid`` whatever the LP's tolerance, hence on ``g*``.
 The grid controller
 -------------------
 :class:`~cbm_pomdp.policies.grid_policy.GridPolicy` (in :mod:`cbm_pomdp.policies.grid_policy`; built here from the
-LP's bias by :func:`solve_grid_lp`) runs the exact belief filter and acts by the barycentric lookup of the grid
+LP's bias by :class:`GridLP`) runs the exact belief filter and acts by the barycentric lookup of the grid
 MDP's Q-values ``Q(b, a) = sum_k lambda_k Q(v_k, a)`` for NONE (and at ``b_clean`` for IN), with
 ``b . cp`` (PM) and ``c_i + b . cp`` (IN+PM); its Monte Carlo
 cost is achievable (an upper bound on ``g*`` up to sampling error). It supplies a compiled
@@ -97,7 +97,6 @@ __all__ = [
     "grid_bound_table",
     "grid_lp_size",
     "merge_symbols",
-    "solve_grid_lp",
 ]
 
 #: Default resolution of the CBM grid (certified gap <= 1 % with the default bank; docs/lp-bounds.md).
@@ -129,7 +128,7 @@ class GridMDP:
         The MDP over all ``N + 2`` states (used to extend the controller to unreachable points).
     vertex:
         ``(m,)`` grid indices of the corners ``e_s`` (``e_new`` first).
-    dyn:
+    pomdp:
         The belief dynamics it was built from.
     build_seconds:
         Construction time.
@@ -138,7 +137,7 @@ class GridMDP:
     grid: FreudenthalGrid
     mdp: SparseMDP
     vertex: np.ndarray
-    dyn: MaintenancePOMDP
+    pomdp: MaintenancePOMDP
     build_seconds: float
     states: np.ndarray
     full: SparseMDP
@@ -206,17 +205,17 @@ def merge_symbols(obs: ObservationModel, decimals: int = 12) -> ObservationModel
     return ObservationModel(merged, kind="matrix", smoothing=obs.smoothing, source=obs.source)
 
 
-def _transition_block(grid: FreudenthalGrid, dyn: MaintenancePOMDP, B: np.ndarray) -> tuple[np.ndarray, ...]:
+def _transition_block(grid: FreudenthalGrid, pomdp: MaintenancePOMDP, B: np.ndarray) -> tuple[np.ndarray, ...]:
     """COO pieces ``(row, col, val)`` of the continue-transition from beliefs ``B`` (local row numbers).
 
     Columns are grid indices, and ``grid.size`` for ``F``.
     """
-    n, n_obs, k = len(B), dyn.n_obs, dyn.m
+    n, n_obs, k = len(B), pomdp.n_obs, pomdp.m
     rows, cols, vals = [], [], []
     step = max(1, _CHUNK_BELIEFS // max(1, n_obs))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
-        p_fail, joint, succ = dyn.successors(B[lo:hi])
+        p_fail, joint, succ = pomdp.successors(B[lo:hi])
         idx, lam = grid.barycentric(succ.reshape(-1, k))
         w = (joint.reshape(-1, 1) * lam).ravel()
         r = np.repeat(np.arange(lo, hi), n_obs * k)
@@ -233,7 +232,7 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     The LP merges symbols with identical likelihoods (:func:`merge_symbols`: same bound, fewer rows).
     """
     t0 = time.perf_counter()
-    problem, dyn = pomdp.problem, pomdp
+    problem = pomdp.problem
     k = pomdp.m
     perfect = problem.perfect_inspection
     m = check_resolution(m, pomdp.n_obs, memory_bytes, k, perfect)
@@ -245,8 +244,8 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     pts = grid.points
     vertex = grid.index_of(np.eye(k))
     c_i, c_c = problem.c_i, problem.c_c
-    cp, det = problem.cp, problem.detect
-    step_op = problem.transition[:k, :k] @ problem.op
+    cp, det = problem.c_p, problem.detection
+    step_op = problem.transition[:k, :k] @ problem.operating
     # row blocks: NONE (N), PM (N), IN (N), IN+PM (N), F, R
     r_none, c_none, v_none = _transition_block(grid, lp_dyn, pts)
     r_r, c_r, v_r = _transition_block(grid, lp_dyn, e_new(k)[None, :])
@@ -285,7 +284,7 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     tau = np.concatenate([np.ones(N), np.zeros(N), in_tau, np.zeros(N), [0.0], [1.0]])
     full = SparseMDP(S, row_state, row_action, P.tocsr(), cost, tau, tuple(a.name for a in Action))
     mdp, states = _reachable(full, R)
-    return GridMDP(grid, mdp, vertex, dyn, time.perf_counter() - t0, states, full)
+    return GridMDP(grid, mdp, vertex, pomdp, time.perf_counter() - t0, states, full)
 
 
 def _reachable(mdp: SparseMDP, root: int) -> tuple[SparseMDP, np.ndarray]:
@@ -338,9 +337,9 @@ def _policy_from(gm: GridMDP, res: SolveResult) -> GridPolicy:
     h = _full_bias(gm, np.asarray(res.extra["bias"]), g)
     none_rows = np.arange(gm.n_points)  # NONE rows come first, in grid order
     q_none = gm.full.cost[none_rows] - g + gm.full.P[none_rows] @ h
-    pr = gm.dyn.problem
-    return GridPolicy(gm.grid, np.asarray(q_none), float(h[gm.grid.size + 1]), pr.c_i, np.asarray(pr.cp, float),
-                      gm.dyn, name=f"GridLP(m={gm.grid.m})")
+    pr = gm.pomdp.problem
+    return GridPolicy(gm.grid, np.asarray(q_none), float(h[gm.grid.size + 1]), pr.c_i, np.asarray(pr.c_p, float),
+                      gm.pomdp, name=f"GridLP(m={gm.grid.m})")
 
 
 # ---------------------------------------------------------------------- solve
@@ -398,21 +397,6 @@ class GridLP:
         return out
 
 
-def solve_grid_lp(
-    problem: CBMProblem,
-    bank: PosteriorBank | None = None,
-    resolution: int = DEFAULT_RESOLUTION,
-    obs: ObservationModel | None = None,
-    solver_opts: dict | None = None,
-    memory_bytes: int | None = None,
-) -> SolveResult:
-    """``GridLP(resolution, memory_bytes, solver_opts).solve(pomdp)`` with the POMDP of ``problem``
-    observed through ``obs`` (default: estimated from ``bank``, or the embedded bank)."""
-    if obs is None:
-        obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
-    return GridLP(resolution, memory_bytes, solver_opts).solve(MaintenancePOMDP(problem, obs))
-
-
 def grid_bound_table(
     problem: CBMProblem,
     bank: PosteriorBank | None = None,
@@ -433,7 +417,7 @@ def grid_bound_table(
         obs = ObservationModel.from_bank(bank if bank is not None else default_bank())
     rows = []
     for m in progress_bar(resolutions, enabled=progress, desc="grid LP"):
-        r = solve_grid_lp(problem, resolution=m, obs=obs)
+        r = GridLP(m).solve(MaintenancePOMDP(problem, obs))
         rows.append({
             "resolution": int(m), "grid_points": r.extra.get("grid_points"), "nnz": r.extra.get("nnz"),
             "lower_bound": r.lower, "lp_value": r.value, "build_s": r.extra.get("build_seconds"),

@@ -25,7 +25,7 @@ SOLVERS = [RenewalHSVI, RenewalSARSOP]
 
 @pytest.fixture(scope="module")
 def paper():
-    pomdp = load_case().pomdp()
+    pomdp = load_case().pomdp
     return pomdp, RenewalPBVI(rel_gap=GAP, time_limit=30).solve(pomdp)
 
 
@@ -52,7 +52,7 @@ def competing_imperfect() -> MaintenancePOMDP:
     pr = example("competing").problem
     m = pr.n_alive
     det = {s: 0.7 for s in pr.alive[1:]} | {pr.alive[0]: 0.05}
-    pr2 = CBMProblem(pr.transition, c_i=pr.c_i, c_p=pr.cp, c_c=pr.c_c, states=pr.states, operating=pr.op,
+    pr2 = CBMProblem(pr.transition, c_i=pr.c_i, c_p=pr.c_p, c_c=pr.c_c, states=pr.states, operating=pr.operating,
                      detection=det)
     rng = np.random.default_rng(4)
     Z = rng.dirichlet(np.ones(3), size=m) + 0.8 * np.eye(m, 3)
@@ -101,7 +101,7 @@ def test_registry_and_a_discounted_problem():
     assert make_solver("sarsop", "maintenance", kappa=0.25).kappa == 0.25
     with pytest.raises(InputError, match="kappa"):
         make_solver("hsvi", "maintenance", kappa=2.0)
-    pomdp = load_case().pomdp()
+    pomdp = load_case().pomdp
     assert solve(pomdp, "hsvi", rel_gap=1e-2, time_limit=10).method == "hsvi"
     disc = MaintenancePOMDP(pomdp.problem.replace(discount=0.9), pomdp.obs)
     with pytest.raises(InputError, match="objective"):
