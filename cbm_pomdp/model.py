@@ -100,7 +100,7 @@ MAX_STATES = 200
 OBJECTIVES = ("average", "discounted")
 #: The sections a cbm-pomdp TOML file may have (each read by the stage that owns it).
 CONFIG_SECTIONS = ("model", "costs", "inspection", "objective", "observation", "bearing", "operation", "transfer",
-                   "background", "fit", "psa")
+                   "background", "fit", "psa", "diagnosis")
 
 
 class State(IntEnum):

@@ -45,7 +45,7 @@ from cbm_common import InputError, atomic_output
 from diagnostics.ingest import Recordings, shaft_speed_rpm
 
 __all__ = ["FLOOR_QUANTILE", "MAX_RESONANCES", "MIN_PEAK_RATIO", "MIN_RESONANCE_HZ", "SMOOTH_HZ", "Calibration",
-           "calibrate", "write_machine"]
+           "calibrate", "calibrate_envelope", "lowest_rate", "write_machine"]
 
 #: Resonances are searched above this frequency (Hz): below it lies the bearing's own contact resonance.
 MIN_RESONANCE_HZ = 1500.0
@@ -157,26 +157,38 @@ def _harmonics(recs: Sequence[Recordings], rpm: np.ndarray, n_harm: int = 5) -> 
     return tuple(float(v) for v in np.median(np.asarray(amps), axis=0))
 
 
+def lowest_rate(recordings: Sequence[Recordings]) -> list[Recordings]:
+    """The recordings at the lowest of their rates: faster ones are resampled down (anti-aliased),
+    none up, so the machine model describes the band every recording has."""
+    from dataclasses import replace
+
+    from diagnostics.ingest import resample
+
+    recs = list(recordings)
+    if not recs:
+        raise InputError("healthy", [], "needs at least one healthy recording")
+    fs = min(r.fs_hz for r in recs)
+    return [r if math.isclose(r.fs_hz, fs, rel_tol=1e-9) else
+            replace(r, signals=resample(r.signals, r.fs_hz, fs), fs_hz=fs) for r in recs]
+
+
 def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Calibration:
     """Fit the machine model to healthy recordings (see the module docstring).
 
     Parameters
     ----------
     recordings:
-        Healthy recordings, all at one sampling rate (m/s², 1 or 2 channels).
+        Healthy recordings (m/s², 1 or 2 channels); those above the lowest rate are resampled down
+        to it (:func:`lowest_rate`).
     rpm:
         Shaft speed (rpm) of every recording; default: their ``speed_rpm``/``rpm`` metadata if any.
     """
 
-    recs = list(recordings)
-    if not recs:
-        raise InputError("--healthy", [], "needs at least one healthy recording")
+    recs = lowest_rate(recordings)
     fs = recs[0].fs_hz
     for r in recs:
-        if not math.isclose(r.fs_hz, fs, rel_tol=1e-9):
-            raise InputError("--healthy", r.source, f"is sampled at {r.fs_hz:g} Hz, the first at {fs:g} Hz")
         if r.labels is not None and np.any(r.labels != 0):
-            raise InputError("--healthy", r.source, "holds recordings not labelled H (calibrate on healthy data)")
+            raise InputError("healthy", r.source, "holds recordings not labelled H (calibrate on healthy data)")
     nper = int(2 ** math.ceil(math.log2(fs / 20.0)))
     psds, rms, speeds = [], [], []
     for r in recs:
@@ -207,8 +219,14 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
                        float(math.sqrt(floor * fs / 2.0)), harmonics, spread, f, psd, rms_arr)
 
 
-def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = ()) -> Path:
-    """Write the machine as a simulator config TOML (``[operation]``, ``[transfer]``, ``[background]``)."""
+def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = (), diagnosis=None,
+                  geometry=None) -> Path:
+    """Write the machine as a simulator config TOML (``[operation]``, ``[transfer]``, ``[background]``).
+
+    With an :class:`~diagnostics.envelope.EnvelopeModel` ``diagnosis`` also its ``[diagnosis]`` table
+    and the bearing's ``[bearing]`` (``geometry``), and the OOD reference beside the TOML
+    (``<stem>_envelope_ood.npz``, named in the table); both files appear together or not at all.
+    """
 
     lines = ["# cbm calibrate: simulator configuration fitted to healthy recordings",
              f"# {len(cal.rms_m_s2)} recording(s) at {cal.fs_hz:g} Hz, median RMS {np.median(cal.rms_m_s2):.4g} m/s^2,"
@@ -216,7 +234,90 @@ def write_machine(cal: Calibration, path: str | Path, sources: Sequence[str] = (
     if sources:
         lines.append("# from: " + ", ".join(map(str, sources))[:400])
     lines.append("# transfer.resonances: [frequency_hz, damping, gain]; see docs/simulator.md")
-    text = "\n".join(lines) + "\n\n" + tomli_w.dumps(cal.sections())
-    with atomic_output(path, "--out") as tmp:
-        tmp.write_text(text)
+    tables = cal.sections()
+    ood_path = None
+    if diagnosis is not None:
+        if geometry is not None:
+            tables = {"bearing": geometry.to_dict(), **tables}
+        table = diagnosis.to_dict()
+        if diagnosis.ood is not None:
+            ood_path = Path(path).with_name(Path(path).stem + "_envelope_ood.npz")
+            table["ood"] = ood_path.name
+        tables["diagnosis"] = table
+        lines.append("# diagnosis: the envelope method's null and fault statistics (cbm diagnose --method envelope; "
+                     "docs/diagnostics.md)")
+    text = "\n".join(lines) + "\n\n" + tomli_w.dumps(tables)
+    if ood_path is not None:
+        diagnosis.save_ood(ood_path)
+    try:
+        with atomic_output(path, "out") as tmp:
+            tmp.write_text(text)
+    except BaseException:
+        if ood_path is not None:
+            ood_path.unlink(missing_ok=True)
+        raise
     return Path(path)
+
+
+#: Defaults of the envelope method's fault side (simulated on the calibrated machine).
+FAULT_SEVERITY = (1.1, 3.0)
+FAULT_POSITIONS_DEG = (-135.0, -45.0)
+
+
+def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geometry, *, operation=None,
+                       window_s: float = 1.0, classes: Sequence[str] = ("H", "O", "I", "B"), n_faults: int = 30,
+                       severity_range: tuple[float, float] = FAULT_SEVERITY, seed: int = 0, settings=None,
+                       rpm: Sequence[float] | None = None, progress: bool = False):
+    """Fit the envelope method (:mod:`diagnostics.envelope`) for the machine of ``cal``.
+
+    The null comes from windows of ``window_s`` of the healthy ``recordings`` (at the lowest rate);
+    the fault side from ``n_faults`` simulated faults per fault label on the calibrated machine
+    (``cal``'s transfer path and background, this ``geometry``, the recordings' speed), at
+    severities drawn in ``severity_range`` (:mod:`simulator.severity`), dents within
+    ``FAULT_POSITIONS_DEG`` of the load (an outer-race dent outside the load zone makes no
+    vibration to diagnose), against as many simulated healthy twins of the same machine.
+
+    ``rpm``: the speed of each recording (default: their metadata, else ``cal.rpm``).
+    """
+    from diagnostics.envelope import fit_envelope
+    from diagnostics.features import FeatureSpec
+    from diagnostics.ingest import model_windows
+    from simulator.config import Operation
+    from simulator.dataset import simulate
+    from simulator.machine import Background, TransferPath
+
+    if cal.rpm is None and rpm is None:
+        raise InputError("rpm", None, "the envelope method needs the shaft speed of the healthy recordings")
+    classes = tuple(classes)
+    recs = lowest_rate(recordings)
+    fs = recs[0].fs_hz
+    n = int(round(window_s * fs))
+    xs, speeds = [], []
+    for i, r in enumerate(recs):
+        spec = FeatureSpec(fs, n, min(2000.0, 0.4 * fs), kind="envelope-order", n_channels=r.n_channels,
+                           band_min_hz=0.0)
+        sp = rpm[i] if rpm is not None and rpm[i] is not None else None
+        w = model_windows(r, spec, rpm=sp, source_name=r.source)
+        xs.append(w.x[:, :1])  # the envelope method reads the first channel (a_x, along the load)
+        speeds.append(w.rpm if w.rpm is not None else np.full(len(w.x), float(cal.rpm)))
+    healthy = np.concatenate(xs)
+    healthy_rpm = np.concatenate(speeds)
+    sec = cal.sections()
+    base = operation or Operation()
+    op = base.replace(fs_hz=fs, duration_s=n / fs, noise_std_m_s2=0.0, speed_rpm=float(np.median(healthy_rpm)),
+                      speed_std_rpm=0.005 * float(np.median(healthy_rpm)))
+    transfer = TransferPath.from_dict(sec["transfer"])
+    background = Background.from_dict(sec["background"])
+    faults = [c for c in classes[1:]]
+    mix = [0.0] + [1.0 if c in faults else 0.0 for c in "OIB"]
+    bank = simulate("random", n=n_faults * len(faults), mix=mix, signals_per_defect=1, seed=seed, operation=op,
+                    transfer=transfer, background=background, channels=1, position_range_deg=FAULT_POSITIONS_DEG,
+                    severity_range=severity_range, progress=progress)
+    twins = simulate(None, n=max(n_faults, 20), seed=seed + 1, operation=op, transfer=transfer, background=background,
+                     channels=1, progress=progress)
+    model = fit_envelope(healthy, healthy_rpm, fs, geometry, sim_healthy=twins.signals,
+                         sim_healthy_rpm=twins.meta["speed_rpm"].to_numpy(), sim_faults=bank.signals,
+                         sim_fault_labels=bank.meta["label"].to_numpy(str),
+                         sim_fault_rpm=bank.meta["speed_rpm"].to_numpy(), classes=classes, settings=settings,
+                         sim_fault_groups=bank.meta["defect_id"].to_numpy())
+    return model

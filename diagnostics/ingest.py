@@ -64,6 +64,8 @@ __all__ = ["CLASS_NAMES", "MANIFEST_COLUMNS", "UNITS", "ManifestEntry", "Recordi
            "unit_factor"]
 
 CLASS_NAMES = ("H", "O", "I", "B")
+#: A recording may be this much (relative) below the model rate before it counts as a lower rate.
+RATE_TOLERANCE = 1e-3
 USER_SUFFIXES = (".csv", ".npy", ".mat")
 #: Accepted units of a recording and their factor to m/s² (g_n = 9.80665 m/s², exact by definition).
 UNITS = {"m/s2": 1.0, "m/s^2": 1.0, "g": 9.80665}
@@ -455,13 +457,19 @@ class Windows:
 
 def model_windows(
     rec: Recordings, spec: FeatureSpec, rpm: float | np.ndarray | None = None, rpm_nominal: float | None = None,
-    hop_s: float | None = None,
+    hop_s: float | None = None, source_name: str | None = None,
 ) -> Windows:
     """Resample ``rec`` to the model rate and cut it into model windows every ``hop_s`` seconds.
 
     ``rpm`` is the shaft speed of the recordings, one value or one per recording (default: their
     ``speed_rpm``/``rpm`` metadata for the envelope-order features; unknown for the fft features,
     which then assume the nominal speed). ``hop_s`` defaults to the window length (no overlap).
+
+    Rates are handled honestly: features that read the band up to the model's Nyquist frequency
+    (``envelope-order``, and the envelope method) refuse a recording sampled below the model rate
+    (:data:`RATE_TOLERANCE`), since upsampling cannot restore the band it never recorded; they
+    resample only down. The fft features need only their cut-off below the recording's Nyquist
+    frequency. ``source_name`` names the recording in that error.
     """
     if rpm is not None and np.ndim(rpm) == 1:
         speeds_in = np.asarray(rpm, dtype=np.float64)
@@ -492,8 +500,14 @@ def model_windows(
                 "--fs", rec.fs_hz,
                 f"Nyquist frequency {fs / 2:g} Hz{norm} is below the model cut-off {spec.f_cutoff_hz:g} Hz",
             )
-    elif speeds is None:
-        speeds = shaft_speed_rpm(rec)
+    else:
+        if fs < spec.fs_hz * (1.0 - RATE_TOLERANCE):
+            raise InputError("fs", rec.fs_hz, f"{source_name or rec.source or 'recording'} is sampled below the "
+                             f"model's {spec.fs_hz:g} Hz, and upsampling cannot restore the band above "
+                             f"{fs / 2:g} Hz: calibrate, simulate and train at the lowest rate of the recordings "
+                             "(cbm calibrate --manifest and cbm simulate --config take it from the machine file)")
+        if speeds is None:
+            speeds = shaft_speed_rpm(rec)
     n = spec.n_samples
     if hop_s is not None and not (math.isfinite(float(hop_s)) and round(float(hop_s) * spec.fs_hz) >= 1):
         raise InputError("--hop", hop_s, f"must be at least one sample ({1 / spec.fs_hz:g} s)")

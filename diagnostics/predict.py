@@ -11,6 +11,12 @@ Methods (all return a :class:`~diagnostics.uncertainty.Posterior`)
 ``deterministic`` plain eval-mode softmax (no dropout, ``T = 1``)
 ================  ======================================================================
 
+``envelope`` is no network: :func:`diagnose_envelope` reads the squared-envelope spectrum at the
+bearing's fault orders with a calibrated :class:`~diagnostics.envelope.EnvelopeModel`
+(:mod:`diagnostics.envelope`) and writes the same bank (``method = envelope``, ``n_passes = 1``),
+with each window's standardised indicators ``t_O, t_I, t_B``, carrier peak ratios ``peak_O ...``
+and envelope band.
+
 For the deterministic methods ``mutual_info = 0``; for the ensemble it is the disagreement of the
 members. Every bank row also gets the model's out-of-distribution score (:mod:`diagnostics.ood`)
 when the model has one; ``reject`` turns rows above it into ``pred = "unknown"``.
@@ -31,9 +37,11 @@ from diagnostics.ingest import CLASS_NAMES, ManifestEntry, Recordings, model_win
 from diagnostics.train import TrainedModel
 from diagnostics.uncertainty import Posterior, mc_dropout, posterior_from_samples
 
-__all__ = ["METHODS", "diagnose", "predict_posterior", "write_diagnosis"]
+__all__ = ["METHODS", "diagnose", "diagnose_envelope", "predict_posterior", "write_diagnosis"]
 
 METHODS = ("mc_dropout", "temperature", "ensemble", "deterministic")
+#: Every method of a bank: the network's and the physics-first envelope method.
+ALL_METHODS = (*METHODS, "envelope")
 
 
 def _as_model(model: TrainedModel | str | Path, device: str = "auto") -> TrainedModel:
@@ -49,7 +57,8 @@ def _as_recordings(tm: TrainedModel, data, fs_hz, var, fs_var, unit) -> Recordin
         return read_recordings(data, fs_hz=fs_hz, var=var, fs_var=fs_var, unit=unit)
     if isinstance(data, Recordings):
         return data
-    return Recordings(np.asarray(data), tm.spec.fs_hz if fs_hz is None else fs_hz)
+    rate = tm.fs_hz if not isinstance(tm, TrainedModel) else tm.spec.fs_hz  # an EnvelopeModel has its own rate
+    return Recordings(np.asarray(data), rate if fs_hz is None else fs_hz)
 
 
 def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
@@ -209,9 +218,16 @@ def diagnose(
         OOD threshold: rows with ``ood_score > reject`` get ``pred = "unknown"``.
     """
     from diagnostics.bank import bank_frame
+    from diagnostics.envelope import EnvelopeModel
 
-    if method not in METHODS:
-        raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
+    if method not in ALL_METHODS:
+        raise InputError("method", method, f"must be one of {', '.join(ALL_METHODS)}")
+    if (method == "envelope") != isinstance(model, EnvelopeModel):
+        raise InputError("method", method, "the envelope method needs an EnvelopeModel (cbm calibrate's machine "
+                         "configuration), the other methods a trained network")
+    if method == "envelope":
+        return diagnose_envelope(model, data, fs_hz=fs_hz, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
+                                 hop_s=hop_s, reject=reject)
     if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
         raise InputError("--reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     tm = _as_model(model, device)
@@ -232,6 +248,88 @@ def diagnose(
     frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
                        meta=cols.drop(columns=["recording"]), classes=tm.classes, ood_score=score, reject=reject)
     frame.attrs["source"] = parts_source(data)
+    return frame
+
+
+def diagnose_envelope(
+    model,
+    data,
+    fs_hz: float | None = None,
+    rpm: float | None = None,
+    label: str | None = None,
+    var: str | None = None,
+    fs_var: str | None = None,
+    unit: str | None = None,
+    hop_s: float | None = None,
+    reject: float | None = None,
+    keep_spectra: bool = False,
+) -> pd.DataFrame:
+    """The posterior bank of the envelope method (:mod:`diagnostics.envelope`); arguments as :func:`diagnose`.
+
+    Every window needs its shaft speed (``rpm``, a manifest's ``rpm`` or the data's ``speed_rpm``).
+    With ``keep_spectra`` the frame's ``attrs["spectra"]`` holds ``(ses (N, C, F), df_hz)`` for the report.
+    """
+    from diagnostics.bank import bank_frame
+
+    if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
+        raise InputError("reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
+    if reject is not None and model.ood is None:
+        raise InputError("reject", reject, "this envelope model has no OOD statistics (run cbm calibrate again)")
+    parts = _parts(model, data, fs_hz, rpm, label, var, fs_var, unit)
+    xs, rows, labels, ids, metas, speeds = [], [], [], [], [], []
+    offset, have_labels = 0, True
+    for rec, r, lab, name in parts:
+        w = model_windows(rec, model.spec(rec.n_channels), rpm=r, hop_s=hop_s, source_name=name)
+        if w.rpm is None:
+            raise InputError("rpm", None, f"{name}: the envelope method needs the shaft speed (give --rpm, a manifest "
+                             "rpm column or a speed_rpm column)")
+        xs.append(w.x[:, :1])  # the first channel (a_x, along the load), as the model was calibrated
+        speeds.append(w.rpm)
+        if rec.labels is not None:
+            if lab is not None:
+                raise InputError("label", lab, "the data already carry labels")
+            labels.append(np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object))
+        elif lab is not None:
+            labels.append(np.full(len(w.source), lab, dtype=object))
+        else:
+            have_labels = False
+        ids.append(rec.defect_ids[w.source] if rec.defect_ids is not None else np.full(len(w.source), -1))
+        rows.append(pd.DataFrame({"recording": w.source + offset,
+                                  "recording_name": [name if rec.n == 1 else f"{name}[{i}]" for i in w.source],
+                                  "window_start_s": w.start_s, "unit": rec.unit, "rpm": w.rpm}))
+        metas.append(None if rec.meta is None else rec.meta.iloc[w.source].reset_index(drop=True))
+        offset += rec.n
+    x = np.concatenate(xs)
+    speed = np.concatenate(speeds)
+    got = model.indicators(x, speed, keep_spectra=keep_spectra)
+    ind, spectra = got if keep_spectra else (got, None)
+    p = model.posterior(ind)
+    from diagnostics.uncertainty import entropy
+
+    h = entropy(p)
+    post = Posterior(p, h, h.copy(), np.zeros_like(h), "envelope", 1)
+    cols = pd.concat(rows, ignore_index=True)
+    if any(m is not None for m in metas):
+        meta = pd.concat([m if m is not None else pd.DataFrame(index=range(len(r))) for m, r in
+                          zip(metas, rows, strict=True)], ignore_index=True)
+        cols = pd.concat([cols, meta.drop(columns=[c for c in meta.columns if c in cols.columns])], axis=1)
+    from diagnostics.envelope import FAMILIES
+
+    t = model.standardized(ind)
+    for j, c in enumerate(model.classes[1:]):
+        cols[f"t_{c}"] = t[:, j]
+    for j, c in enumerate(FAMILIES):
+        if c in model.classes:
+            cols[f"peak_{c}"] = ind.peak[:, j]
+    cols["band_lo_hz"], cols["band_hi_hz"] = ind.band_hz[:, 0], ind.band_hz[:, 1]
+    score = model.ood_score(x)
+    y = np.concatenate(labels) if have_labels else None
+    frame = bank_frame(post, labels=y, defect_ids=np.concatenate(ids), recording=cols["recording"].to_numpy(),
+                       meta=cols.drop(columns=["recording"]), classes=model.classes, ood_score=score, reject=reject)
+    frame.attrs["source"] = parts_source(data)
+    if spectra is not None:
+        frame.attrs["spectra"] = spectra
+        frame.attrs["indicators"] = ind
     return frame
 
 

@@ -135,7 +135,7 @@ class Operation:
 
 #: The TOML sections the simulator reads (``[transfer]`` and ``[background]`` are optional,
 #: :mod:`simulator.machine`); a reader that refuses unknown sections must know these.
-SECTIONS = ("bearing", "operation", "transfer", "background")
+SECTIONS = ("bearing", "operation", "transfer", "background", "diagnosis")
 
 
 def default_sections() -> dict[str, dict[str, Any]]:

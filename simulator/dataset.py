@@ -25,6 +25,7 @@ above ``max_memory_bytes`` (default :data:`DEFAULT_MAX_MEMORY`) with the size an
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -199,6 +200,7 @@ def simulate(
     background: Background | None = None,
     channels: int = 2,
     max_memory_bytes: float = DEFAULT_MAX_MEMORY,
+    severity_range: tuple[float, float] | None = None,
 ) -> SignalBank:
     """Simulate a dataset (the Python form of ``cbm simulate``).
 
@@ -232,6 +234,11 @@ def simulate(
         2 (a_x, a_y) or 1 (a_x).
     max_memory_bytes:
         Refuse a dataset whose estimated memory (:func:`memory_bytes`) exceeds it.
+    severity_range:
+        ``(low, high)``: every faulty signal draws its severity, its RMS over that of its healthy
+        twin (:mod:`simulator.severity`), uniformly in it, and its dent depth is set to reach it
+        (between 0.01 µm and the width's cap; the ``severity`` column holds the value reached).
+        ``None``: the depths of ``depth_range_m`` or the operation's.
 
     Returns
     -------
@@ -268,9 +275,22 @@ def simulate(
     _check_memory(len(dplan), operation, channels, max_memory_bytes)
     children = root.spawn(len(dplan))
     seeds = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
-    signals, meta = simulate_batch(dplan.defects, seeds, geometry, operation, dplan.defect_ids, workers=workers,
-                                   progress=progress, noise=noise, transfer=transfer, background=background,
-                                   channels=channels)
+    if severity_range is None:
+        signals, meta = simulate_batch(dplan.defects, seeds, geometry, operation, dplan.defect_ids, workers=workers,
+                                       progress=progress, noise=noise, transfer=transfer, background=background,
+                                       channels=channels)
+    else:
+        slo, shi = _check_severity(severity_range)
+        targets = draws.uniform(slo, shi, len(dplan))  # after the defect draws: they stay as without it
+
+        def run(defs, sds, ids, bar=False):
+            return simulate_batch(defs, sds, geometry, operation, ids, workers=workers, progress=bar, noise=noise,
+                                  transfer=transfer, background=background, channels=channels)
+
+        from simulator.severity import simulate_with_severity
+
+        signals, meta = simulate_with_severity(dplan.defects, seeds, targets, geometry, operation, dplan.defect_ids,
+                                               run=run, progress=progress)
     header = {
         "protocol": protocol or "single",
         "root_seed": int(root.entropy) if isinstance(root.entropy, int) else str(root.entropy),
@@ -287,12 +307,26 @@ def simulate(
         header["transfer"] = transfer.to_dict()
     if background is not None:
         header["background"] = background.to_dict()
+    if severity_range is not None:
+        header["severity_range"] = [float(v) for v in severity_range]
+        header["severity"] = "fault RMS / RMS of the same signal without the dent"
     if depth_range_m is not None:
         header["depth_range_m"] = [float(v) for v in depth_range_m]
     if protocol is not None and (tuple(width_range_mm) != (0.3, 0.8) or tuple(position_range_deg) != (-90.0, 90.0)):
         header["width_range_mm"] = [float(v) for v in width_range_mm]
         header["position_range_deg"] = [float(v) for v in position_range_deg]
     return SignalBank(signals, float(operation.fs_hz), meta, header)
+
+
+def _check_severity(severity_range) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in severity_range)
+    except (TypeError, ValueError):
+        raise InputError("severity_range", severity_range, "must be two numbers LOW,HIGH") from None
+    if not (math.isfinite(hi) and 1.0 <= lo <= hi):
+        raise InputError("severity_range", severity_range, "must satisfy 1 <= low <= high (fault RMS over healthy "
+                         "RMS)")
+    return lo, hi
 
 
 def memory_bytes(n: int, operation: Operation, channels: int = 2) -> int:

@@ -20,6 +20,8 @@ speed_rpm          float64, (N,)       drawn shaft speed
 load_x_n, load_y_n float64, (N,)       drawn external loads in N
 seed               int64, (N,)         per-signal seed: ``simulate_signal(defect, seed=...)``
                                        with the header's bearing/operation reproduces the row
+severity           float64, (N,)       optional (``severity_range`` datasets): fault RMS over the RMS
+                                       of the same signal without the dent (1 for healthy)
 header             <U…, ()             JSON: protocol, root seed, bearing and operation tables
 =================  ==================  ======================================================
 """
@@ -45,6 +47,8 @@ SCHEMA_VERSION = 1
 _STR_COLUMNS = {"labels": "<U1", "defect": "<U5"}
 _INT_COLUMNS = ("defect_id", "seed")
 _FLOAT_COLUMNS = ("width_mm", "position_deg", "depth_m", "speed_rpm", "load_x_n", "load_y_n")
+#: Optional float columns: written when the metadata has them, read when the file has them.
+_OPTIONAL_FLOAT_COLUMNS = ("severity",)
 _KEYS = ("schema_version", "signals", "fs", "header", *_STR_COLUMNS, *_INT_COLUMNS, *_FLOAT_COLUMNS)
 
 
@@ -93,6 +97,9 @@ class SignalBank:
             arrays[c] = m[c].to_numpy(dtype=np.int64)
         for c in _FLOAT_COLUMNS:
             arrays[c] = m[c].to_numpy(dtype=np.float64)
+        for c in _OPTIONAL_FLOAT_COLUMNS:
+            if c in m.columns:
+                arrays[c] = m[c].to_numpy(dtype=np.float64)
         with atomic_output(path, "--out") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
@@ -144,7 +151,12 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
         meta[k] = data[k]
     from simulator.signal import META_COLUMNS
 
-    meta = meta[list(META_COLUMNS)]
+    optional = [k for k in _OPTIONAL_FLOAT_COLUMNS if k in data]
+    for k in optional:
+        if data[k].shape != (n,) or data[k].dtype.kind != "f":
+            raise InputError(f"signals.{k}", f"{data[k].dtype}{data[k].shape}", f"must be float of shape ({n},)")
+        meta[k] = data[k]
+    meta = meta[list(META_COLUMNS) + optional]
     try:
         header = json.loads(str(data["header"]))
     except json.JSONDecodeError:

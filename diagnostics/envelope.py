@@ -1,0 +1,540 @@
+"""Physics-first diagnosis: envelope analysis at the bearing's fault orders, calibrated likelihoods.
+
+No network and no training on faults of the machine itself: the fault frequencies come from the
+bearing's geometry and the recording's shaft speed, the healthy statistics from healthy recordings
+of the machine (``cbm calibrate`` stores them) and the fault side from the simulator.
+
+Method, per window of one channel (two-channel windows: each channel, the larger indicator)
+------------------------------------------------------------------------------------------
+1. **Band.** A fast kurtogram (Antoni 2007; :func:`diagnostics.features.fast_kurtogram`) picks the
+   band of largest spectral kurtosis among the bands that start at or above ``band_min_hz`` and are
+   wide enough for the highest line read (``2.2 x`` its frequency), or a fixed ``band_hz``.
+2. **Squared-envelope spectrum (SES).** The band's complex envelope ``c(t)`` (the band's bins of the
+   window's FFT, Tukey-tapered, moved to baseband), ``e = |c|^2``, and
+   ``SES(f) = 2 |FFT(e - mean e)| / (n mean e)``: the relative modulation depth at ``f``, so the
+   gain of the transfer path and the band's level cancel. The frequency axis is divided by the shaft
+   frequency ``f_r`` (shaft orders).
+3. **Lines of each fault family** (orders from :func:`simulator.kinematics.characteristic_frequencies`):
+
+   ========  ==========================================================================
+   ``O``     ``k BPFO``, ``k = 1 .. n_harmonics``
+   ``I``     ``k BPFI`` and its shaft sidebands ``k BPFI +- 1``
+   ``B``     ``k 2 BSF`` and its cage sidebands ``k 2 BSF +- FTF``
+   ========  ==========================================================================
+
+   Each line's level is the largest SES value within ``+-(slip_tolerance x line + 1.5 bins)`` of
+   its expected frequency (rolling elements slip; the shaft line and its sidebands' spacing do not),
+   divided by the local background, the running median of the SES over ``+-background_orders``. The
+   shaft speed is known to ``speed_tolerance`` only, so every family is read at the common speed
+   factor ``s`` in ``1 +- speed_tolerance`` (a grid fine enough to move the highest line by less than
+   a bin) that maximises its indicator; all of a family's lines move together with ``s``.
+4. **Indicator** of a family: ``z = mean over its lines of log(level / background)`` (natural log).
+   The bank and the report also keep the largest carrier ratio (``peak_<F>``), the textbook number.
+
+Likelihoods and posterior
+-------------------------
+* **Null (healthy) side.** On healthy windows of the machine each indicator has a location ``mu_F``
+  and scale ``sigma_F`` (median and 1.4826 MAD, the scale floored at :data:`MIN_NULL_SCALE`); a
+  window's standardised indicator is ``t_F = (z_F - mu_F) / sigma_F``.
+* **Fault side.** Simulated faults of family F on the calibrated machine, standardised by the
+  simulated healthy twins of the same machine (same seeds, no dent), against those twins: a
+  one-dimensional logistic regression gives the log likelihood ratio
+  ``log p(t | F) / p(t | H) = a_F + b_F t`` with ``b_F >= 0`` (the more a family's lines stand out,
+  the more likely its fault), fitted with class-balanced weights and a weak ridge. Working in null
+  units makes the fault side portable: re-calibrating the null on another machine's healthy windows
+  (:meth:`EnvelopeModel.recalibrated`) keeps ``a_F, b_F``.
+* **Posterior** over the model's labels with uniform priors, each fault's indicator independent of
+  the others under H: ``P(F | t) propto exp(a_F + b_F t_F)``, ``P(H | t) propto 1``.
+
+``ood_score`` is a nearest-neighbour distance (:class:`diagnostics.ood.KNNTerm`) of the window's
+raw band-level spectrum (:func:`diagnostics.ood.band_levels`) from the reference windows (the
+healthy recordings and the simulated faults), 1 = the 99th percentile of held-out reference
+windows: it says whether the machine is the one the null was measured on.
+
+Why no library for the logistic step: it is a two-parameter fit with a sign constraint, solved by
+:func:`scipy.optimize.minimize` in a few lines; scikit-learn would be a heavy dependency for it and
+has no sign constraint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.optimize import minimize
+from scipy.signal.windows import tukey
+
+from cbm_common import InputError
+from diagnostics.features import fast_kurtogram
+from diagnostics.ood import KNNTerm, band_levels
+
+__all__ = ["FAMILIES", "MIN_NULL_SCALE", "EnvelopeModel", "EnvelopeSettings", "Indicators", "fault_orders",
+           "fit_envelope", "indicators", "load_envelope", "squared_envelope_spectrum"]
+
+#: Fault families read by the method, by diagnostic label.
+FAMILIES = ("O", "I", "B")
+#: Floor of the null scale sigma_F (natural-log units): keeps t finite on very clean null data.
+MIN_NULL_SCALE = 0.05
+#: Ridge weight of the logistic fault side (per unit of a and b, relative to the balanced sample size).
+RIDGE = 1e-3
+
+
+@dataclass(frozen=True)
+class EnvelopeSettings:
+    """Settings of the envelope method (module docstring).
+
+    Attributes
+    ----------
+    band_hz:
+        ``None``: fast kurtogram; ``(low, high)``: a fixed band (Hz).
+    band_min_hz:
+        Kurtogram bands start at or above this frequency (Hz); below lie shaft harmonics and the
+        structure's low, periodic responses.
+    n_harmonics:
+        Harmonics of each fault frequency read.
+    speed_tolerance:
+        Relative uncertainty of the given shaft speed (0.02: known to +-2 %).
+    slip_tolerance:
+        Relative slip of the rolling elements (cage, ball pass and spin frequencies).
+    background_orders:
+        Half-width (shaft orders) of the running median that is each line's background.
+    """
+
+    band_hz: tuple[float, float] | None = None
+    band_min_hz: float = 2000.0
+    n_harmonics: int = 3
+    speed_tolerance: float = 0.02
+    slip_tolerance: float = 0.01
+    background_orders: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.band_hz is not None:
+            lo, hi = (float(v) for v in self.band_hz)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+                raise InputError("band_hz", self.band_hz, "must be (low, high) with 0 <= low < high (Hz)")
+            object.__setattr__(self, "band_hz", (lo, hi))
+        if not (isinstance(self.n_harmonics, (int, np.integer)) and 1 <= self.n_harmonics <= 10):
+            raise InputError("n_harmonics", self.n_harmonics, "must be an integer in 1..10")
+        for name, top in (("speed_tolerance", 0.2), ("slip_tolerance", 0.1), ("band_min_hz", math.inf),
+                          ("background_orders", 10.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= top):
+                raise InputError(name, v, f"must be a number in [0, {top:g}]")
+        if self.background_orders < 0.3:
+            raise InputError("background_orders", self.background_orders, "must be at least 0.3 shaft orders")
+
+    def to_dict(self) -> dict:
+        d = {"band_min_hz": self.band_min_hz, "n_harmonics": int(self.n_harmonics),
+             "speed_tolerance": self.speed_tolerance, "slip_tolerance": self.slip_tolerance,
+             "background_orders": self.background_orders}
+        if self.band_hz is not None:
+            d["band_hz"] = list(self.band_hz)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EnvelopeSettings:
+        band = d.get("band_hz")
+        return cls(None if band is None else tuple(band), float(d.get("band_min_hz", 2000.0)),
+                   int(d.get("n_harmonics", 3)), float(d.get("speed_tolerance", 0.02)),
+                   float(d.get("slip_tolerance", 0.01)), float(d.get("background_orders", 1.0)))
+
+
+def fault_orders(geometry) -> dict[str, float]:
+    """Shaft orders of FTF, BPFO, BPFI and BSF of a :class:`simulator.geometry.BearingGeometry`."""
+    from simulator.kinematics import characteristic_frequencies
+
+    f = characteristic_frequencies(geometry, 60.0)  # 1 Hz shaft: frequencies are orders
+    return {"FTF": f.ftf, "BPFO": f.bpfo, "BPFI": f.bpfi, "BSF": f.bsf}
+
+
+def family_lines(orders: dict[str, float], n_harmonics: int) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per family: ``(line orders, slipping part, carrier mask)``. A line at ``k o_c + m`` moves by
+    ``slip x (k o_c)`` for the inner race (the shaft sidebands ``m = +-1`` do not slip) and by
+    ``slip x line`` for the ball (cage and spin both slip)."""
+    k = np.arange(1, n_harmonics + 1, dtype=float)
+    bpfo, bpfi, bsf2, ftf = orders["BPFO"], orders["BPFI"], 2.0 * orders["BSF"], orders["FTF"]
+    carrier3 = np.tile([True, False, False], n_harmonics)
+    out = {"O": (k * bpfo, k * bpfo, np.ones(n_harmonics, bool))}
+    car = np.repeat(k * bpfi, 3)
+    out["I"] = (car + np.tile([0.0, -1.0, 1.0], n_harmonics), car, carrier3)
+    o = np.repeat(k * bsf2, 3) + np.tile([0.0, -ftf, ftf], n_harmonics)
+    out["B"] = (o, o, carrier3)
+    return out
+
+
+def _band_envelope(spec: np.ndarray, lo_bin: int, hi_bin: int) -> np.ndarray:
+    """Complex envelope (baseband, at the band's own rate) of the one-sided spectrum bins [lo, hi)."""
+    band = spec[..., lo_bin:hi_bin]
+    return np.fft.ifft(band * tukey(band.shape[-1], 0.25), axis=-1)
+
+
+def squared_envelope_spectrum(x: np.ndarray, fs_hz: float, settings: EnvelopeSettings, top_hz: float
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SES of ``(N, T)`` windows: ``(ses (N, F), band edges (N, 2) Hz, df_hz)`` up to ``1.15 top_hz``.
+
+    ``ses[:, j]`` is the relative modulation at ``j df`` (module docstring, step 2).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n, t = x.shape
+    df = fs_hz / t
+    nyq = fs_hz / 2
+    need = 2.2 * top_hz
+    if settings.band_hz is None:
+        if settings.band_min_hz + need > nyq:
+            raise InputError("band_min_hz", settings.band_min_hz,
+                             f"leaves no band of {need:g} Hz (2.2 x the highest fault line, {top_hz:g} Hz) below "
+                             f"the Nyquist frequency {nyq:g} Hz; lower band_min_hz or the speed, or record faster")
+        kg, env = fast_kurtogram(x, fs_hz, min_band_hz=need, f_start_hz=settings.band_min_hz)
+        nb = np.rint((kg.f_hi_hz - kg.f_lo_hz) / df).astype(np.int64)
+        edges = np.column_stack([kg.f_lo_hz, kg.f_hi_hz])
+        envs = [env[i, : nb[i]] for i in range(n)]
+    else:
+        lo, hi = settings.band_hz
+        hi = min(hi, nyq)
+        if hi - lo < need:
+            raise InputError("band_hz", settings.band_hz,
+                             f"is narrower (below the Nyquist frequency {nyq:g} Hz) than {need:g} Hz, 2.2 x the "
+                             f"highest fault line {top_hz:g} Hz")
+        spec = np.fft.rfft(x - x.mean(axis=1, keepdims=True), axis=1)
+        lo_b, hi_b = max(int(math.ceil(lo / df)), 1), int(math.floor(hi / df))
+        e = _band_envelope(spec, lo_b, hi_b)
+        envs = list(e)
+        edges = np.tile([lo_b * df, hi_b * df], (n, 1))
+    n_f = int(math.ceil(1.15 * top_hz / df)) + 2
+    ses = np.zeros((n, n_f))
+    for i, c in enumerate(envs):
+        e = np.abs(c) ** 2
+        m = e.mean()
+        s = np.abs(np.fft.rfft(e - m)) * (2.0 / len(e)) / max(m, 1e-300)
+        k = min(n_f, len(s))
+        ses[i, :k] = s[:k]
+    return ses, edges, df
+
+
+@dataclass(frozen=True, eq=False)
+class Indicators:
+    """Indicators of N windows (module docstring, steps 3 and 4).
+
+    Attributes
+    ----------
+    z:
+        ``(N, 3)`` family indicators (mean log line-to-background ratio) for O, I, B.
+    peak:
+        ``(N, 3)`` largest carrier ratio (line / local median) of each family.
+    speed_factor:
+        ``(N, 3)`` the speed factor ``s`` each family was read at.
+    ratios:
+        Per family ``(N, L)`` line-to-background ratios at its lines (:func:`family_lines` order).
+    band_hz:
+        ``(N, 2)`` band of the envelope.
+    """
+
+    z: np.ndarray
+    peak: np.ndarray
+    speed_factor: np.ndarray
+    ratios: dict = field(default_factory=dict)
+    band_hz: np.ndarray | None = None
+
+
+def _window_rows(windows: np.ndarray) -> tuple[np.ndarray, int]:
+    x = np.asarray(windows)
+    if x.ndim == 2:
+        x = x[:, None]
+    if x.ndim != 3 or x.shape[1] not in (1, 2):
+        raise InputError("windows", x.shape, "must be (N, C, T) with C = 1 or 2 channels")
+    if not np.all(np.isfinite(x)):
+        raise InputError("windows", "NaN/inf", "signals must be finite")
+    return x, x.shape[1]
+
+
+def indicators(windows: np.ndarray, fs_hz: float, rpm: np.ndarray | float, geometry,
+               settings: EnvelopeSettings | None = None, keep_spectra: bool = False):
+    """Indicators of ``(N, C, T)`` windows at ``fs_hz`` with shaft speeds ``rpm`` (scalar or ``(N,)``).
+
+    With ``keep_spectra`` also returns ``(ses (N, C, F), df_hz)`` for plots.
+    """
+    settings = settings or EnvelopeSettings()
+    x, c = _window_rows(windows)
+    n, _, t = x.shape
+    r = np.broadcast_to(np.asarray(rpm, dtype=np.float64), (n,))
+    if not np.all(np.isfinite(r) & (r > 0)):
+        raise InputError("rpm", float(np.min(r)), "shaft speed must be a positive finite number (rpm)")
+    orders = fault_orders(geometry)
+    lines = family_lines(orders, settings.n_harmonics)
+    fr_rows = np.repeat(r / 60.0, c)
+    top_order = max(float(o.max()) for o, _, _ in lines.values()) * (1 + settings.speed_tolerance
+                                                                   + settings.slip_tolerance)
+    top_hz = (top_order + settings.background_orders) * float(fr_rows.max())
+    ses, edges, df = squared_envelope_spectrum(x.reshape(n * c, t), fs_hz, settings, top_hz)
+    if 1.0 * float(fr_rows.min()) < 4 * df:
+        raise InputError("rpm", float(r.min()), f"the window ({t / fs_hz:g} s, {df:g} Hz bins) is too short to "
+                         "resolve the shaft order; use longer windows")
+    z = np.full((n * c, len(FAMILIES)), -np.inf)
+    peak = np.zeros_like(z)
+    sf = np.ones_like(z)
+    rat = {f: np.zeros((n * c, len(lines[f][0]))) for f in FAMILIES}
+    freq_bins = np.arange(ses.shape[1])
+    for i in range(n * c):
+        fr = fr_rows[i]
+        half = max(int(round(settings.background_orders * fr / df)), 3)
+        bg = np.maximum(median_filter(ses[i], size=2 * half + 1, mode="nearest"), 1e-12)
+        padded = np.append(ses[i], 0.0)  # reduceat needs every index below the length
+        top = top_order * fr
+        step = max(df / top, 1e-4)
+        nstep = int(math.ceil(settings.speed_tolerance / step))
+        grid = 1.0 + np.arange(-nstep, nstep + 1) * (settings.speed_tolerance / max(nstep, 1))
+        for j, fam in enumerate(FAMILIES):
+            o, roll, carriers = lines[fam]
+            best = -np.inf
+            for s in grid:
+                f0 = o * s * fr / df  # bins
+                tol = settings.slip_tolerance * roll * s * fr / df + 1.5
+                lo = np.clip(np.floor(f0 - tol).astype(np.int64), 0, ses.shape[1] - 1)
+                hi = np.clip(np.ceil(f0 + tol).astype(np.int64) + 1, lo + 1, ses.shape[1])
+                lev = np.maximum.reduceat(padded, np.column_stack([lo, hi]).ravel())[::2]
+                at = np.clip(np.rint(f0).astype(np.int64), 0, len(freq_bins) - 1)
+                ratio = lev / bg[at]
+                score = float(np.mean(np.log(np.maximum(ratio, 1e-12))))
+                if score > best:
+                    best = score
+                    rat[fam][i] = ratio
+                    sf[i, j] = s
+            z[i, j] = best
+            peak[i, j] = float(rat[fam][i][carriers].max())
+    # two channels: the channel with the larger indicator, per family
+    z = z.reshape(n, c, -1)
+    pick = np.argmax(z, axis=1)  # (n, 3)
+    rows = np.arange(n)[:, None]
+    out = Indicators(z[rows, pick, np.arange(3)], peak.reshape(n, c, -1)[rows, pick, np.arange(3)],
+                     sf.reshape(n, c, -1)[rows, pick, np.arange(3)],
+                     {f: rat[f].reshape(n, c, -1)[np.arange(n), pick[:, j]] for j, f in enumerate(FAMILIES)},
+                     edges.reshape(n, c, 2)[np.arange(n), pick[:, 0]])
+    if keep_spectra:
+        return out, (ses.reshape(n, c, -1), df)
+    return out
+
+
+def _robust(z: np.ndarray) -> tuple[float, float]:
+    z = np.asarray(z, dtype=np.float64)
+    mu = float(np.median(z))
+    sigma = float(1.4826 * np.median(np.abs(z - mu)))
+    return mu, max(sigma, MIN_NULL_SCALE)
+
+
+def _logistic(t0: np.ndarray, t1: np.ndarray) -> tuple[float, float]:
+    """``(a, b)``, ``b >= 0``, of the balanced logistic log-likelihood ratio of ``t1`` (fault) over ``t0``."""
+    t = np.concatenate([t0, t1])
+    y = np.concatenate([np.zeros(len(t0)), np.ones(len(t1))])
+    w = np.where(y == 1, 0.5 / len(t1), 0.5 / len(t0))
+
+    def loss(p):
+        u = p[0] + p[1] * t
+        # log(1 + e^u) - y u, stable
+        ll = np.logaddexp(0.0, u) - y * u
+        g = 1.0 / (1.0 + np.exp(-u)) - y
+        return (float(np.sum(w * ll) + RIDGE * (p @ p)),
+                np.array([np.sum(w * g), np.sum(w * g * t)]) + 2 * RIDGE * p)
+
+    res = minimize(loss, np.array([0.0, 1.0]), jac=True, method="L-BFGS-B", bounds=[(None, None), (0.0, None)])
+    return float(res.x[0]), float(res.x[1])
+
+
+@dataclass(frozen=True, eq=False)
+class EnvelopeModel:
+    """A calibrated envelope diagnosis (module docstring).
+
+    Attributes
+    ----------
+    geometry:
+        The bearing (:class:`simulator.geometry.BearingGeometry`).
+    fs_hz, n_samples:
+        Rate (Hz) and window length (samples) the windows are analysed at.
+    classes:
+        Diagnostic labels, ``H`` first, then any of O, I, B.
+    settings:
+        :class:`EnvelopeSettings`.
+    null:
+        Per family label: ``(mu, sigma)`` of the healthy indicator.
+    fault:
+        Per family label: ``(a, b)`` of the log likelihood ratio ``a + b t``.
+    ood:
+        :class:`diagnostics.ood.KNNTerm` on band levels, or ``None``.
+    """
+
+    geometry: object
+    fs_hz: float
+    n_samples: int
+    classes: tuple[str, ...]
+    settings: EnvelopeSettings
+    null: dict
+    fault: dict
+    ood: KNNTerm | None = None
+
+    def __post_init__(self) -> None:
+        if not self.classes or self.classes[0] != "H" or any(c not in FAMILIES for c in self.classes[1:]):
+            raise InputError("classes", list(self.classes), "must be H followed by any of O, I, B")
+        for c in self.classes[1:]:
+            if c not in self.null or c not in self.fault:
+                raise InputError("classes", c, "has no null or fault statistics")
+            mu, sigma = self.null[c]
+            a, b = self.fault[c]
+            if not all(math.isfinite(v) for v in (mu, sigma, a, b)) or sigma <= 0 or b < 0:
+                raise InputError(f"null.{c}", (mu, sigma, a, b), "needs finite mu, sigma > 0, a, b >= 0")
+
+    @property
+    def duration_s(self) -> float:
+        """Window length (s)."""
+        return self.n_samples / self.fs_hz
+
+    def spec(self, n_channels: int = 1):
+        """The :class:`~diagnostics.features.FeatureSpec` that cuts windows for this model (rate and
+        length; the envelope method reads any channel count, and never resamples up)."""
+        from diagnostics.features import FeatureSpec
+
+        return FeatureSpec(self.fs_hz, self.n_samples, min(2000.0, 0.4 * self.fs_hz), kind="envelope-order",
+                           n_channels=n_channels, band_min_hz=0.0)
+
+    def save_ood(self, path) -> None:
+        """Write the OOD reference atomically to an ``.npz`` (no pickles)."""
+        from cbm_common import atomic_output
+
+        t = self.ood
+        with atomic_output(path, "out") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, reference=t.reference, mean=t.mean, std=t.std, scale=np.float64(t.scale))
+
+    @staticmethod
+    def load_ood(path) -> KNNTerm:
+        """Read a file written by :meth:`save_ood`."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return KNNTerm(z["reference"], z["mean"], z["std"], False, float(z["scale"]))
+        except InputError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, TypeError):
+            raise InputError("diagnosis.ood", str(path),
+                             "not an envelope OOD file (written by cbm calibrate)") from None
+
+    def standardized(self, ind: Indicators) -> np.ndarray:
+        """``(N, len(classes) - 1)`` null-standardised indicators t of the model's fault labels."""
+        cols = [FAMILIES.index(c) for c in self.classes[1:]]
+        mu = np.array([self.null[c][0] for c in self.classes[1:]])
+        sigma = np.array([self.null[c][1] for c in self.classes[1:]])
+        return (ind.z[:, cols] - mu) / sigma
+
+    def posterior(self, ind: Indicators) -> np.ndarray:
+        """``(N, len(classes))`` posterior (uniform priors)."""
+        t = self.standardized(ind)
+        a = np.array([self.fault[c][0] for c in self.classes[1:]])
+        b = np.array([self.fault[c][1] for c in self.classes[1:]])
+        logit = np.concatenate([np.zeros((len(t), 1)), a + b * t], axis=1)
+        logit -= logit.max(axis=1, keepdims=True)
+        p = np.exp(logit)
+        return p / p.sum(axis=1, keepdims=True)
+
+    def indicators(self, windows: np.ndarray, rpm, keep_spectra: bool = False):
+        """:func:`indicators` of windows at the model rate."""
+        return indicators(windows, self.fs_hz, rpm, self.geometry, self.settings, keep_spectra)
+
+    def ood_score(self, windows: np.ndarray) -> np.ndarray | None:
+        """``(N,)`` calibrated band-level distance, or ``None`` without OOD statistics."""
+        if self.ood is None:
+            return None
+        return self.ood.score(band_levels(windows, self.fs_hz))
+
+    def recalibrated(self, healthy_windows: np.ndarray, rpm, ood: bool = True) -> EnvelopeModel:
+        """The same fault side with the null (and, with ``ood``, the OOD reference) measured on other
+        healthy windows (another machine's)."""
+        ind = self.indicators(healthy_windows, rpm)
+        null = {c: _robust(ind.z[:, FAMILIES.index(c)]) for c in self.classes[1:]}
+        term = self.ood
+        if ood:
+            levels = band_levels(healthy_windows, self.fs_hz)
+            term = KNNTerm.fit(levels, -1 - np.arange(len(levels)), np.zeros((0,) + levels.shape[1:]), True, False)
+        return replace(self, null=null, ood=term)
+
+    # ------------------------------------------------------------------ storage (a TOML table + npz)
+    def to_dict(self) -> dict:
+        """The ``[diagnosis]`` table of a machine configuration (``cbm calibrate``)."""
+        return {"method": "envelope", "fs_hz": float(self.fs_hz), "n_samples": int(self.n_samples),
+                "classes": list(self.classes), **self.settings.to_dict(),
+                "null": {c: list(map(float, self.null[c])) for c in self.classes[1:]},
+                "fault": {c: list(map(float, self.fault[c])) for c in self.classes[1:]}}
+
+    @classmethod
+    def from_dict(cls, d: dict, geometry, ood: KNNTerm | None = None) -> EnvelopeModel:
+        """Inverse of :meth:`to_dict` (``d`` is the ``[diagnosis]`` table)."""
+        if not isinstance(d, dict) or d.get("method") != "envelope":
+            raise InputError("diagnosis", d if not isinstance(d, dict) else d.get("method"),
+                             "not an envelope-method table (run cbm calibrate)")
+        try:
+            return cls(geometry, float(d["fs_hz"]), int(d["n_samples"]), tuple(str(c) for c in d["classes"]),
+                       EnvelopeSettings.from_dict(d), {c: tuple(map(float, v)) for c, v in d["null"].items()},
+                       {c: tuple(map(float, v)) for c, v in d["fault"].items()}, ood)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError("diagnosis", str(exc)[:80], "incomplete or malformed envelope table") from None
+
+
+def fit_envelope(healthy: np.ndarray, healthy_rpm, fs_hz: float, geometry, *, sim_healthy: np.ndarray,
+                 sim_healthy_rpm, sim_faults: np.ndarray, sim_fault_labels, sim_fault_rpm,
+                 classes: tuple[str, ...] = ("H", "O", "I", "B"), settings: EnvelopeSettings | None = None,
+                 sim_fault_groups: np.ndarray | None = None) -> EnvelopeModel:
+    """Fit the envelope method (module docstring).
+
+    Parameters
+    ----------
+    healthy, healthy_rpm:
+        ``(N, C, T)`` healthy windows of the machine at ``fs_hz`` and their shaft speeds (rpm): the null.
+    sim_healthy, sim_faults:
+        Simulated windows of the calibrated machine at ``fs_hz``: healthy twins and faults (labels
+        O, I, B in ``sim_fault_labels``), with their speeds.
+    sim_fault_groups:
+        Defect id of each simulated fault window (OOD calibration leaves a defect out).
+    """
+    settings = settings or EnvelopeSettings()
+    classes = tuple(classes)
+    healthy = np.asarray(healthy)
+    ind_h = indicators(healthy, fs_hz, healthy_rpm, geometry, settings)
+    ind_sh = indicators(sim_healthy, fs_hz, sim_healthy_rpm, geometry, settings)
+    ind_sf = indicators(sim_faults, fs_hz, sim_fault_rpm, geometry, settings)
+    labels = np.asarray(sim_fault_labels).astype(str)
+    null, fault = {}, {}
+    for c in classes[1:]:
+        j = FAMILIES.index(c)
+        null[c] = _robust(ind_h.z[:, j])
+        mu_s, sg_s = _robust(ind_sh.z[:, j])
+        sel = labels == c
+        if sel.sum() < 3:
+            raise InputError("sim_fault_labels", c, "needs at least 3 simulated fault windows of each fault label")
+        fault[c] = _logistic((ind_sh.z[:, j] - mu_s) / sg_s, (ind_sf.z[sel, j] - mu_s) / sg_s)
+    lev_h = band_levels(healthy, fs_hz)
+    lev_f = band_levels(sim_faults, fs_hz)
+    groups = np.concatenate([-1 - np.arange(len(lev_h)),
+                             np.asarray(sim_fault_groups if sim_fault_groups is not None else np.arange(len(lev_f)),
+                                        dtype=np.int64) + 1])
+    # a healthy window leaves itself out, a simulated fault its whole defect
+    ood = KNNTerm.fit(np.concatenate([lev_h, lev_f]), groups, np.zeros((0,) + lev_h.shape[1:]), True, False)
+    return EnvelopeModel(geometry, float(fs_hz), int(healthy.shape[-1]), classes, settings, null, fault, ood)
+
+
+def load_envelope(path) -> EnvelopeModel:
+    """The envelope model of a machine configuration written by ``cbm calibrate``: its ``[diagnosis]``
+    table, ``[bearing]`` geometry and the OOD file the table names (relative to the TOML)."""
+    from pathlib import Path
+
+    from simulator._tables import read_toml
+    from simulator.geometry import BearingGeometry
+
+    p = Path(path)
+    data = read_toml(p, "config")
+    if "diagnosis" not in data:
+        raise InputError("config", str(p), "has no [diagnosis] table: run cbm calibrate with the bearing's geometry "
+                         "(--config) to write one")
+    table = data["diagnosis"]
+    geometry = BearingGeometry.from_dict(data.get("bearing", {}))
+    ood = None
+    if isinstance(table, dict) and table.get("ood"):
+        ood = EnvelopeModel.load_ood(p.parent / str(table["ood"]))
+    return EnvelopeModel.from_dict(table, geometry, ood)
