@@ -267,7 +267,7 @@ FAULT_POSITIONS_DEG = (-135.0, -45.0)
 def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geometry, *, operation=None,
                        window_s: float = 1.0, classes: Sequence[str] = ("H", "O", "I", "B"), n_faults: int = 30,
                        severity_range: tuple[float, float] = FAULT_SEVERITY, seed: int = 0, settings=None,
-                       rpm: Sequence[float] | None = None, progress: bool = False):
+                       rpm: Sequence[float] | None = None, progress: bool = False, profile: str = "rectangular"):
     """Fit the envelope method (:mod:`diagnostics.envelope`) for the machine of ``cal``.
 
     The null comes from windows of ``window_s`` of the healthy ``recordings`` (at the lowest rate);
@@ -277,7 +277,9 @@ def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geome
     ``FAULT_POSITIONS_DEG`` of the load (an outer-race dent outside the load zone makes no
     vibration to diagnose), against as many simulated healthy twins of the same machine.
 
-    ``rpm``: the speed of each recording (default: their metadata, else ``cal.rpm``).
+    ``rpm``: the speed of each recording (default: their metadata, else ``cal.rpm``). ``profile``:
+    the simulated dents' profile, rectangular by default (a spall's edges are sharp, so its impacts
+    reach the structural resonances that a smooth cosine dent hardly excites).
     """
     from diagnostics.envelope import fit_envelope
     from diagnostics.features import FeatureSpec
@@ -305,7 +307,7 @@ def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geome
     sec = cal.sections()
     base = operation or Operation()
     op = base.replace(fs_hz=fs, duration_s=n / fs, noise_std_m_s2=0.0, speed_rpm=float(np.median(healthy_rpm)),
-                      speed_std_rpm=0.005 * float(np.median(healthy_rpm)))
+                      speed_std_rpm=0.005 * float(np.median(healthy_rpm)), profile=profile)
     transfer = TransferPath.from_dict(sec["transfer"])
     background = Background.from_dict(sec["background"])
     faults = [c for c in classes[1:]]

@@ -36,24 +36,25 @@ Likelihoods and posterior
 * **Null (healthy) side.** On healthy windows of the machine each indicator has a location ``mu_F``
   and scale ``sigma_F`` (median and 1.4826 MAD, the scale floored at :data:`MIN_NULL_SCALE`); a
   window's standardised indicator is ``t_F = (z_F - mu_F) / sigma_F``.
-* **Fault side.** Simulated faults of family F on the calibrated machine, standardised by the
-  simulated healthy twins of the same machine (same seeds, no dent), against those twins: a
-  one-dimensional logistic regression gives the log likelihood ratio
-  ``log p(t | F) / p(t | H) = a_F + b_F t`` with ``b_F >= 0`` (the more a family's lines stand out,
-  the more likely its fault), fitted with class-balanced weights and a weak ridge. Working in null
-  units makes the fault side portable: re-calibrating the null on another machine's healthy windows
-  (:meth:`EnvelopeModel.recalibrated`) keeps ``a_F, b_F``.
-* **Posterior** over the model's labels with uniform priors, each fault's indicator independent of
-  the others under H: ``P(F | t) propto exp(a_F + b_F t_F)``, ``P(H | t) propto 1``.
+* **Fault side.** Simulated faults on the calibrated machine and simulated healthy windows of the
+  same machine, each standardised by the simulated machine's own null: a multinomial logistic
+  regression of the label on the vector ``t = (t_O, t_I, t_B)`` (class-balanced, weak ridge) gives
+  the log likelihood ratio of each fault against H, ``log p(t | F) / p(t | H) = a_F + w_F . t``.
+  All indicators enter every fault's ratio because the families overlap: an inner-race fault's
+  sidebands ``BPFI +- k f_r`` fall near BPFO harmonics and raise ``t_O`` too; the regression learns
+  how much. Working in null units makes the fault side portable: re-calibrating the null on another
+  machine's healthy windows (:meth:`EnvelopeModel.recalibrated`) keeps the weights.
+* **Posterior** over the model's labels with uniform priors:
+  ``P(F | t) propto exp(a_F + w_F . t)``, ``P(H | t) propto 1``.
 
 ``ood_score`` is a nearest-neighbour distance (:class:`diagnostics.ood.KNNTerm`) of the window's
 raw band-level spectrum (:func:`diagnostics.ood.band_levels`) from the reference windows (the
 healthy recordings and the simulated faults), 1 = the 99th percentile of held-out reference
 windows: it says whether the machine is the one the null was measured on.
 
-Why no library for the logistic step: it is a two-parameter fit with a sign constraint, solved by
-:func:`scipy.optimize.minimize` in a few lines; scikit-learn would be a heavy dependency for it and
-has no sign constraint.
+Why no library for the logistic step: it is a dozen parameters fitted by
+:func:`scipy.optimize.minimize` with an analytic gradient in a few lines; scikit-learn would be a
+heavy new dependency for it.
 """
 
 from __future__ import annotations
@@ -323,22 +324,29 @@ def _robust(z: np.ndarray) -> tuple[float, float]:
     return mu, max(sigma, MIN_NULL_SCALE)
 
 
-def _logistic(t0: np.ndarray, t1: np.ndarray) -> tuple[float, float]:
-    """``(a, b)``, ``b >= 0``, of the balanced logistic log-likelihood ratio of ``t1`` (fault) over ``t0``."""
-    t = np.concatenate([t0, t1])
-    y = np.concatenate([np.zeros(len(t0)), np.ones(len(t1))])
-    w = np.where(y == 1, 0.5 / len(t1), 0.5 / len(t0))
+def _multinomial(t: np.ndarray, y: np.ndarray, n_classes: int) -> np.ndarray:
+    """``(n_classes, 1 + D)`` weights (row 0, H, fixed at zero) of the class-balanced, weakly ridged
+    multinomial logistic regression of labels ``y`` (0 = H) on standardised indicators ``t (N, D)``."""
+    n, d = t.shape
+    x = np.column_stack([np.ones(n), t])
+    counts = np.bincount(y, minlength=n_classes).astype(float)
+    if np.any(counts == 0):
+        raise InputError("sim_fault_labels", counts.tolist(), "needs simulated windows of every label")
+    w = (1.0 / counts)[y] / n_classes
+    onehot = np.eye(n_classes)[y]
 
-    def loss(p):
-        u = p[0] + p[1] * t
-        # log(1 + e^u) - y u, stable
-        ll = np.logaddexp(0.0, u) - y * u
-        g = 1.0 / (1.0 + np.exp(-u)) - y
-        return (float(np.sum(w * ll) + RIDGE * (p @ p)),
-                np.array([np.sum(w * g), np.sum(w * g * t)]) + 2 * RIDGE * p)
+    def loss(flat):
+        b = np.vstack([np.zeros(1 + d), flat.reshape(n_classes - 1, 1 + d)])
+        u = x @ b.T
+        u -= u.max(axis=1, keepdims=True)
+        lp = u - np.log(np.exp(u).sum(axis=1, keepdims=True))
+        p = np.exp(lp)
+        val = -float(np.sum(w * np.sum(onehot * lp, axis=1))) + RIDGE * float(flat @ flat)
+        g = ((w[:, None] * (p - onehot)).T @ x)[1:].ravel() + 2 * RIDGE * flat
+        return val, g
 
-    res = minimize(loss, np.array([0.0, 1.0]), jac=True, method="L-BFGS-B", bounds=[(None, None), (0.0, None)])
-    return float(res.x[0]), float(res.x[1])
+    res = minimize(loss, np.zeros((n_classes - 1) * (1 + d)), jac=True, method="L-BFGS-B")
+    return np.vstack([np.zeros(1 + d), res.x.reshape(n_classes - 1, 1 + d)])
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,7 +366,8 @@ class EnvelopeModel:
     null:
         Per family label: ``(mu, sigma)`` of the healthy indicator.
     fault:
-        Per family label: ``(a, b)`` of the log likelihood ratio ``a + b t``.
+        Per fault label: ``[a, w_1 .. w_D]``, its log-odds against H, ``a + w . t``, on the
+        standardised indicators ``t`` of the model's fault labels (in their order).
     ood:
         :class:`diagnostics.ood.KNNTerm` on band levels, or ``None``.
     """
@@ -375,13 +384,17 @@ class EnvelopeModel:
     def __post_init__(self) -> None:
         if not self.classes or self.classes[0] != "H" or any(c not in FAMILIES for c in self.classes[1:]):
             raise InputError("classes", list(self.classes), "must be H followed by any of O, I, B")
+        d = len(self.classes) - 1
         for c in self.classes[1:]:
             if c not in self.null or c not in self.fault:
                 raise InputError("classes", c, "has no null or fault statistics")
             mu, sigma = self.null[c]
-            a, b = self.fault[c]
-            if not all(math.isfinite(v) for v in (mu, sigma, a, b)) or sigma <= 0 or b < 0:
-                raise InputError(f"null.{c}", (mu, sigma, a, b), "needs finite mu, sigma > 0, a, b >= 0")
+            if not (math.isfinite(mu) and math.isfinite(sigma) and sigma > 0):
+                raise InputError(f"null.{c}", (mu, sigma), "needs a finite location and a scale > 0")
+            wts = self.fault[c]
+            if len(wts) != 1 + d or not all(math.isfinite(v) for v in wts):
+                raise InputError(f"fault.{c}", list(wts), f"needs {1 + d} finite weights (intercept and one per "
+                                 "fault label)")
 
     @property
     def duration_s(self) -> float:
@@ -427,9 +440,8 @@ class EnvelopeModel:
     def posterior(self, ind: Indicators) -> np.ndarray:
         """``(N, len(classes))`` posterior (uniform priors)."""
         t = self.standardized(ind)
-        a = np.array([self.fault[c][0] for c in self.classes[1:]])
-        b = np.array([self.fault[c][1] for c in self.classes[1:]])
-        logit = np.concatenate([np.zeros((len(t), 1)), a + b * t], axis=1)
+        w = np.array([self.fault[c] for c in self.classes[1:]])
+        logit = np.concatenate([np.zeros((len(t), 1)), w[:, 0] + t @ w[:, 1:].T], axis=1)
         logit -= logit.max(axis=1, keepdims=True)
         p = np.exp(logit)
         return p / p.sum(axis=1, keepdims=True)
@@ -500,15 +512,16 @@ def fit_envelope(healthy: np.ndarray, healthy_rpm, fs_hz: float, geometry, *, si
     ind_sh = indicators(sim_healthy, fs_hz, sim_healthy_rpm, geometry, settings)
     ind_sf = indicators(sim_faults, fs_hz, sim_fault_rpm, geometry, settings)
     labels = np.asarray(sim_fault_labels).astype(str)
-    null, fault = {}, {}
-    for c in classes[1:]:
-        j = FAMILIES.index(c)
-        null[c] = _robust(ind_h.z[:, j])
-        mu_s, sg_s = _robust(ind_sh.z[:, j])
-        sel = labels == c
-        if sel.sum() < 3:
-            raise InputError("sim_fault_labels", c, "needs at least 3 simulated fault windows of each fault label")
-        fault[c] = _logistic((ind_sh.z[:, j] - mu_s) / sg_s, (ind_sf.z[sel, j] - mu_s) / sg_s)
+    cols = [FAMILIES.index(c) for c in classes[1:]]
+    null = {c: _robust(ind_h.z[:, j]) for c, j in zip(classes[1:], cols, strict=True)}
+    sim_null = [_robust(ind_sh.z[:, j]) for j in cols]
+    mu_s = np.array([m for m, _ in sim_null])
+    sg_s = np.array([s for _, s in sim_null])
+    keep = np.isin(labels, classes[1:])
+    t = (np.concatenate([ind_sh.z[:, cols], ind_sf.z[keep][:, cols]]) - mu_s) / sg_s
+    y = np.concatenate([np.zeros(len(ind_sh.z), np.int64), [classes.index(v) for v in labels[keep]]]).astype(np.int64)
+    wts = _multinomial(t, y, len(classes))
+    fault = {c: tuple(float(v) for v in wts[i + 1]) for i, c in enumerate(classes[1:])}
     lev_h = band_levels(healthy, fs_hz)
     lev_f = band_levels(sim_faults, fs_hz)
     groups = np.concatenate([-1 - np.arange(len(lev_h)),

@@ -25,6 +25,19 @@ def register(app: typer.Typer) -> None:
         unit: str = typer.Option(None, "--unit", help="Unit of the recordings: m/s2 or g [m/s2]."),
         rpm: float = typer.Option(None, "--rpm", help="Shaft speed (rpm); needed for the shaft harmonics unless "
                                   "the recordings carry it."),
+        config: Path = typer.Option(None, "--config", dir_okay=False, help="TOML with the machine's [bearing] "
+                                    "(and [operation]): with a known speed, the envelope method is calibrated too "
+                                    "and written as [diagnosis] (cbm diagnose --method envelope --config OUT)."),
+        classes: str = typer.Option("H,O,I,B", "--classes", help="Labels of the envelope method: H and any of O, I, "
+                                    "B (drop B for a bearing whose ball faults you do not diagnose)."),
+        window: float = typer.Option(1.0, "--window", help="Envelope method: window length in seconds."),
+        fault_signals: int = typer.Option(30, "--fault-signals", min=3, help="Envelope method: simulated faults "
+                                          "per fault label for the fault side."),
+        severity_range: str = typer.Option("1.1,3", "--severity-range", help="Envelope method: severities of the "
+                                           "simulated faults, LOW,HIGH (fault RMS over healthy RMS)."),
+        band: str = typer.Option(None, "--band", help="Envelope method: fixed band LOW,HIGH in Hz [fast "
+                                 "kurtogram]."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the simulated fault side."),
         fmt: Format = FormatOpt,
     ) -> None:
         """Fit noise floor, spectral shape and dominant resonances to healthy recordings; write machine.toml.
@@ -34,8 +47,14 @@ def register(app: typer.Typer) -> None:
         for `cbm simulate --config machine.toml`, so that simulated training data see this machine's
         transfer path. Method and assumptions: docs/simulator.md.
 
+        Recordings at several rates are brought down to the lowest (none is upsampled). With
+        --config naming the bearing ([bearing] table) and a known speed, the physics-first envelope
+        method is calibrated as well: its null from windows of these healthy recordings, its fault
+        side from faults simulated on the fitted machine (docs/diagnostics.md); the [diagnosis]
+        table and OUT_envelope_ood.npz are written with the machine.
+
         Example: `cbm calibrate --healthy run1.mat --healthy run2.mat --var bearing.gs --fs-var bearing.sr
-        --unit g --rpm 1750 --out machine.toml`.
+        --unit g --rpm 1750 --config bearing.toml --out machine.toml`.
         """
         with handle_errors():
             from cbm_common import InputError, check_writable
@@ -55,7 +74,7 @@ def register(app: typer.Typer) -> None:
                     raise InputError(f"manifest row {bad[0].row}.label", bad[0].label, "calibrate needs healthy "
                                      "recordings (label H or empty)")
                 recs = [e.read() for e in entries]
-                speeds = [e.rpm for e in entries]
+                speeds = [e.rpm for e in entries]  # per recording, for the envelope method's null
                 sources = [e.name for e in entries]
                 if any(s is not None for s in speeds) and rpm is None:
                     known = [s for s in speeds if s is not None]
@@ -64,7 +83,22 @@ def register(app: typer.Typer) -> None:
                 recs = [read_recordings(p, fs_hz=fs, var=var, fs_var=fs_var, unit=unit) for p in healthy]
                 sources = [str(p) for p in healthy]
             cal = fit(recs, rpm=rpm)
-            write_machine(cal, out, sources)
+            model = geometry = None
+            if config is not None:
+                from analysis.commands.simulate import _pair
+                from diagnostics.calibrate import calibrate_envelope
+                from diagnostics.envelope import EnvelopeSettings
+                from simulator.config import load_config
+
+                geometry, operation = load_config(config)
+                labels = tuple(v.strip().upper() for v in classes.split(",") if v.strip())
+                pair = _pair(band, "--band", 1.0)
+                model = calibrate_envelope(recs, cal, geometry, operation=operation, window_s=window,
+                                           classes=labels, n_faults=fault_signals,
+                                           severity_range=_pair(severity_range, "--severity-range", 1.0),
+                                           seed=seed, settings=EnvelopeSettings(band_hz=pair), progress=True,
+                                           rpm=speeds if manifest is not None else None)
+            write_machine(cal, out, sources, diagnosis=model, geometry=geometry)
             summary = {
                 "out": str(out), "recordings": len(recs), "fs_hz": cal.fs_hz, "rpm": cal.rpm,
                 "median_rms_m_s2": float(sorted(cal.rms_m_s2)[len(cal.rms_m_s2) // 2]),
@@ -74,6 +108,10 @@ def register(app: typer.Typer) -> None:
                 "shaft_harmonics_m_s2": [round(a, 4) for a in cal.shaft_harmonics_m_s2],
                 "level_spread": round(cal.level_spread, 4),
             }
+            if model is not None:
+                summary["diagnosis"] = {"classes": list(model.classes), "fs_hz": model.fs_hz,
+                                        "window_s": model.duration_s,
+                                        "null": {c: [round(v, 4) for v in model.null[c]] for c in model.classes[1:]}}
             if fmt == Format.json:
                 echo_json(summary)
             else:

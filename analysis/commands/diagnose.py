@@ -25,7 +25,11 @@ def figure_paths(out: Path) -> dict[str, Path]:
 def register(app: typer.Typer) -> None:
     @app.command("diagnose")
     def diagnose(
-        model: Path = typer.Option(..., "--model", help="Model directory written by `cbm train`."),
+        model: Path = typer.Option(None, "--model", help="Model directory written by `cbm train` (every method but "
+                                   "envelope)."),
+        config: Path = typer.Option(None, "--config", dir_okay=False, help="--method envelope: the machine "
+                                    "configuration written by `cbm calibrate --config` (its [bearing] and "
+                                    "[diagnosis] tables)."),
         data: Path = typer.Option(None, "--data", help="Signals: .npz signal bank, or a .csv/.npy/.mat recording "
                                   "(needs --fs or --fs-var).", dir_okay=False),
         manifest: Path = typer.Option(None, "--manifest", dir_okay=False,
@@ -35,8 +39,10 @@ def register(app: typer.Typer) -> None:
                                  "docs/formats.md)."),
         mc: int = typer.Option(100, "--mc", min=1, help="MC-dropout passes K."),
         method: str = typer.Option("mc_dropout", "--method",
-                                   help="mc_dropout, temperature, ensemble (needs `cbm train --ensemble M`) or "
-                                   "deterministic."),
+                                   help="mc_dropout, temperature, ensemble (needs `cbm train --ensemble M`), "
+                                   "deterministic, or envelope (no network: the squared-envelope spectrum at the "
+                                   "bearing's fault orders, calibrated by `cbm calibrate`; needs --config and the "
+                                   "speed)."),
         fs: float = typer.Option(None, "--fs", help="Sampling rate of a user recording (Hz); it is resampled to the "
                                  "model's rate, whose Nyquist frequency must exceed the model's cut-off."),
         fs_var: str = typer.Option(None, "--fs-var", help="Field of a .mat file holding the sampling rate, as a "
@@ -82,7 +88,19 @@ def register(app: typer.Typer) -> None:
             check_writable(out, "--out")
             if (data is None) == (manifest is None):
                 raise InputError("--data", data, "give exactly one of --data and --manifest")
-            tm = load_model(model, device=device)
+            if method == "envelope":
+                from diagnostics.envelope import load_envelope
+
+                if config is None or model is not None:
+                    raise InputError("--config", config, "--method envelope reads the machine file of cbm calibrate "
+                                     "(--config), not a --model")
+                tm = load_envelope(config)
+            else:
+                if model is None:
+                    raise InputError("--model", None, f"--method {method} needs a model directory (cbm train)")
+                if config is not None:
+                    raise InputError("--config", str(config), "only --method envelope reads a machine file")
+                tm = load_model(model, device=device)
             torch.set_num_threads(threads)
             paths = figure_paths(out)
             written: list[Path] = []

@@ -106,6 +106,11 @@ def register(app: typer.Typer) -> None:
             "load direction; e.g. -120,-60 keeps outer-race dents in the load zone [-90,90]."),
         depth_range: str | None = typer.Option(None, "--depth-range", help="Random dents: log-uniform nominal depth "
                                                "range LOW,HIGH in µm [the fixed --depth]."),
+        severity_range: str | None = typer.Option(
+            None, "--severity-range", help="Random dents: each faulty signal draws its severity, its RMS over the "
+            "RMS of the same signal without the dent, uniformly in LOW,HIGH (e.g. 1.05,3 as real faults), and its "
+            "depth (0.01 um up to the width's cap) is set to reach it; the severity column holds the value reached "
+            "[off]."),
         channels: int = typer.Option(2, "--channels", help="2 (a_x, a_y) or 1 (a_x only, along the mean load)."),
         merge: list[Path] | None = typer.Option(None, "--merge", dir_okay=False, help="Instead of simulating, join "
                                                 "these signal banks (repeat the option) into --out."),
@@ -188,7 +193,8 @@ def register(app: typer.Typer) -> None:
             ranges = {}
             for name, text, key, factor in (("--width-range", width_range, "width_range_mm", 1.0),
                                             ("--position-range", position_range, "position_range_deg", 1.0),
-                                            ("--depth-range", depth_range, "depth_range_m", 1e-6)):
+                                            ("--depth-range", depth_range, "depth_range_m", 1e-6),
+                                            ("--severity-range", severity_range, "severity_range", 1.0)):
                 value = _pair(text, name, factor)
                 if value is not None:
                     if protocol is None:
