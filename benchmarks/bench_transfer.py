@@ -1,9 +1,45 @@
-"""Domain-shift benchmark: train on one simulated machine, diagnose another (issue 15).
+"""Domain-shift benchmarks: train on one simulated machine, diagnose another.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_transfer.py            # full sizes (a few minutes on 2 cores)
-    .venv/bin/python benchmarks/bench_transfer.py --quick    # smaller sets (about a minute)
+    .venv/bin/python benchmarks/bench_transfer.py                # the realistic-contrast machine (below)
+    .venv/bin/python benchmarks/bench_transfer.py --quick        # smaller sets
+    .venv/bin/python benchmarks/bench_transfer.py --loud         # the loud-fault machine pair (further below)
+
+Realistic contrast (the default)
+--------------------------------
+The test machine C is what a real rig looks like to a model trained on simulation: faults only
+1.2-3x the healthy RMS (``severity_range``), sharp-edged spalls (rectangular dents, whose impacts
+reach the structure's resonances), its own two resonances, floor and load, a third of its
+recordings at half the rate, one channel, and each recording's speed known only to +-2 %. Every
+model works at the lowest rate of the recordings it is meant for (half the full rate), as
+``cbm calibrate`` and ``cbm simulate`` choose it, and never sees a recording upsampled.
+
+=================  ==============================  ==========================================
+                   training machine A              test machine C
+=================  ==============================  ==========================================
+resonances         4 kHz, zeta 0.05, gain 6        7 kHz (zeta 0.04, gain 10) and 15 kHz
+                                                   (zeta 0.03, gain 12; above half-rate Nyquist)
+broadband floor    0.5 m/s^2 (+ 0.3 sensor)        2.5 m/s^2 (+ 1.5 sensor)
+shaft harmonics    0.3, 0.1 m/s^2                  0.8, 0.4 m/s^2
+speed              1200 +- 12 rpm                  1500 +- 15 rpm, told with a +-2 % error
+load L_X           -100 N                          -180 N
+dents              cosine, severity 1.1-3           rectangular, severity 1.2-3
+rate               24 kHz                          48 kHz (2/3 of the recordings), 24 kHz (1/3)
+=================  ==============================  ==========================================
+
+Methods, all run in this script on the same recordings (2 s each, four 0.5-s windows):
+the envelope method calibrated on machine A (healthy A recordings, fault side simulated on A's
+fit) and calibrated on machine C (``cbm calibrate`` of healthy C recordings that the test never
+sees); the CNN with FFT and with envelope-order features, trained on A or on the simulation of
+C's calibrated machine, both at severities 1.1-3; and the textbook rule as the baseline (band-pass
+2-20 kHz, capped at 0.45 fs, squared Hilbert envelope, the peak over the local median at the first
+3 harmonics of BPFO and BPFI, H if both are below 8, else the larger). Printed: per-recording
+(majority of windows) and per-window accuracy per class and balanced, and the OOD AUROC of C's
+windows against held-out windows of the model's own training machine.
+
+Loud faults (``--loud``: the benchmark of the multi-axis machine pair)
+----------------------------------------------------------------------
 
 Both machines carry the same bearing (Table 1) and one accelerometer channel (a_x) at 40 kHz, 0.5 s
 windows, labels H, O, I (the rig of issue 15 has no ball faults).
@@ -95,9 +131,15 @@ def _scores(frame, classes=CLASSES) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller training and test sets")
+    ap.add_argument("--loud", action="store_true", help="the loud-fault machine pair instead")
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0, help="offset of every simulation seed (a fresh draw of all sets)")
     args = ap.parse_args()
+    if not args.loud:
+        from bench_transfer_realistic import run_realistic
+
+        run_realistic(args.quick, args.epochs, args.seed)
+        return
     s0 = 10 * args.seed
     n_train, n_test = (180, 60) if args.quick else (360, 150)
     t = {}

@@ -6,9 +6,11 @@ of the machine (``cbm calibrate`` stores them) and the fault side from the simul
 
 Method, per window of one channel (two-channel windows: each channel, the larger indicator)
 ------------------------------------------------------------------------------------------
-1. **Band.** A fast kurtogram (Antoni 2007; :func:`diagnostics.features.fast_kurtogram`) picks the
-   band of largest spectral kurtosis among the bands that start at or above ``band_min_hz`` and are
-   wide enough for the highest line read (``2.2 x`` its frequency), or a fixed ``band_hz``.
+1. **Band.** Every band of the fast kurtogram's 1/3-binary tree (Antoni 2007) that starts at or
+   above ``band_min_hz`` and is wide enough for the highest line read (``2.2 x`` its frequency) is
+   read, and each family keeps the band where its lines stand out most (:func:`candidate_bands`; a
+   weak fault under strong noise hardly raises the kurtosis, so the kurtogram's single band, still
+   available, often misses it); or one fixed ``band_hz``.
 2. **Squared-envelope spectrum (SES).** The band's complex envelope ``c(t)`` (the band's bins of the
    window's FFT, Tukey-tapered, moved to baseband), ``e = |c|^2``, and
    ``SES(f) = 2 |FFT(e - mean e)| / (n mean e)``: the relative modulation depth at ``f``, so the
@@ -72,14 +74,18 @@ from diagnostics.features import fast_kurtogram
 from diagnostics.ood import KNNTerm, band_levels
 
 __all__ = ["FAMILIES", "MIN_NULL_SCALE", "EnvelopeModel", "EnvelopeSettings", "Indicators", "fault_orders",
-           "fit_envelope", "indicators", "load_envelope", "squared_envelope_spectrum"]
+           "candidate_bands", "fit_envelope", "indicators", "load_envelope"]
 
 #: Fault families read by the method, by diagnostic label.
 FAMILIES = ("O", "I", "B")
 #: Floor of the null scale sigma_F (natural-log units): keeps t finite on very clean null data.
-MIN_NULL_SCALE = 0.05
+MIN_NULL_SCALE = 0.01
+#: Deepest kurtogram level of the band scan (2**4 = 16 bands of fs/32 at the finest).
+SCAN_LEVELS = 4
+#: Band selections (``EnvelopeSettings.band_selection``).
+BAND_SELECTIONS = ("scan", "kurtogram")
 #: Ridge weight of the logistic fault side (per unit of a and b, relative to the balanced sample size).
-RIDGE = 1e-3
+RIDGE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -89,7 +95,10 @@ class EnvelopeSettings:
     Attributes
     ----------
     band_hz:
-        ``None``: fast kurtogram; ``(low, high)``: a fixed band (Hz).
+        ``None``: the band is selected (``band_selection``); ``(low, high)``: a fixed band (Hz).
+    band_selection:
+        ``"scan"`` (default): per family, the band of the kurtogram tree where its lines stand out
+        most; ``"kurtogram"``: the band of largest spectral kurtosis (:func:`candidate_bands`).
     band_min_hz:
         Kurtogram bands start at or above this frequency (Hz); below lie shaft harmonics and the
         structure's low, periodic responses.
@@ -104,6 +113,7 @@ class EnvelopeSettings:
     """
 
     band_hz: tuple[float, float] | None = None
+    band_selection: str = "scan"
     band_min_hz: float = 2000.0
     n_harmonics: int = 3
     speed_tolerance: float = 0.02
@@ -116,6 +126,8 @@ class EnvelopeSettings:
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
                 raise InputError("band_hz", self.band_hz, "must be (low, high) with 0 <= low < high (Hz)")
             object.__setattr__(self, "band_hz", (lo, hi))
+        if self.band_selection not in BAND_SELECTIONS:
+            raise InputError("band_selection", self.band_selection, f"must be one of {', '.join(BAND_SELECTIONS)}")
         if not (isinstance(self.n_harmonics, (int, np.integer)) and 1 <= self.n_harmonics <= 10):
             raise InputError("n_harmonics", self.n_harmonics, "must be an integer in 1..10")
         for name, top in (("speed_tolerance", 0.2), ("slip_tolerance", 0.1), ("band_min_hz", math.inf),
@@ -127,7 +139,8 @@ class EnvelopeSettings:
             raise InputError("background_orders", self.background_orders, "must be at least 0.3 shaft orders")
 
     def to_dict(self) -> dict:
-        d = {"band_min_hz": self.band_min_hz, "n_harmonics": int(self.n_harmonics),
+        d = {"band_selection": self.band_selection, "band_min_hz": self.band_min_hz,
+             "n_harmonics": int(self.n_harmonics),
              "speed_tolerance": self.speed_tolerance, "slip_tolerance": self.slip_tolerance,
              "background_orders": self.background_orders}
         if self.band_hz is not None:
@@ -137,7 +150,8 @@ class EnvelopeSettings:
     @classmethod
     def from_dict(cls, d: dict) -> EnvelopeSettings:
         band = d.get("band_hz")
-        return cls(None if band is None else tuple(band), float(d.get("band_min_hz", 2000.0)),
+        return cls(None if band is None else tuple(band), str(d.get("band_selection", "scan")),
+                   float(d.get("band_min_hz", 2000.0)),
                    int(d.get("n_harmonics", 3)), float(d.get("speed_tolerance", 0.02)),
                    float(d.get("slip_tolerance", 0.01)), float(d.get("background_orders", 1.0)))
 
@@ -165,33 +179,37 @@ def family_lines(orders: dict[str, float], n_harmonics: int) -> dict[str, tuple[
     return out
 
 
-def _band_envelope(spec: np.ndarray, lo_bin: int, hi_bin: int) -> np.ndarray:
-    """Complex envelope (baseband, at the band's own rate) of the one-sided spectrum bins [lo, hi)."""
-    band = spec[..., lo_bin:hi_bin]
-    return np.fft.ifft(band * tukey(band.shape[-1], 0.25), axis=-1)
+def _ses(c: np.ndarray, n_f: int) -> np.ndarray:
+    """Squared-envelope spectra ``(..., n_f)`` (relative modulation) of complex envelopes ``(..., nb)``."""
+    e = np.abs(c) ** 2
+    m = e.mean(axis=-1, keepdims=True)
+    s = np.abs(np.fft.rfft(e - m, axis=-1)) * (2.0 / e.shape[-1]) / np.maximum(m, 1e-300)
+    out = np.zeros(s.shape[:-1] + (n_f,))
+    k = min(n_f, s.shape[-1])
+    out[..., :k] = s[..., :k]
+    return out
 
 
-def squared_envelope_spectrum(x: np.ndarray, fs_hz: float, settings: EnvelopeSettings, top_hz: float
-                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SES of ``(N, T)`` windows: ``(ses (N, F), band edges (N, 2) Hz, df_hz)`` up to ``1.15 top_hz``.
+def candidate_bands(x: np.ndarray, fs_hz: float, settings: EnvelopeSettings, top_hz: float
+                    ) -> tuple[list[tuple[float, float]], np.ndarray, float]:
+    """The bands read and their squared-envelope spectra: ``(bands [(lo, hi) Hz], ses (N, B, F), df_hz)``.
 
-    ``ses[:, j]`` is the relative modulation at ``j df`` (module docstring, step 2).
+    ``band_hz``: that band alone. ``band_selection = "scan"`` (default): every band of the 1/3-binary
+    tree of the fast kurtogram (levels up to :data:`SCAN_LEVELS`) that starts at or above
+    ``band_min_hz`` and is at least ``2.2 x top_hz`` wide; the indicators then take, per family, the
+    band where its lines stand out most (the idea of the IESFOgram, Mauricio et al. 2020: select the
+    band by the fault lines in its envelope spectrum rather than by kurtosis, which a weak fault
+    under strong noise does not raise). ``"kurtogram"``: the one band of largest spectral kurtosis.
     """
+    from diagnostics.features import _band_envelopes, _band_layout
+
     x = np.asarray(x, dtype=np.float64)
     n, t = x.shape
     df = fs_hz / t
     nyq = fs_hz / 2
     need = 2.2 * top_hz
-    if settings.band_hz is None:
-        if settings.band_min_hz + need > nyq:
-            raise InputError("band_min_hz", settings.band_min_hz,
-                             f"leaves no band of {need:g} Hz (2.2 x the highest fault line, {top_hz:g} Hz) below "
-                             f"the Nyquist frequency {nyq:g} Hz; lower band_min_hz or the speed, or record faster")
-        kg, env = fast_kurtogram(x, fs_hz, min_band_hz=need, f_start_hz=settings.band_min_hz)
-        nb = np.rint((kg.f_hi_hz - kg.f_lo_hz) / df).astype(np.int64)
-        edges = np.column_stack([kg.f_lo_hz, kg.f_hi_hz])
-        envs = [env[i, : nb[i]] for i in range(n)]
-    else:
+    n_f = int(math.ceil(1.15 * top_hz / df)) + 2
+    if settings.band_hz is not None:
         lo, hi = settings.band_hz
         hi = min(hi, nyq)
         if hi - lo < need:
@@ -200,18 +218,30 @@ def squared_envelope_spectrum(x: np.ndarray, fs_hz: float, settings: EnvelopeSet
                              f"highest fault line {top_hz:g} Hz")
         spec = np.fft.rfft(x - x.mean(axis=1, keepdims=True), axis=1)
         lo_b, hi_b = max(int(math.ceil(lo / df)), 1), int(math.floor(hi / df))
-        e = _band_envelope(spec, lo_b, hi_b)
-        envs = list(e)
-        edges = np.tile([lo_b * df, hi_b * df], (n, 1))
-    n_f = int(math.ceil(1.15 * top_hz / df)) + 2
-    ses = np.zeros((n, n_f))
-    for i, c in enumerate(envs):
-        e = np.abs(c) ** 2
-        m = e.mean()
-        s = np.abs(np.fft.rfft(e - m)) * (2.0 / len(e)) / max(m, 1e-300)
-        k = min(n_f, len(s))
-        ses[i, :k] = s[:k]
-    return ses, edges, df
+        c = np.fft.ifft(spec[:, lo_b:hi_b] * tukey(hi_b - lo_b, 0.25), axis=-1)
+        return [(lo_b * df, hi_b * df)], _ses(c, n_f)[:, None], df
+    if settings.band_min_hz + need > nyq:
+        raise InputError("band_min_hz", settings.band_min_hz,
+                         f"leaves no band of {need:g} Hz (2.2 x the highest fault line, {top_hz:g} Hz) below "
+                         f"the Nyquist frequency {nyq:g} Hz; lower band_min_hz or the speed, or record faster")
+    if settings.band_selection == "kurtogram":
+        kg, env = fast_kurtogram(x, fs_hz, min_band_hz=need, f_start_hz=settings.band_min_hz)
+        nb = np.rint((kg.f_hi_hz - kg.f_lo_hz) / df).astype(np.int64)
+        ses = np.stack([_ses(env[i, : nb[i]], n_f) for i in range(n)])[:, None]
+        # one band per window: report it through the first entry (bands differ between windows)
+        return [(float(a), float(b)) for a, b in zip(kg.f_lo_hz, kg.f_hi_hz, strict=True)], ses, df
+    spec = np.fft.rfft(x - x.mean(axis=1, keepdims=True), axis=1)[:, 1:]
+    layout = _band_layout(spec.shape[1], max(8, int(math.ceil(need / df))), SCAN_LEVELS)
+    bands, parts = [], []
+    for _, count in layout:
+        c = _band_envelopes(spec, count)
+        nb = c.shape[-1]
+        for j in range(count):
+            lo = (1 + j * nb) * df
+            if lo >= settings.band_min_hz - 1e-9:
+                bands.append((lo, (1 + (j + 1) * nb) * df))
+                parts.append(_ses(c[:, j], n_f))
+    return bands, np.stack(parts, axis=1), df
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,7 +259,7 @@ class Indicators:
     ratios:
         Per family ``(N, L)`` line-to-background ratios at its lines (:func:`family_lines` order).
     band_hz:
-        ``(N, 2)`` band of the envelope.
+        ``(N, 3, 2)`` band each family was read in.
     """
 
     z: np.ndarray
@@ -250,11 +280,36 @@ def _window_rows(windows: np.ndarray) -> tuple[np.ndarray, int]:
     return x, x.shape[1]
 
 
+def _read_lines(ses: np.ndarray, fr: float, df: float, lines: dict, settings: EnvelopeSettings):
+    """Best score, ratios and speed factor of each family in one SES row (steps 3 and 4)."""
+    half = max(int(round(settings.background_orders * fr / df)), 3)
+    bg = np.maximum(median_filter(ses, size=2 * half + 1, mode="nearest"), 1e-12)
+    padded = np.append(ses, 0.0)  # reduceat needs every index below the length
+    top = max(float(o.max()) for o, _, _ in lines.values()) * fr
+    nstep = int(math.ceil(settings.speed_tolerance * top / df))
+    grid = 1.0 + np.linspace(-settings.speed_tolerance, settings.speed_tolerance, 2 * nstep + 1)
+    out = []
+    for fam in FAMILIES:
+        o, roll, _ = lines[fam]
+        f0 = o[None] * grid[:, None] * fr / df  # (S, L) bins
+        tol = settings.slip_tolerance * roll[None] * grid[:, None] * fr / df + 1.5
+        lo = np.clip(np.floor(f0 - tol).astype(np.int64), 0, len(ses) - 1)
+        hi = np.clip(np.ceil(f0 + tol).astype(np.int64) + 1, lo + 1, len(ses))
+        lev = np.maximum.reduceat(padded, np.column_stack([lo.ravel(), hi.ravel()]).ravel())[::2].reshape(lo.shape)
+        at = np.clip(np.rint(f0).astype(np.int64), 0, len(ses) - 1)
+        ratio = lev / bg[at]
+        score = np.mean(np.log(np.maximum(ratio, 1e-12)), axis=1)
+        k = int(np.argmax(score))
+        out.append((float(score[k]), ratio[k], float(grid[k])))
+    return out
+
+
 def indicators(windows: np.ndarray, fs_hz: float, rpm: np.ndarray | float, geometry,
                settings: EnvelopeSettings | None = None, keep_spectra: bool = False):
     """Indicators of ``(N, C, T)`` windows at ``fs_hz`` with shaft speeds ``rpm`` (scalar or ``(N,)``).
 
-    With ``keep_spectra`` also returns ``(ses (N, C, F), df_hz)`` for plots.
+    Two channels: per family, the channel with the larger indicator. With ``keep_spectra`` also
+    returns ``(ses (N, 3, F), df_hz)``, the SES of the band each family was read in (first channel).
     """
     settings = settings or EnvelopeSettings()
     x, c = _window_rows(windows)
@@ -262,58 +317,42 @@ def indicators(windows: np.ndarray, fs_hz: float, rpm: np.ndarray | float, geome
     r = np.broadcast_to(np.asarray(rpm, dtype=np.float64), (n,))
     if not np.all(np.isfinite(r) & (r > 0)):
         raise InputError("rpm", float(np.min(r)), "shaft speed must be a positive finite number (rpm)")
-    orders = fault_orders(geometry)
-    lines = family_lines(orders, settings.n_harmonics)
+    lines = family_lines(fault_orders(geometry), settings.n_harmonics)
     fr_rows = np.repeat(r / 60.0, c)
     top_order = max(float(o.max()) for o, _, _ in lines.values()) * (1 + settings.speed_tolerance
                                                                    + settings.slip_tolerance)
     top_hz = (top_order + settings.background_orders) * float(fr_rows.max())
-    ses, edges, df = squared_envelope_spectrum(x.reshape(n * c, t), fs_hz, settings, top_hz)
-    if 1.0 * float(fr_rows.min()) < 4 * df:
-        raise InputError("rpm", float(r.min()), f"the window ({t / fs_hz:g} s, {df:g} Hz bins) is too short to "
-                         "resolve the shaft order; use longer windows")
-    z = np.full((n * c, len(FAMILIES)), -np.inf)
-    peak = np.zeros_like(z)
-    sf = np.ones_like(z)
-    rat = {f: np.zeros((n * c, len(lines[f][0]))) for f in FAMILIES}
-    freq_bins = np.arange(ses.shape[1])
-    for i in range(n * c):
-        fr = fr_rows[i]
-        half = max(int(round(settings.background_orders * fr / df)), 3)
-        bg = np.maximum(median_filter(ses[i], size=2 * half + 1, mode="nearest"), 1e-12)
-        padded = np.append(ses[i], 0.0)  # reduceat needs every index below the length
-        top = top_order * fr
-        step = max(df / top, 1e-4)
-        nstep = int(math.ceil(settings.speed_tolerance / step))
-        grid = 1.0 + np.arange(-nstep, nstep + 1) * (settings.speed_tolerance / max(nstep, 1))
+    if float(fr_rows.min()) < 4 * fs_hz / t:
+        raise InputError("rpm", float(r.min()), f"the window ({t / fs_hz:g} s, {fs_hz / t:g} Hz bins) is too short "
+                         "to resolve the shaft order; use longer windows")
+    bands, ses, df = candidate_bands(x.reshape(n * c, t), fs_hz, settings, top_hz)
+    per_window_band = settings.band_hz is None and settings.band_selection == "kurtogram"
+    m = n * c
+    z = np.full((m, 3), -np.inf)
+    peak = np.zeros((m, 3))
+    sf = np.ones((m, 3))
+    band = np.zeros((m, 3, 2))
+    best_b = np.zeros((m, 3), np.int64)
+    rat = {f: np.zeros((m, len(lines[f][0]))) for f in FAMILIES}
+    for i in range(m):
+        for b in range(ses.shape[1]):
+            for j, (score, ratio, s) in enumerate(_read_lines(ses[i, b], fr_rows[i], df, lines, settings)):
+                if score > z[i, j]:
+                    z[i, j], sf[i, j], best_b[i, j] = score, s, b
+                    rat[FAMILIES[j]][i] = ratio
+                    band[i, j] = bands[i] if per_window_band else bands[b]
         for j, fam in enumerate(FAMILIES):
-            o, roll, carriers = lines[fam]
-            best = -np.inf
-            for s in grid:
-                f0 = o * s * fr / df  # bins
-                tol = settings.slip_tolerance * roll * s * fr / df + 1.5
-                lo = np.clip(np.floor(f0 - tol).astype(np.int64), 0, ses.shape[1] - 1)
-                hi = np.clip(np.ceil(f0 + tol).astype(np.int64) + 1, lo + 1, ses.shape[1])
-                lev = np.maximum.reduceat(padded, np.column_stack([lo, hi]).ravel())[::2]
-                at = np.clip(np.rint(f0).astype(np.int64), 0, len(freq_bins) - 1)
-                ratio = lev / bg[at]
-                score = float(np.mean(np.log(np.maximum(ratio, 1e-12))))
-                if score > best:
-                    best = score
-                    rat[fam][i] = ratio
-                    sf[i, j] = s
-            z[i, j] = best
-            peak[i, j] = float(rat[fam][i][carriers].max())
-    # two channels: the channel with the larger indicator, per family
-    z = z.reshape(n, c, -1)
-    pick = np.argmax(z, axis=1)  # (n, 3)
-    rows = np.arange(n)[:, None]
-    out = Indicators(z[rows, pick, np.arange(3)], peak.reshape(n, c, -1)[rows, pick, np.arange(3)],
-                     sf.reshape(n, c, -1)[rows, pick, np.arange(3)],
+            peak[i, j] = float(rat[fam][i][lines[fam][2]].max())
+    z3, pk, sf3, bd = (a.reshape(n, c, *a.shape[1:]) for a in (z, peak, sf, band))
+    pick = np.argmax(z3, axis=1)  # (n, 3): the channel of the larger indicator
+    rows, cols = np.arange(n)[:, None], np.arange(3)[None]
+    out = Indicators(z3[rows, pick, cols], pk[rows, pick, cols], sf3[rows, pick, cols],
                      {f: rat[f].reshape(n, c, -1)[np.arange(n), pick[:, j]] for j, f in enumerate(FAMILIES)},
-                     edges.reshape(n, c, 2)[np.arange(n), pick[:, 0]])
+                     bd[rows, pick, cols])
     if keep_spectra:
-        return out, (ses.reshape(n, c, -1), df)
+        chosen = ses.reshape(n, c, ses.shape[1], -1)[:, 0]
+        fam_ses = np.stack([chosen[np.arange(n), best_b.reshape(n, c, 3)[:, 0, j]] for j in range(3)], axis=1)
+        return out, (fam_ses, df)
     return out
 
 

@@ -41,12 +41,20 @@ def test_recovers_resonance_floor_and_harmonics(healthy, tmp_path):
     assert tp.resonances[0].frequency_hz == pytest.approx(f) and bg.broadband_m_s2 == pytest.approx(cal.broadband_m_s2)
 
 
-def test_refuses_faulty_or_mixed_rate_recordings(healthy):
+def test_refuses_faulty_recordings(healthy):
     faulty = Recordings(healthy.signals, healthy.fs_hz, np.full(healthy.n, 1), None, None, "f")
     with pytest.raises(InputError, match="healthy"):
         calibrate([faulty])
-    other = Recordings(healthy.signals, 20000.0, None, None, None, "o")
-    with pytest.raises(InputError, match="sampled"):
-        calibrate([healthy, other])
-    with pytest.raises(InputError, match="--healthy"):
+    with pytest.raises(InputError, match="healthy"):
         calibrate([])
+
+
+def test_mixed_rates_are_calibrated_at_the_lowest(healthy):
+    """A recording at half the rate: the machine is fitted at that rate (the others are resampled
+    down, none up), and the 9-kHz resonance, below its 10-kHz Nyquist frequency, is still found."""
+    from diagnostics.ingest import resample
+
+    half = Recordings(resample(healthy.signals, healthy.fs_hz, 20000.0), 20000.0, None, None, healthy.meta, "half")
+    cal = calibrate([healthy, half])
+    assert cal.fs_hz == 20000.0
+    assert abs(cal.resonances[0][0] - 9000.0) < 100

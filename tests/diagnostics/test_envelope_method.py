@@ -1,0 +1,162 @@
+"""The physics-first envelope method on synthetic bearing signals whose fault frequencies come from the
+geometry (BPFO, BPFI, 2 BSF, FTF of the Table-1 bearing), independent of the simulator's dynamics:
+impulse trains at the fault rate (with slip), each impulse ringing a structural resonance, the
+inner race's amplitude-modulated by the shaft rotation through the load zone and the ball's by the
+cage, over white noise and a shaft line (McFadden & Smith 1984)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbm_common import InputError
+from diagnostics.envelope import EnvelopeModel, EnvelopeSettings, fault_orders, fit_envelope, indicators
+from simulator.geometry import BearingGeometry
+from simulator.kinematics import characteristic_frequencies
+
+FS, T, RPM = 24000.0, 1.0, 1500.0
+GEOM = BearingGeometry()
+
+
+def bearing_signal(kind: str, rng, amp: float = 1.0, rpm: float = RPM, fs: float = FS, dur: float = T,
+                   slip: float = 0.01, f_res: float = 6000.0) -> np.ndarray:
+    """One channel: noise (std 1) + shaft line + (for a fault) ringing impulses at the fault rate."""
+    n = int(round(fs * dur))
+    t = np.arange(n) / fs
+    x = rng.standard_normal(n) + 0.3 * np.sin(2 * np.pi * rpm / 60 * t)
+    if kind == "H":
+        return x
+    f = characteristic_frequencies(GEOM, rpm)
+    rate = {"O": f.bpfo, "I": f.bpfi, "B": 2 * f.bsf}[kind]
+    period = 1.0 / rate
+    times = np.cumsum(period * (1 + slip * rng.standard_normal(int(dur * rate) + 2)))
+    times = times[times < dur - 0.01] + rng.uniform(0, period)
+    ring = np.exp(-2 * np.pi * 0.04 * f_res * np.arange(int(0.004 * fs)) / fs) * np.sin(
+        2 * np.pi * f_res * np.arange(int(0.004 * fs)) / fs)
+    for tk in times:
+        k = int(tk * fs)
+        if k + len(ring) >= n:
+            continue
+        if kind == "I":
+            gain = 0.5 * (1 + np.cos(2 * np.pi * f.shaft * tk))  # the dent passes the load zone once per turn
+        elif kind == "B":
+            gain = 0.5 * (1 + np.cos(2 * np.pi * f.ftf * tk))  # the ball passes it once per cage turn
+        else:
+            gain = 1.0
+        x[k:k + len(ring)] += 4.0 * amp * gain * ring
+    return x
+
+
+def batch(kind: str, n: int, seed: int, **kw) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.stack([bearing_signal(kind, rng, **kw) for _ in range(n)])[:, None].astype(np.float32)
+
+
+def test_fault_orders_are_the_geometry_s():
+    o = fault_orders(GEOM)
+    f = characteristic_frequencies(GEOM, 1200.0)
+    assert o["BPFO"] == pytest.approx(f.bpfo / 20.0) and o["BPFI"] == pytest.approx(f.bpfi / 20.0)
+    assert o["BPFO"] + o["BPFI"] == pytest.approx(GEOM.n_balls)
+    assert 2 * o["BSF"] == pytest.approx(71.806 / 20.0, rel=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["O", "I", "B"])
+def test_the_fault_family_stands_out_of_the_healthy_null(kind):
+    healthy = indicators(batch("H", 12, 1), FS, RPM, GEOM)
+    fault = indicators(batch(kind, 6, 2, amp=0.6), FS, RPM, GEOM)
+    mu, sd = np.median(healthy.z, axis=0), np.std(healthy.z, axis=0)
+    t = (fault.z - mu) / sd
+    j = "OIB".index(kind)
+    assert np.all(np.argmax(t, axis=1) == j), t
+    assert np.all(t[:, j] > 3)
+    # the textbook number: the carrier stands above the local median, well above any healthy line
+    assert fault.peak[:, j].min() > healthy.peak[:, j].max() and np.all(healthy.peak < 8)
+
+
+@pytest.mark.parametrize("error", [0.02, -0.02])
+def test_speed_known_to_two_percent_is_tolerated(error):
+    x = batch("O", 4, 3, amp=0.5)
+    wrong = RPM * (1 + error)  # the operator's speed is 2 % off
+    searched = indicators(x, FS, wrong, GEOM)
+    exact = indicators(x, FS, RPM, GEOM)
+    assert searched.z[:, 0] == pytest.approx(exact.z[:, 0], abs=0.2)
+    assert np.all(np.abs(searched.speed_factor[:, 0] - 1) <= 0.02 + 1e-12)
+
+
+def test_without_the_speed_search_a_five_percent_error_loses_the_lines():
+    x = batch("O", 4, 3, amp=0.5)
+    wrong = RPM * 1.05
+    searched = indicators(x, FS, wrong, GEOM, EnvelopeSettings(speed_tolerance=0.05))
+    fixed = indicators(x, FS, wrong, GEOM, EnvelopeSettings(speed_tolerance=0.0))
+    assert np.all(searched.z[:, 0] > fixed.z[:, 0] + 0.5)
+
+
+def test_fixed_band_and_kurtogram_agree_on_a_clear_fault():
+    x = batch("I", 4, 4, amp=0.6)
+    kg = indicators(x, FS, RPM, GEOM)
+    fixed = indicators(x, FS, RPM, GEOM, EnvelopeSettings(band_hz=(4000.0, 8000.0)))
+    kurt = indicators(x, FS, RPM, GEOM, EnvelopeSettings(band_selection="kurtogram"))
+    for ind in (kg, fixed, kurt):
+        assert np.all(np.argmax(ind.z, axis=1) == 1)
+    for ind in (kg, kurt):  # the band read holds the 6-kHz resonance the impacts ring
+        assert np.all((ind.band_hz[:, 1, 0] < 6500) & (ind.band_hz[:, 1, 1] > 5500))
+
+
+@pytest.fixture(scope="module")
+def model():
+    sim_f = np.concatenate([batch(k, 12, 10 + i, amp=a) for i, k in enumerate("OIB") for a in (0.6, 1.0)])
+    labels = np.repeat(list("OIB"), 24)
+    return fit_envelope(batch("H", 24, 5), RPM, FS, GEOM, sim_healthy=batch("H", 36, 6), sim_healthy_rpm=RPM,
+                        sim_faults=sim_f, sim_fault_labels=labels, sim_fault_rpm=RPM)
+
+
+def test_posterior_is_right_on_unseen_faults(model):
+    x = np.concatenate([batch("H", 10, 20)] + [batch(k, 10, 21 + i, amp=0.7) for i, k in enumerate("OIB")])
+    y = np.repeat(list("HOIB"), 10)
+    p = model.posterior(model.indicators(x, RPM))
+    assert p.shape == (40, 4) and np.allclose(p.sum(axis=1), 1)
+    pred = np.array(model.classes)[np.argmax(p, axis=1)]
+    assert np.mean(pred == y) >= 0.9
+    assert np.sum(pred[:10] == "H") >= 9  # the null's upper tail: about one false alarm in 20 windows
+
+
+def test_a_louder_null_is_recalibrated_away(model):
+    """Another machine: twice the noise floor and a 10 % faster shaft. Its healthy windows look faulty
+    to the model until its null is measured on them; the fault side is kept."""
+    loud = batch("H", 12, 30) * 1.0
+    rng = np.random.default_rng(31)
+    loud = (loud + 0.7 * np.sin(2 * np.pi * RPM / 60 * 2 * np.arange(int(FS * T)) / FS)
+            + 1.5 * rng.standard_normal(loud.shape)).astype(np.float32)
+    re = model.recalibrated(loud[:8], RPM)
+    assert re.fault == model.fault and re.null != model.null
+    p = re.posterior(re.indicators(loud[8:], RPM))
+    assert np.all(np.argmax(p, axis=1) == 0)
+
+
+def test_the_table_round_trips(model, tmp_path):
+    back = EnvelopeModel.from_dict(model.to_dict(), GEOM, model.ood)
+    x = batch("O", 3, 40, amp=0.4)
+    assert np.allclose(back.posterior(back.indicators(x, RPM)), model.posterior(model.indicators(x, RPM)))
+    model.save_ood(tmp_path / "ood.npz")
+    term = EnvelopeModel.load_ood(tmp_path / "ood.npz")
+    assert np.allclose(term.score(np.ones((1, 1, 24))), model.ood.score(np.ones((1, 1, 24))))
+
+
+def test_ood_score_is_about_one_in_domain_and_large_elsewhere(model):
+    own = model.ood_score(batch("H", 10, 50))
+    other = model.ood_score(batch("H", 10, 51) * 20.0)  # a machine 20x louder
+    assert np.median(own) < 1.5 and np.all(other > 3)
+
+
+def test_bad_input_names_the_parameter():
+    x = batch("O", 1, 60)
+    with pytest.raises(InputError, match="rpm"):
+        indicators(x, FS, -5.0, GEOM)
+    with pytest.raises(InputError, match="band_min_hz"):  # BPFI's lines need a band wider than what is left
+        indicators(x, FS, 60000.0, GEOM)
+    with pytest.raises(InputError, match="band_hz"):
+        indicators(x, FS, RPM, GEOM, EnvelopeSettings(band_hz=(5000.0, 5200.0)))
+    with pytest.raises(InputError, match="speed_tolerance"):
+        EnvelopeSettings(speed_tolerance=0.5)
+    with pytest.raises(InputError, match="rpm"):  # too short to resolve the shaft order
+        indicators(x[:, :, :400], FS, RPM, GEOM)
