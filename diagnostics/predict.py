@@ -321,7 +321,10 @@ def diagnose_envelope(
     for j, c in enumerate(FAMILIES):
         if c in model.classes:
             cols[f"peak_{c}"] = ind.peak[:, j]
-    cols["band_lo_hz"], cols["band_hi_hz"] = ind.band_hz[:, 0], ind.band_hz[:, 1]
+    # the band of the fault family that stands out most (each family is read in its own band)
+    top = np.array([FAMILIES.index(c) for c in model.classes[1:]])[np.argmax(t, axis=1)]
+    cols["band_lo_hz"] = ind.band_hz[np.arange(len(t)), top, 0]
+    cols["band_hi_hz"] = ind.band_hz[np.arange(len(t)), top, 1]
     score = model.ood_score(x)
     y = np.concatenate(labels) if have_labels else None
     frame = bank_frame(post, labels=y, defect_ids=np.concatenate(ids), recording=cols["recording"].to_numpy(),
