@@ -3,7 +3,8 @@
 * :func:`plot_confusion` -- confusion matrix of eq. (12) against the true state (paper Fig. 6);
 * :func:`plot_posteriors` -- per-sample posteriors as stacked bars, samples ordered by true state
   (paper Fig. 7); at most ``max_per_class`` evenly spaced samples per state are shown;
-* :func:`plot_reliability` -- reliability diagram with the ECE (15 bins).
+* :func:`plot_reliability` -- reliability diagram with the ECE (15 bins);
+* :func:`plot_envelope_orders` -- a squared-envelope spectrum in shaft orders with the fault lines.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from cbm_common import atomic_output
 from diagnostics.calibration import ECE_BINS, confusion_matrix, ece, reliability
 from diagnostics.ingest import CLASS_NAMES
 
-__all__ = ["plot_confusion", "plot_posteriors", "plot_reliability"]
+__all__ = ["plot_confusion", "plot_envelope_orders", "plot_posteriors", "plot_reliability"]
 
 COLORS = {"H": "#4c9f50", "O": "#e0a526", "I": "#3a6fb0", "B": "#c2403a"}
 
@@ -107,4 +108,36 @@ def plot_reliability(y: np.ndarray, probs: np.ndarray, path: str | Path, n_bins:
     ax.set_ylabel("accuracy")
     ax.set_title(f"reliability ({n_bins} bins), ECE = {ece(probs, y, n_bins):.3f}", fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def plot_envelope_orders(orders: np.ndarray, ses: np.ndarray, fault_orders: dict[str, float], path: str | Path,
+                         title: str = "", n_harmonics: int = 3, max_order: float | None = None) -> Path:
+    """Squared-envelope spectrum against shaft orders, with the fault lines an analyst looks for.
+
+    Markers (dashed: carriers, dotted: sidebands): ``k BPFO`` (O), ``k BPFI`` with its ``+-1`` shaft
+    sidebands (I), ``k 2 BSF`` with its ``+-FTF`` cage sidebands (B), and ``FTF``; ``fault_orders``
+    are the orders of FTF, BPFO, BPFI, BSF (:func:`diagnostics.envelope.fault_orders`), already
+    multiplied by the speed factor the indicators found. The modulation depth is on a log axis.
+    """
+    top = max_order or (n_harmonics * fault_orders["BPFI"] + 1.5)
+    sel = (orders > 0) & (orders <= top)
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    ax.semilogy(orders[sel], np.maximum(ses[sel], 1e-6), color="0.25", lw=0.8)
+    k = np.arange(1, n_harmonics + 1)
+    marks = [("O", k * fault_orders["BPFO"], ()), ("I", k * fault_orders["BPFI"], (-1.0, 1.0)),
+             ("B", k * 2 * fault_orders["BSF"], (-fault_orders["FTF"], fault_orders["FTF"]))]
+    for lab, carriers, sides in marks:
+        for j, o in enumerate(carriers):
+            ax.axvline(o, color=COLORS[lab], ls="--", lw=1.0, alpha=0.9,
+                       label={"O": "k BPFO", "I": "k BPFI +- 1", "B": "k 2BSF +- FTF"}[lab] if j == 0 else None)
+            for s in sides:
+                ax.axvline(o + s, color=COLORS[lab], ls=":", lw=0.9, alpha=0.8)
+    ax.axvline(fault_orders["FTF"], color="0.5", ls="-.", lw=0.9, label="FTF")
+    ax.set_xlim(0, top)
+    ax.set_xlabel("shaft order")
+    ax.set_ylabel("modulation depth")
+    ax.legend(loc="upper right", fontsize=7, ncol=4)
+    if title:
+        ax.set_title(title, fontsize=9)
     return _save(fig, path)

@@ -199,6 +199,7 @@ def diagnose(
     unit: str | None = None,
     hop_s: float | None = None,
     reject: float | None = None,
+    keep_spectra: bool = False,
 ) -> pd.DataFrame:
     """Diagnose recordings and return the posterior-bank frame (:func:`diagnostics.bank.bank_frame`).
 
@@ -216,6 +217,8 @@ def diagnose(
         Window hop in seconds (default: the window length, no overlap).
     reject:
         OOD threshold: rows with ``ood_score > reject`` get ``pred = "unknown"``.
+    keep_spectra:
+        ``envelope`` only: keep the envelope spectra in ``attrs`` (:func:`diagnose_envelope`).
     """
     from diagnostics.bank import bank_frame
     from diagnostics.envelope import EnvelopeModel
@@ -227,7 +230,7 @@ def diagnose(
                          "configuration), the other methods a trained network")
     if method == "envelope":
         return diagnose_envelope(model, data, fs_hz=fs_hz, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
-                                 hop_s=hop_s, reject=reject)
+                                 hop_s=hop_s, reject=reject, keep_spectra=keep_spectra)
     if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
         raise InputError("--reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     tm = _as_model(model, device)

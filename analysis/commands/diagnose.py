@@ -57,6 +57,10 @@ def register(app: typer.Typer) -> None:
         reject: float = typer.Option(None, "--reject", help="OOD threshold: rows with ood_score above it get pred = "
                                      "unknown (1 = the 99th percentile of held-out in-domain windows)."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG figures beside the bank."),
+        report_dir: Path = typer.Option(None, "--report", file_okay=False, help="--method envelope: write an HTML "
+                                    "report into this new directory: per recording the verdict, posterior, "
+                                    "indicators and envelope spectrum in shaft orders with BPFO/BPFI/BSF/FTF "
+                                    "markers."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
         seed: int = SeedOpt,
@@ -88,6 +92,13 @@ def register(app: typer.Typer) -> None:
             check_writable(out, "--out")
             if (data is None) == (manifest is None):
                 raise InputError("--data", data, "give exactly one of --data and --manifest")
+            if report_dir is not None:
+                from analysis.diagnosis_report import check_report_dir
+
+                if method != "envelope":
+                    raise InputError("--report", str(report_dir), "the report shows envelope spectra: use it with "
+                                     "--method envelope")
+                check_report_dir(report_dir)
             if method == "envelope":
                 from diagnostics.envelope import load_envelope
 
@@ -104,15 +115,16 @@ def register(app: typer.Typer) -> None:
             torch.set_num_threads(threads)
             paths = figure_paths(out)
             written: list[Path] = []
+            extra = {"keep_spectra": True} if report_dir is not None else {}
             try:
                 if manifest is not None:
                     frame = write_diagnosis(tm, read_manifest(manifest), out, method=method, k=mc, seed=seed,
                                             fs_hz=fs, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
-                                            hop_s=hop, reject=reject)
+                                            hop_s=hop, reject=reject, **extra)
                 else:
                     frame = write_diagnosis(tm, data, out, method=method, k=mc, seed=seed, fs_hz=fs, rpm=rpm,
                                             label=label, var=var, fs_var=fs_var, unit=unit, hop_s=hop,
-                                            reject=reject)
+                                            reject=reject, **extra)
                 written.append(out)
                 probs = frame[[f"p_{c}" for c in tm.classes]].to_numpy()
                 y = None
@@ -137,6 +149,11 @@ def register(app: typer.Typer) -> None:
                     if y is not None:
                         written.append(plot_confusion(y, probs, paths["confusion"], classes=tm.classes))
                         written.append(plot_reliability(y, probs, paths["reliability"]))
+                if report_dir is not None:
+                    from analysis.diagnosis_report import write_diagnosis_report
+
+                    write_diagnosis_report(frame, tm, report_dir)
+                    summary["report"] = str(Path(report_dir) / "report.html")
             except BaseException:
                 for p in written:  # no partial output: the bank and its side files go together
                     p.unlink(missing_ok=True)
