@@ -75,7 +75,8 @@ def reported(clear: bool = False) -> bool:
 
 
 #: Library parameter names whose command-line option is named otherwise (parameter -> option name).
-PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy"}
+PARAMETER_ALIASES = {"rel_gap": "gap", "abs_gap": "gap", "method": "solver", "spec": "policy", "fs_hz": "fs",
+                     "hop_s": "hop", "k": "mc", "data": "healthy"}
 
 BUG_HINT = ("this is a bug in cbm-pomdp, not a problem with your input: rerun with `cbm --debug ...` and "
             "report the traceback")

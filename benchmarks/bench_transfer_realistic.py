@@ -204,6 +204,11 @@ def run_realistic(quick: bool, epochs: int, seed: int) -> None:
             if cal_name == "A":
                 held = diagnose(model, held_a, k=30, device="cpu")
                 ood[name] = auroc(held["ood_score"].to_numpy(), results[name]["ood_score"].to_numpy())
+            else:
+                own_cal = _frame(model, held_c, np.array([h.meta["speed_rpm"].iloc[0] for h in held_c]), "cnn")
+                print(f"{name}: held-out healthy windows of C, median ood_score {own_cal['ood_score'].median():.2f} "
+                      f"(ood_features {own_cal['ood_features'].median():.2f}, ood_spectrum "
+                      f"{own_cal['ood_spectrum'].median():.2f})")
             t[name] = time.perf_counter() - t0
 
     base = scores(results["textbook rule (baseline)"])

@@ -130,7 +130,7 @@ def bank_frame(
 def write_bank(frame: pd.DataFrame, path: str | Path) -> Path:
     """Write ``frame`` atomically as CSV (``.csv``) or Parquet (``.parquet``/``.pq``), with its version
     (:func:`cbm_common.bank_format.write_bank_table`)."""
-    return write_bank_table(frame, path, "--out")
+    return write_bank_table(frame, path, "out")
 
 
 def read_bank_version(path: str | Path) -> int:

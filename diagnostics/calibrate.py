@@ -194,7 +194,7 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
     for r in recs:
         x = r.signals.astype(np.float64)
         if x.shape[-1] < nper:
-            raise InputError("--healthy", r.source, f"recordings must be at least {nper / fs:.3g} s long")
+            raise InputError("healthy", r.source, f"recordings must be at least {nper / fs:.3g} s long")
         f, p = welch(x, fs=fs, nperseg=nper, axis=-1)
         psds.append(p.reshape(-1, p.shape[-1]))
         rms.extend(np.sqrt(np.mean((x - x.mean(axis=-1, keepdims=True)) ** 2, axis=(1, 2))).tolist())
@@ -205,11 +205,11 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
     smooth = _running_median(psd, int(SMOOTH_HZ / df))
     high = f >= MIN_RESONANCE_HZ
     if not high.any():
-        raise InputError("--healthy", recs[0].source, f"rate {fs:g} Hz leaves no band above {MIN_RESONANCE_HZ:g} Hz")
+        raise InputError("healthy", recs[0].source, f"rate {fs:g} Hz leaves no band above {MIN_RESONANCE_HZ:g} Hz")
     floor = float(np.quantile(smooth[high & (f < 0.45 * fs)] if (high & (f < 0.45 * fs)).any() else smooth[high],
                               FLOOR_QUANTILE))
     if not floor > 0:
-        raise InputError("--healthy", recs[0].source, "the recordings have no broadband floor (all zero?)")
+        raise InputError("healthy", recs[0].source, "the recordings have no broadband floor (all zero?)")
     res = _resonances(f, smooth, floor)
     rpm_all = None if any(s is None for s in speeds) else np.asarray(speeds)
     harmonics = _harmonics(recs, rpm_all) if rpm_all is not None else ()

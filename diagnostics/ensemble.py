@@ -48,7 +48,7 @@ def softmax_eval(net: nn.Module, x: np.ndarray | torch.Tensor, temperature: floa
 def ensemble_samples(members: tuple | list, x: np.ndarray | torch.Tensor) -> np.ndarray:
     """``(M, N, C)`` member probabilities."""
     if len(members) == 0:
-        raise InputError("--method", "ensemble", "this model has no ensemble members (train with --ensemble M)")
+        raise InputError("method", "ensemble", "this model has no ensemble members (train with --ensemble M)")
     return np.stack([softmax_eval(m, x) for m in members])
 
 

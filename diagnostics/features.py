@@ -37,7 +37,10 @@ is taken, and its spectrum is read at the shaft orders ``o_k = k * order_step``,
 n_bins`` (order = frequency / shaft frequency f_r, with the window's shaft speed). The spectrum is
 divided by its median over the orders kept, so that the transfer-path gain, the band's level and
 its width (which sets the level of the noise in a squared-envelope spectrum) cancel: a value is the
-ratio of a line to the spectrum's noise floor. The network then sees the fault kinematics (BPFO,
+ratio of a line to the spectrum's noise floor. By default (``background="local"``) each order is
+divided by the running median over +-1 shaft order around it, its own background, so a window's
+input does not depend on its level or on the slope of its envelope spectrum; ``"median"`` divides by
+the median over all orders (models written before the local background). The network then sees the fault kinematics (BPFO,
 BPFI, 2 BSF orders and their sidebands) wherever the structure's resonances put the impact energy.
 Values are ``log(ratio + LOG_SES_FLOOR)``.
 
@@ -55,7 +58,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
+from scipy.ndimage import maximum_filter1d, median_filter
 from scipy.signal.windows import tukey
 
 from cbm_common import InputError, atomic_output
@@ -76,6 +79,9 @@ DEFAULT_MAX_ORDER = 12.0
 DEFAULT_ORDER_STEP = 0.05
 #: Default lowest start of a kurtogram band for the envelope-order features (Hz).
 DEFAULT_BAND_MIN_HZ = 2000.0
+#: What the envelope-order spectrum is divided by, and the half-width (orders) of the local one.
+BACKGROUNDS = ("local", "median")
+BACKGROUND_ORDERS = 1.0
 #: Deepest kurtogram level (2**6 = 64 bands).
 KURTOGRAM_LEVELS = 6
 
@@ -104,6 +110,11 @@ class FeatureSpec:
         ``envelope-order`` only: highest shaft order kept and the order spacing (orders).
     band_min_hz:
         ``envelope-order`` only: the kurtogram's bands start at or above this frequency (Hz).
+    background:
+        ``envelope-order`` only: what each order is divided by, ``"local"`` (default: the running
+        median over +-``BACKGROUND_ORDERS`` shaft orders, the line's own background, as an analyst
+        reads a peak) or ``"median"`` (the median over all orders kept; models written before the
+        local background existed).
     """
 
     fs_hz: float
@@ -116,8 +127,11 @@ class FeatureSpec:
     max_order: float = DEFAULT_MAX_ORDER
     order_step: float = DEFAULT_ORDER_STEP
     band_min_hz: float = DEFAULT_BAND_MIN_HZ
+    background: str = "local"
 
     def __post_init__(self) -> None:
+        if self.background not in BACKGROUNDS:
+            raise InputError("background", self.background, f"must be one of {', '.join(BACKGROUNDS)}")
         if self.kind not in FEATURE_KINDS:
             raise InputError("features", self.kind, f"must be one of {', '.join(FEATURE_KINDS)}")
         if self.n_channels not in (1, 2):
@@ -187,7 +201,8 @@ class FeatureSpec:
         d = {"fs_hz": self.fs_hz, "n_samples": self.n_samples, "f_cutoff_hz": self.f_cutoff_hz,
              "window": self.window, "scale": self.scale, "kind": self.kind, "n_channels": self.n_channels}
         if self.kind == "envelope-order":
-            d.update(max_order=self.max_order, order_step=self.order_step, band_min_hz=self.band_min_hz)
+            d.update(max_order=self.max_order, order_step=self.order_step, band_min_hz=self.band_min_hz,
+                     background=self.background)
         return d
 
     @classmethod
@@ -200,7 +215,8 @@ class FeatureSpec:
                        str(d.get("window", "hann")), str(d.get("scale", "linear")), str(d.get("kind", "fft")),
                        int(d.get("n_channels", 2)), float(d.get("max_order", DEFAULT_MAX_ORDER)),
                        float(d.get("order_step", DEFAULT_ORDER_STEP)),
-                       float(d.get("band_min_hz", DEFAULT_BAND_MIN_HZ)))
+                       float(d.get("band_min_hz", DEFAULT_BAND_MIN_HZ)),
+                       str(d.get("background", "median")))  # a model without the key predates "local"
         except KeyError as exc:
             raise InputError("features", exc.args[0], "missing key in the model's feature spec") from None
         except (TypeError, ValueError):
@@ -382,7 +398,11 @@ def envelope_order_spectra(signals: np.ndarray, spec: FeatureSpec, shaft_hz: np.
         if width > 1:
             ses = maximum_filter1d(ses, size=width | 1, mode="nearest")
         row = np.interp(orders * fr_rows[i], freqs, ses)
-        out[i] = row / max(float(np.median(row)), 1e-300)
+        if spec.background == "local":
+            half = max(int(round(BACKGROUND_ORDERS / spec.order_step)), 3)
+            out[i] = row / np.maximum(median_filter(row, size=2 * half + 1, mode="nearest"), 1e-300)
+        else:
+            out[i] = row / max(float(np.median(row)), 1e-300)
     return np.log(out + LOG_SES_FLOOR).reshape(n, c, spec.n_bins).astype(np.float32)
 
 
@@ -465,4 +485,4 @@ class Normalizer:
         except (OSError, ValueError, KeyError, EOFError) as exc:
             if isinstance(exc, InputError):
                 raise
-            raise InputError("--model", str(path), "not a normalization file (an .npz with mean and std)") from None
+            raise InputError("model", str(path), "not a normalization file (an .npz with mean and std)") from None

@@ -155,7 +155,7 @@ def shaft_speed_rpm(rec: Recordings) -> np.ndarray | None:
     return None
 
 
-def unit_factor(unit: str | None, field: str = "--unit") -> tuple[str, float]:
+def unit_factor(unit: str | None, field: str = "unit") -> tuple[str, float]:
     """``(canonical unit, factor to m/s²)`` of ``unit`` (``None``: m/s2)."""
     u = "m/s2" if unit is None else str(unit).strip().lower()
     if u in ("mm/s", "m/s"):
@@ -209,27 +209,27 @@ def read_recordings(path: str | Path, fs_hz: float | None = None, var: str | Non
     """
     p = Path(path)
     if not p.is_file():
-        raise InputError("--data", str(p), "file not found")
+        raise InputError("data", str(p), "file not found")
     unit_name, factor = unit_factor(unit)
     suffix = p.suffix.lower()
     if suffix == ".npz":
         rec = _read_npz(p)
         if fs_hz is not None:
-            rec = replace(rec, fs_hz=_check_rate(fs_hz, "--fs"))
+            rec = replace(rec, fs_hz=_check_rate(fs_hz, "fs_hz"))
         if factor != 1.0:
             rec = replace(rec, signals=rec.signals * np.float32(factor), unit=unit_name)
         return rec
     if suffix not in USER_SUFFIXES:
-        raise InputError("--data", str(p), "unknown extension (use .npz, .csv, .npy or .mat)")
+        raise InputError("data", str(p), "unknown extension (use .npz, .csv, .npy or .mat)")
     if fs_var is not None and suffix != ".mat":
-        raise InputError("--fs-var", fs_var, "names a field of a .mat file")
+        raise InputError("fs_var", fs_var, "names a field of a .mat file")
     if var is not None and suffix != ".mat":
-        raise InputError("--var", var, "names a variable of a .mat file")
+        raise InputError("var", var, "names a variable of a .mat file")
     if fs_hz is None and fs_var is None:
-        raise InputError("--fs", None, f"the sampling rate is required for {suffix} recordings")
+        raise InputError("fs_hz", None, f"the sampling rate is required for {suffix} recordings")
     if fs_hz is not None and fs_var is not None:
-        raise InputError("--fs", fs_hz, "give either --fs or --fs-var, not both")
-    fs = None if fs_hz is None else _check_rate(fs_hz, "--fs")
+        raise InputError("fs_hz", fs_hz, "give either --fs or --fs-var, not both")
+    fs = None if fs_hz is None else _check_rate(fs_hz, "fs_hz")
     try:
         if suffix == ".csv":
             x = _read_csv(p).T[None]  # rows are time samples, whatever T is
@@ -241,7 +241,7 @@ def read_recordings(path: str | Path, fs_hz: float | None = None, var: str | Non
     except InputError:
         raise
     except (ValueError, OSError, NotImplementedError, TypeError) as exc:
-        raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
+        raise InputError("data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
     x = _as_nct(x, str(p))
     return Recordings(x * factor if factor != 1.0 else x, fs, source=str(p), unit=unit_name)
 
@@ -250,7 +250,7 @@ def _as_nct(x: np.ndarray, source: str) -> np.ndarray:
     """``(T,)``, ``(T, C)``, ``(C, T)`` or ``(N, C, T)`` with C = 1 or 2 -> ``(N, C, T)``."""
     x = np.asarray(x)
     if np.iscomplexobj(x) or not np.issubdtype(x.dtype, np.number):
-        raise InputError("--data", source, f"expected real numbers, found dtype {x.dtype}")
+        raise InputError("data", source, f"expected real numbers, found dtype {x.dtype}")
     if x.ndim == 1:
         return x[None, None]
     if x.ndim == 2 and x.shape[1] in (1, 2) and x.shape[0] > 2:
@@ -259,7 +259,7 @@ def _as_nct(x: np.ndarray, source: str) -> np.ndarray:
         return x[None]
     if x.ndim == 3 and x.shape[1] in (1, 2):
         return x
-    raise InputError("--data", x.shape, "recording must have shape (T,), (T, C), (C, T) or (N, C, T) with C = 1 "
+    raise InputError("data", x.shape, "recording must have shape (T,), (T, C), (C, T) or (N, C, T) with C = 1 "
                      "or 2 channels")
 
 
@@ -275,12 +275,12 @@ def _read_csv(p: Path) -> np.ndarray:
         named = [c for c in ("a_x", "a_y") if c in raw.columns]
         raw = raw[named] if named else raw[[c for c in raw.columns if c not in _TIME_COLUMNS]]
     if raw.shape[1] not in (1, 2):
-        raise InputError("--data", f"{raw.shape[1]} columns",
+        raise InputError("data", f"{raw.shape[1]} columns",
                          f"{p.name}: CSV needs columns a_x and/or a_y, or one or two numeric columns")
     vals = raw.apply(pd.to_numeric, errors="coerce")
     if vals.isna().to_numpy().any():
         i = int(np.flatnonzero(vals.isna().any(axis=1).to_numpy())[0])
-        raise InputError("--data", raw.iloc[i].tolist(), f"{p.name}: non-numeric value in data row {i}")
+        raise InputError("data", raw.iloc[i].tolist(), f"{p.name}: non-numeric value in data row {i}")
     return vals.to_numpy(dtype=np.float64)
 
 
@@ -321,24 +321,24 @@ def _read_mat(p: Path, var: str | None, fs_var: str | None = None) -> tuple[np.n
     try:
         mat = loadmat(p, simplify_cells=True)
     except NotImplementedError:
-        raise InputError("--data", str(p), "MATLAB v7.3 (HDF5) files are not supported; save with -v7") from None
+        raise InputError("data", str(p), "MATLAB v7.3 (HDF5) files are not supported; save with -v7") from None
     fs = None
     if fs_var is not None:
-        v = np.asarray(_mat_path(mat, fs_var, "--fs-var", p.name))
+        v = np.asarray(_mat_path(mat, fs_var, "fs_var", p.name))
         if v.size != 1 or np.iscomplexobj(v) or not np.issubdtype(v.dtype, np.number):
-            raise InputError("--fs-var", fs_var, f"must hold one real number (found shape {v.shape}, {v.dtype})")
-        fs = _check_rate(float(v.reshape(-1)[0]), "--fs-var")
+            raise InputError("fs_var", fs_var, f"must hold one real number (found shape {v.shape}, {v.dtype})")
+        fs = _check_rate(float(v.reshape(-1)[0]), "fs_var")
     if var is not None:
-        x = _mat_path(mat, var, "--var", p.name)
+        x = _mat_path(mat, var, "var", p.name)
         if isinstance(x, dict):
-            raise InputError("--var", var, f"is a struct (fields {', '.join(sorted(map(str, x)))}); name one of "
+            raise InputError("var", var, f"is a struct (fields {', '.join(sorted(map(str, x)))}); name one of "
                              "its fields")
         return np.asarray(x), fs
     cands = _mat_fields(mat)
     if len(cands) != 1:
-        raise InputError("--var", None, f"{p.name} holds {len(cands)} candidate arrays {cands}; name one with --var "
+        raise InputError("var", None, f"{p.name} holds {len(cands)} candidate arrays {cands}; name one with --var "
                          "(a struct field as bearing.gs)")
-    return np.asarray(_mat_path(mat, cands[0], "--var", p.name)), fs
+    return np.asarray(_mat_path(mat, cands[0], "var", p.name)), fs
 
 
 def _read_npz(p: Path) -> Recordings:
@@ -346,7 +346,7 @@ def _read_npz(p: Path) -> Recordings:
     from simulator.io import load_signals  # the stage-1 reader (imported late: it loads numba)
 
     if not zipfile.is_zipfile(p):  # else numpy guesses "pickled data", which misleads
-        raise InputError("--data", str(p), "not an .npz archive (not a zip file)")
+        raise InputError("data", str(p), "not an .npz archive (not a zip file)")
     try:
         bank = load_signals(p)
     except (ValueError, OSError, KeyError) as exc:  # InputError is a ValueError
@@ -358,12 +358,12 @@ def _read_npz(p: Path) -> Recordings:
         with np.load(p, allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
     except (ValueError, OSError) as exc:
-        raise InputError("--data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
+        raise InputError("data", str(p), f"cannot read: {' '.join(str(exc).split())[:200]}") from None
     if not {"signals", "fs"} <= set(fields) or "schema_version" in fields or "header" in fields:
         # a simulator bank (it has a version or a header) that failed validation: its error is the answer
         if isinstance(sim_error, InputError):
             raise sim_error
-        raise InputError("--data", str(p), f"cannot read signal bank: {' '.join(str(sim_error).split())[:200]}")
+        raise InputError("data", str(p), f"cannot read signal bank: {' '.join(str(sim_error).split())[:200]}")
     return _recordings_from_fields(fields, str(p))
 
 
@@ -389,13 +389,13 @@ def _defect_ids(a: np.ndarray, source: str) -> np.ndarray:
 
 def _recordings_from_fields(f: dict, source: str) -> Recordings:
     if "signals" not in f:
-        raise InputError("--data", source, "signal bank has no 'signals' array")
+        raise InputError("data", source, "signal bank has no 'signals' array")
     x = np.asarray(f["signals"])
     if np.iscomplexobj(x) or not np.issubdtype(x.dtype, np.number):
         raise InputError("signals", str(x.dtype), f"{source}: signals must be real numbers")
     fs = f.get("fs", f.get("fs_hz"))
     if fs is None:
-        raise InputError("--data", source, "signal bank has no sampling rate 'fs'")
+        raise InputError("data", source, "signal bank has no sampling rate 'fs'")
     fs = np.asarray(fs)
     if fs.shape != () or np.iscomplexobj(fs) or not np.issubdtype(fs.dtype, np.number):
         raise InputError("fs", f"{fs.dtype}{fs.shape}", f"{source}: the sampling rate must be one real number")
@@ -428,7 +428,7 @@ def resample(signals: np.ndarray, fs_in: float, fs_out: float) -> np.ndarray:
         return np.asarray(signals, dtype=np.float32)
     # a rate over 1000 times the model's rounds to 0 (or far off): refuse rather than resample wrongly
     if ratio.numerator > 10000 or abs(float(ratio) * fs_in / fs_out - 1.0) > 1e-3:
-        raise InputError("--fs", fs_in, f"ratio to the model rate {fs_out:g} Hz is too extreme to resample")
+        raise InputError("fs_hz", fs_in, f"ratio to the model rate {fs_out:g} Hz is too extreme to resample")
     y = resample_poly(np.asarray(signals, dtype=np.float64), ratio.numerator, ratio.denominator, axis=-1)
     return y.astype(np.float32)
 
@@ -474,30 +474,30 @@ def model_windows(
     if rpm is not None and np.ndim(rpm) == 1:
         speeds_in = np.asarray(rpm, dtype=np.float64)
         if speeds_in.shape != (rec.n,):
-            raise InputError("--rpm", speeds_in.shape, f"needs one speed per recording ({rec.n})")
+            raise InputError("rpm", speeds_in.shape, f"needs one speed per recording ({rec.n})")
         parts = [model_windows(rec.subset([i]), spec, float(speeds_in[i]), rpm_nominal, hop_s) for i in range(rec.n)]
         return Windows(np.concatenate([w.x for w in parts]),
                        np.concatenate([w.source + i for i, w in enumerate(parts)]),
                        np.concatenate([w.start_s for w in parts]), np.concatenate([w.rpm for w in parts]))
     if rec.n_channels != spec.n_channels:
-        raise InputError("--data", f"{rec.n_channels} channel(s)",
+        raise InputError("data", f"{rec.n_channels} channel(s)",
                          f"the model was trained on {spec.n_channels} channel(s) "
                          f"({', '.join(CHANNEL_NAMES[spec.n_channels])})")
     fs = rec.fs_hz
     if rpm is not None and not (math.isfinite(float(rpm)) and float(rpm) > 0):
-        raise InputError("--rpm", rpm, "shaft speed must be a positive finite number (rpm)")
+        raise InputError("rpm", rpm, "shaft speed must be a positive finite number (rpm)")
     speeds = None if rpm is None else np.full(rec.n, float(rpm))
     norm = ""
     if spec.kind == "fft":
         if rpm is not None:
             if rpm_nominal is None:
-                raise InputError("--rpm", rpm, "the model stores no nominal speed to normalise to")
+                raise InputError("rpm", rpm, "the model stores no nominal speed to normalise to")
             fs = fs * float(rpm_nominal) / float(rpm)
             # the recording is read as if sampled at fs (order normalisation); say so in the errors
             norm = f" after normalising {float(rpm):g} rpm to {float(rpm_nominal):g} rpm"
         if fs / 2 <= spec.f_cutoff_hz:
             raise InputError(
-                "--fs", rec.fs_hz,
+                "fs_hz", rec.fs_hz,
                 f"Nyquist frequency {fs / 2:g} Hz{norm} is below the model cut-off {spec.f_cutoff_hz:g} Hz",
             )
     else:
@@ -510,14 +510,14 @@ def model_windows(
             speeds = shaft_speed_rpm(rec)
     n = spec.n_samples
     if hop_s is not None and not (math.isfinite(float(hop_s)) and round(float(hop_s) * spec.fs_hz) >= 1):
-        raise InputError("--hop", hop_s, f"must be at least one sample ({1 / spec.fs_hz:g} s)")
+        raise InputError("hop_s", hop_s, f"must be at least one sample ({1 / spec.fs_hz:g} s)")
     hop = n if hop_s is None else int(round(float(hop_s) * spec.fs_hz))
     x = resample(rec.signals, fs, spec.fs_hz) if not math.isclose(fs, spec.fs_hz, rel_tol=1e-12) else rec.signals
     t = x.shape[2]
     n_win = (t - n) // hop + 1 if t >= n else 0
     if n_win < 1:
         raise InputError(
-            "--data", f"{rec.signals.shape[2] / rec.fs_hz:.4g} s",
+            "data", f"{rec.signals.shape[2] / rec.fs_hz:.4g} s",
             f"recording{norm} ({rec.signals.shape[2] / fs:.4g} s) is shorter than the model window "
             f"{spec.duration_s:g} s ({n} samples at {spec.fs_hz:g} Hz)" if norm else
             f"recording is shorter than the model window {spec.duration_s:g} s ({n} samples at {spec.fs_hz:g} Hz)",
@@ -610,19 +610,19 @@ def read_manifest(path: str | Path) -> list[ManifestEntry]:
     """Read a manifest CSV (columns :data:`MANIFEST_COLUMNS`, header required; paths relative to it)."""
     p = Path(path)
     if not p.is_file():
-        raise InputError("--manifest", str(p), "file not found")
+        raise InputError("manifest", str(p), "file not found")
     try:
         df = pd.read_csv(p, dtype=str, keep_default_na=False, skipinitialspace=True)
     except (ValueError, OSError, UnicodeDecodeError) as exc:
-        raise InputError("--manifest", str(p), f"not a readable CSV ({' '.join(str(exc).split())[:120]})") from None
+        raise InputError("manifest", str(p), f"not a readable CSV ({' '.join(str(exc).split())[:120]})") from None
     df.columns = [str(c).strip().lower() for c in df.columns]
     unknown = [c for c in df.columns if c not in MANIFEST_COLUMNS]
     if unknown:
-        raise InputError("--manifest", unknown[0], f"unknown column (allowed: {', '.join(MANIFEST_COLUMNS)})")
+        raise InputError("manifest", unknown[0], f"unknown column (allowed: {', '.join(MANIFEST_COLUMNS)})")
     if "path" not in df.columns:
-        raise InputError("--manifest", str(p), "needs a 'path' column")
+        raise InputError("manifest", str(p), "needs a 'path' column")
     if len(df) == 0:
-        raise InputError("--manifest", str(p), "lists no recordings")
+        raise InputError("manifest", str(p), "lists no recordings")
     out = []
     for i, r in enumerate(df.to_dict("records")):
         where = f"manifest row {i}"

@@ -45,13 +45,13 @@ KIND = "cbm-pomdp diagnostics model"
 
 
 def _write_json(obj: dict, path: Path) -> None:
-    with atomic_output(path, "--out") as tmp:
+    with atomic_output(path, "out") as tmp:
         tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 def _write_state(net: torch.nn.Module, path: Path) -> None:
     state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
-    with atomic_output(path, "--out") as tmp:
+    with atomic_output(path, "out") as tmp:
         torch.save(state, tmp)
 
 
@@ -59,11 +59,11 @@ def check_model_dir(out_dir: str | Path) -> Path:
     """Raise :class:`InputError` (field ``--out``) unless ``out_dir`` can become a model directory."""
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
-        raise InputError("--out", str(d), "exists and is not a directory")
+        raise InputError("out", str(d), "exists and is not a directory")
     for anc in d.parents:  # the first existing ancestor must be a writable directory
         if anc.exists():
             if not anc.is_dir():
-                raise InputError("--out", str(d), f"{str(anc)!r} is not a directory")
+                raise InputError("out", str(d), f"{str(anc)!r} is not a directory")
             break
     return d
 
@@ -74,7 +74,7 @@ def save_model(trained: TrainedModel, out_dir: str | Path) -> Path:
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError("--out", str(d), f"cannot create the directory ({exc.strerror or exc})") from None
+        raise InputError("out", str(d), f"cannot create the directory ({exc.strerror or exc})") from None
     _write_state(trained.model, d / "weights.pt")
     trained.normalizer.save(d / "normalization.npz")
     if trained.members:
@@ -104,40 +104,40 @@ def save_model(trained: TrainedModel, out_dir: str | Path) -> Path:
 
 def _load_state(path: Path, net: Table2CNN, device: torch.device) -> Table2CNN:
     if not path.is_file():
-        raise InputError("--model", str(path), "weights file missing")
+        raise InputError("model", str(path), "weights file missing")
     try:
         with warnings.catch_warnings():  # e.g. "Detected pickle protocol 4": the refusal below says it all
             warnings.simplefilter("ignore")
             state = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, OSError, ValueError, KeyError, EOFError, AttributeError,
             TypeError, ImportError):
-        raise InputError("--model", str(path), "not a weights file (a torch state_dict of tensors)") from None
+        raise InputError("model", str(path), "not a weights file (a torch state_dict of tensors)") from None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise InputError("--model", str(path), "not a weights file (a torch state_dict of tensors)")
+        raise InputError("model", str(path), "not a weights file (a torch state_dict of tensors)")
     try:
         net.load_state_dict(state)
     except (RuntimeError, KeyError, ValueError) as exc:
-        raise InputError("--model", str(path), f"weights do not fit the model: {' '.join(str(exc).split())[:160]}"
+        raise InputError("model", str(path), f"weights do not fit the model: {' '.join(str(exc).split())[:160]}"
                          ) from None
     bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
     if bad:
-        raise InputError("--model", str(path), f"weights are not finite (NaN or inf in {bad[0]})")
+        raise InputError("model", str(path), f"weights are not finite (NaN or inf in {bad[0]})")
     return net.to(device).eval()
 
 
 def _config(d: Path) -> dict:
     cfg_path = d / "config.json"
     if not cfg_path.is_file():
-        raise InputError("--model", str(d), "not a model directory (no config.json; run `cbm train`)")
+        raise InputError("model", str(d), "not a model directory (no config.json; run `cbm train`)")
     try:
         cfg = json.loads(cfg_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError("--model", str(cfg_path), f"invalid JSON: {exc}") from None
+        raise InputError("model", str(cfg_path), f"invalid JSON: {exc}") from None
     if not isinstance(cfg, dict):
-        raise InputError("--model", str(cfg_path), f"must hold a JSON object, found a {type(cfg).__name__}")
+        raise InputError("model", str(cfg_path), f"must hold a JSON object, found a {type(cfg).__name__}")
     if cfg.get("schema_version") != MODEL_SCHEMA_VERSION:
         raise InputError(
-            "--model", cfg.get("schema_version"), f"unsupported schema_version (expected {MODEL_SCHEMA_VERSION})"
+            "model", cfg.get("schema_version"), f"unsupported schema_version (expected {MODEL_SCHEMA_VERSION})"
         )
     for key in ("features", "dropout", "temperature"):
         if key not in cfg:
@@ -156,7 +156,7 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
     """Read and check a model directory written by :func:`save_model`."""
     d = Path(model_dir)
     if not d.is_dir():
-        raise InputError("--model", str(d), "model directory not found")
+        raise InputError("model", str(d), "model directory not found")
     cfg = _config(d)
     dev = resolve_device(device)
     spec = FeatureSpec.from_dict(cfg["features"])
@@ -183,7 +183,7 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
     members = tuple(_load_state(d / "members" / f"member_{i}.pt", net(), dev) for i in range(n_members))
     norm = Normalizer.load(d / "normalization.npz")
     if norm.mean.shape != (spec.n_channels, spec.n_bins):
-        raise InputError("--model", str(d), f"normalization has shape {norm.mean.shape}, expected "
+        raise InputError("model", str(d), f"normalization has shape {norm.mean.shape}, expected "
                          f"({spec.n_channels}, {spec.n_bins})")
     ood = OODModel.load(d / "ood.npz") if (d / "ood.npz").is_file() else None
     train = cfg.get("train", {})
@@ -217,4 +217,4 @@ def _check_outputs(tm: TrainedModel) -> None:
         for i, net in enumerate((tm.model, *tm.members)):
             z = net(x)
             if not bool(torch.isfinite(z).all()):
-                raise InputError("--model", "member" if i else "weights.pt", "the network's outputs are not finite")
+                raise InputError("model", "member" if i else "weights.pt", "the network's outputs are not finite")

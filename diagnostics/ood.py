@@ -212,7 +212,7 @@ class OODModel:
         for k, t in self.terms.items():
             arrays.update({f"{k}_reference": t.reference, f"{k}_mean": t.mean, f"{k}_std": t.std,
                            f"{k}_unit_rows": np.bool_(t.unit_rows), f"{k}_scale": np.float64(t.scale)})
-        with atomic_output(path, "--out") as tmp:
+        with atomic_output(path, "out") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
 
@@ -227,5 +227,5 @@ class OODModel:
         except InputError:
             raise
         except (OSError, ValueError, KeyError, EOFError, TypeError):
-            raise InputError("--model", str(path), "not an OOD statistics file (.npz of nearest-neighbour "
+            raise InputError("model", str(path), "not an OOD statistics file (.npz of nearest-neighbour "
                              "references)") from None

@@ -28,7 +28,7 @@ COLORS = {"H": "#4c9f50", "O": "#e0a526", "I": "#3a6fb0", "B": "#c2403a"}
 
 def _save(fig, path: str | Path) -> Path:
     p = Path(path)
-    with atomic_output(p, "--out") as tmp:
+    with atomic_output(p, "out") as tmp:
         fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
     plt.close(fig)
     return p

@@ -77,7 +77,7 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
         raw.append(w.x)
         if rec.labels is not None:
             if label is not None:
-                raise InputError("--label", label, "the data already carry labels")
+                raise InputError("label", label, "the data already carry labels")
             lab = np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object)
         elif label is not None:
             lab = np.full(len(w.source), label, dtype=object)
@@ -110,7 +110,7 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
 def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
     if isinstance(data, (list, tuple)) and data and all(isinstance(e, ManifestEntry) for e in data):
         if any(v is not None for v in (fs_hz, rpm, label, var, fs_var, unit)):
-            raise InputError("--manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
+            raise InputError("manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
                              "do not give them as options too")
         return [(e.read(), e.rpm, e.label, e.name) for e in data]
     rec = _as_recordings(tm, data, fs_hz, var, fs_var, unit)
@@ -123,7 +123,7 @@ def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
 def _check_label(label: str, tm: TrainedModel) -> str:
     lab = str(label).strip().upper()
     if lab not in tm.classes:
-        raise InputError("--label", label, f"not a label of the model ({', '.join(tm.classes)})")
+        raise InputError("label", label, f"not a label of the model ({', '.join(tm.classes)})")
     return lab
 
 
@@ -159,7 +159,7 @@ def predict_posterior(
         Variable (or struct path) of a ``.mat`` file that holds several arrays.
     """
     if method not in METHODS:
-        raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
+        raise InputError("method", method, f"must be one of {', '.join(METHODS)}")
     tm = _as_model(model, device)
     if standardized:
         x = np.asarray(X, dtype=np.float32)
@@ -180,7 +180,7 @@ def _posterior(tm: TrainedModel, x: np.ndarray, method: str, k: int, seed: int) 
         t = tm.temperature if method == "temperature" else 1.0
         post = posterior_from_samples(softmax_eval(tm.model, x, temperature=t)[None], method)
     if not np.all(np.isfinite(post.probs)):
-        raise InputError("--model", "posterior", "the model gives non-finite probabilities (check its weights)")
+        raise InputError("model", "posterior", "the model gives non-finite probabilities (check its weights)")
     return post
 
 
@@ -232,10 +232,10 @@ def diagnose(
         return diagnose_envelope(model, data, fs_hz=fs_hz, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
                                  hop_s=hop_s, reject=reject, keep_spectra=keep_spectra)
     if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
-        raise InputError("--reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
+        raise InputError("reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     tm = _as_model(model, device)
     if reject is not None and tm.ood is None:
-        raise InputError("--reject", reject, "this model has no OOD statistics (train it again)")
+        raise InputError("reject", reject, "this model has no OOD statistics (train it again)")
     x, cols, y, ids = _windows_frame(tm, _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit), hop_s)
     post = _posterior(tm, x, method, k, seed)
     parts = tm.ood_components(x, cols.attrs.pop("windows"))
@@ -243,7 +243,7 @@ def diagnose(
     if parts is not None:
         score = np.max(np.stack(list(parts.values())), axis=0)
         if not np.all(np.isfinite(score)):
-            raise InputError("--model", "ood.npz", "the OOD score is not finite (check the model)")
+            raise InputError("model", "ood.npz", "the OOD score is not finite (check the model)")
         feat = [parts[k] for k in ("embedding", "input") if k in parts]
         cols["ood_features"] = np.max(np.stack(feat), axis=0)
         if "spectrum" in parts:

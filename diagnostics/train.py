@@ -123,7 +123,7 @@ class TrainConfig:
             cl = tuple(str(c).strip().upper() for c in self.classes)
             bad = [c for c in cl if c not in CLASS_NAMES]
             if bad or len(set(cl)) != len(cl) or len(cl) < 2:
-                raise InputError("--classes", ",".join(cl), "need two or more distinct labels of H, O, I, B")
+                raise InputError("classes", ",".join(cl), "need two or more distinct labels of H, O, I, B")
             object.__setattr__(self, "classes", tuple(c for c in CLASS_NAMES if c in cl))
         checks = [
             ("seed", self.seed, isinstance(self.seed, int) and self.seed >= 0, "must be an integer >= 0"),
@@ -136,7 +136,7 @@ class TrainConfig:
             ("val_fraction", self.val_fraction, 0 < self.val_fraction < 1, "must lie in (0, 1)"),
             ("n_members", self.n_members, self.n_members >= 0, "must be >= 0"),
             ("device", self.device, self.device in ("auto", "cpu", "cuda"), "must be auto, cpu or cuda"),
-            ("--features", self.features, self.features in FEATURE_KINDS, f"must be one of {', '.join(FEATURE_KINDS)}"),
+            ("features", self.features, self.features in FEATURE_KINDS, f"must be one of {', '.join(FEATURE_KINDS)}"),
         ]
         for name, value, ok, msg in checks:
             if not ok:
@@ -221,11 +221,11 @@ class TrainedModel:
 def resolve_device(device: str = "auto") -> torch.device:
     """``"auto"`` -> CUDA when available, else CPU."""
     if not isinstance(device, str) or not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
-        raise InputError("--device", device, "must be auto, cpu or cuda")
+        raise InputError("device", device, "must be auto, cpu or cuda")
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError("--device", device, "CUDA is not available on this machine")
+        raise InputError("device", device, "CUDA is not available on this machine")
     return torch.device(device)
 
 
@@ -328,7 +328,7 @@ def _train_network(
 def model_classes(rec: Recordings, config: TrainConfig) -> tuple[str, ...]:
     """The labels a model trained on ``rec`` with ``config`` has (the data's, or ``config.classes``)."""
     if rec.labels is None:
-        raise InputError("--data", rec.source, "training data need labels (H, O, I, B)")
+        raise InputError("data", rec.source, "training data need labels (H, O, I, B)")
     present = tuple(CLASS_NAMES[c] for c in range(len(CLASS_NAMES)) if np.any(rec.labels == c))
     classes = present if config.classes is None else config.classes
     missing = [c for c in classes if c not in present]
@@ -350,7 +350,7 @@ def check_trainable(rec: Recordings, config: TrainConfig) -> FeatureSpec:
     spec = FeatureSpec(rec.fs_hz, rec.signals.shape[2], config.f_cutoff_hz, config.window, config.scale,
                        config.features, rec.n_channels, config.max_order, band_min_hz=config.band_min_hz)
     if spec.kind != "fft" and shaft_speed_rpm(rec) is None:
-        raise InputError("--features", spec.kind, "needs each signal's shaft speed (a speed_rpm or rpm column)")
+        raise InputError("features", spec.kind, "needs each signal's shaft speed (a speed_rpm or rpm column)")
     return spec
 
 

@@ -155,7 +155,7 @@ def mc_dropout_samples(
         (replicate the input through the whole network; same result, ``K`` times the conv work).
     """
     if int(k) != k or k < 1:
-        raise InputError("--mc", k, "number of MC dropout passes must be an integer >= 1")
+        raise InputError("k", k, "number of MC dropout passes must be an integer >= 1")
     if replicate not in ("embedding", "input"):
         raise InputError("replicate", replicate, "must be 'embedding' or 'input'")
     k = int(k)

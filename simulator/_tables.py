@@ -35,7 +35,7 @@ def from_table(cls: type[T], data: Any, section: str) -> T:
     return cls(**data)
 
 
-def read_toml(path: str | Path, field: str = "--config") -> dict[str, Any]:
+def read_toml(path: str | Path, field: str = "config") -> dict[str, Any]:
     """Parse a TOML file; a missing file or a syntax error is an :class:`InputError` naming ``field``."""
 
     p = Path(path)

@@ -160,7 +160,7 @@ def plan(
                 did += 1
     elif protocol == "random":
         if n is None or isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise InputError("--n", n, "the random protocol needs a number of signals >= 1")
+            raise InputError("n", n, "the random protocol needs a number of signals >= 1")
         if not isinstance(signals_per_defect, (int, np.integer)) or signals_per_defect < 1:
             raise InputError("signals_per_defect", signals_per_defect, "must be an integer >= 1")
         counts = _largest_remainder(int(n), _check_mix(mix))
@@ -174,9 +174,9 @@ def plan(
                 did += 1
                 left -= k
     else:
-        raise InputError("--protocol", protocol, f"unknown protocol (allowed: {', '.join(PROTOCOLS)})")
+        raise InputError("protocol", protocol, f"unknown protocol (allowed: {', '.join(PROTOCOLS)})")
     if protocol != "random" and n is not None and n != len(defects):
-        raise InputError("--n", n, f"protocol {protocol} has a fixed size of {len(defects)} signals")
+        raise InputError("n", n, f"protocol {protocol} has a fixed size of {len(defects)} signals")
     return DefectPlan(tuple(defects), tuple(ids))
 
 
@@ -249,7 +249,7 @@ def simulate(
     geometry = geometry or BearingGeometry()
     operation = operation or Operation()
     if channels not in (1, 2):
-        raise InputError("--channels", channels, "must be 1 or 2")
+        raise InputError("channels", channels, "must be 1 or 2")
     check_speed(operation.speed_rpm, geometry, operation, "operation.speed_rpm")
     if transfer is not None:
         transfer.check(operation.fs_hz)
@@ -259,13 +259,13 @@ def simulate(
     if protocol is None:
         count = 1 if n is None else n
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
-            raise InputError("--n", n, "must be an integer >= 1")
+            raise InputError("n", n, "must be an integer >= 1")
         d = defect or Defect()
         d.check(geometry)
         dplan = DefectPlan((d,) * int(count), ((0 if d.kind != "none" else -1),) * int(count))
     else:
         if defect is not None:
-            raise InputError("--defect", defect.kind, "give either a protocol or a single defect, not both")
+            raise InputError("defect", defect.kind, "give either a protocol or a single defect, not both")
         if protocol == "random" and isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1:
             _check_memory(int(n), operation, channels, max_memory_bytes)
         dplan = plan(protocol, n=n, mix=mix, signals_per_defect=signals_per_defect, width_range_mm=width_range_mm,
@@ -359,14 +359,14 @@ def merge(banks: Sequence[SignalBank], sources: Sequence[str] = ()) -> SignalBan
     lists the parts' headers (and ``sources``, e.g. their file names).
     """
     if len(banks) < 1:
-        raise InputError("--merge", [], "needs at least one signal bank")
+        raise InputError("merge", [], "needs at least one signal bank")
     first = banks[0]
 
     metas, offset = [], 0
     for k, b in enumerate(banks):
         name = sources[k] if k < len(sources) else str(k)
         if b.fs_hz != first.fs_hz or b.signals.shape[1:] != first.signals.shape[1:]:
-            raise InputError("--merge", name, f"has {b.signals.shape[1]} channel(s) x {b.signals.shape[2]} samples at "
+            raise InputError("merge", name, f"has {b.signals.shape[1]} channel(s) x {b.signals.shape[2]} samples at "
                              f"{b.fs_hz:g} Hz; the first has {first.signals.shape[1]} x {first.signals.shape[2]} at "
                              f"{first.fs_hz:g} Hz")
         m = b.meta.copy()

@@ -100,7 +100,7 @@ class SignalBank:
         for c in _OPTIONAL_FLOAT_COLUMNS:
             if c in m.columns:
                 arrays[c] = m[c].to_numpy(dtype=np.float64)
-        with atomic_output(path, "--out") as tmp:
+        with atomic_output(path, "out") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
         return Path(path)

@@ -276,7 +276,7 @@ def simulate_batch(
     geometry = geometry or BearingGeometry()
     operation = operation or Operation()
     if channels not in (1, 2):
-        raise InputError("--channels", channels, "must be 1 or 2")
+        raise InputError("channels", channels, "must be 1 or 2")
     if transfer is not None:
         transfer.check(operation.fs_hz)
     machine = (transfer is not None and not transfer.is_identity) or (background is not None

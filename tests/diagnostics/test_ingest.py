@@ -46,7 +46,7 @@ def test_mat_file(tmp_path):
     rec = read_recordings(tmp_path / "r.mat", fs_hz=1000.0)
     np.testing.assert_allclose(rec.signals[0], X, rtol=1e-6)
     savemat(tmp_path / "two.mat", {"a": X.T, "b": X.T})
-    with pytest.raises(InputError, match="--var"):
+    with pytest.raises(InputError, match="var"):
         read_recordings(tmp_path / "two.mat", fs_hz=1000.0)
     assert read_recordings(tmp_path / "two.mat", fs_hz=1000.0, var="b").n == 1
 
@@ -74,14 +74,14 @@ def test_wrong_shapes_are_input_errors(tmp_path, arr, match):
 
 def test_missing_or_impossible_rates():
     spec = FeatureSpec(20000.0, 20000, 2000.0)
-    with pytest.raises(InputError, match="--fs"):
+    with pytest.raises(InputError, match="fs_hz"):
         read_recordings(_npy_tmp(), fs_hz=None)
-    with pytest.raises(InputError, match="--fs"):
+    with pytest.raises(InputError, match="fs_hz"):
         read_recordings(_npy_tmp(), fs_hz=-5)
     rec = read_recordings(_npy_tmp(), fs_hz=3000.0)  # Nyquist 1500 Hz < cut-off 2000 Hz
     with pytest.raises(InputError, match="Nyquist"):
         to_model_windows(rec, spec)
-    with pytest.raises(InputError, match="--fs"):  # 1 GHz: the rate ratio rounds to 0 (was a bare scipy error)
+    with pytest.raises(InputError, match="fs_hz"):  # 1 GHz: the rate ratio rounds to 0 (was a bare scipy error)
         resample(np.zeros((2, 100)), 1e9, 20000.0)
     short = read_recordings(_npy_tmp(), fs_hz=48000.0)  # 500 samples = 10 ms < 1 s window
     with pytest.raises(InputError, match="shorter"):
@@ -206,7 +206,7 @@ def test_units_g_is_converted_to_m_s2(tmp_path):
     assert g.unit == "g" and si.unit == "m/s2"
     np.testing.assert_allclose(g.signals, si.signals * 9.80665, rtol=1e-6)  # standard gravity, exact by definition
     for bad in ("mm/s", "furlong"):
-        with pytest.raises(InputError, match="--unit"):
+        with pytest.raises(InputError, match="unit"):
             read_recordings(tmp_path / "r.npy", fs_hz=1000.0, unit=bad)
 
 

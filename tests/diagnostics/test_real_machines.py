@@ -54,7 +54,7 @@ def test_classes_option_leaves_other_rows_out():
     rec = synth_recordings(n_healthy=9, n_defects=3, per_defect=3, duration=0.25, amp=1.5, seed=3)
     m = fit(rec, TrainConfig(f_cutoff_hz=500.0, max_epochs=3, patience=3, classes=("H", "I")))
     assert m.classes == ("H", "I") and m.metrics["n_left_out"] == int(np.sum((rec.labels == 1) | (rec.labels == 3)))
-    with pytest.raises(InputError, match="--classes"):
+    with pytest.raises(InputError, match="classes"):
         TrainConfig(classes=("H", "X"))
 
 
@@ -105,5 +105,5 @@ def test_broken_model_directories_are_one_line_input_errors(model_dir, breaker, 
 
 
 def test_bad_device_is_an_input_error(model_dir):
-    with pytest.raises(InputError, match="--device"):
+    with pytest.raises(InputError, match="device"):
         load_model(model_dir, device="tpu")

@@ -87,5 +87,5 @@ def test_load_rejects_non_model_dirs(tmp_path):
         load_model(tmp_path / "nope")
     with pytest.raises(InputError, match="config.json"):
         load_model(tmp_path)
-    with pytest.raises(InputError, match="--method"):
+    with pytest.raises(InputError, match="method"):
         predict_posterior(tmp_path, np.zeros((1, 2, 10)), method="bayes")
