@@ -40,8 +40,9 @@ its width (which sets the level of the noise in a squared-envelope spectrum) can
 ratio of a line to the spectrum's noise floor. By default (``background="local"``) each order is
 divided by the running median over +-1 shaft order around it, its own background, so a window's
 input does not depend on its level or on the slope of its envelope spectrum; ``"median"`` divides by
-the median over all orders (models written before the local background). The network then sees the fault kinematics (BPFO,
-BPFI, 2 BSF orders and their sidebands) wherever the structure's resonances put the impact energy.
+the median over all orders (models written before the local background). The network then sees
+the fault kinematics (BPFO, BPFI, 2 BSF orders and their sidebands) wherever the structure's
+resonances put the impact energy.
 Values are ``log(ratio + LOG_SES_FLOOR)``.
 
 Standardisation
