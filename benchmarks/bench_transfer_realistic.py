@@ -84,26 +84,35 @@ def _frame(model, parts: list[Recordings], speeds: np.ndarray, method: str) -> p
     return pd.concat(frames, ignore_index=True)
 
 
+def textbook_ratios(x: np.ndarray, fs_hz: float, rpm: float) -> dict[str, float]:
+    """The textbook number of one window: per family O, I, the largest of the first 3 harmonics' SES
+    peaks (band-pass 2-20 kHz capped at 0.45 fs, squared Hilbert envelope; within 3 % + one bin of the
+    line) over the local median (+-1 shaft order)."""
+    freqs, ses = envelope_spectrum(x, fs_hz, (2000.0, min(20000.0, 0.45 * fs_hz)))
+    df = freqs[1]
+    f = characteristic_frequencies(GEOMETRY, float(rpm))
+    best = {}
+    for lab, f0 in (("O", f.bpfo), ("I", f.bpfi)):
+        ratios = []
+        for k in (1, 2, 3):
+            fk = k * f0
+            tol = 0.03 * fk + df
+            line = ses[(freqs >= fk - tol) & (freqs <= fk + tol)].max()
+            local = np.median(ses[(freqs >= fk - f.shaft) & (freqs <= fk + f.shaft)])
+            ratios.append(line / max(local, 1e-300))
+        best[lab] = float(max(ratios))
+    return best
+
+
 def textbook(parts: list[Recordings], speeds: np.ndarray) -> pd.DataFrame:
-    """The textbook rule (module docstring of bench_transfer) on 0.5-s windows of every recording."""
+    """The textbook rule (module docstring of bench_transfer) on 0.5-s windows of every recording:
+    H if both ratios of :func:`textbook_ratios` are below 8, else the family of the larger."""
     rows = []
     for i, (r, rpm) in enumerate(zip(parts, speeds, strict=True)):
         n = int(round(WINDOW * r.fs_hz))
         x = r.signals[0, 0]
-        f = characteristic_frequencies(GEOMETRY, float(rpm))
         for w in range(len(x) // n):
-            freqs, ses = envelope_spectrum(x[w * n:(w + 1) * n], r.fs_hz, (2000.0, min(20000.0, 0.45 * r.fs_hz)))
-            df = freqs[1]
-            best = {}
-            for lab, f0 in (("O", f.bpfo), ("I", f.bpfi)):
-                ratios = []
-                for k in (1, 2, 3):
-                    fk = k * f0
-                    tol = 0.03 * fk + df
-                    line = ses[(freqs >= fk - tol) & (freqs <= fk + tol)].max()
-                    local = np.median(ses[(freqs >= fk - f.shaft) & (freqs <= fk + f.shaft)])
-                    ratios.append(line / max(local, 1e-300))
-                best[lab] = max(ratios)
+            best = textbook_ratios(x[w * n:(w + 1) * n], r.fs_hz, float(rpm))
             pred = "H" if max(best.values()) < 8 else max(best, key=best.get)
             rows.append({"rec": i, "state": "HOIB"[int(r.labels[0])], "pred": pred})
     return pd.DataFrame(rows)
