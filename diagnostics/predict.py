@@ -61,20 +61,20 @@ def _as_recordings(tm: TrainedModel, data, fs_hz, var, fs_var, unit) -> Recordin
     return Recordings(np.asarray(data), rate if fs_hz is None else fs_hz)
 
 
-def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
-                   hop_s: float | None):
-    """Features of every window of every part, with the per-window bank columns.
+def _collect(parts: Sequence[tuple[Recordings, float | None, str | None, str]], cut, rpm_column: bool = False):
+    """Windows of every part with the per-window bank columns: ``(windows, frame, labels, defect ids)``.
 
     ``parts``: ``(recordings, rpm, label, name)``; ``label`` is a known state of unlabelled
-    recordings and ``name`` the recording's name in the bank.
+    recordings and ``name`` the recording's name in the bank. ``cut(rec, rpm, name)`` returns the
+    part's :class:`~diagnostics.ingest.Windows`. The ``rpm`` column is written when a speed was given
+    (always with ``rpm_column``).
     """
-    feats, raw, rows, labels, ids, metas = [], [], [], [], [], []
+    wins, rows, labels, ids, metas = [], [], [], [], []
     offset = 0
     have_labels = True
     for rec, rpm, label, name in parts:
-        w = model_windows(rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s)
-        feats.append(tm.features(w.x, w.rpm))
-        raw.append(w.x)
+        w = cut(rec, rpm, name)
+        wins.append(w)
         if rec.labels is not None:
             if label is not None:
                 raise InputError("label", label, "the data already carry labels")
@@ -92,19 +92,28 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
             "window_start_s": w.start_s,
             "unit": rec.unit,
         }))
-        if w.rpm is not None and rpm is not None:
+        if w.rpm is not None and (rpm is not None or rpm_column):
             rows[-1]["rpm"] = w.rpm
         metas.append(None if rec.meta is None else rec.meta.iloc[w.source].reset_index(drop=True))
         offset += rec.n
-    x = np.concatenate(feats, axis=0)
     frame = pd.concat(rows, ignore_index=True)
     if any(m is not None for m in metas):
         meta = pd.concat([m if m is not None else pd.DataFrame(index=range(len(r))) for m, r in zip(metas, rows,
                           strict=True)], ignore_index=True)
         frame = pd.concat([frame, meta.drop(columns=[c for c in meta.columns if c in frame.columns])], axis=1)
     y = np.concatenate(labels) if have_labels else None
-    frame.attrs["windows"] = np.concatenate(raw, axis=0)
-    return x, frame, y, np.concatenate(ids)
+    return wins, frame, y, np.concatenate(ids)
+
+
+def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
+                   hop_s: float | None):
+    """Network features of every window of every part (:func:`_collect`), the raw windows in
+    ``frame.attrs["windows"]``."""
+    wins, frame, y, ids = _collect(parts, lambda rec, rpm, name: model_windows(
+        rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s))
+    x = np.concatenate([tm.features(w.x, w.rpm) for w in wins], axis=0)
+    frame.attrs["windows"] = np.concatenate([w.x for w in wins], axis=0)
+    return x, frame, y, ids
 
 
 def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
@@ -273,51 +282,26 @@ def diagnose_envelope(
     With ``keep_spectra`` the frame's ``attrs["spectra"]`` holds ``(ses (N, C, F), df_hz)`` for the report.
     """
     from diagnostics.bank import bank_frame
+    from diagnostics.envelope import FAMILIES
 
     if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
         raise InputError("reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     if reject is not None and model.ood is None:
         raise InputError("reject", reject, "this envelope model has no OOD statistics (run cbm calibrate again)")
-    parts = _parts(model, data, fs_hz, rpm, label, var, fs_var, unit)
-    xs, rows, labels, ids, metas, speeds = [], [], [], [], [], []
-    offset, have_labels = 0, True
-    for rec, r, lab, name in parts:
+
+    def cut(rec, r, name):
         w = model_windows(rec, model.spec(rec.n_channels), rpm=r, hop_s=hop_s, source_name=name)
         if w.rpm is None:
             raise InputError("rpm", None, f"{name}: the envelope method needs the shaft speed (give --rpm, a manifest "
                              "rpm column or a speed_rpm column)")
-        xs.append(w.x[:, :1])  # the first channel (a_x, along the load), as the model was calibrated
-        speeds.append(w.rpm)
-        if rec.labels is not None:
-            if lab is not None:
-                raise InputError("label", lab, "the data already carry labels")
-            labels.append(np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object))
-        elif lab is not None:
-            labels.append(np.full(len(w.source), lab, dtype=object))
-        else:
-            have_labels = False
-        ids.append(rec.defect_ids[w.source] if rec.defect_ids is not None else np.full(len(w.source), -1))
-        rows.append(pd.DataFrame({"recording": w.source + offset,
-                                  "recording_name": [name if rec.n == 1 else f"{name}[{i}]" for i in w.source],
-                                  "window_start_s": w.start_s, "unit": rec.unit, "rpm": w.rpm}))
-        metas.append(None if rec.meta is None else rec.meta.iloc[w.source].reset_index(drop=True))
-        offset += rec.n
-    x = np.concatenate(xs)
-    speed = np.concatenate(speeds)
+        return w
+
+    wins, cols, y, ids = _collect(_parts(model, data, fs_hz, rpm, label, var, fs_var, unit), cut, rpm_column=True)
+    x = np.concatenate([w.x[:, :1] for w in wins])  # the first channel (a_x, along the load), as calibrated
+    speed = np.concatenate([w.rpm for w in wins])
     got = model.indicators(x, speed, keep_spectra=keep_spectra)
     ind, spectra = got if keep_spectra else (got, None)
-    p = model.posterior(ind)
-    from diagnostics.uncertainty import entropy
-
-    h = entropy(p)
-    post = Posterior(p, h, h.copy(), np.zeros_like(h), "envelope", 1)
-    cols = pd.concat(rows, ignore_index=True)
-    if any(m is not None for m in metas):
-        meta = pd.concat([m if m is not None else pd.DataFrame(index=range(len(r))) for m, r in
-                          zip(metas, rows, strict=True)], ignore_index=True)
-        cols = pd.concat([cols, meta.drop(columns=[c for c in meta.columns if c in cols.columns])], axis=1)
-    from diagnostics.envelope import FAMILIES
-
+    post = posterior_from_samples(model.posterior(ind)[None], "envelope")  # one prediction: MI = 0
     t = model.standardized(ind)
     for j, c in enumerate(model.classes[1:]):
         cols[f"t_{c}"] = t[:, j]
@@ -329,8 +313,7 @@ def diagnose_envelope(
     cols["band_lo_hz"] = ind.band_hz[np.arange(len(t)), top, 0]
     cols["band_hi_hz"] = ind.band_hz[np.arange(len(t)), top, 1]
     score = model.ood_score(x)
-    y = np.concatenate(labels) if have_labels else None
-    frame = bank_frame(post, labels=y, defect_ids=np.concatenate(ids), recording=cols["recording"].to_numpy(),
+    frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
                        meta=cols.drop(columns=["recording"]), classes=model.classes, ood_score=score, reject=reject)
     frame.attrs["source"] = parts_source(data)
     if spectra is not None:
