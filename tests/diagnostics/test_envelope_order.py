@@ -68,3 +68,24 @@ def test_spec_round_trip_and_checks():
         features(np.zeros((1, 1, T)), SPEC, None)
     with pytest.raises(InputError, match="channel"):
         envelope_order_spectra(np.zeros((1, 2, T)), SPEC, 20.0)
+
+
+def test_each_order_is_read_against_its_own_background():
+    """The default input is level-invariant (a window 100x louder gives the same features) and reads a
+    line against the running median around it; models written without the key keep the old global
+    median, so their features do not change."""
+    x = impacts(FREQ.bpfo, 6000.0)[None, None].astype(np.float32)
+    spec = FeatureSpec(FS, T, kind="envelope-order", n_channels=1)
+    assert spec.background == "local"
+    f1 = envelope_order_spectra(x, spec, RPM / 60)
+    f100 = envelope_order_spectra(100 * x, spec, RPM / 60)
+    assert np.allclose(f1, f100, atol=1e-4)
+    k = int(round(FREQ.bpfo / (RPM / 60) / spec.order_step)) - 1
+    assert np.exp(f1[0, 0, k]) > 5  # the BPFO line stands 5x over its local background
+    old = FeatureSpec.from_dict({k: v for k, v in spec.to_dict().items() if k != "background"})
+    assert old.background == "median"
+    fm = envelope_order_spectra(x, old, RPM / 60)
+    med = np.exp(fm[0, 0]) - 1e-4
+    assert np.median(med) == pytest.approx(1.0, rel=1e-3)  # divided by the median over all orders
+    with pytest.raises(InputError, match="background"):
+        FeatureSpec(FS, T, kind="envelope-order", background="mean")
