@@ -153,3 +153,19 @@ def test_absurd_or_wrong_requests_are_refused_up_front(tmp_path, args, field):
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert res.exit_code == 2 and len(lines) == 1 and field in lines[0], res.stderr
     assert not out.exists()
+
+
+def test_severity_range_matches_the_library_and_is_checked(tmp_path):
+    out = tmp_path / "s.npz"
+    args = ["simulate", "--protocol", "random", "--n", "4", "--mix", "0,1,0,0", "--signals-per-defect", "1",
+            "--duration", "0.1", "--position-range", "-100,-80", "--severity-range", "1.2,1.5", "--seed", "3",
+            "--out", str(out)]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    bank = load_signals(out)
+    lib = simulate("random", n=4, mix=(0, 1, 0, 0), signals_per_defect=1, seed=3, operation=Operation(duration_s=0.1),
+                   position_range_deg=(-100.0, -80.0), severity_range=(1.2, 1.5))
+    assert np.array_equal(bank.signals, lib.signals)
+    assert np.allclose(bank.meta["severity"], lib.meta["severity"]) and np.all(bank.meta["severity"] > 1.15)
+    res = runner.invoke(app, [*args[:-4], "--severity-range", "0.5,2", "--out", str(tmp_path / "bad.npz")])
+    assert res.exit_code == 2 and "--severity-range" in res.stderr and not (tmp_path / "bad.npz").exists()
