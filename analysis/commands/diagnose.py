@@ -73,6 +73,13 @@ def register(app: typer.Typer) -> None:
         writes BANK_posteriors.png (stacked bars, paper Fig. 7) and, when the true states are known,
         BANK_confusion.png, BANK_reliability.png and BANK_metrics.json (accuracy, recall, NLL,
         Brier, ECE). Nothing is left behind when it fails.
+
+        With --method envelope --config machine.toml (written by `cbm calibrate --config`) no
+        network is used: the squared-envelope spectrum of each window is read at the bearing's
+        fault orders (BPFO, BPFI +-1, 2BSF +-FTF) against its healthy statistics
+        (docs/diagnostics.md); --report DIR adds an HTML page with every recording's verdict,
+        posterior, indicators and envelope spectrum. Example: `cbm diagnose --method envelope
+        --config machine.toml --manifest recordings.csv --report report/ --out bank.csv`.
         """
         with handle_errors():
             import json
