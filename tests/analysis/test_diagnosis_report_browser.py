@@ -20,6 +20,7 @@ from .test_cli_envelope import site  # noqa: F401  (the calibrated machine and i
 from .test_report_browser import CHROMIUM, _body_attrs, _run
 
 runner = CliRunner()
+pytestmark = pytest.mark.slow  # a calibration, a diagnosis and two Chromium runs: about 30 s
 
 
 @pytest.fixture(scope="module")
