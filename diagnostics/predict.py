@@ -11,6 +11,12 @@ Methods (all return a :class:`~diagnostics.uncertainty.Posterior`)
 ``deterministic`` plain eval-mode softmax (no dropout, ``T = 1``)
 ================  ======================================================================
 
+``envelope`` is no network: :func:`diagnose_envelope` reads the squared-envelope spectrum at the
+bearing's fault orders with a calibrated :class:`~diagnostics.envelope.EnvelopeModel`
+(:mod:`diagnostics.envelope`) and writes the same bank (``method = envelope``, ``n_passes = 1``),
+with each window's standardised indicators ``t_O, t_I, t_B``, carrier peak ratios ``peak_O ...``
+and envelope band.
+
 For the deterministic methods ``mutual_info = 0``; for the ensemble it is the disagreement of the
 members. Every bank row also gets the model's out-of-distribution score (:mod:`diagnostics.ood`)
 when the model has one; ``reject`` turns rows above it into ``pred = "unknown"``.
@@ -31,9 +37,11 @@ from diagnostics.ingest import CLASS_NAMES, ManifestEntry, Recordings, model_win
 from diagnostics.train import TrainedModel
 from diagnostics.uncertainty import Posterior, mc_dropout, posterior_from_samples
 
-__all__ = ["METHODS", "diagnose", "predict_posterior", "write_diagnosis"]
+__all__ = ["METHODS", "diagnose", "diagnose_envelope", "predict_posterior", "write_diagnosis"]
 
 METHODS = ("mc_dropout", "temperature", "ensemble", "deterministic")
+#: Every method of a bank: the network's and the physics-first envelope method.
+ALL_METHODS = (*METHODS, "envelope")
 
 
 def _as_model(model: TrainedModel | str | Path, device: str = "auto") -> TrainedModel:
@@ -49,26 +57,27 @@ def _as_recordings(tm: TrainedModel, data, fs_hz, var, fs_var, unit) -> Recordin
         return read_recordings(data, fs_hz=fs_hz, var=var, fs_var=fs_var, unit=unit)
     if isinstance(data, Recordings):
         return data
-    return Recordings(np.asarray(data), tm.spec.fs_hz if fs_hz is None else fs_hz)
+    rate = tm.fs_hz if not isinstance(tm, TrainedModel) else tm.spec.fs_hz  # an EnvelopeModel has its own rate
+    return Recordings(np.asarray(data), rate if fs_hz is None else fs_hz)
 
 
-def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
-                   hop_s: float | None):
-    """Features of every window of every part, with the per-window bank columns.
+def _collect(parts: Sequence[tuple[Recordings, float | None, str | None, str]], cut, rpm_column: bool = False):
+    """Windows of every part with the per-window bank columns: ``(windows, frame, labels, defect ids)``.
 
     ``parts``: ``(recordings, rpm, label, name)``; ``label`` is a known state of unlabelled
-    recordings and ``name`` the recording's name in the bank.
+    recordings and ``name`` the recording's name in the bank. ``cut(rec, rpm, name)`` returns the
+    part's :class:`~diagnostics.ingest.Windows`. The ``rpm`` column is written when a speed was given
+    (always with ``rpm_column``).
     """
-    feats, raw, rows, labels, ids, metas = [], [], [], [], [], []
+    wins, rows, labels, ids, metas = [], [], [], [], []
     offset = 0
     have_labels = True
     for rec, rpm, label, name in parts:
-        w = model_windows(rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s)
-        feats.append(tm.features(w.x, w.rpm))
-        raw.append(w.x)
+        w = cut(rec, rpm, name)
+        wins.append(w)
         if rec.labels is not None:
             if label is not None:
-                raise InputError("--label", label, "the data already carry labels")
+                raise InputError("label", label, "the data already carry labels")
             lab = np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object)
         elif label is not None:
             lab = np.full(len(w.source), label, dtype=object)
@@ -83,25 +92,34 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
             "window_start_s": w.start_s,
             "unit": rec.unit,
         }))
-        if w.rpm is not None and rpm is not None:
+        if w.rpm is not None and (rpm is not None or rpm_column):
             rows[-1]["rpm"] = w.rpm
         metas.append(None if rec.meta is None else rec.meta.iloc[w.source].reset_index(drop=True))
         offset += rec.n
-    x = np.concatenate(feats, axis=0)
     frame = pd.concat(rows, ignore_index=True)
     if any(m is not None for m in metas):
         meta = pd.concat([m if m is not None else pd.DataFrame(index=range(len(r))) for m, r in zip(metas, rows,
                           strict=True)], ignore_index=True)
         frame = pd.concat([frame, meta.drop(columns=[c for c in meta.columns if c in frame.columns])], axis=1)
     y = np.concatenate(labels) if have_labels else None
-    frame.attrs["windows"] = np.concatenate(raw, axis=0)
-    return x, frame, y, np.concatenate(ids)
+    return wins, frame, y, np.concatenate(ids)
+
+
+def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | None, str | None, str]],
+                   hop_s: float | None):
+    """Network features of every window of every part (:func:`_collect`), the raw windows in
+    ``frame.attrs["windows"]``."""
+    wins, frame, y, ids = _collect(parts, lambda rec, rpm, name: model_windows(
+        rec, tm.spec, rpm=rpm, rpm_nominal=tm.rpm_nominal, hop_s=hop_s))
+    x = np.concatenate([tm.features(w.x, w.rpm) for w in wins], axis=0)
+    frame.attrs["windows"] = np.concatenate([w.x for w in wins], axis=0)
+    return x, frame, y, ids
 
 
 def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
     if isinstance(data, (list, tuple)) and data and all(isinstance(e, ManifestEntry) for e in data):
         if any(v is not None for v in (fs_hz, rpm, label, var, fs_var, unit)):
-            raise InputError("--manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
+            raise InputError("manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
                              "do not give them as options too")
         return [(e.read(), e.rpm, e.label, e.name) for e in data]
     rec = _as_recordings(tm, data, fs_hz, var, fs_var, unit)
@@ -114,7 +132,7 @@ def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
 def _check_label(label: str, tm: TrainedModel) -> str:
     lab = str(label).strip().upper()
     if lab not in tm.classes:
-        raise InputError("--label", label, f"not a label of the model ({', '.join(tm.classes)})")
+        raise InputError("label", label, f"not a label of the model ({', '.join(tm.classes)})")
     return lab
 
 
@@ -150,7 +168,7 @@ def predict_posterior(
         Variable (or struct path) of a ``.mat`` file that holds several arrays.
     """
     if method not in METHODS:
-        raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
+        raise InputError("method", method, f"must be one of {', '.join(METHODS)}")
     tm = _as_model(model, device)
     if standardized:
         x = np.asarray(X, dtype=np.float32)
@@ -171,7 +189,7 @@ def _posterior(tm: TrainedModel, x: np.ndarray, method: str, k: int, seed: int) 
         t = tm.temperature if method == "temperature" else 1.0
         post = posterior_from_samples(softmax_eval(tm.model, x, temperature=t)[None], method)
     if not np.all(np.isfinite(post.probs)):
-        raise InputError("--model", "posterior", "the model gives non-finite probabilities (check its weights)")
+        raise InputError("model", "posterior", "the model gives non-finite probabilities (check its weights)")
     return post
 
 
@@ -190,6 +208,7 @@ def diagnose(
     unit: str | None = None,
     hop_s: float | None = None,
     reject: float | None = None,
+    keep_spectra: bool = False,
 ) -> pd.DataFrame:
     """Diagnose recordings and return the posterior-bank frame (:func:`diagnostics.bank.bank_frame`).
 
@@ -207,16 +226,25 @@ def diagnose(
         Window hop in seconds (default: the window length, no overlap).
     reject:
         OOD threshold: rows with ``ood_score > reject`` get ``pred = "unknown"``.
+    keep_spectra:
+        ``envelope`` only: keep the envelope spectra in ``attrs`` (:func:`diagnose_envelope`).
     """
     from diagnostics.bank import bank_frame
+    from diagnostics.envelope import EnvelopeModel
 
-    if method not in METHODS:
-        raise InputError("--method", method, f"must be one of {', '.join(METHODS)}")
+    if method not in ALL_METHODS:
+        raise InputError("method", method, f"must be one of {', '.join(ALL_METHODS)}")
+    if (method == "envelope") != isinstance(model, EnvelopeModel):
+        raise InputError("method", method, "the envelope method needs an EnvelopeModel (cbm calibrate's machine "
+                         "configuration), the other methods a trained network")
+    if method == "envelope":
+        return diagnose_envelope(model, data, fs_hz=fs_hz, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
+                                 hop_s=hop_s, reject=reject, keep_spectra=keep_spectra)
     if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
-        raise InputError("--reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
+        raise InputError("reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
     tm = _as_model(model, device)
     if reject is not None and tm.ood is None:
-        raise InputError("--reject", reject, "this model has no OOD statistics (train it again)")
+        raise InputError("reject", reject, "this model has no OOD statistics (train it again)")
     x, cols, y, ids = _windows_frame(tm, _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit), hop_s)
     post = _posterior(tm, x, method, k, seed)
     parts = tm.ood_components(x, cols.attrs.pop("windows"))
@@ -224,7 +252,7 @@ def diagnose(
     if parts is not None:
         score = np.max(np.stack(list(parts.values())), axis=0)
         if not np.all(np.isfinite(score)):
-            raise InputError("--model", "ood.npz", "the OOD score is not finite (check the model)")
+            raise InputError("model", "ood.npz", "the OOD score is not finite (check the model)")
         feat = [parts[k] for k in ("embedding", "input") if k in parts]
         cols["ood_features"] = np.max(np.stack(feat), axis=0)
         if "spectrum" in parts:
@@ -232,6 +260,65 @@ def diagnose(
     frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
                        meta=cols.drop(columns=["recording"]), classes=tm.classes, ood_score=score, reject=reject)
     frame.attrs["source"] = parts_source(data)
+    return frame
+
+
+def diagnose_envelope(
+    model,
+    data,
+    fs_hz: float | None = None,
+    rpm: float | None = None,
+    label: str | None = None,
+    var: str | None = None,
+    fs_var: str | None = None,
+    unit: str | None = None,
+    hop_s: float | None = None,
+    reject: float | None = None,
+    keep_spectra: bool = False,
+) -> pd.DataFrame:
+    """The posterior bank of the envelope method (:mod:`diagnostics.envelope`); arguments as :func:`diagnose`.
+
+    Every window needs its shaft speed (``rpm``, a manifest's ``rpm`` or the data's ``speed_rpm``).
+    With ``keep_spectra`` the frame's ``attrs["spectra"]`` holds ``(ses (N, C, F), df_hz)`` for the report.
+    """
+    from diagnostics.bank import bank_frame
+    from diagnostics.envelope import FAMILIES
+
+    if reject is not None and not (isinstance(reject, (int, float)) and math.isfinite(reject) and reject > 0):
+        raise InputError("reject", reject, "must be a positive OOD score (1 = the 99th percentile in-domain)")
+    if reject is not None and model.ood is None:
+        raise InputError("reject", reject, "this envelope model has no OOD statistics (run cbm calibrate again)")
+
+    def cut(rec, r, name):
+        w = model_windows(rec, model.spec(rec.n_channels), rpm=r, hop_s=hop_s, source_name=name)
+        if w.rpm is None:
+            raise InputError("rpm", None, f"{name}: the envelope method needs the shaft speed (give --rpm, a manifest "
+                             "rpm column or a speed_rpm column)")
+        return w
+
+    wins, cols, y, ids = _collect(_parts(model, data, fs_hz, rpm, label, var, fs_var, unit), cut, rpm_column=True)
+    x = np.concatenate([w.x[:, :1] for w in wins])  # the first channel (a_x, along the load), as calibrated
+    speed = np.concatenate([w.rpm for w in wins])
+    got = model.indicators(x, speed, keep_spectra=keep_spectra)
+    ind, spectra = got if keep_spectra else (got, None)
+    post = posterior_from_samples(model.posterior(ind)[None], "envelope")  # one prediction: MI = 0
+    t = model.standardized(ind)
+    for j, c in enumerate(model.classes[1:]):
+        cols[f"t_{c}"] = t[:, j]
+    for j, c in enumerate(FAMILIES):
+        if c in model.classes:
+            cols[f"peak_{c}"] = ind.peak[:, j]
+    # the band of the fault family that stands out most (each family is read in its own band)
+    top = np.array([FAMILIES.index(c) for c in model.classes[1:]])[np.argmax(t, axis=1)]
+    cols["band_lo_hz"] = ind.band_hz[np.arange(len(t)), top, 0]
+    cols["band_hi_hz"] = ind.band_hz[np.arange(len(t)), top, 1]
+    score = model.ood_score(x)
+    frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
+                       meta=cols.drop(columns=["recording"]), classes=model.classes, ood_score=score, reject=reject)
+    frame.attrs["source"] = parts_source(data)
+    if spectra is not None:
+        frame.attrs["spectra"] = spectra
+        frame.attrs["indicators"] = ind
     return frame
 
 

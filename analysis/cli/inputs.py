@@ -29,6 +29,7 @@ SCHEMA_OF = {
     "background": ("simulator.machine", "BACKGROUND"),
     "fit": ("cbm_pomdp.observe.fit", "FIT"),
     "psa": ("analysis.psa.draws", "PSA"),
+    "diagnosis": ("diagnostics.envelope", "DIAGNOSIS"),
 }
 
 

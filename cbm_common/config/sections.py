@@ -40,6 +40,7 @@ SECTIONS: Mapping[str, str] = {
     "background": "healthy-machine vibration besides the bearing (simulator.machine)",
     "fit": "the record of `cbm fit`: counts, intervals, likelihood (cbm_pomdp.observe.fit)",
     "psa": "the uncertain inputs of `cbm psa` (analysis.psa.draws)",
+    "diagnosis": "the envelope method fitted by `cbm calibrate` (diagnostics.envelope)",
 }
 
 

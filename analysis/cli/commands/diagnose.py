@@ -25,7 +25,11 @@ def figure_paths(out: Path) -> dict[str, Path]:
 def register(app: typer.Typer) -> None:
     @app.command("diagnose")
     def diagnose(
-        model: Path = typer.Option(..., "--model", help="Model directory written by `cbm train`."),
+        model: Path = typer.Option(None, "--model", help="Model directory written by `cbm train` (every method but "
+                                   "envelope)."),
+        config: Path = typer.Option(None, "--config", dir_okay=False, help="--method envelope: the machine "
+                                    "configuration written by `cbm calibrate --config` (its [bearing] and "
+                                    "[diagnosis] tables)."),
         data: Path = typer.Option(None, "--data", help="Signals: .npz signal bank, or a .csv/.npy/.mat recording "
                                   "(needs --fs or --fs-var).", dir_okay=False),
         manifest: Path = typer.Option(None, "--manifest", dir_okay=False,
@@ -35,8 +39,10 @@ def register(app: typer.Typer) -> None:
                                  "docs/formats.md)."),
         mc: int = typer.Option(100, "--mc", min=1, help="MC-dropout passes K."),
         method: str = typer.Option("mc_dropout", "--method",
-                                   help="mc_dropout, temperature, ensemble (needs `cbm train --ensemble M`) or "
-                                   "deterministic."),
+                                   help="mc_dropout, temperature, ensemble (needs `cbm train --ensemble M`), "
+                                   "deterministic, or envelope (no network: the squared-envelope spectrum at the "
+                                   "bearing's fault orders, calibrated by `cbm calibrate`; needs --config and the "
+                                   "speed)."),
         fs: float = typer.Option(None, "--fs", help="Sampling rate of a user recording (Hz); it is resampled to the "
                                  "model's rate, whose Nyquist frequency must exceed the model's cut-off."),
         fs_var: str = typer.Option(None, "--fs-var", help="Field of a .mat file holding the sampling rate, as a "
@@ -51,6 +57,10 @@ def register(app: typer.Typer) -> None:
         reject: float = typer.Option(None, "--reject", help="OOD threshold: rows with ood_score above it get pred = "
                                      "unknown (1 = the 99th percentile of held-out in-domain windows)."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the PNG figures beside the bank."),
+        report_dir: Path = typer.Option(None, "--report", file_okay=False, help="--method envelope: write an HTML "
+                                    "report into this new directory: per recording the verdict, posterior, "
+                                    "indicators and envelope spectrum in shaft orders with BPFO/BPFI/BSF/FTF "
+                                    "markers."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
         threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
         seed: int = SeedOpt,
@@ -63,6 +73,13 @@ def register(app: typer.Typer) -> None:
         writes BANK_posteriors.png (stacked bars, paper Fig. 7) and, when the true states are known,
         BANK_confusion.png, BANK_reliability.png and BANK_metrics.json (accuracy, recall, NLL,
         Brier, ECE). Nothing is left behind when it fails.
+
+        With --method envelope --config machine.toml (written by `cbm calibrate --config`) no
+        network is used: the squared-envelope spectrum of each window is read at the bearing's
+        fault orders (BPFO, BPFI +-1, 2BSF +-FTF) against its healthy statistics
+        (docs/diagnostics.md); --report DIR adds an HTML page with every recording's verdict,
+        posterior, indicators and envelope spectrum. Example: `cbm diagnose --method envelope
+        --config machine.toml --manifest recordings.csv --report report/ --out bank.csv`.
         """
         with handle_errors():
             import json
@@ -82,19 +99,39 @@ def register(app: typer.Typer) -> None:
             check_writable(out, "--out")
             if (data is None) == (manifest is None):
                 raise InputError("--data", data, "give exactly one of --data and --manifest")
-            tm = load_model(model, device=device)
+            if report_dir is not None:
+                from analysis.reports.diagnosis import check_report_dir
+
+                if method != "envelope":
+                    raise InputError("--report", str(report_dir), "the report shows envelope spectra: use it with "
+                                     "--method envelope")
+                check_report_dir(report_dir)
+            if method == "envelope":
+                from diagnostics.envelope import load_envelope
+
+                if config is None or model is not None:
+                    raise InputError("--config", config, "--method envelope reads the machine file of cbm calibrate "
+                                     "(--config), not a --model")
+                tm = load_envelope(config)
+            else:
+                if model is None:
+                    raise InputError("--model", None, f"--method {method} needs a model directory (cbm train)")
+                if config is not None:
+                    raise InputError("--config", str(config), "only --method envelope reads a machine file")
+                tm = load_model(model, device=device)
             torch.set_num_threads(threads)
             paths = figure_paths(out)
             written: list[Path] = []
+            extra = {"keep_spectra": True} if report_dir is not None else {}
             try:
                 if manifest is not None:
                     frame = write_diagnosis(tm, read_manifest(manifest), out, method=method, k=mc, seed=seed,
                                             fs_hz=fs, rpm=rpm, label=label, var=var, fs_var=fs_var, unit=unit,
-                                            hop_s=hop, reject=reject)
+                                            hop_s=hop, reject=reject, **extra)
                 else:
                     frame = write_diagnosis(tm, data, out, method=method, k=mc, seed=seed, fs_hz=fs, rpm=rpm,
                                             label=label, var=var, fs_var=fs_var, unit=unit, hop_s=hop,
-                                            reject=reject)
+                                            reject=reject, **extra)
                 written.append(out)
                 probs = frame[[f"p_{c}" for c in tm.classes]].to_numpy()
                 y = None
@@ -119,6 +156,11 @@ def register(app: typer.Typer) -> None:
                     if y is not None:
                         written.append(plot_confusion(y, probs, paths["confusion"], classes=tm.classes))
                         written.append(plot_reliability(y, probs, paths["reliability"]))
+                if report_dir is not None:
+                    from analysis.reports.diagnosis import write_diagnosis_report
+
+                    write_diagnosis_report(frame, tm, report_dir)
+                    summary["report"] = str(Path(report_dir) / "report.html")
             except BaseException:
                 for p in written:  # no partial output: the bank and its side files go together
                     p.unlink(missing_ok=True)
