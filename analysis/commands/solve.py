@@ -89,15 +89,17 @@ def register(app: typer.Typer) -> None:
                                    help="Solve this Cassandra .POMDP file instead of the CBM problem."),
         config: Path = ConfigOpt,
         bank: Path = BankOpt,
-        solver: SolverName = typer.Option(SolverName.pbvi, "--solver", case_sensitive=False,
-                                          help="pbvi (point-based VI with bounds); hsvi, sarsop (heuristic "
-                                               "belief search, both bounds; for the CBM problem over the same "
-                                               "renewal bounds as pbvi); lp-mdp (MDP LPs: fully observed bound), "
-                                               "grid-lp (belief-grid LP bound), all (pbvi and grid-lp: a gap "
-                                               "certified by two methods); auto (with --pomdp: hsvi, then pbvi; "
-                                               "with --horizon the finite-horizon value; for the CBM problem "
-                                               "pbvi, the fastest measured). See docs/pomdp-solver.md and "
-                                               "docs/lp-bounds.md."),
+        solver: SolverName = typer.Option(SolverName.auto, "--solver", case_sensitive=False,
+                                          help="auto (default; with --pomdp: hsvi, then pbvi, or with --horizon "
+                                               "the finite-horizon value; for the CBM problem: the policy "
+                                               "solver's bounds, then for up to 5 alive states the grid-vi lower "
+                                               "bound until the gap is met); pbvi (point-based VI with bounds); "
+                                               "hsvi, sarsop (heuristic belief search, both bounds; for the CBM "
+                                               "problem over the same renewal bounds as pbvi); lp-mdp (MDP LPs: "
+                                               "fully observed bound), grid-lp (belief-grid LP bound), grid-vi "
+                                               "(CBM problem: belief-grid lower bound by value iteration on "
+                                               "refining grids), all (pbvi and grid-lp: a gap certified by two "
+                                               "methods). See docs/pomdp-solver.md and docs/lp-bounds.md."),
         abs_gap: float = typer.Option(None, "--abs-gap", min=0.0,
                                       help="With --pomdp: stop when upper - lower <= ABS_GAP at the start belief, "
                                            "in the file's units (default 1e-3)."),
@@ -139,7 +141,7 @@ def register(app: typer.Typer) -> None:
             # options that the chosen path would ignore are refused, not dropped silently
             if resolution is not None and solver not in (SolverName.grid_lp, SolverName.all):
                 fail(f"--resolution: only applies to --solver grid-lp or all (got {resolution} with {solver.value})")
-            if out is not None and solver in (SolverName.lp_mdp, SolverName.grid_lp):
+            if out is not None and solver in (SolverName.lp_mdp, SolverName.grid_lp, SolverName.grid_vi):
                 fail(f"--out: the {solver.value} result has no savable policy; use --solver pbvi or all "
                      f"(got {str(out)!r})")
             if pomdp is not None and rel_gap is not None:
@@ -190,7 +192,7 @@ def register(app: typer.Typer) -> None:
                 fail(f"--pomdp: {undiscounted_message(model)}; e.g. --solver auto --horizon 50 (got {str(pomdp)!r})")
             result = method.solve(model)
             if (pomdp is None and out is None and kind == "maintenance"
-                    and solver in (SolverName.pbvi, SolverName.hsvi, SolverName.sarsop)):
+                    and solver in (SolverName.pbvi, SolverName.hsvi, SolverName.sarsop, SolverName.auto)):
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH
 
                 out = DEFAULT_POLICY_PATH  # the CBM policy is always saved (docs/pomdp-cbm.md)

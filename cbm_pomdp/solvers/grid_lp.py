@@ -227,16 +227,18 @@ def _transition_block(grid: FreudenthalGrid, dyn: MaintenancePOMDP, B: np.ndarra
     return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
 
-def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = None) -> GridMDP:
+def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = None, lp: bool = True) -> GridMDP:
     """The grid MDP at resolution ``m`` (sparse; see the module docstring for its rows).
 
     The LP merges symbols with identical likelihoods (:func:`merge_symbols`: same bound, fewer rows).
+    ``lp=False`` (for value iteration, :mod:`cbm_pomdp.solvers.grid_vi`): no LP memory check (the caller
+    checks its own), and :attr:`GridMDP.mdp` is the full MDP (no reachability pass).
     """
     t0 = time.perf_counter()
     problem, dyn = pomdp.problem, pomdp
     k = pomdp.m
     perfect = problem.perfect_inspection
-    m = check_resolution(m, pomdp.n_obs, memory_bytes, k, perfect)
+    m = check_resolution(m, pomdp.n_obs, memory_bytes if lp else 2**62, k, perfect)
     lp_dyn = MaintenancePOMDP(problem, merge_symbols(pomdp.obs))
     grid = FreudenthalGrid(k, m)
     N = grid.size
@@ -284,7 +286,7 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
     cost = np.concatenate([pts @ step_op, pts @ cp, in_cost, c_i + pts @ cp, [c_c], [step_op[0]]])
     tau = np.concatenate([np.ones(N), np.zeros(N), in_tau, np.zeros(N), [0.0], [1.0]])
     full = SparseMDP(S, row_state, row_action, P.tocsr(), cost, tau, tuple(a.name for a in Action))
-    mdp, states = _reachable(full, R)
+    mdp, states = _reachable(full, R) if lp else (full, np.arange(S))
     return GridMDP(grid, mdp, vertex, dyn, time.perf_counter() - t0, states, full)
 
 

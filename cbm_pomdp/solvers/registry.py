@@ -16,22 +16,24 @@ method      maintenance POMDP (:class:`MaintenancePOMDP`)    finite POMDP (:clas
             RenewalHSVI`
 ``sarsop``  :class:`~cbm_pomdp.solvers.hsvi_renewal.         :class:`~cbm_pomdp.finite.hsvi.SARSOP`
             RenewalSARSOP`
-``auto``    ``RenewalPBVI`` (of the three certifying         :class:`~cbm_pomdp.solvers.finite_methods.
-            renewal solvers the fastest measured, see        FiniteAuto` (HSVI, then PBVI; or a horizon)
-            below)
+``auto``    :class:`~cbm_pomdp.solvers.auto.                 :class:`~cbm_pomdp.solvers.finite_methods.
+            AutoMaintenance` (the policy solver, then the    FiniteAuto` (HSVI, then PBVI; or a horizon)
+            grid lower bound; see below)
+``grid-vi`` :class:`~cbm_pomdp.solvers.grid_vi.GridVI`       --
 =========== ================================================ ==============================================
 
-A maintenance POMDP whose problem has a discount (``problem.discount``, objective ``"discounted"``) is
-of kind ``"discounted"``: ``auto``, ``hsvi``, ``sarsop`` and ``pbvi`` solve its flat finite POMDP
-(:mod:`cbm_pomdp.solvers.discounted`: the expected discounted cost from a new component, certified
-bounds); the average-cost methods (``lp-mdp``, ``grid-lp``, ``all``) are refused for it.
+``auto`` is the default method of the command line and of :func:`solve`.
 
-``auto`` for the average-cost maintenance POMDP: RenewalPBVI, RenewalHSVI and RenewalSARSOP share the
-bounds, sweeps and hull bound of :mod:`cbm_pomdp.solvers.renewal_bounds` and differ in the exploration;
-auto is RenewalPBVI, the one that certifies first in ``benchmarks/bench_general_pomdp.py --chains 8 16 32``
-(2-core machine, otherwise idle): 0.1 % on the paper's case (0.2 s, as hsvi and sarsop), on the 9-state chain
-(8.1 s against 11.4 s) and on the 17-state chain (38.6 s; hsvi and sarsop 0.17 / 0.14 % at 60 s); 0.5 % on the
-33-state chain in 8.7 s against 47.8 / 50.6 s; docs/pomdp-solver.md.
+A maintenance POMDP whose problem has a discount (``problem.discount``, objective ``"discounted"``) is
+of kind ``"discounted"``: ``hsvi``, ``sarsop`` and ``pbvi`` solve its flat finite POMDP
+(:mod:`cbm_pomdp.solvers.discounted`: the expected discounted cost from a new component, certified
+bounds), ``grid-vi`` gives the grid's lower bound, and ``auto`` pairs the first with the second; the
+average-cost methods (``lp-mdp``, ``grid-lp``, ``all``) are refused for it.
+
+``auto`` for both maintenance kinds (:mod:`cbm_pomdp.solvers.auto`): the policy solver (RenewalPBVI for the
+average, HSVI on the flat model when discounted: the upper bound, the returned policy's cost), then, for at
+most five alive states and until the relative gap is met, the grid lower bound by value iteration
+(:mod:`cbm_pomdp.solvers.grid_vi`); the rule and its measurements are in docs/pomdp-solver.md.
 
 Every solver is a frozen dataclass of its settings (checked when it is built, naming the parameter)
 and follows :class:`~cbm_pomdp.protocols.Solver`: ``solve(model) -> SolveResult``. :func:`make_solver`
@@ -79,10 +81,11 @@ METHODS: dict[str, dict[str, str]] = {
              "discounted": "cbm_pomdp.solvers.discounted:DiscountedHSVI"},
     "sarsop": {"maintenance": "cbm_pomdp.solvers.hsvi_renewal:RenewalSARSOP", "finite": "cbm_pomdp.finite.hsvi:SARSOP",
                "discounted": "cbm_pomdp.solvers.discounted:DiscountedSARSOP"},
-    # the maintenance POMDP's renewal problem: the fastest of pbvi/hsvi/sarsop to a certified gap (docstring)
-    "auto": {"maintenance": "cbm_pomdp.solvers.pbvi:RenewalPBVI",
+    # the policy solver's upper bound, then the grid's lower bound (docstring)
+    "auto": {"maintenance": "cbm_pomdp.solvers.auto:AutoMaintenance",
              "finite": "cbm_pomdp.solvers.finite_methods:FiniteAuto",
-             "discounted": "cbm_pomdp.solvers.discounted:DiscountedSolver"},
+             "discounted": "cbm_pomdp.solvers.auto:AutoMaintenance"},
+    "grid-vi": {"maintenance": "cbm_pomdp.solvers.grid_vi:GridVI", "discounted": "cbm_pomdp.solvers.grid_vi:GridVI"},
 }
 
 
@@ -136,7 +139,7 @@ def make_solver(method: str, model: Any | str, *, strict: bool = True, **setting
     return cls(**{k: v for k, v in settings.items() if v is not None and k in fields})
 
 
-def solve(model: MaintenancePOMDP | FinitePOMDP, method: str = "pbvi", **settings: Any) -> SolveResult:
+def solve(model: MaintenancePOMDP | FinitePOMDP, method: str = "auto", **settings: Any) -> SolveResult:
     """``make_solver(method, model, **settings).solve(model)``."""
     return make_solver(method, model, **settings).solve(model)
 

@@ -45,8 +45,8 @@ def tiger_file(tmp_path):
 
 def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     out = tmp_path / "tiger.alpha"
-    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "1e-3", "--out", str(out),
-                              "--format", "json"])
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--solver", "pbvi", "--abs-gap", "1e-3", "--out",
+                              str(out), "--format", "json"])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
     assert {"value", "lower_bound", "upper_bound", "iterations", "seconds", "n_alpha", "n_beliefs",
@@ -58,6 +58,15 @@ def test_json_matches_library_and_writes_alpha(tiger_file, tmp_path):
     alphas, actions = read_alpha(out, n_states=2)
     assert alphas.shape == (d["n_alpha"], 2) and set(actions) <= {0, 1, 2}
     assert max(alphas @ [0.5, 0.5]) == pytest.approx(d["value"])
+
+
+def test_default_method_is_auto(tiger_file):
+    """Without --solver the file goes to auto (heuristic search first) and is certified at the absolute gap."""
+    res = runner.invoke(app, ["solve", "--pomdp", str(tiger_file), "--abs-gap", "1e-3", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["method"].startswith("hsvi") and d["status"] == "converged"
+    assert d["lower_bound"] <= 19.37137 + 1e-5 <= d["upper_bound"] + 2e-5 and d["abs_gap"] <= 1e-3
 
 
 def test_table_output(tiger_file):
@@ -157,5 +166,9 @@ def test_discount_one_files_say_why_and_take_a_horizon():
     assert res.exit_code == 0, res.output
     lib = finite_horizon_value(read_pomdp(path), 3)
     assert json.loads(res.stdout)["value"] == pytest.approx(lib.value)
-    res = runner.invoke(app, ["solve", "--pomdp", str(path), "--horizon", "3"])
+    res = runner.invoke(app, ["solve", "--pomdp", str(path), "--horizon", "3"])     # auto is the default
+    assert res.exit_code == 0 and json.loads(runner.invoke(app, ["solve", "--pomdp", str(path), "--horizon", "3",
+                                                                 "--format", "json"]).stdout)["value"] == \
+        pytest.approx(lib.value)
+    res = runner.invoke(app, ["solve", "--pomdp", str(path), "--solver", "hsvi", "--horizon", "3"])
     assert res.exit_code == 2 and "--horizon" in res.stderr  # only with --solver auto

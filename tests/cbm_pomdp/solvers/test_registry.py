@@ -38,8 +38,12 @@ def test_unknown_methods_and_settings_are_refused_by_name():
         make_solver("pbvi", "maintenance", rel_gap=-1)
     with pytest.raises(InputError, match="^model: must be a MaintenancePOMDP or a FinitePOMDP"):
         solve(CBMProblem.paper())
-    # every method serves both kinds (heuristic search too, since issue 14: RenewalHSVI / RenewalSARSOP)
-    assert set(method_names("finite")) == set(METHODS) == set(method_names("maintenance"))
+    # every method serves the maintenance POMDP (heuristic search too: RenewalHSVI / RenewalSARSOP); all but the
+    # grid lower bound by value iteration, which needs the maintenance structure, serve finite files as well
+    assert set(method_names("maintenance")) == set(METHODS)
+    assert set(method_names("finite")) == set(METHODS) - {"grid-vi"}
+    with pytest.raises(InputError, match="method: unknown method"):
+        make_solver("grid-vi", "finite")
     with pytest.raises(InputError, match="^kappa: must be a number in"):
         make_solver("hsvi", "maintenance", kappa=0)
 
