@@ -7,15 +7,18 @@ pipes and CI output carry no carriage-return noise; ``enabled=False`` turns it o
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tqdm.auto import tqdm
+if TYPE_CHECKING:
+    from tqdm.auto import tqdm
 
 __all__ = ["progress_bar"]
 
 
 def progress_bar(iterable: Any = None, *, enabled: bool = True, **options: Any) -> tqdm:
     """``tqdm(iterable, **options)`` on stderr; off unless ``enabled`` and stderr is a terminal."""
+    from tqdm.auto import tqdm  # here, not at the top: a short command need not load it before it runs
+
     options.setdefault("file", sys.stderr)
     options.setdefault("leave", False)
     return tqdm(iterable, disable=None if enabled else True, **options)

@@ -97,24 +97,52 @@ import numpy as np
 
 from cbm_common import InputError
 from cbm_common.progress import progress_bar
-from cbm_pomdp.finite._hsvi_kernels import (
-    lp_prune_points,
-    lp_sweep,
-    lp_upper,
-    sawtooth_excluding_self,
-    sawtooth_ordered,
-    support_masks,
-)
 from cbm_pomdp.finite.alpha import AlphaVectorPolicy
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import blind_lower_bound, fib
 from cbm_pomdp.results import SolveResult, Status
 
-__all__ = ["HSVI", "SARSOP", "lp_prune"]
+__all__ = ["HSVI", "SARSOP", "lp_prune", "sawtooth_numpy"]
 
 _SAMPLING = ("hsvi", "sarsop")
 #: Memory for the LP sweeps' stored bases (``P * A * O * S`` int64); points beyond it start their LPs cold.
 WARM_STORE_BYTES = 256 * 2**20
+#: While the point set has at most this many entries (points x states), the upper bound is the sawtooth
+#: evaluated in numpy (:func:`sawtooth_numpy`) and the compiled kernels are not loaded: small problems
+#: certify before the point set grows, and loading numba and its cached kernels is most of a small
+#: solve's wall time. Beyond it the compiled sawtooth (or the LP envelope, see ``lp_upper_budget``) takes over.
+NUMPY_ENTRIES = 2_048
+
+
+def _kernels():
+    """The compiled kernels (:mod:`cbm_pomdp.finite._hsvi_kernels`), loaded on first use."""
+    from cbm_pomdp.finite import _hsvi_kernels
+
+    return _hsvi_kernels
+
+
+def sawtooth_numpy(X: np.ndarray, dense: np.ndarray, exc: np.ndarray, exclude_self: bool = False) -> np.ndarray:
+    """``min(0, min_i exc[i] * min_{s: b_i(s) > 0} X[m, s] / b_i(s))`` per row of ``X (M, S)`` over the points
+    ``dense (P, S)`` with excesses ``exc (P,)``: the sawtooth correction of the module docstring, in numpy (the
+    compiled :func:`~cbm_pomdp.finite._hsvi_kernels.sawtooth_ordered` computes the same; with
+    ``exclude_self``, ``X`` are the points and point ``m`` is left out at row ``m``, as
+    :func:`~cbm_pomdp.finite._hsvi_kernels.sawtooth_excluding_self`)."""
+    M, P = X.shape[0], dense.shape[0]
+    out = np.zeros(M)
+    if P == 0 or M == 0:
+        return out
+    sup = dense > 0
+    inv = np.where(sup, 1.0 / np.where(sup, dense, 1.0), 0.0)
+    step = max(1, 2**20 // max(1, P * dense.shape[1]))
+    for i in range(0, M, step):
+        Xi = X[i:i + step]
+        ratio = np.where(sup[None], Xi[:, None, :] * inv[None], np.inf).min(axis=2)      # (m, P)
+        corr = exc[None, :] * ratio
+        if exclude_self:
+            rows = np.arange(Xi.shape[0])
+            corr[rows, i + rows] = np.inf
+        out[i:i + step] = np.minimum(0.0, corr.min(axis=1))
+    return out
 
 
 @dataclass(frozen=True)
@@ -279,7 +307,9 @@ class _Points:
     interpolation being the sawtooth or, with ``lp``, the LP lower envelope (:func:`lp_upper`)."""
 
     def __init__(self, S: int, corners: np.ndarray, planes: np.ndarray, lp: bool = False, n_obs: int = 1) -> None:
-        self.S, self.c, self.planesT, self.lp = S, corners, np.ascontiguousarray(planes.T), lp
+        self.S, self.c, self.planesT = S, corners, np.ascontiguousarray(planes.T)
+        # the LP envelope once the points outgrow the numpy sawtooth (NUMPY_ENTRIES); until then the sawtooth
+        self.lp_wanted, self.lp, self.compiled = lp, False, False
         self.P, self.nnz = 0, 0
         self.mask = np.zeros((64, (S + 63) // 64), dtype=np.uint64)
         self.lp_iter = 4 * S + 50
@@ -305,17 +335,28 @@ class _Points:
         fibv = (X @ self.planesT).max(axis=1)
         if self.P == 0:
             return np.minimum(base, fibv)
+        if not self.compiled:
+            return np.minimum(base + sawtooth_numpy(X, self.dense[:self.P], self.exc[:self.P]), fibv)
         out = np.empty(X.shape[0])
+        k = _kernels()
         if self.lp:
             P = self.P
-            lp_upper(X, X.sum(axis=1), self.dense[:P], self.val[:P], self.c, self.mask[:P], np.ones(P, dtype=np.bool_),
-                     out, self.lp_iter)
+            k.lp_upper(X, X.sum(axis=1), self.dense[:P], self.val[:P], self.c, self.mask[:P],
+                       np.ones(P, dtype=np.bool_), out, self.lp_iter)
             return np.minimum(out, fibv)
         if self.order is None:
             self.order = np.argsort(self.exc[:self.P], kind="stable")
-        sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
-                         self.inv[:self.nnz], self.exc[:self.P], out)
+        k.sawtooth_ordered(X, X.sum(axis=1), self.order, self.ptr[:self.P + 1], self.ind[:self.nnz],
+                           self.inv[:self.nnz], self.exc[:self.P], out)
         return np.minimum(base + out, fibv)
+
+    def compile(self) -> None:
+        """Switch to the compiled kernels (and to the LP envelope where it was asked for)."""
+        k = _kernels()
+        self.compiled, self.lp = True, self.lp_wanted
+        if self.P:
+            self.mask[:self.P] = k.support_masks(np.ascontiguousarray(self.dense[:self.P]))
+        self.order = None
 
     def set(self, b: np.ndarray, v: float, key: bytes) -> None:
         j = self.key.get(key)
@@ -346,7 +387,8 @@ class _Points:
             self.ind, self.inv = ind, inv
         j = self.P
         self.dense[j], self.val[j], self.exc[j] = b, v, v - b @ self.c
-        self.mask[j] = support_masks(b[None])[0]
+        if self.compiled:
+            self.mask[j] = _kernels().support_masks(b[None])[0]
         self.ucache[j], self.abest[j] = np.inf, -1
         if j < self.wn.shape[0]:
             self.wn[j] = 0
@@ -357,6 +399,8 @@ class _Points:
         self.P += 1
         self.key[key] = j
         self.order = None
+        if not self.compiled and self.P * self.S > NUMPY_ENTRIES:
+            self.compile()
 
     def set_corners(self, c: np.ndarray) -> None:
         self.c = c
@@ -375,14 +419,17 @@ class _Points:
             keep = np.ones(P, dtype=np.bool_)
             order = np.arange(P) if j0 is None else np.concatenate([np.delete(np.arange(P), j0), [j0]])
             kp = keep[order]
-            lp_prune_points(X[order], v[order], self.c, self.mask[:P][order], kp, self.lp_iter)
+            _kernels().lp_prune_points(X[order], v[order], self.c, self.mask[:P][order], kp, self.lp_iter)
             keep[order] = kp
             if j0 is not None:
                 keep[j0] = True
         else:
-            corr = np.empty(P)
-            sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz], self.exc[:P],
-                                    corr)
+            if self.compiled:
+                corr = np.empty(P)
+                _kernels().sawtooth_excluding_self(X, self.ptr[:P + 1], self.ind[:self.nnz], self.inv[:self.nnz],
+                                                   self.exc[:P], corr)
+            else:
+                corr = sawtooth_numpy(X, X, self.exc[:P], exclude_self=True)
             other = X @ self.c + corr
             keep = other > v + 1e-12 * (1.0 + np.abs(v))
             if j0 is not None:
@@ -700,8 +747,8 @@ class _Run:
             if time.perf_counter() > self.deadline:
                 self.timed_out = True
                 break
-            lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R, self.g,
-                     U.planesT, U.lp_iter, U.ucache, U.abest, U.wbasis, U.wn)
+            _kernels().lp_sweep(order[i:i + 32], U.dense[:P], U.val[:P], U.c, U.mask[:P], self.T, self.ZT, self.R,
+                                self.g, U.planesT, U.lp_iter, U.ucache, U.abest, U.wbasis, U.wn)
         U.exc[:P] = U.val[:P] - U.dense[:P] @ U.c
         U.order = None
 

@@ -61,8 +61,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from numba import njit
 
 from cbm_common import InputError, as_generator
 from cbm_common.progress import progress_bar
@@ -97,13 +95,15 @@ def transition_ops(T: np.ndarray, density: float = 0.1):
         return T
     T = np.asarray(T)
     if T.shape[1] >= 50 and np.count_nonzero(T) < density * T.size:
+        import scipy.sparse as sp
+
         return [sp.csr_matrix(T[a]) for a in range(T.shape[0])]
     return [T[a] for a in range(T.shape[0])]
 
 
 def _pred(B: np.ndarray, Ta) -> np.ndarray:
     """``B @ T[a]`` for beliefs ``B (N, S)``."""
-    return np.asarray((Ta.T @ B.T).T) if sp.issparse(Ta) else B @ Ta
+    return B @ Ta if isinstance(Ta, np.ndarray) else np.asarray((Ta.T @ B.T).T)
 
 
 def _chunks(n: int, per_row: int):
@@ -127,7 +127,7 @@ def blind_lower_bound(T, R: np.ndarray, discount: float) -> np.ndarray:
         return np.full((1, S), R.min() / (1.0 - discount))
     out = np.empty((A, S))
     for a in range(A):
-        Ta = ops[a].toarray() if sp.issparse(ops[a]) else ops[a]
+        Ta = ops[a] if isinstance(ops[a], np.ndarray) else ops[a].toarray()
         out[a] = np.linalg.solve(np.eye(S) - discount * Ta, R[a])
     return out
 
@@ -285,7 +285,10 @@ def sawtooth(queries: np.ndarray, corners: np.ndarray, points: np.ndarray, value
     indptr = np.zeros(pts.shape[0] + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=pts.shape[0]), out=indptr[1:])
     out = np.empty(queries.shape[0])
-    _sawtooth_kernel(np.ascontiguousarray(queries, dtype=np.float64), indptr, cols.astype(np.int64),
+    from cbm_pomdp.finite._hsvi_kernels import sawtooth_ordered  # compiled: loaded on first use
+
+    Q = np.ascontiguousarray(queries, dtype=np.float64)
+    sawtooth_ordered(Q, Q.sum(axis=1), np.argsort(exc, kind="stable"), indptr, cols.astype(np.int64),
                      1.0 / pts[rows, cols], exc, out)
     return base + out
 
@@ -301,24 +304,6 @@ def successors(beliefs: np.ndarray, T, Z: np.ndarray) -> np.ndarray:
     for a in range(A):
         out[:, a] = _pred(beliefs, ops[a])[:, None, :] * Z[a].T[None]
     return out
-
-
-@njit(cache=True)
-def _sawtooth_kernel(Q, indptr, indices, inv, exc, out):  # pragma: no cover - compiled
-    """``out[m] = min(0, min_i exc[i] * min_{k in row i} Q[m, indices[k]] * inv[k])`` (CSR rows of the points)."""
-    for m in range(Q.shape[0]):
-        best = 0.0
-        for i in range(exc.shape[0]):
-            r = np.inf
-            for k in range(indptr[i], indptr[i + 1]):
-                v = Q[m, indices[k]] * inv[k]
-                if v < r:
-                    r = v
-                    if r * exc[i] >= best:          # exc < 0: a smaller ratio cannot beat best any more
-                        break
-            if r * exc[i] < best:
-                best = r * exc[i]
-        out[m] = best
 
 
 def upper_backup(beliefs: np.ndarray, T, Z: np.ndarray, R: np.ndarray, discount: float, corners: np.ndarray,

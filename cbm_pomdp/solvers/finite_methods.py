@@ -20,14 +20,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from cbm_pomdp.finite.auto import solve_auto
-from cbm_pomdp.finite.grid_bound import DEFAULT_MAX_POINTS, discounted_grid_bound, mdp_bound
-from cbm_pomdp.finite.model import FinitePOMDP
-from cbm_pomdp.finite.pbvi import PBVI
 from cbm_pomdp.results import SolveResult, Status
-from cbm_pomdp.solvers.combined import certified_status
-from cbm_pomdp.solvers.pbvi import check_limits
+from cbm_pomdp.solvers.limits import check_limits
+
+if TYPE_CHECKING:  # the solvers' modules are imported when they solve: the command line starts fast
+    from cbm_pomdp.finite.model import FinitePOMDP
 
 __all__ = ["FiniteAuto", "FiniteCombined", "FiniteGridBound", "FiniteMDPBound"]
 
@@ -37,6 +36,8 @@ class FiniteMDPBound:
     """The fully observed MDP's value at the start belief (an optimistic bound on the POMDP's)."""
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
+        from cbm_pomdp.finite.grid_bound import mdp_bound
+
         return mdp_bound(model)
 
 
@@ -46,14 +47,16 @@ class FiniteGridBound:
 
     resolution: int | None = None
     time_limit: float = 60.0
-    max_points: int = DEFAULT_MAX_POINTS
+    max_points: int | None = None          # None: grid_bound.DEFAULT_MAX_POINTS
 
     def __post_init__(self) -> None:
         check_limits(time_limit=self.time_limit)
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
-        return discounted_grid_bound(model, max_points=self.max_points, resolution=self.resolution,
-                                     time_limit=self.time_limit)
+        from cbm_pomdp.finite.grid_bound import DEFAULT_MAX_POINTS, discounted_grid_bound
+
+        return discounted_grid_bound(model, max_points=self.max_points or DEFAULT_MAX_POINTS,
+                                     resolution=self.resolution, time_limit=self.time_limit)
 
 
 @dataclass(frozen=True)
@@ -64,12 +67,15 @@ class FiniteCombined:
     time_limit: float = 60.0
     seed: int = 0
     resolution: int | None = None
-    max_points: int = DEFAULT_MAX_POINTS
+    max_points: int | None = None          # None: grid_bound.DEFAULT_MAX_POINTS
 
     def __post_init__(self) -> None:
         check_limits(abs_gap=self.abs_gap, time_limit=self.time_limit)
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
+        from cbm_pomdp.finite.pbvi import PBVI
+        from cbm_pomdp.solvers.combined import certified_status
+
         t0 = time.perf_counter()
         grid = FiniteGridBound(self.resolution, self.time_limit, self.max_points).solve(model)
         if not grid.success:
@@ -113,5 +119,7 @@ class FiniteAuto:
         check_limits(abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit)
 
     def solve(self, model: FinitePOMDP) -> SolveResult:
+        from cbm_pomdp.finite.auto import solve_auto
+
         return solve_auto(model, abs_gap=self.abs_gap, rel_gap=self.rel_gap, time_limit=self.time_limit,
                           horizon=self.horizon, seed=self.seed, progress=self.progress)

@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -26,18 +25,10 @@ from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.full_info import fi_rate
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.dinkelbach import dinkelbach
+from cbm_pomdp.solvers.limits import check_limits
 from cbm_pomdp.solvers.renewal_bounds import CBMBounds, CBMRenewal
 
 __all__ = ["RenewalPBVI", "check_limits", "require_average"]
-
-
-def check_limits(rel_gap: float | None = None, time_limit: float | None = None, abs_gap: float | None = None) -> None:
-    """Refuse a gap that is not a finite number >= 0 or a time limit that is not > 0 (naming the parameter)."""
-    for name, v in (("rel_gap", rel_gap), ("abs_gap", abs_gap)):
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise InputError(name, v, "must be a number >= 0")
-    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
-        raise InputError("time_limit", time_limit, "must be > 0 (seconds)")
 
 
 def require_average(problem: CBMProblem, method: str) -> None:

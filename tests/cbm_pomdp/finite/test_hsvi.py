@@ -22,7 +22,7 @@ from cbm_pomdp.finite._hsvi_kernels import (
 )
 from cbm_pomdp.finite.auto import solve_auto
 from cbm_pomdp.finite.finite_horizon import finite_horizon_value
-from cbm_pomdp.finite.hsvi import HSVI, SARSOP, _Run, lp_prune
+from cbm_pomdp.finite.hsvi import HSVI, SARSOP, _Run, lp_prune, sawtooth_numpy
 from cbm_pomdp.finite.maintenance_chain import maintenance_chain
 from cbm_pomdp.finite.model import FinitePOMDP
 from cbm_pomdp.finite.pbvi import PBVI, fib, sawtooth
@@ -504,3 +504,40 @@ def test_warm_store_is_capped_and_points_beyond_it_start_cold(monkeypatch):
     res = capped.run()
     assert capped.U.P > 64 and capped.U.wbasis.shape[0] == 64
     assert res.lower <= ref.upper + 1e-9 and ref.lower <= res.upper + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_numpy_sawtooth_matches_the_compiled_kernels(seed):
+    """The numpy sawtooth of small point sets equals the compiled one (queries, and points without themselves)."""
+    rng = np.random.default_rng(seed)
+    S, P = 5, 12
+    pts = rng.dirichlet(np.ones(S) * 0.4, P) * (rng.random((P, S)) < 0.8)
+    pts[pts.sum(axis=1) == 0, 0] = 1.0
+    pts /= pts.sum(axis=1, keepdims=True)
+    exc = rng.normal(size=P) - 0.5
+    Q = rng.dirichlet(np.ones(S), 30) * rng.uniform(0.2, 1.0, (30, 1))         # unnormalised queries
+    rows, cols = np.nonzero(pts)
+    indptr = np.zeros(P + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=P), out=indptr[1:])
+    inv = 1.0 / pts[rows, cols]
+    out = np.empty(len(Q))
+    sawtooth_ordered(Q, Q.sum(axis=1), np.argsort(exc, kind="stable"), indptr, cols, inv, exc, out)
+    np.testing.assert_allclose(sawtooth_numpy(Q, pts, exc), out, rtol=1e-12, atol=1e-14)
+    self_out = np.empty(P)
+    sawtooth_excluding_self(np.ascontiguousarray(pts), indptr, cols, inv, exc, self_out)
+    np.testing.assert_allclose(sawtooth_numpy(pts, pts, exc, exclude_self=True), self_out, rtol=1e-12, atol=1e-14)
+
+
+def test_a_small_file_certifies_without_loading_the_compiled_kernels():
+    """Tiger certifies while its points fit the numpy sawtooth: numba is never imported (start-up time)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "data" / "pomdp" / "tiger.95.POMDP"
+    code = ("import sys\nfrom cbm_pomdp.finite.pomdp_io import read_pomdp\n"
+            "from cbm_pomdp.solvers.registry import solve\n"
+            f"r = solve(read_pomdp({str(path)!r}), 'auto', abs_gap=1e-3, rel_gap=0.0)\n"
+            "assert r.status.value == 'converged', r.status\nprint('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
