@@ -24,6 +24,20 @@ Everything runs in one process, so the ratios compare solvers on the same machin
    compatible with the bounds: its 99.75 % interval (95 % jointly over the 20 problems, Bonferroni) meets
    ``[lower, upper]``.
 
+5. ``maintenance``: the realistic maintenance problems of ``benchmarks/problems/`` (gearbox: 4 alive states,
+   3 labels mapped to non-adjacent states; bearing: 5 and 4; transformer: 6 and 3; conveyor: 7 and 4; all
+   with imperfect inspection, sudden failure and per-state costs), long-run average and discounted
+   (:data:`DISCOUNTS`), relative gap after ``--time-limit`` seconds (target 0.1 %) for ``auto``
+   (:mod:`cbm_pomdp.solvers.auto`) beside the in-run baseline, the policy solver alone (RenewalPBVI; the
+   flat model's HSVI-then-PBVI when discounted), which was ``auto`` before.
+6. ``startup``: whole-process seconds of ``cbm solve --pomdp FILE --abs-gap 1e-3`` (second of two runs, from
+   the command to the certified answer) on tiger.95, cheese.95, shuttle.95, mini-hall2, 4x5x2.95 and network,
+   against the bare interpreter's start (``python -c pass``) in the same run, and SARSOP's ``pomdpsol``
+   (``--precision 1e-3``) when a binary is given.
+7. ``versus``: bounds after ``--time-limit`` seconds, ``auto`` against SARSOP's ``pomdpsol`` on the same files
+   one after the other (hallway, hallway2, tiger-grid, RockSample_4_4, TagAvoid); without a binary
+   (``--sarsop PATH``, else ``pomdpsol`` on the PATH) it says so and runs ours alone.
+
 Files come from ``tests/data/pomdp`` first, else ``../shared/pomdp-benchmarks``; a problem found in neither is
 reported as missing.
 """
@@ -32,8 +46,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
+import re
+import shutil
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -49,6 +67,12 @@ from cbm_pomdp.finite.pbvi import PBVI
 from cbm_pomdp.finite.pomdp_io import read_pomdp
 
 ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "benchmarks" / "problems"
+#: discount per step of the discounted runs (weekly, weekly, monthly, daily steps)
+DISCOUNTS = {"gearbox": 0.998, "bearing": 0.998, "transformer": 0.995, "conveyor": 0.9995}
+STARTUP = ["tiger.95.POMDP", "cheese.95.POMDP", "shuttle.95.POMDP", "mini-hall2.POMDP", "4x5x2.95.POMDP",
+           "network.POMDP"]
+VERSUS = ["hallway.POMDP", "hallway2.POMDP", "tiger-grid.POMDP", "RockSample_4_4.pomdp", "TagAvoid.pomdp"]
 DATA = ROOT / "tests" / "data" / "pomdp"
 SHARED = ROOT.parent / "shared" / "pomdp-benchmarks"
 
@@ -217,6 +241,125 @@ def correctness(limit: float, runs: int) -> int:
     return bad
 
 
+def maintenance(names: list[str], limit: float, out: Path) -> list[dict]:
+    """Section 5 (module docstring)."""
+    from cbm_pomdp.case import load_case
+    from cbm_pomdp.observe.belief import MaintenancePOMDP
+    from cbm_pomdp.solvers.auto import AutoMaintenance
+    from cbm_pomdp.solvers.discounted import DiscountedSolver
+    from cbm_pomdp.solvers.pbvi import RenewalPBVI
+
+    print(f"\n5. Realistic maintenance problems: relative gap after {limit:g} s (target 0.1 %); auto against the "
+          "policy solver alone (the in-run baseline)")
+    print(f"{'problem':12s} {'objective':10s} {'solver':9s} {'lower':>13s} {'upper':>13s} {'rel gap':>8s} "
+          f"{'seconds':>8s} {'gap/base':>8s} lower bound from")
+    rows = []
+    for name in names:
+        case = load_case(PROBLEMS / f"{name}.toml")
+        base_pomdp = case.pomdp()
+        for objective in ("average", "discounted"):
+            pomdp = base_pomdp if objective == "average" else MaintenancePOMDP(
+                dataclasses.replace(case.problem, discount=DISCOUNTS[name]), base_pomdp.obs)
+            baseline = (RenewalPBVI(rel_gap=1e-3, time_limit=limit) if objective == "average"
+                        else DiscountedSolver(method="auto", rel_gap=1e-3, time_limit=limit))
+            res = {"baseline": baseline.solve(pomdp), "auto": AutoMaintenance(rel_gap=1e-3, time_limit=limit)
+                   .solve(pomdp)}
+            gap = {k: (r.upper - r.lower) / max(abs(r.upper), abs(r.lower)) for k, r in res.items()}
+            for tag in ("baseline", "auto"):
+                r = res[tag]
+                src = r.extra.get("lower_source", r.method)
+                rows.append({"problem": name, "alive": pomdp.m, "labels": pomdp.n_obs, "objective": objective,
+                             "solver": tag, "lower": r.lower, "upper": r.upper, "rel_gap": gap[tag],
+                             "seconds": r.wall_time_s, "certified": gap[tag] <= 1e-3, "lower_from": src})
+                ratio = gap[tag] / gap["baseline"] if gap["baseline"] > 0 else math.nan
+                print(f"{name:12s} {objective:10s} {tag:9s} {r.lower:13.6g} {r.upper:13.6g} {gap[tag]:8.3%} "
+                      f"{r.wall_time_s:8.1f} {ratio:8.2f} {src}", flush=True)
+            ok = res["auto"].lower <= res["baseline"].upper * (1 + 1e-9) and \
+                res["baseline"].lower <= res["auto"].upper * (1 + 1e-9)
+            if not ok:
+                print(f"{name:12s} {objective:10s} BAD: the two solvers' intervals do not overlap")
+    write_csv(out / "maintenance.csv", [list(r.values()) for r in rows], list(rows[0]) if rows else [])
+    return rows
+
+
+def sarsop_binary(given: str | None) -> str | None:
+    """The SARSOP ``pomdpsol`` to run beside ours: ``--sarsop PATH``, else ``pomdpsol`` on the PATH."""
+    path = given or shutil.which("pomdpsol")
+    return path if path and Path(path).is_file() else None
+
+
+def run_sarsop(binary: str, path: Path, precision: float, limit: float | None) -> dict:
+    """Wall seconds and the final ``[LBound, UBound]`` of one ``pomdpsol`` run (its policy goes to a temp dir)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [binary, str(path), "--precision", f"{precision:g}", "-o", str(Path(tmp) / "out.policy")]
+        if limit is not None:
+            cmd += ["--timeout", f"{limit:g}"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+        secs = time.perf_counter() - t0
+    rows = re.findall(r"^\s*([0-9.e+-]+)\s+\d+\s+\d+\s+(-?[0-9.e+-]+)\s+(-?[0-9.e+-]+)\s+[0-9.e+-]+\s+\d+\s+\d+\s*$",
+                      proc.stdout, flags=re.M)
+    lo, up = (float(rows[-1][1]), float(rows[-1][2])) if rows else (math.nan, math.nan)
+    return {"seconds": secs, "lower": lo, "upper": up, "returncode": proc.returncode}
+
+
+def whole_process(path: Path, abs_gap: float = 1e-3) -> tuple[float, dict]:
+    """Wall seconds of ``cbm solve --pomdp FILE --abs-gap G --format json`` and its JSON."""
+    import json
+
+    cbm = Path(sys.executable).with_name("cbm")
+    t0 = time.perf_counter()
+    proc = subprocess.run([str(cbm), "solve", "--pomdp", str(path), "--abs-gap", f"{abs_gap:g}", "--format",
+                           "json"], capture_output=True, text=True)
+    secs = time.perf_counter() - t0
+    return secs, json.loads(proc.stdout) if proc.stdout.strip() else {}
+
+
+def startup(names: list[str], sarsop: str | None, out: Path) -> list[dict]:
+    """Section 6 (module docstring)."""
+    print("\n6. Whole process, command to certified answer (abs gap 1e-3; second of two runs)")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    bare = time.perf_counter() - t0
+    print(f"bare interpreter start: {bare:.3f} s" + ("" if sarsop else "; SARSOP binary absent (--sarsop PATH)"))
+    print(f"{'problem':18s} {'ours s':>7s} {'status':>10s} {'ours/bare':>9s} {'sarsop s':>8s} {'ours/sarsop':>11s}")
+    rows = []
+    for name, _ in models(names, 18):
+        path = locate(name)
+        whole_process(path)                                            # the first run fills the caches
+        secs, d = whole_process(path)
+        ss = run_sarsop(sarsop, path, 1e-3, None)["seconds"] if sarsop else math.nan
+        rows.append({"problem": name, "ours_s": secs, "status": d.get("status"), "bare_s": bare, "sarsop_s": ss})
+        print(f"{name:18s} {secs:7.2f} {str(d.get('status')):>10s} {secs / bare:9.1f} {ss:8.2f} {secs / ss:11.2f}",
+              flush=True)
+    write_csv(out / "startup.csv", [list(r.values()) for r in rows], list(rows[0]) if rows else [])
+    return rows
+
+
+def versus(names: list[str], limit: float, sarsop: str | None, out: Path) -> list[dict]:
+    """Section 7 (module docstring)."""
+    from cbm_pomdp.solvers.registry import solve
+
+    print(f"\n7. Bounds at b0 after {limit:g} s: auto beside SARSOP's pomdpsol, one after the other"
+          + ("" if sarsop else " (SARSOP binary absent: --sarsop PATH; ours alone)"))
+    print(f"{'problem':20s} {'ours lower':>11s} {'ours upper':>11s} {'sarsop lower':>12s} {'sarsop upper':>12s} "
+          "verdict")
+    rows = []
+    for name, m in models(names, 20):
+        r = solve(m, "auto", abs_gap=1e-3, rel_gap=None, time_limit=limit)
+        s = run_sarsop(sarsop, locate(name), 1e-3, limit) if sarsop else {"lower": math.nan, "upper": math.nan}
+        tight = r.lower >= s["lower"] - 1e-9 and r.upper <= s["upper"] + 1e-9 if sarsop else None
+        rows.append({"problem": name, "lower": r.lower, "upper": r.upper, "sarsop_lower": s["lower"],
+                     "sarsop_upper": s["upper"], "at_least_as_tight": tight})
+        verdict = "" if tight is None else ("as tight or tighter on both" if tight else "looser on a bound")
+        print(f"{name:20s} {r.lower:11.4f} {r.upper:11.4f} {s['lower']:12.4f} {s['upper']:12.4f} {verdict}",
+              flush=True)
+    write_csv(out / "versus.csv", [list(r.values()) for r in rows], list(rows[0]) if rows else [])
+    return rows
+
+
 def plot(curves: dict, path: Path, ylabel: str) -> None:
     import matplotlib
 
@@ -251,12 +394,15 @@ def plot(curves: dict, path: Path, ylabel: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="certify on three small problems, 10-s values, 2 chains")
-    p.add_argument("--sections", default="certify,values,chains,correctness")
+    p.add_argument("--sections", default="certify,values,chains,correctness,maintenance,startup,versus")
     p.add_argument("--problems", nargs="*", help="restrict sections 1-2 to these files")
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds for sections 2-3 (per solver)")
     p.add_argument("--certify-limit", type=float, default=60.0, help="seconds per solver in section 1")
     p.add_argument("--chains", default="8,16,32,64", help="wear levels of the maintenance chains")
     p.add_argument("--runs", type=int, default=5000, help="simulated runs per problem in section 4")
+    p.add_argument("--maintenance", default="gearbox,bearing,transformer,conveyor",
+                   help="problems of benchmarks/problems/ for section 5")
+    p.add_argument("--sarsop", default=None, help="path of SARSOP's pomdpsol (default: pomdpsol on the PATH)")
     p.add_argument("--out", type=Path, default=Path("bench-pomdp-suite"), help="folder for CSV and PNG files")
     a = p.parse_args(argv)
     sections = set(a.sections.split(","))
@@ -264,9 +410,15 @@ def main(argv: list[str] | None = None) -> None:
     limit = a.time_limit
     if a.quick:
         cert, vals, levels, limit = CERTIFY[:3], ["tiger-grid.POMDP"], [8], min(limit, 10.0)
+    maint, start, vs = [x for x in a.maintenance.split(",") if x], STARTUP, VERSUS
+    if a.quick:
+        maint, start, vs = maint[:1], start[:2], vs[-1:]
     if a.problems:
         cert = [n for n in cert if n in a.problems] or [n for n in a.problems if n in PART_A]
         vals = [n for n in vals if n in a.problems]
+        start = [n for n in start if n in a.problems]
+        vs = [n for n in vs if n in a.problems]
+    sarsop = sarsop_binary(a.sarsop)
     a.out.mkdir(parents=True, exist_ok=True)
     HSVI(time_limit=5).solve(maintenance_chain(3))                  # compile the numba kernels first
     PBVI(abs_gap=1e-2, time_limit=5).solve(maintenance_chain(3))
@@ -277,6 +429,12 @@ def main(argv: list[str] | None = None) -> None:
         values(vals, limit, a.out)
     if "chains" in sections:
         chains(levels, limit, a.out)
+    if "maintenance" in sections:
+        maintenance(maint, limit, a.out)
+    if "startup" in sections:
+        startup(start, sarsop, a.out)
+    if "versus" in sections:
+        versus(vs, limit, sarsop, a.out)
     bad = correctness(min(limit, 20.0), a.runs) if "correctness" in sections else 0
     print(f"\ntotal {time.perf_counter() - t0:.0f} s; outputs in {a.out}/")
     sys.exit(1 if bad else 0)
