@@ -3,13 +3,18 @@
 :class:`AutoMaintenance` (method ``auto`` for both objectives) runs two solvers one after the other and
 reports the tightest certified bounds of the two:
 
-1. the **policy solver**, whose returned policy's exact cost is the upper bound and which has a lower
-   bound of its own: :class:`~cbm_pomdp.solvers.pbvi.RenewalPBVI` for the long-run average,
-   :class:`~cbm_pomdp.solvers.discounted.DiscountedSolver` with the heuristic search (HSVI on the flat
-   discounted model) when ``problem.discount`` is set;
-2. when it has not certified and the belief simplex is small (at most :data:`GRID_MAX_ALIVE` alive
-   states), the **grid lower bound** :class:`~cbm_pomdp.solvers.grid_vi.GridVI` with the rest of the time,
-   stopping as soon as the gap against the policy's cost meets ``rel_gap``.
+* the **policy solver**, whose returned policy's exact cost is the upper bound and which has a lower
+  bound of its own: :class:`~cbm_pomdp.solvers.pbvi.RenewalPBVI` for the long-run average,
+  :class:`~cbm_pomdp.solvers.discounted.DiscountedSolver` with the heuristic search (HSVI on the flat
+  discounted model) when ``problem.discount`` is set;
+* when the belief simplex is small (at most :data:`GRID_MAX_ALIVE` alive states), the **grid lower bound**
+  :class:`~cbm_pomdp.solvers.grid_vi.GridVI`. For the average: RenewalPBVI first for ``PROBE_SHARE`` of
+  the time (the easy problems certify there); if not, the grid (at most ``1 - POLICY_SHARE`` of the time,
+  stopping once the gap against the probe's policy is met), then RenewalPBVI again, starting from the
+  grid's bound and stopping once its policy's cost is within ``rel_gap`` of it, with all the time left;
+  the better of the two policies is returned. When discounted: the policy solver first
+  (``POLICY_SHARE`` of the time), then the grid, which stops as soon as the gap against the policy's cost
+  meets ``rel_gap``.
 
 The rule follows the measurements of ``benchmarks/bench_pomdp_suite.py --sections maintenance``
 (docs/pomdp-solver.md): on the realistic problems with few alive states and long cycles (the gearbox:
@@ -31,12 +36,15 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.pbvi import check_limits
 
-__all__ = ["GRID_MAX_ALIVE", "POLICY_SHARE", "AutoMaintenance"]
+__all__ = ["GRID_MAX_ALIVE", "POLICY_SHARE", "PROBE_SHARE", "AutoMaintenance"]
 
 #: The grid lower bound joins for at most this many alive states (the simplex's dimension plus one).
 GRID_MAX_ALIVE = 5
-#: Share of ``time_limit`` the policy solver gets when the grid joins (the rest goes to the grid).
+#: Share of ``time_limit`` the policy solver gets at least when the grid joins (the grid gets at most the rest).
 POLICY_SHARE = 0.35
+#: Average cost: share of the first run of the renewal solver (it certifies the easy problems, such as the
+#: paper's case, by itself; its upper bound lets the grid stop early).
+PROBE_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -72,20 +80,38 @@ class AutoMaintenance:
         t0 = time.perf_counter()
         discounted = pomdp.problem.discount is not None
         grid = pomdp.m <= GRID_MAX_ALIVE
-        share = POLICY_SHARE if grid else 1.0
-        first = self._policy_solver(discounted, share * self.time_limit).solve(pomdp)
-        runs = [("policy", first)]
-        lower, upper = float(first.lower), float(first.upper)
-        left = self.time_limit - (time.perf_counter() - t0)
-        if grid and not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
-            g = GridVI(rel_gap=self.rel_gap, time_limit=left, upper=upper, memory_bytes=self.memory_bytes,
-                       progress=self.progress).solve(pomdp)
-            runs.append(("lower", g))
-            lower = max(lower, float(g.lower))
+        if discounted or not grid:                     # the policy solver, then (discounted) the grid
+            first = self._policy_solver(discounted, (POLICY_SHARE if grid else 1.0) * self.time_limit).solve(pomdp)
+            runs = [("policy", first)]
+            lower, upper = float(first.lower), float(first.upper)
+            left = self.time_limit - (time.perf_counter() - t0)
+            if grid and not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
+                g = GridVI(rel_gap=self.rel_gap, time_limit=left, upper=upper, memory_bytes=self.memory_bytes,
+                           progress=self.progress).solve(pomdp)
+                runs.append(("lower", g))
+                lower = max(lower, float(g.lower))
+        else:                                          # a probe, the grid, then the renewal solver from its bound
+            first = self._policy_solver(False, PROBE_SHARE * self.time_limit).solve(pomdp)
+            runs = [("policy", first)]
+            lower, upper = float(first.lower), float(first.upper)
+            if not _met(lower, upper, self.rel_gap):
+                g = GridVI(rel_gap=self.rel_gap, time_limit=(1.0 - POLICY_SHARE) * self.time_limit, upper=upper,
+                           memory_bytes=self.memory_bytes, progress=self.progress).solve(pomdp)
+                runs.append(("lower", g))
+                lower = max(lower, float(g.lower))
+                left = self.time_limit - (time.perf_counter() - t0)
+                if not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
+                    again = self._policy_solver(False, left, lower).solve(pomdp)
+                    runs.append(("policy", again))
+                    if again.upper < upper:
+                        first, upper = again, float(again.upper)
+                    lower = max(lower, float(again.lower))
         seconds = time.perf_counter() - t0
         rel = (upper - lower) / max(abs(upper), abs(lower))
         met = rel <= self.rel_gap
-        source = max(runs, key=lambda r: r[1].lower)[1].method
+        # the method whose bound is reported (a renewal run started from the grid's bound credits the grid)
+        grid_lower = max((r.lower for role, r in runs if role == "lower"), default=-math.inf)
+        source = "grid-vi" if grid_lower >= lower else max(runs, key=lambda r: r[1].lower)[1].method
         if met:
             status, msg = Status.CONVERGED, f"relative gap {rel:.3g} <= {self.rel_gap:g} ({source} lower bound)"
         else:
@@ -94,20 +120,21 @@ class AutoMaintenance:
         methods = [{"method": r.method, "role": role, "status": r.status.value, "lower": float(r.lower),
                     "upper": float(r.upper), "seconds": r.wall_time_s} for role, r in runs]
         extra = {**first.extra, "methods": methods, "lower_source": source, "policy_lower_bound": float(first.lower)}
-        if len(runs) > 1:
-            extra.update(grid_resolution=runs[1][1].extra.get("resolution"),
-                         grid_points=runs[1][1].extra.get("grid_points"))
+        for role, r in runs:
+            if role == "lower":
+                extra.update(grid_resolution=r.extra.get("resolution"), grid_points=r.extra.get("grid_points"))
         return replace(first, status=status, message=msg, lower=lower, upper=upper, method="auto",
                        wall_time_s=seconds, extra=extra)
 
-    def _policy_solver(self, discounted: bool, time_limit: float):
+    def _policy_solver(self, discounted: bool, time_limit: float, lower_bound: float | None = None):
+        time_limit = max(time_limit, 1e-3)
         if discounted:
             from cbm_pomdp.solvers.discounted import DiscountedSolver
 
             return DiscountedSolver(method="hsvi", rel_gap=self.rel_gap, time_limit=time_limit, seed=self.seed)
         from cbm_pomdp.solvers.pbvi import RenewalPBVI
 
-        return RenewalPBVI(rel_gap=self.rel_gap, time_limit=time_limit, seed=self.seed)
+        return RenewalPBVI(rel_gap=self.rel_gap, time_limit=time_limit, seed=self.seed, lower_bound=lower_bound)
 
 
 def _met(lower: float, upper: float, rel_gap: float) -> bool:

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -49,6 +50,9 @@ class RenewalPBVI:
     seed : seed of the belief sampling (int, numpy Generator or SeedSequence).
     belief_resolution : minimum L1 distance between belief points.
     max_iter : Dinkelbach rounds.
+    lower_bound : a certified lower bound on ``g*`` from another method (e.g. the grid of
+        :mod:`cbm_pomdp.solvers.grid_vi`): the bound side starts there, and the solver stops once its upper
+        bound is within ``rel_gap`` of it; ``None``: the full-information optimum only.
     """
 
     rel_gap: float = 1e-3
@@ -56,6 +60,7 @@ class RenewalPBVI:
     seed: Any = 0
     belief_resolution: float = 1e-3
     max_iter: int = 100_000
+    lower_bound: float | None = None
 
     def __post_init__(self) -> None:
         check_limits(rel_gap=self.rel_gap, time_limit=self.time_limit)
@@ -63,6 +68,8 @@ class RenewalPBVI:
             raise InputError("belief_resolution", self.belief_resolution, "must be > 0")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise InputError("max_iter", self.max_iter, "must be an integer >= 1")
+        if self.lower_bound is not None and not math.isfinite(self.lower_bound):
+            raise InputError("lower_bound", self.lower_bound, "must be a finite number (or None)")
 
     #: the result's ``method``
     method: ClassVar[str] = "pbvi"
@@ -85,7 +92,7 @@ class RenewalPBVI:
         g0 = _start_rate(problem)
         inner.deadline = t0 + time_limit
         res = dinkelbach(inner, g0=g0, ecl_max=float(bounds.rtf[0]), gap=gap, time_limit=time_limit,
-                         max_iter=max_iter, lower0=_oracle_rate(problem))
+                         max_iter=max_iter, lower0=max(_oracle_rate(problem), self.lower_bound or -math.inf))
         policy = POMDPPolicy(pomdp, bounds.cost, bounds.length, bounds.action, res.upper, res.lower, res.upper)
         msg = {Status.CONVERGED: f"relative gap <= {gap:g}", Status.TIME_LIMIT: f"time limit {time_limit:g} s reached",
                Status.MAX_ITER: f"{max_iter} iterations reached"}[res.status]
