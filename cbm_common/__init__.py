@@ -6,7 +6,7 @@ needs in the same form: the input-error type that the CLI turns into exit code 2
 writes (nothing half-written on failure), and seeding from :class:`numpy.random.SeedSequence`.
 """
 
-from cbm_common.atomic import atomic_output, check_writable
+from cbm_common.atomic import atomic_output, check_distinct, check_writable
 from cbm_common.errors import InputError
 
 __all__ = [
@@ -14,6 +14,7 @@ __all__ = [
     "as_generator",
     "as_seed_sequence",
     "atomic_output",
+    "check_distinct",
     "check_writable",
     "spawn",
 ]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from cbm_common.errors import InputError
 
-__all__ = ["atomic_output", "check_writable", "default_mode"]
+__all__ = ["atomic_output", "check_distinct", "check_writable", "default_mode"]
 
 
 def default_mode(directory: bool = False) -> int:
@@ -42,6 +42,26 @@ def check_writable(path: str | os.PathLike, field: str = "out") -> Path:
     if not os.access(parent, os.W_OK):
         raise InputError(field, str(p), f"directory {str(parent)!r} is not writable")
     return p
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)  # hard links and symbolic links included
+    except OSError:  # one of them does not exist (yet): compare where they would resolve
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_distinct(out: str | os.PathLike, inputs: dict[str, str | os.PathLike | None], field: str = "out") -> None:
+    """Refuse an output that is one of the command's input files (``--out f.csv --fleet f.csv``).
+
+    ``inputs`` maps each input's field name (``"--fleet"``) to its path (``None``: not given). The
+    same file reached through another spelling, a symbolic or a hard link counts too. Raises
+    :class:`InputError` naming ``field`` before any work, so that an input is never overwritten.
+    """
+    target = Path(out)
+    for name, path in inputs.items():
+        if path is not None and _same_file(target, Path(path)):
+            raise InputError(field, str(out), f"must not overwrite {name} (it is the same file)")
 
 
 @contextlib.contextmanager

@@ -18,6 +18,11 @@ column          meaning
                 inspection result, ``replace`` is refused (a replaced asset starts a new history)
 ==============  ======================================================================================
 
+No other column is read, and none is ignored: an unknown column (``Inspection``, ``inspection `` with a
+trailing space, ``p_siren``), a column given twice and a ``label`` column beside ``p_<label>`` columns are
+refused, naming the column and the nearest known one, because a misspelt ``inspection`` column would
+otherwise drop the clean inspections it holds and change today's action.
+
 Each asset's decision belief is filtered step by step from ``e_new`` exactly as the policy does it
 (:meth:`POMDPPolicy.update`: Bayes with ``Pa`` and ``Z`` on the step's symbol; after a clean inspection
 ``b(s) (1 - detect[s])`` normalised), vectorised over all assets at once per step. Today is each
@@ -36,6 +41,8 @@ from the policy's).
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,28 +55,97 @@ from cbm_common.bank_format import prob_column
 from cbm_pomdp.model import ACTION_NAMES, Action
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
-__all__ = ["ACTION_NAMES", "FleetRows", "decide_fleet", "encode_fleet", "filter_fleet", "read_fleet"]
+__all__ = ["ACTION_NAMES", "FLEET_COLUMNS", "FleetRows", "check_fleet_columns", "decide_fleet", "encode_fleet",
+           "filter_fleet", "read_fleet"]
 
 #: Tolerance on a posterior row's sum.
 SUM_TOL = 1e-6
+#: The columns of a fleet file besides the posterior columns ``p_<label>``.
+FLEET_COLUMNS = ("asset", "step", "label", "inspection", "action")
+#: Text columns (read as text whatever they hold).
+_TEXT_COLUMNS = ("asset", "label", "inspection", "action")
 
 
 def read_fleet(path: str | Path) -> pd.DataFrame:
-    """Read ``fleet.csv`` (pyarrow engine) or a Parquet file; ``asset`` is read as text."""
+    """Read ``fleet.csv`` (pyarrow engine) or a Parquet file (``.parquet``, ``.pq``); the text columns are
+    read as text. A file that cannot be read as its extension says, or whose header names a column
+    twice, raises :class:`InputError` naming it."""
     p = Path(path)
     if not p.is_file():
         raise InputError("fleet", str(p), "file not found")
     if p.suffix.lower() in (".parquet", ".pq"):
-        df = pd.read_parquet(p)
-    else:
+        import pyarrow.parquet as pq
+
         try:
-            df = pd.read_csv(p, engine="pyarrow", dtype={"asset": str, "label": str, "inspection": str,
-                                                         "action": str})
-        except (ValueError, TypeError) as exc:  # pyarrow's parse errors
-            raise InputError("fleet", str(p), f"not a readable CSV ({' '.join(str(exc).split())[:200]})") from None
+            table = pq.read_table(p)
+        except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ... for a file that is not Parquet
+            raise InputError("fleet", str(p), f"not a readable Parquet file ({_short(exc)})") from None
+        _check_unique(table.column_names)
+        df = table.to_pandas()
+    else:
+        import pyarrow.csv as pacsv
+
+        try:
+            header = pacsv.open_csv(p).schema.names  # the raw header: pandas would rename a duplicate
+        except (ValueError, TypeError, OSError) as exc:  # pyarrow's parse errors (ArrowInvalid is a ValueError)
+            raise InputError("fleet", str(p), f"not a readable CSV ({_short(exc)})") from None
+        _check_unique(header)
+        try:
+            df = pd.read_csv(p, engine="pyarrow", dtype={c: str for c in _TEXT_COLUMNS if c in header})
+        except (ValueError, TypeError) as exc:
+            raise InputError("fleet", str(p), f"not a readable CSV ({_short(exc)})") from None
     if "asset" in df.columns:
-        df["asset"] = df["asset"].astype(str)
+        df["asset"] = df["asset"].astype(str).where(df["asset"].notna(), None)
     return df
+
+
+def _short(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
+
+
+def _check_unique(columns: Sequence[Any]) -> None:
+    names = [str(c) for c in columns]
+    dup = next((c for k, c in enumerate(names) if c in names[:k]), None)
+    if dup is not None:
+        raise InputError("fleet", dup, f"column {dup!r} is given twice (each column once: which one would count "
+                         "is ambiguous)")
+
+
+def check_fleet_columns(columns: Sequence[Any], policy: POMDPPolicy) -> None:
+    """Refuse a fleet table's columns unless each is known to the format (module docstring) for ``policy``.
+
+    An unknown column is named with the nearest known one (case, spaces and spelling:
+    ``Inspection``, ``inspection ``, ``inspected`` -> ``inspection``); a duplicated column, and a
+    ``label`` column beside posterior columns (which of the two would count?), are refused too."""
+    names = [str(c) for c in columns]
+    _check_unique(names)
+    pcols = [prob_column(lab) for lab in policy.obs.label_names]
+    known = list(FLEET_COLUMNS) + pcols
+    for c in names:
+        if c in known:
+            continue
+        near = _nearest(c, known)
+        hint = f"the nearest known column is {near!r}" if near else "no known column is near it"
+        raise InputError("fleet", c, f"unknown column ({hint}; the columns are {', '.join(FLEET_COLUMNS)} and "
+                         f"the posteriors {', '.join(pcols)})")
+    given = [c for c in pcols if c in names]
+    if given and policy.obs.kind == "matrix":
+        raise InputError("fleet", given[0], "this policy observes hard labels (a confusion matrix): give the "
+                         "label column, not posterior columns")
+    if given and "label" in names:
+        raise InputError("fleet", ["label", *given], "give either the label column or the posterior columns "
+                         f"{', '.join(pcols)}, not both (which of the two would count is ambiguous)")
+
+
+def _nearest(name: str, known: Sequence[str]) -> str | None:
+    """The known column a misspelt ``name`` most likely means: the same up to case and spaces, else the
+    closest by :func:`difflib.get_close_matches`."""
+    key = "".join(name.split()).lower()
+    for k in known:
+        if key == k.lower():
+            return k
+    hit = difflib.get_close_matches(key, [k.lower() for k in known], n=1, cutoff=0.6)
+    return next((k for k in known if k.lower() == hit[0]), None) if hit else None
 
 
 def _bad(df: pd.DataFrame, i: int, col: str, problem: str, value: Any = None) -> InputError:
@@ -109,6 +185,7 @@ class FleetRows:
 def encode_fleet(policy: POMDPPolicy, df: pd.DataFrame) -> FleetRows:
     """Validate the rows of ``df`` (module docstring) and encode them for :func:`filter_fleet`."""
     obs = policy.obs
+    check_fleet_columns(df.columns, policy)
     for col in ("asset", "step"):
         if col not in df.columns:
             raise InputError("fleet", list(df.columns)[:12], f"missing column {col!r} (needs asset, step and label "
@@ -235,7 +312,7 @@ def filter_fleet(policy: POMDPPolicy, asset_start: np.ndarray, lengths: np.ndarr
         alive = q.sum(axis=1, keepdims=True)
         nb = np.where(tot > 0, un / np.where(tot > 0, tot, 1.0), q / np.maximum(alive, 1e-300))
         if taken is not None:
-            a = policy.actions[np.argmin(nb @ policy.A.T, axis=1)]
+            a = policy.actions[policy.best_plan(nb)]
             tk = taken[rows]
             dev[idx] += ((tk >= 0) & (tk != a)).astype(np.int64)
         c = clean[rows]
@@ -256,11 +333,10 @@ def decide_fleet(policy: POMDPPolicy, fleet: pd.DataFrame) -> pd.DataFrame:
     B, dev = filter_fleet(policy, start, lengths, sym, clean, rows.taken)
     last = start + lengths - 1
     today_clean = clean[last]
-    V = B @ policy.A.T
+    k = policy.best_plan(B)
     cont = policy.actions == Action.NONE
     if today_clean.any() and cont.any():  # inspected today: the step goes on, so only continuing plans apply
-        V[np.ix_(today_clean, ~cont)] = np.inf
-    k = np.argmin(V, axis=1)
+        k[today_clean] = policy.best_plan(B[today_clean], among=cont)
     action = np.where(today_clean, int(Action.NONE), policy.actions[k])
     labels = np.asarray(policy.obs.labels, dtype=object)
     out = pd.DataFrame({"asset": rows.assets, "steps": lengths, "label": labels[sym[last]],

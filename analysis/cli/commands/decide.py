@@ -42,12 +42,13 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             import time
 
-            from cbm_common import InputError, atomic_output, check_writable
+            from cbm_common import InputError, atomic_output, check_distinct, check_writable
             from cbm_pomdp.policies.belief_policy import POMDPPolicy
             from cbm_pomdp.policies.fleet import decide_fleet, read_fleet
 
             if out is not None:
                 check_writable(out, "--out")
+                check_distinct(out, {"--fleet": fleet, "--policy": policy}, "--out")
                 if out.suffix.lower() not in (".csv", ".parquet"):
                     raise InputError("--out", str(out), "must end in .csv or .parquet")
             pol = POMDPPolicy.load(policy)

@@ -9,7 +9,6 @@ directory with the estimates and the robustness of the policy solved on them
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import typer
@@ -101,7 +100,7 @@ def register(app: typer.Typer) -> None:
             from analysis.output.render import write_report
             from analysis.output.staging import staged_dir
             from analysis.reports.fit import fit_report, pomdp_robustness, robustness, weak_inspections, weak_rows
-            from cbm_common import InputError, atomic_output, check_writable
+            from cbm_common import InputError, atomic_output, check_distinct, check_writable
             from cbm_pomdp.model import load_toml
             from cbm_pomdp.observe.fit import (
                 check_fit_confusion,
@@ -114,8 +113,7 @@ def register(app: typer.Typer) -> None:
             if not 0.0 < level < 1.0:
                 raise InputError("--level", level, "must lie in (0, 1)")
             out_path = check_writable(out, "--out")
-            if Path(os.path.abspath(out)) in (Path(os.path.abspath(config)), Path(os.path.abspath(logs))):
-                raise InputError("--out", str(out), "must not overwrite --config or --logs")
+            check_distinct(out, {"--config": config, "--logs": logs}, "--out")
             report_dir = None
             if report is not None:
                 from analysis.output.staging import OutputKind, check_output_dir

@@ -152,3 +152,55 @@ def test_read_fleet_csv_roundtrip(pump, tmp_path):
     pd.testing.assert_frame_equal(decide_fleet(pump, read_fleet(pq)), decide_fleet(pump, frame))
     with pytest.raises(InputError, match="not found"):
         read_fleet(tmp_path / "none.csv")
+
+
+@pytest.mark.parametrize("column,nearest", [("Inspection", "inspection"), ("inspection ", "inspection"),
+                                            ("inspected", "inspection"), (" label", "label"), ("Steps", "step"),
+                                            ("p_alarms", "p_alarm")])
+def test_an_unknown_column_is_refused_naming_the_nearest_known_one(pump, tmp_path, column, nearest):
+    # the clean inspection of step 2 in a misspelt column would be lost, and today's action would change:
+    # with it read, today's row carries the inspection (action none); without it, the policy would act
+    good = pd.DataFrame({"asset": ["a", "a"], "step": [1, 2], "label": ["warning", "alarm"],
+                         "inspection": ["", "clean"]})
+    assert decide_fleet(pump, good)["action"][0] == "none"
+    assert decide_fleet(pump, good.drop(columns="inspection"))["action"][0] != "none"
+    bad = good.rename(columns={"inspection": column} if "nspect" in column else {})
+    if "nspect" not in column:
+        key = {" label": "label", "Steps": "step", "p_alarms": None}[column]
+        bad = good.rename(columns={key: column}) if key else good.assign(**{column: 0.0})
+    path = tmp_path / "fleet.csv"
+    bad.to_csv(path, index=False)
+    with pytest.raises(InputError, match="unknown column") as info:
+        decide_fleet(pump, read_fleet(path))
+    assert f"nearest known column is {nearest!r}" in str(info.value) and repr(column) in str(info.value)
+
+
+def test_a_column_given_twice_or_a_label_beside_posteriors_is_refused(paper, tmp_path):
+    path = tmp_path / "twice.csv"
+    path.write_text("asset,step,label,label\na,1,H,B\n")
+    with pytest.raises(InputError, match="'label' is given twice"):
+        read_fleet(path)
+    with pytest.raises(InputError, match="given twice"):  # a frame built in code
+        decide_fleet(paper, pd.DataFrame([["a", 1, "H", "B"]], columns=["asset", "step", "label", "label"]))
+    both = pd.DataFrame({"asset": ["a"], "step": [1], "label": ["B"], "p_H": [1.0], "p_O": [0.0], "p_I": [0.0],
+                         "p_B": [0.0]})
+    with pytest.raises(InputError, match="either the label column or the posterior columns"):
+        decide_fleet(paper, both)
+    with pytest.raises(InputError, match="nearest known column is 'p_I'"):  # p_siren is no label of the policy
+        decide_fleet(paper, both.drop(columns="label").assign(p_siren=0.0))
+
+
+@pytest.mark.parametrize("content", [b"garbage", b"", b"PAR1" + b"\x00" * 64, b"asset,step\na,1\n"])
+def test_a_parquet_fleet_that_is_not_parquet_is_one_input_error(tmp_path, content):
+    path = tmp_path / "fleet.parquet"
+    path.write_bytes(content)
+    with pytest.raises(InputError, match="not a readable Parquet file") as info:
+        read_fleet(path)
+    assert "\n" not in str(info.value)
+
+
+def test_an_empty_asset_id_is_refused(pump, tmp_path):
+    path = tmp_path / "fleet.csv"
+    path.write_text("asset,step,label\na,1,ok\n,1,ok\n")
+    with pytest.raises(InputError, match="column asset: must not be empty"):
+        decide_fleet(pump, read_fleet(path))
