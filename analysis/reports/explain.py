@@ -114,6 +114,10 @@ def explain_policy(policy: Any, *, depth: int = 6, case: Any | None = None, min_
     from cbm_pomdp.policies import explain as E
 
     dyn = policy.dyn
+    if case is not None:  # its Monte Carlo check draws this problem's costs: it must be the policy's
+        policy.check_problem(case.problem, "config", case.name)
+    if budget is not None:  # refused before any work when its graph would not fit in memory
+        budget = E.check_graph_budget(dyn, budget, "budget")
     bar = progress_bar(total=5, enabled=progress, desc="explain")
     try:
         bar.set_postfix_str("decision table")
@@ -199,7 +203,7 @@ def _ternary(ax: Any, policy: Any, face: tuple[int, int, int], beliefs: np.ndarr
     gx, gy = _tern(sub)
     tri = Triangulation(gx, gy)
     cent = G[tri.triangles].mean(axis=1)  # each triangle takes the action at its centre
-    act = policy.actions[np.argmin(cent @ policy.A.T, axis=1)]
+    act = policy.actions[policy.best_plan(cent)]
     ax.tripcolor(tri, facecolors=act.astype(float), cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=3.5)
     if rule is not None:
         score = G @ rule._ind
@@ -254,7 +258,7 @@ def plot_belief_space(policy: Any, path: str | Path, *, beliefs: np.ndarray, wei
         ax.set_axis_off()
     elif m == 2:
         G = _simplex_grid(2, res * 4)
-        act = policy.actions[np.argmin(G @ policy.A.T, axis=1)]
+        act = policy.actions[policy.best_plan(G)]
         x = G[:, 1]
         edges = np.r_[0, np.flatnonzero(np.diff(act)) + 1, len(act)]
         for s0, s1 in zip(edges[:-1], edges[1:], strict=True):

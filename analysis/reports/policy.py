@@ -276,21 +276,12 @@ def _pomdp_model(case: MaintenanceCase, etas: Sequence[float]) -> Any:
     return case.pomdp(kind="bins", edges=sorted(set(ETA_GRID) | {float(e) for e in etas}), smoothing=0.0)
 
 
-def _model_dict(problem: Any) -> dict[str, Any]:
-    """What a policy's optimality depends on: the problem without its step length (a label for reports)."""
-    d = problem.to_dict()
-    d["model"] = {k: v for k, v in d["model"].items() if k != "step"}
-    return d
-
-
 def _load_policy(policy: Any, case: MaintenanceCase) -> Any:
     from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
     pol = POMDPPolicy.load(policy) if isinstance(policy, (str, os.PathLike)) else policy
     where = str(policy) if isinstance(policy, (str, os.PathLike)) else pol.name
-    if _model_dict(pol.problem) != _model_dict(case.problem):
-        raise InputError("policy", where, f"was solved for another problem ({pol.problem!r}), not this config's "
-                         f"({case.problem!r}); solve it for this config or leave the policy file out")
+    pol.check_problem(case.problem, "policy", where)
     # the labels the policy's encoder reads (a bank's posterior columns; the symbols it makes of them, such
     # as argmax x confidence bins, are the policy's own business)
     if tuple(pol.obs.label_names) != tuple(case.bank.labels):

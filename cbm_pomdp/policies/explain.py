@@ -77,10 +77,12 @@ __all__ = [
     "GraphEvaluation",
     "RuleDistance",
     "belief_graph",
+    "check_graph_budget",
     "decision_table",
     "evaluate_graph",
     "find_rule",
     "finite_state_controller",
+    "graph_bytes",
     "policy_decider",
     "policy_regions",
     "rule_distance",
@@ -111,10 +113,10 @@ def policy_decider(policy: Any):
     """``decide(B (n, m), sym (n,)) -> (n,) int actions`` of a :class:`POMDPPolicy` or :class:`BeliefRule`."""
     if isinstance(policy, BeliefRule):
         return policy.decide
-    A, acts = policy.A, policy.actions
+    acts = policy.actions
 
     def decide(B: np.ndarray, sym: np.ndarray) -> np.ndarray:
-        return acts[np.argmin(np.atleast_2d(B) @ A.T, axis=1)]
+        return acts[policy.best_plan(B)]
 
     return decide
 
@@ -178,7 +180,7 @@ def decision_table(pomdp: MaintenancePOMDP, policy: Any, depth: int = DEFAULT_DE
         Dg = D[rep[groups]]
         og = oo[rep[groups]]
         acts = np.asarray(decide(Dg, og), dtype=np.int64)
-        plans = (np.argmin(Dg @ policy.A.T, axis=1) if hasattr(policy, "A") else np.full(len(groups), -1))
+        plans = policy.best_plan(Dg) if hasattr(policy, "best_plan") else np.full(len(groups), -1)
         ids = np.arange(nid, nid + len(groups))
         nid += len(groups)
         parents_of = {}
@@ -303,11 +305,33 @@ class BeliefGraph:
         return y
 
 
+def graph_bytes(pomdp: MaintenancePOMDP, max_nodes: int) -> float:
+    """Bytes that :func:`belief_graph` may hold for ``max_nodes`` explored beliefs (an upper estimate,
+    measured: about 2 kB per node on a 3-state, 3-symbol problem; each of a node's ``n_obs`` successors adds
+    its belief and its row of the decision arrays)."""
+    return float(max_nodes) * (1500.0 + 24.0 * pomdp.obs.n_obs * (pomdp.m + 5))
+
+
+def check_graph_budget(pomdp: MaintenancePOMDP, max_nodes: Any, field: str = "max_nodes",
+                       max_memory: float | None = None) -> int:
+    """``max_nodes`` as an int after checking it is >= 1 and that the graph it allows fits in memory
+    (:func:`graph_bytes` against ``max_memory``, :func:`cbm_common.memory.require_memory`)."""
+    from cbm_common.memory import require_memory
+
+    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer, float)) or not max_nodes >= 1:
+        raise InputError(field, max_nodes, "must be an integer >= 1")
+    require_memory(graph_bytes(pomdp, max_nodes), max_memory, field, max_nodes,
+                   f"a graph of {float(max_nodes):,.0f} beliefs")
+    return int(max_nodes)
+
+
 def belief_graph(pomdp: MaintenancePOMDP, policy: Any, *, max_nodes: int = GRAPH_BUDGET,
                  min_prob: float = GRAPH_MIN_PROB, tol: float = TOL) -> BeliefGraph:
     """Explore the pre-step beliefs that ``policy`` reaches from a new component (breadth first, merged
     to ``tol``) until the set closes, ``max_nodes`` are found, or a node's first-found reach
-    probability is below ``min_prob`` (such nodes stay open; :func:`evaluate_graph` bounds them)."""
+    probability is below ``min_prob`` (such nodes stay open; :func:`evaluate_graph` bounds them).
+    A budget whose graph would not fit in memory is refused first (:func:`check_graph_budget`)."""
+    max_nodes = check_graph_budget(pomdp, max_nodes)
     if pomdp.problem.discount is not None:
         raise InputError("policy", pomdp.problem.name, "the explanation covers the average-cost objective only")
     decide = policy_decider(policy)
