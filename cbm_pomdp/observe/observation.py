@@ -50,13 +50,42 @@ from cbm_common import InputError, as_generator
 from cbm_common.bank_format import DEFAULT_LABELS
 from cbm_pomdp.observe.bank import PosteriorBank
 
-__all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ObservationModel", "encode_bins"]
+__all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ROW_TOL", "ObservationModel", "check_stochastic_rows",
+           "encode_bins"]
 
 #: Posterior thresholds used by the threshold policies' optimiser and the default bin edges.
 ETA_GRID: tuple[float, ...] = tuple(float(x) for x in np.round(np.arange(0.30, 0.951, 0.05), 2)) + (0.99,)
 #: Default additive smoothing (pseudo-count per cell of ``Z``).
 DEFAULT_SMOOTHING = 1e-3
 ENCODER_KINDS = ("bins", "argmax", "kmeans")
+#: Tolerance on the row sums of an observation (or confusion) matrix.
+ROW_TOL = 1e-6
+
+
+def check_stochastic_rows(Z: Any, field: str = "observation.Z", rows: Any = None) -> np.ndarray:
+    """``Z`` as a float matrix after checking that each row is a probability distribution.
+
+    The one check of every observation matrix, a config's confusion matrix included, so that every
+    command refuses the same matrix with the same line: entries finite (``field: entries must be
+    finite``, NaN and inf included), then >= 0, then each row summing to 1 within :data:`ROW_TOL`.
+    ``rows`` names the rows in messages (the states; default their indices): ``field[B]: ...``.
+    """
+    Z = np.array(Z, dtype=float)
+    if Z.ndim != 2 or Z.shape[0] < 1 or Z.shape[1] < 1:
+        raise InputError(field, list(Z.shape), "must be an (m, n_obs) matrix, one row per non-failed state")
+    names = [str(k) for k in range(Z.shape[0])] if rows is None else [str(r) for r in rows]
+    bad = np.flatnonzero(~np.all(np.isfinite(Z), axis=1))
+    if len(bad):
+        raise InputError(field, Z[bad[0]].tolist(), f"entries must be finite (row {names[bad[0]]})")
+    neg = np.flatnonzero(np.any(Z < 0, axis=1))
+    if len(neg):
+        raise InputError(f"{field}[{names[neg[0]]}]", Z[neg[0]].tolist(), "entries must be >= 0")
+    sums = Z.sum(axis=1)
+    off = np.flatnonzero(np.abs(sums - 1.0) > ROW_TOL)
+    if len(off):
+        k = off[0]
+        raise InputError(f"{field}[{names[k]}]", Z[k].tolist(), f"row must sum to 1, sums to {sums[k]:.8g}")
+    return Z
 
 
 def encode_bins(probs: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -101,15 +130,8 @@ class ObservationModel:
     label_names: tuple[str, ...] = DEFAULT_LABELS
 
     def __post_init__(self) -> None:
-        Z = np.array(self.Z, dtype=float)
-        if Z.ndim != 2 or Z.shape[0] < 1 or Z.shape[1] < 1:
-            raise InputError("observation.Z", Z.shape, "must be an (m, n_obs) matrix, one row per non-failed state")
-        if not np.all(np.isfinite(Z)) or np.any(Z < 0):
-            raise InputError("observation.Z", Z.tolist(), "entries must be finite and >= 0")
+        Z = check_stochastic_rows(self.Z, "observation.Z")
         sums = Z.sum(axis=1)
-        for s in range(Z.shape[0]):
-            if abs(sums[s] - 1.0) > 1e-6:
-                raise InputError(f"observation.Z[{s}]", Z[s].tolist(), f"row must sum to 1, sums to {sums[s]:.8g}")
         nl = len(self.label_names)
         object.__setattr__(self, "label_names", tuple(self.label_names))
         Z = Z / sums[:, None]

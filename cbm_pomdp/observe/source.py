@@ -32,14 +32,12 @@ from cbm_common import InputError
 from cbm_common.bank_format import DEFAULT_LABELS, check_labels, prob_column
 from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel
+from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel, check_stochastic_rows
 
 __all__ = ["OBSERVATION_KEYS", "OBSERVATION_KINDS", "ObservationSource"]
 
 OBSERVATION_KINDS = ("bank", "confusion", "none")
 OBSERVATION_KEYS = ("kind", "bank", "labels", "map", "matrix", "encoder", "smoothing")
-#: Tolerance on the row sums of a confusion matrix.
-ROW_TOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,10 +96,7 @@ class ObservationSource:
         if Z.shape != (m, len(labs)):
             raise InputError(f"{field}.matrix", list(Z.shape), f"must be {m}x{len(labs)}: one row per non-failed "
                              f"state ({', '.join(problem.alive)}), one column per label ({', '.join(labs)})")
-        for k, row in enumerate(Z):
-            if np.any(row < 0) or abs(row.sum() - 1.0) > ROW_TOL:
-                raise InputError(f"{field}.matrix[{problem.alive[k]}]", row.tolist(),
-                                 f"must be probabilities >= 0 summing to 1 (sums to {row.sum():.8g})")
+        Z = check_stochastic_rows(Z, f"{field}.matrix", problem.alive)  # the check of every observation matrix
         ls = _label_states(problem, labs, label_map, field)
         bank = PosteriorBank.from_confusion(Z, labs, problem.alive, ls)
         Z = Z.copy()
@@ -120,7 +115,8 @@ class ObservationSource:
     def from_config(cls, problem: CBMProblem, table: dict[str, Any] | None, base_dir: Path | None = None,
                     bank: PosteriorBank | None = None) -> ObservationSource:
         """Read an ``[observation]`` table. ``bank`` (the command line's ``--bank``) overrides the
-        table's ``bank`` file; a relative file name is read from ``base_dir`` (the config's folder)."""
+        table's ``bank`` file; a relative file name is read from ``base_dir`` (the config's folder). A
+        ``bank`` for a confusion-matrix or no-monitoring config is refused (it would be ignored)."""
         t = {} if table is None else table
         if not isinstance(t, dict):
             raise InputError("observation", t, "must be a table")
@@ -131,6 +127,10 @@ class ObservationSource:
         kind = t.get("kind", "bank")
         if kind not in OBSERVATION_KINDS:
             raise InputError("observation.kind", kind, f"must be one of {', '.join(OBSERVATION_KINDS)}")
+        if bank is not None and kind != "bank":  # a bank given for observations that read none: refused, not ignored
+            raise InputError("bank", bank.source or "bank", f'not used: the config\'s observations are kind = "{kind}" '
+                             f'({"a confusion matrix" if kind == "confusion" else "no condition monitoring"}); '
+                             'leave the bank out, or make the config\'s [observation] kind = "bank"')
         label_map = t.get("map")
         if label_map is not None:
             if not isinstance(label_map, dict) or not all(isinstance(v, str) for v in label_map.values()):

@@ -151,3 +151,17 @@ def test_confusion_rows_follow_the_users_order_of_states(tmp_path):
     assert case.problem.alive == ("new", "worn", "severe")
     np.testing.assert_allclose(case.source.matrix, MATRIX)
     np.testing.assert_allclose(case.problem.transition, example("pump").problem.transition)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_a_non_finite_matrix_is_refused_by_the_one_check_of_every_observation_matrix(bad):
+    """The policies' bank (evaluate, optimize) and the POMDP's model (solve, report) refuse it alike; a NaN
+    row used to pass the sum check (NaN compares false) and give the policies a wrong bank."""
+    from cbm_pomdp.observe.observation import ObservationModel, check_stochastic_rows
+
+    rows = [MATRIX[0], [0.25, bad, 0.15], MATRIX[2]]
+    with pytest.raises(InputError, match=r"^observation\.matrix: entries must be finite \(row worn\)"):
+        ObservationSource.confusion(PUMP, rows, ["ok", "warning", "alarm"])
+    with pytest.raises(InputError, match=r"^observation\.Z: entries must be finite \(row 1\)"):
+        ObservationModel.confusion(np.array(rows), ("ok", "warning", "alarm"))
+    np.testing.assert_array_equal(check_stochastic_rows(MATRIX), MATRIX)

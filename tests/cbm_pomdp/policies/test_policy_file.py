@@ -71,7 +71,8 @@ BROKEN = [
     (_set(["plans", "cost", 0, 0], [1.0]), "policy.plans.cost[0]"),
     (_set(["problem_digest"], "0" * 64), "policy.problem_digest"),
     (_set(["problem", "costs", "inspection"], 3.0), "policy.problem_digest"),  # the problem edited afterwards
-    (_set(["problem", "model", "transition", 0, 0], 0.5), "model.transition[new] = [0.5, 0.08, 0.0, 0.0]: row must sum to 1"),
+    (_set(["problem", "model", "transition", 0, 0], 0.5),
+     "model.transition[new] = [0.5, 0.08, 0.0, 0.0]: row must sum to 1"),
     (_set(["observation", "Z", 0, 0], float("nan")), "observation.Z"),
     (_set(["name"], ["x"]), "policy.name"),
     (_set(["plans"], [1, 2]), "policy.plans"),
