@@ -56,6 +56,7 @@ __all__ = [
     "PolicyReport",
     "REPORT_KIND",
     "baseline_policy",
+    "best_policy",
     "cost_parts",
     "default_horizon",
     "excess_table",
@@ -131,7 +132,7 @@ def excess_table(problem: Any, rows: pd.DataFrame, reference: Mapping[str, Any],
     ``rows`` and ``reference`` hold ``{prefix}_inspections``, ``_preventive``, ``_corrective``, ``_ecc``,
     ``_ecl`` (and ``_operating``) per cycle. Columns: ``policy``, one per cost kind, ``excess`` (their
     sum: the money per step the policy pays beyond the reference) and ``excess_pct`` (of the
-    reference's cost per step).
+    reference's cost per step; NaN when the reference costs nothing per step, as with ``preventive = 0``).
     """
     has_op = bool(np.any(np.asarray(problem.op) != 0))
     kinds = list(COST_KINDS if has_op else COST_KINDS[:3])
@@ -147,7 +148,8 @@ def excess_table(problem: Any, rows: pd.DataFrame, reference: Mapping[str, Any],
         rec: dict[str, Any] = {"policy": row["policy"]}
         rec.update({k: d[j] for j, k in enumerate(kinds)})
         rec["excess"] = float(d.sum())
-        rec["excess_pct"] = 100.0 * float(d.sum()) / base.sum()
+        total = float(base.sum())  # nothing to compare against when the reference costs nothing
+        rec["excess_pct"] = 100.0 * float(d.sum()) / total if total > 0 else math.nan
         out.append(rec)
     return pd.DataFrame(out, columns=["policy", *kinds, "excess", "excess_pct"])
 
@@ -548,8 +550,9 @@ def _bounds(table: pd.DataFrame, lower: float, upper: float, sol: Any, pol: Any,
                      "upper": float(no_monitor.upper), "status": no_monitor.status.value,
                      "seconds": float(no_monitor.wall_time_s)})
     heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
-    best = heur.loc[heur["cost_per_step"].idxmin()]
-    rows.append({"quantity": f"best heuristic: {best['policy']}", "method": "exact", "value": best["cost_per_step"],
+    best, tied = best_policy(heur)
+    what = f"best heuristic: {best['policy']}" + (f" (tied with {', '.join(tied[1:])})" if len(tied) > 1 else "")
+    rows.append({"quantity": what, "method": "exact", "value": best["cost_per_step"],
                  "lower": best["cost_per_step"], "upper": best["cost_per_step"], "status": "exact",
                  "seconds": math.nan})
     b = table.loc[table["baseline"]].iloc[0]
@@ -558,13 +561,43 @@ def _bounds(table: pd.DataFrame, lower: float, upper: float, sol: Any, pol: Any,
     return pd.DataFrame(rows)
 
 
+#: Policies whose costs per step differ by at most this much (relative) tie: the simpler one is named.
+TIE_RTOL = 1e-9
+#: The heuristics from the simplest to run to the most demanding: run-to-failure needs nothing, an age
+#: replacement a clock, a periodic inspection a clock and an inspector, the condition rules the monitor.
+SIMPLICITY = ("RTF", "TBR", "TBI", "CBR0", "CBR1", "CBR2")
+
+
+def best_policy(rows: pd.DataFrame) -> tuple[pd.Series, list[str]]:
+    """The cheapest row of ``rows`` (``cost_per_step``), ties going to the simpler policy.
+
+    Costs within :data:`TIE_RTOL` (relative) of the cheapest tie: where run-to-failure is optimal, a TBR
+    with a period longer than any life costs the same to 1e-15, and the rule that needs nothing is the
+    one to run. Returns the row and the names of every tied policy (the row's first; one name: no tie).
+    """
+    cost = rows["cost_per_step"].to_numpy(dtype=float)
+    g = float(np.nanmin(cost))
+    tied = rows.loc[np.abs(cost - g) <= TIE_RTOL * abs(g)]
+    rank = [SIMPLICITY.index(k) if k in SIMPLICITY else len(SIMPLICITY) for k in tied["kind"]]
+    order = np.argsort(rank, kind="stable")
+    names = list(dict.fromkeys(str(n) for n in tied["policy"].iloc[order]))
+    return tied.iloc[int(order[0])], names
+
+
+def _tie_note(names: list[str]) -> str:
+    if len(names) < 2:
+        return ""
+    return (f"; a tie: {', '.join(names)} cost the same per step (to {TIE_RTOL:g} relative), and the simplest, "
+            f"{names[0]}, is named")
+
+
 def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, rel_gap: float, horizon: int,
                step: str | None) -> dict[str, Any]:
     """The recommended policy and the savings against the baseline (see ``docs/report.md``)."""
     base = table.loc[table["policy"] == base_name].iloc[0]
     p = table.loc[table["kind"] == "POMDP"].iloc[0]
     heur = table.loc[~table["kind"].isin(["POMDP", "Oracle"])]  # every rule one could run instead, RTF included
-    best = heur.loc[heur["cost_per_step"].idxmin()]
+    best, tied = best_policy(heur)
     g_best = float(best["cost_per_step"])
     tol = max(upper - lower, rel_gap * abs(upper)) if math.isfinite(upper) and math.isfinite(lower) else -math.inf
     simple = math.isfinite(lower) and g_best - lower <= tol
@@ -572,12 +605,13 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
         rec, kind = best, str(best["kind"])
         why = (f"{best['policy']} costs {g_best:.4f} per step, within the certified gap of the optimum "
                f"(optimal cost in [{lower:.4f}, {upper:.4f}]): the belief policy cannot be shown to save more, "
-               "and a fixed rule is simpler to run")
+               f"and a fixed rule is simpler to run{_tie_note(tied)}")
         cert = (float(base["cost_per_step"]) - g_best,) * 2
     else:
         rec, kind = p, "POMDP"
         why = (f"the POMDP policy's certified cost is at most {upper:.4f} per step; the best heuristic, "
-               f"{best['policy']}, costs {g_best:.4f}, which is {g_best - upper:.4f} more than that bound")
+               f"{best['policy']}, costs {g_best:.4f}, which is {g_best - upper:.4f} more than that bound"
+               f"{_tie_note(tied)}")
         cert = (float(base["cost_per_step"]) - upper, float(base["cost_per_step"]) - lower)
     b = float(base["cost_per_step"])
     s = b - float(rec["cost_per_step"])
@@ -592,6 +626,7 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
         "saving_horizon_certified": [c * horizon for c in cert], "saving_horizon_mc95": [c * horizon for c in mc],
         "step": step, "steps_per_year": per_year, "optimal_cost_bounds": [lower, upper],
         "best_heuristic": str(best["policy"]), "best_heuristic_cost_per_step": g_best,
+        "best_heuristic_tie": tied if len(tied) > 1 else [],
     }
     if per_year is not None:
         out.update(saving_per_year=s * per_year, saving_per_year_certified=[c * per_year for c in cert],

@@ -103,8 +103,9 @@ def render_table(rows: list[dict[str, Any]], title: list[str], discounted: bool 
         if mc:
             lo, hi = r[ci_key]
             line.append(f"[{lo:.4f}, {hi:.4f}]")
-        if ref is not None:
-            line.append(f"{100.0 * (v / _objective_value(ref, discounted) - 1.0):+.1f}%")
+        if ref is not None:  # n/a against a reference that costs nothing (preventive = 0 can make it so)
+            base = _objective_value(ref, discounted)
+            line.append(f"{100.0 * (v / base - 1.0):+.1f}%" if base > 0 else "n/a")
         line += [f"{r['ecc']:.3f}", f"{r['ecl']:.4f}", f"{r['inspections']:.3f}", f"{r['preventive']:.4f}",
                  f"{r['corrective']:.4f}"]
         if op:
@@ -120,6 +121,8 @@ def render_table(rows: list[dict[str, Any]], title: list[str], discounted: bool 
               "IN/PM/CM: inspections, preventive and corrective replacements per cycle.")
     if op:
         legend += " OP: operating cost per cycle (included in ECC)."
+    if ref is not None and not _objective_value(ref, discounted) > 0:
+        legend += f" vs {ref['policy']}: n/a, as {ref['policy']} costs nothing (a change relative to 0 is undefined)."
     if discounted:
         legend = ("disc. cost: expected discounted cost from a new component, V = E sum_t gamma^(t-1) c_t "
                   "(the objective here; not a cost rate). " + legend)

@@ -12,6 +12,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from analysis.reports.policy import (
@@ -257,3 +258,46 @@ def test_a_saved_bank_policy_is_read_back_for_its_bank(tmp_path):
     with pytest.raises(InputError) as err:
         policy_report(paper, policy=foreign, mc_cycles=CYCLES, progress=False)
     assert err.value.field == "policy" and "labels" in str(err.value)
+
+
+def test_a_tie_goes_to_the_simpler_policy_and_is_said():
+    """Replacing costs the same before and after failure (C_P = C_C, no operating cost): run-to-failure is
+    optimal, and a TBR or TBI with a period beyond any life costs the same to round-off. The exact
+    optimiser lands on such a period; the report must name RTF, and say that it is a tie."""
+    from analysis.reports.policy import _recommend, best_policy
+    from cbm_pomdp.evaluation.optimize import optimize
+    from cbm_pomdp.policies.heuristics import RunToFailure
+
+    case = example("pump")
+    prob = case.problem.replace(c_p=case.problem.c_c, operating=0.0)
+    rtf = evaluate_exact(prob, RunToFailure(), case.bank).cost_rate
+    rows = [{"policy": "RTF", "kind": "RTF", "cost_per_step": rtf}]
+    for k in ("tbr", "tbi"):
+        o = optimize(prob, k, case.bank)
+        assert abs(o.evaluation.cost_rate - rtf) <= 1e-12 * rtf and o.value > 100  # the degenerate optimum
+        rows.insert(0, {"policy": o.policy.name, "kind": k.upper(), "cost_per_step": o.evaluation.cost_rate})
+    rows.append({"policy": "CBR0", "kind": "CBR0", "cost_per_step": rtf * 1.2})
+    table = pd.DataFrame(rows)
+    best, tied = best_policy(table)
+    assert best["policy"] == "RTF" and tied[0] == "RTF" and set(tied) == {"RTF", rows[0]["policy"], rows[1]["policy"]}
+    # a genuinely cheaper policy is no tie, even when it is the less simple one
+    cheaper = table.assign(cost_per_step=np.where(table["kind"] == "TBI", rtf * (1 - 1e-6), table["cost_per_step"]))
+    best, tied = best_policy(cheaper)
+    assert best["kind"] == "TBI" and len(tied) == 1
+    full = table.assign(mc_ci95_lo=table["cost_per_step"], mc_ci95_hi=table["cost_per_step"])
+    full = pd.concat([full, pd.DataFrame([{"policy": "POMDP optimum", "kind": "POMDP", "cost_per_step": rtf,
+                                           "mc_ci95_lo": rtf, "mc_ci95_hi": rtf}])], ignore_index=True)
+    rec = _recommend(full, rows[0]["policy"], rtf * (1 - 1e-4), rtf, 1e-3, 52, "1 week")
+    assert rec["policy"] == "RTF" and "a tie" in rec["reason"] and rec["best_heuristic_tie"][0] == "RTF"
+
+
+def test_excess_percentages_against_a_free_reference_are_nan():
+    from analysis.reports.policy import excess_table
+
+    prob = example("pump").problem.replace(c_p=0.0, operating=0.0)
+    ref = {f"mc_{k}": v for k, v in dict(inspections=0.0, preventive=1.0, corrective=0.0, ecc=0.0, ecl=1.0).items()}
+    rows = pd.DataFrame([{"policy": "RTF", **{f"exact_{k}": v for k, v in dict(
+        inspections=0.0, preventive=0.0, corrective=1.0, ecc=prob.c_c, ecl=20.0).items()}}])
+    with np.errstate(all="raise"):
+        out = excess_table(prob, rows, ref)
+    assert out["excess"].iloc[0] == pytest.approx(prob.c_c / 20.0) and np.isnan(out["excess_pct"].iloc[0])
