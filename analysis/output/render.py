@@ -51,7 +51,7 @@ import pandas as pd
 
 from cbm_common import InputError, atomic_output
 
-__all__ = ["Report", "ReportSection", "format_value", "render_html", "render_markdown", "write_report"]
+__all__ = ["Report", "ReportSection", "format_value", "md_text", "render_html", "render_markdown", "write_report"]
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 #: Displayed cells smaller than this in magnitude are shown as 0 (round-off; the files keep the value).
@@ -179,27 +179,60 @@ def _shown(section: ReportSection, name: str) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------- Markdown
+#: Characters of user text (state names, labels, titles) that Markdown reads as markup inside a line:
+#: links and images (``[``, ``]``), emphasis and strike-through (``*``, ``~``), code, table cells (``|``) and
+#: the escape itself; raw HTML (``<``, ``&``) is made inert by entities. (``_`` inside a word, ``-`` and
+#: ``#`` inside a line are plain text in CommonMark: left as they are, so that ``p_H`` and ``-0.5`` read well.)
+_MD_SPECIAL = re.compile(r"([\\`*\[\]|~])")
+_CODE_SPAN = re.compile(r"(`+)(.+?)\1", re.S)
+
+
+def md_text(text: object) -> str:
+    """``text`` as literal Markdown text: HTML made inert (``<`` -> ``&lt;``, ``&`` -> ``&amp;``) and every
+    Markdown character backslash-escaped, so that a state named ``<img src=x onerror=...>`` or
+    ``[x](javascript:...)`` shows as those characters in any viewer, never as markup."""
+    s = html.escape(str(text), quote=False)
+    return _MD_SPECIAL.sub(r"\\\1", s).replace("\n", " ")
+
+
+def _inert_html(markdown: str) -> str:
+    """A section's Markdown with raw HTML made inert outside code spans (``<`` -> ``&lt;``): its prose
+    may quote state names, and a viewer that renders inline HTML would otherwise run what they hold."""
+    out, pos = [], 0
+    for hit in _CODE_SPAN.finditer(markdown):
+        out.append(markdown[pos:hit.start()].replace("<", "&lt;"))
+        out.append(hit.group(0))
+        pos = hit.end()
+    out.append(markdown[pos:].replace("<", "&lt;"))
+    return "".join(out)
+
+
 def render_markdown(report: Report, figure_dir: str = "figures") -> str:
-    """The report as Markdown; figures are linked as ``<figure_dir>/<name>.png``."""
-    lines = [f"# {report.title}", ""]
+    """The report as Markdown; figures are linked as ``<figure_dir>/<name>.png``.
+
+    Everything that comes from the user's files (titles, metadata, captions, table headers and cells)
+    is escaped (:func:`md_text`), and raw HTML in the sections' prose is made inert, as ``report.html``
+    escapes it."""
+    lines = [f"# {md_text(report.title)}", ""]
     for k, v in report.meta.items():
-        lines.append(f"- **{k}**: {v}")
+        lines.append(f"- **{md_text(k)}**: {md_text(v)}")
     if report.meta:
         lines.append("")
     for sec in report.sections:
-        lines += [f"## {sec.title}", ""]
+        lines += [f"## {md_text(sec.title)}", ""]
         if sec.markdown.strip():
-            lines += [sec.markdown.strip(), ""]
+            lines += [_inert_html(sec.markdown.strip()), ""]
         for name in sec.tables:
             if name in sec.captions:
-                lines += [f"*{sec.captions[name]}*", ""]
+                lines += [f"*{md_text(sec.captions[name])}*", ""]
             shown = _shown(sec, name)
+            shown = shown.set_axis([md_text(c) for c in shown.columns], axis=1).map(md_text)
             align = ("left",) + ("right",) * (shown.shape[1] - 1)
             table = shown.to_markdown(index=False, disable_numparse=True, colalign=align)
             lines += [table, "", f"(`tables/{name}.csv`)", ""]
         for name in sec.figures:
             caption = sec.captions.get(name, name)
-            lines += [f"![{caption}]({figure_dir}/{name}.png)", ""]
+            lines += [f"![{md_text(caption)}]({figure_dir}/{name}.png)", ""]
     return "\n".join(lines).rstrip() + "\n"
 
 

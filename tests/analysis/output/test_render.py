@@ -132,3 +132,26 @@ def test_with_sections_appends():
 )
 def test_format_value(value, text):
     assert format_value(value) == text
+
+
+HOSTILE = ["<img src=x onerror=alert(1)>", "[click](javascript:alert(1))", "a|b", "<script>alert(2)</script>",
+           "**bold**", "`tick"]
+
+
+def test_report_md_escapes_user_text_like_report_html():
+    """A viewer that renders inline HTML (markdown-it with html on) shows every name as its characters:
+    no element and no link comes out of them, and a table keeps its columns."""
+    from markdown_it import MarkdownIt
+
+    frame = pd.DataFrame({"state": HOSTILE, "P(next = <b>)": np.arange(len(HOSTILE), dtype=float)})
+    rep = Report(HOSTILE[0], [ReportSection(f"States {HOSTILE[3]}", f"The state {HOSTILE[0]} is new; `code <i>`.",
+                                            tables={"states": frame}, captions={"states": HOSTILE[1]})],
+                 meta={"state": HOSTILE[3]})
+    md = render_markdown(rep)
+    shown = MarkdownIt("commonmark", {"html": True}).enable("table").render(md)
+    assert "<img" not in shown and "<script" not in shown and "<b>" not in shown and "<a " not in shown
+    for name in HOSTILE:  # the text itself survives, HTML-escaped once by the renderer
+        assert name.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;") in shown
+    assert shown.count("<tr>") == len(HOSTILE) + 1 and all(row.count("<td") == 2 for row in
+                                                          shown.split("<tbody>")[1].split("</tr>")[:-1])
+    assert "<code>code &lt;i&gt;</code>" in shown  # a code span in the prose stays a code span
