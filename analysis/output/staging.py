@@ -16,6 +16,10 @@ appended part by part, :mod:`analysis.sweeps.runner`). Each validates the direct
   (:func:`exchange`): at every instant the target is either the previous output or the new one.
   Where the kernel or the file system has no exchange, the previous output is first moved into
   ``.<name>.old-XXXX/previous`` and then the new one renamed onto the target (two renames).
+* **Links are followed.** An output given as a symbolic link (to a folder elsewhere, empty, missing or a
+  previous output) is written where the link points (:func:`resolve_output`): the staging container is
+  built beside that target, on its file system, so the publishing rename works and the link is kept. A
+  loop of links is refused up front.
 * **Recover on the next run.** Under the lock every ``.<name>.tmp-*`` and ``.<name>.old-*`` beside
   the target belongs to a run that died (a live run would hold the lock): a previous output found
   in ``.old-*/previous`` while the target is missing (a kill between the two renames) is renamed
@@ -45,7 +49,7 @@ try:  # POSIX only; elsewhere outputs are not locked (one writer is then the use
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["OutputKind", "check_output_dir", "exchange", "exclusive", "recover", "staged_dir"]
+__all__ = ["OutputKind", "check_output_dir", "exchange", "exclusive", "recover", "resolve_output", "staged_dir"]
 
 # lock files held by this process: path -> [fd, depth] (a POSIX lock is per process, and closing any
 # descriptor of the file would drop it, so a nested request for the same lock reuses the first one)
@@ -194,6 +198,19 @@ def _publish(new: Path, out: Path) -> None:
     os.replace(new, out)  # out is missing or an empty directory, which rename replaces
 
 
+def resolve_output(out: str | os.PathLike, field: str = "--out") -> Path:
+    """The absolute path an output directory is written to: ``out`` itself, or where it points when it
+    is a symbolic link (followed to its end, which may be missing). A loop of links is an
+    :class:`~cbm_common.InputError` naming ``field``."""
+    p = Path(os.path.abspath(out))
+    if not p.is_symlink():
+        return p
+    real = Path(os.path.realpath(p))
+    if real.is_symlink():  # realpath stops inside a loop of links
+        raise InputError(field, os.fspath(out), "is a loop of symbolic links")
+    return real
+
+
 @contextlib.contextmanager
 def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[Path, Path]]:
     """Build a directory output beside ``out`` and publish it in one step (module docstring).
@@ -202,7 +219,7 @@ def staged_dir(out: str | os.PathLike, field: str, what: str) -> Iterator[tuple[
     the block succeeds ``new`` replaces ``out``; when it fails (an exception, Ctrl-C) ``out`` is left
     as it was. The caller validates ``out`` (:func:`check_output_dir`) before calling.
     """
-    target = Path(os.path.abspath(out))
+    target = resolve_output(out, field)
     with exclusive(target.parent / f".{target.name}.lock", field, str(out), what):
         recover(target)
         try:
@@ -246,6 +263,13 @@ def check_output_dir(out: str | os.PathLike, output: OutputKind, *, field: str =
     if "\x00" in os.fspath(out):
         raise InputError(field, os.fspath(out), "contains a NUL character")
     try:
+        real = resolve_output(out, field)
+        if real != Path(os.path.abspath(out)):  # a link: the folder it points to is checked (and written)
+            try:
+                _check_output_dir(real, field, output.marker, output.kind, output.what, apart_from, apart_name)
+            except InputError as exc:
+                raise InputError(field, os.fspath(out), f"is a link to {str(real)!r}, which {exc.problem}") from None
+            return Path(out)
         return _check_output_dir(Path(out), field, output.marker, output.kind, output.what, apart_from, apart_name)
     except OSError as exc:  # a name too long, a loop of links, a directory that cannot be listed...
         raise InputError(field, os.fspath(out), f"cannot be used ({exc.strerror or exc})") from None
