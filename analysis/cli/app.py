@@ -17,7 +17,7 @@ import sys
 import typer
 
 from analysis.cli import commands
-from analysis.cli.options import reported, set_debug
+from analysis.cli.options import argument_values, given_twice_note, reported, set_argv, set_debug
 from cbm_common.version import package_version
 
 __all__ = ["app", "main"]
@@ -66,25 +66,6 @@ def _register_all() -> None:
 _register_all()
 
 
-def _argument_values(param_opts: list[str], argv: list[str]) -> list[str]:
-    """Every raw value given on the command line for an option, in order (``--opt V``, ``--opt=V``, ``-oV``).
-
-    Click keeps the last one of an option given several times, so that is the one an error is about.
-    """
-    values = []
-    for i, tok in enumerate(argv):
-        if tok == "--":  # the rest are arguments
-            break
-        for opt in param_opts:
-            if tok == opt and i + 1 < len(argv):
-                values.append(argv[i + 1])
-            elif opt.startswith("--") and tok.startswith(opt + "="):
-                values.append(tok[len(opt) + 1:])
-            elif len(opt) == 2 and not tok.startswith("--") and tok.startswith(opt) and len(tok) > 2:
-                values.append(tok[2:])
-    return values
-
-
 def _interrupt_again(previous):
     """A ``sys.unraisablehook``: a Ctrl-C that landed in a C callback (numba's compiler calls back into
     Python through ctypes) is printed as "Exception ignored" and swallowed there, and the command
@@ -115,10 +96,12 @@ def main(argv: list[str] | None = None) -> None:
         _run(args)
     finally:
         sys.unraisablehook = previous
+        set_argv([])
 
 
 def _run(args: list[str]) -> None:
     reported(clear=True)
+    set_argv(args)
     try:
         code = app(args=args, prog_name="cbm", standalone_mode=False)
     except typer.Abort:  # end of input at a prompt
@@ -135,11 +118,10 @@ def _run(args: list[str]) -> None:
         message = " ".join(exc.format_message().split()).rstrip(".")
         param = getattr(exc, "param", None)
         opts = list(getattr(param, "opts", None) or []) if param is not None else []
-        values = _argument_values(opts, args)
+        values = argument_values(opts, args)
         if values and values[-1] not in message:
             message += f" (got {values[-1]!r})"
-        if len(values) > 1 and not getattr(param, "multiple", False):
-            message += f"; {max(opts, key=len)} was given {len(values)} times, the last value counts"
+        message += given_twice_note(opts, bool(getattr(param, "multiple", False)), args)
         typer.echo(f"error: {message}", err=True)
         sys.exit(2)
     if code == 130 and not reported():  # Typer turns a Ctrl-C outside a command body into a silent 130

@@ -32,11 +32,14 @@ __all__ = [
     "deprecated_option",
     "echo_json",
     "fail",
+    "argument_values",
     "flag_of",
+    "given_twice_note",
     "handle_errors",
     "jsonable",
     "renamed",
     "reported",
+    "set_argv",
     "set_debug",
 ]
 
@@ -81,6 +84,61 @@ PARAMETER_ALIASES = {"method": "solver", "spec": "policy"}
 
 BUG_HINT = ("this is a bug in cbm-pomdp, not a problem with your input: rerun with `cbm --debug ...` and "
             "report the traceback")
+
+
+#: The command line of the running ``cbm`` (set by :func:`analysis.cli.app.main`), for :func:`given_twice_note`.
+_ARGV: list[str] = []
+
+
+def set_argv(args: list[str]) -> None:
+    """Remember the command line, so that a refusal can say when its option was given several times."""
+    _ARGV[:] = [str(a) for a in args]
+
+
+def argument_values(param_opts: list[str], argv: list[str]) -> list[str]:
+    """Every raw value given on the command line for an option, in order (``--opt V``, ``--opt=V``, ``-oV``).
+
+    Click keeps the last one of an option given several times, so that is the one an error is about.
+    """
+    values = []
+    for i, tok in enumerate(argv):
+        if tok == "--":  # the rest are arguments
+            break
+        for opt in param_opts:
+            if tok == opt and i + 1 < len(argv):
+                values.append(argv[i + 1])
+            elif opt.startswith("--") and tok.startswith(opt + "="):
+                values.append(tok[len(opt) + 1:])
+            elif len(opt) == 2 and not tok.startswith("--") and tok.startswith(opt) and len(tok) > 2:
+                values.append(tok[2:])
+    return values
+
+
+def given_twice_note(opts: list[str], multiple: bool = False, argv: list[str] | None = None) -> str:
+    """``"; --cycles was given 2 times, the last value counts"`` when a single-valued option (one of its
+    spellings ``opts``) appears more than once on the command line, else ``""``."""
+    values = argument_values(opts, _ARGV if argv is None else argv)
+    if len(values) > 1 and not multiple and opts:
+        return f"; {max(opts, key=len)} was given {len(values)} times, the last value counts"
+    return ""
+
+
+def _current_option(field: str) -> Any:
+    """The current command's option that a library parameter name (or a flag) stands for, else ``None``."""
+    try:  # Typer >= 0.16 vendors Click: its context is the active one
+        from typer._click.globals import get_current_context
+    except ImportError:  # older Typer runs on Click itself
+        from click import get_current_context
+
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    head = field.partition(".")[0]
+    for p in ctx.command.params:
+        opts = getattr(p, "opts", None) or []
+        if opts and opts[0].startswith("-") and (p.name in (head, PARAMETER_ALIASES.get(head)) or head in opts):
+            return p
+    return None
 
 
 def flag_of(field: str) -> str:
@@ -137,6 +195,9 @@ def handle_errors() -> Iterator[None]:
         msg, flag = str(exc), flag_of(str(exc.field))
         if flag != exc.field and msg.startswith(str(exc.field)):
             msg = flag + msg[len(str(exc.field)):]
+        opt = _current_option(flag)  # the value refused by the command, given twice: say which one counted
+        if opt is not None:
+            msg += given_twice_note(list(opt.opts), bool(getattr(opt, "multiple", False)))
         fail(msg, code=2)
     except SolverError as exc:  # a computation that cannot give a result (not a bug, not bad input)
         if debug_enabled():

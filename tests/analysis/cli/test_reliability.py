@@ -471,6 +471,15 @@ def test_an_option_given_twice_is_quoted_with_the_value_used(capsys):
         err = capsys.readouterr().err.strip()
         assert ex.value.code == 2 and len(err.splitlines()) == 1
         assert f"(got '{used}')" in err and "--seed was given 2 times, the last value counts" in err
+    # a value the command refuses (not Click): the same note
+    with pytest.raises(SystemExit) as ex:
+        main(["evaluate", "--method", "mc", "--cycles", "10", "--cycles", "-5"])
+    err = capsys.readouterr().err.strip()
+    assert ex.value.code == 2 and len(err.splitlines()) == 1
+    assert "(got -5)" in err and "--cycles was given 2 times, the last value counts" in err
+    with pytest.raises(SystemExit) as ex:  # given once: no note
+        main(["evaluate", "--method", "mc", "--cycles", "-5"])
+    assert "times" not in capsys.readouterr().err
     with pytest.raises(SystemExit) as ex:  # a repeatable option is not "given twice"
         main(["evaluate", "-p", "rtf", "-p", "bogus"])
     err = capsys.readouterr().err
