@@ -46,6 +46,7 @@ import os
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,7 @@ from analysis.output.staging import exclusive
 from cbm_common import InputError
 from cbm_common.memory import GIB, require_memory
 from cbm_common.progress import progress_bar
+from cbm_pomdp.results import SolverError
 
 __all__ = [
     "BYTES_PER_POINT",
@@ -70,6 +72,7 @@ __all__ = [
     "SCHEMES",
     "SerialExecutor",
     "SweepResult",
+    "WorkerDied",
     "check_size",
     "check_store",
     "connect",
@@ -556,11 +559,79 @@ def run_points(
     return SweepResult(frame, path, len(todo), len(tasks) - len(todo), time.perf_counter() - t0, description)
 
 
+class WorkerDied(SolverError):
+    """A worker process of the sweep's pool died (killed by a signal or exited) while computing points.
+
+    Not a defect of the sweep or of its input: the operating system's out-of-memory killer, or a user's
+    ``kill``, ends a worker. The message names the worker (pid, how it ended), the points lost with it
+    and, with a store, that rerunning the same command resumes (the finished points are kept)."""
+
+    def __init__(self, dead: list[tuple[int, int | None]], lost: int, done: int, total: int,
+                 store: Path | None) -> None:
+        how = "; ".join(f"pid {pid} {_ended(code)}" for pid, code in dead) or "a worker process died"
+        head = f"sweep worker {how}" if dead else how
+        if store is not None:
+            tail = (f"{done:,} of {total:,} points are kept in {str(store)!r}: rerun the same command to resume "
+                    "(maybe with fewer --workers, if memory ran out)")
+        else:
+            tail = f"{done:,} of {total:,} points had finished; rerun with fewer workers (nothing was stored)"
+        super().__init__(f"{head}, with {lost:,} point(s) in flight; {tail}")
+        self.dead, self.lost, self.done, self.total, self.store = dead, lost, done, total, store
+
+
+def _ended(code: int | None) -> str:
+    """How a process ended, from its exit code (``-N``: killed by signal ``N``)."""
+    import signal
+
+    if code is None:
+        return "died"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        why = " (as the out-of-memory killer does)" if -code == signal.SIGKILL else ""
+        return f"was killed by {name}{why}"
+    return f"exited with code {code}"
+
+
+def _dead_workers(executor: Any) -> list[tuple[int, int | None]]:
+    """``(pid, exit code)`` of the pool's workers that ended by themselves (not by the pool's own SIGTERM of
+    the survivors once it broke). Reads the pool's process table, which the standard library does not
+    publish; an executor without one gives ``[]`` (the message then names no pid)."""
+    import signal
+
+    procs = getattr(executor, "_processes", None) or {}
+    out = []
+    for pid, proc in list(procs.items()):
+        code = getattr(proc, "exitcode", None)
+        if code not in (None, 0, -signal.SIGTERM):
+            out.append((int(pid), code))
+    return out
+
+
 def _done_ids(path: Path | None, exists: bool) -> set[int]:
     return set(read_store(path)["point_id"].astype(int).tolist()) if path is not None and exists else set()
 
 
+class _PoolBroke(Exception):
+    """Internal: the process pool broke with ``lost`` points unfinished (:func:`_drive` says why)."""
+
+    def __init__(self, lost: int) -> None:
+        super().__init__(lost)
+        self.lost = lost
+
+
 def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers, desc) -> None:
+    try:
+        _drive_points(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers, desc)
+    except _PoolBroke as broke:  # rows now holds every finished point, the late ones included (all stored)
+        raise WorkerDied(_dead_workers(executor), broke.lost, initial + len(rows), total,
+                         None if writer is None else writer.path) from None
+
+
+def _drive_points(executor, fn, todo, rows, writer, progress, total, initial, max_in_flight, workers,
+                  desc) -> None:
     limit = max_in_flight or max(8, 4 * int(workers or os.cpu_count() or 1))
     if isinstance(executor, SerialExecutor):  # it runs a point at submit: collect (and write) each at once
         limit = 1
@@ -576,7 +647,10 @@ def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_fl
                     exhausted = True
                     break
                 k, args = item
-                pending.add(executor.submit(_call, fn, args, k))
+                try:
+                    pending.add(executor.submit(_call, fn, args, k))
+                except BrokenProcessPool:  # the pool broke between two collections
+                    raise _PoolBroke(len(pending) + 1) from None
             if not pending:
                 break
             finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
@@ -590,6 +664,8 @@ def _drive(executor, fn, todo, rows, writer, progress, total, initial, max_in_fl
             if writer is not None:  # written as soon as they finish: a kill loses none of them
                 writer.add(batch)
             bar.update(len(batch))
+            if isinstance(error, BrokenProcessPool):  # a worker was killed (the OOM killer, kill -9): not a bug
+                raise _PoolBroke(len(pending) + len(finished) - len(batch))
             if error is not None:  # a failed point stops the sweep; every finished row is kept
                 raise error
     finally:

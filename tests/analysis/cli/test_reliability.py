@@ -212,6 +212,15 @@ def slow_point(k, marks, delay):
     if marks:
         open(os.path.join(marks, str(k)), "w").close()  # the point is finished: the truth for the store
     return {"k": k, "v": 2.0 * k}
+
+
+def dying_point(k, flag):
+    # the worker of point 5 is killed (as by the out-of-memory killer) the first time only
+    if k == 5 and not os.path.exists(flag):
+        open(flag, "w").close()
+        os.kill(os.getpid(), 9)
+    time.sleep(0.05)
+    return {"k": k, "v": 2.0 * k}
 """
 
 _DRIVER = """
@@ -330,6 +339,22 @@ def test_kill_with_two_workers_loses_no_finished_point(tmp_path, slowmod):
     res = run_points(slowmod.slow_point, [(k, (k, "", 0.0)) for k in range(200)], store=store,
                      description={"t": "two"}, progress=False)
     assert res.n_reused == len(stored) and sorted(res.frame["k"]) == list(range(200))
+
+
+def test_a_killed_worker_is_named_and_a_rerun_resumes(tmp_path, slowmod):
+    from analysis.sweeps.runner import WorkerDied
+
+    store, flag = tmp_path / "store", str(tmp_path / "killed-once")
+    tasks = [(k, (k, flag)) for k in range(16)]
+    with pytest.raises(WorkerDied) as info:
+        run_points(slowmod.dying_point, tasks, store=store, description={"t": "oom"}, workers=2, progress=False)
+    msg = str(info.value)
+    assert "\n" not in msg and "was killed by SIGKILL (as the out-of-memory killer does)" in msg, msg
+    assert "rerun the same command to resume" in msg and str(store) in msg
+    kept = set(read_store(store)["k"])
+    assert 5 not in kept and f"{len(kept)} of 16 points are kept" in msg
+    res = run_points(slowmod.dying_point, tasks, store=store, description={"t": "oom"}, workers=2, progress=False)
+    assert res.n_reused == len(kept) and sorted(res.frame["k"]) == list(range(16))
 
 
 def test_duplicates_left_by_a_kill_inside_a_merge_are_repaired(tmp_path, slowmod):
