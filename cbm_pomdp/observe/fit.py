@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError, as_generator, spawn
+from cbm_common.memory import require_memory
 from cbm_common.progress import progress_bar
 from cbm_pomdp.case import MaintenanceCase
 from cbm_pomdp.model import CBMProblem
@@ -43,6 +44,11 @@ __all__ = ["FitResult", "check_fit_confusion", "check_fit_detect", "dump_config"
 
 #: Weight of the even start in a bootstrap resample's start ``(1 - w) * estimate + w * even``.
 WARM_MIX = 0.1
+#: Most EM starts: each is a full EM run, and a few tens already find the same optimum on real logs.
+MAX_STARTS = 1000
+#: Most bootstrap resamples: each is a warm EM run; a 95 % percentile interval is stable to a few
+#: per mille of its width from about 2,000 on, so 100,000 is far beyond any use and bounds the run.
+MAX_BOOTSTRAP = 100_000
 
 #: An innermost TOML array of numbers (or strings) as tomli_w writes it, one item per line.
 _FLAT_ARRAY = re.compile(r"\[\n(?:[ ]+(?:[-+0-9.eE]+|true|false|\"[^\"\n]*\"),\n)+[ ]*\]")
@@ -192,10 +198,12 @@ def fit_logs(
     workers:
         Processes for the bootstrap (the result does not depend on it).
     """
-    if isinstance(n_starts, bool) or int(n_starts) < 1:
-        raise InputError("starts", n_starts, "must be an integer >= 1")
-    if isinstance(bootstrap, bool) or int(bootstrap) < 0:
-        raise InputError("bootstrap", bootstrap, "must be an integer >= 0")
+    if isinstance(n_starts, bool) or not 1 <= int(n_starts) <= MAX_STARTS:
+        raise InputError("starts", n_starts, f"must be an integer in [1, {MAX_STARTS:,}] (each start is a whole "
+                         "EM run)")
+    if isinstance(bootstrap, bool) or not 0 <= int(bootstrap) <= MAX_BOOTSTRAP:
+        raise InputError("bootstrap", bootstrap, f"must be an integer in [0, {MAX_BOOTSTRAP:,}] (each resample is "
+                         "an EM run; a percentile interval is stable from about 2,000)")
     if not 0.0 < float(level) < 1.0:
         raise InputError("level", level, "must lie in (0, 1)")
     if int(workers) < 1:
@@ -207,6 +215,9 @@ def fit_logs(
     problem = case.problem
     d_start = _off_boundary(problem.detect) if fit_detect else None
     Z = np.asarray(case.source.observation_model().Z, dtype=float)
+    n = problem.n_states  # the resamples' estimates are kept (P, Z, detection), three copies at most
+    require_memory(3.0 * int(bootstrap) * (n * n + Z.size + n) * 8.0, None, "bootstrap", bootstrap,
+                   f"{int(bootstrap):,} bootstrap estimates of {n} states")
     seed_starts, seed_boot = spawn(seed, 2)
     try:
         em = estimate_transition(log.histories, Z, start=problem, max_iter=max_iter, tol=tol, detect=d_start,
@@ -251,7 +262,6 @@ def fit_logs(
                     bar.update(1)
     finally:
         bar.close()
-    n = problem.n_states
     boot_p = np.array([r[0] for r in results]) if results else np.zeros((0, n, n))
     boot_z = (np.array([r[1] for r in results]) if results else np.zeros((0, *Z.shape))) if fit_confusion else None
     boot_d = (np.array([r[2] for r in results]) if results else np.zeros((0, m))) if fit_detect else None

@@ -19,6 +19,8 @@ from cbm_pomdp.observe.fit import fit_logs
 from cbm_pomdp.observe.logs import read_logs, simulate_logs, write_logs
 from cbm_pomdp.solvers.registry import make_solver
 
+from ._cli import one_line_error
+
 runner = CliRunner()
 PUMP = example("pump")
 OBS = PUMP.source.observation_model()
@@ -255,3 +257,16 @@ def test_robustness_is_the_same_for_any_number_of_workers(files):
     assert one[0] == two[0]
     # the deployed policy is one of the families' optima, so no resample's best is beaten
     assert np.all(one[1]["cost"] >= one[1]["optimum"] - 1e-12)
+
+
+@pytest.mark.parametrize("option,limit", [("--bootstrap", "100,000"), ("--starts", "1,000")])
+def test_unbounded_counts_are_refused_with_their_limit_before_any_work(files, tmp_path, option, limit):
+    import time
+
+    out = tmp_path / "o.toml"
+    t0 = time.perf_counter()
+    res = run("--logs", str(files / "logs.csv"), "--config", str(files / "pump.toml"), "--out", str(out),
+              option, "1000000000", "--no-progress")
+    assert time.perf_counter() - t0 < 30  # refused, not started: one EM run of this log takes seconds
+    line = one_line_error(res, option, limit, "1000000000")
+    assert "must be an integer in" in line and not out.exists()
