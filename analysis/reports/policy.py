@@ -36,6 +36,7 @@ import dataclasses
 import math
 import os
 import re
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -60,6 +61,7 @@ __all__ = [
     "cost_parts",
     "default_horizon",
     "excess_table",
+    "mc_cycles_for",
     "policy_report",
     "steps_per_year",
 ]
@@ -227,6 +229,33 @@ POLICY_COLUMNS = (
 _SEEDS = ("mc", "pomdp", "no_monitor")
 
 
+#: Simulated steps per policy that a report's Monte Carlo may take: 5e7 steps run in about 3 s for a
+#: heuristic and 25 s for the belief policy (about 17 and 2 million steps per second, measured on one
+#: core of the development machine). A problem whose cycles are so long that the asked cycles would
+#: exceed it gets fewer cycles (never fewer than :data:`MIN_MC_CYCLES`), and the report says so.
+MC_STEP_BUDGET = 5e7
+#: The fewest Monte Carlo cycles per policy when the budget cuts them.
+MIN_MC_CYCLES = 100
+#: Simulated steps per second of the belief policy, the slowest (for the time a cut run would have taken).
+MC_STEPS_PER_S = 2e6
+
+
+def mc_cycles_for(life: float, asked: int) -> tuple[int, str]:
+    """The Monte Carlo cycles per policy for a problem whose expected life (run-to-failure's cycle, the
+    longest any policy's cycle can be on average) is ``life`` steps: ``asked``, or fewer when ``asked``
+    cycles of that length would exceed :data:`MC_STEP_BUDGET` steps; with the note that says why."""
+    if not math.isfinite(life) or life * asked <= MC_STEP_BUDGET:
+        return int(asked), ""
+    n = max(MIN_MC_CYCLES, min(int(asked), int(MC_STEP_BUDGET // life)))
+    if n >= asked:
+        return int(asked), ""
+    hours = life * asked / MC_STEPS_PER_S / 3600.0
+    return n, (f"Monte Carlo cut to {n:,} cycles per policy from the {int(asked):,} asked: a component lasts "
+               f"{life:,.0f} steps on average, and {int(asked):,} cycles would simulate up to {life * asked:.3g} "
+               f"steps per policy (about {hours:,.1f} h); the exact costs and the certified bounds are unaffected, "
+               "the Monte Carlo intervals are wider")
+
+
 def _seed(seed: int, what: str) -> int:
     child = spawn(seed, len(_SEEDS))[_SEEDS.index(what)]
     return int(child.generate_state(1, np.uint32)[0])
@@ -378,6 +407,13 @@ def policy_report(
 
     with prog.stage("optimise tau and eta (exact)"):
         opt = optimise_families(case)
+        from cbm_pomdp.evaluation.exact import evaluate_exact
+        from cbm_pomdp.policies.heuristics import RunToFailure
+
+        life = float(evaluate_exact(case.problem, RunToFailure(), case.bank).ecl)
+    asked, (mc_cycles, mc_note) = mc_cycles, mc_cycles_for(life, mc_cycles)
+    if mc_note and progress:
+        print(f"note: {mc_note}", file=sys.stderr, flush=True)
     with prog.stage("evaluate the heuristics (exact and Monte Carlo)"):
         entries = _heuristic_entries(opt)
         if base_pol is None:
@@ -411,6 +447,7 @@ def policy_report(
         given = "policy file" if from_file else "given policy"
         rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, case.problem.step)
         rec["solver_status"] = sol.status.value if sol is not None else given
+        rec["mc_note"] = mc_note or None
         if sol is not None and not sol.success:
             rec["reason"] += (f" (the solver stopped with status {sol.status.value} before its gap; its bounds are "
                               "still certified, only wider)")
@@ -419,7 +456,8 @@ def policy_report(
     timings = pd.DataFrame(prog.timings)
     timings.loc[len(timings)] = {"stage": "total", "seconds": time.perf_counter() - t_start}
     settings = {"solver": solver if sol is not None else given, "time_limit_s": float(time_limit),
-                "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "seed": int(seed), "horizon": h,
+                "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "mc_cycles_asked": int(asked),
+                "seed": int(seed), "horizon": h,
                 "policy_file": str(policy) if from_file else None}
     out = PolicyReport(case=case, policies=table, bounds=bounds, excess=excess, curves=_curves(opt),
                        problem_table=_problem_table(case.problem), observation_table=_observation_table(case),

@@ -65,6 +65,8 @@ def _recommendation_text(r: PolicyReport) -> str:
                  f"exact); as a check by simulation, the baseline's exact cost minus the recommended policy's "
                  f"simulated cost gives the 95 % CI {_interval(rec['saving_per_step_mc95'], _f4)} "
                  f"({r.settings['mc_cycles']:,} renewal cycles per policy).")
+    if rec.get("mc_note"):
+        lines.append(f"- Note: {rec['mc_note']}.")
     if r.no_monitor is not None:
         worth = r.no_monitor.value - r.policies.loc[r.policies["kind"] == "POMDP", "cost_per_step"].iloc[0]
         lines.append(f"- Without the condition monitor, the best any policy can do is {r.no_monitor.value:.4f} per "

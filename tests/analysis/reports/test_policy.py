@@ -301,3 +301,29 @@ def test_excess_percentages_against_a_free_reference_are_nan():
     with np.errstate(all="raise"):
         out = excess_table(prob, rows, ref)
     assert out["excess"].iloc[0] == pytest.approx(prob.c_c / 20.0) and np.isnan(out["excess_pct"].iloc[0])
+
+
+def test_monte_carlo_cycles_are_cut_only_for_long_lives():
+    from analysis.reports.policy import MC_STEP_BUDGET, MIN_MC_CYCLES, mc_cycles_for
+    from cbm_pomdp.policies.heuristics import RunToFailure
+
+    for name in ("paper", "pump", "competing"):  # the shipped cases (and reproduce) keep every cycle asked
+        case = example(name)
+        life = evaluate_exact(case.problem, RunToFailure(), case.bank).ecl
+        assert mc_cycles_for(life, 100_000) == (100_000, "")
+    # a life of 600,000 steps (closed form: 1/2e-6 + 1/1e-5): 5e7 / 6e5 = 83 cycles, raised to the floor
+    n, note = mc_cycles_for(600_000.0, 100_000)
+    assert n == MIN_MC_CYCLES and "cut to 100 cycles" in note and "600,000 steps" in note
+    n, note = mc_cycles_for(1000.0, 100_000)
+    assert n == int(MC_STEP_BUDGET // 1000) and "from the 100,000 asked" in note
+
+
+@pytest.mark.slow
+def test_a_report_on_a_long_life_says_it_cut_the_cycles(pump, monkeypatch):
+    import analysis.reports.policy as R
+
+    monkeypatch.setattr(R, "MC_STEP_BUDGET", 500.0)  # the pump's cycles (about 20 steps) count as long now
+    res = policy_report(pump, mc_cycles=CYCLES, time_limit=5.0, seed=3, progress=False)
+    assert res.settings["mc_cycles_asked"] == CYCLES and res.settings["mc_cycles"] == R.MIN_MC_CYCLES
+    assert "Monte Carlo cut to 100 cycles" in res.recommendation["mc_note"]
+    assert set(res.policies["mc_cycles"]) == {R.MIN_MC_CYCLES}
