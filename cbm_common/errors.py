@@ -10,9 +10,11 @@ The ``cbm`` command prints exactly that line to stderr and exits with code 2.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["InputError"]
+__all__ = ["InputError", "nearest"]
 
 
 def _short(value: Any, limit: int = 80) -> str:
@@ -40,3 +42,15 @@ class InputError(ValueError):
         self.value = value
         self.problem = problem
         super().__init__(f"{field}: {problem} (got {_short(value)})")
+
+
+def nearest(name: str, known: Sequence[str]) -> str | None:
+    """The known name that a misspelt ``name`` most likely means, for an "unknown column" message: the
+    same up to case and spaces (``Inspection``, ``inspection ``), else the closest by
+    :func:`difflib.get_close_matches` (``inspected`` -> ``inspection``); ``None`` when none is close."""
+    key = "".join(str(name).split()).lower()
+    for k in known:
+        if key == k.lower():
+            return k
+    hit = difflib.get_close_matches(key, [k.lower() for k in known], n=1, cutoff=0.6)
+    return next((k for k in known if k.lower() == hit[0]), None) if hit else None

@@ -43,6 +43,7 @@ import pandas as pd
 
 from cbm_common import InputError, atomic_output, spawn
 from cbm_common.bank_format import PROB_PREFIX, prob_column
+from cbm_common.errors import nearest
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import SUM_TOL
 from cbm_pomdp.observe.estimation import CLEAN, DEFECT, FAILED_ANY, NO_INSPECTION, Histories
@@ -54,6 +55,8 @@ __all__ = ["LOG_COLUMNS", "MaintenanceLog", "parse_logs", "read_logs", "simulate
 LOG_COLUMNS = ("asset", "cycle", "step", "label", "inspection", "replacement", "cause")
 INSPECTIONS = ("", "clean", "defect")
 REPLACEMENTS = ("", "preventive", "corrective")
+#: The largest step or cycle number (more than any history; an integer of 64 bits holds it exactly).
+MAX_INDEX = 2**31 - 1
 #: How a cycle ends: a failure, a preventive replacement (censored), or still running (right-censored).
 ENDS = ("corrective", "preventive", "running")
 
@@ -137,8 +140,8 @@ def _integers(text: np.ndarray, source: str, col: str) -> np.ndarray:
             x = float(v)
         except ValueError:
             x = np.nan
-        if not (np.isfinite(x) and x.is_integer() and x >= 1):
-            raise InputError(_where(source, i + 2, col), v, "must be an integer >= 1")
+        if not (np.isfinite(x) and x.is_integer() and 1 <= x <= MAX_INDEX):
+            raise InputError(_where(source, i + 2, col), v, f"must be an integer in [1, {MAX_INDEX:,}]")
         out[i] = int(x)
     return out
 
@@ -218,8 +221,13 @@ def parse_logs(frame: pd.DataFrame, problem: CBMProblem, observation: Observatio
     frame = frame.set_axis(cols, axis=1).reset_index(drop=True)
     for c in cols:
         if c not in LOG_COLUMNS and not c.startswith(PROB_PREFIX):
-            raise InputError(_where(source, 1, c), c, f"unknown column (columns: {', '.join(LOG_COLUMNS)}, "
+            near = nearest(c, [*LOG_COLUMNS, *(prob_column(v) for v in labs)])
+            hint = f"the nearest known column is {near!r}; " if near else ""
+            raise InputError(_where(source, 1, c), c, f"unknown column ({hint}columns: {', '.join(LOG_COLUMNS)}, "
                              f"{PROB_PREFIX}<label>)")
+    dup = next((c for k, c in enumerate(cols) if c in cols[:k]), None)
+    if dup is not None:
+        raise InputError(_where(source, 1, dup), dup, "column given twice (which one would count is ambiguous)")
     for c in ("asset", "step"):
         if c not in cols:
             raise InputError(_where(source, 1, c), None, "missing required column")
@@ -336,6 +344,10 @@ def read_logs(path: str | Path, problem: CBMProblem, observation: ObservationMod
         try:
             # utf-8-sig: a spreadsheet's byte-order mark is not part of the first column's name
             frame = pd.read_csv(p, dtype=str, keep_default_na=False, skip_blank_lines=True, encoding="utf-8-sig")
+            # pandas renames a repeated header name (label, label.1): the raw header keeps it for parse_logs
+            raw = pd.read_csv(p, dtype=str, keep_default_na=False, header=None, nrows=1, encoding="utf-8-sig")
+            if raw.shape[1] == frame.shape[1]:
+                frame.columns = [str(c) for c in raw.iloc[0]]
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
             raise InputError("logs", str(p), f"not a readable CSV ({' '.join(str(exc).split())})") from None
     elif suffix in (".parquet", ".pq"):

@@ -41,7 +41,6 @@ from the policy's).
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +51,7 @@ import pandas as pd
 
 from cbm_common import InputError
 from cbm_common.bank_format import prob_column
+from cbm_common.errors import nearest
 from cbm_pomdp.model import ACTION_NAMES, Action
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
@@ -62,6 +62,8 @@ __all__ = ["ACTION_NAMES", "FLEET_COLUMNS", "FleetRows", "check_fleet_columns", 
 SUM_TOL = 1e-6
 #: The columns of a fleet file besides the posterior columns ``p_<label>``.
 FLEET_COLUMNS = ("asset", "step", "label", "inspection", "action")
+#: The largest step number (steps since a renewal; more than any life, and exact as an integer).
+MAX_STEP = 2**31 - 1
 #: Text columns (read as text whatever they hold).
 _TEXT_COLUMNS = ("asset", "label", "inspection", "action")
 
@@ -124,7 +126,7 @@ def check_fleet_columns(columns: Sequence[Any], policy: POMDPPolicy) -> None:
     for c in names:
         if c in known:
             continue
-        near = _nearest(c, known)
+        near = nearest(c, known)
         hint = f"the nearest known column is {near!r}" if near else "no known column is near it"
         raise InputError("fleet", c, f"unknown column ({hint}; the columns are {', '.join(FLEET_COLUMNS)} and "
                          f"the posteriors {', '.join(pcols)})")
@@ -135,17 +137,6 @@ def check_fleet_columns(columns: Sequence[Any], policy: POMDPPolicy) -> None:
     if given and "label" in names:
         raise InputError("fleet", ["label", *given], "give either the label column or the posterior columns "
                          f"{', '.join(pcols)}, not both (which of the two would count is ambiguous)")
-
-
-def _nearest(name: str, known: Sequence[str]) -> str | None:
-    """The known column a misspelt ``name`` most likely means: the same up to case and spaces, else the
-    closest by :func:`difflib.get_close_matches`."""
-    key = "".join(name.split()).lower()
-    for k in known:
-        if key == k.lower():
-            return k
-    hit = difflib.get_close_matches(key, [k.lower() for k in known], n=1, cutoff=0.6)
-    return next((k for k in known if k.lower() == hit[0]), None) if hit else None
 
 
 def _bad(df: pd.DataFrame, i: int, col: str, problem: str, value: Any = None) -> InputError:
@@ -206,9 +197,10 @@ def encode_fleet(policy: POMDPPolicy, df: pd.DataFrame) -> FleetRows:
     if asset.isna().any():
         raise _bad(df, _first(asset.isna().to_numpy()), "asset", "must not be empty")
     stepv = pd.to_numeric(df["step"], errors="coerce").to_numpy(dtype=float)
-    badstep = ~np.isfinite(stepv) | (stepv != np.round(stepv)) | (stepv < 1)
+    with np.errstate(invalid="ignore"):  # NaN (text) and inf compare false: flagged by the first test
+        badstep = ~np.isfinite(stepv) | (stepv != np.round(stepv)) | (stepv < 1) | (stepv > MAX_STEP)
     if badstep.any():
-        raise _bad(df, _first(badstep), "step", "must be an integer >= 1")
+        raise _bad(df, _first(badstep), "step", f"must be an integer in [1, {MAX_STEP:,}]")
     codes, uniq = pd.factorize(asset, sort=False)  # assets in order of first appearance
     same = codes[1:] == codes[:-1]
     if np.all((codes[1:] > codes[:-1]) | (same & (stepv[1:] > stepv[:-1]))):

@@ -173,7 +173,7 @@ def test_a_bad_log_row_names_row_and_column_and_writes_nothing(files, tmp_path):
     def not_a_number(f):
         f.loc[10, "step"] = "ten"
 
-    assert "row 12 (header = row 1), column 'step': must be an integer >= 1" in _bad(files, tmp_path, not_a_number)
+    assert "row 12 (header = row 1), column 'step': must be an integer in [1, 2,147,483,647]" in _bad(files, tmp_path, not_a_number)
 
     def corrective_with_label(f):
         i = int(np.flatnonzero(f["replacement"] == "corrective")[0])
