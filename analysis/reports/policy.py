@@ -36,6 +36,7 @@ import dataclasses
 import math
 import os
 import re
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -56,9 +57,11 @@ __all__ = [
     "PolicyReport",
     "REPORT_KIND",
     "baseline_policy",
+    "best_policy",
     "cost_parts",
     "default_horizon",
     "excess_table",
+    "mc_cycles_for",
     "policy_report",
     "steps_per_year",
 ]
@@ -131,7 +134,7 @@ def excess_table(problem: Any, rows: pd.DataFrame, reference: Mapping[str, Any],
     ``rows`` and ``reference`` hold ``{prefix}_inspections``, ``_preventive``, ``_corrective``, ``_ecc``,
     ``_ecl`` (and ``_operating``) per cycle. Columns: ``policy``, one per cost kind, ``excess`` (their
     sum: the money per step the policy pays beyond the reference) and ``excess_pct`` (of the
-    reference's cost per step).
+    reference's cost per step; NaN when the reference costs nothing per step, as with ``preventive = 0``).
     """
     has_op = bool(np.any(np.asarray(problem.operating) != 0))
     kinds = list(COST_KINDS if has_op else COST_KINDS[:3])
@@ -147,7 +150,8 @@ def excess_table(problem: Any, rows: pd.DataFrame, reference: Mapping[str, Any],
         rec: dict[str, Any] = {"policy": row["policy"]}
         rec.update({k: d[j] for j, k in enumerate(kinds)})
         rec["excess"] = float(d.sum())
-        rec["excess_pct"] = 100.0 * float(d.sum()) / base.sum()
+        total = float(base.sum())  # nothing to compare against when the reference costs nothing
+        rec["excess_pct"] = 100.0 * float(d.sum()) / total if total > 0 else math.nan
         out.append(rec)
     return pd.DataFrame(out, columns=["policy", *kinds, "excess", "excess_pct"])
 
@@ -225,6 +229,33 @@ POLICY_COLUMNS = (
 _SEEDS = ("mc", "pomdp", "no_monitor")
 
 
+#: Simulated steps per policy that a report's Monte Carlo may take: 5e7 steps run in about 3 s for a
+#: heuristic and 25 s for the belief policy (about 17 and 2 million steps per second, measured on one
+#: core of the development machine). A problem whose cycles are so long that the asked cycles would
+#: exceed it gets fewer cycles (never fewer than :data:`MIN_MC_CYCLES`), and the report says so.
+MC_STEP_BUDGET = 5e7
+#: The fewest Monte Carlo cycles per policy when the budget cuts them.
+MIN_MC_CYCLES = 100
+#: Simulated steps per second of the belief policy, the slowest (for the time a cut run would have taken).
+MC_STEPS_PER_S = 2e6
+
+
+def mc_cycles_for(life: float, asked: int) -> tuple[int, str]:
+    """The Monte Carlo cycles per policy for a problem whose expected life (run-to-failure's cycle, the
+    longest any policy's cycle can be on average) is ``life`` steps: ``asked``, or fewer when ``asked``
+    cycles of that length would exceed :data:`MC_STEP_BUDGET` steps; with the note that says why."""
+    if not math.isfinite(life) or life * asked <= MC_STEP_BUDGET:
+        return int(asked), ""
+    n = max(MIN_MC_CYCLES, min(int(asked), int(MC_STEP_BUDGET // life)))
+    if n >= asked:
+        return int(asked), ""
+    hours = life * asked / MC_STEPS_PER_S / 3600.0
+    return n, (f"Monte Carlo cut to {n:,} cycles per policy from the {int(asked):,} asked: a component lasts "
+               f"{life:,.0f} steps on average, and {int(asked):,} cycles would simulate up to {life * asked:.3g} "
+               f"steps per policy (about {hours:,.1f} h); the exact costs and the certified bounds are unaffected, "
+               "the Monte Carlo intervals are wider")
+
+
 def _seed(seed: int, what: str) -> int:
     child = spawn(seed, len(_SEEDS))[_SEEDS.index(what)]
     return int(child.generate_state(1, np.uint32)[0])
@@ -277,21 +308,12 @@ def _pomdp_model(case: MaintenanceCase, etas: Sequence[float]) -> Any:
     return case.with_observation(kind="bins", edges=edges, smoothing=0.0).pomdp
 
 
-def _model_dict(problem: Any) -> dict[str, Any]:
-    """What a policy's optimality depends on: the problem without its step length (a label for reports)."""
-    d = problem.to_dict()
-    d["model"] = {k: v for k, v in d["model"].items() if k != "step"}
-    return d
-
-
 def _load_policy(policy: Any, case: MaintenanceCase) -> Any:
     from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
     pol = POMDPPolicy.load(policy) if isinstance(policy, (str, os.PathLike)) else policy
     where = str(policy) if isinstance(policy, (str, os.PathLike)) else pol.name
-    if _model_dict(pol.problem) != _model_dict(case.problem):
-        raise InputError("policy", where, f"was solved for another problem ({pol.problem!r}), not this config's "
-                         f"({case.problem!r}); solve it for this config or leave the policy file out")
+    pol.check_problem(case.problem, "policy", where)
     # the labels the policy's encoder reads (a bank's posterior columns; the symbols it makes of them, such
     # as argmax x confidence bins, are the policy's own business)
     if tuple(pol.obs.label_names) != tuple(case.bank.labels):
@@ -386,6 +408,13 @@ def policy_report(
 
     with prog.stage("optimise tau and eta (exact)"):
         opt = optimise_families(case)
+        from cbm_pomdp.evaluation.exact import evaluate_exact
+        from cbm_pomdp.policies.heuristics import RunToFailure
+
+        life = float(evaluate_exact(case.problem, RunToFailure(), case.bank).ecl)
+    asked, (mc_cycles, mc_note) = mc_cycles, mc_cycles_for(life, mc_cycles)
+    if mc_note and progress:
+        print(f"note: {mc_note}", file=sys.stderr, flush=True)
     with prog.stage("evaluate the heuristics (exact and Monte Carlo)"):
         entries = _heuristic_entries(opt)
         if base_pol is None:
@@ -419,6 +448,7 @@ def policy_report(
         given = "policy file" if from_file else "given policy"
         rec = _recommend(table, base_pol.name, lower, upper, rel_gap, h, case.problem.step)
         rec["solver_status"] = sol.status.value if sol is not None else given
+        rec["mc_note"] = mc_note or None
         if sol is not None and not sol.success:
             rec["reason"] += (f" (the solver stopped with status {sol.status.value} before its gap; its bounds are "
                               "still certified, only wider)")
@@ -427,7 +457,8 @@ def policy_report(
     timings = pd.DataFrame(prog.timings)
     timings.loc[len(timings)] = {"stage": "total", "seconds": time.perf_counter() - t_start}
     settings = {"solver": solver if sol is not None else given, "time_limit_s": float(time_limit),
-                "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "seed": int(seed), "horizon": h,
+                "rel_gap": float(rel_gap), "mc_cycles": int(mc_cycles), "mc_cycles_asked": int(asked),
+                "seed": int(seed), "horizon": h,
                 "policy_file": str(policy) if from_file else None}
     out = PolicyReport(case=case, policies=table, bounds=bounds, excess=excess, curves=_curves(opt),
                        problem_table=_problem_table(case.problem), observation_table=_observation_table(case),
@@ -558,8 +589,9 @@ def _bounds(table: pd.DataFrame, lower: float, upper: float, sol: Any, pol: Any,
                      "upper": float(no_monitor.upper), "status": no_monitor.status.value,
                      "seconds": float(no_monitor.wall_time_s)})
     heur = table.loc[table["role"].isin(["optimised", "no parameter"])]
-    best = heur.loc[heur["cost_per_step"].idxmin()]
-    rows.append({"quantity": f"best heuristic: {best['policy']}", "method": "exact", "value": best["cost_per_step"],
+    best, tied = best_policy(heur)
+    what = f"best heuristic: {best['policy']}" + (f" (tied with {', '.join(tied[1:])})" if len(tied) > 1 else "")
+    rows.append({"quantity": what, "method": "exact", "value": best["cost_per_step"],
                  "lower": best["cost_per_step"], "upper": best["cost_per_step"], "status": "exact",
                  "seconds": math.nan})
     b = table.loc[table["baseline"]].iloc[0]
@@ -568,13 +600,43 @@ def _bounds(table: pd.DataFrame, lower: float, upper: float, sol: Any, pol: Any,
     return pd.DataFrame(rows)
 
 
+#: Policies whose costs per step differ by at most this much (relative) tie: the simpler one is named.
+TIE_RTOL = 1e-9
+#: The heuristics from the simplest to run to the most demanding: run-to-failure needs nothing, an age
+#: replacement a clock, a periodic inspection a clock and an inspector, the condition rules the monitor.
+SIMPLICITY = ("RTF", "TBR", "TBI", "CBR0", "CBR1", "CBR2")
+
+
+def best_policy(rows: pd.DataFrame) -> tuple[pd.Series, list[str]]:
+    """The cheapest row of ``rows`` (``cost_per_step``), ties going to the simpler policy.
+
+    Costs within :data:`TIE_RTOL` (relative) of the cheapest tie: where run-to-failure is optimal, a TBR
+    with a period longer than any life costs the same to 1e-15, and the rule that needs nothing is the
+    one to run. Returns the row and the names of every tied policy (the row's first; one name: no tie).
+    """
+    cost = rows["cost_per_step"].to_numpy(dtype=float)
+    g = float(np.nanmin(cost))
+    tied = rows.loc[np.abs(cost - g) <= TIE_RTOL * abs(g)]
+    rank = [SIMPLICITY.index(k) if k in SIMPLICITY else len(SIMPLICITY) for k in tied["kind"]]
+    order = np.argsort(rank, kind="stable")
+    names = list(dict.fromkeys(str(n) for n in tied["policy"].iloc[order]))
+    return tied.iloc[int(order[0])], names
+
+
+def _tie_note(names: list[str]) -> str:
+    if len(names) < 2:
+        return ""
+    return (f"; a tie: {', '.join(names)} cost the same per step (to {TIE_RTOL:g} relative), and the simplest, "
+            f"{names[0]}, is named")
+
+
 def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, rel_gap: float, horizon: int,
                step: str | None) -> dict[str, Any]:
     """The recommended policy and the savings against the baseline (see ``docs/report.md``)."""
     base = table.loc[table["policy"] == base_name].iloc[0]
     p = table.loc[table["kind"] == "POMDP"].iloc[0]
     heur = table.loc[~table["kind"].isin(["POMDP", "Oracle"])]  # every rule one could run instead, RTF included
-    best = heur.loc[heur["cost_per_step"].idxmin()]
+    best, tied = best_policy(heur)
     g_best = float(best["cost_per_step"])
     tol = max(upper - lower, rel_gap * abs(upper)) if math.isfinite(upper) and math.isfinite(lower) else -math.inf
     simple = math.isfinite(lower) and g_best - lower <= tol
@@ -582,12 +644,13 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
         rec, kind = best, str(best["kind"])
         why = (f"{best['policy']} costs {g_best:.4f} per step, within the certified gap of the optimum "
                f"(optimal cost in [{lower:.4f}, {upper:.4f}]): the belief policy cannot be shown to save more, "
-               "and a fixed rule is simpler to run")
+               f"and a fixed rule is simpler to run{_tie_note(tied)}")
         cert = (float(base["cost_per_step"]) - g_best,) * 2
     else:
         rec, kind = p, "POMDP"
         why = (f"the POMDP policy's certified cost is at most {upper:.4f} per step; the best heuristic, "
-               f"{best['policy']}, costs {g_best:.4f}, which is {g_best - upper:.4f} more than that bound")
+               f"{best['policy']}, costs {g_best:.4f}, which is {g_best - upper:.4f} more than that bound"
+               f"{_tie_note(tied)}")
         cert = (float(base["cost_per_step"]) - upper, float(base["cost_per_step"]) - lower)
     b = float(base["cost_per_step"])
     s = b - float(rec["cost_per_step"])
@@ -602,6 +665,7 @@ def _recommend(table: pd.DataFrame, base_name: str, lower: float, upper: float, 
         "saving_horizon_certified": [c * horizon for c in cert], "saving_horizon_mc95": [c * horizon for c in mc],
         "step": step, "steps_per_year": per_year, "optimal_cost_bounds": [lower, upper],
         "best_heuristic": str(best["policy"]), "best_heuristic_cost_per_step": g_best,
+        "best_heuristic_tie": tied if len(tied) > 1 else [],
     }
     if per_year is not None:
         out.update(saving_per_year=s * per_year, saving_per_year_certified=[c * per_year for c in cert],
