@@ -470,6 +470,9 @@ class EnvelopeModel:
     @staticmethod
     def load_ood(path) -> KNNTerm:
         """Read a file written by :meth:`save_ood`."""
+        if not Path(path).is_file():
+            raise InputError("diagnosis.ood", Path(path).name, "file not found beside the config (cbm calibrate "
+                             "writes it next to machine.toml: copy both)")
         try:
             with np.load(path, allow_pickle=False) as z:
                 return KNNTerm(z["reference"], z["mean"], z["std"], False, float(z["scale"]))

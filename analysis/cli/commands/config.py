@@ -35,7 +35,8 @@ def observation_table(case: Any, raw: dict[str, Any] | None = None) -> dict[str,
 def checked_config(doc: Any) -> dict[str, Any]:
     """Every section of a config document checked by the stage that owns it, as ``cbm config show``
     prints it: the decision sections and ``[observation]`` with defaults filled in, the simulator's
-    sections (for a general chain only those the file has), ``[fit]`` and ``[psa]`` as written.
+    sections (for a general chain only those the file has), ``[fit]``, ``[psa]`` and ``[diagnosis]`` as
+    written (the last read as ``cbm diagnose --method envelope`` reads it, its OOD file included).
     Raises :class:`~cbm_common.InputError` naming the first bad entry."""
     from analysis.cli.inputs import load_case
     from analysis.psa.draws import parse_psa
@@ -52,7 +53,11 @@ def checked_config(doc: Any) -> dict[str, Any]:
     read_fit(doc, case)  # [fit] and [psa]: checked as `cbm psa` reads them, printed as written
     if "psa" in doc:
         parse_psa(doc, case)
-    return {**tables, **sim, **{k: doc[k] for k in ("fit", "psa") if k in doc}}
+    if "diagnosis" in doc:
+        from diagnostics.envelope import load_envelope
+
+        load_envelope(doc)
+    return {**tables, **sim, **{k: doc[k] for k in ("fit", "psa", "diagnosis") if k in doc}}
 
 
 def register(app: typer.Typer) -> None:
@@ -71,7 +76,8 @@ def register(app: typer.Typer) -> None:
         they differ from the defaults, and [observation] (kind, labels, the state each label stands
         for, the confusion matrix). The simulator's [bearing] and [operation] are added for the
         paper's states or when the file has them, [transfer]/[background] when the file has them, and
-        [fit] (written by `cbm fit`) and [psa] (checked as `cbm psa` reads it) as the file has them.
+        [fit] (written by `cbm fit`), [psa] (checked as `cbm psa` reads it) and [diagnosis] (written by
+        `cbm calibrate`, checked as `cbm diagnose` reads it) as the file has them.
         Any error of the file is one line naming the field (exit code 2). --example NAME prints a
         shipped example as it is (save it, edit it, pass it as --config).
         """

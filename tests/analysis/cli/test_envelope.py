@@ -119,3 +119,22 @@ def test_the_envelope_method_needs_its_machine_file(site, tmp_path):
     res = runner.invoke(app, ["diagnose", "--method", "envelope", "--config", str(tmp_path / "plain.toml"),
                               "--data", str(site / "test.npz"), "--out", str(tmp_path / "b.csv")])
     one_line_error(res, "[diagnosis]")
+
+
+def test_config_show_checks_a_calibrated_machine_and_prints_its_diagnosis(site, tmp_path):
+    """``cbm config show`` reads [diagnosis] as ``cbm diagnose`` does: printed as written when it reads,
+    one line naming the key when a value is broken or the OOD file it names is missing."""
+    import shutil
+    import tomllib
+
+    res = runner.invoke(app, ["config", "show", "--config", str(site / "machine.toml")])
+    assert res.exit_code == 0, res.output
+    shown = tomllib.loads(res.stdout)
+    assert shown["diagnosis"] == tomllib.loads((site / "machine.toml").read_text())["diagnosis"]
+    lone = tmp_path / "machine.toml"
+    shutil.copy(site / "machine.toml", lone)  # without its OOD file beside it
+    res = runner.invoke(app, ["config", "show", "--config", str(lone)])
+    one_line_error(res, "diagnosis.ood", "file not found", "machine_envelope_ood.npz")
+    (tmp_path / "typo.toml").write_text((site / "machine.toml").read_text().replace("n_harmonics", "n_harmonic"))
+    res = runner.invoke(app, ["config", "show", "--config", str(tmp_path / "typo.toml")])
+    one_line_error(res, "diagnosis", "n_harmonic")

@@ -186,13 +186,15 @@ def test_the_fitted_config_and_the_checked_copy_have_the_one_layout(tmp_path):
 def test_the_python_example_of_the_configuration_docs_runs(tmp_path, monkeypatch):
     doc = (Path(__file__).resolve().parents[3] / "docs" / "configuration.md").read_text(encoding="utf-8")
     block = doc.split("## From Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
-    (tmp_path / "case.toml").write_text(PUMP + "\n[operation]\nfs_hz = 48000.0\n")
+    from simulator.config import Operation
+
     monkeypatch.chdir(tmp_path)
     scope: dict = {}
-    exec(compile(block, "configuration.md", "exec"), scope)  # the project's own docs
+    exec(compile(block, "configuration.md", "exec"), scope)  # the project's own docs (it writes the pump example)
     assert scope["case"].problem.states == ("new", "worn", "severe", "failed")
-    assert scope["operation"].fs_hz == 48000.0 and dict(scope["doc"])["operation"] == {"fs_hz": 48000.0}
+    assert scope["operation"] == Operation() and "operation" not in scope["doc"]  # defaults where absent
     assert scope["text"] == "# my costs\n\n[costs]\npreventive = 10.0\n"
+    assert tomllib.loads((tmp_path / "my_costs.toml").read_text()) == {"costs": {"preventive": 10.0}}
 
 
 # ---------------------------------------------------------------------- every section, any values
@@ -306,4 +308,6 @@ def test_the_full_config_is_valid():
     from analysis.cli.commands.config import checked_config
 
     checked = checked_config(parse_config(_FULL))
-    assert set(checked) == set(SECTIONS) - {"bearing", "objective"} and checked["fit"]["n_assets"] == 40
+    # every section but [bearing] and [objective] (defaults, so not printed) and [diagnosis] (it needs cbm
+    # calibrate's OOD file beside the config: tests/analysis/cli/test_envelope.py shows a calibrated one)
+    assert set(checked) == set(SECTIONS) - {"bearing", "objective", "diagnosis"} and checked["fit"]["n_assets"] == 40

@@ -91,7 +91,7 @@ def test_time_limit_exit_1_keeps_bounds(tiger_file):
     assert res.exit_code == 1
     d = json.loads(res.stdout)
     assert d["status"] == "time_limit" and d["success"] is False
-    assert d["lower_bound"] <= 19.3714 <= d["upper_bound"]
+    assert d["lower_bound"] <= 19.37137 + 1e-5 and d["upper_bound"] >= 19.37137 - 1e-5  # V*(b0), 5 d.p.
 
 
 def test_bad_arguments_exit_2(tiger_file, tmp_path):
