@@ -11,7 +11,7 @@ Files: ``errors.py`` (:class:`InputError`), ``atomic.py``, ``seeding.py``, ``ban
 ``writer.py``: :mod:`cbm_common.config`).
 """
 
-from cbm_common.atomic import atomic_output, check_distinct, check_writable
+from cbm_common.atomic import atomic_output, check_distinct, check_once, check_writable
 from cbm_common.errors import InputError
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "as_seed_sequence",
     "atomic_output",
     "check_distinct",
+    "check_once",
     "check_writable",
     "spawn",
 ]

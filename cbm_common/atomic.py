@@ -14,7 +14,7 @@ from pathlib import Path
 
 from cbm_common.errors import InputError
 
-__all__ = ["atomic_output", "check_distinct", "check_writable", "default_mode"]
+__all__ = ["atomic_output", "check_distinct", "check_once", "check_writable", "default_mode"]
 
 
 def default_mode(directory: bool = False) -> int:
@@ -62,6 +62,20 @@ def check_distinct(out: str | os.PathLike, inputs: dict[str, str | os.PathLike |
     for name, path in inputs.items():
         if path is not None and _same_file(target, Path(path)):
             raise InputError(field, str(out), f"must not overwrite {name} (it is the same file)")
+
+
+def check_once(paths: list[str | os.PathLike], field: str) -> None:
+    """Refuse an input file given twice (``--merge a.npz --merge a.npz``), by any spelling or link.
+
+    Raises :class:`InputError` naming ``field`` and the second spelling, before any file is read.
+    """
+    seen: list[Path] = []
+    for path in paths:
+        p = Path(path)
+        for q in seen:
+            if _same_file(p, q):
+                raise InputError(field, str(path), f"is given twice (the same file as {str(q)!r})")
+        seen.append(p)
 
 
 @contextlib.contextmanager

@@ -120,11 +120,19 @@ def plan(
     """
     rng = rng or np.random.default_rng(0)
     lo, hi = width_range_mm
-    if not (0 < lo <= hi):
-        raise InputError("width_range_mm", width_range_mm, "must satisfy 0 < low <= high")
+    if not (0 < lo <= hi and math.isfinite(hi)):
+        raise InputError("width_range_mm", width_range_mm, "must satisfy 0 < low <= high, finite (mm)")
     plo, phi = position_range_deg
-    if not plo <= phi:
-        raise InputError("position_range_deg", position_range_deg, "must satisfy low <= high")
+    if not (plo <= phi and math.isfinite(plo) and math.isfinite(phi)):
+        raise InputError("position_range_deg", position_range_deg, "must satisfy low <= high, both finite (deg)")
+    if protocol == "paper-train":  # the paper's grid of widths and positions: a range would be ignored
+        for name, value, default in (("width_range_mm", width_range_mm, (0.3, 0.8)),
+                                     ("position_range_deg", position_range_deg, (-90.0, 90.0)),
+                                     ("depth_range_m", depth_range_m, None)):
+            if (None if value is None else tuple(float(v) for v in value)) != default:
+                raise InputError(name, value, "paper-train puts its dents on the paper's grid of widths "
+                                 f"{PAPER_WIDTHS_MM} mm and positions {PAPER_POSITIONS_DEG} deg; random ranges "
+                                 "apply to paper-test and random")
     if depth_range_m is not None:
         dlo, dhi = depth_range_m
         if not (0 < dlo <= dhi and np.isfinite(dhi)):

@@ -134,6 +134,10 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
     if sig.ndim != 3 or sig.shape[1] not in (1, 2) or sig.dtype != np.float32:
         raise InputError("signals.signals", f"{sig.dtype}{sig.shape}", "must be float32 of shape (N, C, T), C = 1 or 2")
     n = sig.shape[0]
+    finite = np.isfinite(sig).all(axis=(1, 2))
+    if not finite.all():  # a NaN or inf sample would pass every later step until training refuses it
+        raise InputError("signals.signals", str(p), f"signal {int(np.argmin(finite))} holds a non-finite sample "
+                         "(NaN or inf)")
     for k in (*_STR_COLUMNS, *_INT_COLUMNS, *_FLOAT_COLUMNS):
         if data[k].shape != (n,):
             raise InputError(f"signals.{k}", data[k].shape, f"must have shape ({n},)")

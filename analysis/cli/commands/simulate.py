@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -21,6 +22,8 @@ def _pair(text: str | None, field: str, factor: float = 1.0) -> tuple[float, flo
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
         raise InputError(field, text, "must be two comma-separated numbers LOW,HIGH") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise InputError(field, text, "needs finite numbers LOW,HIGH")
     if not lo <= hi:
         raise InputError(field, text, "needs LOW <= HIGH")
     return lo * factor, hi * factor
@@ -134,7 +137,7 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             from analysis.cli.inputs import read_config
-            from cbm_common import InputError, check_writable
+            from cbm_common import InputError, check_distinct, check_once, check_writable
             from simulator.config import Operation, load_config
             from simulator.dataset import merge as merge_banks
             from simulator.dataset import simulate as run
@@ -152,6 +155,8 @@ def register(app: typer.Typer) -> None:
                 for name, value in (("--protocol", protocol), ("--defect", defect), ("--n", n), ("--config", config)):
                     if value is not None:
                         raise InputError(name, value, "--merge joins existing banks; it simulates nothing")
+                check_once(merge, "--merge")
+                check_distinct(out, {f"--merge {p}": p for p in merge}, "--out")
                 bank = merge_banks([load_signals(p) for p in merge], [str(p) for p in merge])
                 bank.write(out)
                 typer.echo(f"wrote {len(bank)} signals from {len(merge)} banks to {out}")
@@ -201,6 +206,9 @@ def register(app: typer.Typer) -> None:
                 if value is not None:
                     if protocol is None:
                         raise InputError(name, text, "applies to a protocol's random dents (give --protocol)")
+                    if protocol == "paper-train" and key != "severity_range":
+                        raise InputError(name, text, "paper-train puts its dents on the paper's grid of widths "
+                                         "and positions; random dents are paper-test's and random's")
                     ranges[key] = value
             bank = run(protocol, n=n, defect=single, geometry=geometry,
                        operation=operation, seed=seed, workers=workers, mix=shares,

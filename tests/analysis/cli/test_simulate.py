@@ -169,3 +169,59 @@ def test_severity_range_matches_the_library_and_is_checked(tmp_path):
     assert np.allclose(bank.meta["severity"], lib.meta["severity"]) and np.all(bank.meta["severity"] > 1.15)
     res = runner.invoke(app, [*args[:-4], "--severity-range", "0.5,2", "--out", str(tmp_path / "bad.npz")])
     assert res.exit_code == 2 and "--severity-range" in res.stderr and not (tmp_path / "bad.npz").exists()
+
+
+# ---------------------------------------------------------------------- what would be ignored or corrupt
+@pytest.mark.parametrize("args, flag", [
+    (["--protocol", "paper-train", "--position-range", "-10,10"], "--position-range"),
+    (["--protocol", "paper-train", "--width-range", "0.3,0.4"], "--width-range"),
+    (["--protocol", "paper-train", "--depth-range", "1,20"], "--depth-range"),
+    (["--protocol", "random", "--n", "4", "--position-range", "-inf,inf"], "--position-range"),
+    (["--protocol", "paper-test", "--width-range", "0.3,nan"], "--width-range"),
+])
+def test_ranges_that_would_be_ignored_or_overflow_are_refused(tmp_path, args, flag):
+    from tests.analysis.cli._cli import one_line_error
+
+    out = tmp_path / "x.npz"
+    one_line_error(runner.invoke(app, ["simulate", "--out", str(out), *args, *SHORT]), flag)
+    assert not out.exists()
+
+
+def test_the_library_refuses_ranges_paper_train_would_ignore():
+    from cbm_common import InputError
+    from simulator.dataset import plan
+
+    with pytest.raises(InputError, match="position_range_deg"):
+        plan("paper-train", position_range_deg=(-10.0, 10.0))
+    with pytest.raises(InputError, match="position_range_deg"):
+        plan("random", n=4, position_range_deg=(-np.inf, np.inf))
+    assert len(plan("paper-train", position_range_deg=(-90.0, 90.0))) == 270  # the default: nothing ignored
+
+
+def test_merge_refuses_a_file_twice_its_own_output_and_non_finite_signals(tmp_path):
+    from tests.analysis.cli._cli import one_line_error
+
+    a = tmp_path / "a.npz"
+    assert runner.invoke(app, ["simulate", "--n", "2", "--out", str(a), *SHORT]).exit_code == 0
+    before = a.read_bytes()
+    out = tmp_path / "m.npz"
+    # the same file under another spelling, and through a link
+    link = tmp_path / "link.npz"
+    link.symlink_to(a)
+    for second in (tmp_path / "." / "a.npz", link):
+        one_line_error(runner.invoke(app, ["simulate", "--merge", str(a), "--merge", str(second), "--out", str(out)]),
+                       "--merge", "twice")
+        assert not out.exists()
+    b = tmp_path / "b.npz"
+    assert runner.invoke(app, ["simulate", "--n", "2", "--seed", "1", "--out", str(b), *SHORT]).exit_code == 0
+    one_line_error(runner.invoke(app, ["simulate", "--merge", str(b), "--merge", str(a), "--out", str(a)]),
+                   "--out", "must not overwrite")
+    assert a.read_bytes() == before
+    z = dict(np.load(a))
+    z["signals"] = z["signals"].copy()
+    z["signals"][1, 0, 3] = np.nan
+    bad = tmp_path / "nan.npz"
+    np.savez(bad, **z)
+    line = one_line_error(runner.invoke(app, ["simulate", "--merge", str(a), "--merge", str(bad), "--out", str(out)]),
+                          "nan.npz", "non-finite")
+    assert "signal 1" in line and not out.exists()
