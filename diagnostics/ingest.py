@@ -46,6 +46,7 @@ window, or a rate whose Nyquist frequency lies below the model's cut-off, is an 
 from __future__ import annotations
 
 import math
+import os
 import zipfile
 from dataclasses import dataclass, replace
 from fractions import Fraction
@@ -57,6 +58,7 @@ from scipy.io import loadmat
 from scipy.signal import resample_poly
 
 from cbm_common import InputError
+from cbm_common.errors import nearest
 from diagnostics.features import FeatureSpec
 
 __all__ = ["CLASS_NAMES", "MANIFEST_COLUMNS", "UNITS", "ManifestEntry", "Recordings", "Windows", "encode_labels",
@@ -612,24 +614,36 @@ def read_manifest(path: str | Path) -> list[ManifestEntry]:
     if not p.is_file():
         raise InputError("manifest", str(p), "file not found")
     try:
-        df = pd.read_csv(p, dtype=str, keep_default_na=False, skipinitialspace=True)
+        df = pd.read_csv(p, dtype=str, header=None, keep_default_na=False, skipinitialspace=True)
     except (ValueError, OSError, UnicodeDecodeError) as exc:
         raise InputError("manifest", str(p), f"not a readable CSV ({' '.join(str(exc).split())[:120]})") from None
-    df.columns = [str(c).strip().lower() for c in df.columns]
-    unknown = [c for c in df.columns if c not in MANIFEST_COLUMNS]
-    if unknown:
-        raise InputError("manifest", unknown[0], f"unknown column (allowed: {', '.join(MANIFEST_COLUMNS)})")
+    names = [str(c).strip().lower() for c in df.iloc[0]] if len(df) else []
+    df = df.iloc[1:].reset_index(drop=True)  # the header as written (pandas would rename a repeated one)
+    for k, c in enumerate(names):
+        if c not in MANIFEST_COLUMNS:
+            near = nearest(c, MANIFEST_COLUMNS)
+            raise InputError("manifest", c, "unknown column" + (f" (did you mean {near!r}?)" if near else "")
+                             + f" (allowed: {', '.join(MANIFEST_COLUMNS)})")
+        if c in names[:k]:
+            raise InputError("manifest", c, "column given twice (which one counts would be a guess)")
+    df.columns = names
     if "path" not in df.columns:
         raise InputError("manifest", str(p), "needs a 'path' column")
     if len(df) == 0:
         raise InputError("manifest", str(p), "lists no recordings")
     out = []
+    seen: dict[tuple[str, str | None], int] = {}  # (resolved file, var) -> row: one recording listed once
     for i, r in enumerate(df.to_dict("records")):
         where = f"manifest row {i}"
         rel = _cell(r.get("path"))
         if rel is None:
             raise InputError(f"{where}.path", "", "is empty")
         f = Path(rel) if Path(rel).is_absolute() else p.parent / rel
+        key = (os.path.realpath(f), _cell(r.get("var")))
+        if key in seen:
+            raise InputError(f"{where}.path", rel, f"lists the same recording as row {seen[key]} (each recording "
+                             "once: twice would give it twice the weight in the bank)")
+        seen[key] = i
         nums = {}
         for key in ("fs", "rpm"):
             v = _cell(r.get(key))

@@ -71,3 +71,58 @@ def test_model_config_fuzz(model_dir, key, value):
             assert "\n" not in str(exc)
     finally:
         cfg_path.write_text(original)
+
+
+# ---------------------------------------------------------------------- manifests
+MANIFEST_NAMES = st.sampled_from(["path", "var", "fs", "fs_var", "rpm", "unit", "label", "Path", "path ", " fs",
+                                  "speed", "path", "", "fs_hz", "labels", "é"])
+MANIFEST_CELLS = st.one_of(
+    st.sampled_from(["r0.npy", "r1.npy", "./r0.npy", "missing.npy", "r0.csv", "", "1000", "2e4", "-5", "0", "nan",
+                     "inf", "1e308", "x", "g", "G", "m/s2", "mm/s", "H", "o", "Z", '"a,b"', "s.x", "..", "/"]),
+    st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=6))
+
+
+@st.composite
+def manifest_bytes(draw):
+    """A manifest near a valid one (header path,fs,label and rows of two small recordings), with names and
+    cells replaced by fuzz, or raw bytes that are no text at all."""
+    if draw(st.integers(0, 9)) == 0:
+        return draw(st.binary(max_size=64))
+    head = ["path", "fs", "label"]
+    rows = [[f"r{i}.npy", "1000", "H"] for i in range(draw(st.integers(0, 3)))]
+    for _ in range(draw(st.integers(0, 4))):
+        if rows and draw(st.booleans()):
+            rows[draw(st.integers(0, len(rows) - 1))][draw(st.integers(0, 2))] = draw(MANIFEST_CELLS)
+        else:
+            head[draw(st.integers(0, 2))] = draw(MANIFEST_NAMES)
+    text = "\n".join(",".join(r) for r in [head, *rows]) + "\n"
+    return text.encode(draw(st.sampled_from(["utf-8", "latin-1"])), errors="replace")
+
+
+@pytest.mark.filterwarnings("error")
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(manifest_bytes())
+def test_manifest_reader_gives_entries_or_one_input_error_never_a_warning(tmp_path_factory, raw):
+    from diagnostics.ingest import CLASS_NAMES, read_manifest
+
+    tmp = tmp_path_factory.mktemp("man")
+    for i in range(2):
+        np.save(tmp / f"r{i}.npy", np.random.default_rng(i).normal(size=(1, 400)))
+    (tmp / "m.csv").write_bytes(raw)
+    try:
+        entries = read_manifest(tmp / "m.csv")
+    except InputError as exc:
+        assert "\n" not in str(exc) and str(exc).strip()
+        return
+    assert entries
+    keys = [(str(e.path.resolve()), e.var) for e in entries]
+    assert len(set(keys)) == len(keys)  # one recording listed once
+    for e in entries:
+        assert e.fs_hz is None or (np.isfinite(e.fs_hz) and e.fs_hz > 0)
+        assert e.label is None or e.label in CLASS_NAMES
+        try:
+            rec = e.read()
+        except InputError as exc:
+            assert str(exc).startswith(f"manifest row {e.row}") and "\n" not in str(exc)
+            continue
+        assert rec.signals.ndim == 3 and np.all(np.isfinite(rec.signals))

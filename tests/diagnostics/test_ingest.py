@@ -258,6 +258,24 @@ def test_manifest_rows_read_with_their_own_settings(tmp_path):
         read_manifest(tmp_path / "bad2.csv")
 
 
+def test_a_manifest_listing_one_recording_twice_is_refused_naming_the_row(tmp_path):
+    from diagnostics.ingest import read_manifest
+
+    np.save(tmp_path / "a.npy", X)
+    savemat(tmp_path / "b.mat", {"x": X.T, "y": X.T})
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "link.npy").symlink_to(tmp_path / "a.npy")
+    for twice in ("a.npy", "./a.npy", "sub/../a.npy", str(tmp_path / "a.npy"), "link.npy"):
+        rows = [("a.npy", "", 1000, "", "", ""), ("b.mat", "x", 1000, "", "", ""), (twice, "", 1000, "", "", "")]
+        (tmp_path / "m.csv").write_text(_manifest_text(rows))
+        with pytest.raises(InputError, match="manifest row 2.path.*same recording as row 0"):
+            read_manifest(tmp_path / "m.csv")
+    # two variables of one .mat file are two recordings
+    rows = [("b.mat", "x", 1000, "", "", ""), ("b.mat", "y", 1000, "", "", "")]
+    (tmp_path / "m.csv").write_text(_manifest_text(rows))
+    assert [e.name for e in read_manifest(tmp_path / "m.csv")] == ["b.mat:x", "b.mat:y"]
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from(["", "1000", "-5", "nan", "x", "2e4"]),
                           st.sampled_from(["", "1750", "0", "abc"]),
@@ -268,7 +286,8 @@ def test_manifest_parser_property(tmp_path_factory, rows):
     from diagnostics.ingest import read_manifest
 
     tmp = tmp_path_factory.mktemp("man")
-    (tmp / "m.csv").write_text(_manifest_text([("r.npy", "", fs, rpm, unit, lab) for fs, rpm, unit, lab in rows]))
+    (tmp / "m.csv").write_text(_manifest_text([(f"r{i}.npy", "", fs, rpm, unit, lab)
+                                               for i, (fs, rpm, unit, lab) in enumerate(rows)]))
     try:
         entries = read_manifest(tmp / "m.csv")
     except InputError as exc:
