@@ -45,7 +45,7 @@ from cbm_common.config import write_config
 from diagnostics.ingest import Recordings, shaft_speed_rpm
 
 __all__ = ["FLOOR_QUANTILE", "MAX_RESONANCES", "MIN_PEAK_RATIO", "MIN_RESONANCE_HZ", "SMOOTH_HZ", "Calibration",
-           "calibrate", "calibrate_envelope", "lowest_rate", "write_machine"]
+           "calibrate", "calibrate_envelope", "check_rpm", "lowest_rate", "write_machine"]
 
 #: Resonances are searched above this frequency (Hz): below it lies the bearing's own contact resonance.
 MIN_RESONANCE_HZ = 1500.0
@@ -172,7 +172,22 @@ def lowest_rate(recordings: Sequence[Recordings]) -> list[Recordings]:
             replace(r, signals=resample(r.signals, r.fs_hz, fs), fs_hz=fs) for r in recs]
 
 
-def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Calibration:
+def check_rpm(rpm: float, fs_hz: float, field: str = "rpm", geometry=None) -> float:
+    """A shaft speed (rpm) that ``cbm simulate`` will accept in the machine file at rate ``fs_hz`` (Hz):
+    finite, > 0 and below the simulator's aliasing limit (:func:`simulator.signal.check_speed`, with
+    ``geometry`` or the default bearing). Raises :class:`InputError` naming ``field``; returns the speed."""
+    from simulator.config import Operation
+    from simulator.geometry import BearingGeometry
+    from simulator.signal import check_speed
+
+    if isinstance(rpm, bool) or not isinstance(rpm, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(rpm) and rpm > 0):
+        raise InputError(field, rpm, "shaft speed must be a positive finite number (rpm)")
+    check_speed(float(rpm), geometry or BearingGeometry(), Operation(fs_hz=float(fs_hz)), field)
+    return float(rpm)
+
+
+def calibrate(recordings: Sequence[Recordings], rpm: float | None = None, geometry=None) -> Calibration:
     """Fit the machine model to healthy recordings (see the module docstring).
 
     Parameters
@@ -182,10 +197,16 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
         to it (:func:`lowest_rate`).
     rpm:
         Shaft speed (rpm) of every recording; default: their ``speed_rpm``/``rpm`` metadata if any.
+        Checked by :func:`check_rpm` (the machine file must be one that ``cbm simulate`` reads).
+    geometry:
+        The bearing (:class:`simulator.BearingGeometry`) whose ball-pass rate bounds the speed
+        (default: the simulator's bearing).
     """
 
     recs = lowest_rate(recordings)
     fs = recs[0].fs_hz
+    if rpm is not None:
+        check_rpm(rpm, fs, "rpm", geometry)
     for r in recs:
         if r.labels is not None and np.any(r.labels != 0):
             raise InputError("healthy", r.source, "holds recordings not labelled H (calibrate on healthy data)")
@@ -199,7 +220,7 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None) -> Cal
         psds.append(p.reshape(-1, p.shape[-1]))
         rms.extend(np.sqrt(np.mean((x - x.mean(axis=-1, keepdims=True)) ** 2, axis=(1, 2))).tolist())
         s = shaft_speed_rpm(r) if rpm is None else np.full(r.n, float(rpm))
-        speeds.append(None if s is None else float(np.median(s)))
+        speeds.append(None if s is None else check_rpm(float(np.median(s)), fs, f"{r.source} speed", geometry))
     psd = np.concatenate(psds).mean(axis=0)
     df = f[1] - f[0]
     smooth = _running_median(psd, int(SMOOTH_HZ / df))

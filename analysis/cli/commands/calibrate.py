@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
         with handle_errors():
             from cbm_common import InputError, check_writable
             from diagnostics.calibrate import calibrate as fit
-            from diagnostics.calibrate import write_machine
+            from diagnostics.calibrate import check_rpm, write_machine
             from diagnostics.ingest import read_manifest, read_recordings
 
             check_writable(out, "--out")
@@ -82,15 +82,22 @@ def register(app: typer.Typer) -> None:
             else:
                 recs = [read_recordings(p, fs_hz=fs, var=var, fs_var=fs_var, unit=unit) for p in healthy]
                 sources = [str(p) for p in healthy]
-            cal = fit(recs, rpm=rpm)
             model = geometry = None
+            if config is not None:
+                from simulator.config import load_config
+
+                geometry, operation = load_config(config)
+            if manifest is not None:  # each row's speed, as simulate will read the machine file's
+                low = min(r.fs_hz for r in recs)
+                for e in entries:
+                    if e.rpm is not None:
+                        check_rpm(e.rpm, low, f"manifest row {e.row}.rpm", geometry)
+            cal = fit(recs, rpm=rpm, geometry=geometry)
             if config is not None:
                 from analysis.cli.commands.simulate import _pair
                 from diagnostics.calibrate import calibrate_envelope
                 from diagnostics.envelope import EnvelopeSettings
-                from simulator.config import load_config
 
-                geometry, operation = load_config(config)
                 labels = tuple(v.strip().upper() for v in classes.split(",") if v.strip())
                 pair = _pair(band, "--band", 1.0)
                 model = calibrate_envelope(recs, cal, geometry, operation=operation, window_s=window,
