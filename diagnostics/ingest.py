@@ -638,6 +638,8 @@ def read_manifest(path: str | Path) -> list[ManifestEntry]:
         rel = _cell(r.get("path"))
         if rel is None:
             raise InputError(f"{where}.path", "", "is empty")
+        if "\x00" in rel:  # no file system has such a name (os calls raise ValueError on it)
+            raise InputError(f"{where}.path", rel, "holds a NUL character")
         f = Path(rel) if Path(rel).is_absolute() else p.parent / rel
         key = (os.path.realpath(f), _cell(r.get("var")))
         if key in seen:

@@ -37,7 +37,7 @@ from diagnostics.ingest import CLASS_NAMES, ManifestEntry, Recordings, model_win
 from diagnostics.train import TrainedModel
 from diagnostics.uncertainty import Posterior, mc_dropout, posterior_from_samples
 
-__all__ = ["METHODS", "diagnose", "diagnose_envelope", "predict_posterior", "write_diagnosis"]
+__all__ = ["CHUNK_SAMPLES", "METHODS", "diagnose", "diagnose_envelope", "predict_posterior", "write_diagnosis"]
 
 METHODS = ("mc_dropout", "temperature", "ensemble", "deterministic")
 #: Every method of a bank: the network's and the physics-first envelope method.
@@ -116,11 +116,63 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
     return x, frame, y, ids
 
 
+#: A manifest is diagnosed in chunks of recordings holding about this many samples (float32: 128 MiB);
+#: a chunk's recordings and raw windows are released once its features and OOD terms are computed.
+CHUNK_SAMPLES = 2**25
+
+
+def _is_manifest(data) -> bool:
+    return isinstance(data, (list, tuple)) and bool(data) and all(isinstance(e, ManifestEntry) for e in data)
+
+
+def _chunks(tm, data, fs_hz, rpm, label, var, fs_var, unit):
+    """The parts of :func:`_parts` in chunks of about :data:`CHUNK_SAMPLES` samples: a manifest's
+    recordings are read one chunk at a time (any other data is one chunk)."""
+    if not _is_manifest(data):
+        yield _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit)
+        return
+    _manifest_options(fs_hz, rpm, label, var, fs_var, unit)
+    chunk, size = [], 0
+    for e in data:
+        rec = e.read()
+        chunk.append((rec, e.rpm, e.label, e.name))
+        size += rec.signals.size
+        if size >= CHUNK_SAMPLES:
+            yield chunk
+            chunk, size = [], 0
+    if chunk:
+        yield chunk
+
+
+def _network_inputs(tm: TrainedModel, data, fs_hz, rpm, label, var, fs_var, unit, hop_s):
+    """Features, bank columns, labels, defect ids and OOD terms of every window (:func:`_windows_frame`),
+    computed chunk by chunk (:func:`_chunks`): the raw windows live one chunk at a time."""
+    xs, frames, ys, ids, oods = [], [], [], [], []
+    offset = 0
+    for parts in _chunks(tm, data, fs_hz, rpm, label, var, fs_var, unit):
+        x, cols, y, idx = _windows_frame(tm, parts, hop_s)
+        oods.append(tm.ood_components(x, cols.attrs.pop("windows")))
+        cols["recording"] += offset
+        offset += sum(rec.n for rec, *_ in parts)
+        xs.append(x)
+        frames.append(cols)
+        ys.append(y)
+        ids.append(idx)
+    cols = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+    y = None if any(v is None for v in ys) else np.concatenate(ys)
+    ood = None if oods[0] is None else {k: np.concatenate([o[k] for o in oods]) for k in oods[0]}
+    return (xs[0] if len(xs) == 1 else np.concatenate(xs)), cols, y, np.concatenate(ids), ood
+
+
+def _manifest_options(fs_hz, rpm, label, var, fs_var, unit) -> None:
+    if any(v is not None for v in (fs_hz, rpm, label, var, fs_var, unit)):
+        raise InputError("manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
+                         "do not give them as options too")
+
+
 def _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit):
-    if isinstance(data, (list, tuple)) and data and all(isinstance(e, ManifestEntry) for e in data):
-        if any(v is not None for v in (fs_hz, rpm, label, var, fs_var, unit)):
-            raise InputError("manifest", "", "a manifest gives each recording's fs, rpm, label, var and unit; "
-                             "do not give them as options too")
+    if _is_manifest(data):
+        _manifest_options(fs_hz, rpm, label, var, fs_var, unit)
         return [(e.read(), e.rpm, e.label, e.name) for e in data]
     rec = _as_recordings(tm, data, fs_hz, var, fs_var, unit)
     name = Path(rec.source).name if rec.source else "data"
@@ -180,9 +232,10 @@ def predict_posterior(
     return _posterior(tm, x, method, k, seed)
 
 
-def _posterior(tm: TrainedModel, x: np.ndarray, method: str, k: int, seed: int) -> Posterior:
+def _posterior(tm: TrainedModel, x: np.ndarray, method: str, k: int, seed: int,
+               max_memory: float | None = None) -> Posterior:
     if method == "mc_dropout":
-        post = mc_dropout(tm.model, x, k=k, seed=seed)
+        post = mc_dropout(tm.model, x, k=k, seed=seed, max_memory=max_memory)
     elif method == "ensemble":
         post = ensemble_posterior(tm.members, x)
     else:
@@ -209,8 +262,12 @@ def diagnose(
     hop_s: float | None = None,
     reject: float | None = None,
     keep_spectra: bool = False,
+    max_memory_bytes: float | None = None,
 ) -> pd.DataFrame:
     """Diagnose recordings and return the posterior-bank frame (:func:`diagnostics.bank.bank_frame`).
+
+    A manifest is read and windowed in chunks of recordings (:data:`CHUNK_SAMPLES`): its raw
+    recordings and windows are held one chunk at a time, the network features of all windows at once.
 
     Parameters
     ----------
@@ -228,6 +285,9 @@ def diagnose(
         OOD threshold: rows with ``ood_score > reject`` get ``pred = "unknown"``.
     keep_spectra:
         ``envelope`` only: keep the envelope spectra in ``attrs`` (:func:`diagnose_envelope`).
+    max_memory_bytes:
+        Limit (bytes) on the MC-dropout passes' estimated memory, checked before they run
+        (:func:`diagnostics.uncertainty.mc_dropout`; ``None``: the default 4 GiB).
     """
     from diagnostics.bank import bank_frame
     from diagnostics.envelope import EnvelopeModel
@@ -245,9 +305,8 @@ def diagnose(
     tm = _as_model(model, device)
     if reject is not None and tm.ood is None:
         raise InputError("reject", reject, "this model has no OOD statistics (train it again)")
-    x, cols, y, ids = _windows_frame(tm, _parts(tm, data, fs_hz, rpm, label, var, fs_var, unit), hop_s)
-    post = _posterior(tm, x, method, k, seed)
-    parts = tm.ood_components(x, cols.attrs.pop("windows"))
+    x, cols, y, ids, parts = _network_inputs(tm, data, fs_hz, rpm, label, var, fs_var, unit, hop_s)
+    post = _posterior(tm, x, method, k, seed, max_memory_bytes)
     score = None
     if parts is not None:
         score = np.max(np.stack(list(parts.values())), axis=0)

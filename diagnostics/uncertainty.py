@@ -30,6 +30,7 @@ global torch RNG is left untouched.
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -134,6 +135,7 @@ def mc_dropout_samples(
     seed: int = 0,
     batch_size: int = 4096,
     replicate: str = "embedding",
+    max_memory: float | None = None,
 ) -> np.ndarray:
     """``(K, N, C)`` class probabilities of ``K`` dropout passes, batched (no loop over ``K``).
 
@@ -153,8 +155,29 @@ def mc_dropout_samples(
     replicate:
         ``"embedding"`` (default, replicate the deterministic ``fc1`` output) or ``"input"``
         (replicate the input through the whole network; same result, ``K`` times the conv work).
+    max_memory:
+        Limit in bytes on the estimated memory, checked before any pass
+        (:func:`cbm_common.memory.require_memory`; ``None``: its default): the ``(K, N, C)`` result
+        and one chunk's ``K * chunk`` rows.
     """
-    if int(k) != k or k < 1:
+    n = int(np.shape(x)[0])
+    out = None
+    for lo, probs in _mc_batches(model, x, k, seed, batch_size, replicate, max_memory, keep=n):
+        if out is None:
+            out = np.empty((probs.shape[0], n, probs.shape[2]), dtype=np.float32)
+        out[:, lo : lo + probs.shape[1]] = probs
+    if out is None:  # no samples
+        out = np.empty((int(k), 0, int(getattr(getattr(model, "fc2", None), "out_features", 0)) or 1), np.float32)
+    return out
+
+
+def _mc_batches(model, x, k, seed, batch_size, replicate, max_memory, keep: int = 0):
+    """``(start, (K, b, C) probabilities)`` of each chunk of ``x`` in order, from one stream of masks (the
+    same numbers whatever the caller keeps of them); ``keep``: samples whose results the caller holds."""
+    from cbm_common.memory import require_memory
+
+    if (isinstance(k, bool) or not isinstance(k, (int, float, np.integer, np.floating)) or not math.isfinite(k)
+            or int(k) != k or k < 1):
         raise InputError("k", k, "number of MC dropout passes must be an integer >= 1")
     if replicate not in ("embedding", "input"):
         raise InputError("replicate", replicate, "must be 'embedding' or 'input'")
@@ -162,12 +185,17 @@ def mc_dropout_samples(
     dev = _device_of(model)
     xt = torch.as_tensor(np.asarray(x, dtype=np.float32) if not isinstance(x, torch.Tensor) else x)
     n = xt.shape[0]
-    n_classes = int(getattr(getattr(model, "fc2", None), "out_features", 0)) or None
-    out = np.empty((k, n, n_classes), dtype=np.float32) if n_classes else None
+    n_classes = int(getattr(getattr(model, "fc2", None), "out_features", 0)) or 4
+    width = int(getattr(getattr(model, "fc1", None), "out_features", 0)) or 32
+    step = max(1, batch_size // k) if replicate == "input" else max(1, batch_size)
+    rows = k * min(step, max(n, 1))
+    # float32: the kept result, one chunk's replicated embedding, its dropout copy and logits; float64: the
+    # summary's copies of one chunk's probabilities (posterior_from_samples)
+    need = 4.0 * (keep * k * n_classes + rows * (3 * width + 2 * n_classes)) + 24.0 * rows * n_classes
+    require_memory(need, max_memory, "k", k, f"{k} MC-dropout passes over {n} windows")
     devices = [dev] if dev.type == "cuda" else []
     with torch.random.fork_rng(devices=devices), torch.no_grad(), only_dropout_active(model):
         torch.manual_seed(int(seed))
-        step = max(1, batch_size // k) if replicate == "input" else max(1, batch_size)
         for lo in range(0, n, step):
             xb = xt[lo : lo + step].to(dev)
             b = xb.shape[0]
@@ -176,13 +204,22 @@ def mc_dropout_samples(
                 logits = model.head(h.unsqueeze(0).expand(k, b, h.shape[1]).reshape(k * b, h.shape[1]))
             else:
                 logits = model(xb.unsqueeze(0).expand(k, *xb.shape).reshape(k * b, *xb.shape[1:]))
-            if out is None:  # a generic classifier: the class count from its first output
-                out = np.empty((k, n, logits.shape[1]), dtype=np.float32)
-            out[:, lo : lo + b] = torch.softmax(logits.float(), dim=1).reshape(k, b, -1).cpu().numpy()
-    return out if out is not None else np.empty((k, 0, 1), dtype=np.float32)
+            yield lo, torch.softmax(logits.float(), dim=1).reshape(k, b, -1).cpu().numpy()
 
 
 def mc_dropout(model: nn.Module, x: np.ndarray | torch.Tensor, k: int = 100, seed: int = 0,
-               batch_size: int = 4096) -> Posterior:
-    """MC-dropout posterior (eq. 11) with entropy and mutual information; see :func:`mc_dropout_samples`."""
-    return posterior_from_samples(mc_dropout_samples(model, x, k, seed, batch_size), "mc_dropout")
+               batch_size: int = 4096, max_memory: float | None = None) -> Posterior:
+    """MC-dropout posterior (eq. 11) with entropy and mutual information; see :func:`mc_dropout_samples`.
+
+    Each chunk's passes are summarised as they come, so the memory is one chunk's, not ``(K, N, C)``;
+    the numbers are those of :func:`posterior_from_samples` on all the samples at once."""
+    parts = [posterior_from_samples(p, "mc_dropout")
+             for _, p in _mc_batches(model, x, k, seed, batch_size, "embedding", max_memory)]
+    if len(parts) == 1:
+        return parts[0]
+    if not parts:
+        return posterior_from_samples(np.empty((int(k), 0, 1), dtype=np.float32), "mc_dropout")
+    return Posterior(*(np.concatenate([getattr(q, f) for q in parts])
+                       for f in ("probs", "entropy", "expected_entropy", "mutual_info")), "mc_dropout",
+                     parts[0].n_samples)
+

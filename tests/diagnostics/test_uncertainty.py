@@ -118,3 +118,30 @@ def test_seeded_and_global_rng_untouched(net, x):
     assert torch.equal(state, torch.get_rng_state())
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_summarised_chunk_by_chunk_is_the_summary_of_all_samples(net, x):
+    """mc_dropout summarises each chunk as it comes (memory of one chunk): the same numbers as
+    posterior_from_samples on the (K, N, C) samples, for chunks of 1, 4 and all windows (up to the last bit of
+    a float64 sum taken in another order; one chunk, the default up to 4096 windows, is the same call)."""
+    for batch in (1, 4, 4096):
+        ref = posterior_from_samples(mc_dropout_samples(net, x, k=30, seed=5, batch_size=batch), "mc_dropout")
+        got = mc_dropout(net, x, k=30, seed=5, batch_size=batch)
+        for f in ("probs", "entropy", "expected_entropy", "mutual_info"):
+            np.testing.assert_allclose(getattr(got, f), getattr(ref, f), rtol=4 * np.finfo(float).eps,
+                                       atol=4 * np.finfo(float).eps)  # MI = H - E[H]: rounding of H ~ 1
+        assert got.n_samples == 30
+
+
+def test_passes_that_would_not_fit_are_refused_before_any_pass(net, x):
+    from cbm_common import InputError
+
+    # 1e8 passes over 6 windows: the (K, N, 4) float32 result alone is 9.6 GB
+    with pytest.raises(InputError, match=r"^k: .*100000000 MC-dropout passes over 6 windows would need about"):
+        mc_dropout_samples(net, x, k=100_000_000)
+    # summarised per chunk, the chunk's K * 6 rows still need ~ 1e8 * 6 * (3 * 32 + 8) * 4 bytes
+    with pytest.raises(InputError, match="would need about"):
+        mc_dropout(net, x, k=100_000_000)
+    with pytest.raises(InputError, match="k: .*integer >= 1"):
+        mc_dropout(net, x, k=float("inf"))
+    assert mc_dropout(net, x, k=3, max_memory=2**30).probs.shape == (6, 4)

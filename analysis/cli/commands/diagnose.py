@@ -62,7 +62,10 @@ def register(app: typer.Typer) -> None:
                                     "indicators and envelope spectrum in shaft orders with BPFO/BPFI/BSF/FTF "
                                     "markers."),
         device: str = typer.Option("auto", "--device", help="auto (CUDA if available), cpu or cuda."),
-        threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net)."),
+        threads: int = typer.Option(1, "--threads", min=1, help="Torch CPU threads (1 is fastest for this small net; "
+                                    "at most the machine's CPU cores)."),
+        max_memory: float = typer.Option(4.0, "--max-memory", help="Refuse MC-dropout runs (--mc) whose estimated "
+                                         "memory exceeds this many GiB."),
         seed: int = SeedOpt,
         fmt: Format = FormatOpt,
     ) -> None:
@@ -83,6 +86,7 @@ def register(app: typer.Typer) -> None:
         """
         with handle_errors():
             import json
+            import os
 
             import numpy as np
             import torch
@@ -94,6 +98,11 @@ def register(app: typer.Typer) -> None:
             from diagnostics.modeldir import load_model
             from diagnostics.predict import write_diagnosis
 
+            if not (max_memory > 0):
+                raise InputError("--max-memory", max_memory, "must be a positive number of GiB")
+            cores = os.cpu_count() or 1
+            if threads > cores:  # torch would start them all, and they would only contend
+                raise InputError("--threads", threads, f"this machine has {cores} CPU cores")
             if out.suffix.lower() not in BANK_SUFFIXES:
                 raise InputError("--out", str(out), "unknown extension (use .csv or .parquet)")
             check_writable(out, "--out")
@@ -123,6 +132,8 @@ def register(app: typer.Typer) -> None:
             paths = figure_paths(out)
             written: list[Path] = []
             extra = {"keep_spectra": True} if report_dir is not None else {}
+            if method != "envelope":
+                extra["max_memory_bytes"] = max_memory * 2**30
             try:
                 if manifest is not None:
                     frame = write_diagnosis(tm, read_manifest(manifest), out, method=method, k=mc, seed=seed,

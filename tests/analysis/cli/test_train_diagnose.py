@@ -254,3 +254,52 @@ def test_one_channel_model_refuses_two_channel_data(tmp_path):
     res, lines = _invoke(["diagnose", "--model", tmp_path / "m1", "--data", tmp_path / "two.npz", "--out",
                           tmp_path / "b.csv", "--mc", "2"])
     assert res.exit_code == 2 and len(lines) == 1 and "1 channel" in lines[0]
+
+
+def test_a_manifest_is_diagnosed_chunk_by_chunk_with_the_same_bank(model_dir, tmp_path, monkeypatch):
+    """Chunks of one recording give the bank of one chunk for all; while they run, at most the current and the
+    last chunk's recordings are alive (not the whole manifest's)."""
+    import gc
+    import weakref
+
+    from diagnostics import predict
+    from diagnostics.ingest import ManifestEntry, read_manifest
+    from diagnostics.modeldir import load_model
+
+    rng = np.random.default_rng(4)
+    rows = []
+    for i in range(6):
+        np.save(tmp_path / f"r{i}.npy", rng.normal(size=(2, (i + 1) * T)))
+        rows.append(f"r{i}.npy,{FS},{'HO'[i % 2]}")
+    (tmp_path / "m.csv").write_text("path,fs,label\n" + "\n".join(rows) + "\n")
+    tm, entries = load_model(model_dir), read_manifest(tmp_path / "m.csv")
+    whole = predict.diagnose(tm, entries, k=5, seed=2)
+    alive, most = weakref.WeakSet(), [0]
+    read = ManifestEntry.read
+
+    def counted(self):
+        gc.collect()
+        most[0] = max(most[0], len(alive))
+        rec = read(self)
+        alive.add(rec)
+        return rec
+
+    monkeypatch.setattr(ManifestEntry, "read", counted)
+    monkeypatch.setattr(predict, "CHUNK_SAMPLES", 1)
+    chunked = predict.diagnose(tm, entries, k=5, seed=2)
+    assert most[0] <= 2  # before the 6th read: the 5th chunk's recording and perhaps the 4th's
+    pd.testing.assert_frame_equal(chunked, whole)
+    assert chunked["recording"].tolist() == [i for i in range(6) for _ in range(i + 1)]
+
+
+@pytest.mark.parametrize("args, needle", [(["--mc", "100000000"], "--mc"), (["--threads", "100000"], "--threads"),
+                                          (["--mc", "1000", "--max-memory", "0.0001"], "--mc")])
+def test_diagnose_sizes_beyond_the_limits_are_refused_before_work(model_dir, tmp_path, args, needle):
+    from tests.analysis.cli._cli import one_line_error
+
+    np.save(tmp_path / "x.npy", np.random.default_rng(0).normal(size=(2, 4 * T)))
+    out = tmp_path / "b.csv"
+    res, _ = _invoke(["diagnose", "--model", model_dir, "--data", tmp_path / "x.npy", "--fs", FS, "--out", out,
+                      "--no-plots", *args])
+    one_line_error(res, needle)
+    assert not out.exists()
