@@ -33,6 +33,7 @@ __all__ = [
     "echo_json",
     "fail",
     "argument_values",
+    "command_started",
     "flag_of",
     "given_twice_note",
     "handle_errors",
@@ -92,8 +93,35 @@ _ARGV: list[str] = []
 
 
 def set_argv(args: list[str]) -> None:
-    """Remember the command line, so that a refusal can say when its option was given several times."""
+    """Remember the command line, so that a refusal can say when its option was given several times, and
+    when the command began (:func:`command_started`; an empty list forgets both)."""
     _ARGV[:] = [str(a) for a in args]
+    _STARTED[:] = [_process_start()] if args else []
+
+
+#: ``time.perf_counter()`` when the running ``cbm`` process began (set with the command line).
+_STARTED: list[float] = []
+
+
+def _process_start() -> float:
+    """``time.perf_counter()`` at this process's start (Linux: ``/proc/self/stat``), else now."""
+    import os
+    import time
+
+    now = time.perf_counter()
+    try:
+        with open("/proc/self/stat") as fh:
+            ticks = float(fh.read().rsplit(")", 1)[1].split()[19])  # field 22, starttime: clock ticks since boot
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - age if 0 <= age < 10 else now  # a process older than its command (a caller of main()): from now
+
+
+def command_started(fallback: float) -> float:
+    """``time.perf_counter()`` at which the running ``cbm`` command began: the process's start when run as
+    the console script (its imports count), else ``fallback`` (the command body's own start, in-process)."""
+    return min(_STARTED[0], fallback) if _STARTED else fallback
 
 
 def argument_values(param_opts: list[str], argv: list[str]) -> list[str]:

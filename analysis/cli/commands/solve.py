@@ -34,6 +34,7 @@ from analysis.cli.options import (
     Format,
     FormatOpt,
     PersistentOpt,
+    command_started,
     deprecated_option,
     echo_err,
     echo_json,
@@ -45,6 +46,9 @@ from cbm_pomdp import METHODS
 
 __all__ = ["SolverName", "register", "render"]
 
+
+#: Seconds the solver gets at least, however long start-up took (it runs at least one round anyway).
+MIN_SOLVER_S = 0.01
 
 #: ``--solver`` choices: the methods of the registry (:data:`cbm_pomdp.METHODS`).
 SolverName = Enum("SolverName", {m.replace("-", "_"): m for m in METHODS}, type=str)
@@ -110,7 +114,9 @@ def register(app: typer.Typer) -> None:
                                       help="CBM problem: stop when (upper - lower) / upper <= REL_GAP (default "
                                            "1e-3, i.e. 0.1 % of the cost rate)."),
         gap: float = deprecated_option("--gap", "--abs-gap (with --pomdp) or --rel-gap"),
-        time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit in seconds."),
+        time_limit: float = typer.Option(60.0, "--time-limit", min=0.0, help="Wall-time limit of the command in "
+                                         "seconds: start-up and reading the inputs count against it, the solver "
+                                         "gets the rest (at least one round), less a reserve for writing."),
         resolution: int = typer.Option(None, "--resolution", min=1,
                                        help="Grid resolution m of grid-lp/all (CBM: default 30; --pomdp: "
                                             "adds a Freudenthal grid to the reachable beliefs)."),
@@ -138,6 +144,9 @@ def register(app: typer.Typer) -> None:
         `cbm solve --solver pbvi --format json`; `cbm solve --solver hsvi --format json`.
         """
         with handle_errors():
+            import time
+
+            started = command_started(time.perf_counter())
             if time_limit <= 0:
                 fail(f"--time-limit: must be > 0 (got {time_limit!r})")
             # options that the chosen path would ignore are refused, not dropped silently
@@ -192,7 +201,16 @@ def register(app: typer.Typer) -> None:
                 from cbm_pomdp.finite.finite_horizon import undiscounted_message
 
                 fail(f"--pomdp: {undiscounted_message(model)}; e.g. --solver auto --horizon 50 (got {str(pomdp)!r})")
+            # the limit is the command's: what start-up and reading took is the solver's no more, and a reserve
+            # (a tenth of the limit, at most 1 s) is kept for saving the policy, printing and exiting
+            left = time_limit - (time.perf_counter() - started) - min(1.0, 0.1 * time_limit)
+            settings["time_limit"] = max(left, MIN_SOLVER_S)
             result = solve_model(model, solver.value, **{k: v for k, v in settings.items() if k in own})
+            if result.status.value == "time_limit":
+                import dataclasses
+
+                result = dataclasses.replace(result, message=f"time limit {time_limit:g} s reached (the solver "
+                                             f"had {settings['time_limit']:.3g} s of it after start-up)")
             if (pomdp is None and out is None and kind == "maintenance"
                     and solver in (SolverName.pbvi, SolverName.hsvi, SolverName.sarsop, SolverName.auto)):
                 from cbm_pomdp.policies.belief_policy import DEFAULT_POLICY_PATH

@@ -87,3 +87,44 @@ def test_cli_solves_the_default_config_and_saves_the_policy(solver, tmp_path):
     assert d["lower_bound"] <= d["cost_rate"] == d["upper_bound"]
     assert d["upper_bound"] - d["lower_bound"] <= 1e-3 * d["upper_bound"]
     assert POMDPPolicy.load(out).upper == pytest.approx(d["upper_bound"])
+
+
+def test_the_time_limit_is_the_commands_the_solver_gets_what_start_up_left(tmp_path, monkeypatch):
+    """--time-limit 3 after 1.5 s of start-up: the solver is given 3 - 1.5 - 0.3 (the reserve, a tenth) s, and
+    the message names the command's limit and the solver's share."""
+    import time
+
+    import cbm_pomdp
+    from analysis.cli.commands import solve as solve_cmd
+
+    given, real = {}, cbm_pomdp.solve
+
+    def spy(model, method, **kw):
+        given.update(kw)
+        return real(model, method, **kw)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cbm_pomdp, "solve", spy)
+    monkeypatch.setattr(solve_cmd, "command_started", lambda now: now - 1.5)
+    t = time.perf_counter()
+    res = runner.invoke(app, ["solve", "--solver", "pbvi", "--rel-gap", "0", "--time-limit", "3", "--format",
+                              "json"])
+    elapsed = time.perf_counter() - t
+    assert res.exit_code == 1, res.output  # not converged at a gap of 0
+    d = json.loads(res.stdout)
+    assert 1.2 - elapsed <= given["time_limit"] <= 1.2
+    assert d["status"] == "time_limit" and d["message"].startswith("time limit 3 s reached (the solver had 1.")
+    # start-up longer than the limit: the solver still runs (at least one round), with the least budget
+    monkeypatch.setattr(solve_cmd, "command_started", lambda now: now - 10.0)
+    res = runner.invoke(app, ["solve", "--solver", "pbvi", "--rel-gap", "0", "--time-limit", "3"])
+    assert res.exit_code == 1 and given["time_limit"] == solve_cmd.MIN_SOLVER_S, res.output
+
+
+def test_a_console_script_counts_from_its_process_start():
+    import subprocess
+    import sys
+
+    code = ("import time; time.sleep(0.5); from analysis.cli.options import _process_start; "
+            "print(time.perf_counter() - _process_start())")
+    age = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+    assert 0.5 <= age < 10
