@@ -41,12 +41,12 @@ __all__ = ["EVALUATE_METHODS", "EVALUATE_SETTINGS", "OPTIMIZE_SETTINGS", "evalua
 
 #: The evaluation methods and the settings each takes (with their defaults).
 EVALUATE_SETTINGS: dict[str, dict[str, Any]] = {
-    "exact": {"persistent": False},
+    "exact": {"persistent": False, "progress": False},
     "mc": {"persistent": False, "cycles": DEFAULT_CYCLES, "seed": 0, "progress": False},
 }
 EVALUATE_METHODS = tuple(EVALUATE_SETTINGS)
 #: The settings of :func:`optimize` (with their defaults).
-OPTIMIZE_SETTINGS: dict[str, Any] = {"persistent": False, "tau_max": 1000}
+OPTIMIZE_SETTINGS: dict[str, Any] = {"persistent": False, "tau_max": 1000, "progress": False}
 
 
 def _refuse_unknown(settings: dict[str, Any], allowed: Iterable[str], what: str) -> None:
@@ -153,7 +153,8 @@ def evaluate(case: MaintenanceCase, policies: Any = None, method: str = "exact",
     settings:
         ``persistent`` (defect-persistent draws: the bank needs defect ids); with ``"mc"`` also
         ``cycles`` (default 1,000,000), ``seed`` (the same seed gives every policy the same cycles)
-        and ``progress`` (a bar on stderr). :data:`EVALUATE_SETTINGS` lists them.
+        and ``progress`` (a bar on stderr; with ``"exact"`` one step per policy). :data:`EVALUATE_SETTINGS`
+        lists them.
 
     Returns
     -------
@@ -178,7 +179,11 @@ def evaluate(case: MaintenanceCase, policies: Any = None, method: str = "exact",
         case.bank.require_defects()
     pols = [p.resolve(case) if hasattr(p, "resolve") else p for p in _policies(policies)]
     if m == "exact":
-        evs = [evaluate_exact(case.problem, p, case.bank, persistent) for p in pols]
+        from cbm_common.progress import progress_bar
+
+        progress = bool(opts.pop("progress"))
+        evs = [evaluate_exact(case.problem, p, case.bank, persistent)
+               for p in progress_bar(pols, enabled=progress and len(pols) > 1, desc="evaluating", unit="policy")]
     else:
         evs = [evaluate_mc(case.problem, p, case.bank, persistent=persistent, **opts) for p in pols]
     return pd.DataFrame([_row(ev) for ev in evs])
@@ -195,8 +200,9 @@ def optimize(case: MaintenanceCase, family: str, **settings: Any) -> OptimizeRes
         ``"tbr"``, ``"tbi"`` (the integer interval tau) or ``"cbr1"``, ``"cbr2"`` (the threshold eta on
         the case's bank); :mod:`cbm_pomdp.evaluation.optimize` has the searches and why they are exact.
     settings:
-        ``persistent`` (defect-persistent draws, CBR1/CBR2) and ``tau_max`` (the largest tau tried
-        when the stopping bound has not ended the search before): :data:`OPTIMIZE_SETTINGS`.
+        ``persistent`` (defect-persistent draws, CBR1/CBR2), ``tau_max`` (the largest tau tried
+        when the stopping bound has not ended the search before) and ``progress`` (TBR/TBI: a bar on
+        stderr counting the taus tried): :data:`OPTIMIZE_SETTINGS`.
     """
     case = _case(case)
     k = str(family).strip().lower()
@@ -204,4 +210,5 @@ def optimize(case: MaintenanceCase, family: str, **settings: Any) -> OptimizeRes
         raise InputError("family", family, f"cannot optimise this policy (choose from {', '.join(OPTIMIZE_KINDS)})")
     _refuse_unknown(settings, OPTIMIZE_SETTINGS, "optimize")
     opts = {**OPTIMIZE_SETTINGS, **settings}
-    return _optimize_problem(case.problem, k, case.bank, persistent=bool(opts["persistent"]), tau_max=opts["tau_max"])
+    return _optimize_problem(case.problem, k, case.bank, persistent=bool(opts["persistent"]), tau_max=opts["tau_max"],
+                             progress=bool(opts["progress"]))

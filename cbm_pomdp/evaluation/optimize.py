@@ -144,20 +144,30 @@ def _tau_bounds(problem: CBMProblem):
     return bounds(), "g" if g is None else "V"
 
 
-def _optimize_tau(problem: CBMProblem, kind: str, tau_max: int) -> OptimizeResult:
+def _optimize_tau(problem: CBMProblem, kind: str, tau_max: int, progress: bool = False) -> OptimizeResult:
+    from cbm_common.progress import progress_bar
+
     cls = TBR if kind == "tbr" else TBI
     bounds, which = _tau_bounds(problem)
     rows, best, best_ev = [], None, None
     reason = f"reached tau_max={tau_max} (run to failure may be optimal)"
-    for tau in range(1, tau_max + 1):
-        bound = next(bounds)
-        if best_ev is not None and bound >= best_ev.value:
-            reason = f"lower bound {bound:.6g} on {which}(tau >= {tau}) >= best {best_ev.value:.6g}"
-            break
-        ev = evaluate_exact(problem, cls(tau))
-        rows.append({"tau": tau, **_row(ev, problem)})
-        if best_ev is None or ev.value < best_ev.value:
-            best, best_ev = tau, ev
+    # the search stops at the bound, usually long before tau_max: the bar counts taus, its total is the cap
+    bar = progress_bar(total=tau_max, enabled=progress, desc=f"optimising {kind.upper()} tau", unit="tau")
+    try:
+        for tau in range(1, tau_max + 1):
+            bound = next(bounds)
+            if best_ev is not None and bound >= best_ev.value:
+                reason = f"lower bound {bound:.6g} on {which}(tau >= {tau}) >= best {best_ev.value:.6g}"
+                break
+            ev = evaluate_exact(problem, cls(tau))
+            rows.append({"tau": tau, **_row(ev, problem)})
+            if best_ev is None or ev.value < best_ev.value:
+                best, best_ev = tau, ev
+            bar.update()
+            bar.set_postfix_str(f"best tau={best}, stops when the bound {bound:.4g} reaches {best_ev.value:.4g}",
+                                refresh=False)
+    finally:
+        bar.close()
     status = Status.MAX_ITER if reason.startswith("reached tau_max") else Status.OPTIMAL
     return OptimizeResult(kind, "tau", best, (best, best), cls(best), best_ev, pd.DataFrame(rows), reason, status)
 
@@ -281,6 +291,7 @@ def optimize(
     bank: PosteriorBank | None = None,
     persistent: bool = False,
     tau_max: int = 1000,
+    progress: bool = False,
 ) -> OptimizeResult:
     """Optimal parameter of the policy family ``kind`` (exact cost rates; see the module docstring).
 
@@ -297,6 +308,9 @@ def optimize(
         Defect-persistent observations for CBR1/CBR2.
     tau_max:
         Largest tau tried if the stopping rule has not ended the search before.
+    progress:
+        TBR/TBI: a bar on stderr counting the taus tried (:func:`cbm_common.progress.progress_bar`:
+        shown on a terminal only).
     """
     k = str(kind).strip().lower()
     if k not in OPTIMIZE_KINDS:
@@ -304,7 +318,7 @@ def optimize(
     if k in ("tbr", "tbi"):
         if isinstance(tau_max, bool) or not isinstance(tau_max, (int, np.integer)) or tau_max < 1:
             raise InputError("tau_max", tau_max, "must be an integer >= 1")
-        return _optimize_tau(problem, k, int(tau_max))
+        return _optimize_tau(problem, k, int(tau_max), bool(progress))
     return _optimize_eta(problem, k, bound_bank(problem, bank), persistent)
 
 

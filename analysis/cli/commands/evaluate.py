@@ -38,7 +38,7 @@ _POLICY_HELP = (
 OPTIMISED_DEFAULTS = ("tbr", "tbi", "cbr0", "cbr1", "cbr2", "rtf", "oracle")
 
 
-def default_policies(case: Any, persistent: bool) -> list[Any]:
+def default_policies(case: Any, persistent: bool, progress: bool = False) -> list[Any]:
     """The policies of ``cbm evaluate`` without ``--policy``.
 
     The paper's states keep the paper's set (:data:`cbm_pomdp.specs.DEFAULT_POLICY_SPECS`: TBR(4),
@@ -54,7 +54,7 @@ def default_policies(case: Any, persistent: bool) -> list[Any]:
     out = []
     for kind in OPTIMISED_DEFAULTS:
         if kind in ("tbr", "tbi", "cbr1", "cbr2"):
-            out.append(optimize(case, kind, persistent=persistent).policy)
+            out.append(optimize(case, kind, persistent=persistent, progress=progress).policy)
         else:
             out.append(parse_policy_spec(kind))
     return out
@@ -188,8 +188,8 @@ def register(app: typer.Typer) -> None:
             specs = [parse_policy_spec(s) for s in policy] if policy else None
             case = load_case(config, bank)
             problem, bank_obj = case.problem, case.bank
-            policies = specs if specs is not None else default_policies(case, persistent)
-            settings = {"cycles": n_cycles, "seed": seed, "progress": True} if m == "mc" else {}
+            policies = specs if specs is not None else default_policies(case, persistent, progress=True)
+            settings = {"cycles": n_cycles, "seed": seed, "progress": True} if m == "mc" else {"progress": True}
             rows = evaluation_rows(evaluate_case(case, policies, m, persistent=persistent, **settings))
             for p in policies:  # a saved POMDP policy keeps the model it was solved for: say so if it differs
                 own = getattr(p, "problem", None)

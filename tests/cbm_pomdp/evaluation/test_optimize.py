@@ -142,3 +142,40 @@ def test_discounted_tau_bound_is_below_every_later_tau():
     for tau in range(1, 41):
         later = min(evaluate_exact(problem, cls(t)).value for cls in (TBR, TBI) for t in range(tau, 60))
         assert lb[tau - 1] <= later * (1 + 1e-12)
+
+
+class _Bar:
+    """A stand-in for the tqdm bar: what was asked of it."""
+
+    made: list[_Bar] = []
+
+    def __init__(self, iterable=None, *, enabled=True, **options):
+        self.iterable, self.enabled, self.options, self.updates, self.closed = iterable, enabled, options, 0, False
+        _Bar.made.append(self)
+
+    def __iter__(self):
+        for x in self.iterable:
+            yield x
+            self.updates += 1
+
+    def update(self, n=1):
+        self.updates += n
+
+    def set_postfix_str(self, *a, **k):
+        pass
+
+    def close(self):
+        self.closed = True
+
+
+def test_the_tau_search_counts_its_taus_on_a_bar_when_asked(monkeypatch):
+    from cbm_common import progress
+
+    monkeypatch.setattr(progress, "progress_bar", _Bar)
+    _Bar.made.clear()
+    quiet = optimize(PAPER, "tbr", tau_max=200)
+    loud = optimize(PAPER, "tbr", tau_max=200, progress=True)
+    assert [b.enabled for b in _Bar.made] == [False, True]  # off unless asked (and then a terminal decides)
+    bar = _Bar.made[1]
+    assert bar.updates == len(loud.curve) and bar.closed and bar.options["total"] == 200
+    assert loud.value == quiet.value and loud.curve.equals(quiet.curve)  # the bar changes nothing
