@@ -218,7 +218,11 @@ def calibrate(recordings: Sequence[Recordings], rpm: float | None = None, geomet
             raise InputError("healthy", r.source, f"recordings must be at least {nper / fs:.3g} s long")
         f, p = welch(x, fs=fs, nperseg=nper, axis=-1)
         psds.append(p.reshape(-1, p.shape[-1]))
-        rms.extend(np.sqrt(np.mean((x - x.mean(axis=-1, keepdims=True)) ** 2, axis=(1, 2))).tolist())
+        level = np.sqrt(np.mean((x - x.mean(axis=-1, keepdims=True)) ** 2, axis=(1, 2)))
+        if not np.all(level > 0):  # a flat recording (a dead sensor): no level to spread, log(0) below
+            raise InputError("healthy", r.source, f"recording {int(np.argmin(level > 0))} is flat (RMS 0): a dead "
+                             "or disconnected sensor has no vibration to calibrate on")
+        rms.extend(level.tolist())
         s = shaft_speed_rpm(r) if rpm is None else np.full(r.n, float(rpm))
         speeds.append(None if s is None else check_rpm(float(np.median(s)), fs, f"{r.source} speed", geometry))
     psd = np.concatenate(psds).mean(axis=0)

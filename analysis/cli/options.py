@@ -201,6 +201,36 @@ def flag_of(field: str) -> str:
 
 @contextlib.contextmanager
 def handle_errors() -> Iterator[None]:
+    """Map exceptions from the library onto the CLI's exit codes (:func:`_map_errors`), and hold back the
+    warnings raised meanwhile: a refused command prints its one line and nothing else (a numpy
+    ``RuntimeWarning`` on the way to a refusal is not for the user; ``cbm --debug`` shows them), one
+    that ends otherwise shows them at its end, through the filters in force."""
+    import warnings
+
+    reported(clear=True)
+    try:
+        with warnings.catch_warnings(record=True) as held:
+            with _map_errors():
+                yield
+    except typer.Exit as exc:
+        if not (exc.exit_code and reported()) or debug_enabled():
+            _show(held)
+        raise
+    except BaseException:  # with --debug the traceback of a bug: its warnings too
+        _show(held)
+        raise
+    _show(held)
+
+
+def _show(held: list) -> None:
+    import warnings
+
+    for w in held:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+
+
+@contextlib.contextmanager
+def _map_errors() -> Iterator[None]:
     """Map exceptions from the library onto the CLI's exit codes.
 
     * :class:`InputError` (its field named as the command's flag, :func:`flag_of`) and ``OSError``

@@ -55,3 +55,14 @@ def test_an_accepted_speed_gives_a_machine_file_simulate_reads(tmp_path, healthy
     res = runner.invoke(app, ["simulate", "--config", str(out), "--duration", "0.01", "--no-progress", "--out",
                               str(bank)])
     assert res.exit_code == 0, res.output
+
+
+def test_a_flat_recording_is_refused_not_calibrated_to_nan(tmp_path, healthy):
+    import numpy as np
+
+    np.save(tmp_path / "dead.npy", np.zeros((1, 6000)))
+    out = tmp_path / "machine.toml"
+    res = runner.invoke(app, ["calibrate", "--healthy", str(healthy), "--healthy", str(tmp_path / "dead.npy"),
+                              "--fs", "20000", "--out", str(out)])
+    one_line_error(res, "--healthy", "flat", "dead.npy")
+    assert not out.exists()

@@ -56,3 +56,52 @@ def test_an_old_spelling_alone_works_with_a_note():
     res = runner.invoke(app, ["solve", "--gap", "0.5", "--time-limit", "5", "--format", "json"])
     assert res.exit_code == 0, res.output
     assert "--gap is deprecated" in res.stderr and "use --rel-gap" in res.stderr
+
+
+def _warning_app():
+    """A command that meets a numpy RuntimeWarning, then is refused (or not): handle_errors as every command."""
+    import numpy as np
+    import typer
+
+    from analysis.cli.options import handle_errors
+
+    tiny = typer.Typer()
+
+    @tiny.command()
+    def run(refuse: bool = typer.Option(False, "--refuse")) -> None:
+        with handle_errors():
+            with np.errstate(divide="warn", invalid="warn"):
+                rate = np.float64(1.0) / np.zeros(1)  # RuntimeWarning: divide by zero
+                np.array([np.nan]).astype(np.int64)  # RuntimeWarning: invalid value encountered in cast
+            if refuse:
+                raise InputError("rate", float(rate[0]), "must be finite")
+            typer.echo("done")
+
+    return tiny
+
+
+def _invoke_printing_warnings(args):
+    """Invoke the command with warnings printed to its stderr, as in a terminal (pytest records them instead)."""
+    import sys
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = show
+        return runner.invoke(_warning_app(), args)
+
+
+def test_warnings_on_the_way_to_a_refusal_are_not_shown_only_the_one_line():
+    res = _invoke_printing_warnings(["--refuse"])
+    one_line_error(res, "rate: must be finite", "inf")
+    assert "Warning" not in res.stderr
+
+
+def test_warnings_of_a_command_that_succeeds_are_still_shown():
+    res = _invoke_printing_warnings([])
+    assert res.exit_code == 0 and res.stdout == "done\n"
+    assert "RuntimeWarning: divide by zero" in res.stderr and "RuntimeWarning: invalid value encountered in cast" \
+        in res.stderr
