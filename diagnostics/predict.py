@@ -116,9 +116,9 @@ def _windows_frame(tm: TrainedModel, parts: Sequence[tuple[Recordings, float | N
     return x, frame, y, ids
 
 
-#: A manifest is diagnosed in chunks of recordings holding about this many samples (float32: 128 MiB);
+#: A manifest is diagnosed in chunks of recordings holding about this many samples (float32: 32 MiB);
 #: a chunk's recordings and raw windows are released once its features and OOD terms are computed.
-CHUNK_SAMPLES = 2**25
+CHUNK_SAMPLES = 2**23
 
 
 def _is_manifest(data) -> bool:
