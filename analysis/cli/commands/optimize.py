@@ -58,7 +58,7 @@ def register(app: typer.Typer) -> None:
             uses_bank = kind in ("cbr1", "cbr2")
             if persistent and (uses_bank or bank is not None):
                 case.bank.require_defects()
-            result = run_optimize(case, kind, persistent=persistent, tau_max=tau_max)
+            result = run_optimize(case, kind, persistent=persistent, tau_max=tau_max, progress=True)
             note = observation_note(case, persistent) if uses_bank else "bank: not used (time-based policy)"
             if fmt == Format.json:
                 echo_err(note)

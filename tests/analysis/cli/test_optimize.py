@@ -71,3 +71,28 @@ def test_bad_input(tmp_path):
         assert res.exit_code == 2, res.output
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in res.output
+
+
+def test_the_tau_search_asks_for_a_progress_bar(monkeypatch):
+    from cbm_common import progress
+
+    asked = []
+
+    class Quiet:
+        def update(self, n=1):
+            pass
+
+        def set_postfix_str(self, *a, **k):
+            pass
+
+        def close(self):
+            pass
+
+    def bar(iterable=None, *, enabled=True, **options):
+        asked.append((options.get("desc"), enabled))
+        return Quiet()
+
+    monkeypatch.setattr(progress, "progress_bar", bar)
+    res = runner.invoke(app, ["optimize", "--policy", "tbi", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    assert asked == [("optimising TBI tau", True)]
