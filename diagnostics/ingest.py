@@ -114,7 +114,13 @@ class Recordings:
         if not np.issubdtype(x.dtype, np.number) or not np.all(np.isfinite(x)):
             raise InputError("signals", self.source or "data", "signals must be finite numbers")
         _check_rate(self.fs_hz, "fs")
-        object.__setattr__(self, "signals", x.astype(np.float32, copy=False))
+        with np.errstate(over="ignore"):  # checked just below, by name
+            x32 = x.astype(np.float32, copy=False)
+        if not np.all(np.isfinite(x32)):
+            raise InputError("signals", self.source or "data", f"samples beyond the float32 range (|x| up to "
+                             f"{float(np.max(np.abs(x))):.3g}, above {float(np.finfo(np.float32).max):.3g}); check "
+                             "the unit")
+        object.__setattr__(self, "signals", x32)
         n = x.shape[0]
         if self.labels is not None and np.asarray(self.labels).shape != (n,):
             raise InputError("labels", np.asarray(self.labels).shape, f"need one label per signal ({n})")

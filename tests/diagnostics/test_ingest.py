@@ -297,3 +297,12 @@ def test_manifest_parser_property(tmp_path_factory, rows):
         assert e.fs_hz is None or e.fs_hz > 0
         assert e.rpm is None or e.rpm > 0
         assert e.unit in ("g", "m/s2") and e.label in (None, "H", "O", "I", "B")
+
+
+@pytest.mark.filterwarnings("error")
+def test_samples_beyond_float32_are_refused_by_name_without_an_overflow_warning(tmp_path):
+    np.save(tmp_path / "big.npy", np.full((2, 500), 1e300))
+    with pytest.raises(InputError, match=r"^signals: samples beyond the float32 range \(\|x\| up to 1e\+300"):
+        read_recordings(tmp_path / "big.npy", fs_hz=1000.0)
+    np.save(tmp_path / "ok.npy", np.full((2, 500), 3e38))  # just inside float32: read as it is
+    assert np.all(read_recordings(tmp_path / "ok.npy", fs_hz=1000.0).signals == np.float32(3e38))
