@@ -315,11 +315,14 @@ def _read_lines(ses: np.ndarray, fr: float, df: float, lines: dict, settings: En
 
 
 def indicators(windows: np.ndarray, fs_hz: float, rpm: np.ndarray | float, geometry,
-               settings: EnvelopeSettings | None = None, keep_spectra: bool = False):
+               settings: EnvelopeSettings | None = None, keep_spectra: bool = False,
+               top_rpm: float | None = None):
     """Indicators of ``(N, C, T)`` windows at ``fs_hz`` with shaft speeds ``rpm`` (scalar or ``(N,)``).
 
     Two channels: per family, the channel with the larger indicator. With ``keep_spectra`` also
     returns ``(ses (N, 3, F), df_hz)``, the SES of the band each family was read in (first channel).
+    The bands read are as wide as the highest fault line at the fastest speed needs: of these windows,
+    or ``top_rpm`` (rpm) when larger, so that windows read in parts give what they give together.
     """
     settings = settings or EnvelopeSettings()
     x, c = _window_rows(windows)
@@ -331,7 +334,7 @@ def indicators(windows: np.ndarray, fs_hz: float, rpm: np.ndarray | float, geome
     fr_rows = np.repeat(r / 60.0, c)
     top_order = max(float(o.max()) for o, _, _ in lines.values()) * (1 + settings.speed_tolerance
                                                                    + settings.slip_tolerance)
-    top_hz = (top_order + settings.background_orders) * float(fr_rows.max())
+    top_hz = (top_order + settings.background_orders) * max(float(fr_rows.max()), (top_rpm or 0.0) / 60.0)
     if float(fr_rows.min()) < 4 * fs_hz / t:
         raise InputError("rpm", float(r.min()), f"the window ({t / fs_hz:g} s, {fs_hz / t:g} Hz bins) is too short "
                          "to resolve the shaft order; use longer windows")
@@ -498,9 +501,9 @@ class EnvelopeModel:
         p = np.exp(logit)
         return p / p.sum(axis=1, keepdims=True)
 
-    def indicators(self, windows: np.ndarray, rpm, keep_spectra: bool = False):
+    def indicators(self, windows: np.ndarray, rpm, keep_spectra: bool = False, top_rpm: float | None = None):
         """:func:`indicators` of windows at the model rate."""
-        return indicators(windows, self.fs_hz, rpm, self.geometry, self.settings, keep_spectra)
+        return indicators(windows, self.fs_hz, rpm, self.geometry, self.settings, keep_spectra, top_rpm)
 
     def ood_score(self, windows: np.ndarray) -> np.ndarray | None:
         """``(N,)`` calibrated band-level distance, or ``None`` without OOD statistics."""

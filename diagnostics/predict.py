@@ -355,11 +355,35 @@ def diagnose_envelope(
                              "rpm column or a speed_rpm column)")
         return w
 
-    wins, cols, y, ids = _collect(_parts(model, data, fs_hz, rpm, label, var, fs_var, unit), cut, rpm_column=True)
-    x = np.concatenate([w.x[:, :1] for w in wins])  # the first channel (a_x, along the load), as calibrated
-    speed = np.concatenate([w.rpm for w in wins])
-    got = model.indicators(x, speed, keep_spectra=keep_spectra)
-    ind, spectra = got if keep_spectra else (got, None)
+    # a manifest whose every row gives its speed is read in chunks: the fastest speed, which sets the bands
+    # every window is read in, is known before any recording is
+    top = None
+    if _is_manifest(data) and all(e.rpm is not None for e in data):
+        top = max(e.rpm for e in data)
+        chunks = _chunks(model, data, fs_hz, rpm, label, var, fs_var, unit)
+    else:
+        chunks = [_parts(model, data, fs_hz, rpm, label, var, fs_var, unit)]
+    inds, specs, scores, frames, ys, idss, offset = [], [], [], [], [], [], 0
+    for parts in chunks:
+        wins, cols, y, ids = _collect(parts, cut, rpm_column=True)
+        x = np.concatenate([w.x[:, :1] for w in wins])  # the first channel (a_x, along the load), as calibrated
+        got = model.indicators(x, np.concatenate([w.rpm for w in wins]), keep_spectra=keep_spectra, top_rpm=top)
+        inds.append(got[0] if keep_spectra else got)
+        specs.append(got[1] if keep_spectra else None)
+        scores.append(model.ood_score(x))
+        cols["recording"] += offset
+        offset += sum(rec.n for rec, *_ in parts)
+        frames.append(cols)
+        ys.append(y)
+        idss.append(ids)
+    cols = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+    y = None if any(v is None for v in ys) else np.concatenate(ys)
+    ids = np.concatenate(idss)
+    ind = inds[0] if len(inds) == 1 else _join_indicators(inds)
+    spectra = None
+    if keep_spectra:
+        spectra = specs[0] if len(specs) == 1 else (np.concatenate([sp[0] for sp in specs]), specs[0][1])
+    score = None if scores[0] is None else np.concatenate(scores)
     post = posterior_from_samples(model.posterior(ind)[None], "envelope")  # one prediction: MI = 0
     t = model.standardized(ind)
     for j, c in enumerate(model.classes[1:]):
@@ -371,7 +395,6 @@ def diagnose_envelope(
     top = np.array([FAMILIES.index(c) for c in model.classes[1:]])[np.argmax(t, axis=1)]
     cols["band_lo_hz"] = ind.band_hz[np.arange(len(t)), top, 0]
     cols["band_hi_hz"] = ind.band_hz[np.arange(len(t)), top, 1]
-    score = model.ood_score(x)
     frame = bank_frame(post, labels=y, defect_ids=ids, recording=cols["recording"].to_numpy(),
                        meta=cols.drop(columns=["recording"]), classes=model.classes, ood_score=score, reject=reject)
     frame.attrs["source"] = parts_source(data)
@@ -379,6 +402,16 @@ def diagnose_envelope(
         frame.attrs["spectra"] = spectra
         frame.attrs["indicators"] = ind
     return frame
+
+
+def _join_indicators(parts):
+    """One :class:`~diagnostics.envelope.Indicators` of the windows of several chunks, in order."""
+    from diagnostics.envelope import Indicators
+
+    first = parts[0]
+    return Indicators(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("z", "peak", "speed_factor")),
+                      ratios={k: np.concatenate([p.ratios[k] for p in parts]) for k in first.ratios},
+                      band_hz=None if first.band_hz is None else np.concatenate([p.band_hz for p in parts]))
 
 
 def parts_source(data) -> str:

@@ -138,3 +138,27 @@ def test_config_show_checks_a_calibrated_machine_and_prints_its_diagnosis(site, 
     (tmp_path / "typo.toml").write_text((site / "machine.toml").read_text().replace("n_harmonics", "n_harmonic"))
     res = runner.invoke(app, ["config", "show", "--config", str(tmp_path / "typo.toml")])
     one_line_error(res, "diagnosis", "n_harmonic")
+
+
+def test_a_manifest_with_every_speed_is_diagnosed_in_chunks_with_the_same_bank(site, tmp_path, monkeypatch):
+    """Every row giving its rpm, the fastest speed (which sets the bands read) is known up front: chunks of one
+    recording give the bank, and the report's spectra, of one piece."""
+    from diagnostics import predict
+    from diagnostics.envelope import load_envelope
+    from diagnostics.ingest import read_manifest
+    from simulator import load_signals
+
+    bank = load_signals(site / "test.npz")
+    rows = []
+    for i, rpm in enumerate((1480.0, 1530.0, 1500.0)):
+        part = tmp_path / f"r{i}.npy"
+        np.save(part, bank.signals[i, :1].astype(np.float64))  # one signal, one channel: two windows of 0.5 s
+        rows.append(f"{part.name},{FS},{rpm}")
+    (tmp_path / "m.csv").write_text("path,fs,rpm\n" + "\n".join(rows) + "\n")
+    model, entries = load_envelope(site / "machine.toml"), read_manifest(tmp_path / "m.csv")
+    whole = predict.diagnose(model, entries, method="envelope", keep_spectra=True)
+    monkeypatch.setattr(predict, "CHUNK_SAMPLES", 1)
+    chunked = predict.diagnose(model, entries, method="envelope", keep_spectra=True)
+    pd.testing.assert_frame_equal(chunked, whole)
+    assert chunked["recording"].tolist() == [0, 0, 1, 1, 2, 2]
+    np.testing.assert_array_equal(chunked.attrs["spectra"][0], whole.attrs["spectra"][0])
