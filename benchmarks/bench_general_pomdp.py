@@ -1,4 +1,4 @@
-"""Benchmark of the average-cost POMDP solver on a general maintenance chain (issue 11).
+"""Benchmark of the average-cost POMDP solver on a general maintenance chain.
 
 Run: ``.venv/bin/python benchmarks/bench_general_pomdp.py [--time-limit S] [--gap G] [--chains K ...]``
 
@@ -26,7 +26,7 @@ from the second round on; while it waited for the rate to settle within 1 %, the
 0.24 % at 480 s, and before the informed-bound sawtooth, the support floor and the Gauss-Seidel sweeps
 1.10 % at 60 s.
 
-``--chains K ...`` (issue 14, the paper's structure scaled up): RenewalPBVI, RenewalHSVI and RenewalSARSOP
+``--chains K ...`` (the paper's structure scaled up): RenewalPBVI, RenewalHSVI and RenewalSARSOP
 (:mod:`cbm_pomdp.solvers.hsvi_renewal`) in the same process on the paper's case and on
 ``chain_problem(K)`` (``K`` alive wear levels + failure; ``K = 9`` is the chain above), each at
 ``--time-limit``; printed: the relative gap at the end, the time to 1 %, 0.5 %, 0.1 % and the ratios

@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/study_long_bounds.py [--time-limit S] [--solver hsvi|sarsop] [PROBLEM ...]``
 (default: hallway.POMDP and tiger-grid.POMDP, HSVI, 600 s each, one after the other: about 20 minutes).
 
-Issue 14 asks for upper bounds within 5 % of the lower bound on hallway and tiger-grid after 60 s.
+A 5 % target (upper bound within 5 % of the lower bound on hallway and tiger-grid after 60 s) was once set.
 ``study_upper_ceiling.py`` shows that more backups on HSVI's points cannot get there; this study asks
 whether more *time* (so, a faster implementation of the same search) could. It runs the solver for
 ``--time-limit`` seconds, keeps the trajectory (seconds, lower, upper) and prints the bounds at 1, 6, 60,

@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/study_upper_ceiling.py [--time-limit S] [--bfs N ...] [PROBLEM ...]``
 (default: hallway.POMDP and tiger-grid.POMDP, 60 s, 2000 and 4000 extra beliefs; about 15 minutes).
 
-Issue 14 asks for upper bounds within 5 % of the lower bound on hallway and tiger-grid after 60 s; HSVI's
+A 5 % target (upper bound within 5 % of the lower bound on hallway and tiger-grid after 60 s) was once set; HSVI's
 upper bound there flattens out (hallway 1.2161 after 1 s, 1.1821 after 60 s, 1.1760 after 180 s, against
 the 1.065 that 5 % needs). This study asks whether more backups could help, or whether the points
 themselves are the limit.

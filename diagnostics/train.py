@@ -85,8 +85,8 @@ class TrainConfig:
     n_threads:
         Torch CPU threads during training (``None``: leave torch's setting). Default 1: the network is
         small, so one thread is about as fast as two on a quiet machine and many times faster on a
-        busy one (measured: 0.21 s against 3.0 s per epoch on 2 shared cores), and the weights are
-        then the same on every machine.
+        busy one (docs/diagnostics.md, "Performance"), and the weights are then the same on every
+        machine.
     device:
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
     features:

@@ -50,8 +50,8 @@ __all__ = [
 ]
 
 
-#: Samples per call of the convolutional trunk: small chunks keep the conv activations in cache
-#: (measured on one CPU thread, 2000 inputs of 2 x 2000 bins: 0.22 s in chunks of 64, 0.77 s at once).
+#: Samples per call of the convolutional trunk: small chunks keep the conv activations in cache, which
+#: is several times faster than one call on all inputs (docs/diagnostics.md, "Performance").
 EMBED_CHUNK = 64
 
 

@@ -229,10 +229,10 @@ POLICY_COLUMNS = (
 _SEEDS = ("mc", "pomdp", "no_monitor")
 
 
-#: Simulated steps per policy that a report's Monte Carlo may take: 5e7 steps run in about 3 s for a
-#: heuristic and 25 s for the belief policy (about 17 and 2 million steps per second, measured on one
-#: core of the development machine). A problem whose cycles are so long that the asked cycles would
-#: exceed it gets fewer cycles (never fewer than :data:`MIN_MC_CYCLES`), and the report says so.
+#: Simulated steps per policy that a report's Monte Carlo may take (seconds for a heuristic, tens of
+#: seconds for the belief policy: docs/report.md, "Timing"). A problem whose cycles are so long that the
+#: asked cycles would exceed it gets fewer cycles (never fewer than :data:`MIN_MC_CYCLES`), and the
+#: report says so.
 MC_STEP_BUDGET = 5e7
 #: The fewest Monte Carlo cycles per policy when the budget cuts them.
 MIN_MC_CYCLES = 100

@@ -30,16 +30,15 @@ A trial is :meth:`~cbm_pomdp.solvers.renewal_bounds.CBMBounds.trial` with ``exce
   is positive (every new successor's gap is at most ``eps``), at a clean belief it has visited, or
   after three expected lifetimes. (A loop of clean inspections keeps the largest gap and would take
   every trial, while the gap it carries lies in its other branches: with trials alone and no loop rule
-  the competing-modes test problem with imperfect inspection stalled at a 35 % gap on 3 beliefs; with
-  the simulated cycles below the rule still cut its time to 0.1 % from 1.26 s to 1.08 s, the paper's
-  case from 0.30 s to 0.17 s.)
+  the competing-modes test problem with imperfect inspection stalls on a few beliefs; docs/pomdp-solver.md
+  has the measurements.)
 * the visited beliefs join the point set and get one backup of both bounds each, deepest first.
 
 A round runs up to :attr:`RenewalHSVI.trials` trials, within as much time as the previous round's sweeps,
 prune and hull build took (at least 0.05 s), then CBMRenewal's sweeps, prune and hull build. It also
 keeps RenewalPBVI's simulated cycles (:meth:`~cbm_pomdp.solvers.renewal_bounds.CBMRenewal.expand_cycles`):
-with trials alone the 9-state chain of ``benchmarks/bench_general_pomdp.py`` stalled at a 2.7 % gap after
-60 s (238 beliefs; trials of ~75 steps through the same points), against 0.09 % for RenewalPBVI. At
+with trials alone the wear chains of ``benchmarks/bench_general_pomdp.py`` stall far above RenewalPBVI's
+gap (trials run through the same points again and again; docs/pomdp-solver.md). At
 gamma = 1 a trial that ends at its depth cap leaves its deepest gap open, and no ``gamma^t`` lets
 the gaps far from ``e_new`` matter less.
 
@@ -56,8 +55,8 @@ plans backed up at beliefs of the same bin (cells of the initial plan bound and 
 10 each), kept as mean cost and mean length so it is re-valued at any rate, clipped to ``[LB, UB]``;
 no cut while the bin has fewer than 2 entries. (The finite version's "lower bound" is the pessimistic
 one; for a cost that is the plan bound.) A trial that follows one run with the cut which left the root's
-gap where it was runs without the cut (else the same cut may repeat for ever: with trials alone 2461 of 2625 were
-cut on the competing-modes problem and it took 29.8 s to 0.1 %).
+gap where it was runs without the cut (else the same cut may repeat for ever: with trials alone nearly
+every trial of the competing-modes problem was cut, and its gap closed only slowly).
 
 Stopping rules and bounds
 -------------------------
@@ -67,13 +66,11 @@ bound's validity: every backup of either bound stays a bound (the renewal proble
 monotone at gamma = 1), and ``value = upper`` is the rate ``ECC / ECL`` of the returned policy's renewal
 plan.
 
-Measured (``benchmarks/bench_general_pomdp.py --time-limit 60 --chains 8 16 32``, 2-core machine, otherwise
-idle; docs/pomdp-solver.md), hsvi / sarsop / RenewalPBVI: the paper's case certifies 0.1 % in 0.2 s for
-all three; the 9-state chain in 11.4 / 11.4 / 8.1 s; the 17-state chain reaches 0.5 % in 34.3 / 10.5 /
-4.8 s (0.1 %: RenewalPBVI only, 38.6 s); the 33-state chain 0.5 % in 47.8 / 50.6 / 8.7 s. ``auto``
-therefore keeps RenewalPBVI for the maintenance kind (:data:`~cbm_pomdp.solvers.registry.METHODS`): with
-the hull bound built from the second round (:mod:`cbm_pomdp.solvers.renewal_bounds`) the lower bound
-closes from the points of the simulated cycles, and the trials' time is taken from the hull builds.
+Which solver ``auto`` keeps for the maintenance kind (:data:`~cbm_pomdp.solvers.registry.METHODS`) is
+chosen by measurement (``benchmarks/bench_general_pomdp.py``; the figures are in docs/pomdp-solver.md):
+RenewalPBVI, since with the hull bound built from the second round
+(:mod:`cbm_pomdp.solvers.renewal_bounds`) its lower bound closes from the points of the simulated cycles,
+and the trials' time is better spent on the hull builds.
 
 Why it is written here
 ----------------------
