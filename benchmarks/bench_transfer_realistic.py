@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 from bench_transfer import auroc
 
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.calibrate import calibrate, calibrate_envelope
 from diagnostics.ingest import Recordings, encode_labels, resample
 from diagnostics.predict import diagnose
@@ -114,7 +115,7 @@ def textbook(parts: list[Recordings], speeds: np.ndarray) -> pd.DataFrame:
         for w in range(len(x) // n):
             best = textbook_ratios(x[w * n:(w + 1) * n], r.fs_hz, float(rpm))
             pred = "H" if max(best.values()) < 8 else max(best, key=best.get)
-            rows.append({"rec": i, "state": "HOIB"[int(r.labels[0])], "pred": pred})
+            rows.append({"rec": i, "state": DIAGNOSTIC_LABELS[int(r.labels[0])], "pred": pred})
     return pd.DataFrame(rows)
 
 

@@ -6,9 +6,10 @@ needs in the same form: the input-error type that the CLI turns into exit code 2
 writes (nothing half-written on failure), seeding from :class:`numpy.random.SeedSequence`, the
 posterior-bank format, and the config file's one reader and one writer.
 
-Files: ``errors.py`` (:class:`InputError`), ``atomic.py``, ``seeding.py``, ``bank_format.py``,
-``memory.py``, ``progress.py``, ``version.py`` and ``config/`` (``sections.py``, ``reader.py``,
-``writer.py``: :mod:`cbm_common.config`).
+Files: ``errors.py`` (:class:`InputError`, the nearest-name hint), ``atomic.py``, ``seeding.py``,
+``labels.py`` (the diagnostic labels H, O, I, B, defined once), ``bank_format.py``, ``memory.py``,
+``progress.py``, ``version.py``, ``deprecation.py`` (the one way to retire a name, with its removal
+version) and ``config/`` (``sections.py``, ``reader.py``, ``writer.py``: :mod:`cbm_common.config`).
 """
 
 from cbm_common.atomic import atomic_output, check_distinct, check_writable

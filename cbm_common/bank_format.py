@@ -15,7 +15,7 @@ Required
     healthy or unknown rows.
 
 The labels are any non-empty set of distinct names made of letters, digits and ``_``; the default
-layout is the paper's four states ``H, O, I, B`` (:data:`DEFAULT_LABELS`), so a bank written before
+layout is the paper's four states ``H, O, I, B`` (:data:`DIAGNOSTIC_LABELS`), so a bank written before
 the version was recorded reads exactly as before. The labels are recovered from the columns alone
 (:func:`labels_from_columns`), in column order.
 
@@ -40,9 +40,9 @@ import pandas as pd
 
 from cbm_common.atomic import atomic_output
 from cbm_common.errors import InputError
+from cbm_common.labels import DIAGNOSTIC_LABELS
 
 __all__ = [
-    "DEFAULT_LABELS",
     "OPTIONAL_COLUMNS",
     "PROB_PREFIX",
     "SCHEMA_VERSION",
@@ -70,8 +70,6 @@ VERSION_KEY = b"cbm_bank_schema_version"
 VERSION_COLUMN = "schema_version"
 #: Prefix of the posterior columns.
 PROB_PREFIX = "p_"
-#: The paper's four diagnosed states.
-DEFAULT_LABELS: tuple[str, ...] = ("H", "O", "I", "B")
 #: ``pred`` of a row whose out-of-distribution score exceeds the ``--reject`` threshold.
 UNKNOWN_LABEL = "unknown"
 
@@ -135,7 +133,7 @@ def labels_from_columns(columns: Iterable[str]) -> tuple[str, ...]:
     return check_labels(labels, "bank")
 
 
-def required_columns(labels: Sequence[str] = DEFAULT_LABELS) -> tuple[str, ...]:
+def required_columns(labels: Sequence[str] = DIAGNOSTIC_LABELS) -> tuple[str, ...]:
     """``("state", "p_<l1>", ..., "defect_id")`` for the given labels."""
     return ("state", *(prob_column(v) for v in check_labels(labels)), "defect_id")
 
@@ -150,7 +148,7 @@ class BankLayout:
         Diagnostic labels in posterior-column order (default: H, O, I, B).
     """
 
-    labels: tuple[str, ...] = DEFAULT_LABELS
+    labels: tuple[str, ...] = DIAGNOSTIC_LABELS
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "labels", check_labels(self.labels))

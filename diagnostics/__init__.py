@@ -8,6 +8,13 @@ one API for every method (:func:`predict_posterior`), reading user recordings
 (:mod:`~diagnostics.ingest`), the model directory (:mod:`~diagnostics.modeldir`) and the
 posterior-bank writer (:mod:`~diagnostics.bank`), the hand-off to :mod:`cbm_pomdp`.
 
+Files: ``features.py``, ``model.py``, ``train.py``, ``uncertainty.py``, ``calibration.py``,
+``ensemble.py``, ``predict.py``, ``ingest.py``, ``modeldir.py``, ``bank.py`` (above); ``ood.py`` (the
+out-of-distribution score of a window against the training or calibration data); ``envelope.py`` (the
+physics-first envelope method: kurtogram band, squared-envelope spectrum in shaft orders, fault-order
+indicators, calibrated likelihoods); ``calibrate.py`` (the machine model and the envelope method fitted
+to healthy recordings, ``cbm calibrate``); ``plots.py`` (the diagnostics figures).
+
 Names are imported lazily (PEP 562) so that ``import diagnostics.ingest`` does not load torch.
 """
 

@@ -21,13 +21,13 @@ import pandas as pd
 from cbm_common import InputError
 from cbm_common.bank_format import (
     BANK_SUFFIXES,
-    DEFAULT_LABELS,
     OPTIONAL_COLUMNS,
     UNKNOWN_LABEL,
     BankLayout,
     read_bank_table,
     write_bank_table,
 )
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.uncertainty import Posterior
 
 __all__ = ["BANK_SUFFIXES", "bank_frame", "read_bank_version", "write_bank"]
@@ -54,7 +54,7 @@ def bank_frame(
     defect_ids: np.ndarray | None = None,
     recording: np.ndarray | None = None,
     meta: pd.DataFrame | None = None,
-    classes: Sequence[str] = DEFAULT_LABELS,
+    classes: Sequence[str] = DIAGNOSTIC_LABELS,
     ood_score: np.ndarray | None = None,
     reject: float | None = None,
 ) -> pd.DataFrame:

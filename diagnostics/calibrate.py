@@ -42,6 +42,7 @@ from scipy.signal import find_peaks, welch
 
 from cbm_common import InputError
 from cbm_common.config import write_config
+from cbm_common.labels import DIAGNOSTIC_LABELS, FAULT_LABELS
 from diagnostics.ingest import Recordings, shaft_speed_rpm
 
 __all__ = ["FLOOR_QUANTILE", "MAX_RESONANCES", "MIN_PEAK_RATIO", "MIN_RESONANCE_HZ", "SMOOTH_HZ", "Calibration",
@@ -263,7 +264,7 @@ FAULT_POSITIONS_DEG = (-135.0, -45.0)
 
 
 def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geometry, *, operation=None,
-                       window_s: float = 1.0, classes: Sequence[str] = ("H", "O", "I", "B"), n_faults: int = 30,
+                       window_s: float = 1.0, classes: Sequence[str] = DIAGNOSTIC_LABELS, n_faults: int = 30,
                        severity_range: tuple[float, float] = FAULT_SEVERITY, seed: int = 0, settings=None,
                        rpm: Sequence[float] | None = None, progress: bool = False, profile: str = "rectangular"):
     """Fit the envelope method (:mod:`diagnostics.envelope`) for the machine of ``cal``.
@@ -309,7 +310,7 @@ def calibrate_envelope(recordings: Sequence[Recordings], cal: Calibration, geome
     transfer = TransferPath.from_dict(sec["transfer"])
     background = Background.from_dict(sec["background"])
     faults = [c for c in classes[1:]]
-    mix = [0.0] + [1.0 if c in faults else 0.0 for c in "OIB"]
+    mix = [0.0] + [1.0 if c in faults else 0.0 for c in FAULT_LABELS]
     bank = simulate("random", n=n_faults * len(faults), mix=mix, signals_per_defect=1, seed=seed, operation=op,
                     transfer=transfer, background=background, channels=1, position_range_deg=FAULT_POSITIONS_DEG,
                     severity_range=severity_range, progress=progress)

@@ -24,6 +24,7 @@ from scipy.optimize import minimize_scalar
 from scipy.special import log_softmax
 
 from cbm_common import InputError
+from cbm_common.labels import DIAGNOSTIC_LABELS
 
 __all__ = [
     "accuracy",
@@ -114,7 +115,7 @@ def calibration_report(probs: np.ndarray, y: np.ndarray, n_bins: int = ECE_BINS,
     ``classes`` names the columns of ``probs`` (default: H, O, I, B, cut to the column count).
     """
     p, y = _check(probs, y)
-    names = tuple(classes) if classes is not None else ("H", "O", "I", "B")[: p.shape[1]]
+    names = tuple(classes) if classes is not None else DIAGNOSTIC_LABELS[: p.shape[1]]
     rec = recall(p, y)
     return {
         "n": int(len(y)),

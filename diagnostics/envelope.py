@@ -72,6 +72,7 @@ from scipy.signal.windows import tukey
 
 from cbm_common import InputError
 from cbm_common.config import Section
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.features import fast_kurtogram
 from diagnostics.ood import KNNTerm, band_levels
 
@@ -543,7 +544,7 @@ class EnvelopeModel:
 
 def fit_envelope(healthy: np.ndarray, healthy_rpm, fs_hz: float, geometry, *, sim_healthy: np.ndarray,
                  sim_healthy_rpm, sim_faults: np.ndarray, sim_fault_labels, sim_fault_rpm,
-                 classes: tuple[str, ...] = ("H", "O", "I", "B"), settings: EnvelopeSettings | None = None,
+                 classes: tuple[str, ...] = DIAGNOSTIC_LABELS, settings: EnvelopeSettings | None = None,
                  sim_fault_groups: np.ndarray | None = None) -> EnvelopeModel:
     """Fit the envelope method (module docstring).
 

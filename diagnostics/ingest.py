@@ -57,13 +57,13 @@ from scipy.io import loadmat
 from scipy.signal import resample_poly
 
 from cbm_common import InputError
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.features import FeatureSpec
 
-__all__ = ["CLASS_NAMES", "MANIFEST_COLUMNS", "UNITS", "ManifestEntry", "Recordings", "Windows", "encode_labels",
+__all__ = ["MANIFEST_COLUMNS", "UNITS", "ManifestEntry", "Recordings", "Windows", "encode_labels",
            "model_windows", "read_manifest", "read_recordings", "resample", "shaft_speed_rpm", "to_model_windows",
            "unit_factor"]
 
-CLASS_NAMES = ("H", "O", "I", "B")
 #: A recording may be this much (relative) below the model rate before it counts as a lower rate.
 RATE_TOLERANCE = 1e-3
 USER_SUFFIXES = (".csv", ".npy", ".mat")
@@ -174,8 +174,8 @@ def encode_labels(labels) -> np.ndarray:
             raise InputError("labels", int(out.max()), "class index must be in 0..3 (H, O, I, B)")
         return out
     names = np.char.strip(np.char.upper(arr.astype(str)))
-    lookup = {c: i for i, c in enumerate(CLASS_NAMES)}
-    bad = ~np.isin(names, CLASS_NAMES)
+    lookup = {c: i for i, c in enumerate(DIAGNOSTIC_LABELS)}
+    bad = ~np.isin(names, DIAGNOSTIC_LABELS)
     if bad.any():
         raise InputError("labels", str(names[bad][0]), "unknown label (allowed: H, O, I, B)")
     return np.array([lookup[s] for s in names], dtype=np.int64)
@@ -647,7 +647,7 @@ def read_manifest(path: str | Path) -> list[ManifestEntry]:
         label = _cell(r.get("label"))
         if label is not None:
             label = label.upper()
-            if label not in CLASS_NAMES:
+            if label not in DIAGNOSTIC_LABELS:
                 raise InputError(f"{where}.label", label, "unknown label (allowed: H, O, I, B)")
         out.append(ManifestEntry(f, _cell(r.get("var")), nums["fs"], _cell(r.get("fs_var")), nums["rpm"], unit_name,
                                  label, i))

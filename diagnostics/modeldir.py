@@ -32,8 +32,9 @@ from pathlib import Path
 import torch
 
 from cbm_common import InputError, atomic_output
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.features import FeatureSpec, Normalizer
-from diagnostics.ingest import CHANNEL_NAMES, CLASS_NAMES
+from diagnostics.ingest import CHANNEL_NAMES
 from diagnostics.model import Table2CNN
 from diagnostics.ood import OODModel
 from diagnostics.train import TrainConfig, TrainedModel, resolve_device
@@ -162,9 +163,9 @@ def load_model(model_dir: str | Path, device: str = "auto") -> TrainedModel:
     spec = FeatureSpec.from_dict(cfg["features"])
     dropout = _number(cfg, "dropout", lambda v: 0 <= v < 1, "must be a number in [0, 1)")
     temperature = _number(cfg, "temperature", lambda v: v > 0, "must be a positive finite number")
-    classes = cfg.get("classes", list(CLASS_NAMES))
+    classes = cfg.get("classes", list(DIAGNOSTIC_LABELS))
     if (not isinstance(classes, list) or len(classes) < 2 or len(set(map(str, classes))) != len(classes)
-            or any(c not in CLASS_NAMES for c in classes)):
+            or any(c not in DIAGNOSTIC_LABELS for c in classes)):
         raise InputError("config.json.classes", classes, "must list two or more distinct labels of H, O, I, B")
     classes = tuple(classes)
     channels = cfg.get("channels", list(CHANNEL_NAMES[spec.n_channels]))

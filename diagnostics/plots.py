@@ -18,8 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from cbm_common import atomic_output
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.calibration import ECE_BINS, confusion_matrix, ece, reliability
-from diagnostics.ingest import CLASS_NAMES
 
 __all__ = ["plot_confusion", "plot_envelope_orders", "plot_posteriors", "plot_reliability"]
 
@@ -35,7 +35,7 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: str = "",
-                   classes: tuple[str, ...] = CLASS_NAMES) -> Path:
+                   classes: tuple[str, ...] = DIAGNOSTIC_LABELS) -> Path:
     """Confusion-matrix PNG: counts and row-normalised shares (rows = true, columns = predicted)."""
     c = len(classes)
     m = confusion_matrix(y, np.argmax(probs, axis=1), c)
@@ -56,7 +56,7 @@ def plot_confusion(y: np.ndarray, probs: np.ndarray, path: str | Path, title: st
 
 
 def plot_posteriors(probs: np.ndarray, y: np.ndarray | None, path: str | Path, max_per_class: int = 60,
-                    title: str = "", classes: tuple[str, ...] = CLASS_NAMES) -> Path:
+                    title: str = "", classes: tuple[str, ...] = DIAGNOSTIC_LABELS) -> Path:
     """Stacked-bar PNG of per-sample posteriors (paper Fig. 7); ``y`` indexes ``classes``."""
     p = np.asarray(probs, dtype=float)
     if y is None:

@@ -32,8 +32,9 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import InputError
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from diagnostics.ensemble import ensemble_posterior, softmax_eval
-from diagnostics.ingest import CLASS_NAMES, ManifestEntry, Recordings, model_windows, read_recordings
+from diagnostics.ingest import ManifestEntry, Recordings, model_windows, read_recordings
 from diagnostics.train import TrainedModel
 from diagnostics.uncertainty import Posterior, mc_dropout, posterior_from_samples
 
@@ -78,7 +79,7 @@ def _collect(parts: Sequence[tuple[Recordings, float | None, str | None, str]], 
         if rec.labels is not None:
             if label is not None:
                 raise InputError("label", label, "the data already carry labels")
-            lab = np.array([CLASS_NAMES[i] for i in rec.labels[w.source]], dtype=object)
+            lab = np.array([DIAGNOSTIC_LABELS[i] for i in rec.labels[w.source]], dtype=object)
         elif label is not None:
             lab = np.full(len(w.source), label, dtype=object)
         else:

@@ -41,6 +41,7 @@ import torch
 from torch import nn
 
 from cbm_common import InputError, as_generator, spawn
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from cbm_common.progress import progress_bar
 from diagnostics.calibration import calibration_report, fit_temperature
 from diagnostics.features import (
@@ -53,7 +54,7 @@ from diagnostics.features import (
     with_coordinate,
 )
 from diagnostics.features import features as compute_features
-from diagnostics.ingest import CLASS_NAMES, Recordings, shaft_speed_rpm
+from diagnostics.ingest import Recordings, shaft_speed_rpm
 from diagnostics.model import Table2CNN
 from diagnostics.ood import OODModel, band_levels, coarse_input, embeddings
 from diagnostics.uncertainty import mc_dropout
@@ -121,10 +122,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.classes is not None:
             cl = tuple(str(c).strip().upper() for c in self.classes)
-            bad = [c for c in cl if c not in CLASS_NAMES]
+            bad = [c for c in cl if c not in DIAGNOSTIC_LABELS]
             if bad or len(set(cl)) != len(cl) or len(cl) < 2:
                 raise InputError("classes", ",".join(cl), "need two or more distinct labels of H, O, I, B")
-            object.__setattr__(self, "classes", tuple(c for c in CLASS_NAMES if c in cl))
+            object.__setattr__(self, "classes", tuple(c for c in DIAGNOSTIC_LABELS if c in cl))
         checks = [
             ("seed", self.seed, isinstance(self.seed, int) and self.seed >= 0, "must be an integer >= 0"),
             ("dropout", self.dropout, 0 <= self.dropout < 1, "must lie in [0, 1)"),
@@ -186,7 +187,7 @@ class TrainedModel:
     rpm_nominal: float | None = None
     members: tuple = ()
     metrics: dict = field(default_factory=dict)
-    classes: tuple[str, ...] = CLASS_NAMES
+    classes: tuple[str, ...] = DIAGNOSTIC_LABELS
     channels: tuple[str, ...] = ("a_x", "a_y")
     ood: OODModel | None = None
 
@@ -329,7 +330,7 @@ def model_classes(rec: Recordings, config: TrainConfig) -> tuple[str, ...]:
     """The labels a model trained on ``rec`` with ``config`` has (the data's, or ``config.classes``)."""
     if rec.labels is None:
         raise InputError("data", rec.source, "training data need labels (H, O, I, B)")
-    present = tuple(CLASS_NAMES[c] for c in range(len(CLASS_NAMES)) if np.any(rec.labels == c))
+    present = tuple(DIAGNOSTIC_LABELS[c] for c in range(len(DIAGNOSTIC_LABELS)) if np.any(rec.labels == c))
     classes = present if config.classes is None else config.classes
     missing = [c for c in classes if c not in present]
     if missing:
@@ -369,13 +370,13 @@ def fit(rec: Recordings, config: TrainConfig | None = None) -> TrainedModel:
     spec = check_trainable(rec, cfg)
     classes = model_classes(rec, cfg)
     t0 = time.perf_counter()
-    keep = np.isin(rec.labels, [CLASS_NAMES.index(c) for c in classes])
+    keep = np.isin(rec.labels, [DIAGNOSTIC_LABELS.index(c) for c in classes])
     if not keep.all():
         rec = rec.subset(np.flatnonzero(keep))
     device = resolve_device(cfg.device)
     rpm = shaft_speed_rpm(rec)
     feats = compute_features(rec.signals, spec, None if rpm is None else rpm / 60.0)
-    y_all = np.searchsorted(np.array([CLASS_NAMES.index(c) for c in classes]), rec.labels)
+    y_all = np.searchsorted(np.array([DIAGNOSTIC_LABELS.index(c) for c in classes]), rec.labels)
     tr, va = grouped_split(y_all, rec.defect_ids, cfg.val_fraction, cfg.seed)
     if len(va) == 0:
         raise InputError("val_fraction", cfg.val_fraction, "validation split is empty (too few defect groups)")

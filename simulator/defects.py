@@ -28,22 +28,22 @@ import math
 from dataclasses import dataclass
 
 from cbm_common import InputError
+from cbm_common.labels import DEFECT_LABELS
 from simulator._tables import is_finite_number
 from simulator.geometry import BearingGeometry
 
 __all__ = [
     "DEFECT_CODES",
     "DEFECT_TYPES",
-    "LABELS",
     "Defect",
     "angular_width",
     "depth_cap",
     "position_to_frame",
 ]
 
-DEFECT_TYPES = ("none", "outer", "inner", "ball")
-DEFECT_CODES = {"none": 0, "outer": 1, "inner": 2, "ball": 3}
-LABELS = {"none": "H", "outer": "O", "inner": "I", "ball": "B"}
+#: The defect kinds, in the order of their labels (cbm_common.labels.DEFECT_LABELS: none -> H, ...).
+DEFECT_TYPES = tuple(DEFECT_LABELS)
+DEFECT_CODES = {kind: code for code, kind in enumerate(DEFECT_TYPES)}
 PROFILES = ("cosine", "rectangular")
 BALL_KINEMATICS = ("physical", "paper")
 
@@ -109,7 +109,7 @@ class Defect:
     @property
     def label(self) -> str:
         """State label: H, O, I or B."""
-        return LABELS[self.kind]
+        return DEFECT_LABELS[self.kind]
 
     @property
     def code(self) -> int:

@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from cbm_common import InputError, atomic_output
+from cbm_common.labels import DIAGNOSTIC_LABELS
 
 __all__ = ["SCHEMA_VERSION", "SignalBank", "load_signals"]
 
@@ -137,7 +138,7 @@ def load_signals(path: str | os.PathLike) -> SignalBank:
     for k in (*_STR_COLUMNS, *_INT_COLUMNS, *_FLOAT_COLUMNS):
         if data[k].shape != (n,):
             raise InputError(f"signals.{k}", data[k].shape, f"must have shape ({n},)")
-    bad = set(np.unique(data["labels"])) - set("HOIB")
+    bad = set(np.unique(data["labels"])) - set(DIAGNOSTIC_LABELS)
     if bad:
         raise InputError("signals.labels", sorted(bad), "labels must be H, O, I or B")
     fs_arr = data["fs"]

@@ -6,7 +6,8 @@ Files:
 * ``options.py``: shared options and flags, :func:`~analysis.cli.options.handle_errors` (one line, exit 2);
 * ``inputs.py``: ``--config`` read once and checked against every stage's sections, and its case with ``--bank``;
 * ``config_doc.py``: the embedded default configuration that ``cbm config show`` prints;
-* ``commands/``: one module per ``cbm`` command, each with ``register(app)``.
+* ``commands/``: one module per ``cbm`` command, each with ``register(app)``;
+* ``__main__.py``: ``python -m analysis.cli`` (the same as the ``cbm`` script).
 """
 
 from analysis.cli.app import main

@@ -290,5 +290,7 @@ def renamed(value: Any, old_value: Any, new: str, old: str, default: Any) -> Any
         return default if value is None else value
     if value is not None:
         raise InputError(old, old_value, f"give {new} only ({old} is its deprecated spelling)")
-    echo_err(f"note: {old} is deprecated and will be removed in cbm-pomdp {RENAMED_OPTIONS_REMOVED_IN}; use {new}")
+    from cbm_common.deprecation import deprecation_message
+
+    echo_err(f"note: {deprecation_message(old, new, RENAMED_OPTIONS_REMOVED_IN)}")
     return old_value

@@ -44,7 +44,7 @@ from analysis.sweeps.runner import (
     run_points,
 )
 from cbm_common import InputError, as_seed_sequence
-from cbm_common.bank_format import DEFAULT_LABELS
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from cbm_pomdp import CBMProblem, PosteriorBank, default_bank
 
 __all__ = [
@@ -441,7 +441,7 @@ def bank_digest(bank: PosteriorBank) -> str:
     h = hashlib.sha256()
     for arr in (bank.states, bank.probs, bank.defect_ids if bank.defect_ids is not None else np.zeros(0)):
         h.update(np.ascontiguousarray(arr).tobytes())
-    if bank.weights is not None or bank.labels != DEFAULT_LABELS:  # a general bank (the paper's digest kept)
+    if bank.weights is not None or bank.labels != DIAGNOSTIC_LABELS:  # a general bank (the paper's digest kept)
         h.update(repr((bank.labels, bank.state_names)).encode())
         for arr in (bank.weights, bank.label_states):
             if arr is not None:

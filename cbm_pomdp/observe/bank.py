@@ -39,7 +39,6 @@ import pandas as pd
 
 from cbm_common import InputError, as_generator
 from cbm_common.bank_format import (
-    DEFAULT_LABELS,
     UNKNOWN_LABEL,
     check_labels,
     labels_from_columns,
@@ -48,13 +47,14 @@ from cbm_common.bank_format import (
     required_columns,
     write_bank_table,
 )
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from cbm_pomdp.model import STATE_NAMES
 
 __all__ = ["BANK_COLUMNS", "PROB_COLUMNS", "PosteriorBank", "default_bank", "synthetic_bank"]
 
 #: The posterior columns the decision layer reads: the paper's four labels (cbm_common.bank_format).
-PROB_COLUMNS: tuple[str, ...] = tuple(prob_column(v) for v in DEFAULT_LABELS)
-BANK_COLUMNS: tuple[str, ...] = required_columns(DEFAULT_LABELS)
+PROB_COLUMNS: tuple[str, ...] = tuple(prob_column(v) for v in DIAGNOSTIC_LABELS)
+BANK_COLUMNS: tuple[str, ...] = required_columns(DIAGNOSTIC_LABELS)
 #: Tolerance on the row sum of a posterior.
 SUM_TOL = 1e-6
 _OBS_STATES = STATE_NAMES[:4]
@@ -98,7 +98,7 @@ class PosteriorBank:
     synthetic: bool = False
     extra: pd.DataFrame | None = field(default=None, repr=False)
     defect_labels: tuple = ()
-    labels: tuple[str, ...] = DEFAULT_LABELS
+    labels: tuple[str, ...] = DIAGNOSTIC_LABELS
     state_names: tuple[str, ...] = _OBS_STATES
     label_states: np.ndarray | None = None
     weights: np.ndarray | None = None
@@ -359,7 +359,7 @@ class PosteriorBank:
             raise InputError(f"bank.state[row {i}]", df["state"].iloc[i], "must name the true state")
         seen = list(dict.fromkeys(raw.tolist()))
         names = tuple([v for v in labels if v in seen] + [v for v in seen if v not in labels])
-        if set(labels) <= set(DEFAULT_LABELS) and set(seen) <= set(_OBS_STATES):
+        if set(labels) <= set(DIAGNOSTIC_LABELS) and set(seen) <= set(_OBS_STATES):
             names = _OBS_STATES  # the paper's layout keeps its fixed indices
         states = raw.map({s: k for k, s in enumerate(names)}).to_numpy(dtype=np.int64)
         probs = np.empty((len(df), len(labels)))

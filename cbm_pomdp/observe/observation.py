@@ -47,7 +47,7 @@ import numpy as np
 from scipy.cluster.vq import kmeans2, vq
 
 from cbm_common import InputError, as_generator
-from cbm_common.bank_format import DEFAULT_LABELS
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from cbm_pomdp.observe.bank import PosteriorBank
 
 __all__ = ["DEFAULT_SMOOTHING", "ENCODER_KINDS", "ETA_GRID", "ROW_TOL", "ObservationModel", "check_stochastic_rows",
@@ -127,7 +127,7 @@ class ObservationModel:
     smoothing: float = float("nan")
     labels: tuple[str, ...] = field(default=())
     source: str = ""
-    label_names: tuple[str, ...] = DEFAULT_LABELS
+    label_names: tuple[str, ...] = DIAGNOSTIC_LABELS
 
     def __post_init__(self) -> None:
         Z = check_stochastic_rows(self.Z, "observation.Z")
@@ -212,7 +212,7 @@ class ObservationModel:
     @classmethod
     def perfect(cls, m: int = 4, label_names: tuple[str, ...] | None = None) -> ObservationModel:
         """The state is observed (``Z = I``); with the argmax encoder a one-hot posterior maps to its state."""
-        names = tuple(label_names) if label_names is not None else (DEFAULT_LABELS if m == 4 else
+        names = tuple(label_names) if label_names is not None else (DIAGNOSTIC_LABELS if m == 4 else
                                                                       tuple(f"s{k}" for k in range(m)))
         return cls(np.eye(m), kind="argmax", smoothing=0.0, source="perfect", label_names=names)
 
@@ -293,7 +293,7 @@ class ObservationModel:
             edges=None if d.get("edges") is None else np.asarray(d["edges"], dtype=float),
             codebook=None if d.get("codebook") is None else np.asarray(d["codebook"], dtype=float),
             smoothing=float("nan") if sm is None else float(sm), source=str(d.get("source", "")),
-            label_names=tuple(d.get("label_names", DEFAULT_LABELS)),
+            label_names=tuple(d.get("label_names", DIAGNOSTIC_LABELS)),
         )
 
     def __repr__(self) -> str:

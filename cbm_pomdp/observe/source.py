@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 
 from cbm_common import InputError
-from cbm_common.bank_format import DEFAULT_LABELS, check_labels, prob_column
+from cbm_common.bank_format import check_labels, prob_column
 from cbm_common.config import Section
+from cbm_common.labels import DIAGNOSTIC_LABELS
 from cbm_pomdp.model import CBMProblem, number_matrix
 from cbm_pomdp.observe.bank import PosteriorBank, default_bank
 from cbm_pomdp.observe.observation import ENCODER_KINDS, ObservationModel, check_stochastic_rows
@@ -182,7 +183,7 @@ class ObservationSource:
         b = default_bank() if bank is None else bank
         if "labels" in t or problem.is_paper_layout:
             # the paper's states (today's configs, no [model] states) read the paper's four labels
-            labs = check_labels(t.get("labels", DEFAULT_LABELS), "observation.labels")
+            labs = check_labels(t.get("labels", DIAGNOSTIC_LABELS), "observation.labels")
             miss = [v for v in labs if v not in b.labels]
             if miss:
                 raise InputError(f"bank.{prob_column(miss[0])}", b.source or "bank",

@@ -18,5 +18,8 @@ module              what it holds
 ``info_bounds``     :class:`InformationBounds`: full-information and inspection-only optima
 ``combined``        :class:`CombinedBounds`: PBVI upper bound vs grid lower bound
 ``finite_methods``  the same methods for a generic :class:`~cbm_pomdp.finite.model.FinitePOMDP`
+``grid_vi``         :class:`GridVI`: the belief-grid lower bound by value iteration (both objectives)
+``auto``            :class:`AutoMaintenance`: the policy solver, then the grid lower bound
+``limits``          the check of the stopping settings every solver shares (a light module)
 =================== ==========================================================================
 """

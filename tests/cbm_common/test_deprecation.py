@@ -47,5 +47,8 @@ def test_every_deprecation_is_removed_before_its_version():
     current = Version(package_version()) if package_version() != "0+unknown" else None
     if current is None:
         pytest.skip("the package is not installed: no version to compare with")
+    from analysis.cli.options import RENAMED_OPTIONS_REMOVED_IN
+
+    calls.append(("analysis/cli/options.py (renamed options)", 0, RENAMED_OPTIONS_REMOVED_IN))
     late = [c for c in calls if Version(c[2]) <= current]
     assert not late, f"deprecations past their removal version {current}: {late}"

@@ -52,13 +52,14 @@ def test_bad_extension_and_no_partial_file(tmp_path):
 
 # ---------------------------------------------------------------------- the declared format
 def test_format_helpers_round_trip_any_labels():
-    from cbm_common.bank_format import DEFAULT_LABELS, BankLayout, labels_from_columns, prob_column
+    from cbm_common.bank_format import BankLayout, labels_from_columns, prob_column
+    from cbm_common.labels import DIAGNOSTIC_LABELS
 
     assert BankLayout().required == ("state", "p_H", "p_O", "p_I", "p_B", "defect_id")
     for labels in (("H", "O", "I"), ("H", "B"), ("ok", "worn", "cracked_2")):
         cols = ["state", *(prob_column(v) for v in labels), "defect_id", "entropy"]
         assert labels_from_columns(cols) == labels
-    assert labels_from_columns(BankLayout().required) == DEFAULT_LABELS
+    assert labels_from_columns(BankLayout().required) == DIAGNOSTIC_LABELS
     for bad in (["state"], ["p_a", "p_a"], ["p_bad label"], ["p_unknown"]):
         with pytest.raises(InputError):
             labels_from_columns(bad)

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from analysis.cli.options import Format, FormatOpt, SeedOpt, echo_json, handle_errors
+from cbm_common.labels import DIAGNOSTIC_LABELS
 
 __all__ = ["register"]
 
@@ -213,7 +214,7 @@ def register(app: typer.Typer) -> None:
                 "n_signals": len(bank),
                 "n_samples": int(bank.signals.shape[-1]),
                 "fs_hz": bank.fs_hz,
-                "labels": {k: int(counts.get(k, 0)) for k in "HOIB"},
+                "labels": {k: int(counts.get(k, 0)) for k in DIAGNOSTIC_LABELS},
                 "n_defects": int(bank.meta.loc[bank.meta["defect_id"] >= 0, "defect_id"].nunique()),
                 "protocol": bank.header["protocol"],
                 "seed": seed,
@@ -225,5 +226,5 @@ def register(app: typer.Typer) -> None:
                     f"wrote {summary['n_signals']} signals x {bank.signals.shape[1]} axes x "
                     f"{summary['n_samples']} samples at "
                     f"{summary['fs_hz']:g} Hz to {out} (H/O/I/B = "
-                    + "/".join(str(summary["labels"][k]) for k in "HOIB") + ")"
+                    + "/".join(str(summary["labels"][k]) for k in DIAGNOSTIC_LABELS) + ")"
                 )
