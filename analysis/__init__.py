@@ -1,5 +1,14 @@
 """analysis: end-to-end studies, sweeps, figures, reports and the ``cbm`` command line (stage 4).
 
+Rooms by role, each importing only the rooms below it (``docs/architecture.md``):
+
+* ``cli/``: the ``cbm`` command line (app, options, inputs, one module per command);
+* ``studies/``: ``cbm reproduce`` (the paper's case study) and the named studies;
+* ``psa/``: probabilistic sensitivity analysis (draws, summary, figures);
+* ``sweeps/``: parameter grids, their runner (local or Dask), cost sensitivity and figures;
+* ``reports/``: reports of one problem (policy comparison, explanation, fit, diagnosis);
+* ``output/``: rendering (Markdown/HTML), figures, staged output directories, progress, descriptions.
+
 The public API is imported lazily (on first attribute access), so that ``cbm --help`` stays fast.
 """
 

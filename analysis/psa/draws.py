@@ -11,8 +11,8 @@ two kinds of strategies in it:
   base-case optimum of each family (``TBR(tau*)``, ``TBI(tau*)``, CBR0, ``CBR1(eta*)``,
   ``CBR2(eta*)``, RTF) evaluated *exactly* under the draw, and the base-case POMDP policy (its
   belief filter and plans unchanged) evaluated under the draw by *Monte Carlo*
-  (:func:`~cbm_pomdp.evaluation.montecarlo.evaluate_mc`; no exact evaluator exists for a policy with
-  memory), with its 95 % half-width.
+  (:func:`cbm_pomdp.evaluate` with ``"mc"``; no exact evaluator exists for a policy with memory),
+  with its 95 % half-width.
 
 Sampling
 --------

@@ -4,11 +4,10 @@
 and computes what an analyst hands a manager:
 
 * every heuristic at its exact optimum (TBR*, TBI* over the period tau; CBR0; CBR1*, CBR2* over the
-  threshold eta; :func:`cbm_pomdp.evaluation.optimize.optimize`, cost curves kept), run-to-failure
-  and the oracle as references, each evaluated exactly (:func:`~cbm_pomdp.evaluation.exact.evaluate_exact`)
-  and by Monte Carlo (:func:`~cbm_pomdp.evaluation.montecarlo.evaluate_mc`, 95 % CI, common random
-  numbers);
-* the POMDP optimum with certified lower and upper bounds (the solver registry, as ``cbm solve``),
+  threshold eta; :func:`cbm_pomdp.optimize`, cost curves kept), run-to-failure and the oracle as
+  references, each evaluated exactly and by Monte Carlo (:func:`cbm_pomdp.evaluate`, ``"exact"`` and
+  ``"mc"``: 95 % CI, common random numbers);
+* the POMDP optimum with certified lower and upper bounds (:func:`cbm_pomdp.solve`, as ``cbm solve``),
   or a saved policy, and its Monte Carlo cost;
 * the optimum without the condition monitor (the same POMDP with uninformative observations: what
   age and inspections alone achieve), so the monitor's worth per step;
@@ -50,7 +49,7 @@ from cbm_common import InputError, spawn
 from cbm_common.version import package_version
 
 if TYPE_CHECKING:
-    from cbm_pomdp.case import MaintenanceCase
+    from cbm_pomdp import MaintenanceCase
 
 __all__ = [
     "POLICY_REPORT",
@@ -280,7 +279,7 @@ def baseline_policy(baseline: Any) -> Any:
     """The baseline policy of a spec (or a policy object); refused when it has no exact cost."""
     if baseline is None or not isinstance(baseline, str):
         return baseline
-    from cbm_pomdp.specs import parse_policy_spec
+    from cbm_pomdp import parse_policy_spec
 
     try:
         pol = parse_policy_spec(baseline)
@@ -309,7 +308,7 @@ def _pomdp_model(case: MaintenanceCase, etas: Sequence[float]) -> Any:
 
 
 def _load_policy(policy: Any, case: MaintenanceCase) -> Any:
-    from cbm_pomdp.policies.belief_policy import POMDPPolicy
+    from cbm_pomdp import POMDPPolicy
 
     pol = POMDPPolicy.load(policy) if isinstance(policy, (str, os.PathLike)) else policy
     where = str(policy) if isinstance(policy, (str, os.PathLike)) else pol.name
@@ -323,12 +322,12 @@ def _load_policy(policy: Any, case: MaintenanceCase) -> Any:
 
 
 def _solve(model: Any, solver: str, time_limit: float, rel_gap: float, seed: int, progress: bool) -> Any:
-    from cbm_pomdp.policies.belief_policy import POMDPPolicy
-    from cbm_pomdp.solvers.registry import make_solver
+    """``cbm_pomdp.solve`` with the report's stopping rule, seed and progress, where the method has them."""
+    from cbm_pomdp import POMDPPolicy, solve, solver_settings
 
-    method = make_solver(solver, "maintenance", strict=False, rel_gap=rel_gap, time_limit=time_limit, seed=seed,
-                         progress=progress)
-    res = method.solve(model)
+    known = solver_settings(solver, "maintenance")
+    wanted = {"rel_gap": rel_gap, "time_limit": time_limit, "seed": seed, "progress": progress}
+    res = solve(model, solver, **{k: v for k, v in wanted.items() if k in known})
     if res.failed or not isinstance(res.policy, POMDPPolicy):
         raise InputError("solver", solver, f"gave no belief policy (status {res.status.value}: {res.message}); use "
                          "pbvi")
@@ -336,13 +335,14 @@ def _solve(model: Any, solver: str, time_limit: float, rel_gap: float, seed: int
 
 
 def _row(name: str, kind: str, role: str, param: str, ex: Any, mc: Any, problem: Any) -> dict[str, Any]:
-    """One row of the policies table: exact figures (``ex``; ``None`` for the POMDP) and Monte Carlo ones."""
+    """One row of the policies table from a policy's rows of :func:`cbm_pomdp.evaluate`: exact figures
+    (``ex``; ``None`` for the POMDP) and Monte Carlo ones (``mc``)."""
     r: dict[str, Any] = {"policy": name, "kind": kind, "role": role, "parameter": param}
     for f in _MC_FIELDS:
-        r[f"exact_{f}"] = math.nan if ex is None else float(getattr(ex, f))
-        r[f"mc_{f}"] = float(getattr(mc, f))
-    lo, hi = (float(x) for x in mc.cost_rate_ci95)
-    r.update(mc_ci95_lo=lo, mc_ci95_hi=hi, mc_half_width=float(mc.cost_rate_half_width), mc_cycles=int(mc.cycles))
+        r[f"exact_{f}"] = math.nan if ex is None else float(ex.get(f, 0.0))
+        r[f"mc_{f}"] = float(mc.get(f, 0.0))
+    r.update(mc_ci95_lo=float(mc["cost_rate_lo"]), mc_ci95_hi=float(mc["cost_rate_hi"]),
+             mc_half_width=float(mc["cost_rate_half_width"]), mc_cycles=int(mc["cycles"]))
     src, pre = ("exact", "exact") if ex is not None else ("mc", "mc")
     parts = cost_parts(problem, r[f"{pre}_inspections"], r[f"{pre}_preventive"], r[f"{pre}_corrective"],
                        r[f"{pre}_ecc"], r[f"{pre}_ecl"], r[f"{pre}_operating"])
@@ -408,10 +408,9 @@ def policy_report(
 
     with prog.stage("optimise tau and eta (exact)"):
         opt = optimise_families(case)
-        from cbm_pomdp.evaluation.exact import evaluate_exact
-        from cbm_pomdp.policies.heuristics import RunToFailure
+        from cbm_pomdp import RunToFailure, evaluate
 
-        life = float(evaluate_exact(case.problem, RunToFailure(), case.bank).ecl)
+        life = float(evaluate(case, RunToFailure())["ecl"].iloc[0])
     asked, (mc_cycles, mc_note) = mc_cycles, mc_cycles_for(life, mc_cycles)
     if mc_note and progress:
         print(f"note: {mc_note}", file=sys.stderr, flush=True)
@@ -480,14 +479,14 @@ class PolicyEntry:
 
 def optimise_families(case: MaintenanceCase) -> dict[str, Any]:
     """The exact optimum of each one-parameter family (``tbr``, ``tbi``: tau; ``cbr1``, ``cbr2``: eta),
-    :func:`~cbm_pomdp.evaluation.optimize.optimize` with its cost curve."""
-    from cbm_pomdp.evaluation.optimize import optimize
+    :func:`cbm_pomdp.optimize` with its cost curve."""
+    from cbm_pomdp import optimize
 
-    return {k: optimize(case.problem, k, case.bank) for k in ("tbr", "tbi", "cbr1", "cbr2")}
+    return {k: optimize(case, k) for k in ("tbr", "tbi", "cbr1", "cbr2")}
 
 
 def _heuristic_entries(opt: Mapping[str, Any]) -> list[PolicyEntry]:
-    from cbm_pomdp.policies.heuristics import CBR0, Oracle, RunToFailure
+    from cbm_pomdp import CBR0, Oracle, RunToFailure
 
     return [PolicyEntry(opt["tbr"].policy, "TBR", "optimised", f"tau = {opt['tbr'].value}"),
             PolicyEntry(opt["tbi"].policy, "TBI", "optimised", f"tau = {opt['tbi'].value}"),
@@ -502,24 +501,21 @@ def evaluate_policies(case: MaintenanceCase, entries: Sequence[PolicyEntry], *, 
     """Evaluate each policy once, exactly (unless ``exact`` is false: a belief policy has memory) and by
     Monte Carlo with common random numbers (every policy on the draws of ``mc_seed``); one row each
     (:func:`_row`: the figures per cycle, the cost per step and its breakdown by kind)."""
-    from cbm_pomdp.evaluation.exact import evaluate_exact
-    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+    from cbm_pomdp import evaluate
 
-    problem, bank = case.problem, case.bank
     rows = []
     for e in entries:
-        ex = evaluate_exact(problem, e.policy, bank) if exact else None
-        mc = evaluate_mc(problem, e.policy, bank, cycles=mc_cycles, seed=mc_seed, progress=progress)
-        rows.append(_row(e.policy.name, e.kind, e.role, e.parameter, ex, mc, problem))
+        ex = evaluate(case, e.policy).iloc[0] if exact else None
+        mc = evaluate(case, e.policy, "mc", cycles=mc_cycles, seed=mc_seed, progress=progress).iloc[0]
+        rows.append(_row(e.policy.name, e.kind, e.role, e.parameter, ex, mc, case.problem))
     return rows
 
 
 def _no_monitor(case: MaintenanceCase, time_limit: float, rel_gap: float, seed: int, progress: bool) -> Any:
     """The optimum without the monitor: the POMDP with observations that carry no information."""
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
-    from cbm_pomdp.observe.observation import ObservationModel
+    from cbm_pomdp import ObservationModel
 
-    blind = MaintenancePOMDP(case.problem, ObservationModel.uninformative(case.problem.n_alive))
+    blind = case.with_observation(ObservationModel.uninformative(case.problem.n_alive))
     return _solve(blind, "pbvi", time_limit, rel_gap, seed, progress)
 
 

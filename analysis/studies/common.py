@@ -12,7 +12,7 @@ from analysis.output.render import ReportSection
 from analysis.studies.reproduce_stages import as_recordings as rec
 from analysis.sweeps import decision_calls as core
 from cbm_common import spawn
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp import PosteriorBank
 from diagnostics.predict import diagnose
 from diagnostics.train import TrainConfig, fit
 from simulator.config import Operation

@@ -22,11 +22,7 @@ import pandas as pd
 from analysis.studies.common import StudyOutput, policy_costs
 from analysis.sweeps.figures import POLICY_COLORS, new_figure, save_png
 from cbm_common import InputError
-from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.belief import MaintenancePOMDP
-from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from cbm_pomdp import CBMProblem, MaintenanceCase, PosteriorBank, default_bank, evaluate, solve
 
 __all__ = ["correlation_study", "run_correlation"]
 
@@ -51,12 +47,13 @@ def run_correlation(
         raise InputError("--bank", bnk.source, "needs defect ids for defect-persistent draws")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    res = RenewalPBVI(rel_gap=rel_gap, seed=seed).solve(MaintenancePOMDP.from_bank(prob, bnk))
+    case = MaintenanceCase.from_problem(prob, bnk)
+    res = solve(case, "pbvi", rel_gap=rel_gap, seed=seed)
     rows = []
-    mc = {m: evaluate_mc(prob, res.policy, bnk, cycles=cycles, seed=seed, persistent=m) for m in (False, True)}
-    rows.append({"policy": "POMDP", "method": "mc", "g_iid": mc[False].cost_rate,
-                 "hw_iid": mc[False].cost_rate_half_width, "g_persistent": mc[True].cost_rate,
-                 "hw_persistent": mc[True].cost_rate_half_width,
+    mc = {m: evaluate(case, res.policy, "mc", cycles=cycles, seed=seed, persistent=m).iloc[0] for m in (False, True)}
+    rows.append({"policy": "POMDP", "method": "mc", "g_iid": mc[False]["cost_rate"],
+                 "hw_iid": mc[False]["cost_rate_half_width"], "g_persistent": mc[True]["cost_rate"],
+                 "hw_persistent": mc[True]["cost_rate_half_width"],
                  "pomdp_lower": res.lower, "pomdp_upper": res.upper})
     iid, per = policy_costs(prob, bnk, False), policy_costs(prob, bnk, True)
     for k in iid:

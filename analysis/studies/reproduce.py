@@ -66,8 +66,7 @@ from analysis.studies import reproduce_report as rp
 from analysis.studies import reproduce_stages as st
 from analysis.studies.paper import PAPER_TABLE3, SUMMARY_KIND
 from cbm_common import InputError
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp import CBMProblem, PosteriorBank
 
 __all__ = [
     "NAMED_STUDIES",

@@ -21,13 +21,8 @@ from analysis.output import figures as plots
 from analysis.reports.policy import PolicyEntry, PolicyReport, evaluate_policies, excess_table, policy_report
 from analysis.studies.paper import PAPER_TABLE3
 from cbm_common import spawn
-from cbm_pomdp.api import solve
-from cbm_pomdp.evaluation.exact import evaluate_exact
-from cbm_pomdp.evaluation.montecarlo import MCEvaluation, evaluate_mc
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
-from cbm_pomdp.policies.heuristics import CBR1, CBR2, TBI, TBR
-from cbm_pomdp.results import SolveResult
+from cbm_common.labels import DIAGNOSTIC_LABELS
+from cbm_pomdp import CBR1, CBR2, TBI, TBR, CBMProblem, PosteriorBank, SolveResult, evaluate, solve
 from cbm_pomdp.solvers.info_bounds import inspection_only
 from diagnostics.calibration import calibration_report
 from diagnostics.ingest import Recordings, encode_labels
@@ -64,7 +59,7 @@ class Run:
     training: dict[str, Any] = field(default_factory=dict)
     report: PolicyReport | None = None
     grid: SolveResult | None = None
-    grid_policy_mc: MCEvaluation | None = None
+    grid_policy_mc: pd.Series | None = None  # its row of cbm_pomdp.evaluate(..., "mc")
     no_diagnostics: SolveResult | None = None
 
     def seed_of(self, what: str) -> int:
@@ -139,7 +134,7 @@ def stage_diagnose(run: Run) -> None:
         rec = np.diag(bank.confusion(normalize=True))
         row = {"dataset": "test set" if key == "test" else "decision bank", "n": bank.n}
         row.update({m: rep.get(m, math.nan) for m in ("accuracy", "nll", "brier", "ece")})
-        row.update({f"recall_{s}": float(r) for s, r in zip("HOIB", rec, strict=True)})
+        row.update({f"recall_{s}": float(r) for s, r in zip(DIAGNOSTIC_LABELS, rec, strict=True)})
         rows.append(row)
     run.tables["diagnostics"] = pd.DataFrame(rows)
 
@@ -149,8 +144,7 @@ def stage_report(run: Run) -> None:
     """Every policy optimised, evaluated and the POMDP solved by the machinery of ``cbm report``
     (:func:`analysis.reports.policy.policy_report`) on this run's bank, with the Monte Carlo and solver
     seeds of this run: one computation gives Table 3's rows, the POMDP optimum and the recommendation."""
-    from cbm_pomdp.case import MaintenanceCase
-    from cbm_pomdp.observe.source import ObservationSource
+    from cbm_pomdp import MaintenanceCase, ObservationSource
 
     cfg = run.config
     case = MaintenanceCase(run.problem, ObservationSource.from_config(run.problem, None, bank=run.bank), "paper")
@@ -203,9 +197,11 @@ def stage_paper(run: Run) -> None:
         curve = res.curve.copy()
         if res.param == "tau":
             cls = type(res.policy)
-            more = [{"tau": t, **{f: getattr(evaluate_exact(run.problem, cls(t)), f) for f in _FIELDS}}
-                    for t in range(int(curve["tau"].max()) + 1, run.config.tau_max + 1)]
-            curve = pd.concat([curve, pd.DataFrame(more)], ignore_index=True) if more else curve
+            taus = list(range(int(curve["tau"].max()) + 1, run.config.tau_max + 1))
+            if taus:
+                more = evaluate(rep.case, [cls(t) for t in taus])[list(_FIELDS)]
+                more.insert(0, "tau", taus)
+                curve = pd.concat([curve, more], ignore_index=True)
         curve.insert(0, "policy", kind.upper())
         (curves_tau if res.param == "tau" else curves_eta).append(curve)
     run.tables["tau_curves"] = pd.concat(curves_tau, ignore_index=True)
@@ -229,8 +225,8 @@ def stage_grid(run: Run) -> None:
     res = solve(run.report.policy.pomdp, "grid-lp", resolution=run.config.grid_resolution)
     run.grid = res
     if res.policy is not None:  # the grid policy as a controller: an achievable cost
-        run.grid_policy_mc = evaluate_mc(run.problem, res.policy, run.bank, cycles=run.config.mc_cycles,
-                                                 seed=run.seed_of("mc"))
+        run.grid_policy_mc = evaluate(run.report.case, res.policy, "mc", cycles=run.config.mc_cycles,
+                                      seed=run.seed_of("mc")).iloc[0]
     run.no_diagnostics = inspection_only(run.problem)
 
 
@@ -249,9 +245,9 @@ def _bounds_table(run: Run) -> pd.DataFrame:
                      "upper": float(res.upper), "status": res.status.value, "seconds": float(res.wall_time_s)})
     mc = run.grid_policy_mc
     if mc is not None:
-        lo, hi = (float(x) for x in mc.cost_rate_ci95)
         rows.append({"quantity": "grid policy as a controller (Monte Carlo, 95 % CI)", "method": "mc",
-                     "value": float(mc.cost_rate), "lower": lo, "upper": hi, "status": "estimate",
+                     "value": float(mc["cost_rate"]), "lower": float(mc["cost_rate_lo"]),
+                     "upper": float(mc["cost_rate_hi"]), "status": "estimate",
                      "seconds": math.nan})
     heur = t3.loc[t3["role"].isin(["optimised", "no parameter"])]
     best = heur.loc[heur["exact_cost_rate"].idxmin()]

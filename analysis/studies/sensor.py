@@ -26,8 +26,7 @@ from analysis.studies.common import StudyOutput, diagnostic_banks, policy_costs
 from analysis.sweeps import decision_calls as core
 from analysis.sweeps.figures import plot_lines
 from analysis.sweeps.grid import SweepSettings, point_seed
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp import CBMProblem, PosteriorBank
 
 __all__ = ["run_sensor", "sensor_study"]
 

@@ -20,21 +20,25 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from analysis.studies.common import StudyOutput
 from analysis.sweeps.figures import plot_lines
 from cbm_common import spawn
-from cbm_pomdp.evaluation.exact import evaluate_exact
-from cbm_pomdp.evaluation.montecarlo import evaluate_mc
-from cbm_pomdp.evaluation.optimize import optimize
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank, default_bank
-from cbm_pomdp.observe.belief import MaintenancePOMDP
-from cbm_pomdp.observe.estimation import estimate_transition, simulate_histories
-from cbm_pomdp.observe.observation import ObservationModel
-from cbm_pomdp.solvers.pbvi import RenewalPBVI
+from cbm_pomdp import (
+    CBMProblem,
+    MaintenanceCase,
+    ObservationModel,
+    PosteriorBank,
+    default_bank,
+    estimate_transition,
+    evaluate,
+    optimize,
+    simulate_histories,
+    solve,
+)
 
 __all__ = ["run_unknown_p", "unknown_p_study"]
 
@@ -84,29 +88,37 @@ def run_unknown_p(
     Z = bnk.confusion(normalize=True)
     Z = (Z + 1e-3) / (Z + 1e-3).sum(axis=1, keepdims=True)  # every symbol possible in every state
     seeds = spawn(seed, len(sizes))
-    solver = RenewalPBVI(rel_gap=rel_gap, seed=seed)
-    obs = obs if obs is not None else MaintenancePOMDP.from_bank(true, bnk).obs
+    case = MaintenanceCase.from_problem(true, bnk, obs)  # the truth, observed through the bank
+
+    def pomdp(problem: CBMProblem) -> Any:
+        """The POMDP optimum for ``problem`` (the truth or an estimate), with the case's observations."""
+        return solve(case.with_problem(problem), "pbvi", rel_gap=rel_gap, seed=seed)
+
+    def true_mc(policy: Any) -> pd.Series:
+        """The policy's Monte Carlo cost under the true P (common random numbers: the same seed)."""
+        return evaluate(case, policy, "mc", cycles=cycles, seed=seed).iloc[0]
+
     free = free_entries(true)
-    ref = solver.solve(MaintenancePOMDP(true, obs))
-    ref_mc = evaluate_mc(true, ref.policy, bnk, cycles=cycles, seed=seed)
-    ref_thr = {k: optimize(true, k, bnk).evaluation.cost_rate for k in ("cbr1", "cbr2")}
+    ref = pomdp(true)
+    ref_mc = true_mc(ref.policy)
+    ref_thr = {k: optimize(case, k).evaluation.cost_rate for k in ("cbr1", "cbr2")}
     rows, est_rows = [], []
     for n, ss in zip(sizes, seeds, strict=True):
         hist = simulate_histories(true, Z, int(n), inspect_every=inspect_every, seed=ss)
         em = estimate_transition(hist, Z, start=_start(true))
         p_hat = em.problem(true)
-        sol = solver.solve(MaintenancePOMDP(p_hat, obs))
-        mc = evaluate_mc(true, sol.policy, bnk, cycles=cycles, seed=seed)
+        sol = pomdp(p_hat)
+        mc = true_mc(sol.policy)
         with warnings.catch_warnings():
             # a small log can give a nearly degenerate P_hat (a fault that "never fails"); tuning eta on it
             # is then ill-conditioned but still defined, and the tuned policy is evaluated under the true P
             warnings.simplefilter("ignore")
-            tuned = {k: optimize(p_hat, k, bnk).policy for k in ("cbr1", "cbr2")}
-        thr = {k: evaluate_exact(true, pol, bnk).cost_rate for k, pol in tuned.items()}
+            tuned = {k: optimize(case.with_problem(p_hat), k).policy for k in ("cbr1", "cbr2")}
+        thr = dict(zip(tuned, evaluate(case, list(tuned.values()))["cost_rate"], strict=True))
         rows.append({"n_cycles": int(n), "n_steps": hist.n_steps, "em_iter": em.n_iter,
-                     "g_pomdp_hat": mc.cost_rate, "hw_pomdp_hat": mc.cost_rate_half_width,
-                     "g_cbr1_hat": thr["cbr1"], "g_cbr2_hat": thr["cbr2"], "g_pomdp_true": ref_mc.cost_rate,
-                     "hw_pomdp_true": ref_mc.cost_rate_half_width, "g_cbr1_true": ref_thr["cbr1"],
+                     "g_pomdp_hat": mc["cost_rate"], "hw_pomdp_hat": mc["cost_rate_half_width"],
+                     "g_cbr1_hat": thr["cbr1"], "g_cbr2_hat": thr["cbr2"], "g_pomdp_true": ref_mc["cost_rate"],
+                     "hw_pomdp_true": ref_mc["cost_rate_half_width"], "g_cbr1_true": ref_thr["cbr1"],
                      "g_cbr2_true": ref_thr["cbr2"], "g_pomdp_hat_believed": sol.upper})
         est_rows.append({"n_cycles": int(n), **{k: float(em.transition[i, j]) for k, (i, j) in free.items()}})
     est_rows.append({"n_cycles": "true", **{k: float(true.transition[i, j]) for k, (i, j) in free.items()}})

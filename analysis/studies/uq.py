@@ -19,8 +19,7 @@ from analysis.studies.common import StudyOutput, diagnostic_banks, policy_costs
 from analysis.sweeps import decision_calls as core
 from analysis.sweeps.figures import POLICY_COLORS, new_figure, save_png
 from analysis.sweeps.grid import SweepSettings, point_seed
-from cbm_pomdp.model import CBMProblem
-from cbm_pomdp.observe.bank import PosteriorBank
+from cbm_pomdp import CBMProblem, PosteriorBank
 from diagnostics.calibration import calibration_report
 
 __all__ = ["METHODS", "run_uq", "uq_study"]

@@ -58,7 +58,7 @@ from analysis.output.staging import exclusive
 from cbm_common import InputError
 from cbm_common.memory import GIB, require_memory
 from cbm_common.progress import progress_bar
-from cbm_pomdp.results import SolverError
+from cbm_pomdp import SolverError
 
 __all__ = [
     "BYTES_PER_POINT",
