@@ -45,12 +45,18 @@ class InputError(ValueError):
 
 
 def nearest(name: str, known: Sequence[str]) -> str | None:
-    """The known name that a misspelt ``name`` most likely means, for an "unknown column" message: the
-    same up to case and spaces (``Inspection``, ``inspection ``), else the closest by
-    :func:`difflib.get_close_matches` (``inspected`` -> ``inspection``); ``None`` when none is close."""
+    """The known name that a misspelt ``name`` most likely means, for an "unknown key/column" message:
+    the same up to case and spaces (``Inspection``, ``inspection ``), else the closest by
+    :func:`difflib.get_close_matches` (``inspected`` -> ``inspection``), else the first known name that
+    begins with or contains it (``fs`` -> ``fs_hz``); ``None`` when none is near."""
     key = "".join(str(name).split()).lower()
-    for k in known:
-        if key == k.lower():
+    lowered = [str(k).lower() for k in known]
+    for k, low in zip(known, lowered, strict=True):
+        if key == low:
             return k
-    hit = difflib.get_close_matches(key, [k.lower() for k in known], n=1, cutoff=0.6)
-    return next((k for k in known if k.lower() == hit[0]), None) if hit else None
+    hit = difflib.get_close_matches(key, lowered, n=1, cutoff=0.6)
+    if hit:
+        return known[lowered.index(hit[0])]
+    if len(key) >= 2:
+        return next((k for k, low in zip(known, lowered, strict=True) if low.startswith(key) or key in low), None)
+    return None

@@ -18,12 +18,11 @@ section's own name first (``operation.speed``, ``transfer.resonances[1].gain``,
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from cbm_common.errors import InputError
+from cbm_common.errors import InputError, nearest
 
 __all__ = ["SECTIONS", "Section", "hint"]
 
@@ -46,14 +45,11 @@ SECTIONS: Mapping[str, str] = {
 
 def hint(name: str, known: Iterable[str], what: str, brackets: bool = False, context: str = "") -> str:
     """``"unknown <what><context>; did you mean <nearest>? (<what>s: a, b, c)"``; the nearest name by
-    :func:`difflib.get_close_matches`, else the first known name that begins with or contains the
-    given one (``fs`` -> ``fs_hz``); omitted when none is near (every name is listed anyway)."""
+    :func:`cbm_common.errors.nearest`, omitted when none is near (every name is listed anyway)."""
     names = list(known)
-    text = str(name).lower()
-    near = difflib.get_close_matches(str(name), names, n=1) or [
-        n for n in names if len(text) >= 2 and (n.lower().startswith(text) or text in n.lower())][:1]
+    near = nearest(str(name), names)
     fmt = "[{}]" if brackets else "{}"
-    mean = f"; did you mean {fmt.format(near[0])}?" if near else ""
+    mean = f"; did you mean {fmt.format(near)}?" if near else ""
     return f"unknown {what}{context}{mean} ({what}s: {', '.join(names) or 'none'})"
 
 
