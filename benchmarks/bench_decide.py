@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.policies.fleet import decide_fleet, read_fleet
-from cbm_pomdp.solvers.registry import solve
 
 
 def simulate_fleet(policy, n_assets: int, n_steps: int, seed: int = 0) -> pd.DataFrame:

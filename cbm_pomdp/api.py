@@ -21,20 +21,20 @@ own; a bad value is refused when the solver is built (its ``__post_init__``), na
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Iterable
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from cbm_common import InputError
-from cbm_pomdp.case import MaintenanceCase
-from cbm_pomdp.evaluation.exact import evaluate_exact
-from cbm_pomdp.evaluation.montecarlo import DEFAULT_CYCLES, MCEvaluation, evaluate_mc
-from cbm_pomdp.evaluation.optimize import OPTIMIZE_KINDS, OptimizeResult
-from cbm_pomdp.evaluation.optimize import optimize as _optimize_problem
-from cbm_pomdp.results import SolveResult
+from cbm_pomdp.evaluation import DEFAULT_CYCLES
 from cbm_pomdp.solvers.registry import make_solver, model_kind, solver_class
-from cbm_pomdp.specs import default_policies, parse_policy_spec
+
+if TYPE_CHECKING:  # loaded by evaluate / optimize when they run: solve(.pomdp file) starts without them
+    import pandas as pd
+
+    from cbm_pomdp.case import MaintenanceCase
+    from cbm_pomdp.evaluation.optimize import OptimizeResult
+    from cbm_pomdp.results import SolveResult
 
 __all__ = ["EVALUATE_METHODS", "EVALUATE_SETTINGS", "OPTIMIZE_SETTINGS", "evaluate", "optimize", "solve",
            "solver_settings"]
@@ -61,7 +61,8 @@ def _refuse_unknown(settings: dict[str, Any], allowed: Iterable[str], what: str)
 
 def _model(problem_or_model: Any) -> Any:
     """The model a solver works on: a case's belief model, or the model itself."""
-    if isinstance(problem_or_model, MaintenanceCase):
+    case_module = sys.modules.get("cbm_pomdp.case")  # a case exists only once its module is loaded
+    if case_module is not None and isinstance(problem_or_model, case_module.MaintenanceCase):
         return problem_or_model.pomdp
     model_kind(problem_or_model)  # refuses anything else, naming its type
     return problem_or_model
@@ -107,6 +108,8 @@ def solve(problem_or_model: Any, method: str = "auto", **settings: Any) -> Solve
 
 def _policies(policies: Any) -> list[Any]:
     """Policy objects from objects and spec strings (one policy or a list of them; ``None``: the default set)."""
+    from cbm_pomdp.specs import default_policies, parse_policy_spec
+
     if policies is None:
         return default_policies()
     if isinstance(policies, str) or not isinstance(policies, Iterable):
@@ -115,6 +118,8 @@ def _policies(policies: Any) -> list[Any]:
 
 
 def _case(case: Any, field: str = "case") -> MaintenanceCase:
+    from cbm_pomdp.case import MaintenanceCase
+
     if not isinstance(case, MaintenanceCase):
         raise InputError(field, type(case).__name__, "must be a MaintenanceCase (load_case(config), example(name) "
                          "or MaintenanceCase.from_problem(problem, bank))")
@@ -123,6 +128,8 @@ def _case(case: Any, field: str = "case") -> MaintenanceCase:
 
 def _row(ev: Any) -> dict[str, Any]:
     """One row of :func:`evaluate`'s table: the evaluation's ``to_dict()`` with its intervals as columns."""
+    from cbm_pomdp.evaluation.montecarlo import MCEvaluation
+
     d = ev.to_dict()
     if isinstance(ev, MCEvaluation):
         d.pop("cost_rate_ci95")
@@ -176,6 +183,11 @@ def evaluate(case: MaintenanceCase, policies: Any = None, method: str = "exact",
     persistent = bool(opts.pop("persistent"))
     if persistent:
         case.bank.require_defects()
+    import pandas as pd
+
+    from cbm_pomdp.evaluation.exact import evaluate_exact
+    from cbm_pomdp.evaluation.montecarlo import evaluate_mc
+
     pols = [p.resolve(case) if hasattr(p, "resolve") else p for p in _policies(policies)]
     if m == "exact":
         evs = [evaluate_exact(case.problem, p, case.bank, persistent) for p in pols]
@@ -198,6 +210,9 @@ def optimize(case: MaintenanceCase, family: str, **settings: Any) -> OptimizeRes
         ``persistent`` (defect-persistent draws, CBR1/CBR2) and ``tau_max`` (the largest tau tried
         when the stopping bound has not ended the search before): :data:`OPTIMIZE_SETTINGS`.
     """
+    from cbm_pomdp.evaluation.optimize import OPTIMIZE_KINDS
+    from cbm_pomdp.evaluation.optimize import optimize as _optimize_problem
+
     case = _case(case)
     k = str(family).strip().lower()
     if k not in OPTIMIZE_KINDS:

@@ -11,4 +11,10 @@ module              what it holds
 
 Several policies side by side on a case: :func:`cbm_pomdp.evaluate` (:mod:`cbm_pomdp.api`), one
 row per policy; the optimisers on a case: :func:`cbm_pomdp.optimize`.
+
+This file holds only :data:`DEFAULT_CYCLES` (no imports), so that :func:`cbm_pomdp.solve` and the
+command line can name the evaluation's defaults without loading the evaluators.
 """
+
+#: Default number of Monte Carlo cycles: CI half-width <= 0.5 % of the cost rate for the default policies.
+DEFAULT_CYCLES = 1_000_000

@@ -60,6 +60,7 @@ import numpy as np
 
 from cbm_common import InputError, spawn
 from cbm_common.progress import progress_bar
+from cbm_pomdp.evaluation import DEFAULT_CYCLES
 from cbm_pomdp.evaluation import _mc_kernels as K
 from cbm_pomdp.evaluation.exact import Evaluation, policy_bank, policy_uses_true_state
 from cbm_pomdp.model import Action, CBMProblem, State
@@ -77,8 +78,6 @@ __all__ = [
 
 #: Cycles per random-number chunk (fixed: results do not depend on it being split across workers).
 CHUNK = 65536
-#: Default number of cycles: CI half-width <= 0.5 % of the cost rate for the default policies.
-DEFAULT_CYCLES = 1_000_000
 Z95 = 1.959963984540054
 
 

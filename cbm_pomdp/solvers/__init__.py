@@ -6,7 +6,7 @@ model's kind and runs it.
 =================== ==========================================================================
 module              what it holds
 =================== ==========================================================================
-``registry``        :data:`METHODS` (literal table), :func:`make_solver`, :func:`solve`
+``registry``        :data:`METHODS` (literal table), :func:`make_solver` (what :func:`cbm_pomdp.solve` builds)
 ``pbvi``            :class:`RenewalPBVI`: Dinkelbach over point-based renewal bounds (CBM)
 ``hsvi_renewal``    :class:`RenewalHSVI`, :class:`RenewalSARSOP`: heuristic-search exploration of
                     the same renewal bounds

@@ -22,7 +22,7 @@ method      maintenance POMDP (:class:`MaintenancePOMDP`)    finite POMDP (:clas
 ``grid-vi`` :class:`~cbm_pomdp.solvers.grid_vi.GridVI`       --
 =========== ================================================ ==============================================
 
-``auto`` is the default method of the command line and of :func:`solve`.
+``auto`` is the default method of the command line and of :func:`cbm_pomdp.solve`.
 
 A maintenance POMDP whose problem has a discount (``problem.discount``, objective ``"discounted"``) is
 of kind ``"discounted"``: ``hsvi``, ``sarsop`` and ``pbvi`` solve its flat finite POMDP
@@ -38,7 +38,7 @@ most five alive states and until the relative gap is met, the grid lower bound b
 Every solver is a frozen dataclass of its settings (checked when it is built, naming the parameter)
 and follows :class:`~cbm_pomdp.protocols.Solver`: ``solve(model) -> SolveResult``. :func:`make_solver`
 builds one from a method name and keyword settings (an unknown setting is an error, not ignored);
-:func:`solve` is ``make_solver(method, model, **settings).solve(model)``.
+:func:`cbm_pomdp.solve` (the way in) is ``make_solver(method, model, **settings).solve(model)``.
 
 Gaps: the maintenance solvers stop at a relative gap ``rel_gap`` (of the cost rate), the finite ones
 at an absolute gap ``abs_gap`` at the start belief; every :class:`SolveResult` reports both.
@@ -48,17 +48,15 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import sys
 from typing import TYPE_CHECKING, Any
 
 from cbm_common import InputError
 
 if TYPE_CHECKING:  # the models' modules load numpy and pandas: not at the command line's start-up
-    from cbm_pomdp.finite.model import FinitePOMDP
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
     from cbm_pomdp.protocols import Solver
-    from cbm_pomdp.results import SolveResult
 
-__all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solve", "solver_class"]
+__all__ = ["METHODS", "make_solver", "method_names", "model_kind", "solver_class"]
 
 #: method -> {model kind -> "module:Class"}; model kinds are ``"maintenance"`` (average cost),
 #: ``"discounted"`` (a maintenance POMDP with a discount) and ``"finite"``.
@@ -93,14 +91,15 @@ def method_names(kind: str | None = None) -> tuple[str, ...]:
 def model_kind(model: Any) -> str:
     """``"maintenance"`` for a :class:`MaintenancePOMDP` (``"discounted"`` when its problem has a discount),
     ``"finite"`` for a :class:`FinitePOMDP`."""
-    # here, not at the top: the command line imports this module at start-up (numpy, pandas)
+    # here, not at the top: the command line imports this module at start-up. A maintenance POMDP exists
+    # only once its module is loaded (it pulls in pandas and scipy): a .pomdp file's solve never loads it
     from cbm_pomdp.finite.model import FinitePOMDP
-    from cbm_pomdp.observe.belief import MaintenancePOMDP
 
-    if isinstance(model, MaintenancePOMDP):
-        return "maintenance" if model.problem.discount is None else "discounted"
     if isinstance(model, FinitePOMDP):
         return "finite"
+    belief = sys.modules.get("cbm_pomdp.observe.belief")
+    if belief is not None and isinstance(model, belief.MaintenancePOMDP):
+        return "maintenance" if model.problem.discount is None else "discounted"
     raise InputError("model", type(model).__name__, "must be a MaintenancePOMDP or a FinitePOMDP")
 
 
@@ -134,7 +133,3 @@ def make_solver(method: str, model: Any | str, *, strict: bool = True, **setting
                          f"is not a setting of method {method!r} (its settings: {allowed})")
     return cls(**{k: v for k, v in settings.items() if v is not None and k in fields})
 
-
-def solve(model: MaintenancePOMDP | FinitePOMDP, method: str = "auto", **settings: Any) -> SolveResult:
-    """``make_solver(method, model, **settings).solve(model)``."""
-    return make_solver(method, model, **settings).solve(model)

@@ -18,11 +18,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.observe.logs import LOG_COLUMNS, MaintenanceLog, read_logs
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.fleet import FLEET_COLUMNS, decide_fleet, read_fleet
-from cbm_pomdp.solvers.registry import solve
 
 pytestmark = pytest.mark.filterwarnings("error")
 

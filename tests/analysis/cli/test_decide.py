@@ -7,10 +7,10 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.fleet import decide_fleet
-from cbm_pomdp.solvers.registry import solve
 
 runner = CliRunner()
 

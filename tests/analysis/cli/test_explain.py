@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from analysis.cli.app import app
 from analysis.reports.explain import explain_policy
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
-from cbm_pomdp.solvers.registry import solve
 
 runner = CliRunner()
 PUMP = "cbm_pomdp/data/examples/pump.toml"

@@ -13,8 +13,8 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
+from cbm_pomdp import solve
 from cbm_pomdp.case import example, example_text
-from cbm_pomdp.solvers.registry import solve
 
 from ._cli import one_line_error
 

@@ -172,3 +172,18 @@ def test_discount_one_files_say_why_and_take_a_horizon():
         pytest.approx(lib.value)
     res = runner.invoke(app, ["solve", "--pomdp", str(path), "--solver", "hsvi", "--horizon", "3"])
     assert res.exit_code == 2 and "--horizon" in res.stderr  # only with --solver auto
+
+
+def test_a_small_file_is_solved_without_loading_the_heavy_libraries(tiger_file):
+    """``cbm solve --pomdp`` on a small file starts in a fraction of a second: from the command line to
+    the certified answer, neither numba, scipy, pandas nor torch is imported (a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom analysis.cli.app import main\n"
+            f"sys.argv = ['cbm', 'solve', '--pomdp', {str(tiger_file)!r}, '--format', 'json']\n"
+            "try:\n    main()\nexcept SystemExit as exc:\n    assert exc.code in (0, None), exc.code\n"
+            "print(sorted(m for m in ('numba', 'scipy', 'pandas', 'torch') if m in sys.modules), file=sys.stderr)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout)["status"] == "converged"
+    assert out.stderr.strip().splitlines()[-1] == "[]", out.stderr

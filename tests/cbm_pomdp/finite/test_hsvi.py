@@ -546,7 +546,7 @@ def test_a_small_file_certifies_without_loading_the_compiled_kernels():
 
     path = Path(__file__).resolve().parents[2] / "data" / "pomdp" / "tiger.95.POMDP"
     code = ("import sys\nfrom cbm_pomdp.finite.pomdp_io import read_pomdp\n"
-            "from cbm_pomdp.solvers.registry import solve\n"
+            "from cbm_pomdp import solve\n"
             f"r = solve(read_pomdp({str(path)!r}), 'auto', abs_gap=1e-3, rel_gap=0.0)\n"
             "assert r.status.value == 'converged', r.status\nprint('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.evaluation.montecarlo import evaluate_mc, simulate_cycles
 from cbm_pomdp.model import Action, CBMProblem
@@ -14,7 +15,6 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP, bayes_update
 from cbm_pomdp.observe.observation import ObservationModel
 from cbm_pomdp.policies import explain as E
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
-from cbm_pomdp.solvers.registry import solve
 
 
 def _solved(pomdp: MaintenancePOMDP, tmp_path_factory, name: str) -> POMDPPolicy:

@@ -9,11 +9,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.model import Action, State
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.fleet import decide_fleet, read_fleet
-from cbm_pomdp.solvers.registry import solve
 
 
 def _solved(name: str, tmp_path_factory) -> POMDPPolicy:

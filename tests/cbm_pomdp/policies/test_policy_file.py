@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.policies import belief_policy as BP
 from cbm_pomdp.policies.belief_policy import POMDPPolicy, problem_digest
-from cbm_pomdp.solvers.registry import solve
 
 
 @pytest.fixture(scope="module")

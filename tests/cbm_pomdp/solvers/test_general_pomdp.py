@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.model import Action, CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
@@ -22,7 +23,6 @@ from cbm_pomdp.solvers.discounted import to_finite
 from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.info_bounds import full_information, inspection_only
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
-from cbm_pomdp.solvers.registry import solve
 
 GAP = 1e-3
 SETTINGS = settings(max_examples=4, deadline=None, derandomize=True,

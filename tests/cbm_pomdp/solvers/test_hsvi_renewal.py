@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.case import example, load_case
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.belief import MaintenancePOMDP
@@ -17,7 +18,7 @@ from cbm_pomdp.policies.full_info import fi_rate
 from cbm_pomdp.solvers.grid_lp import GridLP
 from cbm_pomdp.solvers.hsvi_renewal import RenewalHSVI, RenewalSARSOP
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
-from cbm_pomdp.solvers.registry import make_solver, solve
+from cbm_pomdp.solvers.registry import make_solver
 
 GAP = 1e-3
 SOLVERS = [RenewalHSVI, RenewalSARSOP]

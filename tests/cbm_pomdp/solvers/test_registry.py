@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from cbm_common import InputError
+from cbm_pomdp import solve
 from cbm_pomdp.finite.pomdp_io import read_pomdp
 from cbm_pomdp.model import CBMProblem
 from cbm_pomdp.observe.bank import default_bank
@@ -15,7 +16,7 @@ from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.protocols import Solver
 from cbm_pomdp.results import SolveResult
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
-from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solve, solver_class
+from cbm_pomdp.solvers.registry import METHODS, make_solver, method_names, solver_class
 
 TIGER = Path(__file__).resolve().parents[2] / "data" / "pomdp" / "tiger.95.POMDP"
 
