@@ -11,45 +11,9 @@ import pytest
 
 from cbm_common import InputError
 from diagnostics.envelope import EnvelopeModel, EnvelopeSettings, fault_orders, fit_envelope, indicators
-from simulator.geometry import BearingGeometry
 from simulator.kinematics import characteristic_frequencies
 
-FS, T, RPM = 24000.0, 1.0, 1500.0
-GEOM = BearingGeometry()
-
-
-def bearing_signal(kind: str, rng, amp: float = 1.0, rpm: float = RPM, fs: float = FS, dur: float = T,
-                   slip: float = 0.01, f_res: float = 6000.0) -> np.ndarray:
-    """One channel: noise (std 1) + shaft line + (for a fault) ringing impulses at the fault rate."""
-    n = int(round(fs * dur))
-    t = np.arange(n) / fs
-    x = rng.standard_normal(n) + 0.3 * np.sin(2 * np.pi * rpm / 60 * t)
-    if kind == "H":
-        return x
-    f = characteristic_frequencies(GEOM, rpm)
-    rate = {"O": f.bpfo, "I": f.bpfi, "B": 2 * f.bsf}[kind]
-    period = 1.0 / rate
-    times = np.cumsum(period * (1 + slip * rng.standard_normal(int(dur * rate) + 2)))
-    times = times[times < dur - 0.01] + rng.uniform(0, period)
-    ring = np.exp(-2 * np.pi * 0.04 * f_res * np.arange(int(0.004 * fs)) / fs) * np.sin(
-        2 * np.pi * f_res * np.arange(int(0.004 * fs)) / fs)
-    for tk in times:
-        k = int(tk * fs)
-        if k + len(ring) >= n:
-            continue
-        if kind == "I":
-            gain = 0.5 * (1 + np.cos(2 * np.pi * f.shaft * tk))  # the dent passes the load zone once per turn
-        elif kind == "B":
-            gain = 0.5 * (1 + np.cos(2 * np.pi * f.ftf * tk))  # the ball passes it once per cage turn
-        else:
-            gain = 1.0
-        x[k:k + len(ring)] += 4.0 * amp * gain * ring
-    return x
-
-
-def batch(kind: str, n: int, seed: int, **kw) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return np.stack([bearing_signal(kind, rng, **kw) for _ in range(n)])[:, None].astype(np.float32)
+from ._synth import FS, GEOM, RPM, T, batch
 
 
 def test_fault_orders_are_the_geometry_s():
