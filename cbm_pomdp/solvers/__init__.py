@@ -6,7 +6,7 @@ model's kind and runs it.
 =================== ==========================================================================
 module              what it holds
 =================== ==========================================================================
-``registry``        :data:`METHODS` (literal table), :func:`make_solver`, :func:`solve`
+``registry``        :data:`METHODS` (literal table), :func:`make_solver` (what :func:`cbm_pomdp.solve` builds)
 ``pbvi``            :class:`RenewalPBVI`: Dinkelbach over point-based renewal bounds (CBM)
 ``hsvi_renewal``    :class:`RenewalHSVI`, :class:`RenewalSARSOP`: heuristic-search exploration of
                     the same renewal bounds
@@ -18,5 +18,8 @@ module              what it holds
 ``info_bounds``     :class:`InformationBounds`: full-information and inspection-only optima
 ``combined``        :class:`CombinedBounds`: PBVI upper bound vs grid lower bound
 ``finite_methods``  the same methods for a generic :class:`~cbm_pomdp.finite.model.FinitePOMDP`
+``grid_vi``         :class:`GridVI`: the belief-grid lower bound by value iteration (both objectives)
+``auto``            :class:`AutoMaintenance`: the policy solver, then the grid lower bound
+``limits``          the check of the stopping settings every solver shares (a light module)
 =================== ==========================================================================
 """

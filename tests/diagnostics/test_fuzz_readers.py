@@ -103,7 +103,8 @@ def manifest_bytes(draw):
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(manifest_bytes())
 def test_manifest_reader_gives_entries_or_one_input_error_never_a_warning(tmp_path_factory, raw):
-    from diagnostics.ingest import CLASS_NAMES, read_manifest
+    from cbm_common.labels import DIAGNOSTIC_LABELS
+    from diagnostics.ingest import read_manifest
 
     tmp = tmp_path_factory.mktemp("man")
     for i in range(2):
@@ -119,7 +120,7 @@ def test_manifest_reader_gives_entries_or_one_input_error_never_a_warning(tmp_pa
     assert len(set(keys)) == len(keys)  # one recording listed once
     for e in entries:
         assert e.fs_hz is None or (np.isfinite(e.fs_hz) and e.fs_hz > 0)
-        assert e.label is None or e.label in CLASS_NAMES
+        assert e.label is None or e.label in DIAGNOSTIC_LABELS
         try:
             rec = e.read()
         except InputError as exc:
