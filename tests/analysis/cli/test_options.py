@@ -52,7 +52,8 @@ def test_the_old_spellings_are_hidden_from_help(command):
     assert "--pomdp-gap" not in res.output and "--gap " not in res.output
 
 
-def test_an_old_spelling_alone_works_with_a_note():
+def test_an_old_spelling_alone_works_with_a_note(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the CBM policy is saved in the working folder, not in the repository's
     res = runner.invoke(app, ["solve", "--gap", "0.5", "--time-limit", "5", "--format", "json"])
     assert res.exit_code == 0, res.output
     assert "--gap is deprecated" in res.stderr and "use --rel-gap" in res.stderr
