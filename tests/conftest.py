@@ -80,3 +80,23 @@ def shared_pomdp_file():
         return BENCHMARKS / name if (BENCHMARKS / name).is_file() else None
 
     return find
+
+
+@pytest.fixture(scope="session")
+def example_policy(tmp_path_factory):
+    """``example_policy(name)``: the POMDP optimum of a shipped example (``pbvi``, 0.1 % gap) as
+    ``(saved file, SolveResult)``, solved once per test session and shared by every module that reads
+    it (tests copy the file before changing it)."""
+    cache: dict[str, tuple[Path, object]] = {}
+
+    def get(name: str) -> tuple[Path, object]:
+        if name not in cache:
+            from cbm_pomdp import example, solve
+
+            res = solve(example(name).pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0)
+            path = tmp_path_factory.mktemp("policies") / f"{name}.json"
+            res.policy.save(path)
+            cache[name] = (path, res)
+        return cache[name]
+
+    return get

@@ -7,8 +7,6 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
-from cbm_pomdp import solve
-from cbm_pomdp.case import example
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.fleet import decide_fleet
 
@@ -16,10 +14,8 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def pump_policy(tmp_path_factory):
-    path = tmp_path_factory.mktemp("pol") / "pump.json"
-    solve(example("pump").pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
-    return path
+def pump_policy(example_policy):
+    return example_policy("pump")[0]
 
 
 FLEET = "asset,step,label,inspection\nP1,1,ok,\nP1,2,alarm,clean\nP1,3,warning,\nP2,1,alarm,\nP3,1,ok,\nP3,2,ok,\n"

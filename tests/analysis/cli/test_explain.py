@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 from analysis.cli.app import app
 from analysis.reports.explain import explain_policy
 from cbm_pomdp import solve
-from cbm_pomdp.case import example
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
 runner = CliRunner()
@@ -20,14 +19,8 @@ PUMP = "cbm_pomdp/data/examples/pump.toml"
 
 
 @pytest.fixture(scope="module")
-def policies(tmp_path_factory):
-    d = tmp_path_factory.mktemp("pol")
-    out = {}
-    for name in ("paper", "pump"):
-        path = d / f"{name}.json"
-        solve(example(name).pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
-        out[name] = path
-    return out
+def policies(example_policy):
+    return {name: example_policy(name)[0] for name in ("paper", "pump")}
 
 
 def run(*args: str):

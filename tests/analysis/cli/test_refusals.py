@@ -13,8 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from analysis.cli.app import app
-from cbm_pomdp import solve
-from cbm_pomdp.case import example, example_text
+from cbm_pomdp.case import example_text
 
 from ._cli import one_line_error
 
@@ -30,10 +29,8 @@ def _pump_with(tmp_path, old: str, new: str, name: str = "pump.toml"):
 
 
 @pytest.fixture(scope="module")
-def pump_policy(tmp_path_factory):
-    path = tmp_path_factory.mktemp("pol") / "pump.json"
-    solve(example("pump").pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0).policy.save(path)
-    return path
+def pump_policy(example_policy):
+    return example_policy("pump")[0]
 
 
 @pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])

@@ -30,6 +30,8 @@ NO_EXPLAIN = [*FAST, "--explain-depth", "0"]
 TABLES = ("recommendation", "states", "labels", "policies", "bounds", "excess", "curves", "timings", "settings",
           "explain_decision_table", "explain_depths", "explain_rule")
 FIGURES = ("policy_costs", "excess", "cost_vs_tau", "cost_vs_eta", "explain_belief_space")
+#: the fast lane's run: no explanation and a 1 % gap (the full run, in the slow lane, has both)
+QUICK = [*NO_EXPLAIN, "--rel-gap", "1e-2"]
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +45,14 @@ def pump_toml(tmp_path_factory):
 def run(pump_toml, tmp_path_factory):
     out = tmp_path_factory.mktemp("rep") / "pump-report"
     res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(out), "--format", "json", *FAST])
+    assert res.exit_code == 0, res.output
+    return {"out": out, "json": json.loads(res.stdout)}
+
+
+@pytest.fixture(scope="module")
+def quick(pump_toml, tmp_path_factory):
+    out = tmp_path_factory.mktemp("rep") / "pump-report"
+    res = runner.invoke(app, ["report", "--config", str(pump_toml), "--out", str(out), "--format", "json", *QUICK])
     assert res.exit_code == 0, res.output
     return {"out": out, "json": json.loads(res.stdout)}
 
@@ -70,11 +80,11 @@ def test_every_file_is_written(run):
     assert run["json"]["kind"] == "cbm-pomdp policy report"
 
 
-def test_html_is_self_contained_and_speaks_the_pump(run):
-    html = (run["out"] / "report.html").read_text()
-    md = (run["out"] / "report.md").read_text()
+def test_html_is_self_contained_and_speaks_the_pump(quick):
+    html = (quick["out"] / "report.html").read_text()
+    md = (quick["out"] / "report.md").read_text()
     srcs = re.findall(r'src="([^"]*)"', html)
-    assert len(srcs) == len(FIGURES) and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert len(srcs) == len(FIGURES) - 1 and all(s.startswith("data:image/png;base64,") for s in srcs)
     assert not re.search(r"<link\b|https?://", html)
     for text in (html, md):
         for name in ("worn", "severe", "ok", "warning", "alarm"):
@@ -83,8 +93,8 @@ def test_html_is_self_contained_and_speaks_the_pump(run):
     assert "Recommendation" in html and html.index("Recommendation") < html.index("Every policy")
 
 
-def test_summary_recommendation_is_consistent(run, pump_toml):
-    s = run["json"]
+def test_summary_recommendation_is_consistent(quick, pump_toml):
+    s = quick["json"]
     rec, pols = s["recommendation"], s["policies"]
     base = pols[rec["baseline"]]
     assert base["baseline"] and base["kind"] in ("TBR", "TBI")
@@ -98,7 +108,7 @@ def test_summary_recommendation_is_consistent(run, pump_toml):
         if p["kind"] not in ("POMDP", "Oracle", "RTF"):
             assert s["pomdp"]["upper"] <= p["cost_per_step"] + 1e-12, name
     # the saved policy is the solved one and loads for `cbm evaluate -p pomdp:file=...`
-    pol = POMDPPolicy.load(run["out"] / "policy.json")
+    pol = POMDPPolicy.load(quick["out"] / "policy.json")
     assert pol.upper == pytest.approx(s["pomdp"]["upper"], rel=1e-15)
     assert list(pol.problem.alive) == ["new", "worn", "severe"]
 
@@ -166,10 +176,10 @@ def test_discounted_config_is_refused(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["disc.toml"]
 
 
-def test_policy_file_of_another_problem(run, tmp_path):
+def test_policy_file_of_another_problem(quick, tmp_path):
     cfg = tmp_path / "competing.toml"
     cfg.write_text(example_text("competing"))
-    res = runner.invoke(app, ["report", "--config", str(cfg), "--policy-file", str(run["out"] / "policy.json"),
+    res = runner.invoke(app, ["report", "--config", str(cfg), "--policy-file", str(quick["out"] / "policy.json"),
                               "--out", str(tmp_path / "r"), *NO_EXPLAIN])
     _one_line_error(res, "--policy-file", "another problem")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["competing.toml"]

@@ -25,15 +25,13 @@ def _solved(pomdp: MaintenancePOMDP, tmp_path_factory, name: str) -> POMDPPolicy
 
 
 @pytest.fixture(scope="module")
-def pump(tmp_path_factory):
-    case = example("pump")
-    return case, _solved(case.pomdp, tmp_path_factory, "pump")
+def pump(example_policy):
+    return example("pump"), POMDPPolicy.load(example_policy("pump")[0])  # the saved file, as `cbm explain` reads it
 
 
 @pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    case = example("paper")
-    return case, _solved(case.pomdp, tmp_path_factory, "paper")
+def paper(example_policy):
+    return example("paper"), POMDPPolicy.load(example_policy("paper")[0])
 
 
 @pytest.fixture(scope="module")

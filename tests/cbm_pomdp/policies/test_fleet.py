@@ -9,28 +9,23 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cbm_common import InputError
-from cbm_pomdp import solve
-from cbm_pomdp.case import example
 from cbm_pomdp.model import Action, State
 from cbm_pomdp.policies.belief_policy import POMDPPolicy
 from cbm_pomdp.policies.fleet import decide_fleet, read_fleet
 
 
-def _solved(name: str, tmp_path_factory) -> POMDPPolicy:
-    res = solve(example(name).pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0)
-    path = tmp_path_factory.mktemp("pol") / f"{name}.json"
-    res.policy.save(path)
-    return POMDPPolicy.load(path)
+def _solved(name: str, example_policy) -> POMDPPolicy:
+    return POMDPPolicy.load(example_policy(name)[0])
 
 
 @pytest.fixture(scope="module")
-def pump(tmp_path_factory):
-    return _solved("pump", tmp_path_factory)
+def pump(example_policy):
+    return _solved("pump", example_policy)
 
 
 @pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    return _solved("paper", tmp_path_factory)
+def paper(example_policy):
+    return _solved("paper", example_policy)
 
 
 def _reference(pol: POMDPPolicy, rows: list[tuple[np.ndarray, bool]]) -> np.ndarray:

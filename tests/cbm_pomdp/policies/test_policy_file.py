@@ -9,18 +9,15 @@ import numpy as np
 import pytest
 
 from cbm_common import InputError
-from cbm_pomdp import solve
 from cbm_pomdp.case import example
 from cbm_pomdp.policies import belief_policy as BP
 from cbm_pomdp.policies.belief_policy import POMDPPolicy, problem_digest
 
 
 @pytest.fixture(scope="module")
-def saved(tmp_path_factory):
+def saved(example_policy):
     """The pump's solved policy as its file's dict (the pump has imperfect inspection and 3 labels)."""
-    res = solve(example("pump").pomdp, "pbvi", rel_gap=1e-3, time_limit=60.0)
-    path = tmp_path_factory.mktemp("pol") / "pump.json"
-    res.policy.save(path)
+    path, res = example_policy("pump")
     return json.loads(path.read_text()), res
 
 
