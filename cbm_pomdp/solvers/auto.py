@@ -34,17 +34,24 @@ from typing import Any
 from cbm_common import InputError
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.results import SolveResult, Status
-from cbm_pomdp.solvers.pbvi import check_limits
+from cbm_pomdp.solvers.controller_bound import plan_upper
+from cbm_pomdp.solvers.pbvi import _seed_int, check_limits
 
-__all__ = ["GRID_MAX_ALIVE", "POLICY_SHARE", "PROBE_SHARE", "AutoMaintenance"]
+__all__ = ["GRID_MAX_ALIVE", "PLAN_SHARE", "POLICY_SHARE", "PROBE_MAX_ALIVE", "PROBE_SHARE", "AutoMaintenance"]
 
 #: The grid lower bound joins for at most this many alive states (the simplex's dimension plus one).
-GRID_MAX_ALIVE = 5
+GRID_MAX_ALIVE = 7
 #: Share of ``time_limit`` the policy solver gets at least when the grid joins (the grid gets at most the rest).
 POLICY_SHARE = 0.35
 #: Average cost: share of the first run of the renewal solver (it certifies the easy problems, such as the
 #: paper's case, by itself; its upper bound lets the grid stop early).
 PROBE_SHARE = 0.1
+#: Average cost: the probe runs for at most this many alive states (above, one of its rounds can outlast its
+#: share several times, and the grid's controller gives the better plans: docs/pomdp-solver.md).
+PROBE_MAX_ALIVE = 5
+#: Average cost: at most this share of the time left after the grid goes to the plans built from the grid's
+#: controller (:mod:`cbm_pomdp.solvers.controller_bound`; they settle in seconds); the renewal solver gets the rest.
+PLAN_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -90,20 +97,31 @@ class AutoMaintenance:
                            progress=self.progress).solve(pomdp)
                 runs.append(("lower", g))
                 lower = max(lower, float(g.lower))
-        else:                                          # a probe, the grid, then the renewal solver from its bound
-            first = self._policy_solver(False, PROBE_SHARE * self.time_limit).solve(pomdp)
-            runs = [("policy", first)]
-            lower, upper = float(first.lower), float(first.upper)
+        else:                     # a probe, the grid, plans from the grid, then the renewal solver from its bound
+            runs, first, lower, upper = [], None, -math.inf, math.inf
+            if pomdp.m <= PROBE_MAX_ALIVE:
+                first = self._policy_solver(False, PROBE_SHARE * self.time_limit).solve(pomdp)
+                runs.append(("policy", first))
+                lower, upper = float(first.lower), float(first.upper)
             if not _met(lower, upper, self.rel_gap):
-                g = GridVI(rel_gap=self.rel_gap, time_limit=(1.0 - POLICY_SHARE) * self.time_limit, upper=upper,
-                           memory_bytes=self.memory_bytes, progress=self.progress).solve(pomdp)
+                g, controller = GridVI(rel_gap=self.rel_gap, time_limit=(1.0 - POLICY_SHARE) * self.time_limit,
+                                       upper=upper if math.isfinite(upper) else None, memory_bytes=self.memory_bytes,
+                                       progress=self.progress).solve_with_controller(pomdp)
                 runs.append(("lower", g))
                 lower = max(lower, float(g.lower))
                 left = self.time_limit - (time.perf_counter() - t0)
-                if not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
-                    again = self._policy_solver(False, left, lower).solve(pomdp)
+                if controller is not None and not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
+                    frozen = None if first is None else (first.policy.cost, first.policy.length, first.policy.actions)
+                    plans = plan_upper(pomdp, controller, lower, time.perf_counter() + PLAN_SHARE * left,
+                                       lower=lower, rel_gap=self.rel_gap, seed=_seed_int(self.seed), frozen=frozen)
+                    runs.append(("policy", plans))
+                    if plans.upper < upper:
+                        first, upper = plans, float(plans.upper)
+                left = self.time_limit - (time.perf_counter() - t0)
+                if first is None or (not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit):
+                    again = self._policy_solver(False, max(left, 0.05 * self.time_limit), lower).solve(pomdp)
                     runs.append(("policy", again))
-                    if again.upper < upper:
+                    if first is None or again.upper < upper:
                         first, upper = again, float(again.upper)
                     lower = max(lower, float(again.lower))
         seconds = time.perf_counter() - t0

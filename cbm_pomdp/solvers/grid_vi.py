@@ -74,6 +74,7 @@ from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.sparse_mdp import SparseMDP, average_certificate
 from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.policies.grid_policy import GridPolicy
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.grid_lp import build_grid_mdp, grid_lp_size
 from cbm_pomdp.solvers.pbvi import check_limits
@@ -135,6 +136,12 @@ class GridVI:
         component), ``value`` = the same, ``upper`` = nan, ``policy`` = None; ``extra`` has ``resolution``
         (the finest grid solved), ``grid_points``, ``nnz``, ``sweeps``, ``levels`` (one row per grid:
         resolution, points, nonzeros, sweeps, bound, seconds) and ``objective``."""
+        return self.solve_with_controller(pomdp)[0]
+
+    def solve_with_controller(self, pomdp: MaintenancePOMDP) -> tuple[SolveResult, GridPolicy | None]:
+        """:meth:`solve`, and for the average cost the finest grid's controller
+        (:class:`~cbm_pomdp.policies.grid_policy.GridPolicy`: its Monte Carlo cost is achievable, not certified;
+        :mod:`cbm_pomdp.solvers.controller_bound` takes its beliefs); ``None`` when discounted."""
         t0 = time.perf_counter()
         deadline = t0 + self.time_limit
         pr = pomdp.problem
@@ -146,7 +153,7 @@ class GridVI:
         r = min(_first_resolution(m), r_cap)
         if grid_vi_bytes(m, pomdp.n_obs, r, perfect) > budget:
             raise InputError("memory_bytes", budget, f"too small for the coarsest grid ({r} over {m} alive states)")
-        best, prev, levels, sweeps_all = -math.inf, None, [], 0
+        best, prev, levels, sweeps_all, controller = -math.inf, None, [], 0, None
         level_s, level_nnz = None, None
         bar = progress_bar(enabled=self.progress, desc="grid-vi", unit="grid")
         while True:
@@ -168,6 +175,7 @@ class GridVI:
             bar.update(1)
             bar.set_postfix_str(f"r={r} lower {best:.6g}", refresh=False)
             prev = (it.grid, it.u, it.g)
+            controller = it.controller(pomdp) if gamma is None else None
             del it
             level_s, level_nnz = secs, nnz
             if self.upper is not None and self.upper - best <= self.rel_gap * max(abs(self.upper), abs(best)):
@@ -192,7 +200,7 @@ class GridVI:
             else Status.TIME_LIMIT if time.perf_counter() >= deadline else Status.MAX_ITER
         msg = f"grid lower bound at resolution {last['resolution']} ({last['points']} points)"
         return SolveResult(status, msg, None, best, lower=best, method="grid-vi", n_iter=len(levels),
-                           wall_time_s=seconds, extra=extra)
+                           wall_time_s=seconds, extra=extra), controller
 
 
 @njit(cache=True)
@@ -285,8 +293,19 @@ class _Iteration:
             cd = np.where(stepped, gamma * c, np.where(insp, found + gamma * (c - found), c))
             self.P, self.c = Pd, cd
         self.tau = tau
+        self.row_state, self.row_action = st, act
         self.u = np.zeros(full.n_states)
         self.g = 0.0
+
+    def controller(self, pomdp: MaintenancePOMDP) -> GridPolicy:
+        """Average cost: the grid controller of the current values, ``Q(v, NONE) = c - g + P u`` at the grid points."""
+        pr = pomdp.problem
+        rows = np.flatnonzero((self.row_action == int(Action.NONE)) & (self.row_state < self.F))
+        q = np.empty(self.F)
+        pu = self.P @ self.u
+        q[self.row_state[rows]] = self.c[rows] - self.g * self.tau[rows] + pu[rows]
+        return GridPolicy(self.grid, q, float(self.u[self.R]), pr.c_i, np.asarray(pr.c_p, float), pomdp,
+                          name=f"GridVI(r={self.grid.m})")
 
     def warm_start(self, grid: FreudenthalGrid, u: np.ndarray, g: float) -> None:
         """Start from the values and the rate of a coarser grid, interpolated at this grid's points."""
