@@ -93,10 +93,18 @@ class AutoMaintenance:
             lower, upper = float(first.lower), float(first.upper)
             left = self.time_limit - (time.perf_counter() - t0)
             if grid and not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
-                g = GridVI(rel_gap=self.rel_gap, time_limit=left, upper=upper, memory_bytes=self.memory_bytes,
-                           progress=self.progress).solve(pomdp)
+                g, controller = GridVI(rel_gap=self.rel_gap, time_limit=(1.0 - PLAN_SHARE / 2) * left, upper=upper,
+                                       memory_bytes=self.memory_bytes,
+                                       progress=self.progress).solve_with_controller(pomdp)
                 runs.append(("lower", g))
                 lower = max(lower, float(g.lower))
+                left = self.time_limit - (time.perf_counter() - t0)
+                if not _met(lower, upper, self.rel_gap) and left > 0.02 * self.time_limit:
+                    plans = plan_upper(pomdp, controller, lower, time.perf_counter() + left, lower=lower,
+                                       rel_gap=self.rel_gap, seed=_seed_int(self.seed))
+                    runs.append(("policy", plans))
+                    if plans.upper < upper:
+                        first, upper = plans, float(plans.upper)
         else:                     # a probe, the grid, plans from the grid, then the renewal solver from its bound
             runs, first, lower, upper = [], None, -math.inf, math.inf
             if pomdp.m <= PROBE_MAX_ALIVE:

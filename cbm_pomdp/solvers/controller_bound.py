@@ -55,11 +55,12 @@ __all__ = ["PlanResult", "collect_beliefs", "plan_sweeps"]
 
 @dataclass
 class PlanResult:
-    """The renewal plan's rate (an upper bound on ``g*``), its cycle cost and length from a new component, and
-    the plans, in the form of :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` (``cost``, ``length``
-    ``(K, m)``, ``action`` ``(K,)``); ``history`` one ``(seconds, rate)`` row per sweep."""
+    """The renewal plan's objective (its cost rate, or discounted the expected discounted cost of following it
+    after every renewal: an upper bound on the optimum), its ``C`` and ``X`` (cycle length, or discount factor
+    at the renewal) from a new component (``ecc``, ``ecl``), and the plans (``cost``, ``length`` = ``X``
+    ``(K, m)``, ``action`` ``(K,)``); ``history`` one ``(seconds, value)`` row per sweep."""
 
-    rate: float
+    value: float
     ecc: float
     ecl: float
     cost: np.ndarray
@@ -126,21 +127,31 @@ def collect_beliefs(pomdp: MaintenancePOMDP, act: Callable[[np.ndarray], np.ndar
 
 
 class _Plans:
-    """The plan store and the model's matrices (module docstring)."""
+    """The plan store and the model's matrices (module docstring); ``gamma`` ``None`` for the average cost."""
 
-    def __init__(self, pomdp: MaintenancePOMDP, frozen: tuple | None) -> None:
+    def __init__(self, pomdp: MaintenancePOMDP, frozen: tuple | None, gamma: float | None = None) -> None:
         pr = pomdp.problem
         m = pomdp.m
-        self.pomdp, self.m = pomdp, m
+        self.pomdp, self.m, self.gamma = pomdp, m, gamma
         self.M = np.asarray(pomdp.M)                                   # (O, m, m)
         self.O = self.M.shape[0]
         Q = pomdp.Pa[:, :m]
-        self.step = pomdp.p_fail * pr.c_c + Q @ pr.operating
-        self.cp = np.asarray(pr.c_p, dtype=float)
+        step = pomdp.p_fail * pr.c_c + Q @ pr.operating
+        cp = np.asarray(pr.c_p, dtype=float)
         self.det = np.asarray(pomdp.detection, dtype=float)
-        self.c_i = float(pr.c_i)
-        self.cost = self.cp[None, :].copy()
-        self.length = np.zeros((1, m))
+        found = pr.c_i + self.det * cp
+        if gamma is None:   # cost and steps to the renewal
+            self.d = 1.0
+            self.none_c, self.none_x = step, np.ones(m)
+            self.pm_c, self.pm_x = cp, np.zeros(m)
+            self.in_c, self.in_x = found, np.zeros(m)
+        else:               # discounted cost to the renewal and the discount factor there
+            self.d = float(gamma)
+            self.none_c, self.none_x = step, gamma * pomdp.p_fail
+            self.pm_c, self.pm_x = cp / gamma, np.ones(m)
+            self.in_c, self.in_x = found / gamma, self.det.copy()
+        self.cost = self.pm_c[None, :].copy()
+        self.length = self.pm_x[None, :].copy()
         self.action = np.array([int(Action.PM)])
         if frozen is not None:
             fc, fl, fa = (np.asarray(x) for x in frozen)
@@ -151,42 +162,42 @@ class _Plans:
         self.length = np.concatenate([self.length, length])
         self.action = np.concatenate([self.action, action])
 
-    def values(self, B: np.ndarray, g: float) -> np.ndarray:
-        """``(n,)`` the best stored plan's value ``(C - g L) . b`` at each belief."""
-        return (B @ (self.cost - g * self.length).T).min(axis=1)
+    def values(self, B: np.ndarray, w: float) -> np.ndarray:
+        """``(n,)`` the best stored plan's value ``(C + w X) . b`` at each belief."""
+        return (B @ (self.cost + w * self.length).T).min(axis=1)
 
-    def backup(self, B: np.ndarray, g: float, loops: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Backed-up plans at beliefs ``B (n, m)``: ``(cost, length, action, value)``; a continue plan may
-        loop back to itself on some symbols (module docstring)."""
-        n, m = len(B), self.m
-        A = self.cost - g * self.length
+    def backup(self, B: np.ndarray, w: float, loops: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Backed-up plans at beliefs ``B (n, m)``: ``(cost, X, action, value)``; a continue plan may loop back
+        to itself on some symbols (module docstring)."""
+        n, m, d = len(B), self.m, self.d
+        A = self.cost + w * self.length
         BM = np.einsum("ns,ost->not", B, self.M)                            # (n, O, m)
         V = BM @ A.T                                                        # (n, O, K)
         k = V.argmin(axis=2)
         best = np.take_along_axis(V, k[:, :, None], axis=2)[:, :, 0]        # (n, O)
-        Mk_c = np.einsum("ost,not->nos", self.M, self.cost[k])              # (n, O, m): M[o] C_k(o)
-        Mk_l = np.einsum("ost,not->nos", self.M, self.length[k])
-        cn = self.step + Mk_c.sum(axis=1)
-        ln = 1.0 + Mk_l.sum(axis=1)
-        vn = np.einsum("ns,ns->n", B, cn - g * ln)
+        Mk_c = d * np.einsum("ost,not->nos", self.M, self.cost[k])          # (n, O, m): d M[o] C_k(o)
+        Mk_l = d * np.einsum("ost,not->nos", self.M, self.length[k])
+        cn = self.none_c + Mk_c.sum(axis=1)
+        ln = self.none_x + Mk_l.sum(axis=1)
+        vn = np.einsum("ns,ns->n", B, cn + w * ln)
         eye = np.eye(m)
         for _ in range(loops):
             # loop back to this plan on the symbols where it beats the best stored successor
-            self_v = np.einsum("nos,ns->no", BM, cn - g * ln)
+            self_v = np.einsum("nos,ns->no", BM, cn + w * ln)
             S = self_v < best - 1e-12 * np.abs(best)
             if not S.any():
                 break
-            Ms = np.einsum("no,ost->nst", S.astype(float), self.M)
+            Ms = d * np.einsum("no,ost->nst", S.astype(float), self.M)
             keep = ~S
-            rc = self.step + np.einsum("no,nos->ns", keep, Mk_c)
-            rl = 1.0 + np.einsum("no,nos->ns", keep, Mk_l)
+            rc = self.none_c + np.einsum("no,nos->ns", keep, Mk_c)
+            rl = self.none_x + np.einsum("no,nos->ns", keep, Mk_l)
             try:
                 x = np.linalg.solve(eye[None] - Ms, np.stack([rc, rl], axis=2))
             except np.linalg.LinAlgError:
                 break
             c2, l2 = x[..., 0], x[..., 1]
-            ok = np.all(np.isfinite(x), axis=(1, 2)) & np.all(l2 >= 0, axis=1) & np.all(c2 > -np.inf, axis=1)
-            v2 = np.where(ok, np.einsum("ns,ns->n", B, c2 - g * l2), np.inf)
+            ok = np.all(np.isfinite(x), axis=(1, 2)) & np.all(l2 >= 0, axis=1) & np.all(c2 >= 0, axis=1)
+            v2 = np.where(ok, np.einsum("ns,ns->n", B, c2 + w * l2), np.inf)
             better = v2 < vn
             if not better.any():
                 break
@@ -195,79 +206,90 @@ class _Plans:
         cont = np.flatnonzero(self.action == int(Action.NONE))
         keepd = 1.0 - self.det
         if cont.size:
-            p_clean, clean = self.pomdp.inspect(B)
+            _, clean = self.pomdp.inspect(B)
             W = clean @ A[cont].T
             j = cont[W.argmin(axis=1)]
-            ci = self.c_i + self.det * self.cp + keepd * self.cost[j]
-            li = keepd * self.length[j]
-            vi = np.einsum("ns,ns->n", B, ci - g * li)
+            ci = self.in_c + keepd * self.cost[j]
+            li = self.in_x + keepd * self.length[j]
+            vi = np.einsum("ns,ns->n", B, ci + w * li)
         else:
             ci = li = np.zeros((n, m))
             vi = np.full(n, np.inf)
-        vp = B @ self.cp
+        vp = B @ (self.pm_c + w * self.pm_x)
         a = np.stack([vn, vp, vi], axis=1).argmin(axis=1)
-        cost = np.where((a == 0)[:, None], cn, np.where((a == 1)[:, None], self.cp[None, :], ci))
-        length = np.where((a == 0)[:, None], ln, np.where((a == 1)[:, None], 0.0, li))
+        cost = np.where((a == 0)[:, None], cn, np.where((a == 1)[:, None], self.pm_c[None, :], ci))
+        length = np.where((a == 0)[:, None], ln, np.where((a == 1)[:, None], self.pm_x[None, :], li))
         acts = np.array([int(Action.NONE), int(Action.PM), int(Action.IN)])[a]
         self._none = (cn, ln, vn)
         return cost, length, acts, np.stack([vn, vp, vi], axis=1)[np.arange(n), a]
 
-    def prune(self, B: np.ndarray, g: float) -> None:
+    def prune(self, B: np.ndarray, w: float) -> None:
         """Keep the plans best at some point, and PM."""
-        k = (B @ (self.cost - g * self.length).T).argmin(axis=1)
+        k = (B @ (self.cost + w * self.length).T).argmin(axis=1)
         keep = np.union1d(k, np.flatnonzero(self.action == int(Action.PM))[:1])
         self.cost, self.length, self.action = self.cost[keep], self.length[keep], self.action[keep]
+
+    def renewal_value(self, c: np.ndarray, x: np.ndarray) -> float:
+        """The objective of the renewal plan ``(c, x)`` (continue from ``e_new``): its cost rate ``C / L``, or,
+        discounted, the expected discounted cost ``C / (1 - X)`` of following it after every renewal."""
+        if self.gamma is None:
+            return float(c[0] / x[0]) if x[0] > 0 else math.inf
+        return float(c[0] / (1.0 - x[0])) if x[0] < 1.0 else math.inf
 
 
 def plan_sweeps(pomdp: MaintenancePOMDP, points: np.ndarray, g: float, deadline: float, *,
                 frozen: tuple | None = None, target: float | None = None, rel_gap: float = 1e-3,
                 block: int = 16, max_sweeps: int = 10_000) -> PlanResult:
-    """Gauss-Seidel sweeps of plan backups over ``points`` (``points[0] = e_new``) at the rate ``g`` (e.g. a
-    lower bound close to ``g*``), most worn first (module docstring).
+    """Gauss-Seidel sweeps of plan backups over ``points`` (``points[0] = e_new``), most worn first, at ``g``:
+    the trial rate for the average cost, the trial renewal value ``V`` when ``pomdp.problem.discount`` is set
+    (a lower bound close to the optimum, e.g. the grid's; module docstring).
 
-    ``frozen`` ``(cost (K, m), length (K, m), action (K,))``: plans to start from (default: PM alone).
-    Stops at ``deadline``, when a sweep no longer lowers the renewal plan's rate by ``rel_gap / 100``, or once
-    that rate is within ``rel_gap`` of ``target`` (a lower bound)."""
+    ``frozen`` ``(cost (K, m), length or discount factor (K, m), action (K,))``: plans to start from (default:
+    PM alone). Stops at ``deadline``, when a sweep no longer lowers the renewal plan's objective by
+    ``rel_gap / 100`` of it, or once it is within ``rel_gap`` of ``target`` (a lower bound)."""
     t0 = time.perf_counter()
-    plans = _Plans(pomdp, frozen)
+    gamma = pomdp.problem.discount
+    plans = _Plans(pomdp, frozen, gamma)
+    w = -g if gamma is None else g                                          # plans compared by C + w X
     B = np.ascontiguousarray(points, dtype=float)
     order = np.argsort(B[1:] @ remaining_steps(pomdp), kind="stable") + 1
     h_c = h_l = None
-    rate, hist, sweeps = math.inf, [], 0
+    value, hist, sweeps = math.inf, [], 0
     e0 = B[:1]
     while sweeps < max_sweeps and time.perf_counter() < deadline:
         sweeps += 1
         for lo in range(0, len(order), block):
             idx = order[lo:lo + block]
-            c, ln, a, v = plans.backup(B[idx], g)
-            better = v < plans.values(B[idx], g) - 1e-12 * np.abs(v)
+            c, ln, a, v = plans.backup(B[idx], w)
+            better = v < plans.values(B[idx], w) - 1e-12 * np.abs(v)
             if better.any():
                 plans.add(c[better], ln[better], a[better])
-        plans.backup(e0, g)                                                 # the renewal plan: continue
+        plans.backup(e0, w)                                                 # the renewal plan: continue
         cn, lnn, _ = plans._none
-        if h_c is None or cn[0, 0] - g * lnn[0, 0] < h_c[0] - g * h_l[0]:
+        if h_c is None or plans.renewal_value(cn[0], lnn[0]) < plans.renewal_value(h_c, h_l):
             h_c, h_l = cn[0].copy(), lnn[0].copy()
             plans.add(h_c[None], h_l[None], np.array([int(Action.NONE)]))
-        new_rate = min(rate, float(h_c[0] / h_l[0]))
-        hist.append((time.perf_counter() - t0, new_rate))
-        plans.prune(B, g)
-        done = new_rate > rate * (1 - rel_gap / 100) if math.isfinite(rate) else False
-        rate = new_rate
-        if target is not None and rate - target <= rel_gap * abs(rate):
+        new = min(value, plans.renewal_value(h_c, h_l))
+        hist.append((time.perf_counter() - t0, new))
+        plans.prune(B, w)
+        done = new > value - abs(value) * rel_gap / 100 if math.isfinite(value) else False
+        value = new
+        if (target is not None and value - target <= rel_gap * abs(value)) or done:
             break
-        if done:
-            break
-    return PlanResult(rate, float(h_c[0]), float(h_l[0]), plans.cost, plans.length, plans.action, sweeps, hist)
+    return PlanResult(value, float(h_c[0]), float(h_l[0]), plans.cost, plans.length, plans.action, sweeps, hist)
 
 
 def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *, lower: float = -math.inf,
                frozen: tuple | None = None, rel_gap: float = 1e-3, max_points: int = 2000, seed: int = 0):
     """The upper bound of :func:`plan_sweeps` as a :class:`~cbm_pomdp.results.SolveResult` (method ``plans``):
     points from simulated cycles of ``controller`` (an object with ``q_values(B) -> (n, 4)``, such as
-    :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at the rate ``g``; ``value = upper`` = the
-    renewal plan's rate, ``lower`` = ``lower`` as given, ``policy`` a
-    :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` over the plans."""
-    from cbm_pomdp.policies.belief_policy import POMDPPolicy
+    :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at ``g``; ``value = upper`` = the renewal
+    plan's objective, ``lower`` = ``lower`` as given. ``policy``: for the average cost a
+    :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` over the plans; discounted, an
+    :class:`~cbm_pomdp.finite.alpha.AlphaVectorPolicy` on the flat model of
+    :func:`~cbm_pomdp.solvers.discounted.to_finite` (plan ``k``'s vector ``C_k + X_k V`` on the alive states
+    and their reported-defect copies, ``V`` on the renewed state: the value of plan ``k``, then the renewal
+    plan after every renewal), as the discounted solvers return."""
     from cbm_pomdp.results import SolveResult, Status
 
     t0 = time.perf_counter()
@@ -275,11 +297,26 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
                           seed=seed, deadline=deadline)
     res = plan_sweeps(pomdp, pts, g, deadline, frozen=frozen, target=lower if math.isfinite(lower) else None,
                       rel_gap=rel_gap)
-    upper = res.rate
-    policy = POMDPPolicy(pomdp, res.cost, res.length, res.action, g, lower, upper, name="plans")
-    extra = {"cost_rate": upper, "ecc": res.ecc, "ecl": res.ecl, "n_alpha": int(len(res.action)),
-             "n_beliefs": int(len(pts)), "observation": pomdp.obs.kind, "n_obs": pomdp.obs.n_obs,
-             "smoothing": pomdp.obs.smoothing, "sweeps": res.sweeps}
+    upper = res.value
+    gamma = pomdp.problem.discount
+    extra = {"n_alpha": int(len(res.action)), "n_beliefs": int(len(pts)), "observation": pomdp.obs.kind,
+             "n_obs": pomdp.obs.n_obs, "smoothing": pomdp.obs.smoothing, "sweeps": res.sweeps}
+    if gamma is None:
+        from cbm_pomdp.policies.belief_policy import POMDPPolicy
+
+        policy = POMDPPolicy(pomdp, res.cost, res.length, res.action, g, lower, upper, name="plans")
+        extra.update(cost_rate=upper, ecc=res.ecc, ecl=res.ecl)
+    else:
+        from cbm_pomdp.finite.alpha import AlphaVectorPolicy
+        from cbm_pomdp.solvers.discounted import to_finite
+
+        flat = to_finite(pomdp)
+        alive = res.cost + upper * res.length
+        alphas = np.concatenate([alive, alive, np.full((len(alive), 1), upper)], axis=1)
+        policy = AlphaVectorPolicy(alphas, res.action, values="cost", model=flat, name="plans")
+        extra.update(objective="discounted", discount=gamma, flat_states=list(flat.states),
+                     flat_model={"states": len(flat.states), "actions": len(flat.actions),
+                                 "observations": len(flat.observations)})
     hist = tuple({"seconds": s, "upper": r} for s, r in res.history)
     return SolveResult(Status.TIME_LIMIT, f"renewal plan after {res.sweeps} sweeps", policy, upper, lower, upper,
                        method="plans", n_iter=res.sweeps, wall_time_s=time.perf_counter() - t0, history=hist,

@@ -139,9 +139,9 @@ class GridVI:
         return self.solve_with_controller(pomdp)[0]
 
     def solve_with_controller(self, pomdp: MaintenancePOMDP) -> tuple[SolveResult, GridPolicy | None]:
-        """:meth:`solve`, and for the average cost the finest grid's controller
-        (:class:`~cbm_pomdp.policies.grid_policy.GridPolicy`: its Monte Carlo cost is achievable, not certified;
-        :mod:`cbm_pomdp.solvers.controller_bound` takes its beliefs); ``None`` when discounted."""
+        """:meth:`solve`, and the finest grid's controller (:class:`~cbm_pomdp.policies.grid_policy.GridPolicy`
+        over the values of the iteration, in either objective; it picks the action of least ``Q``, so its
+        beliefs are reasonable ones for :mod:`cbm_pomdp.solvers.controller_bound`; its cost is not certified)."""
         t0 = time.perf_counter()
         deadline = t0 + self.time_limit
         pr = pomdp.problem
@@ -175,7 +175,7 @@ class GridVI:
             bar.update(1)
             bar.set_postfix_str(f"r={r} lower {best:.6g}", refresh=False)
             prev = (it.grid, it.u, it.g)
-            controller = it.controller(pomdp) if gamma is None else None
+            controller = it.controller(pomdp)
             del it
             level_s, level_nnz = secs, nnz
             if self.upper is not None and self.upper - best <= self.rel_gap * max(abs(self.upper), abs(best)):
@@ -298,7 +298,8 @@ class _Iteration:
         self.g = 0.0
 
     def controller(self, pomdp: MaintenancePOMDP) -> GridPolicy:
-        """Average cost: the grid controller of the current values, ``Q(v, NONE) = c - g + P u`` at the grid points."""
+        """The grid controller of the current values, ``Q(v, NONE) = c - g tau + P u`` at the grid points (the
+        discounted rows when discounted: the inspection's and replacement's values then follow as in the rows)."""
         pr = pomdp.problem
         rows = np.flatnonzero((self.row_action == int(Action.NONE)) & (self.row_state < self.F))
         q = np.empty(self.F)

@@ -1,7 +1,8 @@
 """Plans from Gauss-Seidel sweeps with self-loops (``solvers.controller_bound``), against independent truth:
 run to failure (a plan that loops on every symbol) against the chain's closed form and a Monte Carlo run of
-the chain, the renewal plan's rate against the certified bounds of the renewal solver and the grid, and
-the returned policy's simulated cost against its interval."""
+the chain, perfect observations against the fully observed optimum (both objectives), the renewal plan's
+rate against the certified bounds of the renewal solver and the grid, and the returned policies' simulated
+costs against their intervals."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import pytest
 
 from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.observe.observation import ObservationModel
+from cbm_pomdp.policies.full_info import fi_discounted, fi_rate
 from cbm_pomdp.solvers.controller_bound import collect_beliefs, plan_sweeps, plan_upper
 from cbm_pomdp.solvers.grid_vi import GridVI
 from cbm_pomdp.solvers.pbvi import RenewalPBVI
@@ -46,6 +49,35 @@ def test_a_plan_looping_on_every_symbol_is_run_to_failure():
         alive[i[dead]] = False
     se = cost.std() / np.sqrt(n)
     assert abs(res.ecc - cost.mean()) < 4 * se
+
+
+@pytest.mark.parametrize("discount", [None, 0.97])
+def test_perfect_observations_give_the_fully_observed_optimum(discount):
+    """Every belief is a corner: the plans at the corners are the fully observed problem's policy, whose value
+    (policy iteration, ``policies.full_info``) the renewal plan's objective meets; no plan beats the optimum."""
+    pr = wear_problem(discount)
+    pomdp = MaintenancePOMDP(pr, ObservationModel.perfect(pr.n_alive))
+    truth = fi_rate(pr)[0] if discount is None else fi_discounted(pr)[0]
+    pts = np.concatenate([pomdp.b0[None, :], np.eye(pr.n_alive)])
+    res = plan_sweeps(pomdp, pts, truth, deadline=np.inf, rel_gap=1e-9)
+    assert res.value == pytest.approx(truth, rel=1e-7)
+    assert res.value >= truth * (1 - 1e-9)
+
+
+@pytest.mark.slow
+def test_discounted_plans_give_a_flat_policy_worth_their_bound():
+    """Discounted: the policy is alpha vectors on the flat model whose value at its start is the bound, and its
+    simulated discounted cost lies in [grid lower bound, bound] (99.7 % interval)."""
+    pomdp = MaintenancePOMDP(wear_problem(0.9), sensor())
+    grid, controller = GridVI(rel_gap=1e-4, time_limit=10, max_resolution=16).solve_with_controller(pomdp)
+    res = plan_upper(pomdp, controller, grid.lower, deadline=np.inf, lower=grid.lower, rel_gap=1e-4)
+    pol = res.policy
+    flat = pol.model
+    assert float(pol.alphas.min(axis=0) @ flat.start) == pytest.approx(res.upper, rel=1e-12)
+    assert res.upper >= grid.lower * (1 - 1e-12)
+    est = pol.simulate(n_runs=4000, max_steps=200, seed=2)
+    half = est.half_width / 1.96 * 3.0
+    assert grid.lower - half <= est.mean <= res.upper + half
 
 
 @pytest.mark.slow
