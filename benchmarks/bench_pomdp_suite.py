@@ -29,7 +29,8 @@ Everything runs in one process, so the ratios compare solvers on the same machin
    with imperfect inspection, sudden failure and per-state costs), long-run average and discounted
    (:data:`DISCOUNTS`), relative gap after ``--time-limit`` seconds (target 0.1 %) for ``auto``
    (:mod:`cbm_pomdp.solvers.auto`) beside the in-run baseline, the policy solver alone (RenewalPBVI; the
-   flat model's HSVI-then-PBVI when discounted), which was ``auto`` before.
+   flat model's HSVI-then-PBVI when discounted), which was ``auto`` before; which method gave each bound, and
+   the load average at the end of each run (the machine is shared).
 6. ``startup``: whole-process seconds of ``cbm solve --pomdp FILE --abs-gap 1e-3`` (second of two runs, from
    the command to the certified answer) on tiger.95, cheese.95, shuttle.95, mini-hall2, 4x5x2.95 and network,
    against the bare interpreter's start (``python -c pass``) in the same run, and SARSOP's ``pomdpsol``
@@ -48,6 +49,7 @@ import argparse
 import csv
 import dataclasses
 import math
+import os
 import re
 import shutil
 import statistics
@@ -252,7 +254,7 @@ def maintenance(names: list[str], limit: float, out: Path) -> list[dict]:
     print(f"\n5. Realistic maintenance problems: relative gap after {limit:g} s (target 0.1 %); auto against the "
           "policy solver alone (the in-run baseline)")
     print(f"{'problem':12s} {'objective':10s} {'solver':9s} {'lower':>13s} {'upper':>13s} {'rel gap':>8s} "
-          f"{'seconds':>8s} {'gap/base':>8s} lower bound from")
+          f"{'seconds':>8s} {'gap/base':>8s} lower / upper bound from")
     rows = []
     for name in names:
         case = load_case(PROBLEMS / f"{name}.toml")
@@ -268,12 +270,14 @@ def maintenance(names: list[str], limit: float, out: Path) -> list[dict]:
             for tag in ("baseline", "auto"):
                 r = res[tag]
                 src = r.extra.get("lower_source", r.method)
+                up = r.extra.get("upper_source", r.method)
                 rows.append({"problem": name, "alive": pomdp.m, "labels": pomdp.n_obs, "objective": objective,
                              "solver": tag, "lower": r.lower, "upper": r.upper, "rel_gap": gap[tag],
-                             "seconds": r.wall_time_s, "certified": gap[tag] <= 1e-3, "lower_from": src})
+                             "seconds": r.wall_time_s, "certified": gap[tag] <= 1e-3, "lower_from": src,
+                             "upper_from": up, "load": os.getloadavg()[0]})
                 ratio = gap[tag] / gap["baseline"] if gap["baseline"] > 0 else math.nan
                 print(f"{name:12s} {objective:10s} {tag:9s} {r.lower:13.6g} {r.upper:13.6g} {gap[tag]:8.3%} "
-                      f"{r.wall_time_s:8.1f} {ratio:8.2f} {src}", flush=True)
+                      f"{r.wall_time_s:8.1f} {ratio:8.2f} {src} / {up}  (load {os.getloadavg()[0]:.1f})", flush=True)
             ok = res["auto"].lower <= res["baseline"].upper * (1 + 1e-9) and \
                 res["baseline"].lower <= res["auto"].upper * (1 + 1e-9)
             if not ok:

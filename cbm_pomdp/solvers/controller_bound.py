@@ -272,7 +272,7 @@ def plan_sweeps(pomdp: MaintenancePOMDP, points: np.ndarray, g: float, deadline:
         new = min(value, plans.renewal_value(h_c, h_l))
         hist.append((time.perf_counter() - t0, new))
         plans.prune(B, w)
-        done = new > value - abs(value) * rel_gap / 100 if math.isfinite(value) else False
+        done = new > value - abs(value) * rel_gap / 1000 if math.isfinite(value) else False
         value = new
         if (target is not None and value - target <= rel_gap * abs(value)) or done:
             break

@@ -50,7 +50,8 @@ Stopping: each grid iterates until the sup-norm change of a sweep is below a sma
 gap asked for (the certificate then matches the grid's fixed point to well within the gap), or until
 the bound meets ``rel_gap`` against a known ``upper`` bound; a new, finer grid starts only when its
 predicted time (the last grid's, scaled by the nonzeros) fits before ``time_limit`` and its matrix in
-``memory_bytes``.
+``memory_bytes``: ``GROWTH`` times the points, or else the finest grid that fits, if it is at least
+``LAST_GROWTH`` times finer.
 
 The result carries the lower bound only (``upper`` nan, no policy): the grid policy's cost in the grid
 MDP is not a cost of the POMDP. :mod:`cbm_pomdp.solvers.auto` pairs it with a solver whose policy gives
@@ -90,6 +91,9 @@ DEFAULT_MEMORY = 3 * 2**29
 #: The first grid has about this many points; each next one about ``GROWTH`` times as many.
 FIRST_POINTS = 2_000
 GROWTH = 2.5
+#: When a grid GROWTH times finer would not finish in the time (or fit in memory) left, the finest that would
+#: is solved instead, if it has at least this many times the points.
+LAST_GROWTH = 1.25
 #: A grid stops iterating when a sweep changes no value by more than this fraction of the gap asked for.
 SWEEP_TOL = 0.02
 
@@ -182,12 +186,17 @@ class GridVI:
                 break
             if not done or r >= r_cap:                             # the clock stopped this grid, or the last
                 break
+            # a finer grid only when it is expected to finish (its time scales with the nonzeros) and fits in
+            # memory: GROWTH times the points, or else the finest that fits if it is still LAST_GROWTH times finer
+            def fits(s: int, _s=level_s, _nnz=level_nnz) -> bool:
+                nnz_s = grid_lp_size(s, pomdp.n_obs, m, perfect)["nnz"]
+                return (time.perf_counter() + _s * nnz_s / max(_nnz, 1) * 1.2 <= deadline
+                        and grid_vi_bytes(m, pomdp.n_obs, s, perfect) <= budget)
+
             r_next = min(_next_resolution(m, r), r_cap)
-            nnz_next = grid_lp_size(r_next, pomdp.n_obs, m, perfect)["nnz"]
-            # a finer grid only when it is expected to finish: its time scales with the nonzeros
-            predicted = level_s * nnz_next / max(level_nnz, 1) * 1.2
-            if (time.perf_counter() + predicted > deadline
-                    or grid_vi_bytes(m, pomdp.n_obs, r_next, perfect) > budget):
+            while r_next > r and not fits(r_next):
+                r_next -= 1
+            if r_next <= r or n_grid_points(m, r_next) < LAST_GROWTH * n_grid_points(m, r):
                 break
             r = r_next
         bar.close()
