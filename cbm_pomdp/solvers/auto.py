@@ -138,7 +138,9 @@ class AutoMaintenance:
                 left = self.time_limit - (time.perf_counter() - t0)
                 if controller is not None and not _met(lower, upper, self.rel_gap) and left > 0.05 * self.time_limit:
                     frozen = None if first is None else (first.policy.cost, first.policy.length, first.policy.actions)
-                    plans = plan_upper(pomdp, controller, lower, time.perf_counter() + PLAN_SHARE * left,
+                    # up to PROBE_MAX_ALIVE states the renewal solver cannot lift the grid's bound: all the time left
+                    share = 1.0 if pomdp.m <= PROBE_MAX_ALIVE else PLAN_SHARE
+                    plans = plan_upper(pomdp, controller, lower, time.perf_counter() + share * left,
                                        lower=lower, rel_gap=self.rel_gap, seed=_seed_int(self.seed), frozen=frozen)
                     runs.append(("policy", plans))
                     if plans.upper < upper:

@@ -253,12 +253,15 @@ def plan_sweeps(pomdp: MaintenancePOMDP, points: np.ndarray, g: float, deadline:
     w = -g if gamma is None else g                                          # plans compared by C + w X
     B = np.ascontiguousarray(points, dtype=float)
     order = np.argsort(B[1:] @ remaining_steps(pomdp), kind="stable") + 1
-    h_c = h_l = None
-    value, hist, sweeps = math.inf, [], 0
     e0 = B[:1]
+    plans.backup(e0, w)                                                     # the renewal plan: continue
+    h_c, h_l = plans._none[0][0].copy(), plans._none[1][0].copy()
+    value, hist, sweeps = math.inf, [], 0
     while sweeps < max_sweeps and time.perf_counter() < deadline:
         sweeps += 1
         for lo in range(0, len(order), block):
+            if lo % (64 * block) == 0 and lo and time.perf_counter() > deadline:
+                break
             idx = order[lo:lo + block]
             c, ln, a, v = plans.backup(B[idx], w)
             better = v < plans.values(B[idx], w) - 1e-12 * np.abs(v)
@@ -266,7 +269,7 @@ def plan_sweeps(pomdp: MaintenancePOMDP, points: np.ndarray, g: float, deadline:
                 plans.add(c[better], ln[better], a[better])
         plans.backup(e0, w)                                                 # the renewal plan: continue
         cn, lnn, _ = plans._none
-        if h_c is None or plans.renewal_value(cn[0], lnn[0]) < plans.renewal_value(h_c, h_l):
+        if plans.renewal_value(cn[0], lnn[0]) < plans.renewal_value(h_c, h_l):
             h_c, h_l = cn[0].copy(), lnn[0].copy()
             plans.add(h_c[None], h_l[None], np.array([int(Action.NONE)]))
         new = min(value, plans.renewal_value(h_c, h_l))
@@ -276,6 +279,9 @@ def plan_sweeps(pomdp: MaintenancePOMDP, points: np.ndarray, g: float, deadline:
         value = new
         if (target is not None and value - target <= rel_gap * abs(value)) or done:
             break
+    value = min(value, plans.renewal_value(h_c, h_l))
+    if not any(np.array_equal(h_c, c) for c in plans.cost[plans.action == int(Action.NONE)]):
+        plans.add(h_c[None], h_l[None], np.array([int(Action.NONE)]))
     return PlanResult(value, float(h_c[0]), float(h_l[0]), plans.cost, plans.length, plans.action, sweeps, hist)
 
 
@@ -283,8 +289,11 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
                frozen: tuple | None = None, rel_gap: float = 1e-3, max_points: int = 2000, seed: int = 0):
     """The upper bound of :func:`plan_sweeps` as a :class:`~cbm_pomdp.results.SolveResult` (method ``plans``):
     points from simulated cycles of ``controller`` (an object with ``q_values(B) -> (n, 4)``, such as
-    :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at ``g``; ``value = upper`` = the renewal
-    plan's objective, ``lower`` = ``lower`` as given. ``policy``: for the average cost a
+    :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at ``g``; then, until ``deadline`` or two rounds
+    in a row gain less than ``rel_gap / 10^4``, rounds in which the plans' own policy (the best plan at each belief)
+    simulates cycles whose beliefs join the points, and the sweeps go on from the plans (the grid controller
+    rarely goes where the optimum inspects; on the gearbox 8 rounds take the rate from 293.9056 to 293.9027).
+    ``value = upper`` = the renewal plan's objective, ``lower`` = ``lower`` as given. ``policy``: for the average cost a
     :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` over the plans; discounted, an
     :class:`~cbm_pomdp.finite.alpha.AlphaVectorPolicy` on the flat model of
     :func:`~cbm_pomdp.solvers.discounted.to_finite` (plan ``k``'s vector ``C_k + X_k V`` on the alive states
@@ -293,14 +302,31 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
     from cbm_pomdp.results import SolveResult, Status
 
     t0 = time.perf_counter()
+    target = lower if math.isfinite(lower) else None
     pts = collect_beliefs(pomdp, lambda B: np.argmin(controller.q_values(B), axis=1), max_points=max_points,
                           seed=seed, deadline=deadline)
-    res = plan_sweeps(pomdp, pts, g, deadline, frozen=frozen, target=lower if math.isfinite(lower) else None,
-                      rel_gap=rel_gap)
-    upper = res.value
+    res = plan_sweeps(pomdp, pts, g, deadline, frozen=frozen, target=target, rel_gap=rel_gap)
     gamma = pomdp.problem.discount
+    w = -g if gamma is None else g
+    rounds, idle = 1, 0
+    # then the plans' own policy explores: its beliefs join the points and the sweeps go on from the plans
+    while time.perf_counter() < deadline and not (target is not None and res.value - target <= rel_gap * res.value):
+        A = res.cost + w * res.length
+        more = collect_beliefs(pomdp, lambda B, A=A, act=res.action: act[np.argmin(B @ A.T, axis=1)],
+                               max_points=max_points, seed=seed + rounds, deadline=deadline)
+        pts = np.concatenate([pts, more[1:]])
+        nxt = plan_sweeps(pomdp, pts, g, deadline, frozen=(res.cost, res.length, res.action), target=target,
+                          rel_gap=rel_gap)
+        rounds += 1
+        gain = res.value - nxt.value
+        if nxt.value < res.value:
+            res = nxt
+        idle = idle + 1 if gain <= abs(res.value) * rel_gap / 10_000 else 0
+        if idle >= 2:
+            break
+    upper = res.value
     extra = {"n_alpha": int(len(res.action)), "n_beliefs": int(len(pts)), "observation": pomdp.obs.kind,
-             "n_obs": pomdp.obs.n_obs, "smoothing": pomdp.obs.smoothing, "sweeps": res.sweeps}
+             "n_obs": pomdp.obs.n_obs, "smoothing": pomdp.obs.smoothing, "sweeps": res.sweeps, "rounds": rounds}
     if gamma is None:
         from cbm_pomdp.policies.belief_policy import POMDPPolicy
 
@@ -318,6 +344,6 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
                      flat_model={"states": len(flat.states), "actions": len(flat.actions),
                                  "observations": len(flat.observations)})
     hist = tuple({"seconds": s, "upper": r} for s, r in res.history)
-    return SolveResult(Status.TIME_LIMIT, f"renewal plan after {res.sweeps} sweeps", policy, upper, lower, upper,
+    return SolveResult(Status.TIME_LIMIT, f"renewal plan after {rounds} rounds of sweeps", policy, upper, lower, upper,
                        method="plans", n_iter=res.sweeps, wall_time_s=time.perf_counter() - t0, history=hist,
                        extra=extra)

@@ -220,9 +220,11 @@ def _transition_block(grid: FreudenthalGrid, pomdp: MaintenancePOMDP, B: np.ndar
         w = (joint.reshape(-1, 1) * lam).ravel()
         r = np.repeat(np.arange(lo, hi), n_obs * k)
         keep = w > 0
-        rows += [r[keep], np.arange(lo, hi)[p_fail > 0]]
-        cols += [idx.ravel()[keep], np.full(int(np.count_nonzero(p_fail > 0)), grid.size)]
+        # int32 indices (a grid of 2^31 states would need terabytes): a third less memory in the assembly
+        rows += [r[keep].astype(np.int32), np.arange(lo, hi, dtype=np.int32)[p_fail > 0]]
+        cols += [idx.ravel()[keep].astype(np.int32), np.full(int(np.count_nonzero(p_fail > 0)), grid.size, np.int32)]
         vals += [w[keep], p_fail[p_fail > 0]]
+        del p_fail, joint, succ, idx, lam, w, r, keep
     return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
 
@@ -268,15 +270,23 @@ def build_grid_mdp(pomdp: MaintenancePOMDP, m: int, memory_bytes: int | None = N
         in_col = np.concatenate([c_c2, np.full(int(has.sum()), R)])
         in_val = np.concatenate([v_c * p_clean[r_c], det_p[has]])
         in_cost, in_tau = found + p_clean * (clean @ step_op), p_clean
-    row = np.concatenate([r_none, off_pm + np.arange(N), in_row, off_inpm + np.arange(N), [off_f], off_r + r_r])
-    col = np.concatenate([c_none, np.full(N, R), in_col, np.full(N, R), [R], c_r])
+    i32 = np.int32 if n_rows < 2**31 - 1 else np.int64
+    row = np.concatenate([r_none, off_pm + np.arange(N, dtype=i32), in_row, off_inpm + np.arange(N, dtype=i32),
+                          np.array([off_f], i32), off_r + r_r]).astype(i32, copy=False)
+    del r_none, r_r, in_row
+    col = np.concatenate([c_none, np.full(N, R, i32), in_col, np.full(N, R, i32), np.array([R], i32),
+                          c_r]).astype(i32, copy=False)
+    del c_none, c_r, in_col
     val = np.concatenate([v_none, np.ones(N), in_val, np.ones(N), [1.0], v_r])
-    P = sp.csr_matrix((val, (row, col)), shape=(n_rows, S))
+    del v_none, v_r, in_val
+    # the memory peak of the build: the assembly (sums duplicates), then the row renormalisation in place
+    P = sp.coo_matrix((val, (row, col)), shape=(n_rows, S)).tocsr()
+    del row, col, val
     P.sum_duplicates()
     P.eliminate_zeros()
     # renormalise the tiny rounding of the barycentric weights (rows sum to 1 within ~1e-15)
     sums = np.asarray(P.sum(axis=1)).ravel()
-    P = sp.diags(1.0 / sums) @ P
+    P.data *= np.repeat(1.0 / sums, np.diff(P.indptr))
     ar = np.arange(N)
     row_state = np.concatenate([ar, ar, ar, ar, [F], [R]])
     row_action = np.concatenate([np.full(N, int(Action.NONE)), np.full(N, int(Action.PM)),

@@ -65,7 +65,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from cbm_common import InputError
@@ -83,9 +82,10 @@ from cbm_pomdp.solvers.renewal_bounds import remaining_steps
 
 __all__ = ["GridVI", "grid_vi_bytes"]
 
-#: Bytes per nonzero of the grid MDP while it is iterated (CSR data and indices, the row-sorted and, when
-#: discounted, the discounted copy, and the construction's temporaries), measured with a margin.
-BYTES_PER_NNZ = 110
+#: Bytes per nonzero of the grid MDP at the peak of its construction and iteration (the assembly's int32
+#: COO arrays and the CSR matrix, then the row-sorted copy, discounted in place), measured at 51-54 on the
+#: gearbox (resolution 100, both objectives; 97 before the assembly dropped its int64 pieces), with a margin.
+BYTES_PER_NNZ = 60
 #: Default cap on the grid's memory (within the 2 GiB budget of a report at realistic size).
 DEFAULT_MEMORY = 3 * 2**29
 #: The first grid has about this many points; each next one about ``GROWTH`` times as many.
@@ -292,9 +292,11 @@ class _Iteration:
             # imperfect inspection's clean branch (every column but R)
             stepped = (act == int(Action.NONE)) & (tau > 0)
             insp = (act == int(Action.IN)) & (tau > 0)
-            row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-            scale = np.where(stepped[row_of] | (insp[row_of] & (P.indices != self.R)), gamma, 1.0)
-            Pd = sp.csr_matrix((P.data * scale, P.indices, P.indptr), shape=P.shape)
+            per_row = np.diff(P.indptr)
+            mask = np.repeat(stepped, per_row) | (np.repeat(insp, per_row) & (P.indices != self.R))
+            np.multiply(P.data, gamma, out=P.data, where=mask)           # P is this iteration's own copy
+            del mask
+            Pd = P
             pts = gm.grid.points
             found = np.zeros_like(c)
             rs = st[insp]
