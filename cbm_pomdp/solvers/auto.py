@@ -40,7 +40,6 @@ from typing import Any
 from cbm_common import InputError
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.results import SolveResult, Status
-from cbm_pomdp.solvers.controller_bound import plan_upper
 from cbm_pomdp.solvers.pbvi import _seed_int, check_limits
 
 __all__ = ["DISCOUNTED_SHARE", "GRID_MAX_ALIVE", "PLAN_RESERVE", "PLAN_SHARE", "POLICY_SHARE", "PROBE_MAX_ALIVE",
@@ -96,6 +95,7 @@ class AutoMaintenance:
         ``policy`` = the policy of the best upper bound (the policy solver's or the plans'); ``extra`` has that
         run's entries plus ``methods`` (one row per solver run: method, role, status, lower, upper, seconds),
         ``lower_source`` and ``upper_source``."""
+        from cbm_pomdp.solvers.controller_bound import plan_upper
         from cbm_pomdp.solvers.grid_vi import GridVI
 
         t0 = time.perf_counter()
