@@ -50,7 +50,10 @@ from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP
 from cbm_pomdp.solvers.renewal_bounds import remaining_steps
 
-__all__ = ["PlanResult", "collect_beliefs", "plan_sweeps"]
+__all__ = ["PlanResult", "collect_beliefs", "plan_sweeps", "plan_upper"]
+
+#: Sweeps per exploration round of :func:`plan_upper` (after the first, which sweeps until it settles).
+ROUND_SWEEPS = 3
 
 
 @dataclass
@@ -291,8 +294,9 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
     points from simulated cycles of ``controller`` (an object with ``q_values(B) -> (n, 4)``, such as
     :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at ``g``; then, until ``deadline`` or two rounds
     in a row gain less than ``rel_gap / 10^4``, rounds in which the plans' own policy (the best plan at each belief)
-    simulates cycles whose beliefs join the points, and the sweeps go on from the plans (the grid controller
-    rarely goes where the optimum inspects; on the gearbox 8 rounds take the rate from 293.9056 to 293.9027).
+    simulates cycles whose beliefs join the points (half of ``max_points`` a round) and ``ROUND_SWEEPS`` sweeps
+    go on from the plans (the grid controller rarely goes where the optimum inspects; on the gearbox ten rounds
+    take the rate from 293.9056 to 293.9027 in 10 s).
     ``value = upper`` = the renewal plan's objective, ``lower`` = ``lower`` as given. ``policy``: for the average cost a
     :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` over the plans; discounted, an
     :class:`~cbm_pomdp.finite.alpha.AlphaVectorPolicy` on the flat model of
@@ -313,10 +317,12 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
     while time.perf_counter() < deadline and not (target is not None and res.value - target <= rel_gap * res.value):
         A = res.cost + w * res.length
         more = collect_beliefs(pomdp, lambda B, A=A, act=res.action: act[np.argmin(B @ A.T, axis=1)],
-                               max_points=max_points, seed=seed + rounds, deadline=deadline)
+                               max_points=max(2, max_points // 2), seed=seed + rounds, deadline=deadline)
         pts = np.concatenate([pts, more[1:]])
+        # the plans have settled on the old points: a few sweeps carry the new ones in (on the gearbox three
+        # sweeps a round reach in 10 s what sweeping each round to the end reaches in 40)
         nxt = plan_sweeps(pomdp, pts, g, deadline, frozen=(res.cost, res.length, res.action), target=target,
-                          rel_gap=rel_gap)
+                          rel_gap=rel_gap, max_sweeps=ROUND_SWEEPS)
         rounds += 1
         gain = res.value - nxt.value
         if nxt.value < res.value:
