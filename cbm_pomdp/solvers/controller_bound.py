@@ -78,7 +78,7 @@ def collect_beliefs(pomdp: MaintenancePOMDP, act: Callable[[np.ndarray], np.ndar
                     deadline: float = math.inf) -> np.ndarray:
     """``(n, m)`` decision beliefs of simulated cycles from a new component under the policy ``act``
     (``(n, m)`` beliefs -> ``(n,)`` actions 0..3 as :class:`~cbm_pomdp.model.Action`), ``e_new`` first,
-    thinned to at most ``max_points`` (beliefs rounded on a grid whose step doubles until they fit).
+    thinned to at most ``max_points`` (one belief per cell of a grid whose step grows by 1.6 until they fit).
 
     Each of ``n_chains`` chains runs until its first renewal (or ``max_steps``); a clean inspection's
     belief joins the set too (the controller's IN nodes continue from it)."""
@@ -114,7 +114,7 @@ def collect_beliefs(pomdp: MaintenancePOMDP, act: Callable[[np.ndarray], np.ndar
         alive = s2 < m
         live[idx[~alive]] = False
         idx, b, s2 = idx[alive], b[alive], s2[alive]
-        o = (rng.random(idx.size)[:, None] > cumZ[s2]).sum(axis=1)
+        o = np.minimum((rng.random(idx.size)[:, None] > cumZ[s2]).sum(axis=1), pomdp.n_obs - 1)
         nb = (b @ pomdp.Pa[:, :m]) * pomdp.Z[:, o].T
         nb /= nb.sum(axis=1, keepdims=True)
         B[idx], s[idx] = nb, s2
