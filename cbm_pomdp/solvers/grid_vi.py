@@ -50,7 +50,8 @@ Stopping: each grid iterates until the sup-norm change of a sweep is below a sma
 gap asked for (the certificate then matches the grid's fixed point to well within the gap), or until
 the bound meets ``rel_gap`` against a known ``upper`` bound; a new, finer grid starts only when its
 predicted time (the last grid's, scaled by the nonzeros) fits before ``time_limit`` and its matrix in
-``memory_bytes``.
+``memory_bytes``: ``GROWTH`` times the points, or else the finest grid that fits, if it is at least
+``LAST_GROWTH`` times finer.
 
 The result carries the lower bound only (``upper`` nan, no policy): the grid policy's cost in the grid
 MDP is not a cost of the POMDP. :mod:`cbm_pomdp.solvers.auto` pairs it with a solver whose policy gives
@@ -64,7 +65,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from cbm_common import InputError
@@ -74,6 +74,7 @@ from cbm_pomdp.finite.grid import FreudenthalGrid, n_grid_points
 from cbm_pomdp.finite.sparse_mdp import SparseMDP, average_certificate
 from cbm_pomdp.model import Action
 from cbm_pomdp.observe.belief import MaintenancePOMDP
+from cbm_pomdp.policies.grid_policy import GridPolicy
 from cbm_pomdp.results import SolveResult, Status
 from cbm_pomdp.solvers.grid_lp import build_grid_mdp, grid_lp_size
 from cbm_pomdp.solvers.pbvi import check_limits
@@ -81,14 +82,18 @@ from cbm_pomdp.solvers.renewal_bounds import remaining_steps
 
 __all__ = ["GridVI", "grid_vi_bytes"]
 
-#: Bytes per nonzero of the grid MDP while it is iterated (CSR data and indices, the row-sorted and, when
-#: discounted, the discounted copy, and the construction's temporaries), measured with a margin.
-BYTES_PER_NNZ = 110
+#: Bytes per nonzero of the grid MDP at the peak of its construction and iteration (the assembly's int32
+#: COO arrays and the CSR matrix, then the row-sorted copy, discounted in place), measured at 51-54 on the
+#: gearbox (resolution 100, both objectives; 97 before the assembly dropped its int64 pieces), with a margin.
+BYTES_PER_NNZ = 60
 #: Default cap on the grid's memory (within the 2 GiB budget of a report at realistic size).
 DEFAULT_MEMORY = 3 * 2**29
 #: The first grid has about this many points; each next one about ``GROWTH`` times as many.
 FIRST_POINTS = 2_000
 GROWTH = 2.5
+#: When a grid GROWTH times finer would not finish in the time (or fit in memory) left, the finest that would
+#: is solved instead, if it has at least this many times the points.
+LAST_GROWTH = 1.25
 #: A grid stops iterating when a sweep changes no value by more than this fraction of the gap asked for.
 SWEEP_TOL = 0.02
 
@@ -135,6 +140,12 @@ class GridVI:
         component), ``value`` = the same, ``upper`` = nan, ``policy`` = None; ``extra`` has ``resolution``
         (the finest grid solved), ``grid_points``, ``nnz``, ``sweeps``, ``levels`` (one row per grid:
         resolution, points, nonzeros, sweeps, bound, seconds) and ``objective``."""
+        return self.solve_with_controller(pomdp)[0]
+
+    def solve_with_controller(self, pomdp: MaintenancePOMDP) -> tuple[SolveResult, GridPolicy | None]:
+        """:meth:`solve`, and the finest grid's controller (:class:`~cbm_pomdp.policies.grid_policy.GridPolicy`
+        over the values of the iteration, in either objective; it picks the action of least ``Q``, so its
+        beliefs are reasonable ones for :mod:`cbm_pomdp.solvers.controller_bound`; its cost is not certified)."""
         t0 = time.perf_counter()
         deadline = t0 + self.time_limit
         pr = pomdp.problem
@@ -146,7 +157,7 @@ class GridVI:
         r = min(_first_resolution(m), r_cap)
         if grid_vi_bytes(m, pomdp.n_obs, r, perfect) > budget:
             raise InputError("memory_bytes", budget, f"too small for the coarsest grid ({r} over {m} alive states)")
-        best, prev, levels, sweeps_all = -math.inf, None, [], 0
+        best, prev, levels, sweeps_all, controller = -math.inf, None, [], 0, None
         level_s, level_nnz = None, None
         bar = progress_bar(enabled=self.progress, desc="grid-vi", unit="grid")
         while True:
@@ -168,18 +179,24 @@ class GridVI:
             bar.update(1)
             bar.set_postfix_str(f"r={r} lower {best:.6g}", refresh=False)
             prev = (it.grid, it.u, it.g)
+            controller = it.controller(pomdp)
             del it
             level_s, level_nnz = secs, nnz
             if self.upper is not None and self.upper - best <= self.rel_gap * max(abs(self.upper), abs(best)):
                 break
             if not done or r >= r_cap:                             # the clock stopped this grid, or the last
                 break
+            # a finer grid only when it is expected to finish (its time scales with the nonzeros) and fits in
+            # memory: GROWTH times the points, or else the finest that fits if it is still LAST_GROWTH times finer
+            def fits(s: int, _s=level_s, _nnz=level_nnz) -> bool:
+                nnz_s = grid_lp_size(s, pomdp.n_obs, m, perfect)["nnz"]
+                return (time.perf_counter() + _s * nnz_s / max(_nnz, 1) * 1.2 <= deadline
+                        and grid_vi_bytes(m, pomdp.n_obs, s, perfect) <= budget)
+
             r_next = min(_next_resolution(m, r), r_cap)
-            nnz_next = grid_lp_size(r_next, pomdp.n_obs, m, perfect)["nnz"]
-            # a finer grid only when it is expected to finish: its time scales with the nonzeros
-            predicted = level_s * nnz_next / max(level_nnz, 1) * 1.2
-            if (time.perf_counter() + predicted > deadline
-                    or grid_vi_bytes(m, pomdp.n_obs, r_next, perfect) > budget):
+            while r_next > r and not fits(r_next):
+                r_next -= 1
+            if r_next <= r or n_grid_points(m, r_next) < LAST_GROWTH * n_grid_points(m, r):
                 break
             r = r_next
         bar.close()
@@ -192,7 +209,7 @@ class GridVI:
             else Status.TIME_LIMIT if time.perf_counter() >= deadline else Status.MAX_ITER
         msg = f"grid lower bound at resolution {last['resolution']} ({last['points']} points)"
         return SolveResult(status, msg, None, best, lower=best, method="grid-vi", n_iter=len(levels),
-                           wall_time_s=seconds, extra=extra)
+                           wall_time_s=seconds, extra=extra), controller
 
 
 @njit(cache=True)
@@ -275,9 +292,11 @@ class _Iteration:
             # imperfect inspection's clean branch (every column but R)
             stepped = (act == int(Action.NONE)) & (tau > 0)
             insp = (act == int(Action.IN)) & (tau > 0)
-            row_of = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-            scale = np.where(stepped[row_of] | (insp[row_of] & (P.indices != self.R)), gamma, 1.0)
-            Pd = sp.csr_matrix((P.data * scale, P.indices, P.indptr), shape=P.shape)
+            per_row = np.diff(P.indptr)
+            mask = np.repeat(stepped, per_row) | (np.repeat(insp, per_row) & (P.indices != self.R))
+            np.multiply(P.data, gamma, out=P.data, where=mask)           # P is this iteration's own copy
+            del mask
+            Pd = P
             pts = gm.grid.points
             found = np.zeros_like(c)
             rs = st[insp]
@@ -285,8 +304,20 @@ class _Iteration:
             cd = np.where(stepped, gamma * c, np.where(insp, found + gamma * (c - found), c))
             self.P, self.c = Pd, cd
         self.tau = tau
+        self.row_state, self.row_action = st, act
         self.u = np.zeros(full.n_states)
         self.g = 0.0
+
+    def controller(self, pomdp: MaintenancePOMDP) -> GridPolicy:
+        """The grid controller of the current values, ``Q(v, NONE) = c - g tau + P u`` at the grid points (the
+        discounted rows when discounted: the inspection's and replacement's values then follow as in the rows)."""
+        pr = pomdp.problem
+        rows = np.flatnonzero((self.row_action == int(Action.NONE)) & (self.row_state < self.F))
+        q = np.empty(self.F)
+        pu = self.P @ self.u
+        q[self.row_state[rows]] = self.c[rows] - self.g * self.tau[rows] + pu[rows]
+        return GridPolicy(self.grid, q, float(self.u[self.R]), pr.c_i, np.asarray(pr.c_p, float), pomdp,
+                          name=f"GridVI(r={self.grid.m})")
 
     def warm_start(self, grid: FreudenthalGrid, u: np.ndarray, g: float) -> None:
         """Start from the values and the rate of a coarser grid, interpolated at this grid's points."""
