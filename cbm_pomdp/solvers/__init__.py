@@ -3,8 +3,6 @@
 The way in is :func:`cbm_pomdp.solve` (:mod:`cbm_pomdp.api`): it builds the registry's solver for the
 model's kind and runs it.
 
-module              what it holds
-=================== ==========================================================================
 ``registry``        :data:`METHODS` (literal table), :func:`make_solver` (what :func:`cbm_pomdp.solve` builds)
 ``pbvi``            :class:`RenewalPBVI`: Dinkelbach over point-based renewal bounds (CBM)
 ``hsvi_renewal``    :class:`RenewalHSVI`, :class:`RenewalSARSOP`: heuristic-search exploration of
