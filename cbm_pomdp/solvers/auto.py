@@ -59,7 +59,7 @@ PROBE_SHARE = 0.1
 #: share several times, and the grid's controller gives the better plans: docs/pomdp-solver.md).
 PROBE_MAX_ALIVE = 5
 #: Average cost, up to ``PROBE_MAX_ALIVE`` alive states: the share of the time after the probe kept from the
-#: grid for the plans (they take 0.1-5 s on the problems of ``benchmarks/problems``) and the renewal solver.
+#: grid for the plans (seconds on the problems of ``benchmarks/problems``) and the renewal solver.
 PLAN_RESERVE = 0.15
 #: Average cost: at most this share of the time left after the grid goes to the plans built from the grid's
 #: controller (:mod:`cbm_pomdp.solvers.controller_bound`; they settle in seconds); the renewal solver gets the rest.

@@ -295,8 +295,8 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
     :class:`~cbm_pomdp.policies.grid_policy.GridPolicy`), sweeps at ``g``; then, until ``deadline`` or two rounds
     in a row gain less than ``rel_gap / 10^4``, rounds in which the plans' own policy (the best plan at each belief)
     simulates cycles whose beliefs join the points (half of ``max_points`` a round) and ``ROUND_SWEEPS`` sweeps
-    go on from the plans (the grid controller rarely goes where the optimum inspects; on the gearbox ten rounds
-    take the rate from 293.9056 to 293.9027 in 10 s).
+    go on from the plans (the grid controller rarely goes where the optimum inspects, so the rounds lower the
+    rate further: docs/pomdp-solver.md).
     ``value = upper`` = the renewal plan's objective, ``lower`` = ``lower`` as given. ``policy``: for the average cost a
     :class:`~cbm_pomdp.policies.belief_policy.POMDPPolicy` over the plans; discounted, an
     :class:`~cbm_pomdp.finite.alpha.AlphaVectorPolicy` on the flat model of
@@ -319,8 +319,8 @@ def plan_upper(pomdp: MaintenancePOMDP, controller, g: float, deadline: float, *
         more = collect_beliefs(pomdp, lambda B, A=A, act=res.action: act[np.argmin(B @ A.T, axis=1)],
                                max_points=max(2, max_points // 2), seed=seed + rounds, deadline=deadline)
         pts = np.concatenate([pts, more[1:]])
-        # the plans have settled on the old points: a few sweeps carry the new ones in (on the gearbox three
-        # sweeps a round reach in 10 s what sweeping each round to the end reaches in 40)
+        # the plans have settled on the old points: a few sweeps carry the new ones in (as far, measured, as
+        # sweeping each round to the end, in a fraction of the time: docs/pomdp-solver.md)
         nxt = plan_sweeps(pomdp, pts, g, deadline, frozen=(res.cost, res.length, res.action), target=target,
                           rel_gap=rel_gap, max_sweeps=ROUND_SWEEPS)
         rounds += 1
