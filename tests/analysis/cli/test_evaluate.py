@@ -146,16 +146,11 @@ def test_bad_input_is_one_line_exit_2(tmp_path, make, needles):
 def test_evaluate_asks_for_progress_on_the_searches_and_the_policies(tmp_path, monkeypatch):
     """Without --policy a general config's TBR/TBI taus are searched and every policy evaluated: both ask for a
     bar (shown on a terminal only), so a long run is not silent."""
-    from cbm_common import progress
     from cbm_pomdp.case import example_text
 
-    asked = []
+    from ._cli import spy_progress
 
-    def bar(iterable=None, *, enabled=True, **options):
-        asked.append((options.get("desc"), enabled))
-        return _Quiet(iterable)
-
-    monkeypatch.setattr(progress, "progress_bar", bar)
+    asked = spy_progress(monkeypatch)
     cfg = tmp_path / "pump.toml"
     cfg.write_text(example_text("pump"))
     res = run("--config", str(cfg))
@@ -163,19 +158,3 @@ def test_evaluate_asks_for_progress_on_the_searches_and_the_policies(tmp_path, m
     assert ("optimising TBR tau", True) in asked and ("optimising TBI tau", True) in asked
     assert ("evaluating", True) in asked
 
-
-class _Quiet:
-    def __init__(self, iterable):
-        self.iterable = iterable
-
-    def __iter__(self):
-        return iter(self.iterable)
-
-    def update(self, n=1):
-        pass
-
-    def set_postfix_str(self, *a, **k):
-        pass
-
-    def close(self):
-        pass

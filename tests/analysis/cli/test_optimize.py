@@ -74,25 +74,9 @@ def test_bad_input(tmp_path):
 
 
 def test_the_tau_search_asks_for_a_progress_bar(monkeypatch):
-    from cbm_common import progress
+    from ._cli import spy_progress
 
-    asked = []
-
-    class Quiet:
-        def update(self, n=1):
-            pass
-
-        def set_postfix_str(self, *a, **k):
-            pass
-
-        def close(self):
-            pass
-
-    def bar(iterable=None, *, enabled=True, **options):
-        asked.append((options.get("desc"), enabled))
-        return Quiet()
-
-    monkeypatch.setattr(progress, "progress_bar", bar)
+    asked = spy_progress(monkeypatch)
     res = runner.invoke(app, ["optimize", "--policy", "tbi", "--format", "json"])
     assert res.exit_code == 0, res.output
     assert asked == [("optimising TBI tau", True)]
